@@ -1,0 +1,102 @@
+//! Pinhole cameras in OpenCV axes (x right, y down, z forward), and their GPU form.
+
+use glam::{DMat4, DVec3};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    /// Camera-to-world, OpenCV axes.
+    pub c2w: DMat4,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Mirrors `struct Camera` in `shaders/rays.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct CameraGpu {
+    pub c2w: [[f32; 4]; 3],
+    pub intr: [f32; 4],
+    pub size: [u32; 4],
+}
+
+impl Camera {
+    /// The same view at another resolution: intrinsics scale with the image.
+    pub fn resized(&self, width: u32, height: u32) -> Camera {
+        let sx = width as f64 / self.width as f64;
+        let sy = height as f64 / self.height as f64;
+        Camera {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: self.cx * sx,
+            cy: self.cy * sy,
+            width,
+            height,
+            ..self.clone()
+        }
+    }
+
+    pub fn origin(&self) -> DVec3 {
+        self.c2w.w_axis.truncate()
+    }
+
+    /// Unnormalised direction through the centre of pixel (px, py), unit z-depth.
+    pub fn direction(&self, px: u32, py: u32) -> DVec3 {
+        let u = (px as f64 + 0.5 - self.cx) / self.fx;
+        let v = (py as f64 + 0.5 - self.cy) / self.fy;
+        self.c2w.transform_vector3(DVec3::new(u, v, 1.0))
+    }
+
+    pub fn pixels(&self) -> u32 {
+        self.width * self.height
+    }
+
+    pub fn gpu(&self) -> CameraGpu {
+        let m = self.c2w;
+        let row = |r: usize| {
+            [
+                m.col(0)[r] as f32,
+                m.col(1)[r] as f32,
+                m.col(2)[r] as f32,
+                m.col(3)[r] as f32,
+            ]
+        };
+        CameraGpu {
+            c2w: [row(0), row(1), row(2)],
+            intr: [
+                self.fx as f32,
+                self.fy as f32,
+                self.cx as f32,
+                self.cy as f32,
+            ],
+            size: [self.width, self.height, 0, 0],
+        }
+    }
+
+    /// A camera at `eye` looking at `target` with world `up`, OpenCV axes.
+    pub fn look_at(
+        eye: DVec3,
+        target: DVec3,
+        up: DVec3,
+        focal: f64,
+        width: u32,
+        height: u32,
+    ) -> Camera {
+        let z = (target - eye).normalize();
+        let x = z.cross(up).normalize();
+        let y = z.cross(x);
+        let c2w = DMat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), eye.extend(1.0));
+        Camera {
+            c2w,
+            fx: focal,
+            fy: focal,
+            cx: width as f64 / 2.0,
+            cy: height as f64 / 2.0,
+            width,
+            height,
+        }
+    }
+}

@@ -1,0 +1,28 @@
+//! Reference of `shaders/encode.wgsl`.
+
+use super::rays::Rays;
+
+/// `[v, sin(2^k v), cos(2^k v)]` for k < freqs, k-major.
+pub fn encode_vec(v: [f64; 3], freqs: u32, out: &mut Vec<f64>) {
+    out.extend_from_slice(&v);
+    for k in 0..freqs {
+        out.extend(v.iter().map(|x| (x * (1u32 << k) as f64).sin()));
+    }
+    for k in 0..freqs {
+        out.extend(v.iter().map(|x| (x * (1u32 << k) as f64).cos()));
+    }
+}
+
+/// Encoding rows `[pos | dir]` of every sample of `rays`.
+pub fn encode(rays: &Rays, pos_freqs: u32, dir_freqs: u32) -> Vec<f64> {
+    let n = rays.ts.len() / rays.len().max(1);
+    let mut out = Vec::new();
+    for (i, &t) in rays.ts.iter().enumerate() {
+        let r = i / n;
+        let (o, d, norm) = (rays.origins[r], rays.dirs[r], rays.norms[r]);
+        let x = [0, 1, 2].map(|c| o[c] + t * d[c]);
+        encode_vec(x, pos_freqs, &mut out);
+        encode_vec(d.map(|c| c / norm), dir_freqs, &mut out);
+    }
+    out
+}

@@ -1,0 +1,104 @@
+//! Reference of `shaders/rays.wgsl`.
+
+use crate::camera::Camera;
+use crate::rng;
+
+/// What `train_rays` / `eval_rays` read from the `Sampling` uniform.
+#[derive(Clone, Copy, Debug)]
+pub struct Sampling {
+    pub near: f64,
+    pub far: f64,
+    pub n_samples: u32,
+    pub seed: u32,
+    pub step: u32,
+}
+
+/// Rays of a chunk: origin, unnormalised direction, its norm, and the sample depths.
+#[derive(Clone, Debug, Default)]
+pub struct Rays {
+    pub origins: Vec<[f64; 3]>,
+    pub dirs: Vec<[f64; 3]>,
+    pub norms: Vec<f64>,
+    /// `[ray][sample]`, flattened.
+    pub ts: Vec<f64>,
+}
+
+impl Rays {
+    fn push(&mut self, cam: &Camera, px: u32, py: u32, smp: &Sampling, global_ray: Option<u32>) {
+        let d = cam.direction(px, py);
+        self.origins.push(cam.origin().to_array());
+        self.dirs.push(d.to_array());
+        self.norms.push(d.length());
+        let n = smp.n_samples;
+        let span = (smp.far - smp.near) / n as f64;
+        for s in 0..n {
+            let off = match global_ray {
+                Some(g) => rng::jitter(smp.seed, smp.step, g, s, n) as f64,
+                None => 0.5,
+            };
+            self.ts.push(smp.near + span * (s as f64 + off));
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.norms.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.norms.is_empty()
+    }
+}
+
+/// The pixel (image, x, y) that global ray `g` of a training step draws.
+pub fn train_pixel(g: u32, cameras: &[Camera], image: Option<u32>, key: u32) -> (u32, u32, u32) {
+    let pixels = cameras[0].pixels();
+    let (img, pix) = match image {
+        Some(img) => (img, rng::permute(g, pixels, key)),
+        None => {
+            let q = rng::permute(g, pixels * cameras.len() as u32, key);
+            (q / pixels, q % pixels)
+        }
+    };
+    let w = cameras[img as usize].width;
+    (img, pix % w, pix / w)
+}
+
+/// RGBA8 over a white background, as the shader reads it.
+pub fn white_background(rgba: [u8; 4]) -> [f64; 3] {
+    let a = rgba[3] as f64 / 255.0;
+    [0, 1, 2].map(|c| rgba[c] as f64 / 255.0 * a + (1.0 - a))
+}
+
+/// `train_rays` for rays `ray_offset .. ray_offset + n_rays`; returns the rays and targets.
+#[allow(clippy::too_many_arguments)]
+pub fn train_rays(
+    cameras: &[Camera],
+    images: &[&[u8]],
+    smp: &Sampling,
+    image: Option<u32>,
+    key: u32,
+    ray_offset: u32,
+    n_rays: u32,
+) -> (Rays, Vec<[f64; 3]>) {
+    let mut rays = Rays::default();
+    let mut targets = Vec::new();
+    for i in 0..n_rays {
+        let g = ray_offset + i;
+        let (img, px, py) = train_pixel(g, cameras, image, key);
+        let cam = &cameras[img as usize];
+        rays.push(cam, px, py, smp, Some(g));
+        let o = ((py * cam.width + px) * 4) as usize;
+        let p = &images[img as usize][o..o + 4];
+        targets.push(white_background([p[0], p[1], p[2], p[3]]));
+    }
+    (rays, targets)
+}
+
+/// `eval_rays`: pixels `first .. first + n` of `cam` in row-major order, bin midpoints.
+pub fn eval_rays(cam: &Camera, smp: &Sampling, first: u32, n: u32) -> Rays {
+    let mut rays = Rays::default();
+    for p in first..first + n {
+        rays.push(cam, p % cam.width, p / cam.width, smp, None);
+    }
+    rays
+}

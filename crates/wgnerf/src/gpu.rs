@@ -1,0 +1,563 @@
+//! The GPU context: adapter choice, the limits and features we request, buffer helpers,
+//! readback, and the compute-kernel wrapper every pass is built on.
+
+use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt;
+
+use crate::error::{Error, Result};
+
+/// Environment variable that picks an adapter by (case-insensitive) name substring.
+pub const ADAPTER_ENV: &str = "WGNERF_ADAPTER";
+
+/// Byte pattern written into buffers that a kernel is expected to overwrite (NaN as f32,
+/// `u32::MAX` as u32), so an element no invocation wrote shows up in comparisons.
+pub const POISON_BYTE: u8 = 0xff;
+
+const NO_ADAPTER_HINT: &str = "no GPU adapter found: wgnerf needs a Vulkan, Metal or DX12 driver; \
+on Linux without a GPU install the software rasterizer lavapipe (Debian/Ubuntu: \
+`apt-get install mesa-vulkan-drivers`)";
+
+/// What a device was created with, for reports and benchmark output.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+}
+
+impl AdapterSummary {
+    fn from_info(info: &wgpu::AdapterInfo) -> Self {
+        AdapterSummary {
+            name: info.name.clone(),
+            backend: format!("{:?}", info.backend),
+            device_type: format!("{:?}", info.device_type),
+            driver: format!("{} {}", info.driver, info.driver_info)
+                .trim()
+                .to_string(),
+        }
+    }
+}
+
+impl std::fmt::Display for AdapterSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} ({}, {}, {})",
+            self.name, self.backend, self.device_type, self.driver
+        )
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    // GL's compute support is too thin for our kernels; every other native backend is fine.
+    desc.backends &= wgpu::Backends::VULKAN | wgpu::Backends::METAL | wgpu::Backends::DX12;
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter wgpu sees, in the order `GpuContext::new` prefers them.
+pub fn list_adapters() -> Vec<AdapterSummary> {
+    sorted_adapters(&instance())
+        .iter()
+        .map(|a| AdapterSummary::from_info(&a.get_info()))
+        .collect()
+}
+
+fn rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn sorted_adapters(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
+    let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+    adapters.sort_by_key(|a| rank(a.get_info().device_type));
+    adapters
+}
+
+/// A device with the limits wgnerf asks for, plus the error sink that replaces wgpu's
+/// panicking default handler.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub adapter: AdapterSummary,
+    pub limits: wgpu::Limits,
+    pub features: wgpu::Features,
+    errors: Arc<Mutex<Vec<String>>>,
+    /// Fill every buffer made by `create_buffer` with `POISON_BYTE` (tests set this).
+    pub poison_new_buffers: bool,
+}
+
+impl GpuContext {
+    /// Opens the adapter named by `choice` (a substring of its name), else by `WGNERF_ADAPTER`,
+    /// else the best one: a real GPU before lavapipe.
+    pub fn new(choice: Option<&str>) -> Result<Self> {
+        let instance = instance();
+        let adapters = sorted_adapters(&instance);
+        if adapters.is_empty() {
+            return Err(Error::NoAdapter(NO_ADAPTER_HINT.to_string()));
+        }
+        let env_choice = std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty());
+        let wanted = choice.map(str::to_string).or(env_choice);
+        let adapter = match &wanted {
+            None => adapters.into_iter().next().expect("checked non-empty"),
+            Some(name) => {
+                let needle = name.to_lowercase();
+                let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| {
+                        Error::NoAdapter(format!(
+                            "no GPU adapter matches '{name}'; available: {}",
+                            names.join(", ")
+                        ))
+                    })?
+            }
+        };
+        Self::from_adapter(adapter)
+    }
+
+    fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {
+        let info = adapter.get_info();
+        let summary = AdapterSummary::from_info(&info);
+        let have = adapter.limits();
+        // Ask for the adapter's own maxima of every limit our passes depend on; wgpu's
+        // defaults (128 MiB buffers, 16 KiB workgroup memory, 256 invocations) are smaller.
+        let limits = wgpu::Limits {
+            max_storage_buffer_binding_size: have.max_storage_buffer_binding_size,
+            max_buffer_size: have.max_buffer_size,
+            max_compute_workgroup_storage_size: have.max_compute_workgroup_storage_size,
+            max_compute_invocations_per_workgroup: have.max_compute_invocations_per_workgroup,
+            max_compute_workgroup_size_x: have.max_compute_workgroup_size_x,
+            max_compute_workgroups_per_dimension: have.max_compute_workgroups_per_dimension,
+            max_storage_buffers_per_shader_stage: have.max_storage_buffers_per_shader_stage,
+            max_uniform_buffer_binding_size: have.max_uniform_buffer_binding_size,
+            max_texture_array_layers: have.max_texture_array_layers,
+            max_texture_dimension_2d: have.max_texture_dimension_2d,
+            ..wgpu::Limits::downlevel_defaults()
+        };
+        let needed = Requirements::minimum();
+        needed.check(&summary, &limits)?;
+        // Timestamps are optional: benchmarks fall back to submit-and-wait without them.
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("wgnerf"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| Error::Gpu(format!("could not open a device on {summary}: {e}")))?;
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(e.to_string());
+        }));
+        Ok(GpuContext {
+            device,
+            queue,
+            adapter: summary,
+            limits,
+            features,
+            errors,
+            poison_new_buffers: false,
+        })
+    }
+
+    pub fn has_timestamps(&self) -> bool {
+        self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// The first error wgpu reported since the last call, as an `Error`.
+    pub fn check(&self) -> Result<()> {
+        let mut errors = self.errors.lock().unwrap_or_else(|p| p.into_inner());
+        let first = errors.drain(..).next();
+        match first {
+            Some(e) => Err(Error::Gpu(e)),
+            None => Ok(()),
+        }
+    }
+
+    /// Blocks until the queue is idle, then reports any GPU error.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(format!("waiting for the GPU failed: {e}")))?;
+        self.check()
+    }
+
+    pub fn create_buffer(&self, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        let size = size.max(4).next_multiple_of(4);
+        if self.poison_new_buffers {
+            let poison = vec![POISON_BYTE; size as usize];
+            return self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents: &poison,
+                    usage,
+                });
+        }
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size,
+            usage,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// A storage buffer the kernels read and write, copyable both ways.
+    pub fn storage(&self, label: &str, size: u64) -> wgpu::Buffer {
+        self.create_buffer(label, size, storage_usage())
+    }
+
+    pub fn storage_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        if bytes.is_empty() {
+            return self.storage(label, 4);
+        }
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytes,
+                usage: storage_usage(),
+            })
+    }
+
+    pub fn uniform_init<T: bytemuck::Pod>(&self, label: &str, data: &T) -> wgpu::Buffer {
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(data),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// Fills `buffer` with the poison pattern.
+    pub fn poison(&self, buffer: &wgpu::Buffer) {
+        let poison = vec![POISON_BYTE; buffer.size() as usize];
+        self.queue.write_buffer(buffer, 0, &poison);
+    }
+
+    /// Copies `len` elements of `T` starting at element `offset` back to the CPU.
+    pub fn read<T: bytemuck::Pod>(
+        &self,
+        buffer: &wgpu::Buffer,
+        offset: u64,
+        len: usize,
+    ) -> Result<Vec<T>> {
+        let elem = std::mem::size_of::<T>() as u64;
+        let bytes = len as u64 * elem;
+        if bytes == 0 {
+            return Ok(Vec::new());
+        }
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: bytes.next_multiple_of(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(
+            buffer,
+            offset * elem,
+            &staging,
+            0,
+            bytes.next_multiple_of(4),
+        );
+        self.queue.submit([encoder.finish()]);
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("readback never completed".into()))?
+            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+        let data = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+        let out = bytemuck::cast_slice::<u8, T>(&data[..bytes as usize]).to_vec();
+        drop(data);
+        staging.unmap();
+        Ok(out)
+    }
+
+    pub fn read_all<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
+        self.read(
+            buffer,
+            0,
+            (buffer.size() / std::mem::size_of::<T>() as u64) as usize,
+        )
+    }
+}
+
+pub fn storage_usage() -> wgpu::BufferUsages {
+    wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC
+}
+
+/// Limits below which no configuration runs; configurations check their own larger needs
+/// with `Requirements::check` before building pipelines.
+#[derive(Clone, Debug)]
+pub struct Requirements {
+    pub storage_binding: u64,
+    pub workgroup_storage: u32,
+    pub invocations: u32,
+}
+
+impl Requirements {
+    pub fn minimum() -> Self {
+        Requirements {
+            storage_binding: 16 << 20,
+            workgroup_storage: 8 << 10,
+            invocations: 64,
+        }
+    }
+
+    pub fn check(&self, adapter: &AdapterSummary, limits: &wgpu::Limits) -> Result<()> {
+        let fail = |reason: String| {
+            Err(Error::Unsupported {
+                adapter: adapter.name.clone(),
+                reason,
+            })
+        };
+        if (limits.max_storage_buffer_binding_size as u64) < self.storage_binding {
+            return fail(format!(
+                "needs storage bindings of {} bytes, adapter allows {}",
+                self.storage_binding, limits.max_storage_buffer_binding_size
+            ));
+        }
+        if limits.max_compute_workgroup_storage_size < self.workgroup_storage {
+            return fail(format!(
+                "needs {} bytes of workgroup memory, adapter allows {} (try a smaller --hidden)",
+                self.workgroup_storage, limits.max_compute_workgroup_storage_size
+            ));
+        }
+        if limits.max_compute_invocations_per_workgroup < self.invocations
+            || limits.max_compute_workgroup_size_x < self.invocations
+        {
+            return fail(format!(
+                "needs workgroups of {} invocations, adapter allows {} (try a smaller --hidden)",
+                self.invocations, limits.max_compute_invocations_per_workgroup
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How a kernel binding is declared in its bind group layout.
+#[derive(Clone, Copy, Debug)]
+pub enum Binding {
+    Storage,
+    StorageRead,
+    Uniform,
+    /// A uniform selected per dispatch with a dynamic offset (one slot per chunk).
+    UniformDynamic,
+    /// `texture_2d_array<f32>` read with `textureLoad`.
+    TextureArray,
+}
+
+/// The entry points of one WGSL file, sharing one explicit bind group layout (group 0), so
+/// one bind group serves all of them.
+pub struct Kernel {
+    pub label: String,
+    pub layout: wgpu::BindGroupLayout,
+    pipelines: Vec<wgpu::ComputePipeline>,
+}
+
+impl Kernel {
+    /// Builds `entries` of `source`; `bindings[i]` declares `@binding(i)`. Pipeline errors come
+    /// back as `Error::Gpu` naming the kernel.
+    pub fn new(
+        ctx: &GpuContext,
+        label: &str,
+        source: &str,
+        entries: &[&str],
+        bindings: &[Binding],
+        constants: &[(&str, f64)],
+    ) -> Result<Self> {
+        let device = &ctx.device;
+        let layout_entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupLayoutEntry {
+                binding: i as u32,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: match b {
+                    Binding::Storage | Binding::StorageRead => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage {
+                            read_only: matches!(b, Binding::StorageRead),
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    Binding::Uniform | Binding::UniformDynamic => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: matches!(b, Binding::UniformDynamic),
+                        min_binding_size: None,
+                    },
+                    Binding::TextureArray => wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2Array,
+                        multisampled: false,
+                    },
+                },
+                count: None,
+            })
+            .collect();
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(label),
+            entries: &layout_entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(label),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(label),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        let pipelines = entries
+            .iter()
+            .map(|entry| {
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&format!("{label}::{entry}")),
+                    layout: Some(&pipeline_layout),
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants,
+                        zero_initialize_workgroup_memory: false,
+                    },
+                    cache: None,
+                })
+            })
+            .collect();
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu(format!("building kernel '{label}': {e}")));
+        }
+        Ok(Kernel {
+            label: label.to_string(),
+            layout,
+            pipelines,
+        })
+    }
+
+    pub fn bind(
+        &self,
+        ctx: &GpuContext,
+        resources: &[wgpu::BindingResource<'_>],
+    ) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = resources
+            .iter()
+            .enumerate()
+            .map(|(i, r)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: r.clone(),
+            })
+            .collect();
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&self.label),
+            layout: &self.layout,
+            entries: &entries,
+        })
+    }
+
+    /// Records one dispatch of entry point `entry` (its index in `new`'s list) over `groups`
+    /// workgroups, split over y above 32768 (kernels fold `workgroup_id.y` back with
+    /// `GROUP_STRIDE`).
+    pub fn dispatch(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        entry: usize,
+        bind: &wgpu::BindGroup,
+        offsets: &[u32],
+        groups: u32,
+    ) {
+        if groups == 0 {
+            return;
+        }
+        pass.set_pipeline(&self.pipelines[entry]);
+        pass.set_bind_group(0, bind, offsets);
+        let (x, y) = split_groups(groups);
+        pass.dispatch_workgroups(x, y, 1);
+    }
+}
+
+/// Workgroup grid for `groups` linear workgroups: x at most 32768, so that `y * 32768 + x`
+/// reaches every group (kernels use the same stride).
+pub fn split_groups(groups: u32) -> (u32, u32) {
+    const X: u32 = 32768;
+    if groups <= X {
+        (groups, 1)
+    } else {
+        (X, groups.div_ceil(X))
+    }
+}
+
+/// Uniform slots addressed by dynamic offset: one `T` per slot, each at the adapter's
+/// uniform offset alignment.
+pub struct UniformSlots<T> {
+    pub buffer: wgpu::Buffer,
+    pub stride: u64,
+    len: usize,
+    _marker: std::marker::PhantomData<T>,
+}
+
+impl<T: bytemuck::Pod> UniformSlots<T> {
+    pub fn new(ctx: &GpuContext, label: &str, values: &[T]) -> Self {
+        let align = ctx.limits.min_uniform_buffer_offset_alignment as u64;
+        let stride = (std::mem::size_of::<T>() as u64).next_multiple_of(align);
+        let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: stride * values.len().max(1) as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let slots = UniformSlots {
+            buffer,
+            stride,
+            len: values.len(),
+            _marker: std::marker::PhantomData,
+        };
+        for (i, v) in values.iter().enumerate() {
+            slots.write(ctx, i, v);
+        }
+        slots
+    }
+
+    pub fn write(&self, ctx: &GpuContext, slot: usize, value: &T) {
+        assert!(slot < self.len, "uniform slot {slot} out of {}", self.len);
+        ctx.queue.write_buffer(
+            &self.buffer,
+            slot as u64 * self.stride,
+            bytemuck::bytes_of(value),
+        );
+    }
+
+    pub fn offset(&self, slot: usize) -> u32 {
+        (slot as u64 * self.stride) as u32
+    }
+
+    /// The binding of one slot (the dynamic offset selects which).
+    pub fn binding(&self) -> wgpu::BindingResource<'_> {
+        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer: &self.buffer,
+            offset: 0,
+            size: std::num::NonZeroU64::new(std::mem::size_of::<T>() as u64),
+        })
+    }
+}

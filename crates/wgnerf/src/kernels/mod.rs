@@ -1,0 +1,27 @@
+//! Host wrappers of the WGSL kernels, one module per shader file: each builds its pipelines,
+//! owns its small uniforms, makes bind groups from caller-owned buffers and records dispatches.
+
+pub mod adam;
+pub mod composite;
+pub mod encode;
+pub mod loss;
+pub mod matmul;
+pub mod mlp_backward;
+pub mod mlp_forward;
+pub mod rays;
+pub mod weight_grad;
+
+/// Mirrors `struct Chunk` in the shaders: the slice of a batch one dispatch works on.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ChunkGpu {
+    pub ray_offset: u32,
+    pub n_rays: u32,
+    pub n_samples: u32,
+    pub index: u32,
+}
+
+/// Binding of a whole buffer.
+pub fn whole(buffer: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
+    buffer.as_entire_binding()
+}

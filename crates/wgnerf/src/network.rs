@@ -1,0 +1,389 @@
+//! The NeRF MLP's shape: its layers, where each tensor lives in the flat parameter vector,
+//! and where each layer's activations and gradients live in the per-sample buffers that the
+//! fused kernels, the weight-gradient pass and the CPU reference share.
+//!
+//! Layers, in order: trunk `l1..lD` (ReLU; the encoded position is concatenated to the input
+//! of layer `skip + 1`), `sigma` (ReLU density head on `lD`), `feat` (linear), `dir` (ReLU, on
+//! `[feat, encoded direction]`, half width), `rgb` (sigmoid). Weights are stored `[fan_in][fan_out]`
+//! (row `k` holds input `k`'s weights), as in the reference's `x @ w`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Rows of samples one workgroup of the fused MLP kernels handles.
+pub const TILE: u32 = 32;
+/// Most layers the fused kernels' layer table holds (trunk plus the four heads).
+pub const MAX_LAYERS: usize = 20;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetConfig {
+    /// Frequencies of the positional encoding of positions (0: raw xyz only).
+    pub pos_freqs: u32,
+    /// Frequencies of the encoding of view directions (0: raw direction only).
+    pub dir_freqs: u32,
+    /// Neurons per trunk layer.
+    pub hidden: u32,
+    /// Trunk layers.
+    pub layers: u32,
+    /// The encoded position is concatenated again after this many trunk layers (0: never).
+    pub skip: u32,
+}
+
+impl Default for NetConfig {
+    /// The seed's network: 4×128 with the skip after layer 2, encodings 5/2.
+    fn default() -> Self {
+        NetConfig {
+            pos_freqs: 5,
+            dir_freqs: 2,
+            hidden: 128,
+            layers: 4,
+            skip: 2,
+        }
+    }
+}
+
+/// What a layer's input is made of: a slice of the activation row, then a slice of the
+/// encoding row (either may be empty).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InputParts {
+    pub acts_off: u32,
+    pub acts_len: u32,
+    pub enc_off: u32,
+    pub enc_len: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    Relu,
+    Linear,
+    Sigmoid,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Layer {
+    pub name: String,
+    pub fan_in: u32,
+    pub fan_out: u32,
+    pub activation: Activation,
+    /// Offset of the `[fan_in][fan_out]` weights in the parameter vector.
+    pub w_off: u32,
+    /// Offset of the `fan_out` biases.
+    pub b_off: u32,
+    pub input: InputParts,
+    /// First row of the input in the fused kernels' workgroup tile (hidden rows first,
+    /// then the encoding rows).
+    pub in_row: u32,
+    /// Column of the output in the activation row (`None` for sigma and rgb, which go to the
+    /// output buffer).
+    pub act_off: Option<u32>,
+    /// Column of the pre-activation gradient in the gradient row.
+    pub dz_off: u32,
+}
+
+/// The layer table the WGSL kernels read (mirrors `struct Layer` in `shaders/net.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LayerGpu {
+    pub w_off: u32,
+    pub b_off: u32,
+    pub in_dim: u32,
+    pub out_dim: u32,
+    pub in_row: u32,
+    pub act_off: u32,
+    pub dz_off: u32,
+    pub x_acts_off: u32,
+    pub x_acts_len: u32,
+    pub x_enc_off: u32,
+    pub x_enc_len: u32,
+    pub _pad: u32,
+}
+
+/// Mirrors `struct Net` in `shaders/net.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct NetGpu {
+    pub depth: u32,
+    pub skip: u32,
+    pub hidden: u32,
+    pub pos_dim: u32,
+    pub dir_dim: u32,
+    pub enc_stride: u32,
+    pub acts_stride: u32,
+    pub dz_stride: u32,
+    pub n_params: u32,
+    pub _pad: [u32; 3],
+    pub layers: [LayerGpu; MAX_LAYERS],
+}
+
+/// A configuration with every offset worked out.
+#[derive(Clone, Debug)]
+pub struct NetLayout {
+    pub config: NetConfig,
+    pub layers: Vec<Layer>,
+    pub n_params: u32,
+    /// Floats per sample in the encoding buffer: `[pos | dir]`.
+    pub enc_stride: u32,
+    /// Floats per sample in the activation buffer.
+    pub acts_stride: u32,
+    /// Floats per sample in the gradient buffer.
+    pub dz_stride: u32,
+}
+
+impl NetConfig {
+    pub fn pos_dim(&self) -> u32 {
+        3 + 6 * self.pos_freqs
+    }
+    pub fn dir_dim(&self) -> u32 {
+        3 + 6 * self.dir_freqs
+    }
+    pub fn dir_hidden(&self) -> u32 {
+        self.hidden / 2
+    }
+    /// Rows of the fused kernels' workgroup tile: hidden units plus the widest encoding.
+    pub fn tile_rows(&self) -> u32 {
+        self.hidden + self.pos_dim().max(self.dir_dim())
+    }
+    /// Bytes of workgroup memory the fused kernels need.
+    pub fn workgroup_bytes(&self) -> u32 {
+        self.tile_rows() * TILE * 4 + TILE * 16
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if self.hidden < 8 || self.hidden % 8 != 0 || self.hidden > 1024 {
+            return Err(Error::config(format!(
+                "--hidden {} must be a multiple of 8 between 8 and 1024",
+                self.hidden
+            )));
+        }
+        if self.layers == 0 || self.layers as usize + 4 > MAX_LAYERS {
+            return Err(Error::config(format!(
+                "--layers {} must be between 1 and {}",
+                self.layers,
+                MAX_LAYERS - 4
+            )));
+        }
+        if self.skip >= self.layers {
+            return Err(Error::config(format!(
+                "--skip {} must be below --layers {} (0 disables the skip connection)",
+                self.skip, self.layers
+            )));
+        }
+        if self.pos_freqs > 16 || self.dir_freqs > 16 {
+            return Err(Error::config(
+                "encoding frequencies above 16 overflow f32 precision",
+            ));
+        }
+        Ok(())
+    }
+
+    pub fn layout(&self) -> Result<NetLayout> {
+        self.validate()?;
+        Ok(NetLayout::new(*self))
+    }
+}
+
+impl NetLayout {
+    fn new(config: NetConfig) -> Self {
+        let h = config.hidden;
+        let d = config.layers;
+        let (pos, dir, hd) = (config.pos_dim(), config.dir_dim(), config.dir_hidden());
+        let mut layers = Vec::new();
+        let mut off = 0u32;
+        let mut push =
+            |name: String, input: InputParts, in_row, fan_out, activation, act_off, dz_off| {
+                let fan_in = input.acts_len + input.enc_len;
+                layers.push(Layer {
+                    name,
+                    fan_in,
+                    fan_out,
+                    activation,
+                    w_off: off,
+                    b_off: off + fan_in * fan_out,
+                    input,
+                    in_row,
+                    act_off,
+                    dz_off,
+                });
+                off += fan_in * fan_out + fan_out;
+            };
+        let none = InputParts {
+            acts_off: 0,
+            acts_len: 0,
+            enc_off: 0,
+            enc_len: 0,
+        };
+        for i in 0..d {
+            let input = if i == 0 {
+                InputParts {
+                    enc_off: 0,
+                    enc_len: pos,
+                    ..none
+                }
+            } else if i == config.skip {
+                InputParts {
+                    acts_off: (i - 1) * h,
+                    acts_len: h,
+                    enc_off: 0,
+                    enc_len: pos,
+                }
+            } else {
+                InputParts {
+                    acts_off: (i - 1) * h,
+                    acts_len: h,
+                    ..none
+                }
+            };
+            let in_row = if i == 0 { h } else { 0 };
+            push(
+                format!("l{}", i + 1),
+                input,
+                in_row,
+                h,
+                Activation::Relu,
+                Some(i * h),
+                i * h,
+            );
+        }
+        let trunk_out = InputParts {
+            acts_off: (d - 1) * h,
+            acts_len: h,
+            ..none
+        };
+        let dz_heads = (d + 1) * h + hd;
+        push(
+            "sigma".into(),
+            trunk_out,
+            0,
+            1,
+            Activation::Relu,
+            None,
+            dz_heads,
+        );
+        push(
+            "feat".into(),
+            trunk_out,
+            0,
+            h,
+            Activation::Linear,
+            Some(d * h),
+            d * h,
+        );
+        let dir_in = InputParts {
+            acts_off: d * h,
+            acts_len: h,
+            enc_off: pos,
+            enc_len: dir,
+        };
+        push(
+            "dir".into(),
+            dir_in,
+            0,
+            hd,
+            Activation::Relu,
+            Some((d + 1) * h),
+            (d + 1) * h,
+        );
+        let rgb_in = InputParts {
+            acts_off: (d + 1) * h,
+            acts_len: hd,
+            ..none
+        };
+        push(
+            "rgb".into(),
+            rgb_in,
+            0,
+            3,
+            Activation::Sigmoid,
+            None,
+            dz_heads + 1,
+        );
+        NetLayout {
+            config,
+            layers,
+            n_params: off,
+            enc_stride: pos + dir,
+            acts_stride: ((d + 1) * h + hd).next_multiple_of(4),
+            dz_stride: (dz_heads + 4).next_multiple_of(4),
+        }
+    }
+
+    pub fn depth(&self) -> usize {
+        self.config.layers as usize
+    }
+
+    pub fn layer(&self, name: &str) -> &Layer {
+        self.layers
+            .iter()
+            .find(|l| l.name == name)
+            .expect("known layer name")
+    }
+
+    /// Tensor names and shapes in parameter-vector order, for checkpoints.
+    pub fn tensors(&self) -> Vec<(String, Vec<u32>, u32)> {
+        self.layers
+            .iter()
+            .flat_map(|l| {
+                [
+                    (format!("{}/w", l.name), vec![l.fan_in, l.fan_out], l.w_off),
+                    (format!("{}/b", l.name), vec![l.fan_out], l.b_off),
+                ]
+            })
+            .collect()
+    }
+
+    pub fn gpu(&self) -> NetGpu {
+        let mut layers = [LayerGpu::default(); MAX_LAYERS];
+        for (g, l) in layers.iter_mut().zip(&self.layers) {
+            *g = LayerGpu {
+                w_off: l.w_off,
+                b_off: l.b_off,
+                in_dim: l.fan_in,
+                out_dim: l.fan_out,
+                in_row: l.in_row,
+                act_off: l.act_off.unwrap_or(0),
+                dz_off: l.dz_off,
+                x_acts_off: l.input.acts_off,
+                x_acts_len: l.input.acts_len,
+                x_enc_off: l.input.enc_off,
+                x_enc_len: l.input.enc_len,
+                _pad: 0,
+            };
+        }
+        NetGpu {
+            depth: self.config.layers,
+            skip: self.config.skip,
+            hidden: self.config.hidden,
+            pos_dim: self.config.pos_dim(),
+            dir_dim: self.config.dir_dim(),
+            enc_stride: self.enc_stride,
+            acts_stride: self.acts_stride,
+            dz_stride: self.dz_stride,
+            n_params: self.n_params,
+            _pad: [0; 3],
+            layers,
+        }
+    }
+
+    /// Glorot-uniform weights and zero biases (the original NeRF's Keras defaults), from a
+    /// seeded generator so runs repeat.
+    pub fn init_params(&self, seed: u64) -> Vec<f32> {
+        let mut rng = crate::rng::SplitMix64::new(seed ^ 0x6e65_7266);
+        let mut p = vec![0.0f32; self.n_params as usize];
+        for l in &self.layers {
+            let lim = (6.0 / (l.fan_in + l.fan_out) as f64).sqrt();
+            for w in &mut p[l.w_off as usize..l.b_off as usize] {
+                *w = ((rng.next_f64() * 2.0 - 1.0) * lim) as f32;
+            }
+        }
+        p
+    }
+
+    /// FLOPs of one sample's forward pass (2 per multiply-add).
+    pub fn forward_flops(&self) -> u64 {
+        self.layers
+            .iter()
+            .map(|l| 2 * l.fan_in as u64 * l.fan_out as u64)
+            .sum()
+    }
+}

@@ -1,0 +1,77 @@
+//! Every shader parses, validates and translates with naga under the constants the host
+//! uses. Needs no GPU.
+
+use wgnerf::network::NetConfig;
+use wgnerf::shaders::{validate, KERNELS};
+
+fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64)> {
+    let mut v = vec![
+        ("HIDDEN", c.hidden as f64),
+        ("TILE_ROWS", c.tile_rows() as f64),
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+#[test]
+fn every_kernel_validates() {
+    let configs = [
+        NetConfig::default(),
+        NetConfig {
+            hidden: 64,
+            layers: 2,
+            skip: 1,
+            pos_freqs: 0,
+            dir_freqs: 0,
+        },
+        NetConfig {
+            hidden: 256,
+            layers: 8,
+            skip: 4,
+            pos_freqs: 10,
+            dir_freqs: 4,
+        },
+    ];
+    for (name, _, _) in KERNELS {
+        let sets: Vec<Vec<(&str, f64)>> = match *name {
+            "mlp_forward" => configs
+                .iter()
+                .flat_map(|c| {
+                    [
+                        fused(c, &[("STORE_ACTS", 1.0)]),
+                        fused(c, &[("STORE_ACTS", 0.0)]),
+                    ]
+                })
+                .collect(),
+            "mlp_backward" => configs.iter().map(|c| fused(c, &[])).collect(),
+            "matmul" => vec![vec![("WG", 128.0)], vec![("WG", 64.0)]],
+            _ => vec![vec![]],
+        };
+        for constants in sets {
+            if let Err(e) = validate(name, &constants) {
+                panic!("{name} with {constants:?}:\n{e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn shader_files_on_disk_are_the_ones_compiled_in() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shaders");
+    let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
+        .expect("shaders/ exists")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
+    on_disk.sort();
+    let mut known: Vec<String> = KERNELS
+        .iter()
+        .map(|(n, _, _)| format!("{n}.wgsl"))
+        .collect();
+    known.push("net.wgsl".into());
+    known.sort();
+    assert_eq!(
+        on_disk, known,
+        "every .wgsl file is a kernel (or the net.wgsl prelude) and validated"
+    );
+}

@@ -1,0 +1,119 @@
+//! Helpers shared by the integration tests: one GPU context per test binary (poisoning every
+//! buffer it creates), random inputs, and comparisons that never let NaN pass.
+
+use std::sync::OnceLock;
+
+use wgnerf::gpu::GpuContext;
+use wgnerf::rng::SplitMix64;
+
+/// The test device. Without an adapter the tests fail (they never skip): CI must have one.
+pub fn ctx() -> &'static GpuContext {
+    static CTX: OnceLock<GpuContext> = OnceLock::new();
+    CTX.get_or_init(|| {
+        let mut ctx =
+            GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+        ctx.poison_new_buffers = true;
+        eprintln!("adapter: {}", ctx.adapter);
+        ctx
+    })
+}
+
+/// A generator seeded from the clock (printed, so a failure can be replayed with
+/// `WGNERF_TEST_SEED`), so every run draws fresh inputs.
+pub fn rng(test: &str) -> SplitMix64 {
+    let seed = std::env::var("WGNERF_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(1)
+        });
+    eprintln!("{test}: WGNERF_TEST_SEED={seed}");
+    SplitMix64::new(seed)
+}
+
+pub fn uniform(rng: &mut SplitMix64, n: usize, lo: f64, hi: f64) -> Vec<f64> {
+    (0..n).map(|_| rng.range(lo, hi)).collect()
+}
+
+/// f64 values as the f32 the GPU gets, and back: the CPU reference then sees exactly the
+/// GPU's inputs.
+pub fn as_f32(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+pub fn rounded(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|&x| x as f32 as f64).collect()
+}
+
+pub fn flat4(v: &[[f64; 4]]) -> Vec<f64> {
+    v.iter().flatten().copied().collect()
+}
+
+/// Elementwise relative comparison: |gpu - cpu| <= tol * (|cpu| + floor), where `floor` is
+/// the RMS of the reference times `floor_frac` (so values that cancel to near zero are
+/// judged against the tensor's scale). NaN or infinity on the GPU side always fails.
+pub fn assert_close(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, floor_frac: f64) {
+    assert_eq!(gpu.len(), cpu.len(), "{what}: length differs");
+    assert!(!cpu.is_empty(), "{what}: nothing to compare");
+    let rms = (cpu.iter().map(|x| x * x).sum::<f64>() / cpu.len() as f64).sqrt();
+    let floor = rms * floor_frac + 1e-30;
+    let mut worst = (0usize, 0.0f64);
+    for (i, (&g, &c)) in gpu.iter().zip(cpu).enumerate() {
+        assert!(
+            g.is_finite(),
+            "{what}[{i}]: GPU wrote {g} (unwritten or overflowed), reference {c}"
+        );
+        assert!(c.is_finite(), "{what}[{i}]: reference is {c}");
+        let err = (g as f64 - c).abs() / (c.abs() + floor);
+        if err > worst.1 {
+            worst = (i, err);
+        }
+    }
+    let (i, err) = worst;
+    assert!(
+        err <= tol,
+        "{what}: relative error {err:.3e} > {tol:e} at [{i}]: GPU {} vs reference {} (rms {rms:.3e})",
+        gpu[i],
+        cpu[i]
+    );
+}
+
+/// ||gpu - cpu|| / ||cpu||, for sums over many terms where single elements may cancel.
+pub fn norm_rel_err(gpu: &[f32], cpu: &[f64]) -> f64 {
+    assert_eq!(gpu.len(), cpu.len());
+    assert!(
+        gpu.iter().all(|g| g.is_finite()),
+        "GPU result holds NaN or infinity"
+    );
+    let num: f64 = gpu
+        .iter()
+        .zip(cpu)
+        .map(|(&g, &c)| (g as f64 - c).powi(2))
+        .sum();
+    let den: f64 = cpu.iter().map(|c| c * c).sum();
+    (num / den.max(1e-300)).sqrt()
+}
+
+/// Records `f` in one compute pass, submits and waits.
+pub fn run(f: impl FnOnce(&mut wgpu::ComputePass<'_>)) {
+    let ctx = ctx();
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        f(&mut pass);
+    }
+    ctx.queue.submit([encoder.finish()]);
+    ctx.wait().expect("GPU error");
+}
+
+/// Central finite difference of `f` at `x` along coordinate `i`.
+pub fn finite_diff(x: &[f64], i: usize, h: f64, f: impl Fn(&[f64]) -> f64) -> f64 {
+    let mut xp = x.to_vec();
+    let mut xm = x.to_vec();
+    xp[i] += h;
+    xm[i] -= h;
+    (f(&xp) - f(&xm)) / (2.0 * h)
+}
