@@ -100,9 +100,15 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
         let next = trans * exp(-tau);
         prefix_rgb += w * f.yzw;
         prefix_w += w;
-        // d w_i / d tau_i = T_{i+1}; d w_j / d tau_i = -w_j for j > i.
-        let behind_rgb = fg - prefix_rgb;
-        let behind_w = c.a - prefix_w;
+        // d w_i / d tau_i = T_{i+1}; d w_j / d tau_i = -w_j for j > i. Nothing lies behind
+        // the last sample: its huge far delta would turn the rounding of total - prefix into
+        // noise there.
+        var behind_rgb = fg - prefix_rgb;
+        var behind_w = c.a - prefix_w;
+        if (s + 1u == n) {
+            behind_rgb = vec3<f32>(0.0);
+            behind_w = 0.0;
+        }
         let d_tau = dot(g, next * f.yzw - behind_rgb - bg * (next - behind_w));
         d_field[ray * n + s] = vec4<f32>(d_tau * dl, w * g);
         trans = next;

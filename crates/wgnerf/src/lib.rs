@@ -11,3 +11,6 @@ pub mod rng;
 pub mod shaders;
 
 pub use error::{Error, Result};
+pub mod config;
+pub mod renderer;
+pub mod trainer;

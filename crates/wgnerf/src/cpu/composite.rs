@@ -64,12 +64,13 @@ pub fn backward(
                 prefix_rgb[k] += w * f[k + 1];
             }
             prefix_w += w;
-            let behind_w = c[3] - prefix_w;
+            // Nothing lies behind the last sample (exactly, not as total - prefix).
+            let last = s + 1 == n;
+            let behind_w = if last { 0.0 } else { c[3] - prefix_w };
             let d_tau: f64 = (0..3)
                 .map(|k| {
-                    g[k] * (next * f[k + 1]
-                        - (fg[k] - prefix_rgb[k])
-                        - background * (next - behind_w))
+                    let behind = if last { 0.0 } else { fg[k] - prefix_rgb[k] };
+                    g[k] * (next * f[k + 1] - behind - background * (next - behind_w))
                 })
                 .sum();
             d_field[r * n + s] = [d_tau * dl, w * g[0], w * g[1], w * g[2]];

@@ -8,3 +8,4 @@ pub mod encode;
 pub mod loss;
 pub mod mlp;
 pub mod rays;
+pub mod step;

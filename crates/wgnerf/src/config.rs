@@ -1,0 +1,97 @@
+//! Everything that decides the mathematics of training, serialised into run folders and
+//! checkpoints.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::network::NetConfig;
+
+/// Where a step's rays come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SampleFrom {
+    /// All rays of a step from one random training image (the seed's choice).
+    Single,
+    /// Rays drawn from the pixels of every training image.
+    All,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub net: NetConfig,
+    /// Rays per step.
+    pub batch_rays: u32,
+    /// Stratified samples per ray.
+    pub samples: u32,
+    pub near: f32,
+    pub far: f32,
+    /// Adam's initial learning rate.
+    pub lr: f64,
+    /// The learning rate is multiplied by `lr_decay` every `lr_decay_steps` steps: smoothly
+    /// (`lr * decay^(step / steps)`, as the original NeRF and the reference do) unless
+    /// `lr_staircase`, which applies it in whole steps.
+    pub lr_decay: f64,
+    pub lr_decay_steps: u32,
+    pub lr_staircase: bool,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub sample_from: SampleFrom,
+    pub seed: u32,
+    /// Background colour (grey level) composited behind every ray.
+    pub background: f32,
+    /// Rays per GPU chunk of a step (0: chosen from the adapter's limits).
+    pub chunk_rays: u32,
+}
+
+impl Default for TrainConfig {
+    /// The seed's hyperparameters.
+    fn default() -> Self {
+        TrainConfig {
+            net: NetConfig::default(),
+            batch_rays: 4096,
+            samples: 64,
+            near: 2.0,
+            far: 6.0,
+            lr: 4e-3,
+            lr_decay: 0.25,
+            lr_decay_steps: 50_000,
+            lr_staircase: false,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            sample_from: SampleFrom::Single,
+            seed: 0,
+            background: 1.0,
+            chunk_rays: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate of the update made at `step` (0-based, steps done before it).
+    pub fn lr_at(&self, step: u32) -> f64 {
+        let e = step as f64 / self.lr_decay_steps.max(1) as f64;
+        self.lr * self.lr_decay.powf(if self.lr_staircase { e.floor() } else { e })
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.net.validate()?;
+        if self.batch_rays == 0 {
+            return Err(Error::config("--batch-rays must be at least 1"));
+        }
+        if self.samples == 0 || self.samples > 1024 {
+            return Err(Error::config(format!("--samples {} must be between 1 and 1024", self.samples)));
+        }
+        if !(self.near.is_finite() && self.far.is_finite() && self.near >= 0.0 && self.far > self.near) {
+            return Err(Error::config(format!(
+                "--near {} and --far {} must be finite with 0 <= near < far",
+                self.near, self.far
+            )));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(Error::config(format!("--lr {} must be positive", self.lr)));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,49 @@
+//! A whole training step on the CPU, chaining the references: what `Trainer::step` must
+//! compute, without chunking.
+
+use crate::camera::Camera;
+use crate::config::{SampleFrom, TrainConfig};
+use crate::error::Result;
+use crate::rng;
+
+use super::{adam, composite, encode, loss, mlp, rays};
+
+/// Parameters and Adam state in f64.
+#[derive(Clone, Debug)]
+pub struct State {
+    pub step: u32,
+    pub params: Vec<f64>,
+    pub m: Vec<f64>,
+    pub v: Vec<f64>,
+}
+
+/// Runs step `state.step` and advances `state`; returns (loss, gradient).
+pub fn train_step(config: &TrainConfig, cameras: &[Camera], images: &[&[u8]], state: &mut State) -> Result<(f64, Vec<f64>)> {
+    let net = config.net.layout()?;
+    let t = state.step;
+    let image = match config.sample_from {
+        SampleFrom::Single => Some(rng::step_image(config.seed, t, cameras.len() as u32)),
+        SampleFrom::All => None,
+    };
+    let smp = rays::Sampling {
+        near: config.near as f64,
+        far: config.far as f64,
+        n_samples: config.samples,
+        seed: config.seed,
+        step: t,
+    };
+    let (rays, targets) =
+        rays::train_rays(cameras, images, &smp, image, rng::step_key(config.seed, t), 0, config.batch_rays);
+    let enc = encode::encode(&rays, config.net.pos_freqs, config.net.dir_freqs);
+    let (acts, field) = mlp::forward(&net, &state.params, &enc);
+    let bg = config.background as f64;
+    let (colors, _) = composite::forward(&rays, &field, bg);
+    let (sum, d_color) = loss::mse(&colors, &targets, config.batch_rays as usize);
+    let d_field = composite::backward(&rays, &field, &colors, &d_color, bg);
+    let dz = mlp::backward(&net, &state.params, &acts, &field, &d_field);
+    let grad = mlp::weight_grad(&net, &acts, &enc, &dz);
+    let step = adam::AdamStep { lr: config.lr_at(t), beta1: config.beta1, beta2: config.beta2, eps: config.eps, t: t + 1 };
+    adam::step(&mut state.params, &grad, &mut state.m, &mut state.v, &step);
+    state.step += 1;
+    Ok((sum / (3.0 * config.batch_rays as f64), grad))
+}

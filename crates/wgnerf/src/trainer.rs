@@ -1,0 +1,482 @@
+//! The GPU side of training: every buffer of a step, and a step as one fixed sequence of
+//! dispatches (per chunk: rays, encoding, fused MLP forward, compositing, loss, compositing
+//! backward, fused MLP backward, split-K weight gradients; then Adam) with no readback.
+
+use std::sync::Arc;
+
+use crate::camera::Camera;
+use crate::config::{SampleFrom, TrainConfig};
+use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, UniformSlots};
+use crate::kernels::adam::{Adam, AdamGpu};
+use crate::kernels::composite::{Composite, CompositeBuffers};
+use crate::kernels::encode::Encode;
+use crate::kernels::loss::{Loss, LossBuffers};
+use crate::kernels::mlp_backward::{BackwardBuffers, MlpBackward};
+use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
+use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
+use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers};
+use crate::kernels::ChunkGpu;
+use crate::network::NetLayout;
+use crate::rng;
+
+/// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
+/// bindings are.
+const MAX_CHUNK_SAMPLES: u64 = 131_072;
+/// Rows per split-K slice of the weight gradients.
+const SLICE_ROWS: u32 = 1024;
+
+/// What a checkpoint holds of a run besides its configuration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainState {
+    /// Steps completed.
+    pub step: u32,
+    pub params: Vec<f32>,
+    /// Adam's first and second moments.
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
+}
+
+impl TrainState {
+    /// Step 0: Glorot-initialised parameters from the configuration's seed.
+    pub fn initial(config: &TrainConfig) -> Result<Self> {
+        let layout = config.net.layout()?;
+        let n = layout.n_params as usize;
+        Ok(TrainState { step: 0, params: layout.init_params(config.seed as u64), m: vec![0.0; n], v: vec![0.0; n] })
+    }
+}
+
+/// The buffers of one chunk of a training step.
+struct StepBuffers {
+    cameras: wgpu::Buffer,
+    rays: wgpu::Buffer,
+    ts: wgpu::Buffer,
+    targets: wgpu::Buffer,
+    enc: wgpu::Buffer,
+    acts: wgpu::Buffer,
+    field: wgpu::Buffer,
+    d_field: wgpu::Buffer,
+    dz: wgpu::Buffer,
+    color: wgpu::Buffer,
+    depth: wgpu::Buffer,
+    d_color: wgpu::Buffer,
+    loss_partials: wgpu::Buffer,
+    wgrad_partials: wgpu::Buffer,
+    grad: wgpu::Buffer,
+}
+
+struct Kernels {
+    rays: Rays,
+    encode: Encode,
+    forward: MlpForward,
+    backward: MlpBackward,
+    wgrad: WeightGrad,
+    composite: Composite,
+    loss: Loss,
+    adam: Adam,
+}
+
+struct Binds {
+    rays: wgpu::BindGroup,
+    encode: wgpu::BindGroup,
+    forward: wgpu::BindGroup,
+    backward: wgpu::BindGroup,
+    wgrad: wgpu::BindGroup,
+    composite: wgpu::BindGroup,
+    loss: wgpu::BindGroup,
+    adam: wgpu::BindGroup,
+}
+
+pub struct Trainer {
+    ctx: Arc<GpuContext>,
+    pub config: TrainConfig,
+    pub layout: NetLayout,
+    step: u32,
+    n_images: u32,
+    params: wgpu::Buffer,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    sampling: wgpu::Buffer,
+    chunks: UniformSlots<ChunkGpu>,
+    chunk_list: Vec<ChunkGpu>,
+    buffers: StepBuffers,
+    kernels: Kernels,
+    binds: Binds,
+    in_flight: Option<wgpu::SubmissionIndex>,
+}
+
+impl Trainer {
+    /// A trainer on training views `cameras` with RGBA8 `images` (one per camera, all of the
+    /// cameras' size), continuing from `state`.
+    pub fn new(
+        ctx: Arc<GpuContext>,
+        config: TrainConfig,
+        cameras: &[Camera],
+        images: &[&[u8]],
+        state: &TrainState,
+    ) -> Result<Self> {
+        config.validate()?;
+        let layout = config.net.layout()?;
+        check_views(cameras, images, &ctx)?;
+        let n = layout.n_params as usize;
+        if state.params.len() != n || state.m.len() != n || state.v.len() != n {
+            return Err(Error::config(format!(
+                "state holds {} parameters, the network has {n}",
+                state.params.len()
+            )));
+        }
+        let chunk_list = plan_chunks(&config, &layout, &ctx);
+        let max_rays = chunk_list.iter().map(|c| c.n_rays).max().unwrap_or(1);
+        let max_samples = max_rays * config.samples;
+        let s = max_samples as u64;
+        let r = max_rays as u64;
+
+        let kernels = Kernels {
+            rays: Rays::new(&ctx)?,
+            encode: Encode::new(&ctx, &layout, config.samples)?,
+            forward: MlpForward::new(&ctx, &layout, true)?,
+            backward: MlpBackward::new(&ctx, &layout)?,
+            wgrad: WeightGrad::new(&ctx, &layout, max_samples, SLICE_ROWS)?,
+            composite: Composite::new(&ctx, config.samples, config.background)?,
+            loss: Loss::new(&ctx, config.batch_rays, max_rays)?,
+            adam: Adam::new(&ctx, layout.n_params)?,
+        };
+        let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
+        let buffers = StepBuffers {
+            cameras: ctx.storage_init("cameras", &gpu_cams),
+            rays: ctx.storage("rays", r * 32),
+            ts: ctx.storage("ts", s * 4),
+            targets: ctx.storage("targets", r * 16),
+            enc: ctx.storage("enc", s * layout.enc_stride as u64 * 4),
+            acts: ctx.storage("acts", s * layout.acts_stride as u64 * 4),
+            field: ctx.storage("field", s * 16),
+            d_field: ctx.storage("d_field", s * 16),
+            dz: ctx.storage("dz", s * layout.dz_stride as u64 * 4),
+            color: ctx.storage("color", r * 16),
+            depth: ctx.storage("depth", r * 4),
+            d_color: ctx.storage("d_color", r * 16),
+            loss_partials: ctx.storage("loss partials", chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4),
+            wgrad_partials: ctx.storage("weight-gradient partials", kernels.wgrad.partials_len() * 4),
+            grad: ctx.storage("grad", n as u64 * 4),
+        };
+        let params = ctx.storage_init("params", &state.params);
+        let m = ctx.storage_init("adam m", &state.m);
+        let v = ctx.storage_init("adam v", &state.v);
+        let sampling = ctx.uniform_init("sampling", &SamplingGpu::default());
+        let chunks = UniformSlots::new(&ctx, "chunks", &chunk_list);
+        let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
+        let net = net_uniform(&ctx, &layout);
+        let b = &buffers;
+        let binds = Binds {
+            rays: kernels.rays.bind(
+                &ctx,
+                &RaysBuffers {
+                    sampling: &sampling,
+                    chunks: &chunks,
+                    cameras: &b.cameras,
+                    rays: &b.rays,
+                    ts: &b.ts,
+                    images: &images_view,
+                    targets: &b.targets,
+                },
+            ),
+            encode: kernels.encode.bind(&ctx, &chunks, &b.rays, &b.ts, &b.enc),
+            forward: kernels.forward.bind(
+                &ctx,
+                &ForwardBuffers { net: &net, chunks: &chunks, params: &params, enc: &b.enc, acts: &b.acts, out: &b.field },
+            ),
+            backward: kernels.backward.bind(
+                &ctx,
+                &BackwardBuffers {
+                    net: &net,
+                    chunks: &chunks,
+                    params: &params,
+                    acts: &b.acts,
+                    out: &b.field,
+                    d_out: &b.d_field,
+                    dz: &b.dz,
+                },
+            ),
+            wgrad: kernels.wgrad.bind(
+                &ctx,
+                &WeightGradBuffers {
+                    net: &net,
+                    chunks: &chunks,
+                    acts: &b.acts,
+                    enc: &b.enc,
+                    dz: &b.dz,
+                    partials: &b.wgrad_partials,
+                    grad: &b.grad,
+                },
+            ),
+            composite: kernels.composite.bind(
+                &ctx,
+                &CompositeBuffers {
+                    chunks: &chunks,
+                    field: &b.field,
+                    ts: &b.ts,
+                    rays: &b.rays,
+                    color: &b.color,
+                    depth: &b.depth,
+                    d_color: &b.d_color,
+                    d_field: &b.d_field,
+                },
+            ),
+            loss: kernels.loss.bind(
+                &ctx,
+                &LossBuffers {
+                    chunks: &chunks,
+                    color: &b.color,
+                    targets: &b.targets,
+                    d_color: &b.d_color,
+                    partials: &b.loss_partials,
+                },
+            ),
+            adam: kernels.adam.bind(&ctx, &params, &b.grad, &m, &v),
+        };
+        ctx.check()?;
+        Ok(Trainer {
+            ctx,
+            config,
+            layout,
+            step: state.step,
+            n_images: cameras.len() as u32,
+            params,
+            m,
+            v,
+            sampling,
+            chunks,
+            chunk_list,
+            buffers,
+            kernels,
+            binds,
+            in_flight: None,
+        })
+    }
+
+    /// Steps completed.
+    pub fn step_count(&self) -> u32 {
+        self.step
+    }
+
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// The live parameter buffer (what a `Renderer` reads).
+    pub fn params(&self) -> &wgpu::Buffer {
+        &self.params
+    }
+
+    /// How the batch is split into GPU chunks.
+    pub fn chunks(&self) -> &[ChunkGpu] {
+        &self.chunk_list
+    }
+
+    /// Queues one training step. At most two steps are in flight: this waits for the one
+    /// before the previous, so the queue cannot grow without bound.
+    pub fn step(&mut self) -> Result<()> {
+        let t = self.step;
+        let c = &self.config;
+        let image = match c.sample_from {
+            SampleFrom::Single => rng::step_image(c.seed, t, self.n_images),
+            SampleFrom::All => ALL_IMAGES,
+        };
+        let sampling = SamplingGpu {
+            near: c.near,
+            far: c.far,
+            n_samples: c.samples,
+            seed: c.seed,
+            step: t,
+            image,
+            key: rng::step_key(c.seed, t),
+            n_images: self.n_images,
+            ..Default::default()
+        };
+        self.ctx.queue.write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
+        let adam = AdamGpu::at(t + 1, c.lr_at(t), c.beta1, c.beta2, c.eps, self.layout.n_params);
+        self.kernels.adam.set(&self.ctx, &adam);
+
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("train step"),
+                timestamp_writes: None,
+            });
+            self.record_step(&mut pass);
+        }
+        if let Some(prev) = self.in_flight.take() {
+            self.ctx
+                .device
+                .poll(wgpu::PollType::Wait { submission_index: Some(prev), timeout: None })
+                .map_err(|e| Error::Gpu(format!("waiting for step {t}: {e}")))?;
+        }
+        self.in_flight = Some(self.ctx.queue.submit([encoder.finish()]));
+        self.step += 1;
+        self.ctx.check()
+    }
+
+    /// The dispatches of one step, in order (the benchmark times them one by one).
+    pub fn record_step(&self, pass: &mut wgpu::ComputePass<'_>) {
+        let (k, b) = (&self.kernels, &self.binds);
+        for (i, chunk) in self.chunk_list.iter().enumerate() {
+            let off = self.chunks.offset(i);
+            for pass_kind in StepPass::ALL {
+                self.record_pass(pass, pass_kind, off, chunk);
+            }
+        }
+        k.adam.record(pass, &b.adam);
+    }
+
+    /// One pass of a chunk; `StepPass::Adam` records nothing here (it runs once per step).
+    pub fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, off: u32, chunk: &ChunkGpu) {
+        let (k, b) = (&self.kernels, &self.binds);
+        match which {
+            StepPass::Rays => k.rays.train(pass, &b.rays, off, chunk.n_rays),
+            StepPass::Encode => k.encode.record(pass, &b.encode, off, chunk.n_samples),
+            StepPass::MlpForward => k.forward.record(pass, &b.forward, off, chunk.n_samples),
+            StepPass::CompositeForward => k.composite.forward(pass, &b.composite, off, chunk.n_rays),
+            StepPass::Loss => k.loss.record(pass, &b.loss, off),
+            StepPass::CompositeBackward => k.composite.backward(pass, &b.composite, off, chunk.n_rays),
+            StepPass::MlpBackward => k.backward.record(pass, &b.backward, off, chunk.n_samples),
+            StepPass::WeightGrad => {
+                k.wgrad.record_partials(pass, &b.wgrad, off);
+                k.wgrad.record_reduce(pass, &b.wgrad, off);
+            }
+        }
+    }
+
+    /// Records Adam alone (for the benchmark's per-pass timing).
+    pub fn record_adam(&self, pass: &mut wgpu::ComputePass<'_>) {
+        self.kernels.adam.record(pass, &self.binds.adam);
+    }
+
+    /// Waits for every queued step.
+    pub fn finish(&mut self) -> Result<()> {
+        self.in_flight = None;
+        self.ctx.wait()
+    }
+
+    /// The MSE of the last step (reads back a few partial sums; call at log points only).
+    pub fn last_loss(&mut self) -> Result<f64> {
+        self.finish()?;
+        let partials: Vec<f32> = self.ctx.read_all(&self.buffers.loss_partials)?;
+        let sum: f64 = partials.iter().map(|&v| v as f64).sum();
+        Ok(sum / (3.0 * self.config.batch_rays as f64))
+    }
+
+    /// The gradient of the last step (for tests and diagnostics).
+    pub fn last_grad(&mut self) -> Result<Vec<f32>> {
+        self.finish()?;
+        self.ctx.read_all(&self.buffers.grad)
+    }
+
+    /// Parameters and optimiser state, for a checkpoint.
+    pub fn state(&mut self) -> Result<TrainState> {
+        self.finish()?;
+        Ok(TrainState {
+            step: self.step,
+            params: self.ctx.read_all(&self.params)?,
+            m: self.ctx.read_all(&self.m)?,
+            v: self.ctx.read_all(&self.v)?,
+        })
+    }
+}
+
+/// The passes of a chunk, in dispatch order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepPass {
+    Rays,
+    Encode,
+    MlpForward,
+    CompositeForward,
+    Loss,
+    CompositeBackward,
+    MlpBackward,
+    WeightGrad,
+}
+
+impl StepPass {
+    pub const ALL: [StepPass; 8] = [
+        StepPass::Rays,
+        StepPass::Encode,
+        StepPass::MlpForward,
+        StepPass::CompositeForward,
+        StepPass::Loss,
+        StepPass::CompositeBackward,
+        StepPass::MlpBackward,
+        StepPass::WeightGrad,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StepPass::Rays => "rays",
+            StepPass::Encode => "encode",
+            StepPass::MlpForward => "mlp_forward",
+            StepPass::CompositeForward => "composite_forward",
+            StepPass::Loss => "loss",
+            StepPass::CompositeBackward => "composite_backward",
+            StepPass::MlpBackward => "mlp_backward",
+            StepPass::WeightGrad => "weight_grad",
+        }
+    }
+}
+
+/// Chunks of equal size (the last may be shorter) covering the batch, each small enough that
+/// its largest per-sample buffer fits one storage binding.
+fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Vec<ChunkGpu> {
+    let row_bytes = layout.acts_stride.max(layout.dz_stride) as u64 * 4;
+    let fit = (ctx.limits.max_storage_buffer_binding_size as u64 / row_bytes).min(MAX_CHUNK_SAMPLES);
+    let mut chunk_rays = ((fit / config.samples as u64) as u32).max(1);
+    if config.chunk_rays > 0 {
+        chunk_rays = chunk_rays.min(config.chunk_rays);
+    }
+    let n_chunks = config.batch_rays.div_ceil(chunk_rays);
+    let chunk_rays = config.batch_rays.div_ceil(n_chunks);
+    (0..n_chunks)
+        .map(|i| {
+            let ray_offset = i * chunk_rays;
+            let n_rays = chunk_rays.min(config.batch_rays - ray_offset);
+            ChunkGpu { ray_offset, n_rays, n_samples: n_rays * config.samples, index: i }
+        })
+        .collect()
+}
+
+fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {
+    let first = cameras.first().ok_or_else(|| Error::config("no training views"))?;
+    if images.len() != cameras.len() {
+        return Err(Error::config(format!("{} training cameras but {} images", cameras.len(), images.len())));
+    }
+    for (c, img) in cameras.iter().zip(images) {
+        if c.width != first.width || c.height != first.height {
+            return Err(Error::config("training views must share one image size"));
+        }
+        if img.len() != c.pixels() as usize * 4 {
+            return Err(Error::config(format!(
+                "a training image holds {} bytes, its camera needs {}x{}x4",
+                img.len(),
+                c.width,
+                c.height
+            )));
+        }
+    }
+    let l = &ctx.limits;
+    if cameras.len() as u32 > l.max_texture_array_layers
+        || first.width > l.max_texture_dimension_2d
+        || first.height > l.max_texture_dimension_2d
+    {
+        return Err(Error::Unsupported {
+            adapter: ctx.adapter.name.clone(),
+            reason: format!(
+                "{} training images of {}x{} exceed its texture limits ({} layers of {}x{})",
+                cameras.len(),
+                first.width,
+                first.height,
+                l.max_texture_array_layers,
+                l.max_texture_dimension_2d,
+                l.max_texture_dimension_2d
+            ),
+        });
+    }
+    Ok(())
+}

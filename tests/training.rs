@@ -1,0 +1,119 @@
+//! Whole training steps on the GPU against the CPU reference step, and resuming.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use wgnerf::camera::Camera;
+use wgnerf::config::{SampleFrom, TrainConfig};
+use wgnerf::cpu::step::{train_step, State};
+use wgnerf::gpu::GpuContext;
+use wgnerf::network::NetConfig;
+use wgnerf::rng::SplitMix64;
+use wgnerf::trainer::{TrainState, Trainer};
+use wgnerf_tests::{assert_close, norm_rel_err, rng};
+
+fn context() -> Arc<GpuContext> {
+    let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+    ctx.poison_new_buffers = true;
+    Arc::new(ctx)
+}
+
+/// Cameras around the origin with f32-exact poses, and random RGBA images.
+fn views(r: &mut SplitMix64, n: usize, w: u32, h: u32) -> (Vec<Camera>, Vec<Vec<u8>>) {
+    let cams = (0..n)
+        .map(|i| {
+            let a = i as f64 / n as f64 * std::f64::consts::TAU;
+            let eye = DVec3::new(a.cos() * 4.0, a.sin() * 4.0, 1.0 + r.range(-0.5, 0.5));
+            let mut c = Camera::look_at(eye, DVec3::ZERO, DVec3::Z, 1.2 * w as f64, w, h);
+            c.c2w = c.c2w.as_mat4().as_dmat4();
+            c
+        })
+        .collect();
+    let imgs = (0..n).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
+    (cams, imgs)
+}
+
+fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
+    TrainConfig {
+        net: NetConfig { pos_freqs: 3, dir_freqs: 1, hidden: 32, layers: 3, skip: 1 },
+        batch_rays: 200,
+        samples: 16,
+        chunk_rays: 64, // several chunks, so gradients accumulate across them
+        sample_from,
+        seed,
+        ..TrainConfig::default()
+    }
+}
+
+fn check_step(sample_from: SampleFrom) {
+    let mut r = rng("train_step");
+    let (cams, imgs) = views(&mut r, 5, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = small_config(sample_from, r.next_u64() as u32);
+    let mut state = TrainState::initial(&config).unwrap();
+    state.step = 7; // a later step: the learning-rate schedule and bias corrections matter
+    let mut trainer = Trainer::new(context(), config.clone(), &cams, &refs, &state).unwrap();
+    assert!(trainer.chunks().len() > 1);
+    trainer.step().unwrap();
+    let loss = trainer.last_loss().unwrap();
+    let grad = trainer.last_grad().unwrap();
+    let after = trainer.state().unwrap();
+
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    let mut cpu = State { step: 7, params: f64s(&state.params), m: f64s(&state.m), v: f64s(&state.v) };
+    let (want_loss, want_grad) = train_step(&config, &cams, &refs, &mut cpu).unwrap();
+    assert_close("loss", &[loss as f32], &[want_loss], 1e-4, 0.0);
+    let err = norm_rel_err(&grad, &want_grad);
+    assert!(err < 1e-4, "gradient differs from the reference step: |dg|/|g| = {err:e}");
+    assert_eq!(after.step, 8);
+    // Adam divides by sqrt(v) + eps: where |g| is tiny the update hangs on the gradient's last
+    // digits (and on eps), so those parameters are judged by m and v only.
+    let g_rms = (want_grad.iter().map(|g| g * g).sum::<f64>() / want_grad.len() as f64).sqrt();
+    let lr = config.lr_at(7);
+    let mut ambiguous = 0;
+    for i in 0..want_grad.len() {
+        let (got, want) = (after.params[i] as f64 - state.params[i] as f64, cpu.params[i] - state.params[i] as f64);
+        if want_grad[i] != 0.0 && want_grad[i].abs() < 1e-3 * g_rms {
+            ambiguous += 1;
+            continue;
+        }
+        // Exactly zero gradients (dead ReLU units) must give exactly no update.
+        assert!((got - want).abs() <= 1e-3 * lr, "param {i}: update {got} vs reference {want}");
+    }
+    assert!(ambiguous < want_grad.len() / 4, "{ambiguous} parameters with tiny gradients");
+    assert_close("adam m", &after.m, &cpu.m, 1e-4, 0.1);
+    assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
+}
+
+#[test]
+fn step_matches_reference_single_image() {
+    check_step(SampleFrom::Single);
+}
+
+#[test]
+fn step_matches_reference_all_images() {
+    check_step(SampleFrom::All);
+}
+
+#[test]
+fn resumed_run_equals_uninterrupted_run() {
+    let mut r = rng("resume");
+    let (cams, imgs) = views(&mut r, 4, 12, 10);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = small_config(SampleFrom::Single, r.next_u64() as u32);
+    let ctx = context();
+    let start = TrainState::initial(&config).unwrap();
+    let mut straight = Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &start).unwrap();
+    for _ in 0..4 {
+        straight.step().unwrap();
+    }
+    let mut first = Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &start).unwrap();
+    first.step().unwrap();
+    first.step().unwrap();
+    let mid = first.state().unwrap();
+    drop(first);
+    let mut resumed = Trainer::new(ctx, config, &cams, &refs, &mid).unwrap();
+    resumed.step().unwrap();
+    resumed.step().unwrap();
+    assert_eq!(resumed.state().unwrap(), straight.state().unwrap(), "resuming changes nothing");
+}
