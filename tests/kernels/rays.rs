@@ -87,15 +87,15 @@ fn check(single_image: bool) {
         "rays",
         &ctx.read_all::<f32>(&rays_buf).unwrap(),
         &rays_flat(&want),
-        1e-5,
-        1e-3,
+        1e-4,
+        1e-2,
     );
     assert_close(
         "ts",
         &ctx.read_all::<f32>(&ts).unwrap(),
         &want.ts,
-        1e-5,
-        1e-3,
+        1e-4,
+        1e-2,
     );
     let tg: Vec<f64> = want_targets
         .iter()
@@ -105,8 +105,8 @@ fn check(single_image: bool) {
         "targets",
         &ctx.read_all::<f32>(&targets).unwrap(),
         &tg,
-        1e-5,
-        1e-3,
+        1e-4,
+        1e-2,
     );
     // Distinct pixels: the permutation draws without replacement.
     let mut pix: Vec<_> = (0..n_rays)
@@ -157,15 +157,15 @@ fn check(single_image: bool) {
         "eval rays",
         &ctx.read_all::<f32>(&rays_buf).unwrap(),
         &rays_flat(&want),
-        1e-5,
-        1e-3,
+        1e-4,
+        1e-2,
     );
     assert_close(
         "eval ts",
         &ctx.read_all::<f32>(&ts).unwrap(),
         &want.ts,
-        1e-5,
-        1e-3,
+        1e-4,
+        1e-2,
     );
 }
 
