@@ -94,7 +94,8 @@ fn backward_matches_reference_and_finite_differences() {
         let scale = grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
         for l in &net.layers {
             for idx in [l.w_off, l.w_off + l.fan_in * l.fan_out / 2, l.b_off] {
-                let fd = finite_diff(&params, idx as usize, 1e-5, loss);
+                // A small step: a larger one would cross some ReLU kink among the samples.
+                let fd = finite_diff(&params, idx as usize, 1e-7, loss);
                 let g = grad[idx as usize];
                 assert!(
                     (fd - g).abs() <= 1e-3 * (fd.abs() + 1e-3 * scale),

@@ -89,8 +89,15 @@ impl Renderer {
                 ..Default::default()
             },
         );
-        let camera = ctx.storage("render camera", std::mem::size_of::<crate::camera::CameraGpu>() as u64);
-        let slots = UniformSlots::new(&ctx, "render tiles", &vec![ChunkGpu::default(); TILES_PER_BATCH]);
+        let camera = ctx.storage(
+            "render camera",
+            std::mem::size_of::<crate::camera::CameraGpu>() as u64,
+        );
+        let slots = UniformSlots::new(
+            &ctx,
+            "render tiles",
+            &vec![ChunkGpu::default(); TILES_PER_BATCH],
+        );
         let ray_buf = ctx.storage("render rays", tile * 32);
         let ts = ctx.storage("render ts", samples * 4);
         let enc = ctx.storage("render enc", samples * layout.enc_stride as u64 * 4);
@@ -178,7 +185,8 @@ impl Renderer {
     ) -> Result<RenderedView> {
         let forward_bind = self.forward_bind(params);
         let ctx = self.ctx.clone();
-        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
+        ctx.queue
+            .write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
         let total = cam.pixels() as u64;
         let tile = self.settings.tile_rays;
         let n = total as usize;
@@ -194,20 +202,40 @@ impl Renderer {
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             for (slot, &first) in batch.iter().enumerate() {
                 let n_rays = tile.min(cam.pixels() - first);
-                let chunk = ChunkGpu { ray_offset: first, n_rays, n_samples: n_rays * self.settings.samples, index: 0 };
+                let chunk = ChunkGpu {
+                    ray_offset: first,
+                    n_rays,
+                    n_samples: n_rays * self.settings.samples,
+                    index: 0,
+                };
                 self.slots.write(&ctx, slot, &chunk);
                 let off = self.slots.offset(slot);
                 {
                     let mut pass = encoder.begin_compute_pass(&Default::default());
                     self.rays.eval(&mut pass, &self.binds[0], off, n_rays);
-                    self.encode.record(&mut pass, &self.binds[1], off, chunk.n_samples);
-                    self.forward.record(&mut pass, &forward_bind, off, chunk.n_samples);
-                    self.composite.forward(&mut pass, &self.binds[2], off, n_rays);
+                    self.encode
+                        .record(&mut pass, &self.binds[1], off, chunk.n_samples);
+                    self.forward
+                        .record(&mut pass, &forward_bind, off, chunk.n_samples);
+                    self.composite
+                        .forward(&mut pass, &self.binds[2], off, n_rays);
                 }
                 let base = slot as u64 * tile as u64;
-                encoder.copy_buffer_to_buffer(&self.color, 0, &self.batch_out, base * 16, n_rays as u64 * 16);
+                encoder.copy_buffer_to_buffer(
+                    &self.color,
+                    0,
+                    &self.batch_out,
+                    base * 16,
+                    n_rays as u64 * 16,
+                );
                 let depth_at = TILES_PER_BATCH as u64 * tile as u64 * 16 + base * 4;
-                encoder.copy_buffer_to_buffer(&self.depth, 0, &self.batch_out, depth_at, n_rays as u64 * 4);
+                encoder.copy_buffer_to_buffer(
+                    &self.depth,
+                    0,
+                    &self.batch_out,
+                    depth_at,
+                    n_rays as u64 * 4,
+                );
             }
             ctx.queue.submit([encoder.finish()]);
             let all: Vec<f32> = ctx.read_all(&self.batch_out)?;
@@ -223,7 +251,10 @@ impl Renderer {
                     out.depth[p] = depths[base + i];
                 }
             }
-            let done = batch.last().map(|&f| (f as u64 + tile as u64).min(total)).unwrap_or(total);
+            let done = batch
+                .last()
+                .map(|&f| (f as u64 + tile as u64).min(total))
+                .unwrap_or(total);
             progress(done, total);
         }
         Ok(out)

@@ -42,7 +42,12 @@ impl TrainState {
     pub fn initial(config: &TrainConfig) -> Result<Self> {
         let layout = config.net.layout()?;
         let n = layout.n_params as usize;
-        Ok(TrainState { step: 0, params: layout.init_params(config.seed as u64), m: vec![0.0; n], v: vec![0.0; n] })
+        Ok(TrainState {
+            step: 0,
+            params: layout.init_params(config.seed as u64),
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+        })
     }
 }
 
@@ -155,8 +160,12 @@ impl Trainer {
             color: ctx.storage("color", r * 16),
             depth: ctx.storage("depth", r * 4),
             d_color: ctx.storage("d_color", r * 16),
-            loss_partials: ctx.storage("loss partials", chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4),
-            wgrad_partials: ctx.storage("weight-gradient partials", kernels.wgrad.partials_len() * 4),
+            loss_partials: ctx.storage(
+                "loss partials",
+                chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4,
+            ),
+            wgrad_partials: ctx
+                .storage("weight-gradient partials", kernels.wgrad.partials_len() * 4),
             grad: ctx.storage("grad", n as u64 * 4),
         };
         let params = ctx.storage_init("params", &state.params);
@@ -183,7 +192,14 @@ impl Trainer {
             encode: kernels.encode.bind(&ctx, &chunks, &b.rays, &b.ts, &b.enc),
             forward: kernels.forward.bind(
                 &ctx,
-                &ForwardBuffers { net: &net, chunks: &chunks, params: &params, enc: &b.enc, acts: &b.acts, out: &b.field },
+                &ForwardBuffers {
+                    net: &net,
+                    chunks: &chunks,
+                    params: &params,
+                    enc: &b.enc,
+                    acts: &b.acts,
+                    out: &b.field,
+                },
             ),
             backward: kernels.backward.bind(
                 &ctx,
@@ -293,8 +309,17 @@ impl Trainer {
             n_images: self.n_images,
             ..Default::default()
         };
-        self.ctx.queue.write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
-        let adam = AdamGpu::at(t + 1, c.lr_at(t), c.beta1, c.beta2, c.eps, self.layout.n_params);
+        self.ctx
+            .queue
+            .write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
+        let adam = AdamGpu::at(
+            t + 1,
+            c.lr_at(t),
+            c.beta1,
+            c.beta2,
+            c.eps,
+            self.layout.n_params,
+        );
         self.kernels.adam.set(&self.ctx, &adam);
 
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
@@ -308,7 +333,10 @@ impl Trainer {
         if let Some(prev) = self.in_flight.take() {
             self.ctx
                 .device
-                .poll(wgpu::PollType::Wait { submission_index: Some(prev), timeout: None })
+                .poll(wgpu::PollType::Wait {
+                    submission_index: Some(prev),
+                    timeout: None,
+                })
                 .map_err(|e| Error::Gpu(format!("waiting for step {t}: {e}")))?;
         }
         self.in_flight = Some(self.ctx.queue.submit([encoder.finish()]));
@@ -329,15 +357,25 @@ impl Trainer {
     }
 
     /// One pass of a chunk; `StepPass::Adam` records nothing here (it runs once per step).
-    pub fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, off: u32, chunk: &ChunkGpu) {
+    pub fn record_pass(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        which: StepPass,
+        off: u32,
+        chunk: &ChunkGpu,
+    ) {
         let (k, b) = (&self.kernels, &self.binds);
         match which {
             StepPass::Rays => k.rays.train(pass, &b.rays, off, chunk.n_rays),
             StepPass::Encode => k.encode.record(pass, &b.encode, off, chunk.n_samples),
             StepPass::MlpForward => k.forward.record(pass, &b.forward, off, chunk.n_samples),
-            StepPass::CompositeForward => k.composite.forward(pass, &b.composite, off, chunk.n_rays),
+            StepPass::CompositeForward => {
+                k.composite.forward(pass, &b.composite, off, chunk.n_rays)
+            }
             StepPass::Loss => k.loss.record(pass, &b.loss, off),
-            StepPass::CompositeBackward => k.composite.backward(pass, &b.composite, off, chunk.n_rays),
+            StepPass::CompositeBackward => {
+                k.composite.backward(pass, &b.composite, off, chunk.n_rays)
+            }
             StepPass::MlpBackward => k.backward.record(pass, &b.backward, off, chunk.n_samples),
             StepPass::WeightGrad => {
                 k.wgrad.record_partials(pass, &b.wgrad, off);
@@ -426,7 +464,8 @@ impl StepPass {
 /// its largest per-sample buffer fits one storage binding.
 fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Vec<ChunkGpu> {
     let row_bytes = layout.acts_stride.max(layout.dz_stride) as u64 * 4;
-    let fit = (ctx.limits.max_storage_buffer_binding_size as u64 / row_bytes).min(MAX_CHUNK_SAMPLES);
+    let fit =
+        (ctx.limits.max_storage_buffer_binding_size as u64 / row_bytes).min(MAX_CHUNK_SAMPLES);
     let mut chunk_rays = ((fit / config.samples as u64) as u32).max(1);
     if config.chunk_rays > 0 {
         chunk_rays = chunk_rays.min(config.chunk_rays);
@@ -437,15 +476,26 @@ fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Ve
         .map(|i| {
             let ray_offset = i * chunk_rays;
             let n_rays = chunk_rays.min(config.batch_rays - ray_offset);
-            ChunkGpu { ray_offset, n_rays, n_samples: n_rays * config.samples, index: i }
+            ChunkGpu {
+                ray_offset,
+                n_rays,
+                n_samples: n_rays * config.samples,
+                index: i,
+            }
         })
         .collect()
 }
 
 fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {
-    let first = cameras.first().ok_or_else(|| Error::config("no training views"))?;
+    let first = cameras
+        .first()
+        .ok_or_else(|| Error::config("no training views"))?;
     if images.len() != cameras.len() {
-        return Err(Error::config(format!("{} training cameras but {} images", cameras.len(), images.len())));
+        return Err(Error::config(format!(
+            "{} training cameras but {} images",
+            cameras.len(),
+            images.len()
+        )));
     }
     for (c, img) in cameras.iter().zip(images) {
         if c.width != first.width || c.height != first.height {

@@ -18,7 +18,12 @@ pub struct State {
 }
 
 /// Runs step `state.step` and advances `state`; returns (loss, gradient).
-pub fn train_step(config: &TrainConfig, cameras: &[Camera], images: &[&[u8]], state: &mut State) -> Result<(f64, Vec<f64>)> {
+pub fn train_step(
+    config: &TrainConfig,
+    cameras: &[Camera],
+    images: &[&[u8]],
+    state: &mut State,
+) -> Result<(f64, Vec<f64>)> {
     let net = config.net.layout()?;
     let t = state.step;
     let image = match config.sample_from {
@@ -32,8 +37,15 @@ pub fn train_step(config: &TrainConfig, cameras: &[Camera], images: &[&[u8]], st
         seed: config.seed,
         step: t,
     };
-    let (rays, targets) =
-        rays::train_rays(cameras, images, &smp, image, rng::step_key(config.seed, t), 0, config.batch_rays);
+    let (rays, targets) = rays::train_rays(
+        cameras,
+        images,
+        &smp,
+        image,
+        rng::step_key(config.seed, t),
+        0,
+        config.batch_rays,
+    );
     let enc = encode::encode(&rays, config.net.pos_freqs, config.net.dir_freqs);
     let (acts, field) = mlp::forward(&net, &state.params, &enc);
     let bg = config.background as f64;
@@ -42,7 +54,13 @@ pub fn train_step(config: &TrainConfig, cameras: &[Camera], images: &[&[u8]], st
     let d_field = composite::backward(&rays, &field, &colors, &d_color, bg);
     let dz = mlp::backward(&net, &state.params, &acts, &field, &d_field);
     let grad = mlp::weight_grad(&net, &acts, &enc, &dz);
-    let step = adam::AdamStep { lr: config.lr_at(t), beta1: config.beta1, beta2: config.beta2, eps: config.eps, t: t + 1 };
+    let step = adam::AdamStep {
+        lr: config.lr_at(t),
+        beta1: config.beta1,
+        beta2: config.beta2,
+        eps: config.eps,
+        t: t + 1,
+    };
     adam::step(&mut state.params, &grad, &mut state.m, &mut state.v, &step);
     state.step += 1;
     Ok((sum / (3.0 * config.batch_rays as f64), grad))
