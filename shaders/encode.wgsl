@@ -1,6 +1,6 @@
 // Positional encoding, one invocation per sample: x = o + t d and the unit direction, each
 // mapped to [v, sin(2^k v), cos(2^k v)] for k < N (k-major, as in the reference), into the
-// encoding row [pos | dir]. Arguments are range-reduced before sin/cos because GPU sin/cos
+// encoding row [pos | 0.. | dir | 0..]. Arguments are range-reduced before sin/cos because GPU sin/cos
 // are only specified to be accurate near [-pi, pi].
 
 struct Encoding {
@@ -8,6 +8,10 @@ struct Encoding {
     dir_freqs: u32,
     samples_per_ray: u32,
     enc_stride: u32,
+    dir_off: u32, // column of the direction part (both parts are padded to vec4 with zeros)
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 struct Chunk {
@@ -59,5 +63,11 @@ fn encode_samples(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let x = od.xyz + ts[i] * d;
     let base = i * prm.enc_stride;
     encode(x, prm.pos_freqs, base);
-    encode(d / od.w, prm.dir_freqs, base + 3u + 6u * prm.pos_freqs);
+    for (var c = 3u + 6u * prm.pos_freqs; c < prm.dir_off; c++) {
+        enc[base + c] = 0.0;
+    }
+    encode(d / od.w, prm.dir_freqs, base + prm.dir_off);
+    for (var c = prm.dir_off + 3u + 6u * prm.dir_freqs; c < prm.enc_stride; c++) {
+        enc[base + c] = 0.0;
+    }
 }

@@ -108,7 +108,7 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     let feat = matvec(l_feat, j);
     workgroupBarrier();
     store(feat, j, l_feat.act_off, first);
-    load_enc(first, net.pos_dim, net.dir_dim, j);
+    load_enc(first, net.dir_off, net.dir_dim, j);
     workgroupBarrier();
     let l_dir = net.layers[depth + 2u];
     var h_dir: array<vec4<f32>, TQ>;

@@ -26,7 +26,7 @@ struct Net {
     acts_stride: u32,
     dz_stride: u32,
     n_params: u32,
-    _p0: u32,
+    dir_off: u32, // column of the direction encoding
     _p1: u32,
     _p2: u32,
     layers: array<Layer, 20>,

@@ -5,10 +5,7 @@ use wgnerf::network::NetConfig;
 use wgnerf::shaders::{validate, KERNELS};
 
 fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64)> {
-    let mut v = vec![
-        ("HIDDEN", c.hidden as f64),
-        ("TILE_ROWS", c.tile_rows() as f64),
-    ];
+    let mut v = vec![("HIDDEN", c.hidden as f64), ("TILE_ROWS", c.tile_rows() as f64)];
     v.extend_from_slice(extra);
     v
 }
@@ -17,31 +14,14 @@ fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64
 fn every_kernel_validates() {
     let configs = [
         NetConfig::default(),
-        NetConfig {
-            hidden: 64,
-            layers: 2,
-            skip: 1,
-            pos_freqs: 0,
-            dir_freqs: 0,
-        },
-        NetConfig {
-            hidden: 256,
-            layers: 8,
-            skip: 4,
-            pos_freqs: 10,
-            dir_freqs: 4,
-        },
+        NetConfig { hidden: 64, layers: 2, skip: 1, pos_freqs: 0, dir_freqs: 0 },
+        NetConfig { hidden: 256, layers: 8, skip: 4, pos_freqs: 10, dir_freqs: 4 },
     ];
     for (name, _, _) in KERNELS {
         let sets: Vec<Vec<(&str, f64)>> = match *name {
             "mlp_forward" => configs
                 .iter()
-                .flat_map(|c| {
-                    [
-                        fused(c, &[("STORE_ACTS", 1.0)]),
-                        fused(c, &[("STORE_ACTS", 0.0)]),
-                    ]
-                })
+                .flat_map(|c| [fused(c, &[("STORE_ACTS", 1.0)]), fused(c, &[("STORE_ACTS", 0.0)])])
                 .collect(),
             "mlp_backward" => configs.iter().map(|c| fused(c, &[])).collect(),
             "matmul" => vec![vec![("WG", 128.0)], vec![("WG", 64.0)]],
@@ -64,14 +44,8 @@ fn shader_files_on_disk_are_the_ones_compiled_in() {
         .filter(|n| n.ends_with(".wgsl"))
         .collect();
     on_disk.sort();
-    let mut known: Vec<String> = KERNELS
-        .iter()
-        .map(|(n, _, _)| format!("{n}.wgsl"))
-        .collect();
+    let mut known: Vec<String> = KERNELS.iter().map(|(n, _, _)| format!("{n}.wgsl")).collect();
     known.push("net.wgsl".into());
     known.sort();
-    assert_eq!(
-        on_disk, known,
-        "every .wgsl file is a kernel (or the net.wgsl prelude) and validated"
-    );
+    assert_eq!(on_disk, known, "every .wgsl file is a kernel (or the net.wgsl prelude) and validated");
 }

@@ -13,8 +13,7 @@ use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf_tests::{assert_close, norm_rel_err, rng};
 
 fn context() -> Arc<GpuContext> {
-    let mut ctx =
-        GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+    let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
     ctx.poison_new_buffers = true;
     Arc::new(ctx)
 }
@@ -30,21 +29,13 @@ fn views(r: &mut SplitMix64, n: usize, w: u32, h: u32) -> (Vec<Camera>, Vec<Vec<
             c
         })
         .collect();
-    let imgs = (0..n)
-        .map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect())
-        .collect();
+    let imgs = (0..n).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
     (cams, imgs)
 }
 
 fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
     TrainConfig {
-        net: NetConfig {
-            pos_freqs: 3,
-            dir_freqs: 1,
-            hidden: 32,
-            layers: 3,
-            skip: 1,
-        },
+        net: NetConfig { pos_freqs: 3, dir_freqs: 1, hidden: 32, layers: 3, skip: 1 },
         batch_rays: 200,
         samples: 16,
         chunk_rays: 64, // several chunks, so gradients accumulate across them
@@ -69,44 +60,28 @@ fn check_step(sample_from: SampleFrom) {
     let after = trainer.state().unwrap();
 
     let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
-    let mut cpu = State {
-        step: 7,
-        params: f64s(&state.params),
-        m: f64s(&state.m),
-        v: f64s(&state.v),
-    };
+    let mut cpu = State { step: 7, params: f64s(&state.params), m: f64s(&state.m), v: f64s(&state.v) };
     let (want_loss, want_grad) = train_step(&config, &cams, &refs, &mut cpu).unwrap();
     assert_close("loss", &[loss as f32], &[want_loss], 1e-4, 0.0);
     let err = norm_rel_err(&grad, &want_grad);
-    assert!(
-        err < 1e-4,
-        "gradient differs from the reference step: |dg|/|g| = {err:e}"
-    );
+    assert!(err < 1e-4, "gradient differs from the reference step: |dg|/|g| = {err:e}");
     assert_eq!(after.step, 8);
     // Adam divides by sqrt(v) + eps: where |g| is tiny the update hangs on the gradient's last
     // digits (and on eps), so those parameters are judged by m and v only.
     let g_rms = (want_grad.iter().map(|g| g * g).sum::<f64>() / want_grad.len() as f64).sqrt();
     let lr = config.lr_at(7);
     let mut ambiguous = 0;
-    for i in 0..want_grad.len() {
-        let (got, want) = (
-            after.params[i] as f64 - state.params[i] as f64,
-            cpu.params[i] - state.params[i] as f64,
-        );
-        if want_grad[i] != 0.0 && want_grad[i].abs() < 1e-3 * g_rms {
+    for (i, g) in want_grad.iter().enumerate() {
+        let (got, want) =
+            (after.params[i] as f64 - state.params[i] as f64, cpu.params[i] - state.params[i] as f64);
+        if *g != 0.0 && g.abs() < 1e-3 * g_rms {
             ambiguous += 1;
             continue;
         }
         // Exactly zero gradients (dead ReLU units) must give exactly no update.
-        assert!(
-            (got - want).abs() <= 1e-3 * lr,
-            "param {i}: update {got} vs reference {want}"
-        );
+        assert!((got - want).abs() <= 1e-3 * lr, "param {i}: update {got} vs reference {want}");
     }
-    assert!(
-        ambiguous < want_grad.len() / 4,
-        "{ambiguous} parameters with tiny gradients"
-    );
+    assert!(ambiguous < want_grad.len() / 4, "{ambiguous} parameters with tiny gradients");
     assert_close("adam m", &after.m, &cpu.m, 1e-4, 0.1);
     assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
 }
@@ -141,9 +116,5 @@ fn resumed_run_equals_uninterrupted_run() {
     let mut resumed = Trainer::new(ctx, config, &cams, &refs, &mid).unwrap();
     resumed.step().unwrap();
     resumed.step().unwrap();
-    assert_eq!(
-        resumed.state().unwrap(),
-        straight.state().unwrap(),
-        "resuming changes nothing"
-    );
+    assert_eq!(resumed.state().unwrap(), straight.state().unwrap(), "resuming changes nothing");
 }

@@ -14,18 +14,10 @@ fn adam_matches_reference() {
     let mut m = rounded(&uniform(&mut r, n, -0.05, 0.05));
     let mut v: Vec<f64> = rounded(&uniform(&mut r, n, 0.0, 0.01));
     let t = 1 + (r.next_u64() % 2000) as u32;
-    let step = cpu::adam::AdamStep {
-        lr: r.range(1e-4, 1e-2) as f32 as f64,
-        beta1: 0.9,
-        beta2: 0.999,
-        eps: 1e-8,
-        t,
-    };
+    let step =
+        cpu::adam::AdamStep { lr: r.range(1e-4, 1e-2) as f32 as f64, beta1: 0.9, beta2: 0.999, eps: 1e-8, t };
     let kernel = Adam::new(ctx, n as u32).unwrap();
-    kernel.set(
-        ctx,
-        &AdamGpu::at(t, step.lr, step.beta1, step.beta2, step.eps, n as u32),
-    );
+    kernel.set(ctx, &AdamGpu::at(t, step.lr, step.beta1, step.beta2, step.eps, n as u32));
     let (pb, gb, mb, vb) = (
         ctx.storage_init("p", &as_f32(&p)),
         ctx.storage_init("g", &as_f32(&g)),

@@ -29,9 +29,8 @@ fn compositing_matches_reference_and_finite_differences() {
     let rays = random_rays(&mut r, n_rays, n_samples);
     let field = random_field(&mut r, n_rays * n_samples);
     let background = 1.0;
-    let d_color: Vec<[f64; 3]> = (0..n_rays)
-        .map(|_| [0; 3].map(|_| r.range(-1.0, 1.0) as f32 as f64))
-        .collect();
+    let d_color: Vec<[f64; 3]> =
+        (0..n_rays).map(|_| [0; 3].map(|_| r.range(-1.0, 1.0) as f32 as f64)).collect();
 
     let chunks = UniformSlots::new(
         ctx,
@@ -48,10 +47,7 @@ fn compositing_matches_reference_and_finite_differences() {
     let rays_buf = ctx.storage_init("rays", &rays_gpu(&rays));
     let color = ctx.storage("color", n_rays as u64 * 16);
     let depth = ctx.storage("depth", n_rays as u64 * 4);
-    let dc: Vec<f32> = d_color
-        .iter()
-        .flat_map(|g| [g[0] as f32, g[1] as f32, g[2] as f32, 0.0])
-        .collect();
+    let dc: Vec<f32> = d_color.iter().flat_map(|g| [g[0] as f32, g[1] as f32, g[2] as f32, 0.0]).collect();
     let dc_buf = ctx.storage_init("d_color", &dc);
     let d_field = ctx.storage("d_field", (n_rays * n_samples) as u64 * 16);
     let kernel = Composite::new(ctx, n_samples as u32, background as f32).unwrap();
@@ -70,20 +66,8 @@ fn compositing_matches_reference_and_finite_differences() {
     );
     run(|pass| kernel.forward(pass, &bind, 0, n_rays as u32));
     let (want_c, want_d) = cpu::composite::forward(&rays, &field, background);
-    assert_close(
-        "color",
-        &ctx.read_all::<f32>(&color).unwrap(),
-        &flat4(&want_c),
-        1e-4,
-        1e-3,
-    );
-    assert_close(
-        "depth",
-        &ctx.read_all::<f32>(&depth).unwrap(),
-        &want_d,
-        1e-4,
-        1e-3,
-    );
+    assert_close("color", &ctx.read_all::<f32>(&color).unwrap(), &flat4(&want_c), 1e-4, 1e-3);
+    assert_close("depth", &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-4, 1e-3);
 
     run(|pass| kernel.backward(pass, &bind, 0, n_rays as u32));
     let got = ctx.read_all::<f32>(&d_field).unwrap();
@@ -93,10 +77,7 @@ fn compositing_matches_reference_and_finite_differences() {
     // Finite differences of L = sum_r g_r . C_r on the reference forward.
     let loss = |f: &[[f64; 4]]| -> f64 {
         let (c, _) = cpu::composite::forward(&rays, f, background);
-        c.iter()
-            .zip(&d_color)
-            .map(|(c, g)| (0..3).map(|k| c[k] * g[k]).sum::<f64>())
-            .sum()
+        c.iter().zip(&d_color).map(|(c, g)| (0..3).map(|k| c[k] * g[k]).sum::<f64>()).sum()
     };
     let scale = got.iter().map(|v| v.abs() as f64).fold(0.0, f64::max);
     let mut checked = 0;
@@ -106,11 +87,7 @@ fn compositing_matches_reference_and_finite_differences() {
             continue;
         }
         for c in 0..4 {
-            let h = if c == 0 {
-                1e-6 * field[i][0].max(1.0)
-            } else {
-                1e-6
-            };
+            let h = if c == 0 { 1e-6 * field[i][0].max(1.0) } else { 1e-6 };
             let mut fp = field.clone();
             let mut fm = field.clone();
             fp[i][c] += h;

@@ -10,25 +10,14 @@ use super::{random_rays, rays_gpu};
 fn check(pos_freqs: u32, dir_freqs: u32, tol: f64) {
     let ctx = ctx();
     let mut r = rng("encode");
-    let net = NetConfig {
-        pos_freqs,
-        dir_freqs,
-        ..NetConfig::default()
-    }
-    .layout()
-    .unwrap();
+    let net = NetConfig { pos_freqs, dir_freqs, ..NetConfig::default() }.layout().unwrap();
     let (n_rays, n_samples) = (37usize, 11usize);
     let rays = random_rays(&mut r, n_rays, n_samples);
     let n = (n_rays * n_samples) as u32;
     let chunks = UniformSlots::new(
         ctx,
         "chunks",
-        &[ChunkGpu {
-            ray_offset: 0,
-            n_rays: n_rays as u32,
-            n_samples: n,
-            index: 0,
-        }],
+        &[ChunkGpu { ray_offset: 0, n_rays: n_rays as u32, n_samples: n, index: 0 }],
     );
     let rays_buf = ctx.storage_init("rays", &rays_gpu(&rays));
     let ts = ctx.storage_init("ts", &as_f32(&rays.ts));
@@ -36,7 +25,7 @@ fn check(pos_freqs: u32, dir_freqs: u32, tol: f64) {
     let kernel = Encode::new(ctx, &net, n_samples as u32).unwrap();
     let bind = kernel.bind(ctx, &chunks, &rays_buf, &ts, &enc);
     run(|pass| kernel.record(pass, &bind, 0, n));
-    let want = cpu::encode::encode(&rays, pos_freqs, dir_freqs);
+    let want = cpu::encode::encode(&rays, &net);
     // sin(2^k x) amplifies the f32 rounding of x = o + t d by 2^k (~5e-7 * 2^k here).
     assert_close("enc", &ctx.read_all::<f32>(&enc).unwrap(), &want, tol, 0.3);
 }

@@ -9,26 +9,12 @@ fn matmul_matches_reference() {
         let x = rounded(&uniform(&mut r, n * k, -1.0, 1.0));
         let w = rounded(&uniform(&mut r, k * m, -1.0, 1.0));
         let kernel = Matmul::new(ctx, n as u32, k as u32, m as u32).unwrap();
-        let (xb, wb) = (
-            ctx.storage_init("x", &as_f32(&x)),
-            ctx.storage_init("w", &as_f32(&w)),
-        );
+        let (xb, wb) = (ctx.storage_init("x", &as_f32(&x)), ctx.storage_init("w", &as_f32(&w)));
         let y = ctx.storage("y", (n * m * 4) as u64);
         let bind = kernel.bind(ctx, &xb, &wb, &y);
         run(|pass| kernel.record(pass, &bind));
-        let want: Vec<f64> = (0..n * m)
-            .map(|i| {
-                (0..k)
-                    .map(|kk| x[(i / m) * k + kk] * w[kk * m + i % m])
-                    .sum()
-            })
-            .collect();
-        assert_close(
-            &format!("y {n}x{k}x{m}"),
-            &ctx.read_all::<f32>(&y).unwrap(),
-            &want,
-            1e-4,
-            0.1,
-        );
+        let want: Vec<f64> =
+            (0..n * m).map(|i| (0..k).map(|kk| x[(i / m) * k + kk] * w[kk * m + i % m]).sum()).collect();
+        assert_close(&format!("y {n}x{k}x{m}"), &ctx.read_all::<f32>(&y).unwrap(), &want, 1e-4, 0.1);
     }
 }

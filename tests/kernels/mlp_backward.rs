@@ -20,25 +20,14 @@ fn backward_matches_reference_and_finite_differences() {
         let params = random_params(&mut r, &net);
         let enc = rounded(&uniform(&mut r, n * net.enc_stride as usize, -1.0, 1.0));
         let (acts, outs) = cpu::mlp::forward(&net, &params, &enc);
-        let (acts, outs) = (
-            rounded(&acts),
-            outs.iter()
-                .map(|o| o.map(|v| v as f32 as f64))
-                .collect::<Vec<_>>(),
-        );
-        let d_out: Vec<[f64; 4]> = (0..n)
-            .map(|_| [0; 4].map(|_| r.range(-1.0, 1.0) as f32 as f64))
-            .collect();
+        let (acts, outs) =
+            (rounded(&acts), outs.iter().map(|o| o.map(|v| v as f32 as f64)).collect::<Vec<_>>());
+        let d_out: Vec<[f64; 4]> = (0..n).map(|_| [0; 4].map(|_| r.range(-1.0, 1.0) as f32 as f64)).collect();
 
         let chunks = UniformSlots::new(
             ctx,
             "chunks",
-            &[ChunkGpu {
-                ray_offset: 0,
-                n_rays: 0,
-                n_samples: n as u32,
-                index: 0,
-            }],
+            &[ChunkGpu { ray_offset: 0, n_rays: 0, n_samples: n as u32, index: 0 }],
         );
         let net_buf = net_uniform(ctx, &net);
         let p_buf = ctx.storage_init("params", &as_f32(&params));
@@ -63,21 +52,12 @@ fn backward_matches_reference_and_finite_differences() {
         let want = cpu::mlp::backward(&net, &params, &acts, &outs, &d_out);
         let got = ctx.read_all::<f32>(&dz).unwrap();
         // Every gradient column, not the row padding.
-        let used = net
-            .layers
-            .iter()
-            .map(|l| l.dz_off + l.fan_out)
-            .max()
-            .unwrap() as usize;
+        let used = net.layers.iter().map(|l| l.dz_off + l.fan_out).max().unwrap() as usize;
         let pick = |v: &[f32]| -> Vec<f32> {
-            v.chunks(net.dz_stride as usize)
-                .flat_map(|r| r[..used].to_vec())
-                .collect()
+            v.chunks(net.dz_stride as usize).flat_map(|r| r[..used].to_vec()).collect()
         };
-        let want_used: Vec<f64> = want
-            .chunks(net.dz_stride as usize)
-            .flat_map(|r| r[..used].to_vec())
-            .collect();
+        let want_used: Vec<f64> =
+            want.chunks(net.dz_stride as usize).flat_map(|r| r[..used].to_vec()).collect();
         assert_close(&format!("dz {cfg:?}"), &pick(&got), &want_used, 1e-4, 0.1);
 
         // dL/dparams from the GPU's dz, against central differences of
@@ -86,10 +66,7 @@ fn backward_matches_reference_and_finite_differences() {
         let grad = cpu::mlp::weight_grad(&net, &acts, &enc, &got64);
         let loss = |p: &[f64]| -> f64 {
             let (_, o) = cpu::mlp::forward(&net, p, &enc);
-            o.iter()
-                .zip(&d_out)
-                .map(|(o, d)| (0..4).map(|c| o[c] * d[c]).sum::<f64>())
-                .sum()
+            o.iter().zip(&d_out).map(|(o, d)| (0..4).map(|c| o[c] * d[c]).sum::<f64>()).sum()
         };
         let scale = grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
         for l in &net.layers {

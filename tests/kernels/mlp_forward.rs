@@ -24,20 +24,8 @@ pub fn random_params(r: &mut SplitMix64, net: &NetLayout) -> Vec<f64> {
 pub fn configs() -> Vec<NetConfig> {
     vec![
         NetConfig::default(),
-        NetConfig {
-            pos_freqs: 2,
-            dir_freqs: 1,
-            hidden: 32,
-            layers: 3,
-            skip: 1,
-        },
-        NetConfig {
-            pos_freqs: 0,
-            dir_freqs: 0,
-            hidden: 16,
-            layers: 1,
-            skip: 0,
-        },
+        NetConfig { pos_freqs: 2, dir_freqs: 1, hidden: 32, layers: 3, skip: 1 },
+        NetConfig { pos_freqs: 0, dir_freqs: 0, hidden: 16, layers: 1, skip: 0 },
     ]
 }
 
@@ -51,12 +39,7 @@ fn check(cfg: NetConfig, training: bool) {
     let chunks = UniformSlots::new(
         ctx,
         "chunks",
-        &[ChunkGpu {
-            ray_offset: 0,
-            n_rays: 0,
-            n_samples: n as u32,
-            index: 0,
-        }],
+        &[ChunkGpu { ray_offset: 0, n_rays: 0, n_samples: n as u32, index: 0 }],
     );
     let net_buf = net_uniform(ctx, &net);
     let p_buf = ctx.storage_init("params", &as_f32(&params));
@@ -77,21 +60,13 @@ fn check(cfg: NetConfig, training: bool) {
     );
     run(|pass| kernel.record(pass, &bind, 0, n as u32));
     let (want_acts, want_out) = cpu::mlp::forward(&net, &params, &enc);
-    assert_close(
-        "sigma, rgb",
-        &ctx.read_all::<f32>(&out).unwrap(),
-        &flat4(&want_out),
-        1e-4,
-        0.1,
-    );
+    assert_close("sigma, rgb", &ctx.read_all::<f32>(&out).unwrap(), &flat4(&want_out), 1e-4, 0.1);
     let got_acts = ctx.read_all::<f32>(&acts).unwrap();
     if training {
         // Compare the columns that hold layer outputs (the row's padding stays unwritten).
         let used = (net.config.layers + 1) * net.config.hidden + net.config.dir_hidden();
         let pick = |v: &[f32]| -> Vec<f32> {
-            v.chunks(net.acts_stride as usize)
-                .flat_map(|row| row[..used as usize].to_vec())
-                .collect()
+            v.chunks(net.acts_stride as usize).flat_map(|row| row[..used as usize].to_vec()).collect()
         };
         let want: Vec<f64> = want_acts
             .chunks(net.acts_stride as usize)
@@ -99,10 +74,7 @@ fn check(cfg: NetConfig, training: bool) {
             .collect();
         assert_close("activations", &pick(&got_acts), &want, 1e-4, 0.1);
     } else {
-        assert!(
-            got_acts.iter().all(|v| v.is_nan()),
-            "inference must not write activations"
-        );
+        assert!(got_acts.iter().all(|v| v.is_nan()), "inference must not write activations");
     }
 }
 

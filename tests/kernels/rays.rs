@@ -12,19 +12,12 @@ fn check(single_image: bool) {
     let mut r = test_rng("rays");
     let (w, h, n_img) = (23u32, 17u32, 3usize);
     let cameras: Vec<_> = (0..n_img).map(|_| random_camera(&mut r, w, h)).collect();
-    let images: Vec<Vec<u8>> = (0..n_img)
-        .map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect())
-        .collect();
+    let images: Vec<Vec<u8>> =
+        (0..n_img).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
     let image_refs: Vec<&[u8]> = images.iter().map(|v| v.as_slice()).collect();
     let (seed, step) = (r.next_u64() as u32, (r.next_u64() % 100_000) as u32);
     let n_samples = 1 + (r.next_u64() % 40) as u32;
-    let smp = cpu::rays::Sampling {
-        near: r.range(0.5, 2.0),
-        far: r.range(4.0, 6.0),
-        n_samples,
-        seed,
-        step,
-    };
+    let smp = cpu::rays::Sampling { near: r.range(0.5, 2.0), far: r.range(4.0, 6.0), n_samples, seed, step };
     let image = single_image.then(|| rng::step_image(seed, step, n_img as u32));
     let key = rng::step_key(seed, step);
     let (ray_offset, n_rays) = (117u32, 150u32);
@@ -47,12 +40,7 @@ fn check(single_image: bool) {
     let chunks = UniformSlots::new(
         ctx,
         "chunks",
-        &[ChunkGpu {
-            ray_offset,
-            n_rays,
-            n_samples: n_rays * n_samples,
-            index: 0,
-        }],
+        &[ChunkGpu { ray_offset, n_rays, n_samples: n_rays * n_samples, index: 0 }],
     );
     let cams = ctx.storage_init("cameras", &gpu_cams);
     let rays_buf = ctx.storage("rays", n_rays as u64 * 32);
@@ -83,42 +71,16 @@ fn check(single_image: bool) {
         ray_offset,
         n_rays,
     );
-    assert_close(
-        "rays",
-        &ctx.read_all::<f32>(&rays_buf).unwrap(),
-        &rays_flat(&want),
-        1e-4,
-        1e-2,
-    );
-    assert_close(
-        "ts",
-        &ctx.read_all::<f32>(&ts).unwrap(),
-        &want.ts,
-        1e-4,
-        1e-2,
-    );
-    let tg: Vec<f64> = want_targets
-        .iter()
-        .flat_map(|t| [t[0], t[1], t[2], 1.0])
-        .collect();
-    assert_close(
-        "targets",
-        &ctx.read_all::<f32>(&targets).unwrap(),
-        &tg,
-        1e-4,
-        1e-2,
-    );
+    assert_close("rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
+    assert_close("ts", &ctx.read_all::<f32>(&ts).unwrap(), &want.ts, 1e-4, 1e-2);
+    let tg: Vec<f64> = want_targets.iter().flat_map(|t| [t[0], t[1], t[2], 1.0]).collect();
+    assert_close("targets", &ctx.read_all::<f32>(&targets).unwrap(), &tg, 1e-4, 1e-2);
     // Distinct pixels: the permutation draws without replacement.
-    let mut pix: Vec<_> = (0..n_rays)
-        .map(|i| cpu::rays::train_pixel(ray_offset + i, &cameras, image, key))
-        .collect();
+    let mut pix: Vec<_> =
+        (0..n_rays).map(|i| cpu::rays::train_pixel(ray_offset + i, &cameras, image, key)).collect();
     pix.sort();
     pix.dedup();
-    assert_eq!(
-        pix.len(),
-        n_rays as usize,
-        "a step's rays are distinct pixels"
-    );
+    assert_eq!(pix.len(), n_rays as usize, "a step's rays are distinct pixels");
 
     // Evaluation rays: the camera's pixels in order, bin midpoints.
     let cam_index = (r.next_u64() % n_img as u64) as u32;
@@ -134,39 +96,14 @@ fn check(single_image: bool) {
             ..Default::default()
         }),
     );
-    chunks.write(
-        ctx,
-        0,
-        &ChunkGpu {
-            ray_offset: first,
-            n_rays,
-            n_samples: n_rays * n_samples,
-            index: 0,
-        },
-    );
+    chunks.write(ctx, 0, &ChunkGpu { ray_offset: first, n_rays, n_samples: n_rays * n_samples, index: 0 });
     ctx.poison(&rays_buf);
     ctx.poison(&ts);
     run(|pass| kernel.eval(pass, &bind, 0, n_rays));
-    let want = cpu::rays::eval_rays(
-        &cameras_f32(&cameras)[cam_index as usize],
-        &smp_f32(&smp),
-        first,
-        n_rays,
-    );
-    assert_close(
-        "eval rays",
-        &ctx.read_all::<f32>(&rays_buf).unwrap(),
-        &rays_flat(&want),
-        1e-4,
-        1e-2,
-    );
-    assert_close(
-        "eval ts",
-        &ctx.read_all::<f32>(&ts).unwrap(),
-        &want.ts,
-        1e-4,
-        1e-2,
-    );
+    let want =
+        cpu::rays::eval_rays(&cameras_f32(&cameras)[cam_index as usize], &smp_f32(&smp), first, n_rays);
+    assert_close("eval rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
+    assert_close("eval ts", &ctx.read_all::<f32>(&ts).unwrap(), &want.ts, 1e-4, 1e-2);
 }
 
 /// The reference at the f32 precision of the camera and sampling uniforms.
@@ -184,11 +121,7 @@ fn cameras_f32(cams: &[wgnerf::camera::Camera]) -> Vec<wgnerf::camera::Camera> {
 }
 
 fn smp_f32(s: &cpu::rays::Sampling) -> cpu::rays::Sampling {
-    cpu::rays::Sampling {
-        near: s.near as f32 as f64,
-        far: s.far as f32 as f64,
-        ..*s
-    }
+    cpu::rays::Sampling { near: s.near as f32 as f64, far: s.far as f32 as f64, ..*s }
 }
 
 fn rays_flat(r: &cpu::rays::Rays) -> Vec<f64> {

@@ -29,18 +29,8 @@ fn weight_gradients_match_reference() {
             ctx,
             "chunks",
             &[
-                ChunkGpu {
-                    ray_offset: 0,
-                    n_rays: 0,
-                    n_samples: n0 as u32,
-                    index: 0,
-                },
-                ChunkGpu {
-                    ray_offset: 0,
-                    n_rays: 0,
-                    n_samples: n1 as u32,
-                    index: 1,
-                },
+                ChunkGpu { ray_offset: 0, n_rays: 0, n_samples: n0 as u32, index: 0 },
+                ChunkGpu { ray_offset: 0, n_rays: 0, n_samples: n1 as u32, index: 1 },
             ],
         );
         let net_buf = net_uniform(ctx, &net);
@@ -69,20 +59,11 @@ fn weight_gradients_match_reference() {
                 kernel.record_partials(pass, &bind, chunks.offset(i));
                 kernel.record_reduce(pass, &bind, chunks.offset(i));
             });
-            for (w, g) in want
-                .iter_mut()
-                .zip(cpu::mlp::weight_grad(&net, acts, enc, dz))
-            {
+            for (w, g) in want.iter_mut().zip(cpu::mlp::weight_grad(&net, acts, enc, dz)) {
                 *w += g;
             }
             let label = format!("grad after chunk {i} {cfg:?}");
-            assert_close(
-                &label,
-                &ctx.read_all::<f32>(&grad).unwrap(),
-                &want,
-                1e-4,
-                0.1,
-            );
+            assert_close(&label, &ctx.read_all::<f32>(&grad).unwrap(), &want, 1e-4, 0.1);
         }
     }
 }

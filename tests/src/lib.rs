@@ -10,8 +10,7 @@ use wgnerf::rng::SplitMix64;
 pub fn ctx() -> &'static GpuContext {
     static CTX: OnceLock<GpuContext> = OnceLock::new();
     CTX.get_or_init(|| {
-        let mut ctx =
-            GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+        let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
         ctx.poison_new_buffers = true;
         eprintln!("adapter: {}", ctx.adapter);
         ctx
@@ -21,15 +20,12 @@ pub fn ctx() -> &'static GpuContext {
 /// A generator seeded from the clock (printed, so a failure can be replayed with
 /// `WGNERF_TEST_SEED`), so every run draws fresh inputs.
 pub fn rng(test: &str) -> SplitMix64 {
-    let seed = std::env::var("WGNERF_TEST_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos() as u64)
-                .unwrap_or(1)
-        });
+    let seed = std::env::var("WGNERF_TEST_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(1)
+    });
     eprintln!("{test}: WGNERF_TEST_SEED={seed}");
     SplitMix64::new(seed)
 }
@@ -62,10 +58,7 @@ pub fn assert_close(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, floor_frac: 
     let floor = rms * floor_frac + 1e-30;
     let mut worst = (0usize, 0.0f64);
     for (i, (&g, &c)) in gpu.iter().zip(cpu).enumerate() {
-        assert!(
-            g.is_finite(),
-            "{what}[{i}]: GPU wrote {g} (unwritten or overflowed), reference {c}"
-        );
+        assert!(g.is_finite(), "{what}[{i}]: GPU wrote {g} (unwritten or overflowed), reference {c}");
         assert!(c.is_finite(), "{what}[{i}]: reference is {c}");
         let err = (g as f64 - c).abs() / (c.abs() + floor);
         if err > worst.1 {
@@ -84,15 +77,8 @@ pub fn assert_close(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, floor_frac: 
 /// ||gpu - cpu|| / ||cpu||, for sums over many terms where single elements may cancel.
 pub fn norm_rel_err(gpu: &[f32], cpu: &[f64]) -> f64 {
     assert_eq!(gpu.len(), cpu.len());
-    assert!(
-        gpu.iter().all(|g| g.is_finite()),
-        "GPU result holds NaN or infinity"
-    );
-    let num: f64 = gpu
-        .iter()
-        .zip(cpu)
-        .map(|(&g, &c)| (g as f64 - c).powi(2))
-        .sum();
+    assert!(gpu.iter().all(|g| g.is_finite()), "GPU result holds NaN or infinity");
+    let num: f64 = gpu.iter().zip(cpu).map(|(&g, &c)| (g as f64 - c).powi(2)).sum();
     let den: f64 = cpu.iter().map(|c| c * c).sum();
     (num / den.max(1e-300)).sqrt()
 }
@@ -116,4 +102,12 @@ pub fn finite_diff(x: &[f64], i: usize, h: f64, f: impl Fn(&[f64]) -> f64) -> f6
     xp[i] += h;
     xm[i] -= h;
     (f(&xp) - f(&xm)) / (2.0 * h)
+}
+
+/// A scratch folder under the target directory, emptied first.
+pub fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("wgnerf-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    dir
 }

@@ -56,47 +56,20 @@ impl Camera {
 
     pub fn gpu(&self) -> CameraGpu {
         let m = self.c2w;
-        let row = |r: usize| {
-            [
-                m.col(0)[r] as f32,
-                m.col(1)[r] as f32,
-                m.col(2)[r] as f32,
-                m.col(3)[r] as f32,
-            ]
-        };
+        let row = |r: usize| [m.col(0)[r] as f32, m.col(1)[r] as f32, m.col(2)[r] as f32, m.col(3)[r] as f32];
         CameraGpu {
             c2w: [row(0), row(1), row(2)],
-            intr: [
-                self.fx as f32,
-                self.fy as f32,
-                self.cx as f32,
-                self.cy as f32,
-            ],
+            intr: [self.fx as f32, self.fy as f32, self.cx as f32, self.cy as f32],
             size: [self.width, self.height, 0, 0],
         }
     }
 
     /// A camera at `eye` looking at `target` with world `up`, OpenCV axes.
-    pub fn look_at(
-        eye: DVec3,
-        target: DVec3,
-        up: DVec3,
-        focal: f64,
-        width: u32,
-        height: u32,
-    ) -> Camera {
+    pub fn look_at(eye: DVec3, target: DVec3, up: DVec3, focal: f64, width: u32, height: u32) -> Camera {
         let z = (target - eye).normalize();
         let x = z.cross(up).normalize();
         let y = z.cross(x);
         let c2w = DMat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), eye.extend(1.0));
-        Camera {
-            c2w,
-            fx: focal,
-            fy: focal,
-            cx: width as f64 / 2.0,
-            cy: height as f64 / 2.0,
-            width,
-            height,
-        }
+        Camera { c2w, fx: focal, fy: focal, cx: width as f64 / 2.0, cy: height as f64 / 2.0, width, height }
     }
 }

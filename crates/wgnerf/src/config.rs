@@ -72,10 +72,7 @@ impl TrainConfig {
     /// The learning rate of the update made at `step` (0-based, steps done before it).
     pub fn lr_at(&self, step: u32) -> f64 {
         let e = step as f64 / self.lr_decay_steps.max(1) as f64;
-        self.lr
-            * self
-                .lr_decay
-                .powf(if self.lr_staircase { e.floor() } else { e })
+        self.lr * self.lr_decay.powf(if self.lr_staircase { e.floor() } else { e })
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -84,16 +81,9 @@ impl TrainConfig {
             return Err(Error::config("--batch-rays must be at least 1"));
         }
         if self.samples == 0 || self.samples > 1024 {
-            return Err(Error::config(format!(
-                "--samples {} must be between 1 and 1024",
-                self.samples
-            )));
+            return Err(Error::config(format!("--samples {} must be between 1 and 1024", self.samples)));
         }
-        if !(self.near.is_finite()
-            && self.far.is_finite()
-            && self.near >= 0.0
-            && self.far > self.near)
-        {
+        if !(self.near.is_finite() && self.far.is_finite() && self.near >= 0.0 && self.far > self.near) {
             return Err(Error::config(format!(
                 "--near {} and --far {} must be finite with 0 <= near < far",
                 self.near, self.far

@@ -36,24 +36,15 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     pub fn bad_file(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
-        Error::BadFile {
-            path: path.as_ref().to_path_buf(),
-            reason: reason.into(),
-        }
+        Error::BadFile { path: path.as_ref().to_path_buf(), reason: reason.into() }
     }
 
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.as_ref().to_path_buf(),
-            source,
-        }
+        Error::Io { path: path.as_ref().to_path_buf(), source }
     }
 
     pub fn dataset(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
-        Error::Dataset {
-            path: path.as_ref().to_path_buf(),
-            reason: reason.into(),
-        }
+        Error::Dataset { path: path.as_ref().to_path_buf(), reason: reason.into() }
     }
 
     pub fn config(reason: impl Into<String>) -> Self {

@@ -33,20 +33,14 @@ impl AdapterSummary {
             name: info.name.clone(),
             backend: format!("{:?}", info.backend),
             device_type: format!("{:?}", info.device_type),
-            driver: format!("{} {}", info.driver, info.driver_info)
-                .trim()
-                .to_string(),
+            driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
         }
     }
 }
 
 impl std::fmt::Display for AdapterSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "{} ({}, {}, {})",
-            self.name, self.backend, self.device_type, self.driver
-        )
+        write!(f, "{} ({}, {}, {})", self.name, self.backend, self.device_type, self.driver)
     }
 }
 
@@ -59,10 +53,7 @@ fn instance() -> wgpu::Instance {
 
 /// Every adapter wgpu sees, in the order `GpuContext::new` prefers them.
 pub fn list_adapters() -> Vec<AdapterSummary> {
-    sorted_adapters(&instance())
-        .iter()
-        .map(|a| AdapterSummary::from_info(&a.get_info()))
-        .collect()
+    sorted_adapters(&instance()).iter().map(|a| AdapterSummary::from_info(&a.get_info())).collect()
 }
 
 fn rank(t: wgpu::DeviceType) -> u8 {
@@ -110,15 +101,14 @@ impl GpuContext {
             Some(name) => {
                 let needle = name.to_lowercase();
                 let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
-                adapters
-                    .into_iter()
-                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
-                    .ok_or_else(|| {
+                adapters.into_iter().find(|a| a.get_info().name.to_lowercase().contains(&needle)).ok_or_else(
+                    || {
                         Error::NoAdapter(format!(
                             "no GPU adapter matches '{name}'; available: {}",
                             names.join(", ")
                         ))
-                    })?
+                    },
+                )?
             }
         };
         Self::from_adapter(adapter)
@@ -159,9 +149,7 @@ impl GpuContext {
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            sink.lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .push(e.to_string());
+            sink.lock().unwrap_or_else(|p| p.into_inner()).push(e.to_string());
         }));
         Ok(GpuContext {
             device,
@@ -200,13 +188,11 @@ impl GpuContext {
         let size = size.max(4).next_multiple_of(4);
         if self.poison_new_buffers {
             let poison = vec![POISON_BYTE; size as usize];
-            return self
-                .device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some(label),
-                    contents: &poison,
-                    usage,
-                });
+            return self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: &poison,
+                usage,
+            });
         }
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -226,21 +212,19 @@ impl GpuContext {
         if bytes.is_empty() {
             return self.storage(label, 4);
         }
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytes,
-                usage: storage_usage(),
-            })
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytes,
+            usage: storage_usage(),
+        })
     }
 
     pub fn uniform_init<T: bytemuck::Pod>(&self, label: &str, data: &T) -> wgpu::Buffer {
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytemuck::bytes_of(data),
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            })
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(data),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        })
     }
 
     /// Fills `buffer` with the poison pattern.
@@ -250,12 +234,7 @@ impl GpuContext {
     }
 
     /// Copies `len` elements of `T` starting at element `offset` back to the CPU.
-    pub fn read<T: bytemuck::Pod>(
-        &self,
-        buffer: &wgpu::Buffer,
-        offset: u64,
-        len: usize,
-    ) -> Result<Vec<T>> {
+    pub fn read<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, offset: u64, len: usize) -> Result<Vec<T>> {
         let elem = std::mem::size_of::<T>() as u64;
         let bytes = len as u64 * elem;
         if bytes == 0 {
@@ -268,13 +247,7 @@ impl GpuContext {
             mapped_at_creation: false,
         });
         let mut encoder = self.device.create_command_encoder(&Default::default());
-        encoder.copy_buffer_to_buffer(
-            buffer,
-            offset * elem,
-            &staging,
-            0,
-            bytes.next_multiple_of(4),
-        );
+        encoder.copy_buffer_to_buffer(buffer, offset * elem, &staging, 0, bytes.next_multiple_of(4));
         self.queue.submit([encoder.finish()]);
         let slice = staging.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
@@ -285,9 +258,8 @@ impl GpuContext {
         rx.recv()
             .map_err(|_| Error::Gpu("readback never completed".into()))?
             .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
-        let data = slice
-            .get_mapped_range()
-            .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+        let data =
+            slice.get_mapped_range().map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
         let out = bytemuck::cast_slice::<u8, T>(&data[..bytes as usize]).to_vec();
         drop(data);
         staging.unmap();
@@ -295,11 +267,7 @@ impl GpuContext {
     }
 
     pub fn read_all<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
-        self.read(
-            buffer,
-            0,
-            (buffer.size() / std::mem::size_of::<T>() as u64) as usize,
-        )
+        self.read(buffer, 0, (buffer.size() / std::mem::size_of::<T>() as u64) as usize)
     }
 }
 
@@ -318,21 +286,12 @@ pub struct Requirements {
 
 impl Requirements {
     pub fn minimum() -> Self {
-        Requirements {
-            storage_binding: 16 << 20,
-            workgroup_storage: 8 << 10,
-            invocations: 64,
-        }
+        Requirements { storage_binding: 16 << 20, workgroup_storage: 8 << 10, invocations: 64 }
     }
 
     pub fn check(&self, adapter: &AdapterSummary, limits: &wgpu::Limits) -> Result<()> {
-        let fail = |reason: String| {
-            Err(Error::Unsupported {
-                adapter: adapter.name.clone(),
-                reason,
-            })
-        };
-        if (limits.max_storage_buffer_binding_size as u64) < self.storage_binding {
+        let fail = |reason: String| Err(Error::Unsupported { adapter: adapter.name.clone(), reason });
+        if limits.max_storage_buffer_binding_size < self.storage_binding {
             return fail(format!(
                 "needs storage bindings of {} bytes, adapter allows {}",
                 self.storage_binding, limits.max_storage_buffer_binding_size
@@ -396,9 +355,7 @@ impl Kernel {
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: match b {
                     Binding::Storage | Binding::StorageRead => wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage {
-                            read_only: matches!(b, Binding::StorageRead),
-                        },
+                        ty: wgpu::BufferBindingType::Storage { read_only: matches!(b, Binding::StorageRead) },
                         has_dynamic_offset: false,
                         min_binding_size: None,
                     },
@@ -449,25 +406,14 @@ impl Kernel {
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("building kernel '{label}': {e}")));
         }
-        Ok(Kernel {
-            label: label.to_string(),
-            layout,
-            pipelines,
-        })
+        Ok(Kernel { label: label.to_string(), layout, pipelines })
     }
 
-    pub fn bind(
-        &self,
-        ctx: &GpuContext,
-        resources: &[wgpu::BindingResource<'_>],
-    ) -> wgpu::BindGroup {
+    pub fn bind(&self, ctx: &GpuContext, resources: &[wgpu::BindingResource<'_>]) -> wgpu::BindGroup {
         let entries: Vec<wgpu::BindGroupEntry> = resources
             .iter()
             .enumerate()
-            .map(|(i, r)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: r.clone(),
-            })
+            .map(|(i, r)| wgpu::BindGroupEntry { binding: i as u32, resource: r.clone() })
             .collect();
         ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(&self.label),
@@ -527,12 +473,7 @@ impl<T: bytemuck::Pod> UniformSlots<T> {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let slots = UniformSlots {
-            buffer,
-            stride,
-            len: values.len(),
-            _marker: std::marker::PhantomData,
-        };
+        let slots = UniformSlots { buffer, stride, len: values.len(), _marker: std::marker::PhantomData };
         for (i, v) in values.iter().enumerate() {
             slots.write(ctx, i, v);
         }
@@ -541,11 +482,7 @@ impl<T: bytemuck::Pod> UniformSlots<T> {
 
     pub fn write(&self, ctx: &GpuContext, slot: usize, value: &T) {
         assert!(slot < self.len, "uniform slot {slot} out of {}", self.len);
-        ctx.queue.write_buffer(
-            &self.buffer,
-            slot as u64 * self.stride,
-            bytemuck::bytes_of(value),
-        );
+        ctx.queue.write_buffer(&self.buffer, slot as u64 * self.stride, bytemuck::bytes_of(value));
     }
 
     pub fn offset(&self, slot: usize) -> u32 {

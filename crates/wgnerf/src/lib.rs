@@ -1,16 +1,28 @@
 //! wgnerf: neural radiance fields trained and rendered with WGSL compute shaders on any GPU
 //! that wgpu drives (Vulkan, Metal, DX12), or on lavapipe without one.
+//!
+//! The pieces, bottom up: [`gpu`] (adapter, limits, kernels), [`kernels`] (one host wrapper
+//! per WGSL file, each mirrored by a CPU reference in [`cpu`]), [`trainer`] (a training step
+//! on the GPU), [`renderer`] (tile-by-tile rendering), [`training`] (the loop), [`dataset`],
+//! [`scene`] (the built-in scene), [`checkpoint`] and [`picture`].
 
 pub mod camera;
+pub mod checkpoint;
+pub mod config;
 pub mod cpu;
+pub mod dataset;
 pub mod error;
 pub mod gpu;
 pub mod kernels;
+pub mod metrics;
 pub mod network;
+pub mod picture;
+pub mod profile;
+pub mod renderer;
 pub mod rng;
+pub mod scene;
 pub mod shaders;
+pub mod trainer;
+pub mod training;
 
 pub use error::{Error, Result};
-pub mod config;
-pub mod renderer;
-pub mod trainer;

@@ -33,13 +33,7 @@ pub struct NetConfig {
 impl Default for NetConfig {
     /// The seed's network: 4×128 with the skip after layer 2, encodings 5/2.
     fn default() -> Self {
-        NetConfig {
-            pos_freqs: 5,
-            dir_freqs: 2,
-            hidden: 128,
-            layers: 4,
-            skip: 2,
-        }
+        NetConfig { pos_freqs: 5, dir_freqs: 2, hidden: 128, layers: 4, skip: 2 }
     }
 }
 
@@ -112,7 +106,8 @@ pub struct NetGpu {
     pub acts_stride: u32,
     pub dz_stride: u32,
     pub n_params: u32,
-    pub _pad: [u32; 3],
+    pub dir_off: u32,
+    pub _pad: [u32; 2],
     pub layers: [LayerGpu; MAX_LAYERS],
 }
 
@@ -122,8 +117,11 @@ pub struct NetLayout {
     pub config: NetConfig,
     pub layers: Vec<Layer>,
     pub n_params: u32,
-    /// Floats per sample in the encoding buffer: `[pos | dir]`.
+    /// Floats per sample in the encoding buffer: `[pos | pad | dir | pad]`, each part padded
+    /// to a multiple of 4 so the weight-gradient pass reads it as vec4.
     pub enc_stride: u32,
+    /// Column of the direction encoding in the encoding row.
+    pub dir_off: u32,
     /// Floats per sample in the activation buffer.
     pub acts_stride: u32,
     /// Floats per sample in the gradient buffer.
@@ -170,9 +168,7 @@ impl NetConfig {
             )));
         }
         if self.pos_freqs > 16 || self.dir_freqs > 16 {
-            return Err(Error::config(
-                "encoding frequencies above 16 overflow f32 precision",
-            ));
+            return Err(Error::config("encoding frequencies above 16 overflow f32 precision"));
         }
         Ok(())
     }
@@ -190,119 +186,49 @@ impl NetLayout {
         let (pos, dir, hd) = (config.pos_dim(), config.dir_dim(), config.dir_hidden());
         let mut layers = Vec::new();
         let mut off = 0u32;
-        let mut push =
-            |name: String, input: InputParts, in_row, fan_out, activation, act_off, dz_off| {
-                let fan_in = input.acts_len + input.enc_len;
-                layers.push(Layer {
-                    name,
-                    fan_in,
-                    fan_out,
-                    activation,
-                    w_off: off,
-                    b_off: off + fan_in * fan_out,
-                    input,
-                    in_row,
-                    act_off,
-                    dz_off,
-                });
-                off += fan_in * fan_out + fan_out;
-            };
-        let none = InputParts {
-            acts_off: 0,
-            acts_len: 0,
-            enc_off: 0,
-            enc_len: 0,
-        };
-        for i in 0..d {
-            let input = if i == 0 {
-                InputParts {
-                    enc_off: 0,
-                    enc_len: pos,
-                    ..none
-                }
-            } else if i == config.skip {
-                InputParts {
-                    acts_off: (i - 1) * h,
-                    acts_len: h,
-                    enc_off: 0,
-                    enc_len: pos,
-                }
-            } else {
-                InputParts {
-                    acts_off: (i - 1) * h,
-                    acts_len: h,
-                    ..none
-                }
-            };
-            let in_row = if i == 0 { h } else { 0 };
-            push(
-                format!("l{}", i + 1),
+        let mut push = |name: String, input: InputParts, in_row, fan_out, activation, act_off, dz_off| {
+            let fan_in = input.acts_len + input.enc_len;
+            layers.push(Layer {
+                name,
+                fan_in,
+                fan_out,
+                activation,
+                w_off: off,
+                b_off: off + fan_in * fan_out,
                 input,
                 in_row,
-                h,
-                Activation::Relu,
-                Some(i * h),
-                i * h,
-            );
+                act_off,
+                dz_off,
+            });
+            off += fan_in * fan_out + fan_out;
+        };
+        let none = InputParts { acts_off: 0, acts_len: 0, enc_off: 0, enc_len: 0 };
+        for i in 0..d {
+            let input = if i == 0 {
+                InputParts { enc_off: 0, enc_len: pos, ..none }
+            } else if i == config.skip {
+                InputParts { acts_off: (i - 1) * h, acts_len: h, enc_off: 0, enc_len: pos }
+            } else {
+                InputParts { acts_off: (i - 1) * h, acts_len: h, ..none }
+            };
+            let in_row = if i == 0 { h } else { 0 };
+            push(format!("l{}", i + 1), input, in_row, h, Activation::Relu, Some(i * h), i * h);
         }
-        let trunk_out = InputParts {
-            acts_off: (d - 1) * h,
-            acts_len: h,
-            ..none
-        };
+        let trunk_out = InputParts { acts_off: (d - 1) * h, acts_len: h, ..none };
         let dz_heads = (d + 1) * h + hd;
-        push(
-            "sigma".into(),
-            trunk_out,
-            0,
-            1,
-            Activation::Relu,
-            None,
-            dz_heads,
-        );
-        push(
-            "feat".into(),
-            trunk_out,
-            0,
-            h,
-            Activation::Linear,
-            Some(d * h),
-            d * h,
-        );
-        let dir_in = InputParts {
-            acts_off: d * h,
-            acts_len: h,
-            enc_off: pos,
-            enc_len: dir,
-        };
-        push(
-            "dir".into(),
-            dir_in,
-            0,
-            hd,
-            Activation::Relu,
-            Some((d + 1) * h),
-            (d + 1) * h,
-        );
-        let rgb_in = InputParts {
-            acts_off: (d + 1) * h,
-            acts_len: hd,
-            ..none
-        };
-        push(
-            "rgb".into(),
-            rgb_in,
-            0,
-            3,
-            Activation::Sigmoid,
-            None,
-            dz_heads + 1,
-        );
+        push("sigma".into(), trunk_out, 0, 1, Activation::Relu, None, dz_heads);
+        push("feat".into(), trunk_out, 0, h, Activation::Linear, Some(d * h), d * h);
+        let dir_off = pos.next_multiple_of(4);
+        let dir_in = InputParts { acts_off: d * h, acts_len: h, enc_off: dir_off, enc_len: dir };
+        push("dir".into(), dir_in, 0, hd, Activation::Relu, Some((d + 1) * h), (d + 1) * h);
+        let rgb_in = InputParts { acts_off: (d + 1) * h, acts_len: hd, ..none };
+        push("rgb".into(), rgb_in, 0, 3, Activation::Sigmoid, None, dz_heads + 1);
         NetLayout {
             config,
             layers,
             n_params: off,
-            enc_stride: pos + dir,
+            enc_stride: dir_off + dir.next_multiple_of(4),
+            dir_off,
             acts_stride: ((d + 1) * h + hd).next_multiple_of(4),
             dz_stride: (dz_heads + 4).next_multiple_of(4),
         }
@@ -313,10 +239,7 @@ impl NetLayout {
     }
 
     pub fn layer(&self, name: &str) -> &Layer {
-        self.layers
-            .iter()
-            .find(|l| l.name == name)
-            .expect("known layer name")
+        self.layers.iter().find(|l| l.name == name).expect("known layer name")
     }
 
     /// Tensor names and shapes in parameter-vector order, for checkpoints.
@@ -360,7 +283,8 @@ impl NetLayout {
             acts_stride: self.acts_stride,
             dz_stride: self.dz_stride,
             n_params: self.n_params,
-            _pad: [0; 3],
+            dir_off: self.dir_off,
+            _pad: [0; 2],
             layers,
         }
     }
@@ -381,9 +305,6 @@ impl NetLayout {
 
     /// FLOPs of one sample's forward pass (2 per multiply-add).
     pub fn forward_flops(&self) -> u64 {
-        self.layers
-            .iter()
-            .map(|l| 2 * l.fan_in as u64 * l.fan_out as u64)
-            .sum()
+        self.layers.iter().map(|l| 2 * l.fan_in as u64 * l.fan_out as u64).sum()
     }
 }

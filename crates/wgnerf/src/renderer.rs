@@ -69,7 +69,7 @@ impl Renderer {
         }
         let tile = settings.tile_rays as u64;
         let samples = tile * settings.samples as u64;
-        let binding = ctx.limits.max_storage_buffer_binding_size as u64;
+        let binding = ctx.limits.max_storage_buffer_binding_size;
         if samples * layout.enc_stride as u64 * 4 > binding {
             return Err(Error::config(format!(
                 "a render tile of {tile} rays x {} samples exceeds the adapter's storage bindings; use fewer rays per tile",
@@ -89,15 +89,8 @@ impl Renderer {
                 ..Default::default()
             },
         );
-        let camera = ctx.storage(
-            "render camera",
-            std::mem::size_of::<crate::camera::CameraGpu>() as u64,
-        );
-        let slots = UniformSlots::new(
-            &ctx,
-            "render tiles",
-            &vec![ChunkGpu::default(); TILES_PER_BATCH],
-        );
+        let camera = ctx.storage("render camera", std::mem::size_of::<crate::camera::CameraGpu>() as u64);
+        let slots = UniformSlots::new(&ctx, "render tiles", &[ChunkGpu::default(); TILES_PER_BATCH]);
         let ray_buf = ctx.storage("render rays", tile * 32);
         let ts = ctx.storage("render ts", samples * 4);
         let enc = ctx.storage("render enc", samples * layout.enc_stride as u64 * 4);
@@ -105,6 +98,7 @@ impl Renderer {
         let color = ctx.storage("render color", tile * 16);
         let depth = ctx.storage("render depth", tile * 4);
         let unused = ctx.storage("unused", 16);
+        let unused_rw = ctx.storage("unused (written)", 16);
         let batch_out = ctx.storage("render batch", TILES_PER_BATCH as u64 * tile * 20);
         let no_images = empty_images(&ctx);
         let binds = [
@@ -117,7 +111,7 @@ impl Renderer {
                     rays: &ray_buf,
                     ts: &ts,
                     images: &no_images,
-                    targets: &unused,
+                    targets: &unused_rw,
                 },
             ),
             encode.bind(&ctx, &slots, &ray_buf, &ts, &enc),
@@ -131,7 +125,7 @@ impl Renderer {
                     color: &color,
                     depth: &depth,
                     d_color: &unused,
-                    d_field: &unused,
+                    d_field: &unused_rw,
                 },
             ),
         ];
@@ -185,8 +179,7 @@ impl Renderer {
     ) -> Result<RenderedView> {
         let forward_bind = self.forward_bind(params);
         let ctx = self.ctx.clone();
-        ctx.queue
-            .write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
+        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
         let total = cam.pixels() as u64;
         let tile = self.settings.tile_rays;
         let n = total as usize;
@@ -213,29 +206,14 @@ impl Renderer {
                 {
                     let mut pass = encoder.begin_compute_pass(&Default::default());
                     self.rays.eval(&mut pass, &self.binds[0], off, n_rays);
-                    self.encode
-                        .record(&mut pass, &self.binds[1], off, chunk.n_samples);
-                    self.forward
-                        .record(&mut pass, &forward_bind, off, chunk.n_samples);
-                    self.composite
-                        .forward(&mut pass, &self.binds[2], off, n_rays);
+                    self.encode.record(&mut pass, &self.binds[1], off, chunk.n_samples);
+                    self.forward.record(&mut pass, &forward_bind, off, chunk.n_samples);
+                    self.composite.forward(&mut pass, &self.binds[2], off, n_rays);
                 }
                 let base = slot as u64 * tile as u64;
-                encoder.copy_buffer_to_buffer(
-                    &self.color,
-                    0,
-                    &self.batch_out,
-                    base * 16,
-                    n_rays as u64 * 16,
-                );
+                encoder.copy_buffer_to_buffer(&self.color, 0, &self.batch_out, base * 16, n_rays as u64 * 16);
                 let depth_at = TILES_PER_BATCH as u64 * tile as u64 * 16 + base * 4;
-                encoder.copy_buffer_to_buffer(
-                    &self.depth,
-                    0,
-                    &self.batch_out,
-                    depth_at,
-                    n_rays as u64 * 4,
-                );
+                encoder.copy_buffer_to_buffer(&self.depth, 0, &self.batch_out, depth_at, n_rays as u64 * 4);
             }
             ctx.queue.submit([encoder.finish()]);
             let all: Vec<f32> = ctx.read_all(&self.batch_out)?;
@@ -251,10 +229,7 @@ impl Renderer {
                     out.depth[p] = depths[base + i];
                 }
             }
-            let done = batch
-                .last()
-                .map(|&f| (f as u64 + tile as u64).min(total))
-                .unwrap_or(total);
+            let done = batch.last().map(|&f| (f as u64 + tile as u64).min(total)).unwrap_or(total);
             progress(done, total);
         }
         Ok(out)

@@ -30,11 +30,7 @@ pub fn step_image(seed: u32, step: u32, n_images: u32) -> u32 {
 
 /// The jitter of sample `s` of global ray `ray` in step `step`, in [0, 1).
 pub fn jitter(seed: u32, step: u32, ray: u32, s: u32, n_samples: u32) -> f32 {
-    unit(hash3(
-        seed ^ 0x9e37_79b9,
-        step,
-        ray.wrapping_mul(n_samples).wrapping_add(s),
-    ))
+    unit(hash3(seed ^ 0x9e37_79b9, step, ray.wrapping_mul(n_samples).wrapping_add(s)))
 }
 
 /// A bijection of [0, n): a 4-round Feistel network on the smallest even-bit power of two

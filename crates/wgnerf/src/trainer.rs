@@ -86,7 +86,7 @@ struct Binds {
     encode: wgpu::BindGroup,
     forward: wgpu::BindGroup,
     backward: wgpu::BindGroup,
-    wgrad: wgpu::BindGroup,
+    wgrad: crate::kernels::weight_grad::WeightGradBinds,
     composite: wgpu::BindGroup,
     loss: wgpu::BindGroup,
     adam: wgpu::BindGroup,
@@ -160,12 +160,9 @@ impl Trainer {
             color: ctx.storage("color", r * 16),
             depth: ctx.storage("depth", r * 4),
             d_color: ctx.storage("d_color", r * 16),
-            loss_partials: ctx.storage(
-                "loss partials",
-                chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4,
-            ),
-            wgrad_partials: ctx
-                .storage("weight-gradient partials", kernels.wgrad.partials_len() * 4),
+            loss_partials: ctx
+                .storage("loss partials", chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4),
+            wgrad_partials: ctx.storage("weight-gradient partials", kernels.wgrad.partials_len() * 4),
             grad: ctx.storage("grad", n as u64 * 4),
         };
         let params = ctx.storage_init("params", &state.params);
@@ -289,9 +286,8 @@ impl Trainer {
         &self.chunk_list
     }
 
-    /// Queues one training step. At most two steps are in flight: this waits for the one
-    /// before the previous, so the queue cannot grow without bound.
-    pub fn step(&mut self) -> Result<()> {
+    /// Writes the uniforms of step `self.step` (they take effect at the next submit).
+    fn set_step_uniforms(&self) {
         let t = self.step;
         let c = &self.config;
         let image = match c.sample_from {
@@ -309,84 +305,116 @@ impl Trainer {
             n_images: self.n_images,
             ..Default::default()
         };
-        self.ctx
-            .queue
-            .write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
-        let adam = AdamGpu::at(
-            t + 1,
-            c.lr_at(t),
-            c.beta1,
-            c.beta2,
-            c.eps,
-            self.layout.n_params,
-        );
+        self.ctx.queue.write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
+        let adam = AdamGpu::at(t + 1, c.lr_at(t), c.beta1, c.beta2, c.eps, self.layout.n_params);
         self.kernels.adam.set(&self.ctx, &adam);
+    }
 
+    /// Queues one training step. At most two steps are in flight: this waits for the one
+    /// before the previous, so the queue cannot grow without bound.
+    pub fn step(&mut self) -> Result<()> {
+        self.set_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("train step"),
                 timestamp_writes: None,
             });
-            self.record_step(&mut pass);
+            for (i, chunk) in self.chunk_list.iter().enumerate() {
+                for which in StepPass::ALL {
+                    self.record_pass(&mut pass, which, self.chunks.offset(i), chunk);
+                }
+            }
+            self.kernels.adam.record(&mut pass, &self.binds.adam);
         }
         if let Some(prev) = self.in_flight.take() {
             self.ctx
                 .device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: Some(prev),
-                    timeout: None,
-                })
-                .map_err(|e| Error::Gpu(format!("waiting for step {t}: {e}")))?;
+                .poll(wgpu::PollType::Wait { submission_index: Some(prev), timeout: None })
+                .map_err(|e| Error::Gpu(format!("waiting for step {}: {e}", self.step)))?;
         }
         self.in_flight = Some(self.ctx.queue.submit([encoder.finish()]));
         self.step += 1;
         self.ctx.check()
     }
 
-    /// The dispatches of one step, in order (the benchmark times them one by one).
-    pub fn record_step(&self, pass: &mut wgpu::ComputePass<'_>) {
-        let (k, b) = (&self.kernels, &self.binds);
-        for (i, chunk) in self.chunk_list.iter().enumerate() {
-            let off = self.chunks.offset(i);
-            for pass_kind in StepPass::ALL {
-                self.record_pass(pass, pass_kind, off, chunk);
+    /// One training step with every pass timed: by timestamp queries when `timer` is given
+    /// (one submission), else by submitting and waiting for each pass. Returns each pass's
+    /// seconds summed over the chunks, in dispatch order, Adam last.
+    pub fn timed_step(
+        &mut self,
+        mut timer: Option<&mut crate::profile::PassTimer>,
+    ) -> Result<Vec<(&'static str, f64)>> {
+        self.finish()?;
+        self.set_step_uniforms();
+        let mut passes: Vec<(&'static str, f64)> = StepPass::ALL.iter().map(|p| (p.name(), 0.0)).collect();
+        passes.push(("adam", 0.0));
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        let mut waited = Vec::new();
+        let jobs: Vec<(Option<(usize, StepPass)>, &'static str)> = self
+            .chunk_list
+            .iter()
+            .enumerate()
+            .flat_map(|(i, _)| StepPass::ALL.map(|p| (Some((i, p)), p.name())))
+            .chain([(None, "adam")])
+            .collect();
+        for (job, label) in jobs {
+            let t0 = std::time::Instant::now();
+            {
+                let timestamp_writes = timer.as_deref_mut().map(|t| t.next(label));
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(label),
+                    timestamp_writes,
+                });
+                match job {
+                    Some((i, which)) => {
+                        self.record_pass(&mut pass, which, self.chunks.offset(i), &self.chunk_list[i])
+                    }
+                    None => self.kernels.adam.record(&mut pass, &self.binds.adam),
+                }
+            }
+            if timer.is_none() {
+                let done = std::mem::replace(
+                    &mut encoder,
+                    self.ctx.device.create_command_encoder(&Default::default()),
+                );
+                self.ctx.queue.submit([done.finish()]);
+                self.ctx.wait()?;
+                waited.push((label, t0.elapsed().as_secs_f64()));
             }
         }
-        k.adam.record(pass, &b.adam);
+        if let Some(t) = timer.as_deref_mut() {
+            t.resolve(&mut encoder);
+        }
+        self.ctx.queue.submit([encoder.finish()]);
+        self.ctx.wait()?;
+        let times = match timer {
+            Some(t) => t.read(&self.ctx)?,
+            None => waited,
+        };
+        for (label, dt) in times {
+            if let Some(p) = passes.iter_mut().find(|p| p.0 == label) {
+                p.1 += dt;
+            }
+        }
+        self.step += 1;
+        Ok(passes)
     }
 
-    /// One pass of a chunk; `StepPass::Adam` records nothing here (it runs once per step).
-    pub fn record_pass(
-        &self,
-        pass: &mut wgpu::ComputePass<'_>,
-        which: StepPass,
-        off: u32,
-        chunk: &ChunkGpu,
-    ) {
+    /// One pass of a chunk.
+    fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, off: u32, chunk: &ChunkGpu) {
         let (k, b) = (&self.kernels, &self.binds);
         match which {
             StepPass::Rays => k.rays.train(pass, &b.rays, off, chunk.n_rays),
             StepPass::Encode => k.encode.record(pass, &b.encode, off, chunk.n_samples),
             StepPass::MlpForward => k.forward.record(pass, &b.forward, off, chunk.n_samples),
-            StepPass::CompositeForward => {
-                k.composite.forward(pass, &b.composite, off, chunk.n_rays)
-            }
+            StepPass::CompositeForward => k.composite.forward(pass, &b.composite, off, chunk.n_rays),
             StepPass::Loss => k.loss.record(pass, &b.loss, off),
-            StepPass::CompositeBackward => {
-                k.composite.backward(pass, &b.composite, off, chunk.n_rays)
-            }
+            StepPass::CompositeBackward => k.composite.backward(pass, &b.composite, off, chunk.n_rays),
             StepPass::MlpBackward => k.backward.record(pass, &b.backward, off, chunk.n_samples),
-            StepPass::WeightGrad => {
-                k.wgrad.record_partials(pass, &b.wgrad, off);
-                k.wgrad.record_reduce(pass, &b.wgrad, off);
-            }
+            StepPass::WeightGrad => k.wgrad.record_partials(pass, &b.wgrad, off),
+            StepPass::GradReduce => k.wgrad.record_reduce(pass, &b.wgrad, off),
         }
-    }
-
-    /// Records Adam alone (for the benchmark's per-pass timing).
-    pub fn record_adam(&self, pass: &mut wgpu::ComputePass<'_>) {
-        self.kernels.adam.record(pass, &self.binds.adam);
     }
 
     /// Waits for every queued step.
@@ -432,10 +460,11 @@ pub enum StepPass {
     CompositeBackward,
     MlpBackward,
     WeightGrad,
+    GradReduce,
 }
 
 impl StepPass {
-    pub const ALL: [StepPass; 8] = [
+    pub const ALL: [StepPass; 9] = [
         StepPass::Rays,
         StepPass::Encode,
         StepPass::MlpForward,
@@ -444,6 +473,7 @@ impl StepPass {
         StepPass::CompositeBackward,
         StepPass::MlpBackward,
         StepPass::WeightGrad,
+        StepPass::GradReduce,
     ];
 
     pub fn name(self) -> &'static str {
@@ -456,6 +486,7 @@ impl StepPass {
             StepPass::CompositeBackward => "composite_backward",
             StepPass::MlpBackward => "mlp_backward",
             StepPass::WeightGrad => "weight_grad",
+            StepPass::GradReduce => "grad_reduce",
         }
     }
 }
@@ -464,8 +495,7 @@ impl StepPass {
 /// its largest per-sample buffer fits one storage binding.
 fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Vec<ChunkGpu> {
     let row_bytes = layout.acts_stride.max(layout.dz_stride) as u64 * 4;
-    let fit =
-        (ctx.limits.max_storage_buffer_binding_size as u64 / row_bytes).min(MAX_CHUNK_SAMPLES);
+    let fit = (ctx.limits.max_storage_buffer_binding_size / row_bytes).min(MAX_CHUNK_SAMPLES);
     let mut chunk_rays = ((fit / config.samples as u64) as u32).max(1);
     if config.chunk_rays > 0 {
         chunk_rays = chunk_rays.min(config.chunk_rays);
@@ -476,26 +506,15 @@ fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Ve
         .map(|i| {
             let ray_offset = i * chunk_rays;
             let n_rays = chunk_rays.min(config.batch_rays - ray_offset);
-            ChunkGpu {
-                ray_offset,
-                n_rays,
-                n_samples: n_rays * config.samples,
-                index: i,
-            }
+            ChunkGpu { ray_offset, n_rays, n_samples: n_rays * config.samples, index: i }
         })
         .collect()
 }
 
 fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {
-    let first = cameras
-        .first()
-        .ok_or_else(|| Error::config("no training views"))?;
+    let first = cameras.first().ok_or_else(|| Error::config("no training views"))?;
     if images.len() != cameras.len() {
-        return Err(Error::config(format!(
-            "{} training cameras but {} images",
-            cameras.len(),
-            images.len()
-        )));
+        return Err(Error::config(format!("{} training cameras but {} images", cameras.len(), images.len())));
     }
     for (c, img) in cameras.iter().zip(images) {
         if c.width != first.width || c.height != first.height {

@@ -60,12 +60,8 @@ pub fn backward(
     let n = outs.len();
     let mut dz = vec![0.0; n * net.dz_stride as usize];
     let depth = net.depth();
-    let (l_sigma, l_feat, l_dir, l_rgb) = (
-        &net.layers[depth],
-        &net.layers[depth + 1],
-        &net.layers[depth + 2],
-        &net.layers[depth + 3],
-    );
+    let (l_sigma, l_feat, l_dir, l_rgb) =
+        (&net.layers[depth], &net.layers[depth + 1], &net.layers[depth + 2], &net.layers[depth + 3]);
     for s in 0..n {
         let a = &acts[s * net.acts_stride as usize..][..net.acts_stride as usize];
         let g = &mut dz[s * net.dz_stride as usize..][..net.dz_stride as usize];
@@ -80,8 +76,7 @@ pub fn backward(
                 .map(|k| {
                     (0..l.fan_out as usize)
                         .map(|j| {
-                            params[l.w_off as usize + k * l.fan_out as usize + j]
-                                * g[l.dz_off as usize + j]
+                            params[l.w_off as usize + k * l.fan_out as usize + j] * g[l.dz_off as usize + j]
                         })
                         .sum()
                 })
@@ -89,10 +84,7 @@ pub fn backward(
         };
         let mask = |v: Vec<f64>, l: &Layer| -> Vec<f64> {
             let off = l.act_off.expect("hidden layer") as usize;
-            v.iter()
-                .enumerate()
-                .map(|(k, x)| if a[off + k] > 0.0 { *x } else { 0.0 })
-                .collect()
+            v.iter().enumerate().map(|(k, x)| if a[off + k] > 0.0 { *x } else { 0.0 }).collect()
         };
         let h_dir = mask(back(g, l_rgb, l_dir.fan_out as usize), l_dir);
         g[l_dir.dz_off as usize..][..h_dir.len()].copy_from_slice(&h_dir);

@@ -37,16 +37,9 @@ pub fn train_step(
         seed: config.seed,
         step: t,
     };
-    let (rays, targets) = rays::train_rays(
-        cameras,
-        images,
-        &smp,
-        image,
-        rng::step_key(config.seed, t),
-        0,
-        config.batch_rays,
-    );
-    let enc = encode::encode(&rays, config.net.pos_freqs, config.net.dir_freqs);
+    let (rays, targets) =
+        rays::train_rays(cameras, images, &smp, image, rng::step_key(config.seed, t), 0, config.batch_rays);
+    let enc = encode::encode(&rays, &net);
     let (acts, field) = mlp::forward(&net, &state.params, &enc);
     let bg = config.background as f64;
     let (colors, _) = composite::forward(&rays, &field, bg);

@@ -57,8 +57,7 @@ impl Adam {
 
     /// Sets the hyperparameters the next recorded step uses (takes effect at the next submit).
     pub fn set(&self, ctx: &GpuContext, step: &AdamGpu) {
-        ctx.queue
-            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(step));
+        ctx.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(step));
     }
 
     pub fn bind(
@@ -69,20 +68,10 @@ impl Adam {
         m: &wgpu::Buffer,
         v: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
-        self.kernel.bind(
-            ctx,
-            &[
-                whole(&self.uniform),
-                whole(params),
-                whole(grad),
-                whole(m),
-                whole(v),
-            ],
-        )
+        self.kernel.bind(ctx, &[whole(&self.uniform), whole(params), whole(grad), whole(m), whole(v)])
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[], self.n.div_ceil(256));
+        self.kernel.dispatch(pass, 0, bind, &[], self.n.div_ceil(256));
     }
 }

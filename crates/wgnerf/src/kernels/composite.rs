@@ -52,14 +52,8 @@ impl Composite {
             ],
             &[],
         )?;
-        let params = ctx.uniform_init(
-            "composite params",
-            &CompositeGpu {
-                samples_per_ray,
-                background,
-                _pad: [0; 2],
-            },
-        );
+        let params =
+            ctx.uniform_init("composite params", &CompositeGpu { samples_per_ray, background, _pad: [0; 2] });
         Ok(Composite { kernel, params })
     }
 
@@ -87,8 +81,7 @@ impl Composite {
         chunk_offset: u32,
         n_rays: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[chunk_offset], n_rays.div_ceil(64));
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 
     pub fn backward(
@@ -98,7 +91,6 @@ impl Composite {
         chunk_offset: u32,
         n_rays: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
+        self.kernel.dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 }

@@ -12,6 +12,8 @@ struct EncodingGpu {
     dir_freqs: u32,
     samples_per_ray: u32,
     enc_stride: u32,
+    dir_off: u32,
+    _pad: [u32; 3],
 }
 
 pub struct Encode {
@@ -37,6 +39,8 @@ impl Encode {
                 dir_freqs: net.config.dir_freqs,
                 samples_per_ray,
                 enc_stride: net.enc_stride,
+                dir_off: net.dir_off,
+                _pad: [0; 3],
             },
         );
         Ok(Encode { kernel, params })
@@ -50,16 +54,7 @@ impl Encode {
         ts: &wgpu::Buffer,
         enc: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
-        self.kernel.bind(
-            ctx,
-            &[
-                whole(&self.params),
-                chunks.binding(),
-                whole(rays),
-                whole(ts),
-                whole(enc),
-            ],
-        )
+        self.kernel.bind(ctx, &[whole(&self.params), chunks.binding(), whole(rays), whole(ts), whole(enc)])
     }
 
     pub fn record(
@@ -69,7 +64,6 @@ impl Encode {
         chunk_offset: u32,
         n_samples: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[chunk_offset], n_samples.div_ceil(64));
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_samples.div_ceil(64));
     }
 }

@@ -38,30 +38,15 @@ impl Loss {
             "loss",
             &crate::shaders::source("loss"),
             &["mse"],
-            &[
-                Uniform,
-                UniformDynamic,
-                StorageRead,
-                StorageRead,
-                Storage,
-                Storage,
-            ],
+            &[Uniform, UniformDynamic, StorageRead, StorageRead, Storage, Storage],
             &[],
         )?;
         let groups_per_chunk = max_chunk_rays.div_ceil(WG);
         let params = ctx.uniform_init(
             "loss params",
-            &LossGpu {
-                grad_scale: 2.0 / (3.0 * total_rays as f32),
-                groups_per_chunk,
-                _pad: [0; 2],
-            },
+            &LossGpu { grad_scale: 2.0 / (3.0 * total_rays as f32), groups_per_chunk, _pad: [0; 2] },
         );
-        Ok(Loss {
-            kernel,
-            params,
-            groups_per_chunk,
-        })
+        Ok(Loss { kernel, params, groups_per_chunk })
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &LossBuffers<'_>) -> wgpu::BindGroup {
@@ -80,13 +65,7 @@ impl Loss {
 
     /// Every slot of the chunk is written (zero past its rays), so the partial sums of a step
     /// always add up to its loss.
-    pub fn record(
-        &self,
-        pass: &mut wgpu::ComputePass<'_>,
-        bind: &wgpu::BindGroup,
-        chunk_offset: u32,
-    ) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[chunk_offset], self.groups_per_chunk);
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, chunk_offset: u32) {
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], self.groups_per_chunk);
     }
 }

@@ -35,20 +35,8 @@ impl Matmul {
             &[("WG", wg as f64)],
         )?;
         let col_blocks = m.div_ceil(wg);
-        let dims = ctx.uniform_init(
-            "matmul dims",
-            &DimsGpu {
-                n,
-                k,
-                m,
-                col_blocks,
-            },
-        );
-        Ok(Matmul {
-            kernel,
-            dims,
-            groups: col_blocks * n.div_ceil(TILE),
-        })
+        let dims = ctx.uniform_init("matmul dims", &DimsGpu { n, k, m, col_blocks });
+        Ok(Matmul { kernel, dims, groups: col_blocks * n.div_ceil(TILE) })
     }
 
     pub fn bind(
@@ -58,8 +46,7 @@ impl Matmul {
         w: &wgpu::Buffer,
         y: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
-        self.kernel
-            .bind(ctx, &[whole(&self.dims), whole(x), whole(w), whole(y)])
+        self.kernel.bind(ctx, &[whole(&self.dims), whole(x), whole(w), whole(y)])
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {

@@ -31,15 +31,7 @@ impl MlpBackward {
             "mlp_backward",
             &crate::shaders::source("mlp_backward"),
             &["backward"],
-            &[
-                Uniform,
-                UniformDynamic,
-                StorageRead,
-                StorageRead,
-                StorageRead,
-                StorageRead,
-                Storage,
-            ],
+            &[Uniform, UniformDynamic, StorageRead, StorageRead, StorageRead, StorageRead, Storage],
             &fused_constants(ctx, net)?,
         )?;
         Ok(MlpBackward { kernel })
@@ -67,7 +59,6 @@ impl MlpBackward {
         chunk_offset: u32,
         n_samples: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[chunk_offset], n_samples.div_ceil(TILE));
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_samples.div_ceil(TILE));
     }
 }

@@ -6,21 +6,11 @@ use crate::kernels::{whole, ChunkGpu};
 use crate::network::{NetLayout, TILE};
 
 /// The specialisation constants and the limits shared by the fused MLP kernels.
-pub(crate) fn fused_constants(
-    ctx: &GpuContext,
-    net: &NetLayout,
-) -> Result<Vec<(&'static str, f64)>> {
+pub(crate) fn fused_constants(ctx: &GpuContext, net: &NetLayout) -> Result<Vec<(&'static str, f64)>> {
     let c = &net.config;
-    Requirements {
-        storage_binding: 0,
-        workgroup_storage: c.workgroup_bytes(),
-        invocations: c.hidden,
-    }
-    .check(&ctx.adapter, &ctx.limits)?;
-    Ok(vec![
-        ("HIDDEN", c.hidden as f64),
-        ("TILE_ROWS", c.tile_rows() as f64),
-    ])
+    Requirements { storage_binding: 0, workgroup_storage: c.workgroup_bytes(), invocations: c.hidden }
+        .check(&ctx.adapter, &ctx.limits)?;
+    Ok(vec![("HIDDEN", c.hidden as f64), ("TILE_ROWS", c.tile_rows() as f64)])
 }
 
 /// The network's layer table as a uniform buffer (shared by the MLP kernels).
@@ -55,14 +45,7 @@ impl MlpForward {
             "mlp_forward",
             &crate::shaders::source("mlp_forward"),
             &["forward"],
-            &[
-                Uniform,
-                UniformDynamic,
-                StorageRead,
-                StorageRead,
-                Storage,
-                Storage,
-            ],
+            &[Uniform, UniformDynamic, StorageRead, StorageRead, Storage, Storage],
             &constants,
         )?;
         Ok(MlpForward { kernel })
@@ -71,14 +54,7 @@ impl MlpForward {
     pub fn bind(&self, ctx: &GpuContext, b: &ForwardBuffers<'_>) -> wgpu::BindGroup {
         self.kernel.bind(
             ctx,
-            &[
-                whole(b.net),
-                b.chunks.binding(),
-                whole(b.params),
-                whole(b.enc),
-                whole(b.acts),
-                whole(b.out),
-            ],
+            &[whole(b.net), b.chunks.binding(), whole(b.params), whole(b.enc), whole(b.acts), whole(b.out)],
         )
     }
 
@@ -89,7 +65,6 @@ impl MlpForward {
         chunk_offset: u32,
         n_samples: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[chunk_offset], n_samples.div_ceil(TILE));
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_samples.div_ceil(TILE));
     }
 }

@@ -49,15 +49,7 @@ impl Rays {
             "rays",
             &crate::shaders::source("rays"),
             &["train_rays", "eval_rays"],
-            &[
-                Uniform,
-                UniformDynamic,
-                StorageRead,
-                Storage,
-                Storage,
-                TextureArray,
-                Storage,
-            ],
+            &[Uniform, UniformDynamic, StorageRead, Storage, Storage, TextureArray, Storage],
             &[],
         )?;
         Ok(Rays { kernel })
@@ -86,8 +78,7 @@ impl Rays {
         chunk_offset: u32,
         n_rays: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 0, bind, &[chunk_offset], n_rays.div_ceil(64));
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 
     /// Evaluation rays: pixels `ray_offset ..` of the camera in `Sampling::camera`.
@@ -98,8 +89,7 @@ impl Rays {
         chunk_offset: u32,
         n_rays: u32,
     ) {
-        self.kernel
-            .dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
+        self.kernel.dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 }
 
@@ -107,11 +97,7 @@ impl Rays {
 pub fn empty_images(ctx: &GpuContext) -> wgpu::TextureView {
     let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
         label: Some("no images"),
-        size: wgpu::Extent3d {
-            width: 1,
-            height: 1,
-            depth_or_array_layers: 1,
-        },
+        size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
@@ -126,19 +112,10 @@ pub fn empty_images(ctx: &GpuContext) -> wgpu::TextureView {
 }
 
 /// RGBA8 images, all of one size, as one texture array (8 bits per channel on the GPU).
-pub fn upload_images(
-    ctx: &GpuContext,
-    width: u32,
-    height: u32,
-    images: &[&[u8]],
-) -> wgpu::TextureView {
+pub fn upload_images(ctx: &GpuContext, width: u32, height: u32, images: &[&[u8]]) -> wgpu::TextureView {
     let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
         label: Some("training images"),
-        size: wgpu::Extent3d {
-            width,
-            height,
-            depth_or_array_layers: images.len().max(1) as u32,
-        },
+        size: wgpu::Extent3d { width, height, depth_or_array_layers: images.len().max(1) as u32 },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
@@ -151,11 +128,7 @@ pub fn upload_images(
             wgpu::TexelCopyTextureInfo {
                 texture: &texture,
                 mip_level: 0,
-                origin: wgpu::Origin3d {
-                    x: 0,
-                    y: 0,
-                    z: layer as u32,
-                },
+                origin: wgpu::Origin3d { x: 0, y: 0, z: layer as u32 },
                 aspect: wgpu::TextureAspect::All,
             },
             data,
@@ -164,11 +137,7 @@ pub fn upload_images(
                 bytes_per_row: Some(width * 4),
                 rows_per_image: Some(height),
             },
-            wgpu::Extent3d {
-                width,
-                height,
-                depth_or_array_layers: 1,
-            },
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
         );
     }
     texture.create_view(&wgpu::TextureViewDescriptor {

@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# For a machine with a real GPU and no network: runs wgnerf from binaries built beforehand on
+# a normal machine and installs nothing. Build them first, from the repository root:
+#
+#   cargo build --release --bins && cargo test --release --workspace --no-run
+#
+# then carry target/release/{train,render,bench} and target/release/deps/ (the test
+# executables) along with the working tree, and run
+#
+#   bench/gpu.sh OUT_DIR
+#
+# It lists the adapters, runs the GPU test executables on the default (best) adapter, runs
+# the benchmark at the seed's configuration and at width 64, and the side-by-side comparison
+# with the JAX reference (on the GPU when the machine's JAX sees CUDA; skipped without JAX).
+# Logs and JSON go to OUT_DIR. Each part has a time limit so the whole stays under 10 minutes.
+set -uo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+out=${1:?usage: bench/gpu.sh OUT_DIR}
+mkdir -p "$out"
+rel=$root/target/release
+export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
+summary=$out/summary.txt
+: >"$summary"
+note() { echo "$*" | tee -a "$summary"; }
+
+for b in train render bench; do
+  [ -x "$rel/$b" ] || { note "missing $rel/$b: build it first (see the top of this script)"; exit 1; }
+done
+
+note "== adapters"
+"$rel/train" --list-adapters 2>&1 | tee "$out/adapters.txt" | tee -a "$summary"
+
+note "== tests"
+fails=0
+for name in shaders kernels training end_to_end datasets checkpoints; do
+  exe=$(ls -t "$rel"/deps/"$name"-* 2>/dev/null | grep -v '\.d$' | head -n 1 || true)
+  if [ -z "$exe" ]; then note "$name: no test executable (run cargo test --release --no-run)"; continue; fi
+  if timeout 240 "$exe" --test-threads 1 >"$out/test_$name.txt" 2>&1; then
+    note "$name: $(grep -E '^test result' "$out/test_$name.txt" | tail -n 1)"
+  else
+    fails=$((fails + 1))
+    note "$name: FAILED (see test_$name.txt)"
+  fi
+done
+
+note "== benchmark, seed configuration"
+timeout 150 "$rel/bench" --json "$out/bench_seed.json" --reps 5 >"$out/bench_seed.txt" 2>&1
+cat "$out/bench_seed.txt" >>"$summary"
+note "== benchmark, width 64"
+timeout 90 "$rel/bench" --hidden 64 --json "$out/bench_64.json" --reps 5 >"$out/bench_64.txt" 2>&1
+cat "$out/bench_64.txt" >>"$summary"
+
+note "== side by side with the reference"
+if python3 -c 'import jax, numpy, PIL' 2>/dev/null; then
+  PYTHON=python3 WGNERF_TRAIN=$rel/train SHORT_STEPS=${SHORT_STEPS:-10} LONG_STEPS=${LONG_STEPS:-60} \
+    timeout 200 "$root/bench/compare.sh" "$out/compare" 2>&1 | tee -a "$summary"
+else
+  note "python3 has no jax: comparison skipped"
+fi
+note "== done ($fails test executables failed)"

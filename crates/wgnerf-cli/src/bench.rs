@@ -1,0 +1,292 @@
+//! `bench`: per-pass times of a training step (timestamp queries where the adapter has
+//! them, else submit-and-wait), whole-step throughput, render rays/s, and the FLOP rates of
+//! the fused MLP kernels against the yardstick matmul on the same adapter.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Parser;
+use serde_json::json;
+use wgnerf::config::TrainConfig;
+use wgnerf::kernels::matmul::Matmul;
+use wgnerf::network::{NetConfig, NetLayout};
+use wgnerf::profile::PassTimer;
+use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::scene::{self, SceneViews};
+use wgnerf::trainer::{TrainState, Trainer};
+use wgnerf::{Error, Result};
+
+use crate::{write_json, GpuArgs};
+
+#[derive(Parser, Debug, Clone)]
+#[command(name = "bench", version, about = "Benchmark wgnerf's passes on an adapter.")]
+pub struct BenchArgs {
+    /// Rays per step.
+    #[arg(long, default_value_t = 4096)]
+    pub batch_rays: u32,
+    /// Samples per ray.
+    #[arg(long, default_value_t = 64)]
+    pub samples: u32,
+    #[arg(long, default_value_t = 128)]
+    pub hidden: u32,
+    #[arg(long, default_value_t = 4)]
+    pub layers: u32,
+    #[arg(long, default_value_t = 2)]
+    pub skip: u32,
+    #[arg(long, default_value_t = 5)]
+    pub pos_freqs: u32,
+    #[arg(long, default_value_t = 2)]
+    pub dir_freqs: u32,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub reps: usize,
+    /// Untimed repetitions first (the first dispatch compiles the kernels).
+    #[arg(long, default_value_t = 1)]
+    pub warmup: usize,
+    /// Side of the square view whose render is timed.
+    #[arg(long, default_value_t = 100)]
+    pub render_size: u32,
+    /// Rows of the yardstick matmul (columns and depth are --hidden).
+    #[arg(long, default_value_t = 65536)]
+    pub matmul_rows: u32,
+    /// Write the results as JSON here too.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Skip the training-step and render measurements (yardstick and MLP rates only).
+    #[arg(long)]
+    pub kernels_only: bool,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// FLOPs per sample of the three MLP passes: forward, backward data gradients (only the
+/// inputs that need them) and weight gradients.
+fn mlp_flops(layout: &NetLayout) -> (f64, f64, f64) {
+    let fwd = layout.forward_flops() as f64;
+    let depth = layout.depth();
+    let data: u64 = layout
+        .layers
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != 0 && *i != depth) // l1's input is the encoding; sigma's data gradient is a rank-1 add
+        .map(|(_, l)| 2 * l.input.acts_len as u64 * l.fan_out as u64)
+        .sum();
+    (fwd, data as f64, fwd)
+}
+
+fn matmul_rate(ctx: &wgnerf::gpu::GpuContext, n: u32, k: u32, reps: usize, warmup: usize) -> Result<f64> {
+    let mm = Matmul::new(ctx, n, k, k)?;
+    let x = ctx.storage("matmul x", n as u64 * k as u64 * 4);
+    let w = ctx.storage_init("matmul w", &vec![0.01f32; (k * k) as usize]);
+    let y = ctx.storage("matmul y", n as u64 * k as u64 * 4);
+    ctx.queue.write_buffer(&x, 0, bytemuck::cast_slice(&vec![0.5f32; (n * k) as usize]));
+    let bind = mm.bind(ctx, &x, &w, &y);
+    let mut timer = PassTimer::new(ctx, 1);
+    let mut times = Vec::new();
+    for rep in 0..warmup + reps {
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        let t0 = Instant::now();
+        {
+            let timestamp_writes = timer.as_mut().map(|t| t.next("matmul"));
+            let mut pass =
+                encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes });
+            mm.record(&mut pass, &bind);
+        }
+        if let Some(t) = &timer {
+            t.resolve(&mut encoder);
+        }
+        ctx.queue.submit([encoder.finish()]);
+        ctx.wait()?;
+        let wall = t0.elapsed().as_secs_f64();
+        let dt = match timer.as_mut() {
+            Some(t) => t.read(ctx)?[0].1,
+            None => wall,
+        };
+        if rep >= warmup {
+            times.push(dt);
+        }
+    }
+    Ok(2.0 * n as f64 * k as f64 * k as f64 / median(times) / 1e9)
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    if args.gpu.handle_list() {
+        return Ok(());
+    }
+    if args.reps == 0 {
+        return Err(Error::config("--reps must be at least 1"));
+    }
+    let ctx = args.gpu.open()?;
+    let net = NetConfig {
+        pos_freqs: args.pos_freqs,
+        dir_freqs: args.dir_freqs,
+        hidden: args.hidden,
+        layers: args.layers,
+        skip: args.skip,
+    };
+    let config = TrainConfig {
+        net,
+        batch_rays: args.batch_rays,
+        samples: args.samples,
+        near: scene::NEAR,
+        far: scene::FAR,
+        ..TrainConfig::default()
+    };
+    config.validate()?;
+    let layout = net.layout()?;
+    let timing = if ctx.has_timestamps() { "timestamp queries" } else { "submit and wait" };
+    eprintln!("timing by {timing}");
+
+    let yard = matmul_rate(&ctx, args.matmul_rows, args.hidden, args.reps, args.warmup)?;
+    eprintln!("yardstick matmul {}x{}x{}: {yard:.2} GFLOP/s", args.matmul_rows, args.hidden, args.hidden);
+
+    let samples = args.batch_rays as f64 * args.samples as f64;
+    let mut report = json!({
+        "adapter": ctx.adapter,
+        "timing": timing,
+        "config": config,
+        "samples_per_step": samples,
+        "yardstick": {"rows": args.matmul_rows, "k": args.hidden, "m": args.hidden, "gflops": yard},
+    });
+    if !args.kernels_only {
+        let views = scene::builtin(SceneViews { width: 100, height: 100, train: 8, val: 1, test: 0 });
+        let (cams, imgs) = views.training_views();
+        let mut trainer =
+            Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &TrainState::initial(&config)?)?;
+        let n_passes = trainer.chunks().len() as u32 * 10 + 1;
+        let mut timer = PassTimer::new(&ctx, n_passes);
+        let mut per_pass: Vec<(&'static str, Vec<f64>)> = Vec::new();
+        for rep in 0..args.warmup + args.reps {
+            eprintln!("timed step {}/{}", rep + 1, args.warmup + args.reps);
+            let times = trainer.timed_step(timer.as_mut())?;
+            if rep >= args.warmup {
+                for (name, dt) in times {
+                    match per_pass.iter_mut().find(|p| p.0 == name) {
+                        Some(p) => p.1.push(dt),
+                        None => per_pass.push((name, vec![dt])),
+                    }
+                }
+            }
+        }
+        let mut step_wall = Vec::new();
+        for rep in 0..args.reps {
+            eprintln!("whole step {}/{}", rep + 1, args.reps);
+            let t0 = Instant::now();
+            trainer.step()?;
+            trainer.finish()?;
+            step_wall.push(t0.elapsed().as_secs_f64());
+        }
+        let step_wall = median(step_wall);
+        let passes: Vec<(&str, f64)> = per_pass.into_iter().map(|(n, v)| (n, median(v))).collect();
+        let step_sum: f64 = passes.iter().map(|p| p.1).sum();
+        let (f_fwd, f_bwd, f_wgrad) = mlp_flops(&layout);
+        let rate = |name: &str, flops: f64| -> Option<f64> {
+            passes.iter().find(|p| p.0 == name).map(|p| flops * samples / p.1 / 1e9)
+        };
+        let (g_fwd, g_bwd, g_wgrad) =
+            (rate("mlp_forward", f_fwd), rate("mlp_backward", f_bwd), rate("weight_grad", f_wgrad));
+
+        let side = args.render_size;
+        let cam = views.train[0].camera.resized(side, side);
+        let renderer = Renderer::new(
+            ctx.clone(),
+            &layout,
+            RenderSettings {
+                samples: args.samples,
+                near: config.near,
+                far: config.far,
+                background: 1.0,
+                tile_rays: DEFAULT_TILE_RAYS,
+            },
+        )?;
+        let mut render_times = Vec::new();
+        for rep in 0..args.warmup + args.reps.min(3) {
+            let t0 = Instant::now();
+            renderer.render(trainer.params(), &cam, &mut |_, _| {})?;
+            if rep >= args.warmup {
+                render_times.push(t0.elapsed().as_secs_f64());
+            }
+        }
+        let render_rays = (side * side) as f64 / median(render_times);
+
+        println!("adapter: {}  ({timing})", ctx.adapter);
+        println!(
+            "config: {} rays x {} samples, {}x{} MLP (skip {}), encoding {}/{}; {} chunk(s)",
+            args.batch_rays,
+            args.samples,
+            args.layers,
+            args.hidden,
+            args.skip,
+            args.pos_freqs,
+            args.dir_freqs,
+            trainer.chunks().len()
+        );
+        println!("{:<20} {:>10} {:>7} {:>10}", "pass", "ms", "share", "GFLOP/s");
+        for (name, dt) in &passes {
+            let g = match *name {
+                "mlp_forward" => g_fwd,
+                "mlp_backward" => g_bwd,
+                "weight_grad" => g_wgrad,
+                _ => None,
+            };
+            println!(
+                "{name:<20} {:>10.2} {:>6.1}% {:>10}",
+                dt * 1e3,
+                100.0 * dt / step_sum,
+                g.map_or(String::new(), |g| format!("{g:.2}"))
+            );
+        }
+        println!("{:<20} {:>10.2}", "step (sum of passes)", step_sum * 1e3);
+        println!("{:<20} {:>10.2}", "step (wall)", step_wall * 1e3);
+        println!(
+            "train: {:.0} samples/s, {:.0} rays/s",
+            samples / step_wall,
+            args.batch_rays as f64 / step_wall
+        );
+        println!("render {side}x{side}: {render_rays:.0} rays/s");
+        println!("yardstick matmul: {yard:.2} GFLOP/s");
+        for (name, g) in [("mlp_forward", g_fwd), ("mlp_backward", g_bwd), ("weight_grad", g_wgrad)] {
+            if let Some(g) = g {
+                println!("{name}: {:.0}% of the yardstick", 100.0 * g / yard);
+            }
+        }
+        let obj = report.as_object_mut().expect("object");
+        obj.insert(
+            "passes".into(),
+            json!(passes
+                .iter()
+                .map(|(n, t)| json!({"pass": n, "ms": t * 1e3, "share": t / step_sum}))
+                .collect::<Vec<_>>()),
+        );
+        obj.insert("chunks".into(), json!(trainer.chunks().len()));
+        obj.insert("step_ms_sum".into(), json!(step_sum * 1e3));
+        obj.insert("step_ms_wall".into(), json!(step_wall * 1e3));
+        obj.insert("train_samples_per_s".into(), json!(samples / step_wall));
+        obj.insert("train_rays_per_s".into(), json!(args.batch_rays as f64 / step_wall));
+        obj.insert("render".into(), json!({"width": side, "height": side, "rays_per_s": render_rays}));
+        obj.insert(
+            "gflops".into(),
+            json!({"mlp_forward": g_fwd, "mlp_backward": g_bwd, "weight_grad": g_wgrad, "yardstick": yard}),
+        );
+    } else {
+        println!("adapter: {}  ({timing})", ctx.adapter);
+        println!("yardstick matmul: {yard:.2} GFLOP/s");
+    }
+    if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
+    Ok(())
+}

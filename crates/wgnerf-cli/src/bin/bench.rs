@@ -1,0 +1,5 @@
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    wgnerf_cli::exit(wgnerf_cli::bench::run(wgnerf_cli::bench::BenchArgs::parse()))
+}

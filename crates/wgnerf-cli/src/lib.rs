@@ -1,0 +1,119 @@
+//! The command-line tools as library functions (the binaries only parse arguments and map
+//! errors to exit codes), plus what they share: adapter and data arguments, the run folder,
+//! progress bars.
+
+pub mod bench;
+pub mod render;
+pub mod run_folder;
+pub mod train;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use clap::Args;
+use wgnerf::dataset::{self, Dataset, Format};
+use wgnerf::gpu::{list_adapters, GpuContext, ADAPTER_ENV};
+use wgnerf::{Error, Result};
+
+#[derive(Args, Debug, Clone, Default)]
+pub struct GpuArgs {
+    /// Use the adapter whose name contains NAME (case-insensitive); also WGNERF_ADAPTER.
+    #[arg(long, value_name = "NAME")]
+    pub adapter: Option<String>,
+    /// Print the adapters wgpu sees, in order of preference, and exit.
+    #[arg(long)]
+    pub list_adapters: bool,
+}
+
+impl GpuArgs {
+    /// Prints the adapter list when asked (returns true: the caller exits).
+    pub fn handle_list(&self) -> bool {
+        if self.list_adapters {
+            let adapters = list_adapters();
+            if adapters.is_empty() {
+                println!("no adapters found");
+            }
+            for (i, a) in adapters.iter().enumerate() {
+                println!("{i}: {a}");
+            }
+            println!("(first is the default; choose with --adapter NAME or {ADAPTER_ENV}=NAME)");
+        }
+        self.list_adapters
+    }
+
+    pub fn open(&self) -> Result<Arc<GpuContext>> {
+        let ctx = GpuContext::new(self.adapter.as_deref())?;
+        eprintln!("adapter: {}", ctx.adapter);
+        Ok(Arc::new(ctx))
+    }
+}
+
+#[derive(Args, Debug, Clone, Default)]
+pub struct DataArgs {
+    /// Dataset folder (NSVF or Blender layout); without it, the built-in procedural scene.
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Force the dataset layout instead of detecting it.
+    #[arg(long, value_parser = ["nsvf", "blender"])]
+    pub format: Option<String>,
+}
+
+/// Where a run's data came from, as recorded in its config.json.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DataSource {
+    /// A dataset folder, or None for the built-in scene.
+    pub path: Option<PathBuf>,
+    pub format: Option<Format>,
+}
+
+impl DataArgs {
+    pub fn source(&self) -> Result<DataSource> {
+        let format = self.format.as_deref().map(str::parse).transpose()?;
+        Ok(DataSource { path: self.data.clone(), format })
+    }
+}
+
+impl DataSource {
+    pub fn load(&self) -> Result<Dataset> {
+        match &self.path {
+            Some(p) => {
+                eprintln!("loading {}", p.display());
+                dataset::load(p, self.format)
+            }
+            None => {
+                eprintln!("using the built-in scene");
+                Ok(wgnerf::scene::builtin(Default::default()))
+            }
+        }
+    }
+
+    pub fn is_builtin(&self) -> bool {
+        self.path.is_none()
+    }
+}
+
+/// Runs a tool's body: errors print as one line and exit with 1.
+pub fn exit(result: Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::config(format!("JSON: {e}")))?;
+    std::fs::write(path, text + "\n").map_err(|e| Error::io(path, e))
+}
+
+pub(crate) fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    let style = indicatif::ProgressStyle::with_template(template)
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    bar.set_style(style);
+    bar
+}

@@ -1,0 +1,354 @@
+//! `train`: fits a NeRF to a dataset (or the built-in scene) and keeps everything in a run
+//! folder.
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use serde_json::json;
+use wgnerf::checkpoint::Checkpoint;
+use wgnerf::config::{SampleFrom, TrainConfig};
+use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::trainer::{TrainState, Trainer};
+use wgnerf::training::{self, EvalEvent, LogEvent, Observer, Schedule};
+use wgnerf::{picture, Error, Result};
+
+use crate::run_folder::{RunConfig, RunFolder};
+use crate::{progress_bar, write_json, DataArgs, GpuArgs};
+
+#[derive(Parser, Debug, Clone, Default)]
+#[command(name = "train", version, about = "Train a NeRF with WGSL compute shaders (wgpu).")]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    /// Run folder: config.json, log.jsonl, checkpoint, pictures, summary.json.
+    #[arg(long, value_name = "RUN_DIR", default_value = "runs/latest")]
+    pub out: PathBuf,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Train until this many steps are done [dataset: 50000; built-in scene: 260].
+    #[arg(long)]
+    pub steps: Option<u32>,
+    /// Rays per step [4096; built-in scene: 1024].
+    #[arg(long)]
+    pub batch_rays: Option<u32>,
+    /// Stratified samples per ray [64; built-in scene: 24].
+    #[arg(long)]
+    pub samples: Option<u32>,
+    /// Positional-encoding frequencies of positions, 0 to switch it off [5].
+    #[arg(long)]
+    pub pos_freqs: Option<u32>,
+    /// Positional-encoding frequencies of view directions, 0 to switch it off [2].
+    #[arg(long)]
+    pub dir_freqs: Option<u32>,
+    /// Neurons per trunk layer [128; built-in scene: 64].
+    #[arg(long)]
+    pub hidden: Option<u32>,
+    /// Trunk layers [4].
+    #[arg(long)]
+    pub layers: Option<u32>,
+    /// Concatenate the encoded position again after this many layers, 0 for never [2].
+    #[arg(long)]
+    pub skip: Option<u32>,
+    /// Adam learning rate [4e-3].
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Learning-rate factor per --lr-decay-steps [0.25].
+    #[arg(long)]
+    pub lr_decay: Option<f64>,
+    /// Steps over which the learning rate falls by --lr-decay [50000].
+    #[arg(long)]
+    pub lr_decay_steps: Option<u32>,
+    /// Decay the learning rate in whole steps rather than smoothly.
+    #[arg(long)]
+    pub lr_staircase: bool,
+    /// Near sampling bound [from bbox.txt, else the dataset's convention].
+    #[arg(long)]
+    pub near: Option<f32>,
+    /// Far sampling bound [from bbox.txt, else the dataset's convention].
+    #[arg(long)]
+    pub far: Option<f32>,
+    /// Draw a step's rays from one random training image or from all of them [single].
+    #[arg(long, value_parser = ["single", "all"])]
+    pub sample_from: Option<String>,
+    /// Evaluate a held-out view (and checkpoint) every N steps [500; built-in scene: 130].
+    #[arg(long)]
+    pub eval_every: Option<u32>,
+    /// Read the loss back every N steps [100; built-in scene: 26].
+    #[arg(long)]
+    pub log_every: Option<u32>,
+    /// Skip scoring every held-out view at the end (for timing runs).
+    #[arg(long)]
+    pub no_final_eval: bool,
+    /// Seed of the initial weights and of every random choice [0].
+    #[arg(long)]
+    pub seed: Option<u32>,
+    /// Rays per GPU chunk of a step [chosen from the adapter's limits].
+    #[arg(long)]
+    pub chunk_rays: Option<u32>,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+/// The defaults: the seed's hyperparameters for datasets; for the built-in scene a smaller
+/// network and batch that finish in minutes on a CPU rasterizer.
+fn defaults(builtin: bool) -> (TrainConfig, Schedule) {
+    let seed = TrainConfig::default();
+    if builtin {
+        let c = wgnerf::scene::training_config();
+        (c, Schedule { steps: 260, eval_every: 130, log_every: 26, final_eval: true })
+    } else {
+        (seed, Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true })
+    }
+}
+
+impl TrainArgs {
+    /// Flags that change the mathematics (refused on --resume, which keeps the run's).
+    fn math_flags(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        let mut check = |set: bool, name| {
+            if set {
+                v.push(name)
+            }
+        };
+        check(self.batch_rays.is_some(), "--batch-rays");
+        check(self.samples.is_some(), "--samples");
+        check(self.pos_freqs.is_some(), "--pos-freqs");
+        check(self.dir_freqs.is_some(), "--dir-freqs");
+        check(self.hidden.is_some(), "--hidden");
+        check(self.layers.is_some(), "--layers");
+        check(self.skip.is_some(), "--skip");
+        check(self.lr.is_some(), "--lr");
+        check(self.lr_decay.is_some(), "--lr-decay");
+        check(self.lr_decay_steps.is_some(), "--lr-decay-steps");
+        check(self.lr_staircase, "--lr-staircase");
+        check(self.near.is_some(), "--near");
+        check(self.far.is_some(), "--far");
+        check(self.sample_from.is_some(), "--sample-from");
+        check(self.seed.is_some(), "--seed");
+        check(self.chunk_rays.is_some(), "--chunk-rays");
+        v
+    }
+
+    fn apply(&self, c: &mut TrainConfig, s: &mut Schedule) {
+        let n = &mut c.net;
+        macro_rules! set {
+            ($($flag:ident => $dst:expr),* $(,)?) => { $( if let Some(v) = self.$flag { $dst = v; } )* };
+        }
+        set!(
+            batch_rays => c.batch_rays, samples => c.samples, pos_freqs => n.pos_freqs,
+            dir_freqs => n.dir_freqs, hidden => n.hidden, layers => n.layers, skip => n.skip,
+            lr => c.lr, lr_decay => c.lr_decay, lr_decay_steps => c.lr_decay_steps,
+            near => c.near, far => c.far, seed => c.seed, chunk_rays => c.chunk_rays,
+            steps => s.steps, eval_every => s.eval_every, log_every => s.log_every,
+        );
+        c.lr_staircase |= self.lr_staircase;
+        if let Some(f) = &self.sample_from {
+            c.sample_from = if f == "all" { SampleFrom::All } else { SampleFrom::Single };
+        }
+    }
+}
+
+/// Writes the log, pictures and checkpoints as the loop reports, and drives the progress bar.
+struct RunObserver<'a> {
+    run: &'a RunFolder,
+    config: &'a TrainConfig,
+    bar: indicatif::ProgressBar,
+    pending: Option<serde_json::Value>,
+    near_far: (f32, f32),
+}
+
+impl RunObserver<'_> {
+    fn flush(&mut self) -> Result<()> {
+        if let Some(record) = self.pending.take() {
+            self.run.append_log(&record)?;
+        }
+        Ok(())
+    }
+}
+
+impl Observer for RunObserver<'_> {
+    fn stepped(&mut self, step: u32) {
+        self.bar.set_position(step as u64);
+    }
+
+    fn logged(&mut self, e: &LogEvent) -> Result<()> {
+        self.flush()?;
+        let msg = format!("loss {:.5}  train {:.2} dB  {:.0} rays/s", e.loss, e.train_psnr, e.rays_per_s);
+        // Without a terminal the bar is hidden: print the log point instead.
+        if self.bar.is_hidden() {
+            eprintln!("step {}/{}: {msg}", e.step, self.bar.length().unwrap_or(0));
+        }
+        self.bar.set_message(msg);
+        self.pending = Some(serde_json::to_value(e).map_err(|e| Error::config(e.to_string()))?);
+        Ok(())
+    }
+
+    fn evaluated(&mut self, e: &EvalEvent<'_>, trainer: &mut Trainer) -> Result<()> {
+        if let Some(serde_json::Value::Object(m)) = &mut self.pending {
+            m.insert("val_psnr".into(), json!(e.psnr));
+            m.insert("val_view".into(), json!(e.view.name));
+        }
+        self.flush()?;
+        let pred = picture::rgb_image(e.rendered);
+        let depth = picture::depth_image(e.rendered, self.near_far.0, self.near_far.1);
+        let mut panels = vec![pred];
+        if let Some(img) = &e.view.image {
+            panels.push(picture::target_image(img));
+        }
+        panels.push(depth);
+        let refs: Vec<&picture::Rgb> = panels.iter().collect();
+        let panel = picture::enlarge(&picture::side_by_side(&refs), 256);
+        picture::save(&panel, &self.run.path(&format!("eval_{:06}.png", e.step)))?;
+        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
+        self.run.plot()?;
+        self.bar.println(format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr));
+        Ok(())
+    }
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    if args.gpu.handle_list() {
+        return Ok(());
+    }
+    let run = RunFolder::create(&args.out)?;
+    let (run_config, state) = if args.resume {
+        let mut rc = RunFolder::read_config(&args.out)?;
+        let flags = args.math_flags();
+        if !flags.is_empty() {
+            return Err(Error::config(format!(
+                "--resume keeps the run's settings; drop {} (or train a new run)",
+                flags.join(", ")
+            )));
+        }
+        let ck = Checkpoint::load(&run.checkpoint_path())?;
+        if ck.config != rc.train {
+            return Err(Error::bad_file(
+                run.checkpoint_path(),
+                "checkpoint does not belong to this run's config.json",
+            ));
+        }
+        if args.data.data.is_some() {
+            rc.data = args.data.source()?;
+        }
+        let mut s = Schedule {
+            steps: rc.steps,
+            eval_every: rc.eval_every,
+            log_every: rc.log_every,
+            final_eval: true,
+        };
+        let mut c = rc.train.clone();
+        args.apply(&mut c, &mut s);
+        rc.steps = s.steps;
+        rc.eval_every = s.eval_every;
+        rc.log_every = s.log_every;
+        eprintln!("resuming {} at step {}", args.out.display(), ck.state.step);
+        (rc, ck.state)
+    } else {
+        let data = args.data.source()?;
+        let (mut c, mut s) = defaults(data.is_builtin());
+        // Bounds from the dataset unless given; filled in after loading.
+        c.near = f32::NAN;
+        c.far = f32::NAN;
+        args.apply(&mut c, &mut s);
+        let rc = RunConfig {
+            data,
+            train: c,
+            steps: s.steps,
+            eval_every: s.eval_every,
+            log_every: s.log_every,
+            wgnerf_version: env!("CARGO_PKG_VERSION").into(),
+        };
+        (rc, TrainState { step: 0, params: vec![], m: vec![], v: vec![] })
+    };
+    let dataset = run_config.data.load()?;
+    let mut run_config = run_config;
+    let c = &mut run_config.train;
+    if c.near.is_nan() {
+        c.near = dataset.near;
+    }
+    if c.far.is_nan() {
+        c.far = dataset.far;
+    }
+    c.validate()?;
+    eprintln!(
+        "{} training views, {} held-out; near {} far {} ({})",
+        dataset.train.len(),
+        dataset.val.len(),
+        c.near,
+        c.far,
+        dataset.bounds_from
+    );
+    let state = if args.resume { state } else { TrainState::initial(c)? };
+    if !args.resume {
+        run.write_config(&run_config)?;
+        let _ = std::fs::remove_file(run.path("log.jsonl"));
+    } else {
+        run.write_config(&run_config)?;
+        run.truncate_log(state.step)?;
+    }
+    let elapsed_before =
+        run.read_log()?.last().and_then(|r| r.get("elapsed_s").and_then(|v| v.as_f64())).unwrap_or(0.0);
+
+    let ctx = args.gpu.open()?;
+    let config = run_config.train.clone();
+    let (cams, imgs) = dataset.training_views();
+    let mut trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
+    let renderer = Renderer::new(
+        ctx,
+        &trainer.layout,
+        RenderSettings {
+            samples: config.samples,
+            near: config.near,
+            far: config.far,
+            background: config.background,
+            tile_rays: DEFAULT_TILE_RAYS,
+        },
+    )?;
+    let schedule = Schedule {
+        steps: run_config.steps,
+        eval_every: run_config.eval_every,
+        log_every: run_config.log_every,
+        final_eval: !args.no_final_eval,
+    };
+    let bar = progress_bar(
+        schedule.steps as u64,
+        "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg} (eta {eta})",
+    );
+    bar.set_position(state.step as u64);
+    let mut observer = RunObserver {
+        run: &run,
+        config: &config,
+        bar: bar.clone(),
+        pending: None,
+        near_far: (config.near, config.far),
+    };
+    let summary =
+        training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed_before, &mut observer)?;
+    observer.flush()?;
+    bar.finish_and_clear();
+    run.save_checkpoint(&Checkpoint { config: config.clone(), state: trainer.state()? })?;
+    run.plot()?;
+    let train_psnr = summary.train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
+    write_json(
+        &run.path("summary.json"),
+        &json!({
+            "step": summary.step,
+            "train_psnr": train_psnr,
+            "val_psnr": summary.val_psnr,
+            "seconds": summary.seconds,
+            "val_views": summary.val_views,
+            "adapter": trainer.context().adapter,
+        }),
+    )?;
+    println!(
+        "step {}: train {} dB, held-out {} dB over {} views, {:.1} s of training -> {}",
+        summary.step,
+        train_psnr.map_or("-".into(), |p| format!("{p:.2}")),
+        summary.val_psnr.map_or("-".into(), |p| format!("{p:.2}")),
+        summary.val_views.len(),
+        summary.seconds,
+        run.dir.display()
+    );
+    Ok(())
+}

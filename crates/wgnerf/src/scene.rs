@@ -1,0 +1,199 @@
+//! The built-in scene: a few shaded solids ray-traced on the CPU into RGBA views (alpha is
+//! pixel coverage from 3×3 supersampling), so training needs no files at all.
+
+use glam::DVec3;
+
+use crate::camera::Camera;
+use crate::dataset::{Dataset, Image, View};
+use crate::rng::SplitMix64;
+
+enum Shape {
+    Sphere { center: DVec3, radius: f64 },
+    Box { center: DVec3, half: DVec3 },
+}
+
+struct Solid {
+    shape: Shape,
+    /// Albedo at the solid's lowest and highest z, blended linearly in between.
+    low: DVec3,
+    high: DVec3,
+    z_range: (f64, f64),
+}
+
+/// Settings of the built-in scene's views.
+#[derive(Clone, Copy, Debug)]
+pub struct SceneViews {
+    pub width: u32,
+    pub height: u32,
+    pub train: usize,
+    pub val: usize,
+    pub test: usize,
+}
+
+impl Default for SceneViews {
+    fn default() -> Self {
+        SceneViews { width: 64, height: 64, train: 60, val: 6, test: 24 }
+    }
+}
+
+pub const CAMERA_RADIUS: f64 = 4.0;
+pub const NEAR: f32 = 2.5;
+pub const FAR: f32 = 5.5;
+
+fn solids() -> Vec<Solid> {
+    vec![
+        Solid {
+            shape: Shape::Sphere { center: DVec3::new(0.25, 0.2, 0.05), radius: 0.55 },
+            low: DVec3::new(0.85, 0.25, 0.1),
+            high: DVec3::new(0.95, 0.75, 0.2),
+            z_range: (-0.5, 0.6),
+        },
+        Solid {
+            shape: Shape::Box { center: DVec3::new(-0.45, -0.35, -0.3), half: DVec3::new(0.35, 0.3, 0.3) },
+            low: DVec3::new(0.1, 0.25, 0.7),
+            high: DVec3::new(0.3, 0.6, 0.9),
+            z_range: (-0.6, 0.0),
+        },
+        Solid {
+            shape: Shape::Sphere { center: DVec3::new(-0.3, 0.55, -0.35), radius: 0.25 },
+            low: DVec3::new(0.15, 0.6, 0.2),
+            high: DVec3::new(0.5, 0.85, 0.3),
+            z_range: (-0.6, -0.1),
+        },
+    ]
+}
+
+/// Nearest hit in front of `o` along unit `d`: distance and normal.
+fn hit(shape: &Shape, o: DVec3, d: DVec3) -> Option<(f64, DVec3)> {
+    match *shape {
+        Shape::Sphere { center, radius } => {
+            let oc = o - center;
+            let b = oc.dot(d);
+            let disc = b * b - (oc.length_squared() - radius * radius);
+            if disc < 0.0 {
+                return None;
+            }
+            let t = -b - disc.sqrt();
+            (t > 1e-6).then(|| (t, (o + t * d - center) / radius))
+        }
+        Shape::Box { center, half } => {
+            let inv = d.recip();
+            let t0 = (center - half - o) * inv;
+            let t1 = (center + half - o) * inv;
+            let tmin = t0.min(t1);
+            let tmax = t0.max(t1);
+            let enter = tmin.max_element();
+            let exit = tmax.min_element();
+            if enter > exit || enter <= 1e-6 {
+                return None;
+            }
+            let p = (o + enter * d - center) / half;
+            let a = p.abs();
+            let n = if a.x >= a.y && a.x >= a.z {
+                DVec3::new(p.x.signum(), 0.0, 0.0)
+            } else if a.y >= a.z {
+                DVec3::new(0.0, p.y.signum(), 0.0)
+            } else {
+                DVec3::new(0.0, 0.0, p.z.signum())
+            };
+            Some((enter, n))
+        }
+    }
+}
+
+/// The colour seen along a ray, or `None` for the (transparent) background.
+fn trace(solids: &[Solid], o: DVec3, d: DVec3) -> Option<DVec3> {
+    let light = DVec3::new(0.4, -0.3, 0.85).normalize();
+    let (t, n, s) = solids
+        .iter()
+        .filter_map(|s| hit(&s.shape, o, d).map(|(t, n)| (t, n, s)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))?;
+    let p = o + t * d;
+    let f = ((p.z - s.z_range.0) / (s.z_range.1 - s.z_range.0)).clamp(0.0, 1.0);
+    let albedo = s.low.lerp(s.high, f);
+    Some(albedo * (0.4 + 0.6 * n.dot(light).max(0.0)))
+}
+
+/// One RGBA view with 3×3 supersampling (straight alpha: colour of the covered part).
+pub fn render_view(cam: &Camera) -> Image {
+    let solids = solids();
+    let mut rgba = Vec::with_capacity(cam.pixels() as usize * 4);
+    let o = cam.origin();
+    for py in 0..cam.height {
+        for px in 0..cam.width {
+            let mut sum = DVec3::ZERO;
+            let mut covered = 0;
+            for sy in 0..3 {
+                for sx in 0..3 {
+                    let u = (px as f64 + (sx as f64 + 0.5) / 3.0 - cam.cx) / cam.fx;
+                    let v = (py as f64 + (sy as f64 + 0.5) / 3.0 - cam.cy) / cam.fy;
+                    let d = cam.c2w.transform_vector3(DVec3::new(u, v, 1.0)).normalize();
+                    if let Some(c) = trace(&solids, o, d) {
+                        sum += c;
+                        covered += 1;
+                    }
+                }
+            }
+            let color = if covered > 0 { sum / covered as f64 } else { DVec3::ONE };
+            let q = |x: f64| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
+            rgba.extend_from_slice(&[q(color.x), q(color.y), q(color.z), q(covered as f64 / 9.0)]);
+        }
+    }
+    Image { width: cam.width, height: cam.height, rgba }
+}
+
+fn camera_at(azimuth: f64, elevation: f64, views: &SceneViews) -> Camera {
+    let eye = DVec3::new(elevation.cos() * azimuth.cos(), elevation.cos() * azimuth.sin(), elevation.sin())
+        * CAMERA_RADIUS;
+    // A field of view of about 40 degrees, as in the NeRF-synthetic scenes.
+    let focal = 0.5 * views.width as f64 / (20f64.to_radians()).tan();
+    Camera::look_at(eye, DVec3::ZERO, DVec3::Z, focal, views.width, views.height)
+}
+
+/// The built-in scene: training and validation views scattered over the upper hemisphere
+/// (seeded, so always the same), test poses on a circle at 30 degrees of elevation.
+pub fn builtin(views: SceneViews) -> Dataset {
+    let mut rng = SplitMix64::new(2020);
+    let mut scattered = |n: usize, prefix: &str| -> Vec<View> {
+        (0..n)
+            .map(|i| {
+                let az = rng.range(0.0, std::f64::consts::TAU);
+                let el = rng.range(0.05, 1.0).asin();
+                let camera = camera_at(az, el, &views);
+                let image = Some(render_view(&camera));
+                View { name: format!("{prefix}_{i:04}"), camera, image }
+            })
+            .collect()
+    };
+    let train = scattered(views.train, "0_train");
+    let val = scattered(views.val, "1_val");
+    let test = (0..views.test)
+        .map(|i| {
+            let az = i as f64 / views.test.max(1) as f64 * std::f64::consts::TAU;
+            let camera = camera_at(az, 30f64.to_radians(), &views);
+            let image = Some(render_view(&camera));
+            View { name: format!("2_test_{i:04}"), camera, image }
+        })
+        .collect();
+    Dataset {
+        source: "builtin".into(),
+        train,
+        val,
+        test,
+        near: NEAR,
+        far: FAR,
+        bounds_from: "built-in scene".into(),
+    }
+}
+
+/// Training settings for the built-in scene: the seed's network at half width, fewer samples
+/// and rays per step, so that the default run takes minutes on a CPU rasterizer.
+pub fn training_config() -> crate::config::TrainConfig {
+    let mut c = crate::config::TrainConfig::default();
+    c.net.hidden = 64;
+    c.batch_rays = 1024;
+    c.samples = 24;
+    c.near = NEAR;
+    c.far = FAR;
+    c
+}
