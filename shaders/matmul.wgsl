@@ -3,58 +3,62 @@
 // registers, X staged in workgroup memory as [k][TILE]). Its FLOP rate on an adapter is what
 // the MLP kernels are measured against.
 
+// The shape is fixed at pipeline creation (overrides), so the compiler sees constant bounds.
 override WG: u32 = 128u; // output columns per workgroup
+override N: u32 = 1u;
+override K: u32 = 1u;
+override M: u32 = 1u;
 const TILE: u32 = 32u;
 const TQ: u32 = 8u;
-const KC: u32 = 64u;     // rows of k staged per barrier
+const KC: u32 = 128u;    // rows of k staged per barrier (k up to 2 * KC)
 const GROUP_STRIDE: u32 = 32768u;
 
-struct Dims {
-    n: u32,
-    k: u32,
-    m: u32,
-    col_blocks: u32, // ceil(m / WG)
-}
-
-@group(0) @binding(0) var<uniform> dims: Dims;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<f32>;
-@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> w: array<f32>;
+@group(0) @binding(2) var<storage, read_write> y: array<f32>;
 
 var<workgroup> xs: array<vec4<f32>, KC * TQ>;
 
-@compute @workgroup_size(WG)
-fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * GROUP_STRIDE;
-    let col = (g % dims.col_blocks) * WG + lid;
-    let row0 = (g / dims.col_blocks) * TILE;
-    var acc: array<vec4<f32>, TQ>;
-    for (var k0 = 0u; k0 < dims.k; k0 += KC) {
-        let kn = min(KC, dims.k - k0);
+// Accumulates rows [c * KC, c * KC + KC) of k. Written as guarded calls rather than a loop:
+// a loop around barriers costs lavapipe half its speed.
+fn k_chunk(c: u32, col: u32, row0: u32, lid: u32, acc: ptr<function, array<vec4<f32>, TQ>>) {
+    let k0 = c * KC;
+    if (k0 < K) {
+        let kn = min(KC, K - k0);
         for (var e = lid; e < KC * TILE; e += WG) {
             let r = e / KC;
             let kk = e % KC;
             var v = 0.0;
-            if (row0 + r < dims.n && kk < kn) {
-                v = x[(row0 + r) * dims.k + k0 + kk];
+            if (row0 + r < N && kk < kn) {
+                v = x[(row0 + r) * K + k0 + kk];
             }
             xs[kk * TQ + r / 4u][r % 4u] = v;
         }
         workgroupBarrier();
-        if (col < dims.m) {
+        if (col < M) {
             for (var kk = 0u; kk < kn; kk++) {
-                let wv = vec4<f32>(w[(k0 + kk) * dims.m + col]);
+                let wv = vec4<f32>(w[(k0 + kk) * M + col]);
                 for (var q = 0u; q < TQ; q++) {
-                    acc[q] = fma(wv, xs[kk * TQ + q], acc[q]);
+                    (*acc)[q] = fma(wv, xs[kk * TQ + q], (*acc)[q]);
                 }
             }
         }
         workgroupBarrier();
     }
-    if (col < dims.m) {
+}
+
+@compute @workgroup_size(WG)
+fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let g = wid.x + wid.y * GROUP_STRIDE;
+    let col = (g % ((M + WG - 1u) / WG)) * WG + lid;
+    let row0 = (g / ((M + WG - 1u) / WG)) * TILE;
+    var acc: array<vec4<f32>, TQ>;
+    k_chunk(0u, col, row0, lid, &acc);
+    k_chunk(1u, col, row0, lid, &acc);
+    if (col < M) {
         for (var r = 0u; r < TILE; r++) {
-            if (row0 + r < dims.n) {
-                y[(row0 + r) * dims.m + col] = acc[r / 4u][r % 4u];
+            if (row0 + r < N) {
+                y[(row0 + r) * M + col] = acc[r / 4u][r % 4u];
             }
         }
     }

@@ -40,11 +40,14 @@ fn matvec_t(l: Layer, k: u32) -> array<vec4<f32>, TQ> {
 // Zero the gradient where the forward ReLU output of neuron k was not positive.
 fn relu_mask(g: array<vec4<f32>, TQ>, k: u32, act_col: u32, first: u32) -> array<vec4<f32>, TQ> {
     var m = g;
+    // Uniforms read once into registers: lavapipe reloads them inside loops otherwise.
+    let n = chunk.n_samples;
+    let stride = net.acts_stride;
     for (var r = 0u; r < TILE; r++) {
         let s = first + r;
         var y = 0.0;
-        if (s < chunk.n_samples) {
-            y = acts[s * net.acts_stride + act_col + k];
+        if (s < n) {
+            y = acts[s * stride + act_col + k];
         }
         if (!(y > 0.0)) {
             m[r / 4u][r % 4u] = 0.0;
@@ -57,11 +60,26 @@ fn store(g: array<vec4<f32>, TQ>, k: u32, dz_col: u32, first: u32) {
     for (var q = 0u; q < TQ; q++) {
         tile[k * TQ + q] = g[q];
     }
+    let n = chunk.n_samples;
+    let stride = net.dz_stride;
     for (var r = 0u; r < TILE; r++) {
         let s = first + r;
-        if (s < chunk.n_samples) {
-            dz[s * net.dz_stride + dz_col + k] = g[r / 4u][r % 4u];
+        if (s < n) {
+            dz[s * stride + dz_col + k] = g[r / 4u][r % 4u];
         }
+    }
+}
+
+// From the gradient of trunk layer i's pre-activation (in the tile) to that of layer i - 1,
+// if the network has layer i; a skip layer's encoding rows need no gradient. Written out as
+// guarded calls rather than a loop: a loop around barriers costs lavapipe half its speed.
+fn trunk_layer_back(i: u32, k: u32, first: u32) {
+    if (i < net.depth) {
+        let below = net.layers[i - 1u];
+        let g = relu_mask(matvec_t(net.layers[i], k), k, below.act_off, first);
+        workgroupBarrier();
+        store(g, k, below.dz_off, first);
+        workgroupBarrier();
     }
 }
 
@@ -123,12 +141,20 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
     store(g, k, l_last.dz_off, first);
     workgroupBarrier();
 
-    // The rest of the trunk, top down; a skip layer's encoding rows need no gradient.
-    for (var i = depth - 1u; i > 0u; i--) {
-        let below = net.layers[i - 1u];
-        let gi = relu_mask(matvec_t(net.layers[i], k), k, below.act_off, first);
-        workgroupBarrier();
-        store(gi, k, below.dz_off, first);
-        workgroupBarrier();
-    }
+    // The rest of the trunk, top down.
+    trunk_layer_back(15u, k, first);
+    trunk_layer_back(14u, k, first);
+    trunk_layer_back(13u, k, first);
+    trunk_layer_back(12u, k, first);
+    trunk_layer_back(11u, k, first);
+    trunk_layer_back(10u, k, first);
+    trunk_layer_back(9u, k, first);
+    trunk_layer_back(8u, k, first);
+    trunk_layer_back(7u, k, first);
+    trunk_layer_back(6u, k, first);
+    trunk_layer_back(5u, k, first);
+    trunk_layer_back(4u, k, first);
+    trunk_layer_back(3u, k, first);
+    trunk_layer_back(2u, k, first);
+    trunk_layer_back(1u, k, first);
 }

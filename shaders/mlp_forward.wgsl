@@ -60,13 +60,16 @@ fn head_dot(l: Layer, r: u32, c: u32) -> f32 {
 // Encoding columns [col, col + len) of the tile's samples into tile rows HIDDEN.. (coalesced
 // reads along the encoding row).
 fn load_enc(first: u32, col: u32, len: u32, lid: u32) {
+    // Uniforms read once into registers: lavapipe reloads them inside loops otherwise.
+    let n = chunk.n_samples;
+    let stride = net.enc_stride;
     for (var i = lid; i < len * TILE; i += HIDDEN) {
         let r = i / len;
         let k = i % len;
         let s = first + r;
         var v = 0.0;
-        if (s < chunk.n_samples) {
-            v = enc[s * net.enc_stride + col + k];
+        if (s < n) {
+            v = enc[s * stride + col + k];
         }
         tile[(HIDDEN + k) * TQ + r / 4u][r % 4u] = v;
     }
@@ -78,12 +81,26 @@ fn store(acc: array<vec4<f32>, TQ>, j: u32, act_col: u32, first: u32) {
         tile[j * TQ + q] = acc[q];
     }
     if (STORE_ACTS) {
+        let n = chunk.n_samples;
+        let stride = net.acts_stride;
         for (var r = 0u; r < TILE; r++) {
             let s = first + r;
-            if (s < chunk.n_samples) {
-                acts[s * net.acts_stride + act_col + j] = acc[r / 4u][r % 4u];
+            if (s < n) {
+                acts[s * stride + act_col + j] = acc[r / 4u][r % 4u];
             }
         }
+    }
+}
+
+// Trunk layer i, if the network has it. The trunk is written out as sixteen guarded calls
+// rather than a loop: a loop around barriers costs lavapipe half its speed.
+fn trunk_layer(i: u32, j: u32, first: u32) {
+    if (i < net.depth) {
+        let l = net.layers[i];
+        let y = relu(matvec(l, j));
+        workgroupBarrier();
+        store(y, j, l.act_off, first);
+        workgroupBarrier();
     }
 }
 
@@ -93,13 +110,22 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     let depth = net.depth;
     load_enc(first, 0u, net.pos_dim, j);
     workgroupBarrier();
-    for (var i = 0u; i < depth; i++) {
-        let l = net.layers[i];
-        let y = relu(matvec(l, j));
-        workgroupBarrier();
-        store(y, j, l.act_off, first);
-        workgroupBarrier();
-    }
+    trunk_layer(0u, j, first);
+    trunk_layer(1u, j, first);
+    trunk_layer(2u, j, first);
+    trunk_layer(3u, j, first);
+    trunk_layer(4u, j, first);
+    trunk_layer(5u, j, first);
+    trunk_layer(6u, j, first);
+    trunk_layer(7u, j, first);
+    trunk_layer(8u, j, first);
+    trunk_layer(9u, j, first);
+    trunk_layer(10u, j, first);
+    trunk_layer(11u, j, first);
+    trunk_layer(12u, j, first);
+    trunk_layer(13u, j, first);
+    trunk_layer(14u, j, first);
+    trunk_layer(15u, j, first);
     let l_sigma = net.layers[depth];
     for (var r = j; r < TILE; r += HIDDEN) {
         heads[r].x = max(head_dot(l_sigma, r, 0u), 0.0);

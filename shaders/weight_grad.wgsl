@@ -52,20 +52,19 @@ fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     let row0 = task.slice * wg.slice_rows;
     let row_end = min(row0 + wg.slice_rows, chunk.n_samples);
     let x_step = task.x_stride / 4u;
+    let x_col = task.x_col / 4u;
     let dz_step = net.dz_stride;
-    var x_idx = (row0 * task.x_stride + task.x_col) / 4u;
-    var dz_idx = row0 * dz_step + l.dz_off + j;
+    let dz_col = l.dz_off + j;
     var acc: array<vec4<f32>, KQ>;
     var bias = 0.0;
     for (var s = row0; s < row_end; s++) {
-        let g = dz[dz_idx];
+        let g = dz[s * dz_step + dz_col];
         let gv = vec4<f32>(g);
+        let xb = s * x_step + x_col;
         for (var q = 0u; q < KQ; q++) {
-            acc[q] = fma(gv, x[x_idx + q], acc[q]);
+            acc[q] = fma(gv, x[xb + q], acc[q]);
         }
         bias += g;
-        x_idx += x_step;
-        dz_idx += dz_step;
     }
     let dst = task.slice * net.n_params;
     for (var k = task.k0; k < task.k_end; k++) {

@@ -24,7 +24,10 @@ fn every_kernel_validates() {
                 .flat_map(|c| [fused(c, &[("STORE_ACTS", 1.0)]), fused(c, &[("STORE_ACTS", 0.0)])])
                 .collect(),
             "mlp_backward" => configs.iter().map(|c| fused(c, &[])).collect(),
-            "matmul" => vec![vec![("WG", 128.0)], vec![("WG", 64.0)]],
+            "matmul" => vec![
+                vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
+                vec![("WG", 64.0), ("N", 37.0), ("K", 250.0), ("M", 3.0)],
+            ],
             _ => vec![vec![]],
         };
         for constants in sets {

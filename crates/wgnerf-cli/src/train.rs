@@ -202,7 +202,12 @@ impl Observer for RunObserver<'_> {
         picture::save(&panel, &self.run.path(&format!("eval_{:06}.png", e.step)))?;
         self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
         self.run.plot()?;
-        self.bar.println(format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr));
+        let line = format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr);
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
         Ok(())
     }
 }

@@ -23,8 +23,10 @@ use crate::rng;
 /// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
 /// bindings are.
 const MAX_CHUNK_SAMPLES: u64 = 131_072;
-/// Rows per split-K slice of the weight gradients.
-const SLICE_ROWS: u32 = 1024;
+/// Rows per split-K slice of the weight gradients: short slices keep a workgroup's rows in
+/// cache and give a GPU many workgroups; longer ones only when the partial sums would not fit
+/// one storage binding.
+const SLICE_ROWS: u32 = 256;
 
 /// What a checkpoint holds of a run besides its configuration.
 #[derive(Clone, Debug, PartialEq)]
@@ -141,7 +143,7 @@ impl Trainer {
             encode: Encode::new(&ctx, &layout, config.samples)?,
             forward: MlpForward::new(&ctx, &layout, true)?,
             backward: MlpBackward::new(&ctx, &layout)?,
-            wgrad: WeightGrad::new(&ctx, &layout, max_samples, SLICE_ROWS)?,
+            wgrad: WeightGrad::new(&ctx, &layout, max_samples, slice_rows(&layout, max_samples, &ctx))?,
             composite: Composite::new(&ctx, config.samples, config.background)?,
             loss: Loss::new(&ctx, config.batch_rays, max_rays)?,
             adam: Adam::new(&ctx, layout.n_params)?,
@@ -509,6 +511,12 @@ fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Ve
             ChunkGpu { ray_offset, n_rays, n_samples: n_rays * config.samples, index: i }
         })
         .collect()
+}
+
+fn slice_rows(layout: &NetLayout, max_samples: u32, ctx: &GpuContext) -> u32 {
+    let slices_fit =
+        (ctx.limits.max_storage_buffer_binding_size / (layout.n_params as u64 * 4)).max(1) as u32;
+    max_samples.div_ceil(slices_fit).next_multiple_of(SLICE_ROWS).max(SLICE_ROWS)
 }
 
 fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {

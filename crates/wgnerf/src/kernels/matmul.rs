@@ -6,37 +6,29 @@ use crate::kernels::whole;
 
 const TILE: u32 = 32;
 
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct DimsGpu {
-    n: u32,
-    k: u32,
-    m: u32,
-    col_blocks: u32,
-}
-
-/// Y[n][m] = X[n][k] W[k][m] for fixed dimensions.
+/// Y[n][m] = X[n][k] W[k][m] for one shape (compiled in).
 pub struct Matmul {
     kernel: Kernel,
-    dims: wgpu::Buffer,
     groups: u32,
 }
 
 impl Matmul {
+    /// `k` at most 256.
     pub fn new(ctx: &GpuContext, n: u32, k: u32, m: u32) -> Result<Self> {
         use Binding::*;
+        if k > 256 {
+            return Err(crate::Error::config(format!("the yardstick matmul takes k <= 256, not {k}")));
+        }
         let wg = m.clamp(8, 128).next_multiple_of(8);
         let kernel = Kernel::new(
             ctx,
             "matmul",
             &crate::shaders::source("matmul"),
             &["matmul"],
-            &[Uniform, StorageRead, StorageRead, Storage],
-            &[("WG", wg as f64)],
+            &[StorageRead, StorageRead, Storage],
+            &[("WG", wg as f64), ("N", n as f64), ("K", k as f64), ("M", m as f64)],
         )?;
-        let col_blocks = m.div_ceil(wg);
-        let dims = ctx.uniform_init("matmul dims", &DimsGpu { n, k, m, col_blocks });
-        Ok(Matmul { kernel, dims, groups: col_blocks * n.div_ceil(TILE) })
+        Ok(Matmul { kernel, groups: m.div_ceil(wg) * n.div_ceil(TILE) })
     }
 
     pub fn bind(
@@ -46,7 +38,7 @@ impl Matmul {
         w: &wgpu::Buffer,
         y: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
-        self.kernel.bind(ctx, &[whole(&self.dims), whole(x), whole(w), whole(y)])
+        self.kernel.bind(ctx, &[whole(x), whole(w), whole(y)])
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {

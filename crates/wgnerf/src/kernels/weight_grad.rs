@@ -68,18 +68,19 @@ impl WeightGrad {
             &[],
         )?;
         let n_slices = max_samples.div_ceil(slice_rows).max(1);
-        // k blocks of at most KB inputs that stay inside one part of the layer's input.
+        // k blocks of at most KB inputs that stay inside one part of the layer's input,
+        // slice-major: consecutive workgroups read the same rows while they are in cache.
         let mut tables: [Vec<TaskGpu>; 2] = [Vec::new(), Vec::new()];
-        for (li, l) in net.layers.iter().enumerate() {
-            let a = l.input.acts_len;
-            let parts = [
-                (0, a, 0, l.input.acts_off, net.acts_stride),
-                (1, l.fan_in, a, l.input.enc_off, net.enc_stride),
-            ];
-            for (table, end, start, col, stride) in parts {
-                for k0 in (start..end).step_by(KB as usize) {
-                    for j0 in (0..l.fan_out).step_by(JB as usize) {
-                        for slice in 0..n_slices {
+        for slice in 0..n_slices {
+            for (li, l) in net.layers.iter().enumerate() {
+                let a = l.input.acts_len;
+                let parts = [
+                    (0, a, 0, l.input.acts_off, net.acts_stride),
+                    (1, l.fan_in, a, l.input.enc_off, net.enc_stride),
+                ];
+                for (table, end, start, col, stride) in parts {
+                    for k0 in (start..end).step_by(KB as usize) {
+                        for j0 in (0..l.fan_out).step_by(JB as usize) {
                             tables[table].push(TaskGpu {
                                 layer: li as u32,
                                 k0,
