@@ -1,6 +1,6 @@
 // Weight gradients as a split-K reduction: dW[k][j] = sum_r x[r][k] * dz[r][j] over the
 // chunk's samples r. `partial_sums` gives each workgroup a (layer, 32-row k block, 64-column
-// j block, slice of rows) task and writes that slice's sums to its own region: no atomics.
+// j block, slice of 256 rows) task and writes that slice's sums to its own region: no atomics.
 // `reduce` then adds the slices into the gradient (overwriting it in a step's first chunk).
 // Needs `net.wgsl` prepended.
 
@@ -9,10 +9,10 @@ const KQ: u32 = 8u;
 const JB: u32 = 64u;  // j columns per task = invocations
 
 struct Wgrad {
-    slice_rows: u32,
     n_slices: u32,
     _p0: u32,
     _p1: u32,
+    _p2: u32,
 }
 
 // One workgroup's share: inputs [k0, k_end) of `layer` (read from columns x_col.. of `x`,
@@ -38,33 +38,74 @@ struct Task {
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>; // [slice][param]
 @group(0) @binding(7) var<storage, read_write> grad: array<f32>;
 
-// Every invocation reads the same inputs (broadcast loads) and its own gradient column
-// (coalesced loads): no workgroup memory, no barrier. Inputs start on a vec4 boundary; the
-// vec4s past k_end read neighbouring values whose sums are never written.
+const RB: u32 = 32u;     // rows staged in workgroup memory at a time
+const BLOCKS: u32 = 8u;  // blocks per slice: slices are RB * BLOCKS rows
+
+var<workgroup> xs: array<vec4<f32>, RB * KQ>; // [row][k]
+
+// Block b of the slice: its rows of inputs staged as vec4 (inputs start on a vec4 boundary;
+// the vec4s past k_end hold neighbouring values whose sums are never written), then
+// accumulated. Written as guarded calls, not a loop: a loop around barriers costs lavapipe
+// half its speed.
+fn block(
+    b: u32,
+    task: Task,
+    row_end: u32,
+    dz_col: u32,
+    live: bool,
+    t: u32,
+    acc: ptr<function, array<vec4<f32>, KQ>>,
+    bias: ptr<function, f32>,
+) {
+    let base = task.slice * RB * BLOCKS + b * RB;
+    if (base < row_end) {
+        let rows = min(RB, row_end - base);
+        let x_step = task.x_stride / 4u;
+        let x_col = task.x_col / 4u;
+        for (var e = t; e < RB * KQ; e += JB) {
+            let r = e / KQ;
+            var v = vec4<f32>(0.0);
+            if (r < rows) {
+                v = x[(base + r) * x_step + x_col + e % KQ];
+            }
+            xs[e] = v;
+        }
+        workgroupBarrier();
+        if (live) {
+            let dz_step = net.dz_stride;
+            for (var r = 0u; r < rows; r++) {
+                let g = dz[(base + r) * dz_step + dz_col];
+                let gv = vec4<f32>(g);
+                for (var q = 0u; q < KQ; q++) {
+                    (*acc)[q] = fma(gv, xs[r * KQ + q], (*acc)[q]);
+                }
+                *bias += g;
+            }
+        }
+        workgroupBarrier();
+    }
+}
+
 @compute @workgroup_size(JB)
 fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
     let task = tasks[group_index(wid)];
     let l = net.layers[task.layer];
     let j = task.j0 + t;
-    if (j >= l.out_dim) {
-        return;
-    }
-    let row0 = task.slice * wg.slice_rows;
-    let row_end = min(row0 + wg.slice_rows, chunk.n_samples);
-    let x_step = task.x_stride / 4u;
-    let x_col = task.x_col / 4u;
-    let dz_step = net.dz_stride;
+    let live = j < l.out_dim;
+    let row_end = min((task.slice + 1u) * RB * BLOCKS, chunk.n_samples);
     let dz_col = l.dz_off + j;
     var acc: array<vec4<f32>, KQ>;
     var bias = 0.0;
-    for (var s = row0; s < row_end; s++) {
-        let g = dz[s * dz_step + dz_col];
-        let gv = vec4<f32>(g);
-        let xb = s * x_step + x_col;
-        for (var q = 0u; q < KQ; q++) {
-            acc[q] = fma(gv, x[xb + q], acc[q]);
-        }
-        bias += g;
+    block(0u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(1u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(2u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(3u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(4u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(5u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(6u, task, row_end, dz_col, live, t, &acc, &bias);
+    block(7u, task, row_end, dz_col, live, t, &acc, &bias);
+    if (!live) {
+        return;
     }
     let dst = task.slice * net.n_params;
     for (var k = task.k0; k < task.k_end; k++) {

@@ -14,8 +14,7 @@ fn weight_gradients_match_reference() {
     for cfg in configs() {
         let mut r = rng("weight_grad");
         let net = cfg.layout().unwrap();
-        let (n0, n1) = (300usize, 170usize); // the second chunk is shorter and ends mid-slice
-        let slice_rows = 128;
+        let (n0, n1) = (600usize, 170usize); // slices of 256 rows: both chunks end mid-slice
         let data = |r: &mut _, n: usize| {
             (
                 rounded(&uniform(r, n * net.acts_stride as usize, -1.0, 1.0)),
@@ -34,7 +33,7 @@ fn weight_gradients_match_reference() {
             ],
         );
         let net_buf = net_uniform(ctx, &net);
-        let kernel = WeightGrad::new(ctx, &net, n0 as u32, slice_rows).unwrap();
+        let kernel = WeightGrad::new(ctx, &net, n0 as u32).unwrap();
         let partials = ctx.storage("partials", kernel.partials_len() * 4);
         let grad = ctx.storage("grad", net.n_params as u64 * 4);
         let mut want = vec![0.0; net.n_params as usize];

@@ -2,6 +2,8 @@
 //! folder.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use clap::Parser;
 use serde_json::json;
@@ -156,6 +158,8 @@ struct RunObserver<'a> {
     bar: indicatif::ProgressBar,
     pending: Option<serde_json::Value>,
     near_far: (f32, f32),
+    /// Set by Ctrl-C: the loop stops after the current step and the run is checkpointed.
+    interrupted: Arc<AtomicBool>,
 }
 
 impl RunObserver<'_> {
@@ -170,6 +174,10 @@ impl RunObserver<'_> {
 impl Observer for RunObserver<'_> {
     fn stepped(&mut self, step: u32) {
         self.bar.set_position(step as u64);
+    }
+
+    fn should_stop(&mut self) -> bool {
+        self.interrupted.load(Ordering::Relaxed)
     }
 
     fn logged(&mut self, e: &LogEvent) -> Result<()> {
@@ -321,18 +329,32 @@ pub fn run(args: TrainArgs) -> Result<()> {
         "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg} (eta {eta})",
     );
     bar.set_position(state.step as u64);
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    // Later Ctrl-Cs while stopping change nothing: the checkpoint is being written.
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
     let mut observer = RunObserver {
         run: &run,
         config: &config,
         bar: bar.clone(),
         pending: None,
         near_far: (config.near, config.far),
+        interrupted: interrupted.clone(),
     };
     let summary =
         training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed_before, &mut observer)?;
     observer.flush()?;
     bar.finish_and_clear();
     run.save_checkpoint(&Checkpoint { config: config.clone(), state: trainer.state()? })?;
+    if interrupted.load(Ordering::Relaxed) {
+        run.plot()?;
+        println!(
+            "interrupted at step {}: checkpointed; continue with --resume --out {}",
+            trainer.step_count(),
+            run.dir.display()
+        );
+        return Ok(());
+    }
     run.plot()?;
     let train_psnr = summary.train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
     write_json(

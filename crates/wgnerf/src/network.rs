@@ -238,10 +238,6 @@ impl NetLayout {
         self.config.layers as usize
     }
 
-    pub fn layer(&self, name: &str) -> &Layer {
-        self.layers.iter().find(|l| l.name == name).expect("known layer name")
-    }
-
     /// Tensor names and shapes in parameter-vector order, for checkpoints.
     pub fn tensors(&self) -> Vec<(String, Vec<u32>, u32)> {
         self.layers

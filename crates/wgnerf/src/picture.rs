@@ -157,8 +157,8 @@ fn nice_step(span: f64, n: f64) -> f64 {
     [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag)
 }
 
-pub const TRAIN_COLOR: [u8; 3] = [40, 110, 220];
-pub const VAL_COLOR: [u8; 3] = [230, 90, 30];
+const TRAIN_COLOR: [u8; 3] = [40, 110, 220];
+const VAL_COLOR: [u8; 3] = [230, 90, 30];
 
 /// The PSNR curve: train (blue) and validation (orange, with dots) against step.
 pub fn psnr_plot(train: &[(u32, f64)], val: &[(u32, f64)]) -> Rgb {

@@ -150,10 +150,6 @@ impl Renderer {
         })
     }
 
-    pub fn settings(&self) -> &RenderSettings {
-        &self.settings
-    }
-
     /// One bind group per render call: the parameters may be another buffer each time.
     fn forward_bind(&self, params: &wgpu::Buffer) -> wgpu::BindGroup {
         self.forward.bind(

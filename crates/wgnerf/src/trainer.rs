@@ -15,7 +15,7 @@ use crate::kernels::loss::{Loss, LossBuffers};
 use crate::kernels::mlp_backward::{BackwardBuffers, MlpBackward};
 use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
 use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
-use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers};
+use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers, SLICE_ROWS};
 use crate::kernels::ChunkGpu;
 use crate::network::NetLayout;
 use crate::rng;
@@ -23,10 +23,6 @@ use crate::rng;
 /// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
 /// bindings are.
 const MAX_CHUNK_SAMPLES: u64 = 131_072;
-/// Rows per split-K slice of the weight gradients: short slices keep a workgroup's rows in
-/// cache and give a GPU many workgroups; longer ones only when the partial sums would not fit
-/// one storage binding.
-const SLICE_ROWS: u32 = 256;
 
 /// What a checkpoint holds of a run besides its configuration.
 #[derive(Clone, Debug, PartialEq)]
@@ -143,7 +139,7 @@ impl Trainer {
             encode: Encode::new(&ctx, &layout, config.samples)?,
             forward: MlpForward::new(&ctx, &layout, true)?,
             backward: MlpBackward::new(&ctx, &layout)?,
-            wgrad: WeightGrad::new(&ctx, &layout, max_samples, slice_rows(&layout, max_samples, &ctx))?,
+            wgrad: WeightGrad::new(&ctx, &layout, max_samples)?,
             composite: Composite::new(&ctx, config.samples, config.background)?,
             loss: Loss::new(&ctx, config.batch_rays, max_rays)?,
             adam: Adam::new(&ctx, layout.n_params)?,
@@ -496,8 +492,11 @@ impl StepPass {
 /// Chunks of equal size (the last may be shorter) covering the batch, each small enough that
 /// its largest per-sample buffer fits one storage binding.
 fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Vec<ChunkGpu> {
+    let binding = ctx.limits.max_storage_buffer_binding_size;
     let row_bytes = layout.acts_stride.max(layout.dz_stride) as u64 * 4;
-    let fit = (ctx.limits.max_storage_buffer_binding_size / row_bytes).min(MAX_CHUNK_SAMPLES);
+    // The weight-gradient partial sums (one parameter vector per slice) must fit too.
+    let slices = (binding / (layout.n_params as u64 * 4)).max(1);
+    let fit = (binding / row_bytes).min(slices * SLICE_ROWS as u64).min(MAX_CHUNK_SAMPLES);
     let mut chunk_rays = ((fit / config.samples as u64) as u32).max(1);
     if config.chunk_rays > 0 {
         chunk_rays = chunk_rays.min(config.chunk_rays);
@@ -511,12 +510,6 @@ fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Ve
             ChunkGpu { ray_offset, n_rays, n_samples: n_rays * config.samples, index: i }
         })
         .collect()
-}
-
-fn slice_rows(layout: &NetLayout, max_samples: u32, ctx: &GpuContext) -> u32 {
-    let slices_fit =
-        (ctx.limits.max_storage_buffer_binding_size / (layout.n_params as u64 * 4)).max(1) as u32;
-    max_samples.div_ceil(slices_fit).next_multiple_of(SLICE_ROWS).max(SLICE_ROWS)
 }
 
 fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {

@@ -147,7 +147,8 @@ pub fn train(
     }
     trainer.finish()?;
     let seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
-    let val_views = if schedule.final_eval {
+    // A run stopped early skips the final evaluation: it is resumed, not finished.
+    let val_views = if schedule.final_eval && trainer.step_count() >= schedule.steps {
         let views: Vec<View> = held_out.into_iter().cloned().collect();
         evaluate_views(trainer, renderer, &views, &mut |_, _| {})?
     } else {

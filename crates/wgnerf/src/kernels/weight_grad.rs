@@ -9,12 +9,15 @@ use crate::network::NetLayout;
 const KB: u32 = 32;
 const JB: u32 = 64;
 
+/// Rows per split-K slice (`RB * BLOCKS` in the shader): short slices keep a workgroup's rows
+/// in cache and give a GPU many workgroups.
+pub const SLICE_ROWS: u32 = 256;
+
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
 struct WgradGpu {
-    slice_rows: u32,
     n_slices: u32,
-    _pad: [u32; 2],
+    _pad: [u32; 3],
 }
 
 /// Mirrors `struct Task` in the shader.
@@ -37,7 +40,7 @@ pub struct WeightGrad {
     /// Tasks reading the activation buffer, then those reading the encoding buffer.
     tasks: [(wgpu::Buffer, u32); 2],
     n_params: u32,
-    pub n_slices: u32,
+    n_slices: u32,
 }
 
 /// Buffers of the weight-gradient pass.
@@ -56,8 +59,8 @@ pub struct WeightGradBuffers<'a> {
 pub struct WeightGradBinds([wgpu::BindGroup; 2]);
 
 impl WeightGrad {
-    /// For chunks of at most `max_samples` samples, reduced in slices of `slice_rows`.
-    pub fn new(ctx: &GpuContext, net: &NetLayout, max_samples: u32, slice_rows: u32) -> Result<Self> {
+    /// For chunks of at most `max_samples` samples.
+    pub fn new(ctx: &GpuContext, net: &NetLayout, max_samples: u32) -> Result<Self> {
         use Binding::*;
         let kernel = Kernel::new(
             ctx,
@@ -67,7 +70,7 @@ impl WeightGrad {
             &[Uniform, UniformDynamic, Uniform, StorageRead, StorageRead, StorageRead, Storage, Storage],
             &[],
         )?;
-        let n_slices = max_samples.div_ceil(slice_rows).max(1);
+        let n_slices = max_samples.div_ceil(SLICE_ROWS).max(1);
         // k blocks of at most KB inputs that stay inside one part of the layer's input,
         // slice-major: consecutive workgroups read the same rows while they are in cache.
         let mut tables: [Vec<TaskGpu>; 2] = [Vec::new(), Vec::new()];
@@ -96,7 +99,7 @@ impl WeightGrad {
                 }
             }
         }
-        let params = ctx.uniform_init("weight_grad params", &WgradGpu { slice_rows, n_slices, _pad: [0; 2] });
+        let params = ctx.uniform_init("weight_grad params", &WgradGpu { n_slices, _pad: [0; 3] });
         let tasks = tables.map(|t| (ctx.storage_init("weight_grad tasks", &t), t.len() as u32));
         Ok(WeightGrad { kernel, params, tasks, n_params: net.n_params, n_slices })
     }
