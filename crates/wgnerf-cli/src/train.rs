@@ -28,7 +28,7 @@ pub struct TrainArgs {
     /// Continue the run in --out from its checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Train until this many steps are done [dataset: 50000; built-in scene: 260].
+    /// Train until this many steps are done [dataset: 50000; built-in scene: 300].
     #[arg(long)]
     pub steps: Option<u32>,
     /// Rays per step [4096; built-in scene: 1024].
@@ -73,10 +73,10 @@ pub struct TrainArgs {
     /// Draw a step's rays from one random training image or from all of them [single].
     #[arg(long, value_parser = ["single", "all"])]
     pub sample_from: Option<String>,
-    /// Evaluate a held-out view (and checkpoint) every N steps [500; built-in scene: 130].
+    /// Evaluate a held-out view (and checkpoint) every N steps [500; built-in scene: 100].
     #[arg(long)]
     pub eval_every: Option<u32>,
-    /// Read the loss back every N steps [100; built-in scene: 26].
+    /// Read the loss back every N steps [100; built-in scene: 25].
     #[arg(long)]
     pub log_every: Option<u32>,
     /// Skip scoring every held-out view at the end (for timing runs).
@@ -98,7 +98,7 @@ fn defaults(builtin: bool) -> (TrainConfig, Schedule) {
     let seed = TrainConfig::default();
     if builtin {
         let c = wgnerf::scene::training_config();
-        (c, Schedule { steps: 260, eval_every: 130, log_every: 26, final_eval: true })
+        (c, Schedule { steps: 300, eval_every: 100, log_every: 25, final_eval: true })
     } else {
         (seed, Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true })
     }
