@@ -11,13 +11,16 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn run(bin: &str, args: &[&str]) -> Output {
-    let exe = match bin {
+fn command(bin: &str) -> Command {
+    Command::new(match bin {
         "train" => env!("CARGO_BIN_EXE_train"),
         "render" => env!("CARGO_BIN_EXE_render"),
         _ => env!("CARGO_BIN_EXE_bench"),
-    };
-    Command::new(exe).args(args).output().expect("binary runs")
+    })
+}
+
+fn run(bin: &str, args: &[&str]) -> Output {
+    command(bin).args(args).output().expect("binary runs")
 }
 
 /// Exits with 1, names `file` and says `problem` in stderr, without a panic.
@@ -86,6 +89,26 @@ fn resume_without_a_run() {
     let d = scratch("noresume");
     let out = run("train", &["--resume", "--out", d.to_str().unwrap()]);
     refused(&out, "config.json", "No such file");
+}
+
+#[test]
+fn no_adapter_says_how_to_get_one() {
+    let d = scratch("no-adapter");
+    // The Vulkan loader finds no driver; wgnerf uses no other backend on Linux.
+    let out = command("train")
+        .args(["--out", d.to_str().unwrap(), "--steps", "1"])
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .output()
+        .unwrap();
+    refused(&out, "mesa-vulkan-drivers", "no GPU adapter found");
+}
+
+#[test]
+fn unknown_adapter_name_lists_the_adapters() {
+    let d = scratch("adapter-name");
+    let out = run("train", &["--out", d.to_str().unwrap(), "--adapter", "no-such-gpu"]);
+    refused(&out, "no-such-gpu", "available:");
 }
 
 #[test]
