@@ -21,7 +21,7 @@ struct Adam {
 
 @compute @workgroup_size(256)
 fn step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * 32768u) * 256u + lid;
+    let i = group_index(wid) * 256u + lid;
     if (i >= prm.n) {
         return;
     }

@@ -12,14 +12,6 @@ struct Composite {
     _p1: u32,
 }
 
-struct Chunk {
-    ray_offset: u32,
-    n_rays: u32,
-    n_samples: u32,
-    index: u32,
-}
-
-const GROUP_STRIDE: u32 = 32768u;
 const FAR_DELTA: f32 = 1e10;
 
 @group(0) @binding(0) var<uniform> prm: Composite;
@@ -49,7 +41,7 @@ fn delta(ray: u32, s: u32, norm_d: f32) -> f32 {
 }
 
 fn ray_index(wid: vec3<u32>, lid: u32) -> u32 {
-    return (wid.x + wid.y * GROUP_STRIDE) * 64u + lid;
+    return group_index(wid) * 64u + lid;
 }
 
 @compute @workgroup_size(64)

@@ -14,14 +14,6 @@ struct Encoding {
     _p2: u32,
 }
 
-struct Chunk {
-    ray_offset: u32,
-    n_rays: u32,
-    n_samples: u32,
-    index: u32,
-}
-
-const GROUP_STRIDE: u32 = 32768u;
 const TWO_PI_HI: f32 = 6.28125;              // exact in f32, so k * TWO_PI_HI is exact
 const TWO_PI_LO: f32 = 0.0019353071795864769; // 2 pi - TWO_PI_HI
 const INV_TWO_PI: f32 = 0.15915494309189535;
@@ -53,7 +45,7 @@ fn encode(v: vec3<f32>, freqs: u32, base: u32) {
 
 @compute @workgroup_size(64)
 fn encode_samples(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * GROUP_STRIDE) * 64u + lid;
+    let i = group_index(wid) * 64u + lid;
     if (i >= chunk.n_samples) {
         return;
     }

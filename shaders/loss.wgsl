@@ -8,13 +8,6 @@ struct Loss {
     _p1: u32,
 }
 
-struct Chunk {
-    ray_offset: u32,
-    n_rays: u32,
-    n_samples: u32,
-    index: u32,
-}
-
 const WG: u32 = 256u;
 
 @group(0) @binding(0) var<uniform> prm: Loss;

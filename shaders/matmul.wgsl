@@ -11,7 +11,6 @@ override M: u32 = 1u;
 const TILE: u32 = 32u;
 const TQ: u32 = 8u;
 const KC: u32 = 128u;    // rows of k staged per barrier (k up to 2 * KC)
-const GROUP_STRIDE: u32 = 32768u;
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w: array<f32>;
@@ -49,7 +48,7 @@ fn k_chunk(c: u32, col: u32, row0: u32, lid: u32, acc: ptr<function, array<vec4<
 
 @compute @workgroup_size(WG)
 fn matmul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * GROUP_STRIDE;
+    let g = group_index(wid);
     let col = (g % ((M + WG - 1u) / WG)) * WG + lid;
     let row0 = (g / ((M + WG - 1u) / WG)) * TILE;
     var acc: array<vec4<f32>, TQ>;

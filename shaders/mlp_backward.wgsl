@@ -3,7 +3,7 @@
 // weight-gradient pass. Same layout as mlp_forward.wgsl: invocation k owns input neuron k,
 // the output gradients of the layer sit in workgroup memory as [row][TILE], and row k of the
 // weights is read once per workgroup. ReLU masks come from the stored forward activations.
-// Needs `net.wgsl` prepended.
+// Needs the `chunk.wgsl` and `net.wgsl` preludes.
 
 override HIDDEN: u32 = 128u;
 override TILE_ROWS: u32 = 161u;

@@ -2,7 +2,7 @@
 // whole network on TILE samples. Invocation j owns neuron j of every layer and keeps that
 // neuron's TILE outputs in registers; the layer input sits in workgroup memory as
 // [row][TILE], so each inner step reads one weight (each weight once per workgroup) against
-// TILE broadcast activations. Needs `net.wgsl` prepended.
+// TILE broadcast activations. Needs the `chunk.wgsl` and `net.wgsl` preludes.
 
 override HIDDEN: u32 = 128u;    // invocations per workgroup = trunk width
 override TILE_ROWS: u32 = 161u; // HIDDEN + widest encoding

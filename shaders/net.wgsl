@@ -1,5 +1,4 @@
-// Shared by the MLP kernels: the layer table (mirrors `NetGpu` in crates/wgnerf/src/network.rs)
-// and the per-dispatch chunk.
+// Shared by the MLP kernels: the layer table (mirrors `NetGpu` in crates/wgnerf/src/network.rs).
 
 struct Layer {
     w_off: u32,      // [in_dim][out_dim] weights in `params`
@@ -30,18 +29,4 @@ struct Net {
     _p1: u32,
     _p2: u32,
     layers: array<Layer, 20>,
-}
-
-// The slice of the batch one dispatch works on.
-struct Chunk {
-    ray_offset: u32, // global index of this chunk's first ray
-    n_rays: u32,
-    n_samples: u32,  // n_rays * samples per ray
-    index: u32,      // chunk number within the step
-}
-
-const GROUP_STRIDE: u32 = 32768u;
-
-fn group_index(wid: vec3<u32>) -> u32 {
-    return wid.x + wid.y * GROUP_STRIDE;
 }

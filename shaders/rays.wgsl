@@ -26,15 +26,7 @@ struct Sampling {
     _p2: u32,
 }
 
-struct Chunk {
-    ray_offset: u32,
-    n_rays: u32,
-    n_samples: u32,
-    index: u32,
-}
-
 const ALL_IMAGES: u32 = 0xffffffffu;
-const GROUP_STRIDE: u32 = 32768u;
 
 @group(0) @binding(0) var<uniform> smp: Sampling;
 @group(0) @binding(1) var<uniform> chunk: Chunk;
@@ -108,7 +100,7 @@ fn write_ray(i: u32, cam: Camera, px: u32, py: u32, jitter: bool) {
 
 @compute @workgroup_size(64)
 fn train_rays(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * GROUP_STRIDE) * 64u + lid;
+    let i = group_index(wid) * 64u + lid;
     if (i >= chunk.n_rays) {
         return;
     }
@@ -135,7 +127,7 @@ fn train_rays(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 
 @compute @workgroup_size(64)
 fn eval_rays(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * GROUP_STRIDE) * 64u + lid;
+    let i = group_index(wid) * 64u + lid;
     if (i >= chunk.n_rays) {
         return;
     }

@@ -2,7 +2,7 @@
 // chunk's samples r. `partial_sums` gives each workgroup a (layer, 32-row k block, 64-column
 // j block, slice of 256 rows) task and writes that slice's sums to its own region: no atomics.
 // `reduce` then adds the slices into the gradient (overwriting it in a step's first chunk).
-// Needs `net.wgsl` prepended.
+// Needs the `chunk.wgsl` and `net.wgsl` preludes.
 
 const KB: u32 = 32u;  // k rows per task, kept as KB/4 vec4 accumulators
 const KQ: u32 = 8u;

@@ -48,7 +48,7 @@ fn shader_files_on_disk_are_the_ones_compiled_in() {
         .collect();
     on_disk.sort();
     let mut known: Vec<String> = KERNELS.iter().map(|(n, _, _)| format!("{n}.wgsl")).collect();
-    known.push("net.wgsl".into());
+    known.extend(wgnerf::shaders::PRELUDES.iter().map(|p| p.to_string()));
     known.sort();
-    assert_eq!(on_disk, known, "every .wgsl file is a kernel (or the net.wgsl prelude) and validated");
+    assert_eq!(on_disk, known, "every .wgsl file is a kernel or a prelude, and validated");
 }

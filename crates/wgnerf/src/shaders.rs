@@ -1,9 +1,11 @@
-//! The WGSL sources, composed with the shared `net.wgsl` prelude where a kernel needs it,
-//! and their validation with naga (no GPU needed).
+//! The WGSL sources, composed with the shared preludes (`chunk.wgsl` for all, `net.wgsl` for
+//! the MLP kernels), and their validation with naga (no GPU needed).
 
+const CHUNK: &str = include_str!("../../../shaders/chunk.wgsl");
 const NET: &str = include_str!("../../../shaders/net.wgsl");
 
-/// Every kernel file: (name, source, needs the `net.wgsl` prelude).
+/// Every kernel file: (name, source, needs the `net.wgsl` prelude). All of them get the
+/// `chunk.wgsl` prelude.
 pub const KERNELS: &[(&str, &str, bool)] = &[
     ("rays", include_str!("../../../shaders/rays.wgsl"), false),
     ("encode", include_str!("../../../shaders/encode.wgsl"), false),
@@ -16,15 +18,17 @@ pub const KERNELS: &[(&str, &str, bool)] = &[
     ("matmul", include_str!("../../../shaders/matmul.wgsl"), false),
 ];
 
+/// The preludes, by file name.
+pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl"];
+
 /// The full source of kernel `name` as the device compiles it.
 pub fn source(name: &str) -> String {
-    let (_, src, needs_net) =
-        KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
-    if *needs_net {
-        format!("{NET}\n{src}")
-    } else {
-        src.to_string()
-    }
+    let (_, src, needs_net) = KERNELS
+        .iter()
+        .find(|(n, _, _)| *n == name)
+        .unwrap_or_else(|| panic!("unknown kernel '{name}'"));
+    let net = if *needs_net { NET } else { "" };
+    format!("{CHUNK}\n{net}\n{src}")
 }
 
 /// Parses, validates, specialises with `constants` and translates to SPIR-V, as wgpu's
