@@ -1,5 +1,5 @@
 // Ray generation and stratified sampling, one invocation per ray. `train_rays` draws pixels
-// without replacement (a keyed Feistel permutation, as in crates/wgnerf/src/rng.rs) and
+// without replacement (a keyed Feistel permutation in rounds, as in crates/wgnerf/src/rng.rs) and
 // jitters each sample inside its bin; `eval_rays` walks a camera's pixels in order and takes
 // bin midpoints (a chunk's ray_offset is then its first pixel). Cameras use OpenCV axes: x right, y down, z forward; t is z-depth.
 
@@ -75,6 +75,17 @@ fn permute(i: u32, n: u32, key: u32) -> u32 {
     return 0u; // unreachable: the walk always ends inside [0, n)
 }
 
+// The g-th draw from [0, n) without replacement, in rounds of n (rng::draw).
+fn draw(g: u32, n: u32, key: u32) -> u32 {
+    let m = max(n, 1u);
+    let round = g / m;
+    var k = key;
+    if (round > 0u) {
+        k = hash3(key, round, 0x5eed0003u);
+    }
+    return permute(g % m, m, k);
+}
+
 fn write_ray(i: u32, cam: Camera, px: u32, py: u32, jitter: bool) {
     let u = (f32(px) + 0.5 - cam.intr.z) / cam.intr.x;
     let v = (f32(py) + 0.5 - cam.intr.w) / cam.intr.y;
@@ -110,11 +121,11 @@ fn train_rays(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     var img = smp.image;
     var pix = 0u;
     if (img == ALL_IMAGES) {
-        let q = permute(g, pixels * smp.n_images, smp.key);
+        let q = draw(g, pixels * smp.n_images, smp.key);
         img = q / pixels;
         pix = q % pixels;
     } else {
-        pix = permute(g, pixels, smp.key);
+        pix = draw(g, pixels, smp.key);
     }
     let cam = cameras[img];
     let px = pix % cam.size.x;

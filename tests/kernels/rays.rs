@@ -20,7 +20,8 @@ fn check(single_image: bool) {
     let smp = cpu::rays::Sampling { near: r.range(0.5, 2.0), far: r.range(4.0, 6.0), n_samples, seed, step };
     let image = single_image.then(|| rng::step_image(seed, step, n_img as u32));
     let key = rng::step_key(seed, step);
-    let (ray_offset, n_rays) = (117u32, 150u32);
+    // The chunk straddles the end of the first round of draws from one image (391 pixels).
+    let (ray_offset, n_rays) = (300u32, 150u32);
 
     let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
     let sampling = ctx.uniform_init(
@@ -75,13 +76,6 @@ fn check(single_image: bool) {
     assert_close("ts", &ctx.read_all::<f32>(&ts).unwrap(), &want.ts, 1e-4, 1e-2);
     let tg: Vec<f64> = want_targets.iter().flat_map(|t| [t[0], t[1], t[2], 1.0]).collect();
     assert_close("targets", &ctx.read_all::<f32>(&targets).unwrap(), &tg, 1e-4, 1e-2);
-    // Distinct pixels: the permutation draws without replacement.
-    let mut pix: Vec<_> =
-        (0..n_rays).map(|i| cpu::rays::train_pixel(ray_offset + i, &cameras, image, key)).collect();
-    pix.sort();
-    pix.dedup();
-    assert_eq!(pix.len(), n_rays as usize, "a step's rays are distinct pixels");
-
     // Evaluation rays: the camera's pixels in order, bin midpoints.
     let cam_index = (r.next_u64() % n_img as u64) as u32;
     let first = 40u32;

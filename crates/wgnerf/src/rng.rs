@@ -33,10 +33,10 @@ pub fn jitter(seed: u32, step: u32, ray: u32, s: u32, n_samples: u32) -> f32 {
     unit(hash3(seed ^ 0x9e37_79b9, step, ray.wrapping_mul(n_samples).wrapping_add(s)))
 }
 
-/// A bijection of [0, n): a 4-round Feistel network on the smallest even-bit power of two
-/// covering n, walked until it lands inside. Rays drawn as `permute(i)` for i < batch are
-/// distinct pixels, as in the reference's sampling without replacement.
+/// A bijection of [0, n) for i < n: a 4-round Feistel network on the smallest even-bit power
+/// of two covering n, walked until it lands inside (the walk ends because i's cycle holds i).
 pub fn permute(i: u32, n: u32, key: u32) -> u32 {
+    debug_assert!(i < n || n <= 1, "permute({i}) outside [0, {n})");
     if n <= 1 {
         return 0;
     }
@@ -58,6 +58,16 @@ pub fn permute(i: u32, n: u32, key: u32) -> u32 {
             return x;
         }
     }
+}
+
+/// The `g`-th draw from [0, n) without replacement: every n draws cover [0, n) once, each
+/// round in its own order (so a batch larger than n is drawn in rounds), as in the
+/// reference's sampling without replacement.
+pub fn draw(g: u32, n: u32, key: u32) -> u32 {
+    let n = n.max(1);
+    let round = g / n;
+    let key = if round == 0 { key } else { hash3(key, round, 0x5eed_0003) };
+    permute(g % n, n, key)
 }
 
 /// SplitMix64, for host-side choices (initial weights, procedural scenes).
@@ -99,6 +109,20 @@ mod tests {
                 let p = permute(i, n, 12345 + n) as usize;
                 assert!(!seen[p], "n={n}: {p} drawn twice");
                 seen[p] = true;
+            }
+        }
+    }
+
+    #[test]
+    fn draws_cover_every_value_once_per_round() {
+        for n in [1u32, 5, 192, 1000] {
+            for round in 0..3 {
+                let mut seen = vec![false; n as usize];
+                for i in 0..n {
+                    let p = draw(round * n + i, n, 77) as usize;
+                    assert!(!seen[p], "n={n} round {round}: {p} drawn twice");
+                    seen[p] = true;
+                }
             }
         }
     }

@@ -23,10 +23,8 @@ pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl"];
 
 /// The full source of kernel `name` as the device compiles it.
 pub fn source(name: &str) -> String {
-    let (_, src, needs_net) = KERNELS
-        .iter()
-        .find(|(n, _, _)| *n == name)
-        .unwrap_or_else(|| panic!("unknown kernel '{name}'"));
+    let (_, src, needs_net) =
+        KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
     let net = if *needs_net { NET } else { "" };
     format!("{CHUNK}\n{net}\n{src}")
 }

@@ -53,9 +53,9 @@ impl Rays {
 pub fn train_pixel(g: u32, cameras: &[Camera], image: Option<u32>, key: u32) -> (u32, u32, u32) {
     let pixels = cameras[0].pixels();
     let (img, pix) = match image {
-        Some(img) => (img, rng::permute(g, pixels, key)),
+        Some(img) => (img, rng::draw(g, pixels, key)),
         None => {
-            let q = rng::permute(g, pixels * cameras.len() as u32, key);
+            let q = rng::draw(g, pixels * cameras.len() as u32, key);
             (q / pixels, q % pixels)
         }
     };
