@@ -132,7 +132,7 @@ impl TrainArgs {
         v
     }
 
-    fn apply(&self, c: &mut TrainConfig, s: &mut Schedule) {
+    fn apply_math(&self, c: &mut TrainConfig) {
         let n = &mut c.net;
         macro_rules! set {
             ($($flag:ident => $dst:expr),* $(,)?) => { $( if let Some(v) = self.$flag { $dst = v; } )* };
@@ -142,12 +142,61 @@ impl TrainArgs {
             dir_freqs => n.dir_freqs, hidden => n.hidden, layers => n.layers, skip => n.skip,
             lr => c.lr, lr_decay => c.lr_decay, lr_decay_steps => c.lr_decay_steps,
             near => c.near, far => c.far, seed => c.seed, chunk_rays => c.chunk_rays,
-            steps => s.steps, eval_every => s.eval_every, log_every => s.log_every,
         );
         c.lr_staircase |= self.lr_staircase;
         if let Some(f) = &self.sample_from {
             c.sample_from = if f == "all" { SampleFrom::All } else { SampleFrom::Single };
         }
+    }
+
+    fn apply_schedule(&self, rc: &mut RunConfig) {
+        rc.steps = self.steps.unwrap_or(rc.steps);
+        rc.eval_every = self.eval_every.unwrap_or(rc.eval_every);
+        rc.log_every = self.log_every.unwrap_or(rc.log_every);
+    }
+
+    /// A new run's configuration (near and far NaN when the dataset decides them).
+    fn new_run(&self) -> Result<RunConfig> {
+        let data = self.data.source()?;
+        let (mut train, s) = defaults(data.is_builtin());
+        train.near = f32::NAN;
+        train.far = f32::NAN;
+        self.apply_math(&mut train);
+        let mut rc = RunConfig {
+            data,
+            train,
+            steps: s.steps,
+            eval_every: s.eval_every,
+            log_every: s.log_every,
+            wgnerf_version: env!("CARGO_PKG_VERSION").into(),
+        };
+        self.apply_schedule(&mut rc);
+        Ok(rc)
+    }
+
+    /// The run in --out, its schedule updated by the flags, and its checkpoint's state.
+    fn resumed_run(&self, run: &RunFolder) -> Result<(RunConfig, TrainState)> {
+        let mut rc = RunFolder::read_config(&run.dir)?;
+        let flags = self.math_flags();
+        if !flags.is_empty() {
+            return Err(Error::config(format!(
+                "--resume keeps the run's settings; drop {} (or train a new run)",
+                flags.join(", ")
+            )));
+        }
+        let ck = Checkpoint::load(&run.checkpoint_path())?;
+        if ck.config != rc.train {
+            return Err(Error::bad_file(
+                run.checkpoint_path(),
+                "checkpoint does not belong to this run's config.json",
+            ));
+        }
+        if self.data.data.is_some() {
+            rc.data = self.data.source()?;
+        }
+        self.apply_schedule(&mut rc);
+        eprintln!("resuming {} at step {}", run.dir.display(), ck.state.step);
+        Ok((rc, ck.state))
     }
 }
 
@@ -225,57 +274,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
         return Ok(());
     }
     let run = RunFolder::create(&args.out)?;
-    let (run_config, state) = if args.resume {
-        let mut rc = RunFolder::read_config(&args.out)?;
-        let flags = args.math_flags();
-        if !flags.is_empty() {
-            return Err(Error::config(format!(
-                "--resume keeps the run's settings; drop {} (or train a new run)",
-                flags.join(", ")
-            )));
-        }
-        let ck = Checkpoint::load(&run.checkpoint_path())?;
-        if ck.config != rc.train {
-            return Err(Error::bad_file(
-                run.checkpoint_path(),
-                "checkpoint does not belong to this run's config.json",
-            ));
-        }
-        if args.data.data.is_some() {
-            rc.data = args.data.source()?;
-        }
-        let mut s = Schedule {
-            steps: rc.steps,
-            eval_every: rc.eval_every,
-            log_every: rc.log_every,
-            final_eval: true,
-        };
-        let mut c = rc.train.clone();
-        args.apply(&mut c, &mut s);
-        rc.steps = s.steps;
-        rc.eval_every = s.eval_every;
-        rc.log_every = s.log_every;
-        eprintln!("resuming {} at step {}", args.out.display(), ck.state.step);
-        (rc, ck.state)
+    let (mut run_config, resumed) = if args.resume {
+        let (rc, state) = args.resumed_run(&run)?;
+        (rc, Some(state))
     } else {
-        let data = args.data.source()?;
-        let (mut c, mut s) = defaults(data.is_builtin());
-        // Bounds from the dataset unless given; filled in after loading.
-        c.near = f32::NAN;
-        c.far = f32::NAN;
-        args.apply(&mut c, &mut s);
-        let rc = RunConfig {
-            data,
-            train: c,
-            steps: s.steps,
-            eval_every: s.eval_every,
-            log_every: s.log_every,
-            wgnerf_version: env!("CARGO_PKG_VERSION").into(),
-        };
-        (rc, TrainState { step: 0, params: vec![], m: vec![], v: vec![] })
+        (args.new_run()?, None)
     };
     let dataset = run_config.data.load()?;
-    let mut run_config = run_config;
     let c = &mut run_config.train;
     if c.near.is_nan() {
         c.near = dataset.near;
@@ -292,14 +297,18 @@ pub fn run(args: TrainArgs) -> Result<()> {
         c.far,
         dataset.bounds_from
     );
-    let state = if args.resume { state } else { TrainState::initial(c)? };
-    if !args.resume {
-        run.write_config(&run_config)?;
-        let _ = std::fs::remove_file(run.path("log.jsonl"));
-    } else {
-        run.write_config(&run_config)?;
-        run.truncate_log(state.step)?;
-    }
+    let state = match resumed {
+        Some(state) => {
+            // Records past the checkpoint are redone.
+            run.truncate_log(state.step)?;
+            state
+        }
+        None => {
+            let _ = std::fs::remove_file(run.path("log.jsonl"));
+            TrainState::initial(c)?
+        }
+    };
+    run.write_config(&run_config)?;
     let elapsed_before =
         run.read_log()?.last().and_then(|r| r.get("elapsed_s").and_then(|v| v.as_f64())).unwrap_or(0.0);
 
