@@ -23,6 +23,9 @@ summary=$out/summary.txt
 : >"$summary"
 note() { echo "$*" | tee -a "$summary"; }
 
+if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
+  note "no Vulkan loader (libvulkan.so.1) found: unpack Debian's libvulkan1 there first, or no adapter will show up"
+fi
 for b in train render bench; do
   [ -x "$rel/$b" ] || { note "missing $rel/$b: build it first (see the top of this script)"; exit 1; }
 done
