@@ -21,7 +21,7 @@ fn sample() -> Checkpoint {
 
 #[test]
 fn round_trip_through_a_file() {
-    let dir = scratch("ckpt-ok");
+    let dir = scratch!("ckpt-ok");
     let path = dir.join("run.wgnerf");
     let ck = sample();
     ck.save(&path).unwrap();
@@ -33,7 +33,7 @@ fn round_trip_through_a_file() {
 }
 
 fn refused(bytes: &[u8], problem: &str) {
-    let dir = scratch("ckpt-bad");
+    let dir = scratch!("ckpt-bad");
     let path = dir.join("broken.wgnerf");
     std::fs::write(&path, bytes).unwrap();
     let e = Checkpoint::load(&path).expect_err("must be refused").to_string();
@@ -59,7 +59,7 @@ fn bad_checkpoints_are_refused() {
 
 #[test]
 fn missing_checkpoint_names_the_path() {
-    let dir = scratch("ckpt-missing");
+    let dir = scratch!("ckpt-missing");
     let e = Checkpoint::load(&dir.join("none.wgnerf")).expect_err("missing").to_string();
     assert!(e.contains("none.wgnerf"), "{e}");
 }

@@ -13,7 +13,7 @@ fn png(path: &Path, w: u32, h: u32) {
 
 /// A valid NSVF dataset of 4x3 images: two training views, one validation view, one test pose.
 fn nsvf(name: &str) -> PathBuf {
-    let d = scratch(name);
+    let d = scratch!(name);
     std::fs::create_dir_all(d.join("pose")).unwrap();
     std::fs::create_dir_all(d.join("rgb")).unwrap();
     std::fs::write(d.join("intrinsics.txt"), "5.0 2.0 1.5 0.\n0. 0. 0.\n0.\n1.\n4 3\n").unwrap();
@@ -26,7 +26,7 @@ fn nsvf(name: &str) -> PathBuf {
 }
 
 fn blender(name: &str) -> PathBuf {
-    let d = scratch(name);
+    let d = scratch!(name);
     std::fs::create_dir_all(d.join("train")).unwrap();
     png(&d.join("train/r_0.png"), 4, 3);
     png(&d.join("train/r_1.png"), 4, 3);
@@ -152,7 +152,7 @@ fn empty_training_split() {
 
 #[test]
 fn unknown_layout_and_missing_path() {
-    let d = scratch("unknown");
+    let d = scratch!("unknown");
     std::fs::write(d.join("readme.txt"), "hello").unwrap();
     refused(&d, None, "unknown", "unknown layout");
     refused(&d.join("nowhere"), None, "nowhere", "no such file");

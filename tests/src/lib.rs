@@ -104,9 +104,18 @@ pub fn finite_diff(x: &[f64], i: usize, h: f64, f: impl Fn(&[f64]) -> f64) -> f6
     (f(&xp) - f(&xm)) / (2.0 * h)
 }
 
-/// A scratch folder under the target directory, emptied first.
-pub fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("wgnerf-test-{}-{name}", std::process::id()));
+/// A scratch folder `name` under cargo's `target/tmp` (not the system's temporary folder, so test
+/// runs leave nothing behind there), emptied first.
+#[macro_export]
+macro_rules! scratch {
+    ($name:expr) => {
+        $crate::scratch_in(env!("CARGO_TARGET_TMPDIR"), $name)
+    };
+}
+
+/// What `scratch!` expands to: `base/name`, emptied first.
+pub fn scratch_in(base: &str, name: &str) -> std::path::PathBuf {
+    let dir = std::path::Path::new(base).join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("scratch folder");
     dir
