@@ -46,12 +46,18 @@ for name in shaders kernels training end_to_end datasets checkpoints; do
   fi
 done
 
-note "== benchmark, seed configuration"
-timeout 150 "$rel/bench" --json "$out/bench_seed.json" --reps 5 >"$out/bench_seed.txt" 2>&1
-cat "$out/bench_seed.txt" >>"$summary"
-note "== benchmark, width 64"
-timeout 90 "$rel/bench" --hidden 64 --json "$out/bench_64.json" --reps 5 >"$out/bench_64.txt" 2>&1
-cat "$out/bench_64.txt" >>"$summary"
+# One benchmark run under a time limit; its table goes to the summary, or why there is none.
+bench() {
+  local name=$1 limit=$2
+  shift 2
+  note "== benchmark, $name"
+  timeout "$limit" "$rel/bench" --json "$out/bench_$name.json" "$@" >"$out/bench_$name.txt" 2>&1
+  local rc=$?
+  cat "$out/bench_$name.txt" >>"$summary"
+  [ $rc -eq 0 ] || note "bench $name: exit $rc$([ $rc -eq 124 ] && echo ", stopped after $limit s")"
+}
+bench seed 150 --reps 5
+bench width64 90 --hidden 64 --reps 5
 
 note "== side by side with the reference"
 if python3 -c 'import jax, numpy, PIL' 2>/dev/null; then

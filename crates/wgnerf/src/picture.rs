@@ -193,21 +193,11 @@ pub fn psnr_plot(train: &[(u32, f64)], val: &[(u32, f64)]) -> Rgb {
     }
     line(&mut img, (left, top), (left, h as f64 - bottom), ink);
     line(&mut img, (left, h as f64 - bottom), (w as f64 - right, h as f64 - bottom), ink);
-    for pair in train.windows(2) {
-        line(
-            &mut img,
-            (xs(pair[0].0 as f64), ys(pair[0].1)),
-            (xs(pair[1].0 as f64), ys(pair[1].1)),
-            TRAIN_COLOR,
-        );
-    }
-    for pair in val.windows(2) {
-        line(
-            &mut img,
-            (xs(pair[0].0 as f64), ys(pair[0].1)),
-            (xs(pair[1].0 as f64), ys(pair[1].1)),
-            VAL_COLOR,
-        );
+    for (series, color) in [(train, TRAIN_COLOR), (val, VAL_COLOR)] {
+        for pair in series.windows(2) {
+            let ends = [pair[0], pair[1]].map(|(step, db)| (xs(step as f64), ys(db)));
+            line(&mut img, ends[0], ends[1], color);
+        }
     }
     for p in val {
         for dy in -3..=3 {
