@@ -12,7 +12,8 @@
 # It lists the adapters, runs the GPU test executables on the default (best) adapter, runs
 # the benchmark at the seed's configuration and at width 64, and the side-by-side comparison
 # with the JAX reference (on the GPU when the machine's JAX sees CUDA; skipped without JAX).
-# Logs and JSON go to OUT_DIR. Each part has a time limit so the whole stays under 10 minutes.
+# Logs and JSON go to OUT_DIR. Each part has a time limit, and all of them together a deadline
+# of 9 minutes, so the whole stays under 10.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:?usage: bench/gpu.sh OUT_DIR}
@@ -22,6 +23,12 @@ export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
 summary=$out/summary.txt
 : >"$summary"
 note() { echo "$*" | tee -a "$summary"; }
+deadline=$(($(date +%s) + 540))
+# Seconds a part may run: its own limit, or what is left before the deadline if less.
+limit() {
+  local left=$((deadline - $(date +%s)))
+  echo $(($1 < left ? $1 : (left > 1 ? left : 1)))
+}
 
 if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
   note "no Vulkan loader (libvulkan.so.1) found: unpack Debian's libvulkan1 there first, or no adapter will show up"
@@ -38,7 +45,7 @@ fails=0
 for name in shaders kernels training end_to_end datasets checkpoints; do
   exe=$(ls -t "$rel"/deps/"$name"-* 2>/dev/null | grep -v '\.d$' | head -n 1 || true)
   if [ -z "$exe" ]; then note "$name: no test executable (run cargo test --release --no-run)"; continue; fi
-  if timeout 240 "$exe" --test-threads 1 >"$out/test_$name.txt" 2>&1; then
+  if timeout "$(limit 240)" "$exe" --test-threads 1 >"$out/test_$name.txt" 2>&1; then
     note "$name: $(grep -E '^test result' "$out/test_$name.txt" | tail -n 1)"
   else
     fails=$((fails + 1))
@@ -48,7 +55,8 @@ done
 
 # One benchmark run under a time limit; its table goes to the summary, or why there is none.
 bench() {
-  local name=$1 limit=$2
+  local name=$1 limit
+  limit=$(limit "$2")
   shift 2
   note "== benchmark, $name"
   timeout "$limit" "$rel/bench" --json "$out/bench_$name.json" "$@" >"$out/bench_$name.txt" 2>&1
@@ -62,7 +70,7 @@ bench width64 90 --hidden 64 --reps 5
 note "== side by side with the reference"
 if python3 -c 'import jax, numpy, PIL' 2>/dev/null; then
   PYTHON=python3 WGNERF_TRAIN=$rel/train SHORT_STEPS=${SHORT_STEPS:-10} LONG_STEPS=${LONG_STEPS:-60} \
-    timeout 200 "$root/bench/compare.sh" "$out/compare" 2>&1 | tee -a "$summary"
+    timeout "$(limit 200)" "$root/bench/compare.sh" "$out/compare" 2>&1 | tee -a "$summary"
 else
   note "python3 has no jax: comparison skipped"
 fi

@@ -138,6 +138,10 @@ pub fn run(args: RenderArgs) -> Result<()> {
         } else {
             None
         };
+        // Without a terminal the bar is hidden: say each finished view instead.
+        if bar.is_hidden() {
+            eprintln!("view {}/{}: {} in {seconds:.1} s", table.len() + 1, views.len(), v.name);
+        }
         table.push((v.name.clone(), psnr, seconds));
         bar.inc(1);
     }
