@@ -1,21 +1,38 @@
-//! Training on a small built-in scene reaches a held-out PSNR, through the library's loop.
+//! `train` with no arguments, through the library's loop: the built-in scene, its network and
+//! its schedule reach 25 dB on the held-out views, checkpointing at every evaluation.
 
 use std::sync::Arc;
 
 use wgnerf::gpu::GpuContext;
-use wgnerf::renderer::{RenderSettings, Renderer};
-use wgnerf::scene::{self, SceneViews};
+use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::scene;
 use wgnerf::trainer::{TrainState, Trainer};
-use wgnerf::training::{self, Quiet, Schedule};
+use wgnerf::training::{self, EvalEvent, Observer};
+
+#[derive(Default)]
+struct Record {
+    evaluated: Vec<(u32, f64)>,
+    checkpoints: Vec<u32>,
+}
+
+impl Observer for Record {
+    fn evaluated(&mut self, e: &EvalEvent<'_>) -> wgnerf::Result<()> {
+        self.evaluated.push((e.step, e.psnr));
+        Ok(())
+    }
+    fn checkpoint(&mut self, step: u32, trainer: &mut Trainer) -> wgnerf::Result<()> {
+        assert_eq!(trainer.state()?.step, step);
+        self.checkpoints.push(step);
+        Ok(())
+    }
+}
 
 #[test]
-fn builtin_scene_reaches_held_out_psnr() {
+fn default_builtin_run_reaches_25_db_held_out() {
     let ctx = Arc::new(GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}")));
-    let data = scene::builtin(SceneViews { width: 32, height: 32, train: 40, val: 3, test: 0 });
-    let mut config = scene::training_config();
-    config.net.hidden = 32;
-    config.batch_rays = 512;
-    config.samples = 24;
+    let data = scene::builtin(Default::default());
+    let config = scene::training_config();
+    let schedule = scene::schedule();
     let (cams, imgs) = data.training_views();
     let mut trainer =
         Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &TrainState::initial(&config).unwrap())
@@ -25,13 +42,16 @@ fn builtin_scene_reaches_held_out_psnr() {
         near: config.near,
         far: config.far,
         background: config.background,
-        tile_rays: 1024,
+        tile_rays: DEFAULT_TILE_RAYS,
     };
     let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
-    let schedule = Schedule { steps: 300, eval_every: 0, log_every: 100, final_eval: true };
-    let summary = training::train(&mut trainer, &renderer, &data.val, &schedule, 0.0, &mut Quiet).unwrap();
+    let mut record = Record::default();
+    let summary = training::train(&mut trainer, &renderer, &data.val, &schedule, 0.0, &mut record).unwrap();
     let val = summary.val_psnr.expect("held-out views have images");
     eprintln!("held-out PSNR after {} steps: {val:.2} dB ({:?})", summary.step, summary.val_views);
-    assert_eq!(summary.step, 300);
-    assert!(val >= 22.0, "held-out PSNR {val:.2} dB < 22 dB");
+    assert_eq!(summary.step, schedule.steps);
+    assert_eq!(summary.val_views.len(), data.val.len(), "every held-out view scored");
+    assert_eq!(record.checkpoints, [100, 200, 300]);
+    assert_eq!(record.evaluated.iter().map(|e| e.0).collect::<Vec<_>>(), [100, 200, 300]);
+    assert!(val >= 25.0, "held-out PSNR {val:.2} dB < 25 dB");
 }

@@ -8,8 +8,10 @@ use wgnerf::config::{SampleFrom, TrainConfig};
 use wgnerf::cpu::step::{train_step, State};
 use wgnerf::gpu::GpuContext;
 use wgnerf::network::NetConfig;
+use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::rng::SplitMix64;
 use wgnerf::trainer::{TrainState, Trainer};
+use wgnerf::training::{self, EvalEvent, Observer, Schedule};
 use wgnerf_tests::{assert_close, norm_rel_err, rng};
 
 fn context() -> Arc<GpuContext> {
@@ -70,6 +72,7 @@ fn check_step(sample_from: SampleFrom) {
     // digits (and on eps), so those parameters are judged by m and v only.
     let g_rms = (want_grad.iter().map(|g| g * g).sum::<f64>() / want_grad.len() as f64).sqrt();
     let lr = config.lr_at(7);
+    assert!(after.params.iter().all(|p| p.is_finite()), "updated parameters hold NaN or infinity");
     let mut ambiguous = 0;
     for (i, g) in want_grad.iter().enumerate() {
         let (got, want) =
@@ -83,6 +86,7 @@ fn check_step(sample_from: SampleFrom) {
     }
     assert!(ambiguous < want_grad.len() / 4, "{ambiguous} parameters with tiny gradients");
     assert_close("adam m", &after.m, &cpu.m, 1e-4, 0.1);
+    // v holds g^2: the f32 gradient's error (summed over chunks and slices), doubled.
     assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
 }
 
@@ -117,4 +121,41 @@ fn resumed_run_equals_uninterrupted_run() {
     resumed.step().unwrap();
     resumed.step().unwrap();
     assert_eq!(resumed.state().unwrap(), straight.state().unwrap(), "resuming changes nothing");
+}
+
+/// Without held-out views the loop still checkpoints every `eval_every` steps.
+#[test]
+fn checkpoints_without_held_out_views() {
+    struct Checkpoints(Vec<u32>);
+    impl Observer for Checkpoints {
+        fn evaluated(&mut self, e: &EvalEvent<'_>) -> wgnerf::Result<()> {
+            panic!("evaluated {} with no held-out views", e.view.name)
+        }
+        fn checkpoint(&mut self, step: u32, _trainer: &mut Trainer) -> wgnerf::Result<()> {
+            self.0.push(step);
+            Ok(())
+        }
+    }
+    let mut r = rng("checkpoints");
+    let (cams, imgs) = views(&mut r, 3, 8, 6);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = small_config(SampleFrom::Single, r.next_u64() as u32);
+    let ctx = context();
+    let mut trainer =
+        Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &TrainState::initial(&config).unwrap())
+            .unwrap();
+    let settings = RenderSettings {
+        samples: config.samples,
+        near: config.near,
+        far: config.far,
+        background: config.background,
+        tile_rays: 64,
+    };
+    let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
+    let schedule = Schedule { steps: 5, eval_every: 2, log_every: 0, final_eval: true };
+    let mut seen = Checkpoints(Vec::new());
+    let summary = training::train(&mut trainer, &renderer, &[], &schedule, 0.0, &mut seen).unwrap();
+    assert_eq!(seen.0, [2, 4]);
+    assert_eq!(summary.step, 5);
+    assert!(summary.val_psnr.is_none());
 }

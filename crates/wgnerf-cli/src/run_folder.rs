@@ -40,6 +40,27 @@ impl RunFolder {
         self.path(checkpoint::FILE_NAME)
     }
 
+    /// Whether a run has been started here.
+    pub fn holds_run(&self) -> bool {
+        ["config.json", "log.jsonl", checkpoint::FILE_NAME].iter().any(|f| self.path(f).exists())
+    }
+
+    /// Deletes the files a run writes (and nothing else in the folder).
+    pub fn clear(&self) -> Result<()> {
+        let entries = std::fs::read_dir(&self.dir).map_err(|e| Error::io(&self.dir, e))?;
+        for entry in entries {
+            let path = entry.map_err(|e| Error::io(&self.dir, e))?.path();
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            let ours = ["config.json", "log.jsonl", "summary.json", "psnr.png", checkpoint::FILE_NAME]
+                .contains(&name)
+                || (name.starts_with("eval_") && name.ends_with(".png"));
+            if ours && path.is_file() {
+                std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+            }
+        }
+        Ok(())
+    }
+
     pub fn read_config(dir: &Path) -> Result<RunConfig> {
         let path = dir.join("config.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;

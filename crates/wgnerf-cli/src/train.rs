@@ -28,6 +28,9 @@ pub struct TrainArgs {
     /// Continue the run in --out from its checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Start a new run in an --out that holds one, deleting that run's files.
+    #[arg(long, conflicts_with = "resume")]
+    pub overwrite: bool,
     /// Train until this many steps are done [dataset: 50000; built-in scene: 300].
     #[arg(long)]
     pub steps: Option<u32>,
@@ -97,8 +100,7 @@ pub struct TrainArgs {
 fn defaults(builtin: bool) -> (TrainConfig, Schedule) {
     let seed = TrainConfig::default();
     if builtin {
-        let c = wgnerf::scene::training_config();
-        (c, Schedule { steps: 300, eval_every: 100, log_every: 25, final_eval: true })
+        (wgnerf::scene::training_config(), wgnerf::scene::schedule())
     } else {
         (seed, Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true })
     }
@@ -193,6 +195,8 @@ impl TrainArgs {
         }
         if self.data.data.is_some() {
             rc.data = self.data.source()?;
+        } else if self.data.format.is_some() {
+            rc.data.format = self.data.source()?.format;
         }
         self.apply_schedule(&mut rc);
         eprintln!("resuming {} at step {}", run.dir.display(), ck.state.step);
@@ -241,7 +245,7 @@ impl Observer for RunObserver<'_> {
         Ok(())
     }
 
-    fn evaluated(&mut self, e: &EvalEvent<'_>, trainer: &mut Trainer) -> Result<()> {
+    fn evaluated(&mut self, e: &EvalEvent<'_>) -> Result<()> {
         if let Some(serde_json::Value::Object(m)) = &mut self.pending {
             m.insert("val_psnr".into(), json!(e.psnr));
             m.insert("val_view".into(), json!(e.view.name));
@@ -257,8 +261,6 @@ impl Observer for RunObserver<'_> {
         let refs: Vec<&picture::Rgb> = panels.iter().collect();
         let panel = picture::enlarge(&picture::side_by_side(&refs), 256);
         picture::save(&panel, &self.run.path(&format!("eval_{:06}.png", e.step)))?;
-        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
-        self.run.plot()?;
         let line = format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr);
         if self.bar.is_hidden() {
             eprintln!("{line}");
@@ -266,6 +268,13 @@ impl Observer for RunObserver<'_> {
             self.bar.println(line);
         }
         Ok(())
+    }
+
+    fn checkpoint(&mut self, _step: u32, trainer: &mut Trainer) -> Result<()> {
+        // A log point waiting for its evaluation is complete by now.
+        self.flush()?;
+        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
+        self.run.plot()
     }
 }
 
@@ -277,6 +286,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let (mut run_config, resumed) = if args.resume {
         let (rc, state) = args.resumed_run(&run)?;
         (rc, Some(state))
+    } else if run.holds_run() && !args.overwrite {
+        return Err(Error::config(format!(
+            "{} already holds a run: continue it with --resume, or start over there with --overwrite",
+            run.dir.display()
+        )));
     } else {
         (args.new_run()?, None)
     };
@@ -304,7 +318,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             state
         }
         None => {
-            let _ = std::fs::remove_file(run.path("log.jsonl"));
+            run.clear()?;
             TrainState::initial(c)?
         }
     };

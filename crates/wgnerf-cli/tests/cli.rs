@@ -159,6 +159,11 @@ fn train_resume_render() {
     assert_eq!(summary["step"], 4);
     assert!(summary["val_psnr"].as_f64().unwrap() > 5.0);
 
+    // A folder holding a run is not started over by accident.
+    let out = run("train", &args);
+    refused(&out, r, "already holds a run");
+    assert!(run_dir.join("checkpoint.wgnerf").is_file(), "refusing kept the run");
+
     // Math flags are refused on resume; the schedule may grow.
     let out = run("train", &["--resume", "--out", r, "--hidden", "32"]);
     assert_eq!(out.status.code(), Some(1));
@@ -202,4 +207,15 @@ fn train_resume_render() {
     assert!(out.status.success(), "render failed:\n{}", String::from_utf8_lossy(&out.stderr));
     let img = image::open(renders.join("2_test_0003.png")).unwrap();
     assert_eq!((img.width(), img.height()), (40, 30));
+    let out =
+        run("render", &["--checkpoint", r, "--near", "5", "--far", "2", "--out", renders.to_str().unwrap()]);
+    refused(&out, "--near 5", "near < far");
+
+    // --overwrite starts a new run there, without the old run's files.
+    let mut args = vec!["--out", r, "--overwrite", "--steps", "2", "--eval-every", "2"];
+    args.extend_from_slice(&small);
+    let out = run("train", &args);
+    assert!(out.status.success(), "overwrite failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(read_json(&run_dir.join("summary.json"))["step"], 2);
+    assert!(!run_dir.join("eval_000004.png").exists(), "the old run's pictures are gone");
 }

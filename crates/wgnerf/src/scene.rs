@@ -197,3 +197,9 @@ pub fn training_config() -> crate::config::TrainConfig {
     c.far = FAR;
     c
 }
+
+/// The built-in scene's schedule: 300 steps (about 3½ minutes on lavapipe with 2 cores), an
+/// evaluation and checkpoint every 100.
+pub fn schedule() -> crate::training::Schedule {
+    crate::training::Schedule { steps: 300, eval_every: 100, log_every: 25, final_eval: true }
+}

@@ -13,7 +13,7 @@ use crate::trainer::Trainer;
 pub struct Schedule {
     /// Train until this many steps are done.
     pub steps: u32,
-    /// Evaluate one held-out view every this many steps (0: only at the end).
+    /// Evaluate one held-out view and checkpoint every this many steps (0: only at the end).
     pub eval_every: u32,
     /// Read the loss back every this many steps (every evaluation is a log point too).
     pub log_every: u32,
@@ -47,8 +47,13 @@ pub trait Observer {
     fn logged(&mut self, _event: &LogEvent) -> Result<()> {
         Ok(())
     }
-    /// After a periodic evaluation; the trainer is there to checkpoint it.
-    fn evaluated(&mut self, _event: &EvalEvent<'_>, _trainer: &mut Trainer) -> Result<()> {
+    /// After a periodic evaluation.
+    fn evaluated(&mut self, _event: &EvalEvent<'_>) -> Result<()> {
+        Ok(())
+    }
+    /// Every `eval_every` steps, held-out views or not (after `evaluated` where there is one):
+    /// the time to save the trainer's state.
+    fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
         Ok(())
     }
     /// Checked after every step: true stops the loop early (the run stays resumable).
@@ -114,7 +119,8 @@ pub fn train(
         trainer.step()?;
         let step = trainer.step_count();
         observer.stepped(step);
-        let eval_now = schedule.eval_every > 0 && step % schedule.eval_every == 0 && !held_out.is_empty();
+        let period_end = schedule.eval_every > 0 && step % schedule.eval_every == 0;
+        let eval_now = period_end && !held_out.is_empty();
         let log_now =
             eval_now || step == schedule.steps || (schedule.log_every > 0 && step % schedule.log_every == 0);
         if log_now {
@@ -138,11 +144,14 @@ pub fn train(
             let view = held_out[((step / schedule.eval_every - 1) as usize) % held_out.len()];
             let rendered = renderer.render(trainer.params(), &view.camera, &mut |_, _| {})?;
             let psnr = view_psnr(&rendered, view).expect("held-out views have images");
-            observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr }, trainer)?;
+            observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
             let spent = t0.elapsed().as_secs_f64();
             eval_seconds += spent;
             // Evaluation time is not training throughput.
             last_log.0 += std::time::Duration::from_secs_f64(spent);
+        }
+        if period_end {
+            observer.checkpoint(step, trainer)?;
         }
     }
     trainer.finish()?;
