@@ -92,6 +92,40 @@ impl TrainConfig {
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(Error::config(format!("--lr {} must be positive", self.lr)));
         }
+        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
+            return Err(Error::config(format!("--lr-decay {} must be positive", self.lr_decay)));
+        }
+        if self.lr_decay_steps == 0 {
+            return Err(Error::config("--lr-decay-steps must be at least 1"));
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TrainConfig;
+
+    #[test]
+    fn learning_rate_falls_by_the_decay_per_period() {
+        let mut c = TrainConfig::default();
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b;
+        assert!(close(c.lr_at(0), 4e-3));
+        assert!(close(c.lr_at(25_000), 2e-3), "smooth: half a period is a factor 0.5");
+        assert!(close(c.lr_at(50_000), 1e-3));
+        assert!(close(c.lr_at(100_000), 2.5e-4));
+        c.lr_staircase = true;
+        assert!(close(c.lr_at(49_999), 4e-3), "staircase: constant within a period");
+        assert!(close(c.lr_at(50_000), 1e-3));
+        assert!(close(c.lr_at(149_999), 2.5e-4));
+    }
+
+    #[test]
+    fn bad_decay_is_refused() {
+        for (decay, steps) in [(-0.5, 50_000), (f64::NAN, 50_000), (0.0, 50_000), (0.25, 0)] {
+            let c = TrainConfig { lr_decay: decay, lr_decay_steps: steps, ..TrainConfig::default() };
+            assert!(c.validate().is_err(), "decay {decay} per {steps} accepted");
+        }
+        assert!(TrainConfig::default().validate().is_ok());
     }
 }
