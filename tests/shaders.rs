@@ -52,3 +52,10 @@ fn shader_files_on_disk_are_the_ones_compiled_in() {
     known.sort();
     assert_eq!(on_disk, known, "every .wgsl file is a kernel or a prelude, and validated");
 }
+
+#[test]
+fn the_device_minimum_covers_every_kernels_storage_buffers() {
+    let allowed = wgnerf::gpu::Requirements::minimum().storage_buffers as usize;
+    let most = KERNELS.iter().map(|(n, _, _)| wgnerf::shaders::storage_buffers(n).unwrap()).max().unwrap();
+    assert_eq!(most, allowed, "Requirements::minimum().storage_buffers is the most any kernel binds");
+}

@@ -282,11 +282,19 @@ pub struct Requirements {
     pub storage_binding: u64,
     pub workgroup_storage: u32,
     pub invocations: u32,
+    /// Storage buffers bound by one kernel (the most of any kernel, for the minimum).
+    pub storage_buffers: u32,
 }
 
 impl Requirements {
     pub fn minimum() -> Self {
-        Requirements { storage_binding: 16 << 20, workgroup_storage: 8 << 10, invocations: 64 }
+        // composite binds 7 storage buffers, the most of any kernel (checked by a test).
+        Requirements {
+            storage_binding: 16 << 20,
+            workgroup_storage: 8 << 10,
+            invocations: 64,
+            storage_buffers: 7,
+        }
     }
 
     pub fn check(&self, adapter: &AdapterSummary, limits: &wgpu::Limits) -> Result<()> {
@@ -301,6 +309,12 @@ impl Requirements {
             return fail(format!(
                 "needs {} bytes of workgroup memory, adapter allows {} (try a smaller --hidden)",
                 self.workgroup_storage, limits.max_compute_workgroup_storage_size
+            ));
+        }
+        if limits.max_storage_buffers_per_shader_stage < self.storage_buffers {
+            return fail(format!(
+                "needs {} storage buffers per shader stage, adapter allows {}",
+                self.storage_buffers, limits.max_storage_buffers_per_shader_stage
             ));
         }
         if limits.max_compute_invocations_per_workgroup < self.invocations

@@ -63,19 +63,31 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    pub fn new(ctx: Arc<GpuContext>, layout: &NetLayout, settings: RenderSettings) -> Result<Self> {
+    /// `settings.tile_rays` is an upper bound: tiles shrink to what one storage binding of the
+    /// adapter holds (the encoded samples are the largest buffer).
+    pub fn new(ctx: Arc<GpuContext>, layout: &NetLayout, mut settings: RenderSettings) -> Result<Self> {
         if settings.tile_rays == 0 || settings.samples == 0 {
             return Err(Error::config("render tiles and samples must be non-empty"));
         }
-        let tile = settings.tile_rays as u64;
-        let samples = tile * settings.samples as u64;
-        let binding = ctx.limits.max_storage_buffer_binding_size;
-        if samples * layout.enc_stride as u64 * 4 > binding {
+        let (near, far) = (settings.near, settings.far);
+        if !(near.is_finite() && far.is_finite() && near >= 0.0 && far > near) {
             return Err(Error::config(format!(
-                "a render tile of {tile} rays x {} samples exceeds the adapter's storage bindings; use fewer rays per tile",
+                "--near {near} and --far {far} must be finite with 0 <= near < far"
+            )));
+        }
+        let binding = ctx.limits.max_storage_buffer_binding_size;
+        let fits = binding / (settings.samples as u64 * layout.enc_stride as u64 * 4);
+        // Whole workgroups of rays where more than one fits.
+        let fits = if fits >= 64 { fits / 64 * 64 } else { fits };
+        if fits == 0 {
+            return Err(Error::config(format!(
+                "one ray of {} samples exceeds the adapter's storage bindings ({binding} bytes); use fewer samples",
                 settings.samples
             )));
         }
+        settings.tile_rays = settings.tile_rays.min(fits.min(u32::MAX as u64) as u32);
+        let tile = settings.tile_rays as u64;
+        let samples = tile * settings.samples as u64;
         let rays = Rays::new(&ctx)?;
         let encode = Encode::new(&ctx, layout, settings.samples)?;
         let forward = MlpForward::new(&ctx, layout, false)?;

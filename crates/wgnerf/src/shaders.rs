@@ -47,3 +47,15 @@ pub fn validate(name: &str, constants: &[(&str, f64)]) -> Result<(), String> {
         .map_err(|e| format!("{name}: SPIR-V: {e}"))?;
     Ok(())
 }
+
+/// How many storage buffers kernel `name` binds (what `max_storage_buffers_per_shader_stage`
+/// must allow).
+pub fn storage_buffers(name: &str) -> Result<usize, String> {
+    let src = source(name);
+    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+    Ok(module
+        .global_variables
+        .iter()
+        .filter(|(_, g)| matches!(g.space, naga::AddressSpace::Storage { .. }))
+        .count())
+}

@@ -493,7 +493,8 @@ impl StepPass {
 /// its largest per-sample buffer fits one storage binding.
 fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Vec<ChunkGpu> {
     let binding = ctx.limits.max_storage_buffer_binding_size;
-    let row_bytes = layout.acts_stride.max(layout.dz_stride) as u64 * 4;
+    // A sample's row in the widest per-sample buffer: activations, their gradients or encodings.
+    let row_bytes = layout.acts_stride.max(layout.dz_stride).max(layout.enc_stride) as u64 * 4;
     // The weight-gradient partial sums (one parameter vector per slice) must fit too.
     let slices = (binding / (layout.n_params as u64 * 4)).max(1);
     let fit = (binding / row_bytes).min(slices * SLICE_ROWS as u64).min(MAX_CHUNK_SAMPLES);

@@ -8,8 +8,13 @@ use crate::network::{NetLayout, TILE};
 /// The specialisation constants and the limits shared by the fused MLP kernels.
 pub(crate) fn fused_constants(ctx: &GpuContext, net: &NetLayout) -> Result<Vec<(&'static str, f64)>> {
     let c = &net.config;
-    Requirements { storage_binding: 0, workgroup_storage: c.workgroup_bytes(), invocations: c.hidden }
-        .check(&ctx.adapter, &ctx.limits)?;
+    Requirements {
+        storage_binding: 0,
+        workgroup_storage: c.workgroup_bytes(),
+        invocations: c.hidden,
+        storage_buffers: 0,
+    }
+    .check(&ctx.adapter, &ctx.limits)?;
     Ok(vec![("HIDDEN", c.hidden as f64), ("TILE_ROWS", c.tile_rows() as f64)])
 }
 
