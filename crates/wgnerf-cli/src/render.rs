@@ -25,14 +25,14 @@ pub struct RenderArgs {
     /// Which poses to render.
     #[arg(long, default_value = "test", value_parser = ["train", "val", "test"])]
     pub split: String,
-    /// Output folder: <view>.png, <view>_depth.png, psnr.json.
+    /// Output folder: <view>.png, <view>_depth.png, psnr.json (and <view>.exr with --exr).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Render at this width (intrinsics scaled); default the dataset's.
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub width: Option<u32>,
     /// Render at this height (intrinsics scaled); default the dataset's.
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub height: Option<u32>,
     /// Near bound [the checkpoint's].
     #[arg(long)]
@@ -43,11 +43,14 @@ pub struct RenderArgs {
     /// Only these views (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub views: Vec<String>,
+    /// Also write <view>.exr: float colour (R, G, B), opacity (A) and depth (Z).
+    #[arg(long)]
+    pub exr: bool,
     /// Render at most this many views.
     #[arg(long)]
     pub limit: Option<usize>,
-    /// Rays per tile: bounds GPU memory whatever the image size.
-    #[arg(long, default_value_t = DEFAULT_TILE_RAYS)]
+    /// Rays per tile at most: bounds GPU memory whatever the image size.
+    #[arg(long, default_value_t = DEFAULT_TILE_RAYS, value_parser = clap::value_parser!(u32).range(1..))]
     pub tile_rays: u32,
     #[command(flatten)]
     pub gpu: GpuArgs,
@@ -132,6 +135,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
             &picture::depth_image(&rendered, near, far),
             &args.out.join(format!("{}_depth.png", v.name)),
         )?;
+        if args.exr {
+            picture::save_exr(&rendered, &args.out.join(format!("{}.exr", v.name)))?;
+        }
         // Ground truth only compares at its own resolution.
         let psnr = if cam.width == v.camera.width && cam.height == v.camera.height {
             view_psnr(&rendered, v)

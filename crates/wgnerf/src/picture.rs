@@ -1,5 +1,5 @@
 //! Pictures people look at: rendered views, depth maps, side-by-side comparisons and the
-//! PSNR curve, as PNG files.
+//! PSNR curve, as PNG files; and rendered views in full float as OpenEXR for other tools.
 
 use std::path::Path;
 
@@ -64,6 +64,28 @@ pub fn enlarge(img: &Rgb, min_height: u32) -> Rgb {
         return img.clone();
     }
     image::imageops::resize(img, img.width() * f, img.height() * f, image::imageops::FilterType::Nearest)
+}
+
+/// Writes `view` as a 32-bit float OpenEXR file: linear colour as R, G, B (on the background,
+/// unclipped), accumulated opacity as A and expected depth as Z.
+pub fn save_exr(view: &RenderedView, path: &Path) -> Result<()> {
+    use exr::prelude::{Image, SpecificChannels, WritableImage};
+    let w = view.width as usize;
+    let pixels = SpecificChannels::build()
+        .with_channel("R")
+        .with_channel("G")
+        .with_channel("B")
+        .with_channel("A")
+        .with_channel("Z")
+        .with_pixel_fn(|p| {
+            let i = p.y() * w + p.x();
+            let c = view.rgb[i];
+            (c[0], c[1], c[2], view.opacity[i], view.depth[i])
+        });
+    Image::from_channels((w, view.height as usize), pixels)
+        .write()
+        .to_file(path)
+        .map_err(|e| Error::bad_file(path, format!("cannot write OpenEXR: {e}")))
 }
 
 pub fn save(img: &Rgb, path: &Path) -> Result<()> {
