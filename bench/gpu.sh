@@ -42,7 +42,8 @@ note "== adapters"
 
 note "== tests"
 fails=0
-for name in shaders kernels training end_to_end datasets checkpoints; do
+# (`shaders` and `pictures` need no GPU, and `shaders` reads shaders/ at the build machine's path.)
+for name in kernels training end_to_end datasets checkpoints; do
   exe=$(ls -t "$rel"/deps/"$name"-* 2>/dev/null | grep -v '\.d$' | head -n 1 || true)
   if [ -z "$exe" ]; then note "$name: no test executable (run cargo test --release --no-run)"; continue; fi
   if timeout "$(limit 240)" "$exe" --test-threads 1 >"$out/test_$name.txt" 2>&1; then
@@ -64,6 +65,7 @@ bench() {
   cat "$out/bench_$name.txt" >>"$summary"
   [ $rc -eq 0 ] || note "bench $name: exit $rc$([ $rc -eq 124 ] && echo ", stopped after $limit s")"
 }
+# Both at 4096 rays x 64 samples: the seed network, and the same at width 64.
 bench seed 150 --reps 5
 bench width64 90 --hidden 64 --reps 5
 

@@ -113,10 +113,14 @@ macro_rules! scratch {
     };
 }
 
-/// What `scratch!` expands to: `base/name`, emptied first.
+/// What `scratch!` expands to: `base/name`, emptied first; under the system's temporary folder
+/// where `base` cannot be written (a test executable carried to another machine).
 pub fn scratch_in(base: &str, name: &str) -> std::path::PathBuf {
-    let dir = std::path::Path::new(base).join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch folder");
-    dir
+    let fresh = |dir: std::path::PathBuf| {
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).is_ok().then_some(dir)
+    };
+    fresh(std::path::Path::new(base).join(name))
+        .or_else(|| fresh(std::env::temp_dir().join(format!("wgnerf-test-{name}"))))
+        .expect("a scratch folder")
 }
