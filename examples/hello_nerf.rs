@@ -31,14 +31,7 @@ fn main() -> Result<()> {
         }
     }
 
-    let settings = RenderSettings {
-        samples: config.samples,
-        near: config.near,
-        far: config.far,
-        background: config.background,
-        tile_rays: 4096,
-    };
-    let renderer = Renderer::new(ctx, &trainer.layout, settings)?;
+    let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
     let view = &data.val[0];
     let rendered = renderer.render(trainer.params(), &view.camera, &mut |_, _| {})?;
     picture::save(&picture::rgb_image(&rendered), std::path::Path::new(&out))?;

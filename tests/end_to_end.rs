@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use wgnerf::gpu::GpuContext;
-use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::scene;
 use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf::training::{self, EvalEvent, Observer};
@@ -37,14 +37,7 @@ fn default_builtin_run_reaches_25_db_held_out() {
     let mut trainer =
         Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &TrainState::initial(&config).unwrap())
             .unwrap();
-    let settings = RenderSettings {
-        samples: config.samples,
-        near: config.near,
-        far: config.far,
-        background: config.background,
-        tile_rays: DEFAULT_TILE_RAYS,
-    };
-    let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
+    let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config)).unwrap();
     let mut record = Record::default();
     let summary = training::train(&mut trainer, &renderer, &data.val, &schedule, 0.0, &mut record).unwrap();
     let val = summary.val_psnr.expect("held-out views have images");

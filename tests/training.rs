@@ -144,13 +144,7 @@ fn checkpoints_without_held_out_views() {
     let mut trainer =
         Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &TrainState::initial(&config).unwrap())
             .unwrap();
-    let settings = RenderSettings {
-        samples: config.samples,
-        near: config.near,
-        far: config.far,
-        background: config.background,
-        tile_rays: 64,
-    };
+    let settings = RenderSettings { tile_rays: 64, ..RenderSettings::of(&config) };
     let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
     let schedule = Schedule { steps: 5, eval_every: 2, log_every: 0, final_eval: true };
     let mut seen = Checkpoints(Vec::new());

@@ -9,7 +9,7 @@ use clap::Parser;
 use serde_json::json;
 use wgnerf::checkpoint::Checkpoint;
 use wgnerf::config::{SampleFrom, TrainConfig};
-use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf::training::{self, EvalEvent, LogEvent, Observer, Schedule};
 use wgnerf::{picture, Error, Result};
@@ -330,17 +330,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let config = run_config.train.clone();
     let (cams, imgs) = dataset.training_views();
     let mut trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
-    let renderer = Renderer::new(
-        ctx,
-        &trainer.layout,
-        RenderSettings {
-            samples: config.samples,
-            near: config.near,
-            far: config.far,
-            background: config.background,
-            tile_rays: DEFAULT_TILE_RAYS,
-        },
-    )?;
+    let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
     let schedule = Schedule {
         steps: run_config.steps,
         eval_every: run_config.eval_every,

@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use crate::camera::Camera;
+use crate::config::TrainConfig;
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, UniformSlots};
 use crate::kernels::composite::{Composite, CompositeBuffers};
@@ -40,6 +41,19 @@ pub struct RenderSettings {
     pub far: f32,
     pub background: f32,
     pub tile_rays: u32,
+}
+
+impl RenderSettings {
+    /// The training configuration's integral, in tiles of `DEFAULT_TILE_RAYS`.
+    pub fn of(config: &TrainConfig) -> Self {
+        RenderSettings {
+            samples: config.samples,
+            near: config.near,
+            far: config.far,
+            background: config.background,
+            tile_rays: DEFAULT_TILE_RAYS,
+        }
+    }
 }
 
 pub struct Renderer {
