@@ -19,12 +19,23 @@ pub enum Format {
 impl std::str::FromStr for Format {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "nsvf" => Ok(Format::Nsvf),
-            "blender" => Ok(Format::Blender),
-            other => Err(Error::config(format!("unknown dataset format '{other}' (nsvf or blender)"))),
-        }
+        by_name(
+            s,
+            &[("nsvf", Format::Nsvf), ("blender", Format::Blender)],
+            "dataset format",
+            "nsvf or blender",
+        )
     }
+}
+
+/// The value named `s` (any case) among `choices`; else an error saying what it should be.
+fn by_name<T: Copy>(s: &str, choices: &[(&str, T)], what: &str, expected: &str) -> Result<T> {
+    let lower = s.to_ascii_lowercase();
+    choices
+        .iter()
+        .find(|(name, _)| *name == lower)
+        .map(|&(_, v)| v)
+        .ok_or_else(|| Error::config(format!("unknown {what} '{lower}' ({expected})")))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -38,12 +49,8 @@ pub enum Split {
 impl std::str::FromStr for Split {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "train" => Ok(Split::Train),
-            "val" => Ok(Split::Val),
-            "test" => Ok(Split::Test),
-            other => Err(Error::config(format!("unknown split '{other}' (train, val or test)"))),
-        }
+        let splits = [("train", Split::Train), ("val", Split::Val), ("test", Split::Test)];
+        by_name(s, &splits, "split", "train, val or test")
     }
 }
 
