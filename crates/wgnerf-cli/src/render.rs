@@ -43,7 +43,7 @@ pub struct RenderArgs {
     /// Only these views (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub views: Vec<String>,
-    /// Also write <view>.exr: float colour (R, G, B), opacity (A) and depth (Z).
+    /// Also write <view>.exr: float premultiplied colour (R, G, B), opacity (A) and depth (Z).
     #[arg(long)]
     pub exr: bool,
     /// Render at most this many views.
@@ -136,7 +136,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
             &args.out.join(format!("{}_depth.png", v.name)),
         )?;
         if args.exr {
-            picture::save_exr(&rendered, &args.out.join(format!("{}.exr", v.name)))?;
+            picture::save_exr(&rendered, c.background, &args.out.join(format!("{}.exr", v.name)))?;
         }
         // Ground truth only compares at its own resolution.
         let psnr = if cam.width == v.camera.width && cam.height == v.camera.height {

@@ -40,9 +40,9 @@ impl RunFolder {
         self.path(checkpoint::FILE_NAME)
     }
 
-    /// Whether a run has been started here.
+    /// Whether a run has trained here (a config.json alone is a start that never trained).
     pub fn holds_run(&self) -> bool {
-        ["config.json", "log.jsonl", checkpoint::FILE_NAME].iter().any(|f| self.path(f).exists())
+        ["log.jsonl", checkpoint::FILE_NAME].iter().any(|f| self.path(f).exists())
     }
 
     /// Deletes the files a run writes (and nothing else in the folder).

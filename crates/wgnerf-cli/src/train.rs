@@ -213,6 +213,8 @@ struct RunObserver<'a> {
     near_far: (f32, f32),
     /// Set by Ctrl-C: the loop stops after the current step and the run is checkpointed.
     interrupted: Arc<AtomicBool>,
+    /// The step of the checkpoint on disk, if there is one.
+    saved_at: Option<u32>,
 }
 
 impl RunObserver<'_> {
@@ -270,10 +272,11 @@ impl Observer for RunObserver<'_> {
         Ok(())
     }
 
-    fn checkpoint(&mut self, _step: u32, trainer: &mut Trainer) -> Result<()> {
+    fn checkpoint(&mut self, step: u32, trainer: &mut Trainer) -> Result<()> {
         // A log point waiting for its evaluation is complete by now.
         self.flush()?;
         self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
+        self.saved_at = Some(step);
         self.run.plot()
     }
 }
@@ -311,26 +314,27 @@ pub fn run(args: TrainArgs) -> Result<()> {
         c.far,
         dataset.bounds_from
     );
+    let resuming = resumed.is_some();
     let state = match resumed {
-        Some(state) => {
-            // Records past the checkpoint are redone.
-            run.truncate_log(state.step)?;
-            state
-        }
-        None => {
-            run.clear()?;
-            TrainState::initial(c)?
-        }
+        Some(state) => state,
+        None => TrainState::initial(c)?,
     };
-    run.write_config(&run_config)?;
-    let elapsed_before =
-        run.read_log()?.last().and_then(|r| r.get("elapsed_s").and_then(|v| v.as_f64())).unwrap_or(0.0);
 
     let ctx = args.gpu.open()?;
     let config = run_config.train.clone();
     let (cams, imgs) = dataset.training_views();
     let mut trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
     let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
+    // The folder changes only once the run has all it needs: a failed start leaves it as it was.
+    if resuming {
+        // Records past the checkpoint are redone.
+        run.truncate_log(state.step)?;
+    } else {
+        run.clear()?;
+    }
+    run.write_config(&run_config)?;
+    let elapsed_before =
+        run.read_log()?.last().and_then(|r| r.get("elapsed_s").and_then(|v| v.as_f64())).unwrap_or(0.0);
     let schedule = Schedule {
         steps: run_config.steps,
         eval_every: run_config.eval_every,
@@ -353,14 +357,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
         pending: None,
         near_far: (config.near, config.far),
         interrupted: interrupted.clone(),
+        saved_at: resuming.then_some(state.step),
     };
     let summary =
         training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed_before, &mut observer)?;
     observer.flush()?;
     bar.finish_and_clear();
-    run.save_checkpoint(&Checkpoint { config: config.clone(), state: trainer.state()? })?;
-    if interrupted.load(Ordering::Relaxed) {
+    if observer.saved_at != Some(trainer.step_count()) {
+        run.save_checkpoint(&Checkpoint { config: config.clone(), state: trainer.state()? })?;
         run.plot()?;
+    }
+    if interrupted.load(Ordering::Relaxed) {
         println!(
             "interrupted at step {}: checkpointed; continue with --resume --out {}",
             trainer.step_count(),
@@ -368,7 +375,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
         );
         return Ok(());
     }
-    run.plot()?;
     let train_psnr = summary.train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
     write_json(
         &run.path("summary.json"),

@@ -109,6 +109,7 @@ fn unknown_adapter_name_lists_the_adapters() {
     let d = scratch("adapter-name");
     let out = run("train", &["--out", d.to_str().unwrap(), "--adapter", "no-such-gpu"]);
     refused(&out, "no-such-gpu", "available:");
+    assert!(std::fs::read_dir(&d).unwrap().next().is_none(), "a failed start leaves the folder as it was");
 }
 
 #[test]
