@@ -30,7 +30,7 @@ limit() {
   echo $(($1 < left ? $1 : (left > 1 ? left : 1)))
 }
 
-if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
+if ! ldconfig -p 2>/dev/null | grep 'libvulkan\.so\.1' >/dev/null; then
   note "no Vulkan loader (libvulkan.so.1) found: unpack Debian's libvulkan1 there first, or no adapter will show up"
 fi
 for b in train render bench; do

@@ -66,9 +66,10 @@ pub fn enlarge(img: &Rgb, min_height: u32) -> Rgb {
     image::imageops::resize(img, img.width() * f, img.height() * f, image::imageops::FilterType::Nearest)
 }
 
-/// Writes `view` as a 32-bit float OpenEXR file: linear colour as R, G, B (on the background,
-/// unclipped), accumulated opacity as A and expected depth as Z.
-pub fn save_exr(view: &RenderedView, path: &Path) -> Result<()> {
+/// Writes `view` as a 32-bit float OpenEXR file for compositing tools: R, G, B linear and
+/// premultiplied (the colour over black: `background` taken back out), A the accumulated
+/// opacity, Z the depth of what the ray hit (`sum w_i t_i / A`; 0 where A < 1e-3).
+pub fn save_exr(view: &RenderedView, background: f32, path: &Path) -> Result<()> {
     use exr::prelude::{Image, SpecificChannels, WritableImage};
     let w = view.width as usize;
     let pixels = SpecificChannels::build()
@@ -79,8 +80,10 @@ pub fn save_exr(view: &RenderedView, path: &Path) -> Result<()> {
         .with_channel("Z")
         .with_pixel_fn(|p| {
             let i = p.y() * w + p.x();
-            let c = view.rgb[i];
-            (c[0], c[1], c[2], view.opacity[i], view.depth[i])
+            let a = view.opacity[i];
+            let c = view.rgb[i].map(|v| v - (1.0 - a) * background);
+            let z = if a < 1e-3 { 0.0 } else { view.depth[i] / a };
+            (c[0], c[1], c[2], a, z)
         });
     Image::from_channels((w, view.height as usize), pixels)
         .write()
