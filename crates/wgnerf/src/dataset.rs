@@ -91,6 +91,19 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// No views yet, and the synthetic scenes' conventional bounds 2 to 6 (`why` says so).
+    fn empty(root: &Path, why: &str) -> Self {
+        Dataset {
+            source: root.display().to_string(),
+            train: vec![],
+            val: vec![],
+            test: vec![],
+            near: 2.0,
+            far: 6.0,
+            bounds_from: why.into(),
+        }
+    }
+
     pub fn split(&self, split: Split) -> &[View] {
         match split {
             Split::Train => &self.train,
@@ -230,15 +243,7 @@ fn load_nsvf(root: &Path) -> Result<Dataset> {
             return Err(Error::bad_file(img, format!("has no pose file pose/{stem}.txt")));
         }
     }
-    let mut ds = Dataset {
-        source: root.display().to_string(),
-        train: vec![],
-        val: vec![],
-        test: vec![],
-        near: 2.0,
-        far: 6.0,
-        bounds_from: "NSVF convention (2, 6): no bbox.txt".into(),
-    };
+    let mut ds = Dataset::empty(root, "NSVF convention (2, 6): no bbox.txt");
     for pose_path in poses {
         let name = stem(&pose_path);
         let split = match name.split('_').next() {
@@ -323,15 +328,7 @@ struct Frame {
 }
 
 fn load_blender(root: &Path) -> Result<Dataset> {
-    let mut ds = Dataset {
-        source: root.display().to_string(),
-        train: vec![],
-        val: vec![],
-        test: vec![],
-        near: 2.0,
-        far: 6.0,
-        bounds_from: "Blender convention (2, 6)".into(),
-    };
+    let mut ds = Dataset::empty(root, "Blender convention (2, 6)");
     let mut size: Option<(u32, u32)> = None;
     for split in [Split::Train, Split::Val, Split::Test] {
         let name = match split {
