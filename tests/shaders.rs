@@ -56,6 +56,29 @@ fn shader_files_on_disk_are_the_ones_compiled_in() {
 #[test]
 fn the_device_minimum_covers_every_kernels_storage_buffers() {
     let allowed = wgnerf::gpu::Requirements::minimum().storage_buffers as usize;
-    let most = KERNELS.iter().map(|(n, _, _)| wgnerf::shaders::storage_buffers(n).unwrap()).max().unwrap();
-    assert_eq!(most, allowed, "Requirements::minimum().storage_buffers is the most any kernel binds");
+    assert_eq!(allowed, 8, "the minimum is WebGPU's default per-stage limit");
+    for (name, _, _) in KERNELS {
+        let n = wgnerf::shaders::storage_buffers(name).unwrap();
+        assert!(n <= allowed, "{name} binds {n} storage buffers, the device minimum is {allowed}");
+    }
+}
+
+#[test]
+fn host_mirrors_match_the_shaders() {
+    use std::mem::{offset_of, size_of};
+    use wgnerf::kernels::BatchGpu;
+    let src = wgnerf::shaders::source("dispatch_args");
+    let batch =
+        [offset_of!(BatchGpu, n_rays), offset_of!(BatchGpu, n_samples), offset_of!(BatchGpu, n_points)];
+    wgnerf::shaders::check_mirror(&src, "Batch", size_of::<BatchGpu>(), &batch).unwrap();
+    use wgnerf::kernels::ChunkGpu;
+    let chunk = [
+        offset_of!(ChunkGpu, ray_offset),
+        offset_of!(ChunkGpu, n_rays),
+        offset_of!(ChunkGpu, n_samples),
+        offset_of!(ChunkGpu, index),
+    ];
+    wgnerf::shaders::check_mirror(&src, "Chunk", size_of::<ChunkGpu>(), &chunk).unwrap();
+    // A wrong mirror is caught.
+    assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

@@ -3,6 +3,7 @@
 
 mod adam;
 mod composite;
+mod dispatch_args;
 mod encode;
 mod loss;
 mod matmul;

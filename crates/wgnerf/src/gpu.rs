@@ -288,12 +288,12 @@ pub struct Requirements {
 
 impl Requirements {
     pub fn minimum() -> Self {
-        // composite binds 7 storage buffers, the most of any kernel (checked by a test).
+        // WebGPU's default per-stage limit: no kernel binds more (checked by a test).
         Requirements {
             storage_binding: 16 << 20,
             workgroup_storage: 8 << 10,
             invocations: 64,
-            storage_buffers: 7,
+            storage_buffers: 8,
         }
     }
 
@@ -454,6 +454,24 @@ impl Kernel {
         pass.set_bind_group(0, bind, offsets);
         let (x, y) = split_groups(groups);
         pass.dispatch_workgroups(x, y, 1);
+    }
+}
+
+impl Kernel {
+    /// Records one dispatch of entry point `entry` whose workgroup grid the GPU wrote at
+    /// byte `offset` of `args` (see `kernels::dispatch_args`).
+    pub fn dispatch_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        entry: usize,
+        bind: &wgpu::BindGroup,
+        offsets: &[u32],
+        args: &wgpu::Buffer,
+        offset: u64,
+    ) {
+        pass.set_pipeline(&self.pipelines[entry]);
+        pass.set_bind_group(0, bind, offsets);
+        pass.dispatch_workgroups_indirect(args, offset);
     }
 }
 

@@ -1,61 +1,137 @@
 //! The WGSL sources, composed with the shared preludes (`chunk.wgsl` for all, `net.wgsl` for
-//! the MLP kernels), and their validation with naga (no GPU needed).
+//! the seed's MLP kernels, `batch.wgsl` for the GPU-sized kernels), their validation with naga
+//! (no GPU needed), and the layouts naga computes for their structs, against which the host's
+//! `#[repr(C)]` mirrors are checked.
 
 const CHUNK: &str = include_str!("../../../shaders/chunk.wgsl");
 const NET: &str = include_str!("../../../shaders/net.wgsl");
+const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
 
-/// Every kernel file: (name, source, needs the `net.wgsl` prelude). All of them get the
-/// `chunk.wgsl` prelude.
-pub const KERNELS: &[(&str, &str, bool)] = &[
-    ("rays", include_str!("../../../shaders/rays.wgsl"), false),
-    ("encode", include_str!("../../../shaders/encode.wgsl"), false),
-    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), true),
-    ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), true),
-    ("weight_grad", include_str!("../../../shaders/weight_grad.wgsl"), true),
-    ("composite", include_str!("../../../shaders/composite.wgsl"), false),
-    ("loss", include_str!("../../../shaders/loss.wgsl"), false),
-    ("adam", include_str!("../../../shaders/adam.wgsl"), false),
-    ("matmul", include_str!("../../../shaders/matmul.wgsl"), false),
+/// A prelude a kernel file needs besides `chunk.wgsl`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Prelude {
+    /// `net.wgsl`: the seed MLP's layer table.
+    Net,
+    /// `batch.wgsl`: the GPU-written batch sizes.
+    Batch,
+}
+
+impl Prelude {
+    fn text(self) -> &'static str {
+        match self {
+            Prelude::Net => NET,
+            Prelude::Batch => BATCH,
+        }
+    }
+}
+
+/// Every kernel file: (name, source, preludes beyond `chunk.wgsl`).
+pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
+    ("rays", include_str!("../../../shaders/rays.wgsl"), &[]),
+    ("encode", include_str!("../../../shaders/encode.wgsl"), &[]),
+    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net]),
+    ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
+    ("weight_grad", include_str!("../../../shaders/weight_grad.wgsl"), &[Prelude::Net]),
+    ("composite", include_str!("../../../shaders/composite.wgsl"), &[]),
+    ("loss", include_str!("../../../shaders/loss.wgsl"), &[]),
+    ("adam", include_str!("../../../shaders/adam.wgsl"), &[]),
+    ("matmul", include_str!("../../../shaders/matmul.wgsl"), &[]),
+    ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name.
-pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl"];
+pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl"];
 
-/// The full source of kernel `name` as the device compiles it.
-pub fn source(name: &str) -> String {
-    let (_, src, needs_net) =
-        KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
-    let net = if *needs_net { NET } else { "" };
-    format!("{CHUNK}\n{net}\n{src}")
+/// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
+/// generated at run time).
+pub fn compose(body: &str, preludes: &[Prelude]) -> String {
+    let mut out = String::from(CHUNK);
+    for p in preludes {
+        out.push('\n');
+        out.push_str(p.text());
+    }
+    out.push('\n');
+    out.push_str(body);
+    out
 }
 
-/// Parses, validates, specialises with `constants` and translates to SPIR-V, as wgpu's
+/// The full source of kernel file `name`.
+pub fn source(name: &str) -> String {
+    let (_, src, preludes) =
+        KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
+    compose(src, preludes)
+}
+
+fn parse(label: &str, src: &str) -> Result<naga::Module, String> {
+    naga::front::wgsl::parse_str(src).map_err(|e| format!("{label}: {}", e.emit_to_string(src)))
+}
+
+/// Parses, validates, specialises with `constants` and translates `src` to SPIR-V, as wgpu's
 /// Vulkan path does; returns naga's message on failure.
-pub fn validate(name: &str, constants: &[(&str, f64)]) -> Result<(), String> {
+pub fn validate_source(label: &str, src: &str, constants: &[(&str, f64)]) -> Result<(), String> {
     use naga::valid::{Capabilities, ValidationFlags, Validator};
-    let src = source(name);
-    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+    let module = parse(label, src)?;
     let mut validator = Validator::new(ValidationFlags::all(), Capabilities::all());
-    let info = validator.validate(&module).map_err(|e| e.emit_to_string(&src))?;
+    let info = validator.validate(&module).map_err(|e| format!("{label}: {}", e.emit_to_string(src)))?;
     let mut values = naga::back::PipelineConstants::default();
     for (k, v) in constants {
         values.insert((*k).to_string(), *v);
     }
     let (module, info) = naga::back::pipeline_constants::process_overrides(&module, &info, None, &values)
-        .map_err(|e| format!("{name}: overrides: {e}"))?;
+        .map_err(|e| format!("{label}: overrides: {e}"))?;
     naga::back::spv::write_vec(&module, &info, &naga::back::spv::Options::default(), None)
-        .map_err(|e| format!("{name}: SPIR-V: {e}"))?;
+        .map_err(|e| format!("{label}: SPIR-V: {e}"))?;
     Ok(())
 }
 
-/// How many storage buffers kernel `name` binds (what `max_storage_buffers_per_shader_stage`
-/// must allow).
-pub fn storage_buffers(name: &str) -> Result<usize, String> {
-    let src = source(name);
-    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
-    Ok(module
+/// `validate_source` of kernel file `name`.
+pub fn validate(name: &str, constants: &[(&str, f64)]) -> Result<(), String> {
+    validate_source(name, &source(name), constants)
+}
+
+/// How many storage buffers `src` binds (what `max_storage_buffers_per_shader_stage` must
+/// allow).
+pub fn storage_buffers_of(label: &str, src: &str) -> Result<usize, String> {
+    Ok(parse(label, src)?
         .global_variables
         .iter()
         .filter(|(_, g)| matches!(g.space, naga::AddressSpace::Storage { .. }))
         .count())
+}
+
+/// `storage_buffers_of` kernel file `name`.
+pub fn storage_buffers(name: &str) -> Result<usize, String> {
+    storage_buffers_of(name, &source(name))
+}
+
+/// The layout naga gives WGSL struct `name` in `src`: its size in bytes and each member's
+/// (name, byte offset), in order. Host mirrors are tested against it.
+pub fn struct_layout(src: &str, name: &str) -> Result<(u32, Vec<(String, u32)>), String> {
+    let module = parse(name, src)?;
+    for (_, ty) in module.types.iter() {
+        if ty.name.as_deref() != Some(name) {
+            continue;
+        }
+        if let naga::TypeInner::Struct { members, span } = &ty.inner {
+            let members = members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset)).collect();
+            return Ok((*span, members));
+        }
+    }
+    Err(format!("no struct {name}"))
+}
+
+/// Checks a host mirror: `size` is `size_of` the Rust struct, `offsets` the byte offsets
+/// (`std::mem::offset_of!`) of its fields that are not padding, in declaration order; they
+/// must equal those of the WGSL members not named `_…`.
+pub fn check_mirror(src: &str, name: &str, size: usize, offsets: &[usize]) -> Result<(), String> {
+    let (span, members) = struct_layout(src, name)?;
+    if span as usize != size {
+        return Err(format!("struct {name}: WGSL size {span}, host size {size}"));
+    }
+    let wgsl: Vec<u32> = members.iter().filter(|(n, _)| !n.starts_with('_')).map(|m| m.1).collect();
+    let host: Vec<u32> = offsets.iter().map(|&o| o as u32).collect();
+    if wgsl != host {
+        return Err(format!("struct {name}: WGSL member offsets {wgsl:?}, host {host:?}"));
+    }
+    Ok(())
 }

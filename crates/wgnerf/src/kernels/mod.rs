@@ -3,6 +3,7 @@
 
 pub mod adam;
 pub mod composite;
+pub mod dispatch_args;
 pub mod encode;
 pub mod loss;
 pub mod matmul;
@@ -19,6 +20,17 @@ pub struct ChunkGpu {
     pub n_rays: u32,
     pub n_samples: u32,
     pub index: u32,
+}
+
+/// Mirrors `struct Batch` in `shaders/batch.wgsl`: sizes of a GPU-sized batch, written by the
+/// estimator on the GPU (tests write them from the host).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BatchGpu {
+    pub n_rays: u32,
+    pub n_samples: u32,
+    pub n_points: u32,
+    pub _pad: u32,
 }
 
 /// Binding of a whole buffer.

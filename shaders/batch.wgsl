@@ -1,0 +1,11 @@
+// Shared by the kernels of GPU-sized batches (the ngp pipeline): the sizes of the current
+// batch, written on the GPU by the estimator (mirrors `BatchGpu` in
+// crates/wgnerf/src/kernels/mod.rs). Kernels bound-check against it; their dispatches are
+// indirect, sized by `dispatch_args.wgsl` from the same numbers.
+
+struct Batch {
+    n_rays: u32,    // rays of the batch
+    n_samples: u32, // packed samples of those rays
+    n_points: u32,  // points of an occupancy-grid update
+    _p0: u32,
+}
