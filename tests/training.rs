@@ -146,7 +146,7 @@ fn checkpoints_without_held_out_views() {
             .unwrap();
     let settings = RenderSettings { tile_rays: 64, ..RenderSettings::of(&config) };
     let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
-    let schedule = Schedule { steps: 5, eval_every: 2, log_every: 0, final_eval: true };
+    let schedule = Schedule { steps: 5, eval_every: 2, log_every: 0, final_eval: true, max_seconds: None };
     let mut seen = Checkpoints(Vec::new());
     let summary = training::train(&mut trainer, &renderer, &[], &schedule, 0.0, &mut seen).unwrap();
     assert_eq!(seen.0, [2, 4]);

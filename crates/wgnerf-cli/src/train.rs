@@ -102,7 +102,10 @@ fn defaults(builtin: bool) -> (TrainConfig, Schedule) {
     if builtin {
         (wgnerf::scene::training_config(), wgnerf::scene::schedule())
     } else {
-        (seed, Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true })
+        (
+            seed,
+            Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true, max_seconds: None },
+        )
     }
 }
 

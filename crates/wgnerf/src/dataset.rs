@@ -77,6 +77,13 @@ pub struct View {
     pub image: Option<Image>,
 }
 
+/// An axis-aligned box in world coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Aabb {
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+}
+
 #[derive(Clone, Debug)]
 pub struct Dataset {
     /// Where it was read from (`builtin` for the procedural scene).
@@ -88,6 +95,9 @@ pub struct Dataset {
     pub near: f32,
     pub far: f32,
     pub bounds_from: String,
+    /// The box that holds the scene (`bbox.txt`, ...), for estimators that need one; None
+    /// when the data does not say (the estimator then derives one from the cameras).
+    pub scene_box: Option<Aabb>,
 }
 
 impl Dataset {
@@ -101,6 +111,7 @@ impl Dataset {
             near: 2.0,
             far: 6.0,
             bounds_from: why.into(),
+            scene_box: None,
         }
     }
 
@@ -285,6 +296,7 @@ fn load_nsvf(root: &Path) -> Result<Dataset> {
         let (near, far) = bounds_from_box(&ds.train, lo, hi);
         ds.near = near;
         ds.far = far;
+        ds.scene_box = Some(Aabb { lo: lo.to_array(), hi: hi.to_array() });
         ds.bounds_from = format!("bbox.txt seen from the training cameras ({near:.3}, {far:.3})");
     }
     Ok(ds)

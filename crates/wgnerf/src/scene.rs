@@ -183,6 +183,7 @@ pub fn builtin(views: SceneViews) -> Dataset {
         near: NEAR,
         far: FAR,
         bounds_from: "built-in scene".into(),
+        scene_box: Some(crate::dataset::Aabb { lo: [-1.0; 3], hi: [1.0; 3] }),
     }
 }
 
@@ -201,5 +202,11 @@ pub fn training_config() -> crate::config::TrainConfig {
 /// The built-in scene's schedule: 300 steps (about 3½ minutes on lavapipe with 2 cores), an
 /// evaluation and checkpoint every 100.
 pub fn schedule() -> crate::training::Schedule {
-    crate::training::Schedule { steps: 300, eval_every: 100, log_every: 25, final_eval: true }
+    crate::training::Schedule {
+        steps: 300,
+        eval_every: 100,
+        log_every: 25,
+        final_eval: true,
+        max_seconds: None,
+    }
 }

@@ -19,6 +19,9 @@ pub struct Schedule {
     pub log_every: u32,
     /// Score every held-out view when done.
     pub final_eval: bool,
+    /// Stop once this many seconds of training (evaluations excluded, earlier sessions of a
+    /// resumed run included) have passed, even before `steps`; the run then ends as usual.
+    pub max_seconds: Option<f64>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -75,6 +78,8 @@ pub struct Summary {
     pub val_psnr: Option<f64>,
     pub val_views: Vec<(String, f64)>,
     pub seconds: f64,
+    /// The run ended at `max_seconds` before its last step.
+    pub timed_out: bool,
 }
 
 /// PSNR of a rendered view against the view's image, if it has one.
@@ -115,14 +120,24 @@ pub fn train(
     let mut train_psnr = f64::NAN;
     let batch = trainer.config.batch_rays as f64;
     let mut eval_seconds = 0.0;
-    while trainer.step_count() < schedule.steps && !observer.should_stop() {
+    let out_of_time = |eval_seconds: f64| {
+        schedule
+            .max_seconds
+            .is_some_and(|m| elapsed_before + start.elapsed().as_secs_f64() - eval_seconds >= m)
+    };
+    let mut timed_out = false;
+    while trainer.step_count() < schedule.steps && !observer.should_stop() && !timed_out {
         trainer.step()?;
         let step = trainer.step_count();
         observer.stepped(step);
+        // The time limit is checked after each step: the last step is logged like any final one.
+        timed_out = step < schedule.steps && out_of_time(eval_seconds);
         let period_end = schedule.eval_every > 0 && step % schedule.eval_every == 0;
         let eval_now = period_end && !held_out.is_empty();
-        let log_now =
-            eval_now || step == schedule.steps || (schedule.log_every > 0 && step % schedule.log_every == 0);
+        let log_now = eval_now
+            || step == schedule.steps
+            || timed_out
+            || (schedule.log_every > 0 && step % schedule.log_every == 0);
         if log_now {
             let loss = trainer.last_loss()?;
             train_psnr = psnr(loss);
@@ -157,7 +172,8 @@ pub fn train(
     trainer.finish()?;
     let seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
     // A run stopped early skips the final evaluation: it is resumed, not finished.
-    let val_views = if schedule.final_eval && trainer.step_count() >= schedule.steps {
+    let finished = timed_out || trainer.step_count() >= schedule.steps;
+    let val_views = if schedule.final_eval && finished {
         let views: Vec<View> = held_out.into_iter().cloned().collect();
         evaluate_views(trainer, renderer, &views, &mut |_, _| {})?
     } else {
@@ -166,5 +182,5 @@ pub fn train(
     let val_psnr =
         (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
     let train_psnr = train_psnr.is_finite().then_some(train_psnr);
-    Ok(Summary { step: trainer.step_count(), train_psnr, val_psnr, val_views, seconds })
+    Ok(Summary { step: trainer.step_count(), train_psnr, val_psnr, val_views, seconds, timed_out })
 }
