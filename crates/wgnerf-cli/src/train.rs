@@ -343,6 +343,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         eval_every: run_config.eval_every,
         log_every: run_config.log_every,
         final_eval: !args.no_final_eval,
+        max_seconds: None,
     };
     let bar = progress_bar(
         schedule.steps as u64,
