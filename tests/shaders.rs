@@ -79,6 +79,27 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(ChunkGpu, index),
     ];
     wgnerf::shaders::check_mirror(&src, "Chunk", size_of::<ChunkGpu>(), &chunk).unwrap();
+    use wgnerf::kernels::adam::{AdamGpu, GroupGpu};
+    let adam = wgnerf::shaders::source("adam");
+    let group = [
+        offset_of!(GroupGpu, start),
+        offset_of!(GroupGpu, end),
+        offset_of!(GroupGpu, lr),
+        offset_of!(GroupGpu, eps),
+        offset_of!(GroupGpu, weight_decay),
+        offset_of!(GroupGpu, flags),
+    ];
+    wgnerf::shaders::check_mirror(&adam, "Group", size_of::<GroupGpu>(), &group).unwrap();
+    let top = [
+        offset_of!(AdamGpu, beta1),
+        offset_of!(AdamGpu, beta2),
+        offset_of!(AdamGpu, c1),
+        offset_of!(AdamGpu, c2),
+        offset_of!(AdamGpu, n_groups),
+        offset_of!(AdamGpu, n),
+        offset_of!(AdamGpu, groups),
+    ];
+    wgnerf::shaders::check_mirror(&adam, "Adam", size_of::<AdamGpu>(), &top).unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

@@ -1,23 +1,57 @@
 use wgnerf::cpu;
-use wgnerf::kernels::adam::{Adam, AdamGpu};
+use wgnerf::kernels::adam::{Adam, AdamGpu, AdamGroup};
 use wgnerf_tests::{as_f32, assert_close, ctx, rng, rounded, run, uniform};
 
+/// Three groups with their own learning rate, eps, weight decay and flags (one skipping
+/// zero gradients and zeroing the gradient, as the hash grid's), some gradients exactly zero.
 #[test]
-fn adam_matches_reference() {
+fn adam_groups_match_reference() {
     let ctx = ctx();
     let mut r = rng("adam");
     let n = 3000usize;
-    // Parameters start at zero so the result is the update itself, free of the rounding
-    // of p + update (the parameters enter only additively).
-    let mut p = vec![0.0; n];
-    let g = rounded(&uniform(&mut r, n, -0.1, 0.1));
+    // Parameters start near zero so the result is dominated by the update itself, not by the
+    // rounding of p + update.
+    let mut p = rounded(&uniform(&mut r, n, -1e-3, 1e-3));
+    let mut g = rounded(&uniform(&mut r, n, -0.1, 0.1));
+    for gi in g.iter_mut().step_by(7) {
+        *gi = 0.0;
+    }
     let mut m = rounded(&uniform(&mut r, n, -0.05, 0.05));
     let mut v: Vec<f64> = rounded(&uniform(&mut r, n, 0.0, 0.01));
     let t = 1 + (r.next_u64() % 2000) as u32;
-    let step =
-        cpu::adam::AdamStep { lr: r.range(1e-4, 1e-2) as f32 as f64, beta1: 0.9, beta2: 0.999, eps: 1e-8, t };
+    let lr = |r: &mut wgnerf::rng::SplitMix64| r.range(1e-4, 1e-2) as f32 as f64;
+    let groups = [
+        AdamGroup {
+            start: 0,
+            end: 1000,
+            lr: lr(&mut r),
+            eps: 1e-15,
+            weight_decay: 0.0,
+            skip_zero_grad: true,
+            zero_grad: true,
+        },
+        AdamGroup {
+            start: 1000,
+            end: 2100,
+            lr: lr(&mut r),
+            eps: 1e-8,
+            weight_decay: 1e-2,
+            skip_zero_grad: false,
+            zero_grad: false,
+        },
+        AdamGroup {
+            start: 2100,
+            end: n as u32,
+            lr: lr(&mut r),
+            eps: 1e-8,
+            weight_decay: 0.0,
+            skip_zero_grad: false,
+            zero_grad: true,
+        },
+    ];
+    let betas = (0.9, 0.99);
     let kernel = Adam::new(ctx, n as u32).unwrap();
-    kernel.set(ctx, &AdamGpu::at(t, step.lr, step.beta1, step.beta2, step.eps, n as u32));
+    kernel.set(ctx, &AdamGpu::at(t, betas.0, betas.1, &groups)).unwrap();
     let (pb, gb, mb, vb) = (
         ctx.storage_init("p", &as_f32(&p)),
         ctx.storage_init("g", &as_f32(&g)),
@@ -26,8 +60,21 @@ fn adam_matches_reference() {
     );
     let bind = kernel.bind(ctx, &pb, &gb, &mb, &vb);
     run(|pass| kernel.record(pass, &bind));
-    cpu::adam::step(&mut p, &g, &mut m, &mut v, &step);
+    let p0 = p.clone();
+    cpu::adam::step(&mut p, &mut g, &mut m, &mut v, t, betas, &groups);
     assert_close("m", &ctx.read_all::<f32>(&mb).unwrap(), &m, 1e-4, 1e-2);
     assert_close("v", &ctx.read_all::<f32>(&vb).unwrap(), &v, 1e-4, 1e-2);
-    assert_close("update", &ctx.read_all::<f32>(&pb).unwrap(), &p, 1e-4, 1e-2);
+    let got: Vec<f32> = ctx.read_all(&pb).unwrap();
+    let step = |a: &[f32]| a.iter().zip(&p0).map(|(&x, &y)| x as f64 - y).collect::<Vec<_>>();
+    let want: Vec<f64> = p.iter().zip(&p0).map(|(x, y)| x - y).collect();
+    let got_step = step(&got);
+    assert_close("update", &as_f32(&got_step), &want, 1e-3, 1e-2);
+    // Skipped parameters are bit-for-bit untouched; zeroed gradients are zero.
+    for i in (0..1000).step_by(7) {
+        assert_eq!(got[i], p0[i] as f32, "param {i} has a zero gradient in a skipping group");
+    }
+    assert_eq!(ctx.read_all::<f32>(&gb).unwrap(), as_f32(&g), "gradients zeroed where asked, kept elsewhere");
+    // A group past the parameters is refused.
+    let too_far = [AdamGroup { end: n as u32 + 1, ..groups[0] }];
+    assert!(kernel.set(ctx, &AdamGpu::at(t, 0.9, 0.99, &too_far)).is_err());
 }

@@ -8,7 +8,7 @@ use crate::camera::Camera;
 use crate::config::{SampleFrom, TrainConfig};
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, UniformSlots};
-use crate::kernels::adam::{Adam, AdamGpu};
+use crate::kernels::adam::{Adam, AdamGpu, AdamGroup};
 use crate::kernels::composite::{Composite, CompositeBuffers};
 use crate::kernels::encode::Encode;
 use crate::kernels::loss::{Loss, LossBuffers};
@@ -304,8 +304,17 @@ impl Trainer {
             ..Default::default()
         };
         self.ctx.queue.write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
-        let adam = AdamGpu::at(t + 1, c.lr_at(t), c.beta1, c.beta2, c.eps, self.layout.n_params);
-        self.kernels.adam.set(&self.ctx, &adam);
+        let all = AdamGroup {
+            start: 0,
+            end: self.layout.n_params,
+            lr: c.lr_at(t),
+            eps: c.eps,
+            weight_decay: 0.0,
+            skip_zero_grad: false,
+            zero_grad: false,
+        };
+        let adam = AdamGpu::at(t + 1, c.beta1, c.beta2, &[all]);
+        self.kernels.adam.set(&self.ctx, &adam).expect("one group over the network's parameters");
     }
 
     /// Queues one training step. At most two steps are in flight: this waits for the one

@@ -1,21 +1,32 @@
 //! Reference of `shaders/adam.wgsl`.
 
-#[derive(Clone, Copy, Debug)]
-pub struct AdamStep {
-    pub lr: f64,
-    pub beta1: f64,
-    pub beta2: f64,
-    pub eps: f64,
-    /// The step number t (1 for the first update).
-    pub t: u32,
-}
+use crate::kernels::adam::AdamGroup;
 
-pub fn step(p: &mut [f64], g: &[f64], m: &mut [f64], v: &mut [f64], a: &AdamStep) {
-    let c1 = 1.0 - a.beta1.powi(a.t as i32);
-    let c2 = 1.0 - a.beta2.powi(a.t as i32);
-    for i in 0..p.len() {
-        m[i] = a.beta1 * m[i] + (1.0 - a.beta1) * g[i];
-        v[i] = a.beta2 * v[i] + (1.0 - a.beta2) * g[i] * g[i];
-        p[i] -= a.lr * (m[i] / c1) / ((v[i] / c2).sqrt() + a.eps);
+/// Runs update `t` (1 for the first) over `groups`; `g` is zeroed where a group says so.
+pub fn step(
+    p: &mut [f64],
+    g: &mut [f64],
+    m: &mut [f64],
+    v: &mut [f64],
+    t: u32,
+    (beta1, beta2): (f64, f64),
+    groups: &[AdamGroup],
+) {
+    let c1 = 1.0 - beta1.powi(t as i32);
+    let c2 = 1.0 - beta2.powi(t as i32);
+    for grp in groups {
+        for i in grp.start as usize..grp.end as usize {
+            let mut gi = g[i];
+            if grp.zero_grad {
+                g[i] = 0.0;
+            }
+            if grp.skip_zero_grad && gi == 0.0 {
+                continue;
+            }
+            gi += grp.weight_decay * p[i];
+            m[i] = beta1 * m[i] + (1.0 - beta1) * gi;
+            v[i] = beta2 * v[i] + (1.0 - beta2) * gi * gi;
+            p[i] -= grp.lr * (m[i] / c1) / ((v[i] / c2).sqrt() + grp.eps);
+        }
     }
 }

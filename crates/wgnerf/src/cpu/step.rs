@@ -47,14 +47,18 @@ pub fn train_step(
     let d_field = composite::backward(&rays, &field, &colors, &d_color, bg);
     let dz = mlp::backward(&net, &state.params, &acts, &field, &d_field);
     let grad = mlp::weight_grad(&net, &acts, &enc, &dz);
-    let step = adam::AdamStep {
+    let all = crate::kernels::adam::AdamGroup {
+        start: 0,
+        end: net.n_params,
         lr: config.lr_at(t),
-        beta1: config.beta1,
-        beta2: config.beta2,
         eps: config.eps,
-        t: t + 1,
+        weight_decay: 0.0,
+        skip_zero_grad: false,
+        zero_grad: false,
     };
-    adam::step(&mut state.params, &grad, &mut state.m, &mut state.v, &step);
+    let mut g = grad.clone();
+    let betas = (config.beta1, config.beta2);
+    adam::step(&mut state.params, &mut g, &mut state.m, &mut state.v, t + 1, betas, &[all]);
     state.step += 1;
     Ok((sum / (3.0 * config.batch_rays as f64), grad))
 }

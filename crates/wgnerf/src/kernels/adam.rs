@@ -1,35 +1,80 @@
-//! Host side of `shaders/adam.wgsl`.
+//! Host side of `shaders/adam.wgsl`: Adam over parameter groups.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::{Binding, GpuContext, Kernel};
 use crate::kernels::whole;
+
+/// Most groups one Adam step holds (`MAX_GROUPS` in the shader, passed nowhere else: a test
+/// checks the mirror's size against the shader's struct).
+pub const MAX_GROUPS: usize = 4;
+
+/// One parameter group of an update: parameters `[start, end)`, their decayed learning rate,
+/// eps and L2 weight decay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamGroup {
+    pub start: u32,
+    pub end: u32,
+    pub lr: f64,
+    pub eps: f64,
+    pub weight_decay: f64,
+    /// Leave parameters whose gradient is exactly zero (and their moments) untouched.
+    pub skip_zero_grad: bool,
+    /// Zero the gradient after reading it (for gradients accumulated by scatter-adds).
+    pub zero_grad: bool,
+}
+
+/// Mirrors `struct Group` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GroupGpu {
+    pub start: u32,
+    pub end: u32,
+    pub lr: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    pub flags: u32,
+    pub _pad: [u32; 2],
+}
 
 /// Mirrors `struct Adam` in the shader.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct AdamGpu {
-    pub lr: f32,
     pub beta1: f32,
     pub beta2: f32,
-    pub eps: f32,
     pub c1: f32,
     pub c2: f32,
+    pub n_groups: u32,
     pub n: u32,
-    pub _pad: u32,
+    pub _pad: [u32; 2],
+    pub groups: [GroupGpu; MAX_GROUPS],
 }
 
 impl AdamGpu {
-    /// The update of step `t` (1-based) at learning rate `lr`.
-    pub fn at(t: u32, lr: f64, beta1: f64, beta2: f64, eps: f64, n: u32) -> Self {
+    /// The update of step `t` (1-based) over `groups`.
+    pub fn at(t: u32, beta1: f64, beta2: f64, groups: &[AdamGroup]) -> Self {
+        assert!(groups.len() <= MAX_GROUPS, "at most {MAX_GROUPS} parameter groups");
+        let mut g = [GroupGpu::default(); MAX_GROUPS];
+        for (dst, src) in g.iter_mut().zip(groups) {
+            *dst = GroupGpu {
+                start: src.start,
+                end: src.end,
+                lr: src.lr as f32,
+                eps: src.eps as f32,
+                weight_decay: src.weight_decay as f32,
+                flags: src.skip_zero_grad as u32 | (src.zero_grad as u32) << 1,
+                _pad: [0; 2],
+            };
+        }
         AdamGpu {
-            lr: lr as f32,
             beta1: beta1 as f32,
             beta2: beta2 as f32,
-            eps: eps as f32,
             c1: (1.0 - beta1.powi(t as i32)) as f32,
             c2: (1.0 - beta2.powi(t as i32)) as f32,
-            n,
-            _pad: 0,
+            n_groups: groups.len() as u32,
+            n: groups.iter().map(|g| g.end).max().unwrap_or(0),
+            _pad: [0; 2],
+            groups: g,
         }
     }
 }
@@ -41,6 +86,7 @@ pub struct Adam {
 }
 
 impl Adam {
+    /// For parameter vectors of `n` values.
     pub fn new(ctx: &GpuContext, n: u32) -> Result<Self> {
         use Binding::*;
         let kernel = Kernel::new(
@@ -48,16 +94,23 @@ impl Adam {
             "adam",
             &crate::shaders::source("adam"),
             &["step"],
-            &[Uniform, Storage, StorageRead, Storage, Storage],
+            &[Uniform, Storage, Storage, Storage, Storage],
             &[],
         )?;
-        let uniform = ctx.uniform_init("adam params", &AdamGpu::at(1, 0.0, 0.9, 0.999, 1e-8, n));
+        let uniform = ctx.uniform_init("adam params", &AdamGpu::at(1, 0.9, 0.999, &[]));
         Ok(Adam { kernel, uniform, n })
     }
 
     /// Sets the hyperparameters the next recorded step uses (takes effect at the next submit).
-    pub fn set(&self, ctx: &GpuContext, step: &AdamGpu) {
+    pub fn set(&self, ctx: &GpuContext, step: &AdamGpu) -> Result<()> {
+        if step.n > self.n {
+            return Err(Error::config(format!(
+                "Adam groups reach {}, the parameters are {}",
+                step.n, self.n
+            )));
+        }
         ctx.queue.write_buffer(&self.uniform, 0, bytemuck::bytes_of(step));
+        Ok(())
     }
 
     pub fn bind(
