@@ -100,6 +100,21 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(AdamGpu, groups),
     ];
     wgnerf::shaders::check_mirror(&adam, "Adam", size_of::<AdamGpu>(), &top).unwrap();
+    use wgnerf::kernels::camera_rays::RayGenGpu;
+    let gen = [
+        offset_of!(RayGenGpu, seed),
+        offset_of!(RayGenGpu, step),
+        offset_of!(RayGenGpu, image),
+        offset_of!(RayGenGpu, key),
+        offset_of!(RayGenGpu, n_images),
+        offset_of!(RayGenGpu, camera),
+        offset_of!(RayGenGpu, first),
+        offset_of!(RayGenGpu, use_list),
+    ];
+    let src = wgnerf::shaders::source("camera_rays");
+    wgnerf::shaders::check_mirror(&src, "RayGen", size_of::<RayGenGpu>(), &gen).unwrap();
+    let cam = wgnerf::camera::CameraGpu::offsets();
+    wgnerf::shaders::check_mirror(&src, "Camera", size_of::<wgnerf::camera::CameraGpu>(), &cam).unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

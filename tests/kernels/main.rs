@@ -2,6 +2,7 @@
 //! beforehand; backward passes also against finite differences. One module per kernel.
 
 mod adam;
+mod camera_rays;
 mod composite;
 mod dispatch_args;
 mod encode;

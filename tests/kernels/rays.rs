@@ -101,7 +101,7 @@ fn check(single_image: bool) {
 }
 
 /// The reference at the f32 precision of the camera and sampling uniforms.
-fn cameras_f32(cams: &[wgnerf::camera::Camera]) -> Vec<wgnerf::camera::Camera> {
+pub fn cameras_f32(cams: &[wgnerf::camera::Camera]) -> Vec<wgnerf::camera::Camera> {
     cams.iter()
         .map(|c| {
             let mut c = c.clone();
@@ -118,7 +118,7 @@ fn smp_f32(s: &cpu::rays::Sampling) -> cpu::rays::Sampling {
     cpu::rays::Sampling { near: s.near as f32 as f64, far: s.far as f32 as f64, ..*s }
 }
 
-fn rays_flat(r: &cpu::rays::Rays) -> Vec<f64> {
+pub fn rays_flat(r: &cpu::rays::Rays) -> Vec<f64> {
     (0..r.len())
         .flat_map(|i| {
             let (o, d) = (r.origins[i], r.dirs[i]);

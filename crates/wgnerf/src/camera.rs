@@ -23,6 +23,14 @@ pub struct CameraGpu {
     pub size: [u32; 4],
 }
 
+impl CameraGpu {
+    /// Byte offsets of the fields, for checking the mirror against the shaders.
+    pub fn offsets() -> [usize; 3] {
+        use std::mem::offset_of;
+        [offset_of!(CameraGpu, c2w), offset_of!(CameraGpu, intr), offset_of!(CameraGpu, size)]
+    }
+}
+
 impl Camera {
     /// The same view at another resolution: intrinsics scale with the image.
     pub fn resized(&self, width: u32, height: u32) -> Camera {

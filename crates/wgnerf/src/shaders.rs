@@ -6,6 +6,7 @@
 const CHUNK: &str = include_str!("../../../shaders/chunk.wgsl");
 const NET: &str = include_str!("../../../shaders/net.wgsl");
 const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
+const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
 
 /// A prelude a kernel file needs besides `chunk.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -14,6 +15,8 @@ pub enum Prelude {
     Net,
     /// `batch.wgsl`: the GPU-written batch sizes.
     Batch,
+    /// `camera.wgsl`: pinhole cameras and the shared random numbers.
+    Camera,
 }
 
 impl Prelude {
@@ -21,13 +24,15 @@ impl Prelude {
         match self {
             Prelude::Net => NET,
             Prelude::Batch => BATCH,
+            Prelude::Camera => CAMERA,
         }
     }
 }
 
 /// Every kernel file: (name, source, preludes beyond `chunk.wgsl`).
 pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
-    ("rays", include_str!("../../../shaders/rays.wgsl"), &[]),
+    ("rays", include_str!("../../../shaders/rays.wgsl"), &[Prelude::Camera]),
+    ("camera_rays", include_str!("../../../shaders/camera_rays.wgsl"), &[Prelude::Camera, Prelude::Batch]),
     ("encode", include_str!("../../../shaders/encode.wgsl"), &[]),
     ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net]),
     ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
@@ -40,7 +45,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
 ];
 
 /// The preludes, by file name.
-pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl"];
+pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl", "camera.wgsl"];
 
 /// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
 /// generated at run time).

@@ -3,6 +3,7 @@
 //! Chained together (`step`), they are a whole training step.
 
 pub mod adam;
+pub mod camera_rays;
 pub mod composite;
 pub mod encode;
 pub mod loss;

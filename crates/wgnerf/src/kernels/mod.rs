@@ -2,6 +2,7 @@
 //! owns its small uniforms, makes bind groups from caller-owned buffers and records dispatches.
 
 pub mod adam;
+pub mod camera_rays;
 pub mod composite;
 pub mod dispatch_args;
 pub mod encode;

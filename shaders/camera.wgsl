@@ -1,0 +1,74 @@
+// Shared by the ray generators: pinhole cameras in OpenCV axes (mirrors `CameraGpu` in
+// crates/wgnerf/src/camera.rs) and the counter-based random numbers of crates/wgnerf/src/rng.rs,
+// bit for bit.
+
+struct Camera {
+    c2w0: vec4<f32>, // rows of the 3x4 camera-to-world matrix
+    c2w1: vec4<f32>,
+    c2w2: vec4<f32>,
+    intr: vec4<f32>, // fx, fy, cx, cy
+    size: vec4<u32>, // width, height
+}
+
+// Origin and unnormalised direction (unit z-depth) through the centre of pixel (px, py).
+fn pixel_ray(cam: Camera, px: u32, py: u32) -> array<vec3<f32>, 2> {
+    let u = (f32(px) + 0.5 - cam.intr.z) / cam.intr.x;
+    let v = (f32(py) + 0.5 - cam.intr.w) / cam.intr.y;
+    let d = vec3<f32>(
+        cam.c2w0.x * u + cam.c2w0.y * v + cam.c2w0.z,
+        cam.c2w1.x * u + cam.c2w1.y * v + cam.c2w1.z,
+        cam.c2w2.x * u + cam.c2w2.y * v + cam.c2w2.z,
+    );
+    let o = vec3<f32>(cam.c2w0.w, cam.c2w1.w, cam.c2w2.w);
+    return array<vec3<f32>, 2>(o, d);
+}
+
+fn pcg(v: u32) -> u32 {
+    let state = v * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+fn hash3(a: u32, b: u32, c: u32) -> u32 {
+    return pcg(a ^ pcg(b ^ pcg(c)));
+}
+
+fn unit(h: u32) -> f32 {
+    return f32(h >> 8u) * (1.0 / 16777216.0);
+}
+
+fn permute(i: u32, n: u32, key: u32) -> u32 {
+    if (n <= 1u) {
+        return 0u;
+    }
+    let bits = 32u - countLeadingZeros(n - 1u);
+    let half = (bits + 1u) / 2u;
+    let mask = (1u << half) - 1u;
+    var x = i;
+    loop {
+        var l = x >> half;
+        var r = x & mask;
+        for (var round = 0u; round < 4u; round++) {
+            let f = pcg(r ^ key ^ (round * 0x68e31da4u)) & mask;
+            let next = l ^ f;
+            l = r;
+            r = next;
+        }
+        x = (l << half) | r;
+        if (x < n) {
+            return x;
+        }
+    }
+    return 0u; // unreachable: the walk always ends inside [0, n)
+}
+
+// The g-th draw from [0, n) without replacement, in rounds of n (rng::draw).
+fn draw(g: u32, n: u32, key: u32) -> u32 {
+    let m = max(n, 1u);
+    let round = g / m;
+    var k = key;
+    if (round > 0u) {
+        k = hash3(key, round, 0x5eed0003u);
+    }
+    return permute(g % m, m, k);
+}

@@ -1,0 +1,69 @@
+// Rays of the GPU-sized pipeline, one invocation per ray, without sample depths (the estimator
+// places the samples): `train` draws pixels as `rays.wgsl` does (the same draws for the same
+// seed and step) and writes the straight RGBA target, so the volume renderer can composite it
+// on any background; `render` takes pixels of one camera, a contiguous range or a list (for
+// rays a first pass had no room for). Needs the `camera.wgsl` and `batch.wgsl` preludes.
+
+struct RayGen {
+    seed: u32,
+    step: u32,
+    image: u32, // the step's image, or ALL_IMAGES
+    key: u32,   // the step's permutation key
+    n_images: u32,
+    camera: u32,   // render: the camera
+    first: u32,    // render: first pixel, or first list entry
+    use_list: u32, // render: pixels come from `pixels[first + i]`
+}
+
+const ALL_IMAGES: u32 = 0xffffffffu;
+
+@group(0) @binding(0) var<uniform> gen: RayGen;
+@group(0) @binding(1) var<storage, read> batch: Batch;
+@group(0) @binding(2) var<storage, read> cameras: array<Camera>;
+@group(0) @binding(3) var<storage, read_write> rays: array<vec4<f32>>; // (o, |d|), (d, 0)
+@group(0) @binding(4) var images: texture_2d_array<f32>;
+@group(0) @binding(5) var<storage, read_write> targets: array<vec4<f32>>; // straight RGBA
+@group(0) @binding(6) var<storage, read> pixels: array<u32>;
+
+fn put_ray(i: u32, cam: Camera, px: u32, py: u32) {
+    let r = pixel_ray(cam, px, py);
+    rays[2u * i] = vec4<f32>(r[0], length(r[1]));
+    rays[2u * i + 1u] = vec4<f32>(r[1], 0.0);
+}
+
+@compute @workgroup_size(64)
+fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = group_index(wid) * 64u + lid;
+    if (i >= batch.n_rays) {
+        return;
+    }
+    let pixels_per_image = cameras[0].size.x * cameras[0].size.y;
+    var img = gen.image;
+    var pix = 0u;
+    if (img == ALL_IMAGES) {
+        let q = draw(i, pixels_per_image * gen.n_images, gen.key);
+        img = q / pixels_per_image;
+        pix = q % pixels_per_image;
+    } else {
+        pix = draw(i, pixels_per_image, gen.key);
+    }
+    let cam = cameras[img];
+    let px = pix % cam.size.x;
+    let py = pix / cam.size.x;
+    put_ray(i, cam, px, py);
+    targets[i] = textureLoad(images, vec2<i32>(i32(px), i32(py)), i32(img), 0);
+}
+
+@compute @workgroup_size(64)
+fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = group_index(wid) * 64u + lid;
+    if (i >= batch.n_rays) {
+        return;
+    }
+    let cam = cameras[gen.camera];
+    var pix = gen.first + i;
+    if (gen.use_list != 0u) {
+        pix = pixels[gen.first + i];
+    }
+    put_ray(i, cam, pix % cam.size.x, pix / cam.size.x);
+}
