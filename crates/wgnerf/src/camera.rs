@@ -24,10 +24,12 @@ pub struct CameraGpu {
 }
 
 impl CameraGpu {
-    /// Byte offsets of the fields, for checking the mirror against the shaders.
-    pub fn offsets() -> [usize; 3] {
+    /// Byte offsets of the fields (the matrix as its three rows), for checking the mirror
+    /// against the shaders.
+    pub fn offsets() -> [usize; 5] {
         use std::mem::offset_of;
-        [offset_of!(CameraGpu, c2w), offset_of!(CameraGpu, intr), offset_of!(CameraGpu, size)]
+        let rows = offset_of!(CameraGpu, c2w);
+        [rows, rows + 16, rows + 32, offset_of!(CameraGpu, intr), offset_of!(CameraGpu, size)]
     }
 }
 
