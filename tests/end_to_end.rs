@@ -4,10 +4,9 @@
 use std::sync::Arc;
 
 use wgnerf::gpu::GpuContext;
-use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::scene;
-use wgnerf::trainer::{TrainState, Trainer};
-use wgnerf::training::{self, EvalEvent, Observer};
+use wgnerf::trainer::{SeedLearner, TrainState};
+use wgnerf::training::{self, EvalEvent, Learner, Observer};
 
 #[derive(Default)]
 struct Record {
@@ -20,8 +19,8 @@ impl Observer for Record {
         self.evaluated.push((e.step, e.psnr));
         Ok(())
     }
-    fn checkpoint(&mut self, step: u32, trainer: &mut Trainer) -> wgnerf::Result<()> {
-        assert_eq!(trainer.state()?.step, step);
+    fn checkpoint(&mut self, step: u32, learner: &mut dyn Learner) -> wgnerf::Result<()> {
+        assert_eq!(learner.checkpoint()?.state.step, step);
         self.checkpoints.push(step);
         Ok(())
     }
@@ -34,12 +33,10 @@ fn default_builtin_run_reaches_25_db_held_out() {
     let config = scene::training_config();
     let schedule = scene::schedule();
     let (cams, imgs) = data.training_views();
-    let mut trainer =
-        Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &TrainState::initial(&config).unwrap())
-            .unwrap();
-    let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config)).unwrap();
+    let mut learner =
+        SeedLearner::new(ctx, config.clone(), &cams, &imgs, &TrainState::initial(&config).unwrap()).unwrap();
     let mut record = Record::default();
-    let summary = training::train(&mut trainer, &renderer, &data.val, &schedule, 0.0, &mut record).unwrap();
+    let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut record).unwrap();
     let val = summary.val_psnr.expect("held-out views have images");
     eprintln!("held-out PSNR after {} steps: {val:.2} dB ({:?})", summary.step, summary.val_views);
     assert_eq!(summary.step, schedule.steps);

@@ -8,10 +8,9 @@ use wgnerf::config::{SampleFrom, TrainConfig};
 use wgnerf::cpu::step::{train_step, State};
 use wgnerf::gpu::GpuContext;
 use wgnerf::network::NetConfig;
-use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::rng::SplitMix64;
-use wgnerf::trainer::{TrainState, Trainer};
-use wgnerf::training::{self, EvalEvent, Observer, Schedule};
+use wgnerf::trainer::{SeedLearner, TrainState, Trainer};
+use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
 use wgnerf_tests::{assert_close, norm_rel_err, rng};
 
 fn context() -> Arc<GpuContext> {
@@ -131,7 +130,7 @@ fn checkpoints_without_held_out_views() {
         fn evaluated(&mut self, e: &EvalEvent<'_>) -> wgnerf::Result<()> {
             panic!("evaluated {} with no held-out views", e.view.name)
         }
-        fn checkpoint(&mut self, step: u32, _trainer: &mut Trainer) -> wgnerf::Result<()> {
+        fn checkpoint(&mut self, step: u32, _learner: &mut dyn Learner) -> wgnerf::Result<()> {
             self.0.push(step);
             Ok(())
         }
@@ -141,14 +140,11 @@ fn checkpoints_without_held_out_views() {
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = small_config(SampleFrom::Single, r.next_u64() as u32);
     let ctx = context();
-    let mut trainer =
-        Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &TrainState::initial(&config).unwrap())
-            .unwrap();
-    let settings = RenderSettings { tile_rays: 64, ..RenderSettings::of(&config) };
-    let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
+    let mut learner =
+        SeedLearner::new(ctx, config.clone(), &cams, &refs, &TrainState::initial(&config).unwrap()).unwrap();
     let schedule = Schedule { steps: 5, eval_every: 2, log_every: 0, final_eval: true, max_seconds: None };
     let mut seen = Checkpoints(Vec::new());
-    let summary = training::train(&mut trainer, &renderer, &[], &schedule, 0.0, &mut seen).unwrap();
+    let summary = training::train(&mut learner, &[], &schedule, 0.0, &mut seen).unwrap();
     assert_eq!(seen.0, [2, 4]);
     assert_eq!(summary.step, 5);
     assert!(summary.val_psnr.is_none());

@@ -89,7 +89,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if views.is_empty() {
         return Err(Error::dataset(&dataset.source, format!("no {} views to render", args.split)));
     }
-    let c = &ck.config;
+    let c = match &ck.model {
+        wgnerf::model::ModelConfig::Seed(c) => c,
+    };
     let (near, far) = (args.near.unwrap_or(c.near), args.far.unwrap_or(c.far));
     let ctx = args.gpu.open()?;
     let layout = c.net.layout()?;

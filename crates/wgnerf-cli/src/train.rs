@@ -9,9 +9,9 @@ use clap::Parser;
 use serde_json::json;
 use wgnerf::checkpoint::Checkpoint;
 use wgnerf::config::{SampleFrom, TrainConfig};
-use wgnerf::renderer::{RenderSettings, Renderer};
-use wgnerf::trainer::{TrainState, Trainer};
-use wgnerf::training::{self, EvalEvent, LogEvent, Observer, Schedule};
+use wgnerf::model::ModelConfig;
+use wgnerf::trainer::{SeedLearner, TrainState};
+use wgnerf::training::{self, EvalEvent, Learner, LogEvent, Observer, Schedule};
 use wgnerf::{picture, Error, Result};
 
 use crate::run_folder::{RunConfig, RunFolder};
@@ -190,7 +190,7 @@ impl TrainArgs {
             )));
         }
         let ck = Checkpoint::load(&run.checkpoint_path())?;
-        if ck.config != rc.train {
+        if ck.model != ModelConfig::Seed(rc.train.clone()) {
             return Err(Error::bad_file(
                 run.checkpoint_path(),
                 "checkpoint does not belong to this run's config.json",
@@ -275,10 +275,10 @@ impl Observer for RunObserver<'_> {
         Ok(())
     }
 
-    fn checkpoint(&mut self, step: u32, trainer: &mut Trainer) -> Result<()> {
+    fn checkpoint(&mut self, step: u32, learner: &mut dyn Learner) -> Result<()> {
         // A log point waiting for its evaluation is complete by now.
         self.flush()?;
-        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
+        self.run.save_checkpoint(&learner.checkpoint()?)?;
         self.saved_at = Some(step);
         self.run.plot()
     }
@@ -326,8 +326,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let ctx = args.gpu.open()?;
     let config = run_config.train.clone();
     let (cams, imgs) = dataset.training_views();
-    let mut trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
-    let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
+    let mut learner = SeedLearner::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
     // The folder changes only once the run has all it needs: a failed start leaves it as it was.
     if resuming {
         // Records past the checkpoint are redone.
@@ -363,18 +362,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
         interrupted: interrupted.clone(),
         saved_at: resuming.then_some(state.step),
     };
-    let summary =
-        training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed_before, &mut observer)?;
+    let summary = training::train(&mut learner, &dataset.val, &schedule, elapsed_before, &mut observer)?;
     observer.flush()?;
     bar.finish_and_clear();
-    if observer.saved_at != Some(trainer.step_count()) {
-        run.save_checkpoint(&Checkpoint { config: config.clone(), state: trainer.state()? })?;
+    if observer.saved_at != Some(learner.step_count()) {
+        run.save_checkpoint(&learner.checkpoint()?)?;
         run.plot()?;
     }
     if interrupted.load(Ordering::Relaxed) {
         println!(
             "interrupted at step {}: checkpointed; continue with --resume --out {}",
-            trainer.step_count(),
+            learner.step_count(),
             run.dir.display()
         );
         return Ok(());
@@ -388,7 +386,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             "val_psnr": summary.val_psnr,
             "seconds": summary.seconds,
             "val_views": summary.val_views,
-            "adapter": trainer.context().adapter,
+            "adapter": ctx.adapter,
         }),
     )?;
     println!(

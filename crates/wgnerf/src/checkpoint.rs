@@ -5,32 +5,52 @@
 //! | bytes | content |
 //! |---|---|
 //! | 8 | magic `WGNERFCK` |
-//! | 4 | format version (u32, currently 1) |
-//! | 4 | header length H (u32) |
-//! | H | header, UTF-8 JSON: `config` (the `TrainConfig`, network included), `step`, `n_params`, `tensors` (name, shape, offset in the parameter vector), `optimizer` (`adam`, its betas and eps), `sections` |
-//! | 4·n_params × 3 | f32 sections in header order: `params`, `adam_m`, `adam_v` |
+//! | 4 | format version (u32: 2; version 1 files still load) |
+//! | 4 | header length H (u32, at most 16 MiB) |
+//! | H | header, UTF-8 JSON: `model` (the tagged model configuration: `"model": "seed"` or `"ngp"` with its fields), `step`, `n_params`, `ranges` (each parameter range: name, offset, length, its tensors with shape and offset), `optimizer` (`adam`, betas), `sections` (name, dtype `f32`/`u32`, length) |
+//! | … | the sections in header order: `params/<range>` for every range, then `adam_m/<range>`, `adam_v/<range>`; with an occupancy grid `occupancy/density` (f32 per cell) and `occupancy/bits` (u32 per 32 cells) |
 //! | 8 | FNV-1a 64 hash of every byte before it |
+//!
+//! Version 1 (the seed model only): header `config` (its `TrainConfig`), `step`, `n_params`,
+//! `tensors`, `optimizer`, `sections`; then `params`, `adam_m`, `adam_v`; then the hash.
+//!
+//! Reading checks, before it allocates: a regular file, at most `MAX_BYTES`, the header's
+//! configuration valid by the same rules as the flags, and the file's length exactly what the
+//! header implies; then the hash, then that every number is finite.
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
+use crate::model::ModelConfig;
+use crate::params::ParamRange;
 use crate::trainer::TrainState;
 
 pub const MAGIC: &[u8; 8] = b"WGNERFCK";
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// The file name `train` keeps in a run folder.
 pub const FILE_NAME: &str = "checkpoint.wgnerf";
-const SECTIONS: [&str; 3] = ["params", "adam_m", "adam_v"];
+/// Largest checkpoint read.
+pub const MAX_BYTES: u64 = 8 << 30;
+const MAX_HEADER: u32 = 16 << 20;
 
-#[derive(Serialize, Deserialize)]
-struct Tensor {
-    name: String,
-    shape: Vec<u32>,
-    offset: u32,
+/// The estimator's state (the occupancy grid): optical thickness per cell and the bitfield.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OccupancyState {
+    pub density: Vec<f32>,
+    pub bits: Vec<u32>,
+}
+
+/// A model configuration and the state training reached.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checkpoint {
+    pub model: ModelConfig,
+    pub state: TrainState,
+    /// Present exactly when the model has an occupancy grid.
+    pub occupancy: Option<OccupancyState>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -38,66 +58,108 @@ struct Optimizer {
     kind: String,
     beta1: f64,
     beta2: f64,
-    eps: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Section {
+    name: String,
+    dtype: String,
+    len: u64,
 }
 
 #[derive(Serialize, Deserialize)]
 struct Header {
+    model: ModelConfig,
+    step: u32,
+    n_params: u32,
+    ranges: Vec<ParamRange>,
+    optimizer: Optimizer,
+    sections: Vec<Section>,
+}
+
+#[derive(Deserialize)]
+struct HeaderV1 {
     config: TrainConfig,
     step: u32,
     n_params: u32,
-    tensors: Vec<Tensor>,
-    optimizer: Optimizer,
     sections: Vec<String>,
-}
-
-/// A training configuration and the state it reached.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Checkpoint {
-    pub config: TrainConfig,
-    pub state: TrainState,
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
 }
 
+/// The sections a model's checkpoint holds, in order.
+fn sections_of(model: &ModelConfig) -> Result<(Vec<ParamRange>, Vec<Section>)> {
+    let ranges = model.params()?.ranges;
+    let mut sections = Vec::new();
+    for kind in ["params", "adam_m", "adam_v"] {
+        for r in &ranges {
+            sections.push(Section {
+                name: format!("{kind}/{}", r.name),
+                dtype: "f32".into(),
+                len: r.len as u64,
+            });
+        }
+    }
+    let cells = model.estimator_cells() as u64;
+    if cells > 0 {
+        sections.push(Section { name: "occupancy/density".into(), dtype: "f32".into(), len: cells });
+        sections.push(Section {
+            name: "occupancy/bits".into(),
+            dtype: "u32".into(),
+            len: cells.div_ceil(32),
+        });
+    }
+    Ok((ranges, sections))
+}
+
 impl Checkpoint {
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        let layout = self.config.net.layout()?;
-        let n = layout.n_params;
+        let (ranges, sections) = sections_of(&self.model)?;
+        let n = ranges.last().map_or(0, |r| r.end());
         let s = &self.state;
         if [s.params.len(), s.m.len(), s.v.len()].iter().any(|&l| l != n as usize) {
-            return Err(Error::config("checkpoint state does not match its network"));
+            return Err(Error::config("checkpoint state does not match its model"));
         }
+        if let Some(i) = [&s.params, &s.m, &s.v].iter().flat_map(|v| v.iter()).position(|v| !v.is_finite()) {
+            return Err(Error::config(format!(
+                "refusing to checkpoint step {}: value {i} of the parameters or Adam moments is not finite",
+                s.step
+            )));
+        }
+        let cells = self.model.estimator_cells() as usize;
+        match &self.occupancy {
+            Some(o) if o.density.len() == cells && o.bits.len() == cells.div_ceil(32) => {}
+            None if cells == 0 => {}
+            _ => return Err(Error::config("checkpoint occupancy grid does not match its model")),
+        }
+        let (beta1, beta2) = self.model.betas();
         let header = Header {
-            config: self.config.clone(),
+            model: self.model.clone(),
             step: s.step,
             n_params: n,
-            tensors: layout
-                .tensors()
-                .into_iter()
-                .map(|(name, shape, offset)| Tensor { name, shape, offset })
-                .collect(),
-            optimizer: Optimizer {
-                kind: "adam".into(),
-                beta1: self.config.beta1,
-                beta2: self.config.beta2,
-                eps: self.config.eps,
-            },
-            sections: SECTIONS.iter().map(|s| s.to_string()).collect(),
+            ranges: ranges.clone(),
+            optimizer: Optimizer { kind: "adam".into(), beta1, beta2 },
+            sections,
         };
         let json =
             serde_json::to_vec(&header).map_err(|e| Error::config(format!("checkpoint header: {e}")))?;
-        let mut out = Vec::with_capacity(16 + json.len() + 12 * n as usize + 8);
+        let mut out = Vec::with_capacity(16 + json.len() + 12 * n as usize + 5 * cells + 8);
         out.extend_from_slice(MAGIC);
         out.extend_from_slice(&VERSION.to_le_bytes());
         out.extend_from_slice(&(json.len() as u32).to_le_bytes());
         out.extend_from_slice(&json);
         for section in [&s.params, &s.m, &s.v] {
-            for v in section.iter() {
-                out.extend_from_slice(&v.to_le_bytes());
+            for r in &ranges {
+                for v in &section[r.span()] {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
             }
+        }
+        if let Some(o) = &self.occupancy {
+            o.density.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            o.bits.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
         }
         let hash = fnv1a(&out);
         out.extend_from_slice(&hash.to_le_bytes());
@@ -107,52 +169,60 @@ impl Checkpoint {
     /// Parses a checkpoint; `path` only names the source in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::bad_file(path, reason);
-        if bytes.is_empty() {
-            return Err(bad("empty file, not a wgnerf checkpoint".into()));
+        let (version, hlen) = prefix(bytes, path)?;
+        let body = 16 + hlen as usize;
+        if bytes.len() < body {
+            return Err(bad("truncated (header)".into()));
         }
-        if bytes.len() < 16 || &bytes[..8] != MAGIC {
-            return Err(bad("not a wgnerf checkpoint (bad magic)".into()));
-        }
-        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
-            return Err(bad(format!("checkpoint format version {version}, this build reads {VERSION}")));
-        }
-        let hlen = u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes")) as usize;
-        let body = 16usize
-            .checked_add(hlen)
-            .filter(|&e| e <= bytes.len())
-            .ok_or_else(|| bad("truncated (header)".into()))?;
-        let header: Header =
-            serde_json::from_slice(&bytes[16..body]).map_err(|e| bad(format!("corrupt header: {e}")))?;
-        let n = header.n_params as usize;
-        let expect = body + 12 * n + 8;
-        if bytes.len() != expect {
+        let expect = body as u64 + header_payload(version, &bytes[16..body], path)?.1 + 8;
+        if bytes.len() as u64 != expect {
             return Err(bad(format!(
                 "truncated or padded: {} bytes, the header implies {expect}",
                 bytes.len()
             )));
         }
+        let expect = expect as usize;
         let stored = u64::from_le_bytes(bytes[expect - 8..].try_into().expect("8 bytes"));
         if fnv1a(&bytes[..expect - 8]) != stored {
             return Err(bad("corrupt: checksum mismatch".into()));
         }
-        if header.sections != SECTIONS {
-            return Err(bad(format!("unexpected sections {:?}", header.sections)));
-        }
-        let layout = header.config.net.layout().map_err(|e| bad(format!("invalid network: {e}")))?;
-        if layout.n_params as usize != n {
-            return Err(bad(format!("{n} parameters, its network needs {}", layout.n_params)));
-        }
-        let read = |i: usize| -> Vec<f32> {
-            bytes[body + 4 * n * i..body + 4 * n * (i + 1)]
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-                .collect()
+        let mut words = bytes[body..expect - 8].chunks_exact(4).map(|c| c.try_into().expect("4 bytes"));
+        let mut f32s = |n: usize| -> Vec<f32> { words.by_ref().take(n).map(f32::from_le_bytes).collect() };
+        let ck = match version {
+            1 => {
+                let h: HeaderV1 =
+                    serde_json::from_slice(&bytes[16..body]).expect("checked by header_payload");
+                let n = h.n_params as usize;
+                let state = TrainState { step: h.step, params: f32s(n), m: f32s(n), v: f32s(n) };
+                Checkpoint { model: ModelConfig::Seed(h.config), state, occupancy: None }
+            }
+            _ => {
+                let h: Header = serde_json::from_slice(&bytes[16..body]).expect("checked by header_payload");
+                let n = h.n_params as usize;
+                let mut vecs = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+                for v in vecs.iter_mut() {
+                    for r in &h.ranges {
+                        v[r.span()].copy_from_slice(&f32s(r.len as usize));
+                    }
+                }
+                let cells = h.model.estimator_cells() as usize;
+                let occupancy = (cells > 0).then(|| {
+                    let density = f32s(cells);
+                    let bits = f32s(cells.div_ceil(32)).into_iter().map(f32::to_bits).collect();
+                    OccupancyState { density, bits }
+                });
+                let [params, m, v] = vecs;
+                Checkpoint { model: h.model, state: TrainState { step: h.step, params, m, v }, occupancy }
+            }
         };
-        Ok(Checkpoint {
-            config: header.config,
-            state: TrainState { step: header.step, params: read(0), m: read(1), v: read(2) },
-        })
+        let s = &ck.state;
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        if !(finite(&s.params) && finite(&s.m) && finite(&s.v))
+            || ck.occupancy.as_ref().is_some_and(|o| !finite(&o.density))
+        {
+            return Err(bad(format!("step {}: holds NaN or infinite values (a diverged run)", s.step)));
+        }
+        Ok(ck)
     }
 
     /// Writes `path` atomically: a temporary file beside it, flushed, then renamed.
@@ -165,12 +235,94 @@ impl Checkpoint {
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
     }
 
-    /// Reads a checkpoint file, or the checkpoint in a run folder.
+    /// Reads a checkpoint file, or the checkpoint in a run folder, checking its kind, size and
+    /// header before reading the rest.
     pub fn load(path: &Path) -> Result<Self> {
         let file = resolve(path);
-        let bytes = std::fs::read(&file).map_err(|e| Error::io(&file, e))?;
+        let meta = std::fs::metadata(&file).map_err(|e| Error::io(&file, e))?;
+        if !meta.is_file() {
+            return Err(Error::bad_file(&file, "is not a regular file"));
+        }
+        if meta.len() > MAX_BYTES {
+            return Err(Error::bad_file(
+                &file,
+                format!("{} bytes, more than any checkpoint ({MAX_BYTES})", meta.len()),
+            ));
+        }
+        let mut f = std::fs::File::open(&file).map_err(|e| Error::io(&file, e))?;
+        let mut head = vec![0u8; 16.min(meta.len() as usize)];
+        f.read_exact(&mut head).map_err(|e| Error::io(&file, e))?;
+        let (version, hlen) = prefix(&head, &file)?;
+        if 16 + hlen as u64 > meta.len() {
+            return Err(Error::bad_file(&file, "truncated (header)"));
+        }
+        let mut header = vec![0u8; hlen as usize];
+        f.read_exact(&mut header).map_err(|e| Error::io(&file, e))?;
+        let expect = 16 + hlen as u64 + header_payload(version, &header, &file)?.1 + 8;
+        if meta.len() != expect {
+            return Err(Error::bad_file(
+                &file,
+                format!("truncated or padded: {} bytes, the header implies {expect}", meta.len()),
+            ));
+        }
+        let mut bytes = head;
+        bytes.extend_from_slice(&header);
+        f.read_to_end(&mut bytes).map_err(|e| Error::io(&file, e))?;
         Self::from_bytes(&bytes, &file)
     }
+}
+
+/// Magic, version and header length of the first 16 bytes.
+fn prefix(bytes: &[u8], path: &Path) -> Result<(u32, u32)> {
+    let bad = |reason: String| Error::bad_file(path, reason);
+    if bytes.is_empty() {
+        return Err(bad("empty file, not a wgnerf checkpoint".into()));
+    }
+    if bytes.len() < 16 || &bytes[..8] != MAGIC {
+        return Err(bad("not a wgnerf checkpoint (bad magic)".into()));
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+    if version != 1 && version != VERSION {
+        return Err(bad(format!("checkpoint format version {version}, this build reads 1 and {VERSION}")));
+    }
+    let hlen = u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes"));
+    if hlen > MAX_HEADER {
+        return Err(bad(format!("header of {hlen} bytes, more than any checkpoint's")));
+    }
+    Ok((version, hlen))
+}
+
+/// Checks a header against its model (the same rules as the flags) and returns the model's
+/// config and the byte length of the sections it announces.
+fn header_payload(version: u32, header: &[u8], path: &Path) -> Result<(ModelConfig, u64)> {
+    let bad = |reason: String| Error::bad_file(path, reason);
+    let (model, n, sections) = if version == 1 {
+        let h: HeaderV1 = serde_json::from_slice(header).map_err(|e| bad(format!("corrupt header: {e}")))?;
+        if h.sections != ["params", "adam_m", "adam_v"] {
+            return Err(bad(format!("unexpected sections {:?}", h.sections)));
+        }
+        let n = h.n_params as u64;
+        let sections = (0..3).map(|_| Section { name: String::new(), dtype: "f32".into(), len: n }).collect();
+        (ModelConfig::Seed(h.config), h.n_params, sections)
+    } else {
+        let h: Header = serde_json::from_slice(header).map_err(|e| bad(format!("corrupt header: {e}")))?;
+        h.model.validate().map_err(|e| bad(format!("invalid model configuration: {e}")))?;
+        let (ranges, sections) = sections_of(&h.model).map_err(|e| bad(e.to_string()))?;
+        if h.ranges != ranges || h.sections != sections {
+            return Err(bad("its parameter ranges or sections do not match its model configuration".into()));
+        }
+        let (b1, b2) = h.model.betas();
+        if h.optimizer.kind != "adam" || h.optimizer.beta1 != b1 || h.optimizer.beta2 != b2 {
+            return Err(bad("its optimizer does not match its model configuration".into()));
+        }
+        (h.model, h.n_params, h.sections)
+    };
+    model.validate().map_err(|e| bad(format!("invalid model configuration: {e}")))?;
+    let need = model.params().map_err(|e| bad(e.to_string()))?.len();
+    if n != need {
+        return Err(bad(format!("{n} parameters, its model needs {need}")));
+    }
+    Ok((model, sections.iter().map(|s| 4 * s.len).sum()))
 }
 
 /// `path` itself, or the checkpoint file inside it when it is a run folder.

@@ -98,8 +98,26 @@ impl TrainConfig {
         if self.lr_decay_steps == 0 {
             return Err(Error::config("--lr-decay-steps must be at least 1"));
         }
+        check_adam(self.beta1, self.beta2, self.eps)?;
+        if !(0.0..=1.0).contains(&self.background) {
+            return Err(Error::config(format!(
+                "--background {} must be a grey level in [0, 1]",
+                self.background
+            )));
+        }
         Ok(())
     }
+}
+
+/// Adam's betas in [0, 1) and a positive, finite eps.
+pub fn check_adam(beta1: f64, beta2: f64, eps: f64) -> Result<()> {
+    if !((0.0..1.0).contains(&beta1) && (0.0..1.0).contains(&beta2)) {
+        return Err(Error::config(format!("Adam's betas {beta1}, {beta2} must lie in [0, 1)")));
+    }
+    if !(eps.is_finite() && eps > 0.0) {
+        return Err(Error::config(format!("Adam's eps {eps} must be positive")));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

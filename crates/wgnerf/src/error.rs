@@ -27,6 +27,9 @@ pub enum Error {
     /// A dataset is unusable as a whole (no layout recognised, empty split, ...).
     #[error("{}: {reason}", path.display())]
     Dataset { path: PathBuf, reason: String },
+    /// Training produced non-finite numbers; the last good checkpoint is kept.
+    #[error("training diverged at step {step}: {what} (the last checkpoint before it is kept)")]
+    Diverged { step: u32, what: String },
     /// The user asked for something inconsistent (bad flag values, incompatible checkpoint).
     #[error("{0}")]
     Config(String),

@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use crate::camera::Camera;
+use crate::checkpoint::Checkpoint;
 use crate::config::{SampleFrom, TrainConfig};
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, UniformSlots};
@@ -17,8 +18,11 @@ use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
 use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
 use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers, SLICE_ROWS};
 use crate::kernels::ChunkGpu;
+use crate::model::ModelConfig;
 use crate::network::NetLayout;
+use crate::renderer::{RenderSettings, RenderedView, Renderer};
 use crate::rng;
+use crate::training::Learner;
 
 /// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
 /// bindings are.
@@ -453,6 +457,55 @@ impl Trainer {
             m: self.ctx.read_all(&self.m)?,
             v: self.ctx.read_all(&self.v)?,
         })
+    }
+}
+
+/// The seed model as the training loop drives it: its trainer and a renderer of its network.
+pub struct SeedLearner {
+    pub trainer: Trainer,
+    pub renderer: Renderer,
+}
+
+impl SeedLearner {
+    /// A trainer on the training views and a renderer at the training configuration's integral.
+    pub fn new(
+        ctx: Arc<GpuContext>,
+        config: TrainConfig,
+        cameras: &[Camera],
+        images: &[&[u8]],
+        state: &TrainState,
+    ) -> Result<Self> {
+        let trainer = Trainer::new(ctx.clone(), config.clone(), cameras, images, state)?;
+        let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
+        Ok(SeedLearner { trainer, renderer })
+    }
+}
+
+impl Learner for SeedLearner {
+    fn step(&mut self) -> Result<()> {
+        self.trainer.step()
+    }
+    fn step_count(&self) -> u32 {
+        self.trainer.step_count()
+    }
+    fn last_loss(&mut self) -> Result<f64> {
+        self.trainer.last_loss()
+    }
+    fn lr_at(&self, step: u32) -> f64 {
+        self.trainer.config.lr_at(step)
+    }
+    fn rays_per_step(&self) -> f64 {
+        self.trainer.config.batch_rays as f64
+    }
+    fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
+        self.renderer.render(self.trainer.params(), camera, &mut |_, _| {})
+    }
+    fn checkpoint(&mut self) -> Result<Checkpoint> {
+        let state = self.trainer.state()?;
+        Ok(Checkpoint { model: ModelConfig::Seed(self.trainer.config.clone()), state, occupancy: None })
+    }
+    fn finish(&mut self) -> Result<()> {
+        self.trainer.finish()
     }
 }
 

@@ -3,11 +3,32 @@
 
 use std::time::Instant;
 
+use crate::camera::Camera;
+use crate::checkpoint::Checkpoint;
 use crate::dataset::View;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::metrics::{mse, psnr};
-use crate::renderer::{RenderedView, Renderer};
-use crate::trainer::Trainer;
+use crate::renderer::RenderedView;
+
+/// What the loop trains: a model's GPU trainer together with the renderer of its field.
+pub trait Learner {
+    /// Queues one training step.
+    fn step(&mut self) -> Result<()>;
+    /// Steps completed.
+    fn step_count(&self) -> u32;
+    /// The mean loss of the last step (waits for the GPU).
+    fn last_loss(&mut self) -> Result<f64>;
+    /// The learning rate of the update made at `step` (for logs).
+    fn lr_at(&self, step: u32) -> f64;
+    /// Rays a step trains on (the latest steps', where the model adapts it).
+    fn rays_per_step(&self) -> f64;
+    /// Renders `camera` with the current parameters.
+    fn render(&mut self, camera: &Camera) -> Result<RenderedView>;
+    /// The configuration and state, for a checkpoint.
+    fn checkpoint(&mut self) -> Result<Checkpoint>;
+    /// Waits for the queued steps.
+    fn finish(&mut self) -> Result<()>;
+}
 
 #[derive(Clone, Copy, Debug)]
 pub struct Schedule {
@@ -56,7 +77,7 @@ pub trait Observer {
     }
     /// Every `eval_every` steps, held-out views or not (after `evaluated` where there is one):
     /// the time to save the trainer's state.
-    fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
+    fn checkpoint(&mut self, _step: u32, _learner: &mut dyn Learner) -> Result<()> {
         Ok(())
     }
     /// Checked after every step: true stops the loop early (the run stays resumable).
@@ -89,15 +110,14 @@ pub fn view_psnr(rendered: &RenderedView, view: &View) -> Option<f64> {
 
 /// Renders and scores every view that has an image.
 pub fn evaluate_views(
-    trainer: &Trainer,
-    renderer: &Renderer,
+    learner: &mut dyn Learner,
     views: &[View],
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<(String, f64)>> {
     let mut out = Vec::new();
     let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
     for (i, v) in scored.iter().enumerate() {
-        let r = renderer.render(trainer.params(), &v.camera, &mut |_, _| {})?;
+        let r = learner.render(&v.camera)?;
         out.push((v.name.clone(), view_psnr(&r, v).expect("filtered to views with images")));
         progress(i + 1, scored.len());
     }
@@ -107,8 +127,7 @@ pub fn evaluate_views(
 /// Trains until `schedule.steps`, evaluating view `(k mod n)` of `val` at the k-th
 /// evaluation (so a resumed run evaluates what an uninterrupted one would), then every view.
 pub fn train(
-    trainer: &mut Trainer,
-    renderer: &Renderer,
+    learner: &mut dyn Learner,
     val: &[View],
     schedule: &Schedule,
     elapsed_before: f64,
@@ -116,9 +135,8 @@ pub fn train(
 ) -> Result<Summary> {
     let held_out: Vec<&View> = val.iter().filter(|v| v.image.is_some()).collect();
     let start = Instant::now();
-    let mut last_log = (Instant::now(), trainer.step_count());
+    let mut last_log = (Instant::now(), learner.step_count());
     let mut train_psnr = f64::NAN;
-    let batch = trainer.config.batch_rays as f64;
     let mut eval_seconds = 0.0;
     let out_of_time = |eval_seconds: f64| {
         schedule
@@ -126,9 +144,9 @@ pub fn train(
             .is_some_and(|m| elapsed_before + start.elapsed().as_secs_f64() - eval_seconds >= m)
     };
     let mut timed_out = false;
-    while trainer.step_count() < schedule.steps && !observer.should_stop() && !timed_out {
-        trainer.step()?;
-        let step = trainer.step_count();
+    while learner.step_count() < schedule.steps && !observer.should_stop() && !timed_out {
+        learner.step()?;
+        let step = learner.step_count();
         observer.stepped(step);
         // The time limit is checked after each step: the last step is logged like any final one.
         timed_out = step < schedule.steps && out_of_time(eval_seconds);
@@ -139,7 +157,10 @@ pub fn train(
             || timed_out
             || (schedule.log_every > 0 && step % schedule.log_every == 0);
         if log_now {
-            let loss = trainer.last_loss()?;
+            let loss = learner.last_loss()?;
+            if !loss.is_finite() {
+                return Err(Error::Diverged { step, what: format!("the loss is {loss}") });
+            }
             train_psnr = psnr(loss);
             let now = Instant::now();
             let dt = now.duration_since(last_log.0).as_secs_f64();
@@ -147,9 +168,9 @@ pub fn train(
                 step,
                 loss,
                 train_psnr,
-                lr: trainer.config.lr_at(step - 1),
+                lr: learner.lr_at(step - 1),
                 elapsed_s: elapsed_before + start.elapsed().as_secs_f64() - eval_seconds,
-                rays_per_s: (step - last_log.1) as f64 * batch / dt.max(1e-9),
+                rays_per_s: (step - last_log.1) as f64 * learner.rays_per_step() / dt.max(1e-9),
             };
             observer.logged(&event)?;
             last_log = (now, step);
@@ -157,7 +178,7 @@ pub fn train(
         if eval_now {
             let t0 = Instant::now();
             let view = held_out[((step / schedule.eval_every - 1) as usize) % held_out.len()];
-            let rendered = renderer.render(trainer.params(), &view.camera, &mut |_, _| {})?;
+            let rendered = learner.render(&view.camera)?;
             let psnr = view_psnr(&rendered, view).expect("held-out views have images");
             observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
             let spent = t0.elapsed().as_secs_f64();
@@ -166,21 +187,21 @@ pub fn train(
             last_log.0 += std::time::Duration::from_secs_f64(spent);
         }
         if period_end {
-            observer.checkpoint(step, trainer)?;
+            observer.checkpoint(step, learner)?;
         }
     }
-    trainer.finish()?;
+    learner.finish()?;
     let seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
     // A run stopped early skips the final evaluation: it is resumed, not finished.
-    let finished = timed_out || trainer.step_count() >= schedule.steps;
+    let finished = timed_out || learner.step_count() >= schedule.steps;
     let val_views = if schedule.final_eval && finished {
         let views: Vec<View> = held_out.into_iter().cloned().collect();
-        evaluate_views(trainer, renderer, &views, &mut |_, _| {})?
+        evaluate_views(learner, &views, &mut |_, _| {})?
     } else {
         Vec::new()
     };
     let val_psnr =
         (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
     let train_psnr = train_psnr.is_finite().then_some(train_psnr);
-    Ok(Summary { step: trainer.step_count(), train_psnr, val_psnr, val_views, seconds, timed_out })
+    Ok(Summary { step: learner.step_count(), train_psnr, val_psnr, val_views, seconds, timed_out })
 }
