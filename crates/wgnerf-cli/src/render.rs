@@ -89,9 +89,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if views.is_empty() {
         return Err(Error::dataset(&dataset.source, format!("no {} views to render", args.split)));
     }
-    let c = match &ck.model {
-        wgnerf::model::ModelConfig::Seed(c) => c,
-    };
+    let wgnerf::model::ModelConfig::Seed(c) = &ck.model;
     let (near, far) = (args.near.unwrap_or(c.near), args.far.unwrap_or(c.far));
     let ctx = args.gpu.open()?;
     let layout = c.net.layout()?;

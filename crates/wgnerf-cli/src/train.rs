@@ -210,7 +210,6 @@ impl TrainArgs {
 /// Writes the log, pictures and checkpoints as the loop reports, and drives the progress bar.
 struct RunObserver<'a> {
     run: &'a RunFolder,
-    config: &'a TrainConfig,
     bar: indicatif::ProgressBar,
     pending: Option<serde_json::Value>,
     near_far: (f32, f32),
@@ -355,7 +354,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
     let mut observer = RunObserver {
         run: &run,
-        config: &config,
         bar: bar.clone(),
         pending: None,
         near_far: (config.near, config.far),
