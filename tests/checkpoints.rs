@@ -73,7 +73,11 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 #[test]
 fn version_1_checkpoints_still_load() {
     let ck = sample();
-    let ModelConfig::Seed(config) = &ck.model else { unreachable!("sample is a seed model") };
+    let config = match &ck.model {
+        ModelConfig::Seed(c) => c.clone(),
+        #[allow(unreachable_patterns)]
+        _ => unreachable!("sample is a seed model"),
+    };
     let header = serde_json::json!({
         "config": config,
         "step": ck.state.step,
