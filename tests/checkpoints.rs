@@ -34,7 +34,10 @@ fn round_trip_through_a_file() {
 }
 
 fn refused(bytes: &[u8], problem: &str) {
-    let dir = scratch!("ckpt-bad");
+    // A folder per call: tests run in parallel and each empties its scratch folder.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = scratch!(&format!("ckpt-bad-{n}"));
     let path = dir.join("broken.wgnerf");
     std::fs::write(&path, bytes).unwrap();
     let e = Checkpoint::load(&path).expect_err("must be refused").to_string();

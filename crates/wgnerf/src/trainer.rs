@@ -575,7 +575,7 @@ fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Ve
         .collect()
 }
 
-fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {
+pub(crate) fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {
     let first = cameras.first().ok_or_else(|| Error::config("no training views"))?;
     if images.len() != cameras.len() {
         return Err(Error::config(format!("{} training cameras but {} images", cameras.len(), images.len())));
