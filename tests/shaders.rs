@@ -28,6 +28,10 @@ fn every_kernel_validates() {
                 vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
                 vec![("WG", 64.0), ("N", 37.0), ("K", 250.0), ("M", 3.0)],
             ],
+            "hash_grid" => {
+                vec![vec![("GROUP_SAMPLES", wgnerf::kernels::hash_grid::GROUP_SAMPLES as f64)]]
+            }
+            "spherical_harmonics" => vec![vec![("WG", wgnerf::kernels::spherical_harmonics::WG as f64)]],
             _ => vec![vec![]],
         };
         for constants in sets {
@@ -79,6 +83,37 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(ChunkGpu, index),
     ];
     wgnerf::shaders::check_mirror(&src, "Chunk", size_of::<ChunkGpu>(), &chunk).unwrap();
+    use wgnerf::kernels::hash_grid::{GridGpu, IoGpu, LevelGpu};
+    let src = wgnerf::shaders::source("hash_grid");
+    let level = [
+        offset_of!(LevelGpu, offset),
+        offset_of!(LevelGpu, entries),
+        offset_of!(LevelGpu, res),
+        offset_of!(LevelGpu, dense),
+        offset_of!(LevelGpu, scale),
+    ];
+    wgnerf::shaders::check_mirror(&src, "Level", size_of::<LevelGpu>(), &level).unwrap();
+    let grid = [offset_of!(GridGpu, offset), offset_of!(GridGpu, n_levels), offset_of!(GridGpu, level)];
+    wgnerf::shaders::check_mirror(&src, "Grid", size_of::<GridGpu>(), &grid).unwrap();
+    let io = [
+        offset_of!(IoGpu, count),
+        offset_of!(IoGpu, in_stride),
+        offset_of!(IoGpu, in_first),
+        offset_of!(IoGpu, out_stride),
+        offset_of!(IoGpu, out_col),
+        offset_of!(IoGpu, d_stride),
+        offset_of!(IoGpu, d_col),
+    ];
+    wgnerf::shaders::check_mirror(&src, "Io", size_of::<IoGpu>(), &io).unwrap();
+    use wgnerf::kernels::spherical_harmonics::ShIo;
+    let sh = [
+        offset_of!(ShIo, in_stride),
+        offset_of!(ShIo, in_first),
+        offset_of!(ShIo, out_stride),
+        offset_of!(ShIo, out_col),
+    ];
+    wgnerf::shaders::check_mirror(&wgnerf::shaders::source("spherical_harmonics"), "Sh", size_of::<ShIo>(), &sh)
+        .unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

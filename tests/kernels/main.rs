@@ -5,11 +5,13 @@ mod adam;
 mod composite;
 mod dispatch_args;
 mod encode;
+mod hash_grid;
 mod loss;
 mod matmul;
 mod mlp_backward;
 mod mlp_forward;
 mod rays;
+mod spherical_harmonics;
 mod weight_grad;
 
 use glam::DVec3;

@@ -37,6 +37,8 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("adam", include_str!("../../../shaders/adam.wgsl"), &[]),
     ("matmul", include_str!("../../../shaders/matmul.wgsl"), &[]),
     ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
+    ("hash_grid", include_str!("../../../shaders/hash_grid.wgsl"), &[Prelude::Batch]),
+    ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name.

@@ -5,7 +5,9 @@
 pub mod adam;
 pub mod composite;
 pub mod encode;
+pub mod hash_grid;
 pub mod loss;
 pub mod mlp;
 pub mod rays;
+pub mod spherical_harmonics;
 pub mod step;

@@ -5,11 +5,13 @@ pub mod adam;
 pub mod composite;
 pub mod dispatch_args;
 pub mod encode;
+pub mod hash_grid;
 pub mod loss;
 pub mod matmul;
 pub mod mlp_backward;
 pub mod mlp_forward;
 pub mod rays;
+pub mod spherical_harmonics;
 pub mod weight_grad;
 
 /// Mirrors `struct Chunk` in the shaders: the slice of a batch one dispatch works on.

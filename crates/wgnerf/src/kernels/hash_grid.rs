@@ -1,0 +1,310 @@
+//! Host side of `shaders/hash_grid.wgsl`: the multiresolution hash-grid encoding of
+//! instant-ngp (Müller et al. 2022), its configuration, parameter layout and initialisation.
+//!
+//! The backward pass scatter-adds into `grad` with float atomics built from compare-exchange
+//! loops, so the order in which contributions to one entry are summed depends on scheduling:
+//! gradients (and hence a resumed run) match an uninterrupted run within float tolerance,
+//! not bit for bit.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::gpu::{Binding, GpuContext, Kernel};
+use crate::kernels::dispatch_args::{Count, DispatchArgs};
+use crate::kernels::whole;
+
+/// Features per table entry (fixed: the shader reads pairs).
+pub const FEATURES: u32 = 2;
+/// Most levels the shader's level table holds.
+pub const MAX_LEVELS: usize = 32;
+/// Samples (or points) per workgroup, passed to the shader as `GROUP_SAMPLES`.
+pub const GROUP_SAMPLES: u32 = 64;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HashGridConfig {
+    pub levels: u32,
+    pub features: u32,
+    /// log2 of the entries of a hashed level's table.
+    pub log2_table: u32,
+    pub base_resolution: u32,
+    pub finest_resolution: u32,
+}
+
+impl Default for HashGridConfig {
+    fn default() -> Self {
+        HashGridConfig { levels: 16, features: 2, log2_table: 19, base_resolution: 16, finest_resolution: 2048 }
+    }
+}
+
+impl HashGridConfig {
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_LEVELS as u32).contains(&self.levels) {
+            return Err(Error::config(format!("--hash-levels must be 1..={MAX_LEVELS}, not {}", self.levels)));
+        }
+        if self.features != FEATURES {
+            return Err(Error::config(format!(
+                "the hash grid has {FEATURES} features per entry, not {}",
+                self.features
+            )));
+        }
+        if !(10..=24).contains(&self.log2_table) {
+            return Err(Error::config(format!("--hash-table-log2 must be 10..=24, not {}", self.log2_table)));
+        }
+        if self.base_resolution < 2 {
+            return Err(Error::config(format!("--hash-base-res must be at least 2, not {}", self.base_resolution)));
+        }
+        if self.finest_resolution < self.base_resolution {
+            return Err(Error::config(format!(
+                "--hash-finest-res must be at least --hash-base-res ({}), not {}",
+                self.base_resolution, self.finest_resolution
+            )));
+        }
+        Ok(())
+    }
+
+    /// Growth factor b of the resolution from one level to the next.
+    pub fn growth(&self) -> f64 {
+        if self.levels < 2 {
+            return 1.0;
+        }
+        (((self.finest_resolution as f64).ln() - (self.base_resolution as f64).ln()) / (self.levels - 1) as f64)
+            .exp()
+    }
+
+    pub fn layout(&self) -> Result<HashGridLayout> {
+        self.validate()?;
+        let table = 1u64 << self.log2_table;
+        let growth = self.growth();
+        let mut offset = 0u64;
+        let mut levels = Vec::new();
+        for l in 0..self.levels {
+            let scale = (self.base_resolution as f64 * growth.powi(l as i32) - 1.0) as f32;
+            let resolution = (scale as f64).ceil() as u64 + 1;
+            let cells = resolution.pow(3);
+            let entries = table.min(cells.next_multiple_of(8));
+            levels.push(HashLevel {
+                offset: offset as u32,
+                entries: entries as u32,
+                resolution: resolution as u32,
+                scale,
+                dense: cells <= table,
+            });
+            offset += entries * FEATURES as u64;
+        }
+        Ok(HashGridLayout { config: *self, levels })
+    }
+}
+
+/// One level of the grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HashLevel {
+    /// Of the level's first parameter, relative to the grid's (entries are `FEATURES` wide).
+    pub offset: u32,
+    pub entries: u32,
+    pub resolution: u32,
+    /// A point p lies at `p * scale + 0.5` in this level's grid.
+    pub scale: f32,
+    /// Indexed densely (`x + y res + z res²`) rather than hashed.
+    pub dense: bool,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct HashGridLayout {
+    pub config: HashGridConfig,
+    pub levels: Vec<HashLevel>,
+}
+
+impl HashGridLayout {
+    /// Parameters of the whole grid, `[level][entry][feature]`.
+    pub fn n_params(&self) -> usize {
+        self.levels.iter().map(|l| l.entries as usize * FEATURES as usize).sum()
+    }
+
+    /// Encoding columns per point: levels × features, level-major.
+    pub fn n_outputs(&self) -> u32 {
+        self.config.levels * FEATURES
+    }
+
+    /// Fills `params` (the grid's `n_params` values) uniformly in ±1e-4, as instant-ngp does.
+    pub fn init(&self, params: &mut [f32], seed: u64) {
+        assert_eq!(params.len(), self.n_params(), "hash-grid parameter count");
+        let mut rng = crate::rng::SplitMix64::new(seed);
+        for p in params {
+            *p = rng.range(-1e-4, 1e-4) as f32;
+        }
+    }
+
+    /// The shader's level table for a grid stored at `offset` of the parameter buffer.
+    pub fn gpu(&self, offset: u32) -> GridGpu {
+        let mut level = [LevelGpu::default(); MAX_LEVELS];
+        for (g, l) in level.iter_mut().zip(&self.levels) {
+            *g = LevelGpu {
+                offset: l.offset,
+                entries: l.entries,
+                res: l.resolution,
+                dense: l.dense as u32,
+                scale: l.scale,
+                _pad: [0; 3],
+            };
+        }
+        GridGpu { offset, n_levels: self.levels.len() as u32, _pad: [0; 2], level }
+    }
+}
+
+/// Mirrors `struct Level` in `shaders/hash_grid.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LevelGpu {
+    pub offset: u32,
+    pub entries: u32,
+    pub res: u32,
+    pub dense: u32,
+    pub scale: f32,
+    pub _pad: [u32; 3],
+}
+
+/// Mirrors `struct Grid` in `shaders/hash_grid.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GridGpu {
+    pub offset: u32,
+    pub n_levels: u32,
+    pub _pad: [u32; 2],
+    pub level: [LevelGpu; MAX_LEVELS],
+}
+
+/// Mirrors `struct Io` in `shaders/hash_grid.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct IoGpu {
+    pub count: u32,
+    pub in_stride: u32,
+    pub in_first: u32,
+    pub out_stride: u32,
+    pub out_col: u32,
+    pub d_stride: u32,
+    pub d_col: u32,
+    pub _pad: u32,
+}
+
+/// Where one use of the encoding reads and writes, in elements: point i at
+/// `points[in_first + i * in_stride].xyz` (vec4s), its encoding at
+/// `enc[i * out_stride + out_col ..][..n_outputs]`, its gradient at
+/// `d_enc[i * d_stride + d_col ..][..n_outputs]` (f32s).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HashGridIo {
+    /// `Count::Samples` (packed samples) or `Count::Points` (occupancy updates).
+    pub count: Count,
+    pub in_stride: u32,
+    pub in_first: u32,
+    pub out_stride: u32,
+    pub out_col: u32,
+    pub d_stride: u32,
+    pub d_col: u32,
+}
+
+impl HashGridIo {
+    fn gpu(&self) -> IoGpu {
+        let count = match self.count {
+            Count::Samples => 0,
+            Count::Points => 1,
+            Count::Rays => panic!("the hash grid encodes samples or points, not rays"),
+        };
+        IoGpu {
+            count,
+            in_stride: self.in_stride,
+            in_first: self.in_first,
+            out_stride: self.out_stride,
+            out_col: self.out_col,
+            d_stride: self.d_stride,
+            d_col: self.d_col,
+            _pad: 0,
+        }
+    }
+}
+
+/// The buffers of one bind group. `d_enc` and `grad` are only touched backwards, `enc` only
+/// forwards; `grad` must be zeroed by the caller (gradients are added).
+pub struct HashGridBuffers<'a> {
+    /// A `Batch` (`kernels::BatchGpu`): the count bounds every dispatch.
+    pub batch: &'a wgpu::Buffer,
+    pub points: &'a wgpu::Buffer,
+    pub params: &'a wgpu::Buffer,
+    pub enc: &'a wgpu::Buffer,
+    pub d_enc: &'a wgpu::Buffer,
+    pub grad: &'a wgpu::Buffer,
+}
+
+/// A bind group with the count it covers.
+pub struct HashGridBind {
+    group: wgpu::BindGroup,
+    count: Count,
+}
+
+pub struct HashGrid {
+    kernel: Kernel,
+    grid: wgpu::Buffer,
+    pub layout: HashGridLayout,
+}
+
+impl HashGrid {
+    /// The encoding of a grid stored at `offset` (in f32s) of the parameter buffer.
+    pub fn new(ctx: &GpuContext, layout: &HashGridLayout, offset: u32) -> Result<Self> {
+        use Binding::*;
+        let kernel = Kernel::new(
+            ctx,
+            "hash_grid",
+            &crate::shaders::source("hash_grid"),
+            &["forward", "backward"],
+            &[Uniform, Uniform, StorageRead, StorageRead, StorageRead, Storage, StorageRead, Storage],
+            &[("GROUP_SAMPLES", GROUP_SAMPLES as f64)],
+        )?;
+        let grid = ctx.uniform_init("hash grid levels", &layout.gpu(offset));
+        Ok(HashGrid { kernel, grid, layout: layout.clone() })
+    }
+
+    pub fn bind(&self, ctx: &GpuContext, io: &HashGridIo, b: &HashGridBuffers<'_>) -> HashGridBind {
+        // The bind group keeps its uniform alive.
+        let io_buf = ctx.uniform_init("hash grid io", &io.gpu());
+        let group = self.kernel.bind(
+            ctx,
+            &[
+                whole(&self.grid),
+                whole(&io_buf),
+                whole(b.batch),
+                whole(b.points),
+                whole(b.params),
+                whole(b.enc),
+                whole(b.d_enc),
+                whole(b.grad),
+            ],
+        );
+        HashGridBind { group, count: io.count }
+    }
+
+    /// Forward over `n` items (at most the batch's count are written).
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
+        self.kernel.dispatch(pass, 0, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
+    }
+
+    /// Forward over the batch's count, sized on the GPU.
+    pub fn record_indirect(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, args: &DispatchArgs) {
+        let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
+        self.kernel.dispatch_indirect(pass, 0, &bind.group, &[], &args.args, offset);
+    }
+
+    /// Backward over `n` items: adds dL/dparams into `grad`.
+    pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
+        self.kernel.dispatch(pass, 1, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
+    }
+
+    pub fn record_backward_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &HashGridBind,
+        args: &DispatchArgs,
+    ) {
+        let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
+        self.kernel.dispatch_indirect(pass, 1, &bind.group, &[], &args.args, offset);
+    }
+}

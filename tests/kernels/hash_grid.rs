@@ -1,0 +1,336 @@
+use wgnerf::cpu;
+use wgnerf::kernels::dispatch_args::{Count, DispatchArgs};
+use wgnerf::kernels::hash_grid::{HashGrid, HashGridBuffers, HashGridConfig, HashGridIo, HashGridLayout};
+use wgnerf::kernels::BatchGpu;
+use wgnerf::rng::SplitMix64;
+use wgnerf_tests::{as_f32, assert_close, ctx, norm_rel_err, rng, run};
+
+/// Coarse levels dense, fine ones hashed.
+fn small() -> HashGridLayout {
+    let layout =
+        HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 4, finest_resolution: 128 }
+            .layout()
+            .unwrap();
+    assert!(layout.levels.iter().any(|l| l.dense) && layout.levels.iter().any(|l| !l.dense));
+    layout
+}
+
+/// Points in the unit cube (some on its faces), or `cluster` of them in a cube of side 2e-3.
+fn random_points(r: &mut SplitMix64, n: usize, cluster: usize) -> Vec<[f64; 3]> {
+    let centre = [0; 3].map(|_| r.range(0.01, 0.99));
+    (0..n)
+        .map(|i| {
+            let p = if i < cluster {
+                centre.map(|c| c + r.range(-1e-3, 1e-3))
+            } else {
+                [0; 3].map(|_| match r.next_u64() % 20 {
+                    0 => 0.0,
+                    1 => 1.0,
+                    _ => r.next_f64(),
+                })
+            };
+            p.map(|v| v as f32 as f64)
+        })
+        .collect()
+}
+
+/// Packed samples: (u, t) then (dir, dt), with junk where the grid must not look.
+fn packed(points: &[[f64; 3]]) -> Vec<f32> {
+    points.iter().flat_map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 7.0, 0.6, 0.0, 0.8, 0.01]).collect()
+}
+
+fn batch(ctx: &wgnerf::gpu::GpuContext, n_samples: u32, n_points: u32) -> wgpu::Buffer {
+    ctx.storage_init("batch", &[BatchGpu { n_rays: 1, n_samples, n_points, _pad: 0 }])
+}
+
+/// Rows of `n_cols` columns from `col` of a buffer with `stride` columns per row.
+fn columns(v: &[f32], stride: usize, col: usize, n_cols: usize, rows: usize) -> Vec<f32> {
+    (0..rows).flat_map(|i| v[i * stride + col..][..n_cols].to_vec()).collect()
+}
+
+struct Grid {
+    layout: HashGridLayout,
+    kernel: HashGrid,
+    /// The grid's parameters (f32-exact) and where they sit in `params`.
+    params: Vec<f64>,
+    offset: usize,
+    buf: wgpu::Buffer,
+}
+
+fn grid(r: &mut SplitMix64) -> Grid {
+    let ctx = ctx();
+    let layout = small();
+    let offset = 37 + (r.next_u64() % 100) as usize;
+    let params: Vec<f64> = (0..layout.n_params()).map(|_| r.range(-1.0, 1.0) as f32 as f64).collect();
+    let mut all = vec![f32::NAN; offset];
+    all.extend(as_f32(&params));
+    all.extend([f32::NAN; 5]);
+    let buf = ctx.storage_init("params", &all);
+    let kernel = HashGrid::new(ctx, &layout, offset as u32).unwrap();
+    Grid { layout, kernel, params, offset, buf }
+}
+
+#[test]
+fn hash_grid_forward_matches_reference() {
+    let ctx = ctx();
+    let mut r = rng("hash_grid forward");
+    let g = grid(&mut r);
+    let (n, n_valid) = (3000usize, 2990usize);
+    let points = random_points(&mut r, n, 200);
+    let n_out = g.layout.n_outputs() as usize;
+    let (stride, col) = (n_out + 4, 3usize);
+    let pts = ctx.storage_init("points", &packed(&points));
+    let enc = ctx.storage("enc", (n * stride * 4) as u64);
+    let unused = ctx.storage("unused", 16);
+    let b = batch(ctx, n_valid as u32, 0);
+    let io = HashGridIo {
+        count: Count::Samples,
+        in_stride: 2,
+        in_first: 0,
+        out_stride: stride as u32,
+        out_col: col as u32,
+        d_stride: 0,
+        d_col: 0,
+    };
+    let bufs =
+        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, d_enc: &unused, grad: &unused };
+    let bind = g.kernel.bind(ctx, &io, &bufs);
+    // `n` dispatched, the batch bounds it to `n_valid`.
+    run(|pass| g.kernel.record(pass, &bind, n as u32));
+    let got: Vec<f32> = ctx.read_all(&enc).unwrap();
+    let want = cpu::hash_grid::forward(&g.layout, &g.params, &points[..n_valid]);
+    let enc_got = columns(&got, stride, col, n_out, n_valid);
+    // f32 cell positions carry ~scale * 2^-24 of error into the weights.
+    assert_close("enc", &enc_got, &want, 1e-3, 0.1);
+    assert!(norm_rel_err(&enc_got, &want) < 1e-5);
+    // Nothing outside the encoding's columns and the batch's rows was written.
+    for (k, v) in got.iter().enumerate() {
+        let (i, c) = (k / stride, k % stride);
+        if i >= n_valid || c < col || c >= col + n_out {
+            assert!(v.is_nan(), "enc[{i}][{c}] written: {v}");
+        }
+    }
+}
+
+#[test]
+fn hash_grid_backward_matches_reference_and_finite_differences() {
+    let ctx = ctx();
+    let mut r = rng("hash_grid backward");
+    let g = grid(&mut r);
+    let n = 4000usize;
+    // Half of the points crowd into one cell of every level: many atomics on the same entries.
+    let points = random_points(&mut r, n, n / 2);
+    let n_out = g.layout.n_outputs() as usize;
+    let d_enc: Vec<f64> = (0..n * n_out)
+        .map(|k| if (k / n_out) % 9 == 4 { 0.0 } else { r.range(-1.0, 1.0) as f32 as f64 })
+        .collect();
+    let (stride, col) = (n_out + 2, 1usize);
+    let mut d_rows = vec![f32::NAN; n * stride];
+    for i in 0..n {
+        for k in 0..n_out {
+            d_rows[i * stride + col + k] = d_enc[i * n_out + k] as f32;
+        }
+    }
+    let pts = ctx.storage_init("points", &packed(&points));
+    let d_buf = ctx.storage_init("d_enc", &d_rows);
+    let grad_len = g.offset + g.layout.n_params() + 5;
+    let grad = ctx.storage_init("grad", &vec![0.0f32; grad_len]);
+    let unused = ctx.storage("unused", 16);
+    let b = batch(ctx, n as u32, 0);
+    let io = HashGridIo {
+        count: Count::Samples,
+        in_stride: 2,
+        in_first: 0,
+        out_stride: 0,
+        out_col: 0,
+        d_stride: stride as u32,
+        d_col: col as u32,
+    };
+    let bufs =
+        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &unused, d_enc: &d_buf, grad: &grad };
+    let bind = g.kernel.bind(ctx, &io, &bufs);
+    run(|pass| g.kernel.record_backward(pass, &bind, n as u32));
+    let got: Vec<f32> = ctx.read_all(&grad).unwrap();
+    let want = cpu::hash_grid::backward(&g.layout, &points, &d_enc);
+    let mine = &got[g.offset..][..want.len()];
+    assert!(norm_rel_err(mine, &want) < 1e-4, "grad: {}", norm_rel_err(mine, &want));
+    assert_close("grad", mine, &want, 1e-2, 1e-2);
+    // Entries no point touches, and everything outside the grid, stay exactly zero.
+    let mut untouched = 0;
+    for (k, v) in got.iter().enumerate() {
+        let inside = k >= g.offset && k < g.offset + want.len();
+        if !inside || want[k - g.offset] == 0.0 {
+            assert_eq!(v.to_bits(), 0, "grad[{k}] = {v}, untouched");
+            untouched += 1;
+        }
+    }
+    assert!(untouched > 1000, "only {untouched} untouched entries checked");
+
+    // The reference backward against finite differences of L = sum d_enc . enc.
+    let few = &points[n / 2 - 40..n / 2 + 40];
+    let d_few = &d_enc[(n / 2 - 40) * n_out..(n / 2 + 40) * n_out];
+    let grad_few = cpu::hash_grid::backward(&g.layout, few, d_few);
+    let loss = |p: &[f64]| -> f64 {
+        cpu::hash_grid::forward(&g.layout, p, few).iter().zip(d_few).map(|(e, d)| e * d).sum()
+    };
+    let scale = grad_few.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let touched: Vec<usize> = (0..grad_few.len()).filter(|&k| grad_few[k] != 0.0).collect();
+    assert!(touched.len() > 100);
+    for &k in touched.iter().step_by(touched.len() / 100).chain([0, grad_few.len() - 1].iter()) {
+        let fd = wgnerf_tests::finite_diff(&g.params, k, 1e-3, loss);
+        assert!(
+            (fd - grad_few[k]).abs() <= 1e-6 * (fd.abs() + scale),
+            "param {k}: backward {} vs finite difference {fd}",
+            grad_few[k]
+        );
+    }
+}
+
+#[test]
+fn hash_grid_indirect_matches_direct() {
+    let ctx = ctx();
+    let mut r = rng("hash_grid indirect");
+    let g = grid(&mut r);
+    let (n, m) = (1000usize, 777usize);
+    let points = random_points(&mut r, n, 300);
+    let n_out = g.layout.n_outputs() as usize;
+    let pts = ctx.storage_init("points", &packed(&points));
+    let d_enc: Vec<f32> = (0..n * n_out).map(|_| r.range(-1.0, 1.0) as f32).collect();
+    let d_buf = ctx.storage_init("d_enc", &d_enc);
+    let zeros = vec![0.0f32; g.offset + g.layout.n_params()];
+    let args = DispatchArgs::new(ctx).unwrap();
+    let b = batch(ctx, n as u32, m as u32);
+    let args_bind = args.bind(ctx, &b);
+    let mut results = Vec::new();
+    for (count, direct) in [(Count::Samples, true), (Count::Samples, false), (Count::Points, false)] {
+        let enc = ctx.storage("enc", (n * n_out * 4) as u64);
+        let grad = ctx.storage_init("grad", &zeros);
+        let io = HashGridIo {
+            count,
+            in_stride: 2,
+            in_first: 0,
+            out_stride: n_out as u32,
+            out_col: 0,
+            d_stride: n_out as u32,
+            d_col: 0,
+        };
+        let bufs =
+            HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, d_enc: &d_buf, grad: &grad };
+        let bind = g.kernel.bind(ctx, &io, &bufs);
+        run(|pass| {
+            if direct {
+                g.kernel.record(pass, &bind, n as u32);
+                g.kernel.record_backward(pass, &bind, n as u32);
+            } else {
+                args.record(pass, &args_bind);
+                g.kernel.record_indirect(pass, &bind, &args);
+                g.kernel.record_backward_indirect(pass, &bind, &args);
+            }
+        });
+        results.push((ctx.read_all::<f32>(&enc).unwrap(), ctx.read_all::<f32>(&grad).unwrap()));
+    }
+    let (direct, indirect, by_points) = (&results[0], &results[1], &results[2]);
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&direct.0), bits(&indirect.0), "indirect encoding differs");
+    let want: Vec<f64> = direct.1.iter().map(|&v| v as f64).collect();
+    assert!(norm_rel_err(&indirect.1, &want) < 1e-6, "indirect gradient differs");
+    // Counting points covers exactly the batch's n_points.
+    assert_eq!(bits(&direct.0[..m * n_out]), bits(&by_points.0[..m * n_out]));
+    assert!(by_points.0[m * n_out..].iter().all(|v| v.is_nan()), "points past n_points encoded");
+    let want = cpu::hash_grid::backward(
+        &g.layout,
+        &points[..m],
+        &d_enc[..m * n_out].iter().map(|&v| v as f64).collect::<Vec<_>>(),
+    );
+    assert!(norm_rel_err(&by_points.1[g.offset..], &want) < 1e-4);
+}
+
+#[test]
+fn hash_grid_layout_follows_instant_ngp() {
+    let layout = HashGridConfig::default().layout().unwrap();
+    assert_eq!(layout.levels.len(), 16);
+    let first = layout.levels[0];
+    assert_eq!((first.scale, first.resolution, first.entries, first.dense), (15.0, 16, 4096, true));
+    let last = layout.levels[15];
+    assert!(!last.dense && last.entries == 1 << 19);
+    assert!((last.scale - 2047.0).abs() < 1e-2, "{}", last.scale);
+    let mut offset = 0;
+    for l in &layout.levels {
+        assert_eq!(l.offset, offset);
+        assert_eq!(l.dense, (l.resolution as u64).pow(3) <= 1 << 19);
+        assert_eq!(l.entries as u64, (1u64 << 19).min((l.resolution as u64).pow(3).next_multiple_of(8)));
+        offset += 2 * l.entries;
+    }
+    assert_eq!(layout.n_params(), offset as usize);
+    let mut a = vec![0.0; layout.n_params()];
+    let mut b = vec![0.0; layout.n_params()];
+    layout.init(&mut a, 5);
+    layout.init(&mut b, 5);
+    assert_eq!(a, b);
+    assert!(a.iter().all(|v| v.abs() <= 1e-4) && a.iter().any(|v| v.abs() > 5e-5));
+    let bad = |c: HashGridConfig, flag: &str| {
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains(flag) && !e.contains('\n'), "{e}");
+    };
+    let d = HashGridConfig::default();
+    bad(HashGridConfig { levels: 0, ..d }, "--hash-levels");
+    bad(HashGridConfig { levels: 33, ..d }, "--hash-levels");
+    bad(HashGridConfig { log2_table: 9, ..d }, "--hash-table-log2");
+    bad(HashGridConfig { log2_table: 25, ..d }, "--hash-table-log2");
+    bad(HashGridConfig { base_resolution: 1, ..d }, "--hash-base-res");
+    bad(HashGridConfig { finest_resolution: 8, ..d }, "--hash-finest-res");
+    HashGridConfig { levels: 1, finest_resolution: 16, ..d }.layout().unwrap();
+}
+
+/// Samples/s of the default grid on this adapter:
+/// `cargo test --release -p wgnerf-tests --test kernels -- --ignored hash_grid_throughput --nocapture`.
+#[test]
+#[ignore]
+fn hash_grid_throughput() {
+    let ctx = ctx();
+    let mut r = rng("hash_grid throughput");
+    let layout = HashGridConfig::default().layout().unwrap();
+    let n = 65536usize;
+    let n_out = layout.n_outputs() as usize;
+    let mut params = vec![0.0f32; layout.n_params()];
+    layout.init(&mut params, 1);
+    let params = ctx.storage_init("params", &params);
+    let grad = ctx.storage_init("grad", &vec![0.0f32; layout.n_params()]);
+    let pts = ctx.storage_init("points", &packed(&random_points(&mut r, n, 0)));
+    let enc = ctx.storage("enc", (n * n_out * 4) as u64);
+    let d_enc = ctx.storage_init("d_enc", &vec![1e-3f32; n * n_out]);
+    let b = batch(ctx, n as u32, 0);
+    let kernel = HashGrid::new(ctx, &layout, 0).unwrap();
+    let io = HashGridIo {
+        count: Count::Samples,
+        in_stride: 2,
+        in_first: 0,
+        out_stride: n_out as u32,
+        out_col: 0,
+        d_stride: n_out as u32,
+        d_col: 0,
+    };
+    let bufs = HashGridBuffers { batch: &b, points: &pts, params: &params, enc: &enc, d_enc: &d_enc, grad: &grad };
+    let bind = kernel.bind(ctx, &io, &bufs);
+    let time = |backward: bool| {
+        let go = || {
+            run(|pass| {
+                if backward {
+                    kernel.record_backward(pass, &bind, n as u32)
+                } else {
+                    kernel.record(pass, &bind, n as u32)
+                }
+            })
+        };
+        go();
+        let reps = 5;
+        let t = std::time::Instant::now();
+        for _ in 0..reps {
+            go();
+        }
+        (n * reps) as f64 / t.elapsed().as_secs_f64()
+    };
+    let (fwd, bwd) = (time(false), time(true));
+    eprintln!("hash grid {:?}, {n} samples on {}:", layout.config, ctx.adapter);
+    eprintln!("  forward {fwd:.3e} samples/s, backward {bwd:.3e} samples/s");
+}
