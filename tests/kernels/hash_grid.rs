@@ -81,7 +81,7 @@ fn hash_grid_forward_matches_reference() {
     let (stride, col) = (n_out + 4, 3usize);
     let pts = ctx.storage_init("points", &packed(&points));
     let enc = ctx.storage("enc", (n * stride * 4) as u64);
-    let unused = ctx.storage("unused", 16);
+    let (unused, unused_rw) = (ctx.storage("unused", 16), ctx.storage("unused rw", 16));
     let b = batch(ctx, n_valid as u32, 0);
     let io = HashGridIo {
         count: Count::Samples,
@@ -93,7 +93,7 @@ fn hash_grid_forward_matches_reference() {
         d_col: 0,
     };
     let bufs =
-        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, d_enc: &unused, grad: &unused };
+        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, d_enc: &unused, grad: &unused_rw };
     let bind = g.kernel.bind(ctx, &io, &bufs);
     // `n` dispatched, the batch bounds it to `n_valid`.
     run(|pass| g.kernel.record(pass, &bind, n as u32));
@@ -135,7 +135,7 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
     let d_buf = ctx.storage_init("d_enc", &d_rows);
     let grad_len = g.offset + g.layout.n_params() + 5;
     let grad = ctx.storage_init("grad", &vec![0.0f32; grad_len]);
-    let unused = ctx.storage("unused", 16);
+    let unused_rw = ctx.storage("unused rw", 16);
     let b = batch(ctx, n as u32, 0);
     let io = HashGridIo {
         count: Count::Samples,
@@ -147,7 +147,7 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
         d_col: col as u32,
     };
     let bufs =
-        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &unused, d_enc: &d_buf, grad: &grad };
+        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &unused_rw, d_enc: &d_buf, grad: &grad };
     let bind = g.kernel.bind(ctx, &io, &bufs);
     run(|pass| g.kernel.record_backward(pass, &bind, n as u32));
     let got: Vec<f32> = ctx.read_all(&grad).unwrap();

@@ -2,7 +2,7 @@ use wgnerf::cpu;
 use wgnerf::kernels::dispatch_args::DispatchArgs;
 use wgnerf::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
 use wgnerf::kernels::BatchGpu;
-use wgnerf_tests::{assert_close, ctx, rng, run};
+use wgnerf_tests::{assert_close, ctx, norm_rel_err, rng, run};
 
 #[test]
 fn spherical_harmonics_match_reference() {
@@ -43,7 +43,9 @@ fn spherical_harmonics_match_reference() {
         });
         let got: Vec<f32> = ctx.read_all(&out).unwrap();
         let sh: Vec<f32> = (0..n_valid).flat_map(|i| got[i * stride + col..][..16].to_vec()).collect();
-        assert_close("sh", &sh, &want, 1e-5, 1e-3);
+        // Near-zero values carry the f32 rounding of their cancelling terms.
+        assert_close("sh", &sh, &want, 1e-3, 1e-2);
+        assert!(norm_rel_err(&sh, &want) < 1e-6);
         for (k, v) in got.iter().enumerate() {
             if k / stride >= n_valid || k % stride < col {
                 assert!(v.is_nan(), "geo[{}][{}] written: {v}", k / stride, k % stride);

@@ -224,7 +224,9 @@ impl HashGridIo {
 }
 
 /// The buffers of one bind group. `d_enc` and `grad` are only touched backwards, `enc` only
-/// forwards; `grad` must be zeroed by the caller (gradients are added).
+/// forwards (a one-way user binds small placeholders for the others: distinct buffers, as a
+/// buffer may not be bound both read-only and read-write); `grad` must be zeroed by the
+/// caller (gradients are added).
 pub struct HashGridBuffers<'a> {
     /// A `Batch` (`kernels::BatchGpu`): the count bounds every dispatch.
     pub batch: &'a wgpu::Buffer,
