@@ -112,8 +112,13 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(ShIo, out_stride),
         offset_of!(ShIo, out_col),
     ];
-    wgnerf::shaders::check_mirror(&wgnerf::shaders::source("spherical_harmonics"), "Sh", size_of::<ShIo>(), &sh)
-        .unwrap();
+    wgnerf::shaders::check_mirror(
+        &wgnerf::shaders::source("spherical_harmonics"),
+        "Sh",
+        size_of::<ShIo>(),
+        &sh,
+    )
+    .unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

@@ -92,8 +92,14 @@ fn hash_grid_forward_matches_reference() {
         d_stride: 0,
         d_col: 0,
     };
-    let bufs =
-        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, d_enc: &unused, grad: &unused_rw };
+    let bufs = HashGridBuffers {
+        batch: &b,
+        points: &pts,
+        params: &g.buf,
+        enc: &enc,
+        d_enc: &unused,
+        grad: &unused_rw,
+    };
     let bind = g.kernel.bind(ctx, &io, &bufs);
     // `n` dispatched, the batch bounds it to `n_valid`.
     run(|pass| g.kernel.record(pass, &bind, n as u32));
@@ -146,8 +152,14 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
         d_stride: stride as u32,
         d_col: col as u32,
     };
-    let bufs =
-        HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &unused_rw, d_enc: &d_buf, grad: &grad };
+    let bufs = HashGridBuffers {
+        batch: &b,
+        points: &pts,
+        params: &g.buf,
+        enc: &unused_rw,
+        d_enc: &d_buf,
+        grad: &grad,
+    };
     let bind = g.kernel.bind(ctx, &io, &bufs);
     run(|pass| g.kernel.record_backward(pass, &bind, n as u32));
     let got: Vec<f32> = ctx.read_all(&grad).unwrap();
@@ -214,8 +226,14 @@ fn hash_grid_indirect_matches_direct() {
             d_stride: n_out as u32,
             d_col: 0,
         };
-        let bufs =
-            HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, d_enc: &d_buf, grad: &grad };
+        let bufs = HashGridBuffers {
+            batch: &b,
+            points: &pts,
+            params: &g.buf,
+            enc: &enc,
+            d_enc: &d_buf,
+            grad: &grad,
+        };
         let bind = g.kernel.bind(ctx, &io, &bufs);
         run(|pass| {
             if direct {
@@ -282,14 +300,23 @@ fn hash_grid_layout_follows_instant_ngp() {
     HashGridConfig { levels: 1, finest_resolution: 16, ..d }.layout().unwrap();
 }
 
-/// Samples/s of the default grid on this adapter:
+/// Samples/s of the default grid and two smaller ones on this adapter:
 /// `cargo test --release -p wgnerf-tests --test kernels -- --ignored hash_grid_throughput --nocapture`.
 #[test]
 #[ignore]
 fn hash_grid_throughput() {
+    let d = HashGridConfig::default();
+    for config in
+        [d, HashGridConfig { log2_table: 15, ..d }, HashGridConfig { levels: 8, finest_resolution: 256, ..d }]
+    {
+        throughput(config);
+    }
+}
+
+fn throughput(config: HashGridConfig) {
     let ctx = ctx();
     let mut r = rng("hash_grid throughput");
-    let layout = HashGridConfig::default().layout().unwrap();
+    let layout = config.layout().unwrap();
     let n = 65536usize;
     let n_out = layout.n_outputs() as usize;
     let mut params = vec![0.0f32; layout.n_params()];
@@ -310,7 +337,8 @@ fn hash_grid_throughput() {
         d_stride: n_out as u32,
         d_col: 0,
     };
-    let bufs = HashGridBuffers { batch: &b, points: &pts, params: &params, enc: &enc, d_enc: &d_enc, grad: &grad };
+    let bufs =
+        HashGridBuffers { batch: &b, points: &pts, params: &params, enc: &enc, d_enc: &d_enc, grad: &grad };
     let bind = kernel.bind(ctx, &io, &bufs);
     let time = |backward: bool| {
         let go = || {
@@ -323,7 +351,7 @@ fn hash_grid_throughput() {
             })
         };
         go();
-        let reps = 5;
+        let reps = 3;
         let t = std::time::Instant::now();
         for _ in 0..reps {
             go();
@@ -331,6 +359,6 @@ fn hash_grid_throughput() {
         (n * reps) as f64 / t.elapsed().as_secs_f64()
     };
     let (fwd, bwd) = (time(false), time(true));
-    eprintln!("hash grid {:?}, {n} samples on {}:", layout.config, ctx.adapter);
+    eprintln!("hash grid {config:?} ({} params), {n} samples on {}:", layout.n_params(), ctx.adapter);
     eprintln!("  forward {fwd:.3e} samples/s, backward {bwd:.3e} samples/s");
 }

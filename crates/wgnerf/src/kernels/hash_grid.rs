@@ -32,14 +32,23 @@ pub struct HashGridConfig {
 
 impl Default for HashGridConfig {
     fn default() -> Self {
-        HashGridConfig { levels: 16, features: 2, log2_table: 19, base_resolution: 16, finest_resolution: 2048 }
+        HashGridConfig {
+            levels: 16,
+            features: 2,
+            log2_table: 19,
+            base_resolution: 16,
+            finest_resolution: 2048,
+        }
     }
 }
 
 impl HashGridConfig {
     pub fn validate(&self) -> Result<()> {
         if !(1..=MAX_LEVELS as u32).contains(&self.levels) {
-            return Err(Error::config(format!("--hash-levels must be 1..={MAX_LEVELS}, not {}", self.levels)));
+            return Err(Error::config(format!(
+                "--hash-levels must be 1..={MAX_LEVELS}, not {}",
+                self.levels
+            )));
         }
         if self.features != FEATURES {
             return Err(Error::config(format!(
@@ -51,7 +60,10 @@ impl HashGridConfig {
             return Err(Error::config(format!("--hash-table-log2 must be 10..=24, not {}", self.log2_table)));
         }
         if self.base_resolution < 2 {
-            return Err(Error::config(format!("--hash-base-res must be at least 2, not {}", self.base_resolution)));
+            return Err(Error::config(format!(
+                "--hash-base-res must be at least 2, not {}",
+                self.base_resolution
+            )));
         }
         if self.finest_resolution < self.base_resolution {
             return Err(Error::config(format!(
@@ -67,7 +79,8 @@ impl HashGridConfig {
         if self.levels < 2 {
             return 1.0;
         }
-        (((self.finest_resolution as f64).ln() - (self.base_resolution as f64).ln()) / (self.levels - 1) as f64)
+        (((self.finest_resolution as f64).ln() - (self.base_resolution as f64).ln())
+            / (self.levels - 1) as f64)
             .exp()
     }
 
@@ -290,7 +303,12 @@ impl HashGrid {
     }
 
     /// Forward over the batch's count, sized on the GPU.
-    pub fn record_indirect(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, args: &DispatchArgs) {
+    pub fn record_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &HashGridBind,
+        args: &DispatchArgs,
+    ) {
         let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
         self.kernel.dispatch_indirect(pass, 0, &bind.group, &[], &args.args, offset);
     }

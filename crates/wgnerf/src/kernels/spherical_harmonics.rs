@@ -58,7 +58,12 @@ impl SphericalHarmonics {
         self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(WG));
     }
 
-    pub fn record_indirect(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, args: &DispatchArgs) {
+    pub fn record_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &wgpu::BindGroup,
+        args: &DispatchArgs,
+    ) {
         let offset = DispatchArgs::offset(Count::Samples, WG);
         self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
     }
