@@ -6,11 +6,13 @@ mod camera_rays;
 mod composite;
 mod dispatch_args;
 mod encode;
+mod hash_grid;
 mod loss;
 mod matmul;
 mod mlp_backward;
 mod mlp_forward;
 mod rays;
+mod spherical_harmonics;
 mod weight_grad;
 
 use glam::DVec3;
