@@ -1,6 +1,8 @@
 //! Every shader parses, validates and translates with naga under the constants the host
 //! uses. Needs no GPU.
 
+use wgnerf::kernels::march;
+use wgnerf::kernels::occupancy::{self, Activation};
 use wgnerf::network::NetConfig;
 use wgnerf::shaders::{validate, KERNELS};
 
@@ -28,6 +30,8 @@ fn every_kernel_validates() {
                 vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
                 vec![("WG", 64.0), ("N", 37.0), ("K", 250.0), ("M", 3.0)],
             ],
+            "occupancy" => [Activation::Exp, Activation::Relu].map(occupancy::constants).to_vec(),
+            "march" => vec![march::constants()],
             _ => vec![vec![]],
         };
         for constants in sets {
@@ -79,6 +83,39 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(ChunkGpu, index),
     ];
     wgnerf::shaders::check_mirror(&src, "Chunk", size_of::<ChunkGpu>(), &chunk).unwrap();
+    use wgnerf::kernels::occupancy::{FieldLayoutGpu, OccupancyGpu};
+    let src = wgnerf::shaders::source("occupancy");
+    let occ = [
+        offset_of!(OccupancyGpu, res),
+        offset_of!(OccupancyGpu, n_cells),
+        offset_of!(OccupancyGpu, n_points),
+        offset_of!(OccupancyGpu, n_uniform),
+        offset_of!(OccupancyGpu, seed),
+        offset_of!(OccupancyGpu, step),
+        offset_of!(OccupancyGpu, all_cells),
+        offset_of!(OccupancyGpu, dt),
+    ];
+    wgnerf::shaders::check_mirror(&src, "Occupancy", size_of::<OccupancyGpu>(), &occ).unwrap();
+    let layout = [offset_of!(FieldLayoutGpu, col), offset_of!(FieldLayoutGpu, stride)];
+    wgnerf::shaders::check_mirror(&src, "FieldLayout", size_of::<FieldLayoutGpu>(), &layout).unwrap();
+    use wgnerf::kernels::march::MarchGpu;
+    let src_march = wgnerf::shaders::source("march");
+    let m = [
+        offset_of!(MarchGpu, lo),
+        offset_of!(MarchGpu, size),
+        offset_of!(MarchGpu, inv_size),
+        offset_of!(MarchGpu, ds),
+        offset_of!(MarchGpu, inv_ds),
+        offset_of!(MarchGpu, dt),
+        offset_of!(MarchGpu, res),
+        offset_of!(MarchGpu, max_samples),
+        offset_of!(MarchGpu, max_steps),
+        offset_of!(MarchGpu, capacity),
+        offset_of!(MarchGpu, jitter),
+        offset_of!(MarchGpu, seed),
+        offset_of!(MarchGpu, step),
+    ];
+    wgnerf::shaders::check_mirror(&src_march, "March", size_of::<MarchGpu>(), &m).unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

@@ -6,9 +6,11 @@ mod composite;
 mod dispatch_args;
 mod encode;
 mod loss;
+mod march;
 mod matmul;
 mod mlp_backward;
 mod mlp_forward;
+mod occupancy;
 mod rays;
 mod weight_grad;
 

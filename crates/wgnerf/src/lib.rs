@@ -12,6 +12,7 @@ pub mod config;
 pub mod cpu;
 pub mod dataset;
 pub mod error;
+pub mod estimator;
 pub mod gpu;
 pub mod kernels;
 pub mod metrics;

@@ -33,6 +33,17 @@ pub fn jitter(seed: u32, step: u32, ray: u32, s: u32, n_samples: u32) -> f32 {
     unit(hash3(seed ^ 0x9e37_79b9, step, ray.wrapping_mul(n_samples).wrapping_add(s)))
 }
 
+/// Salts of the occupancy grid's draws (passed to `occupancy.wgsl` and `march.wgsl` as
+/// overrides): a point's cell and position, its tries among occupied cells, a ray's start.
+pub const SALT_GRID_POINT: u32 = 0x0cc0_0001;
+pub const SALT_GRID_OCCUPIED: u32 = 0x0cc0_0002;
+pub const SALT_MARCH: u32 = 0x0cc0_0003;
+
+/// The jitter in [0, 1) of training ray `ray`'s first marching position in step `step`.
+pub fn march_jitter(seed: u32, step: u32, ray: u32) -> f32 {
+    unit(hash3(seed ^ SALT_MARCH, step, ray))
+}
+
 /// A bijection of [0, n) for i < n: a 4-round Feistel network on the smallest even-bit power
 /// of two covering n, walked until it lands inside (the walk ends because i's cycle holds i).
 pub fn permute(i: u32, n: u32, key: u32) -> u32 {

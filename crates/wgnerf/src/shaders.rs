@@ -37,6 +37,8 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("adam", include_str!("../../../shaders/adam.wgsl"), &[]),
     ("matmul", include_str!("../../../shaders/matmul.wgsl"), &[]),
     ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
+    ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch]),
+    ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name.

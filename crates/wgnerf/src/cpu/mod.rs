@@ -6,6 +6,8 @@ pub mod adam;
 pub mod composite;
 pub mod encode;
 pub mod loss;
+pub mod march;
 pub mod mlp;
+pub mod occupancy;
 pub mod rays;
 pub mod step;

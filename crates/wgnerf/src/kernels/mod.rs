@@ -6,9 +6,11 @@ pub mod composite;
 pub mod dispatch_args;
 pub mod encode;
 pub mod loss;
+pub mod march;
 pub mod matmul;
 pub mod mlp_backward;
 pub mod mlp_forward;
+pub mod occupancy;
 pub mod rays;
 pub mod weight_grad;
 

@@ -1,0 +1,80 @@
+//! Reference of `shaders/march.wgsl`, in the shader's f32 arithmetic operation for operation,
+//! so that the samples match exactly.
+
+use crate::kernels::march::{MarchGpu, DROPPED};
+use crate::rng;
+
+const TINY: f32 = 1e-9;
+
+fn occupied(bits: &[u32], c: u32) -> bool {
+    bits[(c >> 5) as usize] & (1 << (c & 31)) != 0
+}
+
+fn v3(f: impl Fn(usize) -> f32) -> [f32; 3] {
+    [f(0), f(1), f(2)]
+}
+
+/// The packed samples of ray `r`: `[(u, t), (unit dir, dt)]` each.
+pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
+    let (od, d) = (rays[2 * r as usize], rays[2 * r as usize + 1]);
+    let inv_n = 1.0 / od[3];
+    let du = v3(|a| d[a] * inv_n);
+    let ou = v3(|a| (od[a] - prm.lo[a]) * prm.inv_size);
+    let inv = v3(|a| 1.0 / if du[a].abs() < TINY { TINY } else { du[a] });
+    let ta = v3(|a| -ou[a] * inv[a]);
+    let tb = v3(|a| (1.0 - ou[a]) * inv[a]);
+    let lo = v3(|a| ta[a].min(tb[a]));
+    let hi = v3(|a| ta[a].max(tb[a]));
+    let s_in = lo[0].max(lo[1]).max(lo[2]).max(0.0);
+    let s_out = hi[0].min(hi[1]).min(hi[2]);
+    let mut out = Vec::new();
+    // NaN-safe like the shader: anything but a proper interval is empty.
+    if !(s_in < s_out) {
+        return out;
+    }
+    let j = if prm.jitter != 0 { rng::march_jitter(prm.seed, prm.step, r) } else { 0.0 };
+    let s0 = s_in + prm.ds * j;
+    let res = prm.res as f32;
+    let up = v3(|a| if du[a] > 0.0 { 1.0 } else { 0.0 });
+    let mut k = 0u32;
+    while (out.len() as u32) < prm.max_samples && k <= prm.max_steps {
+        let s = s0 + k as f32 * prm.ds;
+        if !(s < s_out) {
+            break;
+        }
+        let p = v3(|a| ou[a] + du[a] * s);
+        let cf = v3(|a| (p[a] * res).floor().clamp(0.0, res - 1.0));
+        let c = cf[0] as u32 + (cf[1] as u32 + cf[2] as u32 * prm.res) * prm.res;
+        if occupied(bits, c) {
+            out.push([[p[0], p[1], p[2], s * prm.size], [du[0], du[1], du[2], prm.dt]]);
+            k += 1;
+        } else {
+            let sb = v3(|a| ((cf[a] + up[a]) * (1.0 / res) - ou[a]) * inv[a]);
+            let s_exit = sb[0].min(sb[1]).min(sb[2]);
+            let kf = ((s_exit - s0) * prm.inv_ds).ceil().clamp(0.0, (prm.max_steps + 1) as f32);
+            k = (k + 1).max(kf as u32);
+        }
+    }
+    out
+}
+
+/// `ray_ranges` and `n_samples` from per-ray counts: exclusive prefix sums, rays that do not
+/// fit inside `capacity` entirely dropped.
+pub fn pack(counts: &[u32], capacity: u32) -> (Vec<[u32; 2]>, u32) {
+    let mut first = 0u32;
+    let mut n_samples = 0;
+    let ranges = counts
+        .iter()
+        .map(|&c| {
+            let range = if first + c <= capacity {
+                n_samples = first + c;
+                [first, c]
+            } else {
+                [DROPPED, 0]
+            };
+            first += c;
+            range
+        })
+        .collect();
+    (ranges, n_samples)
+}

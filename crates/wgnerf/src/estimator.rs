@@ -1,0 +1,339 @@
+//! The occupancy-grid estimator (instant-ngp's): the scene cube, the visibility mask, and
+//! `OccupancyGrid`, which owns the grid's buffers, decides when to update and records the
+//! update and the ray marching into packed samples (`shaders/occupancy.wgsl`,
+//! `shaders/march.wgsl`).
+
+use glam::{DMat3, DVec3};
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::gpu::GpuContext;
+use crate::kernels::dispatch_args::DispatchArgs;
+use crate::kernels::march::{March, MarchBuffers, MarchGpu};
+use crate::kernels::occupancy::{
+    Activation, FieldLayoutGpu, Occupancy, OccupancyBuffers, OccupancyGpu, GROUP,
+};
+
+/// Steps between grid updates.
+pub const UPDATE_EVERY: u32 = 16;
+/// Steps during which every cell is evaluated at each update.
+pub const WARMUP_STEPS: u32 = 256;
+/// Default march steps along the cube's diagonal.
+pub const STEPS_PER_DIAGONAL: u32 = 1024;
+/// Default cap of samples per ray.
+pub const MAX_SAMPLES_PER_RAY: u32 = 1024;
+
+/// The scene's bounding cube in world coordinates; unit coordinates are `(x - lo) / size`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SceneCube {
+    pub lo: [f32; 3],
+    pub size: f32,
+}
+
+impl SceneCube {
+    /// The cube with the box's centre and its largest side.
+    pub fn around(aabb_lo: [f64; 3], aabb_hi: [f64; 3]) -> SceneCube {
+        let (lo, hi) = (DVec3::from(aabb_lo), DVec3::from(aabb_hi));
+        let size = (hi - lo).max_element();
+        let c = (lo + hi) * 0.5;
+        SceneCube { lo: (c - DVec3::splat(size * 0.5)).as_vec3().to_array(), size: size as f32 }
+    }
+
+    /// For object-centric captures without a box: centred on the least-squares point nearest
+    /// all optical axes, with side 2 max_i(D_i tan θ_i), D_i camera i's distance to that point
+    /// and θ_i its larger half field of view — the extent any camera sees at the centre's
+    /// depth. Cameras whose axes are all parallel have no such point: an error.
+    pub fn from_cameras(cams: &[Camera]) -> Result<SceneCube> {
+        let axis = |c: &Camera| c.c2w.transform_vector3(DVec3::Z).normalize();
+        let mut a = DMat3::ZERO;
+        let mut b = DVec3::ZERO;
+        for c in cams {
+            let d = axis(c);
+            // Projection onto the plane orthogonal to the axis: I - d d^T.
+            let p = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
+            a += p;
+            b += p * c.origin();
+        }
+        if cams.len() < 2 || a.determinant().abs() < 1e-9 * (cams.len() as f64).powi(3) {
+            return Err(Error::Config(
+                "the cameras' optical axes do not meet near one point: give the scene a box".into(),
+            ));
+        }
+        let centre = a.inverse() * b;
+        let half = cams
+            .iter()
+            .map(|c| {
+                let tan = (c.width as f64 / (2.0 * c.fx)).max(c.height as f64 / (2.0 * c.fy));
+                (c.origin() - centre).length() * tan
+            })
+            .fold(0.0, f64::max);
+        Ok(SceneCube { lo: (centre - DVec3::splat(half)).as_vec3().to_array(), size: (2.0 * half) as f32 })
+    }
+
+    pub fn to_unit(&self, x: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|a| (x[a] - self.lo[a] as f64) / self.size as f64)
+    }
+
+    /// The march step for `steps_per_diagonal` steps along the diagonal, world units.
+    pub fn dt(&self, steps_per_diagonal: u32) -> f32 {
+        (3f64.sqrt() * self.size as f64 / steps_per_diagonal as f64) as f32
+    }
+}
+
+/// The cells some camera sees, as a bitfield (cell c: word c/32, bit c%32): a cell is seen
+/// if its centre lies in front of a camera and projects inside its image.
+pub fn visible_cells(cameras: &[Camera], cube: &SceneCube, res: u32) -> Vec<u32> {
+    let n = (res as usize).pow(3);
+    let mut words = vec![0u32; n.div_ceil(32)];
+    let w2c: Vec<_> = cameras.iter().map(|c| c.c2w.inverse()).collect();
+    let cell = cube.size as f64 / res as f64;
+    for c in 0..n {
+        let (x, y, z) = (c % res as usize, (c / res as usize) % res as usize, c / (res as usize).pow(2));
+        let p = DVec3::from(cube.lo.map(f64::from)) + (DVec3::new(x as f64, y as f64, z as f64) + 0.5) * cell;
+        let seen = cameras.iter().zip(&w2c).any(|(cam, m)| {
+            let q = m.transform_point3(p);
+            if q.z <= 0.0 {
+                return false;
+            }
+            let (px, py) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+            (0.0..cam.width as f64).contains(&px) && (0.0..cam.height as f64).contains(&py)
+        });
+        if seen {
+            words[c / 32] |= 1 << (c % 32);
+        }
+    }
+    words
+}
+
+/// Marching settings of one `record_march`.
+#[derive(Clone, Copy, Debug)]
+pub struct MarchSettings {
+    /// Jitter each ray's start (training) or not (rendering).
+    pub training: bool,
+    pub seed: u32,
+    pub step: u32,
+    /// Packed samples the `samples` buffer holds.
+    pub capacity: u32,
+    pub max_samples_per_ray: u32,
+}
+
+/// The occupancy grid: density, bitfield and mask over res³ cells of the scene cube, the
+/// update's points and the marching kernel.
+pub struct OccupancyGrid {
+    pub cube: SceneCube,
+    pub res: u32,
+    /// March step in world units (the density is sigma times it).
+    pub dt: f32,
+    kernel: Occupancy,
+    march: March,
+    params: wgpu::Buffer,
+    /// f32 per cell: optical thickness sigma * dt.
+    pub density: wgpu::Buffer,
+    /// Occupied cells (cell c: word c/32, bit c%32).
+    pub bits: wgpu::Buffer,
+    pub mask: wgpu::Buffer,
+    tmp: wgpu::Buffer,
+    /// vec4 per point of an update (room for every cell).
+    pub points: wgpu::Buffer,
+    /// f32: [0] the mean density at the last update, [1] the occupancy threshold.
+    pub stats: wgpu::Buffer,
+}
+
+impl OccupancyGrid {
+    /// A grid with exp activation; `dt` is the march step (`SceneCube::dt`).
+    pub fn new(ctx: &GpuContext, cube: SceneCube, res: u32, mask: &[u32], dt: f32) -> Result<Self> {
+        Self::with_activation(ctx, cube, res, mask, dt, Activation::Exp)
+    }
+
+    pub fn with_activation(
+        ctx: &GpuContext,
+        cube: SceneCube,
+        res: u32,
+        mask: &[u32],
+        dt: f32,
+        activation: Activation,
+    ) -> Result<Self> {
+        if !res.is_power_of_two() || !(16..=256).contains(&res) {
+            return Err(Error::Config(format!(
+                "occupancy grid resolution {res}: a power of two in 16..=256"
+            )));
+        }
+        let n = res.pow(3);
+        if mask.len() != (n / 32) as usize {
+            return Err(Error::Config(format!("visibility mask of {} words for {n} cells", mask.len())));
+        }
+        if !(dt > 0.0 && cube.size > 0.0) {
+            return Err(Error::Config(format!(
+                "march step {dt} and cube side {} must be positive",
+                cube.size
+            )));
+        }
+        Ok(OccupancyGrid {
+            cube,
+            res,
+            dt,
+            kernel: Occupancy::new(ctx, activation)?,
+            march: March::new(ctx)?,
+            params: ctx.uniform_init("occupancy params", &OccupancyGpu::default()),
+            density: ctx.storage_init("occupancy density", &vec![0f32; n as usize]),
+            // Before the first update every visible cell counts as occupied.
+            bits: ctx.storage_init("occupancy bits", mask),
+            mask: ctx.storage_init("occupancy mask", mask),
+            tmp: ctx.storage_init("occupancy tmp", &vec![0u32; n as usize]),
+            points: ctx.storage("occupancy points", n as u64 * 16),
+            stats: ctx.storage_init("occupancy stats", &vec![0f32; 2 + (n / GROUP) as usize]),
+        })
+    }
+
+    pub fn n_cells(&self) -> u32 {
+        self.res.pow(3)
+    }
+
+    /// Whether step `step` updates the grid (before it marches).
+    pub fn needs_update(&self, step: u32) -> bool {
+        step % UPDATE_EVERY == 0
+    }
+
+    /// Points an update at `step` evaluates: every cell during warm-up, else half of them.
+    pub fn n_points(&self, step: u32) -> u32 {
+        if step < WARMUP_STEPS {
+            self.n_cells()
+        } else {
+            self.n_cells() / 2
+        }
+    }
+
+    /// The update's uniform for `step`.
+    pub fn update_params(&self, step: u32, seed: u32) -> OccupancyGpu {
+        let n = self.n_cells();
+        OccupancyGpu {
+            res: self.res,
+            n_cells: n,
+            n_points: self.n_points(step),
+            n_uniform: n / 4,
+            seed,
+            step,
+            all_cells: (step < WARMUP_STEPS) as u32,
+            dt: self.dt,
+        }
+    }
+
+    /// The bind group of updates reading the density pre-activation of point p at
+    /// `field[p * stride + col]` (f32), sizes in `batch`.
+    pub fn bind_update(
+        &self,
+        ctx: &GpuContext,
+        batch: &wgpu::Buffer,
+        field: &wgpu::Buffer,
+        col: u32,
+        stride: u32,
+    ) -> wgpu::BindGroup {
+        let layout =
+            ctx.uniform_init("occupancy field layout", &FieldLayoutGpu { col, stride, _pad: [0; 2] });
+        self.kernel.bind(
+            ctx,
+            &OccupancyBuffers {
+                params: &self.params,
+                layout: &layout,
+                batch,
+                points: &self.points,
+                field,
+                tmp: &self.tmp,
+                density: &self.density,
+                mask: &self.mask,
+                bits: &self.bits,
+                stats: &self.stats,
+            },
+        )
+    }
+
+    /// Writes the points of the update at `step` into `points` and `batch.n_points` (the
+    /// integrator then evaluates the density pre-activation there). Sets the update's
+    /// uniform: one update per submission.
+    pub fn record_points(
+        &self,
+        ctx: &GpuContext,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &wgpu::BindGroup,
+        step: u32,
+        seed: u32,
+    ) {
+        let prm = self.update_params(step, seed);
+        ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&prm));
+        self.kernel.points(pass, bind, prm.n_points);
+    }
+
+    /// The update at `step` from the evaluated points: max, decay, mask, mean, bitfield.
+    pub fn record_update(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, step: u32) {
+        self.kernel.splat(pass, bind, self.n_points(step));
+        self.kernel.update(pass, bind, self.n_cells());
+    }
+
+    /// The mean density at the last update (a readback: for logs, not every step).
+    pub fn read_mean(&self, ctx: &GpuContext) -> Result<f32> {
+        Ok(ctx.read::<f32>(&self.stats, 0, 1)?[0])
+    }
+
+    /// The marching uniform for `settings`.
+    pub fn march_params(&self, s: &MarchSettings) -> MarchGpu {
+        let ds = self.dt as f64 / self.cube.size as f64;
+        MarchGpu {
+            lo: self.cube.lo,
+            size: self.cube.size,
+            inv_size: (1.0 / self.cube.size as f64) as f32,
+            ds: ds as f32,
+            inv_ds: (1.0 / ds) as f32,
+            dt: self.dt,
+            res: self.res,
+            max_samples: s.max_samples_per_ray,
+            // Lattice positions along the diagonal, with slack for the jitter.
+            max_steps: (3f64.sqrt() / ds).ceil() as u32 + 2,
+            capacity: s.capacity,
+            jitter: s.training as u32,
+            seed: s.seed,
+            step: s.step,
+            _pad: 0,
+        }
+    }
+
+    /// A marching uniform, written with `write_march_params` (one per march in a submission).
+    pub fn march_params_buffer(&self, ctx: &GpuContext) -> wgpu::Buffer {
+        ctx.uniform_init("march params", &MarchGpu::default())
+    }
+
+    pub fn write_march_params(&self, ctx: &GpuContext, buffer: &wgpu::Buffer, s: &MarchSettings) {
+        ctx.queue.write_buffer(buffer, 0, bytemuck::bytes_of(&self.march_params(s)));
+    }
+
+    /// The bind group of marches into `samples` (`params` from `march_params_buffer`).
+    pub fn bind_march(
+        &self,
+        ctx: &GpuContext,
+        params: &wgpu::Buffer,
+        batch: &wgpu::Buffer,
+        rays: &wgpu::Buffer,
+        ray_ranges: &wgpu::Buffer,
+        block_sums: &wgpu::Buffer,
+        samples: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        self.march.bind(
+            ctx,
+            &MarchBuffers { params, batch, rays, bits: &self.bits, ray_ranges, block_sums, samples },
+        )
+    }
+
+    /// Marches the batch's rays: `ray_ranges`, `batch.n_samples` and the packed samples.
+    /// With `args`, dispatches indirectly over `batch.n_rays`; else over `n_rays`.
+    pub fn record_march(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &wgpu::BindGroup,
+        n_rays: u32,
+        args: Option<&DispatchArgs>,
+    ) {
+        match args {
+            Some(args) => self.march.record_indirect(pass, bind, args),
+            None => self.march.record(pass, bind, n_rays),
+        }
+    }
+}

@@ -1,0 +1,242 @@
+// Ray marching through the occupancy grid into PACKED samples, one invocation per ray of
+// `batch.n_rays`. A ray visits s0 + k ds (s in unit-cube lengths along the unit direction; s0
+// the cube entry, jittered by up to one step in training); a position in an occupied cell
+// emits a sample, an empty cell is skipped to its exit, re-aligned to the ds lattice. Passes:
+// `count` (samples per ray), `scan_blocks` + `scan_totals` + `apply` (exclusive prefix sum over
+// rays in a fixed order; a ray that does not fit inside `capacity` entirely is dropped, and
+// with it every later ray), `write` (the samples: (u, t), (unit dir, dt), t and dt in world
+// units). All arithmetic is mirrored by crates/wgnerf/src/cpu/march.rs; the only divisions are
+// reciprocals. Needs the `chunk.wgsl` and `batch.wgsl` preludes.
+
+struct March {
+    lo: vec3<f32>,    // scene cube, world
+    size: f32,
+    inv_size: f32,
+    ds: f32,          // step in unit-cube lengths
+    inv_ds: f32,
+    dt: f32,          // ds * size: the world length a sample stands for
+    res: u32,
+    max_samples: u32, // per ray
+    max_steps: u32,   // lattice positions in the cube's diagonal, plus slack
+    capacity: u32,    // packed samples the buffer holds
+    jitter: u32,      // training: 1
+    seed: u32,
+    step: u32,
+    _p0: u32,
+}
+
+const DROPPED: u32 = 0xffffffffu;
+// Direction components smaller than this are treated as this (never divide by zero).
+const TINY: f32 = 1e-9;
+
+override SALT_MARCH: u32;
+
+@group(0) @binding(0) var<uniform> prm: March;
+@group(0) @binding(1) var<storage, read_write> batch: Batch;
+@group(0) @binding(2) var<storage, read> rays: array<vec4<f32>>;      // (o, |d|), (d, 0)
+@group(0) @binding(3) var<storage, read> bits: array<u32>;            // occupied cells
+@group(0) @binding(4) var<storage, read_write> ray_ranges: array<vec2<u32>>; // (first, count)
+@group(0) @binding(5) var<storage, read_write> block_sums: array<u32>; // per 64 rays
+@group(0) @binding(6) var<storage, read_write> samples: array<vec4<f32>>;
+
+var<workgroup> scan64: array<u32, 64>;
+var<workgroup> scan256: array<u32, 256>;
+var<workgroup> cut_block: atomic<u32>;
+var<workgroup> cut_samples: atomic<u32>;
+
+fn pcg(v: u32) -> u32 {
+    let state = v * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+fn hash3(a: u32, b: u32, c: u32) -> u32 {
+    return pcg(a ^ pcg(b ^ pcg(c)));
+}
+
+fn unit(h: u32) -> f32 {
+    return f32(h >> 8u) * (1.0 / 16777216.0);
+}
+
+// Marches ray r; with `emit`, writes its samples from packed index `first`. Returns the count.
+fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
+    let od = rays[2u * r];
+    let du = rays[2u * r + 1u].xyz * (1.0 / od.w);
+    let ou = (od.xyz - prm.lo) * prm.inv_size;
+    let safe = select(du, vec3<f32>(TINY), abs(du) < vec3<f32>(TINY));
+    let inv = 1.0 / safe;
+    let ta = -ou * inv;
+    let tb = (1.0 - ou) * inv;
+    let lo = min(ta, tb);
+    let hi = max(ta, tb);
+    let s_in = max(max(max(lo.x, lo.y), lo.z), 0.0);
+    let s_out = min(min(hi.x, hi.y), hi.z);
+    if (!(s_in < s_out)) {
+        return 0u;
+    }
+    var j = 0.0;
+    if (prm.jitter != 0u) {
+        j = unit(hash3(prm.seed ^ SALT_MARCH, prm.step, r));
+    }
+    let s0 = s_in + prm.ds * j;
+    let res = f32(prm.res);
+    let up = select(vec3<f32>(0.0), vec3<f32>(1.0), du > vec3<f32>(0.0));
+    var n = 0u;
+    var k = 0u;
+    loop {
+        if (n >= prm.max_samples || k > prm.max_steps) {
+            break;
+        }
+        let s = s0 + f32(k) * prm.ds;
+        if (!(s < s_out)) {
+            break;
+        }
+        let p = ou + du * s;
+        let cf = clamp(floor(p * res), vec3<f32>(0.0), vec3<f32>(res - 1.0));
+        let ci = vec3<u32>(cf);
+        let c = ci.x + (ci.y + ci.z * prm.res) * prm.res;
+        if ((bits[c >> 5u] & (1u << (c & 31u))) != 0u) {
+            if (emit) {
+                let i = first + n;
+                samples[2u * i] = vec4<f32>(p, s * prm.size);
+                samples[2u * i + 1u] = vec4<f32>(du, prm.dt);
+            }
+            n += 1u;
+            k += 1u;
+        } else {
+            // The first lattice position past the cell's exit (at least the next one).
+            let sb = ((cf + up) * (1.0 / res) - ou) * inv;
+            let s_exit = min(min(sb.x, sb.y), sb.z);
+            let kf = clamp(ceil((s_exit - s0) * prm.inv_ds), 0.0, f32(prm.max_steps + 1u));
+            k = max(k + 1u, u32(kf));
+        }
+    }
+    return n;
+}
+
+fn ray_index(wid: vec3<u32>, lid: u32) -> u32 {
+    return group_index(wid) * 64u + lid;
+}
+
+@compute @workgroup_size(64)
+fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let r = ray_index(wid, lid);
+    if (r >= batch.n_rays) {
+        return;
+    }
+    ray_ranges[r] = vec2<u32>(0u, march_ray(r, false, 0u));
+}
+
+// Per block of 64 rays: the exclusive prefix within the block into `first`, the block's total.
+@compute @workgroup_size(64)
+fn scan_blocks(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let g = group_index(wid);
+    let r = g * 64u + lid;
+    let n_rays = batch.n_rays;
+    var c = 0u;
+    if (r < n_rays) {
+        c = ray_ranges[r].y;
+    }
+    scan64[lid] = c;
+    workgroupBarrier();
+    for (var off = 1u; off < 64u; off <<= 1u) {
+        var v = scan64[lid];
+        if (lid >= off) {
+            v += scan64[lid - off];
+        }
+        workgroupBarrier();
+        scan64[lid] = v;
+        workgroupBarrier();
+    }
+    if (r < n_rays) {
+        ray_ranges[r].x = scan64[lid] - c;
+    }
+    if (lid == 63u) {
+        block_sums[g] = scan64[63];
+    }
+}
+
+// One workgroup: block totals to exclusive block offsets, each invocation a contiguous run of
+// blocks; then `batch.n_samples`: the samples of the rays that fit (a prefix of the rays).
+@compute @workgroup_size(256)
+fn scan_totals(@builtin(local_invocation_index) lid: u32) {
+    let n_rays = batch.n_rays;
+    let n_blocks = (n_rays + 63u) / 64u;
+    let per = (n_blocks + 255u) / 256u;
+    let begin = min(lid * per, n_blocks);
+    let end = min(begin + per, n_blocks);
+    var sum = 0u;
+    for (var b = begin; b < end; b++) {
+        sum += block_sums[b];
+    }
+    if (lid == 0u) {
+        atomicStore(&cut_block, DROPPED);
+        atomicStore(&cut_samples, 0u);
+    }
+    scan256[lid] = sum;
+    workgroupBarrier();
+    for (var off = 1u; off < 256u; off <<= 1u) {
+        var v = scan256[lid];
+        if (lid >= off) {
+            v += scan256[lid - off];
+        }
+        workgroupBarrier();
+        scan256[lid] = v;
+        workgroupBarrier();
+    }
+    let total = scan256[255];
+    var run = scan256[lid] - sum;
+    for (var b = begin; b < end; b++) {
+        let v = block_sums[b];
+        // The one block where the rays stop fitting: everything before it fits.
+        if (run <= prm.capacity && run + v > prm.capacity) {
+            atomicStore(&cut_block, b);
+            atomicStore(&cut_samples, run);
+        }
+        block_sums[b] = run;
+        run += v;
+    }
+    workgroupBarrier();
+    let cut = atomicLoad(&cut_block);
+    let base = atomicLoad(&cut_samples);
+    workgroupBarrier();
+    // Within the cut block, the rays that still fit.
+    let r = cut * 64u + lid;
+    if (cut != DROPPED && lid < 64u && r < n_rays) {
+        let end_r = base + ray_ranges[r].x + ray_ranges[r].y;
+        if (end_r <= prm.capacity) {
+            atomicMax(&cut_samples, end_r);
+        }
+    }
+    workgroupBarrier();
+    if (lid == 0u) {
+        batch.n_samples = select(atomicLoad(&cut_samples), total, cut == DROPPED);
+    }
+}
+
+@compute @workgroup_size(64)
+fn apply(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let r = ray_index(wid, lid);
+    if (r >= batch.n_rays) {
+        return;
+    }
+    let range = ray_ranges[r];
+    let first = range.x + block_sums[r / 64u];
+    if (first + range.y <= prm.capacity) {
+        ray_ranges[r] = vec2<u32>(first, range.y);
+    } else {
+        ray_ranges[r] = vec2<u32>(DROPPED, 0u);
+    }
+}
+
+@compute @workgroup_size(64)
+fn write(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let r = ray_index(wid, lid);
+    if (r >= batch.n_rays) {
+        return;
+    }
+    let range = ray_ranges[r];
+    if (range.x != DROPPED) {
+        march_ray(r, true, range.x);
+    }
+}

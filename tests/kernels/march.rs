@@ -1,0 +1,200 @@
+use wgnerf::cpu;
+use wgnerf::estimator::{MarchSettings, OccupancyGrid, SceneCube};
+use wgnerf::kernels::dispatch_args::DispatchArgs;
+use wgnerf::kernels::march::{block_sums_len, DROPPED};
+use wgnerf::kernels::BatchGpu;
+use wgnerf::rng::SplitMix64;
+use wgnerf_tests::{ctx, rng, run};
+
+/// Rays from around and inside the cube: most towards a point in it, some along a grid
+/// axis or exactly parallel to a face, some missing it.
+fn random_rays(r: &mut SplitMix64, cube: &SceneCube, n: usize) -> Vec<[f32; 4]> {
+    let c = cube.lo.map(|l| l as f64 + cube.size as f64 / 2.0);
+    let s = cube.size as f64;
+    let mut out = Vec::new();
+    for i in 0..n {
+        let o: [f64; 3] = if i % 5 == 0 {
+            [0; 3].map(|_| r.range(-0.4, 0.4) * s)
+        } else {
+            [0; 3].map(|_| r.range(-1.5, 1.5) * s)
+        };
+        let o = [0, 1, 2].map(|a| c[a] + o[a]);
+        let target = [0; 3].map(|_| r.range(-0.5, 0.5) * s);
+        let mut d: [f64; 3] = match i % 10 {
+            0 => [0; 3].map(|_| r.range(-1.0, 1.0)),
+            _ => [0, 1, 2].map(|a| c[a] + target[a] - o[a]),
+        };
+        if i % 7 == 3 {
+            d[(i / 7) % 3] = 0.0;
+        }
+        let scale = r.range(0.3, 2.0) / d.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
+        let d = d.map(|v| (v * scale) as f32);
+        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        out.push([o[0] as f32, o[1] as f32, o[2] as f32, norm]);
+        out.push([d[0], d[1], d[2], 0.0]);
+    }
+    out
+}
+
+/// Occupied cells in blobs (runs along x), so rays see both long empty stretches and
+/// occupied ones.
+fn blobby_bits(r: &mut SplitMix64, res: u32) -> Vec<u32> {
+    let n = res.pow(3) as usize;
+    let mut w = vec![0u32; n / 32];
+    let mut c = 0;
+    while c < n {
+        let run = 1 + (r.next_u64() % 12) as usize;
+        let on = r.next_f64() < 0.3;
+        for i in c..(c + run).min(n) {
+            if on {
+                w[i / 32] |= 1 << (i % 32);
+            }
+        }
+        c += run;
+    }
+    w
+}
+
+struct Setup {
+    grid: OccupancyGrid,
+    rays: Vec<[f32; 4]>,
+    bits: Vec<u32>,
+}
+
+fn setup(r: &mut SplitMix64, res: u32, n_rays: usize, steps: u32) -> Setup {
+    let ctx = ctx();
+    let cube = SceneCube { lo: [0; 3].map(|_| r.range(-2.0, 1.0) as f32), size: r.range(0.5, 4.0) as f32 };
+    let bits = blobby_bits(r, res);
+    let grid = OccupancyGrid::new(ctx, cube, res, &bits, cube.dt(steps)).unwrap();
+    let rays = random_rays(r, &cube, n_rays);
+    Setup { grid, rays, bits }
+}
+
+struct Marched {
+    ranges: Vec<[u32; 2]>,
+    samples: Vec<[[f32; 4]; 2]>,
+    n_samples: u32,
+}
+
+fn march(s: &Setup, settings: &MarchSettings, indirect: bool) -> Marched {
+    let ctx = ctx();
+    let n = (s.rays.len() / 2) as u32;
+    let params = s.grid.march_params_buffer(ctx);
+    s.grid.write_march_params(ctx, &params, settings);
+    let batch =
+        ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: u32::MAX, n_points: 0, _pad: 0 }]);
+    let rays = ctx.storage_init("rays", &s.rays);
+    let ranges = ctx.storage("ray ranges", n as u64 * 8);
+    let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);
+    let samples = ctx.storage("samples", settings.capacity as u64 * 32);
+    let bind = s.grid.bind_march(ctx, &params, &batch, &rays, &ranges, &blocks, &samples);
+    if indirect {
+        let args = DispatchArgs::new(ctx).unwrap();
+        let args_bind = args.bind(ctx, &batch);
+        run(|pass| args.record(pass, &args_bind));
+        run(|pass| s.grid.record_march(pass, &bind, 0, Some(&args)));
+    } else {
+        run(|pass| s.grid.record_march(pass, &bind, n, None));
+    }
+    let n_samples = ctx.read_all::<BatchGpu>(&batch).unwrap()[0].n_samples;
+    let ranges: Vec<[u32; 2]> = ctx.read_all(&ranges).unwrap();
+    let samples: Vec<[[f32; 4]; 2]> = ctx
+        .read(&samples, 0, 2 * n_samples as usize)
+        .unwrap()
+        .chunks(2)
+        .map(|c: &[[f32; 4]]| [c[0], c[1]])
+        .collect();
+    Marched { ranges, samples, n_samples }
+}
+
+/// The reference's samples of every ray, and the GPU's packing checked against them.
+fn check(s: &Setup, settings: &MarchSettings, got: &Marched) -> u32 {
+    let prm = s.grid.march_params(settings);
+    let n = s.rays.len() / 2;
+    let want: Vec<_> = (0..n as u32).map(|r| cpu::march::march_ray(&prm, &s.rays, &s.bits, r)).collect();
+    let counts: Vec<u32> = want.iter().map(|w| w.len() as u32).collect();
+    let (ranges, n_samples) = cpu::march::pack(&counts, settings.capacity);
+    assert_eq!(got.n_samples, n_samples, "batch.n_samples");
+    for r in 0..n {
+        assert_eq!(got.ranges[r], ranges[r], "ray {r}: (first, count) of {} samples", counts[r]);
+        if ranges[r][0] == DROPPED {
+            continue;
+        }
+        let first = ranges[r][0] as usize;
+        for (k, w) in want[r].iter().enumerate() {
+            let g = got.samples[first + k];
+            assert_eq!(
+                g.map(|v| v.map(f32::to_bits)),
+                w.map(|v| v.map(f32::to_bits)),
+                "ray {r} sample {k}: GPU {g:?} vs reference {w:?}"
+            );
+        }
+    }
+    counts.iter().sum()
+}
+
+/// Training (jittered) and rendering marches produce the reference's samples bit for bit;
+/// rays past a workgroup and not a multiple of it.
+#[test]
+fn march_matches_reference() {
+    let mut r = rng("march");
+    let s = setup(&mut r, 32, 300, 1024);
+    for training in [true, false] {
+        let settings = MarchSettings {
+            training,
+            seed: r.next_u64() as u32,
+            step: (r.next_u64() % 100_000) as u32,
+            capacity: 300 * 1024,
+            max_samples_per_ray: 1024,
+        };
+        let got = march(&s, &settings, false);
+        let total = check(&s, &settings, &got);
+        assert!(total > 300 * 20, "enough samples to mean something: {total}");
+        // Samples lie on the ray, in order, dt apart on the lattice or further.
+        for w in got.samples.windows(2) {
+            if w[0][1] == w[1][1] && w[1][0][3] > w[0][0][3] {
+                let gap = (w[1][0][3] - w[0][0][3]) / w[0][1][3];
+                assert!(gap > 0.999, "samples at least dt apart: {gap}");
+            }
+        }
+    }
+}
+
+/// A per-ray cap, and a capacity that cuts through the batch: the rays that do not fit
+/// entirely are dropped, the rest packed as before.
+#[test]
+fn march_drops_rays_past_capacity() {
+    let mut r = rng("march_capacity");
+    let s = setup(&mut r, 16, 200, 512);
+    let settings =
+        MarchSettings { training: true, seed: 7, step: 3, capacity: 200 * 64, max_samples_per_ray: 40 };
+    let all = march(&s, &settings, false);
+    let total = check(&s, &settings, &all);
+    assert!(all.ranges.iter().all(|r| r[1] <= 40), "max samples per ray");
+    let capacity = (total as f64 * r.range(0.3, 0.7)) as u32;
+    let cut = MarchSettings { capacity, ..settings };
+    let got = march(&s, &cut, false);
+    check(&s, &cut, &got);
+    assert!(got.n_samples <= capacity && got.ranges.iter().any(|r| r[0] == DROPPED), "some rays dropped");
+}
+
+/// The scan over more than 256 blocks of rays (several per invocation of the block pass),
+/// dispatched indirectly from `batch.n_rays`, with a capacity cut.
+#[test]
+fn march_scan_spans_many_blocks_indirect() {
+    let mut r = rng("march_scan");
+    let n_rays = 64 * 300 + 1 + (r.next_u64() % 5000) as usize;
+    let s = setup(&mut r, 16, n_rays, 48);
+    let settings = MarchSettings {
+        training: true,
+        seed: 11,
+        step: 5,
+        capacity: n_rays as u32 * 64,
+        max_samples_per_ray: 1024,
+    };
+    let got = march(&s, &settings, true);
+    let total = check(&s, &settings, &got);
+    let cut = MarchSettings { capacity: total - total / 3, ..settings };
+    let got = march(&s, &cut, true);
+    check(&s, &cut, &got);
+}
