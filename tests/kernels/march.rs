@@ -1,5 +1,5 @@
 use wgnerf::cpu;
-use wgnerf::estimator::{MarchSettings, OccupancyGrid, SceneCube};
+use wgnerf::estimator::{MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use wgnerf::kernels::dispatch_args::DispatchArgs;
 use wgnerf::kernels::march::{block_sums_len, DROPPED};
 use wgnerf::kernels::BatchGpu;
@@ -87,7 +87,17 @@ fn march(s: &Setup, settings: &MarchSettings, indirect: bool) -> Marched {
     let ranges = ctx.storage("ray ranges", n as u64 * 8);
     let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);
     let samples = ctx.storage("samples", settings.capacity as u64 * 32);
-    let bind = s.grid.bind_march(ctx, &params, &batch, &rays, &ranges, &blocks, &samples);
+    let bind = s.grid.bind_march(
+        ctx,
+        &MarchIo {
+            params: &params,
+            batch: &batch,
+            rays: &rays,
+            ray_ranges: &ranges,
+            block_sums: &blocks,
+            samples: &samples,
+        },
+    );
     if indirect {
         let args = DispatchArgs::new(ctx).unwrap();
         let args_bind = args.bind(ctx, &batch);
@@ -197,4 +207,49 @@ fn march_scan_spans_many_blocks_indirect() {
     let cut = MarchSettings { capacity: total - total / 3, ..settings };
     let got = march(&s, &cut, true);
     check(&s, &cut, &got);
+}
+
+/// Marching throughput at res 128 on this adapter (`cargo test --release -p wgnerf-tests
+/// --test kernels -- --ignored march_bench --nocapture`).
+#[test]
+#[ignore]
+fn march_bench() {
+    let ctx = ctx();
+    let mut r = rng("march_bench");
+    let s = setup(&mut r, 128, 1 << 16, 1024);
+    let n = (s.rays.len() / 2) as u32;
+    let settings =
+        MarchSettings { training: true, seed: 1, step: 1, capacity: n * 256, max_samples_per_ray: 1024 };
+    let params = s.grid.march_params_buffer(ctx);
+    s.grid.write_march_params(ctx, &params, &settings);
+    let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: 0, n_points: 0, _pad: 0 }]);
+    let rays = ctx.storage_init("rays", &s.rays);
+    let ranges = ctx.storage("ray ranges", n as u64 * 8);
+    let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);
+    let samples = ctx.storage("samples", settings.capacity as u64 * 32);
+    let bind = s.grid.bind_march(
+        ctx,
+        &MarchIo {
+            params: &params,
+            batch: &batch,
+            rays: &rays,
+            ray_ranges: &ranges,
+            block_sums: &blocks,
+            samples: &samples,
+        },
+    );
+    run(|pass| s.grid.record_march(pass, &bind, n, None));
+    let reps = 5;
+    let t = std::time::Instant::now();
+    for _ in 0..reps {
+        run(|pass| s.grid.record_march(pass, &bind, n, None));
+    }
+    let secs = t.elapsed().as_secs_f64() / reps as f64;
+    let n_samples = ctx.read_all::<BatchGpu>(&batch).unwrap()[0].n_samples;
+    eprintln!(
+        "march res 128: {n} rays, {n_samples} samples in {:.1} ms: {:.2} M rays/s, {:.1} M samples/s",
+        secs * 1e3,
+        n as f64 / secs / 1e6,
+        n_samples as f64 / secs / 1e6
+    );
 }

@@ -109,3 +109,65 @@ fn occupancy_update_matches_reference() {
         }
     }
 }
+
+#[test]
+fn scene_cube_from_a_box_and_from_cameras() {
+    let c = SceneCube::around([-1.0, -2.0, 0.0], [1.0, 2.0, 1.0]);
+    assert_eq!(c, SceneCube { lo: [-2.0, -2.0, -1.5], size: 4.0 });
+    assert_eq!(c.to_unit([0.0, 0.0, 0.5]), [0.5, 0.5, 0.5]);
+    let mut r = rng("scene_cube");
+    let cams: Vec<_> = (0..12).map(|_| super::random_camera(&mut r, 40, 30)).collect();
+    let cube = SceneCube::from_cameras(&cams).unwrap();
+    // The cameras look within 0.2 of the origin from 3.5 to 4.5 away.
+    let centre = cube.lo.map(|l| l as f64 + cube.size as f64 / 2.0);
+    assert!(centre.iter().all(|v| v.abs() < 0.35), "centre {centre:?}");
+    assert!(cube.size > 1.0 && cube.size < 9.0, "side {}", cube.size);
+    assert!(SceneCube::from_cameras(&cams[..1]).is_err(), "one camera fixes no point");
+}
+
+#[test]
+fn visible_cells_are_the_ones_in_front_of_a_camera_and_in_its_image() {
+    let mut r = rng("visible_cells");
+    let cams: Vec<_> = (0..3).map(|_| super::random_camera(&mut r, 40, 30)).collect();
+    let res = 16;
+    // Larger than the cameras' distance: cells behind all of them exist.
+    let cube = SceneCube { lo: [-10.0; 3], size: 20.0 };
+    let mask = wgnerf::estimator::visible_cells(&cams, &cube, res);
+    let seen = |c: u32| mask[c as usize / 32] >> (c % 32) & 1 == 1;
+    assert!(seen(8 + 8 * res + 8 * res * res), "the cameras look at the centre");
+    let ones: u32 = mask.iter().map(|w| w.count_ones()).sum();
+    assert!(ones < res.pow(3), "some cells unseen ({ones})");
+    // A cube behind a camera is unseen by it.
+    let cam = &cams[0];
+    let behind = cam.origin() - cam.c2w.transform_vector3(glam::DVec3::Z).normalize() * 5.0;
+    let lo = (behind - glam::DVec3::splat(0.5)).as_vec3().to_array();
+    let far = wgnerf::estimator::visible_cells(&cams[..1], &SceneCube { lo, size: 1.0 }, res);
+    assert!(far.iter().all(|&w| w == 0), "cells behind the camera are unseen");
+}
+
+/// Update cost at res 128 on this adapter (`cargo test --release -p wgnerf-tests --test kernels
+/// -- --ignored occupancy_bench --nocapture`).
+#[test]
+#[ignore]
+fn occupancy_bench() {
+    let ctx = ctx();
+    let res = 128;
+    let n = res * res * res;
+    let mask = vec![u32::MAX; (n / 32) as usize];
+    let grid = OccupancyGrid::new(ctx, cube(), res, &mask, cube().dt(1024)).unwrap();
+    let batch = ctx.storage_init("batch", &[BatchGpu::default()]);
+    let field = ctx.storage_init("field", &vec![-3.0f32; n as usize]);
+    let bind = grid.bind_update(ctx, &batch, &field, 0, 1);
+    for step in [0u32, 512] {
+        let reps = 5;
+        let t = std::time::Instant::now();
+        for i in 0..reps {
+            run(|pass| {
+                grid.record_points(ctx, pass, &bind, step + 16 * i, 1);
+                grid.record_update(pass, &bind, step + 16 * i);
+            });
+        }
+        let ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        eprintln!("res {res} update at step {step}: {} points, {ms:.1} ms", grid.n_points(step));
+    }
+}

@@ -117,6 +117,22 @@ pub struct MarchSettings {
     pub max_samples_per_ray: u32,
 }
 
+/// The caller's buffers of a march (see `kernels::march::MarchBuffers`; the grid adds its
+/// bitfield).
+pub struct MarchIo<'a> {
+    /// `MarchGpu` uniform (`OccupancyGrid::march_params_buffer`).
+    pub params: &'a wgpu::Buffer,
+    /// `Batch`: reads `n_rays`, writes `n_samples`.
+    pub batch: &'a wgpu::Buffer,
+    pub rays: &'a wgpu::Buffer,
+    /// `(first, count)` per ray.
+    pub ray_ranges: &'a wgpu::Buffer,
+    /// `kernels::march::block_sums_len(max rays)` u32.
+    pub block_sums: &'a wgpu::Buffer,
+    /// Two vec4 per packed sample.
+    pub samples: &'a wgpu::Buffer,
+}
+
 /// The occupancy grid: density, bitfield and mask over res³ cells of the scene cube, the
 /// update's points and the marching kernel.
 pub struct OccupancyGrid {
@@ -305,20 +321,19 @@ impl OccupancyGrid {
         ctx.queue.write_buffer(buffer, 0, bytemuck::bytes_of(&self.march_params(s)));
     }
 
-    /// The bind group of marches into `samples` (`params` from `march_params_buffer`).
-    pub fn bind_march(
-        &self,
-        ctx: &GpuContext,
-        params: &wgpu::Buffer,
-        batch: &wgpu::Buffer,
-        rays: &wgpu::Buffer,
-        ray_ranges: &wgpu::Buffer,
-        block_sums: &wgpu::Buffer,
-        samples: &wgpu::Buffer,
-    ) -> wgpu::BindGroup {
+    /// The bind group of marches (`io.params` from `march_params_buffer`).
+    pub fn bind_march(&self, ctx: &GpuContext, io: &MarchIo<'_>) -> wgpu::BindGroup {
         self.march.bind(
             ctx,
-            &MarchBuffers { params, batch, rays, bits: &self.bits, ray_ranges, block_sums, samples },
+            &MarchBuffers {
+                params: io.params,
+                batch: io.batch,
+                rays: io.rays,
+                bits: &self.bits,
+                ray_ranges: io.ray_ranges,
+                block_sums: io.block_sums,
+                samples: io.samples,
+            },
         )
     }
 

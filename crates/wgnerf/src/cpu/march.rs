@@ -1,6 +1,8 @@
 //! Reference of `shaders/march.wgsl`, in the shader's f32 arithmetic operation for operation,
 //! so that the samples match exactly.
 
+use std::cmp::Ordering::Less;
+
 use crate::kernels::march::{MarchGpu, DROPPED};
 use crate::rng;
 
@@ -29,7 +31,7 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
     let s_out = hi[0].min(hi[1]).min(hi[2]);
     let mut out = Vec::new();
     // NaN-safe like the shader: anything but a proper interval is empty.
-    if !(s_in < s_out) {
+    if s_in.partial_cmp(&s_out) != Some(Less) {
         return out;
     }
     let j = if prm.jitter != 0 { rng::march_jitter(prm.seed, prm.step, r) } else { 0.0 };
@@ -39,7 +41,7 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
     let mut k = 0u32;
     while (out.len() as u32) < prm.max_samples && k <= prm.max_steps {
         let s = s0 + k as f32 * prm.ds;
-        if !(s < s_out) {
+        if s.partial_cmp(&s_out) != Some(Less) {
             break;
         }
         let p = v3(|a| ou[a] + du[a] * s);
