@@ -216,10 +216,10 @@ fn march_scan_spans_many_blocks_indirect() {
 fn march_bench() {
     let ctx = ctx();
     let mut r = rng("march_bench");
-    let s = setup(&mut r, 128, 1 << 16, 1024);
+    let s = setup(&mut r, 128, 1 << 14, 1024);
     let n = (s.rays.len() / 2) as u32;
     let settings =
-        MarchSettings { training: true, seed: 1, step: 1, capacity: n * 256, max_samples_per_ray: 1024 };
+        MarchSettings { training: true, seed: 1, step: 1, capacity: n * 240, max_samples_per_ray: 1024 };
     let params = s.grid.march_params_buffer(ctx);
     s.grid.write_march_params(ctx, &params, &settings);
     let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: 0, n_points: 0, _pad: 0 }]);

@@ -169,5 +169,11 @@ fn occupancy_bench() {
         }
         let ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
         eprintln!("res {res} update at step {step}: {} points, {ms:.1} ms", grid.n_points(step));
+        let t = std::time::Instant::now();
+        run(|pass| grid.record_points(ctx, pass, &bind, step, 1));
+        let points = t.elapsed().as_secs_f64() * 1e3;
+        let t = std::time::Instant::now();
+        run(|pass| grid.record_update(pass, &bind, step));
+        eprintln!("  of which points {points:.1} ms, the rest {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     }
 }
