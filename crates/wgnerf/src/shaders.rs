@@ -44,6 +44,8 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
     ("hash_grid", include_str!("../../../shaders/hash_grid.wgsl"), &[Prelude::Batch]),
     ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl"), &[Prelude::Batch]),
+    ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch]),
+    ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name.
