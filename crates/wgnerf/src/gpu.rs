@@ -10,6 +10,9 @@ use crate::error::{Error, Result};
 /// Environment variable that picks an adapter by (case-insensitive) name substring.
 pub const ADAPTER_ENV: &str = "WGNERF_ADAPTER";
 
+/// Environment variable forcing `GpuContext::uniforms_as_storage` on (`1`) or off (`0`).
+pub const UNIFORMS_AS_STORAGE_ENV: &str = "WGNERF_UNIFORMS_AS_STORAGE";
+
 /// Byte pattern written into buffers that a kernel is expected to overwrite (NaN as f32,
 /// `u32::MAX` as u32), so an element no invocation wrote shows up in comparisons.
 pub const POISON_BYTE: u8 = 0xff;
@@ -83,6 +86,21 @@ pub struct GpuContext {
     errors: Arc<Mutex<Vec<String>>>,
     /// Fill every buffer made by `create_buffer` with `POISON_BYTE` (tests set this).
     pub poison_new_buffers: bool,
+    /// Bind every `var<uniform>` of a kernel as a read-only storage buffer instead (set on
+    /// lavapipe; see `uniforms_leak`). Set before building kernels.
+    pub uniforms_as_storage: bool,
+}
+
+/// Whether the adapter is Mesa's lavapipe (llvmpipe), whose Vulkan driver "inlines" uniform
+/// values that a shader tests in an `if` or loop condition: on every bind of such a pipeline
+/// it recompiles the shader with the current values as constants through LLVM and keeps the
+/// result. Mesa 22.3 does so with no cache at all (a few hundred kB of host memory per bound
+/// dispatch, never given back while the device lives); later versions cache one variant per
+/// distinct value, which still grows with every step and tile (chunk offsets, step counters).
+/// Storage-buffer loads are never inlined, so on lavapipe uniforms are bound as storage.
+pub fn uniforms_leak(info: &wgpu::AdapterInfo) -> bool {
+    let name = info.name.to_lowercase();
+    info.backend == wgpu::Backend::Vulkan && (name.contains("llvmpipe") || name.contains("lavapipe"))
 }
 
 impl GpuContext {
@@ -159,6 +177,11 @@ impl GpuContext {
             features,
             errors,
             poison_new_buffers: false,
+            uniforms_as_storage: match std::env::var(UNIFORMS_AS_STORAGE_ENV).as_deref() {
+                Ok("0") => false,
+                Ok("1") => true,
+                _ => uniforms_leak(&info),
+            },
         })
     }
 
@@ -223,8 +246,18 @@ impl GpuContext {
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
             contents: bytemuck::bytes_of(data),
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            usage: uniform_usage(),
         })
+    }
+
+    /// Dynamic-offset alignment of a uniform slot, whether it is bound as uniform or storage.
+    pub fn uniform_offset_alignment(&self) -> u64 {
+        let uniform = self.limits.min_uniform_buffer_offset_alignment as u64;
+        if self.uniforms_as_storage {
+            uniform.max(self.limits.min_storage_buffer_offset_alignment as u64)
+        } else {
+            uniform
+        }
     }
 
     /// Fills `buffer` with the poison pattern.
@@ -269,6 +302,12 @@ impl GpuContext {
     pub fn read_all<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
         self.read(buffer, 0, (buffer.size() / std::mem::size_of::<T>() as u64) as usize)
     }
+}
+
+/// Usage of uniform buffers: also STORAGE, so they can be bound as storage where
+/// `GpuContext::uniforms_as_storage` says so.
+pub fn uniform_usage() -> wgpu::BufferUsages {
+    wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST
 }
 
 pub fn storage_usage() -> wgpu::BufferUsages {
@@ -361,6 +400,13 @@ impl Kernel {
         constants: &[(&str, f64)],
     ) -> Result<Self> {
         let device = &ctx.device;
+        // Uniforms as read-only storage where the driver leaks on uniforms (`uniforms_leak`).
+        let as_storage = ctx.uniforms_as_storage;
+        let source = if as_storage {
+            std::borrow::Cow::Owned(source.replace("var<uniform>", "var<storage, read>"))
+        } else {
+            std::borrow::Cow::Borrowed(source)
+        };
         let layout_entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
             .enumerate()
@@ -371,6 +417,11 @@ impl Kernel {
                     Binding::Storage | Binding::StorageRead => wgpu::BindingType::Buffer {
                         ty: wgpu::BufferBindingType::Storage { read_only: matches!(b, Binding::StorageRead) },
                         has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    Binding::Uniform | Binding::UniformDynamic if as_storage => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage { read_only: true },
+                        has_dynamic_offset: matches!(b, Binding::UniformDynamic),
                         min_binding_size: None,
                     },
                     Binding::Uniform | Binding::UniformDynamic => wgpu::BindingType::Buffer {
@@ -399,7 +450,7 @@ impl Kernel {
         });
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(label),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
+            source: wgpu::ShaderSource::Wgsl(source),
         });
         let pipelines = entries
             .iter()
@@ -497,12 +548,12 @@ pub struct UniformSlots<T> {
 
 impl<T: bytemuck::Pod> UniformSlots<T> {
     pub fn new(ctx: &GpuContext, label: &str, values: &[T]) -> Self {
-        let align = ctx.limits.min_uniform_buffer_offset_alignment as u64;
+        let align = ctx.uniform_offset_alignment();
         let stride = (std::mem::size_of::<T>() as u64).next_multiple_of(align);
         let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: stride * values.len().max(1) as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            usage: uniform_usage(),
             mapped_at_creation: false,
         });
         let slots = UniformSlots { buffer, stride, len: values.len(), _marker: std::marker::PhantomData };
