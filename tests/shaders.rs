@@ -82,3 +82,57 @@ fn host_mirrors_match_the_shaders() {
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }
+
+/// The generated fused MLP kernels of every supported spec, with and without the optional
+/// bindings, validate and bind at most 8 storage buffers.
+#[test]
+fn generated_fused_mlp_kernels_validate() {
+    use wgnerf::kernels::dispatch_args::Count;
+    use wgnerf::mlp::{self, Cols, DySource, GradIo, MlpIo, MlpSpec, OutActivation};
+    use wgnerf::shaders::{storage_buffers_of, validate_source};
+    let small = MlpSpec {
+        n_in: 5,
+        hidden: vec![8],
+        n_out: 2,
+        skip: None,
+        out_activation: OutActivation::Sigmoid,
+        bias: true,
+    };
+    let specs = [
+        MlpSpec::ngp_density(),
+        MlpSpec::ngp_colour(),
+        MlpSpec::seed_density(),
+        MlpSpec::seed_colour(),
+        small,
+    ];
+    for spec in specs {
+        spec.validate().unwrap();
+        for count in [Count::Samples, Count::Points] {
+            let io = MlpIo {
+                offset: 17,
+                x: Cols { col: 3, stride: spec.n_in + 5 },
+                y: Cols { col: 1, stride: spec.n_out + 2 },
+                count,
+            };
+            let dy_a = DySource { at: Cols { col: 0, stride: 4 }, out: 0, width: spec.n_out.min(4) };
+            let dy_b = DySource { at: Cols { col: 0, stride: 1 }, out: 0, width: 1 };
+            let mut sources = vec![
+                ("forward", mlp::forward_source(&spec, &io, true)),
+                ("inference", mlp::forward_source(&spec, &io, false)),
+                ("weight_grad", mlp::weight_grad_source(&spec, &io, 1000)),
+            ];
+            for (b, n_dx) in [(None, 0), (Some(dy_b), spec.n_in), (Some(dy_b), spec.n_in / 2)] {
+                let grads = GradIo { dy_a, dy_b: b, dx: Cols { col: 0, stride: spec.n_in }, n_dx };
+                sources.push(("backward", mlp::backward_source(&spec, &io, &grads)));
+            }
+            for (what, src) in sources {
+                let label = format!("{what} {spec:?}");
+                if let Err(e) = validate_source(&label, &src, &[]) {
+                    panic!("{e}\n{src}");
+                }
+                let n = storage_buffers_of(&label, &src).unwrap();
+                assert!(n <= 8, "{label} binds {n} storage buffers");
+            }
+        }
+    }
+}

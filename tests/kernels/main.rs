@@ -5,6 +5,7 @@ mod adam;
 mod composite;
 mod dispatch_args;
 mod encode;
+mod fused_mlp;
 mod loss;
 mod matmul;
 mod mlp_backward;

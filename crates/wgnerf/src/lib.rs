@@ -15,6 +15,7 @@ pub mod error;
 pub mod gpu;
 pub mod kernels;
 pub mod metrics;
+pub mod mlp;
 pub mod network;
 pub mod picture;
 pub mod profile;

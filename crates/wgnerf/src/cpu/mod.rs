@@ -5,6 +5,7 @@
 pub mod adam;
 pub mod composite;
 pub mod encode;
+pub mod fused_mlp;
 pub mod loss;
 pub mod mlp;
 pub mod rays;

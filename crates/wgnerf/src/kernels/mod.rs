@@ -5,6 +5,7 @@ pub mod adam;
 pub mod composite;
 pub mod dispatch_args;
 pub mod encode;
+pub mod fused_mlp;
 pub mod loss;
 pub mod matmul;
 pub mod mlp_backward;

@@ -1,0 +1,310 @@
+use wgnerf::cpu::fused_mlp as reference;
+use wgnerf::kernels::dispatch_args::{Count, DispatchArgs};
+use wgnerf::kernels::fused_mlp::{
+    BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
+};
+use wgnerf::kernels::BatchGpu;
+use wgnerf::mlp::{Cols, DySource, GradIo, MlpIo, MlpSpec, OutActivation};
+use wgnerf::rng::SplitMix64;
+use wgnerf_tests::{as_f32, assert_close, ctx, norm_rel_err, rng, rounded, run, uniform};
+
+/// Every supported spec with the input columns whose gradient the test asks for.
+fn cases() -> Vec<(MlpSpec, u32)> {
+    let small = MlpSpec {
+        n_in: 5,
+        hidden: vec![8],
+        n_out: 2,
+        skip: None,
+        out_activation: OutActivation::Sigmoid,
+        bias: true,
+    };
+    vec![
+        (MlpSpec::ngp_density(), 32),
+        (MlpSpec::ngp_colour(), 16),
+        (MlpSpec::seed_density(), 33),
+        (MlpSpec::seed_colour(), 128),
+        (small, 0),
+    ]
+}
+
+/// Rows of `stride` floats, random everywhere (so reads outside the named columns show).
+fn rows(r: &mut SplitMix64, n: usize, stride: u32) -> Vec<f64> {
+    rounded(&uniform(r, n * stride as usize, -1.0, 1.0))
+}
+
+fn columns(data: &[f64], n: usize, at: Cols, width: u32) -> Vec<f64> {
+    (0..n)
+        .flat_map(|s| (0..width).map(move |c| data[s * at.stride as usize + (at.col + c) as usize]))
+        .collect()
+}
+
+fn columns_f32(data: &[f32], n: usize, at: Cols, width: u32) -> Vec<f32> {
+    (0..n)
+        .flat_map(|s| (0..width).map(move |c| data[s * at.stride as usize + (at.col + c) as usize]))
+        .collect()
+}
+
+/// One spec's buffers and wiring: everything strided and offset differently.
+struct Setup {
+    spec: MlpSpec,
+    n: usize,
+    io: MlpIo,
+    grads: GradIo,
+    store: Vec<f64>,
+    x: Vec<f64>,
+    dy_a: Vec<f64>,
+    dy_b: Vec<f64>,
+}
+
+impl Setup {
+    fn new(r: &mut SplitMix64, spec: MlpSpec, n_dx: u32, n: usize) -> Self {
+        let np = spec.n_params() as usize;
+        let offset = 7;
+        let mut block = vec![0.0f32; np];
+        spec.init(&mut block, r.next_u64());
+        let mut store: Vec<f64> = rows(r, 1, (offset + np + 5) as u32);
+        for (i, w) in block.iter().enumerate() {
+            store[offset + i] = *w as f64;
+        }
+        // Random biases: init leaves them zero, which would hide a wrong bias path.
+        for (name, shape, off) in spec.tensors() {
+            if name.ends_with("/b") {
+                for j in 0..shape[0] as usize {
+                    store[offset + off as usize + j] = r.range(-0.3, 0.3) as f32 as f64;
+                }
+            }
+        }
+        let io = MlpIo {
+            offset: offset as u32,
+            x: Cols { col: 2, stride: spec.n_in + 3 },
+            y: Cols { col: 1, stride: spec.n_out + 2 },
+            count: Count::Samples,
+        };
+        // A covers all outputs but the last (whose gradient is then 0) and B adds to output 0.
+        let wa = if spec.n_out > 1 { spec.n_out - 1 } else { 1 };
+        let grads = GradIo {
+            dy_a: DySource { at: Cols { col: 1, stride: wa + 2 }, out: 0, width: wa },
+            dy_b: Some(DySource { at: Cols { col: 1, stride: 2 }, out: 0, width: 1 }),
+            dx: Cols { col: 1, stride: n_dx + 1 },
+            n_dx,
+        };
+        let x = rows(r, n, io.x.stride);
+        let dy_a = rows(r, n, grads.dy_a.at.stride);
+        let dy_b = rows(r, n, 2);
+        Setup { spec, n, io, grads, store, x, dy_a, dy_b }
+    }
+
+    fn block(&self) -> &[f64] {
+        &self.store[self.io.offset as usize..][..self.spec.n_params() as usize]
+    }
+
+    fn x_dense(&self) -> Vec<f64> {
+        columns(&self.x, self.n, self.io.x, self.spec.n_in)
+    }
+
+    /// The total output gradient the sources describe, dense.
+    fn dy(&self) -> Vec<f64> {
+        let no = self.spec.n_out as usize;
+        let a = self.grads.dy_a;
+        let mut dy = vec![0.0; self.n * no];
+        for s in 0..self.n {
+            for c in 0..a.width as usize {
+                dy[s * no + a.out as usize + c] +=
+                    self.dy_a[s * a.at.stride as usize + a.at.col as usize + c];
+            }
+            dy[s * no] += self.dy_b[s * 2 + 1];
+        }
+        dy
+    }
+
+    fn loss(&self, block: &[f64], x: &[f64], dy: &[f64]) -> f64 {
+        let (_, y) = reference::forward(&self.spec, block, x);
+        y.iter().zip(dy).map(|(y, g)| y * g).sum()
+    }
+}
+
+/// The GPU's results of one forward, backward and weight-gradient run.
+struct Results {
+    y: Vec<f32>,
+    acts: Vec<f32>,
+    dz: Vec<f32>,
+    dx: Vec<f32>,
+    grad: Vec<f32>,
+}
+
+/// Runs the three passes, direct or indirect (weight gradients sized for `capacity`).
+fn run_gpu(t: &Setup, indirect: bool, capacity: u32) -> Results {
+    let ctx = ctx();
+    let spec = &t.spec;
+    let n = t.n as u32;
+    let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n, n_points: 0, _pad: 0 }]);
+    let params = ctx.storage_init("params", &as_f32(&t.store));
+    let x = ctx.storage_init("x", &as_f32(&t.x));
+    let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
+    let acts = ctx.storage("acts", n as u64 * spec.acts_width() as u64 * 4);
+    let dy_a = ctx.storage_init("dy_a", &as_f32(&t.dy_a));
+    let dy_b = ctx.storage_init("dy_b", &as_f32(&t.dy_b));
+    let dz = ctx.storage("dz", n as u64 * spec.dz_width() as u64 * 4);
+    let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
+    let grad = ctx.storage("grad", t.store.len() as u64 * 4);
+
+    let fwd = FusedForward::new(ctx, spec, &t.io, true).unwrap();
+    let bwd = FusedBackward::new(ctx, spec, &t.io, &t.grads).unwrap();
+    let wg = FusedWeightGrad::new(ctx, spec, &t.io, capacity).unwrap();
+    let partials = ctx.storage("partials", wg.partials_len() * 4);
+    let fb =
+        fwd.bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
+    let bb = bwd.bind(
+        ctx,
+        &BackwardBuffers {
+            batch: &batch,
+            params: &params,
+            acts: &acts,
+            y: Some(&y),
+            dy_a: &dy_a,
+            dy_b: Some(&dy_b),
+            dz: &dz,
+            dx: Some(&dx),
+        },
+    );
+    let wb = wg.bind(
+        ctx,
+        &WeightGradBuffers { batch: &batch, x: &x, acts: &acts, dz: &dz, partials: &partials, grad: &grad },
+    );
+    if indirect {
+        let args = DispatchArgs::new(ctx).unwrap();
+        let ab = args.bind(ctx, &batch);
+        run(|pass| {
+            args.record(pass, &ab);
+            fwd.record_indirect(pass, &fb, &args);
+            bwd.record_indirect(pass, &bb, &args);
+            wg.record_batch(pass, &wb);
+        });
+    } else {
+        run(|pass| {
+            fwd.record(pass, &fb, n);
+            bwd.record(pass, &bb, n);
+            wg.record(pass, &wb, n);
+        });
+    }
+    let read = |b: &wgpu::Buffer| ctx.read_all::<f32>(b).unwrap();
+    Results { y: read(&y), acts: read(&acts), dz: read(&dz), dx: read(&dx), grad: read(&grad) }
+}
+
+/// Forward, backward and weight gradients against the reference; the inference forward
+/// against the training one.
+fn check_against_reference(t: &Setup, got: &Results) {
+    let spec = &t.spec;
+    let what = format!("{spec:?}");
+    let (acts, y) = reference::forward(spec, t.block(), &t.x_dense());
+    assert_close(&format!("y {what}"), &columns_f32(&got.y, t.n, t.io.y, spec.n_out), &y, 1e-4, 1e-2);
+    assert_close(&format!("acts {what}"), &got.acts, &acts, 1e-4, 1e-2);
+    let (dz, dx) = reference::backward(spec, t.block(), &acts, &y, &t.dy());
+    assert_close(&format!("dz {what}"), &got.dz, &dz, 1e-4, 1e-2);
+    let n_dx = t.grads.n_dx;
+    if n_dx > 0 {
+        let want = columns(&dx, t.n, Cols { col: 0, stride: spec.n_in }, n_dx);
+        assert_close(&format!("dx {what}"), &columns_f32(&got.dx, t.n, t.grads.dx, n_dx), &want, 1e-4, 1e-2);
+    }
+    let off = t.io.offset as usize;
+    let np = spec.n_params() as usize;
+    let want = reference::weight_grad(spec, &t.x_dense(), &acts, &dz);
+    let g = &got.grad[off..off + np];
+    assert_close(&format!("grad {what}"), g, &want, 1e-3, 0.05);
+    assert!(norm_rel_err(g, &want) < 1e-5, "grad {what}: {}", norm_rel_err(g, &want));
+    assert!(
+        got.grad[..off].iter().chain(&got.grad[off + np..]).all(|v| v.is_nan()),
+        "grad written outside the block"
+    );
+}
+
+/// dx and a sample of parameter gradients against finite differences of the reference
+/// forward's loss sum(dy · y).
+fn check_finite_differences(r: &mut SplitMix64, t: &Setup, got: &Results) {
+    let spec = &t.spec;
+    let (ni, n_dx) = (spec.n_in as usize, t.grads.n_dx as usize);
+    let (x, dy, block) = (t.x_dense(), t.dy(), t.block().to_vec());
+    let h = 1e-6;
+    let close = |what: String, fd: f64, g: f64, scale: f64| {
+        assert!(
+            (fd - g).abs() <= 2e-3 * (fd.abs() + 0.02 * scale),
+            "{what}: GPU {g} vs finite difference {fd}"
+        );
+    };
+    if n_dx > 0 {
+        let dx_scale = got.dx.iter().map(|v| v.abs() as f64).filter(|v| v.is_finite()).fold(0.0, f64::max);
+        for _ in 0..12 {
+            let s = (r.next_u64() % t.n as u64) as usize;
+            let k = (r.next_u64() % n_dx as u64) as usize;
+            // Only sample s depends on its input: difference that sample alone.
+            let xs = &x[s * ni..][..ni];
+            let dys = &dy[s * spec.n_out as usize..][..spec.n_out as usize];
+            let fd = wgnerf_tests::finite_diff(xs, k, h, |xp| t.loss(&block, xp, dys));
+            let g = got.dx[s * t.grads.dx.stride as usize + t.grads.dx.col as usize + k] as f64;
+            close(format!("dx[{s}][{k}] {spec:?}"), fd, g, dx_scale);
+        }
+    }
+    let off = t.io.offset as usize;
+    let g = &got.grad[off..off + block.len()];
+    let scale = g.iter().map(|v| v.abs() as f64).fold(0.0, f64::max);
+    for _ in 0..16 {
+        let p = (r.next_u64() % block.len() as u64) as usize;
+        let fd = wgnerf_tests::finite_diff(&block, p, h, |bp| t.loss(bp, &x, &dy));
+        close(format!("param {p} {spec:?}"), fd, g[p] as f64, scale);
+    }
+}
+
+#[test]
+fn fused_mlps_match_reference_and_finite_differences() {
+    let mut r = rng("fused_mlp");
+    for (spec, n_dx) in cases() {
+        // 70 samples: a partial last tile; capacity 600: slices past the batch.
+        let t = Setup::new(&mut r, spec, n_dx, 70);
+        let got = run_gpu(&t, false, 600);
+        check_against_reference(&t, &got);
+        check_finite_differences(&mut r, &t, &got);
+    }
+}
+
+#[test]
+fn fused_mlp_inference_matches_training_forward() {
+    let ctx = ctx();
+    let mut r = rng("fused_mlp inference");
+    for (spec, _) in cases() {
+        let n = 45u32;
+        let mut t = Setup::new(&mut r, spec, 0, n as usize);
+        t.io.count = Count::Points;
+        let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: 0, n_points: n, _pad: 0 }]);
+        let params = ctx.storage_init("params", &as_f32(&t.store));
+        let x = ctx.storage_init("x", &as_f32(&t.x));
+        let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
+        let fwd = FusedForward::new(ctx, &t.spec, &t.io, false).unwrap();
+        let bind =
+            fwd.bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: None });
+        run(|pass| fwd.record(pass, &bind, n));
+        let got = ctx.read_all::<f32>(&y).unwrap();
+        let (_, want) = reference::forward(&t.spec, t.block(), &t.x_dense());
+        assert_close(
+            &format!("y {:?}", t.spec),
+            &columns_f32(&got, t.n, t.io.y, t.spec.n_out),
+            &want,
+            1e-4,
+            1e-2,
+        );
+        // Columns outside the outputs stay untouched.
+        assert!(got
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % t.io.y.stride as usize == 0)
+            .all(|(_, v)| v.is_nan()));
+    }
+}
+
+#[test]
+fn fused_mlp_indirect_dispatch_matches_reference() {
+    let mut r = rng("fused_mlp indirect");
+    let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 300);
+    // Capacity 1000: four slices, of which the batch fills one and a bit.
+    let got = run_gpu(&t, true, 1000);
+    check_against_reference(&t, &got);
+}
