@@ -254,16 +254,41 @@ fn check_finite_differences(r: &mut SplitMix64, t: &Setup, got: &Results) {
     }
 }
 
-#[test]
-fn fused_mlps_match_reference_and_finite_differences() {
+/// Forward, backward and weight gradients of one spec against the reference and finite
+/// differences: 70 samples (a partial last tile), weight gradients sized for 600 (slices past
+/// the batch).
+fn check_spec(i: usize) {
     let mut r = rng("fused_mlp");
-    for (spec, n_dx) in cases() {
-        // 70 samples: a partial last tile; capacity 600: slices past the batch.
-        let t = Setup::new(&mut r, spec, n_dx, 70);
-        let got = run_gpu(&t, false, 600);
-        check_against_reference(&t, &got);
-        check_finite_differences(&mut r, &t, &got);
-    }
+    let (spec, n_dx) = cases().swap_remove(i);
+    let t = Setup::new(&mut r, spec, n_dx, 70);
+    let got = run_gpu(&t, false, 600);
+    check_against_reference(&t, &got);
+    check_finite_differences(&mut r, &t, &got);
+}
+
+#[test]
+fn fused_mlp_ngp_density() {
+    check_spec(0);
+}
+
+#[test]
+fn fused_mlp_ngp_colour() {
+    check_spec(1);
+}
+
+#[test]
+fn fused_mlp_seed_density() {
+    check_spec(2);
+}
+
+#[test]
+fn fused_mlp_seed_colour() {
+    check_spec(3);
+}
+
+#[test]
+fn fused_mlp_small_odd() {
+    check_spec(4);
 }
 
 #[test]
@@ -307,4 +332,84 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
     // Capacity 1000: four slices, of which the batch fills one and a bit.
     let got = run_gpu(&t, true, 1000);
     check_against_reference(&t, &got);
+}
+
+/// Samples per second of each pass of the ngp MLPs at 65,536 samples (wall clock of
+/// submit-and-wait, median of 3): `cargo test --release -p wgnerf-tests --test kernels --
+/// --ignored fused_mlp_rates --nocapture`.
+#[test]
+#[ignore = "a measurement, not a check"]
+fn fused_mlp_rates() {
+    let ctx = ctx();
+    let mut r = rng("fused_mlp rates");
+    let n = 65_536usize;
+    for spec in [MlpSpec::ngp_density(), MlpSpec::ngp_colour()] {
+        let t = Setup::new(&mut r, spec, 16, n);
+        let batch =
+            ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n as u32, n_points: 0, _pad: 0 }]);
+        let params = ctx.storage_init("params", &as_f32(&t.store));
+        let x = ctx.storage_init("x", &as_f32(&t.x));
+        let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
+        let acts = ctx.storage("acts", n as u64 * t.spec.acts_width() as u64 * 4);
+        let dy_a = ctx.storage_init("dy_a", &as_f32(&t.dy_a));
+        let dy_b = ctx.storage_init("dy_b", &as_f32(&t.dy_b));
+        let dz = ctx.storage("dz", n as u64 * t.spec.dz_width() as u64 * 4);
+        let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
+        let grad = ctx.storage("grad", t.store.len() as u64 * 4);
+        let fwd = FusedForward::new(ctx, &t.spec, &t.io, true).unwrap();
+        let bwd = FusedBackward::new(ctx, &t.spec, &t.io, &t.grads).unwrap();
+        let wg = FusedWeightGrad::new(ctx, &t.spec, &t.io, n as u32).unwrap();
+        let partials = ctx.storage("partials", wg.partials_len() * 4);
+        let fb = fwd
+            .bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
+        let bb = bwd.bind(
+            ctx,
+            &BackwardBuffers {
+                batch: &batch,
+                params: &params,
+                acts: &acts,
+                y: Some(&y),
+                dy_a: &dy_a,
+                dy_b: Some(&dy_b),
+                dz: &dz,
+                dx: Some(&dx),
+            },
+        );
+        let wb = wg.bind(
+            ctx,
+            &WeightGradBuffers {
+                batch: &batch,
+                x: &x,
+                acts: &acts,
+                dz: &dz,
+                partials: &partials,
+                grad: &grad,
+            },
+        );
+        let time = |f: &dyn Fn(&mut wgpu::ComputePass<'_>)| {
+            let mut v: Vec<f64> = (0..4)
+                .map(|_| {
+                    let t0 = std::time::Instant::now();
+                    run(f);
+                    t0.elapsed().as_secs_f64()
+                })
+                .skip(1)
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v[1]
+        };
+        let tf = time(&|p| fwd.record(p, &fb, n as u32));
+        let tb = time(&|p| bwd.record(p, &bb, n as u32));
+        let tw = time(&|p| wg.record(p, &wb, n as u32));
+        let gf = t.spec.forward_flops() as f64 * n as f64 / 1e9;
+        println!(
+            "{:?}: forward {:.0} samples/s ({:.2} GFLOP/s), backward {:.0}/s, weight grads {:.0}/s, all three {:.0}/s",
+            t.spec,
+            n as f64 / tf,
+            gf / tf,
+            n as f64 / tb,
+            n as f64 / tw,
+            n as f64 / (tf + tb + tw)
+        );
+    }
 }
