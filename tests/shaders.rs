@@ -136,3 +136,15 @@ fn generated_fused_mlp_kernels_validate() {
         }
     }
 }
+
+#[test]
+fn fused_mlp_gradient_wiring_is_checked() {
+    use wgnerf::mlp::{Cols, DySource, GradIo, MlpSpec};
+    let spec = MlpSpec::ngp_colour();
+    let at = Cols { col: 0, stride: 4 };
+    let ok = GradIo { dy_a: DySource { at, out: 0, width: 3 }, dy_b: None, dx: at, n_dx: 16 };
+    ok.validate(&spec).unwrap();
+    assert!(GradIo { dy_a: DySource { at, out: 1, width: 3 }, ..ok }.validate(&spec).is_err());
+    assert!(GradIo { n_dx: 33, ..ok }.validate(&spec).is_err());
+    assert!(GradIo { dy_b: Some(DySource { at, out: 0, width: 2 }), ..ok }.validate(&spec).is_err());
+}

@@ -98,6 +98,18 @@ pub struct GradIo {
     pub n_dx: u32,
 }
 
+impl GradIo {
+    /// The sources must land on outputs, `dy_b` be one column and `dx` cover inputs only.
+    pub fn validate(&self, spec: &MlpSpec) -> Result<()> {
+        let a = self.dy_a;
+        let b_ok = self.dy_b.is_none_or(|b| b.width == 1 && b.out < spec.n_out);
+        if a.out + a.width > spec.n_out || !b_ok || self.n_dx > spec.n_in {
+            return Err(Error::config(format!("MLP gradient wiring {self:?} does not fit {spec:?}")));
+        }
+        Ok(())
+    }
+}
+
 impl MlpSpec {
     /// instant-ngp's density MLP: 32 encoded inputs, one hidden layer of 64, 16 linear outputs.
     pub fn ngp_density() -> Self {

@@ -96,6 +96,7 @@ pub struct BackwardBuffers<'a> {
 impl FusedBackward {
     pub fn new(ctx: &GpuContext, spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> Result<Self> {
         check(ctx, spec, spec.backward_workgroup_bytes())?;
+        grads.validate(spec)?;
         let names = mlp::backward_bindings(spec, grads);
         let bindings: Vec<Binding> = names
             .iter()
