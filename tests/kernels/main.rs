@@ -6,6 +6,7 @@ mod camera_rays;
 mod composite;
 mod dispatch_args;
 mod encode;
+mod fused_mlp;
 mod hash_grid;
 mod loss;
 mod march;

@@ -16,6 +16,7 @@ pub mod estimator;
 pub mod gpu;
 pub mod kernels;
 pub mod metrics;
+pub mod mlp;
 pub mod model;
 pub mod network;
 pub mod params;

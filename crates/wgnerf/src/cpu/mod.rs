@@ -6,6 +6,7 @@ pub mod adam;
 pub mod camera_rays;
 pub mod composite;
 pub mod encode;
+pub mod fused_mlp;
 pub mod hash_grid;
 pub mod loss;
 pub mod march;

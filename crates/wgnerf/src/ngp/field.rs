@@ -1,0 +1,452 @@
+//! The ngp field: hash-grid encoding of the position → density MLP (16 geometry features, the
+//! first the density pre-activation) → with the spherical harmonics of the direction →
+//! colour MLP (sigmoid RGB). Every part reads its parameters from one store (`params`), at the
+//! offsets of its range, and writes per-sample rows whose layout `FieldLayout` fixes:
+//! `enc [n][E]` (E = levels × features), `geo [n][32]` (features 0..16, harmonics 16..32),
+//! `rgb [n][4]`.
+
+use crate::error::Result;
+use crate::gpu::GpuContext;
+use crate::kernels::adam::AdamGroup;
+use crate::kernels::dispatch_args::{Count, DispatchArgs};
+use crate::kernels::fused_mlp::{
+    BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
+};
+use crate::kernels::hash_grid::{HashGrid, HashGridBind, HashGridBuffers, HashGridIo, HashGridLayout};
+use crate::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
+use crate::mlp::{Cols, DySource, GradIo, MlpIo, MlpSpec, OutActivation};
+use crate::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::params::{ParamLayout, ParamRange};
+
+/// The field's shapes and where its parameters live.
+#[derive(Clone, Debug)]
+pub struct FieldLayout {
+    pub grid: HashGridLayout,
+    pub density: MlpSpec,
+    pub colour: MlpSpec,
+    pub params: ParamLayout,
+}
+
+impl FieldLayout {
+    pub fn new(config: &NgpConfig) -> Result<Self> {
+        config.validate()?;
+        let grid = config.grid.layout()?;
+        let density = MlpSpec {
+            n_in: grid.n_outputs(),
+            hidden: vec![config.density_hidden],
+            n_out: GEO_FEATURES,
+            skip: None,
+            out_activation: OutActivation::None,
+            bias: false,
+        };
+        let colour = MlpSpec {
+            n_in: GEO_WIDTH,
+            hidden: vec![config.colour_hidden; 2],
+            n_out: 3,
+            skip: None,
+            out_activation: OutActivation::Sigmoid,
+            bias: false,
+        };
+        density.validate()?;
+        colour.validate()?;
+        let mut params = ParamLayout::default();
+        let levels = grid
+            .levels
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (format!("level{i}"), vec![l.entries, grid.config.features], l.offset))
+            .collect();
+        params.push("hash_grid", grid.n_params() as u32, levels);
+        params.push("density_mlp", density.n_params(), density.tensors());
+        params.push("colour_mlp", colour.n_params(), colour.tensors());
+        Ok(FieldLayout { grid, density, colour, params })
+    }
+
+    /// Columns of the hash encoding.
+    pub fn enc_width(&self) -> u32 {
+        self.grid.n_outputs()
+    }
+
+    pub fn range(&self, name: &str) -> &ParamRange {
+        self.params.range(name).expect("the field's ranges")
+    }
+
+    /// Initial parameters: hash entries uniform in ±1e-4, Glorot MLP weights.
+    pub fn init_params(&self, seed: u32) -> Vec<f32> {
+        let mut p = vec![0.0f32; self.params.len() as usize];
+        let s = seed as u64;
+        self.grid.init(&mut p[self.range("hash_grid").span()], s ^ 0x6861_7368);
+        self.density.init(&mut p[self.range("density_mlp").span()], s ^ 0x6465_6e73);
+        self.colour.init(&mut p[self.range("colour_mlp").span()], s ^ 0x636f_6c72);
+        p
+    }
+
+    /// Adam's groups at `lr`: the hash tables (entries no sample touched skipped, their
+    /// scatter-added gradient zeroed), and the MLPs with L2 weight decay.
+    pub fn adam_groups(&self, config: &NgpConfig, lr: f64) -> Vec<AdamGroup> {
+        let grid = self.range("hash_grid");
+        let mlps_end = self.range("colour_mlp").end();
+        vec![
+            AdamGroup {
+                start: grid.offset,
+                end: grid.end(),
+                lr,
+                eps: config.eps,
+                weight_decay: 0.0,
+                skip_zero_grad: true,
+                zero_grad: true,
+            },
+            AdamGroup {
+                start: grid.end(),
+                end: mlps_end,
+                lr,
+                eps: config.eps,
+                weight_decay: config.weight_decay,
+                skip_zero_grad: false,
+                zero_grad: false,
+            },
+        ]
+    }
+
+    fn mlp_io(&self, range: &str, x: Cols, y: Cols, count: Count) -> MlpIo {
+        MlpIo { offset: self.range(range).offset, x, y, count }
+    }
+
+    fn density_io(&self, count: Count) -> MlpIo {
+        let e = self.enc_width();
+        self.mlp_io("density_mlp", Cols { col: 0, stride: e }, Cols { col: 0, stride: GEO_WIDTH }, count)
+    }
+
+    fn colour_io(&self) -> MlpIo {
+        let geo = Cols { col: 0, stride: GEO_WIDTH };
+        self.mlp_io("colour_mlp", geo, Cols { col: 0, stride: 4 }, Count::Samples)
+    }
+
+    fn grid_io(&self, count: Count, in_stride: u32, in_first: u32) -> HashGridIo {
+        let e = self.enc_width();
+        HashGridIo { count, in_stride, in_first, out_stride: e, out_col: 0, d_stride: e, d_col: 0 }
+    }
+}
+
+/// Per-sample buffers of a forward pass over packed samples (owned by the trainer or the
+/// renderer, sized for their capacity).
+pub struct SampleBuffers<'a> {
+    /// A `Batch`: `n_samples` bounds every pass.
+    pub batch: &'a wgpu::Buffer,
+    pub params: &'a wgpu::Buffer,
+    /// Packed samples: (u, t), (dir, dt) per sample.
+    pub samples: &'a wgpu::Buffer,
+    pub enc: &'a wgpu::Buffer,
+    pub geo: &'a wgpu::Buffer,
+    pub rgb: &'a wgpu::Buffer,
+}
+
+/// The field's forward over packed samples without keeping activations (renders).
+pub struct Inference {
+    grid: HashGrid,
+    sh: SphericalHarmonics,
+    density: FusedForward,
+    colour: FusedForward,
+}
+
+pub struct InferenceBinds {
+    grid: HashGridBind,
+    sh: wgpu::BindGroup,
+    density: wgpu::BindGroup,
+    colour: wgpu::BindGroup,
+}
+
+fn sh_io() -> ShIo {
+    ShIo { in_stride: 2, in_first: 1, out_stride: GEO_WIDTH, out_col: GEO_FEATURES }
+}
+
+impl Inference {
+    pub fn new(ctx: &GpuContext, field: &FieldLayout) -> Result<Self> {
+        Ok(Inference {
+            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
+            sh: SphericalHarmonics::new(ctx, &sh_io())?,
+            density: FusedForward::new(ctx, &field.density, &field.density_io(Count::Samples), false)?,
+            colour: FusedForward::new(ctx, &field.colour, &field.colour_io(), false)?,
+        })
+    }
+
+    /// `unused` stands in for the gradient buffers the encoding's layout declares.
+    pub fn bind(
+        &self,
+        ctx: &GpuContext,
+        field: &FieldLayout,
+        b: &SampleBuffers<'_>,
+        unused: &wgpu::Buffer,
+    ) -> InferenceBinds {
+        InferenceBinds {
+            grid: self.grid.bind(
+                ctx,
+                &field.grid_io(Count::Samples, 2, 0),
+                &HashGridBuffers {
+                    batch: b.batch,
+                    points: b.samples,
+                    params: b.params,
+                    enc: b.enc,
+                    d_enc: unused,
+                    grad: unused,
+                },
+            ),
+            sh: self.sh.bind(ctx, b.batch, b.samples, b.geo),
+            density: self.density.bind(
+                ctx,
+                &ForwardBuffers { batch: b.batch, params: b.params, x: b.enc, y: b.geo, acts: None },
+            ),
+            colour: self.colour.bind(
+                ctx,
+                &ForwardBuffers { batch: b.batch, params: b.params, x: b.geo, y: b.rgb, acts: None },
+            ),
+        }
+    }
+
+    /// Encoding, density MLP, harmonics, colour MLP over the batch's samples.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, binds: &InferenceBinds, args: &DispatchArgs) {
+        self.grid.record_indirect(pass, &binds.grid, args);
+        self.density.record_indirect(pass, &binds.density, args);
+        self.sh.record_indirect(pass, &binds.sh, args);
+        self.colour.record_indirect(pass, &binds.colour, args);
+    }
+}
+
+/// Density pre-activations at occupancy-grid points, in chunks (the encodings of all the
+/// points of an update would not fit one storage binding).
+pub struct PointDensity {
+    grid: HashGrid,
+    density: FusedForward,
+}
+
+/// Buffers of one chunk of points: `geo` receives the 16 features (σ̂ in column 0).
+pub struct PointBuffers<'a> {
+    /// A `Batch` whose `n_points` is the chunk's point count.
+    pub batch: &'a wgpu::Buffer,
+    pub params: &'a wgpu::Buffer,
+    pub points: &'a wgpu::Buffer,
+    pub enc: &'a wgpu::Buffer,
+    pub geo: &'a wgpu::Buffer,
+}
+
+pub struct PointBinds {
+    grid: HashGridBind,
+    density: wgpu::BindGroup,
+}
+
+impl PointDensity {
+    pub fn new(ctx: &GpuContext, field: &FieldLayout) -> Result<Self> {
+        let io = MlpIo { y: Cols { col: 0, stride: GEO_FEATURES }, ..field.density_io(Count::Points) };
+        Ok(PointDensity {
+            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
+            density: FusedForward::new(ctx, &field.density, &io, false)?,
+        })
+    }
+
+    /// The binds of the chunk of points starting at point `first`.
+    pub fn bind(
+        &self,
+        ctx: &GpuContext,
+        field: &FieldLayout,
+        first: u32,
+        b: &PointBuffers<'_>,
+        unused: &wgpu::Buffer,
+    ) -> PointBinds {
+        PointBinds {
+            grid: self.grid.bind(
+                ctx,
+                &field.grid_io(Count::Points, 1, first),
+                &HashGridBuffers {
+                    batch: b.batch,
+                    points: b.points,
+                    params: b.params,
+                    enc: b.enc,
+                    d_enc: unused,
+                    grad: unused,
+                },
+            ),
+            density: self.density.bind(
+                ctx,
+                &ForwardBuffers { batch: b.batch, params: b.params, x: b.enc, y: b.geo, acts: None },
+            ),
+        }
+    }
+
+    /// σ̂ of the chunk's `n` points into `geo` column 0.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, binds: &PointBinds, n: u32) {
+        self.grid.record(pass, &binds.grid, n);
+        self.density.record(pass, &binds.density, n);
+    }
+}
+
+/// The field's training passes: forward keeping activations, backward from the volume
+/// renderer's gradients to every parameter.
+pub struct Training {
+    grid: HashGrid,
+    sh: SphericalHarmonics,
+    density: FusedForward,
+    colour: FusedForward,
+    density_back: FusedBackward,
+    colour_back: FusedBackward,
+    density_wgrad: FusedWeightGrad,
+    colour_wgrad: FusedWeightGrad,
+}
+
+/// Training buffers, sized for the trainer's sample capacity.
+pub struct TrainingBuffers<'a> {
+    pub forward: SampleBuffers<'a>,
+    pub grad: &'a wgpu::Buffer,
+    pub density_acts: &'a wgpu::Buffer,
+    pub colour_acts: &'a wgpu::Buffer,
+    pub density_dz: &'a wgpu::Buffer,
+    pub colour_dz: &'a wgpu::Buffer,
+    /// dL/dσ̂ per sample (from the volume renderer).
+    pub d_sigma: &'a wgpu::Buffer,
+    /// dL/d rgb per sample (vec4, from the volume renderer).
+    pub d_rgb: &'a wgpu::Buffer,
+    /// dL/d geometry features `[n][16]` (the colour MLP's input gradient).
+    pub d_geo: &'a wgpu::Buffer,
+    /// dL/d encoding `[n][E]` (the density MLP's input gradient).
+    pub d_enc: &'a wgpu::Buffer,
+    pub density_partials: &'a wgpu::Buffer,
+    pub colour_partials: &'a wgpu::Buffer,
+}
+
+pub struct TrainingBinds {
+    grid: HashGridBind,
+    sh: wgpu::BindGroup,
+    density: wgpu::BindGroup,
+    colour: wgpu::BindGroup,
+    density_back: wgpu::BindGroup,
+    colour_back: wgpu::BindGroup,
+    density_wgrad: wgpu::BindGroup,
+    colour_wgrad: wgpu::BindGroup,
+}
+
+impl Training {
+    pub fn new(ctx: &GpuContext, field: &FieldLayout, max_samples: u32) -> Result<Self> {
+        let density_io = field.density_io(Count::Samples);
+        let colour_io = field.colour_io();
+        let colour_grads = GradIo {
+            dy_a: DySource { at: Cols { col: 0, stride: 4 }, out: 0, width: 3 },
+            dy_b: None,
+            dx: Cols { col: 0, stride: GEO_FEATURES },
+            n_dx: GEO_FEATURES,
+        };
+        let e = field.enc_width();
+        let density_grads = GradIo {
+            dy_a: DySource { at: Cols { col: 0, stride: GEO_FEATURES }, out: 0, width: GEO_FEATURES },
+            dy_b: Some(DySource { at: Cols { col: 0, stride: 1 }, out: 0, width: 1 }),
+            dx: Cols { col: 0, stride: e },
+            n_dx: e,
+        };
+        Ok(Training {
+            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
+            sh: SphericalHarmonics::new(ctx, &sh_io())?,
+            density: FusedForward::new(ctx, &field.density, &density_io, true)?,
+            colour: FusedForward::new(ctx, &field.colour, &colour_io, true)?,
+            density_back: FusedBackward::new(ctx, &field.density, &density_io, &density_grads)?,
+            colour_back: FusedBackward::new(ctx, &field.colour, &colour_io, &colour_grads)?,
+            density_wgrad: FusedWeightGrad::new(ctx, &field.density, &density_io, max_samples)?,
+            colour_wgrad: FusedWeightGrad::new(ctx, &field.colour, &colour_io, max_samples)?,
+        })
+    }
+
+    /// Floats of the two weight-gradient partial buffers.
+    pub fn partials_len(&self) -> (u64, u64) {
+        (self.density_wgrad.partials_len(), self.colour_wgrad.partials_len())
+    }
+
+    pub fn bind(&self, ctx: &GpuContext, field: &FieldLayout, b: &TrainingBuffers<'_>) -> TrainingBinds {
+        let f = &b.forward;
+        TrainingBinds {
+            grid: self.grid.bind(
+                ctx,
+                &field.grid_io(Count::Samples, 2, 0),
+                &HashGridBuffers {
+                    batch: f.batch,
+                    points: f.samples,
+                    params: f.params,
+                    enc: f.enc,
+                    d_enc: b.d_enc,
+                    grad: b.grad,
+                },
+            ),
+            sh: self.sh.bind(ctx, f.batch, f.samples, f.geo),
+            density: self.density.bind(
+                ctx,
+                &ForwardBuffers { batch: f.batch, params: f.params, x: f.enc, y: f.geo, acts: Some(b.density_acts) },
+            ),
+            colour: self.colour.bind(
+                ctx,
+                &ForwardBuffers { batch: f.batch, params: f.params, x: f.geo, y: f.rgb, acts: Some(b.colour_acts) },
+            ),
+            colour_back: self.colour_back.bind(
+                ctx,
+                &BackwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    acts: b.colour_acts,
+                    y: Some(f.rgb),
+                    dy_a: b.d_rgb,
+                    dy_b: None,
+                    dz: b.colour_dz,
+                    dx: Some(b.d_geo),
+                },
+            ),
+            density_back: self.density_back.bind(
+                ctx,
+                &BackwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    acts: b.density_acts,
+                    y: None,
+                    dy_a: b.d_geo,
+                    dy_b: Some(b.d_sigma),
+                    dz: b.density_dz,
+                    dx: Some(b.d_enc),
+                },
+            ),
+            colour_wgrad: self.colour_wgrad.bind(
+                ctx,
+                &WeightGradBuffers {
+                    batch: f.batch,
+                    x: f.geo,
+                    acts: b.colour_acts,
+                    dz: b.colour_dz,
+                    partials: b.colour_partials,
+                    grad: b.grad,
+                },
+            ),
+            density_wgrad: self.density_wgrad.bind(
+                ctx,
+                &WeightGradBuffers {
+                    batch: f.batch,
+                    x: f.enc,
+                    acts: b.density_acts,
+                    dz: b.density_dz,
+                    partials: b.density_partials,
+                    grad: b.grad,
+                },
+            ),
+        }
+    }
+
+    /// The forward over the batch's samples, keeping what the backward needs.
+    pub fn record_forward(&self, pass: &mut wgpu::ComputePass<'_>, b: &TrainingBinds, args: &DispatchArgs) {
+        self.grid.record_indirect(pass, &b.grid, args);
+        self.density.record_indirect(pass, &b.density, args);
+        self.sh.record_indirect(pass, &b.sh, args);
+        self.colour.record_indirect(pass, &b.colour, args);
+    }
+
+    /// From the volume renderer's dL/dσ̂ and dL/d rgb to the gradient of every parameter
+    /// (weights overwritten, hash entries added to: `grad`'s grid range must start at zero).
+    pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, b: &TrainingBinds, args: &DispatchArgs) {
+        self.colour_back.record_indirect(pass, &b.colour_back, args);
+        self.colour_wgrad.record_batch(pass, &b.colour_wgrad);
+        self.density_back.record_indirect(pass, &b.density_back, args);
+        self.density_wgrad.record_batch(pass, &b.density_wgrad);
+        self.grid.record_backward_indirect(pass, &b.grid, args);
+    }
+}

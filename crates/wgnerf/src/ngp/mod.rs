@@ -1,0 +1,161 @@
+//! The instant-ngp-class model: a multiresolution hash grid and spherical harmonics feeding two
+//! small fused MLPs (`field`), an occupancy grid that places packed samples
+//! (`crate::estimator`), and volume rendering over the packed ray ranges with early
+//! termination (`kernels::volume`); `trainer` runs a training step as one GPU submission,
+//! `renderer` renders views tile by tile.
+
+pub mod field;
+pub mod renderer;
+pub mod trainer;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{check_adam, SampleFrom};
+use crate::error::{Error, Result};
+use crate::estimator::SceneCube;
+use crate::kernels::hash_grid::HashGridConfig;
+
+/// The photometric loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LossKind {
+    L2,
+    Huber,
+}
+
+/// Everything that decides the ngp model's mathematics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NgpConfig {
+    pub grid: HashGridConfig,
+    /// Width of the density MLP's hidden layer.
+    pub density_hidden: u32,
+    /// Width of the colour MLP's two hidden layers.
+    pub colour_hidden: u32,
+    /// Cells per side of the occupancy grid.
+    pub occupancy_res: u32,
+    /// March steps along the scene cube's diagonal.
+    pub steps_per_diagonal: u32,
+    pub max_samples_per_ray: u32,
+    /// Samples a step trains on (the ray count follows from the samples per ray measured).
+    pub samples_per_step: u32,
+    pub lr: f64,
+    /// The learning rate is multiplied by `lr_decay` every `lr_decay_steps` steps, smoothly.
+    pub lr_decay: f64,
+    pub lr_decay_steps: u32,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    /// L2 weight decay on the MLP weights.
+    pub weight_decay: f64,
+    pub loss: LossKind,
+    pub huber_delta: f32,
+    /// Train on RGBA data against a random background colour per ray.
+    pub random_background: bool,
+    /// Grey level behind evaluations and renders.
+    pub background: f32,
+    pub sample_from: SampleFrom,
+    pub seed: u32,
+    /// The scene cube, fixed when a run starts (from the data's box, else the cameras).
+    pub cube: Option<SceneCube>,
+}
+
+impl Default for NgpConfig {
+    /// instant-ngp's NeRF configuration.
+    fn default() -> Self {
+        NgpConfig {
+            grid: HashGridConfig::default(),
+            density_hidden: 64,
+            colour_hidden: 64,
+            occupancy_res: 128,
+            steps_per_diagonal: crate::estimator::STEPS_PER_DIAGONAL,
+            max_samples_per_ray: crate::estimator::MAX_SAMPLES_PER_RAY,
+            samples_per_step: 1 << 18,
+            lr: 1e-2,
+            lr_decay: 0.33,
+            lr_decay_steps: 10_000,
+            beta1: 0.9,
+            beta2: 0.99,
+            eps: 1e-15,
+            weight_decay: 1e-6,
+            loss: LossKind::L2,
+            huber_delta: 0.1,
+            random_background: true,
+            background: 1.0,
+            sample_from: SampleFrom::All,
+            seed: 0,
+            cube: None,
+        }
+    }
+}
+
+/// Outputs of the density MLP (geometry features, the first one the density pre-activation).
+pub const GEO_FEATURES: u32 = 16;
+/// Columns of the colour MLP's input: the geometry features, then 16 spherical harmonics.
+pub const GEO_WIDTH: u32 = 32;
+
+impl NgpConfig {
+    pub fn lr_at(&self, step: u32) -> f64 {
+        self.lr * self.lr_decay.powf(step as f64 / self.lr_decay_steps.max(1) as f64)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.grid.validate()?;
+        for (flag, w) in [("--density-hidden", self.density_hidden), ("--colour-hidden", self.colour_hidden)] {
+            if !(8..=256).contains(&w) || w % 8 != 0 {
+                return Err(Error::config(format!("{flag} {w} must be a multiple of 8 between 8 and 256")));
+            }
+        }
+        if !self.occupancy_res.is_power_of_two() || !(16..=256).contains(&self.occupancy_res) {
+            return Err(Error::config(format!(
+                "--occupancy-res {} must be a power of two between 16 and 256",
+                self.occupancy_res
+            )));
+        }
+        if !(16..=8192).contains(&self.steps_per_diagonal) {
+            return Err(Error::config(format!(
+                "--steps-per-diagonal {} must be between 16 and 8192",
+                self.steps_per_diagonal
+            )));
+        }
+        if !(1..=4096).contains(&self.max_samples_per_ray) {
+            return Err(Error::config(format!(
+                "--max-samples-per-ray {} must be between 1 and 4096",
+                self.max_samples_per_ray
+            )));
+        }
+        if !(1024..=1 << 24).contains(&self.samples_per_step) {
+            return Err(Error::config(format!(
+                "--samples-per-step {} must be between 1024 and 16777216",
+                self.samples_per_step
+            )));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(Error::config(format!("--lr {} must be positive", self.lr)));
+        }
+        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) || self.lr_decay_steps == 0 {
+            return Err(Error::config("--lr-decay must be positive and --lr-decay-steps at least 1"));
+        }
+        check_adam(self.beta1, self.beta2, self.eps)?;
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return Err(Error::config(format!("--weight-decay {} must be non-negative", self.weight_decay)));
+        }
+        if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
+            return Err(Error::config(format!("--huber-delta {} must be positive", self.huber_delta)));
+        }
+        if !(0.0..=1.0).contains(&self.background) {
+            return Err(Error::config(format!("--background {} must be a grey level in [0, 1]", self.background)));
+        }
+        if let Some(c) = &self.cube {
+            if !(c.lo.iter().all(|v| v.is_finite()) && c.size.is_finite() && c.size > 0.0) {
+                return Err(Error::config("the scene cube must be finite with a positive side"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The cube training and rendering use (set when a run starts).
+    pub fn cube(&self) -> Result<SceneCube> {
+        self.cube.ok_or_else(|| Error::config("the ngp model needs its scene cube set before training"))
+    }
+}

@@ -1,0 +1,502 @@
+//! Training the ngp model: a step is one submission with no readback — rays, marching through
+//! the occupancy grid into packed samples, indirect dispatch sizes from the GPU's sample count,
+//! the field forward, volume rendering fused with the loss and its backward, the field
+//! backward, Adam — preceded every 16 steps by an occupancy-grid update. The ray count of a
+//! step follows the samples per ray: every `ADAPT_EVERY` steps the 16-byte batch record is read
+//! back (the one readback between log points; without it the ray count could not track how the
+//! grid empties) and the next steps draw `samples_per_step / samples_per_ray` rays.
+
+use std::sync::Arc;
+
+use crate::camera::Camera;
+use crate::checkpoint::{Checkpoint, OccupancyState};
+use crate::config::SampleFrom;
+use crate::error::{Error, Result};
+use crate::estimator::{visible_cells, MarchSettings, OccupancyGrid, SceneCube};
+use crate::gpu::GpuContext;
+use crate::kernels::adam::{Adam, AdamGpu};
+use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_IMAGES};
+use crate::kernels::dispatch_args::DispatchArgs;
+use crate::kernels::march::block_sums_len;
+use crate::kernels::rays::upload_images;
+use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
+use crate::kernels::BatchGpu;
+use crate::model::ModelConfig;
+use crate::ngp::field::{FieldLayout, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds, TrainingBuffers};
+use crate::ngp::renderer::NgpRenderer;
+use crate::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::renderer::RenderedView;
+use crate::rng;
+use crate::trainer::TrainState;
+use crate::training::Learner;
+
+/// Steps between reads of the batch record that adapt the ray count.
+pub const ADAPT_EVERY: u32 = 16;
+/// Points of the occupancy update evaluated per dispatch.
+const POINT_CHUNK: u32 = 1 << 18;
+/// Room for this many times the target samples, so a step whose rays run longer than the
+/// last measurement still fits (the rays that do not are dropped, not truncated).
+const CAPACITY_SLACK: f64 = 1.5;
+
+/// The volume renderer's configuration for `config`.
+pub fn volume_config(config: &NgpConfig) -> VolumeConfig {
+    let loss = match config.loss {
+        LossKind::L2 => Loss::L2,
+        LossKind::Huber => Loss::Huber { delta: config.huber_delta },
+    };
+    VolumeConfig { activation: volume::Activation::Exp, loss, sigma_col: 0, geo_stride: GEO_WIDTH }
+}
+
+/// The scene cube for a new run: the data's box, else the one the cameras look at.
+pub fn scene_cube(scene_box: Option<crate::dataset::Aabb>, cameras: &[Camera]) -> Result<SceneCube> {
+    match scene_box {
+        Some(b) => Ok(SceneCube::around(b.lo, b.hi)),
+        None => SceneCube::from_cameras(cameras),
+    }
+}
+
+struct Buffers {
+    batch: wgpu::Buffer,
+    gen: wgpu::Buffer,
+    march: wgpu::Buffer,
+    rays: wgpu::Buffer,
+    targets: wgpu::Buffer,
+    ray_ranges: wgpu::Buffer,
+    loss_partials: wgpu::Buffer,
+}
+
+/// The occupancy update's chunks: a batch record and binds per chunk of points.
+struct PointChunks {
+    kernel: PointDensity,
+    batches: Vec<wgpu::Buffer>,
+    binds: Vec<(PointBinds, wgpu::BindGroup)>,
+    update: wgpu::BindGroup,
+}
+
+pub struct NgpLearner {
+    ctx: Arc<GpuContext>,
+    pub config: NgpConfig,
+    pub field: FieldLayout,
+    step: u32,
+    n_images: u32,
+    params: wgpu::Buffer,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    pub grid: OccupancyGrid,
+    capacity: u32,
+    max_rays: u32,
+    n_rays: u32,
+    buffers: Buffers,
+    rays: CameraRays,
+    rays_bind: wgpu::BindGroup,
+    march_bind: wgpu::BindGroup,
+    args: DispatchArgs,
+    args_bind: wgpu::BindGroup,
+    training: Training,
+    training_binds: TrainingBinds,
+    volume: Volume,
+    volume_bind: wgpu::BindGroup,
+    adam: Adam,
+    adam_bind: wgpu::BindGroup,
+    points: PointChunks,
+    renderer: NgpRenderer,
+    in_flight: Option<wgpu::SubmissionIndex>,
+    /// Owns the buffers the bind groups above refer to.
+    _keep: Vec<wgpu::Buffer>,
+}
+
+impl NgpLearner {
+    /// A trainer on `cameras` with RGBA8 `images` (all of one size), continuing from `state`
+    /// (and the occupancy grid of a checkpoint, if resumed). `config.cube` must be set.
+    pub fn new(
+        ctx: Arc<GpuContext>,
+        config: NgpConfig,
+        cameras: &[Camera],
+        images: &[&[u8]],
+        state: &TrainState,
+        occupancy: Option<&OccupancyState>,
+    ) -> Result<Self> {
+        config.validate()?;
+        let field = FieldLayout::new(&config)?;
+        let n = field.params.len() as usize;
+        if [state.params.len(), state.m.len(), state.v.len()].iter().any(|&l| l != n) {
+            return Err(Error::config(format!("state holds {} parameters, the model has {n}", state.params.len())));
+        }
+        crate::trainer::check_views(cameras, images, &ctx)?;
+        let cube = config.cube()?;
+        let res = config.occupancy_res;
+        let dt = cube.dt(config.steps_per_diagonal);
+        let mask = visible_cells(cameras, &cube, res);
+        let grid = OccupancyGrid::new(&ctx, cube, res, &mask, dt)?;
+        if let Some(o) = occupancy {
+            grid.restore(&ctx, o)?;
+        }
+
+        // Capacity: the target samples with slack, within one storage binding of the widest
+        // per-sample buffer (the colour MLP's activations).
+        let binding = ctx.limits.max_storage_buffer_binding_size;
+        let widest = (field.colour.acts_width().max(field.colour.dz_width()).max(field.enc_width()).max(GEO_WIDTH)
+            as u64)
+            * 4;
+        let capacity = ((config.samples_per_step as f64 * CAPACITY_SLACK) as u64).min(binding / widest) as u32;
+        let capacity = capacity / 256 * 256;
+        if capacity < 1024 {
+            return Err(Error::Unsupported {
+                adapter: ctx.adapter.name.clone(),
+                reason: format!("its storage bindings ({binding} bytes) hold fewer than 1024 samples"),
+            });
+        }
+        let max_rays = (capacity / 2).max(64);
+        let s = capacity as u64;
+        let r = max_rays as u64;
+        let e = field.enc_width() as u64;
+        let storage = |label: &str, bytes: u64| ctx.storage(label, bytes);
+        let batch = ctx.create_buffer("batch", 16, crate::gpu::storage_usage());
+        let samples = storage("samples", s * 32);
+        let enc = storage("enc", s * e * 4);
+        let geo = storage("geo", s * GEO_WIDTH as u64 * 4);
+        let rgb = storage("rgb", s * 16);
+        let grad = ctx.storage_init("grad", &vec![0f32; n]);
+        let density_acts = storage("density acts", s * field.density.acts_width() as u64 * 4);
+        let colour_acts = storage("colour acts", s * field.colour.acts_width() as u64 * 4);
+        let density_dz = storage("density dz", s * field.density.dz_width() as u64 * 4);
+        let colour_dz = storage("colour dz", s * field.colour.dz_width() as u64 * 4);
+        let d_sigma = storage("d_sigma", s * 4);
+        let d_rgb = storage("d_rgb", s * 16);
+        let d_geo = storage("d_geo", s * GEO_FEATURES as u64 * 4);
+        let d_enc = storage("d_enc", s * e * 4);
+        let ray_used = storage("ray_used", r * 4);
+        let buffers = Buffers {
+            gen: ctx.uniform_init("ray gen", &RayGenGpu::default()),
+            march: grid.march_params_buffer(&ctx),
+            rays: storage("rays", r * 32),
+            targets: storage("targets", r * 16),
+            ray_ranges: storage("ray ranges", r * 8),
+            loss_partials: storage("loss partials", volume::loss_slots(max_rays) as u64 * 4),
+            batch,
+        };
+        let training = Training::new(&ctx, &field, capacity)?;
+        let (pd, pc) = training.partials_len();
+        let density_partials = storage("density partials", pd * 4);
+        let colour_partials = storage("colour partials", pc * 4);
+        let params = ctx.storage_init("params", &state.params);
+        let m = ctx.storage_init("adam m", &state.m);
+        let v = ctx.storage_init("adam v", &state.v);
+        let cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
+        let cameras_buf = ctx.storage_init("cameras", &cams);
+        let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
+        let no_pixels = ctx.storage("no pixel list (training draws its pixels)", 4);
+        let rays = CameraRays::new(&ctx)?;
+        let b = &buffers;
+        let rays_bind = rays.bind(
+            &ctx,
+            &CameraRaysBuffers {
+                gen: &b.gen,
+                batch: &b.batch,
+                cameras: &cameras_buf,
+                rays: &b.rays,
+                images: &images_view,
+                targets: &b.targets,
+                pixels: &no_pixels,
+            },
+        );
+        let block_sums = storage("block sums", block_sums_len(max_rays) as u64 * 4);
+        let march_bind = grid.bind_march(&ctx, &b.march, &b.batch, &b.rays, &b.ray_ranges, &block_sums, &samples);
+        let args = DispatchArgs::new(&ctx)?;
+        let args_bind = args.bind(&ctx, &b.batch);
+        let training_binds = training.bind(
+            &ctx,
+            &field,
+            &TrainingBuffers {
+                forward: SampleBuffers { batch: &b.batch, params: &params, samples: &samples, enc: &enc, geo: &geo, rgb: &rgb },
+                grad: &grad,
+                density_acts: &density_acts,
+                colour_acts: &colour_acts,
+                density_dz: &density_dz,
+                colour_dz: &colour_dz,
+                d_sigma: &d_sigma,
+                d_rgb: &d_rgb,
+                d_geo: &d_geo,
+                d_enc: &d_enc,
+                density_partials: &density_partials,
+                colour_partials: &colour_partials,
+            },
+        );
+        let volume = Volume::new(&ctx, &volume_config(&config))?;
+        let volume_bind = volume.bind_train(
+            &ctx,
+            &TrainBuffers {
+                batch: &b.batch,
+                ray_ranges: &b.ray_ranges,
+                samples: &samples,
+                geo: &geo,
+                rgb: &rgb,
+                targets: &b.targets,
+                d_sigma: &d_sigma,
+                d_rgb: &d_rgb,
+                loss_partials: &b.loss_partials,
+                ray_used: &ray_used,
+            },
+        );
+        let adam = Adam::new(&ctx, n as u32)?;
+        let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v);
+        let points = PointChunks::new(&ctx, &field, &grid, &params)?;
+        let renderer = NgpRenderer::new(ctx.clone(), &config, crate::renderer::DEFAULT_TILE_RAYS)?;
+        let n_rays = initial_rays(&config, max_rays);
+        ctx.check()?;
+        Ok(NgpLearner {
+            n_images: cameras.len() as u32,
+            step: state.step,
+            config,
+            field,
+            params,
+            m,
+            v,
+            grid,
+            capacity,
+            max_rays,
+            n_rays,
+            buffers,
+            rays,
+            rays_bind,
+            march_bind,
+            args,
+            args_bind,
+            training,
+            training_binds,
+            volume,
+            volume_bind,
+            adam,
+            adam_bind,
+            points,
+            renderer,
+            in_flight: None,
+            _keep: vec![
+                samples, enc, geo, rgb, grad, density_acts, colour_acts, density_dz, colour_dz, d_sigma, d_rgb,
+                d_geo, d_enc, ray_used, density_partials, colour_partials, cameras_buf, no_pixels, block_sums,
+            ],
+            ctx,
+        })
+    }
+
+    /// Packed samples a step has room for.
+    pub fn capacity(&self) -> u32 {
+        self.capacity
+    }
+
+    /// Rays the next step draws.
+    pub fn n_rays(&self) -> u32 {
+        self.n_rays
+    }
+
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// The live parameter buffer.
+    pub fn params(&self) -> &wgpu::Buffer {
+        &self.params
+    }
+
+    fn write_step_uniforms(&self) {
+        let (c, t) = (&self.config, self.step);
+        let image = match c.sample_from {
+            SampleFrom::Single => rng::step_image(c.seed, t, self.n_images),
+            SampleFrom::All => ALL_IMAGES,
+        };
+        let gen = RayGenGpu {
+            seed: c.seed,
+            step: t,
+            image,
+            key: rng::step_key(c.seed, t),
+            n_images: self.n_images,
+            ..Default::default()
+        };
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.buffers.gen, 0, bytemuck::bytes_of(&gen));
+        q.write_buffer(&self.buffers.batch, 0, bytemuck::bytes_of(&BatchGpu { n_rays: self.n_rays, ..Default::default() }));
+        let settings = MarchSettings {
+            training: true,
+            seed: c.seed,
+            step: t,
+            capacity: self.capacity,
+            max_samples_per_ray: c.max_samples_per_ray,
+        };
+        self.grid.write_march_params(&self.ctx, &self.buffers.march, &settings);
+        let bg = if c.random_background {
+            Background::Random { seed: c.seed }
+        } else {
+            Background::Constant([c.background; 3])
+        };
+        self.volume.set_train(&self.ctx, volume::TRAIN_MIN_TRANSMITTANCE, bg, t);
+        let groups = self.field.adam_groups(c, c.lr_at(t));
+        self.adam
+            .set(&self.ctx, &AdamGpu::at(t + 1, c.beta1, c.beta2, &groups))
+            .expect("the field's groups cover its parameters");
+    }
+
+    /// Every pass of step `self.step` into `pass`.
+    fn record_step(&self, pass: &mut wgpu::ComputePass<'_>) {
+        if self.grid.needs_update(self.step) {
+            self.points.record(&self.ctx, pass, &self.grid, self.step, self.config.seed);
+        }
+        self.rays.record_train(pass, &self.rays_bind, self.n_rays);
+        self.grid.record_march(pass, &self.march_bind, self.n_rays, None);
+        self.args.record(pass, &self.args_bind);
+        self.training.record_forward(pass, &self.training_binds, &self.args);
+        self.volume.record_train(pass, &self.volume_bind, self.n_rays);
+        self.training.record_backward(pass, &self.training_binds, &self.args);
+        self.adam.record(pass, &self.adam_bind);
+    }
+
+    /// Reads the batch record of the last step: (rays, packed samples).
+    fn last_batch(&mut self) -> Result<BatchGpu> {
+        self.finish_queue()?;
+        Ok(self.ctx.read::<BatchGpu>(&self.buffers.batch, 0, 1)?[0])
+    }
+
+    fn finish_queue(&mut self) -> Result<()> {
+        self.in_flight = None;
+        self.ctx.wait()
+    }
+
+    /// The ray count for a measured batch: the target samples at its samples per ray.
+    fn adapt(&mut self, b: BatchGpu) {
+        if b.n_rays == 0 {
+            return;
+        }
+        let per_ray = (b.n_samples as f64 / b.n_rays as f64).max(1.0);
+        let rays = (self.config.samples_per_step as f64 / per_ray) as u32;
+        self.n_rays = rays.clamp(64, self.max_rays) / 64 * 64;
+    }
+
+    /// The occupancy grid's state, for a checkpoint.
+    pub fn occupancy(&mut self) -> Result<OccupancyState> {
+        self.finish_queue()?;
+        self.grid.state(&self.ctx)
+    }
+
+    /// Parameters and Adam moments.
+    pub fn state(&mut self) -> Result<TrainState> {
+        self.finish_queue()?;
+        Ok(TrainState {
+            step: self.step,
+            params: self.ctx.read_all(&self.params)?,
+            m: self.ctx.read_all(&self.m)?,
+            v: self.ctx.read_all(&self.v)?,
+        })
+    }
+}
+
+fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
+    // Until the first measurement: a guess of 64 samples a ray.
+    (config.samples_per_step / 64).clamp(64, max_rays) / 64 * 64
+}
+
+impl PointChunks {
+    fn new(ctx: &GpuContext, field: &FieldLayout, grid: &OccupancyGrid, params: &wgpu::Buffer) -> Result<Self> {
+        let kernel = PointDensity::new(ctx, field)?;
+        let n_cells = grid.n_cells();
+        let chunk = POINT_CHUNK.min(n_cells);
+        let e = field.enc_width() as u64;
+        let enc = ctx.storage("point enc", chunk as u64 * e * 4);
+        let geo = ctx.storage("point geo", chunk as u64 * GEO_FEATURES as u64 * 4);
+        let unused = ctx.storage("no gradients (inference)", 4);
+        let mut batches = Vec::new();
+        let mut binds = Vec::new();
+        for first in (0..n_cells).step_by(chunk as usize) {
+            let batch = ctx.create_buffer("point chunk batch", 16, crate::gpu::storage_usage());
+            let b = PointBuffers { batch: &batch, params, points: &grid.points, enc: &enc, geo: &geo };
+            let density = kernel.bind(ctx, field, first, &b, &unused);
+            let splat = grid.bind_splat(ctx, &batch, &geo, 0, GEO_FEATURES, first);
+            binds.push((density, splat));
+            batches.push(batch);
+        }
+        let whole_batch = ctx.create_buffer("occupancy batch", 16, crate::gpu::storage_usage());
+        let update = grid.bind_update(ctx, &whole_batch, &geo, 0, GEO_FEATURES);
+        batches.push(whole_batch);
+        Ok(PointChunks { kernel, batches, binds, update })
+    }
+
+    /// The occupancy update of `step`: points, their densities chunk by chunk, the splat of
+    /// each chunk, then the decayed max, mean and bitfield over all cells.
+    fn record(&self, ctx: &GpuContext, pass: &mut wgpu::ComputePass<'_>, grid: &OccupancyGrid, step: u32, seed: u32) {
+        grid.record_points(ctx, pass, &self.update, step, seed);
+        let n_points = grid.n_points(step);
+        let chunk = POINT_CHUNK.min(grid.n_cells());
+        for (i, (density, splat)) in self.binds.iter().enumerate() {
+            let first = i as u32 * chunk;
+            if first >= n_points {
+                break;
+            }
+            let n = chunk.min(n_points - first);
+            let record = BatchGpu { n_points: n, ..Default::default() };
+            ctx.queue.write_buffer(&self.batches[i], 0, bytemuck::bytes_of(&record));
+            self.kernel.record(pass, density, n);
+            grid.record_splat(pass, splat, n);
+        }
+        grid.record_cells_update(pass, &self.update);
+    }
+}
+
+impl Learner for NgpLearner {
+    fn step(&mut self) -> Result<()> {
+        if self.step % ADAPT_EVERY == 0 && self.step > 0 {
+            let b = self.last_batch()?;
+            self.adapt(b);
+        }
+        self.write_step_uniforms();
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("ngp train step"),
+                timestamp_writes: None,
+            });
+            self.record_step(&mut pass);
+        }
+        if let Some(prev) = self.in_flight.take() {
+            self.ctx
+                .device
+                .poll(wgpu::PollType::Wait { submission_index: Some(prev), timeout: None })
+                .map_err(|e| Error::Gpu(format!("waiting for step {}: {e}", self.step)))?;
+        }
+        self.in_flight = Some(self.ctx.queue.submit([encoder.finish()]));
+        self.step += 1;
+        self.ctx.check()
+    }
+
+    fn step_count(&self) -> u32 {
+        self.step
+    }
+
+    fn last_loss(&mut self) -> Result<f64> {
+        let b = self.last_batch()?;
+        let partials: Vec<f32> = self.ctx.read_all(&self.buffers.loss_partials)?;
+        let slots = volume::loss_slots(b.n_rays.max(1)) as usize;
+        let sum: f64 = partials[..slots.min(partials.len())].iter().map(|&v| v as f64).sum();
+        Ok(sum / (3.0 * b.n_rays.max(1) as f64))
+    }
+
+    fn lr_at(&self, step: u32) -> f64 {
+        self.config.lr_at(step)
+    }
+
+    fn rays_per_step(&self) -> f64 {
+        self.n_rays as f64
+    }
+
+    fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
+        self.finish_queue()?;
+        self.renderer.render(&self.params, &self.grid.bits, camera, &mut |_, _| {})
+    }
+
+    fn checkpoint(&mut self) -> Result<Checkpoint> {
+        let state = self.state()?;
+        let occupancy = Some(self.occupancy()?);
+        Ok(Checkpoint { model: ModelConfig::Ngp(self.config.clone()), state, occupancy })
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        self.finish_queue()
+    }
+}
