@@ -28,6 +28,10 @@ fn every_kernel_validates() {
                 vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
                 vec![("WG", 64.0), ("N", 37.0), ("K", 250.0), ("M", 3.0)],
             ],
+            "volume" => [0.0, 1.0]
+                .into_iter()
+                .flat_map(|a| [0.0, 1.0].map(|l| vec![("WG", 64.0), ("ACTIVATION", a), ("LOSS", l)]))
+                .collect(),
             _ => vec![vec![]],
         };
         for constants in sets {
@@ -59,6 +63,11 @@ fn the_device_minimum_covers_every_kernels_storage_buffers() {
     assert_eq!(allowed, 8, "the minimum is WebGPU's default per-stage limit");
     for (name, _, _) in KERNELS {
         let n = wgnerf::shaders::storage_buffers(name).unwrap();
+        // Kernels past the minimum check the adapter for what they bind in their wrapper.
+        let allowed = match *name {
+            "volume" => wgnerf::kernels::volume::TRAIN_STORAGE_BUFFERS as usize,
+            _ => allowed,
+        };
         assert!(n <= allowed, "{name} binds {n} storage buffers, the device minimum is {allowed}");
     }
 }
@@ -79,6 +88,19 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(ChunkGpu, index),
     ];
     wgnerf::shaders::check_mirror(&src, "Chunk", size_of::<ChunkGpu>(), &chunk).unwrap();
+    use wgnerf::kernels::volume::VolumeGpu;
+    let volume = [
+        offset_of!(VolumeGpu, sigma_col),
+        offset_of!(VolumeGpu, geo_stride),
+        offset_of!(VolumeGpu, min_transmittance),
+        offset_of!(VolumeGpu, huber_delta),
+        offset_of!(VolumeGpu, background),
+        offset_of!(VolumeGpu, random_background),
+        offset_of!(VolumeGpu, seed),
+        offset_of!(VolumeGpu, step),
+    ];
+    let volume_src = wgnerf::shaders::source("volume");
+    wgnerf::shaders::check_mirror(&volume_src, "Volume", size_of::<VolumeGpu>(), &volume).unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

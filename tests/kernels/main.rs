@@ -10,6 +10,7 @@ mod matmul;
 mod mlp_backward;
 mod mlp_forward;
 mod rays;
+mod volume;
 mod weight_grad;
 
 use glam::DVec3;

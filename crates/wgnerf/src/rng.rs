@@ -1,6 +1,7 @@
-//! Counter-based random numbers shared bit for bit with `shaders/rays.wgsl`: every random
-//! choice of a training step is a hash of (seed, step, ray, sample), so a resumed run draws
-//! exactly what an uninterrupted one would, and the CPU reference draws what the GPU draws.
+//! Counter-based random numbers shared bit for bit with `shaders/rays.wgsl` and
+//! `shaders/volume.wgsl`: every random choice of a training step is a hash of (seed, step,
+//! ray, sample), so a resumed run draws exactly what an uninterrupted one would, and the CPU
+//! reference draws what the GPU draws.
 
 /// PCG-RXS-M-XS hash of one 32-bit word (Jarzynski & Olano, "Hash Functions for GPU Rendering").
 pub fn pcg(v: u32) -> u32 {
@@ -31,6 +32,15 @@ pub fn step_image(seed: u32, step: u32, n_images: u32) -> u32 {
 /// The jitter of sample `s` of global ray `ray` in step `step`, in [0, 1).
 pub fn jitter(seed: u32, step: u32, ray: u32, s: u32, n_samples: u32) -> f32 {
     unit(hash3(seed ^ 0x9e37_79b9, step, ray.wrapping_mul(n_samples).wrapping_add(s)))
+}
+
+/// The random background of global ray `ray` in step `step` (mirrored in `shaders/volume.wgsl`):
+/// a uniform RGB in [0, 1)^3, one hash per channel. Training on it makes the field learn
+/// transparency instead of baking one background colour into the scene.
+pub fn background(seed: u32, step: u32, ray: u32) -> [f32; 3] {
+    let key = seed ^ 0x6a09_e667;
+    let c = ray.wrapping_mul(3);
+    [0u32, 1, 2].map(|k| unit(hash3(key, step, c.wrapping_add(k))))
 }
 
 /// A bijection of [0, n) for i < n: a 4-round Feistel network on the smallest even-bit power

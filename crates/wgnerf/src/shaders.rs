@@ -37,6 +37,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("adam", include_str!("../../../shaders/adam.wgsl"), &[]),
     ("matmul", include_str!("../../../shaders/matmul.wgsl"), &[]),
     ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
+    ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name.

@@ -9,3 +9,4 @@ pub mod loss;
 pub mod mlp;
 pub mod rays;
 pub mod step;
+pub mod volume;

@@ -10,6 +10,7 @@ pub mod matmul;
 pub mod mlp_backward;
 pub mod mlp_forward;
 pub mod rays;
+pub mod volume;
 pub mod weight_grad;
 
 /// Mirrors `struct Chunk` in the shaders: the slice of a batch one dispatch works on.

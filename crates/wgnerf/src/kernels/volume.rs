@@ -1,0 +1,282 @@
+//! Host side of `shaders/volume.wgsl`: volume rendering over packed ray ranges with early
+//! termination, as the fused training pass (forward, loss, backward) and the render pass.
+
+use crate::error::Result;
+use crate::gpu::{Binding, GpuContext, Kernel, Requirements};
+use crate::kernels::dispatch_args::{Count, DispatchArgs};
+use crate::kernels::whole;
+
+/// Rays per workgroup (one invocation each); the indirect dispatches use
+/// `DispatchArgs::offset(Count::Rays, GROUP)`.
+pub const GROUP: u32 = 64;
+
+/// Storage buffers the training entry binds: more than `Requirements::minimum()`, so
+/// `Volume::new` checks the adapter for them (render binds 8).
+pub const TRAIN_STORAGE_BUFFERS: u32 = 10;
+
+/// instant-ngp's termination threshold for training.
+pub const TRAIN_MIN_TRANSMITTANCE: f32 = 1e-4;
+
+/// The density activation: sigma = act(sigma_hat).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    /// instant-ngp's; its derivative is taken at sigma_hat clamped to [-15, 15].
+    Exp = 0,
+    /// The seed model's.
+    Relu = 1,
+}
+
+/// The photometric loss, either way a mean over the batch's rays and 3 channels (dropped
+/// rays count in the mean but add nothing).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Loss {
+    /// (C - target)^2.
+    L2,
+    /// instant-ngp's Huber: d^2 / (2 delta) for |d| <= delta, |d| - delta / 2 beyond.
+    Huber { delta: f32 },
+}
+
+impl Loss {
+    fn index(self) -> u32 {
+        match self {
+            Loss::L2 => 0,
+            Loss::Huber { .. } => 1,
+        }
+    }
+
+    fn delta(self) -> f32 {
+        match self {
+            Loss::L2 => 1.0,
+            Loss::Huber { delta } => delta,
+        }
+    }
+}
+
+/// What lies behind the scene in training.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Background {
+    Constant([f32; 3]),
+    /// `rng::background(seed, step, ray)` per ray and step.
+    Random {
+        seed: u32,
+    },
+}
+
+/// What a `Volume` is built for: fixed for its pipelines.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VolumeConfig {
+    pub activation: Activation,
+    pub loss: Loss,
+    /// Where sigma_hat is in the field's `geo` rows: column `sigma_col` of rows of
+    /// `geo_stride` floats.
+    pub sigma_col: u32,
+    pub geo_stride: u32,
+}
+
+/// Mirrors `struct Volume` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct VolumeGpu {
+    pub sigma_col: u32,
+    pub geo_stride: u32,
+    pub min_transmittance: f32,
+    pub huber_delta: f32,
+    pub background: [f32; 4],
+    pub random_background: u32,
+    pub seed: u32,
+    pub step: u32,
+    pub _pad: u32,
+}
+
+/// Buffers of the training entry; sample arrays are indexed by packed sample, ray arrays by
+/// the batch's ray.
+pub struct TrainBuffers<'a> {
+    /// `Batch` (n_rays is read).
+    pub batch: &'a wgpu::Buffer,
+    /// `(first, count)` per ray, `first = u32::MAX` for a dropped ray.
+    pub ray_ranges: &'a wgpu::Buffer,
+    /// `(u, t), (dir, dt)` per sample.
+    pub samples: &'a wgpu::Buffer,
+    pub geo: &'a wgpu::Buffer,
+    /// Sigmoid RGB in xyz per sample.
+    pub rgb: &'a wgpu::Buffer,
+    /// Straight RGBA per ray (alpha = coverage).
+    pub targets: &'a wgpu::Buffer,
+    /// Written: dL/dsigma_hat per sample of every ray (0 behind termination).
+    pub d_sigma: &'a wgpu::Buffer,
+    /// Written: dL/drgb (xyz, w = 0) per sample of every ray.
+    pub d_rgb: &'a wgpu::Buffer,
+    /// Written: every slot (at least `loss_slots(max_rays)`); their sum is the batch's loss.
+    pub loss_partials: &'a wgpu::Buffer,
+    /// Written: per ray, the samples marched before termination (0 for a dropped ray).
+    pub ray_used: &'a wgpu::Buffer,
+}
+
+/// Buffers of the render entry.
+pub struct RenderBuffers<'a> {
+    pub batch: &'a wgpu::Buffer,
+    pub ray_ranges: &'a wgpu::Buffer,
+    pub samples: &'a wgpu::Buffer,
+    pub geo: &'a wgpu::Buffer,
+    pub rgb: &'a wgpu::Buffer,
+    /// `(o, |d|), (d, 0)` per ray.
+    pub rays: &'a wgpu::Buffer,
+    /// Written: (rgb on the background, opacity) per ray.
+    pub color: &'a wgpu::Buffer,
+    /// Written: expected z-depth `sum_i w_i t_i / |d|` per ray (0 where nothing was hit).
+    pub depth: &'a wgpu::Buffer,
+}
+
+pub struct Volume {
+    config: VolumeConfig,
+    train: Kernel,
+    render: Kernel,
+    train_params: wgpu::Buffer,
+    render_params: wgpu::Buffer,
+}
+
+/// Loss partial slots a batch of up to `max_rays` rays writes (one per workgroup).
+pub fn loss_slots(max_rays: u32) -> u32 {
+    max_rays.div_ceil(GROUP).max(1)
+}
+
+impl Volume {
+    /// Pipelines for `config`; training starts at step 0 on a white background, renders on
+    /// white with training's termination threshold (see `set_train`, `set_render`).
+    pub fn new(ctx: &GpuContext, config: &VolumeConfig) -> Result<Self> {
+        use Binding::*;
+        Requirements { storage_buffers: TRAIN_STORAGE_BUFFERS, ..Requirements::minimum() }
+            .check(&ctx.adapter, &ctx.limits)?;
+        let src = crate::shaders::source("volume");
+        let constants = [
+            ("WG", GROUP as f64),
+            ("ACTIVATION", config.activation as u32 as f64),
+            ("LOSS", config.loss.index() as f64),
+        ];
+        let inputs = [Uniform, StorageRead, StorageRead, StorageRead, StorageRead, StorageRead, StorageRead];
+        let train_bindings: Vec<Binding> = inputs.iter().copied().chain([Storage; 4]).collect();
+        let render_bindings: Vec<Binding> = inputs.iter().copied().chain([Storage; 2]).collect();
+        let train = Kernel::new(ctx, "volume train", &src, &["train"], &train_bindings, &constants)?;
+        let render = Kernel::new(ctx, "volume render", &src, &["render"], &render_bindings, &constants)?;
+        let zero = VolumeGpu::default();
+        let volume = Volume {
+            config: *config,
+            train,
+            render,
+            train_params: ctx.uniform_init("volume train params", &zero),
+            render_params: ctx.uniform_init("volume render params", &zero),
+        };
+        volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Constant([1.0; 3]), 0);
+        volume.set_render(ctx, TRAIN_MIN_TRANSMITTANCE, [1.0; 3]);
+        Ok(volume)
+    }
+
+    fn params(&self, min_transmittance: f32, background: Background, step: u32) -> VolumeGpu {
+        let (rgb, random, seed) = match background {
+            Background::Constant(c) => (c, 0, 0),
+            Background::Random { seed } => ([0.0; 3], 1, seed),
+        };
+        VolumeGpu {
+            sigma_col: self.config.sigma_col,
+            geo_stride: self.config.geo_stride,
+            min_transmittance,
+            huber_delta: self.config.loss.delta(),
+            background: [rgb[0], rgb[1], rgb[2], 0.0],
+            random_background: random,
+            seed,
+            step,
+            _pad: 0,
+        }
+    }
+
+    /// The training pass's settings (queued: takes effect at the next submit). A random
+    /// background changes with `step`, so a training loop calls this every step.
+    pub fn set_train(&self, ctx: &GpuContext, min_transmittance: f32, background: Background, step: u32) {
+        let p = self.params(min_transmittance, background, step);
+        ctx.queue.write_buffer(&self.train_params, 0, bytemuck::bytes_of(&p));
+    }
+
+    /// The render pass's termination threshold and constant background.
+    pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, background: [f32; 3]) {
+        let p = self.params(min_transmittance, Background::Constant(background), 0);
+        ctx.queue.write_buffer(&self.render_params, 0, bytemuck::bytes_of(&p));
+    }
+
+    pub fn bind_train(&self, ctx: &GpuContext, b: &TrainBuffers<'_>) -> wgpu::BindGroup {
+        self.train.bind(
+            ctx,
+            &[
+                whole(&self.train_params),
+                whole(b.batch),
+                whole(b.ray_ranges),
+                whole(b.samples),
+                whole(b.geo),
+                whole(b.rgb),
+                whole(b.targets),
+                whole(b.d_sigma),
+                whole(b.d_rgb),
+                whole(b.loss_partials),
+                whole(b.ray_used),
+            ],
+        )
+    }
+
+    pub fn bind_render(&self, ctx: &GpuContext, b: &RenderBuffers<'_>) -> wgpu::BindGroup {
+        self.render.bind(
+            ctx,
+            &[
+                whole(&self.render_params),
+                whole(b.batch),
+                whole(b.ray_ranges),
+                whole(b.samples),
+                whole(b.geo),
+                whole(b.rgb),
+                whole(b.rays),
+                whole(b.depth),
+                whole(b.color),
+            ],
+        )
+    }
+
+    /// Training over the batch's rays, dispatched for `n_rays` (at least `batch.n_rays`).
+    pub fn record_train(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.train.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP).max(1));
+    }
+
+    /// Training over the batch's rays, sized by the GPU-written `args`.
+    pub fn record_train_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &wgpu::BindGroup,
+        args: &DispatchArgs,
+    ) {
+        self.train.dispatch_indirect(
+            pass,
+            0,
+            bind,
+            &[],
+            &args.args,
+            DispatchArgs::offset(Count::Rays, GROUP),
+        );
+    }
+
+    pub fn record_render(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.render.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP));
+    }
+
+    pub fn record_render_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &wgpu::BindGroup,
+        args: &DispatchArgs,
+    ) {
+        self.render.dispatch_indirect(
+            pass,
+            0,
+            bind,
+            &[],
+            &args.args,
+            DispatchArgs::offset(Count::Rays, GROUP),
+        );
+    }
+}

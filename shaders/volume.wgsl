@@ -1,0 +1,235 @@
+// Volume rendering over packed ray ranges (the ngp pipeline), one invocation per ray, with
+// early ray termination as in instant-ngp:
+//   sigma_i = act(sigma_hat_i),  a_i = 1 - exp(-sigma_i dt_i),  T_i = prod_{j<i} (1 - a_j),
+//   w_i = T_i a_i,  C = sum_{i<N} w_i c_i + T_N bg,
+// where the march stops before the first sample that finds T below `min_transmittance`
+// (N samples used): the samples behind contribute nothing and get zero gradient.
+// `train` fuses forward, loss and backward (instant-ngp's compute_loss kernel): dL/dC, then
+// dL/dsigma_hat and dL/drgb of every sample of the ray, re-marching with the colour behind
+// sample i taken as the forward total minus the running prefix. `render` is the forward on a
+// constant background, with the opacity and the expected z-depth. Needs the `chunk.wgsl` and
+// `batch.wgsl` preludes.
+
+struct Volume {
+    sigma_col: u32,          // column of sigma_hat in a `geo` row
+    geo_stride: u32,         // floats per `geo` row
+    min_transmittance: f32,
+    huber_delta: f32,
+    background: vec4<f32>,   // constant background (rgb); render always uses it
+    random_background: u32,  // train: 1 = a random colour per ray and step, 0 = `background`
+    seed: u32,
+    step: u32,
+    _p0: u32,
+}
+
+override WG: u32;         // invocations per workgroup (the host's indirect group size)
+override ACTIVATION: u32; // 0: sigma = exp(sigma_hat), 1: sigma = relu(sigma_hat)
+override LOSS: u32;       // 0: squared error, 1: Huber with `huber_delta`
+
+const DROPPED: u32 = 0xffffffffu;
+// instant-ngp clamps the exponent of the exp activation's derivative, so that one huge
+// sigma_hat cannot blow up its gradient (the forward stays unclamped).
+const SIGMA_HAT_CLAMP: f32 = 15.0;
+
+@group(0) @binding(0) var<uniform> prm: Volume;
+@group(0) @binding(1) var<storage, read> batch: Batch;
+@group(0) @binding(2) var<storage, read> ray_ranges: array<vec2<u32>>; // (first, count)
+@group(0) @binding(3) var<storage, read> samples: array<vec4<f32>>;    // (u, t), (dir, dt)
+@group(0) @binding(4) var<storage, read> geo: array<f32>;
+@group(0) @binding(5) var<storage, read> rgb: array<vec4<f32>>;
+// Bindings 6-8 mean one thing per entry, so that neither binds a storage buffer it does not
+// use (train needs 10, past the portable 8 that render keeps to); accessors below name them.
+//   6: train `targets` (straight RGBA per ray), render `rays` ((o, |d|), (d, 0) per ray)
+//   7: train `d_sigma` (dL/dsigma_hat per sample), render `depth` (per ray)
+//   8: train `d_rgb` (dL/drgb per sample, xyz), render `color` ((rgb, opacity) per ray)
+@group(0) @binding(6) var<storage, read> per_ray: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> out_scalar: array<f32>;
+@group(0) @binding(8) var<storage, read_write> out_vec: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> loss_partials: array<f32>; // per workgroup
+@group(0) @binding(10) var<storage, read_write> ray_used: array<u32>;     // samples marched
+
+var<workgroup> sums: array<f32, WG>;
+
+fn pcg(v: u32) -> u32 {
+    let state = v * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+fn hash3(a: u32, b: u32, c: u32) -> u32 {
+    return pcg(a ^ pcg(b ^ pcg(c)));
+}
+
+fn unit(h: u32) -> f32 {
+    return f32(h >> 8u) * (1.0 / 16777216.0);
+}
+
+// rng::background.
+fn random_background(ray: u32) -> vec3<f32> {
+    let key = prm.seed ^ 0x6a09e667u;
+    let c = ray * 3u;
+    return vec3<f32>(
+        unit(hash3(key, prm.step, c)),
+        unit(hash3(key, prm.step, c + 1u)),
+        unit(hash3(key, prm.step, c + 2u)),
+    );
+}
+
+// 1 - exp(-tau) without the cancellation of the direct form for small tau.
+fn one_minus_exp_neg(tau: f32) -> f32 {
+    if (tau < 1e-3) {
+        return tau * (1.0 - tau * (0.5 - tau * (1.0 / 6.0)));
+    }
+    return 1.0 - exp(-tau);
+}
+
+fn sigma_hat(s: u32) -> f32 {
+    return geo[s * prm.geo_stride + prm.sigma_col];
+}
+
+fn density(sh: f32) -> f32 {
+    if (ACTIVATION == 0u) {
+        return exp(sh);
+    }
+    return max(sh, 0.0);
+}
+
+fn density_derivative(sh: f32) -> f32 {
+    if (ACTIVATION == 0u) {
+        return exp(clamp(sh, -SIGMA_HAT_CLAMP, SIGMA_HAT_CLAMP));
+    }
+    return select(0.0, 1.0, sh > 0.0);
+}
+
+struct March {
+    fg: vec3<f32>,  // sum_i w_i c_i
+    trans: f32,     // T_N
+    depth_t: f32,   // sum_i w_i t_i
+    used: u32,      // N
+}
+
+fn march(first: u32, count: u32, with_depth: bool) -> March {
+    var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
+    for (; m.used < count; m.used++) {
+        if (m.trans < prm.min_transmittance) {
+            break;
+        }
+        let s = first + m.used;
+        let tau = density(sigma_hat(s)) * samples[2u * s + 1u].w;
+        let w = m.trans * one_minus_exp_neg(tau);
+        m.fg += w * rgb[s].xyz;
+        if (with_depth) {
+            m.depth_t += w * samples[2u * s].w;
+        }
+        m.trans *= exp(-tau);
+    }
+    return m;
+}
+
+// Loss of one ray (already divided by 3 n_rays) and dL/dC into `grad`.
+fn ray_loss(color: vec3<f32>, target_rgb: vec3<f32>, grad: ptr<function, vec3<f32>>) -> f32 {
+    let scale = 1.0 / (3.0 * f32(batch.n_rays));
+    let diff = color - target_rgb;
+    if (LOSS == 0u) {
+        *grad = 2.0 * scale * diff;
+        return scale * dot(diff, diff);
+    }
+    // instant-ngp's Huber: d^2 / (2 delta) inside delta, |d| - delta / 2 outside.
+    let delta = prm.huber_delta;
+    let a = abs(diff);
+    let inside = a <= vec3<f32>(delta);
+    *grad = scale * select(sign(diff), diff / delta, inside);
+    let l = select(a - 0.5 * delta, 0.5 * diff * diff / delta, inside);
+    return scale * (l.x + l.y + l.z);
+}
+
+// Forward, loss and backward of one ray; returns its loss.
+fn train_ray(ray: u32) -> f32 {
+    let range = ray_ranges[ray];
+    if (range.x == DROPPED) {
+        ray_used[ray] = 0u;
+        return 0.0;
+    }
+    let first = range.x;
+    let count = range.y;
+    let m = march(first, count, false);
+    ray_used[ray] = m.used;
+
+    var bg = prm.background.rgb;
+    if (prm.random_background != 0u) {
+        bg = random_background(ray);
+    }
+    let tgt = per_ray[ray];
+    var g: vec3<f32>;
+    let loss = ray_loss(m.fg + m.trans * bg, tgt.rgb * tgt.a + (1.0 - tgt.a) * bg, &g);
+
+    // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg (d w_i/d tau_i = T_{i+1},
+    // d w_j/d tau_i = -w_j for j > i, d T_N/d tau_i = -T_N).
+    let end = m.trans * bg;
+    var trans = 1.0;
+    var prefix = vec3<f32>(0.0);
+    for (var i = 0u; i < m.used; i++) {
+        let s = first + i;
+        let sh = sigma_hat(s);
+        let dt = samples[2u * s + 1u].w;
+        let c = rgb[s].xyz;
+        let tau = density(sh) * dt;
+        let w = trans * one_minus_exp_neg(tau);
+        let next = trans * exp(-tau);
+        prefix += w * c;
+        let d_tau = dot(g, next * c - (m.fg - prefix) - end);
+        out_scalar[s] = d_tau * dt * density_derivative(sh);
+        out_vec[s] = vec4<f32>(w * g, 0.0);
+        trans = next;
+    }
+    for (var i = m.used; i < count; i++) {
+        out_scalar[first + i] = 0.0;
+        out_vec[first + i] = vec4<f32>(0.0);
+    }
+    return loss;
+}
+
+@compute @workgroup_size(WG)
+fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let group = group_index(wid);
+    let ray = group * WG + lid;
+    var loss = 0.0;
+    if (ray < batch.n_rays) {
+        loss = train_ray(ray);
+    }
+    sums[lid] = loss;
+    workgroupBarrier();
+    for (var half = WG / 2u; half > 0u; half /= 2u) {
+        if (lid < half) {
+            sums[lid] += sums[lid + half];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        loss_partials[group] = sums[0];
+    }
+    // Slots past this batch's workgroups may hold an earlier, larger batch's sums: zero
+    // them, so that all slots always add up to this step's loss.
+    if (group == 0u) {
+        let groups = max((batch.n_rays + WG - 1u) / WG, 1u);
+        for (var slot = groups + lid; slot < arrayLength(&loss_partials); slot += WG) {
+            loss_partials[slot] = 0.0;
+        }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let ray = group_index(wid) * WG + lid;
+    if (ray >= batch.n_rays) {
+        return;
+    }
+    let range = ray_ranges[ray];
+    var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
+    if (range.x != DROPPED) {
+        m = march(range.x, range.y, true);
+    }
+    // t runs along the unit direction; z-depth is t / |d| (d has camera z-depth 1).
+    out_scalar[ray] = m.depth_t / per_ray[2u * ray].w;
+    out_vec[ray] = vec4<f32>(m.fg + m.trans * prm.background.rgb, 1.0 - m.trans);
+}

@@ -1,0 +1,428 @@
+use wgnerf::cpu::volume::{self as reference, Samples, TrainSettings, DROPPED};
+use wgnerf::kernels::dispatch_args::DispatchArgs;
+use wgnerf::kernels::volume::{
+    loss_slots, Activation, Background, Loss, RenderBuffers, TrainBuffers, Volume, VolumeConfig,
+    TRAIN_MIN_TRANSMITTANCE,
+};
+use wgnerf::kernels::BatchGpu;
+use wgnerf::rng::SplitMix64;
+use wgnerf_tests::{assert_close, ctx, rng, run};
+
+const RENDER_MIN_TRANSMITTANCE: f64 = 1e-2;
+
+/// A batch as the estimator packs it: rays in a random order over the samples, some dropped,
+/// some empty, a few long (> 300 samples), many terminating early, and a few exp rays of one
+/// sample past the derivative's clamp.
+struct Scene {
+    act: Activation,
+    ranges: Vec<[u32; 2]>,
+    samples: Samples,
+    /// Directions (unit) and positions, only carried along.
+    u: Vec<[f64; 3]>,
+    dirs: Vec<[f64; 3]>,
+    targets: Vec<[f64; 4]>,
+    norms: Vec<f64>,
+    sigma_col: u32,
+    geo_stride: u32,
+    /// Rays whose sigma_hat lies past the clamp (no finite-difference check there).
+    clamped: Vec<bool>,
+}
+
+fn f32r(v: f64) -> f64 {
+    v as f32 as f64
+}
+
+/// Whether the transmittance before any sample of the ray comes within 2% of a threshold
+/// (where f32 and f64 could terminate differently, or a finite difference flip it).
+fn near_threshold(s: &Samples, act: Activation, idx: &[usize]) -> bool {
+    let mut trans = 1.0f64;
+    for &i in idx {
+        for thr in [TRAIN_MIN_TRANSMITTANCE as f64, RENDER_MIN_TRANSMITTANCE] {
+            if (trans.ln() - thr.ln()).abs() < 0.02 {
+                return true;
+            }
+        }
+        trans *= (-reference::density(act, s.sigma_hat[i]) * s.dt[i]).exp();
+    }
+    false
+}
+
+fn scene(r: &mut SplitMix64, act: Activation, n_rays: usize, sigma_col: u32, geo_stride: u32) -> Scene {
+    let mut rays: Vec<Samples> = Vec::new();
+    let mut dropped = Vec::new();
+    let mut clamped = Vec::new();
+    for ray in 0..n_rays {
+        let kind = r.next_u64() % 20;
+        let count = match kind {
+            _ if ray % 50 == 7 => 300 + (r.next_u64() % 120) as usize,
+            0 => {
+                dropped.push(true);
+                rays.push(Samples::default());
+                clamped.push(false);
+                continue;
+            }
+            1 => 0,
+            _ => 1 + (r.next_u64() % 40) as usize,
+        };
+        dropped.push(false);
+        // Densities: empty, thin or opaque stretches; dt on instant-ngp's scale.
+        let thick = r.range(0.0, 1.0) < 0.5;
+        let clamp_ray = act == Activation::Exp && kind == 3 && ray % 50 != 7;
+        clamped.push(clamp_ray);
+        let n_here = if clamp_ray { 1 } else { count };
+        loop {
+            let mut s = Samples::default();
+            let mut t = r.range(0.2, 2.0);
+            for _ in 0..n_here {
+                let dt = if clamp_ray { r.range(0.3, 2.0) * (-16.0f64).exp() } else { r.range(0.002, 0.04) };
+                let sigma: f64 = match r.next_u64() % 4 {
+                    0 => 0.0,
+                    1 => r.range(0.1, 5.0),
+                    2 => r.range(5.0, 50.0),
+                    _ if thick => r.range(50.0, 600.0),
+                    _ => r.range(1.0, 10.0),
+                };
+                let sh = match act {
+                    _ if clamp_ray => r.range(15.5, 17.0),
+                    Activation::Exp if sigma == 0.0 => r.range(-14.0, -6.0),
+                    Activation::Exp => sigma.ln(),
+                    Activation::Relu if sigma == 0.0 => r.range(-3.0, -0.01),
+                    Activation::Relu => sigma,
+                };
+                s.t.push(f32r(t));
+                s.dt.push(f32r(dt));
+                s.sigma_hat.push(f32r(sh));
+                s.rgb.push([0; 3].map(|_| f32r(r.range(0.02, 0.98))));
+                t += dt;
+            }
+            let idx: Vec<usize> = (0..s.dt.len()).collect();
+            if !near_threshold(&s, act, &idx) {
+                rays.push(s);
+                break;
+            }
+        }
+    }
+    // Pack the rays' samples in a random order, as the estimator's atomics would.
+    let mut order: Vec<usize> = (0..n_rays).collect();
+    for i in (1..n_rays).rev() {
+        order.swap(i, (r.next_u64() % (i as u64 + 1)) as usize);
+    }
+    let mut samples = Samples::default();
+    let mut ranges = vec![[DROPPED, 0]; n_rays];
+    for &ray in &order {
+        if dropped[ray] {
+            continue;
+        }
+        let s = &rays[ray];
+        ranges[ray] = [samples.dt.len() as u32, s.dt.len() as u32];
+        samples.t.extend(&s.t);
+        samples.dt.extend(&s.dt);
+        samples.sigma_hat.extend(&s.sigma_hat);
+        samples.rgb.extend(&s.rgb);
+    }
+    let n = samples.dt.len();
+    let unit3 = |r: &mut SplitMix64| {
+        let v = [0; 3].map(|_| r.range(-1.0, 1.0));
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-3);
+        v.map(|x| f32r(x / l))
+    };
+    let u = (0..n).map(|_| [0; 3].map(|_| f32r(r.next_f64()))).collect();
+    let dirs = (0..n).map(|_| unit3(r)).collect();
+    let targets = (0..n_rays)
+        .map(|_| {
+            let a = match r.next_u64() % 3 {
+                0 => 1.0,
+                1 => 0.0,
+                _ => r.next_f64(),
+            };
+            [f32r(r.next_f64()), f32r(r.next_f64()), f32r(r.next_f64()), f32r(a)]
+        })
+        .collect();
+    let norms = (0..n_rays).map(|_| f32r(r.range(1.0, 1.6))).collect();
+    Scene { act, ranges, samples, u, dirs, targets, norms, sigma_col, geo_stride, clamped }
+}
+
+/// The scene's GPU buffers.
+struct Buffers {
+    batch: wgpu::Buffer,
+    ranges: wgpu::Buffer,
+    samples: wgpu::Buffer,
+    geo: wgpu::Buffer,
+    rgb: wgpu::Buffer,
+    targets: wgpu::Buffer,
+    rays: wgpu::Buffer,
+}
+
+fn upload(sc: &Scene, r: &mut SplitMix64) -> Buffers {
+    let ctx = ctx();
+    let n = sc.samples.dt.len();
+    let s = &sc.samples;
+    let packed: Vec<f32> = (0..n)
+        .flat_map(|i| {
+            let (u, d) = (sc.u[i], sc.dirs[i]);
+            [u[0], u[1], u[2], s.t[i], d[0], d[1], d[2], s.dt[i]]
+        })
+        .map(|v| v as f32)
+        .collect();
+    // Columns other than sigma_hat hold noise, so a wrong column shows.
+    let stride = sc.geo_stride as usize;
+    let mut geo: Vec<f32> = (0..n * stride).map(|_| r.range(-20.0, 20.0) as f32).collect();
+    for i in 0..n {
+        geo[i * stride + sc.sigma_col as usize] = s.sigma_hat[i] as f32;
+    }
+    let rgb: Vec<f32> =
+        s.rgb.iter().flat_map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, f32::NAN]).collect();
+    let targets: Vec<f32> = sc.targets.iter().flatten().map(|&v| v as f32).collect();
+    let rays: Vec<f32> = sc
+        .norms
+        .iter()
+        .flat_map(|&nd| [r.next_f64(), r.next_f64(), r.next_f64(), nd, 1.0, 0.0, 0.0, 0.0])
+        .map(|v| v as f32)
+        .collect();
+    let batch = BatchGpu { n_rays: sc.ranges.len() as u32, n_samples: n as u32, n_points: 0, _pad: 0 };
+    Buffers {
+        batch: ctx.storage_init("batch", &[batch]),
+        ranges: ctx.storage_init("ray_ranges", &sc.ranges),
+        samples: ctx.storage_init("samples", &packed),
+        geo: ctx.storage_init("geo", &geo),
+        rgb: ctx.storage_init("rgb", &rgb),
+        targets: ctx.storage_init("targets", &targets),
+        rays: ctx.storage_init("rays", &rays),
+    }
+}
+
+fn config(sc: &Scene, loss: Loss) -> VolumeConfig {
+    VolumeConfig { activation: sc.act, loss, sigma_col: sc.sigma_col, geo_stride: sc.geo_stride }
+}
+
+/// Outputs of the training entry.
+struct TrainOut {
+    d_sigma: wgpu::Buffer,
+    d_rgb: wgpu::Buffer,
+    partials: wgpu::Buffer,
+    used: wgpu::Buffer,
+}
+
+fn train_out(n_samples: usize, n_rays: usize) -> TrainOut {
+    let ctx = ctx();
+    TrainOut {
+        d_sigma: ctx.storage("d_sigma", n_samples as u64 * 4),
+        d_rgb: ctx.storage("d_rgb", n_samples as u64 * 16),
+        // Spare slots past the batch's, as a larger earlier batch would leave.
+        partials: ctx.storage("loss_partials", (loss_slots(n_rays as u32) + 3) as u64 * 4),
+        used: ctx.storage("ray_used", n_rays as u64 * 4),
+    }
+}
+
+fn bind_train(v: &Volume, b: &Buffers, o: &TrainOut) -> wgpu::BindGroup {
+    v.bind_train(
+        ctx(),
+        &TrainBuffers {
+            batch: &b.batch,
+            ray_ranges: &b.ranges,
+            samples: &b.samples,
+            geo: &b.geo,
+            rgb: &b.rgb,
+            targets: &b.targets,
+            d_sigma: &o.d_sigma,
+            d_rgb: &o.d_rgb,
+            loss_partials: &o.partials,
+            ray_used: &o.used,
+        },
+    )
+}
+
+fn check_train(sc: &Scene, o: &TrainOut, want: &reference::Training, what: &str) {
+    let ctx = ctx();
+    let used: Vec<u32> = ctx.read_all(&o.used).unwrap();
+    assert_eq!(used, want.used, "{what}: samples used per ray");
+    let partials: Vec<f32> = ctx.read_all(&o.partials).unwrap();
+    let slots = loss_slots(sc.ranges.len() as u32) as usize;
+    assert!(partials[slots..].iter().all(|&p| p == 0.0), "{what}: spare slots {:?}", &partials[slots..]);
+    let loss: f64 = partials.iter().map(|&p| p as f64).sum();
+    assert_close(&format!("{what}: loss"), &[loss as f32], &[want.loss], 1e-4, 0.0);
+    let d_sigma: Vec<f32> = ctx.read_all(&o.d_sigma).unwrap();
+    // Behind-colour = total - prefix cancels in f32 deep into a ray: judged against 1% of the rms.
+    assert_close(&format!("{what}: d_sigma"), &d_sigma, &want.d_sigma, 2e-3, 1e-2);
+    let d_rgb: Vec<f32> = ctx.read_all::<f32>(&o.d_rgb).unwrap();
+    let want_rgb: Vec<f64> = want.d_rgb.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect();
+    assert_close(&format!("{what}: d_rgb"), &d_rgb, &want_rgb, 1e-4, 1e-4);
+}
+
+/// The reference backward against central differences of the reference forward and loss,
+/// ray by ray (a sample only moves its own ray's loss).
+fn check_finite_differences(sc: &Scene, set: &TrainSettings, want: &reference::Training) {
+    let scale = want.d_sigma.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    let mut s = sc.samples.clone();
+    let mut checked = 0;
+    for (ray, range) in sc.ranges.iter().enumerate() {
+        if range[0] == DROPPED || sc.clamped[ray] {
+            continue;
+        }
+        for i in (range[0]..range[0] + range[1]).map(|i| i as usize).step_by(3) {
+            if set.activation == Activation::Relu && s.sigma_hat[i].abs() < 1e-3 {
+                continue;
+            }
+            for c in 0..4 {
+                let x = if c == 0 { s.sigma_hat[i] } else { s.rgb[i][c - 1] };
+                let h = 1e-6 * if c == 0 { x.abs().max(1.0) } else { 1.0 };
+                let mut at = |v: f64| {
+                    if c == 0 {
+                        s.sigma_hat[i] = v;
+                    } else {
+                        s.rgb[i][c - 1] = v;
+                    }
+                    reference::ray_loss_of(&s, set, &sc.ranges, &sc.targets, ray)
+                };
+                let fd = (at(x + h) - at(x - h)) / (2.0 * h);
+                at(x);
+                let g = if c == 0 { want.d_sigma[i] } else { want.d_rgb[i][c - 1] };
+                assert!(
+                    (fd - g).abs() <= 1e-4 * fd.abs() + 1e-7 * scale,
+                    "ray {ray} sample {i} channel {c}: backward {g} vs finite difference {fd}"
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 200, "only {checked} finite-difference checks ran");
+}
+
+#[test]
+fn training_matches_reference_and_finite_differences() {
+    let ctx = ctx();
+    let mut r = rng("volume train");
+    let combos = [
+        (Activation::Exp, Loss::L2, true, (0, 32)),
+        (Activation::Exp, Loss::Huber { delta: 0.1 }, false, (2, 7)),
+        (Activation::Relu, Loss::L2, false, (2, 7)),
+        (Activation::Relu, Loss::Huber { delta: 0.05 }, true, (0, 32)),
+    ];
+    for (i, &(act, loss, random, (col, stride))) in combos.iter().enumerate() {
+        let sc = scene(&mut r, act, 150, col, stride);
+        let long = sc.ranges.iter().filter(|g| g[0] != DROPPED && g[1] > 300).count();
+        let bufs = upload(&sc, &mut r);
+        let n = sc.samples.dt.len();
+        let out = train_out(n, sc.ranges.len());
+        let volume = Volume::new(ctx, &config(&sc, loss)).unwrap();
+        let background = if random {
+            Background::Random { seed: r.next_u64() as u32 }
+        } else {
+            Background::Constant([0; 3].map(|_| r.next_f64() as f32))
+        };
+        let step = (r.next_u64() % 100_000) as u32;
+        volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, background, step);
+        let set = TrainSettings {
+            activation: act,
+            loss,
+            min_transmittance: TRAIN_MIN_TRANSMITTANCE as f64,
+            background,
+            step,
+        };
+        let want = reference::train(&sc.samples, &set, &sc.ranges, &sc.targets);
+        let what = format!("{act:?} {loss:?} {background:?}");
+        let terminated = (0..sc.ranges.len()).filter(|&k| want.used[k] < sc.ranges[k][1]).count();
+        assert!(long > 0 && terminated > 10, "{what}: {long} long rays, {terminated} terminated");
+
+        let bind = bind_train(&volume, &bufs, &out);
+        run(|pass| volume.record_train(pass, &bind, sc.ranges.len() as u32));
+        check_train(&sc, &out, &want, &what);
+        if i == 0 {
+            // The same through the GPU-sized dispatch, into poisoned outputs.
+            let args = DispatchArgs::new(ctx).unwrap();
+            let args_bind = args.bind(ctx, &bufs.batch);
+            for b in [&out.d_sigma, &out.d_rgb, &out.partials, &out.used] {
+                ctx.poison(b);
+            }
+            run(|pass| {
+                args.record(pass, &args_bind);
+                volume.record_train_indirect(pass, &bind, &args);
+            });
+            check_train(&sc, &out, &want, &format!("{what} indirect"));
+        }
+        check_finite_differences(&sc, &set, &want);
+    }
+}
+
+/// The shader's random background is `rng::background` bit for bit: empty rays show it, and
+/// opaque targets set to the host's values leave exactly zero loss.
+#[test]
+fn random_background_matches_the_host_bit_for_bit() {
+    let ctx = ctx();
+    let mut r = rng("volume background");
+    let n_rays = 200usize;
+    let mut sc = scene(&mut r, Activation::Exp, n_rays, 0, 32);
+    sc.ranges = vec![[0, 0]; n_rays];
+    let (seed, step) = (r.next_u64() as u32, (r.next_u64() % 1_000_000) as u32);
+    sc.targets = (0..n_rays as u32)
+        .map(|ray| {
+            let c = wgnerf::rng::background(seed, step, ray);
+            [c[0] as f64, c[1] as f64, c[2] as f64, 1.0]
+        })
+        .collect();
+    let bufs = upload(&sc, &mut r);
+    let out = train_out(sc.samples.dt.len(), n_rays);
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2)).unwrap();
+    let bind = bind_train(&volume, &bufs, &out);
+    let loss_at = |step: u32| -> Vec<f32> {
+        volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Random { seed }, step);
+        ctx.poison(&out.partials);
+        run(|pass| volume.record_train(pass, &bind, n_rays as u32));
+        ctx.read_all(&out.partials).unwrap()
+    };
+    assert!(loss_at(step).iter().all(|&p| p == 0.0), "GPU background differs from rng::background");
+    assert!(loss_at(step.wrapping_add(1)).iter().any(|&p| p > 0.0), "the background ignores the step");
+}
+
+#[test]
+fn render_matches_reference() {
+    let ctx = ctx();
+    let mut r = rng("volume render");
+    let act = if r.next_u64() % 2 == 0 { Activation::Exp } else { Activation::Relu };
+    let sc = scene(&mut r, act, 170, 0, 32);
+    let bufs = upload(&sc, &mut r);
+    let n_rays = sc.ranges.len();
+    let color = ctx.storage("color", n_rays as u64 * 16);
+    let depth = ctx.storage("depth", n_rays as u64 * 4);
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2)).unwrap();
+    let bg = [0; 3].map(|_| r.next_f64() as f32);
+    volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
+    let bind = volume.bind_render(
+        ctx,
+        &RenderBuffers {
+            batch: &bufs.batch,
+            ray_ranges: &bufs.ranges,
+            samples: &bufs.samples,
+            geo: &bufs.geo,
+            rgb: &bufs.rgb,
+            rays: &bufs.rays,
+            color: &color,
+            depth: &depth,
+        },
+    );
+    let (want_c, want_d) = reference::render(
+        &sc.samples,
+        act,
+        RENDER_MIN_TRANSMITTANCE,
+        bg.map(f64::from),
+        &sc.ranges,
+        &sc.norms,
+    );
+    let want_c: Vec<f64> = want_c.into_iter().flatten().collect();
+    let args = DispatchArgs::new(ctx).unwrap();
+    let args_bind = args.bind(ctx, &bufs.batch);
+    for indirect in [false, true] {
+        ctx.poison(&color);
+        ctx.poison(&depth);
+        run(|pass| {
+            if indirect {
+                args.record(pass, &args_bind);
+                volume.record_render_indirect(pass, &bind, &args);
+            } else {
+                volume.record_render(pass, &bind, n_rays as u32);
+            }
+        });
+        assert_close("color", &ctx.read_all::<f32>(&color).unwrap(), &want_c, 1e-4, 1e-3);
+        assert_close("depth", &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-4, 1e-3);
+    }
+}
