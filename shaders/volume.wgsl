@@ -75,10 +75,13 @@ fn random_background(ray: u32) -> vec3<f32> {
     );
 }
 
-// 1 - exp(-tau) without the cancellation of the direct form for small tau.
+// 1 - exp(-tau) without the cancellation of the direct form for small tau, which turns
+// exp's own error (several ulp on some devices) into a large relative error of alpha: the
+// series up to tau^6 is exact in f32 below 0.1.
 fn one_minus_exp_neg(tau: f32) -> f32 {
-    if (tau < 1e-3) {
-        return tau * (1.0 - tau * (0.5 - tau * (1.0 / 6.0)));
+    if (tau < 0.1) {
+        let t = tau;
+        return t * (1.0 - t / 2.0 * (1.0 - t / 3.0 * (1.0 - t / 4.0 * (1.0 - t / 5.0 * (1.0 - t / 6.0)))));
     }
     return 1.0 - exp(-tau);
 }
@@ -108,8 +111,11 @@ struct March {
     used: u32,      // N
 }
 
+// T is exp of the summed optical depth rather than a running product: the product's
+// rounding (and exp's bias) would compound over hundreds of samples.
 fn march(first: u32, count: u32, with_depth: bool) -> March {
     var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
+    var optical = 0.0;
     for (; m.used < count; m.used++) {
         if (m.trans < prm.min_transmittance) {
             break;
@@ -121,7 +127,8 @@ fn march(first: u32, count: u32, with_depth: bool) -> March {
         if (with_depth) {
             m.depth_t += w * samples[2u * s].w;
         }
-        m.trans *= exp(-tau);
+        optical += tau;
+        m.trans = exp(-optical);
     }
     return m;
 }
@@ -167,6 +174,7 @@ fn train_ray(ray: u32) -> f32 {
     // d w_j/d tau_i = -w_j for j > i, d T_N/d tau_i = -T_N).
     let end = m.trans * bg;
     var trans = 1.0;
+    var optical = 0.0;
     var prefix = vec3<f32>(0.0);
     for (var i = 0u; i < m.used; i++) {
         let s = first + i;
@@ -175,7 +183,8 @@ fn train_ray(ray: u32) -> f32 {
         let c = rgb[s].xyz;
         let tau = density(sh) * dt;
         let w = trans * one_minus_exp_neg(tau);
-        let next = trans * exp(-tau);
+        optical += tau;
+        let next = exp(-optical);
         prefix += w * c;
         let d_tau = dot(g, next * c - (m.fg - prefix) - end);
         out_scalar[s] = d_tau * dt * density_derivative(sh);

@@ -47,6 +47,7 @@ pub struct March {
 /// transmittance is below `min_transmittance`.
 pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, count: u32) -> March {
     let mut m = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 };
+    let mut optical = 0.0;
     while m.used < count && m.trans >= min_transmittance {
         let i = (first + m.used) as usize;
         let tau = density(act, s.sigma_hat[i]) * s.dt[i];
@@ -55,7 +56,8 @@ pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, c
             m.fg[k] += w * s.rgb[i][k];
         }
         m.depth_t += w * s.t[i];
-        m.trans *= (-tau).exp();
+        optical += tau;
+        m.trans = (-optical).exp();
         m.used += 1;
     }
     m
@@ -158,11 +160,12 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
         let (l, g) = ray_loss(set.loss, color, tgt, ranges.len() as u32);
         out.loss += l;
         // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg, the sum as total - prefix.
-        let (mut trans, mut prefix) = (1.0, [0.0; 3]);
+        let (mut trans, mut optical, mut prefix) = (1.0, 0.0, [0.0; 3]);
         for i in (range[0]..range[0] + m.used).map(|i| i as usize) {
             let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
             let w = trans * -(-tau).exp_m1();
-            let next = trans * (-tau).exp();
+            optical += tau;
+            let next = (-optical).exp();
             let c = s.rgb[i];
             let mut d_tau = 0.0;
             for k in 0..3 {
