@@ -379,7 +379,7 @@ fn random_background_matches_the_host_bit_for_bit() {
 fn render_matches_reference() {
     let ctx = ctx();
     let mut r = rng("volume render");
-    let act = if r.next_u64() % 2 == 0 { Activation::Exp } else { Activation::Relu };
+    let act = if r.next_f64() < 0.5 { Activation::Exp } else { Activation::Relu };
     let sc = scene(&mut r, act, 170, 0, 32);
     let bufs = upload(&sc, &mut r);
     let n_rays = sc.ranges.len();

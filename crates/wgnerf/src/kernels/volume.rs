@@ -243,7 +243,8 @@ impl Volume {
         self.train.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP).max(1));
     }
 
-    /// Training over the batch's rays, sized by the GPU-written `args`.
+    /// Training over the batch's rays, sized by the GPU-written `args`. An empty batch runs no
+    /// workgroup, so its loss slots keep the previous batch's sums.
     pub fn record_train_indirect(
         &self,
         pass: &mut wgpu::ComputePass<'_>,
