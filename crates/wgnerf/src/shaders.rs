@@ -46,6 +46,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl"), &[Prelude::Batch]),
     ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch]),
     ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch]),
+    ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name.

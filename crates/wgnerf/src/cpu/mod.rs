@@ -15,3 +15,4 @@ pub mod occupancy;
 pub mod rays;
 pub mod spherical_harmonics;
 pub mod step;
+pub mod volume;

@@ -16,6 +16,7 @@ pub mod mlp_forward;
 pub mod occupancy;
 pub mod rays;
 pub mod spherical_harmonics;
+pub mod volume;
 pub mod weight_grad;
 
 /// Mirrors `struct Chunk` in the shaders: the slice of a batch one dispatch works on.
