@@ -2,8 +2,14 @@
 
 use std::path::{Path, PathBuf};
 
-use wgnerf::dataset::{load, Format};
+use glam::DVec3;
+use wgnerf::camera::Camera;
+use wgnerf::dataset::undistort::Distortion;
+use wgnerf::dataset::{load, load_with, Dataset, Format, LoadOptions};
 use wgnerf_tests::scratch;
+
+#[path = "dataset_fixtures.rs"]
+mod fixtures;
 
 const POSE: &str = "1 0 0 0\n0 -1 0 0\n0 0 -1 4\n0 0 0 1\n";
 
@@ -198,4 +204,372 @@ fn blender_problems() {
     let d = blender("blender-missing-image");
     std::fs::remove_file(d.join("train/r_1.png")).unwrap();
     refused(&d, None, "r_1.png", "missing image");
+}
+
+/// Every view of `ds` in the order of the cameras they were written from (the number that
+/// ends their name).
+fn all_views(ds: &Dataset) -> Vec<&wgnerf::dataset::View> {
+    let index = |name: &str| name.rsplit('_').next().and_then(|n| n.parse::<usize>().ok()).unwrap();
+    let mut v: Vec<_> = ds.train.iter().chain(&ds.val).chain(&ds.test).collect();
+    v.sort_by_key(|v| index(&v.name));
+    v
+}
+
+fn assert_same_camera(a: &Camera, b: &Camera, what: &str) {
+    let m = (a.c2w - b.c2w).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(m < 1e-9, "{what}: poses differ by {m}\n{:?}\n{:?}", a.c2w, b.c2w);
+    let d = [a.fx - b.fx, a.fy - b.fy, a.cx - b.cx, a.cy - b.cy].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(d < 1e-9 && (a.width, a.height) == (b.width, b.height), "{what}: intrinsics differ {a:?} {b:?}");
+}
+
+#[test]
+fn every_format_gives_back_the_cameras_it_was_written_from() {
+    let cams = fixtures::cameras(5);
+    let d = scratch!("fmt-nsvf");
+    fixtures::nsvf(&d, &cams);
+    let ds = load(&d, None).unwrap();
+    assert_eq!((ds.train.len(), ds.val.len()), (4, 1));
+    for (v, c) in all_views(&ds).iter().zip(&cams) {
+        assert_same_camera(&v.camera, c, "nsvf");
+    }
+    let d = scratch!("fmt-blender");
+    fixtures::blender(&d, &cams);
+    let ds = load(&d, None).unwrap();
+    for (v, c) in all_views(&ds).iter().zip(&cams) {
+        assert!((v.camera.fx - c.fx).abs() < 1e-9);
+        assert!((v.camera.c2w - c.c2w).to_cols_array().iter().all(|x| x.abs() < 1e-9));
+    }
+    assert_eq!(
+        ds.train[0].image.as_ref().unwrap().rgba,
+        fixtures::picture(0, fixtures::W, fixtures::H).into_raw()
+    );
+
+    // instant-ngp: JPEG, one file, every 2nd view held out, the aabb_scale 4 box.
+    let d = scratch!("fmt-ngp");
+    fixtures::ngp(&d, &cams, "");
+    let ds = load_with(&d, None, &LoadOptions { holdout_every: 2 }).unwrap();
+    assert_eq!((ds.train.len(), ds.val.len(), ds.test.len()), (2, 3, 0));
+    assert_eq!(ds.val[0].name, "0000");
+    for (v, c) in all_views(&ds).iter().zip(&cams) {
+        assert_same_camera(&v.camera, c, "ngp");
+    }
+    let b = ds.scene_box.unwrap();
+    let side = 4.0 / 0.33;
+    assert!(b.lo.iter().chain(&b.hi).all(|v| (v.abs() - side / 2.0).abs() < 1e-9), "{b:?}");
+    let img = ds.val[0].image.as_ref().unwrap();
+    let want = fixtures::picture(0, fixtures::W, fixtures::H).into_raw();
+    let err = img.rgba.iter().zip(&want).map(|(a, b)| (*a as f64 - *b as f64).abs()).sum::<f64>()
+        / want.len() as f64;
+    assert!(err < 20.0, "JPEG decodes to the picture (mean error {err})");
+    assert!(ds.near > 0.0 && ds.far > ds.near && ds.bounds_from.contains("aabb_scale"), "{}", ds.bounds_from);
+    // scale and offset move the box as instant-ngp's unit cube: p * scale + offset in [0.5 ± 2].
+    fixtures::ngp(&d, &cams, r#", "scale": 0.5, "offset": [1.0, 0.5, 0.0]"#);
+    let b = load(&d, None).unwrap().scene_box.unwrap();
+    assert_eq!((b.lo, b.hi), ([-5.0, -4.0, -3.0], [3.0, 4.0, 5.0]));
+    // A split from transforms_{train,val}.json where present.
+    std::fs::copy(d.join("transforms.json"), d.join("transforms_train.json")).unwrap();
+    let ds = load(&d, Some(Format::Ngp)).unwrap();
+    assert_eq!((ds.train.len(), ds.val.len()), (5, 0));
+}
+
+#[test]
+fn colmap_text_and_binary_give_the_same_dataset() {
+    let cams = fixtures::cameras(6);
+    let t = load(&fixtures::colmap_at(&scratch!("colmap-txt"), &cams, false), None).unwrap();
+    let b = load(&fixtures::colmap_at(&scratch!("colmap-bin"), &cams, true), Some(Format::Colmap)).unwrap();
+    assert_eq!((t.train.len(), t.val.len()), (5, 1));
+    assert_eq!(t.scene_box, b.scene_box);
+    assert_eq!((t.near, t.far), (b.near, b.far));
+    let (tv, bv) = (all_views(&t), all_views(&b));
+    assert_eq!(tv.len(), bv.len());
+    // Normalised: the mean camera position is the origin, the cameras fill [-1, 1].
+    let mean: DVec3 = cams.iter().map(|c| c.origin()).sum::<DVec3>() / cams.len() as f64;
+    let spread = cams.iter().map(|c| (c.origin() - mean).abs().max_element()).fold(0.0, f64::max);
+    for ((x, y), c) in tv.iter().zip(&bv).zip(&cams) {
+        assert_same_camera(&x.camera, &y.camera, "text vs binary");
+        assert_eq!(x.image, y.image);
+        let mut want = c.clone();
+        want.c2w.w_axis = ((c.origin() - mean) / spread).extend(1.0);
+        let m = (x.camera.c2w - want.c2w).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(m < 1e-9, "COLMAP pose to camera-to-world: off by {m}");
+    }
+    // The box holds the normalised sparse points, padded.
+    let sb = t.scene_box.unwrap();
+    for p in fixtures::points() {
+        let q = (p - mean) / spread;
+        assert!((0..3).all(|i| sb.lo[i] < q[i] && q[i] < sb.hi[i]), "{q} outside {sb:?}");
+    }
+}
+
+#[test]
+fn colmap_layouts_portrait_frames_and_mixed_sizes() {
+    let cams = fixtures::cameras(3);
+    // `sparse/` directly.
+    let d = scratch!("colmap-flat");
+    let images: Vec<_> = (0..3).map(|i| fixtures::picture(i, fixtures::W, fixtures::H)).collect();
+    fixtures::colmap(&d.join("sparse"), &d.join("images"), &cams, &Distortion::default(), &images, false);
+    assert_eq!(load(&d, None).unwrap().train.len(), 2);
+    // 3DGS: distorted/sparse/0 + input/, portrait 6x8, one view at twice the size: resized.
+    let d = scratch!("colmap-3dgs");
+    let mut portrait: Vec<Camera> = cams.iter().map(|c| c.resized(fixtures::H, fixtures::W)).collect();
+    portrait[2] = portrait[2].resized(2 * fixtures::H, 2 * fixtures::W);
+    let images: Vec<_> =
+        portrait.iter().enumerate().map(|(i, c)| fixtures::picture(i, c.width, c.height)).collect();
+    fixtures::colmap(
+        &d.join("distorted/sparse/0"),
+        &d.join("input"),
+        &portrait,
+        &Distortion::default(),
+        &images,
+        true,
+    );
+    let ds = load(&d, None).unwrap();
+    for v in all_views(&ds) {
+        assert_eq!((v.camera.width, v.camera.height), (fixtures::H, fixtures::W));
+        assert_eq!(v.image.as_ref().unwrap().width, fixtures::H);
+    }
+    assert!((all_views(&ds)[2].camera.fx - portrait[2].fx / 2.0).abs() < 1e-9);
+    assert!(ds.warnings.iter().any(|w| w.contains("resized")), "{:?}", ds.warnings);
+}
+
+/// Where the distorted normalised point (xd, yd) comes from: the model inverted by
+/// fixed-point iterations (converges for the mild distortion of a real lens).
+fn undistort_point(d: &Distortion, xd: f64, yd: f64) -> (f64, f64) {
+    let (mut x, mut y) = (xd, yd);
+    for _ in 0..50 {
+        let (dx, dy) = d.distort(x, y);
+        x += xd - dx;
+        y += yd - dy;
+    }
+    (x, y)
+}
+
+#[test]
+fn distortion_round_trip() {
+    // A smooth pattern over the undistorted image plane, photographed through a lens.
+    let (w, h) = (64u32, 48u32);
+    let mut cam = Camera::look_at(DVec3::new(0.0, -3.0, 0.5), DVec3::ZERO, DVec3::Z, 50.0, w, h);
+    cam.fy = 52.0;
+    cam.cx = 31.0;
+    let pattern = |x: f64, y: f64| {
+        [
+            128.0 + 100.0 * (6.0 * x).sin(),
+            128.0 + 100.0 * (5.0 * y).cos(),
+            128.0 + 90.0 * (4.0 * (x + y)).sin(),
+        ]
+    };
+    let d = Distortion { k1: -0.12, k2: 0.03, p1: 0.004, p2: -0.003, ..Default::default() };
+    let distorted = image::RgbaImage::from_fn(w, h, |px, py| {
+        let (x, y) =
+            undistort_point(&d, (px as f64 + 0.5 - cam.cx) / cam.fx, (py as f64 + 0.5 - cam.cy) / cam.fy);
+        let c = pattern(x, y);
+        image::Rgba([c[0].round() as u8, c[1].round() as u8, c[2].round() as u8, 255])
+    });
+    let dir = scratch!("distortion");
+    let cams = vec![cam.clone(), cam.clone()];
+    fixtures::colmap(
+        &dir.join("sparse/0"),
+        &dir.join("images"),
+        &cams,
+        &d,
+        &[distorted.clone(), distorted.clone()],
+        false,
+    );
+    let ds = load(&dir, None).unwrap();
+    let img = ds.train[0].image.as_ref().unwrap();
+    let (mut err, mut n, mut raw_err, mut kept_err) = (0.0, 0.0, 0.0, 0.0);
+    for py in 4..h - 4 {
+        for px in 4..w - 4 {
+            let want = pattern((px as f64 + 0.5 - cam.cx) / cam.fx, (py as f64 + 0.5 - cam.cy) / cam.fy);
+            let i = ((py * w + px) * 4) as usize;
+            for c in 0..3 {
+                err += (img.rgba[i + c] as f64 - want[c]).abs();
+                raw_err += (ds.val[0].image.as_ref().unwrap().rgba[i + c] as f64 - want[c]).abs();
+                kept_err += (distorted.as_raw()[i + c] as f64 - want[c]).abs();
+            }
+            n += 3.0;
+        }
+    }
+    let (err, raw_err, kept_err) = (err / n, raw_err / n, kept_err / n);
+    assert!(err < 2.5, "undistorted image is off by {err:.2} on average");
+    assert_eq!(err, raw_err, "both views undistort alike");
+    // Left distorted, the picture would be far off: the test can tell.
+    assert!(kept_err > 4.0 * err, "distorted {kept_err:.2} vs undistorted {err:.2}");
+}
+
+#[test]
+fn ngp_problems() {
+    let cams = fixtures::cameras(3);
+    let d = scratch!("ngp-bad");
+    let ok = |extra: &str| fixtures::ngp(&d, &cams, extra);
+    ok(r#", "camera_model": "OPENCV_FISHEYE""#);
+    refused(&d, None, "transforms.json", "camera_model OPENCV_FISHEYE is not supported");
+    ok("");
+    let text = std::fs::read_to_string(d.join("transforms.json")).unwrap();
+    std::fs::write(d.join("transforms.json"), text.replacen("\"aabb_scale\": 4", "\"aabb_scale\": -4", 1))
+        .unwrap();
+    refused(&d, None, "transforms.json", "aabb_scale -4 is not a positive number");
+    std::fs::write(d.join("transforms.json"), text.replacen("\"fl_x\": 7", "\"fl_x\": 1e-50", 1)).unwrap();
+    refused(&d, None, "transforms.json", "degenerate");
+    std::fs::write(d.join("transforms.json"), text.replacen("\"w\": 8", "\"w\": 0", 1)).unwrap();
+    refused(&d, None, "transforms.json", "not two positive integers");
+    std::fs::write(d.join("transforms.json"), text.replacen("\"frames\"", "\"frame\"", 1)).unwrap();
+    refused(&d, None, "transforms.json", "missing field `frames`");
+    std::fs::write(d.join("transforms.json"), text.replacen("\"k1\": 0", "\"k1\": 1e308", 1)).unwrap();
+    refused(&d, None, "transforms.json", "out of reach");
+    std::fs::write(d.join("transforms.json"), &text).unwrap();
+    std::fs::remove_file(d.join("images/0001.jpg")).unwrap();
+    refused(&d, None, "0001.jpg", "missing image");
+}
+
+#[test]
+fn colmap_problems() {
+    let cams = fixtures::cameras(3);
+    let d = fixtures::colmap_at(&scratch!("colmap-bad"), &cams, false);
+    let cameras = d.join("sparse/0/cameras.txt");
+    let text = std::fs::read_to_string(&cameras).unwrap();
+    std::fs::write(&cameras, text.replace("OPENCV", "OPENCV_FISHEYE")).unwrap();
+    refused(&d, None, "cameras.txt", "model OPENCV_FISHEYE (id 5) is not supported");
+    std::fs::write(&cameras, text.replace("OPENCV", "BROWN")).unwrap();
+    refused(&d, None, "cameras.txt", "unknown camera model 'BROWN'");
+    std::fs::write(&cameras, text.replacen(" 7 ", " nan ", 1)).unwrap();
+    refused(&d, None, "cameras.txt", "NaN");
+    std::fs::write(&cameras, text.replacen(" 7 ", " ", 1)).unwrap();
+    refused(&d, None, "cameras.txt", "has 8 parameters, found 7");
+    std::fs::write(&cameras, &text).unwrap();
+    let images = d.join("sparse/0/images.txt");
+    let text = std::fs::read_to_string(&images).unwrap();
+    std::fs::write(&images, text.replacen(" 1 0000.png", " 9 0000.png", 1)).unwrap();
+    refused(&d, None, "images.txt", "names camera 9");
+    std::fs::write(&images, text.replacen("0001.png", "0000.png", 1)).unwrap();
+    refused(&d, None, "images.txt", "'0000.png' and '0000.png' are two views of the same name");
+    std::fs::write(&images, &text).unwrap();
+    std::fs::remove_file(d.join("images/0002.png")).unwrap();
+    refused(&d, None, "0002.png", "missing image");
+
+    let d = fixtures::colmap_at(&scratch!("colmap-bad-bin"), &cams, true);
+    let file = d.join("sparse/0/points3D.bin");
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    std::fs::write(&file, &bytes).unwrap();
+    refused(&d, None, "points3D.bin", "more than the");
+    bytes.truncate(100);
+    bytes[..8].copy_from_slice(&27u64.to_le_bytes());
+    std::fs::write(&file, &bytes).unwrap();
+    refused(&d, None, "points3D.bin", "27 points at byte 0 is more than the 92 bytes left hold");
+    let file = d.join("sparse/0/cameras.bin");
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[16..24].copy_from_slice(&1_000_000u64.to_le_bytes());
+    std::fs::write(&file, &bytes).unwrap();
+    refused(&d, None, "cameras.bin", "not two positive integers");
+}
+
+#[test]
+fn detection_and_forced_formats() {
+    let cams = fixtures::cameras(3);
+    let d = scratch!("several");
+    fixtures::nsvf(&d, &cams);
+    fixtures::colmap_at(&d, &cams, true);
+    refused(
+        &d,
+        None,
+        "several",
+        "holds several datasets: nsvf (intrinsics.txt), colmap (sparse/0/ + images/)",
+    );
+    assert!(load(&d, Some(Format::Colmap)).unwrap().bounds_from.contains("sparse points"));
+    let d = scratch!("collection");
+    fixtures::blender(&d.join("lego"), &cams);
+    fixtures::ngp(&d.join("fox"), &cams, "");
+    refused(&d, None, "collection", "holds 2 of them: fox/ ngp (transforms.json), lego/ blender");
+    for (s, f) in [
+        ("nsvf", Format::Nsvf),
+        ("Blender", Format::Blender),
+        ("ngp", Format::Ngp),
+        ("COLMAP", Format::Colmap),
+    ] {
+        assert_eq!(s.parse::<Format>().unwrap(), f);
+    }
+    assert!("llff".parse::<Format>().unwrap_err().to_string().contains("nsvf, blender, ngp or colmap"));
+}
+
+/// A PNG header of a `w`x`h` image followed by a few bytes of nonsense: the size is refused
+/// before any decoding.
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    fn crc(bytes: &[u8]) -> u32 {
+        let mut c = 0xffff_ffffu32;
+        for &b in bytes {
+            c ^= b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend(w.to_be_bytes());
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([8, 6, 0, 0, 0]);
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(13u32.to_be_bytes());
+    png.extend(&ihdr);
+    png.extend(crc(&ihdr).to_be_bytes());
+    png.extend(b"\0\0\0\x10IDATnot really compressed");
+    png
+}
+
+#[test]
+fn hostile_files() {
+    let cams = fixtures::cameras(4);
+    // A huge image header: refused by its size, before decoding.
+    let d = scratch!("huge-png");
+    fixtures::blender(&d, &cams);
+    std::fs::write(d.join("train/r_0.png"), png_header(23000, 23000)).unwrap();
+    refused(&d, None, "r_0.png", "image is 23000x23000, not between 1 and");
+    // A folder where a file should be, a device, a FIFO: refused at once, not read.
+    let d = scratch!("not-regular");
+    fixtures::nsvf(&d, &cams);
+    std::fs::remove_file(d.join("bbox.txt")).unwrap();
+    std::fs::create_dir(d.join("bbox.txt")).unwrap();
+    refused(&d, None, "bbox.txt", "text file is a folder");
+    std::fs::remove_dir(d.join("bbox.txt")).unwrap();
+    #[cfg(unix)]
+    {
+        std::fs::remove_file(d.join("rgb/0_0000.png")).unwrap();
+        std::os::unix::fs::symlink("/dev/zero", d.join("rgb/0_0000.png")).unwrap();
+        refused(&d, None, "0_0000.png", "image is not a regular file");
+        std::fs::remove_file(d.join("intrinsics.txt")).unwrap();
+        let status = std::process::Command::new("mkfifo").arg(d.join("intrinsics.txt")).status().unwrap();
+        assert!(status.success(), "mkfifo");
+        let t = std::time::Instant::now();
+        refused(&d, None, "intrinsics.txt", "text file is not a regular file");
+        assert!(t.elapsed().as_secs() < 2);
+    }
+    // Two Blender frames naming the same image.
+    let d = scratch!("duplicate-frames");
+    fixtures::blender(&d, &cams);
+    let text = std::fs::read_to_string(d.join("transforms_train.json")).unwrap();
+    std::fs::write(d.join("transforms_train.json"), text.replacen("./train/r_1", "./train/r_0", 1)).unwrap();
+    refused(
+        &d,
+        None,
+        "transforms_train.json",
+        "'./train/r_0' and './train/r_0' are two views of the same name 'r_0'",
+    );
+    // Images outside the dataset folder: read, and reported.
+    let d = scratch!("outside/ds");
+    fixtures::blender(&d, &cams);
+    std::fs::rename(d.join("train/r_1.png"), d.join("../r_1.png")).unwrap();
+    std::fs::write(d.join("transforms_train.json"), text.replacen("./train/r_1", "../r_1", 1)).unwrap();
+    let ds = load(&d, None).unwrap();
+    assert_eq!(ds.warnings.len(), 1, "{:?}", ds.warnings);
+    assert!(
+        ds.warnings[0].contains("1 file(s) outside the dataset folder") && ds.warnings[0].contains("r_1.png")
+    );
+    // A focal length so small the rays are degenerate.
+    let d = scratch!("tiny-focal");
+    fixtures::nsvf(&d, &cams);
+    std::fs::write(d.join("intrinsics.txt"), "1e-50 4 3 0.\n8 6\n").unwrap();
+    refused(&d, None, "intrinsics.txt", "degenerate");
+    std::fs::write(d.join("intrinsics.txt"), "7 4 3 0.\n70000 6\n").unwrap();
+    refused(&d, None, "intrinsics.txt", "not two positive integers");
 }

@@ -13,6 +13,7 @@ pub mod cpu;
 pub mod dataset;
 pub mod error;
 pub mod gpu;
+pub mod io;
 pub mod kernels;
 pub mod metrics;
 pub mod network;

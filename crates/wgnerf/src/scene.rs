@@ -184,6 +184,7 @@ pub fn builtin(views: SceneViews) -> Dataset {
         far: FAR,
         bounds_from: "built-in scene".into(),
         scene_box: Some(crate::dataset::Aabb { lo: [-1.0; 3], hi: [1.0; 3] }),
+        warnings: vec![],
     }
 }
 

@@ -1,0 +1,597 @@
+//! Datasets: the NSVF, Blender (NeRF-synthetic), instant-ngp/nerfstudio (`transforms.json`)
+//! and COLMAP layouts, detected automatically, checked thoroughly (every problem is an error
+//! naming the file, never a panic), and the built-in procedural scene.
+//!
+//! Every file is read through [`crate::io::read_regular`] (regular files only, size-limited);
+//! image headers are checked before decoding; lens distortion is removed at load
+//! ([`undistort`]); views of other sizes than the most common one are resized to it.
+
+mod blender;
+mod colmap;
+mod ngp;
+mod nsvf;
+pub mod undistort;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use glam::{DMat4, DVec3, DVec4};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::io::{read_regular, read_regular_to_string, MAX_IMAGE, MAX_TEXT};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    Nsvf,
+    Blender,
+    /// instant-ngp / nerfstudio: `transforms.json`.
+    Ngp,
+    /// A COLMAP sparse model (text or binary) beside its images.
+    Colmap,
+}
+
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Nsvf => "nsvf",
+            Format::Blender => "blender",
+            Format::Ngp => "ngp",
+            Format::Colmap => "colmap",
+        }
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let formats = [Format::Nsvf, Format::Blender, Format::Ngp, Format::Colmap].map(|f| (f.name(), f));
+        by_name(s, &formats, "dataset format", "nsvf, blender, ngp or colmap")
+    }
+}
+
+/// The value named `s` (any case) among `choices`; else an error saying what it should be.
+fn by_name<T: Copy>(s: &str, choices: &[(&str, T)], what: &str, expected: &str) -> Result<T> {
+    let lower = s.to_ascii_lowercase();
+    choices
+        .iter()
+        .find(|(name, _)| *name == lower)
+        .map(|&(_, v)| v)
+        .ok_or_else(|| Error::config(format!("unknown {what} '{lower}' ({expected})")))
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    Train,
+    Val,
+    Test,
+}
+
+impl std::str::FromStr for Split {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let splits = [("train", Split::Train), ("val", Split::Val), ("test", Split::Test)];
+        by_name(s, &splits, "split", "train, val or test")
+    }
+}
+
+/// How to load formats that leave some choices open.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Formats without a split of their own (a single `transforms.json`, COLMAP) hold out
+    /// every Nth view (in name order, starting with the first) as the validation split;
+    /// 0 holds out none.
+    pub holdout_every: u32,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions { holdout_every: 8 }
+    }
+}
+
+/// An RGBA8 image, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<u8>,
+}
+
+impl Image {
+    /// Linear RGB over a white background (what training fits), as f64 for metrics.
+    pub fn on_white(&self) -> Vec<[f64; 3]> {
+        self.rgba.chunks(4).map(|p| crate::cpu::rays::white_background([p[0], p[1], p[2], p[3]])).collect()
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct View {
+    /// The image or pose file stem (`1_val_0007`, `r_7`); unique within a dataset.
+    pub name: String,
+    pub camera: Camera,
+    pub image: Option<Image>,
+}
+
+/// An axis-aligned box in world coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Aabb {
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+}
+
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// Where it was read from (`builtin` for the procedural scene).
+    pub source: String,
+    pub train: Vec<View>,
+    pub val: Vec<View>,
+    pub test: Vec<View>,
+    /// Default sampling bounds and where they came from.
+    pub near: f32,
+    pub far: f32,
+    pub bounds_from: String,
+    /// The box that holds the scene (`bbox.txt`, ...), for estimators that need one; None
+    /// when the data does not say (the estimator then derives one from the cameras).
+    pub scene_box: Option<Aabb>,
+    /// What the loader did that the user should know about, one line each (files read from
+    /// outside the dataset folder, views resized).
+    pub warnings: Vec<String>,
+}
+
+impl Dataset {
+    /// No views yet, and the synthetic scenes' conventional bounds 2 to 6 (`why` says so).
+    fn empty(root: &Path, why: &str) -> Self {
+        Dataset {
+            source: root.display().to_string(),
+            train: vec![],
+            val: vec![],
+            test: vec![],
+            near: 2.0,
+            far: 6.0,
+            bounds_from: why.into(),
+            scene_box: None,
+            warnings: vec![],
+        }
+    }
+
+    pub fn split(&self, split: Split) -> &[View] {
+        match split {
+            Split::Train => &self.train,
+            Split::Val => &self.val,
+            Split::Test => &self.test,
+        }
+    }
+
+    /// Training cameras and images, as `Trainer::new` takes them.
+    pub fn training_views(&self) -> (Vec<Camera>, Vec<&[u8]>) {
+        let cams = self.train.iter().map(|v| v.camera.clone()).collect();
+        let imgs =
+            self.train.iter().map(|v| v.image.as_ref().map(|i| i.rgba.as_slice()).unwrap_or(&[])).collect();
+        (cams, imgs)
+    }
+
+    fn push(&mut self, split: Split, view: View) {
+        match split {
+            Split::Train => self.train.push(view),
+            Split::Val => self.val.push(view),
+            Split::Test => self.test.push(view),
+        }
+    }
+
+    /// `views` split by `holdout_every`, in name order.
+    fn hold_out(&mut self, mut views: Vec<View>, opts: &LoadOptions) {
+        views.sort_by(|a, b| a.name.cmp(&b.name));
+        let n = views.len();
+        for (i, v) in views.into_iter().enumerate() {
+            let held = opts.holdout_every > 0 && n > 1 && i % opts.holdout_every as usize == 0;
+            self.push(if held { Split::Val } else { Split::Train }, v);
+        }
+    }
+
+    /// Near and far from `scene_box` seen from the training cameras.
+    fn bounds_from_scene_box(&mut self, file: &Path, what: &str) -> Result<()> {
+        let b = self.scene_box.ok_or_else(|| Error::bad_file(file, "no box for the bounds"))?;
+        let (near, far) = bounds_from_box(file, &self.train, DVec3::from(b.lo), DVec3::from(b.hi))?;
+        self.near = near;
+        self.far = far;
+        self.bounds_from = format!("{what} seen from the training cameras ({near:.3}, {far:.3})");
+        Ok(())
+    }
+}
+
+/// Loads the dataset at `root`, in `format` or the layout found there, with default options.
+pub fn load(root: &Path, format: Option<Format>) -> Result<Dataset> {
+    load_with(root, format, &LoadOptions::default())
+}
+
+/// Loads the dataset at `root`, in `format` or the layout found there.
+pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Result<Dataset> {
+    let meta = std::fs::metadata(root).map_err(|e| Error::io(root, e))?;
+    if !meta.is_dir() {
+        return Err(Error::dataset(root, "is not a folder"));
+    }
+    let format = match format {
+        Some(f) => f,
+        None => detect(root)?,
+    };
+    let mut ds = match format {
+        Format::Nsvf => nsvf::load(root)?,
+        Format::Blender => blender::load(root)?,
+        Format::Ngp => ngp::load(root, opts)?,
+        Format::Colmap => colmap::load(root, opts)?,
+    };
+    if ds.train.is_empty() {
+        return Err(Error::dataset(root, "the training split is empty"));
+    }
+    one_size(&mut ds);
+    Ok(ds)
+}
+
+/// The formats whose files are at `root`, each with the file that shows it.
+fn formats_at(root: &Path) -> Vec<(Format, String)> {
+    let mut found = Vec::new();
+    if root.join("intrinsics.txt").is_file() || root.join("pose").is_dir() {
+        found.push((Format::Nsvf, "intrinsics.txt".to_string()));
+    }
+    if root.join("transforms.json").is_file() {
+        found.push((Format::Ngp, "transforms.json".into()));
+    } else if root.join("transforms_train.json").is_file() {
+        found.push((Format::Blender, "transforms_train.json".into()));
+    }
+    if let Some(layout) = colmap::Layout::find(root) {
+        found.push((Format::Colmap, layout.describe(root)));
+    }
+    found
+}
+
+fn detect(root: &Path) -> Result<Format> {
+    let found = formats_at(root);
+    let list = |found: &[(Format, String)]| {
+        found.iter().map(|(f, why)| format!("{} ({why})", f.name())).collect::<Vec<_>>().join(", ")
+    };
+    match found.len() {
+        1 => return Ok(found[0].0),
+        0 => {}
+        _ => {
+            return Err(Error::dataset(
+                root,
+                format!("holds several datasets: {}; choose one with --format", list(&found)),
+            ))
+        }
+    }
+    // A folder of datasets (nerf_synthetic/ with lego/, chair/, ...): say which.
+    let mut subs: Vec<String> = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(root) {
+        for e in entries.flatten().take(1000) {
+            let p = e.path();
+            if p.is_dir() {
+                let here = formats_at(&p);
+                if !here.is_empty() {
+                    subs.push(format!("{}/ {}", stem_or_name(&p), list(&here)));
+                }
+            }
+        }
+    }
+    subs.sort();
+    if !subs.is_empty() {
+        return Err(Error::dataset(
+            root,
+            format!(
+                "is not a dataset but holds {} of them: {}; give one of those folders",
+                subs.len(),
+                subs.join(", ")
+            ),
+        ));
+    }
+    Err(Error::dataset(
+        root,
+        "unknown layout: expected NSVF (intrinsics.txt, pose/, rgb/), Blender (transforms_train.json), \
+         instant-ngp (transforms.json) or COLMAP (sparse/0/ or sparse/ beside images/, or distorted/sparse/0/ \
+         beside input/)",
+    ))
+}
+
+fn stem_or_name(p: &Path) -> String {
+    p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    read_regular_to_string(path, MAX_TEXT, "text file")
+}
+
+fn parse_floats(path: &Path, line: &str) -> Result<Vec<f64>> {
+    line.split_whitespace()
+        .map(|t| t.parse::<f64>().map_err(|_| Error::bad_file(path, format!("'{t}' is not a number"))))
+        .collect()
+}
+
+/// The most pixels an image may have (RGBA8 in memory: 512 MiB).
+pub const MAX_PIXELS: u64 = 1 << 27;
+/// The largest width or height of a camera.
+pub const MAX_SIDE: u64 = 65536;
+
+/// A camera size from a file, checked: whole, positive, at most `MAX_SIDE` a side and
+/// `MAX_PIXELS` in all (u64 arithmetic, before anything allocates).
+fn check_size(path: &Path, w: f64, h: f64) -> Result<(u32, u32)> {
+    let whole = |v: f64| v >= 1.0 && v.fract() == 0.0 && v <= MAX_SIDE as f64;
+    if !(whole(w) && whole(h)) {
+        return Err(Error::bad_file(
+            path,
+            format!("image size '{w} {h}' is not two positive integers up to {MAX_SIDE}"),
+        ));
+    }
+    if (w as u64) * (h as u64) > MAX_PIXELS {
+        return Err(Error::bad_file(path, format!("image size {w}x{h} is more than {MAX_PIXELS} pixels")));
+    }
+    Ok((w as u32, h as u32))
+}
+
+/// RGBA8 image of `path`, checked against the expected size; the header is read first, so
+/// a huge or wrongly sized image is refused before its pixels are allocated.
+pub fn read_image(path: &Path, expect: Option<(u32, u32)>) -> Result<Image> {
+    let bytes = read_regular(path, MAX_IMAGE, "image")?;
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes.as_slice()))
+            .with_guessed_format()
+            .map_err(|e| Error::io(path, e))
+    };
+    let unreadable = |e: image::ImageError| Error::bad_file(path, format!("not a readable image: {e}"));
+    let (width, height) = reader()?.into_dimensions().map_err(unreadable)?;
+    if width == 0 || height == 0 || width as u64 * height as u64 > MAX_PIXELS {
+        return Err(Error::bad_file(
+            path,
+            format!("image is {width}x{height}, not between 1 and {MAX_PIXELS} pixels"),
+        ));
+    }
+    if let Some((w, h)) = expect {
+        if (w, h) != (width, height) {
+            return Err(Error::bad_file(path, format!("image is {width}x{height}, the camera is {w}x{h}")));
+        }
+    }
+    let mut decoder = reader()?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(width);
+    limits.max_image_height = Some(height);
+    // RGBA at 16 bits a channel, the widest the enabled decoders produce, and its RGBA8 copy.
+    limits.max_alloc = Some(width as u64 * height as u64 * 12 + (1 << 20));
+    decoder.limits(limits);
+    let img = decoder.decode().map_err(unreadable)?.to_rgba8();
+    Ok(Image { width, height, rgba: img.into_raw() })
+}
+
+/// Poses and box corners beyond this are not a scene wgnerf can sample in f32.
+pub(super) const MAX_COORD: f64 = 1e7;
+
+fn check_pose(path: &Path, m: &[f64]) -> Result<DMat4> {
+    if m.len() != 16 {
+        return Err(Error::bad_file(path, format!("a pose is a 4x4 matrix (16 numbers), found {}", m.len())));
+    }
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(Error::bad_file(path, "pose holds NaN or infinity"));
+    }
+    if m.iter().any(|v| v.abs() > MAX_COORD) {
+        return Err(Error::bad_file(path, format!("pose holds values beyond {MAX_COORD:e}")));
+    }
+    // Row-major in the file.
+    let mat = DMat4::from_cols_array(&[
+        m[0], m[4], m[8], m[12], m[1], m[5], m[9], m[13], m[2], m[6], m[10], m[14], m[3], m[7], m[11], m[15],
+    ]);
+    if mat.determinant().abs() < 1e-9 {
+        return Err(Error::bad_file(path, "pose matrix is singular"));
+    }
+    Ok(mat)
+}
+
+fn check_intrinsic(path: &Path, what: &str, v: f64) -> Result<f64> {
+    if !v.is_finite() {
+        return Err(Error::bad_file(path, format!("{what} is not finite")));
+    }
+    if what.starts_with("focal") && v <= 0.0 {
+        return Err(Error::bad_file(path, format!("{what} must be positive, found {v}")));
+    }
+    Ok(v)
+}
+
+/// Focal lengths from this fraction of the image size to this multiple: outside, rays are
+/// spread over nearly a half-space or so nearly parallel that f32 cannot tell them apart.
+const FOCAL_RANGE: (f64, f64) = (1e-2, 1e5);
+
+/// Refuses a camera whose rays would be non-finite, degenerate or nearly parallel.
+fn check_camera(path: &Path, view: &str, c: &Camera) -> Result<()> {
+    let side = c.width.max(c.height) as f64;
+    for (what, f) in [("fx", c.fx), ("fy", c.fy)] {
+        if !f.is_finite() || f < FOCAL_RANGE.0 * side || f > FOCAL_RANGE.1 * side {
+            return Err(Error::bad_file(
+                path,
+                format!(
+                    "view '{view}': focal length {what} = {f} is degenerate for a {}x{} image (allowed {} to {} \
+                     times its larger side)",
+                    c.width, c.height, FOCAL_RANGE.0, FOCAL_RANGE.1
+                ),
+            ));
+        }
+    }
+    for (what, p) in [("cx", c.cx), ("cy", c.cy)] {
+        if !p.is_finite() || p.abs() > 100.0 * side {
+            return Err(Error::bad_file(
+                path,
+                format!("view '{view}': principal point {what} = {p} is not finite or far outside the image"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Near and far z-depths that hold the box in front of every training camera.
+fn bounds_from_box(file: &Path, views: &[View], lo: DVec3, hi: DVec3) -> Result<(f32, f32)> {
+    let mut near = f64::INFINITY;
+    let mut far: f64 = 0.0;
+    for v in views {
+        let w2c = v.camera.c2w.inverse();
+        for i in 0..8 {
+            let corner = DVec3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            );
+            let z = (w2c * DVec4::new(corner.x, corner.y, corner.z, 1.0)).z;
+            near = near.min(z);
+            far = far.max(z);
+        }
+    }
+    let margin = 0.02 * (far - near);
+    let (near, far) = ((near - margin).max(0.01) as f32, (far + margin) as f32);
+    if !(near.is_finite() && far.is_finite() && far > near) {
+        return Err(Error::bad_file(
+            file,
+            format!("the scene box gives no usable near/far ({near}, {far}) from the training cameras"),
+        ));
+    }
+    Ok((near, far))
+}
+
+/// A box from a file: finite, within `MAX_COORD`, lo < hi on every axis.
+fn check_box(file: &Path, lo: DVec3, hi: DVec3) -> Result<Aabb> {
+    let ok = lo.is_finite()
+        && hi.is_finite()
+        && lo.cmplt(hi).all()
+        && lo.abs().max_element() <= MAX_COORD
+        && hi.abs().max_element() <= MAX_COORD;
+    if !ok {
+        return Err(Error::bad_file(file, format!("scene box {lo} to {hi} is empty, non-finite or huge")));
+    }
+    Ok(Aabb { lo: lo.to_array(), hi: hi.to_array() })
+}
+
+/// An image name from a dataset file, refused when empty or holding control characters (a
+/// newline would break one-line errors and the file names of rendered views).
+fn check_name(listed_in: &Path, name: &str) -> Result<()> {
+    if name.is_empty() || name.chars().any(char::is_control) {
+        return Err(Error::bad_file(
+            listed_in,
+            format!("image name '{}' is empty or holds control characters", name.escape_debug()),
+        ));
+    }
+    Ok(())
+}
+
+/// View names seen so far and where from: two views of one name are an error naming both.
+#[derive(Default)]
+struct Names(HashMap<String, String>);
+
+impl Names {
+    fn add(&mut self, listed_in: &Path, name: &str, source: &str) -> Result<()> {
+        if let Some(first) = self.0.insert(name.to_string(), source.to_string()) {
+            return Err(Error::bad_file(
+                listed_in,
+                format!("'{first}' and '{source}' are two views of the same name '{name}'"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Paths named by dataset files that resolve outside the dataset folder: read, but reported
+/// in `Dataset::warnings`.
+struct Outside {
+    root: PathBuf,
+    found: Vec<String>,
+}
+
+impl Outside {
+    fn new(root: &Path) -> Self {
+        Outside { root: std::fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf()), found: vec![] }
+    }
+
+    fn check(&mut self, path: &Path) {
+        if let Ok(p) = std::fs::canonicalize(path) {
+            if !p.starts_with(&self.root) {
+                self.found.push(path.display().to_string());
+            }
+        }
+    }
+
+    fn report(self, ds: &mut Dataset) {
+        if !self.found.is_empty() {
+            ds.warnings.push(format!(
+                "{} file(s) outside the dataset folder were read: {}",
+                self.found.len(),
+                self.found.join(", ")
+            ));
+        }
+    }
+}
+
+/// One size for every view (the trainer keeps the images in one texture array): views of
+/// another size than the most common one (ties: the larger) are resized to it, their
+/// intrinsics scaled with them, and a warning says how many.
+fn one_size(ds: &mut Dataset) {
+    let mut counts: HashMap<(u32, u32), usize> = HashMap::new();
+    for v in ds.train.iter().chain(&ds.val).chain(&ds.test) {
+        *counts.entry((v.camera.width, v.camera.height)).or_default() += 1;
+    }
+    let Some((&(w, h), _)) = counts.iter().max_by_key(|(&(w, h), &n)| (n, w as u64 * h as u64, w)) else {
+        return;
+    };
+    let mut resized = 0;
+    for v in ds.train.iter_mut().chain(&mut ds.val).chain(&mut ds.test) {
+        if (v.camera.width, v.camera.height) == (w, h) {
+            continue;
+        }
+        resized += 1;
+        v.camera = v.camera.resized(w, h);
+        if let Some(img) = &mut v.image {
+            let buf = image::RgbaImage::from_raw(img.width, img.height, std::mem::take(&mut img.rgba))
+                .expect("an image holds width x height RGBA pixels");
+            let out = image::imageops::resize(&buf, w, h, image::imageops::FilterType::Triangle);
+            *img = Image { width: w, height: h, rgba: out.into_raw() };
+        }
+    }
+    if resized > 0 {
+        ds.warnings
+            .push(format!("{resized} view(s) of other sizes were resized to the most common size {w}x{h}"));
+    }
+}
+
+/// An image file for `file_path` as written in a dataset file: as named, or with the first
+/// image extension that exists when it names none (Blender's `./train/r_0`).
+fn image_path(root: &Path, file_path: &str) -> PathBuf {
+    let p = root.join(file_path);
+    if p.extension().is_some() && p.exists() {
+        return p;
+    }
+    IMAGE_EXTENSIONS
+        .iter()
+        .map(|e| {
+            let mut q = p.clone().into_os_string();
+            q.push(".");
+            q.push(e);
+            PathBuf::from(q)
+        })
+        .find(|q| q.exists())
+        .unwrap_or_else(|| if p.extension().is_some() { p.clone() } else { p.with_extension("png") })
+}
+
+fn list_dir(dir: &Path) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    rd.map(|e| e.map(|e| e.path()).map_err(|e| Error::io(dir, e))).collect()
+}
+
+fn has_ext(p: &Path, ext: &str) -> bool {
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case(ext))
+}
+
+/// The image files the enabled decoders read.
+const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "webp", "bmp", "JPG"];
+
+fn is_image(p: &Path) -> bool {
+    IMAGE_EXTENSIONS.iter().any(|e| has_ext(p, e))
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+}
