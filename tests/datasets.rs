@@ -309,6 +309,19 @@ fn colmap_layouts_portrait_frames_and_mixed_sizes() {
     let images: Vec<_> = (0..3).map(|i| fixtures::picture(i, fixtures::W, fixtures::H)).collect();
     fixtures::colmap(&d.join("sparse"), &d.join("images"), &cams, &Distortion::default(), &images, false);
     assert_eq!(load(&d, None).unwrap().train.len(), 2);
+    // One camera shared by every image.
+    let cameras = d.join("sparse/cameras.txt");
+    let one: String =
+        std::fs::read_to_string(&cameras).unwrap().lines().take(2).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&cameras, one).unwrap();
+    let images = d.join("sparse/images.txt");
+    let text = std::fs::read_to_string(&images)
+        .unwrap()
+        .replace(" 2 0001.png", " 1 0001.png")
+        .replace(" 3 0002.png", " 1 0002.png");
+    std::fs::write(&images, text).unwrap();
+    let shared = load(&d, None).unwrap();
+    assert!(all_views(&shared).iter().zip(&cams).all(|(v, c)| (v.camera.fx, v.camera.cx) == (c.fx, c.cx)));
     // 3DGS: distorted/sparse/0 + input/, portrait 6x8, one view at twice the size: resized.
     let d = scratch!("colmap-3dgs");
     let mut portrait: Vec<Camera> = cams.iter().map(|c| c.resized(fixtures::H, fixtures::W)).collect();
@@ -382,10 +395,10 @@ fn distortion_round_trip() {
         for px in 4..w - 4 {
             let want = pattern((px as f64 + 0.5 - cam.cx) / cam.fx, (py as f64 + 0.5 - cam.cy) / cam.fy);
             let i = ((py * w + px) * 4) as usize;
-            for c in 0..3 {
-                err += (img.rgba[i + c] as f64 - want[c]).abs();
-                raw_err += (ds.val[0].image.as_ref().unwrap().rgba[i + c] as f64 - want[c]).abs();
-                kept_err += (distorted.as_raw()[i + c] as f64 - want[c]).abs();
+            for (c, want) in want.iter().enumerate() {
+                err += (img.rgba[i + c] as f64 - want).abs();
+                raw_err += (ds.val[0].image.as_ref().unwrap().rgba[i + c] as f64 - want).abs();
+                kept_err += (distorted.as_raw()[i + c] as f64 - want).abs();
             }
             n += 3.0;
         }
