@@ -53,6 +53,7 @@ fn write_transforms(d: &Path, name: &str, text: &str) {
 /// The dataset at `d` is refused with a message naming `file` and containing `problem`.
 fn refused(d: &Path, format: Option<Format>, file: &str, problem: &str) {
     let e = load(d, format).expect_err("must be refused").to_string();
+    assert!(!e.contains('\n'), "error '{e}' spans lines");
     assert!(e.contains(file), "error '{e}' does not name '{file}'");
     assert!(e.to_lowercase().contains(&problem.to_lowercase()), "error '{e}' does not say '{problem}'");
 }
@@ -428,6 +429,8 @@ fn ngp_problems() {
     refused(&d, None, "transforms.json", "not two positive integers");
     std::fs::write(d.join("transforms.json"), text.replacen("\"frames\"", "\"frame\"", 1)).unwrap();
     refused(&d, None, "transforms.json", "missing field `frames`");
+    std::fs::write(d.join("transforms.json"), text.replacen("\"fl_x\": 7", "\"fl_x\": NaN", 1)).unwrap();
+    refused(&d, None, "transforms.json", "malformed transforms file");
     std::fs::write(d.join("transforms.json"), text.replacen("\"k1\": 0", "\"k1\": 1e308", 1)).unwrap();
     refused(&d, None, "transforms.json", "out of reach");
     std::fs::write(d.join("transforms.json"), &text).unwrap();
@@ -447,6 +450,8 @@ fn colmap_problems() {
     refused(&d, None, "cameras.txt", "unknown camera model 'BROWN'");
     std::fs::write(&cameras, text.replacen(" 7 ", " nan ", 1)).unwrap();
     refused(&d, None, "cameras.txt", "NaN");
+    std::fs::write(&cameras, "# a camera without its height\n1 OPENCV 8\n").unwrap();
+    refused(&d, None, "cameras.txt", "line 2: missing height");
     std::fs::write(&cameras, text.replacen(" 7 ", " ", 1)).unwrap();
     refused(&d, None, "cameras.txt", "has 8 parameters, found 7");
     std::fs::write(&cameras, &text).unwrap();
