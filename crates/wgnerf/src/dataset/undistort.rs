@@ -73,28 +73,42 @@ impl Distortion {
     }
 }
 
-/// The pinhole image that `img`, taken by `cam` with lens distortion `d`, shows.
+/// The pinhole image that `img`, taken by `cam` with lens distortion `d`, shows; rows are
+/// shared among the CPU's threads (phone datasets hold hundreds of megapixels).
 pub fn undistort(img: &Image, cam: &Camera, d: &Distortion) -> Image {
     let (w, h) = (img.width as usize, img.height as usize);
     let mut rgba = vec![0u8; w * h * 4];
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let rows_per = h.div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        for (chunk, out) in rgba.chunks_mut(rows_per * w * 4).enumerate() {
+            s.spawn(move || {
+                for (r, row) in out.chunks_mut(w * 4).enumerate() {
+                    undistort_row(img, cam, d, chunk * rows_per + r, row);
+                }
+            });
+        }
+    });
+    Image { width: img.width, height: img.height, rgba }
+}
+
+fn undistort_row(img: &Image, cam: &Camera, d: &Distortion, py: usize, out: &mut [u8]) {
+    let (w, h) = (img.width as usize, img.height as usize);
     let texel = |x: usize, y: usize, c: usize| img.rgba[(y * w + x) * 4 + c] as f64;
-    for py in 0..h {
-        for px in 0..w {
-            let x = (px as f64 + 0.5 - cam.cx) / cam.fx;
-            let y = (py as f64 + 0.5 - cam.cy) / cam.fy;
-            let (xd, yd) = d.distort(x, y);
-            // Continuous source coordinates with pixel centres on integers, clamped to the edge.
-            let sx = (xd * cam.fx + cam.cx - 0.5).clamp(0.0, (w - 1) as f64);
-            let sy = (yd * cam.fy + cam.cy - 0.5).clamp(0.0, (h - 1) as f64);
-            let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
-            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-            let (fx, fy) = (sx - x0 as f64, sy - y0 as f64);
-            for c in 0..4 {
-                let top = texel(x0, y0, c) * (1.0 - fx) + texel(x1, y0, c) * fx;
-                let bottom = texel(x0, y1, c) * (1.0 - fx) + texel(x1, y1, c) * fx;
-                rgba[(py * w + px) * 4 + c] = (top * (1.0 - fy) + bottom * fy).round() as u8;
-            }
+    for px in 0..w {
+        let x = (px as f64 + 0.5 - cam.cx) / cam.fx;
+        let y = (py as f64 + 0.5 - cam.cy) / cam.fy;
+        let (xd, yd) = d.distort(x, y);
+        // Continuous source coordinates with pixel centres on integers, clamped to the edge.
+        let sx = (xd * cam.fx + cam.cx - 0.5).clamp(0.0, (w - 1) as f64);
+        let sy = (yd * cam.fy + cam.cy - 0.5).clamp(0.0, (h - 1) as f64);
+        let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+        let (fx, fy) = (sx - x0 as f64, sy - y0 as f64);
+        for c in 0..4 {
+            let top = texel(x0, y0, c) * (1.0 - fx) + texel(x1, y0, c) * fx;
+            let bottom = texel(x0, y1, c) * (1.0 - fx) + texel(x1, y1, c) * fx;
+            out[px * 4 + c] = (top * (1.0 - fy) + bottom * fy).round() as u8;
         }
     }
-    Image { width: img.width, height: img.height, rgba }
 }
