@@ -14,6 +14,7 @@ pub mod dataset;
 pub mod error;
 pub mod estimator;
 pub mod gpu;
+pub mod io;
 pub mod kernels;
 pub mod metrics;
 pub mod mlp;
