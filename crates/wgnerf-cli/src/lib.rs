@@ -95,8 +95,13 @@ impl DataSource {
 
 /// Runs a tool's body: errors print as one line and exit with 1.
 pub fn exit(result: Result<()>) -> ExitCode {
+    exit_with(result.map(|()| ExitCode::SUCCESS))
+}
+
+/// As [`exit`], for a body that chooses its exit code.
+pub fn exit_with(result: Result<ExitCode>) -> ExitCode {
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE

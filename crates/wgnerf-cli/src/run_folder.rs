@@ -1,5 +1,7 @@
 //! The run folder `train` writes: config.json, log.jsonl, the checkpoint, evaluation
-//! pictures, psnr.png and summary.json.
+//! pictures, psnr.png and summary.json, plus `.wgnerf-run` (the names of the files the run
+//! wrote, so that nothing else in the folder is ever deleted or overwritten) and, while a
+//! `train` works on it, `train.lock` (its process id).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -16,14 +18,65 @@ use crate::DataSource;
 pub struct RunConfig {
     pub data: DataSource,
     pub train: TrainConfig,
-    pub steps: u32,
-    pub eval_every: u32,
-    pub log_every: u32,
+    pub schedule: RunSchedule,
     pub wgnerf_version: String,
+}
+
+/// The part of the loop's schedule a run keeps (`--resume` may change all of it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSchedule {
+    pub steps: u32,
+    /// Evaluate a held-out view every this many steps (0: never during training).
+    pub eval_every: u32,
+    /// Write the checkpoint every this many steps (0: only at the end).
+    pub save_every: u32,
+    pub log_every: u32,
+    /// Stop after this many seconds of training (evaluations excluded).
+    pub max_seconds: Option<f64>,
+}
+
+/// The lock file's name.
+pub const LOCK: &str = "train.lock";
+/// The manifest's name: one file name a line, each written before the file itself.
+pub const MANIFEST: &str = ".wgnerf-run";
+
+/// Whether `name` is one a run writes (so a foreign file of that name would be overwritten).
+pub fn is_run_file_name(name: &str) -> bool {
+    let ck_tmp = format!("{}.tmp", checkpoint::FILE_NAME);
+    ["config.json", "log.jsonl", "summary.json", "psnr.png", checkpoint::FILE_NAME, &ck_tmp].contains(&name)
+        || (name.starts_with("eval_") && name.ends_with(".png"))
 }
 
 pub struct RunFolder {
     pub dir: PathBuf,
+}
+
+/// Holds `train.lock` while alive; removes it when dropped (error paths included).
+pub struct RunLock {
+    path: PathBuf,
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Whether process `pid` still runs (where that cannot be told, it is taken to run).
+fn process_alive(pid: u32) -> bool {
+    #[cfg(unix)]
+    {
+        let Ok(pid) = libc::pid_t::try_from(pid) else { return false };
+        // SAFETY: signal 0 only checks that the process exists; pid > 0 names one process.
+        pid > 0
+            && (unsafe { libc::kill(pid, 0) } == 0
+                || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = pid;
+        true
+    }
 }
 
 impl RunFolder {
@@ -40,25 +93,93 @@ impl RunFolder {
         self.path(checkpoint::FILE_NAME)
     }
 
-    /// Whether a run has trained here (a config.json alone is a start that never trained).
-    pub fn holds_run(&self) -> bool {
-        ["log.jsonl", checkpoint::FILE_NAME].iter().any(|f| self.path(f).exists())
+    /// Takes the folder for this process: refuses while another live `train` holds it, takes
+    /// over the lock of one that has ended.
+    pub fn lock(&self) -> Result<RunLock> {
+        let path = self.path(LOCK);
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    let lock = RunLock { path: path.clone() };
+                    writeln!(f, "{}", std::process::id()).map_err(|e| Error::io(&path, e))?;
+                    return Ok(lock);
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                Err(e) => return Err(Error::io(&path, e)),
+            }
+            let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+            let pid: u32 = text.trim().parse().map_err(|_| {
+                Error::bad_file(&path, "holds no process id: remove it if no train works on this folder")
+            })?;
+            if process_alive(pid) {
+                return Err(Error::bad_file(
+                    &path,
+                    format!("another train (pid {pid}) is using this run folder; wait for it or choose another --out"),
+                ));
+            }
+            eprintln!("{}: taking over the lock of pid {pid}, which has ended", path.display());
+            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+        }
+        Err(Error::bad_file(&path, "another train took this run folder at the same time"))
     }
 
-    /// Deletes the files a run writes (and nothing else in the folder).
-    pub fn clear(&self) -> Result<()> {
+    /// The files this folder's run wrote, from its manifest.
+    pub fn own_files(&self) -> Result<Vec<String>> {
+        let path = self.path(MANIFEST);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Ok(text.lines().filter(|l| !l.is_empty()).map(String::from).collect()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+            Err(e) => Err(Error::io(&path, e)),
+        }
+    }
+
+    /// The path of run file `name`, listed in the manifest before anything writes it.
+    pub fn own(&self, name: &str) -> Result<PathBuf> {
+        if !self.own_files()?.iter().any(|n| n == name) {
+            let path = self.path(MANIFEST);
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .map_err(|e| Error::io(&path, e))?;
+            writeln!(f, "{name}").map_err(|e| Error::io(&path, e))?;
+        }
+        Ok(self.path(name))
+    }
+
+    /// Files in the folder that no run of it wrote (sorted).
+    pub fn foreign_files(&self) -> Result<Vec<String>> {
+        let own = self.own_files()?;
         let entries = std::fs::read_dir(&self.dir).map_err(|e| Error::io(&self.dir, e))?;
+        let mut foreign = Vec::new();
         for entry in entries {
-            let path = entry.map_err(|e| Error::io(&self.dir, e))?.path();
-            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            let ours = ["config.json", "log.jsonl", "summary.json", "psnr.png", checkpoint::FILE_NAME]
-                .contains(&name)
-                || (name.starts_with("eval_") && name.ends_with(".png"));
-            if ours && path.is_file() {
-                std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+            let name = entry.map_err(|e| Error::io(&self.dir, e))?.file_name().to_string_lossy().into_owned();
+            if name != LOCK && name != MANIFEST && !own.contains(&name) {
+                foreign.push(name);
             }
         }
-        Ok(())
+        foreign.sort();
+        Ok(foreign)
+    }
+
+    /// Whether a run has written files here.
+    pub fn holds_run(&self) -> Result<bool> {
+        Ok(!self.own_files()?.is_empty())
+    }
+
+    /// Deletes the files the run wrote, and its manifest; nothing else in the folder.
+    pub fn clear(&self) -> Result<()> {
+        for name in self.own_files()? {
+            let path = self.path(&name);
+            match std::fs::remove_file(&path) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(Error::io(&path, e)),
+                _ => {}
+            }
+        }
+        let path = self.path(MANIFEST);
+        std::fs::remove_file(&path)
+            .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })
+            .map_err(|e| Error::io(&path, e))
     }
 
     pub fn read_config(dir: &Path) -> Result<RunConfig> {
@@ -68,11 +189,35 @@ impl RunFolder {
     }
 
     pub fn write_config(&self, config: &RunConfig) -> Result<()> {
-        crate::write_json(&self.path("config.json"), config)
+        crate::write_json(&self.own("config.json")?, config)
+    }
+
+    /// The checkpoint, or an error that says why there is none yet and when the first comes.
+    pub fn checkpoint_or_explain(&self) -> Result<PathBuf> {
+        let path = self.checkpoint_path();
+        if path.is_file() {
+            return Ok(path);
+        }
+        if !self.path("config.json").is_file() {
+            return Err(Error::dataset(&self.dir, "holds neither a checkpoint nor a run's config.json"));
+        }
+        let rc = Self::read_config(&self.dir)?;
+        let s = &rc.schedule;
+        let done = self.read_log()?.last().and_then(|r| r.get("step")?.as_u64()).unwrap_or(0);
+        let first = if s.save_every > 0 { s.save_every.min(s.steps) } else { s.steps };
+        Err(Error::dataset(
+            &self.dir,
+            format!(
+                "no checkpoint yet: the run writes its first at step {first} (every {} steps; {done} of {} logged so far)",
+                s.save_every, s.steps
+            ),
+        ))
     }
 
     pub fn save_checkpoint(&self, ck: &Checkpoint) -> Result<()> {
-        ck.save(&self.checkpoint_path())
+        // The library writes a temporary file beside the checkpoint first.
+        self.own(&format!("{}.tmp", checkpoint::FILE_NAME))?;
+        ck.save(&self.own(checkpoint::FILE_NAME)?)
     }
 
     /// Log records, in order (an unreadable trailing line from an interrupted write is dropped).
@@ -92,7 +237,7 @@ impl RunFolder {
             .into_iter()
             .filter(|r| r.get("step").and_then(|s| s.as_u64()).is_some_and(|s| s <= step as u64))
             .collect();
-        let path = self.path("log.jsonl");
+        let path = self.own("log.jsonl")?;
         let mut text = String::new();
         for r in &kept {
             text.push_str(&r.to_string());
@@ -103,7 +248,7 @@ impl RunFolder {
     }
 
     pub fn append_log(&self, record: &serde_json::Value) -> Result<()> {
-        let path = self.path("log.jsonl");
+        let path = self.own("log.jsonl")?;
         let mut f = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -121,6 +266,6 @@ impl RunFolder {
                 .filter(|p| p.1.is_finite())
                 .collect()
         };
-        picture::save(&picture::psnr_plot(&series("train_psnr"), &series("val_psnr")), &self.path("psnr.png"))
+        picture::save(&picture::psnr_plot(&series("train_psnr"), &series("val_psnr")), &self.own("psnr.png")?)
     }
 }

@@ -1,21 +1,30 @@
 //! `train`: fits a NeRF to a dataset (or the built-in scene) and keeps everything in a run
 //! folder.
+//!
+//! Settings come in layers, later ones winning: the defaults, `--preset`, `--config FILE`,
+//! the flags. Each setting is one field of [`Settings`] and one row of [`SETTINGS`] (where it
+//! lives in config.json, whether `--resume` may change it): adding a flag is adding both.
 
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
+use std::time::Instant;
 
-use clap::Parser;
-use serde_json::json;
+use clap::{Args, Parser};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Map, Value};
+use signal_hook::consts::{SIGINT, SIGTERM};
 use wgnerf::checkpoint::Checkpoint;
-use wgnerf::config::{SampleFrom, TrainConfig};
+use wgnerf::config::TrainConfig;
+use wgnerf::dataset::Format;
 use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf::training::{self, EvalEvent, LogEvent, Observer, Schedule};
 use wgnerf::{picture, Error, Result};
 
-use crate::run_folder::{RunConfig, RunFolder};
-use crate::{progress_bar, write_json, DataArgs, GpuArgs};
+use crate::run_folder::{is_run_file_name, RunConfig, RunFolder, RunSchedule};
+use crate::{progress_bar, write_json, DataArgs, DataSource, GpuArgs};
 
 #[derive(Parser, Debug, Clone, Default)]
 #[command(name = "train", version, about = "Train a NeRF with WGSL compute shaders (wgpu).")]
@@ -25,15 +34,58 @@ pub struct TrainArgs {
     /// Run folder: config.json, log.jsonl, checkpoint, pictures, summary.json.
     #[arg(long, value_name = "RUN_DIR", default_value = "runs/latest")]
     pub out: PathBuf,
-    /// Continue the run in --out from its checkpoint.
+    /// Continue the run in --out from its checkpoint (its settings given again are accepted).
     #[arg(long)]
     pub resume: bool,
-    /// Start a new run in an --out that holds one, deleting that run's files.
+    /// With --resume and --data: continue on another dataset folder than the run's.
+    #[arg(long, requires = "resume")]
+    pub data_changed: bool,
+    /// Start a new run in an --out that holds one, deleting that run's files (only those).
     #[arg(long, conflicts_with = "resume")]
     pub overwrite: bool,
+    /// Settings from a TOML or JSON file (flag names as keys, or a run's config.json); flags
+    /// override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Start from a named set of settings (see the README); --config and flags override it.
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(PRESETS.iter().map(|p| p.0)))]
+    pub preset: Option<String>,
+    #[command(flatten)]
+    pub settings: Settings,
+    /// Skip scoring every held-out view at the end (for timing runs).
+    #[arg(long)]
+    pub no_final_eval: bool,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+/// The settings a run keeps in config.json; None (or absent in a file) is "not given".
+#[derive(Args, Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Settings {
+    /// Dataset folder: only from a --config file (relative to the file's folder).
+    #[arg(skip)]
+    #[serde(skip_serializing)]
+    pub data: Option<PathBuf>,
+    /// Dataset layout: only from a --config file.
+    #[arg(skip)]
+    #[serde(skip_serializing)]
+    pub format: Option<String>,
     /// Train until this many steps are done [dataset: 50000; built-in scene: 300].
     #[arg(long)]
     pub steps: Option<u32>,
+    /// Evaluate a held-out view every N steps, 0 for never [500; built-in scene: 100].
+    #[arg(long)]
+    pub eval_every: Option<u32>,
+    /// Write the checkpoint every N steps, 0 for only at the end [--eval-every].
+    #[arg(long)]
+    pub save_every: Option<u32>,
+    /// Read the loss back every N steps [100; built-in scene: 25].
+    #[arg(long)]
+    pub log_every: Option<u32>,
+    /// Stop after this many seconds of training (evaluations excluded) and finish as usual.
+    #[arg(long, value_name = "SECONDS")]
+    pub max_seconds: Option<f64>,
     /// Rays per step [4096; built-in scene: 1024].
     #[arg(long)]
     pub batch_rays: Option<u32>,
@@ -65,8 +117,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub lr_decay_steps: Option<u32>,
     /// Decay the learning rate in whole steps rather than smoothly.
-    #[arg(long)]
-    pub lr_staircase: bool,
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+    pub lr_staircase: Option<bool>,
     /// Near sampling bound [from bbox.txt, else the dataset's convention].
     #[arg(long)]
     pub near: Option<f32>,
@@ -76,148 +128,295 @@ pub struct TrainArgs {
     /// Draw a step's rays from one random training image or from all of them [single].
     #[arg(long, value_parser = ["single", "all"])]
     pub sample_from: Option<String>,
-    /// Evaluate a held-out view (and checkpoint) every N steps [500; built-in scene: 100].
+    /// Background grey level (0 black to 1 white) composited behind every ray [1].
     #[arg(long)]
-    pub eval_every: Option<u32>,
-    /// Read the loss back every N steps [100; built-in scene: 25].
-    #[arg(long)]
-    pub log_every: Option<u32>,
-    /// Skip scoring every held-out view at the end (for timing runs).
-    #[arg(long)]
-    pub no_final_eval: bool,
+    pub background: Option<f32>,
     /// Seed of the initial weights and of every random choice [0].
     #[arg(long)]
     pub seed: Option<u32>,
     /// Rays per GPU chunk of a step [chosen from the adapter's limits].
     #[arg(long)]
     pub chunk_rays: Option<u32>,
-    #[command(flatten)]
-    pub gpu: GpuArgs,
+}
+
+/// Whether `--resume` may give a setting another value than the run's.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum OnResume {
+    Change,
+    Keep,
+}
+
+/// Every field of [`Settings`] (bar data and format): its place in config.json.
+const SETTINGS: &[(&str, &str, OnResume)] = &[
+    ("steps", "/schedule/steps", OnResume::Change),
+    ("eval_every", "/schedule/eval_every", OnResume::Change),
+    ("save_every", "/schedule/save_every", OnResume::Change),
+    ("log_every", "/schedule/log_every", OnResume::Change),
+    ("max_seconds", "/schedule/max_seconds", OnResume::Change),
+    ("batch_rays", "/train/batch_rays", OnResume::Keep),
+    ("samples", "/train/samples", OnResume::Keep),
+    ("pos_freqs", "/train/net/pos_freqs", OnResume::Keep),
+    ("dir_freqs", "/train/net/dir_freqs", OnResume::Keep),
+    ("hidden", "/train/net/hidden", OnResume::Keep),
+    ("layers", "/train/net/layers", OnResume::Keep),
+    ("skip", "/train/net/skip", OnResume::Keep),
+    ("lr", "/train/lr", OnResume::Keep),
+    ("lr_decay", "/train/lr_decay", OnResume::Keep),
+    ("lr_decay_steps", "/train/lr_decay_steps", OnResume::Keep),
+    ("lr_staircase", "/train/lr_staircase", OnResume::Keep),
+    ("near", "/train/near", OnResume::Keep),
+    ("far", "/train/far", OnResume::Keep),
+    ("sample_from", "/train/sample_from", OnResume::Keep),
+    ("background", "/train/background", OnResume::Keep),
+    ("seed", "/train/seed", OnResume::Keep),
+    ("chunk_rays", "/train/chunk_rays", OnResume::Keep),
+];
+
+/// Named settings (TOML, read like a --config file).
+pub const PRESETS: &[(&str, &str)] = &[
+    // The seed's hyperparameters, also for the built-in scene.
+    (
+        "seed",
+        "steps = 50000\neval-every = 500\nlog-every = 100\nbatch-rays = 4096\nsamples = 64\n\
+         pos-freqs = 5\ndir-freqs = 2\nhidden = 128\nlayers = 4\nskip = 2\nlr = 4e-3\n\
+         lr-decay = 0.25\nlr-decay-steps = 50000\n",
+    ),
+    // A quick look: a quarter of the rays, half the samples and width, 5000 steps.
+    (
+        "fast",
+        "steps = 5000\neval-every = 500\nlog-every = 50\nbatch-rays = 1024\nsamples = 32\nhidden = 64\n",
+    ),
+    // The original NeRF's network (8×256, skip after layer 4, encodings 10/4), 128 samples.
+    (
+        "quality",
+        "steps = 200000\neval-every = 2000\nlog-every = 200\nbatch-rays = 4096\nsamples = 128\n\
+         pos-freqs = 10\ndir-freqs = 4\nhidden = 256\nlayers = 8\nskip = 4\nlr = 5e-4\n\
+         lr-decay = 0.1\nlr-decay-steps = 250000\n",
+    ),
+];
+
+fn flag_name(key: &str) -> String {
+    format!("--{}", key.replace('_', "-"))
+}
+
+/// A value as a user writes it (strings without quotes).
+fn shown(v: Option<&Value>) -> String {
+    match v {
+        Some(Value::String(s)) => s.clone(),
+        Some(Value::Null) | None => "none".into(),
+        Some(v) => v.to_string(),
+    }
+}
+
+impl Settings {
+    /// Refuses values no run could use: `origin` names where they came from ("" for flags).
+    fn check(&self, origin: &str) -> Result<()> {
+        let floats = [
+            ("lr", self.lr),
+            ("lr_decay", self.lr_decay),
+            ("near", self.near.map(f64::from)),
+            ("far", self.far.map(f64::from)),
+            ("background", self.background.map(f64::from)),
+            ("max_seconds", self.max_seconds),
+        ];
+        for (key, v) in floats {
+            if let Some(v) = v.filter(|v| !v.is_finite()) {
+                return Err(Error::config(format!(
+                    "{origin}{} {v}: must be a finite number",
+                    flag_name(key)
+                )));
+            }
+        }
+        if let Some(m) = self.max_seconds.filter(|&m| m <= 0.0) {
+            return Err(Error::config(format!("{origin}--max-seconds {m}: must be positive")));
+        }
+        if let Some(b) = self.background.filter(|b| !(0.0..=1.0).contains(b)) {
+            return Err(Error::config(format!("{origin}--background {b}: must be between 0 and 1")));
+        }
+        if let Some(f) = self.sample_from.as_deref().filter(|f| !["single", "all"].contains(f)) {
+            return Err(Error::config(format!("{origin}--sample-from {f}: must be single or all")));
+        }
+        if let Some(f) = &self.format {
+            f.parse::<Format>().map_err(|e| Error::config(format!("{origin}format: {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// The given settings as (key, value) pairs.
+    fn given(&self) -> Result<Map<String, Value>> {
+        match serde_json::to_value(self).map_err(|e| Error::config(e.to_string()))? {
+            Value::Object(m) => Ok(m.into_iter().filter(|(_, v)| !v.is_null()).collect()),
+            _ => unreachable!("Settings serialises as a map"),
+        }
+    }
+
+    /// Settings from a flat table (keys like the flags, `-` or `_`) or a run's config.json.
+    fn from_table(mut table: Map<String, Value>, origin: &str) -> Result<Self> {
+        if table.get("train").is_some_and(Value::is_object) {
+            let run = Value::Object(table);
+            table = SETTINGS
+                .iter()
+                .filter_map(|(key, ptr, _)| Some((key.to_string(), run.pointer(ptr)?.clone())))
+                .chain(
+                    [("data", "/data/path"), ("format", "/data/format")]
+                        .into_iter()
+                        .filter_map(|(key, ptr)| Some((key.to_string(), run.pointer(ptr)?.clone()))),
+                )
+                .filter(|(_, v)| !v.is_null())
+                .collect();
+        }
+        let table: Map<String, Value> = table.into_iter().map(|(k, v)| (k.replace('-', "_"), v)).collect();
+        serde_json::from_value(Value::Object(table)).map_err(|e| Error::config(format!("{origin}{e}")))
+    }
+
+    /// A --config file (TOML or JSON, by its extension).
+    fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let origin = format!("{}: ", path.display());
+        let mut s = match path.extension().and_then(|e| e.to_str()) {
+            Some("json") => {
+                let table = serde_json::from_str(&text).map_err(|e| Error::bad_file(path, e.to_string()))?;
+                Self::from_table(table, &origin)?
+            }
+            Some("toml") => Self::from_toml(&text, &origin)?,
+            _ => return Err(Error::bad_file(path, "a --config file is .toml or .json")),
+        };
+        s.check(&origin)?;
+        if let Some(d) = &s.data {
+            s.data = Some(path.parent().unwrap_or(Path::new("")).join(d));
+        }
+        Ok(s)
+    }
+
+    /// TOML goes straight to the struct so that `nan` stays a NaN to refuse.
+    fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let table: toml::Table = toml::from_str(text).map_err(|e| Error::config(format!("{origin}{e}")))?;
+        let table: toml::Table = table.into_iter().map(|(k, v)| (k.replace('-', "_"), v)).collect();
+        toml::Value::Table(table).try_into().map_err(|e| Error::config(format!("{origin}{e}")))
+    }
+
+    fn preset(name: &str) -> Result<Self> {
+        let (_, text) = PRESETS
+            .iter()
+            .find(|p| p.0 == name)
+            .ok_or_else(|| Error::config(format!("--preset {name}: unknown")))?;
+        Self::from_toml(text, &format!("--preset {name}: "))
+    }
+}
+
+/// Writes `given` into a config.json value.
+fn apply(run: &mut Value, given: &Map<String, Value>) {
+    for (key, value) in given {
+        let (_, ptr, _) = SETTINGS.iter().find(|s| s.0 == key).expect("every setting has a row in SETTINGS");
+        *run.pointer_mut(ptr).expect("SETTINGS points into RunConfig") = value.clone();
+    }
+}
+
+fn to_value(rc: &RunConfig) -> Value {
+    serde_json::to_value(rc).expect("a run config serialises")
+}
+
+fn from_value(v: Value) -> Result<RunConfig> {
+    serde_json::from_value(v).map_err(|e| Error::config(format!("settings: {e}")))
+}
+
+/// A dataset path as config.json keeps it: absolute, so the run works from anywhere.
+fn canonical(p: &Path) -> PathBuf {
+    // A path that does not resolve is left for the loader to report.
+    p.canonicalize().unwrap_or_else(|_| p.to_path_buf())
 }
 
 /// The defaults: the seed's hyperparameters for datasets; for the built-in scene a smaller
 /// network and batch that finish in minutes on a CPU rasterizer.
 fn defaults(builtin: bool) -> (TrainConfig, Schedule) {
-    let seed = TrainConfig::default();
     if builtin {
         (wgnerf::scene::training_config(), wgnerf::scene::schedule())
     } else {
         (
-            seed,
+            TrainConfig::default(),
             Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true, max_seconds: None },
         )
     }
 }
 
-impl TrainArgs {
-    /// Flags that change the mathematics (refused on --resume, which keeps the run's).
-    fn math_flags(&self) -> Vec<&'static str> {
-        let mut v = Vec::new();
-        let mut check = |set: bool, name| {
-            if set {
-                v.push(name)
-            }
-        };
-        check(self.batch_rays.is_some(), "--batch-rays");
-        check(self.samples.is_some(), "--samples");
-        check(self.pos_freqs.is_some(), "--pos-freqs");
-        check(self.dir_freqs.is_some(), "--dir-freqs");
-        check(self.hidden.is_some(), "--hidden");
-        check(self.layers.is_some(), "--layers");
-        check(self.skip.is_some(), "--skip");
-        check(self.lr.is_some(), "--lr");
-        check(self.lr_decay.is_some(), "--lr-decay");
-        check(self.lr_decay_steps.is_some(), "--lr-decay-steps");
-        check(self.lr_staircase, "--lr-staircase");
-        check(self.near.is_some(), "--near");
-        check(self.far.is_some(), "--far");
-        check(self.sample_from.is_some(), "--sample-from");
-        check(self.seed.is_some(), "--seed");
-        check(self.chunk_rays.is_some(), "--chunk-rays");
-        v
+/// How `train` ended when it did not fail.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    Finished,
+    /// Stopped by this signal after checkpointing (resumable).
+    Stopped(i32),
+}
+
+impl Outcome {
+    /// 0, or 128 + the signal as shells report a process a signal ended.
+    pub fn exit_code(self) -> ExitCode {
+        match self {
+            Outcome::Finished => ExitCode::SUCCESS,
+            Outcome::Stopped(sig) => ExitCode::from((128 + sig) as u8),
+        }
+    }
+}
+
+/// SIGINT and SIGTERM ask the loop to stop after the current step; a second one ends the
+/// process at once (the checkpoint is written atomically; the lock is taken over next time).
+struct Signals {
+    which: Arc<AtomicUsize>,
+}
+
+impl Signals {
+    fn install() -> Result<Self> {
+        let stopping = Arc::new(AtomicBool::new(false));
+        let which = Arc::new(AtomicUsize::new(0));
+        for sig in [SIGINT, SIGTERM] {
+            let err = |e: std::io::Error| Error::config(format!("cannot handle signal {sig}: {e}"));
+            // The order matters: the shutdown checks the flag before this signal sets it.
+            signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stopping.clone())
+                .map_err(err)?;
+            signal_hook::flag::register(sig, stopping.clone()).map_err(err)?;
+            signal_hook::flag::register_usize(sig, which.clone(), sig as usize).map_err(err)?;
+        }
+        Ok(Signals { which })
     }
 
-    fn apply_math(&self, c: &mut TrainConfig) {
-        let n = &mut c.net;
-        macro_rules! set {
-            ($($flag:ident => $dst:expr),* $(,)?) => { $( if let Some(v) = self.$flag { $dst = v; } )* };
-        }
-        set!(
-            batch_rays => c.batch_rays, samples => c.samples, pos_freqs => n.pos_freqs,
-            dir_freqs => n.dir_freqs, hidden => n.hidden, layers => n.layers, skip => n.skip,
-            lr => c.lr, lr_decay => c.lr_decay, lr_decay_steps => c.lr_decay_steps,
-            near => c.near, far => c.far, seed => c.seed, chunk_rays => c.chunk_rays,
-        );
-        c.lr_staircase |= self.lr_staircase;
-        if let Some(f) = &self.sample_from {
-            c.sample_from = if f == "all" { SampleFrom::All } else { SampleFrom::Single };
+    fn received(&self) -> Option<i32> {
+        match self.which.load(Ordering::SeqCst) {
+            0 => None,
+            s => Some(s as i32),
         }
     }
+}
 
-    fn apply_schedule(&self, rc: &mut RunConfig) {
-        rc.steps = self.steps.unwrap_or(rc.steps);
-        rc.eval_every = self.eval_every.unwrap_or(rc.eval_every);
-        rc.log_every = self.log_every.unwrap_or(rc.log_every);
+fn signal_name(sig: i32) -> &'static str {
+    if sig == SIGTERM {
+        "SIGTERM"
+    } else {
+        "SIGINT"
     }
+}
 
-    /// A new run's configuration (near and far NaN when the dataset decides them).
-    fn new_run(&self) -> Result<RunConfig> {
-        let data = self.data.source()?;
-        let (mut train, s) = defaults(data.is_builtin());
-        train.near = f32::NAN;
-        train.far = f32::NAN;
-        self.apply_math(&mut train);
-        let mut rc = RunConfig {
-            data,
-            train,
-            steps: s.steps,
-            eval_every: s.eval_every,
-            log_every: s.log_every,
-            wgnerf_version: env!("CARGO_PKG_VERSION").into(),
-        };
-        self.apply_schedule(&mut rc);
-        Ok(rc)
-    }
-
-    /// The run in --out, its schedule updated by the flags, and its checkpoint's state.
-    fn resumed_run(&self, run: &RunFolder) -> Result<(RunConfig, TrainState)> {
-        let mut rc = RunFolder::read_config(&run.dir)?;
-        let flags = self.math_flags();
-        if !flags.is_empty() {
-            return Err(Error::config(format!(
-                "--resume keeps the run's settings; drop {} (or train a new run)",
-                flags.join(", ")
-            )));
-        }
-        let ck = Checkpoint::load(&run.checkpoint_path())?;
-        if ck.config != rc.train {
-            return Err(Error::bad_file(
-                run.checkpoint_path(),
-                "checkpoint does not belong to this run's config.json",
-            ));
-        }
-        if self.data.data.is_some() {
-            rc.data = self.data.source()?;
-        } else if self.data.format.is_some() {
-            rc.data.format = self.data.source()?.format;
-        }
-        self.apply_schedule(&mut rc);
-        eprintln!("resuming {} at step {}", run.dir.display(), ck.state.step);
-        Ok((rc, ck.state))
-    }
+/// `H:MM:SS`.
+fn clock(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
 /// Writes the log, pictures and checkpoints as the loop reports, and drives the progress bar.
 struct RunObserver<'a> {
     run: &'a RunFolder,
     config: &'a TrainConfig,
+    schedule: &'a RunSchedule,
     bar: indicatif::ProgressBar,
-    pending: Option<serde_json::Value>,
-    near_far: (f32, f32),
-    /// Set by Ctrl-C: the loop stops after the current step and the run is checkpointed.
-    interrupted: Arc<AtomicBool>,
+    pending: Option<Value>,
+    signals: &'a Signals,
     /// The step of the checkpoint on disk, if there is one.
     saved_at: Option<u32>,
+    /// Whether periodic evaluations happen (the dataset has held-out views with images).
+    evaluates: bool,
+    session: Instant,
+    /// Wall seconds of earlier sessions of the run.
+    wall_before: f64,
+    /// Where this session started: step and training seconds, for the ETA.
+    start: (u32, f64),
 }
 
 impl RunObserver<'_> {
@@ -227,6 +426,44 @@ impl RunObserver<'_> {
         }
         Ok(())
     }
+
+    fn wall(&self) -> f64 {
+        self.wall_before + self.session.elapsed().as_secs_f64()
+    }
+
+    /// Seconds of training left, from this session's rate (evaluations excluded).
+    fn eta(&self, step: u32, elapsed_s: f64) -> Option<f64> {
+        let done = step.checked_sub(self.start.0).filter(|&d| d > 0)?;
+        let rate = (elapsed_s - self.start.1) / done as f64;
+        let by_steps = rate * self.schedule.steps.saturating_sub(step) as f64;
+        Some(self.schedule.max_seconds.map_or(by_steps, |m| by_steps.min(m - elapsed_s)))
+    }
+
+    fn say(&self, line: String) {
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
+    }
+
+    /// Saves the trainer's state unless it is not finite: a diverged run keeps its last good
+    /// checkpoint.
+    fn save(&mut self, trainer: &mut Trainer) -> Result<()> {
+        self.flush()?;
+        let step = trainer.step_count();
+        let state = trainer.state()?;
+        if ![&state.params, &state.m, &state.v].iter().all(|b| b.iter().all(|x| x.is_finite())) {
+            return Err(Error::config(format!(
+                "step {step}: the parameters are not finite (training diverged); {} keeps the last good checkpoint{}",
+                self.run.checkpoint_path().display(),
+                self.saved_at.map_or(" (none yet)".into(), |s| format!(" (step {s})")),
+            )));
+        }
+        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state })?;
+        self.saved_at = Some(step);
+        self.run.plot()
+    }
 }
 
 impl Observer for RunObserver<'_> {
@@ -235,29 +472,46 @@ impl Observer for RunObserver<'_> {
     }
 
     fn should_stop(&mut self) -> bool {
-        self.interrupted.load(Ordering::Relaxed)
+        self.signals.received().is_some()
     }
 
     fn logged(&mut self, e: &LogEvent) -> Result<()> {
         self.flush()?;
-        let msg = format!("loss {:.5}  train {:.2} dB  {:.0} rays/s", e.loss, e.train_psnr, e.rays_per_s);
+        let eta = self.eta(e.step, e.elapsed_s).map_or("-".into(), clock);
+        let mut msg = format!(
+            "loss {:.5}  train {:.2} dB  {:.0} rays/s  eta {eta}",
+            e.loss, e.train_psnr, e.rays_per_s
+        );
+        let s = self.schedule;
+        if self.evaluates && s.eval_every > 0 && e.step % s.eval_every == 0 {
+            msg.push_str("  (evaluating a held-out view)");
+        }
         // Without a terminal the bar is hidden: print the log point instead.
         if self.bar.is_hidden() {
-            eprintln!("step {}/{}: {msg}", e.step, self.bar.length().unwrap_or(0));
+            eprintln!(
+                "step {}/{} ({} elapsed): {msg}",
+                e.step,
+                s.steps,
+                clock(self.session.elapsed().as_secs_f64())
+            );
         }
         self.bar.set_message(msg);
-        self.pending = Some(serde_json::to_value(e).map_err(|e| Error::config(e.to_string()))?);
+        let mut record = serde_json::to_value(e).map_err(|e| Error::config(e.to_string()))?;
+        if let Value::Object(m) = &mut record {
+            m.insert("wall_s".into(), json!(self.wall()));
+        }
+        self.pending = Some(record);
         Ok(())
     }
 
     fn evaluated(&mut self, e: &EvalEvent<'_>) -> Result<()> {
-        if let Some(serde_json::Value::Object(m)) = &mut self.pending {
+        if let Some(Value::Object(m)) = &mut self.pending {
             m.insert("val_psnr".into(), json!(e.psnr));
             m.insert("val_view".into(), json!(e.view.name));
         }
         self.flush()?;
         let pred = picture::rgb_image(e.rendered);
-        let depth = picture::depth_image(e.rendered, self.near_far.0, self.near_far.1);
+        let depth = picture::depth_image(e.rendered, self.config.near, self.config.far);
         let mut panels = vec![pred];
         if let Some(img) = &e.view.image {
             panels.push(picture::target_image(img));
@@ -265,49 +519,173 @@ impl Observer for RunObserver<'_> {
         panels.push(depth);
         let refs: Vec<&picture::Rgb> = panels.iter().collect();
         let panel = picture::enlarge(&picture::side_by_side(&refs), 256);
-        picture::save(&panel, &self.run.path(&format!("eval_{:06}.png", e.step)))?;
-        let line = format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr);
-        if self.bar.is_hidden() {
-            eprintln!("{line}");
-        } else {
-            self.bar.println(line);
-        }
+        picture::save(&panel, &self.run.own(&format!("eval_{:06}.png", e.step))?)?;
+        self.say(format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr));
         Ok(())
     }
 
-    fn checkpoint(&mut self, step: u32, trainer: &mut Trainer) -> Result<()> {
-        // A log point waiting for its evaluation is complete by now.
-        self.flush()?;
-        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state: trainer.state()? })?;
-        self.saved_at = Some(step);
-        self.run.plot()
+    fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
+        // Checkpoints follow --save-every (see `run`); a log point waiting for its
+        // evaluation is complete by now.
+        self.flush()
     }
 }
 
-pub fn run(args: TrainArgs) -> Result<()> {
-    if args.gpu.handle_list() {
-        return Ok(());
+impl TrainArgs {
+    /// The data the flags or the --config file name (parts not given are None).
+    fn data_given(&self, file: Option<&Settings>) -> Result<(Option<PathBuf>, Option<Format>)> {
+        let path = self.data.data.clone().or_else(|| file.and_then(|f| f.data.clone()));
+        let format = self.data.format.clone().or_else(|| file.and_then(|f| f.format.clone()));
+        Ok((path.as_deref().map(canonical), format.as_deref().map(str::parse).transpose()?))
     }
-    let run = RunFolder::create(&args.out)?;
-    let (mut run_config, resumed) = if args.resume {
-        let (rc, state) = args.resumed_run(&run)?;
-        (rc, Some(state))
-    } else if run.holds_run() && !args.overwrite {
+
+    /// A new run's configuration, near and far from the dataset unless given.
+    fn new_run(
+        &self,
+        data: DataSource,
+        given: &Map<String, Value>,
+    ) -> Result<(RunConfig, wgnerf::dataset::Dataset)> {
+        let dataset = data.load()?;
+        let (mut train, s) = defaults(data.is_builtin());
+        train.near = dataset.near;
+        train.far = dataset.far;
+        let base = RunConfig {
+            data,
+            train,
+            schedule: RunSchedule {
+                steps: s.steps,
+                eval_every: s.eval_every,
+                save_every: s.eval_every,
+                log_every: s.log_every,
+                max_seconds: None,
+            },
+            wgnerf_version: env!("CARGO_PKG_VERSION").into(),
+        };
+        let mut v = to_value(&base);
+        apply(&mut v, given);
+        let mut rc = from_value(v)?;
+        if !given.contains_key("save_every") {
+            rc.schedule.save_every = rc.schedule.eval_every;
+        }
+        Ok((rc, dataset))
+    }
+
+    /// The run in --out with the schedule the settings change; refuses any other setting that
+    /// differs from the run's, naming both values.
+    fn resumed_run(
+        &self,
+        run: &RunFolder,
+        given: &Map<String, Value>,
+        data: (Option<PathBuf>, Option<Format>),
+    ) -> Result<(RunConfig, TrainState)> {
+        let before = RunFolder::read_config(&run.dir)?;
+        let mut v = to_value(&before);
+        apply(&mut v, given);
+        let mut rc = from_value(v)?;
+        // Both sides typed: a flag's f32 compares as the run's f32 does.
+        let (v, old) = (to_value(&rc), to_value(&before));
+        let differ: Vec<String> = SETTINGS
+            .iter()
+            .filter(|(key, ptr, on)| {
+                *on == OnResume::Keep && given.contains_key(*key) && v.pointer(ptr) != old.pointer(ptr)
+            })
+            .map(|(key, ptr, _)| {
+                format!(
+                    "{} {} (the run's: {})",
+                    flag_name(key),
+                    shown(v.pointer(ptr)),
+                    shown(old.pointer(ptr))
+                )
+            })
+            .collect();
+        if !differ.is_empty() {
+            return Err(Error::config(format!(
+                "--resume keeps the run's settings: {}; drop them or train a new run",
+                differ.join(", ")
+            )));
+        }
+        let (path, format) = data;
+        let old_path = before.data.path.as_deref().map(canonical);
+        let moved = path.as_ref().is_some_and(|p| Some(p) != old_path.as_ref())
+            || format.is_some_and(|f| Some(f) != before.data.format);
+        if moved && !self.data_changed {
+            let was = old_path.map_or("the built-in scene".into(), |p| p.display().to_string());
+            let now = path.map_or("the built-in scene".into(), |p| p.display().to_string());
+            return Err(Error::config(format!(
+                "--data {now} is not the run's dataset ({was}); add --data-changed to resume on it"
+            )));
+        }
+        if let Some(p) = path {
+            rc.data.path = Some(p);
+        }
+        if format.is_some() {
+            rc.data.format = format;
+        }
+        let ck = Checkpoint::load(&run.checkpoint_path())?;
+        if ck.config != rc.train {
+            return Err(Error::bad_file(
+                run.checkpoint_path(),
+                "checkpoint does not belong to this run's config.json",
+            ));
+        }
+        eprintln!("resuming {} at step {}", run.dir.display(), ck.state.step);
+        Ok((rc, ck.state))
+    }
+}
+
+/// A new run needs a folder without another run (unless --overwrite) and without foreign
+/// files it would overwrite.
+fn check_new_run_folder(run: &RunFolder, overwrite: bool) -> Result<()> {
+    let dir = run.dir.display();
+    if run.holds_run()? && !overwrite {
         return Err(Error::config(format!(
-            "{} already holds a run: continue it with --resume, or start over there with --overwrite",
-            run.dir.display()
+            "{dir} already holds a run: continue it with --resume, or start over there with --overwrite"
         )));
+    }
+    let foreign = run.foreign_files()?;
+    let clashing: Vec<&String> = foreign.iter().filter(|n| is_run_file_name(n)).collect();
+    let list = |names: &[&String]| names.iter().take(5).map(|n| n.as_str()).collect::<Vec<_>>().join(", ");
+    if !clashing.is_empty() {
+        return Err(Error::config(format!(
+            "{dir} holds files no wgnerf run of it wrote, which a run would overwrite ({}): move them or choose another --out",
+            list(&clashing)
+        )));
+    }
+    if !foreign.is_empty() && !overwrite {
+        return Err(Error::config(format!(
+            "{dir} holds files no wgnerf run wrote ({}): choose an empty or new --out, or add --overwrite to train beside them (they are kept)",
+            list(&foreign.iter().collect::<Vec<_>>())
+        )));
+    }
+    Ok(())
+}
+
+pub fn run(args: TrainArgs) -> Result<Outcome> {
+    if args.gpu.handle_list() {
+        return Ok(Outcome::Finished);
+    }
+    args.settings.check("")?;
+    let file = args.config.as_deref().map(Settings::read).transpose()?;
+    let preset = args.preset.as_deref().map(Settings::preset).transpose()?;
+    let mut given = Map::new();
+    for layer in [preset.as_ref(), file.as_ref(), Some(&args.settings)].into_iter().flatten() {
+        given.extend(layer.given()?);
+    }
+    let data = args.data_given(file.as_ref())?;
+
+    let run = RunFolder::create(&args.out)?;
+    let _lock = run.lock()?;
+    let signals = Signals::install()?;
+    let (run_config, resumed, dataset) = if args.resume {
+        let (rc, state) = args.resumed_run(&run, &given, data)?;
+        let dataset = rc.data.load()?;
+        (rc, Some(state), dataset)
     } else {
-        (args.new_run()?, None)
+        check_new_run_folder(&run, args.overwrite)?;
+        let (rc, dataset) = args.new_run(DataSource { path: data.0, format: data.1 }, &given)?;
+        (rc, None, dataset)
     };
-    let dataset = run_config.data.load()?;
-    let c = &mut run_config.train;
-    if c.near.is_nan() {
-        c.near = dataset.near;
-    }
-    if c.far.is_nan() {
-        c.far = dataset.far;
-    }
+    let c = &run_config.train;
     c.validate()?;
     eprintln!(
         "{} training views, {} held-out; near {} far {} ({})",
@@ -328,77 +706,161 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let (cams, imgs) = dataset.training_views();
     let mut trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
     let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
+    if let Some(sig) = signals.received() {
+        eprintln!("{} before training started: {} is as it was", signal_name(sig), run.dir.display());
+        return Ok(Outcome::Stopped(sig));
+    }
     // The folder changes only once the run has all it needs: a failed start leaves it as it was.
-    if resuming {
+    let log = if resuming {
         // Records past the checkpoint are redone.
-        run.truncate_log(state.step)?;
+        run.truncate_log(state.step)?
     } else {
         run.clear()?;
-    }
-    run.write_config(&run_config)?;
-    let elapsed_before =
-        run.read_log()?.last().and_then(|r| r.get("elapsed_s").and_then(|v| v.as_f64())).unwrap_or(0.0);
-    let schedule = Schedule {
-        steps: run_config.steps,
-        eval_every: run_config.eval_every,
-        log_every: run_config.log_every,
-        final_eval: !args.no_final_eval,
-        max_seconds: None,
+        Vec::new()
     };
-    let bar = progress_bar(
-        schedule.steps as u64,
-        "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg} (eta {eta})",
-    );
+    run.write_config(&run_config)?;
+    let last = |key: &str| log.last().and_then(|r| r.get(key)?.as_f64()).unwrap_or(0.0);
+    let mut elapsed = last("elapsed_s");
+    let s = &run_config.schedule;
+    let bar = progress_bar(s.steps as u64, "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg}");
     bar.set_position(state.step as u64);
-    let interrupted = Arc::new(AtomicBool::new(false));
-    let flag = interrupted.clone();
-    // Later Ctrl-Cs while stopping change nothing: the checkpoint is being written.
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
     let mut observer = RunObserver {
         run: &run,
         config: &config,
+        schedule: s,
         bar: bar.clone(),
         pending: None,
-        near_far: (config.near, config.far),
-        interrupted: interrupted.clone(),
+        signals: &signals,
         saved_at: resuming.then_some(state.step),
+        evaluates: dataset.val.iter().any(|v| v.image.is_some()),
+        session: Instant::now(),
+        wall_before: last("wall_s"),
+        start: (state.step, elapsed),
     };
-    let summary =
-        training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed_before, &mut observer)?;
-    observer.flush()?;
-    bar.finish_and_clear();
-    if observer.saved_at != Some(trainer.step_count()) {
-        run.save_checkpoint(&Checkpoint { config: config.clone(), state: trainer.state()? })?;
-        run.plot()?;
+    // The loop runs from checkpoint to checkpoint: the library checkpoints with its
+    // evaluations, --save-every may differ.
+    let mut train_psnr = None;
+    let mut timed_out = false;
+    while trainer.step_count() < s.steps && signals.received().is_none() && !timed_out {
+        let step = trainer.step_count();
+        let end = step.checked_div(s.save_every).map_or(s.steps, |k| (k + 1).saturating_mul(s.save_every));
+        let schedule = Schedule {
+            steps: end.min(s.steps),
+            eval_every: s.eval_every,
+            log_every: s.log_every,
+            final_eval: false,
+            max_seconds: s.max_seconds,
+        };
+        let summary =
+            training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed, &mut observer)?;
+        elapsed = summary.seconds;
+        train_psnr = summary.train_psnr.or(train_psnr);
+        timed_out = summary.timed_out || s.max_seconds.is_some_and(|m| elapsed >= m);
+        observer.save(&mut trainer)?;
     }
-    if interrupted.load(Ordering::Relaxed) {
+    if let Some(sig) = signals.received() {
+        bar.finish_and_clear();
         println!(
-            "interrupted at step {}: checkpointed; continue with --resume --out {}",
+            "{} at step {}: checkpointed; continue with --resume --out {}",
+            signal_name(sig),
             trainer.step_count(),
             run.dir.display()
         );
-        return Ok(());
+        return Ok(Outcome::Stopped(sig));
     }
-    let train_psnr = summary.train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
+    if timed_out {
+        observer.say(format!(
+            "--max-seconds {}: stopping at step {}",
+            s.max_seconds.unwrap_or(0.0),
+            trainer.step_count()
+        ));
+    }
+    let held_out: Vec<_> = dataset.val.iter().filter(|v| v.image.is_some()).cloned().collect();
+    let val_views = if args.no_final_eval || held_out.is_empty() {
+        Vec::new()
+    } else {
+        bar.set_message(format!("final evaluation: 0/{} held-out views", held_out.len()));
+        let hidden = bar.is_hidden();
+        training::evaluate_views(&trainer, &renderer, &held_out, &mut |done, total| {
+            let msg = format!("final evaluation: {done}/{total} held-out views");
+            if hidden {
+                eprintln!("{msg}");
+            }
+            bar.set_message(msg);
+        })?
+    };
+    bar.finish_and_clear();
+    let val_psnr =
+        (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
+    let train_psnr = train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
+    let step = trainer.step_count();
     write_json(
-        &run.path("summary.json"),
+        &run.own("summary.json")?,
         &json!({
-            "step": summary.step,
+            "step": step,
             "train_psnr": train_psnr,
-            "val_psnr": summary.val_psnr,
-            "seconds": summary.seconds,
-            "val_views": summary.val_views,
+            "val_psnr": val_psnr,
+            "seconds": elapsed,
+            "wall_seconds": observer.wall(),
+            "timed_out": timed_out,
+            "val_views": val_views,
             "adapter": trainer.context().adapter,
+            "command": std::env::args_os().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>(),
         }),
     )?;
     println!(
-        "step {}: train {} dB, held-out {} dB over {} views, {:.1} s of training -> {}",
-        summary.step,
+        "step {step}: train {} dB, held-out {} dB over {} views, {:.1} s of training -> {}",
         train_psnr.map_or("-".into(), |p| format!("{p:.2}")),
-        summary.val_psnr.map_or("-".into(), |p| format!("{p:.2}")),
-        summary.val_views.len(),
-        summary.seconds,
+        val_psnr.map_or("-".into(), |p| format!("{p:.2}")),
+        val_views.len(),
+        elapsed,
         run.dir.display()
     );
-    Ok(())
+    Ok(Outcome::Finished)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::{Args, Command};
+
+    use super::*;
+
+    #[test]
+    fn every_setting_has_a_place_in_config_json() {
+        let rc = to_value(&RunConfig {
+            data: DataSource { path: None, format: None },
+            train: TrainConfig::default(),
+            schedule: RunSchedule { steps: 1, eval_every: 1, save_every: 1, log_every: 1, max_seconds: None },
+            wgnerf_version: String::new(),
+        });
+        let args = Settings::augment_args(Command::new("t"));
+        let ids: Vec<&str> = args.get_arguments().map(|a| a.get_id().as_str()).collect();
+        for id in &ids {
+            let row = SETTINGS.iter().find(|s| s.0 == *id).unwrap_or_else(|| panic!("{id} has no row"));
+            assert!(rc.pointer(row.1).is_some(), "{} points nowhere", row.1);
+        }
+        assert_eq!(ids.len(), SETTINGS.len(), "a row without a flag");
+    }
+
+    #[test]
+    fn presets_are_valid() {
+        for (name, _) in PRESETS {
+            let s = Settings::preset(name).unwrap();
+            s.check("").unwrap();
+            let mut v = to_value(&RunConfig {
+                data: DataSource { path: None, format: None },
+                train: TrainConfig::default(),
+                schedule: RunSchedule {
+                    steps: 1,
+                    eval_every: 1,
+                    save_every: 1,
+                    log_every: 1,
+                    max_seconds: None,
+                },
+                wgnerf_version: String::new(),
+            });
+            apply(&mut v, &s.given().unwrap());
+            from_value(v).unwrap().train.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
 }

@@ -220,3 +220,214 @@ fn train_resume_render() {
     assert_eq!(read_json(&run_dir.join("summary.json"))["step"], 2);
     assert!(!run_dir.join("eval_000004.png").exists(), "the old run's pictures are gone");
 }
+
+/// The smallest training run: a few milliseconds a step on a CPU rasterizer.
+const TINY: [&str; 10] =
+    ["--batch-rays", "64", "--samples", "8", "--hidden", "16", "--layers", "2", "--skip", "1"];
+
+/// `train` of a tiny run into `out` (2 steps, an evaluation at step 2 unless `extra` says).
+fn tiny_args<'a>(out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["--out", out.to_str().unwrap()];
+    args.extend_from_slice(&TINY);
+    args.extend_from_slice(extra);
+    for (flag, value) in [("--steps", "2"), ("--eval-every", "2")] {
+        if !extra.contains(&flag) {
+            args.extend([flag, value]);
+        }
+    }
+    args
+}
+
+fn tiny(out: &Path, extra: &[&str]) -> Output {
+    run("train", &tiny_args(out, extra))
+}
+
+fn ok(out: &Output) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "failed:\n{err}");
+    err
+}
+
+/// A tiny NSVF dataset: two 16x12 training views and one held-out view.
+fn dataset(dir: &Path) {
+    std::fs::create_dir_all(dir.join("pose")).unwrap();
+    std::fs::create_dir_all(dir.join("rgb")).unwrap();
+    std::fs::write(dir.join("intrinsics.txt"), "20.0 8.0 6.0 0.\n0. 0. 0.\n0.\n1.\n16 12\n").unwrap();
+    for n in ["0_train_0000", "0_train_0001", "1_val_0000"] {
+        std::fs::write(dir.join("pose").join(format!("{n}.txt")), "1 0 0 0\n0 -1 0 0\n0 0 -1 4\n0 0 0 1\n")
+            .unwrap();
+        image::RgbaImage::from_pixel(16, 12, image::Rgba([200, 100, 50, 255]))
+            .save(dir.join("rgb").join(format!("{n}.png")))
+            .unwrap();
+    }
+}
+
+#[test]
+fn a_live_lock_refuses_a_second_train() {
+    let d = scratch("lock");
+    std::fs::write(d.join("train.lock"), format!("{}\n", std::process::id())).unwrap();
+    let out = tiny(&d, &[]);
+    refused(&out, "train.lock", &format!("another train (pid {})", std::process::id()));
+    assert!(d.join("train.lock").is_file(), "the other train's lock stays");
+    assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1, "nothing written beside it");
+}
+
+#[test]
+fn a_stale_lock_is_taken_over() {
+    let d = scratch("stale-lock");
+    let mut gone = Command::new("true").spawn().unwrap();
+    gone.wait().unwrap();
+    std::fs::write(d.join("train.lock"), format!("{}\n", gone.id())).unwrap();
+    let err = ok(&tiny(&d, &[]));
+    assert!(err.contains("taking over the lock"), "no message:\n{err}");
+    assert!(!d.join("train.lock").exists(), "the lock goes with the run");
+    assert!(d.join("checkpoint.wgnerf").is_file());
+}
+
+#[test]
+fn foreign_files_are_refused_and_kept() {
+    let d = scratch("foreign");
+    let mine = [("notes.txt", "notes"), ("config.json", "{\"mine\": 1}"), ("summary.json", "my summary")];
+    std::fs::write(d.join("notes.txt"), "notes").unwrap();
+    refused(&tiny(&d, &[]), "(notes.txt)", "holds files no wgnerf run wrote");
+    for (f, text) in mine {
+        std::fs::write(d.join(f), text).unwrap();
+    }
+    for overwrite in [&[][..], &["--overwrite"]] {
+        refused(&tiny(&d, overwrite), "config.json, summary.json", "a run would overwrite");
+    }
+    for (f, text) in mine {
+        assert_eq!(std::fs::read_to_string(d.join(f)).unwrap(), text, "{f} untouched");
+    }
+    assert!(!d.join("train.lock").exists(), "an error removes the lock");
+}
+
+#[test]
+fn overwrite_deletes_only_the_runs_files() {
+    let d = scratch("overwrite-foreign");
+    ok(&tiny(&d, &["--steps", "4"]));
+    assert!(d.join("eval_000004.png").is_file());
+    std::fs::write(d.join("notes.txt"), "notes").unwrap();
+    refused(&tiny(&d, &[]), d.to_str().unwrap(), "already holds a run");
+    ok(&tiny(&d, &["--overwrite"]));
+    assert_eq!(std::fs::read_to_string(d.join("notes.txt")).unwrap(), "notes");
+    assert!(!d.join("eval_000004.png").exists(), "the old run's files are gone");
+    assert_eq!(read_json(&d.join("summary.json"))["step"], 2);
+}
+
+#[test]
+fn sigterm_checkpoints_and_exits_143() {
+    use std::io::BufRead;
+    let d = scratch("sigterm");
+    let args = tiny_args(&d, &["--steps", "1000000", "--log-every", "1", "--save-every", "0"]);
+    let mut child = command("train")
+        .args(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.starts_with("step ") {
+        line.clear();
+        assert!(stderr.read_line(&mut line).unwrap() > 0, "train ended before its first log line");
+    }
+    let killed = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(killed.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(143));
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("SIGTERM") && said.contains("--resume"), "no resumable message:\n{said}");
+    assert!(d.join("checkpoint.wgnerf").is_file(), "checkpointed");
+    assert!(!d.join("train.lock").exists());
+    assert!(!d.join("summary.json").exists(), "a stopped run is not finished");
+}
+
+#[test]
+fn bad_numbers_are_refused() {
+    let d = scratch("numbers");
+    for (flag, value, problem) in [
+        ("--near", "NaN", "finite"),
+        ("--far", "inf", "finite"),
+        ("--max-seconds", "0", "positive"),
+        ("--max-seconds", "NaN", "finite"),
+        ("--background", "2", "between 0 and 1"),
+    ] {
+        refused(&tiny(&d, &[flag, value]), &format!("{flag} {value}"), problem);
+    }
+    let cfg = d.join("nan.toml");
+    std::fs::write(&cfg, "near = nan\n").unwrap();
+    refused(&tiny(&d, &["--config", cfg.to_str().unwrap()]), "nan.toml: --near NaN", "finite");
+    let cfg = d.join("typo.toml");
+    std::fs::write(&cfg, "hiden = 16\n").unwrap();
+    refused(&tiny(&d, &["--config", cfg.to_str().unwrap()]), "typo.toml", "unknown field `hiden`");
+    assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2, "nothing written but the config files");
+}
+
+#[test]
+fn max_seconds_ends_the_run_early() {
+    let d = scratch("max-seconds");
+    ok(&tiny(&d, &["--steps", "100000", "--max-seconds", "0.5"]));
+    let summary = read_json(&d.join("summary.json"));
+    assert_eq!(summary["timed_out"], true);
+    assert!(summary["step"].as_u64().unwrap() < 100000);
+    assert!(summary["wall_seconds"].as_f64().unwrap() >= summary["seconds"].as_f64().unwrap());
+    assert!(summary["command"].as_array().unwrap().iter().any(|a| a == "--max-seconds"));
+    assert_eq!(read_json(&d.join("config.json"))["schedule"]["max_seconds"], 0.5);
+}
+
+/// Settings from a file, flags over it; --resume takes the run's settings again (its own
+/// config.json included) but refuses other values and another dataset.
+#[test]
+fn config_file_data_path_and_resume_checks() {
+    let d = scratch("resume-checks");
+    dataset(&d.join("data"));
+    dataset(&d.join("other"));
+    std::fs::write(
+        d.join("tiny.toml"),
+        "steps = 2\nbatch-rays = 64\nsamples = 8\nhidden = 16\nlayers = 2\nskip = 1\n",
+    )
+    .unwrap();
+    let train = |args: &[&str]| command("train").current_dir(&d).args(args).output().unwrap();
+    let first = ["--data", "data", "--out", "run", "--config", "tiny.toml", "--hidden", "24"];
+    ok(&train(&first));
+    let config = read_json(&d.join("run/config.json"));
+    assert_eq!(config["data"]["path"], d.join("data").canonicalize().unwrap().to_str().unwrap());
+    assert_eq!(config["train"]["net"]["hidden"], 24, "the flag overrides the file");
+    assert_eq!(config["train"]["samples"], 8, "the file overrides the defaults");
+
+    // The same command again with --resume, as a scheduler retries it.
+    ok(&train(&[&first[..], &["--resume", "--steps", "3"]].concat()));
+    assert_eq!(read_json(&d.join("run/summary.json"))["step"], 3);
+    ok(&train(&["--resume", "--out", "run", "--config", "run/config.json", "--steps", "4"]));
+    let out = train(&["--resume", "--out", "run", "--batch-rays", "128", "--hidden", "24"]);
+    refused(&out, "--batch-rays 128 (the run's: 64)", "--resume keeps the run's settings");
+    let out = train(&["--resume", "--out", "run", "--data", "other"]);
+    refused(&out, "other", "is not the run's dataset");
+    assert_eq!(read_json(&d.join("run/summary.json"))["step"], 4, "refusals leave the run");
+    ok(&train(&["--resume", "--out", "run", "--data", "other", "--data-changed", "--steps", "5"]));
+}
+
+#[test]
+fn render_is_told_when_the_first_checkpoint_comes() {
+    use wgnerf_cli::run_folder::{RunConfig, RunFolder, RunSchedule};
+    let d = scratch("no-checkpoint");
+    let run = RunFolder::create(&d).unwrap();
+    let e = run.checkpoint_or_explain().unwrap_err().to_string();
+    assert!(e.contains("neither a checkpoint"), "{e}");
+    run.write_config(&RunConfig {
+        data: wgnerf_cli::DataSource { path: None, format: None },
+        train: Default::default(),
+        schedule: RunSchedule {
+            steps: 300,
+            eval_every: 100,
+            save_every: 50,
+            log_every: 25,
+            max_seconds: None,
+        },
+        wgnerf_version: String::new(),
+    })
+    .unwrap();
+    let e = run.checkpoint_or_explain().unwrap_err().to_string();
+    assert!(e.contains("no checkpoint yet") && e.contains("first at step 50"), "{e}");
+}
