@@ -204,12 +204,15 @@ impl RunFolder {
         let rc = Self::read_config(&self.dir)?;
         let s = &rc.schedule;
         let done = self.read_log()?.last().and_then(|r| r.get("step")?.as_u64()).unwrap_or(0);
-        let first = if s.save_every > 0 { s.save_every.min(s.steps) } else { s.steps };
+        let (first, period) = match s.save_every {
+            0 => (s.steps, "only at the end".to_string()),
+            n => (n.min(s.steps), format!("every {n} steps")),
+        };
         Err(Error::dataset(
             &self.dir,
             format!(
-                "no checkpoint yet: the run writes its first at step {first} (every {} steps; {done} of {} logged so far)",
-                s.save_every, s.steps
+                "no checkpoint yet: the run writes its first at step {first} ({period}; step {done} of {} logged so far)",
+                s.steps
             ),
         ))
     }

@@ -606,14 +606,21 @@ impl TrainArgs {
         }
         let (path, format) = data;
         let old_path = before.data.path.as_deref().map(canonical);
-        let moved = path.as_ref().is_some_and(|p| Some(p) != old_path.as_ref())
-            || format.is_some_and(|f| Some(f) != before.data.format);
-        if moved && !self.data_changed {
-            let was = old_path.map_or("the built-in scene".into(), |p| p.display().to_string());
-            let now = path.map_or("the built-in scene".into(), |p| p.display().to_string());
-            return Err(Error::config(format!(
-                "--data {now} is not the run's dataset ({was}); add --data-changed to resume on it"
-            )));
+        if !self.data_changed {
+            if let Some(p) = path.as_ref().filter(|&p| Some(p) != old_path.as_ref()) {
+                let was = old_path.map_or("the built-in scene".into(), |p| p.display().to_string());
+                return Err(Error::config(format!(
+                    "--data {} is not the run's dataset ({was}); add --data-changed to resume on it",
+                    p.display()
+                )));
+            }
+            if let Some(f) = format.filter(|&f| Some(f) != before.data.format) {
+                let was = before.data.format.map_or("detected".into(), |f| format!("{f:?}").to_lowercase());
+                return Err(Error::config(format!(
+                    "--format {} is not the run's layout ({was}); add --data-changed to resume with it",
+                    format!("{f:?}").to_lowercase()
+                )));
+            }
         }
         if let Some(p) = path {
             rc.data.path = Some(p);
