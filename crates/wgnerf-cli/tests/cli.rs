@@ -315,32 +315,36 @@ fn overwrite_deletes_only_the_runs_files() {
     assert_eq!(read_json(&d.join("summary.json"))["step"], 2);
 }
 
+/// SIGTERM and SIGINT stop after the current step, checkpoint, say how to resume and exit
+/// with 128 + the signal.
 #[test]
-fn sigterm_checkpoints_and_exits_143() {
+fn signals_checkpoint_and_exit_128_plus_the_signal() {
     use std::io::BufRead;
-    let d = scratch("sigterm");
-    let args = tiny_args(&d, &["--steps", "1000000", "--log-every", "1", "--save-every", "0"]);
-    let mut child = command("train")
-        .args(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    while !line.starts_with("step ") {
-        line.clear();
-        assert!(stderr.read_line(&mut line).unwrap() > 0, "train ended before its first log line");
+    for (signal, code, name) in [("-TERM", 143, "SIGTERM"), ("-INT", 130, "SIGINT")] {
+        let d = scratch(&format!("signal{signal}"));
+        let args = tiny_args(&d, &["--steps", "1000000", "--log-every", "1", "--save-every", "0"]);
+        let mut child = command("train")
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+        let mut line = String::new();
+        while !line.starts_with("step ") {
+            line.clear();
+            assert!(stderr.read_line(&mut line).unwrap() > 0, "train ended before its first log line");
+        }
+        let killed = Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap();
+        assert!(killed.success());
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(code), "{name}");
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(said.contains(name) && said.contains("--resume"), "no resumable message:\n{said}");
+        assert!(d.join("checkpoint.wgnerf").is_file(), "checkpointed");
+        assert!(!d.join("train.lock").exists());
+        assert!(!d.join("summary.json").exists(), "a stopped run is not finished");
     }
-    let killed = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
-    assert!(killed.success());
-    let out = child.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(143));
-    let said = String::from_utf8_lossy(&out.stdout);
-    assert!(said.contains("SIGTERM") && said.contains("--resume"), "no resumable message:\n{said}");
-    assert!(d.join("checkpoint.wgnerf").is_file(), "checkpointed");
-    assert!(!d.join("train.lock").exists());
-    assert!(!d.join("summary.json").exists(), "a stopped run is not finished");
 }
 
 #[test]
