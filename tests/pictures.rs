@@ -61,3 +61,67 @@ fn png_is_the_clipped_colour() {
         }
     }
 }
+
+#[test]
+fn depth16_holds_the_depth_in_its_range() {
+    let view = random_view(9, 5);
+    let (near, far) = (1.0f32, 5.0f32);
+    let img = picture::depth16_image(&view, near, far);
+    let path = scratch!("depth16").join("d.png");
+    picture::save(&img, &path).unwrap();
+    let back = image::open(&path).unwrap().into_luma16();
+    assert_eq!(back, img, "16 bits survive the PNG");
+    for (i, p) in back.pixels().enumerate() {
+        let a = view.opacity[i];
+        if a < 1e-3 {
+            assert_eq!(p.0[0], 0, "pixel {i}: empty");
+            continue;
+        }
+        let z = (view.depth[i] / a).clamp(near, far);
+        let decoded = near + (p.0[0] as f32 - 1.0) * (far - near) / 65534.0;
+        assert!(p.0[0] >= 1 && (decoded - z).abs() <= (far - near) / 65534.0, "pixel {i}: {decoded} vs {z}");
+    }
+}
+
+#[test]
+fn depth_uses_turbo_and_empty_is_black() {
+    let mut view = random_view(4, 1);
+    view.opacity = vec![1.0, 1.0, 0.0, 1.0];
+    view.depth = vec![2.0, 6.0, 0.0, 4.0];
+    let img = picture::depth_image(&view, 2.0, 6.0);
+    let turbo = |t: f64| {
+        let c = colorous::TURBO.eval_continuous(t);
+        [c.r, c.g, c.b]
+    };
+    assert_eq!(img.get_pixel(0, 0).0, turbo(0.0));
+    assert_eq!(img.get_pixel(1, 0).0, turbo(1.0));
+    assert_eq!(img.get_pixel(2, 0).0, [0, 0, 0]);
+    assert_eq!(img.get_pixel(3, 0).0, turbo(0.5));
+}
+
+#[test]
+fn compare_shows_truth_prediction_and_error() {
+    let view = random_view(6, 4);
+    let truth = wgnerf::dataset::Image { width: 6, height: 4, rgba: vec![255; 6 * 4 * 4] };
+    let img = picture::compare_image(&view, &truth).unwrap();
+    assert_eq!((img.width(), img.height()), (3 * 6 + 2 * 2, 4));
+    assert_eq!(img.get_pixel(0, 0).0, [255; 3], "white ground truth first");
+    assert_eq!(*img.get_pixel(8, 1), *picture::rgb_image(&view).get_pixel(0, 1), "then the prediction");
+    let small = wgnerf::dataset::Image { width: 3, height: 4, rgba: vec![255; 3 * 4 * 4] };
+    assert!(picture::compare_image(&view, &small).unwrap_err().to_string().contains("6x4"));
+}
+
+#[test]
+fn psnr_plot_draws_both_curves_with_text() {
+    let train: Vec<(u32, f64)> = (0..50).map(|s| (s * 10, 10.0 + s as f64 * 0.3)).collect();
+    let val = [(100, 14.0), (300, f64::NAN), (490, 22.0)];
+    let img = picture::psnr_plot(&train, &val).unwrap();
+    assert_eq!((img.width(), img.height()), (720, 420));
+    let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+    assert!(count([40, 110, 220]) > 100, "the train curve");
+    assert!(count([230, 90, 30]) > 50, "the validation points");
+    // Text is anti-aliased grey-to-black: some dark pixels that are neither curve.
+    assert!(img.pixels().filter(|p| p.0.iter().all(|&v| v < 100)).count() > 200, "labels");
+    let empty = picture::psnr_plot(&[], &[]).unwrap();
+    assert_eq!(empty.width(), 720);
+}

@@ -1,15 +1,25 @@
-//! `render`: renders the poses of a split from a checkpoint, tile by tile, with a PSNR table
-//! where ground truth exists.
+//! `render`: renders poses from a checkpoint, tile by tile — a dataset split's (scored with
+//! PSNR and SSIM where ground truth exists), an orbit around the scene, or a nerfstudio camera
+//! path — and writes pictures, metrics.json, and optionally a video of the frames.
+//!
+//! The pieces: [`pose_source`] says what to render, [`Model::render`] is the one call into
+//! the renderer, [`write_outputs`] writes a view's files, [`print_table`] and
+//! [`write_metrics`] report the scores, [`write_video`] assembles frames.
 
-use std::path::PathBuf;
+use std::collections::HashMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use clap::Parser;
-use serde_json::json;
+use serde_json::{json, Value};
+use wgnerf::camera::Camera;
+use wgnerf::camera_path::{fit_orbit, orbit, read_camera_path};
 use wgnerf::checkpoint::{self, Checkpoint};
-use wgnerf::dataset::Split;
-use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
-use wgnerf::training::view_psnr;
-use wgnerf::{picture, Error, Result};
+use wgnerf::dataset::{Dataset, Image, Split};
+use wgnerf::renderer::{RenderSettings, RenderedView, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::video::{self, VideoFormat};
+use wgnerf::{metrics, picture, Error, Result};
 
 use crate::run_folder::RunFolder;
 use crate::{progress_bar, write_json, DataArgs, GpuArgs};
@@ -22,16 +32,34 @@ pub struct RenderArgs {
     pub checkpoint: PathBuf,
     #[command(flatten)]
     pub data: DataArgs,
-    /// Which poses to render.
+    /// Which poses to render (unless --orbit or --camera-path).
     #[arg(long, default_value = "test", value_parser = ["train", "val", "test"])]
     pub split: String,
-    /// Output folder: <view>.png, <view>_depth.png, psnr.json (and <view>.exr with --exr).
+    /// Render N poses on a circle around the scene (centre, distance and elevation fitted to
+    /// the training cameras) as frame_0000.png, ...
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..), conflicts_with_all = ["camera_path", "views"])]
+    pub orbit: Option<u32>,
+    /// The orbit's elevation in degrees [the training cameras' mean].
+    #[arg(long, value_name = "DEG", requires = "orbit", allow_negative_numbers = true)]
+    pub orbit_elevation: Option<f64>,
+    /// Render the poses of a nerfstudio camera-path JSON file as frame_0000.png, ...
+    #[arg(long, value_name = "FILE", conflicts_with = "views")]
+    pub camera_path: Option<PathBuf>,
+    /// Also assemble the frames into FILE.gif (built in) or FILE.mp4 (needs ffmpeg on PATH).
+    #[arg(long, value_name = "FILE")]
+    pub video: Option<PathBuf>,
+    /// Frames per second of --video.
+    #[arg(long, default_value_t = 24, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub fps: u32,
+    /// Output folder: <view>.png, <view>_depth.png (turbo), <view>_depth16.png (raw 16-bit),
+    /// <view>_depth.json (the depth range), <view>_compare.png (with ground truth),
+    /// metrics.json (and <view>.exr with --exr).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Render at this width (intrinsics scaled); default the dataset's.
+    /// Render at this width (intrinsics scaled); default the poses'.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub width: Option<u32>,
-    /// Render at this height (intrinsics scaled); default the dataset's.
+    /// Render at this height (intrinsics scaled); default the poses'.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub height: Option<u32>,
     /// Near bound [the checkpoint's].
@@ -40,7 +68,7 @@ pub struct RenderArgs {
     /// Far bound [the checkpoint's].
     #[arg(long)]
     pub far: Option<f32>,
-    /// Only these views (comma-separated names).
+    /// Only these views of the split (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     pub views: Vec<String>,
     /// Also write <view>.exr: float premultiplied colour (R, G, B), opacity (A) and depth (Z).
@@ -56,16 +84,127 @@ pub struct RenderArgs {
     pub gpu: GpuArgs,
 }
 
+/// One pose to render: its output name, camera, and ground truth at the rendered size.
+pub struct Pose {
+    pub name: String,
+    pub camera: Camera,
+    pub truth: Option<Image>,
+}
+
+/// One rendered pose's report.
+struct Row {
+    name: String,
+    /// None without ground truth at the rendered size.
+    psnr: Option<f64>,
+    /// None without ground truth, or for images smaller than SSIM's window.
+    ssim: Option<f64>,
+    seconds: f64,
+}
+
 pub fn run(args: RenderArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
     let ck = Checkpoint::load(&args.checkpoint)?;
-    let ck_file = checkpoint::resolve(&args.checkpoint);
-    // Data: --data, else what the checkpoint's run folder trained on.
+    let c = &ck.config;
+    let (near, far) = (args.near.unwrap_or(c.near), args.far.unwrap_or(c.far));
+    let video = args.video.as_deref().map(|p| VideoFormat::of(p).map(|f| (p, f))).transpose()?;
+    if video.is_some() && args.orbit.is_none() && args.camera_path.is_none() {
+        return Err(Error::config("--video needs frames: pass --orbit N or --camera-path FILE"));
+    }
+    let (what, mut poses) = pose_source(&args)?;
+    if let Some(n) = args.limit {
+        poses.truncate(n);
+    }
+    check_names(&poses, &args.out, args.video.as_deref())?;
+    let model = Model::open(&args, &ck, near, far)?;
+    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    eprintln!("rendering {} {what} poses of step {} into {}", poses.len(), ck.state.step, args.out.display());
+    let start = Instant::now();
+    let progress = Progress::new(&poses);
+    let mut rows = Vec::new();
+    for (i, pose) in poses.iter().enumerate() {
+        let t0 = Instant::now();
+        let rendered = model.render(&pose.camera, &mut |done, _| progress.within(i, &pose.name, done))?;
+        write_outputs(&args.out, pose, &rendered, near, far, args.exr.then_some(c.background))?;
+        let (psnr, ssim) = score(&rendered, pose)?;
+        let seconds = t0.elapsed().as_secs_f64();
+        progress.finished(i, &pose.name, seconds);
+        rows.push(Row { name: pose.name.clone(), psnr, ssim, seconds });
+    }
+    progress.clear();
+    let total = start.elapsed().as_secs_f64();
+    print_table(&rows);
+    let meta =
+        json!({"step": ck.state.step, "poses": what, "near": near, "far": far, "adapter": model.adapter});
+    write_metrics(&args.out.join("metrics.json"), meta, &rows, total)?;
+    println!("{} views in {total:.1} s -> {}", rows.len(), args.out.display());
+    if let Some((path, format)) = video {
+        write_video(path, format, &args.out, poses.len(), args.fps)?;
+    }
+    let broken: Vec<&str> =
+        rows.iter().filter(|r| r.psnr.is_some_and(f64::is_nan)).map(|r| &*r.name).collect();
+    if !broken.is_empty() {
+        return Err(Error::config(format!(
+            "PSNR is NaN (the render holds non-finite values) for view{} {}",
+            if broken.len() == 1 { "" } else { "s" },
+            broken.join(", ")
+        )));
+    }
+    Ok(())
+}
+
+// ---- Pose sources -------------------------------------------------------------------------
+
+/// The poses to render and what they are (`test`, `orbit`, `camera path`), at the size asked.
+pub fn pose_source(args: &RenderArgs) -> Result<(String, Vec<Pose>)> {
+    if let Some(file) = &args.camera_path {
+        let cams = read_camera_path(file)?;
+        let poses = frames(cams.iter().map(|c| resized(args, c)).collect::<Result<Vec<_>>>()?);
+        return Ok(("camera path".into(), poses));
+    }
+    let dataset = load_dataset(args)?;
+    if let Some(n) = args.orbit {
+        let train: Vec<Camera> = dataset.train.iter().map(|v| v.camera.clone()).collect();
+        let fit = fit_orbit(&train).map_err(|e| Error::dataset(&dataset.source, format!("--orbit: {e}")))?;
+        let template = resized(args, &train[0])?;
+        let elevation = args.orbit_elevation.unwrap_or(fit.elevation_deg);
+        let cams = orbit(n as usize, fit.center, fit.radius, elevation, fit.up, &template)
+            .map_err(|e| Error::config(format!("--orbit {n}: {e}")))?;
+        return Ok(("orbit".into(), frames(cams)));
+    }
+    let split: Split = args.split.parse()?;
+    let views = dataset.split(split);
+    let unknown: Vec<&str> =
+        args.views.iter().filter(|n| !views.iter().any(|v| &v.name == *n)).map(String::as_str).collect();
+    if !unknown.is_empty() {
+        return Err(Error::dataset(
+            &dataset.source,
+            format!("--views: no {} view named {}", args.split, unknown.join(", ")),
+        ));
+    }
+    let poses = views
+        .iter()
+        .filter(|v| args.views.is_empty() || args.views.contains(&v.name))
+        .map(|v| {
+            let camera = resized(args, &v.camera)?;
+            // Ground truth only compares at its own resolution.
+            let same = (camera.width, camera.height) == (v.camera.width, v.camera.height);
+            Ok(Pose { name: v.name.clone(), camera, truth: v.image.clone().filter(|_| same) })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if poses.is_empty() {
+        return Err(Error::dataset(&dataset.source, format!("no {} views to render", args.split)));
+    }
+    Ok((args.split.clone(), poses))
+}
+
+/// --data, else what the checkpoint's run folder trained on.
+fn load_dataset(args: &RenderArgs) -> Result<Dataset> {
     let source = if args.data.data.is_some() {
         args.data.source()?
     } else {
+        let ck_file = checkpoint::resolve(&args.checkpoint);
         let dir = ck_file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
         if !dir.join("config.json").exists() {
             return Err(Error::config(format!(
@@ -75,106 +214,283 @@ pub fn run(args: RenderArgs) -> Result<()> {
         }
         RunFolder::read_config(&dir)?.data
     };
-    let dataset = source.load()?;
-    let split: Split = args.split.parse()?;
-    let mut views: Vec<_> = dataset
-        .split(split)
+    source.load()
+}
+
+/// Numbered frames, `frame_0000`, ...
+fn frames(cams: Vec<Camera>) -> Vec<Pose> {
+    cams.into_iter()
+        .enumerate()
+        .map(|(i, camera)| Pose { name: video::frame_name(i), camera, truth: None })
+        .collect()
+}
+
+/// `cam` at --width/--height (one of them keeps the aspect ratio).
+fn resized(args: &RenderArgs, cam: &Camera) -> Result<Camera> {
+    let scaled = |a: u32, num: u32, den: u32| ((a as f64 * num as f64 / den as f64).round() as u32).max(1);
+    let (w, h) = match (args.width, args.height) {
+        (None, None) => return Ok(cam.clone()),
+        (Some(w), Some(h)) => (w, h),
+        (Some(w), None) => (w, scaled(cam.height, w, cam.width)),
+        (None, Some(h)) => (scaled(cam.width, h, cam.height), h),
+    };
+    Ok(cam.resized(w, h))
+}
+
+// ---- Output names -------------------------------------------------------------------------
+
+/// What `write_outputs` writes for a view, after its name: colour, turbo depth, 16-bit depth,
+/// comparison, depth range, EXR.
+const SUFFIXES: [&str; 6] = [".png", "_depth.png", "_depth16.png", "_compare.png", "_depth.json", ".exr"];
+
+fn output_files(name: &str) -> [String; 6] {
+    SUFFIXES.map(|s| format!("{name}{s}"))
+}
+
+/// Refuses view names that are not plain file names, or whose files would overwrite another
+/// view's, metrics.json or the video (compared without case, for case-blind file systems).
+fn check_names(poses: &[Pose], out: &Path, video: Option<&Path>) -> Result<()> {
+    let odd: Vec<&str> = poses
         .iter()
-        .filter(|v| args.views.is_empty() || args.views.contains(&v.name))
-        .cloned()
+        .map(|p| &*p.name)
+        .filter(|n| n.is_empty() || n.contains(['/', '\\']) || *n == "." || *n == "..")
         .collect();
-    if let Some(n) = args.limit {
-        views.truncate(n);
+    if !odd.is_empty() {
+        return Err(Error::config(format!("view names are not plain file names: {}", odd.join(", "))));
     }
-    if views.is_empty() {
-        return Err(Error::dataset(&dataset.source, format!("no {} views to render", args.split)));
+    let mut owner: HashMap<String, String> = HashMap::new();
+    owner.insert("metrics.json".into(), "metrics.json".into());
+    if let Some(v) = video.filter(|v| v.parent().is_some_and(|p| same_dir(p, out))) {
+        let file = v.file_name().map(|f| f.to_string_lossy().to_lowercase()).unwrap_or_default();
+        owner.insert(file, format!("--video {}", v.display()));
     }
-    let c = &ck.config;
-    let (near, far) = (args.near.unwrap_or(c.near), args.far.unwrap_or(c.far));
-    let ctx = args.gpu.open()?;
-    let layout = c.net.layout()?;
-    let renderer = Renderer::new(
-        ctx.clone(),
-        &layout,
-        RenderSettings { samples: c.samples, near, far, background: c.background, tile_rays: args.tile_rays },
-    )?;
-    let params = ctx.storage_init("params", &ck.state.params);
-    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
-    eprintln!(
-        "rendering {} {} views of step {} into {}",
-        views.len(),
-        args.split,
-        ck.state.step,
-        args.out.display()
-    );
-    let bar = progress_bar(views.len() as u64, "{elapsed_precise} [{bar:30}] view {pos}/{len} {msg}");
-    let mut table = Vec::new();
-    let start = std::time::Instant::now();
-    for v in &views {
-        let cam = match (args.width, args.height) {
-            (None, None) => v.camera.clone(),
-            (w, h) => {
-                let w = w.unwrap_or_else(|| {
-                    (v.camera.width as f64 * h.unwrap() as f64 / v.camera.height as f64).round() as u32
-                });
-                let h = h.unwrap_or_else(|| {
-                    (v.camera.height as f64 * w as f64 / v.camera.width as f64).round() as u32
-                });
-                v.camera.resized(w, h)
+    let mut clashes = Vec::new();
+    for p in poses {
+        for f in output_files(&p.name) {
+            if let Some(other) = owner.insert(f.to_lowercase(), p.name.clone()) {
+                clashes.push(format!("{} ({f} is also {other}'s)", p.name));
             }
+        }
+    }
+    if !clashes.is_empty() {
+        clashes.dedup();
+        return Err(Error::config(format!(
+            "views whose files would overwrite others' in {}: {}",
+            out.display(),
+            clashes.join(", ")
+        )));
+    }
+    Ok(())
+}
+
+fn same_dir(a: &Path, b: &Path) -> bool {
+    let a = if a.as_os_str().is_empty() { Path::new(".") } else { a };
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    }
+}
+
+// ---- Rendering ----------------------------------------------------------------------------
+
+/// The trained model on the GPU, and the one place that renders it.
+struct Model {
+    renderer: Renderer,
+    params: wgpu::Buffer,
+    adapter: String,
+}
+
+impl Model {
+    fn open(args: &RenderArgs, ck: &Checkpoint, near: f32, far: f32) -> Result<Model> {
+        let c = &ck.config;
+        let ctx = args.gpu.open()?;
+        let layout = c.net.layout()?;
+        let settings = RenderSettings {
+            samples: c.samples,
+            near,
+            far,
+            background: c.background,
+            tile_rays: args.tile_rays,
         };
-        bar.set_message(format!("{} ({}x{})", v.name, cam.width, cam.height));
-        let t0 = std::time::Instant::now();
-        let sub = bar.clone();
-        let rendered = renderer.render(&params, &cam, &mut |done, total| {
-            sub.set_message(format!("{} {:.0}%", v.name, 100.0 * done as f64 / total as f64));
-        })?;
-        let seconds = t0.elapsed().as_secs_f64();
-        picture::save(&picture::rgb_image(&rendered), &args.out.join(format!("{}.png", v.name)))?;
-        picture::save(
-            &picture::depth_image(&rendered, near, far),
-            &args.out.join(format!("{}_depth.png", v.name)),
-        )?;
-        if args.exr {
-            picture::save_exr(&rendered, c.background, &args.out.join(format!("{}.exr", v.name)))?;
-        }
-        // Ground truth only compares at its own resolution.
-        let psnr = if cam.width == v.camera.width && cam.height == v.camera.height {
-            view_psnr(&rendered, v)
-        } else {
-            None
-        };
-        // Without a terminal the bar is hidden: say each finished view instead.
-        if bar.is_hidden() {
-            eprintln!("view {}/{}: {} in {seconds:.1} s", table.len() + 1, views.len(), v.name);
-        }
-        table.push((v.name.clone(), psnr, seconds));
-        bar.inc(1);
+        let renderer = Renderer::new(ctx.clone(), &layout, settings)?;
+        let params = ctx.storage_init("params", &ck.state.params);
+        Ok(Model { renderer, params, adapter: ctx.adapter.to_string() })
     }
-    bar.finish_and_clear();
-    let total = start.elapsed().as_secs_f64();
-    let scored: Vec<f64> = table.iter().filter_map(|r| r.1).collect();
-    if !scored.is_empty() {
-        println!("{:<24} {:>9} {:>9}", "view", "PSNR dB", "seconds");
-        for (name, psnr, s) in &table {
-            println!("{name:<24} {:>9} {s:>9.2}", psnr.map_or("-".into(), |p| format!("{p:.2}")));
+
+    fn render(&self, cam: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
+        self.renderer.render(&self.params, cam, progress)
+    }
+}
+
+/// Per-view progress over pixels, with elapsed time and ETA: a bar on a terminal, one line per
+/// finished view otherwise.
+struct Progress {
+    bar: indicatif::ProgressBar,
+    /// Pixels of the views before each view.
+    before: Vec<u64>,
+    total: u64,
+    views: usize,
+    start: Instant,
+}
+
+impl Progress {
+    fn new(poses: &[Pose]) -> Self {
+        let mut before = Vec::with_capacity(poses.len());
+        let mut total = 0;
+        for p in poses {
+            before.push(total);
+            total += p.camera.pixels() as u64;
+        }
+        let bar = progress_bar(total, "{elapsed_precise} [{bar:30}] {percent}% ETA {eta_precise} {msg}");
+        if !std::io::stderr().is_terminal() {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+        }
+        Progress { bar, before, total, views: poses.len(), start: Instant::now() }
+    }
+
+    fn within(&self, i: usize, name: &str, done: u64) {
+        self.bar.set_position(self.before[i] + done);
+        self.bar.set_message(format!("view {}/{} {name}", i + 1, self.views));
+    }
+
+    fn finished(&self, i: usize, name: &str, seconds: f64) {
+        let done = self.before.get(i + 1).copied().unwrap_or(self.total);
+        self.bar.set_position(done);
+        if self.bar.is_hidden() {
+            let elapsed = self.start.elapsed().as_secs_f64();
+            let eta = elapsed / done.max(1) as f64 * (self.total - done) as f64;
+            eprintln!(
+                "view {}/{} {name} in {seconds:.1} s; elapsed {}, ETA {}",
+                i + 1,
+                self.views,
+                clock(elapsed),
+                clock(eta)
+            );
         }
     }
-    let mean = (!scored.is_empty()).then(|| scored.iter().sum::<f64>() / scored.len() as f64);
-    if let Some(m) = mean {
-        println!("{:<24} {m:>9.2}", "mean");
+
+    fn clear(&self) {
+        self.bar.finish_and_clear();
     }
+}
+
+/// Seconds as h:mm:ss.
+fn clock(s: f64) -> String {
+    let s = s.round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+// ---- Outputs ------------------------------------------------------------------------------
+
+/// A view's pictures: colour, turbo depth, raw 16-bit depth and its range, the comparison with
+/// ground truth, and the EXR when `exr_background` is given.
+pub fn write_outputs(
+    out: &Path,
+    pose: &Pose,
+    view: &RenderedView,
+    near: f32,
+    far: f32,
+    exr_background: Option<f32>,
+) -> Result<()> {
+    let [png, depth, depth16, compare, depth_json, exr] = output_files(&pose.name).map(|f| out.join(f));
+    picture::save(&picture::rgb_image(view), &png)?;
+    picture::save(&picture::depth_image(view, near, far), &depth)?;
+    picture::save(&picture::depth16_image(view, near, far), &depth16)?;
     write_json(
-        &args.out.join("psnr.json"),
+        &depth_json,
         &json!({
-            "step": ck.state.step,
-            "split": args.split,
-            "views": table.iter().map(|(n, p, s)| json!({"view": n, "psnr": p, "seconds": s})).collect::<Vec<_>>(),
-            "mean_psnr": mean,
-            "seconds": total,
-            "adapter": ctx.adapter,
+            "near": near,
+            "far": far,
+            "depth": "z-depth of what the ray hit (sum w t / opacity), world units",
+            "colour_map": "turbo from near (blue) to far (red), faded by opacity; black where nothing was hit",
+            "depth16": "0 where nothing was hit, else v = 1 + round(65534 (z - near) / (far - near)): z = near + (v - 1) (far - near) / 65534",
         }),
     )?;
-    println!("{} views in {total:.1} s -> {}", table.len(), args.out.display());
+    if let Some(truth) = &pose.truth {
+        picture::save(&picture::compare_image(view, truth)?, &compare)?;
+    }
+    if let Some(background) = exr_background {
+        picture::save_exr(view, background, &exr)?;
+    }
+    Ok(())
+}
+
+/// PSNR and SSIM against the pose's ground truth, where it has one.
+fn score(view: &RenderedView, pose: &Pose) -> Result<(Option<f64>, Option<f64>)> {
+    let Some(truth) = &pose.truth else { return Ok((None, None)) };
+    let target = truth.on_white();
+    let psnr = metrics::psnr(metrics::mse(&view.rgb, &target));
+    let small = view.width < metrics::SSIM_WINDOW || view.height < metrics::SSIM_WINDOW;
+    let ssim = if small { None } else { Some(metrics::ssim(&view.rgb, &target, view.width, view.height)?) };
+    Ok((Some(psnr), ssim))
+}
+
+/// A score for the table: NaN shows as NaN, no score as "-".
+fn cell(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |v| format!("{v:.digits$}"))
+}
+
+/// A score for JSON: a number, null without one, or the string "NaN" (JSON has no NaN).
+fn json_score(v: Option<f64>) -> Value {
+    match v {
+        Some(v) if v.is_nan() => json!("NaN"),
+        v => json!(v),
+    }
+}
+
+/// The mean of the scores there are (NaN if any is NaN), None if there are none.
+fn mean(scores: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let s: Vec<f64> = scores.flatten().collect();
+    (!s.is_empty()).then(|| s.iter().sum::<f64>() / s.len() as f64)
+}
+
+/// The per-view table with the means, when any view has ground truth.
+fn print_table(rows: &[Row]) {
+    if rows.iter().all(|r| r.psnr.is_none()) {
+        return;
+    }
+    println!("{:<24} {:>9} {:>7} {:>9}", "view", "PSNR dB", "SSIM", "seconds");
+    for r in rows {
+        println!("{:<24} {:>9} {:>7} {:>9.2}", r.name, cell(r.psnr, 2), cell(r.ssim, 4), r.seconds);
+    }
+    let (p, s) = (mean(rows.iter().map(|r| r.psnr)), mean(rows.iter().map(|r| r.ssim)));
+    println!("{:<24} {:>9} {:>7}", "mean", cell(p, 2), cell(s, 4));
+}
+
+/// metrics.json: `meta`'s fields, then per view `view`, `psnr`, `ssim`, `seconds`, and
+/// `mean_psnr`, `mean_ssim`, `seconds`.
+fn write_metrics(path: &Path, meta: Value, rows: &[Row], seconds: f64) -> Result<()> {
+    let mut doc = meta;
+    let views: Vec<Value> = rows
+        .iter()
+        .map(|r| json!({"view": r.name, "psnr": json_score(r.psnr), "ssim": json_score(r.ssim), "seconds": r.seconds}))
+        .collect();
+    doc["views"] = json!(views);
+    doc["mean_psnr"] = json_score(mean(rows.iter().map(|r| r.psnr)));
+    doc["mean_ssim"] = json_score(mean(rows.iter().map(|r| r.ssim)));
+    doc["seconds"] = json!(seconds);
+    write_json(path, &doc)
+}
+
+/// The frames `frame_0000.png`... in `dir` as a video; without ffmpeg an MP4 is skipped with a
+/// warning (the frames stay).
+fn write_video(path: &Path, format: VideoFormat, dir: &Path, n: usize, fps: u32) -> Result<()> {
+    match format {
+        VideoFormat::Gif => {
+            let frames: Vec<PathBuf> =
+                (0..n).map(|i| dir.join(format!("{}.png", video::frame_name(i)))).collect();
+            video::write_gif(path, &frames, fps)?;
+        }
+        VideoFormat::Mp4 if !video::ffmpeg_available() => {
+            eprintln!(
+                "warning: --video {}: ffmpeg is not on PATH, so no MP4; the frames are in {} (or ask for a .gif)",
+                path.display(),
+                dir.display()
+            );
+            return Ok(());
+        }
+        VideoFormat::Mp4 => video::write_mp4(path, dir, fps)?,
+    }
+    println!("video -> {}", path.display());
     Ok(())
 }

@@ -121,6 +121,9 @@ impl RunFolder {
                 .filter(|p| p.1.is_finite())
                 .collect()
         };
-        picture::save(&picture::psnr_plot(&series("train_psnr"), &series("val_psnr")), &self.path("psnr.png"))
+        picture::save(
+            &picture::psnr_plot(&series("train_psnr"), &series("val_psnr"))?,
+            &self.path("psnr.png"),
+        )
     }
 }

@@ -184,7 +184,14 @@ fn train_resume_render() {
         &["--checkpoint", r, "--split", "test", "--limit", "2", "--out", renders.to_str().unwrap()],
     );
     assert!(out.status.success(), "render failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    for f in ["2_test_0000.png", "2_test_0000_depth.png", "2_test_0001.png", "psnr.json"] {
+    for f in [
+        "2_test_0000.png",
+        "2_test_0000_depth.png",
+        "2_test_0001.png",
+        "2_test_0000_depth16.png",
+        "2_test_0000_depth.json",
+        "metrics.json",
+    ] {
         assert!(renders.join(f).is_file(), "{f} missing");
     }
     let table = String::from_utf8_lossy(&out.stdout);

@@ -4,9 +4,11 @@
 //! The pieces, bottom up: [`gpu`] (adapter, limits, kernels), [`kernels`] (one host wrapper
 //! per WGSL file, each mirrored by a CPU reference in [`cpu`]), [`trainer`] (a training step
 //! on the GPU), [`renderer`] (tile-by-tile rendering), [`training`] (the loop), [`dataset`],
-//! [`scene`] (the built-in scene), [`checkpoint`] and [`picture`].
+//! [`scene`] (the built-in scene), [`checkpoint`], [`picture`] and [`metrics`]; for
+//! outputs, [`camera_path`] (orbits, nerfstudio camera paths), [`video`] and [`mesh`].
 
 pub mod camera;
+pub mod camera_path;
 pub mod checkpoint;
 pub mod config;
 pub mod cpu;
@@ -14,6 +16,7 @@ pub mod dataset;
 pub mod error;
 pub mod gpu;
 pub mod kernels;
+pub mod mesh;
 pub mod metrics;
 pub mod network;
 pub mod picture;
@@ -24,5 +27,6 @@ pub mod scene;
 pub mod shaders;
 pub mod trainer;
 pub mod training;
+pub mod video;
 
 pub use error::{Error, Result};

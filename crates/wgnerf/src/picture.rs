@@ -1,7 +1,10 @@
 //! Pictures people look at: rendered views, depth maps, side-by-side comparisons and the
-//! PSNR curve, as PNG files; and rendered views in full float as OpenEXR for other tools.
+//! PSNR curve, as PNG files (and raw 16-bit depth); and rendered views in full float as OpenEXR for other tools.
 
 use std::path::Path;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
 
 use crate::dataset::Image;
 use crate::error::{Error, Result};
@@ -20,18 +23,68 @@ pub fn rgb_image(view: &RenderedView) -> Rgb {
     })
 }
 
-/// Expected depth between `near` and `far` through a blue-to-yellow ramp; empty space black.
+/// Where a pixel's ray hit nothing: no depth.
+const EMPTY: f32 = 1e-3;
+
+/// The depth of what a pixel's ray hit (`sum w_i t_i / A`), None where it hit nothing.
+fn hit_depth(view: &RenderedView, i: usize) -> Option<f32> {
+    let a = view.opacity[i];
+    (a >= EMPTY).then(|| view.depth[i] / a)
+}
+
+/// Depth between `near` and `far` through the turbo colour map (blue near, red far), faded
+/// by opacity; empty space black.
 pub fn depth_image(view: &RenderedView, near: f32, far: f32) -> Rgb {
     Rgb::from_fn(view.width, view.height, |x, y| {
         let i = (y * view.width + x) as usize;
-        let a = view.opacity[i];
-        if a < 1e-3 {
-            return image::Rgb([0, 0, 0]);
-        }
-        let z = ((view.depth[i] / a - near) / (far - near)).clamp(0.0, 1.0);
-        let c = [0.15 + 0.8 * z, 0.1 + 0.75 * z.sqrt(), 0.6 * (1.0 - z) + 0.1];
-        image::Rgb(c.map(|v| to_u8(v * a.min(1.0))))
+        let Some(z) = hit_depth(view, i) else { return image::Rgb([0, 0, 0]) };
+        let t = ((z - near) / (far - near)).clamp(0.0, 1.0);
+        let c = colorous::TURBO.eval_continuous(if t.is_nan() { 0.0 } else { t as f64 });
+        let a = view.opacity[i].clamp(0.0, 1.0);
+        image::Rgb([c.r, c.g, c.b].map(|v| (v as f32 * a + 0.5) as u8))
     })
+}
+
+/// Raw depth as 16-bit grey: 0 where the ray hit nothing, else `1 + round(65534 (z - near) /
+/// (far - near))` (clipped to the range), so `z = near + (v - 1) (far - near) / 65534`.
+pub fn depth16_image(
+    view: &RenderedView,
+    near: f32,
+    far: f32,
+) -> image::ImageBuffer<image::Luma<u16>, Vec<u16>> {
+    image::ImageBuffer::from_fn(view.width, view.height, |x, y| {
+        let i = (y * view.width + x) as usize;
+        let v = hit_depth(view, i).map_or(0, |z| {
+            let t = ((z - near) as f64 / (far - near) as f64).clamp(0.0, 1.0);
+            1 + (if t.is_nan() { 0.0 } else { t } * 65534.0).round() as u16
+        });
+        image::Luma([v])
+    })
+}
+
+/// Mean absolute error over RGB at which the error panel saturates.
+pub const ERROR_SCALE: f64 = 0.25;
+
+/// Ground truth | prediction | error (mean absolute RGB error through inferno, black 0 to
+/// yellow at `ERROR_SCALE` and above), for a prediction at the ground truth's size.
+pub fn compare_image(view: &RenderedView, truth: &Image) -> Result<Rgb> {
+    if (view.width, view.height) != (truth.width, truth.height) {
+        return Err(Error::config(format!(
+            "cannot compare a {}x{} render with {}x{} ground truth",
+            view.width, view.height, truth.width, truth.height
+        )));
+    }
+    let target = truth.on_white();
+    let error = Rgb::from_fn(view.width, view.height, |x, y| {
+        let i = (y * view.width + x) as usize;
+        let p = view.rgb[i];
+        let e = (0..3).map(|c| (p[c].clamp(0.0, 1.0) as f64 - target[i][c]).abs()).sum::<f64>() / 3.0;
+        // A non-finite prediction shows at full error.
+        let t = if e.is_nan() { 1.0 } else { (e / ERROR_SCALE).min(1.0) };
+        let c = colorous::INFERNO.eval_continuous(t);
+        image::Rgb([c.r, c.g, c.b])
+    });
+    Ok(side_by_side(&[&target_image(truth), &rgb_image(view), &error]))
 }
 
 /// A ground-truth image over white.
@@ -91,149 +144,82 @@ pub fn save_exr(view: &RenderedView, background: f32, path: &Path) -> Result<()>
         .map_err(|e| Error::bad_file(path, format!("cannot write OpenEXR: {e}")))
 }
 
-pub fn save(img: &Rgb, path: &Path) -> Result<()> {
+pub fn save<P>(img: &image::ImageBuffer<P, Vec<P::Subpixel>>, path: &Path) -> Result<()>
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+{
     img.save(path).map_err(|e| Error::bad_file(path, format!("could not write PNG: {e}")))
 }
 
-/// 3×5 glyphs for the plot's labels, one row of bits per line (MSB left).
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 2, 2],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        'k' => [4, 5, 6, 5, 5],
-        'A' => [2, 5, 7, 5, 5],
-        'B' => [6, 5, 6, 5, 6],
-        'D' => [6, 5, 5, 5, 6],
-        'E' => [7, 4, 6, 4, 7],
-        'I' => [7, 2, 2, 2, 7],
-        'L' => [4, 4, 4, 4, 7],
-        'N' => [5, 7, 7, 5, 5],
-        'P' => [6, 5, 6, 4, 4],
-        'R' => [6, 5, 6, 5, 5],
-        'S' => [7, 4, 7, 1, 7],
-        'T' => [7, 2, 2, 2, 2],
-        'V' => [5, 5, 5, 5, 2],
-        _ => [0; 5],
-    }
+const TRAIN_COLOR: RGBColor = RGBColor(40, 110, 220);
+const VAL_COLOR: RGBColor = RGBColor(230, 90, 30);
+const FONT: &str = "sans-serif";
+
+/// The plot's font (Ubuntu Light, shipped by `epaint_default_fonts`), registered once.
+fn register_font() -> Result<()> {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok()
+    });
+    ok.then_some(()).ok_or_else(|| Error::config("the plot font does not load"))
 }
 
-fn text(img: &mut Rgb, x: i64, y: i64, s: &str, scale: i64, color: [u8; 3]) {
-    for (i, c) in s.chars().enumerate() {
-        let g = glyph(c);
-        for (row, bits) in g.iter().enumerate() {
-            for col in 0..3 {
-                if bits & (4 >> col) != 0 {
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            put(
-                                img,
-                                x + (i as i64 * 4 + col) * scale + dx,
-                                y + row as i64 * scale + dy,
-                                color,
-                            );
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
-fn put(img: &mut Rgb, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, image::Rgb(c));
-    }
-}
-
-fn line(img: &mut Rgb, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
-    let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-    for i in 0..=n {
-        let t = i as f64 / n as f64;
-        let (x, y) = (x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
-        for d in [(0, 0), (1, 0), (0, 1)] {
-            put(img, x.round() as i64 + d.0, y.round() as i64 + d.1, c);
-        }
-    }
-}
-
-fn tick_label(v: f64) -> String {
-    if v >= 10_000.0 {
-        format!("{}k", (v / 1000.0).round())
-    } else if v.fract() == 0.0 {
-        format!("{v}")
-    } else {
-        format!("{v:.1}")
-    }
-}
-
-/// A "nice" tick step covering `span` in about `n` steps.
-fn nice_step(span: f64, n: f64) -> f64 {
-    let raw = (span / n).max(1e-9);
-    let mag = 10f64.powf(raw.log10().floor());
-    [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag)
-}
-
-const TRAIN_COLOR: [u8; 3] = [40, 110, 220];
-const VAL_COLOR: [u8; 3] = [230, 90, 30];
-
-/// The PSNR curve: train (blue) and validation (orange, with dots) against step.
-pub fn psnr_plot(train: &[(u32, f64)], val: &[(u32, f64)]) -> Rgb {
+/// The PSNR curve: train (blue) and validation (orange, with dots) against step; points that
+/// are not finite are left out.
+pub fn psnr_plot(train: &[(u32, f64)], val: &[(u32, f64)]) -> Result<Rgb> {
+    register_font()?;
     let (w, h) = (720u32, 420u32);
-    let (left, right, top, bottom) = (60.0, 20.0, 30.0, 40.0);
-    let mut img = Rgb::from_pixel(w, h, image::Rgb([255, 255, 255]));
-    let all: Vec<&(u32, f64)> = train.iter().chain(val).filter(|p| p.1.is_finite()).collect();
-    let max_step = all.iter().map(|p| p.0).max().unwrap_or(1).max(1) as f64;
-    let (mut lo, mut hi) =
-        all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
-    if !lo.is_finite() {
-        (lo, hi) = (0.0, 30.0);
+    let finite = |s: &[(u32, f64)]| {
+        s.iter().filter(|p| p.1.is_finite()).map(|&(x, y)| (x as f64, y)).collect::<Vec<_>>()
+    };
+    let (train, val) = (finite(train), finite(val));
+    let all = || train.iter().chain(&val);
+    let max_step = all().map(|p| p.0).fold(1.0, f64::max);
+    let (lo, hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (lo, hi) = if lo.is_finite() { ((lo - 1.0).floor(), (hi + 1.0).ceil()) } else { (0.0, 30.0) };
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let plot_error = |e: &dyn std::fmt::Display| Error::config(format!("drawing the PSNR plot: {e}"));
+        root.fill(&WHITE).map_err(|e| plot_error(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .caption("PSNR (dB)", (FONT, 20))
+            .build_cartesian_2d(0.0..max_step, lo..hi)
+            .map_err(|e| plot_error(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("step")
+            .y_desc("dB")
+            .label_style((FONT, 14))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| plot_error(&e))?;
+        chart
+            .draw_series(LineSeries::new(train.iter().copied(), TRAIN_COLOR.stroke_width(2)))
+            .map_err(|e| plot_error(&e))?
+            .label("train")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], TRAIN_COLOR.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(val.iter().copied(), VAL_COLOR.stroke_width(2)))
+            .map_err(|e| plot_error(&e))?
+            .label("validation")
+            .legend(|(x, y)| Circle::new((x + 9, y), 4, VAL_COLOR.filled()));
+        chart
+            .draw_series(val.iter().map(|&p| Circle::new(p, 4, VAL_COLOR.filled())))
+            .map_err(|e| plot_error(&e))?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(RGBColor(200, 200, 200))
+            .draw()
+            .map_err(|e| plot_error(&e))?;
+        root.present().map_err(|e| plot_error(&e))?;
     }
-    let ystep = nice_step((hi - lo).max(1.0), 6.0);
-    let (lo, hi) = ((lo / ystep).floor() * ystep, ((hi / ystep).ceil() * ystep).max(lo + ystep));
-    let xs = |s: f64| left + (w as f64 - left - right) * s / max_step;
-    let ys = |v: f64| top + (h as f64 - top - bottom) * (1.0 - (v - lo) / (hi - lo));
-    let grid = [225, 225, 225];
-    let ink = [60, 60, 60];
-    let mut v = lo;
-    while v <= hi + 1e-9 {
-        line(&mut img, (left, ys(v)), (w as f64 - right, ys(v)), grid);
-        text(&mut img, 8, ys(v) as i64 - 5, &tick_label(v), 2, ink);
-        v += ystep;
-    }
-    let xstep = nice_step(max_step, 6.0);
-    let mut s = 0.0;
-    while s <= max_step + 1e-9 {
-        line(&mut img, (xs(s), top), (xs(s), h as f64 - bottom), grid);
-        text(&mut img, xs(s) as i64 - 8, h as i64 - bottom as i64 + 8, &tick_label(s), 2, ink);
-        s += xstep;
-    }
-    line(&mut img, (left, top), (left, h as f64 - bottom), ink);
-    line(&mut img, (left, h as f64 - bottom), (w as f64 - right, h as f64 - bottom), ink);
-    for (series, color) in [(train, TRAIN_COLOR), (val, VAL_COLOR)] {
-        for pair in series.windows(2) {
-            let ends = [pair[0], pair[1]].map(|(step, db)| (xs(step as f64), ys(db)));
-            line(&mut img, ends[0], ends[1], color);
-        }
-    }
-    for p in val {
-        for dy in -3..=3 {
-            for dx in -3..=3 {
-                put(&mut img, xs(p.0 as f64) as i64 + dx, ys(p.1) as i64 + dy, VAL_COLOR);
-            }
-        }
-    }
-    text(&mut img, 8, 6, "PSNR DB", 2, ink);
-    text(&mut img, w as i64 - 70, h as i64 - 16, "STEP", 2, ink);
-    text(&mut img, 200, 6, "TRAIN", 2, TRAIN_COLOR);
-    text(&mut img, 270, 6, "VAL", 2, VAL_COLOR);
-    img
+    Rgb::from_raw(w, h, buf).ok_or_else(|| Error::config("the PSNR plot's buffer has the wrong size"))
 }
