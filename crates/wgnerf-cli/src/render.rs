@@ -136,7 +136,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let total = start.elapsed().as_secs_f64();
     print_table(&rows);
     let meta =
-        json!({"step": ck.state.step, "poses": what, "near": near, "far": far, "adapter": model.adapter});
+        json!({"step": ck.state.step, "split": what, "near": near, "far": far, "adapter": model.adapter});
     write_metrics(&args.out.join("metrics.json"), meta, &rows, total)?;
     println!("{} views in {total:.1} s -> {}", rows.len(), args.out.display());
     if let Some((path, format)) = video {

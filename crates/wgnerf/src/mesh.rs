@@ -86,7 +86,9 @@ pub fn mesh_from_density(
                 let corner = CORNERS.map(|o| [x + o[0], y + o[1], z + o[2]]);
                 let value = corner.map(|p| grid[index(p)]);
                 // The table's convention: a set bit is a corner below the surface's value.
-                let case = (0..8).filter(|&i| !(value[i] > threshold)).fold(0usize, |c, i| c | 1 << i);
+                let case = (0..8)
+                    .filter(|&i| value[i] <= threshold || value[i].is_nan())
+                    .fold(0usize, |c, i| c | 1 << i);
                 let row = &TRI_TABLE[case];
                 let mut vertex = |e: usize| -> u32 {
                     let [a, b] = EDGES[e];
@@ -153,26 +155,6 @@ pub fn write_ply(path: &Path, mesh: &Mesh) -> Result<()> {
     }
     let mut file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
     file.write_all(&out).map_err(|e| Error::io(path, e))
-}
-
-#[cfg(test)]
-mod tests {
-    /// The table crosses exactly the edges whose corners differ: a check on its transcription.
-    #[test]
-    fn table_uses_the_crossed_edges() {
-        for (case, row) in super::TRI_TABLE.iter().enumerate() {
-            let n = row.iter().position(|&e| e < 0).unwrap_or(16);
-            assert_eq!(n % 3, 0, "case {case}");
-            assert!(row[n..].iter().all(|&e| e == -1), "case {case}");
-            let mut used: Vec<usize> = row[..n].iter().map(|&e| e as usize).collect();
-            used.sort();
-            used.dedup();
-            let crossed: Vec<usize> = (0..12)
-                .filter(|&e| (case >> super::EDGES[e][0] & 1) != (case >> super::EDGES[e][1] & 1))
-                .collect();
-            assert_eq!(used, crossed, "case {case}");
-        }
-    }
 }
 
 /// Triangles of each of the 256 cube cases as triples of edge numbers, -1 terminated: the
@@ -437,3 +419,23 @@ const TRI_TABLE: [[i8; 16]; 256] = [
     [0, 3, 8, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
     [-1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1],
 ];
+
+#[cfg(test)]
+mod tests {
+    /// The table crosses exactly the edges whose corners differ: a check on its transcription.
+    #[test]
+    fn table_uses_the_crossed_edges() {
+        for (case, row) in super::TRI_TABLE.iter().enumerate() {
+            let n = row.iter().position(|&e| e < 0).unwrap_or(16);
+            assert_eq!(n % 3, 0, "case {case}");
+            assert!(row[n..].iter().all(|&e| e == -1), "case {case}");
+            let mut used: Vec<usize> = row[..n].iter().map(|&e| e as usize).collect();
+            used.sort();
+            used.dedup();
+            let crossed: Vec<usize> = (0..12)
+                .filter(|&e| (case >> super::EDGES[e][0] & 1) != (case >> super::EDGES[e][1] & 1))
+                .collect();
+            assert_eq!(used, crossed, "case {case}");
+        }
+    }
+}
