@@ -21,8 +21,8 @@ struct Occupancy {
 struct FieldLayout {
     col: u32,    // column of the density pre-activation
     stride: u32, // floats per row of `field`
+    first: u32,  // the splat's chunk: field row p holds point first + p
     _p0: u32,
-    _p1: u32,
 }
 
 override ACTIVATION: u32;      // 0: sigma = exp(s), 1: sigma = max(s, 0)
@@ -99,14 +99,19 @@ fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     if (p >= batch.n_points) {
         return;
     }
-    let cell = bitcast<u32>(points[p].w);
+    let cell = bitcast<u32>(points[fl.first + p].w);
     let s = field[p * fl.stride + fl.col];
     var sigma = max(s, 0.0);
     if (ACTIVATION == 0u) {
         sigma = exp(s);
     }
+    let thickness = sigma * prm.dt;
+    // A NaN (a diverged field, reported by the loss) must not poison the grid's mean.
+    if (!(thickness >= 0.0)) {
+        return;
+    }
     // Non-negative floats order like their bit patterns.
-    atomicMax(&tmp[cell], bitcast<u32>(sigma * prm.dt));
+    atomicMax(&tmp[cell], bitcast<u32>(thickness));
 }
 
 fn reduce_part(lid: u32) {

@@ -28,7 +28,12 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {{
 }}"
     );
     let k = Kernel::new(ctx, "probe", &src, &["main"], &[binding, Binding::Storage], &[]).unwrap();
-    let p = ctx.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage, mapped_at_creation: false });
+    let p = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: None,
+        size: 16,
+        usage,
+        mapped_at_creation: false,
+    });
     ctx.queue.write_buffer(&p, 0, bytemuck::cast_slice(&[64u32, 8, 0, 0]));
     let out = ctx.storage("out", 256);
     let bind = k.bind(ctx, &[p.as_entire_binding(), out.as_entire_binding()]);
@@ -60,11 +65,21 @@ fn probe_uniform_vs_storage() {
     ctx.uniforms_as_storage = false;
     eprintln!("adapter: {}", ctx.adapter);
     let n = 50;
-    let u = probe(&ctx, "@group(0) @binding(0) var<uniform>", Binding::Uniform,
-        wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST, n);
+    let u = probe(
+        &ctx,
+        "@group(0) @binding(0) var<uniform>",
+        Binding::Uniform,
+        wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        n,
+    );
     eprintln!("uniform: +{} kB after {n} dispatches, +{} kB after {} more", u.0, u.1, 10 * n);
-    let s = probe(&ctx, "@group(0) @binding(0) var<storage, read>", Binding::StorageRead,
-        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST, n);
+    let s = probe(
+        &ctx,
+        "@group(0) @binding(0) var<storage, read>",
+        Binding::StorageRead,
+        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        n,
+    );
     eprintln!("storage: +{} kB after {n} dispatches, +{} kB after {} more", s.0, s.1, 10 * n);
 }
 

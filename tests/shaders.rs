@@ -181,7 +181,11 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(OccupancyGpu, dt),
     ];
     wgnerf::shaders::check_mirror(&src, "Occupancy", size_of::<OccupancyGpu>(), &occ).unwrap();
-    let layout = [offset_of!(FieldLayoutGpu, col), offset_of!(FieldLayoutGpu, stride)];
+    let layout = [
+        offset_of!(FieldLayoutGpu, col),
+        offset_of!(FieldLayoutGpu, stride),
+        offset_of!(FieldLayoutGpu, first),
+    ];
     wgnerf::shaders::check_mirror(&src, "FieldLayout", size_of::<FieldLayoutGpu>(), &layout).unwrap();
     use wgnerf::kernels::march::MarchGpu;
     let src_march = wgnerf::shaders::source("march");

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use wgnerf::checkpoint::{self, Checkpoint};
-use wgnerf::config::TrainConfig;
+use wgnerf::model::ModelConfig;
 use wgnerf::{picture, Error, Result};
 
 use crate::DataSource;
@@ -17,7 +17,8 @@ use crate::DataSource;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunConfig {
     pub data: DataSource,
-    pub train: TrainConfig,
+    /// The model and its whole configuration (`"model": "ngp"` or `"seed"` inside).
+    pub model: ModelConfig,
     pub schedule: RunSchedule,
     pub wgnerf_version: String,
 }
@@ -269,6 +270,9 @@ impl RunFolder {
                 .filter(|p| p.1.is_finite())
                 .collect()
         };
-        picture::save(&picture::psnr_plot(&series("train_psnr"), &series("val_psnr")), &self.own("psnr.png")?)
+        picture::save(
+            &picture::psnr_plot(&series("train_psnr"), &series("val_psnr"))?,
+            &self.own("psnr.png")?,
+        )
     }
 }

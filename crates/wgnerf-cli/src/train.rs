@@ -18,9 +18,11 @@ use signal_hook::consts::{SIGINT, SIGTERM};
 use wgnerf::checkpoint::Checkpoint;
 use wgnerf::config::TrainConfig;
 use wgnerf::dataset::Format;
-use wgnerf::renderer::{RenderSettings, Renderer};
-use wgnerf::trainer::{TrainState, Trainer};
-use wgnerf::training::{self, EvalEvent, LogEvent, Observer, Schedule};
+use wgnerf::model::ModelConfig;
+use wgnerf::ngp::trainer::{scene_cube, NgpLearner};
+use wgnerf::ngp::NgpConfig;
+use wgnerf::trainer::SeedLearner;
+use wgnerf::training::{self, EvalEvent, Learner, LogEvent, Observer, Schedule};
 use wgnerf::{picture, Error, Result};
 
 use crate::run_folder::{is_run_file_name, RunConfig, RunFolder, RunSchedule};
@@ -86,7 +88,39 @@ pub struct Settings {
     /// Stop after this many seconds of training (evaluations excluded) and finish as usual.
     #[arg(long, value_name = "SECONDS")]
     pub max_seconds: Option<f64>,
-    /// Rays per step [4096; built-in scene: 1024].
+    /// The model: instant-ngp's (hash grid, occupancy grid, small MLPs) or the seed's
+    /// vanilla NeRF [ngp].
+    #[arg(long, value_parser = ["ngp", "seed"])]
+    pub model: Option<String>,
+    /// ngp: samples a step trains on; its ray count follows [2^18 on a GPU, 2^14 on a CPU
+    /// rasterizer].
+    #[arg(long)]
+    pub samples_per_step: Option<u32>,
+    /// ngp: hash-grid levels [16].
+    #[arg(long)]
+    pub hash_levels: Option<u32>,
+    /// ngp: log2 of a hashed level's table entries [19].
+    #[arg(long)]
+    pub hash_table_log2: Option<u32>,
+    /// ngp: resolution of the coarsest level [16].
+    #[arg(long)]
+    pub hash_base_res: Option<u32>,
+    /// ngp: resolution of the finest level [2048].
+    #[arg(long)]
+    pub hash_finest_res: Option<u32>,
+    /// ngp: cells per side of the occupancy grid [128].
+    #[arg(long)]
+    pub occupancy_res: Option<u32>,
+    /// ngp: march steps along the scene cube's diagonal [1024].
+    #[arg(long)]
+    pub steps_per_diagonal: Option<u32>,
+    /// ngp: the photometric loss, l2 or huber [l2].
+    #[arg(long, value_parser = ["l2", "huber"])]
+    pub loss: Option<String>,
+    /// ngp: L2 weight decay of the MLP weights [1e-6].
+    #[arg(long)]
+    pub weight_decay: Option<f64>,
+    /// seed: rays per step [4096; built-in scene: 1024].
     #[arg(long)]
     pub batch_rays: Option<u32>,
     /// Stratified samples per ray [64; built-in scene: 24].
@@ -146,52 +180,70 @@ enum OnResume {
     Keep,
 }
 
-/// Every field of [`Settings`] (bar data and format): its place in config.json.
-const SETTINGS: &[(&str, &str, OnResume)] = &[
-    ("steps", "/schedule/steps", OnResume::Change),
-    ("eval_every", "/schedule/eval_every", OnResume::Change),
-    ("save_every", "/schedule/save_every", OnResume::Change),
-    ("log_every", "/schedule/log_every", OnResume::Change),
-    ("max_seconds", "/schedule/max_seconds", OnResume::Change),
-    ("batch_rays", "/train/batch_rays", OnResume::Keep),
-    ("samples", "/train/samples", OnResume::Keep),
-    ("pos_freqs", "/train/net/pos_freqs", OnResume::Keep),
-    ("dir_freqs", "/train/net/dir_freqs", OnResume::Keep),
-    ("hidden", "/train/net/hidden", OnResume::Keep),
-    ("layers", "/train/net/layers", OnResume::Keep),
-    ("skip", "/train/net/skip", OnResume::Keep),
-    ("lr", "/train/lr", OnResume::Keep),
-    ("lr_decay", "/train/lr_decay", OnResume::Keep),
-    ("lr_decay_steps", "/train/lr_decay_steps", OnResume::Keep),
-    ("lr_staircase", "/train/lr_staircase", OnResume::Keep),
-    ("near", "/train/near", OnResume::Keep),
-    ("far", "/train/far", OnResume::Keep),
-    ("sample_from", "/train/sample_from", OnResume::Keep),
-    ("background", "/train/background", OnResume::Keep),
-    ("seed", "/train/seed", OnResume::Keep),
-    ("chunk_rays", "/train/chunk_rays", OnResume::Keep),
+/// Which models a setting applies to.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum For {
+    Both,
+    Seed,
+    Ngp,
+}
+
+/// Every field of [`Settings`] (bar data and format): its place in config.json, whether
+/// `--resume` may change it, which models have it.
+const SETTINGS: &[(&str, &str, OnResume, For)] = &[
+    ("steps", "/schedule/steps", OnResume::Change, For::Both),
+    ("eval_every", "/schedule/eval_every", OnResume::Change, For::Both),
+    ("save_every", "/schedule/save_every", OnResume::Change, For::Both),
+    ("log_every", "/schedule/log_every", OnResume::Change, For::Both),
+    ("max_seconds", "/schedule/max_seconds", OnResume::Change, For::Both),
+    ("model", "/model/model", OnResume::Keep, For::Both),
+    ("samples_per_step", "/model/samples_per_step", OnResume::Keep, For::Ngp),
+    ("hash_levels", "/model/grid/levels", OnResume::Keep, For::Ngp),
+    ("hash_table_log2", "/model/grid/log2_table", OnResume::Keep, For::Ngp),
+    ("hash_base_res", "/model/grid/base_resolution", OnResume::Keep, For::Ngp),
+    ("hash_finest_res", "/model/grid/finest_resolution", OnResume::Keep, For::Ngp),
+    ("occupancy_res", "/model/occupancy_res", OnResume::Keep, For::Ngp),
+    ("steps_per_diagonal", "/model/steps_per_diagonal", OnResume::Keep, For::Ngp),
+    ("loss", "/model/loss", OnResume::Keep, For::Ngp),
+    ("weight_decay", "/model/weight_decay", OnResume::Keep, For::Ngp),
+    ("batch_rays", "/model/batch_rays", OnResume::Keep, For::Seed),
+    ("samples", "/model/samples", OnResume::Keep, For::Seed),
+    ("pos_freqs", "/model/net/pos_freqs", OnResume::Keep, For::Seed),
+    ("dir_freqs", "/model/net/dir_freqs", OnResume::Keep, For::Seed),
+    ("hidden", "/model/net/hidden", OnResume::Keep, For::Seed),
+    ("layers", "/model/net/layers", OnResume::Keep, For::Seed),
+    ("skip", "/model/net/skip", OnResume::Keep, For::Seed),
+    ("lr", "/model/lr", OnResume::Keep, For::Both),
+    ("lr_decay", "/model/lr_decay", OnResume::Keep, For::Both),
+    ("lr_decay_steps", "/model/lr_decay_steps", OnResume::Keep, For::Both),
+    ("lr_staircase", "/model/lr_staircase", OnResume::Keep, For::Seed),
+    ("near", "/model/near", OnResume::Keep, For::Seed),
+    ("far", "/model/far", OnResume::Keep, For::Seed),
+    ("sample_from", "/model/sample_from", OnResume::Keep, For::Both),
+    ("background", "/model/background", OnResume::Keep, For::Both),
+    ("seed", "/model/seed", OnResume::Keep, For::Both),
+    ("chunk_rays", "/model/chunk_rays", OnResume::Keep, For::Seed),
 ];
 
 /// Named settings (TOML, read like a --config file).
 pub const PRESETS: &[(&str, &str)] = &[
-    // The seed's hyperparameters, also for the built-in scene.
+    // The seed's model and hyperparameters, also for the built-in scene.
     (
         "seed",
-        "steps = 50000\neval-every = 500\nlog-every = 100\nbatch-rays = 4096\nsamples = 64\n\
-         pos-freqs = 5\ndir-freqs = 2\nhidden = 128\nlayers = 4\nskip = 2\nlr = 4e-3\n\
+        "model = \"seed\"\nsteps = 50000\neval-every = 500\nlog-every = 100\nbatch-rays = 4096\n\
+         samples = 64\npos-freqs = 5\ndir-freqs = 2\nhidden = 128\nlayers = 4\nskip = 2\nlr = 4e-3\n\
          lr-decay = 0.25\nlr-decay-steps = 50000\n",
     ),
-    // A quick look: a quarter of the rays, half the samples and width, 5000 steps.
+    // A quick look: the ngp model with a smaller hash table and fewer levels, 2000 steps.
     (
         "fast",
-        "steps = 5000\neval-every = 500\nlog-every = 50\nbatch-rays = 1024\nsamples = 32\nhidden = 64\n",
+        "model = \"ngp\"\nsteps = 2000\neval-every = 500\nlog-every = 50\nhash-levels = 12\n\
+         hash-table-log2 = 17\nhash-finest-res = 1024\noccupancy-res = 64\n",
     ),
-    // The original NeRF's network (8×256, skip after layer 4, encodings 10/4), 128 samples.
+    // instant-ngp's NeRF configuration for its 35,000 steps, at its samples per step.
     (
         "quality",
-        "steps = 200000\neval-every = 2000\nlog-every = 200\nbatch-rays = 4096\nsamples = 128\n\
-         pos-freqs = 10\ndir-freqs = 4\nhidden = 256\nlayers = 8\nskip = 4\nlr = 5e-4\n\
-         lr-decay = 0.1\nlr-decay-steps = 250000\n",
+        "model = \"ngp\"\nsteps = 35000\neval-every = 2000\nlog-every = 200\nsamples-per-step = 262144\n",
     ),
 ];
 
@@ -233,6 +285,15 @@ impl Settings {
         if let Some(b) = self.background.filter(|b| !(0.0..=1.0).contains(b)) {
             return Err(Error::config(format!("{origin}--background {b}: must be between 0 and 1")));
         }
+        if let Some(m) = self.model.as_deref().filter(|m| !["ngp", "seed"].contains(m)) {
+            return Err(Error::config(format!("{origin}--model {m}: must be ngp or seed")));
+        }
+        if let Some(l) = self.loss.as_deref().filter(|l| !["l2", "huber"].contains(l)) {
+            return Err(Error::config(format!("{origin}--loss {l}: must be l2 or huber")));
+        }
+        if let Some(w) = self.weight_decay.filter(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(Error::config(format!("{origin}--weight-decay {w}: must be a finite number >= 0")));
+        }
         if let Some(f) = self.sample_from.as_deref().filter(|f| !["single", "all"].contains(f)) {
             return Err(Error::config(format!("{origin}--sample-from {f}: must be single or all")));
         }
@@ -252,11 +313,11 @@ impl Settings {
 
     /// Settings from a flat table (keys like the flags, `-` or `_`) or a run's config.json.
     fn from_table(mut table: Map<String, Value>, origin: &str) -> Result<Self> {
-        if table.get("train").is_some_and(Value::is_object) {
+        if table.get("model").is_some_and(Value::is_object) {
             let run = Value::Object(table);
             table = SETTINGS
                 .iter()
-                .filter_map(|(key, ptr, _)| Some((key.to_string(), run.pointer(ptr)?.clone())))
+                .filter_map(|(key, ptr, _, _)| Some((key.to_string(), run.pointer(ptr)?.clone())))
                 .chain(
                     [("data", "/data/path"), ("format", "/data/format")]
                         .into_iter()
@@ -304,12 +365,22 @@ impl Settings {
     }
 }
 
-/// Writes `given` into a config.json value.
-fn apply(run: &mut Value, given: &Map<String, Value>) {
+/// Writes `given` into a config.json value; a setting of the other model is an error.
+fn apply(run: &mut Value, given: &Map<String, Value>) -> Result<()> {
+    let model = run.pointer("/model/model").and_then(Value::as_str).unwrap_or("ngp").to_string();
     for (key, value) in given {
-        let (_, ptr, _) = SETTINGS.iter().find(|s| s.0 == key).expect("every setting has a row in SETTINGS");
-        *run.pointer_mut(ptr).expect("SETTINGS points into RunConfig") = value.clone();
+        let (_, ptr, _, applies) =
+            SETTINGS.iter().find(|s| s.0 == key).expect("every setting has a row in SETTINGS");
+        let slot = run.pointer_mut(ptr).ok_or_else(|| {
+            let other = if *applies == For::Seed { "seed" } else { "ngp" };
+            Error::config(format!(
+                "{} applies to --model {other}, this run's model is {model}",
+                flag_name(key)
+            ))
+        })?;
+        *slot = value.clone();
     }
+    Ok(())
 }
 
 fn to_value(rc: &RunConfig) -> Value {
@@ -326,16 +397,28 @@ fn canonical(p: &Path) -> PathBuf {
     p.canonicalize().unwrap_or_else(|_| p.to_path_buf())
 }
 
-/// The defaults: the seed's hyperparameters for datasets; for the built-in scene a smaller
-/// network and batch that finish in minutes on a CPU rasterizer.
-fn defaults(builtin: bool) -> (TrainConfig, Schedule) {
-    if builtin {
-        (wgnerf::scene::training_config(), wgnerf::scene::schedule())
-    } else {
-        (
-            TrainConfig::default(),
-            Schedule { steps: 50_000, eval_every: 500, log_every: 100, final_eval: true, max_seconds: None },
-        )
+/// The defaults of a new run of `model`: for datasets the seed's hyperparameters or
+/// instant-ngp's; for the built-in scene smaller settings that finish in minutes on a CPU
+/// rasterizer. ngp trains on fewer samples a step where the adapter is a CPU.
+fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (ModelConfig, Schedule) {
+    let schedule = |steps, eval_every, log_every| Schedule {
+        steps,
+        eval_every,
+        log_every,
+        final_eval: true,
+        max_seconds: None,
+    };
+    match (model, builtin) {
+        ("seed", true) => (ModelConfig::Seed(wgnerf::scene::training_config()), wgnerf::scene::schedule()),
+        ("seed", false) => (ModelConfig::Seed(TrainConfig::default()), schedule(50_000, 500, 100)),
+        (_, builtin) => {
+            let mut c = if builtin { wgnerf::scene::ngp_config() } else { NgpConfig::default() };
+            if ctx.adapter.device_type == "Cpu" {
+                c.samples_per_step = c.samples_per_step.min(wgnerf::ngp::CPU_SAMPLES_PER_STEP);
+            }
+            let s = if builtin { wgnerf::scene::ngp_schedule() } else { schedule(35_000, 1000, 100) };
+            (ModelConfig::Ngp(c), s)
+        }
     }
 }
 
@@ -403,7 +486,8 @@ fn clock(seconds: f64) -> String {
 /// Writes the log, pictures and checkpoints as the loop reports, and drives the progress bar.
 struct RunObserver<'a> {
     run: &'a RunFolder,
-    config: &'a TrainConfig,
+    /// The depth range of the evaluation pictures.
+    near_far: (f32, f32),
     schedule: &'a RunSchedule,
     bar: indicatif::ProgressBar,
     pending: Option<Value>,
@@ -449,10 +533,11 @@ impl RunObserver<'_> {
 
     /// Saves the trainer's state unless it is not finite: a diverged run keeps its last good
     /// checkpoint.
-    fn save(&mut self, trainer: &mut Trainer) -> Result<()> {
+    fn save(&mut self, learner: &mut dyn Learner) -> Result<()> {
         self.flush()?;
-        let step = trainer.step_count();
-        let state = trainer.state()?;
+        let step = learner.step_count();
+        let ck = learner.checkpoint()?;
+        let state = &ck.state;
         if ![&state.params, &state.m, &state.v].iter().all(|b| b.iter().all(|x| x.is_finite())) {
             return Err(Error::config(format!(
                 "step {step}: the parameters are not finite (training diverged); {} keeps the last good checkpoint{}",
@@ -460,7 +545,7 @@ impl RunObserver<'_> {
                 self.saved_at.map_or(" (none yet)".into(), |s| format!(" (step {s})")),
             )));
         }
-        self.run.save_checkpoint(&Checkpoint { config: self.config.clone(), state })?;
+        self.run.save_checkpoint(&ck)?;
         self.saved_at = Some(step);
         self.run.plot()
     }
@@ -511,7 +596,7 @@ impl Observer for RunObserver<'_> {
         }
         self.flush()?;
         let pred = picture::rgb_image(e.rendered);
-        let depth = picture::depth_image(e.rendered, self.config.near, self.config.far);
+        let depth = picture::depth_image(e.rendered, self.near_far.0, self.near_far.1);
         let mut panels = vec![pred];
         if let Some(img) = &e.view.image {
             panels.push(picture::target_image(img));
@@ -524,7 +609,7 @@ impl Observer for RunObserver<'_> {
         Ok(())
     }
 
-    fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
+    fn checkpoint(&mut self, _step: u32, _learner: &mut dyn Learner) -> Result<()> {
         // Checkpoints follow --save-every (see `run`); a log point waiting for its
         // evaluation is complete by now.
         self.flush()
@@ -539,19 +624,30 @@ impl TrainArgs {
         Ok((path.as_deref().map(canonical), format.as_deref().map(str::parse).transpose()?))
     }
 
-    /// A new run's configuration, near and far from the dataset unless given.
+    /// A new run's configuration: near and far (seed) or the scene cube (ngp) from the
+    /// dataset unless given.
     fn new_run(
         &self,
         data: DataSource,
         given: &Map<String, Value>,
+        ctx: &wgnerf::gpu::GpuContext,
     ) -> Result<(RunConfig, wgnerf::dataset::Dataset)> {
         let dataset = data.load()?;
-        let (mut train, s) = defaults(data.is_builtin());
-        train.near = dataset.near;
-        train.far = dataset.far;
+        let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
+        let (mut model, s) = defaults(kind, data.is_builtin(), ctx);
+        match &mut model {
+            ModelConfig::Seed(c) => {
+                c.near = dataset.near;
+                c.far = dataset.far;
+            }
+            ModelConfig::Ngp(c) => {
+                let (cams, _) = dataset.training_views();
+                c.cube = Some(scene_cube(dataset.scene_box, &cams)?);
+            }
+        }
         let base = RunConfig {
             data,
-            train,
+            model,
             schedule: RunSchedule {
                 steps: s.steps,
                 eval_every: s.eval_every,
@@ -562,7 +658,7 @@ impl TrainArgs {
             wgnerf_version: env!("CARGO_PKG_VERSION").into(),
         };
         let mut v = to_value(&base);
-        apply(&mut v, given);
+        apply(&mut v, given)?;
         let mut rc = from_value(v)?;
         if !given.contains_key("save_every") {
             rc.schedule.save_every = rc.schedule.eval_every;
@@ -577,19 +673,25 @@ impl TrainArgs {
         run: &RunFolder,
         given: &Map<String, Value>,
         data: (Option<PathBuf>, Option<Format>),
-    ) -> Result<(RunConfig, TrainState)> {
+    ) -> Result<(RunConfig, Checkpoint)> {
         let before = RunFolder::read_config(&run.dir)?;
+        if let Some(m) = given.get("model").and_then(Value::as_str).filter(|&m| m != before.model.name()) {
+            return Err(Error::config(format!(
+                "--resume keeps the run's settings: --model {m} (the run's: {}); drop it or train a new run",
+                before.model.name()
+            )));
+        }
         let mut v = to_value(&before);
-        apply(&mut v, given);
+        apply(&mut v, given)?;
         let mut rc = from_value(v)?;
         // Both sides typed: a flag's f32 compares as the run's f32 does.
         let (v, old) = (to_value(&rc), to_value(&before));
         let differ: Vec<String> = SETTINGS
             .iter()
-            .filter(|(key, ptr, on)| {
+            .filter(|(key, ptr, on, _)| {
                 *on == OnResume::Keep && given.contains_key(*key) && v.pointer(ptr) != old.pointer(ptr)
             })
-            .map(|(key, ptr, _)| {
+            .map(|(key, ptr, _, _)| {
                 format!(
                     "{} {} (the run's: {})",
                     flag_name(key),
@@ -629,14 +731,14 @@ impl TrainArgs {
             rc.data.format = format;
         }
         let ck = Checkpoint::load(&run.checkpoint_path())?;
-        if ck.config != rc.train {
+        if ck.model != rc.model {
             return Err(Error::bad_file(
                 run.checkpoint_path(),
                 "checkpoint does not belong to this run's config.json",
             ));
         }
         eprintln!("resuming {} at step {}", run.dir.display(), ck.state.step);
-        Ok((rc, ck.state))
+        Ok((rc, ck))
     }
 }
 
@@ -683,36 +785,45 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let run = RunFolder::create(&args.out)?;
     let _lock = run.lock()?;
     let signals = Signals::install()?;
+    let ctx = args.gpu.open()?;
     let (run_config, resumed, dataset) = if args.resume {
-        let (rc, state) = args.resumed_run(&run, &given, data)?;
+        let (rc, ck) = args.resumed_run(&run, &given, data)?;
         let dataset = rc.data.load()?;
-        (rc, Some(state), dataset)
+        (rc, Some(ck), dataset)
     } else {
         check_new_run_folder(&run, args.overwrite)?;
-        let (rc, dataset) = args.new_run(DataSource { path: data.0, format: data.1 }, &given)?;
+        let (rc, dataset) = args.new_run(DataSource { path: data.0, format: data.1 }, &given, &ctx)?;
         (rc, None, dataset)
     };
-    let c = &run_config.train;
-    c.validate()?;
+    for w in &dataset.warnings {
+        eprintln!("warning: {w}");
+    }
+    run_config.model.validate()?;
+    let near_far = match &run_config.model {
+        ModelConfig::Seed(c) => (c.near, c.far),
+        ModelConfig::Ngp(_) => (dataset.near, dataset.far),
+    };
     eprintln!(
-        "{} training views, {} held-out; near {} far {} ({})",
+        "{} model; {} training views, {} held-out; depth {} to {} ({})",
+        run_config.model.name(),
         dataset.train.len(),
         dataset.val.len(),
-        c.near,
-        c.far,
+        near_far.0,
+        near_far.1,
         dataset.bounds_from
     );
     let resuming = resumed.is_some();
-    let state = match resumed {
-        Some(state) => state,
-        None => TrainState::initial(c)?,
+    let (state, occupancy) = match resumed {
+        Some(ck) => (ck.state, ck.occupancy),
+        None => (run_config.model.initial_state()?, None),
     };
-
-    let ctx = args.gpu.open()?;
-    let config = run_config.train.clone();
     let (cams, imgs) = dataset.training_views();
-    let mut trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &state)?;
-    let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
+    let mut learner: Box<dyn Learner> = match &run_config.model {
+        ModelConfig::Seed(c) => Box::new(SeedLearner::new(ctx.clone(), c.clone(), &cams, &imgs, &state)?),
+        ModelConfig::Ngp(c) => {
+            Box::new(NgpLearner::new(ctx.clone(), c.clone(), &cams, &imgs, &state, occupancy.as_ref())?)
+        }
+    };
     if let Some(sig) = signals.received() {
         eprintln!("{} before training started: {} is as it was", signal_name(sig), run.dir.display());
         return Ok(Outcome::Stopped(sig));
@@ -733,7 +844,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     bar.set_position(state.step as u64);
     let mut observer = RunObserver {
         run: &run,
-        config: &config,
+        near_far,
         schedule: s,
         bar: bar.clone(),
         pending: None,
@@ -748,8 +859,8 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     // evaluations, --save-every may differ.
     let mut train_psnr = None;
     let mut timed_out = false;
-    while trainer.step_count() < s.steps && signals.received().is_none() && !timed_out {
-        let step = trainer.step_count();
+    while learner.step_count() < s.steps && signals.received().is_none() && !timed_out {
+        let step = learner.step_count();
         let end = step.checked_div(s.save_every).map_or(s.steps, |k| (k + 1).saturating_mul(s.save_every));
         let schedule = Schedule {
             steps: end.min(s.steps),
@@ -758,19 +869,18 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
             final_eval: false,
             max_seconds: s.max_seconds,
         };
-        let summary =
-            training::train(&mut trainer, &renderer, &dataset.val, &schedule, elapsed, &mut observer)?;
+        let summary = training::train(learner.as_mut(), &dataset.val, &schedule, elapsed, &mut observer)?;
         elapsed = summary.seconds;
         train_psnr = summary.train_psnr.or(train_psnr);
         timed_out = summary.timed_out || s.max_seconds.is_some_and(|m| elapsed >= m);
-        observer.save(&mut trainer)?;
+        observer.save(learner.as_mut())?;
     }
     if let Some(sig) = signals.received() {
         bar.finish_and_clear();
         println!(
             "{} at step {}: checkpointed; continue with --resume --out {}",
             signal_name(sig),
-            trainer.step_count(),
+            learner.step_count(),
             run.dir.display()
         );
         return Ok(Outcome::Stopped(sig));
@@ -779,7 +889,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         observer.say(format!(
             "--max-seconds {}: stopping at step {}",
             s.max_seconds.unwrap_or(0.0),
-            trainer.step_count()
+            learner.step_count()
         ));
     }
     let held_out: Vec<_> = dataset.val.iter().filter(|v| v.image.is_some()).cloned().collect();
@@ -788,7 +898,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     } else {
         bar.set_message(format!("final evaluation: 0/{} held-out views", held_out.len()));
         let hidden = bar.is_hidden();
-        training::evaluate_views(&trainer, &renderer, &held_out, &mut |done, total| {
+        training::evaluate_views(learner.as_mut(), &held_out, &mut |done, total| {
             let msg = format!("final evaluation: {done}/{total} held-out views");
             if hidden {
                 eprintln!("{msg}");
@@ -800,7 +910,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let val_psnr =
         (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
     let train_psnr = train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
-    let step = trainer.step_count();
+    let step = learner.step_count();
     write_json(
         &run.own("summary.json")?,
         &json!({
@@ -811,7 +921,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
             "wall_seconds": observer.wall(),
             "timed_out": timed_out,
             "val_views": val_views,
-            "adapter": trainer.context().adapter,
+            "adapter": ctx.adapter,
             "command": std::env::args_os().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>(),
         }),
     )?;
@@ -834,17 +944,30 @@ mod tests {
 
     #[test]
     fn every_setting_has_a_place_in_config_json() {
-        let rc = to_value(&RunConfig {
-            data: DataSource { path: None, format: None },
-            train: TrainConfig::default(),
-            schedule: RunSchedule { steps: 1, eval_every: 1, save_every: 1, log_every: 1, max_seconds: None },
-            wgnerf_version: String::new(),
-        });
+        let run = |model| {
+            to_value(&RunConfig {
+                data: DataSource { path: None, format: None },
+                model,
+                schedule: RunSchedule {
+                    steps: 1,
+                    eval_every: 1,
+                    save_every: 1,
+                    log_every: 1,
+                    max_seconds: None,
+                },
+                wgnerf_version: String::new(),
+            })
+        };
+        let seed = run(ModelConfig::Seed(TrainConfig::default()));
+        let ngp = run(ModelConfig::Ngp(NgpConfig::default()));
         let args = Settings::augment_args(Command::new("t"));
         let ids: Vec<&str> = args.get_arguments().map(|a| a.get_id().as_str()).collect();
         for id in &ids {
             let row = SETTINGS.iter().find(|s| s.0 == *id).unwrap_or_else(|| panic!("{id} has no row"));
-            assert!(rc.pointer(row.1).is_some(), "{} points nowhere", row.1);
+            for (rc, model) in [(&seed, For::Seed), (&ngp, For::Ngp)] {
+                let has = rc.pointer(row.1).is_some();
+                assert_eq!(has, row.3 == For::Both || row.3 == model, "{} in the {model:?} config", row.1);
+            }
         }
         assert_eq!(ids.len(), SETTINGS.len(), "a row without a flag");
     }
@@ -854,9 +977,17 @@ mod tests {
         for (name, _) in PRESETS {
             let s = Settings::preset(name).unwrap();
             s.check("").unwrap();
+            let model = if name == &"seed" {
+                ModelConfig::Seed(TrainConfig::default())
+            } else {
+                ModelConfig::Ngp(NgpConfig {
+                    cube: Some(wgnerf::estimator::SceneCube { lo: [-1.0; 3], size: 2.0 }),
+                    ..NgpConfig::default()
+                })
+            };
             let mut v = to_value(&RunConfig {
                 data: DataSource { path: None, format: None },
-                train: TrainConfig::default(),
+                model,
                 schedule: RunSchedule {
                     steps: 1,
                     eval_every: 1,
@@ -866,8 +997,8 @@ mod tests {
                 },
                 wgnerf_version: String::new(),
             });
-            apply(&mut v, &s.given().unwrap());
-            from_value(v).unwrap().train.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            apply(&mut v, &s.given().unwrap()).unwrap();
+            from_value(v).unwrap().model.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
         }
     }
 }

@@ -115,7 +115,7 @@ fn unknown_adapter_name_lists_the_adapters() {
 #[test]
 fn invalid_flag_values() {
     let d = scratch("flags");
-    let out = run("train", &["--hidden", "12", "--out", d.to_str().unwrap()]);
+    let out = run("train", &["--model", "seed", "--hidden", "12", "--out", d.to_str().unwrap()]);
     refused(&out, "--hidden 12", "multiple of 8");
 }
 
@@ -130,7 +130,20 @@ fn train_resume_render() {
     let d = scratch("run");
     let run_dir = d.join("run");
     let r = run_dir.to_str().unwrap();
-    let small = ["--hidden", "16", "--layers", "2", "--skip", "1", "--batch-rays", "64", "--samples", "8"];
+    let small = [
+        "--model",
+        "seed",
+        "--hidden",
+        "16",
+        "--layers",
+        "2",
+        "--skip",
+        "1",
+        "--batch-rays",
+        "64",
+        "--samples",
+        "8",
+    ];
     let mut args = vec!["--out", r, "--steps", "4", "--eval-every", "2", "--log-every", "1"];
     args.extend_from_slice(&small);
     let out = run("train", &args);
@@ -184,7 +197,14 @@ fn train_resume_render() {
         &["--checkpoint", r, "--split", "test", "--limit", "2", "--out", renders.to_str().unwrap()],
     );
     assert!(out.status.success(), "render failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    for f in ["2_test_0000.png", "2_test_0000_depth.png", "2_test_0001.png", "psnr.json"] {
+    for f in [
+        "2_test_0000.png",
+        "2_test_0000_depth.png",
+        "2_test_0001.png",
+        "2_test_0000_depth16.png",
+        "2_test_0000_depth.json",
+        "metrics.json",
+    ] {
         assert!(renders.join(f).is_file(), "{f} missing");
     }
     let table = String::from_utf8_lossy(&out.stdout);
@@ -222,8 +242,20 @@ fn train_resume_render() {
 }
 
 /// The smallest training run: a few milliseconds a step on a CPU rasterizer.
-const TINY: [&str; 10] =
-    ["--batch-rays", "64", "--samples", "8", "--hidden", "16", "--layers", "2", "--skip", "1"];
+const TINY: [&str; 12] = [
+    "--model",
+    "seed",
+    "--batch-rays",
+    "64",
+    "--samples",
+    "8",
+    "--hidden",
+    "16",
+    "--layers",
+    "2",
+    "--skip",
+    "1",
+];
 
 /// `train` of a tiny run into `out` (2 steps, an evaluation at step 2 unless `extra` says).
 fn tiny_args<'a>(out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
@@ -389,7 +421,7 @@ fn config_file_data_path_and_resume_checks() {
     dataset(&d.join("other"));
     std::fs::write(
         d.join("tiny.toml"),
-        "steps = 2\nbatch-rays = 64\nsamples = 8\nhidden = 16\nlayers = 2\nskip = 1\n",
+        "model = \"seed\"\nsteps = 2\nbatch-rays = 64\nsamples = 8\nhidden = 16\nlayers = 2\nskip = 1\n",
     )
     .unwrap();
     let train = |args: &[&str]| command("train").current_dir(&d).args(args).output().unwrap();
@@ -421,7 +453,7 @@ fn render_is_told_when_the_first_checkpoint_comes() {
     assert!(e.contains("neither a checkpoint"), "{e}");
     run.write_config(&RunConfig {
         data: wgnerf_cli::DataSource { path: None, format: None },
-        train: Default::default(),
+        model: wgnerf::model::ModelConfig::Seed(Default::default()),
         schedule: RunSchedule {
             steps: 300,
             eval_every: 100,

@@ -24,7 +24,7 @@ pub const STEPS_PER_DIAGONAL: u32 = 1024;
 pub const MAX_SAMPLES_PER_RAY: u32 = 1024;
 
 /// The scene's bounding cube in world coordinates; unit coordinates are `(x - lo) / size`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SceneCube {
     pub lo: [f32; 3],
     pub size: f32,
@@ -103,6 +103,28 @@ pub fn visible_cells(cameras: &[Camera], cube: &SceneCube, res: u32) -> Vec<u32>
         }
     }
     words
+}
+
+/// The marching uniform of a grid of `res`³ cells over `cube` with step `dt`.
+pub fn march_params(cube: &SceneCube, res: u32, dt: f32, s: &MarchSettings) -> MarchGpu {
+    let ds = dt as f64 / cube.size as f64;
+    MarchGpu {
+        lo: cube.lo,
+        size: cube.size,
+        inv_size: (1.0 / cube.size as f64) as f32,
+        ds: ds as f32,
+        inv_ds: (1.0 / ds) as f32,
+        dt,
+        res,
+        max_samples: s.max_samples_per_ray,
+        // Lattice positions along the diagonal, with slack for the jitter.
+        max_steps: (3f64.sqrt() / ds).ceil() as u32 + 2,
+        capacity: s.capacity,
+        jitter: s.training as u32,
+        seed: s.seed,
+        step: s.step,
+        _pad: 0,
+    }
 }
 
 /// Marching settings of one `record_march`.
@@ -244,8 +266,22 @@ impl OccupancyGrid {
         col: u32,
         stride: u32,
     ) -> wgpu::BindGroup {
+        self.bind_splat(ctx, batch, field, col, stride, 0)
+    }
+
+    /// The bind group of the splat of a chunk of points: point `first + p` has its density
+    /// pre-activation at `field[p * stride + col]`, `batch.n_points` the chunk's count.
+    pub fn bind_splat(
+        &self,
+        ctx: &GpuContext,
+        batch: &wgpu::Buffer,
+        field: &wgpu::Buffer,
+        col: u32,
+        stride: u32,
+        first: u32,
+    ) -> wgpu::BindGroup {
         let layout =
-            ctx.uniform_init("occupancy field layout", &FieldLayoutGpu { col, stride, _pad: [0; 2] });
+            ctx.uniform_init("occupancy field layout", &FieldLayoutGpu { col, stride, first, _pad: 0 });
         self.kernel.bind(
             ctx,
             &OccupancyBuffers {
@@ -279,6 +315,38 @@ impl OccupancyGrid {
         self.kernel.points(pass, bind, prm.n_points);
     }
 
+    /// The splat of a chunk of `n` evaluated points (a bind from `bind_splat`).
+    pub fn record_splat(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
+        self.kernel.splat(pass, bind, n);
+    }
+
+    /// After the splats: decay, mask, mean and bitfield over every cell.
+    pub fn record_cells_update(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
+        self.kernel.update(pass, bind, self.n_cells());
+    }
+
+    /// The grid's density and bits (for a checkpoint).
+    pub fn state(&self, ctx: &GpuContext) -> Result<crate::checkpoint::OccupancyState> {
+        Ok(crate::checkpoint::OccupancyState {
+            density: ctx.read_all(&self.density)?,
+            bits: ctx.read_all(&self.bits)?,
+        })
+    }
+
+    /// Takes over a checkpoint's density and bits.
+    pub fn restore(&self, ctx: &GpuContext, state: &crate::checkpoint::OccupancyState) -> Result<()> {
+        let n = self.n_cells() as usize;
+        if state.density.len() != n || state.bits.len() != n.div_ceil(32) {
+            return Err(Error::Config(format!(
+                "an occupancy state of {} cells for a grid of {n}",
+                state.density.len()
+            )));
+        }
+        ctx.queue.write_buffer(&self.density, 0, bytemuck::cast_slice(&state.density));
+        ctx.queue.write_buffer(&self.bits, 0, bytemuck::cast_slice(&state.bits));
+        Ok(())
+    }
+
     /// The update at `step` from the evaluated points: max, decay, mask, mean, bitfield.
     pub fn record_update(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, step: u32) {
         self.kernel.splat(pass, bind, self.n_points(step));
@@ -292,24 +360,7 @@ impl OccupancyGrid {
 
     /// The marching uniform for `settings`.
     pub fn march_params(&self, s: &MarchSettings) -> MarchGpu {
-        let ds = self.dt as f64 / self.cube.size as f64;
-        MarchGpu {
-            lo: self.cube.lo,
-            size: self.cube.size,
-            inv_size: (1.0 / self.cube.size as f64) as f32,
-            ds: ds as f32,
-            inv_ds: (1.0 / ds) as f32,
-            dt: self.dt,
-            res: self.res,
-            max_samples: s.max_samples_per_ray,
-            // Lattice positions along the diagonal, with slack for the jitter.
-            max_steps: (3f64.sqrt() / ds).ceil() as u32 + 2,
-            capacity: s.capacity,
-            jitter: s.training as u32,
-            seed: s.seed,
-            step: s.step,
-            _pad: 0,
-        }
+        march_params(&self.cube, self.res, self.dt, s)
     }
 
     /// A marching uniform, written with `write_march_params` (one per march in a submission).

@@ -4,9 +4,11 @@
 //! The pieces, bottom up: [`gpu`] (adapter, limits, kernels), [`kernels`] (one host wrapper
 //! per WGSL file, each mirrored by a CPU reference in [`cpu`]), [`trainer`] (a training step
 //! on the GPU), [`renderer`] (tile-by-tile rendering), [`training`] (the loop), [`dataset`],
-//! [`scene`] (the built-in scene), [`checkpoint`] and [`picture`].
+//! [`scene`] (the built-in scene), [`checkpoint`], [`picture`] and [`metrics`]; for
+//! outputs, [`camera_path`] (orbits, nerfstudio camera paths), [`video`] and [`mesh`].
 
 pub mod camera;
+pub mod camera_path;
 pub mod checkpoint;
 pub mod config;
 pub mod cpu;
@@ -16,10 +18,12 @@ pub mod estimator;
 pub mod gpu;
 pub mod io;
 pub mod kernels;
+pub mod mesh;
 pub mod metrics;
 pub mod mlp;
 pub mod model;
 pub mod network;
+pub mod ngp;
 pub mod params;
 pub mod picture;
 pub mod profile;
@@ -29,5 +33,6 @@ pub mod scene;
 pub mod shaders;
 pub mod trainer;
 pub mod training;
+pub mod video;
 
 pub use error::{Error, Result};

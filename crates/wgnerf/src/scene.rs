@@ -211,3 +211,26 @@ pub fn schedule() -> crate::training::Schedule {
         max_seconds: None,
     }
 }
+
+/// The ngp model for the built-in scene: instant-ngp's configuration with a hash table and
+/// finest level that suit 64×64 views, and an occupancy grid of 64³ cells.
+pub fn ngp_config() -> crate::ngp::NgpConfig {
+    let mut c = crate::ngp::NgpConfig::default();
+    c.grid.log2_table = 16;
+    c.grid.levels = 12;
+    c.grid.finest_resolution = 512;
+    c.occupancy_res = 64;
+    c.samples_per_step = 1 << 15;
+    c
+}
+
+/// The ngp model's schedule on the built-in scene: 400 steps, an evaluation every 100.
+pub fn ngp_schedule() -> crate::training::Schedule {
+    crate::training::Schedule {
+        steps: 400,
+        eval_every: 100,
+        log_every: 25,
+        final_eval: true,
+        max_seconds: None,
+    }
+}

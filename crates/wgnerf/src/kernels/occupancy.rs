@@ -45,7 +45,8 @@ pub struct OccupancyGpu {
 pub struct FieldLayoutGpu {
     pub col: u32,
     pub stride: u32,
-    pub _pad: [u32; 2],
+    pub first: u32,
+    pub _pad: u32,
 }
 
 /// The buffers of one update (all caller-owned; `estimator::OccupancyGrid` owns the grid's).

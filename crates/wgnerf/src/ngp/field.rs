@@ -375,11 +375,23 @@ impl Training {
             sh: self.sh.bind(ctx, f.batch, f.samples, f.geo),
             density: self.density.bind(
                 ctx,
-                &ForwardBuffers { batch: f.batch, params: f.params, x: f.enc, y: f.geo, acts: Some(b.density_acts) },
+                &ForwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    x: f.enc,
+                    y: f.geo,
+                    acts: Some(b.density_acts),
+                },
             ),
             colour: self.colour.bind(
                 ctx,
-                &ForwardBuffers { batch: f.batch, params: f.params, x: f.geo, y: f.rgb, acts: Some(b.colour_acts) },
+                &ForwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    x: f.geo,
+                    y: f.rgb,
+                    acts: Some(b.colour_acts),
+                },
             ),
             colour_back: self.colour_back.bind(
                 ctx,

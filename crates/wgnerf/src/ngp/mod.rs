@@ -89,6 +89,10 @@ impl Default for NgpConfig {
     }
 }
 
+/// Samples a step trains on by default on a CPU rasterizer (lavapipe), where a GPU's 2^18
+/// would make steps of tens of seconds.
+pub const CPU_SAMPLES_PER_STEP: u32 = 1 << 14;
+
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
 /// Columns of the colour MLP's input: the geometry features, then 16 spherical harmonics.
@@ -101,7 +105,8 @@ impl NgpConfig {
 
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
-        for (flag, w) in [("--density-hidden", self.density_hidden), ("--colour-hidden", self.colour_hidden)] {
+        for (flag, w) in [("--density-hidden", self.density_hidden), ("--colour-hidden", self.colour_hidden)]
+        {
             if !(8..=256).contains(&w) || w % 8 != 0 {
                 return Err(Error::config(format!("{flag} {w} must be a multiple of 8 between 8 and 256")));
             }
@@ -144,7 +149,10 @@ impl NgpConfig {
             return Err(Error::config(format!("--huber-delta {} must be positive", self.huber_delta)));
         }
         if !(0.0..=1.0).contains(&self.background) {
-            return Err(Error::config(format!("--background {} must be a grey level in [0, 1]", self.background)));
+            return Err(Error::config(format!(
+                "--background {} must be a grey level in [0, 1]",
+                self.background
+            )));
         }
         if let Some(c) = &self.cube {
             if !(c.lo.iter().all(|v| v.is_finite()) && c.size.is_finite() && c.size > 0.0) {

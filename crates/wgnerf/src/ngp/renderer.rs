@@ -70,7 +70,8 @@ impl NgpRenderer {
         let fit = (binding / per_sample / SAMPLES_PER_TILE_RAY as u64).min(u32::MAX as u64) as u32;
         let tile_rays = tile_rays.min(fit).max(1);
         // Room for at least one ray of the most samples.
-        let capacity = (tile_rays * SAMPLES_PER_TILE_RAY).max(config.max_samples_per_ray).next_multiple_of(256);
+        let capacity =
+            (tile_rays * SAMPLES_PER_TILE_RAY).max(config.max_samples_per_ray).next_multiple_of(256);
         let (t, s) = (tile_rays as u64, capacity as u64);
         let st = |label: &str, bytes: u64| ctx.storage(label, bytes);
         let volume = Volume::new(&ctx, &volume_config(config))?;
@@ -215,9 +216,18 @@ impl NgpRenderer {
             if use_list {
                 ctx.queue.write_buffer(&self.pixels, 0, bytemuck::cast_slice(&pixels));
             }
-            let gen = RayGenGpu { camera: 0, first: if use_list { 0 } else { pixels[0] }, use_list: use_list as u32, ..Default::default() };
+            let gen = RayGenGpu {
+                camera: 0,
+                first: if use_list { 0 } else { pixels[0] },
+                use_list: use_list as u32,
+                ..Default::default()
+            };
             ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
-            ctx.queue.write_buffer(&self.batch, 0, bytemuck::bytes_of(&BatchGpu { n_rays: k, ..Default::default() }));
+            ctx.queue.write_buffer(
+                &self.batch,
+                0,
+                bytemuck::bytes_of(&BatchGpu { n_rays: k, ..Default::default() }),
+            );
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             {
                 let mut pass = encoder.begin_compute_pass(&Default::default());
@@ -237,7 +247,10 @@ impl NgpRenderer {
             for (i, &p) in pixels.iter().enumerate() {
                 if words[(t * 5) as usize + 2 * i] == DROPPED {
                     if k == 1 {
-                        return Err(Error::Gpu(format!("a ray of pixel {p} does not fit {} samples", self.capacity)));
+                        return Err(Error::Gpu(format!(
+                            "a ray of pixel {p} does not fit {} samples",
+                            self.capacity
+                        )));
                     }
                     retry.push(p);
                     continue;

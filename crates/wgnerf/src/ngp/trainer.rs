@@ -12,7 +12,7 @@ use crate::camera::Camera;
 use crate::checkpoint::{Checkpoint, OccupancyState};
 use crate::config::SampleFrom;
 use crate::error::{Error, Result};
-use crate::estimator::{visible_cells, MarchSettings, OccupancyGrid, SceneCube};
+use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{Adam, AdamGpu};
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_IMAGES};
@@ -22,7 +22,10 @@ use crate::kernels::rays::upload_images;
 use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
 use crate::kernels::BatchGpu;
 use crate::model::ModelConfig;
-use crate::ngp::field::{FieldLayout, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds, TrainingBuffers};
+use crate::ngp::field::{
+    FieldLayout, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds,
+    TrainingBuffers,
+};
 use crate::ngp::renderer::NgpRenderer;
 use crate::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
 use crate::renderer::RenderedView;
@@ -120,7 +123,10 @@ impl NgpLearner {
         let field = FieldLayout::new(&config)?;
         let n = field.params.len() as usize;
         if [state.params.len(), state.m.len(), state.v.len()].iter().any(|&l| l != n) {
-            return Err(Error::config(format!("state holds {} parameters, the model has {n}", state.params.len())));
+            return Err(Error::config(format!(
+                "state holds {} parameters, the model has {n}",
+                state.params.len()
+            )));
         }
         crate::trainer::check_views(cameras, images, &ctx)?;
         let cube = config.cube()?;
@@ -135,10 +141,12 @@ impl NgpLearner {
         // Capacity: the target samples with slack, within one storage binding of the widest
         // per-sample buffer (the colour MLP's activations).
         let binding = ctx.limits.max_storage_buffer_binding_size;
-        let widest = (field.colour.acts_width().max(field.colour.dz_width()).max(field.enc_width()).max(GEO_WIDTH)
-            as u64)
-            * 4;
-        let capacity = ((config.samples_per_step as f64 * CAPACITY_SLACK) as u64).min(binding / widest) as u32;
+        let widest =
+            (field.colour.acts_width().max(field.colour.dz_width()).max(field.enc_width()).max(GEO_WIDTH)
+                as u64)
+                * 4;
+        let capacity =
+            ((config.samples_per_step as f64 * CAPACITY_SLACK) as u64).min(binding / widest) as u32;
         let capacity = capacity / 256 * 256;
         if capacity < 1024 {
             return Err(Error::Unsupported {
@@ -201,14 +209,31 @@ impl NgpLearner {
             },
         );
         let block_sums = storage("block sums", block_sums_len(max_rays) as u64 * 4);
-        let march_bind = grid.bind_march(&ctx, &b.march, &b.batch, &b.rays, &b.ray_ranges, &block_sums, &samples);
+        let march_bind = grid.bind_march(
+            &ctx,
+            &MarchIo {
+                params: &b.march,
+                batch: &b.batch,
+                rays: &b.rays,
+                ray_ranges: &b.ray_ranges,
+                block_sums: &block_sums,
+                samples: &samples,
+            },
+        );
         let args = DispatchArgs::new(&ctx)?;
         let args_bind = args.bind(&ctx, &b.batch);
         let training_binds = training.bind(
             &ctx,
             &field,
             &TrainingBuffers {
-                forward: SampleBuffers { batch: &b.batch, params: &params, samples: &samples, enc: &enc, geo: &geo, rgb: &rgb },
+                forward: SampleBuffers {
+                    batch: &b.batch,
+                    params: &params,
+                    samples: &samples,
+                    enc: &enc,
+                    geo: &geo,
+                    rgb: &rgb,
+                },
                 grad: &grad,
                 density_acts: &density_acts,
                 colour_acts: &colour_acts,
@@ -272,8 +297,25 @@ impl NgpLearner {
             renderer,
             in_flight: None,
             _keep: vec![
-                samples, enc, geo, rgb, grad, density_acts, colour_acts, density_dz, colour_dz, d_sigma, d_rgb,
-                d_geo, d_enc, ray_used, density_partials, colour_partials, cameras_buf, no_pixels, block_sums,
+                samples,
+                enc,
+                geo,
+                rgb,
+                grad,
+                density_acts,
+                colour_acts,
+                density_dz,
+                colour_dz,
+                d_sigma,
+                d_rgb,
+                d_geo,
+                d_enc,
+                ray_used,
+                density_partials,
+                colour_partials,
+                cameras_buf,
+                no_pixels,
+                block_sums,
             ],
             ctx,
         })
@@ -314,7 +356,11 @@ impl NgpLearner {
         };
         let q = &self.ctx.queue;
         q.write_buffer(&self.buffers.gen, 0, bytemuck::bytes_of(&gen));
-        q.write_buffer(&self.buffers.batch, 0, bytemuck::bytes_of(&BatchGpu { n_rays: self.n_rays, ..Default::default() }));
+        q.write_buffer(
+            &self.buffers.batch,
+            0,
+            bytemuck::bytes_of(&BatchGpu { n_rays: self.n_rays, ..Default::default() }),
+        );
         let settings = MarchSettings {
             training: true,
             seed: c.seed,
@@ -394,7 +440,12 @@ fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
 }
 
 impl PointChunks {
-    fn new(ctx: &GpuContext, field: &FieldLayout, grid: &OccupancyGrid, params: &wgpu::Buffer) -> Result<Self> {
+    fn new(
+        ctx: &GpuContext,
+        field: &FieldLayout,
+        grid: &OccupancyGrid,
+        params: &wgpu::Buffer,
+    ) -> Result<Self> {
         let kernel = PointDensity::new(ctx, field)?;
         let n_cells = grid.n_cells();
         let chunk = POINT_CHUNK.min(n_cells);
@@ -420,7 +471,14 @@ impl PointChunks {
 
     /// The occupancy update of `step`: points, their densities chunk by chunk, the splat of
     /// each chunk, then the decayed max, mean and bitfield over all cells.
-    fn record(&self, ctx: &GpuContext, pass: &mut wgpu::ComputePass<'_>, grid: &OccupancyGrid, step: u32, seed: u32) {
+    fn record(
+        &self,
+        ctx: &GpuContext,
+        pass: &mut wgpu::ComputePass<'_>,
+        grid: &OccupancyGrid,
+        step: u32,
+        seed: u32,
+    ) {
         grid.record_points(ctx, pass, &self.update, step, seed);
         let n_points = grid.n_points(step);
         let chunk = POINT_CHUNK.min(grid.n_cells());
