@@ -201,13 +201,11 @@ impl Model {
         let enc = ctx.storage("density enc", chunk as u64 * e * 4);
         let geo = ctx.storage("density geo", chunk as u64 * 16 * 4);
         let batch = ctx.create_buffer("density batch", 16, crate::gpu::storage_usage());
-        let unused = ctx.storage("no gradients (inference)", 4);
         let binds = density.bind(
             ctx,
             field,
             0,
             &PointBuffers { batch: &batch, params, points: &pts, enc: &enc, geo: &geo },
-            &unused,
         );
         let mut out = Vec::with_capacity(points.len());
         for part in points.chunks(chunk) {

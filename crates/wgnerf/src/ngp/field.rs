@@ -156,6 +156,12 @@ pub struct InferenceBinds {
     colour: wgpu::BindGroup,
 }
 
+/// Stand-ins for the gradient bindings of the encoding's shared layout, which inference never
+/// touches (two buffers: one is bound read-only, the other read-write).
+fn no_gradients(ctx: &GpuContext) -> (wgpu::Buffer, wgpu::Buffer) {
+    (ctx.storage("no encoding gradient (inference)", 4), ctx.storage("no parameter gradient (inference)", 4))
+}
+
 fn sh_io() -> ShIo {
     ShIo { in_stride: 2, in_first: 1, out_stride: GEO_WIDTH, out_col: GEO_FEATURES }
 }
@@ -170,14 +176,8 @@ impl Inference {
         })
     }
 
-    /// `unused` stands in for the gradient buffers the encoding's layout declares.
-    pub fn bind(
-        &self,
-        ctx: &GpuContext,
-        field: &FieldLayout,
-        b: &SampleBuffers<'_>,
-        unused: &wgpu::Buffer,
-    ) -> InferenceBinds {
+    pub fn bind(&self, ctx: &GpuContext, field: &FieldLayout, b: &SampleBuffers<'_>) -> InferenceBinds {
+        let (d_enc, grad) = no_gradients(ctx);
         InferenceBinds {
             grid: self.grid.bind(
                 ctx,
@@ -187,8 +187,8 @@ impl Inference {
                     points: b.samples,
                     params: b.params,
                     enc: b.enc,
-                    d_enc: unused,
-                    grad: unused,
+                    d_enc: &d_enc,
+                    grad: &grad,
                 },
             ),
             sh: self.sh.bind(ctx, b.batch, b.samples, b.geo),
@@ -250,8 +250,8 @@ impl PointDensity {
         field: &FieldLayout,
         first: u32,
         b: &PointBuffers<'_>,
-        unused: &wgpu::Buffer,
     ) -> PointBinds {
+        let (d_enc, grad) = no_gradients(ctx);
         PointBinds {
             grid: self.grid.bind(
                 ctx,
@@ -261,8 +261,8 @@ impl PointDensity {
                     points: b.points,
                     params: b.params,
                     enc: b.enc,
-                    d_enc: unused,
-                    grad: unused,
+                    d_enc: &d_enc,
+                    grad: &grad,
                 },
             ),
             density: self.density.bind(

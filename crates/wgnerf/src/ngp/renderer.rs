@@ -52,7 +52,8 @@ pub struct NgpRenderer {
     color: wgpu::Buffer,
     depth: wgpu::Buffer,
     readback: wgpu::Buffer,
-    unused: wgpu::Buffer,
+    /// Where the ray generator's training targets would go (renders have none).
+    no_targets: wgpu::Buffer,
     no_images: wgpu::TextureView,
 }
 
@@ -96,7 +97,7 @@ impl NgpRenderer {
             color: st("render color", t * 16),
             depth: st("render depth", t * 4),
             readback: st("render readback", t * 28),
-            unused: st("no gradients (inference)", 4),
+            no_targets: st("no targets (rendering)", 16),
             no_images: empty_images(&ctx),
             min_transmittance: crate::kernels::volume::TRAIN_MIN_TRANSMITTANCE,
             config: config.clone(),
@@ -143,7 +144,7 @@ impl NgpRenderer {
                 cameras: &self.camera,
                 rays: &self.ray_buf,
                 images: &self.no_images,
-                targets: &self.unused,
+                targets: &self.no_targets,
                 pixels: &self.pixels,
             },
         );
@@ -171,7 +172,6 @@ impl NgpRenderer {
                 geo: &self.geo,
                 rgb: &self.rgb,
             },
-            &self.unused,
         );
         let volume_bind = self.volume.bind_render(
             ctx,

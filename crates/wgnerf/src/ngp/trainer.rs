@@ -452,13 +452,12 @@ impl PointChunks {
         let e = field.enc_width() as u64;
         let enc = ctx.storage("point enc", chunk as u64 * e * 4);
         let geo = ctx.storage("point geo", chunk as u64 * GEO_FEATURES as u64 * 4);
-        let unused = ctx.storage("no gradients (inference)", 4);
         let mut batches = Vec::new();
         let mut binds = Vec::new();
         for first in (0..n_cells).step_by(chunk as usize) {
             let batch = ctx.create_buffer("point chunk batch", 16, crate::gpu::storage_usage());
             let b = PointBuffers { batch: &batch, params, points: &grid.points, enc: &enc, geo: &geo };
-            let density = kernel.bind(ctx, field, first, &b, &unused);
+            let density = kernel.bind(ctx, field, first, &b);
             let splat = grid.bind_splat(ctx, &batch, &geo, 0, GEO_FEATURES, first);
             binds.push((density, splat));
             batches.push(batch);
@@ -528,11 +527,11 @@ impl Learner for NgpLearner {
     }
 
     fn last_loss(&mut self) -> Result<f64> {
-        let b = self.last_batch()?;
+        self.finish_queue()?;
+        // The slots hold the step's loss already divided by its rays and channels (and the
+        // slots past its workgroups zero).
         let partials: Vec<f32> = self.ctx.read_all(&self.buffers.loss_partials)?;
-        let slots = volume::loss_slots(b.n_rays.max(1)) as usize;
-        let sum: f64 = partials[..slots.min(partials.len())].iter().map(|&v| v as f64).sum();
-        Ok(sum / (3.0 * b.n_rays.max(1) as f64))
+        Ok(partials.iter().map(|&v| v as f64).sum())
     }
 
     fn lr_at(&self, step: u32) -> f64 {
