@@ -10,7 +10,7 @@
 #   bench/gpu.sh OUT_DIR
 #
 # It lists the adapters, runs the GPU test executables on the default (best) adapter, runs
-# the benchmark at the seed's configuration and at width 64, and the side-by-side comparison
+# the benchmark of the ngp model, of the seed's configuration and at width 64, and the side-by-side comparison
 # with the JAX reference (on the GPU when the machine's JAX sees CUDA; skipped without JAX).
 # Logs and JSON go to OUT_DIR. Each part has a time limit, and all of them together a deadline
 # of 9 minutes, so the whole stays under 10.
@@ -43,7 +43,7 @@ note "== adapters"
 note "== tests"
 fails=0
 # (`shaders` and `pictures` need no GPU, and `shaders` reads shaders/ at the build machine's path.)
-for name in kernels training end_to_end datasets checkpoints; do
+for name in kernels training training_ngp end_to_end datasets checkpoints; do
   exe=$(ls -t "$rel"/deps/"$name"-* 2>/dev/null | grep -v '\.d$' | head -n 1 || true)
   if [ -z "$exe" ]; then note "$name: no test executable (run cargo test --release --no-run)"; continue; fi
   if timeout "$(limit 240)" "$exe" --test-threads 1 >"$out/test_$name.txt" 2>&1; then
@@ -65,9 +65,11 @@ bench() {
   cat "$out/bench_$name.txt" >>"$summary"
   [ $rc -eq 0 ] || note "bench $name: exit $rc$([ $rc -eq 124 ] && echo ", stopped after $limit s")"
 }
-# Both at 4096 rays x 64 samples: the seed network, and the same at width 64.
-bench seed 150 --reps 5
-bench width64 90 --hidden 64 --reps 5
+# The ngp model at instant-ngp's 2^18 samples a step (its samples/s per pass), then the seed
+# network and the same at width 64, both at 4096 rays x 64 samples.
+bench ngp 120 --model ngp --samples-per-step 262144 --reps 5
+bench seed 120 --reps 5
+bench width64 60 --hidden 64 --reps 5
 
 note "== side by side with the reference"
 if python3 -c 'import jax, numpy, PIL' 2>/dev/null; then

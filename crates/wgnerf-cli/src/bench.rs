@@ -21,6 +21,15 @@ use crate::{write_json, GpuArgs};
 #[derive(Parser, Debug, Clone)]
 #[command(name = "bench", version, about = "Benchmark wgnerf's passes on an adapter.")]
 pub struct BenchArgs {
+    /// Which model's step to time: the seed's (the flags below) or the ngp model's.
+    #[arg(long, default_value = "seed", value_parser = ["seed", "ngp"])]
+    pub model: String,
+    /// ngp: samples a step trains on.
+    #[arg(long, default_value_t = 1 << 16)]
+    pub samples_per_step: u32,
+    /// ngp: untimed steps first, so that the occupancy grid has emptied as in training.
+    #[arg(long, default_value_t = 64)]
+    pub ngp_warmup_steps: u32,
     /// Rays per step.
     #[arg(long, default_value_t = 4096)]
     pub batch_rays: u32,
@@ -130,6 +139,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         return Err(Error::config("--reps must be at least 1"));
     }
     let ctx = args.gpu.open()?;
+    if args.model == "ngp" {
+        return ngp(&args, ctx);
+    }
     let net = NetConfig {
         pos_freqs: args.pos_freqs,
         dir_freqs: args.dir_freqs,
@@ -286,6 +298,85 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("yardstick matmul: {yard:.2} GFLOP/s");
     }
     if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
+    Ok(())
+}
+
+/// The ngp model's step on the built-in scene at 100×100: every pass by timestamp queries
+/// (median over `--reps` steps after `--ngp-warmup-steps`), its samples/s, the whole step's
+/// wall time and a render's rays/s.
+fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result<()> {
+    use wgnerf::ngp::trainer::{scene_cube, NgpLearner, NgpPass};
+    use wgnerf::training::Learner;
+    let views = scene::builtin(SceneViews { width: 100, height: 100, train: 16, val: 1, test: 0 });
+    let (cams, imgs) = views.training_views();
+    let mut config = scene::ngp_config();
+    config.samples_per_step = args.samples_per_step;
+    config.cube = Some(scene_cube(views.scene_box, &cams)?);
+    let model = wgnerf::model::ModelConfig::Ngp(config.clone());
+    let mut learner = NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?;
+    let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {
+        Error::config("the ngp benchmark needs timestamp queries, which this adapter lacks")
+    })?;
+    eprintln!("{} untimed steps", args.ngp_warmup_steps);
+    for _ in 0..args.ngp_warmup_steps {
+        learner.step()?;
+    }
+    let mut per_pass: Vec<(&'static str, Vec<f64>)> =
+        NgpPass::ALL.iter().map(|p| (p.name(), Vec::new())).collect();
+    let mut samples = Vec::new();
+    let mut rays = Vec::new();
+    for rep in 0..args.reps {
+        eprintln!("timed step {}/{}", rep + 1, args.reps);
+        let (times, batch) = learner.timed_step(&mut timer)?;
+        for ((_, v), (_, t)) in per_pass.iter_mut().zip(times) {
+            v.push(t);
+        }
+        samples.push(batch.n_samples as f64);
+        rays.push(batch.n_rays as f64);
+    }
+    let mut wall = Vec::new();
+    for _ in 0..args.reps {
+        let t0 = Instant::now();
+        learner.step()?;
+        learner.finish()?;
+        wall.push(t0.elapsed().as_secs_f64());
+    }
+    let (n, r, wall) = (median(samples), median(rays), median(wall));
+    let passes: Vec<(&str, f64)> = per_pass.into_iter().map(|(p, v)| (p, median(v))).collect();
+    let sum: f64 = passes.iter().map(|p| p.1).sum();
+    let cam = views.train[0].camera.clone();
+    let t0 = Instant::now();
+    let view = learner.render(&cam)?;
+    let render_s = t0.elapsed().as_secs_f64();
+    println!("adapter: {}  (timestamp queries)", ctx.adapter);
+    println!("ngp step: {r:.0} rays, {n:.0} packed samples ({:.1} a ray)", n / r.max(1.0));
+    println!("{:<22} {:>10} {:>7} {:>14}", "pass", "ms", "share", "samples/s");
+    for (name, t) in &passes {
+        println!("{name:<22} {:>10.2} {:>6.1}% {:>14.0}", t * 1e3, 100.0 * t / sum, n / t.max(1e-12));
+    }
+    println!("{:<22} {:>10.2}", "step (sum of passes)", sum * 1e3);
+    println!("{:<22} {:>10.2}", "step (wall)", wall * 1e3);
+    println!("train: {:.0} samples/s, {:.0} rays/s", n / wall, r / wall);
+    println!(
+        "render {}x{}: {:.0} rays/s",
+        view.width,
+        view.height,
+        (view.width * view.height) as f64 / render_s
+    );
+    if let Some(path) = &args.json {
+        let report = json!({
+            "adapter": ctx.adapter,
+            "model": "ngp",
+            "rays_per_step": r,
+            "samples_per_step": n,
+            "passes": passes.iter().map(|(p, t)| json!({"pass": p, "ms": t * 1e3, "samples_per_s": n / t.max(1e-12)})).collect::<Vec<_>>(),
+            "step_ms_sum": sum * 1e3,
+            "step_ms_wall": wall * 1e3,
+            "train_samples_per_s": n / wall,
+            "render_rays_per_s": (view.width * view.height) as f64 / render_s,
+        });
         write_json(path, &report)?;
     }
     Ok(())

@@ -399,7 +399,8 @@ fn canonical(p: &Path) -> PathBuf {
 
 /// The defaults of a new run of `model`: for datasets the seed's hyperparameters or
 /// instant-ngp's; for the built-in scene smaller settings that finish in minutes on a CPU
-/// rasterizer. ngp trains on fewer samples a step where the adapter is a CPU.
+/// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid, where the
+/// adapter is a CPU.
 fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (ModelConfig, Schedule) {
     let schedule = |steps, eval_every, log_every| Schedule {
         steps,
@@ -415,6 +416,7 @@ fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (Model
             let mut c = if builtin { wgnerf::scene::ngp_config() } else { NgpConfig::default() };
             if ctx.adapter.device_type == "Cpu" {
                 c.samples_per_step = c.samples_per_step.min(wgnerf::ngp::CPU_SAMPLES_PER_STEP);
+                c.occupancy_res = c.occupancy_res.min(wgnerf::ngp::CPU_OCCUPANCY_RES);
             }
             let s = if builtin { wgnerf::scene::ngp_schedule() } else { schedule(35_000, 1000, 100) };
             (ModelConfig::Ngp(c), s)

@@ -444,21 +444,41 @@ impl Training {
         }
     }
 
-    /// The forward over the batch's samples, keeping what the backward needs.
-    pub fn record_forward(&self, pass: &mut wgpu::ComputePass<'_>, b: &TrainingBinds, args: &DispatchArgs) {
-        self.grid.record_indirect(pass, &b.grid, args);
-        self.density.record_indirect(pass, &b.density, args);
-        self.sh.record_indirect(pass, &b.sh, args);
-        self.colour.record_indirect(pass, &b.colour, args);
+    /// One pass over the batch's samples. The forward passes keep what the backward needs;
+    /// the backward ones go from the volume renderer's dL/dσ̂ and dL/d rgb to the gradient of
+    /// every parameter (weights overwritten, hash entries added to: `grad`'s grid range must
+    /// start at zero).
+    pub fn record_pass(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        b: &TrainingBinds,
+        args: &DispatchArgs,
+        which: FieldPass,
+    ) {
+        match which {
+            FieldPass::Encode => self.grid.record_indirect(pass, &b.grid, args),
+            FieldPass::DensityMlp => self.density.record_indirect(pass, &b.density, args),
+            FieldPass::Harmonics => self.sh.record_indirect(pass, &b.sh, args),
+            FieldPass::ColourMlp => self.colour.record_indirect(pass, &b.colour, args),
+            FieldPass::ColourBackward => self.colour_back.record_indirect(pass, &b.colour_back, args),
+            FieldPass::ColourWeightGrad => self.colour_wgrad.record_batch(pass, &b.colour_wgrad),
+            FieldPass::DensityBackward => self.density_back.record_indirect(pass, &b.density_back, args),
+            FieldPass::DensityWeightGrad => self.density_wgrad.record_batch(pass, &b.density_wgrad),
+            FieldPass::EncodeBackward => self.grid.record_backward_indirect(pass, &b.grid, args),
+        }
     }
+}
 
-    /// From the volume renderer's dL/dσ̂ and dL/d rgb to the gradient of every parameter
-    /// (weights overwritten, hash entries added to: `grad`'s grid range must start at zero).
-    pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, b: &TrainingBinds, args: &DispatchArgs) {
-        self.colour_back.record_indirect(pass, &b.colour_back, args);
-        self.colour_wgrad.record_batch(pass, &b.colour_wgrad);
-        self.density_back.record_indirect(pass, &b.density_back, args);
-        self.density_wgrad.record_batch(pass, &b.density_wgrad);
-        self.grid.record_backward_indirect(pass, &b.grid, args);
-    }
+/// The field's training passes, in dispatch order within the forward and the backward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FieldPass {
+    Encode,
+    DensityMlp,
+    Harmonics,
+    ColourMlp,
+    ColourBackward,
+    ColourWeightGrad,
+    DensityBackward,
+    DensityWeightGrad,
+    EncodeBackward,
 }

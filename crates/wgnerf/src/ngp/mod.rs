@@ -93,6 +93,10 @@ impl Default for NgpConfig {
 /// would make steps of tens of seconds.
 pub const CPU_SAMPLES_PER_STEP: u32 = 1 << 14;
 
+/// Cells per side of the occupancy grid by default on a CPU rasterizer: an update evaluates the
+/// density at up to every cell, and 128³ of them cost there as much as a hundred steps.
+pub const CPU_OCCUPANCY_RES: u32 = 64;
+
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
 /// Columns of the colour MLP's input: the geometry features, then 16 spherical harmonics.

@@ -23,7 +23,7 @@ use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, Volum
 use crate::kernels::BatchGpu;
 use crate::model::ModelConfig;
 use crate::ngp::field::{
-    FieldLayout, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds,
+    FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds,
     TrainingBuffers,
 };
 use crate::ngp::renderer::NgpRenderer;
@@ -381,18 +381,47 @@ impl NgpLearner {
             .expect("the field's groups cover its parameters");
     }
 
-    /// Every pass of step `self.step` into `pass`.
-    fn record_step(&self, pass: &mut wgpu::ComputePass<'_>) {
-        if self.grid.needs_update(self.step) {
-            self.points.record(&self.ctx, pass, &self.grid, self.step, self.config.seed);
+    /// One pass of step `self.step`.
+    fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: NgpPass) {
+        match which {
+            NgpPass::OccupancyUpdate => {
+                if self.grid.needs_update(self.step) {
+                    self.points.record(&self.ctx, pass, &self.grid, self.step, self.config.seed);
+                }
+            }
+            NgpPass::Rays => self.rays.record_train(pass, &self.rays_bind, self.n_rays),
+            NgpPass::March => self.grid.record_march(pass, &self.march_bind, self.n_rays, None),
+            NgpPass::DispatchArgs => self.args.record(pass, &self.args_bind),
+            NgpPass::Field(f) => self.training.record_pass(pass, &self.training_binds, &self.args, f),
+            NgpPass::Volume => self.volume.record_train(pass, &self.volume_bind, self.n_rays),
+            NgpPass::Adam => self.adam.record(pass, &self.adam_bind),
         }
-        self.rays.record_train(pass, &self.rays_bind, self.n_rays);
-        self.grid.record_march(pass, &self.march_bind, self.n_rays, None);
-        self.args.record(pass, &self.args_bind);
-        self.training.record_forward(pass, &self.training_binds, &self.args);
-        self.volume.record_train(pass, &self.volume_bind, self.n_rays);
-        self.training.record_backward(pass, &self.training_binds, &self.args);
-        self.adam.record(pass, &self.adam_bind);
+    }
+
+    /// One step with every pass timed by timestamp queries (`timer` needs room for
+    /// `NgpPass::ALL.len()` passes). Returns each pass's seconds, and the step's batch.
+    pub fn timed_step(
+        &mut self,
+        timer: &mut crate::profile::PassTimer,
+    ) -> Result<(Vec<(&'static str, f64)>, BatchGpu)> {
+        self.finish_queue()?;
+        self.write_step_uniforms();
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        for which in NgpPass::ALL {
+            let timestamp_writes = Some(timer.next(which.name()));
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(which.name()),
+                timestamp_writes,
+            });
+            self.record_pass(&mut pass, which);
+        }
+        timer.resolve(&mut encoder);
+        self.ctx.queue.submit([encoder.finish()]);
+        self.ctx.wait()?;
+        let times = timer.read(&self.ctx)?;
+        self.step += 1;
+        let batch = self.last_batch()?;
+        Ok((times, batch))
     }
 
     /// Reads the batch record of the last step: (rays, packed samples).
@@ -431,6 +460,59 @@ impl NgpLearner {
             m: self.ctx.read_all(&self.m)?,
             v: self.ctx.read_all(&self.v)?,
         })
+    }
+}
+
+/// The passes of an ngp step, in dispatch order (the occupancy update records nothing on the
+/// steps without one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NgpPass {
+    OccupancyUpdate,
+    Rays,
+    March,
+    DispatchArgs,
+    Field(FieldPass),
+    Volume,
+    Adam,
+}
+
+impl NgpPass {
+    pub const ALL: [NgpPass; 15] = [
+        NgpPass::OccupancyUpdate,
+        NgpPass::Rays,
+        NgpPass::March,
+        NgpPass::DispatchArgs,
+        NgpPass::Field(FieldPass::Encode),
+        NgpPass::Field(FieldPass::DensityMlp),
+        NgpPass::Field(FieldPass::Harmonics),
+        NgpPass::Field(FieldPass::ColourMlp),
+        NgpPass::Volume,
+        NgpPass::Field(FieldPass::ColourBackward),
+        NgpPass::Field(FieldPass::ColourWeightGrad),
+        NgpPass::Field(FieldPass::DensityBackward),
+        NgpPass::Field(FieldPass::DensityWeightGrad),
+        NgpPass::Field(FieldPass::EncodeBackward),
+        NgpPass::Adam,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NgpPass::OccupancyUpdate => "occupancy_update",
+            NgpPass::Rays => "rays",
+            NgpPass::March => "march",
+            NgpPass::DispatchArgs => "dispatch_args",
+            NgpPass::Field(FieldPass::Encode) => "hash_grid_forward",
+            NgpPass::Field(FieldPass::DensityMlp) => "density_mlp_forward",
+            NgpPass::Field(FieldPass::Harmonics) => "spherical_harmonics",
+            NgpPass::Field(FieldPass::ColourMlp) => "colour_mlp_forward",
+            NgpPass::Volume => "volume_loss_backward",
+            NgpPass::Field(FieldPass::ColourBackward) => "colour_mlp_backward",
+            NgpPass::Field(FieldPass::ColourWeightGrad) => "colour_weight_grad",
+            NgpPass::Field(FieldPass::DensityBackward) => "density_mlp_backward",
+            NgpPass::Field(FieldPass::DensityWeightGrad) => "density_weight_grad",
+            NgpPass::Field(FieldPass::EncodeBackward) => "hash_grid_backward",
+            NgpPass::Adam => "adam",
+        }
     }
 }
 
@@ -509,7 +591,9 @@ impl Learner for NgpLearner {
                 label: Some("ngp train step"),
                 timestamp_writes: None,
             });
-            self.record_step(&mut pass);
+            for which in NgpPass::ALL {
+                self.record_pass(&mut pass, which);
+            }
         }
         if let Some(prev) = self.in_flight.take() {
             self.ctx
