@@ -41,7 +41,7 @@ fn missing_dataset_path() {
         "train",
         &["--data", d.join("nowhere").to_str().unwrap(), "--out", d.join("run").to_str().unwrap()],
     );
-    refused(&out, "nowhere", "no such file");
+    refused(&out, "nowhere", "No such file");
 }
 
 #[test]
@@ -429,8 +429,9 @@ fn config_file_data_path_and_resume_checks() {
     ok(&train(&first));
     let config = read_json(&d.join("run/config.json"));
     assert_eq!(config["data"]["path"], d.join("data").canonicalize().unwrap().to_str().unwrap());
-    assert_eq!(config["train"]["net"]["hidden"], 24, "the flag overrides the file");
-    assert_eq!(config["train"]["samples"], 8, "the file overrides the defaults");
+    assert_eq!(config["model"]["model"], "seed", "the file picks the model");
+    assert_eq!(config["model"]["net"]["hidden"], 24, "the flag overrides the file");
+    assert_eq!(config["model"]["samples"], 8, "the file overrides the defaults");
 
     // The same command again with --resume, as a scheduler retries it.
     ok(&train(&[&first[..], &["--resume", "--steps", "3"]].concat()));
