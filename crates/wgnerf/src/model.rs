@@ -10,7 +10,7 @@ use crate::checkpoint::Checkpoint;
 use crate::error::Error;
 use crate::estimator::SceneCube;
 use crate::gpu::GpuContext;
-use crate::ngp::field::{PointBuffers, PointDensity};
+use crate::ngp::field::{Inference, PointBuffers, PointDensity, SampleBuffers};
 use crate::ngp::renderer::NgpRenderer;
 use crate::renderer::{RenderSettings, RenderedView, Renderer};
 use crate::trainer::TrainState;
@@ -221,6 +221,57 @@ impl Model {
             ctx.queue.submit([encoder.finish()]);
             let g: Vec<f32> = ctx.read(&geo, 0, part.len() * 16)?;
             out.extend(g.chunks(16).map(|r| r[0].min(15.0).exp()));
+        }
+        Ok(out)
+    }
+
+    /// The colour MLP's RGB (sigmoid, in [0, 1]) at `points` in unit coordinates of the scene
+    /// cube, seen looking from each point towards the cube's centre (ngp models only). That
+    /// direction is a stand-in for "looking inward along the normal": it needs no gradient of
+    /// the density and is the view of a camera outside a surface that faces outward.
+    pub fn colours(&self, points: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
+        let Loaded::Ngp { params, field, .. } = &self.loaded else {
+            return Err(Error::config(
+                "colours at points need an ngp model (the seed model has no scene box)",
+            ));
+        };
+        let ctx = &self.ctx;
+        let inference = Inference::new(ctx, field)?;
+        let chunk = (1u32 << 16) as usize;
+        let samples = ctx.storage("colour samples", chunk as u64 * 32);
+        let enc = ctx.storage("colour enc", chunk as u64 * field.enc_width() as u64 * 4);
+        let geo = ctx.storage("colour geo", chunk as u64 * crate::ngp::GEO_WIDTH as u64 * 4);
+        let rgb = ctx.storage("colour rgb", chunk as u64 * 16);
+        let batch = ctx.create_buffer("colour batch", 16, crate::gpu::storage_usage());
+        let binds = inference.bind(
+            ctx,
+            field,
+            &SampleBuffers { batch: &batch, params, samples: &samples, enc: &enc, geo: &geo, rgb: &rgb },
+        );
+        let mut out = Vec::with_capacity(points.len());
+        for part in points.chunks(chunk) {
+            // Packed like the estimator's samples: (u, t), (unit direction, dt).
+            let v: Vec<[f32; 4]> = part
+                .iter()
+                .flat_map(|p| {
+                    let d = p.map(|c| 0.5 - c);
+                    let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    // At the centre itself any direction will do.
+                    let d = if len > 1e-6 { d.map(|c| c / len) } else { [0.0, 0.0, 1.0] };
+                    [[p[0], p[1], p[2], 0.0], [d[0], d[1], d[2], 0.0]]
+                })
+                .collect();
+            ctx.queue.write_buffer(&samples, 0, bytemuck::cast_slice(&v));
+            let record = crate::kernels::BatchGpu { n_samples: part.len() as u32, ..Default::default() };
+            ctx.queue.write_buffer(&batch, 0, bytemuck::bytes_of(&record));
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = encoder.begin_compute_pass(&Default::default());
+                inference.record_direct(&mut pass, &binds, part.len() as u32);
+            }
+            ctx.queue.submit([encoder.finish()]);
+            let c: Vec<f32> = ctx.read(&rgb, 0, part.len() * 4)?;
+            out.extend(c.chunks(4).map(|r| [r[0], r[1], r[2]]));
         }
         Ok(out)
     }

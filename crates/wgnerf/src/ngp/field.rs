@@ -210,6 +210,15 @@ impl Inference {
         self.sh.record_indirect(pass, &binds.sh, args);
         self.colour.record_indirect(pass, &binds.colour, args);
     }
+
+    /// The same passes over `n` samples counted on the host (the batch's `n_samples` must be
+    /// `n`): the field's colour at chosen points and directions (mesh export).
+    pub fn record_direct(&self, pass: &mut wgpu::ComputePass<'_>, binds: &InferenceBinds, n: u32) {
+        self.grid.record(pass, &binds.grid, n);
+        self.density.record(pass, &binds.density, n);
+        self.sh.record(pass, &binds.sh, n);
+        self.colour.record(pass, &binds.colour, n);
+    }
 }
 
 /// Density pre-activations at occupancy-grid points, in chunks (the encodings of all the
