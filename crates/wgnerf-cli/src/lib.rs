@@ -3,6 +3,7 @@
 //! progress bars.
 
 pub mod bench;
+pub mod export;
 pub mod render;
 pub mod run_folder;
 pub mod train;

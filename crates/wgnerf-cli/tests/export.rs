@@ -1,0 +1,152 @@
+//! `export mesh` as a user runs it, on a tiny ngp run of the built-in scene: a binary PLY whose
+//! vertices lie in the scene cube, one-line errors for bad input; and `Model::densities` of the
+//! trained model through the library.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Arc;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("export-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run(bin: &str, args: &[&str]) -> Output {
+    let exe = if bin == "train" { env!("CARGO_BIN_EXE_train") } else { env!("CARGO_BIN_EXE_export") };
+    Command::new(exe).args(args).output().expect("binary runs")
+}
+
+fn ok(out: &Output) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "failed:\n{err}");
+    err + &String::from_utf8_lossy(&out.stdout)
+}
+
+/// Exits with 1, one `error:` line naming `what` and saying `problem`, no panic.
+fn refused(out: &Output, what: &str, problem: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "exit code, stderr:\n{err}");
+    assert!(!err.contains("panicked"), "panicked:\n{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert_eq!(lines.len(), 1, "one error line in:\n{err}");
+    assert!(lines[0].contains(what), "'{}' does not name '{what}'", lines[0]);
+    assert!(lines[0].contains(problem), "'{}' does not say '{problem}'", lines[0]);
+}
+
+/// The PLY's vertices (position, colour) and triangles, checking the header and the sizes.
+type Ply = (Vec<[f32; 3]>, Vec<[u32; 3]>);
+
+fn read_ply(path: &Path) -> Ply {
+    let bytes = std::fs::read(path).unwrap();
+    let end = b"end_header\n";
+    let at = bytes.windows(end.len()).position(|w| w == end).expect("end_header") + end.len();
+    let header = std::str::from_utf8(&bytes[..at]).unwrap();
+    assert!(header.starts_with("ply\nformat binary_little_endian 1.0\n"), "{header}");
+    for p in ["property float x", "property uchar red", "property uchar blue", "property list uchar int"] {
+        assert!(header.contains(p), "no '{p}' in {header}");
+    }
+    let count = |element: &str| -> usize {
+        let line = header.lines().find(|l| l.starts_with(element)).unwrap();
+        line.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    let (nv, nf) = (count("element vertex"), count("element face"));
+    let body = &bytes[at..];
+    assert_eq!(body.len(), nv * 15 + nf * 13, "body size for {nv} vertices and {nf} faces");
+    let f32_at = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().unwrap());
+    let vertices = (0..nv).map(|i| std::array::from_fn(|a| f32_at(i * 15 + a * 4))).collect();
+    let faces = (0..nf)
+        .map(|i| {
+            let o = nv * 15 + i * 13;
+            assert_eq!(body[o], 3, "face {i} is not a triangle");
+            std::array::from_fn(|k| {
+                let s = o + 1 + k * 4;
+                i32::from_le_bytes(body[s..s + 4].try_into().unwrap()) as u32
+            })
+        })
+        .collect();
+    (vertices, faces)
+}
+
+#[test]
+fn export_mesh_of_a_tiny_ngp_run() {
+    let d = scratch("ngp");
+    let run_dir = d.join("run");
+    let r = run_dir.to_str().unwrap();
+    #[rustfmt::skip]
+    let train = [
+        "--out", r, "--steps", "40", "--samples-per-step", "4096", "--hash-levels", "4",
+        "--hash-table-log2", "12", "--hash-finest-res", "64", "--occupancy-res", "32",
+        "--eval-every", "0", "--no-final-eval",
+    ];
+    ok(&run("train", &train));
+
+    // The library: densities on a grid over the cube are finite and non-negative.
+    let ctx = Arc::new(wgnerf::gpu::GpuContext::new(None).unwrap());
+    let model = wgnerf::model::Model::load(ctx, &run_dir, Default::default()).unwrap();
+    let cube = model.scene_cube().expect("an ngp model has a scene cube");
+    let g = 8;
+    let points: Vec<[f32; 3]> =
+        (0..g * g * g).map(|i| [i % g, i / g % g, i / (g * g)].map(|c| c as f32 / (g - 1) as f32)).collect();
+    let sigma = model.densities(&points).unwrap();
+    assert_eq!(sigma.len(), points.len());
+    assert!(sigma.iter().all(|s| s.is_finite() && *s >= 0.0), "{sigma:?}");
+    let rgb = model.colours(&points[..4]).unwrap();
+    assert!(rgb.iter().flatten().all(|c| (0.0..=1.0).contains(c)), "{rgb:?}");
+    // 40 steps leave the densities low: a threshold between their extremes has a surface.
+    let (lo, hi) = sigma.iter().fold((f32::MAX, 0f32), |(a, b), &s| (a.min(s), b.max(s)));
+    let threshold = format!("{}", (lo + hi) / 2.0);
+
+    let ply = d.join("mesh.ply");
+    let p = ply.to_str().unwrap();
+    let said = ok(&run(
+        "export",
+        &["mesh", "--checkpoint", r, "--out", p, "--resolution", "32", "--threshold", &threshold],
+    ));
+    assert!(said.contains("32³ grid") && said.contains("32768 points"), "{said}");
+    assert!(said.contains("triangles"), "{said}");
+    let (vertices, faces) = read_ply(&ply);
+    assert!(!faces.is_empty(), "no triangles at σ = {threshold}:\n{said}");
+    assert!(said.contains(&format!("{} triangles", faces.len())), "{said}");
+    let inside = |v: &[f32; 3]| (0..3).all(|a| v[a] >= cube.lo[a] && v[a] <= cube.lo[a] + cube.size);
+    assert!(
+        vertices.iter().all(|v| v.iter().all(|c| c.is_finite()) && inside(v)),
+        "a vertex outside the cube"
+    );
+    assert!(faces.iter().flatten().all(|&i| (i as usize) < vertices.len()));
+
+    refused(
+        &run("export", &["mesh", "--checkpoint", r, "--out", p, "--resolution", "5"]),
+        "--resolution 5",
+        "16..=1024",
+    );
+    refused(
+        &run("export", &["mesh", "--checkpoint", r, "--out", p, "--threshold", "nan"]),
+        "--threshold NaN",
+        "finite",
+    );
+    refused(
+        &run("export", &["mesh", "--checkpoint", r, "--out", p, "--threshold", "-1"]),
+        "--threshold -1",
+        "finite",
+    );
+    let missing = d.join("nowhere.wgnerf");
+    let m = missing.to_str().unwrap();
+    refused(&run("export", &["mesh", "--checkpoint", m, "--out", p]), "nowhere.wgnerf", "No such file");
+}
+
+#[test]
+fn export_mesh_refuses_a_seed_checkpoint() {
+    let d = scratch("seed");
+    // The seed model at step 0: no training needed to be refused.
+    let model = wgnerf::model::ModelConfig::Seed(Default::default());
+    let state = model.initial_state().unwrap();
+    let file = d.join("seed.wgnerf");
+    wgnerf::checkpoint::Checkpoint { model, state, occupancy: None }.save(&file).unwrap();
+    let out = run(
+        "export",
+        &["mesh", "--checkpoint", file.to_str().unwrap(), "--out", d.join("m.ply").to_str().unwrap()],
+    );
+    refused(&out, "seed.wgnerf", "export mesh needs an ngp checkpoint");
+}
