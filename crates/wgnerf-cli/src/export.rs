@@ -96,7 +96,7 @@ fn mesh(args: MeshArgs) -> Result<()> {
     usize::try_from(points).ok().and_then(|p| grid.try_reserve_exact(p).ok()).ok_or_else(|| {
         Error::config(format!(
             "--resolution {n}: no memory for {points} densities ({} MiB)",
-            points * 4 >> 20
+            (points * 4) >> 20
         ))
     })?;
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {

@@ -94,6 +94,21 @@ fn export_mesh_of_a_tiny_ngp_run() {
     assert!(sigma.iter().all(|s| s.is_finite() && *s >= 0.0), "{sigma:?}");
     let rgb = model.colours(&points[..4]).unwrap();
     assert!(rgb.iter().flatten().all(|c| (0.0..=1.0).contains(c)), "{rgb:?}");
+    // The built-in scene's large sphere (centre (0.25, 0.2, 0.05), radius 0.55) against empty
+    // space above every solid (z = 0.85), both seen by the upper-hemisphere cameras.
+    let unit = |w: [f32; 3]| std::array::from_fn::<f32, 3, _>(|a| (w[a] - cube.lo[a]) / cube.size);
+    let shell: Vec<[f32; 3]> = (0..64)
+        .map(|i| {
+            let (theta, phi) = (i as f32 * 2.4, (i as f32 + 0.5) / 64.0 * 2.0 - 1.0);
+            let (r, z) = ((1.0 - phi * phi).sqrt(), phi);
+            unit([0.25 + 0.55 * r * theta.cos(), 0.2 + 0.55 * r * theta.sin(), 0.05 + 0.55 * z])
+        })
+        .collect();
+    let empty: Vec<[f32; 3]> =
+        (0..64).map(|i| unit([(i % 8) as f32 * 0.2 - 0.7, (i / 8) as f32 * 0.2 - 0.7, 0.85])).collect();
+    let mean = |p: &[[f32; 3]]| model.densities(p).unwrap().iter().sum::<f32>() / p.len() as f32;
+    let (on, off) = (mean(&shell), mean(&empty));
+    assert!(on > off, "σ on the sphere {on} not above empty space's {off}");
     // 40 steps leave the densities low: a threshold between their extremes has a surface.
     let (lo, hi) = sigma.iter().fold((f32::MAX, 0f32), |(a, b), &s| (a.min(s), b.max(s)));
     let threshold = format!("{}", (lo + hi) / 2.0);
