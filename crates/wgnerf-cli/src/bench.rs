@@ -126,9 +126,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
-    if args.reps == 0 {
-        return Err(Error::config("--reps must be at least 1"));
+    if args.reps == 0 || args.reps > 10_000 {
+        return Err(Error::config(format!("--reps {} must be between 1 and 10000", args.reps)));
     }
+    if args.warmup > 10_000 {
+        return Err(Error::config(format!("--warmup {} must be at most 10000", args.warmup)));
+    }
+    if args.matmul_rows == 0 || args.matmul_rows > 1 << 20 {
+        return Err(Error::config(format!(
+            "--matmul-rows {} must be between 1 and 1048576",
+            args.matmul_rows
+        )));
+    }
+    if args.render_size == 0 {
+        return Err(Error::config("--render-size must be at least 1"));
+    }
+    wgnerf::memory::check_render_size(args.render_size, args.render_size, wgnerf::memory::host_available())
+        .map_err(|e| Error::config(format!("--render-size {}: {e}", args.render_size)))?;
     let ctx = args.gpu.open()?;
     let net = NetConfig {
         pos_freqs: args.pos_freqs,

@@ -20,7 +20,7 @@ use wgnerf::dataset::{Dataset, Image, Split};
 use wgnerf::model::{ModelConfig, RenderOptions};
 use wgnerf::renderer::{RenderedView, DEFAULT_TILE_RAYS};
 use wgnerf::video::{self, VideoFormat};
-use wgnerf::{metrics, picture, Error, Result};
+use wgnerf::{memory, metrics, picture, Error, Result};
 
 use crate::run_folder::RunFolder;
 use crate::{progress_bar, write_json, DataArgs, GpuArgs};
@@ -38,7 +38,7 @@ pub struct RenderArgs {
     pub split: String,
     /// Render N poses on a circle around the scene (centre, distance and elevation fitted to
     /// the training cameras) as frame_0000.png, ...
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..), conflicts_with_all = ["camera_path", "views"])]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=100_000), conflicts_with_all = ["camera_path", "views"])]
     pub orbit: Option<u32>,
     /// The orbit's elevation in degrees [the training cameras' mean].
     #[arg(long, value_name = "DEG", requires = "orbit", allow_negative_numbers = true)]
@@ -83,7 +83,7 @@ pub struct RenderArgs {
     #[arg(long)]
     pub limit: Option<usize>,
     /// Rays per tile at most: bounds GPU memory whatever the image size.
-    #[arg(long, default_value_t = DEFAULT_TILE_RAYS, value_parser = clap::value_parser!(u32).range(1..))]
+    #[arg(long, default_value_t = DEFAULT_TILE_RAYS, value_parser = clap::value_parser!(u32).range(1..=1 << 22))]
     pub tile_rays: u32,
     #[command(flatten)]
     pub gpu: GpuArgs,
@@ -125,6 +125,10 @@ pub fn run(args: RenderArgs) -> Result<()> {
         poses.truncate(n);
     }
     check_names(&poses, &args.out, args.video.as_deref())?;
+    let available = memory::host_available();
+    for pose in &poses {
+        memory::check_render_size(pose.camera.width, pose.camera.height, available)?;
+    }
     let (near, far) = depth_range(&args, &ck.model, poses.first().map(|p| &p.camera));
     let model = Model::open(&args, &ck, near, far)?;
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;

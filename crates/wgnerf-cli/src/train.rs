@@ -591,7 +591,7 @@ impl Observer for RunObserver<'_> {
 
     fn evaluated(&mut self, e: &EvalEvent<'_>) -> Result<()> {
         if let Some(Value::Object(m)) = &mut self.pending {
-            m.insert("val_psnr".into(), json!(e.psnr));
+            m.insert("val_psnr".into(), score_json(e.psnr));
             m.insert("val_view".into(), json!(e.view.name));
         }
         self.flush()?;
@@ -916,11 +916,11 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         &json!({
             "step": step,
             "train_psnr": train_psnr,
-            "val_psnr": val_psnr,
+            "val_psnr": val_psnr.map(score_json),
             "seconds": elapsed,
             "wall_seconds": observer.wall(),
             "timed_out": timed_out,
-            "val_views": val_views,
+            "val_views": val_views.iter().map(|(n, p)| json!([n, score_json(*p)])).collect::<Vec<_>>(),
             "adapter": ctx.adapter,
             "command": std::env::args_os().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>(),
         }),
@@ -933,7 +933,25 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         elapsed,
         run.dir.display()
     );
+    let broken: Vec<&str> = val_views.iter().filter(|v| v.1.is_nan()).map(|v| &*v.0).collect();
+    if !broken.is_empty() {
+        return Err(Error::config(format!(
+            "held-out PSNR is NaN (the render holds non-finite values) for {}; see {}",
+            broken.join(", "),
+            run.dir.join("summary.json").display()
+        )));
+    }
     Ok(Outcome::Finished)
+}
+
+/// A PSNR for JSON: JSON has no NaN or infinity (serde_json writes them as `null`, which
+/// reads as "not scored"), so those are written as the strings "NaN", "inf".
+fn score_json(p: f64) -> Value {
+    if p.is_finite() {
+        json!(p)
+    } else {
+        json!(p.to_string())
+    }
 }
 
 #[cfg(test)]
@@ -941,6 +959,13 @@ mod tests {
     use clap::{Args, Command};
 
     use super::*;
+
+    #[test]
+    fn non_finite_scores_stay_visible_in_json() {
+        assert_eq!(score_json(f64::NAN), json!("NaN"));
+        assert_eq!(score_json(f64::INFINITY), json!("inf"));
+        assert_eq!(score_json(31.5), json!(31.5));
+    }
 
     #[test]
     fn every_setting_has_a_place_in_config_json() {

@@ -60,8 +60,16 @@ impl Camera {
         self.c2w.transform_vector3(DVec3::new(u, v, 1.0))
     }
 
+    /// The pixel count, computed in u64: a size's product may not fit u32.
+    pub fn pixel_count(&self) -> u64 {
+        self.width as u64 * self.height as u64
+    }
+
+    /// The pixel count as the GPU's u32 pixel index range. Sizes are bounded before any
+    /// renderer or trainer sees them (`memory::check_render_size`, 2^28 pixels); beyond u32 it
+    /// saturates rather than wrapping to a small, wrong image.
     pub fn pixels(&self) -> u32 {
-        self.width * self.height
+        u32::try_from(self.pixel_count()).unwrap_or(u32::MAX)
     }
 
     pub fn gpu(&self) -> CameraGpu {

@@ -16,6 +16,10 @@ pub enum SampleFrom {
     All,
 }
 
+/// The most rays of one seed step (and of one chunk): 2^22, far beyond any useful batch,
+/// low enough that a step's per-chunk bookkeeping stays small.
+pub const MAX_BATCH_RAYS: u32 = 1 << 22;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     pub net: NetConfig,
@@ -77,8 +81,17 @@ impl TrainConfig {
 
     pub fn validate(&self) -> Result<()> {
         self.net.validate()?;
-        if self.batch_rays == 0 {
-            return Err(Error::config("--batch-rays must be at least 1"));
+        if self.batch_rays == 0 || self.batch_rays > MAX_BATCH_RAYS {
+            return Err(Error::config(format!(
+                "--batch-rays {} must be between 1 and {MAX_BATCH_RAYS}",
+                self.batch_rays
+            )));
+        }
+        if self.chunk_rays > MAX_BATCH_RAYS {
+            return Err(Error::config(format!(
+                "--chunk-rays {} must be at most {MAX_BATCH_RAYS} (0: chosen from the adapter's limits)",
+                self.chunk_rays
+            )));
         }
         if self.samples == 0 || self.samples > 1024 {
             return Err(Error::config(format!("--samples {} must be between 1 and 1024", self.samples)));
@@ -145,5 +158,18 @@ mod tests {
             assert!(c.validate().is_err(), "decay {decay} per {steps} accepted");
         }
         assert!(TrainConfig::default().validate().is_ok());
+    }
+
+    #[test]
+    fn huge_batches_are_refused_naming_the_flag() {
+        for (batch, chunk, flag) in
+            [(u32::MAX, 0, "--batch-rays"), (0, 0, "--batch-rays"), (4096, u32::MAX, "--chunk-rays")]
+        {
+            let c = TrainConfig { batch_rays: batch, chunk_rays: chunk, ..TrainConfig::default() };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.starts_with(flag), "{e}");
+        }
+        let c = TrainConfig { batch_rays: super::MAX_BATCH_RAYS, chunk_rays: 1024, ..TrainConfig::default() };
+        assert!(c.validate().is_ok());
     }
 }

@@ -18,6 +18,7 @@ pub mod estimator;
 pub mod gpu;
 pub mod io;
 pub mod kernels;
+pub mod memory;
 pub mod mesh;
 pub mod metrics;
 pub mod mlp;

@@ -202,7 +202,8 @@ impl Renderer {
         let forward_bind = self.forward_bind(params);
         let ctx = self.ctx.clone();
         ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
-        let total = cam.pixels() as u64;
+        crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
+        let total = cam.pixel_count();
         let tile = self.settings.tile_rays;
         let n = total as usize;
         let mut out = RenderedView {

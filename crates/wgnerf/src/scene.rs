@@ -117,7 +117,7 @@ fn trace(solids: &[Solid], o: DVec3, d: DVec3) -> Option<DVec3> {
 /// One RGBA view with 3×3 supersampling (straight alpha: colour of the covered part).
 pub fn render_view(cam: &Camera) -> Image {
     let solids = solids();
-    let mut rgba = Vec::with_capacity(cam.pixels() as usize * 4);
+    let mut rgba = Vec::with_capacity(cam.pixel_count() as usize * 4);
     let o = cam.origin();
     for py in 0..cam.height {
         for px in 0..cam.width {

@@ -18,6 +18,7 @@ use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
 use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
 use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers, SLICE_ROWS};
 use crate::kernels::ChunkGpu;
+use crate::memory::Budget;
 use crate::model::ModelConfig;
 use crate::network::NetLayout;
 use crate::renderer::{RenderSettings, RenderedView, Renderer};
@@ -149,23 +150,49 @@ impl Trainer {
             adam: Adam::new(&ctx, layout.n_params)?,
         };
         let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
+        let p = n as u64 * 4;
+        let sizes = [
+            ("rays", r * 32),
+            ("ts", s * 4),
+            ("targets", r * 16),
+            ("enc", s * layout.enc_stride as u64 * 4),
+            ("acts", s * layout.acts_stride as u64 * 4),
+            ("field", s * 16),
+            ("d_field", s * 16),
+            ("dz", s * layout.dz_stride as u64 * 4),
+            ("color", r * 16),
+            ("depth", r * 4),
+            ("d_color", r * 16),
+            ("loss partials", chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4),
+            ("weight-gradient partials", kernels.wgrad.partials_len() * 4),
+            ("grad", p),
+        ];
+        let fixed = [
+            ("params", p),
+            ("adam m", p),
+            ("adam v", p),
+            ("cameras", std::mem::size_of_val(&gpu_cams[..]) as u64),
+        ];
+        let image_bytes = images.iter().map(|i| i.len() as u64).sum();
+        Budget::of(&ctx).check("seed training", &[&sizes[..], &fixed].concat(), image_bytes)?;
+        let [rays, ts, targets, enc, acts, field, d_field, dz, color, depth, d_color, loss_partials, wgrad_partials, grad] =
+            sizes.map(|(label, bytes)| ctx.storage(label, bytes));
         let buffers = StepBuffers {
             cameras: ctx.storage_init("cameras", &gpu_cams),
-            rays: ctx.storage("rays", r * 32),
-            ts: ctx.storage("ts", s * 4),
-            targets: ctx.storage("targets", r * 16),
-            enc: ctx.storage("enc", s * layout.enc_stride as u64 * 4),
-            acts: ctx.storage("acts", s * layout.acts_stride as u64 * 4),
-            field: ctx.storage("field", s * 16),
-            d_field: ctx.storage("d_field", s * 16),
-            dz: ctx.storage("dz", s * layout.dz_stride as u64 * 4),
-            color: ctx.storage("color", r * 16),
-            depth: ctx.storage("depth", r * 4),
-            d_color: ctx.storage("d_color", r * 16),
-            loss_partials: ctx
-                .storage("loss partials", chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4),
-            wgrad_partials: ctx.storage("weight-gradient partials", kernels.wgrad.partials_len() * 4),
-            grad: ctx.storage("grad", n as u64 * 4),
+            rays,
+            ts,
+            targets,
+            enc,
+            acts,
+            field,
+            d_field,
+            dz,
+            color,
+            depth,
+            d_color,
+            loss_partials,
+            wgrad_partials,
+            grad,
         };
         let params = ctx.storage_init("params", &state.params);
         let m = ctx.storage_init("adam m", &state.m);
@@ -584,7 +611,7 @@ pub(crate) fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext
         if c.width != first.width || c.height != first.height {
             return Err(Error::config("training views must share one image size"));
         }
-        if img.len() != c.pixels() as usize * 4 {
+        if img.len() as u64 != c.pixel_count() * 4 {
             return Err(Error::config(format!(
                 "a training image holds {} bytes, its camera needs {}x{}x4",
                 img.len(),
@@ -593,23 +620,53 @@ pub(crate) fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext
             )));
         }
     }
-    let l = &ctx.limits;
-    if cameras.len() as u32 > l.max_texture_array_layers
-        || first.width > l.max_texture_dimension_2d
-        || first.height > l.max_texture_dimension_2d
-    {
+    check_texture_limits(cameras.len(), first.width, first.height, &ctx.limits, &ctx.adapter.name)
+}
+
+/// The training images live in one texture array: its layers and size bound the views.
+fn check_texture_limits(
+    views: usize,
+    width: u32,
+    height: u32,
+    l: &wgpu::Limits,
+    adapter: &str,
+) -> Result<()> {
+    let side = l.max_texture_dimension_2d;
+    if views as u64 > l.max_texture_array_layers as u64 {
         return Err(Error::Unsupported {
-            adapter: ctx.adapter.name.clone(),
+            adapter: adapter.into(),
             reason: format!(
-                "{} training images of {}x{} exceed its texture limits ({} layers of {}x{})",
-                cameras.len(),
-                first.width,
-                first.height,
-                l.max_texture_array_layers,
-                l.max_texture_dimension_2d,
-                l.max_texture_dimension_2d
+                "{views} training images exceed its {} texture-array layers: train on at most {} \
+                 views (drop images from the dataset's train split, or use a smaller dataset)",
+                l.max_texture_array_layers, l.max_texture_array_layers
+            ),
+        });
+    }
+    if width > side || height > side {
+        return Err(Error::Unsupported {
+            adapter: adapter.into(),
+            reason: format!(
+                "training images of {width}x{height} exceed its {side}x{side} textures: downscale the \
+                 dataset's images to at most {side} pixels a side"
             ),
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn too_many_views_for_a_fake_limit_are_refused_with_a_way_out() {
+        let limits =
+            wgpu::Limits { max_texture_array_layers: 4, max_texture_dimension_2d: 64, ..Default::default() };
+        assert!(super::check_texture_limits(4, 64, 64, &limits, "fake").is_ok());
+        let e = super::check_texture_limits(5, 8, 8, &limits, "fake").unwrap_err().to_string();
+        assert!(
+            e.contains("5 training images exceed its 4 texture-array layers") && e.contains("at most 4"),
+            "{e}"
+        );
+        let e = super::check_texture_limits(1, 65, 8, &limits, "fake").unwrap_err().to_string();
+        assert!(e.contains("65x8") && e.contains("downscale"), "{e}");
+    }
 }
