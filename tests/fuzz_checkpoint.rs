@@ -119,7 +119,7 @@ fn mutate(g: &mut SplitMix64, good: &[u8]) -> Vec<u8> {
                 let i = pick(g, b.len());
                 b[i] ^= 1 << pick(g, 8);
             }
-            if g.next_u64() % 2 == 0 {
+            if g.next_u64().is_multiple_of(2) {
                 rehash(&mut b);
             }
         }
@@ -128,7 +128,7 @@ fn mutate(g: &mut SplitMix64, good: &[u8]) -> Vec<u8> {
             let at = pick(g, b.len());
             let extra: Vec<u8> = (0..1 + pick(g, 16)).map(|_| g.next_u64() as u8).collect();
             b.splice(at..at, extra);
-            if g.next_u64() % 2 == 0 {
+            if g.next_u64().is_multiple_of(2) {
                 rehash(&mut b);
             }
         }

@@ -54,7 +54,7 @@ impl Budget {
         Budget {
             adapter: ctx.adapter.name.clone(),
             max_buffer_size: ctx.limits.max_buffer_size,
-            max_binding: ctx.limits.max_storage_buffer_binding_size as u64,
+            max_binding: ctx.limits.max_storage_buffer_binding_size,
             host_available: host_available(),
         }
     }
