@@ -138,11 +138,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.matmul_rows
         )));
     }
-    if args.render_size == 0 {
-        return Err(Error::config("--render-size must be at least 1"));
+    // The render's own check (memory::check_render_size) then bounds it by host memory.
+    if args.render_size == 0 || args.render_size > 16384 {
+        return Err(Error::config(format!("--render-size {} must be between 1 and 16384", args.render_size)));
     }
-    wgnerf::memory::check_render_size(args.render_size, args.render_size, wgnerf::memory::host_available())
-        .map_err(|e| Error::config(format!("--render-size {}: {e}", args.render_size)))?;
     let ctx = args.gpu.open()?;
     let net = NetConfig {
         pos_freqs: args.pos_freqs,
