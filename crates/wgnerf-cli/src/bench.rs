@@ -135,8 +135,21 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
-    if args.reps == 0 {
-        return Err(Error::config("--reps must be at least 1"));
+    if args.reps == 0 || args.reps > 10_000 {
+        return Err(Error::config(format!("--reps {} must be between 1 and 10000", args.reps)));
+    }
+    if args.warmup > 10_000 {
+        return Err(Error::config(format!("--warmup {} must be at most 10000", args.warmup)));
+    }
+    if args.matmul_rows == 0 || args.matmul_rows > 1 << 20 {
+        return Err(Error::config(format!(
+            "--matmul-rows {} must be between 1 and 1048576",
+            args.matmul_rows
+        )));
+    }
+    // The render's own check (memory::check_render_size) then bounds it by host memory.
+    if args.render_size == 0 || args.render_size > 16384 {
+        return Err(Error::config(format!("--render-size {} must be between 1 and 16384", args.render_size)));
     }
     let ctx = args.gpu.open()?;
     if args.model == "ngp" {
