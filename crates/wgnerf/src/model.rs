@@ -108,7 +108,8 @@ enum Loaded {
         params: wgpu::Buffer,
     },
     Ngp {
-        renderer: NgpRenderer,
+        // Boxed: it is several times the seed variant's size.
+        renderer: Box<NgpRenderer>,
         params: wgpu::Buffer,
         bits: wgpu::Buffer,
         density: PointDensity,
@@ -160,7 +161,7 @@ impl Model {
                     .ok_or_else(|| Error::config("an ngp checkpoint without its occupancy grid"))?;
                 let field = FieldLayout::new(c)?;
                 Loaded::Ngp {
-                    renderer,
+                    renderer: Box::new(renderer),
                     params: ctx.storage_init("params", &ck.state.params),
                     bits: ctx.storage_init("occupancy bits", &occupancy.bits),
                     density: PointDensity::new(&ctx, &field)?,

@@ -11,6 +11,7 @@ pub mod hash_grid;
 pub mod loss;
 pub mod march;
 pub mod mlp;
+pub mod ngp_step;
 pub mod occupancy;
 pub mod rays;
 pub mod spherical_harmonics;

@@ -85,6 +85,7 @@ pub struct NgpLearner {
     params: wgpu::Buffer,
     m: wgpu::Buffer,
     v: wgpu::Buffer,
+    grad: wgpu::Buffer,
     pub grid: OccupancyGrid,
     capacity: u32,
     max_rays: u32,
@@ -159,7 +160,9 @@ impl NgpLearner {
         let r = max_rays as u64;
         let e = field.enc_width() as u64;
         let storage = |label: &str, bytes: u64| ctx.storage(label, bytes);
-        let batch = ctx.create_buffer("batch", 16, crate::gpu::storage_usage());
+        // Zeroed: a learner resumed at a multiple of ADAPT_EVERY reads it before any step
+        // wrote it, and an empty record leaves the initial ray count.
+        let batch = ctx.storage_init("batch", &[0u32; 4]);
         let samples = storage("samples", s * 32);
         let enc = storage("enc", s * e * 4);
         let geo = storage("geo", s * GEO_WIDTH as u64 * 4);
@@ -277,6 +280,7 @@ impl NgpLearner {
             params,
             m,
             v,
+            grad: grad.clone(),
             grid,
             capacity,
             max_rays,
@@ -396,9 +400,22 @@ impl NgpLearner {
     }
 
     /// Reads the batch record of the last step: (rays, packed samples).
-    fn last_batch(&mut self) -> Result<BatchGpu> {
+    pub fn last_batch(&mut self) -> Result<BatchGpu> {
         self.finish_queue()?;
         Ok(self.ctx.read::<BatchGpu>(&self.buffers.batch, 0, 1)?[0])
+    }
+
+    /// The last step's rays (two vec4 per ray, `last_batch().n_rays` of them), for tests.
+    pub fn last_rays(&mut self) -> Result<Vec<[f32; 4]>> {
+        let n = self.last_batch()?.n_rays as usize;
+        self.ctx.read(&self.buffers.rays, 0, 2 * n)
+    }
+
+    /// The gradient buffer after the last step, for tests: the MLPs' weight gradients (Adam
+    /// zeroes the hash grid's range once it has used it).
+    pub fn last_grad(&mut self) -> Result<Vec<f32>> {
+        self.finish_queue()?;
+        self.ctx.read_all(&self.grad)
     }
 
     fn finish_queue(&mut self) -> Result<()> {

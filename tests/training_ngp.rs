@@ -1,0 +1,308 @@
+//! Whole ngp training steps on the GPU against the CPU reference step (`cpu::ngp_step`),
+//! resuming from a checkpoint, and the checkpoint's round trip into a renderable `Model`.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use glam::DVec3;
+use wgnerf::camera::Camera;
+use wgnerf::checkpoint::{Checkpoint, OccupancyState};
+use wgnerf::cpu::ngp_step::{occupancy_update, train_rays, train_step};
+use wgnerf::cpu::occupancy::{bits as occupancy_bits, threshold};
+use wgnerf::cpu::step::State;
+use wgnerf::estimator::{visible_cells, SceneCube};
+use wgnerf::gpu::GpuContext;
+use wgnerf::kernels::hash_grid::HashGridConfig;
+use wgnerf::model::{Model, ModelConfig, RenderOptions};
+use wgnerf::ngp::field::FieldLayout;
+use wgnerf::ngp::trainer::NgpLearner;
+use wgnerf::ngp::NgpConfig;
+use wgnerf::rng::SplitMix64;
+use wgnerf::trainer::TrainState;
+use wgnerf::training::Learner;
+use wgnerf_tests::{assert_close, norm_rel_err, rng};
+
+fn context() -> Arc<GpuContext> {
+    let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+    ctx.poison_new_buffers = true;
+    Arc::new(ctx)
+}
+
+/// Cameras around the origin with f32-exact poses, and random RGBA images.
+fn views(r: &mut SplitMix64, n: usize, w: u32, h: u32) -> (Vec<Camera>, Vec<Vec<u8>>) {
+    let cams = (0..n)
+        .map(|i| {
+            let a = i as f64 / n as f64 * std::f64::consts::TAU;
+            let eye = DVec3::new(a.cos() * 4.0, a.sin() * 4.0, 1.0 + r.range(-0.5, 0.5));
+            let mut c = Camera::look_at(eye, DVec3::ZERO, DVec3::Z, 1.2 * w as f64, w, h);
+            c.c2w = c.c2w.as_mat4().as_dmat4();
+            c
+        })
+        .collect();
+    let imgs = (0..n).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
+    (cams, imgs)
+}
+
+fn tiny_config(seed: u32, cams: &[Camera]) -> NgpConfig {
+    NgpConfig {
+        grid: HashGridConfig {
+            levels: 4,
+            features: 2,
+            log2_table: 10,
+            base_resolution: 4,
+            finest_resolution: 32,
+        },
+        density_hidden: 16,
+        colour_hidden: 16,
+        occupancy_res: 16,
+        // About 40 samples a ray: the initial 64 rays fit the step's samples.
+        steps_per_diagonal: 64,
+        samples_per_step: 2048,
+        seed,
+        cube: Some(SceneCube::from_cameras(cams).unwrap()),
+        ..NgpConfig::default()
+    }
+}
+
+fn initial(config: &NgpConfig) -> TrainState {
+    let params = FieldLayout::new(config).unwrap().init_params(config.seed);
+    let n = params.len();
+    TrainState { step: 0, params, m: vec![0.0; n], v: vec![0.0; n] }
+}
+
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+/// Cells whose bit differs between `got` and `want` must lie at the threshold (within
+/// `tol` relative): the density there is the reference's up to rounding.
+fn assert_bits(got: &[u32], want: &[u32], density: &[f32], thr: f32, tol: f32) {
+    for c in 0..density.len() {
+        let (g, w) = (got[c / 32] >> (c % 32) & 1, want[c / 32] >> (c % 32) & 1);
+        assert!(
+            g == w || (density[c] - thr).abs() <= tol * thr,
+            "occupancy bit of cell {c}: GPU {g}, reference {w} (density {}, threshold {thr})",
+            density[c]
+        );
+    }
+}
+
+/// One GPU step at `step` from `params` (Adam's moments zero, so the hash grid's gradient,
+/// which Adam zeroes after using it, reads off m) and the warm grid `occ`, against the CPU.
+fn check_step(
+    ctx: &Arc<GpuContext>,
+    config: &NgpConfig,
+    cams: &[Camera],
+    refs: &[&[u8]],
+    params: &[f32],
+    occ: &OccupancyState,
+    step: u32,
+) {
+    let field = FieldLayout::new(config).unwrap();
+    let n = params.len();
+    let state = TrainState { step, params: params.to_vec(), m: vec![0.0; n], v: vec![0.0; n] };
+    let mut learner = NgpLearner::new(ctx.clone(), config.clone(), cams, refs, &state, Some(occ)).unwrap();
+    let updates = learner.grid.needs_update(step);
+    learner.step().unwrap();
+    let batch = learner.last_batch().unwrap();
+    let gpu_rays = learner.last_rays().unwrap();
+    let loss = learner.last_loss().unwrap();
+    let grad = learner.last_grad().unwrap();
+    let after = learner.state().unwrap();
+    let occ_after = learner.occupancy().unwrap();
+    assert_eq!(after.step, step + 1);
+
+    // The grid: unchanged, or the reference update of the old grid.
+    if updates {
+        let mask = visible_cells(cams, &config.cube.unwrap(), config.occupancy_res);
+        let prm = learner.grid.update_params(step, config.seed);
+        let g = &learner.grid;
+        let (want, mean) =
+            occupancy_update(&field, &f64s(params), &prm, &occ.density, &occ.bits, &mask, g.dt);
+        // exp(σ̂) of f32 MLP outputs: a few ulps of σ̂, relative.
+        assert_close("occupancy density", &occ_after.density, &want, 1e-4, 1e-3);
+        let gpu_mean = g.read_mean(learner.context()).unwrap();
+        assert_close("occupancy mean", &[gpu_mean], &[mean], 1e-4, 0.0);
+        let want_bits =
+            occupancy_bits(&want.iter().map(|&d| d as f32).collect::<Vec<_>>(), threshold(mean as f32));
+        assert_bits(&occ_after.bits, &want_bits, &occ_after.density, threshold(gpu_mean), 1e-3);
+        assert_ne!(occ_after.density, occ.density, "the update changed no cell");
+    } else {
+        assert_eq!(&occ_after, occ, "a step without an update changed the grid");
+    }
+
+    // Rays: the GPU's against the reference generator, then marched as the GPU saw them.
+    assert_eq!(batch.n_rays, learner.n_rays());
+    let (cpu_rays, targets) = train_rays(config, cams, refs, step, batch.n_rays);
+    let flat = |v: &[[f32; 4]]| v.iter().flatten().map(|&x| x as f64).collect::<Vec<_>>();
+    assert_close(
+        "rays",
+        &gpu_rays.iter().flatten().copied().collect::<Vec<_>>(),
+        &flat(&cpu_rays),
+        1e-5,
+        1e-3,
+    );
+    let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
+    let want = train_step(config, &field, &gpu_rays, &targets, &occ_after.bits, learner.capacity(), &mut cpu)
+        .unwrap();
+    assert_eq!(batch.n_samples, want.n_samples, "the march packed another sample set");
+    assert!(want.n_samples > 1000, "only {} samples: a test of nothing", want.n_samples);
+    // A sum of f32 partials (measured about 2e-7).
+    assert_close("loss", &[loss as f32], &[want.loss], 1e-4, 0.0);
+
+    // The gradient: the MLPs' from the buffer, the hash grid's from m = (1 - beta1) g.
+    let grid = field.range("hash_grid").span();
+    assert!(grad[grid.clone()].iter().all(|&g| g == 0.0), "Adam left the hash grid's gradient");
+    let one_minus_b1 = 1.0 - config.beta1 as f32;
+    let mut gpu_grad = grad.clone();
+    for i in grid {
+        gpu_grad[i] = after.m[i] / one_minus_b1;
+    }
+    for name in ["hash_grid", "density_mlp", "colour_mlp"] {
+        let r = field.range(name).span();
+        // The hash grid's is scatter-added with float atomics (any order): f32 rounding of sums
+        // over thousands of samples, about 1e-6 here, the MLPs' a few 1e-7.
+        let err = norm_rel_err(&gpu_grad[r.clone()], &want.grad[r]);
+        assert!(err < 1e-4, "{name}: gradient differs from the reference step: |dg|/|g| = {err:e}");
+    }
+
+    // Adam divides by sqrt(v) + eps: from zero moments the update is lr times the gradient's
+    // sign, so parameters whose gradient is tiny against the rounding are judged by m and v.
+    let lr = config.lr_at(step);
+    assert!(after.params.iter().all(|p| p.is_finite()), "updated parameters hold NaN or infinity");
+    let g_rms = (want.grad.iter().map(|g| g * g).sum::<f64>() / n as f64).sqrt();
+    let mut ambiguous = 0;
+    for (i, g) in want.grad.iter().enumerate() {
+        let (got, exp) = (after.params[i] as f64 - params[i] as f64, cpu.params[i] - params[i] as f64);
+        if *g != 0.0 && g.abs() < 1e-4 * g_rms {
+            ambiguous += 1;
+            continue;
+        }
+        // Entries no sample touched (gradient exactly zero) must not move at all.
+        assert!((got - exp).abs() <= 1e-3 * lr, "param {i}: update {got} vs reference {exp} (grad {g})");
+    }
+    assert!(ambiguous < n / 20, "{ambiguous} of {n} parameters with tiny gradients");
+    assert_close("adam m", &after.m, &cpu.m, 1e-3, 0.1);
+    // v holds g^2: the gradient's error doubled.
+    assert_close("adam v", &after.v, &cpu.v, 2e-3, 0.1);
+}
+
+/// A step without and one with an occupancy update, both at later step numbers (the learning
+/// rate's decay and Adam's bias corrections matter), from a grid and parameters a few real
+/// steps produced.
+#[test]
+fn ngp_step_matches_reference() {
+    let mut r = rng("ngp_step");
+    let (cams, imgs) = views(&mut r, 5, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = tiny_config(r.next_u64() as u32, &cams);
+    let ctx = context();
+    let mut warm =
+        NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &initial(&config), None).unwrap();
+    for _ in 0..2 {
+        warm.step().unwrap();
+    }
+    let ck = warm.checkpoint().unwrap();
+    drop(warm);
+    let occ = ck.occupancy.unwrap();
+    for step in [7, 16] {
+        check_step(&ctx, &config, &cams, &refs, &ck.state.params, &occ, step);
+    }
+}
+
+fn occupied(bits: &[u32]) -> u32 {
+    bits.iter().map(|w| w.count_ones()).sum()
+}
+
+/// `steps` straight against `steps / 2`, a checkpoint through bytes, a new learner, and the
+/// rest. The split is not a multiple of 16 past step 16: the ray count adapted there is not
+/// part of a checkpoint (a resumed learner starts from the initial count).
+#[test]
+fn ngp_resume_matches_uninterrupted() {
+    let mut r = rng("ngp_resume");
+    let (cams, imgs) = views(&mut r, 4, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = tiny_config(r.next_u64() as u32, &cams);
+    let ctx = context();
+    // 20 steps: two occupancy updates (0, 16) and a ray-count adaptation (16).
+    let steps = 20;
+    let start = initial(&config);
+    let mut straight = NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &start, None).unwrap();
+    for _ in 0..steps {
+        straight.step().unwrap();
+    }
+    let mut first = NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &start, None).unwrap();
+    for _ in 0..steps / 2 {
+        first.step().unwrap();
+    }
+    let bytes = first.checkpoint().unwrap().to_bytes().unwrap();
+    drop(first);
+    let mid = Checkpoint::from_bytes(&bytes, Path::new("resume.ckpt")).unwrap();
+    let ModelConfig::Ngp(loaded) = &mid.model else { panic!("an ngp checkpoint loads as {:?}", mid.model) };
+    assert_eq!(loaded, &config);
+    assert_eq!(mid.state.step, steps / 2);
+    let mut resumed =
+        NgpLearner::new(ctx, loaded.clone(), &cams, &refs, &mid.state, mid.occupancy.as_ref()).unwrap();
+    for _ in 0..steps / 2 {
+        resumed.step().unwrap();
+    }
+    assert_eq!(resumed.n_rays(), straight.n_rays(), "the adapted ray count");
+    let (a, b) = (resumed.state().unwrap(), straight.state().unwrap());
+    assert_eq!(a.step, b.step);
+    // Both runs execute the same kernels on the same inputs; only the hash grid's float-atomic
+    // gradient sums may round in another order, a relative 1e-6 or so of a gradient per step,
+    // which Adam turns into at most about that fraction of one step's update (≤ lr). 1e-3 lr
+    // over the 10 steps leaves room for that and still fails on any real divergence (a
+    // different sample, ray or grid state moves parameters by a sizeable part of lr).
+    let tol = 1e-3 * config.lr;
+    for (i, (p, q)) in a.params.iter().zip(&b.params).enumerate() {
+        assert!(p.is_finite() && (p - q).abs() as f64 <= tol, "param {i}: resumed {p} vs straight {q}");
+    }
+    assert_close("adam m", &a.m, &f64s(&b.m), 1e-3, 0.1);
+    assert_close("adam v", &a.v, &f64s(&b.v), 2e-3, 0.1);
+    let (oa, ob) = (resumed.occupancy().unwrap(), straight.occupancy().unwrap());
+    // The densities come from the (equal within tol) parameters at step 16.
+    assert_close("occupancy density", &oa.density, &f64s(&ob.density), 1e-4, 1e-3);
+    let thr = threshold(straight.grid.read_mean(straight.context()).unwrap());
+    assert_bits(&oa.bits, &ob.bits, &ob.density, thr, 1e-3);
+    assert!(occupied(&ob.bits) > 0, "an empty grid");
+}
+
+/// A checkpoint saved and loaded is the same checkpoint, occupancy grid included, and the
+/// `Model` loaded from it renders what the learner renders.
+#[test]
+fn ngp_checkpoint_round_trip() {
+    let mut r = rng("ngp_checkpoint");
+    let (cams, imgs) = views(&mut r, 3, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = tiny_config(r.next_u64() as u32, &cams);
+    let ctx = context();
+    let mut learner =
+        NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &initial(&config), None).unwrap();
+    for _ in 0..3 {
+        learner.step().unwrap();
+    }
+    let ck = learner.checkpoint().unwrap();
+    let occ = ck.occupancy.as_ref().expect("an ngp checkpoint holds its occupancy grid");
+    let cells = config.occupancy_res.pow(3) as usize;
+    assert_eq!((occ.density.len(), occ.bits.len()), (cells, cells / 32));
+    assert!(occupied(&occ.bits) > 0 && occ.density.iter().any(|&d| d > 0.0), "a grid never updated");
+    let back = Checkpoint::from_bytes(&ck.to_bytes().unwrap(), Path::new("round-trip.ckpt")).unwrap();
+    assert_eq!(back, ck, "the checkpoint changed through its bytes");
+
+    let model = Model::from_checkpoint(ctx, &back, RenderOptions::default()).unwrap();
+    let cam = &cams[r.next_u64() as usize % cams.len()];
+    let view = model.render(cam, &mut |_, _| {}).unwrap();
+    let n = cam.pixels() as usize;
+    assert_eq!((view.width, view.height), (cam.width, cam.height));
+    assert_eq!((view.rgb.len(), view.opacity.len(), view.depth.len()), (n, n, n));
+    let rgb: Vec<f32> = view.rgb.iter().flatten().copied().collect();
+    assert!(rgb.iter().chain(&view.opacity).chain(&view.depth).all(|v| v.is_finite()), "non-finite pixels");
+    assert!(view.opacity.iter().any(|&a| a > 0.0), "the model renders nothing");
+    // The learner's own render of the same state: the same renderer on the same buffers.
+    let want = learner.render(cam).unwrap();
+    let f = |v: &[f32]| f64s(v);
+    assert_close("rgb", &rgb, &f(&want.rgb.iter().flatten().copied().collect::<Vec<_>>()), 1e-5, 1e-3);
+    assert_close("opacity", &view.opacity, &f(&want.opacity), 1e-5, 1e-3);
+    assert_close("depth", &view.depth, &f(&want.depth), 1e-5, 1e-3);
+}
