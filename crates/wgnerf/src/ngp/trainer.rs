@@ -130,15 +130,6 @@ impl NgpLearner {
             )));
         }
         crate::trainer::check_views(cameras, images, &ctx)?;
-        let cube = config.cube()?;
-        let res = config.occupancy_res;
-        let dt = cube.dt(config.steps_per_diagonal);
-        let mask = visible_cells(cameras, &cube, res);
-        let grid = OccupancyGrid::new(&ctx, cube, res, &mask, dt)?;
-        if let Some(o) = occupancy {
-            grid.restore(&ctx, o)?;
-        }
-
         // Capacity: the target samples with slack, within one storage binding of the widest
         // per-sample buffer (the colour MLP's activations).
         let binding = ctx.limits.max_storage_buffer_binding_size;
@@ -159,6 +150,47 @@ impl NgpLearner {
         let s = capacity as u64;
         let r = max_rays as u64;
         let e = field.enc_width() as u64;
+        // Everything this trainer allocates, checked against the adapter and the host first.
+        let cells = (config.occupancy_res as u64).pow(3);
+        let chunk = (POINT_CHUNK as u64).min(cells);
+        let wgrad_slices = s.div_ceil(256);
+        let (dw, cw) = (field.density.n_params() as u64, field.colour.n_params() as u64);
+        let sizes = [
+            ("samples", s * 32),
+            ("encoding", s * e * 4),
+            ("encoding gradient", s * e * 4),
+            ("geometry features", s * GEO_WIDTH as u64 * 4),
+            ("geometry gradient", s * GEO_FEATURES as u64 * 4),
+            ("colours", s * 16),
+            ("colour gradient", s * 16),
+            ("density gradient", s * 4),
+            ("density MLP activations", s * field.density.acts_width() as u64 * 4),
+            ("colour MLP activations", s * field.colour.acts_width() as u64 * 4),
+            ("density MLP gradients", s * field.density.dz_width() as u64 * 4),
+            ("colour MLP gradients", s * field.colour.dz_width() as u64 * 4),
+            ("density weight-gradient partials", wgrad_slices * dw * 4),
+            ("colour weight-gradient partials", wgrad_slices * cw * 4),
+            ("rays", r * 32),
+            ("targets and ray ranges", r * 36),
+            ("parameters", n as u64 * 4),
+            ("gradient", n as u64 * 4),
+            ("Adam first moments", n as u64 * 4),
+            ("Adam second moments", n as u64 * 4),
+            ("occupancy points", cells * 16),
+            ("occupancy density and its update", cells * 12),
+            ("occupancy update's encodings", chunk * e * 4),
+        ];
+        let image_bytes = images.iter().map(|i| i.len() as u64).sum();
+        crate::memory::Budget::of(&ctx).check("ngp training", &sizes, image_bytes)?;
+        let cube = config.cube()?;
+        let res = config.occupancy_res;
+        let dt = cube.dt(config.steps_per_diagonal);
+        let mask = visible_cells(cameras, &cube, res);
+        let grid = OccupancyGrid::new(&ctx, cube, res, &mask, dt)?;
+        if let Some(o) = occupancy {
+            grid.restore(&ctx, o)?;
+        }
+
         let storage = |label: &str, bytes: u64| ctx.storage(label, bytes);
         // Zeroed: a learner resumed at a multiple of ADAPT_EVERY reads it before any step
         // wrote it, and an empty record leaves the initial ray count.
