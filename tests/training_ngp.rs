@@ -139,8 +139,10 @@ fn check_step(
         "rays",
         &gpu_rays.iter().flatten().copied().collect::<Vec<_>>(),
         &flat(&cpu_rays),
-        1e-5,
-        1e-3,
+        // As the seed's ray test: f32 rounding of the direction's components, judged against
+        // a floor of 1% of their scale (a component near zero has no relative precision).
+        1e-4,
+        1e-2,
     );
     let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
     let want = train_step(config, &field, &gpu_rays, &targets, &occ_after.bits, learner.capacity(), &mut cpu)
