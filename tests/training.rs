@@ -1,38 +1,11 @@
 //! Whole training steps on the GPU against the CPU reference step, and resuming.
 
-use std::sync::Arc;
-
-use glam::DVec3;
-use wgnerf::camera::Camera;
 use wgnerf::config::{SampleFrom, TrainConfig};
 use wgnerf::cpu::step::{train_step, State};
-use wgnerf::gpu::GpuContext;
 use wgnerf::network::NetConfig;
-use wgnerf::rng::SplitMix64;
 use wgnerf::trainer::{SeedLearner, TrainState, Trainer};
 use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
-use wgnerf_tests::{assert_close, norm_rel_err, rng};
-
-fn context() -> Arc<GpuContext> {
-    let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
-    ctx.poison_new_buffers = true;
-    Arc::new(ctx)
-}
-
-/// Cameras around the origin with f32-exact poses, and random RGBA images.
-fn views(r: &mut SplitMix64, n: usize, w: u32, h: u32) -> (Vec<Camera>, Vec<Vec<u8>>) {
-    let cams = (0..n)
-        .map(|i| {
-            let a = i as f64 / n as f64 * std::f64::consts::TAU;
-            let eye = DVec3::new(a.cos() * 4.0, a.sin() * 4.0, 1.0 + r.range(-0.5, 0.5));
-            let mut c = Camera::look_at(eye, DVec3::ZERO, DVec3::Z, 1.2 * w as f64, w, h);
-            c.c2w = c.c2w.as_mat4().as_dmat4();
-            c
-        })
-        .collect();
-    let imgs = (0..n).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
-    (cams, imgs)
-}
+use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
 
 fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
     TrainConfig {

@@ -17,6 +17,30 @@ pub fn ctx() -> &'static GpuContext {
     })
 }
 
+/// A fresh GPU context of its own (poisoning every buffer it creates), for tests that need one
+/// per learner.
+pub fn context() -> std::sync::Arc<GpuContext> {
+    let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+    ctx.poison_new_buffers = true;
+    std::sync::Arc::new(ctx)
+}
+
+/// `n` cameras around the origin with f32-exact poses, and random RGBA images of `w`×`h`.
+pub fn views(r: &mut SplitMix64, n: usize, w: u32, h: u32) -> (Vec<wgnerf::camera::Camera>, Vec<Vec<u8>>) {
+    use glam::DVec3;
+    let cams = (0..n)
+        .map(|i| {
+            let a = i as f64 / n as f64 * std::f64::consts::TAU;
+            let eye = DVec3::new(a.cos() * 4.0, a.sin() * 4.0, 1.0 + r.range(-0.5, 0.5));
+            let mut c = wgnerf::camera::Camera::look_at(eye, DVec3::ZERO, DVec3::Z, 1.2 * w as f64, w, h);
+            c.c2w = c.c2w.as_mat4().as_dmat4();
+            c
+        })
+        .collect();
+    let imgs = (0..n).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
+    (cams, imgs)
+}
+
 /// A generator seeded from the clock (printed, so a failure can be replayed with
 /// `WGNERF_TEST_SEED`), so every run draws fresh inputs.
 pub fn rng(test: &str) -> SplitMix64 {
