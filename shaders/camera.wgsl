@@ -72,3 +72,16 @@ fn draw(g: u32, n: u32, key: u32) -> u32 {
     }
     return permute(g % m, m, k);
 }
+
+// `image` value that draws a step's rays from all training images.
+const ALL_IMAGES: u32 = 0xffffffffu;
+
+// The (image, pixel) that global ray g of a training step draws (rng's train_pixel): without
+// replacement from image `image`, or from the pixels of all `n_images` images.
+fn step_pixel(g: u32, pixels_per_image: u32, image: u32, n_images: u32, key: u32) -> vec2<u32> {
+    if (image == ALL_IMAGES) {
+        let q = draw(g, pixels_per_image * n_images, key);
+        return vec2<u32>(q / pixels_per_image, q % pixels_per_image);
+    }
+    return vec2<u32>(image, draw(g, pixels_per_image, key));
+}

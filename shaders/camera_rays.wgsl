@@ -15,8 +15,6 @@ struct RayGen {
     use_list: u32, // render: pixels come from `pixels[first + i]`
 }
 
-const ALL_IMAGES: u32 = 0xffffffffu;
-
 @group(0) @binding(0) var<uniform> gen: RayGen;
 @group(0) @binding(1) var<storage, read> batch: Batch;
 @group(0) @binding(2) var<storage, read> cameras: array<Camera>;
@@ -37,16 +35,10 @@ fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     if (i >= batch.n_rays) {
         return;
     }
-    let pixels_per_image = cameras[0].size.x * cameras[0].size.y;
-    var img = gen.image;
-    var pix = 0u;
-    if (img == ALL_IMAGES) {
-        let q = draw(i, pixels_per_image * gen.n_images, gen.key);
-        img = q / pixels_per_image;
-        pix = q % pixels_per_image;
-    } else {
-        pix = draw(i, pixels_per_image, gen.key);
-    }
+    let pixels = cameras[0].size.x * cameras[0].size.y;
+    let drawn = step_pixel(i, pixels, gen.image, gen.n_images, gen.key);
+    let img = drawn.x;
+    let pix = drawn.y;
     let cam = cameras[img];
     let px = pix % cam.size.x;
     let py = pix / cam.size.x;

@@ -19,8 +19,6 @@ struct Sampling {
     _p2: u32,
 }
 
-const ALL_IMAGES: u32 = 0xffffffffu;
-
 @group(0) @binding(0) var<uniform> smp: Sampling;
 @group(0) @binding(1) var<uniform> chunk: Chunk;
 @group(0) @binding(2) var<storage, read> cameras: array<Camera>;
@@ -52,17 +50,10 @@ fn train_rays(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         return;
     }
     let g = chunk.ray_offset + i;
-    let first = cameras[0];
-    let pixels = first.size.x * first.size.y;
-    var img = smp.image;
-    var pix = 0u;
-    if (img == ALL_IMAGES) {
-        let q = draw(g, pixels * smp.n_images, smp.key);
-        img = q / pixels;
-        pix = q % pixels;
-    } else {
-        pix = draw(g, pixels, smp.key);
-    }
+    let pixels = cameras[0].size.x * cameras[0].size.y;
+    let drawn = step_pixel(g, pixels, smp.image, smp.n_images, smp.key);
+    let img = drawn.x;
+    let pix = drawn.y;
     let cam = cameras[img];
     let px = pix % cam.size.x;
     let py = pix / cam.size.x;
