@@ -222,12 +222,12 @@ fn host_mirrors_match_the_shaders() {
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }
 
-/// The generated fused MLP kernels of every supported spec, with and without the optional
-/// bindings, validate and bind at most 8 storage buffers.
+/// The generated fused MLP kernels of every supported spec in both styles, with and without
+/// the optional bindings, validate and bind at most 8 storage buffers.
 #[test]
 fn generated_fused_mlp_kernels_validate() {
     use wgnerf::kernels::dispatch_args::Count;
-    use wgnerf::mlp::{self, Cols, DySource, GradIo, MlpIo, MlpSpec, OutActivation};
+    use wgnerf::mlp::{Cols, DySource, GradIo, MlpIo, MlpSpec, MlpStyle, OutActivation};
     use wgnerf::shaders::{storage_buffers_of, validate_source};
     let small = MlpSpec {
         n_in: 5,
@@ -244,7 +244,13 @@ fn generated_fused_mlp_kernels_validate() {
         MlpSpec::seed_colour(),
         small,
     ];
-    for spec in specs {
+    // The lanes style only where a CPU rasterizer's 32 KiB of workgroup memory holds the weights.
+    let lanes_fit = |s: &MlpSpec| wgnerf::mlp::lanes::workgroup_bytes(s) <= 32 << 10;
+    let cases = specs.into_iter().flat_map(|s| {
+        let lanes = lanes_fit(&s).then(|| (s.clone(), MlpStyle::Lanes));
+        [(s, MlpStyle::Tiled)].into_iter().chain(lanes)
+    });
+    for (spec, style) in cases {
         spec.validate().unwrap();
         for count in [Count::Samples, Count::Points] {
             let io = MlpIo {
@@ -256,16 +262,16 @@ fn generated_fused_mlp_kernels_validate() {
             let dy_a = DySource { at: Cols { col: 0, stride: 4 }, out: 0, width: spec.n_out.min(4) };
             let dy_b = DySource { at: Cols { col: 0, stride: 1 }, out: 0, width: 1 };
             let mut sources = vec![
-                ("forward", mlp::forward_source(&spec, &io, true)),
-                ("inference", mlp::forward_source(&spec, &io, false)),
-                ("weight_grad", mlp::weight_grad_source(&spec, &io, 1000)),
+                ("forward", style.forward_source(&spec, &io, true)),
+                ("inference", style.forward_source(&spec, &io, false)),
+                ("weight_grad", style.weight_grad_source(&spec, &io, 1000)),
             ];
             for (b, n_dx) in [(None, 0), (Some(dy_b), spec.n_in), (Some(dy_b), spec.n_in / 2)] {
                 let grads = GradIo { dy_a, dy_b: b, dx: Cols { col: 0, stride: spec.n_in }, n_dx };
-                sources.push(("backward", mlp::backward_source(&spec, &io, &grads)));
+                sources.push(("backward", style.backward_source(&spec, &io, &grads)));
             }
             for (what, src) in sources {
-                let label = format!("{what} {spec:?}");
+                let label = format!("{what} {style:?} {spec:?}");
                 if let Err(e) = validate_source(&label, &src, &[]) {
                     panic!("{e}\n{src}");
                 }

@@ -4,7 +4,7 @@ use wgnerf::kernels::fused_mlp::{
     BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
 };
 use wgnerf::kernels::BatchGpu;
-use wgnerf::mlp::{Cols, DySource, GradIo, MlpIo, MlpSpec, OutActivation};
+use wgnerf::mlp::{lanes, Cols, DySource, GradIo, MlpIo, MlpSpec, MlpStyle, OutActivation};
 use wgnerf::rng::SplitMix64;
 use wgnerf_tests::{as_f32, assert_close, ctx, norm_rel_err, rng, rounded, run, uniform};
 
@@ -25,6 +25,17 @@ fn cases() -> Vec<(MlpSpec, u32)> {
         (MlpSpec::seed_colour(), 128),
         (small, 0),
     ]
+}
+
+/// The styles `spec` can be built in on this adapter: tiled always, lanes where its weights
+/// fit workgroup memory.
+fn styles(spec: &MlpSpec) -> Vec<MlpStyle> {
+    let fits = lanes::workgroup_bytes(spec) <= ctx().limits.max_compute_workgroup_storage_size;
+    let mut v = vec![MlpStyle::Tiled];
+    if fits {
+        v.push(MlpStyle::Lanes);
+    }
+    v
 }
 
 /// Rows of `stride` floats, random everywhere (so reads outside the named columns show).
@@ -133,7 +144,7 @@ struct Results {
 }
 
 /// Runs the three passes, direct or indirect (weight gradients sized for `capacity`).
-fn run_gpu(t: &Setup, indirect: bool, capacity: u32) -> Results {
+fn run_gpu(t: &Setup, indirect: bool, capacity: u32, style: MlpStyle) -> Results {
     let ctx = ctx();
     let spec = &t.spec;
     let n = t.n as u32;
@@ -148,9 +159,9 @@ fn run_gpu(t: &Setup, indirect: bool, capacity: u32) -> Results {
     let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
     let grad = ctx.storage("grad", t.store.len() as u64 * 4);
 
-    let fwd = FusedForward::new(ctx, spec, &t.io, true).unwrap();
-    let bwd = FusedBackward::new(ctx, spec, &t.io, &t.grads).unwrap();
-    let wg = FusedWeightGrad::new(ctx, spec, &t.io, capacity).unwrap();
+    let fwd = FusedForward::with_style(ctx, spec, &t.io, true, style).unwrap();
+    let bwd = FusedBackward::with_style(ctx, spec, &t.io, &t.grads, style).unwrap();
+    let wg = FusedWeightGrad::with_style(ctx, spec, &t.io, capacity, style).unwrap();
     let partials = ctx.storage("partials", wg.partials_len() * 4);
     let fb =
         fwd.bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
@@ -193,9 +204,9 @@ fn run_gpu(t: &Setup, indirect: bool, capacity: u32) -> Results {
 
 /// Forward, backward and weight gradients against the reference; the inference forward
 /// against the training one.
-fn check_against_reference(t: &Setup, got: &Results) {
+fn check_against_reference(t: &Setup, got: &Results, style: MlpStyle) {
     let spec = &t.spec;
-    let what = format!("{spec:?}");
+    let what = format!("{style:?} {spec:?}");
     let (acts, y) = reference::forward(spec, t.block(), &t.x_dense());
     assert_close(&format!("y {what}"), &columns_f32(&got.y, t.n, t.io.y, spec.n_out), &y, 1e-4, 1e-2);
     assert_close(&format!("acts {what}"), &got.acts, &acts, 1e-4, 1e-2);
@@ -254,16 +265,18 @@ fn check_finite_differences(r: &mut SplitMix64, t: &Setup, got: &Results) {
     }
 }
 
-/// Forward, backward and weight gradients of one spec against the reference and finite
-/// differences: 70 samples (a partial last tile), weight gradients sized for 600 (slices past
-/// the batch).
+/// Forward, backward and weight gradients of one spec in every style against the reference
+/// and finite differences: 70 samples (a partial last tile), weight gradients sized for 2100
+/// (slices past the batch in both styles).
 fn check_spec(i: usize) {
     let mut r = rng("fused_mlp");
     let (spec, n_dx) = cases().swap_remove(i);
-    let t = Setup::new(&mut r, spec, n_dx, 70);
-    let got = run_gpu(&t, false, 600);
-    check_against_reference(&t, &got);
-    check_finite_differences(&mut r, &t, &got);
+    for style in styles(&spec) {
+        let t = Setup::new(&mut r, spec.clone(), n_dx, 70);
+        let got = run_gpu(&t, false, 2100, style);
+        check_against_reference(&t, &got, style);
+        check_finite_differences(&mut r, &t, &got);
+    }
 }
 
 #[test]
@@ -295,7 +308,9 @@ fn fused_mlp_small_odd() {
 fn fused_mlp_inference_matches_training_forward() {
     let ctx = ctx();
     let mut r = rng("fused_mlp inference");
-    for (spec, _) in cases() {
+    for (spec, style) in
+        cases().into_iter().flat_map(|(s, _)| styles(&s).into_iter().map(move |st| (s.clone(), st)))
+    {
         let n = 45u32;
         let mut t = Setup::new(&mut r, spec, 0, n as usize);
         t.io.count = Count::Points;
@@ -303,14 +318,14 @@ fn fused_mlp_inference_matches_training_forward() {
         let params = ctx.storage_init("params", &as_f32(&t.store));
         let x = ctx.storage_init("x", &as_f32(&t.x));
         let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
-        let fwd = FusedForward::new(ctx, &t.spec, &t.io, false).unwrap();
+        let fwd = FusedForward::with_style(ctx, &t.spec, &t.io, false, style).unwrap();
         let bind =
             fwd.bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: None });
         run(|pass| fwd.record(pass, &bind, n));
         let got = ctx.read_all::<f32>(&y).unwrap();
         let (_, want) = reference::forward(&t.spec, t.block(), &t.x_dense());
         assert_close(
-            &format!("y {:?}", t.spec),
+            &format!("y {style:?} {:?}", t.spec),
             &columns_f32(&got, t.n, t.io.y, t.spec.n_out),
             &want,
             1e-4,
@@ -328,10 +343,13 @@ fn fused_mlp_inference_matches_training_forward() {
 #[test]
 fn fused_mlp_indirect_dispatch_matches_reference() {
     let mut r = rng("fused_mlp indirect");
-    let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 300);
-    // Capacity 1000: four slices, of which the batch fills one and a bit.
-    let got = run_gpu(&t, true, 1000);
-    check_against_reference(&t, &got);
+    // 1300 samples in a capacity of 4000: the tiled style fills five slices of sixteen and a
+    // bit, the lanes style one of four and a bit.
+    let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 1300);
+    for style in styles(&t.spec) {
+        let got = run_gpu(&t, true, 4000, style);
+        check_against_reference(&t, &got, style);
+    }
 }
 
 /// Samples per second of each pass of the ngp MLPs at 65,536 samples (wall clock of
@@ -343,7 +361,10 @@ fn fused_mlp_rates() {
     let ctx = ctx();
     let mut r = rng("fused_mlp rates");
     let n = 65_536usize;
-    for spec in [MlpSpec::ngp_density(), MlpSpec::ngp_colour()] {
+    for (spec, style) in [MlpSpec::ngp_density(), MlpSpec::ngp_colour()]
+        .into_iter()
+        .flat_map(|s| styles(&s).into_iter().map(move |st| (s.clone(), st)))
+    {
         let t = Setup::new(&mut r, spec, 16, n);
         let batch =
             ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n as u32, n_points: 0, _pad: 0 }]);
@@ -356,9 +377,9 @@ fn fused_mlp_rates() {
         let dz = ctx.storage("dz", n as u64 * t.spec.dz_width() as u64 * 4);
         let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
         let grad = ctx.storage("grad", t.store.len() as u64 * 4);
-        let fwd = FusedForward::new(ctx, &t.spec, &t.io, true).unwrap();
-        let bwd = FusedBackward::new(ctx, &t.spec, &t.io, &t.grads).unwrap();
-        let wg = FusedWeightGrad::new(ctx, &t.spec, &t.io, n as u32).unwrap();
+        let fwd = FusedForward::with_style(ctx, &t.spec, &t.io, true, style).unwrap();
+        let bwd = FusedBackward::with_style(ctx, &t.spec, &t.io, &t.grads, style).unwrap();
+        let wg = FusedWeightGrad::with_style(ctx, &t.spec, &t.io, n as u32, style).unwrap();
         let partials = ctx.storage("partials", wg.partials_len() * 4);
         let fb = fwd
             .bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
@@ -403,7 +424,7 @@ fn fused_mlp_rates() {
         let tw = time(&|p| wg.record(p, &wb, n as u32));
         let gf = t.spec.forward_flops() as f64 * n as f64 / 1e9;
         println!(
-            "{:?}: forward {:.0} samples/s ({:.2} GFLOP/s), backward {:.0}/s, weight grads {:.0}/s, all three {:.0}/s",
+            "{style:?} {:?}: forward {:.0} samples/s ({:.2} GFLOP/s), backward {:.0}/s, weight grads {:.0}/s, all three {:.0}/s",
             t.spec,
             n as f64 / tf,
             gf / tf,

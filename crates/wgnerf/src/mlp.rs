@@ -15,6 +15,98 @@ use std::fmt::Write as _;
 use crate::error::{Error, Result};
 use crate::kernels::dispatch_args::Count;
 
+pub mod lanes;
+
+/// How the fused kernels map work to invocations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MlpStyle {
+    /// A neuron per invocation over tiles of `TILE` samples (tiny-cuda-nn's layout): for GPUs.
+    Tiled,
+    /// A sample per invocation, weights staged in workgroup memory (`lanes`): for CPU
+    /// rasterizers, whose lanes are SIMD registers.
+    Lanes,
+}
+
+impl MlpStyle {
+    /// `Lanes` on a CPU rasterizer when all of `spec`'s weights fit its workgroup memory,
+    /// else `Tiled`; `WGNERF_MLP=tiled|lanes` forces one (for side-by-side benchmarks).
+    pub fn pick(ctx: &crate::gpu::GpuContext, spec: &MlpSpec) -> Self {
+        let fits = lanes::workgroup_bytes(spec) <= ctx.limits.max_compute_workgroup_storage_size;
+        match std::env::var("WGNERF_MLP").as_deref() {
+            Ok("tiled") => MlpStyle::Tiled,
+            Ok("lanes") if fits => MlpStyle::Lanes,
+            _ if fits && ctx.adapter.device_type == "Cpu" => MlpStyle::Lanes,
+            _ => MlpStyle::Tiled,
+        }
+    }
+
+    /// Samples one workgroup of the forward and backward kernels handles.
+    pub fn group_samples(self) -> u32 {
+        match self {
+            MlpStyle::Tiled => TILE,
+            MlpStyle::Lanes => lanes::LANES,
+        }
+    }
+
+    /// Samples per split-K slice of the weight gradients.
+    pub fn slice_rows(self) -> u32 {
+        match self {
+            MlpStyle::Tiled => SLICE_ROWS,
+            MlpStyle::Lanes => lanes::SLICE_ROWS,
+        }
+    }
+
+    /// Split-K slices for up to `max_samples` samples.
+    pub fn slices(self, max_samples: u32) -> u32 {
+        max_samples.div_ceil(self.slice_rows()).max(1)
+    }
+
+    /// Invocations per workgroup of the forward and backward kernels.
+    pub fn workgroup_size(self, spec: &MlpSpec) -> u32 {
+        match self {
+            MlpStyle::Tiled => spec.workgroup_size(),
+            MlpStyle::Lanes => lanes::LANES,
+        }
+    }
+
+    /// Workgroup memory of the forward and backward kernels, in bytes.
+    pub fn workgroup_bytes(self, spec: &MlpSpec, backward: bool) -> u32 {
+        match (self, backward) {
+            (MlpStyle::Tiled, false) => spec.forward_workgroup_bytes(),
+            (MlpStyle::Tiled, true) => spec.backward_workgroup_bytes(),
+            (MlpStyle::Lanes, _) => lanes::workgroup_bytes(spec),
+        }
+    }
+
+    pub fn wgrad_tasks_per_slice(self, spec: &MlpSpec) -> u32 {
+        match self {
+            MlpStyle::Tiled => spec.wgrad_tasks_per_slice(),
+            MlpStyle::Lanes => lanes::wgrad_tasks_per_slice(spec),
+        }
+    }
+
+    pub fn forward_source(self, spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
+        match self {
+            MlpStyle::Tiled => forward_source(spec, io, training),
+            MlpStyle::Lanes => lanes::forward_source(spec, io, training),
+        }
+    }
+
+    pub fn backward_source(self, spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
+        match self {
+            MlpStyle::Tiled => backward_source(spec, io, grads),
+            MlpStyle::Lanes => lanes::backward_source(spec, io, grads),
+        }
+    }
+
+    pub fn weight_grad_source(self, spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> String {
+        match self {
+            MlpStyle::Tiled => weight_grad_source(spec, io, max_samples),
+            MlpStyle::Lanes => lanes::weight_grad_source(spec, io, max_samples),
+        }
+    }
+}
+
 /// Samples one workgroup of the forward and backward kernels handles.
 pub const TILE: u32 = 32;
 /// Samples per split-K slice of the weight gradients.
@@ -273,11 +365,6 @@ impl MlpSpec {
     /// Split-K slices for up to `max_samples` samples.
     pub fn slices(max_samples: u32) -> u32 {
         max_samples.div_ceil(SLICE_ROWS).max(1)
-    }
-
-    /// Floats of the weight-gradient partial sums for up to `max_samples` samples.
-    pub fn partials_len(&self, max_samples: u32) -> u64 {
-        Self::slices(max_samples) as u64 * self.n_params() as u64
     }
 
     /// Weight-gradient tasks per slice, each (layer, source part, k block, j block).
@@ -870,15 +957,24 @@ fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         "        default: {{}}
     }}
     task(slice, row_end, t, p);
-}}
+}}"
+    );
+    reduce_entry(&mut s, io, np, SLICE_ROWS, MlpSpec::slices(max_samples) * SLICE_ROWS);
+    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+}
 
-@compute @workgroup_size(256)
+/// The `reduce` entry point of the weight gradients: overwrites `grad[offset .. offset +
+/// np)` with the sum of the live slices (of `slice_rows` samples, `cap` at most) of `partials`.
+fn reduce_entry(s: &mut String, io: &MlpIo, np: u32, slice_rows: u32, cap: u32) {
+    let _ = writeln!(
+        s,
+        "@compute @workgroup_size(256)
 fn reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
     let p = group_index(wid) * 256u + t;
     if (p >= {np}u) {{
         return;
     }}
-    let live = (min(batch.{cf}, {cap}u) + {SLICE_ROWS}u - 1u) / {SLICE_ROWS}u;
+    let live = (min(batch.{cf}, {cap}u) + {slice_rows}u - 1u) / {slice_rows}u;
     var sum = 0.0;
     for (var s = 0u; s < live; s++) {{
         sum += partials[s * {np}u + p];
@@ -886,8 +982,6 @@ fn reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
     grad[{off}u + p] = sum;
 }}",
         cf = count_field(io.count),
-        cap = MlpSpec::slices(max_samples) * SLICE_ROWS,
         off = io.offset
     );
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
 }
