@@ -111,7 +111,8 @@ pub struct Settings {
     /// ngp: cells per side of the occupancy grid [128].
     #[arg(long)]
     pub occupancy_res: Option<u32>,
-    /// ngp: march steps along the scene cube's diagonal [1024].
+    /// ngp: march steps along the scene cube's diagonal [two a pixel footprint of the
+    /// training views at the cube's centre, 256 to 1024].
     #[arg(long)]
     pub steps_per_diagonal: Option<u32>,
     /// ngp: the photometric loss, l2 or huber [l2].
@@ -644,7 +645,9 @@ impl TrainArgs {
             }
             ModelConfig::Ngp(c) => {
                 let (cams, _) = dataset.training_views();
-                c.cube = Some(scene_cube(dataset.scene_box, &cams)?);
+                let cube = scene_cube(dataset.scene_box, &cams)?;
+                c.steps_per_diagonal = cube.footprint_steps(&cams);
+                c.cube = Some(cube);
             }
         }
         let base = RunConfig {

@@ -78,6 +78,26 @@ impl SceneCube {
     pub fn dt(&self, steps_per_diagonal: u32) -> f32 {
         (3f64.sqrt() * self.size as f64 / steps_per_diagonal as f64) as f32
     }
+
+    /// Steps along the diagonal that put two samples in each pixel's footprint at the cube's
+    /// centre for the median of `cams` (a multiple of 64 in [256, `STEPS_PER_DIAGONAL`]):
+    /// finer steps cost samples without adding detail the images hold, so low-resolution
+    /// captures train on more rays a step.
+    pub fn footprint_steps(&self, cams: &[Camera]) -> u32 {
+        let centre = DVec3::from(self.lo.map(|v| v as f64)) + DVec3::splat(self.size as f64 * 0.5);
+        let diagonal = 3f64.sqrt() * self.size as f64;
+        let mut pixels: Vec<f64> = cams
+            .iter()
+            .map(|c| c.fx.max(c.fy) * diagonal / (c.origin() - centre).length().max(1e-9))
+            .filter(|p| p.is_finite())
+            .collect();
+        if pixels.is_empty() {
+            return STEPS_PER_DIAGONAL;
+        }
+        pixels.sort_by(f64::total_cmp);
+        let steps = (2.0 * pixels[pixels.len() / 2]).ceil().min(STEPS_PER_DIAGONAL as f64) as u32;
+        steps.next_multiple_of(64).clamp(256, STEPS_PER_DIAGONAL)
+    }
 }
 
 /// The cells some camera sees, as a bitfield (cell c: word c/32, bit c%32): a cell is seen
