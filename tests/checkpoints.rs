@@ -9,10 +9,17 @@ use wgnerf::trainer::TrainState;
 use wgnerf_tests::scratch;
 
 fn sample() -> Checkpoint {
-    let config = TrainConfig {
-        net: NetConfig { hidden: 16, layers: 2, skip: 1, pos_freqs: 2, dir_freqs: 1 },
-        ..TrainConfig::default()
-    };
+    let config = wgnerf_tests::with!(
+        TrainConfig::default(),
+        net = wgnerf_tests::with!(
+            NetConfig::default(),
+            hidden = 16,
+            layers = 2,
+            skip = 1,
+            pos_freqs = 2,
+            dir_freqs = 1
+        )
+    );
     let mut state = TrainState::initial(&config).unwrap();
     state.step = 1234;
     state.m.iter_mut().enumerate().for_each(|(i, m)| *m = i as f32 * 1e-3);

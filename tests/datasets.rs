@@ -248,7 +248,7 @@ fn every_format_gives_back_the_cameras_it_was_written_from() {
     // instant-ngp: JPEG, one file, every 2nd view held out, the aabb_scale 4 box.
     let d = scratch!("fmt-ngp");
     fixtures::ngp(&d, &cams, "");
-    let ds = load_with(&d, None, &LoadOptions { holdout_every: 2 }).unwrap();
+    let ds = load_with(&d, None, &wgnerf_tests::with!(LoadOptions::default(), holdout_every = 2)).unwrap();
     assert_eq!((ds.train.len(), ds.val.len(), ds.test.len()), (2, 3, 0));
     assert_eq!(ds.val[0].name, "0000");
     for (v, c) in all_views(&ds).iter().zip(&cams) {

@@ -38,7 +38,14 @@ fn context() -> Arc<GpuContext> {
 /// and an occupancy grid of 32³ cells (its updates would otherwise cost more than training).
 #[test]
 fn ngp_builtin_run_reaches_23_db_held_out() {
-    let data = scene::builtin(SceneViews { width: 48, height: 48, train: 40, val: 3, test: 0 });
+    let data = scene::builtin(wgnerf_tests::with!(
+        SceneViews::default(),
+        width = 48,
+        height = 48,
+        train = 40,
+        val = 3,
+        test = 0
+    ));
     let (cams, imgs) = data.training_views();
     let mut config = scene::ngp_config();
     config.samples_per_step = 8192;
@@ -47,8 +54,14 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
     let model = wgnerf::model::ModelConfig::Ngp(config.clone());
     let state = model.initial_state().unwrap();
     let mut learner = NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap();
-    let schedule =
-        Schedule { steps: 240, eval_every: 80, log_every: 40, final_eval: true, max_seconds: None };
+    let schedule = wgnerf_tests::with!(
+        Schedule::default(),
+        steps = 240,
+        eval_every = 80,
+        log_every = 40,
+        final_eval = true,
+        max_seconds = None
+    );
     let mut record = Record::default();
     let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut record).unwrap();
     let val = summary.val_psnr.expect("held-out views have images");

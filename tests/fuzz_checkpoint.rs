@@ -23,10 +23,17 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 fn seed_checkpoint() -> Checkpoint {
-    let config = TrainConfig {
-        net: NetConfig { hidden: 8, layers: 2, skip: 1, pos_freqs: 1, dir_freqs: 1 },
-        ..TrainConfig::default()
-    };
+    let config = wgnerf_tests::with!(
+        TrainConfig::default(),
+        net = wgnerf_tests::with!(
+            NetConfig::default(),
+            hidden = 8,
+            layers = 2,
+            skip = 1,
+            pos_freqs = 1,
+            dir_freqs = 1
+        )
+    );
     let mut state = TrainState::initial(&config).unwrap();
     state.step = 77;
     Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None }

@@ -96,12 +96,19 @@ use wgnerf::trainer::{TrainState, Trainer};
 const SLACK_KB: u64 = 8 << 10;
 
 fn tiny() -> (TrainConfig, Vec<Camera>, Vec<Vec<u8>>) {
-    let config = TrainConfig {
-        net: NetConfig { pos_freqs: 3, dir_freqs: 1, hidden: 16, layers: 2, skip: 0 },
-        batch_rays: 64,
-        samples: 8,
-        ..TrainConfig::default()
-    };
+    let config = wgnerf_tests::with!(
+        TrainConfig::default(),
+        net = wgnerf_tests::with!(
+            NetConfig::default(),
+            pos_freqs = 3,
+            dir_freqs = 1,
+            hidden = 16,
+            layers = 2,
+            skip = 0
+        ),
+        batch_rays = 64,
+        samples = 8
+    );
     let (w, h) = (16, 16);
     let cams: Vec<Camera> = (0..3)
         .map(|i| {
@@ -172,7 +179,7 @@ fn rss_is_flat_over_render_tiles() {
     let state = TrainState::initial(&config).unwrap();
     let ctx = context();
     let trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &state).unwrap();
-    let settings = RenderSettings { tile_rays: 16, ..RenderSettings::of(&config) };
+    let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 16);
     let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
     // 16 tiles a view.
     let n = 2;

@@ -16,8 +16,22 @@ fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64
 fn every_kernel_validates() {
     let configs = [
         NetConfig::default(),
-        NetConfig { hidden: 64, layers: 2, skip: 1, pos_freqs: 0, dir_freqs: 0 },
-        NetConfig { hidden: 256, layers: 8, skip: 4, pos_freqs: 10, dir_freqs: 4 },
+        wgnerf_tests::with!(
+            NetConfig::default(),
+            hidden = 64,
+            layers = 2,
+            skip = 1,
+            pos_freqs = 0,
+            dir_freqs = 0
+        ),
+        wgnerf_tests::with!(
+            NetConfig::default(),
+            hidden = 256,
+            layers = 8,
+            skip = 4,
+            pos_freqs = 10,
+            dir_freqs = 4
+        ),
     ];
     for (name, _, _) in KERNELS {
         let sets: Vec<Vec<(&str, f64)>> = match *name {

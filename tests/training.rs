@@ -8,15 +8,22 @@ use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
 
 fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
-    TrainConfig {
-        net: NetConfig { pos_freqs: 3, dir_freqs: 1, hidden: 32, layers: 3, skip: 1 },
-        batch_rays: 200,
-        samples: 16,
-        chunk_rays: 64, // several chunks, so gradients accumulate across them
-        sample_from,
-        seed,
-        ..TrainConfig::default()
-    }
+    wgnerf_tests::with!(
+        TrainConfig::default(),
+        net = wgnerf_tests::with!(
+            NetConfig::default(),
+            pos_freqs = 3,
+            dir_freqs = 1,
+            hidden = 32,
+            layers = 3,
+            skip = 1
+        ),
+        batch_rays = 200,
+        samples = 16,
+        chunk_rays = 64, // several chunks, so gradients accumulate across them
+        sample_from = sample_from,
+        seed = seed,
+    )
 }
 
 fn check_step(sample_from: SampleFrom) {
@@ -115,7 +122,14 @@ fn checkpoints_without_held_out_views() {
     let ctx = context();
     let mut learner =
         SeedLearner::new(ctx, config.clone(), &cams, &refs, &TrainState::initial(&config).unwrap()).unwrap();
-    let schedule = Schedule { steps: 5, eval_every: 2, log_every: 0, final_eval: true, max_seconds: None };
+    let schedule = wgnerf_tests::with!(
+        Schedule::default(),
+        steps = 5,
+        eval_every = 2,
+        log_every = 0,
+        final_eval = true,
+        max_seconds = None
+    );
     let mut seen = Checkpoints(Vec::new());
     let summary = training::train(&mut learner, &[], &schedule, 0.0, &mut seen).unwrap();
     assert_eq!(seen.0, [2, 4]);

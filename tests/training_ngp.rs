@@ -21,24 +21,25 @@ use wgnerf::training::Learner;
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
 
 fn tiny_config(seed: u32, cams: &[Camera]) -> NgpConfig {
-    NgpConfig {
-        grid: HashGridConfig {
-            levels: 4,
-            features: 2,
-            log2_table: 10,
-            base_resolution: 4,
-            finest_resolution: 32,
-        },
-        density_hidden: 16,
-        colour_hidden: 16,
-        occupancy_res: 16,
+    wgnerf_tests::with!(
+        NgpConfig::default(),
+        grid = wgnerf_tests::with!(
+            HashGridConfig::default(),
+            levels = 4,
+            features = 2,
+            log2_table = 10,
+            base_resolution = 4,
+            finest_resolution = 32,
+        ),
+        density_hidden = 16,
+        colour_hidden = 16,
+        occupancy_res = 16,
         // About 40 samples a ray: the initial 64 rays fit the step's samples.
-        steps_per_diagonal: 64,
-        samples_per_step: 2048,
-        seed,
-        cube: Some(SceneCube::from_cameras(cams).unwrap()),
-        ..NgpConfig::default()
-    }
+        steps_per_diagonal = 64,
+        samples_per_step = 2048,
+        seed = seed,
+        cube = Some(SceneCube::from_cameras(cams).unwrap()),
+    )
 }
 
 fn initial(config: &NgpConfig) -> TrainState {

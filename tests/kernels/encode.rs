@@ -10,7 +10,9 @@ use super::{random_rays, rays_gpu};
 fn check(pos_freqs: u32, dir_freqs: u32, tol: f64) {
     let ctx = ctx();
     let mut r = rng("encode");
-    let net = NetConfig { pos_freqs, dir_freqs, ..NetConfig::default() }.layout().unwrap();
+    let net = wgnerf_tests::with!(NetConfig::default(), pos_freqs = pos_freqs, dir_freqs = dir_freqs)
+        .layout()
+        .unwrap();
     let (n_rays, n_samples) = (37usize, 11usize);
     let rays = random_rays(&mut r, n_rays, n_samples);
     let n = (n_rays * n_samples) as u32;

@@ -7,10 +7,16 @@ use wgnerf_tests::{as_f32, assert_close, ctx, norm_rel_err, rng, run};
 
 /// Coarse levels dense, fine ones hashed.
 fn small() -> HashGridLayout {
-    let layout =
-        HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 4, finest_resolution: 128 }
-            .layout()
-            .unwrap();
+    let layout = wgnerf_tests::with!(
+        HashGridConfig::default(),
+        levels = 6,
+        features = 2,
+        log2_table = 12,
+        base_resolution = 4,
+        finest_resolution = 128
+    )
+    .layout()
+    .unwrap();
     assert!(layout.levels.iter().any(|l| l.dense) && layout.levels.iter().any(|l| !l.dense));
     layout
 }
@@ -291,13 +297,13 @@ fn hash_grid_layout_follows_instant_ngp() {
         assert!(e.contains(flag) && !e.contains('\n'), "{e}");
     };
     let d = HashGridConfig::default();
-    bad(HashGridConfig { levels: 0, ..d }, "--hash-levels");
-    bad(HashGridConfig { levels: 33, ..d }, "--hash-levels");
-    bad(HashGridConfig { log2_table: 9, ..d }, "--hash-table-log2");
-    bad(HashGridConfig { log2_table: 25, ..d }, "--hash-table-log2");
-    bad(HashGridConfig { base_resolution: 1, ..d }, "--hash-base-res");
-    bad(HashGridConfig { finest_resolution: 8, ..d }, "--hash-finest-res");
-    HashGridConfig { levels: 1, finest_resolution: 16, ..d }.layout().unwrap();
+    bad(wgnerf_tests::with!(d, levels = 0), "--hash-levels");
+    bad(wgnerf_tests::with!(d, levels = 33), "--hash-levels");
+    bad(wgnerf_tests::with!(d, log2_table = 9), "--hash-table-log2");
+    bad(wgnerf_tests::with!(d, log2_table = 25), "--hash-table-log2");
+    bad(wgnerf_tests::with!(d, base_resolution = 1), "--hash-base-res");
+    bad(wgnerf_tests::with!(d, finest_resolution = 8), "--hash-finest-res");
+    wgnerf_tests::with!(d, levels = 1, finest_resolution = 16).layout().unwrap();
 }
 
 /// Samples/s of the default grid and two smaller ones on this adapter:
@@ -306,9 +312,11 @@ fn hash_grid_layout_follows_instant_ngp() {
 #[ignore]
 fn hash_grid_throughput() {
     let d = HashGridConfig::default();
-    for config in
-        [d, HashGridConfig { log2_table: 15, ..d }, HashGridConfig { levels: 8, finest_resolution: 256, ..d }]
-    {
+    for config in [
+        d,
+        wgnerf_tests::with!(d, log2_table = 15),
+        wgnerf_tests::with!(d, levels = 8, finest_resolution = 256),
+    ] {
         throughput(config);
     }
 }

@@ -24,8 +24,22 @@ pub fn random_params(r: &mut SplitMix64, net: &NetLayout) -> Vec<f64> {
 pub fn configs() -> Vec<NetConfig> {
     vec![
         NetConfig::default(),
-        NetConfig { pos_freqs: 2, dir_freqs: 1, hidden: 32, layers: 3, skip: 1 },
-        NetConfig { pos_freqs: 0, dir_freqs: 0, hidden: 16, layers: 1, skip: 0 },
+        wgnerf_tests::with!(
+            NetConfig::default(),
+            pos_freqs = 2,
+            dir_freqs = 1,
+            hidden = 32,
+            layers = 3,
+            skip = 1
+        ),
+        wgnerf_tests::with!(
+            NetConfig::default(),
+            pos_freqs = 0,
+            dir_freqs = 0,
+            hidden = 16,
+            layers = 1,
+            skip = 0
+        ),
     ]
 }
 

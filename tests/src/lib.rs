@@ -148,3 +148,14 @@ pub fn scratch_in(base: &str, name: &str) -> std::path::PathBuf {
         .or_else(|| fresh(std::env::temp_dir().join(format!("wgnerf-test-{name}"))))
         .expect("a scratch folder")
 }
+
+/// `base` with fields assigned, for the library's `#[non_exhaustive]` configurations that a
+/// struct expression cannot build outside it: `with!(NetConfig::default(), hidden = 16)`.
+#[macro_export]
+macro_rules! with {
+    ($base:expr, $($field:ident = $value:expr),+ $(,)?) => {{
+        let mut v = $base;
+        $(v.$field = $value;)+
+        v
+    }};
+}

@@ -11,7 +11,7 @@ use wgnerf::config::TrainConfig;
 use wgnerf::kernels::matmul::Matmul;
 use wgnerf::network::{NetConfig, NetLayout};
 use wgnerf::profile::PassTimer;
-use wgnerf::renderer::{RenderSettings, Renderer, DEFAULT_TILE_RAYS};
+use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::scene::{self, SceneViews};
 use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf::{Error, Result};
@@ -155,21 +155,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.model == "ngp" {
         return ngp(&args, ctx);
     }
-    let net = NetConfig {
-        pos_freqs: args.pos_freqs,
-        dir_freqs: args.dir_freqs,
-        hidden: args.hidden,
-        layers: args.layers,
-        skip: args.skip,
-    };
-    let config = TrainConfig {
-        net,
-        batch_rays: args.batch_rays,
-        samples: args.samples,
-        near: scene::NEAR,
-        far: scene::FAR,
-        ..TrainConfig::default()
-    };
+    let mut net = NetConfig::default();
+    net.pos_freqs = args.pos_freqs;
+    net.dir_freqs = args.dir_freqs;
+    net.hidden = args.hidden;
+    net.layers = args.layers;
+    net.skip = args.skip;
+    let mut config = TrainConfig::default();
+    config.net = net;
+    config.batch_rays = args.batch_rays;
+    config.samples = args.samples;
+    config.near = scene::NEAR;
+    config.far = scene::FAR;
     config.validate()?;
     let layout = net.layout()?;
     let timing = if ctx.has_timestamps() { "timestamp queries" } else { "submit and wait" };
@@ -187,7 +184,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         "yardstick": {"rows": args.matmul_rows, "k": args.hidden, "m": args.hidden, "gflops": yard},
     });
     if !args.kernels_only {
-        let views = scene::builtin(SceneViews { width: 100, height: 100, train: 8, val: 1, test: 0 });
+        let views = scene::builtin(SceneViews::new(100, 100, 8, 1, 0));
         let (cams, imgs) = views.training_views();
         let mut trainer =
             Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &TrainState::initial(&config)?)?;
@@ -226,17 +223,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
 
         let side = args.render_size;
         let cam = views.train[0].camera.resized(side, side);
-        let renderer = Renderer::new(
-            ctx.clone(),
-            &layout,
-            RenderSettings {
-                samples: args.samples,
-                near: config.near,
-                far: config.far,
-                background: 1.0,
-                tile_rays: DEFAULT_TILE_RAYS,
-            },
-        )?;
+        // The training integral (samples, bounds, background 1) in default-sized tiles.
+        let renderer = Renderer::new(ctx.clone(), &layout, RenderSettings::of(&config))?;
         let mut render_times = Vec::new();
         for rep in 0..args.warmup + args.reps.min(3) {
             let t0 = Instant::now();
@@ -322,7 +310,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
 fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result<()> {
     use wgnerf::ngp::trainer::{scene_cube, NgpLearner, NgpPass};
     use wgnerf::training::Learner;
-    let views = scene::builtin(SceneViews { width: 100, height: 100, train: 16, val: 1, test: 0 });
+    let views = scene::builtin(SceneViews::new(100, 100, 16, 1, 0));
     let (cams, imgs) = views.training_views();
     let mut config = scene::ngp_config();
     config.samples_per_step = args.samples_per_step;

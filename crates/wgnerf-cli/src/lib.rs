@@ -66,21 +66,37 @@ pub struct DataSource {
     /// A dataset folder, or None for the built-in scene.
     pub path: Option<PathBuf>,
     pub format: Option<Format>,
+    /// Every Nth view held out as val where the data has no split of its own
+    /// (`LoadOptions::holdout_every`); config.json files from before the flag read as the
+    /// loader's default.
+    #[serde(default = "default_holdout_every")]
+    pub holdout_every: u32,
+}
+
+fn default_holdout_every() -> u32 {
+    dataset::LoadOptions::default().holdout_every
 }
 
 impl DataArgs {
     pub fn source(&self) -> Result<DataSource> {
         let format = self.format.as_deref().map(str::parse).transpose()?;
-        Ok(DataSource { path: self.data.clone(), format })
+        Ok(DataSource::new(self.data.clone(), format))
     }
 }
 
 impl DataSource {
+    /// A source with the loader's default options.
+    pub fn new(path: Option<PathBuf>, format: Option<Format>) -> Self {
+        DataSource { path, format, holdout_every: default_holdout_every() }
+    }
+
     pub fn load(&self) -> Result<Dataset> {
         match &self.path {
             Some(p) => {
                 eprintln!("loading {}", p.display());
-                dataset::load(p, self.format)
+                let mut opts = dataset::LoadOptions::default();
+                opts.holdout_every = self.holdout_every;
+                dataset::load_with(p, self.format, &opts)
             }
             None => {
                 eprintln!("using the built-in scene");

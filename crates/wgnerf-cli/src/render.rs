@@ -334,12 +334,11 @@ struct Model {
 impl Model {
     fn open(args: &RenderArgs, ck: &Checkpoint, near: f32, far: f32) -> Result<Model> {
         let ctx = args.gpu.open()?;
-        let options = RenderOptions {
-            tile_rays: Some(args.tile_rays),
-            near: Some(near),
-            far: Some(far),
-            min_transmittance: args.min_transmittance,
-        };
+        let mut options = RenderOptions::default();
+        options.tile_rays = Some(args.tile_rays);
+        options.near = Some(near);
+        options.far = Some(far);
+        options.min_transmittance = args.min_transmittance;
         let model = wgnerf::model::Model::from_checkpoint(ctx.clone(), ck, options)?;
         Ok(Model { model, adapter: ctx.adapter.to_string() })
     }

@@ -73,6 +73,10 @@ pub struct Settings {
     #[arg(skip)]
     #[serde(skip_serializing)]
     pub format: Option<String>,
+    /// Hold out every Nth view (in name order, from the first) as val, for transforms.json or
+    /// COLMAP data without a split of its own; 0 holds out none [8].
+    #[arg(long, value_name = "N")]
+    pub holdout_every: Option<u32>,
     /// Train until this many steps are done [dataset: 50000; built-in scene: 300].
     #[arg(long)]
     pub steps: Option<u32>,
@@ -191,6 +195,7 @@ enum For {
 /// Every field of [`Settings`] (bar data and format): its place in config.json, whether
 /// `--resume` may change it, which models have it.
 const SETTINGS: &[(&str, &str, OnResume, For)] = &[
+    ("holdout_every", "/data/holdout_every", OnResume::Keep, For::Both),
     ("steps", "/schedule/steps", OnResume::Change, For::Both),
     ("eval_every", "/schedule/eval_every", OnResume::Change, For::Both),
     ("save_every", "/schedule/save_every", OnResume::Change, For::Both),
@@ -402,12 +407,11 @@ fn canonical(p: &Path) -> PathBuf {
 /// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid, where the
 /// adapter is a CPU.
 fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (ModelConfig, Schedule) {
-    let schedule = |steps, eval_every, log_every| Schedule {
-        steps,
-        eval_every,
-        log_every,
-        final_eval: true,
-        max_seconds: None,
+    let schedule = |steps, eval_every, log_every| {
+        let mut s = Schedule::steps(steps);
+        s.eval_every = eval_every;
+        s.log_every = log_every;
+        s
     };
     match (model, builtin) {
         ("seed", true) => (ModelConfig::Seed(wgnerf::scene::training_config()), wgnerf::scene::schedule()),
@@ -634,6 +638,11 @@ impl TrainArgs {
         given: &Map<String, Value>,
         ctx: &wgnerf::gpu::GpuContext,
     ) -> Result<(RunConfig, wgnerf::dataset::Dataset)> {
+        let mut data = data;
+        // The split is the data's: it is chosen before loading, the rest of `given` after.
+        if let Some(n) = given.get("holdout_every").and_then(Value::as_u64) {
+            data.holdout_every = n as u32;
+        }
         let dataset = data.load()?;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
         let (mut model, s) = defaults(kind, data.is_builtin(), ctx);
@@ -794,7 +803,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         (rc, Some(ck), dataset)
     } else {
         check_new_run_folder(&run, args.overwrite)?;
-        let (rc, dataset) = args.new_run(DataSource { path: data.0, format: data.1 }, &given, &ctx)?;
+        let (rc, dataset) = args.new_run(DataSource::new(data.0, data.1), &given, &ctx)?;
         (rc, None, dataset)
     };
     for w in &dataset.warnings {
@@ -864,13 +873,11 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     while learner.step_count() < s.steps && signals.received().is_none() && !timed_out {
         let step = learner.step_count();
         let end = step.checked_div(s.save_every).map_or(s.steps, |k| (k + 1).saturating_mul(s.save_every));
-        let schedule = Schedule {
-            steps: end.min(s.steps),
-            eval_every: s.eval_every,
-            log_every: s.log_every,
-            final_eval: false,
-            max_seconds: s.max_seconds,
-        };
+        let mut schedule = Schedule::steps(end.min(s.steps));
+        schedule.eval_every = s.eval_every;
+        schedule.log_every = s.log_every;
+        schedule.final_eval = false;
+        schedule.max_seconds = s.max_seconds;
         let summary = training::train(learner.as_mut(), &dataset.val, &schedule, elapsed, &mut observer)?;
         elapsed = summary.seconds;
         train_psnr = summary.train_psnr.or(train_psnr);
@@ -973,7 +980,7 @@ mod tests {
     fn every_setting_has_a_place_in_config_json() {
         let run = |model| {
             to_value(&RunConfig {
-                data: DataSource { path: None, format: None },
+                data: DataSource::new(None, None),
                 model,
                 schedule: RunSchedule {
                     steps: 1,
@@ -1007,13 +1014,12 @@ mod tests {
             let model = if name == &"seed" {
                 ModelConfig::Seed(TrainConfig::default())
             } else {
-                ModelConfig::Ngp(NgpConfig {
-                    cube: Some(wgnerf::estimator::SceneCube { lo: [-1.0; 3], size: 2.0 }),
-                    ..NgpConfig::default()
-                })
+                let mut c = NgpConfig::default();
+                c.cube = Some(wgnerf::ngp::SceneCube { lo: [-1.0; 3], size: 2.0 });
+                ModelConfig::Ngp(c)
             };
             let mut v = to_value(&RunConfig {
-                data: DataSource { path: None, format: None },
+                data: DataSource::new(None, None),
                 model,
                 schedule: RunSchedule {
                     steps: 1,

@@ -453,7 +453,7 @@ fn render_is_told_when_the_first_checkpoint_comes() {
     let e = run.checkpoint_or_explain().unwrap_err().to_string();
     assert!(e.contains("neither a checkpoint"), "{e}");
     run.write_config(&RunConfig {
-        data: wgnerf_cli::DataSource { path: None, format: None },
+        data: wgnerf_cli::DataSource::new(None, None),
         model: wgnerf::model::ModelConfig::Seed(Default::default()),
         schedule: RunSchedule {
             steps: 300,
@@ -467,4 +467,49 @@ fn render_is_told_when_the_first_checkpoint_comes() {
     .unwrap();
     let e = run.checkpoint_or_explain().unwrap_err().to_string();
     assert!(e.contains("no checkpoint yet") && e.contains("first at step 50"), "{e}");
+}
+
+/// A tiny `transforms.json` dataset without a split: `n` 16x12 views from z = 4.
+fn transforms(dir: &Path, n: usize) {
+    std::fs::create_dir_all(dir.join("images")).unwrap();
+    let frames: Vec<String> = (0..n)
+        .map(|i| {
+            image::RgbaImage::from_pixel(16, 12, image::Rgba([200, 100, 50, 255]))
+                .save(dir.join(format!("images/{i:04}.png")))
+                .unwrap();
+            let x = 0.1 * i as f64;
+            format!(
+                r#"{{"file_path": "./images/{i:04}.png", "transform_matrix": [[1,0,0,{x}],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}}"#
+            )
+        })
+        .collect();
+    let text = format!(r#"{{"camera_angle_x": 1.0, "frames": [{}]}}"#, frames.join(","));
+    std::fs::write(dir.join("transforms.json"), text).unwrap();
+}
+
+/// `--holdout-every` chooses the val split of data that has none; config.json keeps it and
+/// `--resume` keeps the run's.
+#[test]
+fn holdout_every_splits_data_without_a_split() {
+    let d = scratch("holdout");
+    let data = d.join("data");
+    transforms(&data, 5);
+    let data = data.to_str().unwrap();
+    for (extra, kept, split) in [
+        (&[][..], 8, "4 training views, 1 held-out"),
+        (&["--holdout-every", "2"][..], 2, "2 training views, 3 held-out"),
+        (&["--holdout-every", "0"][..], 0, "5 training views, 0 held-out"),
+    ] {
+        let out = d.join(format!("run-{kept}"));
+        let err = ok(&tiny(&out, &[&["--data", data][..], extra].concat()));
+        assert!(err.contains(split), "--holdout-every {kept}: {err}");
+        assert_eq!(read_json(&out.join("config.json"))["data"]["holdout_every"], kept);
+    }
+    let out = d.join("run-2");
+    let err = ok(&tiny(&out, &["--data", data, "--resume", "--steps", "3"]));
+    assert!(err.contains("2 training views, 3 held-out"), "the run's split on resume: {err}");
+    let refusal = tiny(&out, &["--data", data, "--resume", "--steps", "4", "--holdout-every", "3"]);
+    refused(&refusal, "--holdout-every 3 (the run's: 2)", "--resume keeps the run's settings");
+    let refusal = tiny(&d.join("bad"), &["--data", data, "--holdout-every", "-1"]);
+    assert_eq!(refusal.status.code(), Some(2), "clap refuses a negative count");
 }

@@ -2,21 +2,37 @@
 
 use glam::{DMat4, DVec3};
 
+/// A pinhole camera: pose, intrinsics in pixels, image size. Pixel (px, py) covers
+/// `[px, px + 1) × [py, py + 1)`; its ray passes through the centre.
+///
+/// ```
+/// use wgnerf::glam::DVec3;
+/// let cam = wgnerf::Camera::look_at(DVec3::new(0.0, -4.0, 1.0), DVec3::ZERO, DVec3::Z, 40.0, 64, 48);
+/// assert_eq!(cam.pixel_count(), 64 * 48);
+/// assert!((cam.origin() - DVec3::new(0.0, -4.0, 1.0)).length() < 1e-12);
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
     /// Camera-to-world, OpenCV axes.
     pub c2w: DMat4,
+    /// Focal length along x, in pixels.
     pub fx: f64,
+    /// Focal length along y, in pixels.
     pub fy: f64,
+    /// Principal point x, in pixels from the left edge.
     pub cx: f64,
+    /// Principal point y, in pixels from the top edge.
     pub cy: f64,
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
 }
 
 /// Mirrors `struct Camera` in `shaders/rays.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+#[doc(hidden)]
 pub struct CameraGpu {
     pub c2w: [[f32; 4]; 3],
     pub intr: [f32; 4],
@@ -49,6 +65,7 @@ impl Camera {
         }
     }
 
+    /// The camera's centre in world coordinates.
     pub fn origin(&self) -> DVec3 {
         self.c2w.w_axis.truncate()
     }
@@ -72,6 +89,8 @@ impl Camera {
         u32::try_from(self.pixel_count()).unwrap_or(u32::MAX)
     }
 
+    /// The shaders' form of the camera.
+    #[doc(hidden)]
     pub fn gpu(&self) -> CameraGpu {
         let m = self.c2w;
         let row = |r: usize| [m.col(0)[r] as f32, m.col(1)[r] as f32, m.col(2)[r] as f32, m.col(3)[r] as f32];

@@ -105,15 +105,22 @@ pub fn orbit(
 /// row-major, vertical field of view in degrees; every pose renders at the file's size.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CameraPathFile {
+    /// The poses, in render order.
     pub camera_path: Vec<PathCamera>,
+    /// Pixels down every frame.
     pub render_height: u32,
+    /// Pixels across every frame.
     pub render_width: u32,
 }
 
+/// One pose of a nerfstudio camera path.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PathCamera {
+    /// 16 values: the 4×4 camera-to-world matrix, row-major, OpenGL axes.
     pub camera_to_world: Vec<f64>,
+    /// Vertical field of view, degrees.
     pub fov: f64,
+    /// Width over height (the file's render size decides the pixels).
     pub aspect: f64,
 }
 

@@ -27,9 +27,11 @@ use crate::config::TrainConfig;
 use crate::error::{Error, Result};
 use crate::model::ModelConfig;
 use crate::params::ParamRange;
-use crate::trainer::TrainState;
+pub use crate::trainer::TrainState;
 
+/// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"WGNERFCK";
+/// The format version written (version 1 still reads).
 pub const VERSION: u32 = 2;
 /// The file name `train` keeps in a run folder.
 pub const FILE_NAME: &str = "checkpoint.wgnerf";
@@ -40,14 +42,25 @@ const MAX_HEADER: u32 = 16 << 20;
 /// The estimator's state (the occupancy grid): optical thickness per cell and the bitfield.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OccupancyState {
+    /// Optical thickness per cell, as the last update left it.
     pub density: Vec<f32>,
+    /// Occupied cells, one bit each, 32 to a word.
     pub bits: Vec<u32>,
 }
 
-/// A model configuration and the state training reached.
+/// A model configuration and the state training reached: what [`Model`](crate::Model)
+/// renders and [`Trainer::resume`](crate::Trainer::resume) continues.
+///
+/// ```no_run
+/// let ck = wgnerf::Checkpoint::load(std::path::Path::new("runs/latest"))?;
+/// println!("{} model at step {}", ck.model.name(), ck.state.step);
+/// # Ok::<(), wgnerf::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Checkpoint {
+    /// The model and its whole configuration.
     pub model: ModelConfig,
+    /// Step, parameters and Adam's moments.
     pub state: TrainState,
     /// Present exactly when the model has an occupancy grid.
     pub occupancy: Option<OccupancyState>,
@@ -115,6 +128,7 @@ fn sections_of(model: &ModelConfig) -> Result<(Vec<ParamRange>, Vec<Section>)> {
 }
 
 impl Checkpoint {
+    /// The file's bytes (see the module documentation for the layout).
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let (ranges, sections) = sections_of(&self.model)?;
         let n = ranges.last().map_or(0, |r| r.end());

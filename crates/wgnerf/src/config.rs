@@ -1,10 +1,13 @@
-//! Everything that decides the mathematics of training, serialised into run folders and
-//! checkpoints.
+//! The seed model's configuration ([`TrainConfig`]): everything that decides the mathematics
+//! of its training, serialised into run folders and checkpoints.
+//!
+//! Configuration structs are `#[non_exhaustive]` and read with `#[serde(default)]`: build them
+//! from `Default` and assign fields, and files written before a field existed still read.
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::network::NetConfig;
+pub use crate::network::NetConfig;
 
 /// Where a step's rays come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -20,14 +23,30 @@ pub enum SampleFrom {
 /// low enough that a step's per-chunk bookkeeping stays small.
 pub const MAX_BATCH_RAYS: u32 = 1 << 22;
 
+/// The seed model (vanilla NeRF): positional encoding, one MLP, stratified samples.
+///
+/// ```
+/// let mut config = wgnerf::TrainConfig::default();
+/// config.batch_rays = 1024;
+/// config.validate()?;
+/// // Older files lack fields that came later: they read as the defaults.
+/// let read: wgnerf::TrainConfig = serde_json::from_str(r#"{"batch_rays": 1024}"#).unwrap();
+/// assert_eq!(read, config);
+/// # Ok::<(), wgnerf::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+#[non_exhaustive]
 pub struct TrainConfig {
+    /// The MLP's shape and encodings.
     pub net: NetConfig,
     /// Rays per step.
     pub batch_rays: u32,
     /// Stratified samples per ray.
     pub samples: u32,
+    /// Where samples start along a ray (z-depth in camera space).
     pub near: f32,
+    /// Where samples end along a ray.
     pub far: f32,
     /// Adam's initial learning rate.
     pub lr: f64,
@@ -35,12 +54,19 @@ pub struct TrainConfig {
     /// (`lr * decay^(step / steps)`, as the original NeRF and the reference do) unless
     /// `lr_staircase`, which applies it in whole steps.
     pub lr_decay: f64,
+    /// Steps over which the learning rate falls by `lr_decay`.
     pub lr_decay_steps: u32,
+    /// Decay in whole periods rather than smoothly.
     pub lr_staircase: bool,
+    /// Adam's first-moment decay.
     pub beta1: f64,
+    /// Adam's second-moment decay.
     pub beta2: f64,
+    /// Adam's denominator floor.
     pub eps: f64,
+    /// Where a step's rays come from.
     pub sample_from: SampleFrom,
+    /// Seed of the initial weights and of every random choice.
     pub seed: u32,
     /// Background colour (grey level) composited behind every ray.
     pub background: f32,
@@ -79,6 +105,7 @@ impl TrainConfig {
         self.lr * self.lr_decay.powf(if self.lr_staircase { e.floor() } else { e })
     }
 
+    /// Refuses values no run could use, naming the flag (`--batch-rays ...`).
     pub fn validate(&self) -> Result<()> {
         self.net.validate()?;
         if self.batch_rays == 0 || self.batch_rays > MAX_BATCH_RAYS {

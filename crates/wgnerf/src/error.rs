@@ -3,53 +3,82 @@
 
 use std::path::{Path, PathBuf};
 
+/// What went wrong, printable as one line (`error: {e}`).
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// No adapter at all, or none matching the user's choice.
     #[error("{0}")]
     NoAdapter(String),
     /// The adapter lacks a limit or feature the configuration needs.
     #[error("GPU adapter '{adapter}' cannot run this configuration: {reason}")]
-    Unsupported { adapter: String, reason: String },
+    Unsupported {
+        /// The adapter's name.
+        adapter: String,
+        /// The limit or feature, and the value needed.
+        reason: String,
+    },
     /// wgpu reported an error (device request, pipeline creation, device loss).
     #[error("GPU error: {0}")]
     Gpu(String),
     /// A file exists but its content is wrong.
     #[error("{}: {reason}", path.display())]
-    BadFile { path: PathBuf, reason: String },
+    BadFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// A file or folder could not be read or written.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// What the system said.
         #[source]
         source: std::io::Error,
     },
     /// A dataset is unusable as a whole (no layout recognised, empty split, ...).
     #[error("{}: {reason}", path.display())]
-    Dataset { path: PathBuf, reason: String },
+    Dataset {
+        /// The dataset folder.
+        path: PathBuf,
+        /// Why it is unusable.
+        reason: String,
+    },
     /// Training produced non-finite numbers; the last good checkpoint is kept.
     #[error("training diverged at step {step}: {what} (the last checkpoint before it is kept)")]
-    Diverged { step: u32, what: String },
+    Diverged {
+        /// The step whose loss was not finite.
+        step: u32,
+        /// What was not finite.
+        what: String,
+    },
     /// The user asked for something inconsistent (bad flag values, incompatible checkpoint).
     #[error("{0}")]
     Config(String),
 }
 
+/// wgnerf's results.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
+    /// `path` holds something wrong: `reason` says what.
     pub fn bad_file(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
         Error::BadFile { path: path.as_ref().to_path_buf(), reason: reason.into() }
     }
 
+    /// Reading or writing `path` failed.
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io { path: path.as_ref().to_path_buf(), source }
     }
 
+    /// The dataset at `path` is unusable: `reason` says why.
     pub fn dataset(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
         Error::Dataset { path: path.as_ref().to_path_buf(), reason: reason.into() }
     }
 
+    /// The request is inconsistent: `reason` says how (naming the flag where there is one).
     pub fn config(reason: impl Into<String>) -> Self {
         Error::Config(reason.into())
     }

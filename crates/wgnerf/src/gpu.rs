@@ -1,5 +1,10 @@
 //! The GPU context: adapter choice, the limits and features we request, buffer helpers,
 //! readback, and the compute-kernel wrapper every pass is built on.
+//!
+//! An app needs only [`GpuContext`]: opened by wgnerf ([`GpuContext::new`]) or wrapping the
+//! app's own device ([`GpuContext::from_device`]). The kernel wrapper, its bindings, uniform
+//! slots and the buffer helpers are internal plumbing, `#[doc(hidden)]` rather than gated by
+//! the `internals` feature because every kernel module and the models build on them.
 
 use std::sync::{Arc, Mutex};
 
@@ -15,6 +20,7 @@ pub const UNIFORMS_AS_STORAGE_ENV: &str = "WGNERF_UNIFORMS_AS_STORAGE";
 
 /// Byte pattern written into buffers that a kernel is expected to overwrite (NaN as f32,
 /// `u32::MAX` as u32), so an element no invocation wrote shows up in comparisons.
+#[doc(hidden)]
 pub const POISON_BYTE: u8 = 0xff;
 
 const NO_ADAPTER_HINT: &str = "no GPU adapter found: wgnerf needs a Vulkan, Metal or DX12 driver; \
@@ -24,9 +30,13 @@ on Linux without a GPU install the software rasterizer lavapipe (Debian/Ubuntu: 
 /// What a device was created with, for reports and benchmark output.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AdapterSummary {
+    /// The adapter's name (`llvmpipe (LLVM 15.0.7, 256 bits)`, `NVIDIA GeForce RTX 4090`).
     pub name: String,
+    /// `Vulkan`, `Metal` or `Dx12`.
     pub backend: String,
+    /// `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Cpu` or `Other`.
     pub device_type: String,
+    /// Driver name and version, as the driver reports them.
     pub driver: String,
 }
 
@@ -77,17 +87,32 @@ fn sorted_adapters(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
 
 /// A device with the limits wgnerf asks for, plus the error sink that replaces wgpu's
 /// panicking default handler.
+///
+/// Every wgnerf object holds an `Arc<GpuContext>`; several models and trainers may share one.
+///
+/// ```no_run
+/// let ctx = wgnerf::GpuContext::new(None)?;
+/// println!("training on {}", ctx.adapter);
+/// # Ok::<(), wgnerf::Error>(())
+/// ```
 pub struct GpuContext {
+    /// The device every buffer and pipeline of wgnerf lives on.
     pub device: wgpu::Device,
+    /// The queue wgnerf submits to.
     pub queue: wgpu::Queue,
+    /// What the device runs on, for reports.
     pub adapter: AdapterSummary,
+    /// The device's limits, which wgnerf sizes its chunks and tiles by.
     pub limits: wgpu::Limits,
+    /// The device's features (wgnerf uses only `TIMESTAMP_QUERY`, where present, for benchmarks).
     pub features: wgpu::Features,
     errors: Arc<Mutex<Vec<String>>>,
     /// Fill every buffer made by `create_buffer` with `POISON_BYTE` (tests set this).
+    #[doc(hidden)]
     pub poison_new_buffers: bool,
     /// Bind every `var<uniform>` of a kernel as a read-only storage buffer instead (set on
     /// lavapipe; see `uniforms_leak`). Set before building kernels.
+    #[doc(hidden)]
     pub uniforms_as_storage: bool,
 }
 
@@ -98,6 +123,7 @@ pub struct GpuContext {
 /// dispatch, never given back while the device lives); later versions cache one variant per
 /// distinct value, which still grows with every step and tile (chunk offsets, step counters).
 /// Storage-buffer loads are never inlined, so on lavapipe uniforms are bound as storage.
+#[doc(hidden)]
 pub fn uniforms_leak(info: &wgpu::AdapterInfo) -> bool {
     let name = info.name.to_lowercase();
     info.backend == wgpu::Backend::Vulkan && (name.contains("llvmpipe") || name.contains("lavapipe"))
@@ -164,27 +190,67 @@ impl GpuContext {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| Error::Gpu(format!("could not open a device on {summary}: {e}")))?;
+        Self::wrap(device, queue, &info)
+    }
+
+    /// Wraps an app's own device, so that wgnerf renders into the app's textures and shares its
+    /// queue. `info` is the adapter's (`adapter.get_info()`), for reports and driver quirks.
+    ///
+    /// The device must run compute shaders (Vulkan, Metal or DX12, not GL) and have been
+    /// requested with limits of at least [`Requirements::minimum`]'s sizes: 16 MiB storage
+    /// bindings, 8 KiB of workgroup memory, 64 invocations a workgroup and 8 storage buffers a
+    /// stage. wgpu's default limits cover them except on downlevel devices; larger models need
+    /// more, and say which limit when they are built. Ask for the adapter's own limits
+    /// (`adapter.limits()`) to let wgnerf use bigger chunks. A device short of the minimum is
+    /// refused with [`Error::Unsupported`] naming the limit.
+    ///
+    /// wgnerf sets the device's uncaptured-error handler so that GPU errors come back as
+    /// [`Error::Gpu`] from wgnerf's calls (replacing a handler the app set before).
+    ///
+    /// ```no_run
+    /// # fn app(device: &wgpu::Device, queue: &wgpu::Queue, adapter: &wgpu::Adapter) -> wgnerf::Result<()> {
+    /// let ctx = std::sync::Arc::new(wgnerf::GpuContext::from_device(device, queue, &adapter.get_info())?);
+    /// # Ok(())
+    /// # }
+    /// ```
+    pub fn from_device(device: &wgpu::Device, queue: &wgpu::Queue, info: &wgpu::AdapterInfo) -> Result<Self> {
+        let summary = AdapterSummary::from_info(info);
+        if !matches!(info.backend, wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12) {
+            return Err(Error::Unsupported {
+                adapter: summary.name,
+                reason: format!(
+                    "the {:?} backend's compute support is too thin for wgnerf (use Vulkan, Metal or DX12)",
+                    info.backend
+                ),
+            });
+        }
+        Requirements::minimum().check(&summary, &device.limits())?;
+        Self::wrap(device.clone(), queue.clone(), info)
+    }
+
+    fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: &wgpu::AdapterInfo) -> Result<Self> {
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             sink.lock().unwrap_or_else(|p| p.into_inner()).push(e.to_string());
         }));
         Ok(GpuContext {
+            adapter: AdapterSummary::from_info(info),
+            limits: device.limits(),
+            features: device.features(),
             device,
             queue,
-            adapter: summary,
-            limits,
-            features,
             errors,
             poison_new_buffers: false,
             uniforms_as_storage: match std::env::var(UNIFORMS_AS_STORAGE_ENV).as_deref() {
                 Ok("0") => false,
                 Ok("1") => true,
-                _ => uniforms_leak(&info),
+                _ => uniforms_leak(info),
             },
         })
     }
 
+    /// Whether the device can time passes (benchmarks fall back to submit-and-wait without).
     pub fn has_timestamps(&self) -> bool {
         self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
     }
@@ -207,6 +273,7 @@ impl GpuContext {
         self.check()
     }
 
+    #[doc(hidden)]
     pub fn create_buffer(&self, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
         let size = size.max(4).next_multiple_of(4);
         if self.poison_new_buffers {
@@ -226,10 +293,12 @@ impl GpuContext {
     }
 
     /// A storage buffer the kernels read and write, copyable both ways.
+    #[doc(hidden)]
     pub fn storage(&self, label: &str, size: u64) -> wgpu::Buffer {
         self.create_buffer(label, size, storage_usage())
     }
 
+    #[doc(hidden)]
     pub fn storage_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         if bytes.is_empty() {
@@ -242,6 +311,7 @@ impl GpuContext {
         })
     }
 
+    #[doc(hidden)]
     pub fn uniform_init<T: bytemuck::Pod>(&self, label: &str, data: &T) -> wgpu::Buffer {
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
@@ -251,6 +321,7 @@ impl GpuContext {
     }
 
     /// Dynamic-offset alignment of a uniform slot, whether it is bound as uniform or storage.
+    #[doc(hidden)]
     pub fn uniform_offset_alignment(&self) -> u64 {
         let uniform = self.limits.min_uniform_buffer_offset_alignment as u64;
         if self.uniforms_as_storage {
@@ -261,12 +332,14 @@ impl GpuContext {
     }
 
     /// Fills `buffer` with the poison pattern.
+    #[doc(hidden)]
     pub fn poison(&self, buffer: &wgpu::Buffer) {
         let poison = vec![POISON_BYTE; buffer.size() as usize];
         self.queue.write_buffer(buffer, 0, &poison);
     }
 
     /// Copies `len` elements of `T` starting at element `offset` back to the CPU.
+    #[doc(hidden)]
     pub fn read<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, offset: u64, len: usize) -> Result<Vec<T>> {
         let elem = std::mem::size_of::<T>() as u64;
         let bytes = len as u64 * elem;
@@ -299,6 +372,7 @@ impl GpuContext {
         Ok(out)
     }
 
+    #[doc(hidden)]
     pub fn read_all<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
         self.read(buffer, 0, (buffer.size() / std::mem::size_of::<T>() as u64) as usize)
     }
@@ -306,10 +380,12 @@ impl GpuContext {
 
 /// Usage of uniform buffers: also STORAGE, so they can be bound as storage where
 /// `GpuContext::uniforms_as_storage` says so.
+#[doc(hidden)]
 pub fn uniform_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST
 }
 
+#[doc(hidden)]
 pub fn storage_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC
 }
@@ -318,14 +394,18 @@ pub fn storage_usage() -> wgpu::BufferUsages {
 /// with `Requirements::check` before building pipelines.
 #[derive(Clone, Debug)]
 pub struct Requirements {
+    /// Bytes of the largest storage binding (`max_storage_buffer_binding_size`).
     pub storage_binding: u64,
+    /// Bytes of workgroup memory (`max_compute_workgroup_storage_size`).
     pub workgroup_storage: u32,
+    /// Invocations of the largest workgroup (`max_compute_invocations_per_workgroup`).
     pub invocations: u32,
     /// Storage buffers bound by one kernel (the most of any kernel, for the minimum).
     pub storage_buffers: u32,
 }
 
 impl Requirements {
+    /// What every configuration needs.
     pub fn minimum() -> Self {
         // WebGPU's default per-stage limit: no kernel binds more (checked by a test).
         Requirements {
@@ -336,6 +416,7 @@ impl Requirements {
         }
     }
 
+    /// `Error::Unsupported` naming the first of `limits` short of these.
     pub fn check(&self, adapter: &AdapterSummary, limits: &wgpu::Limits) -> Result<()> {
         let fail = |reason: String| Err(Error::Unsupported { adapter: adapter.name.clone(), reason });
         if limits.max_storage_buffer_binding_size < self.storage_binding {
@@ -370,6 +451,7 @@ impl Requirements {
 
 /// How a kernel binding is declared in its bind group layout.
 #[derive(Clone, Copy, Debug)]
+#[doc(hidden)]
 pub enum Binding {
     Storage,
     StorageRead,
@@ -382,6 +464,7 @@ pub enum Binding {
 
 /// The entry points of one WGSL file, sharing one explicit bind group layout (group 0), so
 /// one bind group serves all of them.
+#[doc(hidden)]
 pub struct Kernel {
     pub label: String,
     pub layout: wgpu::BindGroupLayout,
@@ -528,6 +611,7 @@ impl Kernel {
 
 /// Workgroup grid for `groups` linear workgroups: x at most 32768, so that `y * 32768 + x`
 /// reaches every group (kernels use the same stride).
+#[doc(hidden)]
 pub fn split_groups(groups: u32) -> (u32, u32) {
     const X: u32 = 32768;
     if groups <= X {
@@ -539,6 +623,7 @@ pub fn split_groups(groups: u32) -> (u32, u32) {
 
 /// Uniform slots addressed by dynamic offset: one `T` per slot, each at the adapter's
 /// uniform offset alignment.
+#[doc(hidden)]
 pub struct UniformSlots<T> {
     pub buffer: wgpu::Buffer,
     pub stride: u64,

@@ -11,7 +11,9 @@ use crate::error::{Error, Result};
 /// An indexed triangle mesh; triangles wound counter-clockwise seen from outside (low density).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Mesh {
+    /// Vertex positions, in the coordinates of the density grid's caller.
     pub positions: Vec<[f32; 3]>,
+    /// Vertex indices, three per triangle.
     pub triangles: Vec<[u32; 3]>,
     /// One RGB colour per vertex, when filled by [`Mesh::colors`].
     pub colors: Option<Vec<[u8; 3]>>,

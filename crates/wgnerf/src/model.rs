@@ -34,6 +34,7 @@ pub enum ModelConfig {
 }
 
 impl ModelConfig {
+    /// Refuses values no run could use, naming the flag.
     pub fn validate(&self) -> Result<()> {
         match self {
             ModelConfig::Seed(c) => c.validate(),
@@ -82,6 +83,7 @@ impl ModelConfig {
         }
     }
 
+    /// `"seed"` or `"ngp"`, as `--model` takes it.
     pub fn name(&self) -> &'static str {
         match self {
             ModelConfig::Seed(_) => "seed",
@@ -90,34 +92,61 @@ impl ModelConfig {
     }
 }
 
-/// Rendering options a caller may change from the training configuration's.
+/// Rendering options a caller may change from the training configuration's (`None`: the
+/// model's own). Built from `Default` and field assignment.
 #[derive(Clone, Copy, Debug, Default)]
+#[non_exhaustive]
 pub struct RenderOptions {
     /// Rays per tile at most (bounds GPU memory).
     pub tile_rays: Option<u32>,
-    /// The seed model's sampling bounds.
+    /// The seed model's near sampling bound.
     pub near: Option<f32>,
+    /// The seed model's far sampling bound.
     pub far: Option<f32>,
     /// The ngp model's early-termination threshold.
     pub min_transmittance: Option<f32>,
 }
 
 enum Loaded {
+    // Boxed: the variants' sizes differ by hundreds of bytes (either way, with the features).
     Seed {
-        renderer: Renderer,
+        renderer: Box<Renderer>,
         params: wgpu::Buffer,
     },
     Ngp {
-        // Boxed: far larger than the seed's variant.
         renderer: Box<NgpRenderer>,
         params: wgpu::Buffer,
         bits: wgpu::Buffer,
-        density: PointDensity,
-        field: FieldLayout,
+        density: Box<PointDensity>,
+        field: Box<FieldLayout>,
     },
 }
 
+/// The texture formats [`Model::render_into_texture`] writes.
+pub const TEXTURE_FORMATS: [wgpu::TextureFormat; 5] = [
+    wgpu::TextureFormat::Rgba8Unorm,
+    wgpu::TextureFormat::Rgba8UnormSrgb,
+    wgpu::TextureFormat::Bgra8Unorm,
+    wgpu::TextureFormat::Bgra8UnormSrgb,
+    wgpu::TextureFormat::Rgba32Float,
+];
+
 /// A trained model on a GPU, ready to render: what an app holds.
+///
+/// ```no_run
+/// use std::sync::Arc;
+/// use wgnerf::glam::DVec3;
+/// use wgnerf::{Camera, GpuContext, Model, RenderOptions};
+///
+/// # fn main() -> wgnerf::Result<()> {
+/// let ctx = Arc::new(GpuContext::new(None)?);
+/// let model = Model::load(ctx, std::path::Path::new("runs/latest"), RenderOptions::default())?;
+/// let camera = Camera::look_at(DVec3::new(0.0, -4.0, 2.0), DVec3::ZERO, DVec3::Z, 80.0, 128, 128);
+/// let view = model.render(&camera, &mut |_, _| {})?;
+/// wgnerf::picture::save(&wgnerf::picture::rgb_image(&view), std::path::Path::new("view.png"))?;
+/// # Ok(())
+/// # }
+/// ```
 pub struct Model {
     ctx: Arc<GpuContext>,
     /// The configuration it was trained with.
@@ -128,11 +157,12 @@ pub struct Model {
 }
 
 impl Model {
-    /// Loads the checkpoint at `path` (a file, or a run folder holding one).
+    /// Loads the checkpoint at `path` (a file, or a run folder holding one) onto `ctx`'s device.
     pub fn load(ctx: Arc<GpuContext>, path: &Path, options: RenderOptions) -> Result<Self> {
         Self::from_checkpoint(ctx, &Checkpoint::load(path)?, options)
     }
 
+    /// Loads `ck` (already read) for rendering.
     pub fn from_checkpoint(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
         let tile = options.tile_rays.unwrap_or(crate::renderer::DEFAULT_TILE_RAYS);
         let loaded = match &ck.model {
@@ -145,7 +175,10 @@ impl Model {
                     ..RenderSettings::of(c)
                 };
                 let renderer = Renderer::new(ctx.clone(), &layout, settings)?;
-                Loaded::Seed { renderer, params: ctx.storage_init("params", &ck.state.params) }
+                Loaded::Seed {
+                    renderer: Box::new(renderer),
+                    params: ctx.storage_init("params", &ck.state.params),
+                }
             }
             ModelConfig::Ngp(c) => {
                 let mut renderer = NgpRenderer::new(ctx.clone(), c, tile)?;
@@ -164,8 +197,8 @@ impl Model {
                     renderer: Box::new(renderer),
                     params: ctx.storage_init("params", &ck.state.params),
                     bits: ctx.storage_init("occupancy bits", &occupancy.bits),
-                    density: PointDensity::new(&ctx, &field)?,
-                    field,
+                    density: Box::new(PointDensity::new(&ctx, &field)?),
+                    field: Box::new(field),
                 }
             }
         };
@@ -178,6 +211,73 @@ impl Model {
             Loaded::Seed { renderer, params } => renderer.render(params, camera, progress),
             Loaded::Ngp { renderer, params, bits, .. } => renderer.render(params, bits, camera, progress),
         }
+    }
+
+    /// Renders `camera` into mip level 0 of `texture`, an app's 2D texture on this model's
+    /// device ([`GpuContext::from_device`]) of the camera's size with `COPY_DST` usage, in one of
+    /// [`TEXTURE_FORMATS`]. RGB is the render's colour over the model's background (the image
+    /// values training fitted, so an sRGB format displays them as the photos looked), A the
+    /// accumulated opacity; 8-bit formats clamp to [0, 1] and round. The pixels pass through
+    /// host memory on the way (the renderer reads its tiles back).
+    pub fn render_into_texture(&self, camera: &Camera, texture: &wgpu::Texture) -> Result<()> {
+        let size = texture.size();
+        let format = texture.format();
+        let bytes_per_texel = match format {
+            wgpu::TextureFormat::Rgba32Float => 16,
+            f if TEXTURE_FORMATS.contains(&f) => 4,
+            f => {
+                return Err(Error::config(format!(
+                    "cannot render into a {f:?} texture: use one of {TEXTURE_FORMATS:?}"
+                )))
+            }
+        };
+        if texture.dimension() != wgpu::TextureDimension::D2
+            || size.depth_or_array_layers != 1
+            || texture.sample_count() != 1
+        {
+            return Err(Error::config("a render goes into a single-sampled 2D texture of one layer"));
+        }
+        if (size.width, size.height) != (camera.width, camera.height) {
+            return Err(Error::config(format!(
+                "the texture is {}x{}, the camera {}x{}: they must match",
+                size.width, size.height, camera.width, camera.height
+            )));
+        }
+        if !texture.usage().contains(wgpu::TextureUsages::COPY_DST) {
+            return Err(Error::config("the texture needs COPY_DST usage for wgnerf to write it"));
+        }
+        let view = self.render(camera, &mut |_, _| {})?;
+        let texels = view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]);
+        let bytes: Vec<u8> = match format {
+            wgpu::TextureFormat::Rgba32Float => {
+                texels.flat_map(|t| t.map(f32::to_le_bytes)).flatten().collect()
+            }
+            _ => {
+                let bgr =
+                    matches!(format, wgpu::TextureFormat::Bgra8Unorm | wgpu::TextureFormat::Bgra8UnormSrgb);
+                texels
+                    .flat_map(|[r, g, b, a]| if bgr { [b, g, r, a] } else { [r, g, b, a] })
+                    .map(|x| (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)
+                    .collect()
+            }
+        };
+        self.ctx.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            &bytes,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(size.width * bytes_per_texel),
+                rows_per_image: Some(size.height),
+            },
+            size,
+        );
+        // A texture of another device, say, is a validation error rather than a panic.
+        self.ctx.check()
     }
 
     /// The scene cube of an ngp model (`None` for the seed's, which has only near and far).

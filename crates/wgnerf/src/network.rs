@@ -16,7 +16,10 @@ pub const TILE: u32 = 32;
 /// Most layers the fused kernels' layer table holds (trunk plus the four heads).
 pub const MAX_LAYERS: usize = 20;
 
+/// The seed model's MLP: encodings, width and depth.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+#[non_exhaustive]
 pub struct NetConfig {
     /// Frequencies of the positional encoding of positions (0: raw xyz only).
     pub pos_freqs: u32,

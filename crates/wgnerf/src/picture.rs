@@ -10,12 +10,14 @@ use crate::dataset::Image;
 use crate::error::{Error, Result};
 use crate::renderer::RenderedView;
 
+/// An 8-bit RGB picture.
 pub type Rgb = image::RgbImage;
 
 fn to_u8(x: f32) -> u8 {
     (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u8
 }
 
+/// The render's colour, clamped to [0, 1] and rounded to 8 bits.
 pub fn rgb_image(view: &RenderedView) -> Rgb {
     Rgb::from_fn(view.width, view.height, |x, y| {
         let c = view.rgb[(y * view.width + x) as usize];
@@ -119,9 +121,17 @@ pub fn enlarge(img: &Rgb, min_height: u32) -> Rgb {
     image::imageops::resize(img, img.width() * f, img.height() * f, image::imageops::FilterType::Nearest)
 }
 
+/// Without the `exr` feature: OpenEXR output is refused with an error saying so.
+#[cfg(not(feature = "exr"))]
+pub fn save_exr(_view: &RenderedView, _background: f32, path: &Path) -> Result<()> {
+    Err(Error::bad_file(path, "OpenEXR output needs wgnerf built with its `exr` feature"))
+}
+
 /// Writes `view` as a 32-bit float OpenEXR file for compositing tools: R, G, B linear and
 /// premultiplied (the colour over black: `background` taken back out), A the accumulated
-/// opacity, Z the depth of what the ray hit (`sum w_i t_i / A`; 0 where A < 1e-3).
+/// opacity, Z the depth of what the ray hit (`sum w_i t_i / A`; 0 where A < 1e-3). Needs the
+/// `exr` feature (on by default); without it this returns an error.
+#[cfg(feature = "exr")]
 pub fn save_exr(view: &RenderedView, background: f32, path: &Path) -> Result<()> {
     use exr::prelude::{Image, SpecificChannels, WritableImage};
     let w = view.width as usize;
@@ -144,6 +154,7 @@ pub fn save_exr(view: &RenderedView, background: f32, path: &Path) -> Result<()>
         .map_err(|e| Error::bad_file(path, format!("cannot write OpenEXR: {e}")))
 }
 
+/// Saves `img` in the format its extension names (`.png`, `.jpg`, ...).
 pub fn save<P>(img: &image::ImageBuffer<P, Vec<P::Subpixel>>, path: &Path) -> Result<()>
 where
     P: image::PixelWithColorType,

@@ -1,6 +1,9 @@
 //! Rendering a camera tile by tile: per tile, evaluation rays, encoding, the fused MLP
 //! forward (inference variant) and compositing, with the results of a few tiles read back
 //! together. GPU memory depends on the tile size only, never on the image size.
+//!
+//! Apps render through [`crate::Model`] and get [`RenderedView`]s; the seed model's
+//! `Renderer` itself is `#[doc(hidden)]` plumbing.
 
 use std::sync::Arc;
 
@@ -23,7 +26,9 @@ const TILES_PER_BATCH: usize = 8;
 /// What a render produces, row-major, one value per pixel.
 #[derive(Clone, Debug)]
 pub struct RenderedView {
+    /// Pixels across.
     pub width: u32,
+    /// Pixels down.
     pub height: u32,
     /// Colour on the background, linear [0, 1] (unclipped).
     pub rgb: Vec<[f32; 3]>,
@@ -35,11 +40,17 @@ pub struct RenderedView {
 
 /// Settings of the volume rendering integral (the training configuration's, normally).
 #[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
 pub struct RenderSettings {
+    /// Stratified samples per ray.
     pub samples: u32,
+    /// Where samples start along a ray (z-depth).
     pub near: f32,
+    /// Where samples end along a ray.
     pub far: f32,
+    /// Grey level composited behind every ray.
     pub background: f32,
+    /// Rays per tile at most.
     pub tile_rays: u32,
 }
 
@@ -56,6 +67,8 @@ impl RenderSettings {
     }
 }
 
+/// The seed model's renderer (apps use [`crate::Model`]).
+#[doc(hidden)]
 pub struct Renderer {
     ctx: Arc<GpuContext>,
     settings: RenderSettings,

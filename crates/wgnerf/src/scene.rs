@@ -20,14 +20,27 @@ struct Solid {
     z_range: (f64, f64),
 }
 
-/// Settings of the built-in scene's views.
+/// Settings of the built-in scene's views (`Default`, then assign fields).
 #[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
 pub struct SceneViews {
+    /// Pixels across every view.
     pub width: u32,
+    /// Pixels down every view.
     pub height: u32,
+    /// Training views, scattered over the upper hemisphere.
     pub train: usize,
+    /// Held-out views, scattered likewise.
     pub val: usize,
+    /// Test views, on a circle at 30 degrees of elevation.
     pub test: usize,
+}
+
+impl SceneViews {
+    /// `train`, `val` and `test` views of `width` × `height` pixels.
+    pub fn new(width: u32, height: u32, train: usize, val: usize, test: usize) -> Self {
+        SceneViews { width, height, train, val, test }
+    }
 }
 
 impl Default for SceneViews {
@@ -36,8 +49,11 @@ impl Default for SceneViews {
     }
 }
 
+/// Distance of every camera from the scene's centre.
 pub const CAMERA_RADIUS: f64 = 4.0;
+/// Near bound of the seed model's samples (the solids lie within 1.5 of the centre).
 pub const NEAR: f32 = 2.5;
+/// Far bound of the seed model's samples.
 pub const FAR: f32 = 5.5;
 
 fn solids() -> Vec<Solid> {

@@ -2,6 +2,8 @@
 //! the seed's MLP kernels, `batch.wgsl` for the GPU-sized kernels), their validation with naga
 //! (no GPU needed), and the layouts naga computes for their structs, against which the host's
 //! `#[repr(C)]` mirrors are checked.
+//!
+//! Internal: public only with the `internals` feature; the naga checks need `validation`.
 
 const CHUNK: &str = include_str!("../../../shaders/chunk.wgsl");
 const NET: &str = include_str!("../../../shaders/net.wgsl");
@@ -49,7 +51,8 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch]),
 ];
 
-/// The preludes, by file name.
+/// The preludes, by file name (the tests check that every shader file is known).
+#[cfg(feature = "internals")]
 pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl", "camera.wgsl"];
 
 /// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
@@ -72,12 +75,14 @@ pub fn source(name: &str) -> String {
     compose(src, preludes)
 }
 
+#[cfg(feature = "validation")]
 fn parse(label: &str, src: &str) -> Result<naga::Module, String> {
     naga::front::wgsl::parse_str(src).map_err(|e| format!("{label}: {}", e.emit_to_string(src)))
 }
 
 /// Parses, validates, specialises with `constants` and translates `src` to SPIR-V, as wgpu's
 /// Vulkan path does; returns naga's message on failure.
+#[cfg(feature = "validation")]
 pub fn validate_source(label: &str, src: &str, constants: &[(&str, f64)]) -> Result<(), String> {
     use naga::valid::{Capabilities, ValidationFlags, Validator};
     let module = parse(label, src)?;
@@ -95,12 +100,14 @@ pub fn validate_source(label: &str, src: &str, constants: &[(&str, f64)]) -> Res
 }
 
 /// `validate_source` of kernel file `name`.
+#[cfg(feature = "validation")]
 pub fn validate(name: &str, constants: &[(&str, f64)]) -> Result<(), String> {
     validate_source(name, &source(name), constants)
 }
 
 /// How many storage buffers `src` binds (what `max_storage_buffers_per_shader_stage` must
 /// allow).
+#[cfg(feature = "validation")]
 pub fn storage_buffers_of(label: &str, src: &str) -> Result<usize, String> {
     Ok(parse(label, src)?
         .global_variables
@@ -110,12 +117,14 @@ pub fn storage_buffers_of(label: &str, src: &str) -> Result<usize, String> {
 }
 
 /// `storage_buffers_of` kernel file `name`.
+#[cfg(feature = "validation")]
 pub fn storage_buffers(name: &str) -> Result<usize, String> {
     storage_buffers_of(name, &source(name))
 }
 
 /// The layout naga gives WGSL struct `name` in `src`: its size in bytes and each member's
 /// (name, byte offset), in order. Host mirrors are tested against it.
+#[cfg(feature = "validation")]
 pub fn struct_layout(src: &str, name: &str) -> Result<(u32, Vec<(String, u32)>), String> {
     let module = parse(name, src)?;
     for (_, ty) in module.types.iter() {
@@ -133,6 +142,7 @@ pub fn struct_layout(src: &str, name: &str) -> Result<(u32, Vec<(String, u32)>),
 /// Checks a host mirror: `size` is `size_of` the Rust struct, `offsets` the byte offsets
 /// (`std::mem::offset_of!`) of its fields that are not padding, in declaration order; they
 /// must equal those of the WGSL members not named `_…`.
+#[cfg(feature = "validation")]
 pub fn check_mirror(src: &str, name: &str, size: usize, offsets: &[usize]) -> Result<(), String> {
     let (span, members) = struct_layout(src, name)?;
     if span as usize != size {

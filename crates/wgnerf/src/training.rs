@@ -1,14 +1,21 @@
-//! The training loop: steps, log points, evaluations on held-out views and the final
-//! evaluation. It reports through an `Observer` and knows nothing of files or terminals.
+//! Training: [`Trainer`] (a model learning a dataset, what an app holds), and the loop it
+//! runs ([`train`]): steps, log points, evaluations on held-out views and the final
+//! evaluation. The loop reports through an [`Observer`] and knows nothing of files or
+//! terminals; it drives any [`Learner`] (the models' GPU trainers).
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use crate::camera::Camera;
 use crate::checkpoint::Checkpoint;
-use crate::dataset::View;
+use crate::dataset::{Dataset, View};
 use crate::error::{Error, Result};
+use crate::gpu::GpuContext;
 use crate::metrics::{mse, psnr};
+use crate::model::{Model, ModelConfig, RenderOptions};
+use crate::ngp::trainer::{scene_cube, NgpLearner};
 use crate::renderer::RenderedView;
+use crate::trainer::{SeedLearner, TrainState};
 
 /// What the loop trains: a model's GPU trainer together with the renderer of its field.
 pub trait Learner {
@@ -30,7 +37,10 @@ pub trait Learner {
     fn finish(&mut self) -> Result<()>;
 }
 
+/// How long to train and how often to look: built with [`Schedule::steps`] (or `Default`) and
+/// field assignment.
 #[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
 pub struct Schedule {
     /// Train until this many steps are done.
     pub steps: u32,
@@ -45,11 +55,30 @@ pub struct Schedule {
     pub max_seconds: Option<f64>,
 }
 
+impl Default for Schedule {
+    /// 1000 steps, a log point every 100, no evaluation before the final one.
+    fn default() -> Self {
+        Schedule::steps(1000)
+    }
+}
+
+impl Schedule {
+    /// `steps` steps, a log point every 100 (and at the end), held-out views scored at the end.
+    pub fn steps(steps: u32) -> Self {
+        Schedule { steps, eval_every: 0, log_every: 100, final_eval: true, max_seconds: None }
+    }
+}
+
+/// A log point: the loss read back from the GPU.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct LogEvent {
+    /// Steps done.
     pub step: u32,
+    /// The mean loss of the last step's batch.
     pub loss: f64,
+    /// That loss as PSNR (dB; exact for the L2 loss).
     pub train_psnr: f64,
+    /// The learning rate of the last update.
     pub lr: f64,
     /// Seconds of training so far, earlier sessions of a resumed run included.
     pub elapsed_s: f64,
@@ -57,10 +86,15 @@ pub struct LogEvent {
     pub rays_per_s: f64,
 }
 
+/// A periodic evaluation: one held-out view rendered and scored.
 pub struct EvalEvent<'a> {
+    /// Steps done.
     pub step: u32,
+    /// The held-out view.
     pub view: &'a View,
+    /// Its render with the current parameters.
     pub rendered: &'a RenderedView,
+    /// PSNR of the render against the view's image (dB).
     pub psnr: f64,
 }
 
@@ -68,6 +102,7 @@ pub struct EvalEvent<'a> {
 pub trait Observer {
     /// After every queued step (cheap: for progress bars).
     fn stepped(&mut self, _step: u32) {}
+    /// At every log point (`log_every`, evaluations, the last step); an error stops the loop.
     fn logged(&mut self, _event: &LogEvent) -> Result<()> {
         Ok(())
     }
@@ -90,14 +125,18 @@ pub trait Observer {
 pub struct Quiet;
 impl Observer for Quiet {}
 
+/// How a run ended.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Summary {
+    /// Steps done.
     pub step: u32,
     /// PSNR of the last logged step's batch (None when this session ran no step).
     pub train_psnr: Option<f64>,
     /// Mean PSNR over every held-out view with an image (None without any).
     pub val_psnr: Option<f64>,
+    /// Each held-out view's name and PSNR (empty without a final evaluation).
     pub val_views: Vec<(String, f64)>,
+    /// Seconds of training, evaluations excluded.
     pub seconds: f64,
     /// The run ended at `max_seconds` before its last step.
     pub timed_out: bool,
@@ -204,4 +243,125 @@ pub fn train(
         (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
     let train_psnr = train_psnr.is_finite().then_some(train_psnr);
     Ok(Summary { step: learner.step_count(), train_psnr, val_psnr, val_views, seconds, timed_out })
+}
+
+/// A model learning a dataset on the GPU: the library's face of training.
+///
+/// Build it from a [`ModelConfig`] and a [`Dataset`], then [`step`](Trainer::step) it yourself
+/// or [`run`](Trainer::run) a [`Schedule`] with an [`Observer`]; [`checkpoint`](Trainer::checkpoint)
+/// saves it and [`model`](Trainer::model) turns it into a [`Model`] for rendering.
+///
+/// ```
+/// use std::sync::Arc;
+/// use wgnerf::{scene, GpuContext, ModelConfig, Trainer};
+///
+/// # fn main() -> wgnerf::Result<()> {
+/// let ctx = Arc::new(GpuContext::new(None)?);
+/// let mut views = scene::SceneViews::default();
+/// (views.width, views.height, views.train, views.val, views.test) = (16, 16, 4, 1, 0);
+/// let data = scene::builtin(views);
+/// let mut config = scene::ngp_config();
+/// config.samples_per_step = 1 << 12;
+/// config.occupancy_res = 16;
+/// let mut trainer = Trainer::new(ctx, ModelConfig::Ngp(config), &data)?;
+/// for _ in 0..3 {
+///     trainer.step()?;
+/// }
+/// assert_eq!(trainer.step_count(), 3);
+/// assert!(trainer.loss()?.is_finite());
+/// let view = trainer.render(&data.val[0].camera)?;
+/// assert_eq!(view.rgb.len(), 16 * 16);
+/// # Ok(())
+/// # }
+/// ```
+pub struct Trainer {
+    ctx: Arc<GpuContext>,
+    learner: Box<dyn Learner>,
+}
+
+impl Trainer {
+    /// A new model of `config` (at its initial parameters) on `dataset`'s training views. An
+    /// ngp configuration without a scene cube gets the dataset's box, else the cube its
+    /// cameras look at; the seed model samples between its configuration's `near` and `far`.
+    pub fn new(ctx: Arc<GpuContext>, config: ModelConfig, dataset: &Dataset) -> Result<Self> {
+        let mut config = config;
+        if let ModelConfig::Ngp(c) = &mut config {
+            if c.cube.is_none() {
+                let cams: Vec<Camera> = dataset.train.iter().map(|v| v.camera.clone()).collect();
+                c.cube = Some(scene_cube(dataset.scene_box, &cams)?);
+            }
+        }
+        config.validate()?;
+        let state = config.initial_state()?;
+        Self::start(ctx, &config, dataset, &state, None)
+    }
+
+    /// Continues `checkpoint`'s model on `dataset`'s training views, from its step.
+    pub fn resume(ctx: Arc<GpuContext>, checkpoint: &Checkpoint, dataset: &Dataset) -> Result<Self> {
+        Self::start(ctx, &checkpoint.model, dataset, &checkpoint.state, checkpoint.occupancy.as_ref())
+    }
+
+    fn start(
+        ctx: Arc<GpuContext>,
+        config: &ModelConfig,
+        dataset: &Dataset,
+        state: &TrainState,
+        occupancy: Option<&crate::checkpoint::OccupancyState>,
+    ) -> Result<Self> {
+        if dataset.train.is_empty() {
+            return Err(Error::config("the dataset has no training views"));
+        }
+        if let Some(v) = dataset.train.iter().find(|v| v.image.is_none()) {
+            return Err(Error::config(format!("training view '{}' has no image", v.name)));
+        }
+        let (cams, imgs) = dataset.training_views();
+        let learner: Box<dyn Learner> = match config {
+            ModelConfig::Seed(c) => Box::new(SeedLearner::new(ctx.clone(), c.clone(), &cams, &imgs, state)?),
+            ModelConfig::Ngp(c) => {
+                Box::new(NgpLearner::new(ctx.clone(), c.clone(), &cams, &imgs, state, occupancy)?)
+            }
+        };
+        Ok(Trainer { ctx, learner })
+    }
+
+    /// Queues one training step (the GPU runs it while the caller goes on).
+    pub fn step(&mut self) -> Result<()> {
+        self.learner.step()
+    }
+
+    /// Steps done.
+    pub fn step_count(&self) -> u32 {
+        self.learner.step_count()
+    }
+
+    /// The mean loss of the last step's batch (waits for the GPU).
+    pub fn loss(&mut self) -> Result<f64> {
+        self.learner.last_loss()
+    }
+
+    /// Trains until `schedule.steps` are done (or its time is up, or `observer` stops it),
+    /// evaluating on `val`'s views that have images; see [`train`].
+    pub fn run(&mut self, schedule: &Schedule, val: &[View], observer: &mut dyn Observer) -> Result<Summary> {
+        train(self.learner.as_mut(), val, schedule, 0.0, observer)
+    }
+
+    /// Renders `camera` with the current parameters.
+    pub fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
+        self.learner.render(camera)
+    }
+
+    /// The configuration and current state, to save ([`Checkpoint::save`]) or resume from.
+    pub fn checkpoint(&mut self) -> Result<Checkpoint> {
+        self.learner.checkpoint()
+    }
+
+    /// The model as trained so far, ready to render with `options`.
+    pub fn model(&mut self, options: RenderOptions) -> Result<Model> {
+        Model::from_checkpoint(self.ctx.clone(), &self.learner.checkpoint()?, options)
+    }
+
+    /// The loop's view of the model, for [`train`] and observers.
+    pub fn learner(&mut self) -> &mut dyn Learner {
+        self.learner.as_mut()
+    }
 }

@@ -6,9 +6,12 @@ use std::process::Command;
 
 use crate::error::{Error, Result};
 
+/// A video container wgnerf writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VideoFormat {
+    /// Animated GIF (no external tool needed).
     Gif,
+    /// H.264 MP4 through `ffmpeg`.
     Mp4,
 }
 

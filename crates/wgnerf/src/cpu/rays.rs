@@ -63,11 +63,7 @@ pub fn train_pixel(g: u32, cameras: &[Camera], image: Option<u32>, key: u32) -> 
     (img, pix % w, pix / w)
 }
 
-/// RGBA8 over a white background, as the shader reads it.
-pub fn white_background(rgba: [u8; 4]) -> [f64; 3] {
-    let a = rgba[3] as f64 / 255.0;
-    [0, 1, 2].map(|c| rgba[c] as f64 / 255.0 * a + (1.0 - a))
-}
+pub use crate::dataset::white_background;
 
 /// `train_rays` for rays `ray_offset .. ray_offset + n_rays`; returns the rays and targets.
 #[allow(clippy::too_many_arguments)]

@@ -10,6 +10,8 @@ mod blender;
 mod colmap;
 mod ngp;
 mod nsvf;
+// Lens undistortion, public for its tests.
+#[doc(hidden)]
 pub mod undistort;
 
 use std::collections::HashMap;
@@ -22,10 +24,13 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::io::{read_regular, read_regular_to_string, MAX_IMAGE, MAX_TEXT};
 
+/// A dataset layout on disk.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
+    /// NSVF: `intrinsics.txt`, `pose/*.txt`, `rgb/*.png` (split by the `0_`/`1_`/`2_` prefix).
     Nsvf,
+    /// Blender (NeRF-synthetic): `transforms_{train,val,test}.json`.
     Blender,
     /// instant-ngp / nerfstudio: `transforms.json`.
     Ngp,
@@ -34,6 +39,7 @@ pub enum Format {
 }
 
 impl Format {
+    /// The name `--format` takes.
     pub fn name(self) -> &'static str {
         match self {
             Format::Nsvf => "nsvf",
@@ -64,9 +70,13 @@ fn by_name<T: Copy>(s: &str, choices: &[(&str, T)], what: &str, expected: &str) 
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+/// One of a dataset's three lists of views.
 pub enum Split {
+    /// What training fits.
     Train,
+    /// Held out: scored during and after training.
     Val,
+    /// Held out for final reports (renders, not training).
     Test,
 }
 
@@ -78,8 +88,9 @@ impl std::str::FromStr for Split {
     }
 }
 
-/// How to load formats that leave some choices open.
+/// How to load formats that leave some choices open (`Default`, then assign fields).
 #[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct LoadOptions {
     /// Formats without a split of their own (a single `transforms.json`, COLMAP) hold out
     /// every Nth view (in name order, starting with the first) as the validation split;
@@ -96,43 +107,69 @@ impl Default for LoadOptions {
 /// An RGBA8 image, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image {
+    /// Pixels across.
     pub width: u32,
+    /// Pixels down.
     pub height: u32,
+    /// `width * height` pixels of 4 bytes, straight (not premultiplied) alpha.
     pub rgba: Vec<u8>,
 }
 
 impl Image {
     /// Linear RGB over a white background (what training fits), as f64 for metrics.
     pub fn on_white(&self) -> Vec<[f64; 3]> {
-        self.rgba.chunks(4).map(|p| crate::cpu::rays::white_background([p[0], p[1], p[2], p[3]])).collect()
+        self.rgba.chunks(4).map(|p| white_background([p[0], p[1], p[2], p[3]])).collect()
     }
 }
 
+/// RGBA8 over a white background, as the shaders read it (the CPU references share it).
+#[doc(hidden)]
+pub fn white_background(rgba: [u8; 4]) -> [f64; 3] {
+    let a = rgba[3] as f64 / 255.0;
+    [0, 1, 2].map(|c| rgba[c] as f64 / 255.0 * a + (1.0 - a))
+}
+
+/// A posed view: a camera and, unless it is a pose to render only, its image.
 #[derive(Clone, Debug)]
 pub struct View {
     /// The image or pose file stem (`1_val_0007`, `r_7`); unique within a dataset.
     pub name: String,
+    /// Where it was seen from.
     pub camera: Camera,
+    /// What was seen, the camera's size (`None`: a pose without an image).
     pub image: Option<Image>,
 }
 
 /// An axis-aligned box in world coordinates.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Aabb {
+    /// The corner with the smallest coordinates.
     pub lo: [f64; 3],
+    /// The corner with the largest coordinates.
     pub hi: [f64; 3],
 }
 
+/// Posed images split into training, held-out and test views, with the bounds the scene
+/// lies in.
+///
+/// Load one from disk ([`Dataset::load`]), take the built-in scene
+/// ([`crate::scene::builtin`]) or build one from views made in code
+/// ([`Dataset::from_views`]).
 #[derive(Clone, Debug)]
 pub struct Dataset {
     /// Where it was read from (`builtin` for the procedural scene).
     pub source: String,
+    /// What training fits (every view has an image).
     pub train: Vec<View>,
+    /// Held-out views, scored during and after training.
     pub val: Vec<View>,
+    /// Test views (poses to render; scored where they have images).
     pub test: Vec<View>,
-    /// Default sampling bounds and where they came from.
+    /// The seed model's default near sampling bound (z-depth).
     pub near: f32,
+    /// The seed model's default far sampling bound.
     pub far: f32,
+    /// Where `near` and `far` came from, for reports.
     pub bounds_from: String,
     /// The box that holds the scene (`bbox.txt`, ...), for estimators that need one; None
     /// when the data does not say (the estimator then derives one from the cameras).
@@ -158,6 +195,94 @@ impl Dataset {
         }
     }
 
+    /// Loads the dataset at `root` in whichever layout is there, with default options.
+    ///
+    /// ```no_run
+    /// let data = wgnerf::Dataset::load(std::path::Path::new("data/lego"))?;
+    /// println!("{} training views, {} held out", data.train.len(), data.val.len());
+    /// # Ok::<(), wgnerf::Error>(())
+    /// ```
+    pub fn load(root: &Path) -> Result<Dataset> {
+        load(root, None)
+    }
+
+    /// Loads the dataset at `root` in `format` (`None`: detected) with `options`.
+    pub fn load_with(root: &Path, format: Option<Format>, options: &LoadOptions) -> Result<Dataset> {
+        load_with(root, format, options)
+    }
+
+    /// A dataset of views an app made: `train` to fit (each with an image of its camera's size,
+    /// all one size), `val` to score. Near and far are the synthetic scenes' convention, 2 to
+    /// 6, and there is no scene box: the ngp model fits its cube to what the cameras see.
+    ///
+    /// ```
+    /// use wgnerf::glam::DVec3;
+    /// use wgnerf::{Camera, Dataset, Image, View};
+    ///
+    /// let camera = Camera::look_at(DVec3::new(0.0, -4.0, 0.0), DVec3::ZERO, DVec3::Z, 20.0, 8, 8);
+    /// let image = Image { width: 8, height: 8, rgba: vec![255; 8 * 8 * 4] };
+    /// let view = View { name: "white".into(), camera, image: Some(image) };
+    /// let data = Dataset::from_views(vec![view], vec![])?;
+    /// assert_eq!(data.train.len(), 1);
+    /// assert!(Dataset::from_views(vec![], vec![]).is_err());
+    /// # Ok::<(), wgnerf::Error>(())
+    /// ```
+    pub fn from_views(train: Vec<View>, val: Vec<View>) -> Result<Dataset> {
+        let mut ds = Dataset::empty(Path::new("app"), "the synthetic scenes' convention");
+        if train.is_empty() {
+            return Err(Error::config("a dataset needs at least one training view"));
+        }
+        for (split, views) in [("training", &train), ("held-out", &val)] {
+            for v in views {
+                let c = &v.camera;
+                let ok_camera = c.width > 0
+                    && c.height > 0
+                    && [c.fx, c.fy, c.cx, c.cy].iter().all(|x| x.is_finite())
+                    && c.fx > 0.0
+                    && c.fy > 0.0
+                    && c.c2w.is_finite();
+                if !ok_camera {
+                    return Err(Error::config(format!(
+                        "{split} view '{}': the camera needs a positive size and focal length, finite values",
+                        v.name
+                    )));
+                }
+                match &v.image {
+                    Some(img) if (img.width, img.height) != (c.width, c.height) => {
+                        return Err(Error::config(format!(
+                            "{split} view '{}': image {}x{}, camera {}x{}",
+                            v.name, img.width, img.height, c.width, c.height
+                        )))
+                    }
+                    Some(img) if img.rgba.len() as u64 != c.pixel_count() * 4 => {
+                        return Err(Error::config(format!(
+                            "{split} view '{}': {} bytes of RGBA for {}x{} pixels",
+                            v.name,
+                            img.rgba.len(),
+                            c.width,
+                            c.height
+                        )))
+                    }
+                    None if split == "training" => {
+                        return Err(Error::config(format!("training view '{}' has no image", v.name)))
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let size = (train[0].camera.width, train[0].camera.height);
+        if let Some(v) = train.iter().find(|v| (v.camera.width, v.camera.height) != size) {
+            return Err(Error::config(format!(
+                "training view '{}' is {}x{}, the first {}x{}: training views share one size",
+                v.name, v.camera.width, v.camera.height, size.0, size.1
+            )));
+        }
+        ds.train = train;
+        ds.val = val;
+        Ok(ds)
+    }
+
+    /// The views of `split`.
     pub fn split(&self, split: Split) -> &[View] {
         match split {
             Split::Train => &self.train,

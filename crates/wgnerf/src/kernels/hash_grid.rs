@@ -20,13 +20,20 @@ pub const MAX_LEVELS: usize = 32;
 /// Samples (or points) per workgroup, passed to the shader as `GROUP_SAMPLES`.
 pub const GROUP_SAMPLES: u32 = 64;
 
+/// The multiresolution hash grid's shape (instant-ngp's defaults).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+#[non_exhaustive]
 pub struct HashGridConfig {
+    /// Resolution levels, coarse to fine.
     pub levels: u32,
+    /// Features an entry holds.
     pub features: u32,
     /// log2 of the entries of a hashed level's table.
     pub log2_table: u32,
+    /// Cells per side of the coarsest level.
     pub base_resolution: u32,
+    /// Cells per side of the finest level (levels grow geometrically in between).
     pub finest_resolution: u32,
 }
 
@@ -43,6 +50,7 @@ impl Default for HashGridConfig {
 }
 
 impl HashGridConfig {
+    /// Refuses shapes the kernels cannot run, naming the flag.
     pub fn validate(&self) -> Result<()> {
         if !(1..=MAX_LEVELS as u32).contains(&self.levels) {
             return Err(Error::config(format!(
@@ -84,6 +92,8 @@ impl HashGridConfig {
             .exp()
     }
 
+    /// Where each level lives in the parameter vector.
+    #[doc(hidden)]
     pub fn layout(&self) -> Result<HashGridLayout> {
         self.validate()?;
         let table = 1u64 << self.log2_table;
@@ -259,6 +269,8 @@ pub struct HashGridBind {
 pub struct HashGrid {
     kernel: Kernel,
     grid: wgpu::Buffer,
+    /// The tests size their buffers by it.
+    #[cfg(feature = "internals")]
     pub layout: HashGridLayout,
 }
 
@@ -275,7 +287,12 @@ impl HashGrid {
             &[("GROUP_SAMPLES", GROUP_SAMPLES as f64)],
         )?;
         let grid = ctx.uniform_init("hash grid levels", &layout.gpu(offset));
-        Ok(HashGrid { kernel, grid, layout: layout.clone() })
+        Ok(HashGrid {
+            kernel,
+            grid,
+            #[cfg(feature = "internals")]
+            layout: layout.clone(),
+        })
     }
 
     pub fn bind(&self, ctx: &GpuContext, io: &HashGridIo, b: &HashGridBuffers<'_>) -> HashGridBind {
@@ -313,7 +330,8 @@ impl HashGrid {
         self.kernel.dispatch_indirect(pass, 0, &bind.group, &[], &args.args, offset);
     }
 
-    /// Backward over `n` items: adds dL/dparams into `grad`.
+    /// Backward over `n` items: adds dL/dparams into `grad` (the tests' direct dispatch).
+    #[cfg(feature = "internals")]
     pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
         self.kernel.dispatch(pass, 1, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
     }

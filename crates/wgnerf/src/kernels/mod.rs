@@ -1,15 +1,21 @@
 //! Host wrappers of the WGSL kernels, one module per shader file: each builds its pipelines,
 //! owns its small uniforms, makes bind groups from caller-owned buffers and records dispatches.
+//!
+//! Internal: public only with the `internals` feature (the tests drive every kernel alone).
 
 pub mod adam;
 pub mod camera_rays;
 pub mod composite;
 pub mod dispatch_args;
 pub mod encode;
+// Its standalone dispatches serve the tests only; the models record it fused with other passes.
+#[cfg_attr(not(feature = "internals"), allow(dead_code))]
 pub mod fused_mlp;
 pub mod hash_grid;
 pub mod loss;
 pub mod march;
+// A benchmark of raw matmul throughput, used by `bench` and the tests only.
+#[cfg(feature = "internals")]
 pub mod matmul;
 pub mod mlp_backward;
 pub mod mlp_forward;

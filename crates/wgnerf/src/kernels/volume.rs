@@ -3,6 +3,7 @@
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel, Requirements};
+#[cfg(feature = "internals")]
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::whole;
 
@@ -244,7 +245,9 @@ impl Volume {
     }
 
     /// Training over the batch's rays, sized by the GPU-written `args`. An empty batch runs no
-    /// workgroup, so its loss slots keep the previous batch's sums.
+    /// workgroup, so its loss slots keep the previous batch's sums. (The trainer fuses it with
+    /// the field's passes; the tests dispatch it alone.)
+    #[cfg(feature = "internals")]
     pub fn record_train_indirect(
         &self,
         pass: &mut wgpu::ComputePass<'_>,
@@ -265,6 +268,8 @@ impl Volume {
         self.render.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP));
     }
 
+    /// Rendering over the batch's rays, sized by the GPU-written `args` (the tests' dispatch).
+    #[cfg(feature = "internals")]
     pub fn record_render_indirect(
         &self,
         pass: &mut wgpu::ComputePass<'_>,

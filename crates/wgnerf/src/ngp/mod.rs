@@ -4,29 +4,48 @@
 //! termination (`kernels::volume`); `trainer` runs a training step as one GPU submission,
 //! `renderer` renders views tile by tile.
 
+// The model's GPU plumbing: public for the command-line tools, not part of the API.
+#[doc(hidden)]
 pub mod field;
+#[doc(hidden)]
 pub mod renderer;
+#[doc(hidden)]
 pub mod trainer;
 
 use serde::{Deserialize, Serialize};
 
 use crate::config::{check_adam, SampleFrom};
 use crate::error::{Error, Result};
-use crate::estimator::SceneCube;
-use crate::kernels::hash_grid::HashGridConfig;
+pub use crate::estimator::SceneCube;
+pub use crate::kernels::hash_grid::HashGridConfig;
 
 /// The photometric loss.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LossKind {
+    /// Squared error (instant-ngp's NeRF default).
     L2,
+    /// Huber: squared below `huber_delta`, linear above (robust to outliers).
     Huber,
 }
 
-/// Everything that decides the ngp model's mathematics.
+/// Everything that decides the ngp model's mathematics: the default model.
+///
+/// Build it from `Default` (instant-ngp's configuration) or [`crate::scene::ngp_config`] and
+/// assign fields; older `config.json` files and checkpoint headers lacking later fields read
+/// as the defaults:
+///
+/// ```
+/// let read: wgnerf::NgpConfig = serde_json::from_str(r#"{"occupancy_res": 64}"#).unwrap();
+/// let mut want = wgnerf::NgpConfig::default();
+/// want.occupancy_res = 64;
+/// assert_eq!(read, want);
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
+#[non_exhaustive]
 pub struct NgpConfig {
+    /// The multiresolution hash encoding of positions.
     pub grid: HashGridConfig,
     /// Width of the density MLP's hidden layer.
     pub density_hidden: u32,
@@ -36,25 +55,35 @@ pub struct NgpConfig {
     pub occupancy_res: u32,
     /// March steps along the scene cube's diagonal.
     pub steps_per_diagonal: u32,
+    /// Samples a ray keeps at most (the march stops there).
     pub max_samples_per_ray: u32,
     /// Samples a step trains on (the ray count follows from the samples per ray measured).
     pub samples_per_step: u32,
+    /// Adam's initial learning rate.
     pub lr: f64,
     /// The learning rate is multiplied by `lr_decay` every `lr_decay_steps` steps, smoothly.
     pub lr_decay: f64,
+    /// Steps over which the learning rate falls by `lr_decay`.
     pub lr_decay_steps: u32,
+    /// Adam's first-moment decay.
     pub beta1: f64,
+    /// Adam's second-moment decay.
     pub beta2: f64,
+    /// Adam's denominator floor.
     pub eps: f64,
     /// L2 weight decay on the MLP weights.
     pub weight_decay: f64,
+    /// The photometric loss.
     pub loss: LossKind,
+    /// Where the Huber loss turns linear.
     pub huber_delta: f32,
     /// Train on RGBA data against a random background colour per ray.
     pub random_background: bool,
     /// Grey level behind evaluations and renders.
     pub background: f32,
+    /// Where a step's rays come from.
     pub sample_from: SampleFrom,
+    /// Seed of the initial weights and of every random choice.
     pub seed: u32,
     /// The scene cube, fixed when a run starts (from the data's box, else the cameras).
     pub cube: Option<SceneCube>,
@@ -103,10 +132,12 @@ pub const GEO_FEATURES: u32 = 16;
 pub const GEO_WIDTH: u32 = 32;
 
 impl NgpConfig {
+    /// The learning rate of the update made at `step` (0-based).
     pub fn lr_at(&self, step: u32) -> f64 {
         self.lr * self.lr_decay.powf(step as f64 / self.lr_decay_steps.max(1) as f64)
     }
 
+    /// Refuses values no run could use, naming the flag.
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
         for (flag, w) in [("--density-hidden", self.density_hidden), ("--colour-hidden", self.colour_hidden)]
