@@ -199,10 +199,11 @@ impl GpuContext {
     /// The device must run compute shaders (Vulkan, Metal or DX12, not GL) and have been
     /// requested with limits of at least [`Requirements::minimum`]'s sizes: 16 MiB storage
     /// bindings, 8 KiB of workgroup memory, 64 invocations a workgroup and 8 storage buffers a
-    /// stage. wgpu's default limits cover them except on downlevel devices; larger models need
-    /// more, and say which limit when they are built. Ask for the adapter's own limits
-    /// (`adapter.limits()`) to let wgnerf use bigger chunks. A device short of the minimum is
-    /// refused with [`Error::Unsupported`] naming the limit.
+    /// stage; a device short of them is refused with [`Error::Unsupported`] naming the limit.
+    /// wgpu's default limits cover them except on downlevel devices, but larger models, and
+    /// lavapipe (where wgnerf binds uniforms as storage buffers), need more: they fail when
+    /// built, naming the limit. Request the adapter's own limits (`adapter.limits()`), which
+    /// also lets wgnerf use bigger chunks.
     ///
     /// wgnerf sets the device's uncaptured-error handler so that GPU errors come back as
     /// [`Error::Gpu`] from wgnerf's calls (replacing a handler the app set before).
@@ -485,6 +486,26 @@ impl Kernel {
         let device = &ctx.device;
         // Uniforms as read-only storage where the driver leaks on uniforms (`uniforms_leak`).
         let as_storage = ctx.uniforms_as_storage;
+        // Checked here for a one-line error: an app's device may have wgpu's default 8.
+        let storage = bindings
+            .iter()
+            .filter(|b| match b {
+                Binding::Storage | Binding::StorageRead => true,
+                Binding::Uniform | Binding::UniformDynamic => as_storage,
+                Binding::TextureArray => false,
+            })
+            .count() as u32;
+        let allowed = ctx.limits.max_storage_buffers_per_shader_stage;
+        if storage > allowed {
+            let why = if as_storage { " (its uniforms bound as storage on this driver)" } else { "" };
+            return Err(Error::Unsupported {
+                adapter: ctx.adapter.name.clone(),
+                reason: format!(
+                    "kernel '{label}' binds {storage} storage buffers{why}, the device allows {allowed} \
+                     (max_storage_buffers_per_shader_stage; request the adapter's own limits)"
+                ),
+            });
+        }
         let source = if as_storage {
             std::borrow::Cow::Owned(source.replace("var<uniform>", "var<storage, read>"))
         } else {

@@ -1,0 +1,211 @@
+//! The library's face as an app uses it: its own wgpu device, renders into its textures, and
+//! configuration files from older versions.
+
+use std::sync::Arc;
+
+use wgnerf::checkpoint::TrainState;
+use wgnerf::model::TEXTURE_FORMATS;
+use wgnerf::{
+    wgpu, Checkpoint, Error, GpuContext, Model, ModelConfig, NgpConfig, RenderOptions, TrainConfig,
+};
+use wgnerf_tests::{context, rng, views};
+
+/// A small seed model at its random initial weights: colours and opacities vary over a view.
+fn checkpoint(seed: u32) -> Checkpoint {
+    let config = wgnerf_tests::with!(
+        TrainConfig::default(),
+        net = wgnerf_tests::with!(wgnerf::config::NetConfig::default(), hidden = 16, layers = 2, skip = 1),
+        seed = seed,
+    );
+    let state = TrainState::initial(&config).unwrap();
+    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None }
+}
+
+fn model(ctx: Arc<GpuContext>, seed: u32) -> Model {
+    Model::from_checkpoint(ctx, &checkpoint(seed), RenderOptions::default()).unwrap()
+}
+
+fn texture(
+    ctx: &GpuContext,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::Texture {
+    ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("app texture"),
+        size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    })
+}
+
+/// The texture's bytes, rows unpadded.
+fn read_texture(ctx: &GpuContext, texture: &wgpu::Texture, bytes_per_texel: u32) -> Vec<u8> {
+    let (w, h) = (texture.width(), texture.height());
+    let row = (w * bytes_per_texel).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
+    let buffer = ctx.storage("texture readback", (row * h) as u64);
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    encoder.copy_texture_to_buffer(
+        texture.as_image_copy(),
+        wgpu::TexelCopyBufferInfo {
+            buffer: &buffer,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(row),
+                rows_per_image: Some(h),
+            },
+        },
+        texture.size(),
+    );
+    ctx.queue.submit([encoder.finish()]);
+    let padded: Vec<u8> = ctx.read_all(&buffer).unwrap();
+    padded.chunks(row as usize).flat_map(|r| &r[..(w * bytes_per_texel) as usize]).copied().collect()
+}
+
+#[test]
+fn render_into_texture_writes_the_render() {
+    let ctx = context();
+    let mut r = rng("render_into_texture");
+    // An odd width: texture rows are not a multiple of wgpu's 256-byte copy alignment.
+    let (w, h) = (13, 7);
+    let camera = views(&mut r, 1, w, h).0.remove(0);
+    let model = model(ctx.clone(), (r.next_u64() % 1000) as u32);
+    let view = model.render(&camera, &mut |_, _| {}).unwrap();
+    let texels: Vec<[f32; 4]> =
+        view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
+    let spread = |k: usize| {
+        texels.iter().map(|t| t[k]).fold(f32::MIN, f32::max)
+            - texels.iter().map(|t| t[k]).fold(f32::MAX, f32::min)
+    };
+    assert!((0..4).all(|k| spread(k) > 1e-3), "the view is not uniform, so a mix-up shows");
+    let usage = wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC;
+    for format in TEXTURE_FORMATS {
+        let bpp = if format == wgpu::TextureFormat::Rgba32Float { 16 } else { 4 };
+        let tex = texture(&ctx, w, h, format, usage);
+        // Poisoned first: a texel the render did not write stays 0xff (NaN as f32).
+        ctx.queue.write_texture(
+            tex.as_image_copy(),
+            &vec![0xff; (w * h * bpp) as usize],
+            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(w * bpp), rows_per_image: Some(h) },
+            tex.size(),
+        );
+        model.render_into_texture(&camera, &tex).unwrap();
+        let got = read_texture(&ctx, &tex, bpp);
+        if bpp == 16 {
+            let got: &[f32] = bytemuck::cast_slice(&got);
+            let want: Vec<f32> = texels.iter().flatten().copied().collect();
+            assert_eq!(got, &want[..], "{format:?}");
+        } else {
+            let bgr = matches!(format, wgpu::TextureFormat::Bgra8Unorm | wgpu::TextureFormat::Bgra8UnormSrgb);
+            for (i, (g, t)) in got.chunks(4).zip(&texels).enumerate() {
+                let t = if bgr { [t[2], t[1], t[0], t[3]] } else { *t };
+                for (k, (&g, &v)) in g.iter().zip(&t).enumerate() {
+                    let want = v.clamp(0.0, 1.0) * 255.0;
+                    assert!(
+                        (g as f32 - want).abs() <= 0.5 + 1e-3,
+                        "{format:?} texel {i} channel {k}: {g}, want {want}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn render_into_texture_refuses_what_it_cannot_write() {
+    let ctx = context();
+    let mut r = rng("render_into_texture_refuses");
+    let camera = views(&mut r, 1, 8, 6).0.remove(0);
+    let model = model(ctx.clone(), 1);
+    let usage = wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC;
+    let cases = [
+        (texture(&ctx, 8, 5, wgpu::TextureFormat::Rgba8Unorm, usage), "8x5, the camera 8x6"),
+        (texture(&ctx, 8, 6, wgpu::TextureFormat::R8Unorm, usage), "R8Unorm"),
+        (
+            texture(&ctx, 8, 6, wgpu::TextureFormat::Rgba8Unorm, wgpu::TextureUsages::TEXTURE_BINDING),
+            "COPY_DST",
+        ),
+    ];
+    for (tex, says) in cases {
+        let e = model.render_into_texture(&camera, &tex).unwrap_err().to_string();
+        assert!(e.contains(says) && !e.contains('\n'), "{e}");
+    }
+    ctx.check().unwrap();
+}
+
+fn app_adapter() -> wgpu::Adapter {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    desc.backends &= wgpu::Backends::VULKAN | wgpu::Backends::METAL | wgpu::Backends::DX12;
+    let instance = wgpu::Instance::new(desc);
+    pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())).expect("an adapter")
+}
+
+fn app_device(adapter: &wgpu::Adapter, limits: wgpu::Limits) -> (wgpu::Device, wgpu::Queue) {
+    let desc = wgpu::DeviceDescriptor { label: Some("app"), required_limits: limits, ..Default::default() };
+    pollster::block_on(adapter.request_device(&desc)).expect("a device")
+}
+
+/// An app's own device renders as wgnerf's does, into the app's texture; one short of the
+/// limits wgnerf needs is refused, naming the limit.
+#[test]
+fn an_apps_device_renders_and_a_short_one_is_refused() {
+    let adapter = app_adapter();
+    let (device, queue) = app_device(&adapter, adapter.limits());
+    let ctx = Arc::new(GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap());
+    let mut r = rng("from_device");
+    let camera = views(&mut r, 1, 9, 9).0.remove(0);
+    let ours = model(ctx.clone(), 3).render(&camera, &mut |_, _| {}).unwrap();
+    let theirs = model(context(), 3).render(&camera, &mut |_, _| {}).unwrap();
+    assert_eq!(ours.rgb, theirs.rgb, "the same model renders the same on either device");
+    let tex = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
+    model(ctx.clone(), 3).render_into_texture(&camera, &tex).unwrap();
+
+    // wgpu's defaults: 8 storage buffers a stage, one short of a kernel whose uniforms are
+    // bound as storage (as on lavapipe, forced here on any adapter).
+    let (device, queue) = app_device(&adapter, wgpu::Limits::default());
+    let mut short = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
+    short.uniforms_as_storage = true;
+    match Model::from_checkpoint(Arc::new(short), &checkpoint(3), RenderOptions::default()) {
+        Err(e @ Error::Unsupported { .. }) => {
+            let e = e.to_string();
+            assert!(e.contains("max_storage_buffers_per_shader_stage") && !e.contains('\n'), "{e}");
+        }
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("a kernel beyond the device's storage buffers was built"),
+    }
+
+    let (device, queue) = app_device(&adapter, wgpu::Limits::downlevel_webgl2_defaults());
+    match GpuContext::from_device(&device, &queue, &adapter.get_info()) {
+        Err(e @ Error::Unsupported { .. }) => assert!(e.to_string().contains("storage"), "{e}"),
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("a device without storage buffers was accepted"),
+    }
+}
+
+/// Files written before a field existed read with that field's default; a wrong type and a
+/// missing model tag are still refused.
+#[test]
+fn older_configurations_still_read() {
+    let ngp: ModelConfig =
+        serde_json::from_str(r#"{"model": "ngp", "occupancy_res": 64, "grid": {"levels": 8}}"#).unwrap();
+    let mut want = NgpConfig::default();
+    want.occupancy_res = 64;
+    want.grid.levels = 8;
+    assert_eq!(ngp, ModelConfig::Ngp(want));
+    let seed: ModelConfig =
+        serde_json::from_str(r#"{"model": "seed", "batch_rays": 512, "net": {"hidden": 32}}"#).unwrap();
+    let mut want = TrainConfig::default();
+    want.batch_rays = 512;
+    want.net.hidden = 32;
+    assert_eq!(seed, ModelConfig::Seed(want));
+    assert!(serde_json::from_str::<ModelConfig>(r#"{"model": "seed", "batch_rays": "many"}"#).is_err());
+    assert!(
+        serde_json::from_str::<ModelConfig>(r#"{"occupancy_res": 64}"#).is_err(),
+        "the model tag stays required"
+    );
+}
