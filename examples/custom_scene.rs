@@ -95,8 +95,8 @@ fn run() -> Result<()> {
     config.samples_per_step = 1 << 13;
     config.occupancy_res = 32;
     let mut trainer = Trainer::new(ctx, ModelConfig::Ngp(config), &data)?;
-    let mut schedule = Schedule::steps(120);
-    schedule.log_every = 20;
+    let mut schedule = Schedule::steps(200);
+    schedule.log_every = 40;
     let summary = trainer.run(&schedule, &data.val, &mut Progress)?;
     for (name, psnr) in &summary.val_views {
         println!("{name}: {psnr:.2} dB");

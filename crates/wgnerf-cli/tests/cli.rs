@@ -513,3 +513,17 @@ fn holdout_every_splits_data_without_a_split() {
     let refusal = tiny(&d.join("bad"), &["--data", data, "--holdout-every", "-1"]);
     assert_eq!(refusal.status.code(), Some(2), "clap refuses a negative count");
 }
+
+/// A config.json from before `--holdout-every` (and with model fields missing) still reads:
+/// the loader's default split, the model's defaults.
+#[test]
+fn config_json_from_before_holdout_every_reads() {
+    use wgnerf_cli::run_folder::RunConfig;
+    let old = r#"{"data": {"path": "/data/scene", "format": "ngp"}, "model": {"model": "seed", "batch_rays": 512},
+        "schedule": {"steps": 10, "eval_every": 5, "save_every": 5, "log_every": 1, "max_seconds": null},
+        "wgnerf_version": "0.1.0"}"#;
+    let rc: RunConfig = serde_json::from_str(old).unwrap();
+    assert_eq!(rc.data.holdout_every, wgnerf::LoadOptions::default().holdout_every);
+    let wgnerf::ModelConfig::Seed(c) = rc.model else { panic!("the seed model") };
+    assert_eq!((c.batch_rays, c.samples), (512, wgnerf::TrainConfig::default().samples));
+}

@@ -173,7 +173,7 @@ pub struct OccupancyGrid {
     tmp: wgpu::Buffer,
     /// vec4 per point of an update (room for every cell).
     pub points: wgpu::Buffer,
-    /// f32: [0] the mean density at the last update, [1] the occupancy threshold.
+    /// f32: `[0]` the mean density at the last update, `[1]` the occupancy threshold.
     pub stats: wgpu::Buffer,
 }
 
