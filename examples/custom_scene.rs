@@ -68,12 +68,14 @@ fn draw(camera: &Camera) -> Image {
 
 fn run() -> Result<()> {
     let out = std::env::args().nth(1).unwrap_or_else(|| "custom_scene.png".into());
-    // Cameras on two rings around the sphere, every 7th held out.
+    // Cameras on two rings of 14 around the sphere (the upper one turned half a step), every
+    // 7th held out.
     let focal = 0.5 * SIZE as f64 / 25f64.to_radians().tan();
     let (mut train, mut val) = (Vec::new(), Vec::new());
     for i in 0..28 {
-        let azimuth = i as f64 * std::f64::consts::TAU / 14.0;
-        let elevation: f64 = if i % 2 == 0 { 0.2 } else { 0.7 };
+        let (ring, k) = (i / 14, i % 14);
+        let azimuth = (k as f64 + 0.5 * ring as f64) * std::f64::consts::TAU / 14.0;
+        let elevation: f64 = if ring == 0 { 0.2 } else { 0.7 };
         let eye = 2.5
             * DVec3::new(elevation.cos() * azimuth.cos(), elevation.cos() * azimuth.sin(), elevation.sin());
         let camera = Camera::look_at(eye, DVec3::ZERO, DVec3::Z, focal, SIZE, SIZE);
@@ -95,8 +97,8 @@ fn run() -> Result<()> {
     config.samples_per_step = 1 << 13;
     config.occupancy_res = 32;
     let mut trainer = Trainer::new(ctx, ModelConfig::Ngp(config), &data)?;
-    let mut schedule = Schedule::steps(200);
-    schedule.log_every = 40;
+    let mut schedule = Schedule::steps(150);
+    schedule.log_every = 25;
     let summary = trainer.run(&schedule, &data.val, &mut Progress)?;
     for (name, psnr) in &summary.val_views {
         println!("{name}: {psnr:.2} dB");

@@ -1,6 +1,7 @@
 //! An app that embeds wgnerf on its own wgpu device: trains the default (ngp) model on the
 //! built-in scene for a few steps, printing progress from an observer, then renders a held-out
-//! view into the app's texture, reads it back and saves it as PNG.
+//! view into the app's texture, reads it back and saves it as PNG, and the checkpoint beside it
+//! (`OUT.wgnerf`, for the `orbit` example).
 //!
 //! `cargo run --release -p wgnerf-examples --example train_and_render [-- OUT.png]`
 
@@ -81,6 +82,10 @@ fn run() -> Result<()> {
         summary.seconds,
         summary.val_psnr.unwrap_or(f64::NAN)
     );
+
+    let checkpoint = Path::new(&out).with_extension("wgnerf");
+    trainer.checkpoint()?.save(&checkpoint)?;
+    println!("checkpoint -> {}", checkpoint.display());
 
     // Render into a texture the app owns, then read it back the way an app would.
     let model = trainer.model(RenderOptions::default())?;

@@ -34,7 +34,8 @@
 //! # Features
 //!
 //! - `exr` (default): OpenEXR output in [`picture::save_exr`]; without it that returns an error.
-//! - `validation`: naga validation of the WGSL sources without a GPU (the tests use it).
+//! - `validation`: naga validation of the WGSL sources without a GPU (the tests use it; it
+//!   implies `internals`).
 //! - `internals`: makes the GPU plumbing public for wgnerf's own tests and benchmarks: the
 //!   `kernels` (one host wrapper per WGSL file), their CPU references in `cpu`, the `shaders`
 //!   sources, and `gpu`'s kernel and uniform-slot types. It is not part of the API and may
