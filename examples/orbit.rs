@@ -56,7 +56,7 @@ fn run() -> Result<()> {
 
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     for (i, camera) in cameras.iter().enumerate() {
-        let view = model.render(camera, &mut |_, _| {})?;
+        let view = model.render(camera)?;
         let path = out.join(format!("{}.png", video::frame_name(i)));
         picture::save(&picture::rgb_image(&view), &path)?;
         println!("{}", path.display());

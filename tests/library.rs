@@ -75,7 +75,7 @@ fn render_into_texture_writes_the_render() {
     let (w, h) = (13, 7);
     let camera = views(&mut r, 1, w, h).0.remove(0);
     let model = model(ctx.clone(), (r.next_u64() % 1000) as u32);
-    let view = model.render(&camera, &mut |_, _| {}).unwrap();
+    let view = model.render(&camera).unwrap();
     let texels: Vec<[f32; 4]> =
         view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
     let spread = |k: usize| {
@@ -159,8 +159,8 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
     let ctx = Arc::new(GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap());
     let mut r = rng("from_device");
     let camera = views(&mut r, 1, 9, 9).0.remove(0);
-    let ours = model(ctx.clone(), 3).render(&camera, &mut |_, _| {}).unwrap();
-    let theirs = model(context(), 3).render(&camera, &mut |_, _| {}).unwrap();
+    let ours = model(ctx.clone(), 3).render(&camera).unwrap();
+    let theirs = model(context(), 3).render(&camera).unwrap();
     assert_eq!(ours.rgb, theirs.rgb, "the same model renders the same on either device");
     let tex = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
     model(ctx.clone(), 3).render_into_texture(&camera, &tex).unwrap();

@@ -272,7 +272,7 @@ fn ngp_checkpoint_round_trip() {
 
     let model = Model::from_checkpoint(ctx, &back, RenderOptions::default()).unwrap();
     let cam = &cams[r.next_u64() as usize % cams.len()];
-    let view = model.render(cam, &mut |_, _| {}).unwrap();
+    let view = model.render(cam).unwrap();
     let n = cam.pixels() as usize;
     assert_eq!((view.width, view.height), (cam.width, cam.height));
     assert_eq!((view.rgb.len(), view.opacity.len(), view.depth.len()), (n, n, n));

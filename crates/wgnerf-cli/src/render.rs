@@ -351,7 +351,7 @@ impl Model {
     }
 
     fn render(&self, cam: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
-        self.model.render(cam, progress)
+        self.model.render_with_progress(cam, progress)
     }
 }
 

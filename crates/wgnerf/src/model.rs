@@ -142,7 +142,7 @@ pub const TEXTURE_FORMATS: [wgpu::TextureFormat; 5] = [
 /// let ctx = Arc::new(GpuContext::new(None)?);
 /// let model = Model::load(ctx, std::path::Path::new("runs/latest"), RenderOptions::default())?;
 /// let camera = Camera::look_at(DVec3::new(0.0, -4.0, 2.0), DVec3::ZERO, DVec3::Z, 80.0, 128, 128);
-/// let view = model.render(&camera, &mut |_, _| {})?;
+/// let view = model.render(&camera)?;
 /// wgnerf::picture::save(&wgnerf::picture::rgb_image(&view), std::path::Path::new("view.png"))?;
 /// # Ok(())
 /// # }
@@ -205,8 +205,18 @@ impl Model {
         Ok(Model { ctx, config: ck.model.clone(), step: ck.state.step, loaded })
     }
 
-    /// Renders `camera`; `progress(done, total)` in pixels as tiles finish.
-    pub fn render(&self, camera: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
+    /// Renders `camera` to pixels.
+    pub fn render(&self, camera: &Camera) -> Result<RenderedView> {
+        self.render_with_progress(camera, &mut |_, _| {})
+    }
+
+    /// Renders `camera`, calling `progress(done, total)` in pixels as tiles finish (large
+    /// views take a while on slow adapters).
+    pub fn render_with_progress(
+        &self,
+        camera: &Camera,
+        progress: &mut dyn FnMut(u64, u64),
+    ) -> Result<RenderedView> {
         match &self.loaded {
             Loaded::Seed { renderer, params } => renderer.render(params, camera, progress),
             Loaded::Ngp { renderer, params, bits, .. } => renderer.render(params, bits, camera, progress),
@@ -246,7 +256,7 @@ impl Model {
         if !texture.usage().contains(wgpu::TextureUsages::COPY_DST) {
             return Err(Error::config("the texture needs COPY_DST usage for wgnerf to write it"));
         }
-        let view = self.render(camera, &mut |_, _| {})?;
+        let view = self.render(camera)?;
         let texels = view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]);
         let bytes: Vec<u8> = match format {
             wgpu::TextureFormat::Rgba32Float => {
