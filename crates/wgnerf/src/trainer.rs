@@ -34,14 +34,17 @@ const MAX_CHUNK_SAMPLES: u64 = 131_072;
 pub struct TrainState {
     /// Steps completed.
     pub step: u32,
+    /// The parameter vector (the model's `ParamLayout` says which range is what).
     pub params: Vec<f32>,
-    /// Adam's first and second moments.
+    /// Adam's first moments, one per parameter.
     pub m: Vec<f32>,
+    /// Adam's second moments, one per parameter.
     pub v: Vec<f32>,
 }
 
 impl TrainState {
-    /// Step 0: Glorot-initialised parameters from the configuration's seed.
+    /// Step 0 of the seed model: Glorot-initialised parameters from the configuration's seed
+    /// (any model: [`ModelConfig::initial_state`](crate::ModelConfig::initial_state)).
     pub fn initial(config: &TrainConfig) -> Result<Self> {
         let layout = config.net.layout()?;
         let n = layout.n_params as usize;
