@@ -212,13 +212,18 @@ pub fn pose_source(args: &RenderArgs) -> Result<(String, Vec<Pose>)> {
     Ok((args.split.clone(), poses))
 }
 
-/// --data, else what the checkpoint's run folder trained on.
+/// --data, else what the checkpoint's run folder trained on; --data is split as the run split
+/// its data where the run's config.json is there (so `--split val` is its held-out views).
 fn load_dataset(args: &RenderArgs) -> Result<Dataset> {
+    let ck_file = checkpoint::resolve(&args.checkpoint);
+    let dir = ck_file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let source = if args.data.data.is_some() {
-        args.data.source()?
+        let mut source = args.data.source()?;
+        if dir.join("config.json").exists() {
+            source.holdout_every = RunFolder::read_config(&dir)?.data.holdout_every;
+        }
+        source
     } else {
-        let ck_file = checkpoint::resolve(&args.checkpoint);
-        let dir = ck_file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
         if !dir.join("config.json").exists() {
             return Err(Error::config(format!(
                 "{} has no config.json beside it: pass --data",

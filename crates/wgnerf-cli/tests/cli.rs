@@ -506,6 +506,17 @@ fn holdout_every_splits_data_without_a_split() {
         assert_eq!(read_json(&out.join("config.json"))["data"]["holdout_every"], kept);
     }
     let out = d.join("run-2");
+    // render's --data is split as the run split it: its three held-out views.
+    let renders = d.join("renders");
+    let r = renders.to_str().unwrap();
+    ok(&run(
+        "render",
+        &["--checkpoint", out.to_str().unwrap(), "--data", data, "--split", "val", "--out", r],
+    ));
+    for name in ["0000", "0002", "0004"] {
+        assert!(renders.join(format!("{name}.png")).is_file(), "held-out view {name} rendered");
+    }
+    assert!(!renders.join("0001.png").exists(), "a training view is not in val");
     let err = ok(&tiny(&out, &["--data", data, "--resume", "--steps", "3"]));
     assert!(err.contains("2 training views, 3 held-out"), "the run's split on resume: {err}");
     let refusal = tiny(&out, &["--data", data, "--resume", "--steps", "4", "--holdout-every", "3"]);

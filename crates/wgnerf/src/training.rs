@@ -257,9 +257,8 @@ pub fn train(
 ///
 /// # fn main() -> wgnerf::Result<()> {
 /// let ctx = Arc::new(GpuContext::new(None)?);
-/// let mut views = scene::SceneViews::default();
-/// (views.width, views.height, views.train, views.val, views.test) = (16, 16, 4, 1, 0);
-/// let data = scene::builtin(views);
+/// // Four 16×16 training views and one held out: a few seconds on a CPU rasterizer.
+/// let data = scene::builtin(scene::SceneViews::new(16, 16, 4, 1, 0));
 /// let mut config = scene::ngp_config();
 /// config.samples_per_step = 1 << 12;
 /// config.occupancy_res = 16;
