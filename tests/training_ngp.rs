@@ -21,24 +21,25 @@ use wgnerf::training::Learner;
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
 
 fn tiny_config(seed: u32, cams: &[Camera]) -> NgpConfig {
-    NgpConfig {
-        grid: HashGridConfig {
-            levels: 4,
-            features: 2,
-            log2_table: 10,
-            base_resolution: 4,
-            finest_resolution: 32,
-        },
-        density_hidden: 16,
-        colour_hidden: 16,
-        occupancy_res: 16,
+    wgnerf_tests::with!(
+        NgpConfig::default(),
+        grid = wgnerf_tests::with!(
+            HashGridConfig::default(),
+            levels = 4,
+            features = 2,
+            log2_table = 10,
+            base_resolution = 4,
+            finest_resolution = 32,
+        ),
+        density_hidden = 16,
+        colour_hidden = 16,
+        occupancy_res = 16,
         // About 40 samples a ray: the initial 64 rays fit the step's samples.
-        steps_per_diagonal: 64,
-        samples_per_step: 2048,
-        seed,
-        cube: Some(SceneCube::from_cameras(cams).unwrap()),
-        ..NgpConfig::default()
-    }
+        steps_per_diagonal = 64,
+        samples_per_step = 2048,
+        seed = seed,
+        cube = Some(SceneCube::from_cameras(cams).unwrap()),
+    )
 }
 
 fn initial(config: &NgpConfig) -> TrainState {
@@ -271,7 +272,7 @@ fn ngp_checkpoint_round_trip() {
 
     let model = Model::from_checkpoint(ctx, &back, RenderOptions::default()).unwrap();
     let cam = &cams[r.next_u64() as usize % cams.len()];
-    let view = model.render(cam, &mut |_, _| {}).unwrap();
+    let view = model.render(cam).unwrap();
     let n = cam.pixels() as usize;
     assert_eq!((view.width, view.height), (cam.width, cam.height));
     assert_eq!((view.rgb.len(), view.opacity.len(), view.depth.len()), (n, n, n));

@@ -212,13 +212,18 @@ pub fn pose_source(args: &RenderArgs) -> Result<(String, Vec<Pose>)> {
     Ok((args.split.clone(), poses))
 }
 
-/// --data, else what the checkpoint's run folder trained on.
+/// --data, else what the checkpoint's run folder trained on; --data is split as the run split
+/// its data where the run's config.json is there (so `--split val` is its held-out views).
 fn load_dataset(args: &RenderArgs) -> Result<Dataset> {
+    let ck_file = checkpoint::resolve(&args.checkpoint);
+    let dir = ck_file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let source = if args.data.data.is_some() {
-        args.data.source()?
+        let mut source = args.data.source()?;
+        if dir.join("config.json").exists() {
+            source.holdout_every = RunFolder::read_config(&dir)?.data.holdout_every;
+        }
+        source
     } else {
-        let ck_file = checkpoint::resolve(&args.checkpoint);
-        let dir = ck_file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
         if !dir.join("config.json").exists() {
             return Err(Error::config(format!(
                 "{} has no config.json beside it: pass --data",
@@ -334,12 +339,11 @@ struct Model {
 impl Model {
     fn open(args: &RenderArgs, ck: &Checkpoint, near: f32, far: f32) -> Result<Model> {
         let ctx = args.gpu.open()?;
-        let options = RenderOptions {
-            tile_rays: Some(args.tile_rays),
-            near: Some(near),
-            far: Some(far),
-            min_transmittance: args.min_transmittance,
-        };
+        let mut options = RenderOptions::default();
+        options.tile_rays = Some(args.tile_rays);
+        options.near = Some(near);
+        options.far = Some(far);
+        options.min_transmittance = args.min_transmittance;
         let model = wgnerf::model::Model::from_checkpoint(ctx.clone(), ck, options)?;
         Ok(Model { model, adapter: ctx.adapter.to_string() })
     }
@@ -352,7 +356,7 @@ impl Model {
     }
 
     fn render(&self, cam: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
-        self.model.render(cam, progress)
+        self.model.render_with_progress(cam, progress)
     }
 }
 
