@@ -30,6 +30,10 @@ pub struct BenchArgs {
     /// ngp: untimed steps first, so that the occupancy grid has emptied as in training.
     #[arg(long, default_value_t = 64)]
     pub ngp_warmup_steps: u32,
+    /// ngp: time the step on this dataset with the model `train` would give it (default: the
+    /// built-in scene with its settings).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
     /// Rays per step.
     #[arg(long, default_value_t = 4096)]
     pub batch_rays: u32,
@@ -310,11 +314,22 @@ pub fn run(args: BenchArgs) -> Result<()> {
 fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result<()> {
     use wgnerf::ngp::trainer::{scene_cube, NgpLearner, NgpPass};
     use wgnerf::training::Learner;
-    let views = scene::builtin(SceneViews::new(100, 100, 16, 1, 0));
+    let (views, mut config) = match &args.data {
+        Some(dir) => {
+            let mut c = wgnerf::ngp::NgpConfig::default();
+            if ctx.adapter.device_type == "Cpu" {
+                c.occupancy_res = c.occupancy_res.min(wgnerf::ngp::CPU_OCCUPANCY_RES);
+                c.grid.log2_table = c.grid.log2_table.min(wgnerf::ngp::CPU_LOG2_TABLE);
+            }
+            (wgnerf::dataset::Dataset::load(dir)?, c)
+        }
+        None => (scene::builtin(SceneViews::new(100, 100, 16, 1, 0)), scene::ngp_config()),
+    };
     let (cams, imgs) = views.training_views();
-    let mut config = scene::ngp_config();
     config.samples_per_step = args.samples_per_step;
-    config.cube = Some(scene_cube(views.scene_box, &cams)?);
+    let cube = scene_cube(views.scene_box, &cams)?;
+    config.steps_per_diagonal = cube.footprint_steps(&cams);
+    config.cube = Some(cube);
     let model = wgnerf::model::ModelConfig::Ngp(config.clone());
     let mut learner = NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?;
     let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {

@@ -405,8 +405,8 @@ fn canonical(p: &Path) -> PathBuf {
 
 /// The defaults of a new run of `model`: for datasets the seed's hyperparameters or
 /// instant-ngp's; for the built-in scene smaller settings that finish in minutes on a CPU
-/// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid, where the
-/// adapter is a CPU.
+/// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid and smaller
+/// hash tables, where the adapter is a CPU.
 fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (ModelConfig, Schedule) {
     let schedule = |steps, eval_every, log_every| {
         let mut s = Schedule::steps(steps);
@@ -422,6 +422,7 @@ fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (Model
             if ctx.adapter.device_type == "Cpu" {
                 c.samples_per_step = c.samples_per_step.min(wgnerf::ngp::CPU_SAMPLES_PER_STEP);
                 c.occupancy_res = c.occupancy_res.min(wgnerf::ngp::CPU_OCCUPANCY_RES);
+                c.grid.log2_table = c.grid.log2_table.min(wgnerf::ngp::CPU_LOG2_TABLE);
             }
             let s = if builtin { wgnerf::scene::ngp_schedule() } else { schedule(35_000, 1000, 100) };
             (ModelConfig::Ngp(c), s)

@@ -126,6 +126,12 @@ pub const CPU_SAMPLES_PER_STEP: u32 = 1 << 14;
 /// density at up to every cell, and 128³ of them cost there as much as a hundred steps.
 pub const CPU_OCCUPANCY_RES: u32 = 64;
 
+/// log2 of the hash table's entries per level by default on a CPU rasterizer: a step of
+/// `CPU_SAMPLES_PER_STEP` samples touches at most 2^17 entries of a level, and Adam walks
+/// every entry every step, so instant-ngp's 2^19 costs there more than the rest of the step
+/// (Lego at 100×100 in 120 s: 23.8 dB with 2^17, 21.6 dB with 2^19).
+pub const CPU_LOG2_TABLE: u32 = 17;
+
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
 /// Columns of the colour MLP's input: the geometry features, then 16 spherical harmonics.
