@@ -52,11 +52,12 @@ impl GpuArgs {
 
 #[derive(Args, Debug, Clone, Default)]
 pub struct DataArgs {
-    /// Dataset folder (NSVF or Blender layout); without it, the built-in procedural scene.
+    /// Dataset folder (NSVF, Blender, transforms.json or COLMAP layout); without it, the
+    /// built-in procedural scene.
     #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
     /// Force the dataset layout instead of detecting it.
-    #[arg(long, value_parser = ["nsvf", "blender"])]
+    #[arg(long, value_parser = ["nsvf", "blender", "ngp", "colmap"])]
     pub format: Option<String>,
 }
 

@@ -538,3 +538,21 @@ fn config_json_from_before_holdout_every_reads() {
     let wgnerf::ModelConfig::Seed(c) = rc.model else { panic!("the seed model") };
     assert_eq!((c.batch_rays, c.samples), (512, wgnerf::TrainConfig::default().samples));
 }
+
+/// `--format` takes every layout the loaders read, and a forced layout the folder is not in
+/// is an error naming it.
+#[test]
+fn format_flag_takes_every_layout() {
+    let d = scratch("format");
+    let data = d.join("data");
+    transforms(&data, 3);
+    let data = data.to_str().unwrap();
+    let err = ok(&tiny(&d.join("ngp"), &["--data", data, "--format", "ngp"]));
+    assert!(err.contains("training views"), "--format ngp: {err}");
+    let refusal = tiny(&d.join("colmap"), &["--data", data, "--format", "colmap"]);
+    let err = String::from_utf8_lossy(&refusal.stderr);
+    assert_eq!(refusal.status.code(), Some(1), "not a COLMAP model, but clap takes the name:\n{err}");
+    assert!(err.contains("error: ") && !err.contains("panicked"), "{err}");
+    let refusal = tiny(&d.join("bad"), &["--data", data, "--format", "llff"]);
+    assert_eq!(refusal.status.code(), Some(2), "clap refuses an unknown layout");
+}
