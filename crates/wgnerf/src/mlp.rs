@@ -367,22 +367,23 @@ impl MlpSpec {
         max_samples.div_ceil(SLICE_ROWS).max(1)
     }
 
-    /// Weight-gradient tasks per slice, each (layer, source part, k block, j block).
-    fn wgrad_tasks(&self) -> Vec<WgradTask> {
+    /// Weight-gradient tasks per slice, each (layer, source part, k block of `kb`, j block of
+    /// `jb`).
+    fn wgrad_tasks(&self, kb: u32, jb: u32) -> Vec<WgradTask> {
         let mut out = Vec::new();
         for (li, l) in self.layers().iter().enumerate() {
             // Inputs [0, n_prev) come from acts, the rest from x; blocks stay inside one part.
             let parts = [(false, 0, l.n_prev), (true, l.n_prev, l.fan_in)];
             for (from_x, start, end) in parts {
-                for k0 in (start..end).step_by(KB as usize) {
-                    for j0 in (0..l.fan_out).step_by(JB as usize) {
+                for k0 in (start..end).step_by(kb as usize) {
+                    for j0 in (0..l.fan_out).step_by(jb as usize) {
                         let col = if from_x { k0 - start } else { self.act_col(li - 1) + k0 };
                         out.push(WgradTask {
                             from_x,
                             col,
-                            k_len: (end - k0).min(KB),
+                            k_len: (end - k0).min(kb),
                             dz_col: self.dz_col(li) + j0,
-                            j_len: (l.fan_out - j0).min(JB),
+                            j_len: (l.fan_out - j0).min(jb),
                             w_dst: l.w_off + k0 * l.fan_out + j0,
                             w_row: l.fan_out,
                             b_dst: (self.bias && k0 == 0).then_some(l.b_off + j0),
@@ -396,7 +397,7 @@ impl MlpSpec {
 
     /// Workgroups of the weight-gradient partial sums per slice.
     pub fn wgrad_tasks_per_slice(&self) -> u32 {
-        self.wgrad_tasks().len() as u32
+        self.wgrad_tasks(KB, JB).len() as u32
     }
 
     fn dz_col(&self, layer: usize) -> u32 {
@@ -414,6 +415,45 @@ struct WgradTask {
     w_dst: u32,
     w_row: u32,
     b_dst: Option<u32>,
+}
+
+/// The WGSL of a weight-gradient task's constants: inputs [col, col + k_len) of x or acts
+/// against dz columns [dz_col, dz_col + j_len) of one slice, written to the slice's partials
+/// at w_dst (rows of w_row) and b_dst (has_b).
+const TASK_STRUCT: &str = "struct Task {
+    from_x: bool,
+    col: u32,
+    k_len: u32,
+    dz_col: u32,
+    j_len: u32,
+    w_dst: u32,
+    w_row: u32,
+    has_b: bool,
+    b_dst: u32,
+}
+";
+
+/// The cases of the `switch (g % tasks)` that sets `p` to the workgroup's task (the task's
+/// constants only: its body is compiled once), closing the switch.
+fn task_cases(s: &mut String, tasks: &[WgradTask]) {
+    for (i, tk) in tasks.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "        case {i}u: {{
+            p = Task({}, {}u, {}u, {}u, {}u, {}u, {}u, {}, {}u);
+        }}",
+            tk.from_x,
+            tk.col,
+            tk.k_len,
+            tk.dz_col,
+            tk.j_len,
+            tk.w_dst,
+            tk.w_row,
+            tk.b_dst.is_some(),
+            tk.b_dst.unwrap_or(0)
+        );
+    }
+    s.push_str("        default: {}\n    }\n");
 }
 
 fn count_field(c: Count) -> &'static str {
@@ -815,7 +855,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
 /// offset + n_params)` with the sum of the live slices). Bindings: batch, x, acts, dz,
 /// partials (`[slice][n_params]`), grad.
 pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> String {
-    let tasks = spec.wgrad_tasks();
+    let tasks = spec.wgrad_tasks(KB, JB);
     let np = spec.n_params();
     let mut s = String::new();
     header(&mut s, "weight gradients", spec);
@@ -877,24 +917,12 @@ fn block(b: u32, slice: u32, row_end: u32, from_x: bool, col: u32, len: u32, dz_
     }}
 }}
 
-// One task: inputs [col, col + len) of x or acts against dz columns [dz_col, dz_col + j_len)
-// of one slice, written to the slice's partials at w_dst (rows of w_row) and b_dst (has_b).
-struct Task {{
-    from_x: bool,
-    col: u32,
-    len: u32,
-    dz_col: u32,
-    j_len: u32,
-    w_dst: u32,
-    w_row: u32,
-    has_b: bool,
-    b_dst: u32,
-}}
-
+{task_struct}
 fn task(slice: u32, row_end: u32, t: u32, p: Task) {{
     let live = t < p.j_len;
     var acc: Acc;",
         xs_len = RB * kq,
+        task_struct = TASK_STRUCT,
         xst = io.x.stride,
         xc = io.x.col,
         aw = spec.acts_width(),
@@ -902,8 +930,10 @@ fn task(slice: u32, row_end: u32, t: u32, p: Task) {{
     );
     // Unrolled: a loop around barriers costs lavapipe half its speed.
     for b in 0..blocks {
-        let _ =
-            writeln!(s, "    block({b}u, slice, row_end, p.from_x, p.col, p.len, p.dz_col, live, t, &acc);");
+        let _ = writeln!(
+            s,
+            "    block({b}u, slice, row_end, p.from_x, p.col, p.k_len, p.dz_col, live, t, &acc);"
+        );
     }
     let _ = writeln!(
         s,
@@ -911,7 +941,7 @@ fn task(slice: u32, row_end: u32, t: u32, p: Task) {{
         return;
     }}
     let dst = slice * {np}u;
-    for (var k = 0u; k < p.len; k++) {{
+    for (var k = 0u; k < p.k_len; k++) {{
         partials[dst + p.w_dst + k * p.w_row + t] = acc.w[k / 4u][k % 4u];
     }}
     if (p.has_b) {{
@@ -935,28 +965,10 @@ fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         cf = count_field(io.count),
         cap = MlpSpec::slices(max_samples) * SLICE_ROWS
     );
-    for (i, tk) in tasks.iter().enumerate() {
-        let _ = writeln!(
-            s,
-            "        case {i}u: {{
-            p = Task({}, {}u, {}u, {}u, {}u, {}u, {}u, {}, {}u);
-        }}",
-            tk.from_x,
-            tk.col,
-            tk.k_len,
-            tk.dz_col,
-            tk.j_len,
-            tk.w_dst,
-            tk.w_row,
-            tk.b_dst.is_some(),
-            tk.b_dst.unwrap_or(0)
-        );
-    }
+    task_cases(&mut s, &tasks);
     let _ = writeln!(
         s,
-        "        default: {{}}
-    }}
-    task(slice, row_end, t, p);
+        "    task(slice, row_end, t, p);
 }}"
     );
     reduce_entry(&mut s, io, np, SLICE_ROWS, MlpSpec::slices(max_samples) * SLICE_ROWS);

@@ -14,7 +14,7 @@
 
 use std::fmt::Write as _;
 
-use super::{count_field, header, storage, GradIo, MlpIo, MlpSpec, OutActivation};
+use super::{count_field, header, storage, task_cases, GradIo, MlpIo, MlpSpec, OutActivation, TASK_STRUCT};
 
 /// Samples (invocations) per workgroup of every lanes kernel.
 pub const LANES: u32 = 64;
@@ -104,6 +104,23 @@ pub fn wgrad_workgroup_bytes() -> u32 {
     LANES * RED_QUADS * 16
 }
 
+/// The entry point `name` up to the per-sample body: weights staged, `smp` the lane's sample.
+/// No early return: code after a lane-dependent return runs under an execution mask on a CPU
+/// rasterizer, which makes every load a masked one; lanes past the batch compute on sample 0
+/// and their stores are guarded by `live`.
+fn entry(s: &mut String, name: &str, io: &MlpIo) {
+    let _ = writeln!(
+        s,
+        "@compute @workgroup_size({LANES})
+fn {name}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
+    stage_weights(t);
+    let n = batch.{};
+    let live = group_index(wid) * {LANES}u + t < n;
+    let smp = select(0u, group_index(wid) * {LANES}u + t, live);",
+        count_field(io.count)
+    );
+}
+
 /// The WGSL expression of input `k` of layer `l`: the previous layer's output `k`, or
 /// network input `k - n_prev` (`i{..}`).
 fn input(spec: &MlpSpec, l: usize, k: u32) -> String {
@@ -130,19 +147,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
         storage(&mut s, 4, "acts", true, "array<f32>");
     }
     stage_weights(&mut s, spec, io);
-    let _ = writeln!(
-        s,
-        "@compute @workgroup_size({LANES})
-fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
-    stage_weights(t);
-    // No early return: code after a lane-dependent return runs under an execution mask on a
-    // CPU rasterizer, which makes every load a masked one. Lanes past the batch compute on
-    // sample 0 and write nothing.
-    let n = batch.{};
-    let live = group_index(wid) * {LANES}u + t < n;
-    let smp = select(0u, group_index(wid) * {LANES}u + t, live);",
-        count_field(io.count)
-    );
+    entry(&mut s, "forward", io);
     for k in 0..spec.n_in {
         let _ = writeln!(s, "    let i{k} = x[smp * {}u + {}u];", io.x.stride, io.x.col + k);
     }
@@ -234,17 +239,7 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
         }
     }
     stage_weights(&mut s, spec, io);
-    let _ = writeln!(
-        s,
-        "@compute @workgroup_size({LANES})
-fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
-    stage_weights(t);
-    // As in the forward: no lane-dependent return, stores guarded.
-    let n = batch.{};
-    let live = group_index(wid) * {LANES}u + t < n;
-    let smp = select(0u, group_index(wid) * {LANES}u + t, live);",
-        count_field(io.count)
-    );
+    entry(&mut s, "backward", io);
     // The output gradient: the sources' sum through the output activation.
     let a = grads.dy_a;
     for c in 0..no {
@@ -311,53 +306,15 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
     crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
 }
 
-/// One weight-gradient block: inputs `[k0, k0 + k_len)` of a layer, all from `x` or all from
-/// `acts` (at column `col`), against output quads from `dz` column `dz_col`.
-#[derive(Clone, Copy, Debug)]
-struct Block {
-    from_x: bool,
-    col: u32,
-    k_len: u32,
-    dz_col: u32,
-    j_len: u32,
-    w_dst: u32,
-    w_row: u32,
-    b_dst: Option<u32>,
-}
-
-fn blocks(spec: &MlpSpec) -> Vec<Block> {
-    let mut out = Vec::new();
-    for (li, l) in spec.layers().iter().enumerate() {
-        let parts = [(false, 0, l.n_prev), (true, l.n_prev, l.fan_in)];
-        for (from_x, start, end) in parts {
-            for k0 in (start..end).step_by(KB as usize) {
-                for j0 in (0..l.fan_out).step_by((4 * JQ) as usize) {
-                    out.push(Block {
-                        from_x,
-                        col: if from_x { k0 - start } else { spec.act_col(li - 1) + k0 },
-                        k_len: (end - k0).min(KB),
-                        dz_col: spec.dz_col(li) + j0,
-                        j_len: (l.fan_out - j0).min(4 * JQ),
-                        w_dst: l.w_off + k0 * l.fan_out + j0,
-                        w_row: l.fan_out,
-                        b_dst: (spec.bias && k0 == 0).then_some(l.b_off + j0),
-                    });
-                }
-            }
-        }
-    }
-    out
-}
-
 /// Workgroups of the weight-gradient partial sums per slice.
 pub fn wgrad_tasks_per_slice(spec: &MlpSpec) -> u32 {
-    blocks(spec).len() as u32
+    spec.wgrad_tasks(KB, 4 * JQ).len() as u32
 }
 
 /// The weight-gradient kernels (entry points `partial_sums` and `reduce`), the same
 /// bindings and partials layout as the tiled ones, over slices of `SLICE_ROWS` samples.
 pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> String {
-    let tasks = blocks(spec);
+    let tasks = spec.wgrad_tasks(KB, 4 * JQ);
     let np = spec.n_params();
     let (aw, dw) = (spec.acts_width(), spec.dz_width());
     let cap = max_samples.div_ceil(SLICE_ROWS).max(1) * SLICE_ROWS;
@@ -374,19 +331,7 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let _ = writeln!(
         s,
         "var<workgroup> red: array<vec4<f32>, {}u>;
-
-struct Task {{
-    from_x: bool,
-    col: u32,
-    k_len: u32,
-    dz_col: u32,
-    j_len: u32,
-    w_dst: u32,
-    w_row: u32,
-    has_b: bool,
-    b_dst: u32,
-}}
-
+{TASK_STRUCT}
 fn input(p: Task, smp: u32, k: u32) -> f32 {{
     if (k >= p.k_len) {{
         return 0.0;
@@ -420,28 +365,10 @@ fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         xc = io.x.col,
         nt = tasks.len(),
     );
-    for (i, b) in tasks.iter().enumerate() {
-        let _ = writeln!(
-            s,
-            "        case {i}u: {{
-            p = Task({}, {}u, {}u, {}u, {}u, {}u, {}u, {}, {}u);
-        }}",
-            b.from_x,
-            b.col,
-            b.k_len,
-            b.dz_col,
-            b.j_len,
-            b.w_dst,
-            b.w_row,
-            b.b_dst.is_some(),
-            b.b_dst.unwrap_or(0)
-        );
-    }
+    task_cases(&mut s, &tasks);
     let _ = writeln!(
         s,
-        "        default: {{}}
-    }}
-    var acc: array<vec4<f32>, {nacc}u>;
+        "    var acc: array<vec4<f32>, {nacc}u>;
     var bacc: array<vec4<f32>, {JQ}u>;
     // Rows past the slice's end read row 0 and count for nothing: a lane-dependent branch
     // would run the block under an execution mask on a CPU rasterizer.
