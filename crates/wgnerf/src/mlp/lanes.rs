@@ -23,7 +23,7 @@ const ROWS_PER_LANE: u32 = 16;
 /// Samples per split-K slice of the weight gradients.
 pub const SLICE_ROWS: u32 = LANES * ROWS_PER_LANE;
 /// Inputs and output quads of one weight-gradient block.
-const KB: u32 = 16;
+const KB: u32 = 32;
 const JQ: u32 = 4;
 /// Quads of workgroup memory the reduction of one block uses per lane and round.
 const RED_QUADS: u32 = 16;
