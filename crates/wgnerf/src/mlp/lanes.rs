@@ -9,8 +9,9 @@
 //! Weight gradients reduce over samples, which are now lanes: each invocation accumulates a
 //! (KB inputs × 4·JQ outputs) block over its share of a slice's samples, then the lanes'
 //! blocks are summed through workgroup memory into the slice's partial sums. (Lanes over
-//! weights with samples walked in order measured 1.5–2× slower on lavapipe: its loads at
-//! loop-varying addresses cost as much as per-lane ones.)
+//! weights with samples walked in order measured 1.6× slower on lavapipe, 4× with the rows
+//! staged in workgroup memory: its loads at loop-varying addresses cost as much as per-lane
+//! ones.)
 
 use std::fmt::Write as _;
 
