@@ -433,9 +433,27 @@ const TASK_STRUCT: &str = "struct Task {
 }
 ";
 
-/// The cases of the `switch (g % tasks)` that sets `p` to the workgroup's task (the task's
-/// constants only: its body is compiled once), closing the switch.
-fn task_cases(s: &mut String, tasks: &[WgradTask]) {
+/// The `partial_sums` entry point (workgroups of `wg`) up to its task's body: workgroup g
+/// takes slice g / tasks (of `slice_rows` samples, `[slice_start, row_end)`; slices at or past
+/// the batch's count, capped at `cap`, return at once) and sets `p` to task g % tasks (the
+/// task's constants only: its body is compiled once).
+fn partial_sums_head(s: &mut String, tasks: &[WgradTask], wg: u32, count: Count, slice_rows: u32, cap: u32) {
+    let _ = writeln!(
+        s,
+        "@compute @workgroup_size({wg})
+fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
+    let g = group_index(wid);
+    let slice = g / {nt}u;
+    let n = min(batch.{cf}, {cap}u);
+    if (slice * {slice_rows}u >= n) {{
+        return;
+    }}
+    let row_end = min((slice + 1u) * {slice_rows}u, n);
+    var p: Task;
+    switch (g % {nt}u) {{",
+        nt = tasks.len(),
+        cf = count_field(count),
+    );
     for (i, tk) in tasks.iter().enumerate() {
         let _ = writeln!(
             s,
@@ -947,25 +965,9 @@ fn task(slice: u32, row_end: u32, t: u32, p: Task) {{
     if (p.has_b) {{
         partials[dst + p.b_dst + t] = acc.b;
     }}
-}}
-
-@compute @workgroup_size({JB})
-fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
-    let g = group_index(wid);
-    let slice = g / {nt}u;
-    let n = min(batch.{cf}, {cap}u);
-    if (slice * {SLICE_ROWS}u >= n) {{
-        return;
-    }}
-    let row_end = min((slice + 1u) * {SLICE_ROWS}u, n);
-    // The task's constants only: the task body is compiled once.
-    var p: Task;
-    switch (g % {nt}u) {{",
-        nt = tasks.len(),
-        cf = count_field(io.count),
-        cap = MlpSpec::slices(max_samples) * SLICE_ROWS
+}}"
     );
-    task_cases(&mut s, &tasks);
+    partial_sums_head(&mut s, &tasks, JB, io.count, SLICE_ROWS, MlpSpec::slices(max_samples) * SLICE_ROWS);
     let _ = writeln!(
         s,
         "    task(slice, row_end, t, p);

@@ -15,7 +15,9 @@
 
 use std::fmt::Write as _;
 
-use super::{count_field, header, storage, task_cases, GradIo, MlpIo, MlpSpec, OutActivation, TASK_STRUCT};
+use super::{
+    count_field, header, partial_sums_head, storage, GradIo, MlpIo, MlpSpec, OutActivation, TASK_STRUCT,
+};
 
 /// Samples (invocations) per workgroup of every lanes kernel.
 pub const LANES: u32 = 64;
@@ -319,7 +321,6 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let np = spec.n_params();
     let (aw, dw) = (spec.acts_width(), spec.dz_width());
     let cap = max_samples.div_ceil(SLICE_ROWS).max(1) * SLICE_ROWS;
-    let cf = count_field(io.count);
     let mut s = String::new();
     header(&mut s, "lanes weight gradients", spec);
     storage(&mut s, 0, "batch", false, "Batch");
@@ -348,25 +349,12 @@ fn out_grad(p: Task, smp: u32, j: u32) -> f32 {{
         return 0.0;
     }}
     return dz[smp * {dw}u + p.dz_col + j];
-}}
-
-@compute @workgroup_size({LANES})
-fn partial_sums(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {{
-    let g = group_index(wid);
-    let slice = g / {nt}u;
-    let n = min(batch.{cf}, {cap}u);
-    if (slice * {SLICE_ROWS}u >= n) {{
-        return;
-    }}
-    let row_end = min((slice + 1u) * {SLICE_ROWS}u, n);
-    var p: Task;
-    switch (g % {nt}u) {{",
+}}",
         LANES * RED_QUADS,
         xs = io.x.stride,
         xc = io.x.col,
-        nt = tasks.len(),
     );
-    task_cases(&mut s, &tasks);
+    partial_sums_head(&mut s, &tasks, LANES, io.count, SLICE_ROWS, cap);
     let _ = writeln!(
         s,
         "    var acc: array<vec4<f32>, {nacc}u>;
