@@ -5,7 +5,7 @@
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel, Requirements};
-use crate::kernels::dispatch_args::DispatchArgs;
+use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::whole;
 use crate::mlp::{GradIo, MlpIo, MlpSpec, MlpStyle};
 
@@ -21,11 +21,32 @@ fn check(ctx: &GpuContext, spec: &MlpSpec, style: MlpStyle, backward: bool) -> R
     .check(&ctx.adapter, &ctx.limits)
 }
 
-pub struct FusedForward {
+/// A kernel over the batch's samples (or points) in workgroups of the style's size: the
+/// dispatch the forward and backward share.
+struct PerSample {
     kernel: Kernel,
-    io: MlpIo,
+    count: Count,
+    group: u32,
+}
+
+impl PerSample {
+    fn new(kernel: Kernel, io: &MlpIo, style: MlpStyle) -> Self {
+        PerSample { kernel, count: io.count, group: style.group_samples() }
+    }
+
+    fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
+        self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(self.group));
+    }
+
+    fn record_indirect(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, args: &DispatchArgs) {
+        let offset = DispatchArgs::offset(self.count, self.group);
+        self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
+    }
+}
+
+pub struct FusedForward {
+    run: PerSample,
     training: bool,
-    style: MlpStyle,
 }
 
 /// Buffers of the forward pass. `acts` (`acts_width` floats per sample) only when training.
@@ -58,7 +79,7 @@ impl FusedForward {
         }
         let src = style.forward_source(spec, io, training);
         let kernel = Kernel::new(ctx, "fused_mlp forward", &src, &["forward"], &bindings, &[])?;
-        Ok(FusedForward { kernel, io: *io, training, style })
+        Ok(FusedForward { run: PerSample::new(kernel, io, style), training })
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &ForwardBuffers<'_>) -> wgpu::BindGroup {
@@ -66,12 +87,12 @@ impl FusedForward {
         if self.training {
             r.push(whole(b.acts.expect("the training forward writes acts")));
         }
-        self.kernel.bind(ctx, &r)
+        self.run.kernel.bind(ctx, &r)
     }
 
     /// Over `n` items (the batch buffer must hold at least `n` in the io's count).
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(self.style.group_samples()));
+        self.run.record(pass, bind, n);
     }
 
     pub fn record_indirect(
@@ -80,16 +101,13 @@ impl FusedForward {
         bind: &wgpu::BindGroup,
         args: &DispatchArgs,
     ) {
-        let offset = DispatchArgs::offset(self.io.count, self.style.group_samples());
-        self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
+        self.run.record_indirect(pass, bind, args);
     }
 }
 
 pub struct FusedBackward {
-    kernel: Kernel,
+    run: PerSample,
     names: Vec<&'static str>,
-    io: MlpIo,
-    style: MlpStyle,
 }
 
 /// Buffers of the backward pass; `y` is read for a sigmoid output, `dy_b` and `dx` when the
@@ -127,7 +145,7 @@ impl FusedBackward {
             .collect();
         let src = style.backward_source(spec, io, grads);
         let kernel = Kernel::new(ctx, "fused_mlp backward", &src, &["backward"], &bindings, &[])?;
-        Ok(FusedBackward { kernel, names, io: *io, style })
+        Ok(FusedBackward { run: PerSample::new(kernel, io, style), names })
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &BackwardBuffers<'_>) -> wgpu::BindGroup {
@@ -148,11 +166,11 @@ impl FusedBackward {
                 whole(buf)
             })
             .collect();
-        self.kernel.bind(ctx, &r)
+        self.run.kernel.bind(ctx, &r)
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(self.style.group_samples()));
+        self.run.record(pass, bind, n);
     }
 
     pub fn record_indirect(
@@ -161,8 +179,7 @@ impl FusedBackward {
         bind: &wgpu::BindGroup,
         args: &DispatchArgs,
     ) {
-        let offset = DispatchArgs::offset(self.io.count, self.style.group_samples());
-        self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
+        self.run.record_indirect(pass, bind, args);
     }
 }
 
