@@ -143,63 +143,96 @@ struct Results {
     grad: Vec<f32>,
 }
 
+/// The three passes of one setup, built in one style, with their buffers and bind groups
+/// (weight gradients sized for `capacity` samples).
+struct Passes {
+    n: u32,
+    batch: wgpu::Buffer,
+    y: wgpu::Buffer,
+    acts: wgpu::Buffer,
+    dz: wgpu::Buffer,
+    dx: wgpu::Buffer,
+    grad: wgpu::Buffer,
+    fwd: FusedForward,
+    bwd: FusedBackward,
+    wg: FusedWeightGrad,
+    fb: wgpu::BindGroup,
+    bb: wgpu::BindGroup,
+    wb: wgpu::BindGroup,
+}
+
+impl Passes {
+    fn new(t: &Setup, capacity: u32, style: MlpStyle) -> Self {
+        let ctx = ctx();
+        let spec = &t.spec;
+        let n = t.n as u32;
+        let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n, n_points: 0, _pad: 0 }]);
+        let params = ctx.storage_init("params", &as_f32(&t.store));
+        let x = ctx.storage_init("x", &as_f32(&t.x));
+        let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
+        let acts = ctx.storage("acts", n as u64 * spec.acts_width() as u64 * 4);
+        let dy_a = ctx.storage_init("dy_a", &as_f32(&t.dy_a));
+        let dy_b = ctx.storage_init("dy_b", &as_f32(&t.dy_b));
+        let dz = ctx.storage("dz", n as u64 * spec.dz_width() as u64 * 4);
+        let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
+        let grad = ctx.storage("grad", t.store.len() as u64 * 4);
+
+        let fwd = FusedForward::with_style(ctx, spec, &t.io, true, style).unwrap();
+        let bwd = FusedBackward::with_style(ctx, spec, &t.io, &t.grads, style).unwrap();
+        let wg = FusedWeightGrad::with_style(ctx, spec, &t.io, capacity, style).unwrap();
+        let partials = ctx.storage("partials", wg.partials_len() * 4);
+        let fb = fwd
+            .bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
+        let bb = bwd.bind(
+            ctx,
+            &BackwardBuffers {
+                batch: &batch,
+                params: &params,
+                acts: &acts,
+                y: Some(&y),
+                dy_a: &dy_a,
+                dy_b: Some(&dy_b),
+                dz: &dz,
+                dx: Some(&dx),
+            },
+        );
+        let wb = wg.bind(
+            ctx,
+            &WeightGradBuffers {
+                batch: &batch,
+                x: &x,
+                acts: &acts,
+                dz: &dz,
+                partials: &partials,
+                grad: &grad,
+            },
+        );
+        Passes { n, batch, y, acts, dz, dx, grad, fwd, bwd, wg, fb, bb, wb }
+    }
+}
+
 /// Runs the three passes, direct or indirect (weight gradients sized for `capacity`).
 fn run_gpu(t: &Setup, indirect: bool, capacity: u32, style: MlpStyle) -> Results {
     let ctx = ctx();
-    let spec = &t.spec;
-    let n = t.n as u32;
-    let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n, n_points: 0, _pad: 0 }]);
-    let params = ctx.storage_init("params", &as_f32(&t.store));
-    let x = ctx.storage_init("x", &as_f32(&t.x));
-    let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
-    let acts = ctx.storage("acts", n as u64 * spec.acts_width() as u64 * 4);
-    let dy_a = ctx.storage_init("dy_a", &as_f32(&t.dy_a));
-    let dy_b = ctx.storage_init("dy_b", &as_f32(&t.dy_b));
-    let dz = ctx.storage("dz", n as u64 * spec.dz_width() as u64 * 4);
-    let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
-    let grad = ctx.storage("grad", t.store.len() as u64 * 4);
-
-    let fwd = FusedForward::with_style(ctx, spec, &t.io, true, style).unwrap();
-    let bwd = FusedBackward::with_style(ctx, spec, &t.io, &t.grads, style).unwrap();
-    let wg = FusedWeightGrad::with_style(ctx, spec, &t.io, capacity, style).unwrap();
-    let partials = ctx.storage("partials", wg.partials_len() * 4);
-    let fb =
-        fwd.bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
-    let bb = bwd.bind(
-        ctx,
-        &BackwardBuffers {
-            batch: &batch,
-            params: &params,
-            acts: &acts,
-            y: Some(&y),
-            dy_a: &dy_a,
-            dy_b: Some(&dy_b),
-            dz: &dz,
-            dx: Some(&dx),
-        },
-    );
-    let wb = wg.bind(
-        ctx,
-        &WeightGradBuffers { batch: &batch, x: &x, acts: &acts, dz: &dz, partials: &partials, grad: &grad },
-    );
+    let p = Passes::new(t, capacity, style);
     if indirect {
         let args = DispatchArgs::new(ctx).unwrap();
-        let ab = args.bind(ctx, &batch);
+        let ab = args.bind(ctx, &p.batch);
         run(|pass| {
             args.record(pass, &ab);
-            fwd.record_indirect(pass, &fb, &args);
-            bwd.record_indirect(pass, &bb, &args);
-            wg.record_batch(pass, &wb);
+            p.fwd.record_indirect(pass, &p.fb, &args);
+            p.bwd.record_indirect(pass, &p.bb, &args);
+            p.wg.record_batch(pass, &p.wb);
         });
     } else {
         run(|pass| {
-            fwd.record(pass, &fb, n);
-            bwd.record(pass, &bb, n);
-            wg.record(pass, &wb, n);
+            p.fwd.record(pass, &p.fb, p.n);
+            p.bwd.record(pass, &p.bb, p.n);
+            p.wg.record(pass, &p.wb, p.n);
         });
     }
     let read = |b: &wgpu::Buffer| ctx.read_all::<f32>(b).unwrap();
-    Results { y: read(&y), acts: read(&acts), dz: read(&dz), dx: read(&dx), grad: read(&grad) }
+    Results { y: read(&p.y), acts: read(&p.acts), dz: read(&p.dz), dx: read(&p.dx), grad: read(&p.grad) }
 }
 
 /// Forward, backward and weight gradients against the reference; the inference forward
@@ -358,7 +391,6 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
 #[test]
 #[ignore = "a measurement, not a check"]
 fn fused_mlp_rates() {
-    let ctx = ctx();
     let mut r = rng("fused_mlp rates");
     let n = 65_536usize;
     for (spec, style) in [MlpSpec::ngp_density(), MlpSpec::ngp_colour()]
@@ -366,47 +398,7 @@ fn fused_mlp_rates() {
         .flat_map(|s| styles(&s).into_iter().map(move |st| (s.clone(), st)))
     {
         let t = Setup::new(&mut r, spec, 16, n);
-        let batch =
-            ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n as u32, n_points: 0, _pad: 0 }]);
-        let params = ctx.storage_init("params", &as_f32(&t.store));
-        let x = ctx.storage_init("x", &as_f32(&t.x));
-        let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
-        let acts = ctx.storage("acts", n as u64 * t.spec.acts_width() as u64 * 4);
-        let dy_a = ctx.storage_init("dy_a", &as_f32(&t.dy_a));
-        let dy_b = ctx.storage_init("dy_b", &as_f32(&t.dy_b));
-        let dz = ctx.storage("dz", n as u64 * t.spec.dz_width() as u64 * 4);
-        let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
-        let grad = ctx.storage("grad", t.store.len() as u64 * 4);
-        let fwd = FusedForward::with_style(ctx, &t.spec, &t.io, true, style).unwrap();
-        let bwd = FusedBackward::with_style(ctx, &t.spec, &t.io, &t.grads, style).unwrap();
-        let wg = FusedWeightGrad::with_style(ctx, &t.spec, &t.io, n as u32, style).unwrap();
-        let partials = ctx.storage("partials", wg.partials_len() * 4);
-        let fb = fwd
-            .bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
-        let bb = bwd.bind(
-            ctx,
-            &BackwardBuffers {
-                batch: &batch,
-                params: &params,
-                acts: &acts,
-                y: Some(&y),
-                dy_a: &dy_a,
-                dy_b: Some(&dy_b),
-                dz: &dz,
-                dx: Some(&dx),
-            },
-        );
-        let wb = wg.bind(
-            ctx,
-            &WeightGradBuffers {
-                batch: &batch,
-                x: &x,
-                acts: &acts,
-                dz: &dz,
-                partials: &partials,
-                grad: &grad,
-            },
-        );
+        let p = Passes::new(&t, n as u32, style);
         let time = |f: &dyn Fn(&mut wgpu::ComputePass<'_>)| {
             let mut v: Vec<f64> = (0..4)
                 .map(|_| {
@@ -419,9 +411,9 @@ fn fused_mlp_rates() {
             v.sort_by(f64::total_cmp);
             v[1]
         };
-        let tf = time(&|p| fwd.record(p, &fb, n as u32));
-        let tb = time(&|p| bwd.record(p, &bb, n as u32));
-        let tw = time(&|p| wg.record(p, &wb, n as u32));
+        let tf = time(&|pass| p.fwd.record(pass, &p.fb, p.n));
+        let tb = time(&|pass| p.bwd.record(pass, &p.bb, p.n));
+        let tw = time(&|pass| p.wg.record(pass, &p.wb, p.n));
         let gf = t.spec.forward_flops() as f64 * n as f64 / 1e9;
         println!(
             "{style:?} {:?}: forward {:.0} samples/s ({:.2} GFLOP/s), backward {:.0}/s, weight grads {:.0}/s, all three {:.0}/s",
