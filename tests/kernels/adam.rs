@@ -1,5 +1,5 @@
 use wgnerf::cpu;
-use wgnerf::kernels::adam::{Adam, AdamGpu, AdamGroup};
+use wgnerf::kernels::adam::{padded, Adam, AdamGpu, AdamGroup};
 use wgnerf_tests::{as_f32, assert_close, ctx, rng, rounded, run, uniform};
 
 /// Three groups with their own learning rate, eps, weight decay and flags (one skipping
@@ -8,7 +8,8 @@ use wgnerf_tests::{as_f32, assert_close, ctx, rng, rounded, run, uniform};
 fn adam_groups_match_reference() {
     let ctx = ctx();
     let mut r = rng("adam");
-    let n = 3000usize;
+    // Group bounds and the count off multiples of four: the kernel reads four at a time.
+    let n = 3001usize;
     // Parameters start near zero so the result is dominated by the update itself, not by the
     // rounding of p + update.
     let mut p = rounded(&uniform(&mut r, n, -1e-3, 1e-3));
@@ -23,7 +24,7 @@ fn adam_groups_match_reference() {
     let groups = [
         AdamGroup {
             start: 0,
-            end: 1000,
+            end: 1001,
             lr: lr(&mut r),
             eps: 1e-15,
             weight_decay: 0.0,
@@ -31,8 +32,8 @@ fn adam_groups_match_reference() {
             zero_grad: true,
         },
         AdamGroup {
-            start: 1000,
-            end: 2100,
+            start: 1001,
+            end: 2103,
             lr: lr(&mut r),
             eps: 1e-8,
             weight_decay: 1e-2,
@@ -40,7 +41,7 @@ fn adam_groups_match_reference() {
             zero_grad: false,
         },
         AdamGroup {
-            start: 2100,
+            start: 2103,
             end: n as u32,
             lr: lr(&mut r),
             eps: 1e-8,
@@ -52,28 +53,37 @@ fn adam_groups_match_reference() {
     let betas = (0.9, 0.99);
     let kernel = Adam::new(ctx, n as u32).unwrap();
     kernel.set(ctx, &AdamGpu::at(t, betas.0, betas.1, &groups)).unwrap();
+    // Buffers one value short of the padding are refused.
+    let short = ctx.storage("short", n as u64 * 4);
+    assert!(kernel.bind(ctx, &short, &short, &short, &short).is_err());
     let (pb, gb, mb, vb) = (
-        ctx.storage_init("p", &as_f32(&p)),
-        ctx.storage_init("g", &as_f32(&g)),
-        ctx.storage_init("m", &as_f32(&m)),
-        ctx.storage_init("v", &as_f32(&v)),
+        ctx.storage_init("p", &padded(&as_f32(&p))),
+        ctx.storage_init("g", &padded(&as_f32(&g))),
+        ctx.storage_init("m", &padded(&as_f32(&m))),
+        ctx.storage_init("v", &padded(&as_f32(&v))),
     );
-    let bind = kernel.bind(ctx, &pb, &gb, &mb, &vb);
+    let bind = kernel.bind(ctx, &pb, &gb, &mb, &vb).unwrap();
     run(|pass| kernel.record(pass, &bind));
     let p0 = p.clone();
     cpu::adam::step(&mut p, &mut g, &mut m, &mut v, t, betas, &groups);
-    assert_close("m", &ctx.read_all::<f32>(&mb).unwrap(), &m, 1e-4, 1e-2);
-    assert_close("v", &ctx.read_all::<f32>(&vb).unwrap(), &v, 1e-4, 1e-2);
-    let got: Vec<f32> = ctx.read_all(&pb).unwrap();
+    assert_close("m", &ctx.read::<f32>(&mb, 0, n).unwrap(), &m, 1e-4, 1e-2);
+    assert_close("v", &ctx.read::<f32>(&vb, 0, n).unwrap(), &v, 1e-4, 1e-2);
+    let all: Vec<f32> = ctx.read_all(&pb).unwrap();
+    assert!(all[n..].iter().all(|&x| x == 0.0), "the padding past the groups is left alone");
+    let got = &all[..n];
     let step = |a: &[f32]| a.iter().zip(&p0).map(|(&x, &y)| x as f64 - y).collect::<Vec<_>>();
     let want: Vec<f64> = p.iter().zip(&p0).map(|(x, y)| x - y).collect();
-    let got_step = step(&got);
+    let got_step = step(got);
     assert_close("update", &as_f32(&got_step), &want, 1e-3, 1e-2);
     // Skipped parameters are bit-for-bit untouched; zeroed gradients are zero.
     for i in (0..1000).step_by(7) {
         assert_eq!(got[i], p0[i] as f32, "param {i} has a zero gradient in a skipping group");
     }
-    assert_eq!(ctx.read_all::<f32>(&gb).unwrap(), as_f32(&g), "gradients zeroed where asked, kept elsewhere");
+    assert_eq!(
+        ctx.read::<f32>(&gb, 0, n).unwrap(),
+        as_f32(&g),
+        "gradients zeroed where asked, kept elsewhere"
+    );
     // A group past the parameters is refused.
     let too_far = [AdamGroup { end: n as u32 + 1, ..groups[0] }];
     assert!(kernel.set(ctx, &AdamGpu::at(t, 0.9, 0.99, &too_far)).is_err());

@@ -9,7 +9,7 @@ use crate::checkpoint::Checkpoint;
 use crate::config::{SampleFrom, TrainConfig};
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, UniformSlots};
-use crate::kernels::adam::{Adam, AdamGpu, AdamGroup};
+use crate::kernels::adam::{self, Adam, AdamGpu, AdamGroup};
 use crate::kernels::composite::{Composite, CompositeBuffers};
 use crate::kernels::encode::Encode;
 use crate::kernels::loss::{Loss, LossBuffers};
@@ -153,7 +153,7 @@ impl Trainer {
             adam: Adam::new(&ctx, layout.n_params)?,
         };
         let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
-        let p = n as u64 * 4;
+        let p = adam::padded_len(n) as u64 * 4;
         let sizes = [
             ("rays", r * 32),
             ("ts", s * 4),
@@ -197,9 +197,9 @@ impl Trainer {
             wgrad_partials,
             grad,
         };
-        let params = ctx.storage_init("params", &state.params);
-        let m = ctx.storage_init("adam m", &state.m);
-        let v = ctx.storage_init("adam v", &state.v);
+        let params = ctx.storage_init("params", &adam::padded(&state.params));
+        let m = ctx.storage_init("adam m", &adam::padded(&state.m));
+        let v = ctx.storage_init("adam v", &adam::padded(&state.v));
         let sampling = ctx.uniform_init("sampling", &SamplingGpu::default());
         let chunks = UniformSlots::new(&ctx, "chunks", &chunk_list);
         let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
@@ -277,7 +277,7 @@ impl Trainer {
                     partials: &b.loss_partials,
                 },
             ),
-            adam: kernels.adam.bind(&ctx, &params, &b.grad, &m, &v),
+            adam: kernels.adam.bind(&ctx, &params, &b.grad, &m, &v)?,
         };
         ctx.check()?;
         Ok(Trainer {
@@ -475,7 +475,7 @@ impl Trainer {
     /// The gradient of the last step (for tests and diagnostics).
     pub fn last_grad(&mut self) -> Result<Vec<f32>> {
         self.finish()?;
-        self.ctx.read_all(&self.buffers.grad)
+        self.ctx.read(&self.buffers.grad, 0, self.layout.n_params as usize)
     }
 
     /// Parameters and optimiser state, for a checkpoint.
@@ -483,9 +483,9 @@ impl Trainer {
         self.finish()?;
         Ok(TrainState {
             step: self.step,
-            params: self.ctx.read_all(&self.params)?,
-            m: self.ctx.read_all(&self.m)?,
-            v: self.ctx.read_all(&self.v)?,
+            params: self.ctx.read(&self.params, 0, self.layout.n_params as usize)?,
+            m: self.ctx.read(&self.m, 0, self.layout.n_params as usize)?,
+            v: self.ctx.read(&self.v, 0, self.layout.n_params as usize)?,
         })
     }
 }

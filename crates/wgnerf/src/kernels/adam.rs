@@ -79,6 +79,18 @@ impl AdamGpu {
     }
 }
 
+/// Values a buffer bound to Adam holds for `n` parameters: the kernel reads four at a time.
+pub fn padded_len(n: usize) -> usize {
+    n.next_multiple_of(4)
+}
+
+/// `values` with zeros appended up to [`padded_len`].
+pub fn padded(values: &[f32]) -> Vec<f32> {
+    let mut out = values.to_vec();
+    out.resize(padded_len(values.len()), 0.0);
+    out
+}
+
 pub struct Adam {
     kernel: Kernel,
     pub uniform: wgpu::Buffer,
@@ -113,6 +125,7 @@ impl Adam {
         Ok(())
     }
 
+    /// Binds the four buffers, each of at least [`padded_len`] values.
     pub fn bind(
         &self,
         ctx: &GpuContext,
@@ -120,11 +133,22 @@ impl Adam {
         grad: &wgpu::Buffer,
         m: &wgpu::Buffer,
         v: &wgpu::Buffer,
-    ) -> wgpu::BindGroup {
-        self.kernel.bind(ctx, &[whole(&self.uniform), whole(params), whole(grad), whole(m), whole(v)])
+    ) -> Result<wgpu::BindGroup> {
+        let need = padded_len(self.n as usize) as u64 * 4;
+        for (what, b) in
+            [("parameters", params), ("gradient", grad), ("first moments", m), ("second moments", v)]
+        {
+            if b.size() < need {
+                return Err(Error::config(format!(
+                    "Adam's {what} buffer holds {} bytes, {need} are needed",
+                    b.size()
+                )));
+            }
+        }
+        Ok(self.kernel.bind(ctx, &[whole(&self.uniform), whole(params), whole(grad), whole(m), whole(v)]))
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel.dispatch(pass, 0, bind, &[], self.n.div_ceil(256));
+        self.kernel.dispatch(pass, 0, bind, &[], self.n.div_ceil(4 * 256));
     }
 }

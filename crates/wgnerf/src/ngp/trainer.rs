@@ -14,7 +14,7 @@ use crate::config::SampleFrom;
 use crate::error::{Error, Result};
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
-use crate::kernels::adam::{Adam, AdamGpu};
+use crate::kernels::adam::{self, Adam, AdamGpu};
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_IMAGES};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
@@ -172,10 +172,10 @@ impl NgpLearner {
             ("colour weight-gradient partials", wgrad_slices * cw * 4),
             ("rays", r * 32),
             ("targets and ray ranges", r * 36),
-            ("parameters", n as u64 * 4),
-            ("gradient", n as u64 * 4),
-            ("Adam first moments", n as u64 * 4),
-            ("Adam second moments", n as u64 * 4),
+            ("parameters", adam::padded_len(n) as u64 * 4),
+            ("gradient", adam::padded_len(n) as u64 * 4),
+            ("Adam first moments", adam::padded_len(n) as u64 * 4),
+            ("Adam second moments", adam::padded_len(n) as u64 * 4),
             ("occupancy points", cells * 16),
             ("occupancy density and its update", cells * 12),
             ("occupancy update's encodings", chunk * e * 4),
@@ -199,7 +199,7 @@ impl NgpLearner {
         let enc = storage("enc", s * e * 4);
         let geo = storage("geo", s * GEO_WIDTH as u64 * 4);
         let rgb = storage("rgb", s * 16);
-        let grad = ctx.storage_init("grad", &vec![0f32; n]);
+        let grad = ctx.storage_init("grad", &vec![0f32; adam::padded_len(n)]);
         let density_acts = storage("density acts", s * field.density.acts_width() as u64 * 4);
         let colour_acts = storage("colour acts", s * field.colour.acts_width() as u64 * 4);
         let density_dz = storage("density dz", s * field.density.dz_width() as u64 * 4);
@@ -222,9 +222,9 @@ impl NgpLearner {
         let (pd, pc) = training.partials_len();
         let density_partials = storage("density partials", pd * 4);
         let colour_partials = storage("colour partials", pc * 4);
-        let params = ctx.storage_init("params", &state.params);
-        let m = ctx.storage_init("adam m", &state.m);
-        let v = ctx.storage_init("adam v", &state.v);
+        let params = ctx.storage_init("params", &adam::padded(&state.params));
+        let m = ctx.storage_init("adam m", &adam::padded(&state.m));
+        let v = ctx.storage_init("adam v", &adam::padded(&state.v));
         let cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
         let cameras_buf = ctx.storage_init("cameras", &cams);
         let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
@@ -299,7 +299,7 @@ impl NgpLearner {
             },
         );
         let adam = Adam::new(&ctx, n as u32)?;
-        let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v);
+        let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let points = PointChunks::new(&ctx, &field, &grid, &params)?;
         let renderer = NgpRenderer::new(ctx.clone(), &config, crate::renderer::DEFAULT_TILE_RAYS)?;
         let n_rays = initial_rays(&config, max_rays);
@@ -505,9 +505,9 @@ impl NgpLearner {
         self.finish_queue()?;
         Ok(TrainState {
             step: self.step,
-            params: self.ctx.read_all(&self.params)?,
-            m: self.ctx.read_all(&self.m)?,
-            v: self.ctx.read_all(&self.v)?,
+            params: self.ctx.read(&self.params, 0, self.field.params.len() as usize)?,
+            m: self.ctx.read(&self.m, 0, self.field.params.len() as usize)?,
+            v: self.ctx.read(&self.v, 0, self.field.params.len() as usize)?,
         })
     }
 }
