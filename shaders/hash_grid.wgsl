@@ -56,7 +56,7 @@ struct Io {
 @group(0) @binding(1) var<uniform> io: Io;
 @group(0) @binding(2) var<storage, read> batch: Batch;
 @group(0) @binding(3) var<storage, read> points: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> params: array<f32>;
+@group(0) @binding(4) var<storage, read> params: array<vec2<f32>>; // an entry's F = 2 features
 @group(0) @binding(5) var<storage, read_write> enc: array<f32>;
 @group(0) @binding(6) var<storage, read> d_enc: array<f32>;
 @group(0) @binding(7) var<storage, read_write> grad: array<atomic<u32>>;
@@ -82,8 +82,8 @@ fn cell_of(i: u32, lv: Level) -> Cell {
     return Cell(vec3<u32>(low), pos - low);
 }
 
-// Corner `c` (bit k: +1 along axis k) of a cell: the index in `params` of its feature 0 and
-// its trilinear weight.
+// Corner `c` (bit k: +1 along axis k) of a cell: the index in `grad` of its feature 0 (its
+// entry in `params` is e / F) and its trilinear weight.
 struct Corner {
     e: u32,
     w: f32,
@@ -127,7 +127,7 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         var acc = vec2<f32>(0.0);
         for (var c = 0u; c < 8u; c++) {
             let k = corner(lv, cell, c);
-            acc += k.w * vec2<f32>(params[k.e], params[k.e + 1u]);
+            acc += k.w * params[k.e / F];
         }
         let o = i * io.out_stride + io.out_col + l * F;
         enc[o] = acc.x;

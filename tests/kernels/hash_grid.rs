@@ -66,7 +66,8 @@ struct Grid {
 fn grid(r: &mut SplitMix64) -> Grid {
     let ctx = ctx();
     let layout = small();
-    let offset = 37 + (r.next_u64() % 100) as usize;
+    // Even: the forward reads an entry's two features at once.
+    let offset = 2 * (19 + (r.next_u64() % 50) as usize);
     let params: Vec<f64> = (0..layout.n_params()).map(|_| r.range(-1.0, 1.0) as f32 as f64).collect();
     let mut all = vec![f32::NAN; offset];
     all.extend(as_f32(&params));

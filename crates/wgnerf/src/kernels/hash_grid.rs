@@ -275,9 +275,15 @@ pub struct HashGrid {
 }
 
 impl HashGrid {
-    /// The encoding of a grid stored at `offset` (in f32s) of the parameter buffer.
+    /// The encoding of a grid stored at `offset` (in f32s, even: the forward reads an entry's
+    /// two features at once) of the parameter buffer.
     pub fn new(ctx: &GpuContext, layout: &HashGridLayout, offset: u32) -> Result<Self> {
         use Binding::*;
+        if offset % FEATURES != 0 {
+            return Err(Error::config(format!(
+                "the hash grid's parameters start at {offset}, not a multiple of {FEATURES}"
+            )));
+        }
         let kernel = Kernel::new(
             ctx,
             "hash_grid",
