@@ -286,3 +286,30 @@ fn ngp_checkpoint_round_trip() {
     assert_close("opacity", &view.opacity, &f(&want.opacity), 1e-5, 1e-3);
     assert_close("depth", &view.depth, &f(&want.depth), 1e-5, 1e-3);
 }
+
+/// The defaults fitted to the images: the march step puts two samples in a pixel's footprint
+/// and the finest hash level three cells, both at the cube's centre, and the levels keep
+/// instant-ngp's spacing; images four times as wide get four times the resolution.
+#[test]
+fn defaults_follow_the_pixel_footprint() {
+    let views = |w: u32| wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(w, w, 8, 0, 0));
+    let cams = |d: &wgnerf::Dataset| d.train.iter().map(|v| v.camera.clone()).collect::<Vec<_>>();
+    let (small, large) = (views(64), views(256));
+    let cube = wgnerf::ngp::trainer::scene_cube(small.scene_box, &cams(&small)).unwrap();
+    // 64 pixels at a 40° field of view, the side 2 at distance 4: 44 pixels across.
+    let pixels = 32.0 / 20f64.to_radians().tan() * cube.size as f64 / 4.0;
+    assert_eq!(cube.footprint_resolution(&cams(&small)), ((3.0 * pixels).ceil() as u32).next_multiple_of(16));
+    assert_eq!(
+        cube.footprint_resolution(&cams(&large)),
+        ((12.0 * pixels).ceil() as u32).next_multiple_of(16)
+    );
+    assert_eq!(cube.footprint_steps(&cams(&small)), 256, "at least 256");
+    let want = ((2.0 * 3f64.sqrt() * 4.0 * pixels).ceil() as u32).next_multiple_of(64);
+    assert_eq!(cube.footprint_steps(&cams(&large)), want);
+    let grid = |finest| wgnerf_tests::with!(HashGridConfig::default(), finest_resolution = finest);
+    assert_eq!(grid(2048).levels_for_spacing(), 16, "instant-ngp's own");
+    assert_eq!(grid(256).levels_for_spacing(), 10);
+    assert_eq!(grid(16).levels_for_spacing(), 1);
+    let g = wgnerf_tests::with!(grid(256), levels = grid(256).levels_for_spacing());
+    assert!(g.growth() <= (2048f64 / 16.0).powf(1.0 / 15.0) + 1e-12);
+}

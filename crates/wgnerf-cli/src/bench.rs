@@ -328,8 +328,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     let (cams, imgs) = views.training_views();
     config.samples_per_step = args.samples_per_step;
     let cube = scene_cube(views.scene_box, &cams)?;
-    config.steps_per_diagonal = cube.footprint_steps(&cams);
-    config.cube = Some(cube);
+    config.fit_to_views(cube, &cams);
     let model = wgnerf::model::ModelConfig::Ngp(config.clone());
     let mut learner = NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?;
     let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {

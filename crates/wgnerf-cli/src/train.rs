@@ -100,7 +100,8 @@ pub struct Settings {
     /// rasterizer].
     #[arg(long)]
     pub samples_per_step: Option<u32>,
-    /// ngp: hash-grid levels [16].
+    /// ngp: hash-grid levels [the fewest that grow by at most instant-ngp's factor of 1.38 a
+    /// level from --hash-base-res to --hash-finest-res: 16 for 16 to 2048].
     #[arg(long)]
     pub hash_levels: Option<u32>,
     /// ngp: log2 of a hashed level's table entries [19].
@@ -109,7 +110,8 @@ pub struct Settings {
     /// ngp: resolution of the coarsest level [16].
     #[arg(long)]
     pub hash_base_res: Option<u32>,
-    /// ngp: resolution of the finest level [2048].
+    /// ngp: resolution of the finest level [three cells a training pixel's footprint across
+    /// the scene cube, at most 2048].
     #[arg(long)]
     pub hash_finest_res: Option<u32>,
     /// ngp: cells per side of the occupancy grid [128].
@@ -656,8 +658,7 @@ impl TrainArgs {
             ModelConfig::Ngp(c) => {
                 let (cams, _) = dataset.training_views();
                 let cube = scene_cube(dataset.scene_box, &cams)?;
-                c.steps_per_diagonal = cube.footprint_steps(&cams);
-                c.cube = Some(cube);
+                c.fit_to_views(cube, &cams);
             }
         }
         let base = RunConfig {
@@ -677,6 +678,10 @@ impl TrainArgs {
         let mut rc = from_value(v)?;
         if !given.contains_key("save_every") {
             rc.schedule.save_every = rc.schedule.eval_every;
+        }
+        // After the settings: the levels follow the finest resolution a flag may have set.
+        if let (ModelConfig::Ngp(c), false) = (&mut rc.model, given.contains_key("hash_levels")) {
+            c.grid.levels = c.grid.levels_for_spacing();
         }
         Ok((rc, dataset))
     }

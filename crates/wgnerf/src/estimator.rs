@@ -79,26 +79,51 @@ impl SceneCube {
         (3f64.sqrt() * self.size as f64 / steps_per_diagonal as f64) as f32
     }
 
+    /// Pixels the cube's side spans at its centre in the median of `cams` (None without a
+    /// finite one).
+    fn pixels_across(&self, cams: &[Camera]) -> Option<f64> {
+        let centre = DVec3::from(self.lo.map(|v| v as f64)) + DVec3::splat(self.size as f64 * 0.5);
+        let mut pixels: Vec<f64> = cams
+            .iter()
+            .map(|c| c.fx.max(c.fy) * self.size as f64 / (c.origin() - centre).length().max(1e-9))
+            .filter(|p| p.is_finite())
+            .collect();
+        pixels.sort_by(f64::total_cmp);
+        pixels.get(pixels.len() / 2).copied()
+    }
+
     /// Steps along the diagonal that put two samples in each pixel's footprint at the cube's
     /// centre for the median of `cams` (a multiple of 64 in [256, `STEPS_PER_DIAGONAL`]):
     /// finer steps cost samples without adding detail the images hold, so low-resolution
     /// captures train on more rays a step.
     pub fn footprint_steps(&self, cams: &[Camera]) -> u32 {
-        let centre = DVec3::from(self.lo.map(|v| v as f64)) + DVec3::splat(self.size as f64 * 0.5);
-        let diagonal = 3f64.sqrt() * self.size as f64;
-        let mut pixels: Vec<f64> = cams
-            .iter()
-            .map(|c| c.fx.max(c.fy) * diagonal / (c.origin() - centre).length().max(1e-9))
-            .filter(|p| p.is_finite())
-            .collect();
-        if pixels.is_empty() {
+        let Some(pixels) = self.pixels_across(cams) else {
             return STEPS_PER_DIAGONAL;
-        }
-        pixels.sort_by(f64::total_cmp);
-        let steps = (2.0 * pixels[pixels.len() / 2]).ceil().min(STEPS_PER_DIAGONAL as f64) as u32;
+        };
+        let steps = (2.0 * 3f64.sqrt() * pixels).ceil().min(STEPS_PER_DIAGONAL as f64) as u32;
         steps.next_multiple_of(64).clamp(256, STEPS_PER_DIAGONAL)
     }
+
+    /// The hash grid's finest resolution for `cams`: `FINEST_CELLS_PER_PIXEL` cells a pixel
+    /// across the cube at its centre (a multiple of 16 in [64, 2048]). instant-ngp's 2048
+    /// is about that for its 800-pixel synthetic scenes; finer levels than the images resolve
+    /// only add hash collisions and noise to fit.
+    pub fn footprint_resolution(&self, cams: &[Camera]) -> u32 {
+        let Some(pixels) = self.pixels_across(cams) else {
+            return MAX_FINEST_RESOLUTION;
+        };
+        let cells = (FINEST_CELLS_PER_PIXEL * pixels).ceil().min(MAX_FINEST_RESOLUTION as f64) as u32;
+        cells.next_multiple_of(16).clamp(64, MAX_FINEST_RESOLUTION)
+    }
 }
+
+/// Cells of the finest hash-grid level a training pixel spans (see
+/// [`SceneCube::footprint_resolution`]). Lego at 100×100 (83 pixels across its cube), 120 s
+/// on lavapipe, one run each: finest 256 → 25.0 dB, 512 → 24.9, 1024 → 23.1, 2048 → 23.9.
+pub const FINEST_CELLS_PER_PIXEL: f64 = 3.0;
+
+/// The finest resolution `footprint_resolution` gives at most (instant-ngp's).
+pub const MAX_FINEST_RESOLUTION: u32 = 2048;
 
 /// The cells some camera sees, as a bitfield (cell c: word c/32, bit c%32): a cell is seen
 /// if its centre lies in front of a camera and projects inside its image.

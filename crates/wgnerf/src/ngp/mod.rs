@@ -143,6 +143,17 @@ impl NgpConfig {
         self.lr * self.lr_decay.powf(step as f64 / self.lr_decay_steps.max(1) as f64)
     }
 
+    /// Sets the scene cube and fits the march step, the finest hash level and the number of
+    /// levels to the pixel footprint of `cams` there (what `train` does for a new run; see
+    /// [`SceneCube::footprint_steps`], [`SceneCube::footprint_resolution`] and
+    /// [`HashGridConfig::levels_for_spacing`]).
+    pub fn fit_to_views(&mut self, cube: SceneCube, cams: &[crate::camera::Camera]) {
+        self.steps_per_diagonal = cube.footprint_steps(cams);
+        self.grid.finest_resolution = cube.footprint_resolution(cams).max(self.grid.base_resolution);
+        self.grid.levels = self.grid.levels_for_spacing();
+        self.cube = Some(cube);
+    }
+
     /// Refuses values no run could use, naming the flag.
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
