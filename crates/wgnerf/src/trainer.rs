@@ -481,11 +481,13 @@ impl Trainer {
     /// Parameters and optimiser state, for a checkpoint.
     pub fn state(&mut self) -> Result<TrainState> {
         self.finish()?;
+        // The buffers hold Adam's padding past the parameters.
+        let n = self.layout.n_params as usize;
         Ok(TrainState {
             step: self.step,
-            params: self.ctx.read(&self.params, 0, self.layout.n_params as usize)?,
-            m: self.ctx.read(&self.m, 0, self.layout.n_params as usize)?,
-            v: self.ctx.read(&self.v, 0, self.layout.n_params as usize)?,
+            params: self.ctx.read(&self.params, 0, n)?,
+            m: self.ctx.read(&self.m, 0, n)?,
+            v: self.ctx.read(&self.v, 0, n)?,
         })
     }
 }

@@ -155,6 +155,8 @@ impl NgpLearner {
         let chunk = (POINT_CHUNK as u64).min(cells);
         let wgrad_slices = s.div_ceil(256);
         let (dw, cw) = (field.density.n_params() as u64, field.colour.n_params() as u64);
+        // Adam reads four values at a time: its buffers are padded.
+        let param_bytes = adam::padded_len(n) as u64 * 4;
         let sizes = [
             ("samples", s * 32),
             ("encoding", s * e * 4),
@@ -172,10 +174,10 @@ impl NgpLearner {
             ("colour weight-gradient partials", wgrad_slices * cw * 4),
             ("rays", r * 32),
             ("targets and ray ranges", r * 36),
-            ("parameters", adam::padded_len(n) as u64 * 4),
-            ("gradient", adam::padded_len(n) as u64 * 4),
-            ("Adam first moments", adam::padded_len(n) as u64 * 4),
-            ("Adam second moments", adam::padded_len(n) as u64 * 4),
+            ("parameters", param_bytes),
+            ("gradient", param_bytes),
+            ("Adam first moments", param_bytes),
+            ("Adam second moments", param_bytes),
             ("occupancy points", cells * 16),
             ("occupancy density and its update", cells * 12),
             ("occupancy update's encodings", chunk * e * 4),
@@ -503,11 +505,13 @@ impl NgpLearner {
     /// Parameters and Adam moments.
     pub fn state(&mut self) -> Result<TrainState> {
         self.finish_queue()?;
+        // The buffers hold Adam's padding past the parameters.
+        let n = self.field.params.len() as usize;
         Ok(TrainState {
             step: self.step,
-            params: self.ctx.read(&self.params, 0, self.field.params.len() as usize)?,
-            m: self.ctx.read(&self.m, 0, self.field.params.len() as usize)?,
-            v: self.ctx.read(&self.v, 0, self.field.params.len() as usize)?,
+            params: self.ctx.read(&self.params, 0, n)?,
+            m: self.ctx.read(&self.m, 0, n)?,
+            v: self.ctx.read(&self.v, 0, n)?,
         })
     }
 }
