@@ -231,13 +231,26 @@ fn ngp_resume_matches_uninterrupted() {
     assert_eq!(a.step, b.step);
     // Both runs execute the same kernels on the same inputs; only the hash grid's float-atomic
     // gradient sums may round in another order, a relative 1e-6 or so of a gradient per step,
-    // which Adam turns into at most about that fraction of one step's update (≤ lr). 1e-3 lr
-    // over the 10 steps leaves room for that and still fails on any real divergence (a
-    // different sample, ray or grid state moves parameters by a sizeable part of lr).
+    // which Adam turns into at most about that fraction of one step's update (≤ lr) — except
+    // where a sum nearly cancels, whose rounding Adam (eps 1e-15) scales up to a sizeable part
+    // of lr for the odd parameter (1 run in 12 on a loaded machine had one off by 2.7e-3 lr).
+    // A resumed run that diverged (another sample, ray or grid state) moves most parameters
+    // by a sizeable part of lr: so at most 1% may lie beyond 1e-3 lr.
     let tol = 1e-3 * config.lr;
+    let mut off = Vec::new();
     for (i, (p, q)) in a.params.iter().zip(&b.params).enumerate() {
-        assert!(p.is_finite() && (p - q).abs() as f64 <= tol, "param {i}: resumed {p} vs straight {q}");
+        assert!(p.is_finite(), "param {i}: resumed {p}");
+        if (p - q).abs() as f64 > tol {
+            off.push((i, *p, *q));
+        }
     }
+    let shown = &off[..off.len().min(5)];
+    assert!(
+        off.len() * 100 <= a.params.len(),
+        "{} of {} parameters off: {shown:?}",
+        off.len(),
+        a.params.len()
+    );
     assert_close("adam m", &a.m, &f64s(&b.m), 1e-3, 0.1);
     assert_close("adam v", &a.v, &f64s(&b.v), 2e-3, 0.1);
     let (oa, ob) = (resumed.occupancy().unwrap(), straight.occupancy().unwrap());
