@@ -50,7 +50,8 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
     let mut config = scene::ngp_config();
     config.samples_per_step = 8192;
     config.occupancy_res = 32;
-    config.cube = Some(scene_cube(data.scene_box, &cams).unwrap());
+    // Fitted to the views as `train` fits a new run: finest level, levels and march step.
+    config.fit_to_views(scene_cube(data.scene_box, &cams).unwrap(), &cams);
     let model = wgnerf::model::ModelConfig::Ngp(config.clone());
     let state = model.initial_state().unwrap();
     let mut learner = NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap();

@@ -229,7 +229,8 @@ pub fn schedule() -> crate::training::Schedule {
 }
 
 /// The ngp model for the built-in scene: instant-ngp's configuration with a hash table and
-/// finest level that suit 64×64 views, and an occupancy grid of 64³ cells.
+/// finest level that suit 64×64 views, and an occupancy grid of 64³ cells (`train` refits the
+/// finest level, the levels and the march step to the views: [`crate::NgpConfig::fit_to_views`]).
 pub fn ngp_config() -> crate::ngp::NgpConfig {
     let mut c = crate::ngp::NgpConfig::default();
     c.grid.log2_table = 16;
