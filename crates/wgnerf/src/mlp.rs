@@ -492,6 +492,27 @@ fn storage(out: &mut String, binding: usize, name: &str, write: bool, ty: &str) 
     let _ = writeln!(out, "@group(0) @binding({binding}) var<storage, {access}> {name}: {ty};");
 }
 
+/// The forward kernels' bindings, both styles: batch, params, x, y, then acts when training.
+fn forward_bindings(s: &mut String, training: bool) {
+    storage(s, 0, "batch", false, "Batch");
+    storage(s, 1, "params", false, "array<f32>");
+    storage(s, 2, "x", false, "array<f32>");
+    storage(s, 3, "y", true, "array<f32>");
+    if training {
+        storage(s, 4, "acts", true, "array<f32>");
+    }
+}
+
+/// The weight-gradient kernels' bindings, both styles: batch, x, acts, dz, partials, grad.
+fn weight_grad_bindings(s: &mut String) {
+    storage(s, 0, "batch", false, "Batch");
+    storage(s, 1, "x", false, "array<f32>");
+    storage(s, 2, "acts", false, "array<f32>");
+    storage(s, 3, "dz", false, "array<f32>");
+    storage(s, 4, "partials", true, "array<f32>");
+    storage(s, 5, "grad", true, "array<f32>");
+}
+
 /// The forward kernel (entry point `forward`); `training` also writes `acts`. Bindings:
 /// batch, params, x, y, then acts when training.
 pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
@@ -501,13 +522,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let p = io.offset;
     let mut s = String::new();
     header(&mut s, if training { "forward, training" } else { "forward, inference" }, spec);
-    storage(&mut s, 0, "batch", false, "Batch");
-    storage(&mut s, 1, "params", false, "array<f32>");
-    storage(&mut s, 2, "x", false, "array<f32>");
-    storage(&mut s, 3, "y", true, "array<f32>");
-    if training {
-        storage(&mut s, 4, "acts", true, "array<f32>");
-    }
+    forward_bindings(&mut s, training);
     let _ = writeln!(s, "var<workgroup> tile: array<vec4<f32>, {}u>;", spec.forward_rows() * TILE / 4);
     // Network input columns into tile rows row0.. (coalesced along the input row).
     let _ = writeln!(
@@ -877,12 +892,7 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let np = spec.n_params();
     let mut s = String::new();
     header(&mut s, "weight gradients", spec);
-    storage(&mut s, 0, "batch", false, "Batch");
-    storage(&mut s, 1, "x", false, "array<f32>");
-    storage(&mut s, 2, "acts", false, "array<f32>");
-    storage(&mut s, 3, "dz", false, "array<f32>");
-    storage(&mut s, 4, "partials", true, "array<f32>");
-    storage(&mut s, 5, "grad", true, "array<f32>");
+    weight_grad_bindings(&mut s);
     let kq = KB / 4;
     let blocks = SLICE_ROWS / RB;
     let _ = writeln!(

@@ -16,7 +16,8 @@
 use std::fmt::Write as _;
 
 use super::{
-    count_field, header, partial_sums_head, storage, GradIo, MlpIo, MlpSpec, OutActivation, TASK_STRUCT,
+    count_field, forward_bindings, header, partial_sums_head, storage, weight_grad_bindings, GradIo, MlpIo,
+    MlpSpec, OutActivation, TASK_STRUCT,
 };
 
 /// Samples (invocations) per workgroup of every lanes kernel.
@@ -142,13 +143,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let n_hidden = spec.hidden.len();
     let mut s = String::new();
     header(&mut s, if training { "lanes forward, training" } else { "lanes forward, inference" }, spec);
-    storage(&mut s, 0, "batch", false, "Batch");
-    storage(&mut s, 1, "params", false, "array<f32>");
-    storage(&mut s, 2, "x", false, "array<f32>");
-    storage(&mut s, 3, "y", true, "array<f32>");
-    if training {
-        storage(&mut s, 4, "acts", true, "array<f32>");
-    }
+    forward_bindings(&mut s, training);
     stage_weights(&mut s, spec, io);
     entry(&mut s, "forward", io);
     for k in 0..spec.n_in {
@@ -323,12 +318,7 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let cap = max_samples.div_ceil(SLICE_ROWS).max(1) * SLICE_ROWS;
     let mut s = String::new();
     header(&mut s, "lanes weight gradients", spec);
-    storage(&mut s, 0, "batch", false, "Batch");
-    storage(&mut s, 1, "x", false, "array<f32>");
-    storage(&mut s, 2, "acts", false, "array<f32>");
-    storage(&mut s, 3, "dz", false, "array<f32>");
-    storage(&mut s, 4, "partials", true, "array<f32>");
-    storage(&mut s, 5, "grad", true, "array<f32>");
+    weight_grad_bindings(&mut s);
     let nacc = KB * JQ;
     let _ = writeln!(
         s,
