@@ -55,7 +55,28 @@ fn columns_f32(data: &[f32], n: usize, at: Cols, width: u32) -> Vec<f32> {
         .collect()
 }
 
-/// One spec's buffers and wiring: everything strided and offset differently.
+/// Where a setup's rows lie: everything strided and offset differently, at odd columns (the
+/// kernels' scalar loads and stores) or at columns and strides in whole quads (their quad
+/// ones, which read the floats past a partial last quad and ignore them).
+#[derive(Clone, Copy, Debug)]
+enum Layout {
+    Odd,
+    Quads,
+}
+
+impl Layout {
+    /// Columns for `width` floats: after `before` others, then `after` more.
+    fn cols(self, width: u32, before: u32, after: u32) -> Cols {
+        match self {
+            Layout::Odd => Cols { col: before, stride: before + width + after },
+            Layout::Quads => {
+                Cols { col: 4 * before, stride: 4 * before + width.next_multiple_of(4) + 4 * after }
+            }
+        }
+    }
+}
+
+/// One spec's buffers and wiring.
 struct Setup {
     spec: MlpSpec,
     n: usize,
@@ -68,7 +89,7 @@ struct Setup {
 }
 
 impl Setup {
-    fn new(r: &mut SplitMix64, spec: MlpSpec, n_dx: u32, n: usize) -> Self {
+    fn new(r: &mut SplitMix64, spec: MlpSpec, n_dx: u32, n: usize, layout: Layout) -> Self {
         let np = spec.n_params() as usize;
         let offset = 7;
         let mut block = vec![0.0f32; np];
@@ -87,16 +108,16 @@ impl Setup {
         }
         let io = MlpIo {
             offset: offset as u32,
-            x: Cols { col: 2, stride: spec.n_in + 3 },
-            y: Cols { col: 1, stride: spec.n_out + 2 },
+            x: layout.cols(spec.n_in, 2, 1),
+            y: layout.cols(spec.n_out, 1, 1),
             count: Count::Samples,
         };
         // A covers all outputs but the last (whose gradient is then 0) and B adds to output 0.
         let wa = if spec.n_out > 1 { spec.n_out - 1 } else { 1 };
         let grads = GradIo {
-            dy_a: DySource { at: Cols { col: 1, stride: wa + 2 }, out: 0, width: wa },
+            dy_a: DySource { at: layout.cols(wa, 1, 1), out: 0, width: wa },
             dy_b: Some(DySource { at: Cols { col: 1, stride: 2 }, out: 0, width: 1 }),
-            dx: Cols { col: 1, stride: n_dx + 1 },
+            dx: layout.cols(n_dx, 1, 0),
             n_dx,
         };
         let x = rows(r, n, io.x.stride);
@@ -237,9 +258,9 @@ fn run_gpu(t: &Setup, indirect: bool, capacity: u32, style: MlpStyle) -> Results
 
 /// Forward, backward and weight gradients against the reference; the inference forward
 /// against the training one.
-fn check_against_reference(t: &Setup, got: &Results, style: MlpStyle) {
+fn check_against_reference(t: &Setup, got: &Results, style: MlpStyle, layout: Layout) {
     let spec = &t.spec;
-    let what = format!("{style:?} {spec:?}");
+    let what = format!("{style:?} {layout:?} {spec:?}");
     let (acts, y) = reference::forward(spec, t.block(), &t.x_dense());
     assert_close(&format!("y {what}"), &columns_f32(&got.y, t.n, t.io.y, spec.n_out), &y, 1e-4, 1e-2);
     assert_close(&format!("acts {what}"), &got.acts, &acts, 1e-4, 1e-2);
@@ -305,10 +326,12 @@ fn check_spec(i: usize) {
     let mut r = rng("fused_mlp");
     let (spec, n_dx) = cases().swap_remove(i);
     for style in styles(&spec) {
-        let t = Setup::new(&mut r, spec.clone(), n_dx, 70);
-        let got = run_gpu(&t, false, 2100, style);
-        check_against_reference(&t, &got, style);
-        check_finite_differences(&mut r, &t, &got);
+        for layout in [Layout::Odd, Layout::Quads] {
+            let t = Setup::new(&mut r, spec.clone(), n_dx, 70, layout);
+            let got = run_gpu(&t, false, 2100, style);
+            check_against_reference(&t, &got, style, layout);
+            check_finite_differences(&mut r, &t, &got);
+        }
     }
 }
 
@@ -341,11 +364,10 @@ fn fused_mlp_small_odd() {
 fn fused_mlp_inference_matches_training_forward() {
     let ctx = ctx();
     let mut r = rng("fused_mlp inference");
-    for (spec, style) in
-        cases().into_iter().flat_map(|(s, _)| styles(&s).into_iter().map(move |st| (s.clone(), st)))
-    {
+    let cases = cases().into_iter().flat_map(|(s, _)| styles(&s).into_iter().map(move |st| (s.clone(), st)));
+    for ((spec, style), layout) in cases.flat_map(|c| [(c.clone(), Layout::Odd), (c, Layout::Quads)]) {
         let n = 45u32;
-        let mut t = Setup::new(&mut r, spec, 0, n as usize);
+        let mut t = Setup::new(&mut r, spec, 0, n as usize, layout);
         t.io.count = Count::Points;
         let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: 0, n_points: n, _pad: 0 }]);
         let params = ctx.storage_init("params", &as_f32(&t.store));
@@ -358,7 +380,7 @@ fn fused_mlp_inference_matches_training_forward() {
         let got = ctx.read_all::<f32>(&y).unwrap();
         let (_, want) = reference::forward(&t.spec, t.block(), &t.x_dense());
         assert_close(
-            &format!("y {style:?} {:?}", t.spec),
+            &format!("y {style:?} {layout:?} {:?}", t.spec),
             &columns_f32(&got, t.n, t.io.y, t.spec.n_out),
             &want,
             1e-4,
@@ -378,10 +400,12 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
     let mut r = rng("fused_mlp indirect");
     // 1300 samples in a capacity of 4000: the tiled style fills five slices of sixteen and a
     // bit, the lanes style one of four and a bit.
-    let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 1300);
-    for style in styles(&t.spec) {
-        let got = run_gpu(&t, true, 4000, style);
-        check_against_reference(&t, &got, style);
+    for layout in [Layout::Odd, Layout::Quads] {
+        let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 1300, layout);
+        for style in styles(&t.spec) {
+            let got = run_gpu(&t, true, 4000, style);
+            check_against_reference(&t, &got, style, layout);
+        }
     }
 }
 
@@ -397,7 +421,7 @@ fn fused_mlp_rates() {
         .into_iter()
         .flat_map(|s| styles(&s).into_iter().map(move |st| (s.clone(), st)))
     {
-        let t = Setup::new(&mut r, spec, 16, n);
+        let t = Setup::new(&mut r, spec, 16, n, Layout::Quads);
         let p = Passes::new(&t, n as u32, style);
         let time = |f: &dyn Fn(&mut wgpu::ComputePass<'_>)| {
             let mut v: Vec<f64> = (0..4)

@@ -325,9 +325,10 @@ impl MlpSpec {
         self.hidden.iter().sum()
     }
 
-    /// Floats per sample of `dz`: every layer's pre-activation gradient, in layer order.
+    /// Floats per sample of `dz`: every layer's pre-activation gradient, in layer order, padded
+    /// with zeros to whole quads so that kernels may read a row four floats at a time.
     pub fn dz_width(&self) -> u32 {
-        self.acts_width() + self.n_out
+        (self.acts_width() + self.n_out).next_multiple_of(4)
     }
 
     /// Invocations per workgroup of the forward and backward kernels: the widest layer.
@@ -492,23 +493,24 @@ fn storage(out: &mut String, binding: usize, name: &str, write: bool, ty: &str) 
     let _ = writeln!(out, "@group(0) @binding({binding}) var<storage, {access}> {name}: {ty};");
 }
 
-/// The forward kernels' bindings, both styles: batch, params, x, y, then acts when training.
-fn forward_bindings(s: &mut String, training: bool) {
+/// The forward kernels' bindings, both styles: batch, params, x, y, then acts when training,
+/// with the element types `types` of x, y and acts.
+fn forward_bindings(s: &mut String, training: bool, types: [&str; 3]) {
     storage(s, 0, "batch", false, "Batch");
     storage(s, 1, "params", false, "array<f32>");
-    storage(s, 2, "x", false, "array<f32>");
-    storage(s, 3, "y", true, "array<f32>");
+    storage(s, 2, "x", false, types[0]);
+    storage(s, 3, "y", true, types[1]);
     if training {
-        storage(s, 4, "acts", true, "array<f32>");
+        storage(s, 4, "acts", true, types[2]);
     }
 }
 
 /// The weight-gradient kernels' bindings, both styles: batch, x, acts, dz, partials, grad.
-fn weight_grad_bindings(s: &mut String) {
+fn weight_grad_bindings(s: &mut String, quads: [bool; 3]) {
     storage(s, 0, "batch", false, "Batch");
-    storage(s, 1, "x", false, "array<f32>");
-    storage(s, 2, "acts", false, "array<f32>");
-    storage(s, 3, "dz", false, "array<f32>");
+    for (i, (name, q)) in ["x", "acts", "dz"].into_iter().zip(quads).enumerate() {
+        storage(s, i + 1, name, false, if q { "array<vec4<f32>>" } else { "array<f32>" });
+    }
     storage(s, 4, "partials", true, "array<f32>");
     storage(s, 5, "grad", true, "array<f32>");
 }
@@ -522,7 +524,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let p = io.offset;
     let mut s = String::new();
     header(&mut s, if training { "forward, training" } else { "forward, inference" }, spec);
-    forward_bindings(&mut s, training);
+    forward_bindings(&mut s, training, ["array<f32>"; 3]);
     let _ = writeln!(s, "var<workgroup> tile: array<vec4<f32>, {}u>;", spec.forward_rows() * TILE / 4);
     // Network input columns into tile rows row0.. (coalesced along the input row).
     let _ = writeln!(
@@ -816,6 +818,22 @@ fn write_dx(g: array<vec4<f32>, TQ>, k: u32, first: u32, n: u32, add: bool) {{
             io.y.stride, io.y.col
         );
     }
+    // The row's padding past the outputs, zeroed: it is read (and ignored) a quad at a time.
+    let pad = dw - aw - no;
+    let zero_pad = if pad == 0 {
+        String::new()
+    } else {
+        format!(
+            "    for (var i = t; i < {pad}u * TILE; i += {wg}u) {{
+        let s = first + i / {pad}u;
+        if (s < n) {{
+            dz[s * {dw}u + {}u + i % {pad}u] = 0.0;
+        }}
+    }}
+",
+            aw + no
+        )
+    };
     let _ = writeln!(
         s,
         "@compute @workgroup_size({wg})
@@ -834,9 +852,9 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
         }}
         tile[c * TQ + r / 4u][r % 4u] = g;
     }}
-    workgroupBarrier();",
+{zero_pad}    workgroupBarrier();",
         cf = count_field(io.count),
-        dc = spec.dz_col(n_hidden)
+        dc = spec.dz_col(n_hidden),
     );
     for li in (1..=n_hidden).rev() {
         let l = layers[li];
@@ -892,7 +910,7 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let np = spec.n_params();
     let mut s = String::new();
     header(&mut s, "weight gradients", spec);
-    weight_grad_bindings(&mut s);
+    weight_grad_bindings(&mut s, [false; 3]);
     let kq = KB / 4;
     let blocks = SLICE_ROWS / RB;
     let _ = writeln!(

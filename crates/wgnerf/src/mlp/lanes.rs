@@ -16,14 +16,14 @@
 use std::fmt::Write as _;
 
 use super::{
-    count_field, forward_bindings, header, partial_sums_head, storage, weight_grad_bindings, GradIo, MlpIo,
-    MlpSpec, OutActivation, TASK_STRUCT,
+    count_field, forward_bindings, header, partial_sums_head, storage, weight_grad_bindings, Cols, GradIo,
+    MlpIo, MlpSpec, OutActivation, TASK_STRUCT,
 };
 
 /// Samples (invocations) per workgroup of every lanes kernel.
 pub const LANES: u32 = 64;
 /// Samples each invocation of the weight-gradient kernel takes of a slice.
-const ROWS_PER_LANE: u32 = 16;
+const ROWS_PER_LANE: u32 = 64;
 /// Samples per split-K slice of the weight gradients.
 pub const SLICE_ROWS: u32 = LANES * ROWS_PER_LANE;
 /// Inputs and output quads of one weight-gradient block.
@@ -37,6 +37,77 @@ const COMP: [&str; 4] = ["x", "y", "z", "w"];
 /// Output quads of a layer of `fan_out` neurons.
 fn quads(fan_out: u32) -> u32 {
     fan_out.div_ceil(4)
+}
+
+/// A per-sample row of `n` floats at `c` that a kernel reads (`store` false) or writes a quad
+/// at a time: each load or store at a per-lane address costs a CPU rasterizer a scalar loop
+/// over the lanes whatever its width, so four floats a step pay a quarter. Loads need the
+/// row aligned to quads (a last partial quad stays inside the row); stores need whole quads.
+struct Row {
+    name: &'static str,
+    c: Cols,
+    quads: bool,
+}
+
+impl Row {
+    fn new(name: &'static str, c: Cols, n: u32, store: bool) -> Self {
+        let quads = c.stride % 4 == 0 && c.col % 4 == 0 && (!store || n % 4 == 0);
+        Row { name, c, quads }
+    }
+
+    /// The binding's element type.
+    fn ty(&self) -> &'static str {
+        if self.quads {
+            "array<vec4<f32>>"
+        } else {
+            "array<f32>"
+        }
+    }
+
+    /// Index of quad q (quads) or float q (scalars) of sample `smp`'s row.
+    fn at(&self, q: u32) -> String {
+        if self.quads {
+            format!("{}[smp * {}u + {}u]", self.name, self.c.stride / 4, self.c.col / 4 + q)
+        } else {
+            format!("{}[smp * {}u + {}u]", self.name, self.c.stride, self.c.col + q)
+        }
+    }
+
+    /// `let {tag}{k} = float k;` for the row's first `n` floats (through quads `{tag}q{q}`).
+    fn load(&self, s: &mut String, tag: &str, n: u32) {
+        if self.quads {
+            for q in 0..quads(n) {
+                let _ = writeln!(s, "    let {tag}q{q} = {};", self.at(q));
+            }
+            for k in 0..n {
+                let _ = writeln!(s, "    let {tag}{k} = {tag}q{}.{};", k / 4, COMP[(k % 4) as usize]);
+            }
+        } else {
+            for k in 0..n {
+                let _ = writeln!(s, "    let {tag}{k} = {};", self.at(k));
+            }
+        }
+    }
+
+    /// Stores the row's first `n` floats from quads `{quad}{q}` (which are zero past `n`).
+    fn store(&self, s: &mut String, quad: &str, n: u32) {
+        s.push_str("    if (live) {\n");
+        if self.quads {
+            for q in 0..quads(n) {
+                let _ = writeln!(s, "        {} = {quad}{q};", self.at(q));
+            }
+        } else {
+            for k in 0..n {
+                let _ = writeln!(s, "        {} = {quad}{}.{};", self.at(k), k / 4, COMP[(k % 4) as usize]);
+            }
+        }
+        s.push_str("    }\n");
+    }
+}
+
+/// Whether every hidden layer is whole quads, so that `acts` and `dz` rows are too.
+fn hidden_quads(spec: &MlpSpec) -> bool {
+    spec.hidden.iter().all(|h| h % 4 == 0)
 }
 
 /// Quad offsets of each layer's weights (then biases) in the staged copy, and its length.
@@ -141,14 +212,20 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let layers = spec.layers();
     let (offs, _) = staged(spec);
     let n_hidden = spec.hidden.len();
+    let aw = spec.acts_width();
+    let x = Row::new("x", io.x, spec.n_in, false);
+    let y = Row::new("y", io.y, spec.n_out, true);
+    let acts_quads = hidden_quads(spec);
     let mut s = String::new();
     header(&mut s, if training { "lanes forward, training" } else { "lanes forward, inference" }, spec);
-    forward_bindings(&mut s, training);
+    forward_bindings(
+        &mut s,
+        training,
+        [x.ty(), y.ty(), if acts_quads { "array<vec4<f32>>" } else { "array<f32>" }],
+    );
     stage_weights(&mut s, spec, io);
     entry(&mut s, "forward", io);
-    for k in 0..spec.n_in {
-        let _ = writeln!(s, "    let i{k} = x[smp * {}u + {}u];", io.x.stride, io.x.col + k);
-    }
+    x.load(&mut s, "i", spec.n_in);
     for (l, (shape, &(w, b))) in layers.iter().zip(&offs).enumerate() {
         let mq = quads(shape.fan_out);
         let last = l == n_hidden;
@@ -173,32 +250,13 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
                 let _ = writeln!(s, "    let h{l}_{q} = max(z{l}_{q}, vec4<f32>(0.0));");
             }
         }
-        s.push_str("    if (live) {\n");
         if last {
-            for j in 0..spec.n_out {
-                let _ = writeln!(
-                    s,
-                    "    y[smp * {}u + {}u] = o_{}.{};",
-                    io.y.stride,
-                    io.y.col + j,
-                    j / 4,
-                    COMP[(j % 4) as usize]
-                );
-            }
+            y.store(&mut s, "o_", spec.n_out);
         } else if training {
-            let col = spec.act_col(l);
-            for j in 0..shape.fan_out {
-                let _ = writeln!(
-                    s,
-                    "    acts[smp * {}u + {}u] = h{l}_{}.{};",
-                    spec.acts_width(),
-                    col + j,
-                    j / 4,
-                    COMP[(j % 4) as usize]
-                );
-            }
+            let c = Cols { col: spec.act_col(l), stride: aw };
+            let acts = Row { name: "acts", c, quads: acts_quads };
+            acts.store(&mut s, &format!("h{l}_"), shape.fan_out);
         }
-        s.push_str("    }\n");
     }
     s.push_str("}\n");
     crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
@@ -227,23 +285,37 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
     let (offs, _) = staged(spec);
     let n_hidden = spec.hidden.len();
     let (aw, dw, no) = (spec.acts_width(), spec.dz_width(), spec.n_out);
+    let a = grads.dy_a;
+    let q = hidden_quads(spec);
+    let acts_at = |l: usize| Row { name: "acts", c: Cols { col: spec.act_col(l), stride: aw }, quads: q };
+    let dz_at = |col: u32| Row { name: "dz", c: Cols { col, stride: dw }, quads: q };
+    let y = Row::new("y", io.y, no, false);
+    let dy_a = Row::new("dy_a", a.at, a.width, false);
+    let dx = Row::new("dx", grads.dx, grads.n_dx, true);
     let mut s = String::new();
     header(&mut s, "lanes backward", spec);
     for (i, name) in super::backward_bindings(spec, grads).iter().enumerate() {
         match *name {
             "batch" => storage(&mut s, i, name, false, "Batch"),
-            "dz" | "dx" => storage(&mut s, i, name, true, "array<f32>"),
-            _ => storage(&mut s, i, name, false, "array<f32>"),
+            "params" | "dy_b" => storage(&mut s, i, name, false, "array<f32>"),
+            "acts" => storage(&mut s, i, name, false, acts_at(0).ty()),
+            "y" => storage(&mut s, i, name, false, y.ty()),
+            "dy_a" => storage(&mut s, i, name, false, dy_a.ty()),
+            "dz" => storage(&mut s, i, name, true, dz_at(0).ty()),
+            _ => storage(&mut s, i, name, true, dx.ty()),
         }
     }
     stage_weights(&mut s, spec, io);
     entry(&mut s, "backward", io);
     // The output gradient: the sources' sum through the output activation.
-    let a = grads.dy_a;
+    dy_a.load(&mut s, "dya", a.width);
+    if spec.out_activation == OutActivation::Sigmoid {
+        y.load(&mut s, "y", no);
+    }
     for c in 0..no {
         let mut terms = Vec::new();
         if (a.out..a.out + a.width).contains(&c) {
-            terms.push(format!("dy_a[smp * {}u + {}u]", a.at.stride, a.at.col + c - a.out));
+            terms.push(format!("dya{}", c - a.out));
         }
         if let Some(b) = grads.dy_b.filter(|b| b.out == c) {
             terms.push(format!("dy_b[smp * {}u + {}u]", b.at.stride, b.at.col));
@@ -251,36 +323,23 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
         let sum = if terms.is_empty() { "0.0".into() } else { terms.join(" + ") };
         let _ = writeln!(s, "    var go{c} = {sum};");
         if spec.out_activation == OutActivation::Sigmoid {
-            let _ = writeln!(
-                s,
-                "    let y{c} = y[smp * {}u + {}u];\n    go{c} *= y{c} * (1.0 - y{c});",
-                io.y.stride,
-                io.y.col + c
-            );
+            let _ = writeln!(s, "    go{c} *= y{c} * (1.0 - y{c});");
         }
-        let _ = writeln!(
-            s,
-            "    if (live) {{\n        dz[smp * {dw}u + {}u] = go{c};\n    }}",
-            spec.dz_col(n_hidden) + c
-        );
     }
     pack(&mut s, &format!("g{n_hidden}"), no, |c| format!("go{c}"));
+    // The output quads, with the row's zero padding.
+    dz_at(aw).store(&mut s, &format!("g{n_hidden}_"), dw - aw);
     // dx accumulates over the layers that read the network input (the first and the skip).
     let mut dx_terms: Vec<Vec<String>> = vec![Vec::new(); grads.n_dx as usize];
     for l in (1..=n_hidden).rev() {
         let shape = layers[l];
         let h = shape.n_prev;
-        let col = spec.act_col(l - 1);
+        acts_at(l - 1).load(&mut s, &format!("h{l}_"), h);
         for k in 0..h {
             let _ = writeln!(
                 s,
-                "    let gp{l}_{k} = select(0.0, {}, acts[smp * {aw}u + {}u] > 0.0);
-    if (live) {{
-        dz[smp * {dw}u + {}u] = gp{l}_{k};
-    }}",
+                "    let gp{l}_{k} = select(0.0, {}, h{l}_{k} > 0.0);",
                 transposed(spec, &offs, l, k),
-                col + k,
-                spec.dz_col(l - 1) + k
             );
         }
         if spec.skip == Some(l) {
@@ -289,16 +348,15 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
             }
         }
         pack(&mut s, &format!("g{}", l - 1), h, |k| format!("gp{l}_{k}"));
+        dz_at(spec.dz_col(l - 1)).store(&mut s, &format!("g{}_", l - 1), h);
     }
     for (k, terms) in dx_terms.iter_mut().enumerate() {
         terms.push(transposed(spec, &offs, 0, k as u32));
-        let _ = writeln!(
-            s,
-            "    let dx{k} = {};\n    if (live) {{\n        dx[smp * {}u + {}u] = dx{k};\n    }}",
-            terms.join(" + "),
-            grads.dx.stride,
-            grads.dx.col + k as u32
-        );
+        let _ = writeln!(s, "    let dx{k} = {};", terms.join(" + "));
+    }
+    if grads.n_dx > 0 {
+        pack(&mut s, "dx", grads.n_dx, |k| format!("dx{k}"));
+        dx.store(&mut s, "dx_", grads.n_dx);
     }
     s.push_str("}\n");
     crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
@@ -318,99 +376,144 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let cap = max_samples.div_ceil(SLICE_ROWS).max(1) * SLICE_ROWS;
     let mut s = String::new();
     header(&mut s, "lanes weight gradients", spec);
-    weight_grad_bindings(&mut s);
+    // Rows are read a quad at a time where they are laid out in whole quads (see `Row`).
+    let x_quads = Row::new("x", io.x, spec.n_in, false).quads;
+    let (acts_quads, dz_quads) = (hidden_quads(spec), hidden_quads(spec));
+    weight_grad_bindings(&mut s, [x_quads, acts_quads, dz_quads]);
     let nacc = KB * JQ;
+    let quad = |name: &str, quads: bool, base: &str| {
+        if quads {
+            format!("{name}[({base}) / 4u + q]")
+        } else {
+            let c: Vec<String> =
+                (0..4).map(|e| format!("{name}[min({base} + 4u * q + {e}u, last)]")).collect();
+            format!("vec4<f32>({})", c.join(", "))
+        }
+    };
     let _ = writeln!(
         s,
         "var<workgroup> red: array<vec4<f32>, {}u>;
 {TASK_STRUCT}
-fn input(p: Task, smp: u32, k: u32) -> f32 {{
-    if (k >= p.k_len) {{
-        return 0.0;
+// Quad q of the task's inputs of sample `smp`, zero past k_len (a quad's reads past k_len stay
+// inside the row, or in the scalar form are clamped to the buffer's `last` float).
+fn input(p: Task, smp: u32, q: u32, last: u32) -> vec4<f32> {{
+    if (4u * q >= p.k_len) {{
+        return vec4<f32>(0.0);
     }}
+    var v: vec4<f32>;
     if (p.from_x) {{
-        return x[smp * {xs}u + {xc}u + p.col + k];
+        v = {};
+    }} else {{
+        v = {};
     }}
-    return acts[smp * {aw}u + p.col + k];
+    return select(vec4<f32>(0.0), v, 4u * q + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(p.k_len));
 }}
 
-fn out_grad(p: Task, smp: u32, j: u32) -> f32 {{
-    if (j >= p.j_len) {{
-        return 0.0;
+fn out_grad(p: Task, smp: u32, q: u32, last: u32) -> vec4<f32> {{
+    if (4u * q >= p.j_len) {{
+        return vec4<f32>(0.0);
     }}
-    return dz[smp * {dw}u + p.dz_col + j];
+    let v = {};
+    return select(vec4<f32>(0.0), v, 4u * q + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(p.j_len));
 }}",
         LANES * RED_QUADS,
-        xs = io.x.stride,
-        xc = io.x.col,
+        quad("x", x_quads, &format!("smp * {}u + {}u + p.col", io.x.stride, io.x.col)),
+        quad("acts", acts_quads, &format!("smp * {aw}u + p.col")),
+        quad("dz", dz_quads, &format!("smp * {dw}u + p.dz_col")),
     );
     partial_sums_head(&mut s, &tasks, LANES, io.count, SLICE_ROWS, cap);
     let _ = writeln!(
         s,
         "    var acc: array<vec4<f32>, {nacc}u>;
     var bacc: array<vec4<f32>, {JQ}u>;
+    let last_x = arrayLength(&x){} - 1u;
+    let last_acts = arrayLength(&acts){} - 1u;
+    let last_dz = arrayLength(&dz){} - 1u;
     // Rows past the slice's end read row 0 and count for nothing: a lane-dependent branch
     // would run the block under an execution mask on a CPU rasterizer.
     for (var r = 0u; r < {ROWS_PER_LANE}u; r++) {{
         let row = slice * {SLICE_ROWS}u + r * {LANES}u + t;
         let smp = select(0u, row, row < row_end);
-        let keep = select(0.0, 1.0, row < row_end);"
+        let keep = select(0.0, 1.0, row < row_end);
+        let last_in = select(last_acts, last_x, p.from_x);",
+        if x_quads { " * 4u" } else { "" },
+        if acts_quads { " * 4u" } else { "" },
+        if dz_quads { " * 4u" } else { "" },
     );
     for q in 0..JQ {
-        let o: Vec<String> = (0..4).map(|e| format!("out_grad(p, smp, {}u)", 4 * q + e)).collect();
-        let _ =
-            writeln!(s, "        let d{q} = keep * vec4<f32>({});\n        bacc[{q}] += d{q};", o.join(", "));
+        let _ = writeln!(
+            s,
+            "        let d{q} = keep * out_grad(p, smp, {q}u, last_dz);\n        bacc[{q}] += d{q};"
+        );
     }
-    for k in 0..KB {
-        let _ = writeln!(s, "        let a{k} = vec4<f32>(input(p, smp, {k}u));");
-        for q in 0..JQ {
-            let i = k * JQ + q;
-            let _ = writeln!(s, "        acc[{i}] = fma(a{k}, d{q}, acc[{i}]);");
+    for kq in 0..KB / 4 {
+        let _ = writeln!(s, "        let a{kq} = input(p, smp, {kq}u, last_in);");
+        for e in 0..4 {
+            let k = 4 * kq + e;
+            for q in 0..JQ {
+                let i = k * JQ + q;
+                let _ = writeln!(
+                    s,
+                    "        acc[{i}] = fma(vec4<f32>(a{kq}.{}), d{q}, acc[{i}]);",
+                    COMP[e as usize]
+                );
+            }
         }
     }
-    // Sum the lanes' blocks through `red`, RED_QUADS quads a round; then lane e of the
-    // workgroup owns float e of the round.
+    // Sum the lanes' blocks through `red`, RED_QUADS quads a round, lane i of the workgroup
+    // summing quad i of the round (quads, not floats: a CPU rasterizer pays per load, not per
+    // float). Stores into `red` at literal indices of `acc`, which keeps it in registers.
     let _ = writeln!(s, "    }}\n    let dst = slice * {np}u;");
+    let store = |s: &mut String, from: &str, q0: u32, nq: u32| {
+        for i in 0..nq {
+            let _ = writeln!(s, "    red[t * {RED_QUADS}u + {i}u] = {from}[{}u];", q0 + i);
+        }
+    };
+    let _ = writeln!(
+        s,
+        "    var sum: vec4<f32>;
+    var k: u32;
+    var j: u32;"
+    );
+    let sum = format!(
+        "        sum = vec4<f32>(0.0);
+        for (var l = 0u; l < {LANES}u; l++) {{
+            sum += red[l * {RED_QUADS}u + t];
+        }}"
+    );
     for round in 0..nacc.div_ceil(RED_QUADS) {
         let q0 = round * RED_QUADS;
         let nq = RED_QUADS.min(nacc - q0);
+        store(&mut s, "acc", q0, nq);
         let _ = writeln!(
             s,
-            "    for (var i = 0u; i < {nq}u; i++) {{
-        red[t * {RED_QUADS}u + i] = acc[{q0}u + i];
-    }}
-    workgroupBarrier();
-    if (t < {f}u) {{
-        var sum = 0.0;
-        for (var l = 0u; l < {LANES}u; l++) {{
-            sum += red[l * {RED_QUADS}u + t / 4u][t % 4u];
-        }}
-        // Float t of the round is accumulator quad {q0} + t / 4, component t % 4.
-        let a = {q0}u + t / 4u;
-        let k = a / {JQ}u;
-        let j = (a % {JQ}u) * 4u + t % 4u;
-        if (k < p.k_len && j < p.j_len) {{
-            partials[dst + p.w_dst + k * p.w_row + j] = sum;
+            "    workgroupBarrier();
+    if (t < {nq}u) {{
+{sum}
+        // Quad t of the round is accumulator {q0} + t: input k, outputs j..j + 4.
+        k = ({q0}u + t) / {JQ}u;
+        j = (({q0}u + t) % {JQ}u) * 4u;
+        for (var e = 0u; e < 4u; e++) {{
+            if (k < p.k_len && j + e < p.j_len) {{
+                partials[dst + p.w_dst + k * p.w_row + j + e] = sum[e];
+            }}
         }}
     }}
-    workgroupBarrier();",
-            f = nq * 4
+    workgroupBarrier();"
         );
     }
+    let _ = writeln!(s, "    // Every task reduces its bias sums (keeping barriers in uniform control flow); those\n    // with a bias write them.");
+    store(&mut s, "bacc", 0, JQ);
     let _ = writeln!(
         s,
-        "    // Every task reduces its bias sums (keeping barriers in uniform control flow); those
-    // with a bias write them.
-    for (var i = 0u; i < {JQ}u; i++) {{
-        red[t * {RED_QUADS}u + i] = bacc[i];
-    }}
-    workgroupBarrier();
-    if (p.has_b && t < p.j_len) {{
-        var sum = 0.0;
-        for (var l = 0u; l < {LANES}u; l++) {{
-            sum += red[l * {RED_QUADS}u + t / 4u][t % 4u];
+        "    workgroupBarrier();
+    if (p.has_b && t < {JQ}u) {{
+{sum}
+        for (var e = 0u; e < 4u; e++) {{
+            if (4u * t + e < p.j_len) {{
+                partials[dst + p.b_dst + 4u * t + e] = sum[e];
+            }}
         }}
-        partials[dst + p.b_dst + t] = sum;
     }}
 }}"
     );
