@@ -232,6 +232,15 @@ fn host_mirrors_match_the_shaders() {
     ];
     let volume_src = wgnerf::shaders::source("volume");
     wgnerf::shaders::check_mirror(&volume_src, "Volume", size_of::<VolumeGpu>(), &volume).unwrap();
+    use wgnerf::kernels::visibility::VisibilityGpu;
+    let visibility = [
+        offset_of!(VisibilityGpu, min_transmittance),
+        offset_of!(VisibilityGpu, geo_stride),
+        offset_of!(VisibilityGpu, sigma_col),
+    ];
+    let visibility_src = wgnerf::shaders::source("visibility");
+    wgnerf::shaders::check_mirror(&visibility_src, "Visibility", size_of::<VisibilityGpu>(), &visibility)
+        .unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }

@@ -126,6 +126,11 @@ fn check_step(
     let want = train_step(config, &field, &gpu_rays, &targets, &occ_after.bits, learner.capacity(), &mut cpu)
         .unwrap();
     assert_eq!(batch.n_samples, want.n_samples, "the march packed another sample set");
+    // The field trained on the samples the rays visit (the gradient below tells whether they
+    // were the right ones: the reference trains on all of them).
+    let kept = learner.last_kept().unwrap();
+    assert_eq!(kept.n_rays, batch.n_rays);
+    assert!(kept.n_samples <= batch.n_samples && kept.n_samples > 0, "{kept:?} of {batch:?} kept");
     assert!(want.n_samples > 1000, "only {} samples: a test of nothing", want.n_samples);
     // A sum of f32 partials (measured about 2e-7).
     assert_close("loss", &[loss as f32], &[want.loss], 1e-4, 0.0);

@@ -16,6 +16,7 @@ mod mlp_forward;
 mod occupancy;
 mod rays;
 mod spherical_harmonics;
+mod visibility;
 mod volume;
 mod weight_grad;
 

@@ -340,15 +340,15 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     }
     let mut per_pass: Vec<(&'static str, Vec<f64>)> =
         NgpPass::ALL.iter().map(|p| (p.name(), Vec::new())).collect();
-    let mut samples = Vec::new();
-    let mut rays = Vec::new();
+    let (mut marched, mut samples, mut rays) = (Vec::new(), Vec::new(), Vec::new());
     for rep in 0..args.reps {
         eprintln!("timed step {}/{}", rep + 1, args.reps);
         let (times, batch) = learner.timed_step(&mut timer)?;
         for ((_, v), (_, t)) in per_pass.iter_mut().zip(times) {
             v.push(t);
         }
-        samples.push(batch.n_samples as f64);
+        marched.push(batch.n_samples as f64);
+        samples.push(learner.last_kept()?.n_samples as f64);
         rays.push(batch.n_rays as f64);
     }
     let mut wall = Vec::new();
@@ -358,7 +358,17 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
         learner.finish()?;
         wall.push(t0.elapsed().as_secs_f64());
     }
-    let (n, r, wall) = (median(samples), median(rays), median(wall));
+    let (m, n, r, wall) = (median(marched), median(samples), median(rays), median(wall));
+    // Samples/s of a pass over the samples it runs on: the marched ones up to the visibility
+    // pass, the kept ones after.
+    let over = |name: &str| {
+        let kept = NgpPass::ALL.iter().find(|p| p.name() == name).is_some_and(|p| p.on_kept_samples());
+        if kept {
+            n
+        } else {
+            m
+        }
+    };
     let passes: Vec<(&str, f64)> = per_pass.into_iter().map(|(p, v)| (p, median(v))).collect();
     let sum: f64 = passes.iter().map(|p| p.1).sum();
     let cam = views.train[0].camera.clone();
@@ -366,10 +376,19 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     let view = learner.render(&cam)?;
     let render_s = t0.elapsed().as_secs_f64();
     println!("adapter: {}  (timestamp queries)", ctx.adapter);
-    println!("ngp step: {r:.0} rays, {n:.0} packed samples ({:.1} a ray)", n / r.max(1.0));
+    println!(
+        "ngp step: {r:.0} rays, {m:.0} marched samples ({:.1} a ray), {n:.0} kept ({:.1} a ray)",
+        m / r.max(1.0),
+        n / r.max(1.0)
+    );
     println!("{:<22} {:>10} {:>7} {:>14}", "pass", "ms", "share", "samples/s");
     for (name, t) in &passes {
-        println!("{name:<22} {:>10.2} {:>6.1}% {:>14.0}", t * 1e3, 100.0 * t / sum, n / t.max(1e-12));
+        println!(
+            "{name:<22} {:>10.2} {:>6.1}% {:>14.0}",
+            t * 1e3,
+            100.0 * t / sum,
+            over(name) / t.max(1e-12)
+        );
     }
     println!("{:<22} {:>10.2}", "step (sum of passes)", sum * 1e3);
     println!("{:<22} {:>10.2}", "step (wall)", wall * 1e3);
@@ -385,8 +404,9 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
             "adapter": ctx.adapter,
             "model": "ngp",
             "rays_per_step": r,
+            "marched_samples_per_step": m,
             "samples_per_step": n,
-            "passes": passes.iter().map(|(p, t)| json!({"pass": p, "ms": t * 1e3, "samples_per_s": n / t.max(1e-12)})).collect::<Vec<_>>(),
+            "passes": passes.iter().map(|(p, t)| json!({"pass": p, "ms": t * 1e3, "samples_per_s": over(p) / t.max(1e-12)})).collect::<Vec<_>>(),
             "step_ms_sum": sum * 1e3,
             "step_ms_wall": wall * 1e3,
             "train_samples_per_s": n / wall,

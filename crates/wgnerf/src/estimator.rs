@@ -433,6 +433,11 @@ impl OccupancyGrid {
         )
     }
 
+    /// The march's scan alone over counts another pass wrote into a bind's `ray_ranges`.
+    pub fn record_scan(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.march.record_scan(pass, bind, n_rays);
+    }
+
     /// Marches the batch's rays: `ray_ranges`, `batch.n_samples` and the packed samples.
     /// With `args`, dispatches indirectly over `batch.n_rays`; else over `n_rays`.
     pub fn record_march(

@@ -49,6 +49,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch]),
     ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch]),
     ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch]),
+    ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name (the tests check that every shader file is known).

@@ -16,4 +16,5 @@ pub mod occupancy;
 pub mod rays;
 pub mod spherical_harmonics;
 pub mod step;
+pub mod visibility;
 pub mod volume;

@@ -93,6 +93,15 @@ impl March {
         }
     }
 
+    /// The scan alone (offsets from the counts in `ray_ranges`, `batch.n_samples`, rays past
+    /// the capacity dropped) over `n_rays` rays: for counts another pass wrote.
+    pub fn record_scan(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        let groups = n_rays.div_ceil(GROUP).max(1);
+        for entry in 1..4 {
+            self.kernel.dispatch(pass, entry, bind, &[], if entry == 2 { TOTALS } else { groups });
+        }
+    }
+
     /// All passes over `batch.n_rays` rays, sized by `args` (written from the same batch).
     pub fn record_indirect(
         &self,

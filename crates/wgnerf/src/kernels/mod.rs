@@ -22,6 +22,7 @@ pub mod mlp_forward;
 pub mod occupancy;
 pub mod rays;
 pub mod spherical_harmonics;
+pub mod visibility;
 pub mod volume;
 pub mod weight_grad;
 

@@ -221,16 +221,19 @@ impl Inference {
     }
 }
 
-/// Density pre-activations at occupancy-grid points, in chunks (the encodings of all the
-/// points of an update would not fit one storage binding).
+/// Density pre-activations without the colour: at occupancy-grid points, in chunks (the
+/// encodings of all the points of an update would not fit one storage binding), or at the
+/// packed samples of a march (for the visibility pass).
 pub struct PointDensity {
     grid: HashGrid,
     density: FusedForward,
+    count: Count,
 }
 
-/// Buffers of one chunk of points: `geo` receives the 16 features (σ̂ in column 0).
+/// Buffers of one chunk of points: `geo` receives the 16 features (σ̂ in column 0), in rows
+/// of `GEO_FEATURES` floats for points, of `GEO_WIDTH` for samples.
 pub struct PointBuffers<'a> {
-    /// A `Batch` whose `n_points` is the chunk's point count.
+    /// A `Batch` whose `n_points` is the chunk's point count (`n_samples` for samples).
     pub batch: &'a wgpu::Buffer,
     pub params: &'a wgpu::Buffer,
     pub points: &'a wgpu::Buffer,
@@ -244,11 +247,22 @@ pub struct PointBinds {
 }
 
 impl PointDensity {
+    /// At points (vec4 each, xyz in the unit cube).
     pub fn new(ctx: &GpuContext, field: &FieldLayout) -> Result<Self> {
-        let io = MlpIo { y: Cols { col: 0, stride: GEO_FEATURES }, ..field.density_io(Count::Points) };
+        Self::with(ctx, field, Count::Points, GEO_FEATURES)
+    }
+
+    /// At packed samples (two vec4 each, (u, t) first).
+    pub fn for_samples(ctx: &GpuContext, field: &FieldLayout) -> Result<Self> {
+        Self::with(ctx, field, Count::Samples, GEO_WIDTH)
+    }
+
+    fn with(ctx: &GpuContext, field: &FieldLayout, count: Count, stride: u32) -> Result<Self> {
+        let io = MlpIo { y: Cols { col: 0, stride }, ..field.density_io(count) };
         Ok(PointDensity {
             grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
             density: FusedForward::new(ctx, &field.density, &io, false)?,
+            count,
         })
     }
 
@@ -264,7 +278,7 @@ impl PointDensity {
         PointBinds {
             grid: self.grid.bind(
                 ctx,
-                &field.grid_io(Count::Points, 1, first),
+                &field.grid_io(self.count, if self.count == Count::Points { 1 } else { 2 }, first),
                 &HashGridBuffers {
                     batch: b.batch,
                     points: b.points,
@@ -285,6 +299,12 @@ impl PointDensity {
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, binds: &PointBinds, n: u32) {
         self.grid.record(pass, &binds.grid, n);
         self.density.record(pass, &binds.density, n);
+    }
+
+    /// The same over the batch's count, sized by `args` (written from the same batch).
+    pub fn record_indirect(&self, pass: &mut wgpu::ComputePass<'_>, binds: &PointBinds, args: &DispatchArgs) {
+        self.grid.record_indirect(pass, &binds.grid, args);
+        self.density.record_indirect(pass, &binds.density, args);
     }
 }
 

@@ -1,10 +1,12 @@
 //! Training the ngp model: a step is one submission with no readback — rays, marching through
 //! the occupancy grid into packed samples, indirect dispatch sizes from the GPU's sample count,
-//! the field forward, volume rendering fused with the loss and its backward, the field
-//! backward, Adam — preceded every 16 steps by an occupancy-grid update. The ray count of a
-//! step follows the samples per ray: every `ADAPT_EVERY` steps the 16-byte batch record is read
+//! the density at every marched sample and the samples each ray's volume rendering visits
+//! before it terminates, packed anew (`kernels::visibility`), the field forward on those,
+//! volume rendering fused with the loss and its backward, the field backward, Adam — preceded
+//! every 16 steps by an occupancy-grid update. The ray count of a step follows the samples per
+//! ray: every `ADAPT_EVERY` steps the two 16-byte batch records (marched and kept) are read
 //! back (the one readback between log points; without it the ray count could not track how the
-//! grid empties) and the next steps draw `samples_per_step / samples_per_ray` rays.
+//! grid empties) and the next steps draw `samples_per_step / kept_samples_per_ray` rays.
 
 use std::sync::Arc;
 
@@ -19,6 +21,7 @@ use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
 use crate::kernels::rays::upload_images;
+use crate::kernels::visibility::{Visibility, VisibilityBuffers};
 use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
 use crate::kernels::BatchGpu;
 use crate::model::ModelConfig;
@@ -40,6 +43,9 @@ const POINT_CHUNK: u32 = 1 << 18;
 /// Room for this many times the target samples, so a step whose rays run longer than the
 /// last measurement still fits (the rays that do not are dropped, not truncated).
 const CAPACITY_SLACK: f64 = 1.5;
+/// Room for marching this many times the kept samples: late in training a third to a half of
+/// the marched samples lie behind surfaces.
+const MARCH_ROOM: u64 = 2;
 
 /// The volume renderer's configuration for `config`.
 pub fn volume_config(config: &NgpConfig) -> VolumeConfig {
@@ -60,8 +66,11 @@ pub fn scene_cube(scene_box: Option<crate::dataset::Aabb>, cameras: &[Camera]) -
 
 struct Buffers {
     batch: wgpu::Buffer,
+    kept_batch: wgpu::Buffer,
     gen: wgpu::Buffer,
     march: wgpu::Buffer,
+    /// The march's parameters with the kept set's capacity, for its scan.
+    kept_march: wgpu::Buffer,
     rays: wgpu::Buffer,
     targets: wgpu::Buffer,
     ray_ranges: wgpu::Buffer,
@@ -87,7 +96,9 @@ pub struct NgpLearner {
     v: wgpu::Buffer,
     grad: wgpu::Buffer,
     pub grid: OccupancyGrid,
+    /// Packed samples a march has room for, and the kept set.
     capacity: u32,
+    kept_capacity: u32,
     max_rays: u32,
     n_rays: u32,
     buffers: Buffers,
@@ -96,6 +107,12 @@ pub struct NgpLearner {
     march_bind: wgpu::BindGroup,
     args: DispatchArgs,
     args_bind: wgpu::BindGroup,
+    marched_density: PointDensity,
+    marched_density_bind: PointBinds,
+    visibility: Visibility,
+    visibility_bind: wgpu::BindGroup,
+    kept_scan_bind: wgpu::BindGroup,
+    kept_args_bind: wgpu::BindGroup,
     training: Training,
     training_binds: TrainingBinds,
     volume: Volume,
@@ -139,15 +156,19 @@ impl NgpLearner {
                 * 4;
         let capacity =
             ((config.samples_per_step as f64 * CAPACITY_SLACK) as u64).min(binding / widest) as u32;
-        let capacity = capacity / 256 * 256;
-        if capacity < 1024 {
+        let kept_capacity = capacity / 256 * 256;
+        if kept_capacity < 1024 {
             return Err(Error::Unsupported {
                 adapter: ctx.adapter.name.clone(),
                 reason: format!("its storage bindings ({binding} bytes) hold fewer than 1024 samples"),
             });
         }
-        let max_rays = (capacity / 2).max(64);
-        let s = capacity as u64;
+        // The march's samples, encodings and density rows (the kept set's are a prefix).
+        let marched_widest = (field.enc_width().max(GEO_WIDTH) as u64 * 4).max(32);
+        let capacity = (kept_capacity as u64 * MARCH_ROOM).min(binding / marched_widest) as u32 / 256 * 256;
+        let max_rays = (kept_capacity / 2).max(64);
+        let m = capacity as u64;
+        let s = kept_capacity as u64;
         let r = max_rays as u64;
         let e = field.enc_width() as u64;
         // Everything this trainer allocates, checked against the adapter and the host first.
@@ -158,10 +179,11 @@ impl NgpLearner {
         // Adam reads four values at a time: its buffers are padded.
         let param_bytes = adam::padded_len(n) as u64 * 4;
         let sizes = [
-            ("samples", s * 32),
-            ("encoding", s * e * 4),
+            ("marched samples", m * 32),
+            ("kept samples", s * 32),
+            ("encoding", m * e * 4),
             ("encoding gradient", s * e * 4),
-            ("geometry features", s * GEO_WIDTH as u64 * 4),
+            ("geometry features", m * GEO_WIDTH as u64 * 4),
             ("geometry gradient", s * GEO_FEATURES as u64 * 4),
             ("colours", s * 16),
             ("colour gradient", s * 16),
@@ -173,7 +195,7 @@ impl NgpLearner {
             ("density weight-gradient partials", wgrad_slices * dw * 4),
             ("colour weight-gradient partials", wgrad_slices * cw * 4),
             ("rays", r * 32),
-            ("targets and ray ranges", r * 36),
+            ("targets and ray ranges", r * 44),
             ("parameters", param_bytes),
             ("gradient", param_bytes),
             ("Adam first moments", param_bytes),
@@ -197,9 +219,12 @@ impl NgpLearner {
         // Zeroed: a learner resumed at a multiple of ADAPT_EVERY reads it before any step
         // wrote it, and an empty record leaves the initial ray count.
         let batch = ctx.storage_init("batch", &[0u32; 4]);
-        let samples = storage("samples", s * 32);
-        let enc = storage("enc", s * e * 4);
-        let geo = storage("geo", s * GEO_WIDTH as u64 * 4);
+        let kept_batch = ctx.storage_init("kept batch", &[0u32; 4]);
+        let samples = storage("marched samples", m * 32);
+        let kept_samples = storage("kept samples", s * 32);
+        let kept_ranges = storage("kept ray ranges", r * 8);
+        let enc = storage("enc", m * e * 4);
+        let geo = storage("geo", m * GEO_WIDTH as u64 * 4);
         let rgb = storage("rgb", s * 16);
         let grad = ctx.storage_init("grad", &vec![0f32; adam::padded_len(n)]);
         let density_acts = storage("density acts", s * field.density.acts_width() as u64 * 4);
@@ -214,13 +239,15 @@ impl NgpLearner {
         let buffers = Buffers {
             gen: ctx.uniform_init("ray gen", &RayGenGpu::default()),
             march: grid.march_params_buffer(&ctx),
+            kept_march: grid.march_params_buffer(&ctx),
+            kept_batch,
             rays: storage("rays", r * 32),
             targets: storage("targets", r * 16),
             ray_ranges: storage("ray ranges", r * 8),
             loss_partials: storage("loss partials", volume::loss_slots(max_rays) as u64 * 4),
             batch,
         };
-        let training = Training::new(&ctx, &field, capacity)?;
+        let training = Training::new(&ctx, &field, kept_capacity)?;
         let (pd, pc) = training.partials_len();
         let density_partials = storage("density partials", pd * 4);
         let colour_partials = storage("colour partials", pc * 4);
@@ -259,14 +286,46 @@ impl NgpLearner {
         );
         let args = DispatchArgs::new(&ctx)?;
         let args_bind = args.bind(&ctx, &b.batch);
+        let kept_args_bind = args.bind(&ctx, &b.kept_batch);
+        let marched_density = PointDensity::for_samples(&ctx, &field)?;
+        let marched_density_bind = marched_density.bind(
+            &ctx,
+            &field,
+            0,
+            &PointBuffers { batch: &b.batch, params: &params, points: &samples, enc: &enc, geo: &geo },
+        );
+        let visibility = Visibility::new(&ctx, volume::TRAIN_MIN_TRANSMITTANCE, GEO_WIDTH, 0)?;
+        let visibility_bind = visibility.bind(
+            &ctx,
+            &VisibilityBuffers {
+                batch: &b.batch,
+                marched: &b.ray_ranges,
+                samples: &samples,
+                geo: &geo,
+                kept_batch: &b.kept_batch,
+                kept: &kept_ranges,
+                kept_samples: &kept_samples,
+            },
+        );
+        let kept_scan_bind = grid.bind_march(
+            &ctx,
+            &MarchIo {
+                params: &b.kept_march,
+                batch: &b.kept_batch,
+                rays: &b.rays,
+                ray_ranges: &kept_ranges,
+                block_sums: &block_sums,
+                samples: &kept_samples,
+            },
+        );
         let training_binds = training.bind(
             &ctx,
             &field,
             &TrainingBuffers {
                 forward: SampleBuffers {
-                    batch: &b.batch,
+                    batch: &b.kept_batch,
                     params: &params,
-                    samples: &samples,
+                    samples: &kept_samples,
                     enc: &enc,
                     geo: &geo,
                     rgb: &rgb,
@@ -288,9 +347,9 @@ impl NgpLearner {
         let volume_bind = volume.bind_train(
             &ctx,
             &TrainBuffers {
-                batch: &b.batch,
-                ray_ranges: &b.ray_ranges,
-                samples: &samples,
+                batch: &b.kept_batch,
+                ray_ranges: &kept_ranges,
+                samples: &kept_samples,
                 geo: &geo,
                 rgb: &rgb,
                 targets: &b.targets,
@@ -317,6 +376,7 @@ impl NgpLearner {
             grad: grad.clone(),
             grid,
             capacity,
+            kept_capacity,
             max_rays,
             n_rays,
             buffers,
@@ -325,6 +385,12 @@ impl NgpLearner {
             march_bind,
             args,
             args_bind,
+            marched_density,
+            marched_density_bind,
+            visibility,
+            visibility_bind,
+            kept_scan_bind,
+            kept_args_bind,
             training,
             training_binds,
             volume,
@@ -336,6 +402,8 @@ impl NgpLearner {
             in_flight: None,
             _keep: vec![
                 samples,
+                kept_samples,
+                kept_ranges,
                 enc,
                 geo,
                 rgb,
@@ -359,7 +427,7 @@ impl NgpLearner {
         })
     }
 
-    /// Packed samples a step has room for.
+    /// Packed samples a step's march has room for.
     pub fn capacity(&self) -> u32 {
         self.capacity
     }
@@ -407,6 +475,8 @@ impl NgpLearner {
             max_samples_per_ray: c.max_samples_per_ray,
         };
         self.grid.write_march_params(&self.ctx, &self.buffers.march, &settings);
+        let kept = MarchSettings { capacity: self.kept_capacity, ..settings };
+        self.grid.write_march_params(&self.ctx, &self.buffers.kept_march, &kept);
         let bg = if c.random_background {
             Background::Random { seed: c.seed }
         } else {
@@ -430,6 +500,15 @@ impl NgpLearner {
             NgpPass::Rays => self.rays.record_train(pass, &self.rays_bind, self.n_rays),
             NgpPass::March => self.grid.record_march(pass, &self.march_bind, self.n_rays, None),
             NgpPass::DispatchArgs => self.args.record(pass, &self.args_bind),
+            NgpPass::MarchedDensity => {
+                self.marched_density.record_indirect(pass, &self.marched_density_bind, &self.args)
+            }
+            NgpPass::Visibility => {
+                self.visibility.record_count(pass, &self.visibility_bind, self.n_rays);
+                self.grid.record_scan(pass, &self.kept_scan_bind, self.n_rays);
+                self.visibility.record_copy(pass, &self.visibility_bind, self.n_rays);
+                self.args.record(pass, &self.kept_args_bind);
+            }
             NgpPass::Field(f) => self.training.record_pass(pass, &self.training_binds, &self.args, f),
             NgpPass::Volume => self.volume.record_train(pass, &self.volume_bind, self.n_rays),
             NgpPass::Adam => self.adam.record(pass, &self.adam_bind),
@@ -462,10 +541,16 @@ impl NgpLearner {
         Ok((times, batch))
     }
 
-    /// Reads the batch record of the last step: (rays, packed samples).
+    /// Reads the batch record of the last step's march: (rays, packed samples).
     pub fn last_batch(&mut self) -> Result<BatchGpu> {
         self.finish_queue()?;
         Ok(self.ctx.read::<BatchGpu>(&self.buffers.batch, 0, 1)?[0])
+    }
+
+    /// Reads the record of the samples the last step trained on: (rays, kept samples).
+    pub fn last_kept(&mut self) -> Result<BatchGpu> {
+        self.finish_queue()?;
+        Ok(self.ctx.read::<BatchGpu>(&self.buffers.kept_batch, 0, 1)?[0])
     }
 
     /// The last step's rays (two vec4 per ray, `last_batch().n_rays` of them), for tests.
@@ -486,14 +571,18 @@ impl NgpLearner {
         self.ctx.wait()
     }
 
-    /// The ray count for a measured batch: the target samples at its samples per ray.
-    fn adapt(&mut self, b: BatchGpu) {
-        if b.n_rays == 0 {
+    /// The ray count for a measured step: the target samples at its kept samples per ray,
+    /// within the march's room at its marched samples per ray.
+    fn adapt(&mut self, marched: BatchGpu, kept: BatchGpu) {
+        if marched.n_rays == 0 {
             return;
         }
-        let per_ray = (b.n_samples as f64 / b.n_rays as f64).max(1.0);
-        let rays = (self.config.samples_per_step as f64 / per_ray) as u32;
-        self.n_rays = rays.clamp(64, self.max_rays) / 64 * 64;
+        let rays = marched.n_rays as f64;
+        let kept_per_ray = (kept.n_samples as f64 / rays).max(1.0);
+        let marched_per_ray = (marched.n_samples as f64 / rays).max(1.0);
+        let n = (self.config.samples_per_step as f64 / kept_per_ray)
+            .min(self.capacity as f64 / (CAPACITY_SLACK * marched_per_ray));
+        self.n_rays = (n as u32).clamp(64, self.max_rays) / 64 * 64;
     }
 
     /// The occupancy grid's state, for a checkpoint.
@@ -524,17 +613,21 @@ pub enum NgpPass {
     Rays,
     March,
     DispatchArgs,
+    MarchedDensity,
+    Visibility,
     Field(FieldPass),
     Volume,
     Adam,
 }
 
 impl NgpPass {
-    pub const ALL: [NgpPass; 15] = [
+    pub const ALL: [NgpPass; 17] = [
         NgpPass::OccupancyUpdate,
         NgpPass::Rays,
         NgpPass::March,
         NgpPass::DispatchArgs,
+        NgpPass::MarchedDensity,
+        NgpPass::Visibility,
         NgpPass::Field(FieldPass::Encode),
         NgpPass::Field(FieldPass::DensityMlp),
         NgpPass::Field(FieldPass::Harmonics),
@@ -548,12 +641,19 @@ impl NgpPass {
         NgpPass::Adam,
     ];
 
+    /// Whether the pass runs over the kept samples (else over the rays or all marched ones).
+    pub fn on_kept_samples(self) -> bool {
+        matches!(self, NgpPass::Field(_) | NgpPass::Volume)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             NgpPass::OccupancyUpdate => "occupancy_update",
             NgpPass::Rays => "rays",
             NgpPass::March => "march",
             NgpPass::DispatchArgs => "dispatch_args",
+            NgpPass::MarchedDensity => "marched_density",
+            NgpPass::Visibility => "visibility",
             NgpPass::Field(FieldPass::Encode) => "hash_grid_forward",
             NgpPass::Field(FieldPass::DensityMlp) => "density_mlp_forward",
             NgpPass::Field(FieldPass::Harmonics) => "spherical_harmonics",
@@ -634,8 +734,8 @@ impl PointChunks {
 impl Learner for NgpLearner {
     fn step(&mut self) -> Result<()> {
         if self.step % ADAPT_EVERY == 0 && self.step > 0 {
-            let b = self.last_batch()?;
-            self.adapt(b);
+            let (marched, kept) = (self.last_batch()?, self.last_kept()?);
+            self.adapt(marched, kept);
         }
         self.write_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());

@@ -1,0 +1,85 @@
+//! Host side of `shaders/visibility.wgsl`: the marched samples a ray's volume rendering visits
+//! before it terminates, packed anew for the field's training passes.
+
+use crate::error::Result;
+use crate::gpu::{Binding, GpuContext, Kernel};
+use crate::kernels::whole;
+
+/// Rays per workgroup (as `march.wgsl`'s, whose scan runs between the two passes).
+pub const GROUP: u32 = 64;
+
+/// Mirrors `struct Visibility` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct VisibilityGpu {
+    pub min_transmittance: f32,
+    pub geo_stride: u32,
+    pub sigma_col: u32,
+    pub _pad: u32,
+}
+
+/// The buffers of one visibility pass (caller-owned).
+pub struct VisibilityBuffers<'a> {
+    /// The march's `Batch` (reads `n_rays`).
+    pub batch: &'a wgpu::Buffer,
+    /// The march's `(first, count)` per ray and its packed samples.
+    pub marched: &'a wgpu::Buffer,
+    pub samples: &'a wgpu::Buffer,
+    /// The density MLP's rows over the marched samples (σ̂ at the configured column).
+    pub geo: &'a wgpu::Buffer,
+    /// The kept set's `Batch` (`n_rays` copied here; the scan writes `n_samples`), ranges and
+    /// samples.
+    pub kept_batch: &'a wgpu::Buffer,
+    pub kept: &'a wgpu::Buffer,
+    pub kept_samples: &'a wgpu::Buffer,
+}
+
+pub struct Visibility {
+    kernel: Kernel,
+    params: wgpu::Buffer,
+}
+
+impl Visibility {
+    /// σ̂ at column `sigma_col` of `geo` rows of `geo_stride` floats; rays stop before the
+    /// first sample that finds the transmittance below `min_transmittance`.
+    pub fn new(ctx: &GpuContext, min_transmittance: f32, geo_stride: u32, sigma_col: u32) -> Result<Self> {
+        use Binding::*;
+        let kernel = Kernel::new(
+            ctx,
+            "visibility",
+            &crate::shaders::source("visibility"),
+            &["count", "copy"],
+            &[Uniform, StorageRead, StorageRead, StorageRead, StorageRead, Storage, Storage, Storage],
+            &[],
+        )?;
+        let prm = VisibilityGpu { min_transmittance, geo_stride, sigma_col, _pad: 0 };
+        let params = ctx.uniform_init("visibility", &prm);
+        Ok(Visibility { kernel, params })
+    }
+
+    pub fn bind(&self, ctx: &GpuContext, b: &VisibilityBuffers<'_>) -> wgpu::BindGroup {
+        self.kernel.bind(
+            ctx,
+            &[
+                whole(&self.params),
+                whole(b.batch),
+                whole(b.marched),
+                whole(b.samples),
+                whole(b.geo),
+                whole(b.kept_batch),
+                whole(b.kept),
+                whole(b.kept_samples),
+            ],
+        )
+    }
+
+    /// The kept count of each of `n_rays` rays (at least the batch's).
+    pub fn record_count(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP).max(1));
+    }
+
+    /// The kept samples into their new ranges (after the scan over the counts).
+    pub fn record_copy(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.kernel.dispatch(pass, 1, bind, &[], n_rays.div_ceil(GROUP).max(1));
+    }
+}
