@@ -96,8 +96,8 @@ pub struct Settings {
     /// vanilla NeRF [ngp].
     #[arg(long, value_parser = ["ngp", "seed"])]
     pub model: Option<String>,
-    /// ngp: samples a step trains on; its ray count follows [2^18 on a GPU, 2^14 on a CPU
-    /// rasterizer].
+    /// ngp: samples a step trains on (those its rays visit before they terminate); its ray
+    /// count follows [2^18 on a GPU, 2^14 on a CPU rasterizer].
     #[arg(long)]
     pub samples_per_step: Option<u32>,
     /// ngp: hash-grid levels [the fewest that grow by at most instant-ngp's factor of 1.38 a

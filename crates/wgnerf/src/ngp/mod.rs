@@ -57,7 +57,8 @@ pub struct NgpConfig {
     pub steps_per_diagonal: u32,
     /// Samples a ray keeps at most (the march stops there).
     pub max_samples_per_ray: u32,
-    /// Samples a step trains on (the ray count follows from the samples per ray measured).
+    /// Samples a step trains on: those its rays visit before they terminate (the ray count
+    /// follows from the kept samples per ray measured).
     pub samples_per_step: u32,
     /// Adam's initial learning rate.
     pub lr: f64,
