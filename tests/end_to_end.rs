@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use wgnerf::gpu::GpuContext;
-use wgnerf::ngp::trainer::{scene_cube, NgpLearner};
+use wgnerf::ngp::trainer::NgpLearner;
 use wgnerf::scene::{self, SceneViews};
 use wgnerf::trainer::{SeedLearner, TrainState};
 use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
@@ -51,7 +51,7 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
     config.samples_per_step = 8192;
     config.occupancy_res = 32;
     // Fitted to the views as `train` fits a new run: finest level, levels and march step.
-    config.fit_to_views(scene_cube(data.scene_box, &cams).unwrap(), &cams);
+    config.fit_to(&data).unwrap();
     let model = wgnerf::model::ModelConfig::Ngp(config.clone());
     let state = model.initial_state().unwrap();
     let mut learner = NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap();

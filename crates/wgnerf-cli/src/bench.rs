@@ -312,7 +312,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
 /// (median over `--reps` steps after `--ngp-warmup-steps`), its samples/s, the whole step's
 /// wall time and a render's rays/s.
 fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result<()> {
-    use wgnerf::ngp::trainer::{scene_cube, NgpLearner, NgpPass};
+    use wgnerf::ngp::trainer::{NgpLearner, NgpPass};
     use wgnerf::training::Learner;
     let (views, mut config) = match &args.data {
         Some(dir) => {
@@ -327,8 +327,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     };
     let (cams, imgs) = views.training_views();
     config.samples_per_step = args.samples_per_step;
-    let cube = scene_cube(views.scene_box, &cams)?;
-    config.fit_to_views(cube, &cams);
+    config.fit_to(&views)?;
     let model = wgnerf::model::ModelConfig::Ngp(config.clone());
     let mut learner = NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?;
     let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {

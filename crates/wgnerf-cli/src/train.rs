@@ -19,7 +19,7 @@ use wgnerf::checkpoint::Checkpoint;
 use wgnerf::config::TrainConfig;
 use wgnerf::dataset::Format;
 use wgnerf::model::ModelConfig;
-use wgnerf::ngp::trainer::{scene_cube, NgpLearner};
+use wgnerf::ngp::trainer::NgpLearner;
 use wgnerf::ngp::NgpConfig;
 use wgnerf::trainer::SeedLearner;
 use wgnerf::training::{self, EvalEvent, Learner, LogEvent, Observer, Schedule};
@@ -655,11 +655,7 @@ impl TrainArgs {
                 c.near = dataset.near;
                 c.far = dataset.far;
             }
-            ModelConfig::Ngp(c) => {
-                let (cams, _) = dataset.training_views();
-                let cube = scene_cube(dataset.scene_box, &cams)?;
-                c.fit_to_views(cube, &cams);
-            }
+            ModelConfig::Ngp(c) => c.fit_to(&dataset)?,
         }
         let base = RunConfig {
             data,

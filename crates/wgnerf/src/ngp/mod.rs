@@ -155,6 +155,15 @@ impl NgpConfig {
         self.cube = Some(cube);
     }
 
+    /// [`Self::fit_to_views`] on `dataset`'s training views, in the cube of its box (else the
+    /// one its cameras look at): what `train` does for a new run.
+    pub fn fit_to(&mut self, dataset: &crate::dataset::Dataset) -> Result<()> {
+        let (cams, _) = dataset.training_views();
+        let cube = crate::ngp::trainer::scene_cube(dataset.scene_box, &cams)?;
+        self.fit_to_views(cube, &cams);
+        Ok(())
+    }
+
     /// Refuses values no run could use, naming the flag.
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
