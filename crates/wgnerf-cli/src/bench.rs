@@ -358,17 +358,16 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
         wall.push(t0.elapsed().as_secs_f64());
     }
     let (m, n, r, wall) = (median(marched), median(samples), median(rays), median(wall));
-    // Samples/s of a pass over the samples it runs on: the marched ones up to the visibility
-    // pass, the kept ones after.
-    let over = |name: &str| {
-        let kept = NgpPass::ALL.iter().find(|p| p.name() == name).is_some_and(|p| p.on_kept_samples());
-        if kept {
-            n
-        } else {
-            m
-        }
-    };
-    let passes: Vec<(&str, f64)> = per_pass.into_iter().map(|(p, v)| (p, median(v))).collect();
+    // (name, seconds, samples/s) per pass, the rate over the samples it runs on: the marched
+    // ones up to the visibility pass, the kept ones after.
+    let passes: Vec<(&str, f64, f64)> = NgpPass::ALL
+        .iter()
+        .zip(per_pass)
+        .map(|(p, (name, v))| {
+            let t = median(v);
+            (name, t, if p.on_kept_samples() { n } else { m } / t.max(1e-12))
+        })
+        .collect();
     let sum: f64 = passes.iter().map(|p| p.1).sum();
     let cam = views.train[0].camera.clone();
     let t0 = Instant::now();
@@ -381,13 +380,8 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
         n / r.max(1.0)
     );
     println!("{:<22} {:>10} {:>7} {:>14}", "pass", "ms", "share", "samples/s");
-    for (name, t) in &passes {
-        println!(
-            "{name:<22} {:>10.2} {:>6.1}% {:>14.0}",
-            t * 1e3,
-            100.0 * t / sum,
-            over(name) / t.max(1e-12)
-        );
+    for (name, t, rate) in &passes {
+        println!("{name:<22} {:>10.2} {:>6.1}% {rate:>14.0}", t * 1e3, 100.0 * t / sum);
     }
     println!("{:<22} {:>10.2}", "step (sum of passes)", sum * 1e3);
     println!("{:<22} {:>10.2}", "step (wall)", wall * 1e3);
@@ -405,7 +399,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
             "rays_per_step": r,
             "marched_samples_per_step": m,
             "samples_per_step": n,
-            "passes": passes.iter().map(|(p, t)| json!({"pass": p, "ms": t * 1e3, "samples_per_s": over(p) / t.max(1e-12)})).collect::<Vec<_>>(),
+            "passes": passes.iter().map(|(p, t, rate)| json!({"pass": p, "ms": t * 1e3, "samples_per_s": rate})).collect::<Vec<_>>(),
             "step_ms_sum": sum * 1e3,
             "step_ms_wall": wall * 1e3,
             "train_samples_per_s": n / wall,

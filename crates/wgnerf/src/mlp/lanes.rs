@@ -215,14 +215,10 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let aw = spec.acts_width();
     let x = Row::new("x", io.x, spec.n_in, false);
     let y = Row::new("y", io.y, spec.n_out, true);
-    let acts_quads = hidden_quads(spec);
+    let acts = |col: u32| Row { name: "acts", c: Cols { col, stride: aw }, quads: hidden_quads(spec) };
     let mut s = String::new();
     header(&mut s, if training { "lanes forward, training" } else { "lanes forward, inference" }, spec);
-    forward_bindings(
-        &mut s,
-        training,
-        [x.ty(), y.ty(), if acts_quads { "array<vec4<f32>>" } else { "array<f32>" }],
-    );
+    forward_bindings(&mut s, training, [x.ty(), y.ty(), acts(0).ty()]);
     stage_weights(&mut s, spec, io);
     entry(&mut s, "forward", io);
     x.load(&mut s, "i", spec.n_in);
@@ -253,9 +249,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
         if last {
             y.store(&mut s, "o_", spec.n_out);
         } else if training {
-            let c = Cols { col: spec.act_col(l), stride: aw };
-            let acts = Row { name: "acts", c, quads: acts_quads };
-            acts.store(&mut s, &format!("h{l}_"), shape.fan_out);
+            acts(spec.act_col(l)).store(&mut s, &format!("h{l}_"), shape.fan_out);
         }
     }
     s.push_str("}\n");
@@ -377,9 +371,10 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Strin
     let mut s = String::new();
     header(&mut s, "lanes weight gradients", spec);
     // Rows are read a quad at a time where they are laid out in whole quads (see `Row`).
+    // acts and dz rows are whole quads together, when every hidden layer is.
     let x_quads = Row::new("x", io.x, spec.n_in, false).quads;
-    let (acts_quads, dz_quads) = (hidden_quads(spec), hidden_quads(spec));
-    weight_grad_bindings(&mut s, [x_quads, acts_quads, dz_quads]);
+    let rows_quads = hidden_quads(spec);
+    weight_grad_bindings(&mut s, [x_quads, rows_quads, rows_quads]);
     let nacc = KB * JQ;
     let quad = |name: &str, quads: bool, base: &str| {
         if quads {
@@ -418,8 +413,8 @@ fn out_grad(p: Task, smp: u32, q: u32, last: u32) -> vec4<f32> {{
 }}",
         LANES * RED_QUADS,
         quad("x", x_quads, &format!("smp * {}u + {}u + p.col", io.x.stride, io.x.col)),
-        quad("acts", acts_quads, &format!("smp * {aw}u + p.col")),
-        quad("dz", dz_quads, &format!("smp * {dw}u + p.dz_col")),
+        quad("acts", rows_quads, &format!("smp * {aw}u + p.col")),
+        quad("dz", rows_quads, &format!("smp * {dw}u + p.dz_col")),
     );
     partial_sums_head(&mut s, &tasks, LANES, io.count, SLICE_ROWS, cap);
     let _ = writeln!(
@@ -437,8 +432,8 @@ fn out_grad(p: Task, smp: u32, q: u32, last: u32) -> vec4<f32> {{
         let keep = select(0.0, 1.0, row < row_end);
         let last_in = select(last_acts, last_x, p.from_x);",
         if x_quads { " * 4u" } else { "" },
-        if acts_quads { " * 4u" } else { "" },
-        if dz_quads { " * 4u" } else { "" },
+        if rows_quads { " * 4u" } else { "" },
+        if rows_quads { " * 4u" } else { "" },
     );
     for q in 0..JQ {
         let _ = writeln!(
