@@ -6,7 +6,7 @@ use wgnerf::kernels::volume::{
 };
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
-use wgnerf_tests::{assert_close, ctx, rng, run};
+use wgnerf_tests::{assert_close, assert_close_to_scale, ctx, rng, run};
 
 const RENDER_MIN_TRANSMITTANCE: f64 = 1e-2;
 
@@ -242,12 +242,16 @@ fn check_train(sc: &Scene, o: &TrainOut, want: &reference::Training, what: &str)
     let loss: f64 = partials.iter().map(|&p| p as f64).sum();
     assert_close(&format!("{what}: loss"), &[loss as f32], &[want.loss], 1e-4, 0.0);
     let d_sigma: Vec<f32> = ctx.read_all(&o.d_sigma).unwrap();
-    // T deep into long rays carries the f32 rounding of the summed optical depth, and the
-    // behind-colour total - prefix cancels: judged against 1% of the rms.
-    assert_close(&format!("{what}: d_sigma"), &d_sigma, &want.d_sigma, 3e-3, 1e-2);
+    // The behind-colour total - prefix and dL/dC's colour - target cancel, so each sample is
+    // judged against the magnitude of its terms: f32 rounding reached 2.5e-7 of it over 240
+    // random scenes, and 3e-6 of it passes.
+    let floor: Vec<f64> = want.d_sigma_scale.iter().map(|s| s * 1e-3).collect();
+    assert_close_to_scale(&format!("{what}: d_sigma"), &d_sigma, &want.d_sigma, 3e-3, &floor);
     let d_rgb: Vec<f32> = ctx.read_all::<f32>(&o.d_rgb).unwrap();
     let want_rgb: Vec<f64> = want.d_rgb.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect();
-    assert_close(&format!("{what}: d_rgb"), &d_rgb, &want_rgb, 3e-3, 1e-3);
+    let floor: Vec<f64> =
+        want.d_rgb_scale.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).map(|s| s * 1e-3).collect();
+    assert_close_to_scale(&format!("{what}: d_rgb"), &d_rgb, &want_rgb, 3e-3, &floor);
 }
 
 /// The reference backward against central differences of the reference forward and loss,

@@ -76,12 +76,22 @@ pub fn flat4(v: &[[f64; 4]]) -> Vec<f64> {
 /// the RMS of the reference times `floor_frac` (so values that cancel to near zero are
 /// judged against the tensor's scale). NaN or infinity on the GPU side always fails.
 pub fn assert_close(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, floor_frac: f64) {
-    assert_eq!(gpu.len(), cpu.len(), "{what}: length differs");
     assert!(!cpu.is_empty(), "{what}: nothing to compare");
     let rms = (cpu.iter().map(|x| x * x).sum::<f64>() / cpu.len() as f64).sqrt();
-    let floor = rms * floor_frac + 1e-30;
+    assert_close_to_scale(what, gpu, cpu, tol, &vec![rms * floor_frac; cpu.len()]);
+}
+
+/// As [`assert_close`], but element `i` is judged against `|cpu[i]| + floor[i]`: for sums
+/// whose terms partly cancel, `floor` is the magnitude of the terms times the fraction of it
+/// f32 rounding may reach.
+pub fn assert_close_to_scale(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, floor: &[f64]) {
+    assert_eq!(gpu.len(), cpu.len(), "{what}: length differs");
+    assert_eq!(floor.len(), cpu.len(), "{what}: floor length differs");
+    assert!(!cpu.is_empty(), "{what}: nothing to compare");
+    let rms = (cpu.iter().map(|x| x * x).sum::<f64>() / cpu.len() as f64).sqrt();
     let mut worst = (0usize, 0.0f64);
-    for (i, (&g, &c)) in gpu.iter().zip(cpu).enumerate() {
+    for (i, ((&g, &c), &floor)) in gpu.iter().zip(cpu).zip(floor).enumerate() {
+        let floor = floor + 1e-30;
         assert!(g.is_finite(), "{what}[{i}]: GPU wrote {g} (unwritten or overflowed), reference {c}");
         assert!(c.is_finite(), "{what}[{i}]: reference is {c}");
         let err = (g as f64 - c).abs() / (c.abs() + floor);

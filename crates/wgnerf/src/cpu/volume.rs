@@ -102,8 +102,23 @@ pub struct Training {
     pub loss: f64,
     /// Per sample (0 for samples no ray owns as well as behind termination).
     pub d_sigma: Vec<f64>,
+    /// Per sample, the magnitude of the terms that `d_sigma` sums (and partly cancels),
+    /// with dL/dC taken as its own terms (the colour and the target it is a difference of):
+    /// the scale f32 rounding in `d_sigma` is relative to.
+    pub d_sigma_scale: Vec<f64>,
     pub d_rgb: Vec<[f64; 3]>,
+    /// As `d_sigma_scale`, for `d_rgb`.
+    pub d_rgb_scale: Vec<[f64; 3]>,
     pub used: Vec<u32>,
+}
+
+/// The largest |d^2 L / dC^2| of [`ray_loss`] per channel.
+fn loss_curvature(loss: Loss, n_rays: u32) -> f64 {
+    let scale = 1.0 / (3.0 * n_rays as f64);
+    match loss {
+        Loss::L2 => 2.0 * scale,
+        Loss::Huber { delta } => scale / delta as f64,
+    }
 }
 
 /// The settings of one training pass.
@@ -149,7 +164,14 @@ pub fn ray_loss_of(
 /// Forward, loss and backward of every ray of the batch (`ranges.len()` rays).
 pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[f64; 4]]) -> Training {
     let n = s.dt.len();
-    let mut out = Training { loss: 0.0, d_sigma: vec![0.0; n], d_rgb: vec![[0.0; 3]; n], used: Vec::new() };
+    let mut out = Training {
+        loss: 0.0,
+        d_sigma: vec![0.0; n],
+        d_sigma_scale: vec![0.0; n],
+        d_rgb: vec![[0.0; 3]; n],
+        d_rgb_scale: vec![[0.0; 3]; n],
+        used: Vec::new(),
+    };
     for (ray, &range) in ranges.iter().enumerate() {
         if range[0] == DROPPED {
             out.used.push(0);
@@ -159,6 +181,9 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
         out.used.push(m.used);
         let (l, g) = ray_loss(set.loss, color, tgt, ranges.len() as u32);
         out.loss += l;
+        let g_terms = [0, 1, 2].map(|k| {
+            g[k].abs() + loss_curvature(set.loss, ranges.len() as u32) * (color[k].abs() + tgt[k].abs())
+        });
         // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg, the sum as total - prefix.
         let (mut trans, mut optical, mut prefix) = (1.0, 0.0, [0.0; 3]);
         for i in (range[0]..range[0] + m.used).map(|i| i as usize) {
@@ -167,13 +192,18 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
             optical += tau;
             let next = (-optical).exp();
             let c = s.rgb[i];
-            let mut d_tau = 0.0;
+            let (mut d_tau, mut terms) = (0.0, 0.0);
             for k in 0..3 {
                 prefix[k] += w * c[k];
                 d_tau += g[k] * (next * c[k] - (m.fg[k] - prefix[k]) - m.trans * bg[k]);
+                terms += g_terms[k]
+                    * (next * c[k].abs() + m.fg[k].abs() + prefix[k].abs() + m.trans * bg[k].abs());
             }
-            out.d_sigma[i] = d_tau * s.dt[i] * density_derivative(set.activation, s.sigma_hat[i]);
+            let d_tau_d_sigma_hat = s.dt[i] * density_derivative(set.activation, s.sigma_hat[i]);
+            out.d_sigma[i] = d_tau * d_tau_d_sigma_hat;
+            out.d_sigma_scale[i] = terms * d_tau_d_sigma_hat.abs();
             out.d_rgb[i] = g.map(|gk| w * gk);
+            out.d_rgb_scale[i] = g_terms.map(|gk| w * gk);
             trans = next;
         }
     }
