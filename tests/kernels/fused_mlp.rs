@@ -6,7 +6,9 @@ use wgnerf::kernels::fused_mlp::{
 use wgnerf::kernels::BatchGpu;
 use wgnerf::mlp::{lanes, Cols, DySource, GradIo, MlpIo, MlpSpec, MlpStyle, OutActivation};
 use wgnerf::rng::SplitMix64;
-use wgnerf_tests::{as_f32, assert_close, ctx, norm_rel_err, rng, rounded, run, uniform};
+use wgnerf_tests::{
+    as_f32, assert_close, assert_close_to_scale, ctx, norm_rel_err, rng, rounded, run, uniform,
+};
 
 /// Every supported spec with the input columns whose gradient the test asks for.
 fn cases() -> Vec<(MlpSpec, u32)> {
@@ -256,20 +258,48 @@ fn run_gpu(t: &Setup, indirect: bool, capacity: u32, style: MlpStyle) -> Results
     Results { y: read(&p.y), acts: read(&p.acts), dz: read(&p.dz), dx: read(&p.dx), grad: read(&p.grad) }
 }
 
+/// The magnitudes of the terms behind (acts, y, dz, dx): the reference run on |params|, |x|
+/// and |dy| with every ReLU passing (and a sigmoid output's slope at most 1/4), so each
+/// bounds the sums whose f32 rounding its value carries.
+fn magnitudes(spec: &MlpSpec, block: &[f64], x: &[f64], y: &[f64], dy: &[f64]) -> [Vec<f64>; 4] {
+    let linear = MlpSpec { out_activation: OutActivation::None, ..spec.clone() };
+    let abs = |v: &[f64]| -> Vec<f64> { v.iter().map(|v| v.abs()).collect() };
+    let (acts, z) = reference::forward(&linear, &abs(block), &abs(x));
+    let (y_mag, dy_mag): (Vec<f64>, Vec<f64>) = match spec.out_activation {
+        OutActivation::None => (z.clone(), abs(dy)),
+        OutActivation::Sigmoid => (
+            z.iter().map(|z| z / 4.0).collect(),
+            dy.iter().zip(y).map(|(g, y)| (g * y * (1.0 - y)).abs()).collect(),
+        ),
+    };
+    let (dz, dx) = reference::backward(&linear, &abs(block), &acts, &z, &dy_mag);
+    [acts, y_mag, dz, dx]
+}
+
 /// Forward, backward and weight gradients against the reference; the inference forward
 /// against the training one.
 fn check_against_reference(t: &Setup, got: &Results, style: MlpStyle, layout: Layout) {
     let spec = &t.spec;
     let what = format!("{style:?} {layout:?} {spec:?}");
     let (acts, y) = reference::forward(spec, t.block(), &t.x_dense());
-    assert_close(&format!("y {what}"), &columns_f32(&got.y, t.n, t.io.y, spec.n_out), &y, 1e-4, 1e-2);
-    assert_close(&format!("acts {what}"), &got.acts, &acts, 1e-4, 1e-2);
     let (dz, dx) = reference::backward(spec, t.block(), &acts, &y, &t.dy());
-    assert_close(&format!("dz {what}"), &got.dz, &dz, 1e-4, 1e-2);
+    // Values that cancel to near zero are judged against the magnitude of their terms: f32
+    // rounding reached 1.1e-6 of it (dz of the seed's MLP) over 20 runs of every spec, and
+    // 1e-5 of it passes.
+    let [acts_m, y_m, dz_m, dx_m] = magnitudes(spec, t.block(), &t.x_dense(), &y, &t.dy());
+    let floor = |m: &[f64]| -> Vec<f64> { m.iter().map(|m| m * 0.1).collect() };
+    let got_y = columns_f32(&got.y, t.n, t.io.y, spec.n_out);
+    for (name, g, want, m) in
+        [("y", &got_y, &y, &y_m), ("acts", &got.acts, &acts, &acts_m), ("dz", &got.dz, &dz, &dz_m)]
+    {
+        assert_close_to_scale(&format!("{name} {what}"), g, want, 1e-4, &floor(m));
+    }
     let n_dx = t.grads.n_dx;
     if n_dx > 0 {
-        let want = columns(&dx, t.n, Cols { col: 0, stride: spec.n_in }, n_dx);
-        assert_close(&format!("dx {what}"), &columns_f32(&got.dx, t.n, t.grads.dx, n_dx), &want, 1e-4, 1e-2);
+        let dense = Cols { col: 0, stride: spec.n_in };
+        let (want, m) = (columns(&dx, t.n, dense, n_dx), columns(&dx_m, t.n, dense, n_dx));
+        let g = columns_f32(&got.dx, t.n, t.grads.dx, n_dx);
+        assert_close_to_scale(&format!("dx {what}"), &g, &want, 1e-4, &floor(&m));
     }
     let off = t.io.offset as usize;
     let np = spec.n_params() as usize;
@@ -290,6 +320,24 @@ fn check_finite_differences(r: &mut SplitMix64, t: &Setup, got: &Results) {
     let (ni, n_dx) = (spec.n_in as usize, t.grads.n_dx as usize);
     let (x, dy, block) = (t.x_dense(), t.dy(), t.block().to_vec());
     let h = 1e-6;
+    // Central differences are exact for the piecewise-linear ReLU layers only where no
+    // pre-activation crosses zero within the step: such points are skipped.
+    let mask = |b: &[f64], x: &[f64]| -> Vec<bool> {
+        reference::forward(spec, b, x).0.iter().map(|a| *a > 0.0).collect()
+    };
+    let smooth = |x: &[f64], b: &[f64], i: usize, in_x: bool| {
+        let at = |d: f64| {
+            let (mut xp, mut bp) = (x.to_vec(), b.to_vec());
+            if in_x {
+                xp[i] += d;
+            } else {
+                bp[i] += d;
+            }
+            mask(&bp, &xp)
+        };
+        let m = mask(b, x);
+        at(h) == m && at(-h) == m
+    };
     let close = |what: String, fd: f64, g: f64, scale: f64| {
         assert!(
             (fd - g).abs() <= 2e-3 * (fd.abs() + 0.02 * scale),
@@ -298,11 +346,16 @@ fn check_finite_differences(r: &mut SplitMix64, t: &Setup, got: &Results) {
     };
     if n_dx > 0 {
         let dx_scale = got.dx.iter().map(|v| v.abs() as f64).filter(|v| v.is_finite()).fold(0.0, f64::max);
-        for _ in 0..12 {
+        let mut checked = 0;
+        while checked < 12 {
             let s = (r.next_u64() % t.n as u64) as usize;
             let k = (r.next_u64() % n_dx as u64) as usize;
             // Only sample s depends on its input: difference that sample alone.
             let xs = &x[s * ni..][..ni];
+            if !smooth(xs, &block, k, true) {
+                continue;
+            }
+            checked += 1;
             let dys = &dy[s * spec.n_out as usize..][..spec.n_out as usize];
             let fd = wgnerf_tests::finite_diff(xs, k, h, |xp| t.loss(&block, xp, dys));
             let g = got.dx[s * t.grads.dx.stride as usize + t.grads.dx.col as usize + k] as f64;
@@ -312,8 +365,13 @@ fn check_finite_differences(r: &mut SplitMix64, t: &Setup, got: &Results) {
     let off = t.io.offset as usize;
     let g = &got.grad[off..off + block.len()];
     let scale = g.iter().map(|v| v.abs() as f64).fold(0.0, f64::max);
-    for _ in 0..16 {
+    let mut checked = 0;
+    while checked < 16 {
         let p = (r.next_u64() % block.len() as u64) as usize;
+        if !smooth(&x, &block, p, false) {
+            continue;
+        }
+        checked += 1;
         let fd = wgnerf_tests::finite_diff(&block, p, h, |bp| t.loss(bp, &x, &dy));
         close(format!("param {p} {spec:?}"), fd, g[p] as f64, scale);
     }
