@@ -78,6 +78,16 @@ impl Layout {
     }
 }
 
+/// The samples of dense `x` with a hidden pre-activation below 1e-4 of the magnitude of its
+/// terms (the GPU's error in the activations reached 3e-7 of it over 10 runs of every spec).
+fn near_kink(spec: &MlpSpec, params: &[f64], x: &[f64]) -> Vec<usize> {
+    let f = reference::forward_with_pre_activations(spec, params, x);
+    let aw = spec.acts_width() as usize;
+    (0..x.len() / spec.n_in as usize)
+        .filter(|s| (s * aw..(s + 1) * aw).any(|j| f.pre[j].abs() < 1e-4 * f.pre_terms[j]))
+        .collect()
+}
+
 /// One spec's buffers and wiring.
 struct Setup {
     spec: MlpSpec,
@@ -122,7 +132,19 @@ impl Setup {
             dx: layout.cols(n_dx, 1, 0),
             n_dx,
         };
-        let x = rows(r, n, io.x.stride);
+        // A pre-activation within f32 rounding of zero can flip the GPU's ReLU against the
+        // reference's (and every gradient behind it): such samples are drawn again.
+        let mut x = rows(r, n, io.x.stride);
+        let stride = io.x.stride as usize;
+        loop {
+            let near_kink = near_kink(&spec, &store[offset..][..np], &columns(&x, n, io.x, spec.n_in));
+            if near_kink.is_empty() {
+                break;
+            }
+            for s in near_kink {
+                x[s * stride..][..stride].copy_from_slice(&rows(r, 1, io.x.stride));
+            }
+        }
         let dy_a = rows(r, n, grads.dy_a.at.stride);
         let dy_b = rows(r, n, 2);
         Setup { spec, n, io, grads, store, x, dy_a, dy_b }

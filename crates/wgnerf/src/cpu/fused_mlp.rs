@@ -16,9 +16,26 @@ fn input(prev: &[f64], x: &[f64], n_prev: usize, k: usize) -> f64 {
 
 /// (acts, y) for every sample of `x`.
 pub fn forward(spec: &MlpSpec, params: &[f64], x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let f = forward_with_pre_activations(spec, params, x);
+    (f.acts, f.y)
+}
+
+/// A forward pass with the hidden layers' pre-activations.
+pub struct Forward {
+    /// Hidden pre-activations, laid out as `acts`.
+    pub pre: Vec<f64>,
+    /// `|b| + sum |w| |input|` of each pre-activation: the scale of its own rounding.
+    pub pre_terms: Vec<f64>,
+    pub acts: Vec<f64>,
+    pub y: Vec<f64>,
+}
+
+pub fn forward_with_pre_activations(spec: &MlpSpec, params: &[f64], x: &[f64]) -> Forward {
     let (ni, no, aw) = (spec.n_in as usize, spec.n_out as usize, spec.acts_width() as usize);
     let layers = spec.layers();
     let n = x.len() / ni;
+    let mut pre = vec![0.0; n * aw];
+    let mut pre_terms = vec![0.0; n * aw];
     let mut acts = vec![0.0; n * aw];
     let mut y = vec![0.0; n * no];
     for s in 0..n {
@@ -26,17 +43,22 @@ pub fn forward(spec: &MlpSpec, params: &[f64], x: &[f64]) -> (Vec<f64>, Vec<f64>
         let mut prev: Vec<f64> = Vec::new();
         let mut col = 0;
         for (li, l) in layers.iter().enumerate() {
-            let out: Vec<f64> = (0..l.fan_out as usize)
+            let (out, terms): (Vec<f64>, Vec<f64>) = (0..l.fan_out as usize)
                 .map(|j| {
-                    let mut z = if spec.bias { params[l.b_off as usize + j] } else { 0.0 };
+                    let b = if spec.bias { params[l.b_off as usize + j] } else { 0.0 };
+                    let (mut z, mut m) = (b, b.abs());
                     for k in 0..l.fan_in as usize {
                         let w = params[l.w_off as usize + k * l.fan_out as usize + j];
-                        z += w * input(&prev, xs, l.n_prev as usize, k);
+                        let v = input(&prev, xs, l.n_prev as usize, k);
+                        z += w * v;
+                        m += (w * v).abs();
                     }
-                    z
+                    (z, m)
                 })
-                .collect();
+                .unzip();
             if li < spec.hidden.len() {
+                pre[s * aw + col..][..out.len()].copy_from_slice(&out);
+                pre_terms[s * aw + col..][..out.len()].copy_from_slice(&terms);
                 prev = out.iter().map(|z| z.max(0.0)).collect();
                 acts[s * aw + col..][..prev.len()].copy_from_slice(&prev);
                 col += prev.len();
@@ -50,7 +72,7 @@ pub fn forward(spec: &MlpSpec, params: &[f64], x: &[f64]) -> (Vec<f64>, Vec<f64>
             }
         }
     }
-    (acts, y)
+    Forward { pre, pre_terms, acts, y }
 }
 
 /// (dz, dx) from the output gradient `dy` (after the activation): every layer's
