@@ -73,16 +73,25 @@ fn render_into_texture_writes_the_render() {
     let mut r = rng("render_into_texture");
     // An odd width: texture rows are not a multiple of wgpu's 256-byte copy alignment.
     let (w, h) = (13, 7);
-    let camera = views(&mut r, 1, w, h).0.remove(0);
-    let model = model(ctx.clone(), (r.next_u64() % 1000) as u32);
-    let view = model.render(&camera).unwrap();
-    let texels: Vec<[f32; 4]> =
-        view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
-    let spread = |k: usize| {
-        texels.iter().map(|t| t[k]).fold(f32::MIN, f32::max)
-            - texels.iter().map(|t| t[k]).fold(f32::MAX, f32::min)
-    };
-    assert!((0..4).all(|k| spread(k) > 1e-3), "the view is not uniform, so a mix-up shows");
+    // A view that is not uniform in any channel, so a mix-up shows: a random camera may see
+    // little of a random model, so it is drawn again until one does.
+    let (camera, model, texels) = (0..20)
+        .map(|_| {
+            let camera = views(&mut r, 1, w, h).0.remove(0);
+            let model = model(ctx.clone(), (r.next_u64() % 1000) as u32);
+            let view = model.render(&camera).unwrap();
+            let texels: Vec<[f32; 4]> =
+                view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
+            (camera, model, texels)
+        })
+        .find(|(_, _, texels)| {
+            let spread = |k: usize| {
+                texels.iter().map(|t| t[k]).fold(f32::MIN, f32::max)
+                    - texels.iter().map(|t| t[k]).fold(f32::MAX, f32::min)
+            };
+            (0..4).all(|k| spread(k) > 1e-3)
+        })
+        .expect("20 random cameras and models all gave a uniform view");
     let usage = wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC;
     for format in TEXTURE_FORMATS {
         let bpp = if format == wgpu::TextureFormat::Rgba32Float { 16 } else { 4 };
