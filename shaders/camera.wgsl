@@ -12,8 +12,13 @@ struct Camera {
 
 // Origin and unnormalised direction (unit z-depth) through the centre of pixel (px, py).
 fn pixel_ray(cam: Camera, px: u32, py: u32) -> array<vec3<f32>, 2> {
-    let u = (f32(px) + 0.5 - cam.intr.z) / cam.intr.x;
-    let v = (f32(py) + 0.5 - cam.intr.w) / cam.intr.y;
+    return image_ray(cam, f32(px) + 0.5, f32(py) + 0.5);
+}
+
+// The same through image point (x, y), in pixels from the image's corner.
+fn image_ray(cam: Camera, x: f32, y: f32) -> array<vec3<f32>, 2> {
+    let u = (x - cam.intr.z) / cam.intr.x;
+    let v = (y - cam.intr.w) / cam.intr.y;
     let d = vec3<f32>(
         cam.c2w0.x * u + cam.c2w0.y * v + cam.c2w0.z,
         cam.c2w1.x * u + cam.c2w1.y * v + cam.c2w1.z,

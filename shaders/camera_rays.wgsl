@@ -2,7 +2,10 @@
 // places the samples): `train` draws pixels as `rays.wgsl` does (the same draws for the same
 // seed and step) and writes the straight RGBA target, so the volume renderer can composite it
 // on any background; `render` takes pixels of one camera, a contiguous range or a list (for
-// rays a first pass had no room for). Needs the `camera.wgsl` and `batch.wgsl` preludes.
+// rays a first pass had no room for). A pixel has `sub`² rays (supersampling) through the
+// centres of a `sub` × `sub` grid over it, consecutive: ray i is sub-ray i % sub² of pixel
+// i / sub², and a training pixel's target is written once. Needs the `camera.wgsl` and
+// `batch.wgsl` preludes.
 
 struct RayGen {
     seed: u32,
@@ -13,6 +16,10 @@ struct RayGen {
     camera: u32,   // render: the camera
     first: u32,    // render: first pixel, or first list entry
     use_list: u32, // render: pixels come from `pixels[first + i]`
+    sub: u32,      // rays per pixel side (0 reads as 1)
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 @group(0) @binding(0) var<uniform> gen: RayGen;
@@ -20,11 +27,19 @@ struct RayGen {
 @group(0) @binding(2) var<storage, read> cameras: array<Camera>;
 @group(0) @binding(3) var<storage, read_write> rays: array<vec4<f32>>; // (o, |d|), (d, 0)
 @group(0) @binding(4) var images: texture_2d_array<f32>;
-@group(0) @binding(5) var<storage, read_write> targets: array<vec4<f32>>; // straight RGBA
+@group(0) @binding(5) var<storage, read_write> targets: array<vec4<f32>>; // straight RGBA, per pixel
 @group(0) @binding(6) var<storage, read> pixels: array<u32>;
 
+fn sub_side() -> u32 {
+    return max(gen.sub, 1u);
+}
+
+// Ray i through its cell of pixel (px, py).
 fn put_ray(i: u32, cam: Camera, px: u32, py: u32) {
-    let r = pixel_ray(cam, px, py);
+    let s = sub_side();
+    let j = i % (s * s);
+    let at = (vec2<f32>(f32(j % s), f32(j / s)) + 0.5) / f32(s);
+    let r = image_ray(cam, f32(px) + at.x, f32(py) + at.y);
     rays[2u * i] = vec4<f32>(r[0], length(r[1]));
     rays[2u * i + 1u] = vec4<f32>(r[1], 0.0);
 }
@@ -36,14 +51,17 @@ fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         return;
     }
     let pixels = cameras[0].size.x * cameras[0].size.y;
-    let drawn = step_pixel(i, pixels, gen.image, gen.n_images, gen.key);
+    let per_pixel = sub_side() * sub_side();
+    let drawn = step_pixel(i / per_pixel, pixels, gen.image, gen.n_images, gen.key);
     let img = drawn.x;
     let pix = drawn.y;
     let cam = cameras[img];
     let px = pix % cam.size.x;
     let py = pix / cam.size.x;
     put_ray(i, cam, px, py);
-    targets[i] = textureLoad(images, vec2<i32>(i32(px), i32(py)), i32(img), 0);
+    if (i % per_pixel == 0u) {
+        targets[i / per_pixel] = textureLoad(images, vec2<i32>(i32(px), i32(py)), i32(img), 0);
+    }
 }
 
 @compute @workgroup_size(64)
@@ -53,9 +71,10 @@ fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
         return;
     }
     let cam = cameras[gen.camera];
-    var pix = gen.first + i;
+    let at = gen.first + i / (sub_side() * sub_side());
+    var pix = at;
     if (gen.use_list != 0u) {
-        pix = pixels[gen.first + i];
+        pix = pixels[at];
     }
     put_ray(i, cam, pix % cam.size.x, pix / cam.size.x);
 }

@@ -7,8 +7,10 @@
 // `train` fuses forward, loss and backward (instant-ngp's compute_loss kernel): dL/dC, then
 // dL/dsigma_hat and dL/drgb of every sample of the ray, re-marching with the colour behind
 // sample i taken as the forward total minus the running prefix. `render` is the forward on a
-// constant background, with the opacity and the expected z-depth. Needs the `chunk.wgsl` and
-// `batch.wgsl` preludes.
+// constant background, with the opacity and the expected z-depth. A pixel is the mean of its
+// `sub_rays` consecutive rays (supersampling; 1 for a ray a pixel): an invocation renders a
+// pixel, the loss is taken on the mean, and each ray gets its share of dL/dC. Needs the
+// `chunk.wgsl` and `batch.wgsl` preludes.
 
 struct Volume {
     sigma_col: u32,          // column of sigma_hat in a `geo` row
@@ -16,10 +18,10 @@ struct Volume {
     min_transmittance: f32,
     huber_delta: f32,
     background: vec4<f32>,   // constant background (rgb); render always uses it
-    random_background: u32,  // train: 1 = a random colour per ray and step, 0 = `background`
+    random_background: u32,  // train: 1 = a random colour per pixel and step, 0 = `background`
     seed: u32,
     step: u32,
-    _p0: u32,
+    sub_rays: u32,           // rays per pixel, at most MAX_SUB_RAYS
 }
 
 override WG: u32;         // invocations per workgroup (the host's indirect group size)
@@ -27,6 +29,7 @@ override ACTIVATION: u32; // 0: sigma = exp(sigma_hat), 1: sigma = relu(sigma_ha
 override LOSS: u32;       // 0: squared error, 1: Huber with `huber_delta`
 
 const DROPPED: u32 = 0xffffffffu;
+const MAX_SUB_RAYS: u32 = 16u;
 // instant-ngp clamps the exponent of the exp activation's derivative, so that one huge
 // sigma_hat cannot blow up its gradient (the forward stays unclamped).
 const SIGMA_HAT_CLAMP: f32 = 15.0;
@@ -39,9 +42,9 @@ const SIGMA_HAT_CLAMP: f32 = 15.0;
 @group(0) @binding(5) var<storage, read> rgb: array<vec4<f32>>;
 // Bindings 6-8 mean one thing per entry, so that neither binds a storage buffer it does not
 // use (train needs 10, past the portable 8 that render keeps to); accessors below name them.
-//   6: train `targets` (straight RGBA per ray), render `rays` ((o, |d|), (d, 0) per ray)
-//   7: train `d_sigma` (dL/dsigma_hat per sample), render `depth` (per ray)
-//   8: train `d_rgb` (dL/drgb per sample, xyz), render `color` ((rgb, opacity) per ray)
+//   6: train `targets` (straight RGBA per pixel), render `rays` ((o, |d|), (d, 0) per ray)
+//   7: train `d_sigma` (dL/dsigma_hat per sample), render `depth` (per pixel)
+//   8: train `d_rgb` (dL/drgb per sample, xyz), render `color` ((rgb, opacity) per pixel)
 @group(0) @binding(6) var<storage, read> per_ray: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> out_scalar: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out_vec: array<vec4<f32>>;
@@ -65,9 +68,9 @@ fn unit(h: u32) -> f32 {
 }
 
 // rng::background.
-fn random_background(ray: u32) -> vec3<f32> {
+fn random_background(pixel: u32) -> vec3<f32> {
     let key = prm.seed ^ 0x6a09e667u;
-    let c = ray * 3u;
+    let c = pixel * 3u;
     return vec3<f32>(
         unit(hash3(key, prm.step, c)),
         unit(hash3(key, prm.step, c + 1u)),
@@ -133,9 +136,13 @@ fn march(first: u32, count: u32, with_depth: bool) -> March {
     return m;
 }
 
-// Loss of one ray (already divided by 3 n_rays) and dL/dC into `grad`.
-fn ray_loss(color: vec3<f32>, target_rgb: vec3<f32>, grad: ptr<function, vec3<f32>>) -> f32 {
-    let scale = 1.0 / (3.0 * f32(batch.n_rays));
+fn n_pixels() -> u32 {
+    return batch.n_rays / prm.sub_rays;
+}
+
+// Loss of one pixel (already divided by 3 n_pixels) and dL/dC into `grad`.
+fn pixel_loss(color: vec3<f32>, target_rgb: vec3<f32>, grad: ptr<function, vec3<f32>>) -> f32 {
+    let scale = 1.0 / (3.0 * f32(n_pixels()));
     let diff = color - target_rgb;
     if (LOSS == 0u) {
         *grad = 2.0 * scale * diff;
@@ -150,26 +157,64 @@ fn ray_loss(color: vec3<f32>, target_rgb: vec3<f32>, grad: ptr<function, vec3<f3
     return scale * (l.x + l.y + l.z);
 }
 
-// Forward, loss and backward of one ray; returns its loss.
-fn train_ray(ray: u32) -> f32 {
+// Zero gradients for the samples of ray `ray` from its `start`-th on.
+fn zero_gradients(ray: u32, start: u32) {
     let range = ray_ranges[ray];
     if (range.x == DROPPED) {
-        ray_used[ray] = 0u;
+        return;
+    }
+    for (var i = start; i < range.y; i++) {
+        out_scalar[range.x + i] = 0.0;
+        out_vec[range.x + i] = vec4<f32>(0.0);
+    }
+}
+
+// Forward, loss and backward of one pixel; returns its loss. A pixel with a dropped ray
+// has no mean colour: it adds nothing, and its rays' samples get zero gradients.
+fn train_pixel(pixel: u32) -> f32 {
+    let k = prm.sub_rays;
+    var marches: array<March, MAX_SUB_RAYS>;
+    var fg = vec3<f32>(0.0);
+    var trans_sum = 0.0;
+    var dropped = false;
+    for (var j = 0u; j < k; j++) {
+        let ray = pixel * k + j;
+        let range = ray_ranges[ray];
+        if (range.x == DROPPED) {
+            dropped = true;
+            ray_used[ray] = 0u;
+            continue;
+        }
+        marches[j] = march(range.x, range.y, false);
+        ray_used[ray] = marches[j].used;
+        fg += marches[j].fg;
+        trans_sum += marches[j].trans;
+    }
+    if (dropped) {
+        for (var j = 0u; j < k; j++) {
+            ray_used[pixel * k + j] = 0u;
+            zero_gradients(pixel * k + j, 0u);
+        }
         return 0.0;
     }
-    let first = range.x;
-    let count = range.y;
-    let m = march(first, count, false);
-    ray_used[ray] = m.used;
 
     var bg = prm.background.rgb;
     if (prm.random_background != 0u) {
-        bg = random_background(ray);
+        bg = random_background(pixel);
     }
-    let tgt = per_ray[ray];
+    let tgt = per_ray[pixel];
     var g: vec3<f32>;
-    let loss = ray_loss(m.fg + m.trans * bg, tgt.rgb * tgt.a + (1.0 - tgt.a) * bg, &g);
+    let inv = 1.0 / f32(k);
+    let loss = pixel_loss((fg + trans_sum * bg) * inv, tgt.rgb * tgt.a + (1.0 - tgt.a) * bg, &g);
+    for (var j = 0u; j < k; j++) {
+        backward_ray(pixel * k + j, marches[j], g * inv, bg);
+    }
+    return loss;
+}
 
+// One ray's backward from its share `g` of dL/dC.
+fn backward_ray(ray: u32, m: March, g: vec3<f32>, bg: vec3<f32>) {
+    let first = ray_ranges[ray].x;
     // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg (d w_i/d tau_i = T_{i+1},
     // d w_j/d tau_i = -w_j for j > i, d T_N/d tau_i = -T_N).
     let end = m.trans * bg;
@@ -191,20 +236,16 @@ fn train_ray(ray: u32) -> f32 {
         out_vec[s] = vec4<f32>(w * g, 0.0);
         trans = next;
     }
-    for (var i = m.used; i < count; i++) {
-        out_scalar[first + i] = 0.0;
-        out_vec[first + i] = vec4<f32>(0.0);
-    }
-    return loss;
+    zero_gradients(ray, m.used);
 }
 
 @compute @workgroup_size(WG)
 fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let group = group_index(wid);
-    let ray = group * WG + lid;
+    let pixel = group * WG + lid;
     var loss = 0.0;
-    if (ray < batch.n_rays) {
-        loss = train_ray(ray);
+    if (pixel < n_pixels()) {
+        loss = train_pixel(pixel);
     }
     sums[lid] = loss;
     workgroupBarrier();
@@ -220,7 +261,7 @@ fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     // Slots past this batch's workgroups may hold an earlier, larger batch's sums: zero
     // them, so that all slots always add up to this step's loss.
     if (group == 0u) {
-        let groups = max((batch.n_rays + WG - 1u) / WG, 1u);
+        let groups = max((n_pixels() + WG - 1u) / WG, 1u);
         for (var slot = groups + lid; slot < arrayLength(&loss_partials); slot += WG) {
             loss_partials[slot] = 0.0;
         }
@@ -229,16 +270,25 @@ fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
 
 @compute @workgroup_size(WG)
 fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let ray = group_index(wid) * WG + lid;
-    if (ray >= batch.n_rays) {
+    let pixel = group_index(wid) * WG + lid;
+    if (pixel >= n_pixels()) {
         return;
     }
-    let range = ray_ranges[ray];
-    var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
-    if (range.x != DROPPED) {
-        m = march(range.x, range.y, true);
+    let k = prm.sub_rays;
+    var color = vec4<f32>(0.0);
+    var depth = 0.0;
+    for (var j = 0u; j < k; j++) {
+        let ray = pixel * k + j;
+        let range = ray_ranges[ray];
+        var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
+        if (range.x != DROPPED) {
+            m = march(range.x, range.y, true);
+        }
+        // t runs along the unit direction; z-depth is t / |d| (d has camera z-depth 1).
+        depth += m.depth_t / per_ray[2u * ray].w;
+        color += vec4<f32>(m.fg + m.trans * prm.background.rgb, 1.0 - m.trans);
     }
-    // t runs along the unit direction; z-depth is t / |d| (d has camera z-depth 1).
-    out_scalar[ray] = m.depth_t / per_ray[2u * ray].w;
-    out_vec[ray] = vec4<f32>(m.fg + m.trans * prm.background.rgb, 1.0 - m.trans);
+    let inv = 1.0 / f32(k);
+    out_scalar[pixel] = depth * inv;
+    out_vec[pixel] = color * inv;
 }

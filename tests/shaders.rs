@@ -141,6 +141,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(RayGenGpu, camera),
         offset_of!(RayGenGpu, first),
         offset_of!(RayGenGpu, use_list),
+        offset_of!(RayGenGpu, sub),
     ];
     let src = wgnerf::shaders::source("camera_rays");
     wgnerf::shaders::check_mirror(&src, "RayGen", size_of::<RayGenGpu>(), &gen).unwrap();
@@ -229,9 +230,15 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(VolumeGpu, random_background),
         offset_of!(VolumeGpu, seed),
         offset_of!(VolumeGpu, step),
+        offset_of!(VolumeGpu, sub_rays),
     ];
     let volume_src = wgnerf::shaders::source("volume");
     wgnerf::shaders::check_mirror(&volume_src, "Volume", size_of::<VolumeGpu>(), &volume).unwrap();
+    assert_eq!(
+        wgnerf::shaders::const_u32(&volume_src, "MAX_SUB_RAYS"),
+        Ok(wgnerf::kernels::volume::MAX_SUB_RAYS)
+    );
+    assert!(wgnerf::shaders::const_u32(&volume_src, "NO_SUCH_CONST").is_err());
     use wgnerf::kernels::visibility::VisibilityGpu;
     let visibility = [
         offset_of!(VisibilityGpu, min_transmittance),

@@ -193,6 +193,11 @@ fn ngp_step_matches_reference() {
     for step in [7, 16] {
         check_step(&ctx, &config, &cams, &refs, &ck.state.params, &occ, step);
     }
+    // Supersampled: 2 × 2 rays a pixel, the loss on their mean (the first step's 256 rays,
+    // whole workgroups of pixels, need room for their samples).
+    let ss =
+        wgnerf_tests::with!(config.clone(), supersample = 2, samples_per_step = 4 * config.samples_per_step);
+    check_step(&ctx, &ss, &cams, &refs, &ck.state.params, &occ, 7);
 }
 
 fn occupied(bits: &[u32]) -> u32 {
@@ -330,4 +335,39 @@ fn defaults_follow_the_pixel_footprint() {
     assert_eq!(grid(16).levels_for_spacing(), 1);
     let g = wgnerf_tests::with!(grid(256), levels = grid(256).levels_for_spacing());
     assert!(g.growth() <= (2048f64 / 16.0).powf(1.0 / 15.0) + 1e-12);
+}
+
+/// A supersampled model renders the same whatever its tiles: one pixel a tile (room for all
+/// its rays) against 16 pixels a tile, whose rays (a few hundred samples each at this march
+/// step through a young grid, against room for 64) are dropped and rendered again from the
+/// list.
+#[test]
+fn supersampled_render_is_the_same_in_any_tiling() {
+    let mut r = rng("ngp_supersampled_render");
+    let (cams, imgs) = views(&mut r, 3, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = wgnerf_tests::with!(
+        tiny_config(r.next_u64() as u32, &cams),
+        supersample = 2,
+        steps_per_diagonal = 512,
+        samples_per_step = 1 << 15,
+    );
+    let ctx = context();
+    let mut learner =
+        NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &initial(&config), None).unwrap();
+    for _ in 0..3 {
+        learner.step().unwrap();
+    }
+    let ck = learner.checkpoint().unwrap();
+    let sixteen_pixels = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(64));
+    let whole = Model::from_checkpoint(ctx.clone(), &ck, sixteen_pixels).unwrap();
+    let one_pixel = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(4));
+    let tiled = Model::from_checkpoint(ctx, &ck, one_pixel).unwrap();
+    let cam = &cams[r.next_u64() as usize % cams.len()];
+    let (a, b) = (whole.render(cam).unwrap(), tiled.render(cam).unwrap());
+    assert!(a.opacity.iter().any(|&o| o > 0.0), "the model renders nothing");
+    let rgb = |v: &wgnerf::renderer::RenderedView| v.rgb.iter().flatten().copied().collect::<Vec<f32>>();
+    assert_close("rgb", &rgb(&a), &f64s(&rgb(&b)), 1e-6, 1e-3);
+    assert_close("opacity", &a.opacity, &f64s(&b.opacity), 1e-6, 1e-3);
+    assert_close("depth", &a.depth, &f64s(&b.depth), 1e-6, 1e-3);
 }

@@ -8,7 +8,8 @@ use wgnerf_tests::{assert_close, ctx, rng as test_rng, run};
 use super::random_camera;
 use super::rays::{cameras_f32, rays_flat};
 
-fn check(single_image: bool) {
+/// `sub`² rays a pixel.
+fn check(single_image: bool, sub: u32) {
     let ctx = ctx();
     let mut r = test_rng("camera_rays");
     let (w, h, n_img) = (23u32, 17u32, 3usize);
@@ -19,14 +20,16 @@ fn check(single_image: bool) {
     let (seed, step) = (r.next_u64() as u32, (r.next_u64() % 100_000) as u32);
     let image = single_image.then(|| rng::step_image(seed, step, n_img as u32));
     let key = rng::step_key(seed, step);
-    // More rays than one image has pixels (391): the draws go on in a second round.
-    let n_rays = 450u32;
+    // More pixels than one image has (391): the draws go on in a second round.
+    let n_pixels = 450u32;
+    let n_rays = n_pixels * sub * sub;
     let gen = RayGenGpu {
         seed,
         step,
         image: image.unwrap_or(ALL_IMAGES),
         key,
         n_images: n_img as u32,
+        sub,
         ..Default::default()
     };
     let gen_buf = ctx.uniform_init("gen", &gen);
@@ -34,8 +37,10 @@ fn check(single_image: bool) {
     let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
     let cams = ctx.storage_init("cameras", &gpu_cams);
     let rays_buf = ctx.storage("rays", n_rays as u64 * 32);
-    let targets = ctx.storage("targets", n_rays as u64 * 16);
-    let pixel_list: Vec<u32> = (0..n_rays).map(|_| (r.next_u64() % (w * h) as u64) as u32).collect();
+    let targets = ctx.storage("targets", n_pixels as u64 * 16);
+    ctx.poison(&rays_buf);
+    ctx.poison(&targets);
+    let pixel_list: Vec<u32> = (0..n_pixels).map(|_| (r.next_u64() % (w * h) as u64) as u32).collect();
     let pixels = ctx.storage_init("pixels", &pixel_list);
     let view = upload_images(ctx, w, h, &image_refs);
     let kernel = CameraRays::new(ctx).unwrap();
@@ -53,27 +58,31 @@ fn check(single_image: bool) {
     );
     run(|pass| kernel.record_train(pass, &bind, n_rays));
     let cams64 = cameras_f32(&cameras);
-    let (want, want_targets) = cpu::camera_rays::train(&cams64, &image_refs, image, key, n_rays);
+    let (want, want_targets) = cpu::camera_rays::train(&cams64, &image_refs, image, key, n_pixels, sub);
     assert_close("rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
     let tg: Vec<f64> = want_targets.iter().flatten().copied().collect();
     assert_close("targets", &ctx.read_all::<f32>(&targets).unwrap(), &tg, 1e-4, 1e-2);
     // The same draws as the seed's ray generator.
     let smp = cpu::rays::Sampling { near: 1.0, far: 2.0, n_samples: 1, seed, step };
-    let (seed_rays, _) = cpu::rays::train_rays(&cams64, &image_refs, &smp, image, key, 0, n_rays);
-    assert_eq!(seed_rays.dirs, want.dirs, "the pipelines draw the same pixels");
+    let (seed_rays, _) = cpu::rays::train_rays(&cams64, &image_refs, &smp, image, key, 0, n_pixels);
+    if sub == 1 {
+        assert_eq!(seed_rays.dirs, want.dirs, "the pipelines draw the same pixels");
+    }
 
     // Rendering: a contiguous range, then a list.
     let cam = (r.next_u64() % n_img as u64) as u32;
     for use_list in [0u32, 1] {
         let first = 7u32;
-        let n = if use_list == 1 { n_rays - first } else { w * h - first };
+        let n = if use_list == 1 { n_pixels - first } else { w * h - first };
         ctx.queue.write_buffer(
             &gen_buf,
             0,
             bytemuck::bytes_of(&RayGenGpu { camera: cam, first, use_list, ..gen }),
         );
-        ctx.queue.write_buffer(&batch, 0, bytemuck::bytes_of(&BatchGpu { n_rays: n, ..Default::default() }));
-        let out = ctx.storage("render rays", n as u64 * 32);
+        let n_rays = n * sub * sub;
+        ctx.queue.write_buffer(&batch, 0, bytemuck::bytes_of(&BatchGpu { n_rays, ..Default::default() }));
+        let out = ctx.storage("render rays", n_rays as u64 * 32);
+        ctx.poison(&out);
         let b = CameraRaysBuffers {
             gen: &gen_buf,
             batch: &batch,
@@ -84,20 +93,26 @@ fn check(single_image: bool) {
             pixels: &pixels,
         };
         let bind = kernel.bind(ctx, &b);
-        run(|pass| kernel.record_render(pass, &bind, n));
+        run(|pass| kernel.record_render(pass, &bind, n_rays));
         let list: Vec<u32> =
             if use_list == 1 { pixel_list[first as usize..].to_vec() } else { (first..first + n).collect() };
-        let want = cpu::camera_rays::render(&cams64[cam as usize], &list);
+        let want = cpu::camera_rays::render(&cams64[cam as usize], &list, sub);
         assert_close("render rays", &ctx.read_all::<f32>(&out).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
     }
 }
 
 #[test]
 fn camera_rays_match_reference_one_image() {
-    check(true);
+    check(true, 1);
+}
+
+#[test]
+fn camera_rays_match_reference_supersampled() {
+    check(true, 3);
 }
 
 #[test]
 fn camera_rays_match_reference_all_images() {
-    check(false);
+    check(false, 1);
+    check(false, 2);
 }

@@ -12,14 +12,16 @@ const RENDER_MIN_TRANSMITTANCE: f64 = 1e-2;
 
 /// A batch as the estimator packs it: rays in a random order over the samples, some dropped,
 /// some empty, a few long (> 300 samples), many terminating early, and a few exp rays of one
-/// sample past the derivative's clamp.
+/// sample past the derivative's clamp; `sub` consecutive rays a pixel.
 struct Scene {
     act: Activation,
+    sub: u32,
     ranges: Vec<[u32; 2]>,
     samples: Samples,
     /// Directions (unit) and positions, only carried along.
     u: Vec<[f64; 3]>,
     dirs: Vec<[f64; 3]>,
+    /// Per pixel.
     targets: Vec<[f64; 4]>,
     norms: Vec<f64>,
     sigma_col: u32,
@@ -47,7 +49,15 @@ fn near_threshold(s: &Samples, act: Activation, idx: &[usize]) -> bool {
     false
 }
 
-fn scene(r: &mut SplitMix64, act: Activation, n_rays: usize, sigma_col: u32, geo_stride: u32) -> Scene {
+fn scene(
+    r: &mut SplitMix64,
+    act: Activation,
+    sub: u32,
+    n_rays: usize,
+    sigma_col: u32,
+    geo_stride: u32,
+) -> Scene {
+    assert_eq!(n_rays % sub as usize, 0);
     let mut rays: Vec<Samples> = Vec::new();
     let mut dropped = Vec::new();
     let mut clamped = Vec::new();
@@ -128,7 +138,7 @@ fn scene(r: &mut SplitMix64, act: Activation, n_rays: usize, sigma_col: u32, geo
     };
     let u = (0..n).map(|_| [0; 3].map(|_| f32r(r.next_f64()))).collect();
     let dirs = (0..n).map(|_| unit3(r)).collect();
-    let targets = (0..n_rays)
+    let targets = (0..n_rays / sub as usize)
         .map(|_| {
             let a = match r.next_u64() % 3 {
                 0 => 1.0,
@@ -139,7 +149,7 @@ fn scene(r: &mut SplitMix64, act: Activation, n_rays: usize, sigma_col: u32, geo
         })
         .collect();
     let norms = (0..n_rays).map(|_| f32r(r.range(1.0, 1.6))).collect();
-    Scene { act, ranges, samples, u, dirs, targets, norms, sigma_col, geo_stride, clamped }
+    Scene { act, sub, ranges, samples, u, dirs, targets, norms, sigma_col, geo_stride, clamped }
 }
 
 /// The scene's GPU buffers.
@@ -192,7 +202,13 @@ fn upload(sc: &Scene, r: &mut SplitMix64) -> Buffers {
 }
 
 fn config(sc: &Scene, loss: Loss) -> VolumeConfig {
-    VolumeConfig { activation: sc.act, loss, sigma_col: sc.sigma_col, geo_stride: sc.geo_stride }
+    VolumeConfig {
+        activation: sc.act,
+        loss,
+        sigma_col: sc.sigma_col,
+        geo_stride: sc.geo_stride,
+        sub_rays: sc.sub,
+    }
 }
 
 /// Outputs of the training entry.
@@ -277,7 +293,7 @@ fn check_finite_differences(sc: &Scene, set: &TrainSettings, want: &reference::T
                     } else {
                         s.rgb[i][c - 1] = v;
                     }
-                    reference::ray_loss_of(&s, set, &sc.ranges, &sc.targets, ray)
+                    reference::pixel_loss_of(&s, set, &sc.ranges, &sc.targets, ray / sc.sub as usize)
                 };
                 let fd = (at(x + h) - at(x - h)) / (2.0 * h);
                 at(x);
@@ -297,14 +313,15 @@ fn check_finite_differences(sc: &Scene, set: &TrainSettings, want: &reference::T
 fn training_matches_reference_and_finite_differences() {
     let ctx = ctx();
     let mut r = rng("volume train");
+    // (activation, loss, random background, (sigma column, geo stride), rays a pixel)
     let combos = [
-        (Activation::Exp, Loss::L2, true, (0, 32)),
-        (Activation::Exp, Loss::Huber { delta: 0.1 }, false, (2, 7)),
-        (Activation::Relu, Loss::L2, false, (2, 7)),
-        (Activation::Relu, Loss::Huber { delta: 0.05 }, true, (0, 32)),
+        (Activation::Exp, Loss::L2, true, (0, 32), 4),
+        (Activation::Exp, Loss::Huber { delta: 0.1 }, false, (2, 7), 1),
+        (Activation::Relu, Loss::L2, false, (2, 7), 1),
+        (Activation::Relu, Loss::Huber { delta: 0.05 }, true, (0, 32), 3),
     ];
-    for (i, &(act, loss, random, (col, stride))) in combos.iter().enumerate() {
-        let sc = scene(&mut r, act, 150, col, stride);
+    for (i, &(act, loss, random, (col, stride), sub)) in combos.iter().enumerate() {
+        let sc = scene(&mut r, act, sub, 156, col, stride);
         let long = sc.ranges.iter().filter(|g| g[0] != DROPPED && g[1] > 300).count();
         let bufs = upload(&sc, &mut r);
         let n = sc.samples.dt.len();
@@ -323,9 +340,10 @@ fn training_matches_reference_and_finite_differences() {
             min_transmittance: TRAIN_MIN_TRANSMITTANCE as f64,
             background,
             step,
+            sub_rays: sub,
         };
         let want = reference::train(&sc.samples, &set, &sc.ranges, &sc.targets);
-        let what = format!("{act:?} {loss:?} {background:?}");
+        let what = format!("{act:?} {loss:?} {background:?} {sub} rays a pixel");
         let terminated = (0..sc.ranges.len()).filter(|&k| want.used[k] < sc.ranges[k][1]).count();
         assert!(long > 0 && terminated > 10, "{what}: {long} long rays, {terminated} terminated");
 
@@ -356,7 +374,7 @@ fn random_background_matches_the_host_bit_for_bit() {
     let ctx = ctx();
     let mut r = rng("volume background");
     let n_rays = 200usize;
-    let mut sc = scene(&mut r, Activation::Exp, n_rays, 0, 32);
+    let mut sc = scene(&mut r, Activation::Exp, 1, n_rays, 0, 32);
     sc.ranges = vec![[0, 0]; n_rays];
     let (seed, step) = (r.next_u64() as u32, (r.next_u64() % 1_000_000) as u32);
     sc.targets = (0..n_rays as u32)
@@ -381,14 +399,21 @@ fn random_background_matches_the_host_bit_for_bit() {
 
 #[test]
 fn render_matches_reference() {
-    let ctx = ctx();
     let mut r = rng("volume render");
+    for sub in [1, 4] {
+        check_render(&mut r, sub);
+    }
+}
+
+fn check_render(r: &mut SplitMix64, sub: u32) {
+    let ctx = ctx();
     let act = if r.next_f64() < 0.5 { Activation::Exp } else { Activation::Relu };
-    let sc = scene(&mut r, act, 170, 0, 32);
-    let bufs = upload(&sc, &mut r);
+    let sc = scene(r, act, sub, 172, 0, 32);
+    let bufs = upload(&sc, r);
     let n_rays = sc.ranges.len();
-    let color = ctx.storage("color", n_rays as u64 * 16);
-    let depth = ctx.storage("depth", n_rays as u64 * 4);
+    let n_pixels = n_rays / sub as usize;
+    let color = ctx.storage("color", n_pixels as u64 * 16);
+    let depth = ctx.storage("depth", n_pixels as u64 * 4);
     let volume = Volume::new(ctx, &config(&sc, Loss::L2)).unwrap();
     let bg = [0; 3].map(|_| r.next_f64() as f32);
     volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
@@ -412,6 +437,7 @@ fn render_matches_reference() {
         bg.map(f64::from),
         &sc.ranges,
         &sc.norms,
+        sub,
     );
     let want_c: Vec<f64> = want_c.into_iter().flatten().collect();
     let args = DispatchArgs::new(ctx).unwrap();
@@ -427,7 +453,8 @@ fn render_matches_reference() {
                 volume.record_render(pass, &bind, n_rays as u32);
             }
         });
-        assert_close("color", &ctx.read_all::<f32>(&color).unwrap(), &want_c, 1e-3, 1e-3);
-        assert_close("depth", &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-3, 1e-3);
+        let what = format!("{sub} rays a pixel, indirect {indirect}");
+        assert_close(&format!("color, {what}"), &ctx.read_all::<f32>(&color).unwrap(), &want_c, 1e-3, 1e-3);
+        assert_close(&format!("depth, {what}"), &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-3, 1e-3);
     }
 }

@@ -121,6 +121,10 @@ pub struct Settings {
     /// training views at the cube's centre, 256 to 1024].
     #[arg(long)]
     pub steps_per_diagonal: Option<u32>,
+    /// ngp: rays per pixel side, 1 to 4: a pixel is the mean of N² rays through it, in
+    /// training and renders [1].
+    #[arg(long)]
+    pub supersample: Option<u32>,
     /// ngp: the photometric loss, l2 or huber [l2].
     #[arg(long, value_parser = ["l2", "huber"])]
     pub loss: Option<String>,
@@ -212,6 +216,7 @@ const SETTINGS: &[(&str, &str, OnResume, For)] = &[
     ("hash_finest_res", "/model/grid/finest_resolution", OnResume::Keep, For::Ngp),
     ("occupancy_res", "/model/occupancy_res", OnResume::Keep, For::Ngp),
     ("steps_per_diagonal", "/model/steps_per_diagonal", OnResume::Keep, For::Ngp),
+    ("supersample", "/model/supersample", OnResume::Keep, For::Ngp),
     ("loss", "/model/loss", OnResume::Keep, For::Ngp),
     ("weight_decay", "/model/weight_decay", OnResume::Keep, For::Ngp),
     ("batch_rays", "/model/batch_rays", OnResume::Keep, For::Seed),

@@ -72,8 +72,13 @@ impl Camera {
 
     /// Unnormalised direction through the centre of pixel (px, py), unit z-depth.
     pub fn direction(&self, px: u32, py: u32) -> DVec3 {
-        let u = (px as f64 + 0.5 - self.cx) / self.fx;
-        let v = (py as f64 + 0.5 - self.cy) / self.fy;
+        self.direction_at(px as f64 + 0.5, py as f64 + 0.5)
+    }
+
+    /// Unnormalised direction through image point (x, y), in pixels from the image's corner.
+    pub fn direction_at(&self, x: f64, y: f64) -> DVec3 {
+        let u = (x - self.cx) / self.fx;
+        let v = (y - self.cy) / self.fy;
         self.c2w.transform_vector3(DVec3::new(u, v, 1.0))
     }
 

@@ -140,6 +140,21 @@ pub fn struct_layout(src: &str, name: &str) -> Result<(u32, Vec<(String, u32)>),
     Err(format!("no struct {name}"))
 }
 
+/// The value of WGSL `const name: u32` in `src`, for host mirrors of shader constants.
+#[cfg(feature = "validation")]
+pub fn const_u32(src: &str, name: &str) -> Result<u32, String> {
+    let module = parse(name, src)?;
+    let (_, c) = module
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some(name))
+        .ok_or_else(|| format!("no const {name}"))?;
+    match module.global_expressions[c.init] {
+        naga::Expression::Literal(naga::Literal::U32(v)) => Ok(v),
+        ref e => Err(format!("const {name} is {e:?}, not a u32 literal")),
+    }
+}
+
 /// Checks a host mirror: `size` is `size_of` the Rust struct, `offsets` the byte offsets
 /// (`std::mem::offset_of!`) of its fields that are not padding, in declaration order; they
 /// must equal those of the WGSL members not named `_…`.

@@ -24,7 +24,7 @@ fn step_image(config: &NgpConfig, step: u32, n_images: u32) -> Option<u32> {
 }
 
 /// The `n_rays` training rays of step `step` in the GPU's layout (two vec4 per ray, rounded
-/// to f32) and their RGBA targets.
+/// to f32; `config.rays_per_pixel()` a pixel) and their pixels' RGBA targets.
 pub fn train_rays(
     config: &NgpConfig,
     cameras: &[Camera],
@@ -33,8 +33,9 @@ pub fn train_rays(
     n_rays: u32,
 ) -> (Vec<[f32; 4]>, Vec<[f64; 4]>) {
     let image = step_image(config, step, cameras.len() as u32);
+    let key = rng::step_key(config.seed, step);
     let (rays, targets) =
-        camera_rays::train(cameras, images, image, rng::step_key(config.seed, step), n_rays);
+        camera_rays::train(cameras, images, image, key, n_rays / config.rays_per_pixel(), config.supersample);
     let mut out = Vec::with_capacity(2 * rays.len());
     for r in 0..rays.len() {
         let (o, d) = (rays.origins[r], rays.dirs[r]);
@@ -47,7 +48,7 @@ pub fn train_rays(
 /// What a step computed.
 #[derive(Clone, Debug)]
 pub struct NgpStep {
-    /// The loss (already divided by rays and channels).
+    /// The loss (already divided by pixels and channels).
     pub loss: f64,
     /// dL/dparams over the whole store (no weight decay).
     pub grad: Vec<f64>,
@@ -153,6 +154,7 @@ pub fn train_step(
             Background::Constant([config.background; 3])
         },
         step: t,
+        sub_rays: config.rays_per_pixel(),
     };
     let vol = volume::train(&samples, &set, &ranges, targets);
 

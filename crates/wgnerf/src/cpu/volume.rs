@@ -63,17 +63,17 @@ pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, c
     m
 }
 
-/// The background of `ray` in step `step`.
-pub fn background(bg: Background, step: u32, ray: u32) -> [f64; 3] {
+/// The background of `pixel` in step `step`.
+pub fn background(bg: Background, step: u32, pixel: u32) -> [f64; 3] {
     match bg {
         Background::Constant(c) => c.map(f64::from),
-        Background::Random { seed } => crate::rng::background(seed, step, ray).map(f64::from),
+        Background::Random { seed } => crate::rng::background(seed, step, pixel).map(f64::from),
     }
 }
 
-/// One ray's loss (divided by 3 n_rays) and dL/dC.
-pub fn ray_loss(loss: Loss, color: [f64; 3], target: [f64; 3], n_rays: u32) -> (f64, [f64; 3]) {
-    let scale = 1.0 / (3.0 * n_rays as f64);
+/// One pixel's loss (divided by 3 n_pixels) and dL/dC.
+pub fn pixel_loss(loss: Loss, color: [f64; 3], target: [f64; 3], n_pixels: u32) -> (f64, [f64; 3]) {
+    let scale = 1.0 / (3.0 * n_pixels as f64);
     let mut l = 0.0;
     let mut g = [0.0; 3];
     for k in 0..3 {
@@ -112,9 +112,9 @@ pub struct Training {
     pub used: Vec<u32>,
 }
 
-/// The largest |d^2 L / dC^2| of [`ray_loss`] per channel.
-fn loss_curvature(loss: Loss, n_rays: u32) -> f64 {
-    let scale = 1.0 / (3.0 * n_rays as f64);
+/// The largest |d^2 L / dC^2| of [`pixel_loss`] per channel.
+fn loss_curvature(loss: Loss, n_pixels: u32) -> f64 {
+    let scale = 1.0 / (3.0 * n_pixels as f64);
     match loss {
         Loss::L2 => 2.0 * scale,
         Loss::Huber { delta } => scale / delta as f64,
@@ -129,88 +129,113 @@ pub struct TrainSettings {
     pub min_transmittance: f64,
     pub background: Background,
     pub step: u32,
+    /// Rays a pixel has, consecutive.
+    pub sub_rays: u32,
 }
 
-/// One ray's colour and target on its background, and its march.
-fn ray_colour(
+/// One pixel's marches, background, colour (the mean of its rays') and target on the
+/// background.
+struct Pixel {
+    marches: Vec<March>,
+    bg: [f64; 3],
+    color: [f64; 3],
+    target: [f64; 3],
+}
+
+/// `None` when a ray of the pixel was dropped.
+fn pixel_colour(
     s: &Samples,
     set: &TrainSettings,
-    range: [u32; 2],
+    ranges: &[[u32; 2]],
     target: [f64; 4],
-    ray: u32,
-) -> (March, [f64; 3], [f64; 3], [f64; 3]) {
-    let m = march(s, set.activation, set.min_transmittance, range[0], range[1]);
-    let bg = background(set.background, set.step, ray);
-    let color = [0, 1, 2].map(|k| m.fg[k] + m.trans * bg[k]);
-    let tgt = [0, 1, 2].map(|k| target[k] * target[3] + (1.0 - target[3]) * bg[k]);
-    (m, bg, color, tgt)
+    pixel: usize,
+) -> Option<Pixel> {
+    let k = set.sub_rays as usize;
+    let rays = &ranges[pixel * k..][..k];
+    if rays.iter().any(|r| r[0] == DROPPED) {
+        return None;
+    }
+    let marches: Vec<March> =
+        rays.iter().map(|r| march(s, set.activation, set.min_transmittance, r[0], r[1])).collect();
+    let bg = background(set.background, set.step, pixel as u32);
+    let color = [0, 1, 2].map(|c| marches.iter().map(|m| m.fg[c] + m.trans * bg[c]).sum::<f64>() / k as f64);
+    let target = [0, 1, 2].map(|c| target[c] * target[3] + (1.0 - target[3]) * bg[c]);
+    Some(Pixel { marches, bg, color, target })
 }
 
-/// The loss of ray `ray` alone (0 if dropped), for finite differences.
-pub fn ray_loss_of(
+/// The loss of pixel `pixel` alone (0 if a ray of it was dropped), for finite differences.
+pub fn pixel_loss_of(
     s: &Samples,
     set: &TrainSettings,
     ranges: &[[u32; 2]],
     targets: &[[f64; 4]],
-    ray: usize,
+    pixel: usize,
 ) -> f64 {
-    if ranges[ray][0] == DROPPED {
-        return 0.0;
+    let n_pixels = (ranges.len() / set.sub_rays as usize) as u32;
+    match pixel_colour(s, set, ranges, targets[pixel], pixel) {
+        Some(p) => pixel_loss(set.loss, p.color, p.target, n_pixels).0,
+        None => 0.0,
     }
-    let (_, _, color, tgt) = ray_colour(s, set, ranges[ray], targets[ray], ray as u32);
-    ray_loss(set.loss, color, tgt, ranges.len() as u32).0
 }
 
-/// Forward, loss and backward of every ray of the batch (`ranges.len()` rays).
+/// Forward, loss and backward of every pixel of the batch (`ranges.len()` rays,
+/// `set.sub_rays` a pixel; `targets` per pixel).
 pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[f64; 4]]) -> Training {
     let n = s.dt.len();
+    let k = set.sub_rays as usize;
+    let n_pixels = (ranges.len() / k) as u32;
     let mut out = Training {
         loss: 0.0,
         d_sigma: vec![0.0; n],
         d_sigma_scale: vec![0.0; n],
         d_rgb: vec![[0.0; 3]; n],
         d_rgb_scale: vec![[0.0; 3]; n],
-        used: Vec::new(),
+        used: vec![0; ranges.len()],
     };
-    for (ray, &range) in ranges.iter().enumerate() {
-        if range[0] == DROPPED {
-            out.used.push(0);
+    for (pixel, &target) in targets.iter().enumerate().take(n_pixels as usize) {
+        let Some(Pixel { marches, bg, color, target: tgt }) = pixel_colour(s, set, ranges, target, pixel)
+        else {
             continue;
-        }
-        let (m, bg, color, tgt) = ray_colour(s, set, range, targets[ray], ray as u32);
-        out.used.push(m.used);
-        let (l, g) = ray_loss(set.loss, color, tgt, ranges.len() as u32);
+        };
+        let (l, g) = pixel_loss(set.loss, color, tgt, n_pixels);
         out.loss += l;
-        let g_terms = [0, 1, 2].map(|k| {
-            g[k].abs() + loss_curvature(set.loss, ranges.len() as u32) * (color[k].abs() + tgt[k].abs())
-        });
-        // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg, the sum as total - prefix.
-        let (mut trans, mut optical, mut prefix) = (1.0, 0.0, [0.0; 3]);
-        for i in (range[0]..range[0] + m.used).map(|i| i as usize) {
-            let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
-            let w = trans * -(-tau).exp_m1();
-            optical += tau;
-            let next = (-optical).exp();
-            let c = s.rgb[i];
-            let (mut d_tau, mut terms) = (0.0, 0.0);
-            for k in 0..3 {
-                prefix[k] += w * c[k];
-                d_tau += g[k] * (next * c[k] - (m.fg[k] - prefix[k]) - m.trans * bg[k]);
-                terms += g_terms[k]
-                    * (next * c[k].abs() + m.fg[k].abs() + prefix[k].abs() + m.trans * bg[k].abs());
+        // Each ray's share of dL/dC.
+        let g = g.map(|g| g / k as f64);
+        let curvature = loss_curvature(set.loss, n_pixels) / k as f64;
+        let g_terms = [0, 1, 2].map(|c| g[c].abs() + curvature * (color[c].abs() + tgt[c].abs()));
+        for (j, m) in marches.iter().enumerate() {
+            let ray = pixel * k + j;
+            let range = ranges[ray];
+            out.used[ray] = m.used;
+            // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg, the sum as total - prefix.
+            let (mut trans, mut optical, mut prefix) = (1.0, 0.0, [0.0; 3]);
+            for i in (range[0]..range[0] + m.used).map(|i| i as usize) {
+                let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
+                let w = trans * -(-tau).exp_m1();
+                optical += tau;
+                let next = (-optical).exp();
+                let c = s.rgb[i];
+                let (mut d_tau, mut terms) = (0.0, 0.0);
+                for q in 0..3 {
+                    prefix[q] += w * c[q];
+                    d_tau += g[q] * (next * c[q] - (m.fg[q] - prefix[q]) - m.trans * bg[q]);
+                    terms += g_terms[q]
+                        * (next * c[q].abs() + m.fg[q].abs() + prefix[q].abs() + m.trans * bg[q].abs());
+                }
+                let d_tau_d_sigma_hat = s.dt[i] * density_derivative(set.activation, s.sigma_hat[i]);
+                out.d_sigma[i] = d_tau * d_tau_d_sigma_hat;
+                out.d_sigma_scale[i] = terms * d_tau_d_sigma_hat.abs();
+                out.d_rgb[i] = g.map(|gq| w * gq);
+                out.d_rgb_scale[i] = g_terms.map(|gq| w * gq);
+                trans = next;
             }
-            let d_tau_d_sigma_hat = s.dt[i] * density_derivative(set.activation, s.sigma_hat[i]);
-            out.d_sigma[i] = d_tau * d_tau_d_sigma_hat;
-            out.d_sigma_scale[i] = terms * d_tau_d_sigma_hat.abs();
-            out.d_rgb[i] = g.map(|gk| w * gk);
-            out.d_rgb_scale[i] = g_terms.map(|gk| w * gk);
-            trans = next;
         }
     }
     out
 }
 
-/// The render entry: (rgb on `background`, opacity) and z-depth `sum_i w_i t_i / |d|` per ray.
+/// The render entry: per pixel, the mean over its `sub_rays` rays of (rgb on `background`,
+/// opacity) and of the z-depth `sum_i w_i t_i / |d|`.
 pub fn render(
     s: &Samples,
     act: Activation,
@@ -218,8 +243,10 @@ pub fn render(
     background: [f64; 3],
     ranges: &[[u32; 2]],
     norms: &[f64],
+    sub_rays: u32,
 ) -> (Vec<[f64; 4]>, Vec<f64>) {
-    ranges
+    let k = sub_rays as usize;
+    let per_ray: Vec<([f64; 4], f64)> = ranges
         .iter()
         .zip(norms)
         .map(|(&range, &norm)| {
@@ -228,8 +255,15 @@ pub fn render(
             } else {
                 march(s, act, min_transmittance, range[0], range[1])
             };
-            let c = [0, 1, 2].map(|k| m.fg[k] + m.trans * background[k]);
+            let c = [0, 1, 2].map(|q| m.fg[q] + m.trans * background[q]);
             ([c[0], c[1], c[2], 1.0 - m.trans], m.depth_t / norm)
+        })
+        .collect();
+    per_ray
+        .chunks_exact(k)
+        .map(|rays| {
+            let color = [0, 1, 2, 3].map(|q| rays.iter().map(|r| r.0[q]).sum::<f64>() / k as f64);
+            (color, rays.iter().map(|r| r.1).sum::<f64>() / k as f64)
         })
         .unzip()
 }

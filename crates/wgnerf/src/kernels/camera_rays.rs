@@ -24,6 +24,12 @@ pub struct RayGenGpu {
     pub first: u32,
     /// Rendering: 1 when pixels come from the list.
     pub use_list: u32,
+    /// Rays per pixel side (supersampling; 0 reads as 1): a pixel's `sub`² rays are
+    /// consecutive.
+    pub sub: u32,
+    pub _p0: u32,
+    pub _p1: u32,
+    pub _p2: u32,
 }
 
 pub struct CameraRays {
@@ -39,7 +45,7 @@ pub struct CameraRaysBuffers<'a> {
     /// Two vec4 per ray: (origin, |d|), (d, 0).
     pub rays: &'a wgpu::Buffer,
     pub images: &'a wgpu::TextureView,
-    /// Training: straight RGBA per ray.
+    /// Training: straight RGBA per pixel.
     pub targets: &'a wgpu::Buffer,
     /// Rendering: pixel indices, when `use_list`.
     pub pixels: &'a wgpu::Buffer,
@@ -74,7 +80,8 @@ impl CameraRays {
         )
     }
 
-    /// Training rays and targets for the batch's first `n_rays` rays (at most `batch.n_rays`).
+    /// Training rays and targets for the batch's first `n_rays` rays (at most `batch.n_rays`,
+    /// whole pixels).
     pub fn record_train(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(64));
     }

@@ -1,19 +1,23 @@
 //! Host side of `shaders/volume.wgsl`: volume rendering over packed ray ranges with early
 //! termination, as the fused training pass (forward, loss, backward) and the render pass.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::{Binding, GpuContext, Kernel, Requirements};
 #[cfg(feature = "internals")]
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::whole;
 
-/// Rays per workgroup (one invocation each); the indirect dispatches use
-/// `DispatchArgs::offset(Count::Rays, GROUP)`.
+/// Pixels per workgroup (one invocation each); the indirect dispatches use
+/// `DispatchArgs::offset(Count::Rays, GROUP)`, a workgroup per `GROUP` rays (so past the
+/// pixels when a pixel has several rays).
 pub const GROUP: u32 = 64;
 
 /// Storage buffers the training entry binds: more than `Requirements::minimum()`, so
 /// `Volume::new` checks the adapter for them (render binds 8).
 pub const TRAIN_STORAGE_BUFFERS: u32 = 10;
+
+/// Rays a pixel may have (`VolumeConfig::sub_rays`); mirrors the shader's `MAX_SUB_RAYS`.
+pub const MAX_SUB_RAYS: u32 = 16;
 
 /// instant-ngp's termination threshold for training.
 pub const TRAIN_MIN_TRANSMITTANCE: f32 = 1e-4;
@@ -27,8 +31,8 @@ pub enum Activation {
     Relu = 1,
 }
 
-/// The photometric loss, either way a mean over the batch's rays and 3 channels (dropped
-/// rays count in the mean but add nothing).
+/// The photometric loss, either way a mean over the batch's pixels and 3 channels (pixels
+/// with a dropped ray count in the mean but add nothing).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Loss {
     /// (C - target)^2.
@@ -57,7 +61,7 @@ impl Loss {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Background {
     Constant([f32; 3]),
-    /// `rng::background(seed, step, ray)` per ray and step.
+    /// `rng::background(seed, step, pixel)` per pixel and step.
     Random {
         seed: u32,
     },
@@ -72,6 +76,9 @@ pub struct VolumeConfig {
     /// `geo_stride` floats.
     pub sigma_col: u32,
     pub geo_stride: u32,
+    /// Rays a pixel has, consecutive in the batch (1 to `MAX_SUB_RAYS`): a pixel's colour
+    /// is their mean.
+    pub sub_rays: u32,
 }
 
 /// Mirrors `struct Volume` in the shader.
@@ -86,7 +93,7 @@ pub struct VolumeGpu {
     pub random_background: u32,
     pub seed: u32,
     pub step: u32,
-    pub _pad: u32,
+    pub sub_rays: u32,
 }
 
 /// Buffers of the training entry; sample arrays are indexed by packed sample, ray arrays by
@@ -101,7 +108,7 @@ pub struct TrainBuffers<'a> {
     pub geo: &'a wgpu::Buffer,
     /// Sigmoid RGB in xyz per sample.
     pub rgb: &'a wgpu::Buffer,
-    /// Straight RGBA per ray (alpha = coverage).
+    /// Straight RGBA per pixel (alpha = coverage).
     pub targets: &'a wgpu::Buffer,
     /// Written: dL/dsigma_hat per sample of every ray (0 behind termination).
     pub d_sigma: &'a wgpu::Buffer,
@@ -122,9 +129,10 @@ pub struct RenderBuffers<'a> {
     pub rgb: &'a wgpu::Buffer,
     /// `(o, |d|), (d, 0)` per ray.
     pub rays: &'a wgpu::Buffer,
-    /// Written: (rgb on the background, opacity) per ray.
+    /// Written: (rgb on the background, opacity) per pixel.
     pub color: &'a wgpu::Buffer,
-    /// Written: expected z-depth `sum_i w_i t_i / |d|` per ray (0 where nothing was hit).
+    /// Written: expected z-depth `sum_i w_i t_i / |d|` per pixel, its rays' mean (0 where
+    /// nothing was hit).
     pub depth: &'a wgpu::Buffer,
 }
 
@@ -146,6 +154,12 @@ impl Volume {
     /// white with training's termination threshold (see `set_train`, `set_render`).
     pub fn new(ctx: &GpuContext, config: &VolumeConfig) -> Result<Self> {
         use Binding::*;
+        if !(1..=MAX_SUB_RAYS).contains(&config.sub_rays) {
+            return Err(Error::config(format!(
+                "{} rays a pixel: volume rendering takes 1 to {MAX_SUB_RAYS}",
+                config.sub_rays
+            )));
+        }
         Requirements { storage_buffers: TRAIN_STORAGE_BUFFERS, ..Requirements::minimum() }
             .check(&ctx.adapter, &ctx.limits)?;
         let src = crate::shaders::source("volume");
@@ -186,7 +200,7 @@ impl Volume {
             random_background: random,
             seed,
             step,
-            _pad: 0,
+            sub_rays: self.config.sub_rays,
         }
     }
 
@@ -239,9 +253,11 @@ impl Volume {
         )
     }
 
-    /// Training over the batch's rays, dispatched for `n_rays` (at least `batch.n_rays`).
+    /// Training over the batch's pixels, dispatched for `n_rays` rays (at least
+    /// `batch.n_rays`).
     pub fn record_train(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.train.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP).max(1));
+        let pixels = n_rays.div_ceil(self.config.sub_rays);
+        self.train.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP).max(1));
     }
 
     /// Training over the batch's rays, sized by the GPU-written `args`. An empty batch runs no
@@ -264,8 +280,10 @@ impl Volume {
         );
     }
 
+    /// Rendering the pixels of the batch's `n_rays` rays.
     pub fn record_render(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.render.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP));
+        let pixels = n_rays.div_ceil(self.config.sub_rays);
+        self.render.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP));
     }
 
     /// Rendering over the batch's rays, sized by the GPU-written `args` (the tests' dispatch).

@@ -88,6 +88,10 @@ pub struct NgpConfig {
     pub seed: u32,
     /// The scene cube, fixed when a run starts (from the data's box, else the cameras).
     pub cube: Option<SceneCube>,
+    /// Rays per pixel side: a pixel is the mean of `supersample`² rays through the centres
+    /// of a grid over it, in training (the loss is taken on the mean, as the images' pixels
+    /// are means over their area) and in renders.
+    pub supersample: u32,
 }
 
 impl Default for NgpConfig {
@@ -115,6 +119,7 @@ impl Default for NgpConfig {
             sample_from: SampleFrom::All,
             seed: 0,
             cube: None,
+            supersample: 1,
         }
     }
 }
@@ -164,9 +169,20 @@ impl NgpConfig {
         Ok(())
     }
 
+    /// Rays a pixel has: `supersample`².
+    pub fn rays_per_pixel(&self) -> u32 {
+        self.supersample * self.supersample
+    }
+
     /// Refuses values no run could use, naming the flag.
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
+        if !(1..=4).contains(&self.supersample) {
+            return Err(Error::config(format!(
+                "--supersample {} must be between 1 and 4 (rays per pixel side)",
+                self.supersample
+            )));
+        }
         for (flag, w) in [("--density-hidden", self.density_hidden), ("--colour-hidden", self.colour_hidden)]
         {
             if !(8..=256).contains(&w) || w % 8 != 0 {

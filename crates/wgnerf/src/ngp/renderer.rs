@@ -2,7 +2,8 @@
 //! occupancy grid (no jitter), the field's inference pass over the packed samples and volume
 //! rendering with early termination. A tile's packed samples have a fixed capacity: rays
 //! that do not fit are dropped by the estimator and rendered again in smaller tiles, so
-//! memory depends on the tile size only, never on the image or the scene.
+//! memory depends on the tile size only, never on the image or the scene. A pixel is the mean
+//! of its `NgpConfig::rays_per_pixel` rays.
 
 use std::sync::Arc;
 
@@ -58,8 +59,8 @@ pub struct NgpRenderer {
 }
 
 impl NgpRenderer {
-    /// Tiles of at most `tile_rays` rays (fewer where the adapter's storage bindings are
-    /// smaller than a tile's samples need).
+    /// Tiles of at most `tile_rays` rays, whole pixels (fewer where the adapter's storage
+    /// bindings are smaller than a tile's samples need; at least one pixel).
     pub fn new(ctx: Arc<GpuContext>, config: &NgpConfig, tile_rays: u32) -> Result<Self> {
         if tile_rays == 0 {
             return Err(Error::config("--tile-rays must be at least 1"));
@@ -69,10 +70,12 @@ impl NgpRenderer {
         let binding = ctx.limits.max_storage_buffer_binding_size;
         let per_sample = (e * 4).max(GEO_WIDTH as u64 * 4);
         let fit = (binding / per_sample / SAMPLES_PER_TILE_RAY as u64).min(u32::MAX as u64) as u32;
-        let tile_rays = tile_rays.min(fit).max(1);
-        // Room for at least one ray of the most samples.
-        let capacity =
-            (tile_rays * SAMPLES_PER_TILE_RAY).max(config.max_samples_per_ray).next_multiple_of(256);
+        let per_pixel = config.rays_per_pixel();
+        let tile_rays = tile_rays.min(fit).max(per_pixel) / per_pixel * per_pixel;
+        // Room for at least one pixel's rays of the most samples.
+        let capacity = (tile_rays * SAMPLES_PER_TILE_RAY)
+            .max(per_pixel * config.max_samples_per_ray)
+            .next_multiple_of(256);
         let (t, s) = (tile_rays as u64, capacity as u64);
         let st = |label: &str, bytes: u64| ctx.storage(label, bytes);
         let volume = Volume::new(&ctx, &volume_config(config))?;
@@ -196,13 +199,15 @@ impl NgpRenderer {
             depth: vec![0.0; n],
         };
         let mut done = 0u64;
+        let per_pixel = self.config.rays_per_pixel();
+        let tile_pixels = self.tile_rays / per_pixel;
         // Contiguous tiles first; then the dropped pixels from a list, in ever smaller tiles.
         let mut retry: Vec<u32> = Vec::new();
         let mut first = 0u32;
-        let mut list_tile = (self.tile_rays / 2).max(1);
+        let mut list_tile = (tile_pixels / 2).max(1);
         loop {
             let (pixels, use_list): (Vec<u32>, bool) = if (first as u64) < total {
-                let k = self.tile_rays.min(cam.pixels() - first);
+                let k = tile_pixels.min(cam.pixels() - first);
                 let p = (first..first + k).collect();
                 first += k;
                 (p, false)
@@ -213,6 +218,7 @@ impl NgpRenderer {
                 break;
             };
             let k = pixels.len() as u32;
+            let n_rays = k * per_pixel;
             if use_list {
                 ctx.queue.write_buffer(&self.pixels, 0, bytemuck::cast_slice(&pixels));
             }
@@ -220,35 +226,38 @@ impl NgpRenderer {
                 camera: 0,
                 first: if use_list { 0 } else { pixels[0] },
                 use_list: use_list as u32,
+                sub: self.config.supersample,
                 ..Default::default()
             };
             ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
             ctx.queue.write_buffer(
                 &self.batch,
                 0,
-                bytemuck::bytes_of(&BatchGpu { n_rays: k, ..Default::default() }),
+                bytemuck::bytes_of(&BatchGpu { n_rays, ..Default::default() }),
             );
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             {
                 let mut pass = encoder.begin_compute_pass(&Default::default());
-                self.rays.record_render(&mut pass, &rays_bind, k);
-                self.march.record(&mut pass, &march_bind, k);
+                self.rays.record_render(&mut pass, &rays_bind, n_rays);
+                self.march.record(&mut pass, &march_bind, n_rays);
                 self.args.record(&mut pass, &args_bind);
                 self.inference.record(&mut pass, &field_binds, &self.args);
-                self.volume.record_render(&mut pass, &volume_bind, k);
+                self.volume.record_render(&mut pass, &volume_bind, n_rays);
             }
             let t = self.tile_rays as u64;
             encoder.copy_buffer_to_buffer(&self.color, 0, &self.readback, 0, k as u64 * 16);
             encoder.copy_buffer_to_buffer(&self.depth, 0, &self.readback, t * 16, k as u64 * 4);
-            encoder.copy_buffer_to_buffer(&self.ray_ranges, 0, &self.readback, t * 20, k as u64 * 8);
+            encoder.copy_buffer_to_buffer(&self.ray_ranges, 0, &self.readback, t * 20, n_rays as u64 * 8);
             ctx.queue.submit([encoder.finish()]);
             let words: Vec<u32> = ctx.read(&self.readback, 0, (t * 7) as usize)?;
             let retried = retry.len();
             for (i, &p) in pixels.iter().enumerate() {
-                if words[(t * 5) as usize + 2 * i] == DROPPED {
+                let rays =
+                    (0..per_pixel as usize).map(|j| (t * 5) as usize + 2 * (i * per_pixel as usize + j));
+                if rays.into_iter().any(|w| words[w] == DROPPED) {
                     if k == 1 {
                         return Err(Error::Gpu(format!(
-                            "a ray of pixel {p} does not fit {} samples",
+                            "the rays of pixel {p} do not fit {} samples",
                             self.capacity
                         )));
                     }

@@ -53,7 +53,18 @@ pub fn volume_config(config: &NgpConfig) -> VolumeConfig {
         LossKind::L2 => Loss::L2,
         LossKind::Huber => Loss::Huber { delta: config.huber_delta },
     };
-    VolumeConfig { activation: volume::Activation::Exp, loss, sigma_col: 0, geo_stride: GEO_WIDTH }
+    VolumeConfig {
+        activation: volume::Activation::Exp,
+        loss,
+        sigma_col: 0,
+        geo_stride: GEO_WIDTH,
+        sub_rays: config.rays_per_pixel(),
+    }
+}
+
+/// A step's ray count is a multiple of this: whole pixels, in whole workgroups of rays.
+fn ray_granule(config: &NgpConfig) -> u32 {
+    64 * config.rays_per_pixel()
 }
 
 /// The scene cube for a new run: the data's box, else the one the cameras look at.
@@ -166,7 +177,7 @@ impl NgpLearner {
         // The march's samples, encodings and density rows (the kept set's are a prefix).
         let marched_widest = (field.enc_width().max(GEO_WIDTH) as u64 * 4).max(32);
         let capacity = (kept_capacity as u64 * MARCH_ROOM).min(binding / marched_widest) as u32 / 256 * 256;
-        let max_rays = (kept_capacity / 2).max(64);
+        let max_rays = (kept_capacity / 2).max(ray_granule(&config));
         let m = capacity as u64;
         let s = kept_capacity as u64;
         let r = max_rays as u64;
@@ -458,6 +469,7 @@ impl NgpLearner {
             image,
             key: rng::step_key(c.seed, t),
             n_images: self.n_images,
+            sub: c.supersample,
             ..Default::default()
         };
         let q = &self.ctx.queue;
@@ -582,7 +594,8 @@ impl NgpLearner {
         let marched_per_ray = (marched.n_samples as f64 / rays).max(1.0);
         let n = (self.config.samples_per_step as f64 / kept_per_ray)
             .min(self.capacity as f64 / (CAPACITY_SLACK * marched_per_ray));
-        self.n_rays = (n as u32).clamp(64, self.max_rays) / 64 * 64;
+        let granule = ray_granule(&self.config);
+        self.n_rays = (n as u32).clamp(granule, self.max_rays) / granule * granule;
     }
 
     /// The occupancy grid's state, for a checkpoint.
@@ -671,7 +684,8 @@ impl NgpPass {
 
 fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
     // Until the first measurement: a guess of 64 samples a ray.
-    (config.samples_per_step / 64).clamp(64, max_rays) / 64 * 64
+    let granule = ray_granule(config);
+    (config.samples_per_step / 64).clamp(granule, max_rays) / granule * granule
 }
 
 impl PointChunks {
