@@ -1,4 +1,4 @@
-// Volume rendering over packed ray ranges (the ngp pipeline), one invocation per ray, with
+// Volume rendering over packed ray ranges (the ngp pipeline), one invocation per pixel, with
 // early ray termination as in instant-ngp:
 //   sigma_i = act(sigma_hat_i),  a_i = 1 - exp(-sigma_i dt_i),  T_i = prod_{j<i} (1 - a_j),
 //   w_i = T_i a_i,  C = sum_{i<N} w_i c_i + T_N bg,

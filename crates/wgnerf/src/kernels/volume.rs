@@ -116,7 +116,8 @@ pub struct TrainBuffers<'a> {
     pub d_rgb: &'a wgpu::Buffer,
     /// Written: every slot (at least `loss_slots(max_rays)`); their sum is the batch's loss.
     pub loss_partials: &'a wgpu::Buffer,
-    /// Written: per ray, the samples marched before termination (0 for a dropped ray).
+    /// Written: per ray, the samples marched before termination (0 for the rays of a pixel
+    /// with a dropped ray).
     pub ray_used: &'a wgpu::Buffer,
 }
 
