@@ -48,6 +48,22 @@ fn initial(config: &NgpConfig) -> TrainState {
     TrainState { step: 0, params, m: vec![0.0; n], v: vec![0.0; n] }
 }
 
+/// A learner from the initial state after `steps` steps.
+fn trained(
+    ctx: &Arc<GpuContext>,
+    config: &NgpConfig,
+    cams: &[Camera],
+    refs: &[&[u8]],
+    steps: u32,
+) -> NgpLearner {
+    let mut learner =
+        NgpLearner::new(ctx.clone(), config.clone(), cams, refs, &initial(config), None).unwrap();
+    for _ in 0..steps {
+        learner.step().unwrap();
+    }
+    learner
+}
+
 fn f64s(v: &[f32]) -> Vec<f64> {
     v.iter().map(|&x| x as f64).collect()
 }
@@ -182,11 +198,7 @@ fn ngp_step_matches_reference() {
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = tiny_config(r.next_u64() as u32, &cams);
     let ctx = context();
-    let mut warm =
-        NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &initial(&config), None).unwrap();
-    for _ in 0..2 {
-        warm.step().unwrap();
-    }
+    let mut warm = trained(&ctx, &config, &cams, &refs, 2);
     let ck = warm.checkpoint().unwrap();
     drop(warm);
     let occ = ck.occupancy.unwrap();
@@ -280,11 +292,7 @@ fn ngp_checkpoint_round_trip() {
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = tiny_config(r.next_u64() as u32, &cams);
     let ctx = context();
-    let mut learner =
-        NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &initial(&config), None).unwrap();
-    for _ in 0..3 {
-        learner.step().unwrap();
-    }
+    let mut learner = trained(&ctx, &config, &cams, &refs, 3);
     let ck = learner.checkpoint().unwrap();
     let occ = ck.occupancy.as_ref().expect("an ngp checkpoint holds its occupancy grid");
     let cells = config.occupancy_res.pow(3) as usize;
@@ -353,11 +361,7 @@ fn supersampled_render_is_the_same_in_any_tiling() {
         samples_per_step = 1 << 15,
     );
     let ctx = context();
-    let mut learner =
-        NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &initial(&config), None).unwrap();
-    for _ in 0..3 {
-        learner.step().unwrap();
-    }
+    let mut learner = trained(&ctx, &config, &cams, &refs, 3);
     let ck = learner.checkpoint().unwrap();
     let sixteen_pixels = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(64));
     let whole = Model::from_checkpoint(ctx.clone(), &ck, sixteen_pixels).unwrap();
