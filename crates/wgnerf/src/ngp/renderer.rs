@@ -252,9 +252,8 @@ impl NgpRenderer {
             let words: Vec<u32> = ctx.read(&self.readback, 0, (t * 7) as usize)?;
             let retried = retry.len();
             for (i, &p) in pixels.iter().enumerate() {
-                let rays =
-                    (0..per_pixel as usize).map(|j| (t * 5) as usize + 2 * (i * per_pixel as usize + j));
-                if rays.into_iter().any(|w| words[w] == DROPPED) {
+                let ranges = &words[(t * 5) as usize + 2 * i * per_pixel as usize..];
+                if (0..per_pixel as usize).any(|j| ranges[2 * j] == DROPPED) {
                     if k == 1 {
                         return Err(Error::Gpu(format!(
                             "the rays of pixel {p} do not fit {} samples",
