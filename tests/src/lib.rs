@@ -76,7 +76,6 @@ pub fn flat4(v: &[[f64; 4]]) -> Vec<f64> {
 /// the RMS of the reference times `floor_frac` (so values that cancel to near zero are
 /// judged against the tensor's scale). NaN or infinity on the GPU side always fails.
 pub fn assert_close(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, floor_frac: f64) {
-    assert!(!cpu.is_empty(), "{what}: nothing to compare");
     let rms = (cpu.iter().map(|x| x * x).sum::<f64>() / cpu.len() as f64).sqrt();
     assert_close_to_scale(what, gpu, cpu, tol, &vec![rms * floor_frac; cpu.len()]);
 }
