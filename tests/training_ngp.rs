@@ -6,10 +6,10 @@ use std::sync::Arc;
 
 use wgnerf::camera::Camera;
 use wgnerf::checkpoint::{Checkpoint, OccupancyState};
-use wgnerf::cpu::ngp_step::{occupancy_update, train_rays, train_step};
+use wgnerf::cpu::ngp_step::{occupancy_update, train_rays, train_step, Kink, NgpStep};
 use wgnerf::cpu::occupancy::{bits as occupancy_bits, threshold};
 use wgnerf::cpu::step::State;
-use wgnerf::estimator::{visible_cells, SceneCube};
+use wgnerf::estimator::{visible_cells, SceneCube, UPDATE_EVERY};
 use wgnerf::gpu::GpuContext;
 use wgnerf::kernels::hash_grid::HashGridConfig;
 use wgnerf::model::{Model, ModelConfig, RenderOptions};
@@ -81,8 +81,30 @@ fn assert_bits(got: &[u32], want: &[u32], density: &[f32], thr: f32, tol: f32) {
     }
 }
 
+/// The most units near a ReLU's kink a judged step may have: the GPU may take any subset of
+/// them on the other side, and the test tries each subset with the reference (one flipped unit
+/// moved the hash grid's gradient by 2e-3).
+const MAX_KINKS: usize = 4;
+
+/// The first of `steps` that `check_step` can judge, checked.
+fn check_a_step(
+    ctx: &Arc<GpuContext>,
+    config: &NgpConfig,
+    cams: &[Camera],
+    refs: &[&[u8]],
+    params: &[f32],
+    occ: &OccupancyState,
+    steps: impl Iterator<Item = u32>,
+) {
+    let tried: Vec<u32> = steps.take(16).collect();
+    let judged = tried.iter().find(|&&step| check_step(ctx, config, cams, refs, params, occ, step));
+    assert!(judged.is_some(), "steps {tried:?} all put too many units at a ReLU's kink: a test of nothing");
+}
+
 /// One GPU step at `step` from `params` (Adam's moments zero, so the hash grid's gradient,
 /// which Adam zeroes after using it, reads off m) and the warm grid `occ`, against the CPU.
+/// False, after the checks of the grid, the rays and the loss, where more than `MAX_KINKS`
+/// hidden units lie near their kink.
 fn check_step(
     ctx: &Arc<GpuContext>,
     config: &NgpConfig,
@@ -91,7 +113,7 @@ fn check_step(
     params: &[f32],
     occ: &OccupancyState,
     step: u32,
-) {
+) -> bool {
     let field = FieldLayout::new(config).unwrap();
     let n = params.len();
     let state = TrainState { step, params: params.to_vec(), m: vec![0.0; n], v: vec![0.0; n] };
@@ -138,9 +160,14 @@ fn check_step(
         1e-4,
         1e-2,
     );
-    let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
-    let want = train_step(config, &field, &gpu_rays, &targets, &occ_after.bits, learner.capacity(), &mut cpu)
-        .unwrap();
+    let capacity = learner.capacity();
+    let reference = |flipped: &[Kink]| {
+        let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
+        let want =
+            train_step(config, &field, &gpu_rays, &targets, &occ_after.bits, capacity, flipped, &mut cpu);
+        (want.unwrap(), cpu)
+    };
+    let (mut want, mut cpu) = reference(&[]);
     assert_eq!(batch.n_samples, want.n_samples, "the march packed another sample set");
     // The field trained on the samples the rays visit (the gradient below tells whether they
     // were the right ones: the reference trains on all of them).
@@ -150,6 +177,9 @@ fn check_step(
     assert!(want.n_samples > 1000, "only {} samples: a test of nothing", want.n_samples);
     // A sum of f32 partials (measured about 2e-7).
     assert_close("loss", &[loss as f32], &[want.loss], 1e-4, 0.0);
+    if want.kinks.len() > MAX_KINKS {
+        return false;
+    }
 
     // The gradient: the MLPs' from the buffer, the hash grid's from m = (1 - beta1) g.
     let grid = field.range("hash_grid").span();
@@ -159,11 +189,26 @@ fn check_step(
     for i in grid {
         gpu_grad[i] = after.m[i] / one_minus_b1;
     }
-    for name in ["hash_grid", "density_mlp", "colour_mlp"] {
-        let r = field.range(name).span();
-        // The hash grid's is scatter-added with float atomics (any order): f32 rounding of sums
-        // over thousands of samples, about 1e-6 here, the MLPs' a few 1e-7.
-        let err = norm_rel_err(&gpu_grad[r.clone()], &want.grad[r]);
+    // The hash grid's is scatter-added with float atomics (any order): f32 rounding of sums
+    // over thousands of samples, about 1e-6 here, the MLPs' a few 1e-7.
+    let errors = |want: &NgpStep| {
+        ["hash_grid", "density_mlp", "colour_mlp"].map(|name| {
+            let r = field.range(name).span();
+            (name, norm_rel_err(&gpu_grad[r.clone()], &want.grad[r]))
+        })
+    };
+    let worst = |want: &NgpStep| errors(want).iter().map(|e| e.1).fold(0.0, f64::max);
+    // Judged against the reference that flips the subset of the kinks nearest to the GPU.
+    let kinks = want.kinks.clone();
+    for subset in 1..1u32 << kinks.len() {
+        let flipped: Vec<Kink> =
+            (0..kinks.len()).filter(|b| subset >> b & 1 == 1).map(|b| kinks[b]).collect();
+        let other = reference(&flipped);
+        if worst(&other.0) < worst(&want) {
+            (want, cpu) = other;
+        }
+    }
+    for (name, err) in errors(&want) {
         assert!(err < 1e-4, "{name}: gradient differs from the reference step: |dg|/|g| = {err:e}");
     }
 
@@ -186,11 +231,12 @@ fn check_step(
     assert_close("adam m", &after.m, &cpu.m, 1e-3, 0.1);
     // v holds g^2: the gradient's error doubled.
     assert_close("adam v", &after.v, &cpu.v, 2e-3, 0.1);
+    true
 }
 
 /// A step without and one with an occupancy update, both at later step numbers (the learning
-/// rate's decay and Adam's bias corrections matter), from a grid and parameters a few real
-/// steps produced.
+/// rate's decay and Adam's bias corrections matter; the first such step no sample puts at a
+/// ReLU's kink), from a grid and parameters a few real steps produced.
 #[test]
 fn ngp_step_matches_reference() {
     let mut r = rng("ngp_step");
@@ -202,14 +248,14 @@ fn ngp_step_matches_reference() {
     let ck = warm.checkpoint().unwrap();
     drop(warm);
     let occ = ck.occupancy.unwrap();
-    for step in [7, 16] {
-        check_step(&ctx, &config, &cams, &refs, &ck.state.params, &occ, step);
-    }
+    let p = &ck.state.params;
+    check_a_step(&ctx, &config, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
+    check_a_step(&ctx, &config, &cams, &refs, p, &occ, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
     // Supersampled: 2 × 2 rays a pixel, the loss on their mean (the first step's 256 rays,
     // whole workgroups of pixels, need room for their samples).
     let ss =
         wgnerf_tests::with!(config.clone(), supersample = 2, samples_per_step = 4 * config.samples_per_step);
-    check_step(&ctx, &ss, &cams, &refs, &ck.state.params, &occ, 7);
+    check_a_step(&ctx, &ss, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
 }
 
 fn occupied(bits: &[u32]) -> u32 {

@@ -81,11 +81,14 @@ impl Layout {
 /// The samples of dense `x` with a hidden pre-activation below 1e-4 of the magnitude of its
 /// terms (the GPU's error in the activations reached 3e-7 of it over 10 runs of every spec).
 fn near_kink(spec: &MlpSpec, params: &[f64], x: &[f64]) -> Vec<usize> {
-    let f = reference::forward_with_pre_activations(spec, params, x);
     let aw = spec.acts_width() as usize;
-    (0..x.len() / spec.n_in as usize)
-        .filter(|s| (s * aw..(s + 1) * aw).any(|j| f.pre[j].abs() < 1e-4 * f.pre_terms[j]))
-        .collect()
+    let mut samples: Vec<usize> = reference::forward_with_pre_activations(spec, params, x)
+        .near_kinks(1e-4)
+        .iter()
+        .map(|j| j / aw)
+        .collect();
+    samples.dedup();
+    samples
 }
 
 /// One spec's buffers and wiring.

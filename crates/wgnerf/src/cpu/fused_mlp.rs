@@ -75,6 +75,23 @@ pub fn forward_with_pre_activations(spec: &MlpSpec, params: &[f64], x: &[f64]) -
     Forward { pre, pre_terms, acts, y }
 }
 
+impl Forward {
+    /// Indices (into `pre` and `acts`) of the hidden units whose |pre-activation| is below
+    /// `margin` times its terms' magnitude: f32 rounding on the order of that magnitude may
+    /// put them on either side of the ReLU's kink.
+    pub fn near_kinks(&self, margin: f64) -> Vec<usize> {
+        (0..self.pre.len()).filter(|&j| self.pre[j].abs() < margin * self.pre_terms[j]).collect()
+    }
+}
+
+/// `acts` with the ReLU of each unit in `units` taken on its other side in the backward (its
+/// value moves by at most the unit's own, tiny, pre-activation).
+pub fn flip_relus(acts: &mut [f64], units: impl IntoIterator<Item = usize>) {
+    for j in units {
+        acts[j] = if acts[j] > 0.0 { 0.0 } else { f64::MIN_POSITIVE };
+    }
+}
+
 /// (dz, dx) from the output gradient `dy` (after the activation): every layer's
 /// pre-activation gradient and the gradient of every input.
 pub fn backward(spec: &MlpSpec, params: &[f64], acts: &[f64], y: &[f64], dy: &[f64]) -> (Vec<f64>, Vec<f64>) {

@@ -45,6 +45,18 @@ pub fn train_rays(
     (out, targets)
 }
 
+/// How near its ReLU's kink a hidden unit lies, relative to the magnitude of its terms, for
+/// `NgpStep::kinks` to list it: the GPU's f32 rounding reaches a few 1e-7 of that magnitude.
+pub const KINK_MARGIN: f64 = 1e-6;
+
+/// A hidden unit of one sample in one of the field's MLPs: an index into that MLP's
+/// activations (sample × acts width + column).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kink {
+    Density(usize),
+    Colour(usize),
+}
+
 /// What a step computed.
 #[derive(Clone, Debug)]
 pub struct NgpStep {
@@ -54,6 +66,9 @@ pub struct NgpStep {
     pub grad: Vec<f64>,
     pub ranges: Vec<[u32; 2]>,
     pub n_samples: u32,
+    /// The units within `KINK_MARGIN` of their kink: the GPU may take any of them on the other
+    /// side, as the reference does for those passed to it as `flipped`.
+    pub kinks: Vec<Kink>,
 }
 
 /// The density pre-activation σ̂ (column 0 of the density MLP) at unit positions `points`.
@@ -83,6 +98,7 @@ pub fn occupancy_update(
 
 /// Runs step `state.step` on `rays` (the layout of `train_rays`) with occupancy `bits` into
 /// `capacity` packed samples, and advances `state` (Adam over `FieldLayout::adam_groups`).
+/// The backward takes the ReLUs of the units in `flipped` on their other side.
 #[allow(clippy::too_many_arguments)]
 pub fn train_step(
     config: &NgpConfig,
@@ -91,6 +107,7 @@ pub fn train_step(
     targets: &[[f64; 4]],
     bits: &[u32],
     capacity: u32,
+    flipped: &[Kink],
     state: &mut State,
 ) -> Result<NgpStep> {
     let t = state.step;
@@ -124,15 +141,33 @@ pub fn train_step(
         field.range("colour_mlp").span(),
     );
     let enc = hash_grid::forward(&field.grid, &p[grid_r.clone()], &points);
-    let (d_acts, d_y) = fused_mlp::forward(&field.density, &p[dens_r.clone()], &enc);
+    let dens = fused_mlp::forward_with_pre_activations(&field.density, &p[dens_r.clone()], &enc);
     let (gf, gw) = (GEO_FEATURES as usize, GEO_WIDTH as usize);
     let mut geo = vec![0.0; n * gw];
     for i in 0..n {
-        geo[i * gw..][..gf].copy_from_slice(&d_y[i * gf..][..gf]);
+        geo[i * gw..][..gf].copy_from_slice(&dens.y[i * gf..][..gf]);
         let sh = spherical_harmonics::encode([0, 1, 2].map(|a| packed[i][1][a] as f64));
         geo[i * gw + gf..][..gw - gf].copy_from_slice(&sh);
     }
-    let (c_acts, rgb) = fused_mlp::forward(&field.colour, &p[col_r.clone()], &geo);
+    let col = fused_mlp::forward_with_pre_activations(&field.colour, &p[col_r.clone()], &geo);
+    let kinks: Vec<Kink> = (dens.near_kinks(KINK_MARGIN).into_iter().map(Kink::Density))
+        .chain(col.near_kinks(KINK_MARGIN).into_iter().map(Kink::Colour))
+        .collect();
+    let (mut d_acts, d_y, mut c_acts, rgb) = (dens.acts, dens.y, col.acts, col.y);
+    fused_mlp::flip_relus(
+        &mut d_acts,
+        flipped.iter().filter_map(|k| match k {
+            Kink::Density(j) => Some(*j),
+            Kink::Colour(_) => None,
+        }),
+    );
+    fused_mlp::flip_relus(
+        &mut c_acts,
+        flipped.iter().filter_map(|k| match k {
+            Kink::Colour(j) => Some(*j),
+            Kink::Density(_) => None,
+        }),
+    );
 
     // Volume rendering, loss and its backward.
     let samples = volume::Samples {
@@ -184,5 +219,5 @@ pub fn train_step(
         &groups,
     );
     state.step += 1;
-    Ok(NgpStep { loss: vol.loss, grad, ranges, n_samples })
+    Ok(NgpStep { loss: vol.loss, grad, ranges, n_samples, kinks })
 }
