@@ -64,7 +64,10 @@ fn check_step(sample_from: SampleFrom) {
         assert!((got - want).abs() <= 1e-3 * lr, "param {i}: update {got} vs reference {want}");
     }
     assert!(ambiguous < want_grad.len() / 4, "{ambiguous} parameters with tiny gradients");
-    assert_close("adam m", &after.m, &cpu.m, 1e-4, 0.1);
+    // From zero moments m is (1 - beta1) g, and an element of g sums 3200 samples' terms that
+    // may cancel: judged on the tensor's scale (the worst over 100 runs was 4.6e-5 of its rms;
+    // at a tenth of it, 3 runs in 100 failed).
+    assert_close("adam m", &after.m, &cpu.m, 2e-4, 1.0);
     // v holds g^2: the f32 gradient's error (summed over chunks and slices), doubled.
     assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
 }
