@@ -3,8 +3,9 @@
 //!
 //! The backward pass scatter-adds into `grad` with float atomics built from compare-exchange
 //! loops, so the order in which contributions to one entry are summed depends on scheduling:
-//! gradients (and hence a resumed run) match an uninterrupted run within float tolerance,
-//! not bit for bit.
+//! gradients match an uninterrupted run's to rounding, not bit for bit (and a resumed run,
+//! through Adam's amplification of sums that nearly cancel, now and then parts from it in a
+//! few hundred parameters).
 
 use serde::{Deserialize, Serialize};
 
