@@ -9,8 +9,12 @@
 // sample i taken as the forward total minus the running prefix. `render` is the forward on a
 // constant background, with the opacity and the expected z-depth. A pixel is the mean of its
 // `sub_rays` consecutive rays (supersampling; 1 for a ray a pixel): an invocation renders a
-// pixel, the loss is taken on the mean, and each ray gets its share of dL/dC. Needs the
-// `chunk.wgsl` and `batch.wgsl` preludes.
+// pixel, the loss is taken on the mean, and each ray gets its share of dL/dC. Training may
+// add mip-NeRF 360's distortion loss of every ray, `distortion` times
+//   sum_{i,j} w_i w_j |t_i - t_j| + 1/3 sum_i w_i^2 dt_i
+// over its used samples, averaged over the rays: it pulls a ray's weights together, against
+// floaters. Its gradient is added; the loss slots keep the photometric loss alone (the batch's
+// PSNR is read from it). Needs the `chunk.wgsl` and `batch.wgsl` preludes.
 
 struct Volume {
     sigma_col: u32,          // column of sigma_hat in a `geo` row
@@ -22,6 +26,7 @@ struct Volume {
     seed: u32,
     step: u32,
     sub_rays: u32,           // rays per pixel, at most MAX_SUB_RAYS
+    distortion: f32,         // train: the distortion loss's weight per unit of t (0: none)
 }
 
 override WG: u32;         // invocations per workgroup (the host's indirect group size)
@@ -110,24 +115,33 @@ fn density_derivative(sh: f32) -> f32 {
 struct March {
     fg: vec3<f32>,  // sum_i w_i c_i
     trans: f32,     // T_N
-    depth_t: f32,   // sum_i w_i t_i
+    depth_t: f32,   // sum_i w_i t_i (with depth or distortion)
     used: u32,      // N
+    w_sum: f32,     // sum_i w_i (with distortion)
+    dist: f32,      // the distortion sum, unweighted (with distortion)
 }
 
 // T is exp of the summed optical depth rather than a running product: the product's
 // rounding (and exp's bias) would compound over hundreds of samples.
-fn march(first: u32, count: u32, with_depth: bool) -> March {
-    var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
+fn march(first: u32, count: u32, with_depth: bool, with_distortion: bool) -> March {
+    var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u, 0.0, 0.0);
     var optical = 0.0;
     for (; m.used < count; m.used++) {
         if (m.trans < prm.min_transmittance) {
             break;
         }
         let s = first + m.used;
-        let tau = density(sigma_hat(s)) * samples[2u * s + 1u].w;
+        let dt = samples[2u * s + 1u].w;
+        let tau = density(sigma_hat(s)) * dt;
         let w = m.trans * one_minus_exp_neg(tau);
         m.fg += w * rgb[s].xyz;
-        if (with_depth) {
+        if (with_distortion) {
+            // Against the samples before: 2 w_i sum_{j<i} w_j (t_i - t_j), and i with itself.
+            let t = samples[2u * s].w;
+            m.dist += 2.0 * w * (t * m.w_sum - m.depth_t) + w * w * dt / 3.0;
+            m.w_sum += w;
+            m.depth_t += w * t;
+        } else if (with_depth) {
             m.depth_t += w * samples[2u * s].w;
         }
         optical += tau;
@@ -185,7 +199,7 @@ fn train_pixel(pixel: u32) -> f32 {
             ray_used[ray] = 0u;
             continue;
         }
-        marches[j] = march(range.x, range.y, false);
+        marches[j] = march(range.x, range.y, false, prm.distortion != 0.0);
         ray_used[ray] = marches[j].used;
         fg += marches[j].fg;
         trans_sum += marches[j].trans;
@@ -218,6 +232,14 @@ fn backward_ray(ray: u32, m: March, g: vec3<f32>, bg: vec3<f32>) {
     // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg (d w_i/d tau_i = T_{i+1},
     // d w_j/d tau_i = -w_j for j > i, d T_N/d tau_i = -T_N).
     let end = m.trans * bg;
+    // The distortion loss D of this ray (weight `lambda`) through its weights likewise:
+    // dD/dw_i = 2 (t_i (2 W_<i - W) + S - 2 S_<i) + 2/3 w_i dt_i, with W = sum w and
+    // S = sum w t, and sum_j w_j dD/dw_j = 2 D (D is quadratic in w) gives the suffix.
+    let lambda = prm.distortion / f32(batch.n_rays);
+    let wd_total = 2.0 * m.dist;
+    var w_prefix = 0.0;
+    var wt_prefix = 0.0;
+    var wd_prefix = 0.0;
     var trans = 1.0;
     var optical = 0.0;
     var prefix = vec3<f32>(0.0);
@@ -231,7 +253,15 @@ fn backward_ray(ray: u32, m: March, g: vec3<f32>, bg: vec3<f32>) {
         optical += tau;
         let next = exp(-optical);
         prefix += w * c;
-        let d_tau = dot(g, next * c - (m.fg - prefix) - end);
+        var d_tau = dot(g, next * c - (m.fg - prefix) - end);
+        if (lambda != 0.0) {
+            let t = samples[2u * s].w;
+            let d_w = 2.0 * (t * (2.0 * w_prefix - m.w_sum) + m.depth_t - 2.0 * wt_prefix) + 2.0 / 3.0 * w * dt;
+            w_prefix += w;
+            wt_prefix += w * t;
+            wd_prefix += w * d_w;
+            d_tau += lambda * (next * d_w - (wd_total - wd_prefix));
+        }
         out_scalar[s] = d_tau * dt * density_derivative(sh);
         out_vec[s] = vec4<f32>(w * g, 0.0);
         trans = next;
@@ -280,9 +310,9 @@ fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
     for (var j = 0u; j < k; j++) {
         let ray = pixel * k + j;
         let range = ray_ranges[ray];
-        var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u);
+        var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u, 0.0, 0.0);
         if (range.x != DROPPED) {
-            m = march(range.x, range.y, true);
+            m = march(range.x, range.y, true, false);
         }
         // t runs along the unit direction; z-depth is t / |d| (d has camera z-depth 1).
         depth += m.depth_t / per_ray[2u * ray].w;

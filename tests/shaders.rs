@@ -231,6 +231,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(VolumeGpu, seed),
         offset_of!(VolumeGpu, step),
         offset_of!(VolumeGpu, sub_rays),
+        offset_of!(VolumeGpu, distortion),
     ];
     let volume_src = wgnerf::shaders::source("volume");
     wgnerf::shaders::check_mirror(&volume_src, "Volume", size_of::<VolumeGpu>(), &volume).unwrap();

@@ -263,6 +263,9 @@ fn ngp_step_matches_reference() {
     let ss =
         wgnerf_tests::with!(config.clone(), supersample = 2, samples_per_step = 4 * config.samples_per_step);
     check_a_step(&ctx, &ss, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
+    // With the distortion loss.
+    let dist = wgnerf_tests::with!(config.clone(), distortion_loss = 0.05);
+    check_a_step(&ctx, &dist, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
 }
 
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.

@@ -201,13 +201,14 @@ fn upload(sc: &Scene, r: &mut SplitMix64) -> Buffers {
     }
 }
 
-fn config(sc: &Scene, loss: Loss) -> VolumeConfig {
+fn config(sc: &Scene, loss: Loss, distortion: f32) -> VolumeConfig {
     VolumeConfig {
         activation: sc.act,
         loss,
         sigma_col: sc.sigma_col,
         geo_stride: sc.geo_stride,
         sub_rays: sc.sub,
+        distortion,
     }
 }
 
@@ -313,20 +314,21 @@ fn check_finite_differences(sc: &Scene, set: &TrainSettings, want: &reference::T
 fn training_matches_reference_and_finite_differences() {
     let ctx = ctx();
     let mut r = rng("volume train");
-    // (activation, loss, random background, (sigma column, geo stride), rays a pixel)
+    // (activation, loss, random background, (sigma column, geo stride), rays a pixel,
+    // distortion weight: on the scenes' t, about the photometric gradient's size)
     let combos = [
-        (Activation::Exp, Loss::L2, true, (0, 32), 4),
-        (Activation::Exp, Loss::Huber { delta: 0.1 }, false, (2, 7), 1),
-        (Activation::Relu, Loss::L2, false, (2, 7), 1),
-        (Activation::Relu, Loss::Huber { delta: 0.05 }, true, (0, 32), 3),
+        (Activation::Exp, Loss::L2, true, (0, 32), 4, 0.3),
+        (Activation::Exp, Loss::Huber { delta: 0.1 }, false, (2, 7), 1, 0.0),
+        (Activation::Relu, Loss::L2, false, (2, 7), 1, 1.0),
+        (Activation::Relu, Loss::Huber { delta: 0.05 }, true, (0, 32), 3, 0.3),
     ];
-    for (i, &(act, loss, random, (col, stride), sub)) in combos.iter().enumerate() {
+    for (i, &(act, loss, random, (col, stride), sub, distortion)) in combos.iter().enumerate() {
         let sc = scene(&mut r, act, sub, 156, col, stride);
         let long = sc.ranges.iter().filter(|g| g[0] != DROPPED && g[1] > 300).count();
         let bufs = upload(&sc, &mut r);
         let n = sc.samples.dt.len();
         let out = train_out(n, sc.ranges.len());
-        let volume = Volume::new(ctx, &config(&sc, loss)).unwrap();
+        let volume = Volume::new(ctx, &config(&sc, loss, distortion)).unwrap();
         let background = if random {
             Background::Random { seed: r.next_u64() as u32 }
         } else {
@@ -341,9 +343,21 @@ fn training_matches_reference_and_finite_differences() {
             background,
             step,
             sub_rays: sub,
+            distortion: distortion as f64,
         };
         let want = reference::train(&sc.samples, &set, &sc.ranges, &sc.targets);
-        let what = format!("{act:?} {loss:?} {background:?} {sub} rays a pixel");
+        let what = format!("{act:?} {loss:?} {background:?} {sub} rays a pixel, distortion {distortion}");
+        if distortion > 0.0 {
+            let without = reference::train(
+                &sc.samples,
+                &TrainSettings { distortion: 0.0, ..set },
+                &sc.ranges,
+                &sc.targets,
+            );
+            let moved = wgnerf_tests::norm_rel_err(&wgnerf_tests::as_f32(&without.d_sigma), &want.d_sigma);
+            assert!(moved > 0.05, "{what}: the distortion loss moved d_sigma by only {moved:e}");
+            assert_eq!(without.loss, want.loss, "{what}: the distortion loss is not in the loss slots");
+        }
         let terminated = (0..sc.ranges.len()).filter(|&k| want.used[k] < sc.ranges[k][1]).count();
         assert!(long > 0 && terminated > 10, "{what}: {long} long rays, {terminated} terminated");
 
@@ -385,7 +399,7 @@ fn random_background_matches_the_host_bit_for_bit() {
         .collect();
     let bufs = upload(&sc, &mut r);
     let out = train_out(sc.samples.dt.len(), n_rays);
-    let volume = Volume::new(ctx, &config(&sc, Loss::L2)).unwrap();
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0)).unwrap();
     let bind = bind_train(&volume, &bufs, &out);
     let loss_at = |step: u32| -> Vec<f32> {
         volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Random { seed }, step);
@@ -414,7 +428,7 @@ fn check_render(r: &mut SplitMix64, sub: u32) {
     let n_pixels = n_rays / sub as usize;
     let color = ctx.storage("color", n_pixels as u64 * 16);
     let depth = ctx.storage("depth", n_pixels as u64 * 4);
-    let volume = Volume::new(ctx, &config(&sc, Loss::L2)).unwrap();
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0)).unwrap();
     let bg = [0; 3].map(|_| r.next_f64() as f32);
     volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
     let bind = volume.bind_render(

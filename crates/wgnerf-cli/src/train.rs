@@ -125,11 +125,15 @@ pub struct Settings {
     /// training and renders [1].
     #[arg(long)]
     pub supersample: Option<u32>,
+    /// ngp: weight of the distortion loss (mip-NeRF 360's; distances in scene-cube
+    /// diagonals), which pulls a ray's weights together against floaters [0].
+    #[arg(long, allow_negative_numbers = true)]
+    pub distortion_loss: Option<f32>,
     /// ngp: the photometric loss, l2 or huber [l2].
     #[arg(long, value_parser = ["l2", "huber"])]
     pub loss: Option<String>,
     /// ngp: L2 weight decay of the MLP weights [1e-6].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub weight_decay: Option<f64>,
     /// seed: rays per step [4096; built-in scene: 1024].
     #[arg(long)]
@@ -217,6 +221,7 @@ const SETTINGS: &[(&str, &str, OnResume, For)] = &[
     ("occupancy_res", "/model/occupancy_res", OnResume::Keep, For::Ngp),
     ("steps_per_diagonal", "/model/steps_per_diagonal", OnResume::Keep, For::Ngp),
     ("supersample", "/model/supersample", OnResume::Keep, For::Ngp),
+    ("distortion_loss", "/model/distortion_loss", OnResume::Keep, For::Ngp),
     ("loss", "/model/loss", OnResume::Keep, For::Ngp),
     ("weight_decay", "/model/weight_decay", OnResume::Keep, For::Ngp),
     ("batch_rays", "/model/batch_rays", OnResume::Keep, For::Seed),
@@ -306,6 +311,11 @@ impl Settings {
         }
         if let Some(w) = self.weight_decay.filter(|w| !(w.is_finite() && *w >= 0.0)) {
             return Err(Error::config(format!("{origin}--weight-decay {w}: must be a finite number >= 0")));
+        }
+        if let Some(w) = self.distortion_loss.filter(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(Error::config(format!(
+                "{origin}--distortion-loss {w}: must be a finite number >= 0"
+            )));
         }
         if let Some(f) = self.sample_from.as_deref().filter(|f| !["single", "all"].contains(f)) {
             return Err(Error::config(format!("{origin}--sample-from {f}: must be single or all")));

@@ -76,7 +76,12 @@ impl SceneCube {
 
     /// The march step for `steps_per_diagonal` steps along the diagonal, world units.
     pub fn dt(&self, steps_per_diagonal: u32) -> f32 {
-        (3f64.sqrt() * self.size as f64 / steps_per_diagonal as f64) as f32
+        (self.diagonal() / steps_per_diagonal as f64) as f32
+    }
+
+    /// The cube's diagonal.
+    pub fn diagonal(&self) -> f64 {
+        3f64.sqrt() * self.size as f64
     }
 
     /// Pixels the cube's side spans at its centre in the median of `cams` (None without a

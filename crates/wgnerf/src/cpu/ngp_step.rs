@@ -190,6 +190,7 @@ pub fn train_step(
         },
         step: t,
         sub_rays: config.rays_per_pixel(),
+        distortion: config.distortion_loss as f64 / cube.diagonal(),
     };
     let vol = volume::train(&samples, &set, &ranges, targets);
 

@@ -41,13 +41,17 @@ pub struct March {
     pub depth_t: f64,
     /// N, the samples before termination.
     pub used: u32,
+    /// sum_{i,j<N} w_i w_j |t_i - t_j| + 1/3 sum_{i<N} w_i^2 dt_i: the distortion loss,
+    /// unweighted.
+    pub distortion: f64,
 }
 
 /// The march over `count` samples from `first`, stopping before the first sample whose
 /// transmittance is below `min_transmittance`.
 pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, count: u32) -> March {
-    let mut m = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 };
+    let mut m = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0, distortion: 0.0 };
     let mut optical = 0.0;
+    let mut weights = Vec::new();
     while m.used < count && m.trans >= min_transmittance {
         let i = (first + m.used) as usize;
         let tau = density(act, s.sigma_hat[i]) * s.dt[i];
@@ -56,9 +60,17 @@ pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, c
             m.fg[k] += w * s.rgb[i][k];
         }
         m.depth_t += w * s.t[i];
+        weights.push((w, i));
         optical += tau;
         m.trans = (-optical).exp();
         m.used += 1;
+    }
+    // The definition, every pair (the shader's running sums are another way to it).
+    for &(wi, i) in &weights {
+        for &(wj, j) in &weights {
+            m.distortion += wi * wj * (s.t[i] - s.t[j]).abs();
+        }
+        m.distortion += wi * wi * s.dt[i] / 3.0;
     }
     m
 }
@@ -131,6 +143,8 @@ pub struct TrainSettings {
     pub step: u32,
     /// Rays a pixel has, consecutive.
     pub sub_rays: u32,
+    /// The distortion loss's weight per unit of t, averaged over the rays (0: none).
+    pub distortion: f64,
 }
 
 /// One pixel's marches, background, colour (the mean of its rays') and target on the
@@ -163,7 +177,8 @@ fn pixel_colour(
     Some(Pixel { marches, bg, color, target })
 }
 
-/// The loss of pixel `pixel` alone (0 if a ray of it was dropped), for finite differences.
+/// What the backward differentiates for pixel `pixel` alone: its loss and its rays'
+/// distortion loss (0 if a ray of it was dropped), for finite differences.
 pub fn pixel_loss_of(
     s: &Samples,
     set: &TrainSettings,
@@ -172,8 +187,12 @@ pub fn pixel_loss_of(
     pixel: usize,
 ) -> f64 {
     let n_pixels = (ranges.len() / set.sub_rays as usize) as u32;
+    let lambda = set.distortion / ranges.len() as f64;
     match pixel_colour(s, set, ranges, targets[pixel], pixel) {
-        Some(p) => pixel_loss(set.loss, p.color, p.target, n_pixels).0,
+        Some(p) => {
+            pixel_loss(set.loss, p.color, p.target, n_pixels).0
+                + lambda * p.marches.iter().map(|m| m.distortion).sum::<f64>()
+        }
         None => 0.0,
     }
 }
@@ -207,9 +226,10 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
             let ray = pixel * k + j;
             let range = ranges[ray];
             out.used[ray] = m.used;
+            let dist = distortion_backward(s, set, range[0], m.used, ranges.len());
             // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg, the sum as total - prefix.
             let (mut trans, mut optical, mut prefix) = (1.0, 0.0, [0.0; 3]);
-            for i in (range[0]..range[0] + m.used).map(|i| i as usize) {
+            for (q, i) in (range[0]..range[0] + m.used).map(|i| i as usize).enumerate() {
                 let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
                 let w = trans * -(-tau).exp_m1();
                 optical += tau;
@@ -222,6 +242,8 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
                     terms += g_terms[q]
                         * (next * c[q].abs() + m.fg[q].abs() + prefix[q].abs() + m.trans * bg[q].abs());
                 }
+                d_tau += dist.d_tau[q];
+                terms += dist.terms[q];
                 let d_tau_d_sigma_hat = s.dt[i] * density_derivative(set.activation, s.sigma_hat[i]);
                 out.d_sigma[i] = d_tau * d_tau_d_sigma_hat;
                 out.d_sigma_scale[i] = terms * d_tau_d_sigma_hat.abs();
@@ -232,6 +254,65 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
         }
     }
     out
+}
+
+/// The distortion loss's dL/dtau of a ray's `used` samples from `first`, and the magnitude
+/// of the terms the shader's running sums give it by.
+struct DistortionBackward {
+    d_tau: Vec<f64>,
+    terms: Vec<f64>,
+}
+
+fn distortion_backward(
+    s: &Samples,
+    set: &TrainSettings,
+    first: u32,
+    used: u32,
+    n_rays: usize,
+) -> DistortionBackward {
+    let lambda = set.distortion / n_rays as f64;
+    let idx: Vec<usize> = (first..first + used).map(|i| i as usize).collect();
+    let (mut w, mut next, mut optical) = (Vec::new(), Vec::new(), 0.0f64);
+    for &i in &idx {
+        let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
+        w.push((-optical).exp() * -(-tau).exp_m1());
+        optical += tau;
+        next.push((-optical).exp());
+    }
+    let n = idx.len();
+    // dD/dw_i = 2 sum_j w_j |t_i - t_j| + 2/3 w_i dt_i; d w_i/d tau_i = T_{i+1}, d w_j/d tau_i
+    // = -w_j for j > i.
+    let d_w: Vec<f64> = (0..n)
+        .map(|a| {
+            2.0 * (0..n).map(|b| w[b] * (s.t[idx[a]] - s.t[idx[b]]).abs()).sum::<f64>()
+                + 2.0 / 3.0 * w[a] * s.dt[idx[a]]
+        })
+        .collect();
+    let d_tau = (0..n)
+        .map(|a| lambda * (d_w[a] * next[a] - (a + 1..n).map(|b| d_w[b] * w[b]).sum::<f64>()))
+        .collect();
+    // The shader: t_i (2 W_<i - W) + S - 2 S_<i for the pairs, and the suffix as 2 D minus
+    // the prefix of w dD/dw.
+    let (total_w, total_s) = (w.iter().sum::<f64>(), (0..n).map(|a| w[a] * s.t[idx[a]]).sum::<f64>());
+    let (mut w_pre, mut s_pre) = (0.0, 0.0);
+    let mut d_w_terms = Vec::with_capacity(n);
+    for a in 0..n {
+        let t = s.t[idx[a]].abs();
+        d_w_terms.push(
+            2.0 * (t * (2.0 * w_pre + total_w) + total_s + 2.0 * s_pre) + 2.0 / 3.0 * w[a] * s.dt[idx[a]],
+        );
+        w_pre += w[a];
+        s_pre += w[a] * s.t[idx[a]];
+    }
+    let total: f64 = (0..n).map(|a| w[a] * d_w_terms[a]).sum();
+    let mut pre = 0.0;
+    let terms = (0..n)
+        .map(|a| {
+            pre += w[a] * d_w_terms[a];
+            lambda.abs() * (d_w_terms[a] * next[a] + total + pre)
+        })
+        .collect();
+    DistortionBackward { d_tau, terms }
 }
 
 /// The render entry: per pixel, the mean over its `sub_rays` rays of (rgb on `background`,
@@ -251,7 +332,7 @@ pub fn render(
         .zip(norms)
         .map(|(&range, &norm)| {
             let m = if range[0] == DROPPED {
-                March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 }
+                March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0, distortion: 0.0 }
             } else {
                 march(s, act, min_transmittance, range[0], range[1])
             };

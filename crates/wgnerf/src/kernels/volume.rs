@@ -79,6 +79,9 @@ pub struct VolumeConfig {
     /// Rays a pixel has, consecutive in the batch (1 to `MAX_SUB_RAYS`): a pixel's colour
     /// is their mean.
     pub sub_rays: u32,
+    /// Training: the weight of the distortion loss per unit of t (so a weight relative to
+    /// the scene's size divided by it), averaged over the rays; 0 for none.
+    pub distortion: f32,
 }
 
 /// Mirrors `struct Volume` in the shader.
@@ -94,6 +97,8 @@ pub struct VolumeGpu {
     pub seed: u32,
     pub step: u32,
     pub sub_rays: u32,
+    pub distortion: f32,
+    pub _pad: [u32; 3],
 }
 
 /// Buffers of the training entry; sample arrays are indexed by packed sample, ray arrays by
@@ -187,7 +192,13 @@ impl Volume {
         Ok(volume)
     }
 
-    fn params(&self, min_transmittance: f32, background: Background, step: u32) -> VolumeGpu {
+    fn params(
+        &self,
+        min_transmittance: f32,
+        background: Background,
+        step: u32,
+        distortion: f32,
+    ) -> VolumeGpu {
         let (rgb, random, seed) = match background {
             Background::Constant(c) => (c, 0, 0),
             Background::Random { seed } => ([0.0; 3], 1, seed),
@@ -202,19 +213,21 @@ impl Volume {
             seed,
             step,
             sub_rays: self.config.sub_rays,
+            distortion,
+            _pad: [0; 3],
         }
     }
 
     /// The training pass's settings (queued: takes effect at the next submit). A random
     /// background changes with `step`, so a training loop calls this every step.
     pub fn set_train(&self, ctx: &GpuContext, min_transmittance: f32, background: Background, step: u32) {
-        let p = self.params(min_transmittance, background, step);
+        let p = self.params(min_transmittance, background, step, self.config.distortion);
         ctx.queue.write_buffer(&self.train_params, 0, bytemuck::bytes_of(&p));
     }
 
     /// The render pass's termination threshold and constant background.
     pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, background: [f32; 3]) {
-        let p = self.params(min_transmittance, Background::Constant(background), 0);
+        let p = self.params(min_transmittance, Background::Constant(background), 0, 0.0);
         ctx.queue.write_buffer(&self.render_params, 0, bytemuck::bytes_of(&p));
     }
 

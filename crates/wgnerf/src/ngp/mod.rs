@@ -92,6 +92,9 @@ pub struct NgpConfig {
     /// of a grid over it, in training (the loss is taken on the mean, as the images' pixels
     /// are means over their area) and in renders.
     pub supersample: u32,
+    /// Weight of mip-NeRF 360's distortion loss (distances in units of the scene cube's
+    /// diagonal), averaged over the rays; 0 for none.
+    pub distortion_loss: f32,
 }
 
 impl Default for NgpConfig {
@@ -120,6 +123,7 @@ impl Default for NgpConfig {
             seed: 0,
             cube: None,
             supersample: 1,
+            distortion_loss: 0.0,
         }
     }
 }
@@ -222,6 +226,12 @@ impl NgpConfig {
         check_adam(self.beta1, self.beta2, self.eps)?;
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
             return Err(Error::config(format!("--weight-decay {} must be non-negative", self.weight_decay)));
+        }
+        if !(self.distortion_loss.is_finite() && self.distortion_loss >= 0.0) {
+            return Err(Error::config(format!(
+                "--distortion-loss {} must be non-negative",
+                self.distortion_loss
+            )));
         }
         if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
             return Err(Error::config(format!("--huber-delta {} must be positive", self.huber_delta)));

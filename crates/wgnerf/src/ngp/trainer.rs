@@ -47,8 +47,8 @@ const CAPACITY_SLACK: f64 = 1.5;
 /// the marched samples lie behind surfaces.
 const MARCH_ROOM: u64 = 2;
 
-/// The volume renderer's configuration for `config`.
-pub fn volume_config(config: &NgpConfig) -> VolumeConfig {
+/// The volume renderer's configuration for `config` over `cube`.
+pub fn volume_config(config: &NgpConfig, cube: &SceneCube) -> VolumeConfig {
     let loss = match config.loss {
         LossKind::L2 => Loss::L2,
         LossKind::Huber => Loss::Huber { delta: config.huber_delta },
@@ -59,6 +59,7 @@ pub fn volume_config(config: &NgpConfig) -> VolumeConfig {
         sigma_col: 0,
         geo_stride: GEO_WIDTH,
         sub_rays: config.rays_per_pixel(),
+        distortion: (config.distortion_loss as f64 / cube.diagonal()) as f32,
     }
 }
 
@@ -354,7 +355,7 @@ impl NgpLearner {
                 colour_partials: &colour_partials,
             },
         );
-        let volume = Volume::new(&ctx, &volume_config(&config))?;
+        let volume = Volume::new(&ctx, &volume_config(&config, &cube))?;
         let volume_bind = volume.bind_train(
             &ctx,
             &TrainBuffers {
