@@ -589,7 +589,7 @@ impl Observer for RunObserver<'_> {
         self.flush()?;
         let eta = self.eta(e.step, e.elapsed_s).map_or("-".into(), clock);
         let mut msg = format!(
-            "loss {:.5}  train {:.2} dB  {:.0} rays/s  eta {eta}",
+            "loss {:.5}  batch {:.2} dB  {:.0} rays/s  eta {eta}",
             e.loss, e.train_psnr, e.rays_per_s
         );
         let s = self.schedule;
@@ -955,7 +955,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         }),
     )?;
     println!(
-        "step {step}: train {} dB, held-out {} dB over {} views, {:.1} s of training -> {}",
+        "step {step}: batch {} dB, held-out {} dB over {} views, {:.1} s of training -> {}",
         train_psnr.map_or("-".into(), |p| format!("{p:.2}")),
         val_psnr.map_or("-".into(), |p| format!("{p:.2}")),
         val_views.len(),

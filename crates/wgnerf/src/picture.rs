@@ -212,7 +212,7 @@ pub fn psnr_plot(train: &[(u32, f64)], val: &[(u32, f64)]) -> Result<Rgb> {
         chart
             .draw_series(LineSeries::new(train.iter().copied(), TRAIN_COLOR.stroke_width(2)))
             .map_err(|e| plot_error(&e))?
-            .label("train")
+            .label("batch")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], TRAIN_COLOR.stroke_width(2)));
         chart
             .draw_series(LineSeries::new(val.iter().copied(), VAL_COLOR.stroke_width(2)))
