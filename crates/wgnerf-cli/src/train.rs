@@ -114,6 +114,12 @@ pub struct Settings {
     /// the scene cube, at most 2048].
     #[arg(long)]
     pub hash_finest_res: Option<u32>,
+    /// ngp: width of the density MLP's hidden layer, a multiple of 8 [64].
+    #[arg(long)]
+    pub density_hidden: Option<u32>,
+    /// ngp: width of the colour MLP's two hidden layers, a multiple of 8 [64].
+    #[arg(long)]
+    pub colour_hidden: Option<u32>,
     /// ngp: cells per side of the occupancy grid [128].
     #[arg(long)]
     pub occupancy_res: Option<u32>,
@@ -218,6 +224,8 @@ const SETTINGS: &[(&str, &str, OnResume, For)] = &[
     ("hash_table_log2", "/model/grid/log2_table", OnResume::Keep, For::Ngp),
     ("hash_base_res", "/model/grid/base_resolution", OnResume::Keep, For::Ngp),
     ("hash_finest_res", "/model/grid/finest_resolution", OnResume::Keep, For::Ngp),
+    ("density_hidden", "/model/density_hidden", OnResume::Keep, For::Ngp),
+    ("colour_hidden", "/model/colour_hidden", OnResume::Keep, For::Ngp),
     ("occupancy_res", "/model/occupancy_res", OnResume::Keep, For::Ngp),
     ("steps_per_diagonal", "/model/steps_per_diagonal", OnResume::Keep, For::Ngp),
     ("supersample", "/model/supersample", OnResume::Keep, For::Ngp),
