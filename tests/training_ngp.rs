@@ -274,8 +274,7 @@ fn relative(want: &[f32], tol: f64, floor: f64) -> impl Fn(f32) -> f64 {
     move |w| tol * ((w as f64).abs() + floor * rms)
 }
 
-/// Every value finite, and at most a quarter beyond `tol(want)` of `want` (see the resume
-/// test).
+/// Every value finite, and at most half beyond `tol(want)` of `want` (see the resume test).
 fn assert_mostly_close(what: &str, got: &[f32], want: &[f32], tol: impl Fn(f32) -> f64) {
     assert_eq!(got.len(), want.len(), "{what}: length differs");
     assert!(got.iter().all(|g| g.is_finite()), "{what}: NaN or infinity");
@@ -284,7 +283,7 @@ fn assert_mostly_close(what: &str, got: &[f32], want: &[f32], tol: impl Fn(f32) 
         .map(|i| (i, got[i], want[i]))
         .collect();
     let shown = &off[..off.len().min(5)];
-    assert!(off.len() * 4 <= got.len(), "{what}: {} of {} off: {shown:?}", off.len(), got.len());
+    assert!(off.len() * 2 <= got.len(), "{what}: {} of {} off: {shown:?}", off.len(), got.len());
 }
 
 fn occupied(bits: &[u32]) -> u32 {
@@ -330,18 +329,19 @@ fn ngp_resume_matches_uninterrupted() {
     // gradient sums may round in another order, a relative 1e-6 or so of a gradient per step,
     // which Adam turns into about that fraction of one step's update. Where a sum nearly
     // cancels, Adam (eps 1e-15) scales its rounding up to a sizeable part of lr; that entry
-    // then moves the samples that read it, a ReLU near its kink may flip, and a few hundred
-    // parameters part by up to half of lr (3 runs in 90: 93, 306 and 4 of 6448 beyond 1e-3
-    // lr; the others none). A resume that lost state moved 99% of them by up to 10 lr (Adam's
-    // moments, the seed), or 85% of the occupancy densities (the grid): so at most a quarter
-    // may part, in the parameters, Adam's moments and the densities alike.
+    // then moves the samples that read it, a ReLU near its kink may flip, and the runs part:
+    // in one scene 6 runs of 30 had 61% of the 6448 parameters beyond 1e-3 lr, but 0.6%
+    // beyond 0.1 lr (median 1.6e-3 lr), Adam's moments and the densities within the bars
+    // below. A resume that lost state puts most values far off: Adam's moments or the seed
+    // lost, 90-95% of the parameters beyond 0.1 lr (median about 1 lr); the occupancy grid
+    // lost, 88% of the densities beyond 1%. So at most half may lie beyond those bars.
     let (oa, ob) = (resumed.occupancy().unwrap(), straight.occupancy().unwrap());
     let lr = config.lr;
-    assert_mostly_close("parameters", &a.params, &b.params, |_| 1e-3 * lr);
-    assert_mostly_close("adam m", &a.m, &b.m, relative(&b.m, 1e-3, 0.1));
-    assert_mostly_close("adam v", &a.v, &b.v, relative(&b.v, 2e-3, 0.1));
+    assert_mostly_close("parameters", &a.params, &b.params, |_| 0.1 * lr);
+    assert_mostly_close("adam m", &a.m, &b.m, relative(&b.m, 0.1, 0.1));
+    assert_mostly_close("adam v", &a.v, &b.v, relative(&b.v, 0.2, 0.1));
     // The densities come from the parameters at step 16.
-    let density_tol = relative(&ob.density, 1e-4, 1e-3);
+    let density_tol = relative(&ob.density, 1e-2, 1e-3);
     let parted = |c: usize| (oa.density[c] - ob.density[c]).abs() as f64 > density_tol(ob.density[c]);
     assert_mostly_close("occupancy density", &oa.density, &ob.density, &density_tol);
     let thr = threshold(straight.grid.read_mean(straight.context()).unwrap());

@@ -4,8 +4,8 @@
 //! The backward pass scatter-adds into `grad` with float atomics built from compare-exchange
 //! loops, so the order in which contributions to one entry are summed depends on scheduling:
 //! gradients match an uninterrupted run's to rounding, not bit for bit (and a resumed run,
-//! through Adam's amplification of sums that nearly cancel, now and then parts from it in a
-//! few hundred parameters).
+//! through Adam's amplification of sums that nearly cancel, now and then parts from it by a
+//! small fraction of a step).
 
 use serde::{Deserialize, Serialize};
 
