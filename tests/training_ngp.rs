@@ -93,34 +93,30 @@ fn assert_bits(
 /// moved the hash grid's gradient by 2e-3).
 const MAX_KINKS: usize = 4;
 
+/// What each checked step starts from: the views, and the parameters and warm occupancy grid
+/// a few real steps produced.
+#[derive(Clone, Copy)]
+struct Warm<'a> {
+    ctx: &'a Arc<GpuContext>,
+    cams: &'a [Camera],
+    refs: &'a [&'a [u8]],
+    params: &'a [f32],
+    occ: &'a OccupancyState,
+}
+
 /// The first of `steps` that `check_step` can judge, checked.
-fn check_a_step(
-    ctx: &Arc<GpuContext>,
-    config: &NgpConfig,
-    cams: &[Camera],
-    refs: &[&[u8]],
-    params: &[f32],
-    occ: &OccupancyState,
-    steps: impl Iterator<Item = u32>,
-) {
+fn check_a_step(warm: Warm<'_>, config: &NgpConfig, steps: impl Iterator<Item = u32>) {
     let tried: Vec<u32> = steps.take(16).collect();
-    let judged = tried.iter().find(|&&step| check_step(ctx, config, cams, refs, params, occ, step));
+    let judged = tried.iter().find(|&&step| check_step(warm, config, step));
     assert!(judged.is_some(), "steps {tried:?} all put too many units at a ReLU's kink: a test of nothing");
 }
 
-/// One GPU step at `step` from `params` (Adam's moments zero, so the hash grid's gradient,
-/// which Adam zeroes after using it, reads off m) and the warm grid `occ`, against the CPU.
+/// One GPU step at `step` from the warm parameters (Adam's moments zero, so the hash grid's
+/// gradient, which Adam zeroes after using it, reads off m) and grid, against the CPU.
 /// False, after the checks of the grid, the rays and the loss, where more than `MAX_KINKS`
 /// hidden units lie near their kink.
-fn check_step(
-    ctx: &Arc<GpuContext>,
-    config: &NgpConfig,
-    cams: &[Camera],
-    refs: &[&[u8]],
-    params: &[f32],
-    occ: &OccupancyState,
-    step: u32,
-) -> bool {
+fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
+    let Warm { ctx, cams, refs, params, occ } = warm;
     let field = FieldLayout::new(config).unwrap();
     let n = params.len();
     let state = TrainState { step, params: params.to_vec(), m: vec![0.0; n], v: vec![0.0; n] };
@@ -255,17 +251,18 @@ fn ngp_step_matches_reference() {
     let ck = warm.checkpoint().unwrap();
     drop(warm);
     let occ = ck.occupancy.unwrap();
-    let p = &ck.state.params;
-    check_a_step(&ctx, &config, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
-    check_a_step(&ctx, &config, &cams, &refs, p, &occ, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
+    let w = Warm { ctx: &ctx, cams: &cams, refs: &refs, params: &ck.state.params, occ: &occ };
+    let plain = || (7..).filter(|s| s % UPDATE_EVERY != 0);
+    check_a_step(w, &config, plain());
+    check_a_step(w, &config, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
     // Supersampled: 2 × 2 rays a pixel, the loss on their mean (the first step's 256 rays,
     // whole workgroups of pixels, need room for their samples).
     let ss =
         wgnerf_tests::with!(config.clone(), supersample = 2, samples_per_step = 4 * config.samples_per_step);
-    check_a_step(&ctx, &ss, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
+    check_a_step(w, &ss, plain());
     // With the distortion loss.
     let dist = wgnerf_tests::with!(config.clone(), distortion_loss = 0.05);
-    check_a_step(&ctx, &dist, &cams, &refs, p, &occ, (7..).filter(|s| s % UPDATE_EVERY != 0));
+    check_a_step(w, &dist, plain());
 }
 
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.

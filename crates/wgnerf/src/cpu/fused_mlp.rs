@@ -84,12 +84,10 @@ impl Forward {
     }
 }
 
-/// `acts` with the ReLU of each unit in `units` taken on its other side in the backward (its
-/// value moves by at most the unit's own, tiny, pre-activation).
-pub fn flip_relus(acts: &mut [f64], units: impl IntoIterator<Item = usize>) {
-    for j in units {
-        acts[j] = if acts[j] > 0.0 { 0.0 } else { f64::MIN_POSITIVE };
-    }
+/// Takes the ReLU of unit `j` of `acts` on its other side in the backward (its value moves
+/// by at most the unit's own, tiny, pre-activation).
+pub fn flip_relu(acts: &mut [f64], j: usize) {
+    acts[j] = if acts[j] > 0.0 { 0.0 } else { f64::MIN_POSITIVE };
 }
 
 /// (dz, dx) from the output gradient `dy` (after the activation): every layer's

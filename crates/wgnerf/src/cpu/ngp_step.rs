@@ -154,20 +154,12 @@ pub fn train_step(
         .chain(col.near_kinks(KINK_MARGIN).into_iter().map(Kink::Colour))
         .collect();
     let (mut d_acts, d_y, mut c_acts, rgb) = (dens.acts, dens.y, col.acts, col.y);
-    fused_mlp::flip_relus(
-        &mut d_acts,
-        flipped.iter().filter_map(|k| match k {
-            Kink::Density(j) => Some(*j),
-            Kink::Colour(_) => None,
-        }),
-    );
-    fused_mlp::flip_relus(
-        &mut c_acts,
-        flipped.iter().filter_map(|k| match k {
-            Kink::Colour(j) => Some(*j),
-            Kink::Density(_) => None,
-        }),
-    );
+    for k in flipped {
+        match *k {
+            Kink::Density(j) => fused_mlp::flip_relu(&mut d_acts, j),
+            Kink::Colour(j) => fused_mlp::flip_relu(&mut c_acts, j),
+        }
+    }
 
     // Volume rendering, loss and its backward.
     let samples = volume::Samples {

@@ -226,38 +226,45 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
             let ray = pixel * k + j;
             let range = ranges[ray];
             out.used[ray] = m.used;
-            let dist = distortion_backward(s, set, range[0], m.used, ranges.len());
+            let idx: Vec<usize> = (range[0]..range[0] + m.used).map(|i| i as usize).collect();
+            let (w, next) = ray_weights(s, set.activation, &idx);
+            let dist = distortion_backward(s, &idx, &w, &next, set.distortion / ranges.len() as f64);
             // dC/dtau_i = T_{i+1} c_i - sum_{j>i} w_j c_j - T_N bg, the sum as total - prefix.
-            let (mut trans, mut optical, mut prefix) = (1.0, 0.0, [0.0; 3]);
-            for (q, i) in (range[0]..range[0] + m.used).map(|i| i as usize).enumerate() {
-                let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
-                let w = trans * -(-tau).exp_m1();
-                optical += tau;
-                let next = (-optical).exp();
+            let mut prefix = [0.0; 3];
+            for (a, &i) in idx.iter().enumerate() {
                 let c = s.rgb[i];
-                let (mut d_tau, mut terms) = (0.0, 0.0);
+                let (mut d_tau, mut terms) = (dist.d_tau[a], dist.terms[a]);
                 for q in 0..3 {
-                    prefix[q] += w * c[q];
-                    d_tau += g[q] * (next * c[q] - (m.fg[q] - prefix[q]) - m.trans * bg[q]);
+                    prefix[q] += w[a] * c[q];
+                    d_tau += g[q] * (next[a] * c[q] - (m.fg[q] - prefix[q]) - m.trans * bg[q]);
                     terms += g_terms[q]
-                        * (next * c[q].abs() + m.fg[q].abs() + prefix[q].abs() + m.trans * bg[q].abs());
+                        * (next[a] * c[q].abs() + m.fg[q].abs() + prefix[q].abs() + m.trans * bg[q].abs());
                 }
-                d_tau += dist.d_tau[q];
-                terms += dist.terms[q];
                 let d_tau_d_sigma_hat = s.dt[i] * density_derivative(set.activation, s.sigma_hat[i]);
                 out.d_sigma[i] = d_tau * d_tau_d_sigma_hat;
                 out.d_sigma_scale[i] = terms * d_tau_d_sigma_hat.abs();
-                out.d_rgb[i] = g.map(|gq| w * gq);
-                out.d_rgb_scale[i] = g_terms.map(|gq| w * gq);
-                trans = next;
+                out.d_rgb[i] = g.map(|gq| w[a] * gq);
+                out.d_rgb_scale[i] = g_terms.map(|gq| w[a] * gq);
             }
         }
     }
     out
 }
 
-/// The distortion loss's dL/dtau of a ray's `used` samples from `first`, and the magnitude
-/// of the terms the shader's running sums give it by.
+/// The weights w_i and transmittances T_{i+1} of the samples `idx` of one ray.
+fn ray_weights(s: &Samples, act: Activation, idx: &[usize]) -> (Vec<f64>, Vec<f64>) {
+    let (mut w, mut next, mut optical) = (Vec::new(), Vec::new(), 0.0f64);
+    for &i in idx {
+        let tau = density(act, s.sigma_hat[i]) * s.dt[i];
+        w.push((-optical).exp() * -(-tau).exp_m1());
+        optical += tau;
+        next.push((-optical).exp());
+    }
+    (w, next)
+}
+
+/// The distortion loss's dL/dtau of a ray's samples `idx` (weight `lambda`), and the
+/// magnitude of the terms the shader's running sums give it by.
 struct DistortionBackward {
     d_tau: Vec<f64>,
     terms: Vec<f64>,
@@ -265,20 +272,11 @@ struct DistortionBackward {
 
 fn distortion_backward(
     s: &Samples,
-    set: &TrainSettings,
-    first: u32,
-    used: u32,
-    n_rays: usize,
+    idx: &[usize],
+    w: &[f64],
+    next: &[f64],
+    lambda: f64,
 ) -> DistortionBackward {
-    let lambda = set.distortion / n_rays as f64;
-    let idx: Vec<usize> = (first..first + used).map(|i| i as usize).collect();
-    let (mut w, mut next, mut optical) = (Vec::new(), Vec::new(), 0.0f64);
-    for &i in &idx {
-        let tau = density(set.activation, s.sigma_hat[i]) * s.dt[i];
-        w.push((-optical).exp() * -(-tau).exp_m1());
-        optical += tau;
-        next.push((-optical).exp());
-    }
     let n = idx.len();
     // dD/dw_i = 2 sum_j w_j |t_i - t_j| + 2/3 w_i dt_i; d w_i/d tau_i = T_{i+1}, d w_j/d tau_i
     // = -w_j for j > i.

@@ -192,13 +192,7 @@ impl Volume {
         Ok(volume)
     }
 
-    fn params(
-        &self,
-        min_transmittance: f32,
-        background: Background,
-        step: u32,
-        distortion: f32,
-    ) -> VolumeGpu {
+    fn params(&self, min_transmittance: f32, background: Background, step: u32) -> VolumeGpu {
         let (rgb, random, seed) = match background {
             Background::Constant(c) => (c, 0, 0),
             Background::Random { seed } => ([0.0; 3], 1, seed),
@@ -213,7 +207,8 @@ impl Volume {
             seed,
             step,
             sub_rays: self.config.sub_rays,
-            distortion,
+            // Render ignores it.
+            distortion: self.config.distortion,
             _pad: [0; 3],
         }
     }
@@ -221,13 +216,13 @@ impl Volume {
     /// The training pass's settings (queued: takes effect at the next submit). A random
     /// background changes with `step`, so a training loop calls this every step.
     pub fn set_train(&self, ctx: &GpuContext, min_transmittance: f32, background: Background, step: u32) {
-        let p = self.params(min_transmittance, background, step, self.config.distortion);
+        let p = self.params(min_transmittance, background, step);
         ctx.queue.write_buffer(&self.train_params, 0, bytemuck::bytes_of(&p));
     }
 
     /// The render pass's termination threshold and constant background.
     pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, background: [f32; 3]) {
-        let p = self.params(min_transmittance, Background::Constant(background), 0, 0.0);
+        let p = self.params(min_transmittance, Background::Constant(background), 0);
         ctx.queue.write_buffer(&self.render_params, 0, bytemuck::bytes_of(&p));
     }
 
