@@ -21,7 +21,7 @@
 # default: bench/.venv, created and filled from PyPI if missing), WGNERF_TRAIN (the train
 # binary; default target/release/train, built if missing), ADAPTER (wgnerf's adapter);
 # THROUGHPUT (1; 0 skips part 1, keeping an earlier run's figures in OUT); part 2: TO_PSNR
-# (1; 0 skips it), REF_STEPS (200), NGP_STEPS (the ngp segments' ends: "16 32 64 128 256 512
+# (1; 0 skips it), REF_STEPS (50; at 200 the seed model trains for hours on a CPU), NGP_STEPS (the ngp segments' ends: "16 32 64 128 256 512
 # 1024 2048"), SEED_STEPS (the seed's segment ends; default 3/4, 1, 5/4, 3/2 and 2 times
 # REF_STEPS).
 set -euo pipefail
@@ -105,7 +105,7 @@ fi
 [ "${TO_PSNR:-1}" = 1 ] || exit 0
 
 # Part 2: time to the reference's PSNR.
-ref_steps=${REF_STEPS:-200}
+ref_steps=${REF_STEPS:-50}
 ngp_steps=${NGP_STEPS:-16 32 64 128 256 512 1024 2048}
 seed_steps=${SEED_STEPS:-$(python3 -c "r = $ref_steps; print(*sorted({round(r * f) for f in (0.75, 1, 1.25, 1.5, 2)}))")}
 field() { python3 -c "import json, sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])" "$@"; }
