@@ -21,9 +21,9 @@
 # default: bench/.venv, created and filled from PyPI if missing), WGNERF_TRAIN (the train
 # binary; default target/release/train, built if missing), ADAPTER (wgnerf's adapter);
 # THROUGHPUT (1; 0 skips part 1, keeping an earlier run's figures in OUT); part 2: TO_PSNR
-# (1; 0 skips it), REF_STEPS (50; at 200 the seed model trains for hours on a CPU), NGP_STEPS (the ngp segments' ends: "16 32 64 128 256 512
-# 1024 2048"), SEED_STEPS (the seed's segment ends; default 3/4, 1, 5/4, 3/2 and 2 times
-# REF_STEPS).
+# (1; 0 skips it), REF_STEPS (50; at 200 the seed model trains for hours on a CPU),
+# NGP_STEPS (the ngp segments' ends: "16 32 64 128 256 512 1024 2048"), SEED_STEPS (the
+# seed's segment ends; default 3/4, 1, 5/4, 3/2 and 2 times REF_STEPS).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/bench/out/compare}
