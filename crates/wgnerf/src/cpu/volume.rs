@@ -41,17 +41,13 @@ pub struct March {
     pub depth_t: f64,
     /// N, the samples before termination.
     pub used: u32,
-    /// sum_{i,j<N} w_i w_j |t_i - t_j| + 1/3 sum_{i<N} w_i^2 dt_i: the distortion loss,
-    /// unweighted.
-    pub distortion: f64,
 }
 
 /// The march over `count` samples from `first`, stopping before the first sample whose
 /// transmittance is below `min_transmittance`.
 pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, count: u32) -> March {
-    let mut m = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0, distortion: 0.0 };
+    let mut m = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 };
     let mut optical = 0.0;
-    let mut weights = Vec::new();
     while m.used < count && m.trans >= min_transmittance {
         let i = (first + m.used) as usize;
         let tau = density(act, s.sigma_hat[i]) * s.dt[i];
@@ -60,19 +56,27 @@ pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, c
             m.fg[k] += w * s.rgb[i][k];
         }
         m.depth_t += w * s.t[i];
-        weights.push((w, i));
         optical += tau;
         m.trans = (-optical).exp();
         m.used += 1;
     }
-    // The definition, every pair (the shader's running sums are another way to it).
-    for &(wi, i) in &weights {
-        for &(wj, j) in &weights {
-            m.distortion += wi * wj * (s.t[i] - s.t[j]).abs();
-        }
-        m.distortion += wi * wi * s.dt[i] / 3.0;
-    }
     m
+}
+
+/// sum_{i,j<N} w_i w_j |t_i - t_j| + 1/3 sum_{i<N} w_i^2 dt_i over the `used` samples from
+/// `first`: the distortion loss, unweighted, by its definition, every pair (the shader's
+/// running sums are another way to it).
+fn distortion(s: &Samples, act: Activation, first: u32, used: u32) -> f64 {
+    let idx: Vec<usize> = (first..first + used).map(|i| i as usize).collect();
+    let (w, _) = ray_weights(s, act, &idx);
+    let mut d = 0.0;
+    for (a, &i) in idx.iter().enumerate() {
+        for (b, &j) in idx.iter().enumerate() {
+            d += w[a] * w[b] * (s.t[i] - s.t[j]).abs();
+        }
+        d += w[a] * w[a] * s.dt[i] / 3.0;
+    }
+    d
 }
 
 /// The background of `pixel` in step `step`.
@@ -188,10 +192,13 @@ pub fn pixel_loss_of(
 ) -> f64 {
     let n_pixels = (ranges.len() / set.sub_rays as usize) as u32;
     let lambda = set.distortion / ranges.len() as f64;
+    let k = set.sub_rays as usize;
+    let rays = &ranges[pixel * k..][..k];
     match pixel_colour(s, set, ranges, targets[pixel], pixel) {
         Some(p) => {
-            pixel_loss(set.loss, p.color, p.target, n_pixels).0
-                + lambda * p.marches.iter().map(|m| m.distortion).sum::<f64>()
+            let d: f64 =
+                rays.iter().zip(&p.marches).map(|(r, m)| distortion(s, set.activation, r[0], m.used)).sum();
+            pixel_loss(set.loss, p.color, p.target, n_pixels).0 + lambda * d
         }
         None => 0.0,
     }
@@ -330,7 +337,7 @@ pub fn render(
         .zip(norms)
         .map(|(&range, &norm)| {
             let m = if range[0] == DROPPED {
-                March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0, distortion: 0.0 }
+                March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 }
             } else {
                 march(s, act, min_transmittance, range[0], range[1])
             };
