@@ -50,6 +50,7 @@ fn every_kernel_validates() {
             "spherical_harmonics" => vec![vec![("WG", wgnerf::kernels::spherical_harmonics::WG as f64)]],
             "occupancy" => [Activation::Exp, Activation::Relu].map(occupancy::constants).to_vec(),
             "march" => vec![march::constants()],
+            "sparsity" => vec![wgnerf::kernels::sparsity::constants()],
             "volume" => [0.0, 1.0]
                 .into_iter()
                 .flat_map(|a| [0.0, 1.0].map(|l| vec![("WG", 64.0), ("ACTIVATION", a), ("LOSS", l)]))
@@ -240,6 +241,11 @@ fn host_mirrors_match_the_shaders() {
         Ok(wgnerf::kernels::volume::MAX_SUB_RAYS)
     );
     assert!(wgnerf::shaders::const_u32(&volume_src, "NO_SUCH_CONST").is_err());
+    assert_eq!(
+        wgnerf::shaders::const_f32(&volume_src, "SIGMA_HAT_CLAMP"),
+        Ok(wgnerf::kernels::volume::SIGMA_HAT_CLAMP)
+    );
+    assert!(wgnerf::shaders::const_u32(&volume_src, "SIGMA_HAT_CLAMP").is_err());
     use wgnerf::kernels::visibility::VisibilityGpu;
     let visibility = [
         offset_of!(VisibilityGpu, min_transmittance),

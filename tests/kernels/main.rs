@@ -15,6 +15,7 @@ mod mlp_backward;
 mod mlp_forward;
 mod occupancy;
 mod rays;
+mod sparsity;
 mod spherical_harmonics;
 mod visibility;
 mod volume;

@@ -50,6 +50,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch]),
     ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch]),
     ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
+    ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name (the tests check that every shader file is known).
@@ -140,9 +141,9 @@ pub fn struct_layout(src: &str, name: &str) -> Result<(u32, Vec<(String, u32)>),
     Err(format!("no struct {name}"))
 }
 
-/// The value of WGSL `const name: u32` in `src`, for host mirrors of shader constants.
+/// The literal that WGSL `const name` in `src` is initialised with.
 #[cfg(feature = "validation")]
-pub fn const_u32(src: &str, name: &str) -> Result<u32, String> {
+fn const_literal(src: &str, name: &str) -> Result<naga::Literal, String> {
     let module = parse(name, src)?;
     let (_, c) = module
         .constants
@@ -150,8 +151,26 @@ pub fn const_u32(src: &str, name: &str) -> Result<u32, String> {
         .find(|(_, c)| c.name.as_deref() == Some(name))
         .ok_or_else(|| format!("no const {name}"))?;
     match module.global_expressions[c.init] {
-        naga::Expression::Literal(naga::Literal::U32(v)) => Ok(v),
-        ref e => Err(format!("const {name} is {e:?}, not a u32 literal")),
+        naga::Expression::Literal(l) => Ok(l),
+        ref e => Err(format!("const {name} is {e:?}, not a literal")),
+    }
+}
+
+/// The value of WGSL `const name: u32` in `src`, for host mirrors of shader constants.
+#[cfg(feature = "validation")]
+pub fn const_u32(src: &str, name: &str) -> Result<u32, String> {
+    match const_literal(src, name)? {
+        naga::Literal::U32(v) => Ok(v),
+        l => Err(format!("const {name} is {l:?}, not a u32")),
+    }
+}
+
+/// The value of WGSL `const name: f32` in `src`.
+#[cfg(feature = "validation")]
+pub fn const_f32(src: &str, name: &str) -> Result<f32, String> {
+    match const_literal(src, name)? {
+        naga::Literal::F32(v) => Ok(v),
+        l => Err(format!("const {name} is {l:?}, not an f32")),
     }
 }
 

@@ -14,6 +14,7 @@ pub mod mlp;
 pub mod ngp_step;
 pub mod occupancy;
 pub mod rays;
+pub mod sparsity;
 pub mod spherical_harmonics;
 pub mod step;
 pub mod visibility;

@@ -22,10 +22,11 @@ pub fn density(act: Activation, sh: f64) -> f64 {
     }
 }
 
-/// d sigma / d sigma_hat, as the shader takes it (exp's argument clamped to [-15, 15]).
+/// d sigma / d sigma_hat, as the shaders take it (exp's argument clamped).
 pub fn density_derivative(act: Activation, sh: f64) -> f64 {
+    let c = crate::kernels::volume::SIGMA_HAT_CLAMP as f64;
     match act {
-        Activation::Exp => sh.clamp(-15.0, 15.0).exp(),
+        Activation::Exp => sh.clamp(-c, c).exp(),
         Activation::Relu => f64::from(u8::from(sh > 0.0)),
     }
 }

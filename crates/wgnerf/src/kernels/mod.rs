@@ -21,6 +21,7 @@ pub mod mlp_backward;
 pub mod mlp_forward;
 pub mod occupancy;
 pub mod rays;
+pub mod sparsity;
 pub mod spherical_harmonics;
 pub mod visibility;
 pub mod volume;

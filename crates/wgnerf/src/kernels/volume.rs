@@ -19,13 +19,17 @@ pub const TRAIN_STORAGE_BUFFERS: u32 = 10;
 /// Rays a pixel may have (`VolumeConfig::sub_rays`); mirrors the shader's `MAX_SUB_RAYS`.
 pub const MAX_SUB_RAYS: u32 = 16;
 
+/// The exp activation's derivative is taken at sigma_hat clamped to ±this (instant-ngp's),
+/// so that one huge sigma_hat cannot blow up its gradient; mirrors the shader's constant.
+pub const SIGMA_HAT_CLAMP: f32 = 15.0;
+
 /// instant-ngp's termination threshold for training.
 pub const TRAIN_MIN_TRANSMITTANCE: f32 = 1e-4;
 
 /// The density activation: sigma = act(sigma_hat).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Activation {
-    /// instant-ngp's; its derivative is taken at sigma_hat clamped to [-15, 15].
+    /// instant-ngp's; its derivative is taken at sigma_hat within ±`SIGMA_HAT_CLAMP`.
     Exp = 0,
     /// The seed model's.
     Relu = 1,
