@@ -176,7 +176,9 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     // were the right ones: the reference trains on all of them).
     let kept = learner.last_kept().unwrap();
     assert_eq!(kept.n_rays, batch.n_rays);
-    assert!(kept.n_samples <= batch.n_samples && kept.n_samples > 0, "{kept:?} of {batch:?} kept");
+    // The sparsity prior's points follow the rays' kept samples.
+    let rays_kept = kept.n_samples - config.sparsity_points();
+    assert!(rays_kept <= batch.n_samples && rays_kept > 0, "{kept:?} of {batch:?} kept");
     assert!(want.n_samples > 1000, "only {} samples: a test of nothing", want.n_samples);
     // A sum of f32 partials (measured about 2e-7).
     assert_close("loss", &[loss as f32], &[want.loss], 1e-4, 0.0);
@@ -213,6 +215,16 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     }
     for (name, err) in errors(&want) {
         assert!(err < 1e-4, "{name}: gradient differs from the reference step: |dg|/|g| = {err:e}");
+    }
+    if config.sparsity_loss > 0.0 {
+        // The prior weighs in: without it the reference's gradient is far from the GPU's.
+        let plain = wgnerf_tests::with!(config.clone(), sparsity_loss = 0.0);
+        let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
+        let without =
+            train_step(&plain, &field, &gpu_rays, &targets, &occ_after.bits, capacity, &[], &mut cpu)
+                .unwrap();
+        let err = worst(&without);
+        assert!(err > 1e-2, "the sparsity prior changed the gradient by only {err:e}");
     }
 
     // Adam divides by sqrt(v) + eps: from zero moments the update is lr times the gradient's
@@ -263,6 +275,10 @@ fn ngp_step_matches_reference() {
     // With the distortion loss.
     let dist = wgnerf_tests::with!(config.clone(), distortion_loss = 0.05);
     check_a_step(w, &dist, plain());
+    // With the sparsity prior, at a step with an update and one without.
+    let sparse = wgnerf_tests::with!(config.clone(), sparsity_loss = 0.5);
+    check_a_step(w, &sparse, plain());
+    check_a_step(w, &sparse, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
 }
 
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.

@@ -135,6 +135,10 @@ pub struct Settings {
     /// diagonals), which pulls a ray's weights together against floaters [0].
     #[arg(long, allow_negative_numbers = true)]
     pub distortion_loss: Option<f32>,
+    /// ngp: weight of the sparsity prior, the mean opacity of a march step at random points
+    /// in occupied cells, which empties space that no training ray constrains [0].
+    #[arg(long, allow_negative_numbers = true)]
+    pub sparsity_loss: Option<f32>,
     /// ngp: the photometric loss, l2 or huber [l2].
     #[arg(long, value_parser = ["l2", "huber"])]
     pub loss: Option<String>,
@@ -230,6 +234,7 @@ const SETTINGS: &[(&str, &str, OnResume, For)] = &[
     ("steps_per_diagonal", "/model/steps_per_diagonal", OnResume::Keep, For::Ngp),
     ("supersample", "/model/supersample", OnResume::Keep, For::Ngp),
     ("distortion_loss", "/model/distortion_loss", OnResume::Keep, For::Ngp),
+    ("sparsity_loss", "/model/sparsity_loss", OnResume::Keep, For::Ngp),
     ("loss", "/model/loss", OnResume::Keep, For::Ngp),
     ("weight_decay", "/model/weight_decay", OnResume::Keep, For::Ngp),
     ("batch_rays", "/model/batch_rays", OnResume::Keep, For::Seed),
@@ -324,6 +329,9 @@ impl Settings {
             return Err(Error::config(format!(
                 "{origin}--distortion-loss {w}: must be a finite number >= 0"
             )));
+        }
+        if let Some(w) = self.sparsity_loss.filter(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(Error::config(format!("{origin}--sparsity-loss {w}: must be a finite number >= 0")));
         }
         if let Some(f) = self.sample_from.as_deref().filter(|f| !["single", "all"].contains(f)) {
             return Err(Error::config(format!("{origin}--sample-from {f}: must be single or all")));

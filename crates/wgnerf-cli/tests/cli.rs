@@ -389,6 +389,7 @@ fn bad_numbers_are_refused() {
         ("--max-seconds", "NaN", "finite"),
         ("--background", "2", "between 0 and 1"),
         ("--distortion-loss", "-0.5", "finite number >= 0"),
+        ("--sparsity-loss", "NaN", "finite number >= 0"),
         ("--weight-decay", "-0.5", "finite number >= 0"),
     ] {
         refused(&tiny(&d, &[flag, value]), &format!("{flag} {value}"), problem);

@@ -7,13 +7,16 @@ use crate::config::SampleFrom;
 use crate::error::Result;
 use crate::estimator::{march_params, MarchSettings};
 use crate::kernels::occupancy::{Activation as OccActivation, OccupancyGpu};
+use crate::kernels::sparsity::SparsityGpu;
 use crate::kernels::volume::{self as volume_gpu, Activation, Background, Loss};
 use crate::ngp::field::FieldLayout;
 use crate::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
 use crate::rng;
 
 use super::step::State;
-use super::{adam, camera_rays, fused_mlp, hash_grid, march, occupancy, spherical_harmonics, volume};
+use super::{
+    adam, camera_rays, fused_mlp, hash_grid, march, occupancy, sparsity, spherical_harmonics, volume,
+};
 
 /// The image a step draws from (`None`: all of them).
 fn step_image(config: &NgpConfig, step: u32, n_images: u32) -> Option<u32> {
@@ -130,6 +133,24 @@ pub fn train_step(
             packed.extend_from_slice(s);
         }
     }
+    // The sparsity prior's points behind the rays' samples (the caller leaves them room).
+    let n_prior = config.sparsity_points();
+    let res = config.occupancy_res;
+    let prior = SparsityGpu {
+        n_points: n_prior,
+        capacity: u32::MAX,
+        res,
+        n_cells: res.pow(3),
+        seed: config.seed,
+        step: t,
+        dt: cube.dt(config.steps_per_diagonal),
+        scale: if n_prior > 0 { config.sparsity_loss / n_prior as f32 } else { 0.0 },
+        ..Default::default()
+    };
+    let first_prior = packed.len();
+    for u in sparsity::points(&prior, bits, prior.n_points) {
+        packed.push(sparsity::sample(&prior, u));
+    }
     let n = packed.len();
     let points: Vec<[f64; 3]> = packed.iter().map(|s| [0, 1, 2].map(|a| s[0][a] as f64)).collect();
 
@@ -189,10 +210,12 @@ pub fn train_step(
     // Field backward: colour, then density from both gradient sources.
     let d_rgb: Vec<f64> = vol.d_rgb.iter().flatten().copied().collect();
     let (c_dz, c_dx) = fused_mlp::backward(&field.colour, &p[col_r.clone()], &c_acts, &rgb, &d_rgb);
+    let prior_sh: Vec<f64> = (first_prior..n).map(|i| d_y[i * gf]).collect();
+    let d_prior = sparsity::grad(&prior, &prior_sh);
     let mut d_geo = vec![0.0; n * gf];
     for i in 0..n {
         d_geo[i * gf..][..gf].copy_from_slice(&c_dx[i * gw..][..gf]);
-        d_geo[i * gf] += vol.d_sigma[i];
+        d_geo[i * gf] += if i < first_prior { vol.d_sigma[i] } else { d_prior[i - first_prior] };
     }
     let (d_dz, d_enc) = fused_mlp::backward(&field.density, &p[dens_r.clone()], &d_acts, &d_y, &d_geo);
     let mut grad = vec![0.0; p.len()];

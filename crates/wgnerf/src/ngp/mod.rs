@@ -95,6 +95,10 @@ pub struct NgpConfig {
     /// Weight of mip-NeRF 360's distortion loss (distances in units of the scene cube's
     /// diagonal), averaged over the rays; 0 for none.
     pub distortion_loss: f32,
+    /// Weight of the sparsity prior: the mean opacity of a march step at random points in
+    /// occupied cells (`samples_per_step / 8` a step), which empties space no training ray
+    /// constrains (behind surfaces from every camera); 0 for none.
+    pub sparsity_loss: f32,
 }
 
 impl Default for NgpConfig {
@@ -124,6 +128,7 @@ impl Default for NgpConfig {
             cube: None,
             supersample: 1,
             distortion_loss: 0.0,
+            sparsity_loss: 0.0,
         }
     }
 }
@@ -171,6 +176,15 @@ impl NgpConfig {
         let cube = crate::ngp::trainer::scene_cube(dataset.scene_box, &cams)?;
         self.fit_to_views(cube, &cams);
         Ok(())
+    }
+
+    /// Random points a step's sparsity prior evaluates (0 without the prior).
+    pub fn sparsity_points(&self) -> u32 {
+        if self.sparsity_loss > 0.0 {
+            self.samples_per_step / 8
+        } else {
+            0
+        }
     }
 
     /// Rays a pixel has: `supersample`².
@@ -231,6 +245,12 @@ impl NgpConfig {
             return Err(Error::config(format!(
                 "--distortion-loss {} must be non-negative",
                 self.distortion_loss
+            )));
+        }
+        if !(self.sparsity_loss.is_finite() && self.sparsity_loss >= 0.0) {
+            return Err(Error::config(format!(
+                "--sparsity-loss {} must be non-negative",
+                self.sparsity_loss
             )));
         }
         if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {

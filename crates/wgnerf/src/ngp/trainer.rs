@@ -1,7 +1,8 @@
 //! Training the ngp model: a step is one submission with no readback — rays, marching through
 //! the occupancy grid into packed samples, indirect dispatch sizes from the GPU's sample count,
 //! the density at every marched sample and the samples each ray's volume rendering visits
-//! before it terminates, packed anew (`kernels::visibility`), the field forward on those,
+//! before it terminates, packed anew (`kernels::visibility`; with the sparsity prior, its
+//! random points behind them, `kernels::sparsity`), the field forward on those,
 //! volume rendering fused with the loss and its backward, the field backward, Adam — preceded
 //! every 16 steps by an occupancy-grid update. The ray count of a step follows the samples per
 //! ray: every `ADAPT_EVERY` steps the two 16-byte batch records (marched and kept) are read
@@ -21,6 +22,7 @@ use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
 use crate::kernels::rays::upload_images;
+use crate::kernels::sparsity::{Sparsity, SparsityBuffers, SparsityGpu};
 use crate::kernels::visibility::{Visibility, VisibilityBuffers};
 use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
 use crate::kernels::BatchGpu;
@@ -46,6 +48,26 @@ const CAPACITY_SLACK: f64 = 1.5;
 /// Room for marching this many times the kept samples: late in training a third to a half of
 /// the marched samples lie behind surfaces.
 const MARCH_ROOM: u64 = 2;
+
+/// The sparsity prior's uniforms at step `step` over `cube`, its points behind the kept
+/// samples of a buffer holding `capacity`.
+fn sparsity_params(config: &NgpConfig, cube: &SceneCube, capacity: u32, step: u32) -> SparsityGpu {
+    let n_points = config.sparsity_points();
+    let res = config.occupancy_res;
+    SparsityGpu {
+        n_points,
+        capacity,
+        res,
+        n_cells: res * res * res,
+        seed: config.seed,
+        step,
+        dt: cube.dt(config.steps_per_diagonal),
+        scale: config.sparsity_loss / n_points.max(1) as f32,
+        geo_stride: GEO_WIDTH,
+        sigma_col: 0,
+        ..Default::default()
+    }
+}
 
 /// The volume renderer's configuration for `config` over `cube`.
 pub fn volume_config(config: &NgpConfig, cube: &SceneCube) -> VolumeConfig {
@@ -129,6 +151,9 @@ pub struct NgpLearner {
     training_binds: TrainingBinds,
     volume: Volume,
     volume_bind: wgpu::BindGroup,
+    /// The sparsity prior and its points a step (none without it).
+    prior: Option<(Sparsity, wgpu::BindGroup)>,
+    n_prior: u32,
     adam: Adam,
     adam_bind: wgpu::BindGroup,
     points: PointChunks,
@@ -169,7 +194,9 @@ impl NgpLearner {
         let capacity =
             ((config.samples_per_step as f64 * CAPACITY_SLACK) as u64).min(binding / widest) as u32;
         let kept_capacity = capacity / 256 * 256;
-        if kept_capacity < 1024 {
+        // The sparsity prior's points follow the rays' kept samples.
+        let n_prior = config.sparsity_points();
+        if kept_capacity < 1024 + n_prior {
             return Err(Error::Unsupported {
                 adapter: ctx.adapter.name.clone(),
                 reason: format!("its storage bindings ({binding} bytes) hold fewer than 1024 samples"),
@@ -371,6 +398,25 @@ impl NgpLearner {
                 ray_used: &ray_used,
             },
         );
+        let placed = storage("sparsity prior's points", 8);
+        let prior = if n_prior > 0 {
+            let kernel = Sparsity::new(&ctx)?;
+            let bind = kernel.bind(
+                &ctx,
+                &SparsityBuffers {
+                    kept_batch: &b.kept_batch,
+                    bits: &grid.bits,
+                    placed: &placed,
+                    samples: &kept_samples,
+                    geo: &geo,
+                    d_sigma: &d_sigma,
+                    d_rgb: &d_rgb,
+                },
+            );
+            Some((kernel, bind))
+        } else {
+            None
+        };
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let points = PointChunks::new(&ctx, &field, &grid, &params)?;
@@ -407,6 +453,8 @@ impl NgpLearner {
             training_binds,
             volume,
             volume_bind,
+            prior,
+            n_prior,
             adam,
             adam_bind,
             points,
@@ -429,6 +477,7 @@ impl NgpLearner {
                 d_geo,
                 d_enc,
                 ray_used,
+                placed,
                 density_partials,
                 colour_partials,
                 cameras_buf,
@@ -488,8 +537,11 @@ impl NgpLearner {
             max_samples_per_ray: c.max_samples_per_ray,
         };
         self.grid.write_march_params(&self.ctx, &self.buffers.march, &settings);
-        let kept = MarchSettings { capacity: self.kept_capacity, ..settings };
+        let kept = MarchSettings { capacity: self.kept_capacity - self.n_prior, ..settings };
         self.grid.write_march_params(&self.ctx, &self.buffers.kept_march, &kept);
+        if let Some((prior, _)) = &self.prior {
+            prior.set(&self.ctx, &sparsity_params(c, &self.grid.cube, self.kept_capacity, t));
+        }
         let bg = if c.random_background {
             Background::Random { seed: c.seed }
         } else {
@@ -520,10 +572,18 @@ impl NgpLearner {
                 self.visibility.record_count(pass, &self.visibility_bind, self.n_rays);
                 self.grid.record_scan(pass, &self.kept_scan_bind, self.n_rays);
                 self.visibility.record_copy(pass, &self.visibility_bind, self.n_rays);
+                if let Some((prior, bind)) = &self.prior {
+                    prior.record_place(pass, bind, self.n_prior);
+                }
                 self.args.record(pass, &self.kept_args_bind);
             }
             NgpPass::Field(f) => self.training.record_pass(pass, &self.training_binds, &self.args, f),
-            NgpPass::Volume => self.volume.record_train(pass, &self.volume_bind, self.n_rays),
+            NgpPass::Volume => {
+                self.volume.record_train(pass, &self.volume_bind, self.n_rays);
+                if let Some((prior, bind)) = &self.prior {
+                    prior.record_grad(pass, bind, self.n_prior);
+                }
+            }
             NgpPass::Adam => self.adam.record(pass, &self.adam_bind),
         }
     }
@@ -591,7 +651,7 @@ impl NgpLearner {
             return;
         }
         let rays = marched.n_rays as f64;
-        let kept_per_ray = (kept.n_samples as f64 / rays).max(1.0);
+        let kept_per_ray = (kept.n_samples.saturating_sub(self.n_prior) as f64 / rays).max(1.0);
         let marched_per_ray = (marched.n_samples as f64 / rays).max(1.0);
         let n = (self.config.samples_per_step as f64 / kept_per_ray)
             .min(self.capacity as f64 / (CAPACITY_SLACK * marched_per_ray));
