@@ -1,6 +1,5 @@
 // Shared by the ray generators: pinhole cameras in OpenCV axes (mirrors `CameraGpu` in
-// crates/wgnerf/src/camera.rs) and the counter-based random numbers of crates/wgnerf/src/rng.rs,
-// bit for bit.
+// crates/wgnerf/src/camera.rs) and a random permutation of pixels (needs `random.wgsl`).
 
 struct Camera {
     c2w0: vec4<f32>, // rows of the 3x4 camera-to-world matrix
@@ -26,20 +25,6 @@ fn image_ray(cam: Camera, x: f32, y: f32) -> array<vec3<f32>, 2> {
     );
     let o = vec3<f32>(cam.c2w0.w, cam.c2w1.w, cam.c2w2.w);
     return array<vec3<f32>, 2>(o, d);
-}
-
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-fn hash3(a: u32, b: u32, c: u32) -> u32 {
-    return pcg(a ^ pcg(b ^ pcg(c)));
-}
-
-fn unit(h: u32) -> f32 {
-    return f32(h >> 8u) * (1.0 / 16777216.0);
 }
 
 fn permute(i: u32, n: u32, key: u32) -> u32 {

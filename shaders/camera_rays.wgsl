@@ -4,8 +4,8 @@
 // on any background; `render` takes pixels of one camera, a contiguous range or a list (for
 // rays a first pass had no room for). A pixel has `sub`² rays (supersampling) through the
 // centres of a `sub` × `sub` grid over it, consecutive: ray i is sub-ray i % sub² of pixel
-// i / sub², and a training pixel's target is written once. Needs the `camera.wgsl` and
-// `batch.wgsl` preludes.
+// i / sub², and a training pixel's target is written once. Needs the `random.wgsl`,
+// `camera.wgsl` and `batch.wgsl` preludes.
 
 struct RayGen {
     seed: u32,

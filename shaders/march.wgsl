@@ -6,7 +6,8 @@
 // rays in a fixed order; a ray that does not fit inside `capacity` entirely is dropped, and
 // with it every later ray), `write` (the samples: (u, t), (unit dir, dt), t and dt in world
 // units). All arithmetic is mirrored by crates/wgnerf/src/cpu/march.rs; the only divisions are
-// reciprocals. Needs the `chunk.wgsl` and `batch.wgsl` preludes.
+// reciprocals. Needs the `chunk.wgsl`, `batch.wgsl`
+// and `random.wgsl` preludes.
 
 struct March {
     lo: vec3<f32>,    // scene cube, world
@@ -43,20 +44,6 @@ var<workgroup> scan64: array<u32, 64>;
 var<workgroup> scan256: array<u32, 256>;
 var<workgroup> cut_block: atomic<u32>;
 var<workgroup> cut_samples: atomic<u32>;
-
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-fn hash3(a: u32, b: u32, c: u32) -> u32 {
-    return pcg(a ^ pcg(b ^ pcg(c)));
-}
-
-fn unit(h: u32) -> f32 {
-    return f32(h >> 8u) * (1.0 / 16777216.0);
-}
 
 // Marches ray r; with `emit`, writes its samples from packed index `first`. Returns the count.
 fn march_ray(r: u32, emit: bool, first: u32) -> u32 {

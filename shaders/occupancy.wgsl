@@ -5,7 +5,8 @@
 // density pre-activation there; `splat` keeps the max of sigma * dt per cell, `decay` sets
 // density = max(that, DECAY * density) (0 where no training camera looks) and sums per
 // workgroup, `mean` finishes the mean in a fixed order, `write_bits` marks density > min(
-// MAX_THRESHOLD, mean). Needs the `chunk.wgsl` and `batch.wgsl` preludes.
+// MAX_THRESHOLD, mean). Needs the `chunk.wgsl`, `batch.wgsl` and
+// `random.wgsl` preludes.
 
 struct Occupancy {
     res: u32,
@@ -47,21 +48,6 @@ override SALT_OCCUPIED: u32;
 var<workgroup> part: array<f32, 256>;
 var<workgroup> words: array<atomic<u32>, 8>;
 
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-fn hash3(a: u32, b: u32, c: u32) -> u32 {
-    return pcg(a ^ pcg(b ^ pcg(c)));
-}
-
-// 16 bits of randomness: cell + offset stays exact in f32 and inside the cell (res <= 256).
-fn offset(h: u32) -> f32 {
-    return f32(h & 0xffffu) * (1.0 / 65536.0);
-}
-
 @compute @workgroup_size(256)
 fn write_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let p = group_index(wid) * 256u + lid;
@@ -88,7 +74,7 @@ fn write_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     let res = prm.res;
     let xyz = vec3<u32>(cell % res, (cell / res) % res, cell / (res * res));
     let r = pcg(h);
-    let off = vec3<f32>(offset(r), offset(r >> 16u), offset(pcg(r)));
+    let off = vec3<f32>(cell_offset(r), cell_offset(r >> 16u), cell_offset(pcg(r)));
     let u = (vec3<f32>(xyz) + off) * (1.0 / f32(res));
     points[p] = vec4<f32>(u, bitcast<f32>(cell));
 }

@@ -2,7 +2,7 @@
 // without replacement (a keyed Feistel permutation in rounds, as in crates/wgnerf/src/rng.rs) and
 // jitters each sample inside its bin; `eval_rays` walks a camera's pixels in order and takes
 // bin midpoints (a chunk's ray_offset is then its first pixel). Cameras use OpenCV axes: x right,
-// y down, z forward; t is z-depth. Needs the `camera.wgsl` prelude.
+// y down, z forward; t is z-depth. Needs the `random.wgsl` and `camera.wgsl` preludes.
 
 struct Sampling {
     near: f32,

@@ -8,7 +8,7 @@
 // Passes: `reserve` (one invocation: the points' first sample is the kept count, which grows
 // by the points that fit), `place` (the points), `grad` (after the field's forward: dL/dσ̂
 // of each point, dL/d rgb 0). Mirrored by crates/wgnerf/src/cpu/sparsity.rs. Needs the
-// `chunk.wgsl` and `batch.wgsl` preludes.
+// `chunk.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
 
 struct Sparsity {
     n_points: u32,
@@ -39,21 +39,6 @@ override SIGMA_HAT_CLAMP: f32;
 @group(0) @binding(6) var<storage, read_write> d_sigma: array<f32>;
 @group(0) @binding(7) var<storage, read_write> d_rgb: array<vec4<f32>>;
 
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-fn hash3(a: u32, b: u32, c: u32) -> u32 {
-    return pcg(a ^ pcg(b ^ pcg(c)));
-}
-
-// 16 bits of randomness: cell + offset stays exact in f32 and inside the cell (res <= 256).
-fn offset(h: u32) -> f32 {
-    return f32(h & 0xffffu) * (1.0 / 65536.0);
-}
-
 @compute @workgroup_size(1)
 fn reserve() {
     let first = min(kept_batch.n_samples, prm.capacity);
@@ -81,7 +66,7 @@ fn place(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     let res = prm.res;
     let xyz = vec3<u32>(cell % res, (cell / res) % res, cell / (res * res));
     let r = pcg(hash3(prm.seed ^ SALT_PRIOR, prm.step, p * TRIES + TRIES));
-    let off = vec3<f32>(offset(r), offset(r >> 16u), offset(pcg(r)));
+    let off = vec3<f32>(cell_offset(r), cell_offset(r >> 16u), cell_offset(pcg(r)));
     let u = (vec3<f32>(xyz) + off) * (1.0 / f32(res));
     let s = placed[0] + p;
     // No ray: t 0; the colour MLP's inputs need some unit direction.

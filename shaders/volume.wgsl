@@ -14,7 +14,8 @@
 //   sum_{i,j} w_i w_j |t_i - t_j| + 1/3 sum_i w_i^2 dt_i
 // over its used samples, averaged over the rays: it pulls a ray's weights together, against
 // floaters. Its gradient is added; the loss slots keep the photometric loss alone (the batch's
-// PSNR is read from it). Needs the `chunk.wgsl` and `batch.wgsl` preludes.
+// PSNR is read from it). Needs the `chunk.wgsl`, `batch.wgsl`
+// and `random.wgsl` preludes.
 
 struct Volume {
     sigma_col: u32,          // column of sigma_hat in a `geo` row
@@ -57,20 +58,6 @@ const SIGMA_HAT_CLAMP: f32 = 15.0;
 @group(0) @binding(10) var<storage, read_write> ray_used: array<u32>;     // samples marched
 
 var<workgroup> sums: array<f32, WG>;
-
-fn pcg(v: u32) -> u32 {
-    let state = v * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
-
-fn hash3(a: u32, b: u32, c: u32) -> u32 {
-    return pcg(a ^ pcg(b ^ pcg(c)));
-}
-
-fn unit(h: u32) -> f32 {
-    return f32(h >> 8u) * (1.0 / 16777216.0);
-}
 
 // rng::background.
 fn random_background(pixel: u32) -> vec3<f32> {

@@ -9,6 +9,7 @@ const CHUNK: &str = include_str!("../../../shaders/chunk.wgsl");
 const NET: &str = include_str!("../../../shaders/net.wgsl");
 const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
 const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
+const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
 
 /// A prelude a kernel file needs besides `chunk.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -17,7 +18,9 @@ pub enum Prelude {
     Net,
     /// `batch.wgsl`: the GPU-written batch sizes.
     Batch,
-    /// `camera.wgsl`: pinhole cameras and the shared random numbers.
+    /// `random.wgsl`: the counter-based random numbers of `rng`.
+    Random,
+    /// `camera.wgsl`: pinhole cameras (needs `Random` before it).
     Camera,
 }
 
@@ -26,6 +29,7 @@ impl Prelude {
         match self {
             Prelude::Net => NET,
             Prelude::Batch => BATCH,
+            Prelude::Random => RANDOM,
             Prelude::Camera => CAMERA,
         }
     }
@@ -33,8 +37,12 @@ impl Prelude {
 
 /// Every kernel file: (name, source, preludes beyond `chunk.wgsl`).
 pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
-    ("rays", include_str!("../../../shaders/rays.wgsl"), &[Prelude::Camera]),
-    ("camera_rays", include_str!("../../../shaders/camera_rays.wgsl"), &[Prelude::Camera, Prelude::Batch]),
+    ("rays", include_str!("../../../shaders/rays.wgsl"), &[Prelude::Random, Prelude::Camera]),
+    (
+        "camera_rays",
+        include_str!("../../../shaders/camera_rays.wgsl"),
+        &[Prelude::Random, Prelude::Camera, Prelude::Batch],
+    ),
     ("encode", include_str!("../../../shaders/encode.wgsl"), &[]),
     ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net]),
     ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
@@ -46,16 +54,16 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
     ("hash_grid", include_str!("../../../shaders/hash_grid.wgsl"), &[Prelude::Batch]),
     ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl"), &[Prelude::Batch]),
-    ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch]),
-    ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch]),
-    ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch]),
+    ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch, Prelude::Random]),
+    ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch, Prelude::Random]),
+    ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch, Prelude::Random]),
     ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
-    ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch]),
+    ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch, Prelude::Random]),
 ];
 
 /// The preludes, by file name (the tests check that every shader file is known).
 #[cfg(feature = "internals")]
-pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl", "camera.wgsl"];
+pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl"];
 
 /// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
 /// generated at run time).
