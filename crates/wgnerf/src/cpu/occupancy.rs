@@ -4,11 +4,13 @@
 use crate::kernels::occupancy::{Activation, OccupancyGpu, DECAY, MAX_THRESHOLD, TRIES};
 use crate::rng::{hash3, pcg, SALT_GRID_OCCUPIED, SALT_GRID_POINT};
 
-fn occupied(bits: &[u32], c: u32) -> bool {
+/// Whether cell `c` is set in `bits`.
+pub fn occupied(bits: &[u32], c: u32) -> bool {
     bits[(c >> 5) as usize] & (1 << (c & 31)) != 0
 }
 
-fn offset(h: u32) -> f32 {
+/// `random.wgsl`'s `cell_offset`.
+pub fn offset(h: u32) -> f32 {
     (h & 0xffff) as f32 * (1.0 / 65536.0)
 }
 

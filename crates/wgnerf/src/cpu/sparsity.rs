@@ -6,9 +6,7 @@ use crate::kernels::sparsity::SparsityGpu;
 use crate::kernels::volume::Activation;
 use crate::rng::{hash3, pcg, SALT_PRIOR};
 
-fn offset(h: u32) -> f32 {
-    (h & 0xffff) as f32 * (1.0 / 65536.0)
-}
+use super::occupancy::{occupied, offset};
 
 /// `reserve`: the points' first sample and how many fit behind `n_kept` kept samples.
 pub fn reserve(prm: &SparsityGpu, n_kept: u32) -> (u32, u32) {
@@ -25,7 +23,7 @@ pub fn points(prm: &SparsityGpu, bits: &[u32], count: u32) -> Vec<[f32; 3]> {
             let mut cell = 0;
             for j in 0..TRIES {
                 cell = hash3(prm.seed ^ SALT_PRIOR, prm.step, p * TRIES + j) & last;
-                if bits[(cell >> 5) as usize] & (1 << (cell & 31)) != 0 {
+                if occupied(bits, cell) {
                     break;
                 }
             }
