@@ -49,6 +49,14 @@ const CAPACITY_SLACK: f64 = 1.5;
 /// the marched samples lie behind surfaces.
 const MARCH_ROOM: u64 = 2;
 
+/// The sparsity prior's kernel, bound to the trainer's buffers.
+struct Prior {
+    kernel: Sparsity,
+    bind: wgpu::BindGroup,
+    /// Where its points lie among the kept samples (the bind group refers to it).
+    _placed: wgpu::Buffer,
+}
+
 /// The sparsity prior's uniforms at step `step` over `cube`, its points behind the kept
 /// samples of a buffer holding `capacity`.
 fn sparsity_params(config: &NgpConfig, cube: &SceneCube, capacity: u32, step: u32) -> SparsityGpu {
@@ -151,8 +159,8 @@ pub struct NgpLearner {
     training_binds: TrainingBinds,
     volume: Volume,
     volume_bind: wgpu::BindGroup,
-    /// The sparsity prior and its points a step (none without it).
-    prior: Option<(Sparsity, wgpu::BindGroup)>,
+    /// The sparsity prior (none without it) and its points a step.
+    prior: Option<Prior>,
     n_prior: u32,
     adam: Adam,
     adam_bind: wgpu::BindGroup,
@@ -199,7 +207,10 @@ impl NgpLearner {
         if kept_capacity < 1024 + n_prior {
             return Err(Error::Unsupported {
                 adapter: ctx.adapter.name.clone(),
-                reason: format!("its storage bindings ({binding} bytes) hold fewer than 1024 samples"),
+                reason: format!(
+                    "its storage bindings ({binding} bytes) hold fewer than {} samples",
+                    1024 + n_prior
+                ),
             });
         }
         // The march's samples, encodings and density rows (the kept set's are a prefix).
@@ -398,9 +409,9 @@ impl NgpLearner {
                 ray_used: &ray_used,
             },
         );
-        let placed = storage("sparsity prior's points", 8);
         let prior = if n_prior > 0 {
             let kernel = Sparsity::new(&ctx)?;
+            let placed = storage("sparsity prior's points", 8);
             let bind = kernel.bind(
                 &ctx,
                 &SparsityBuffers {
@@ -413,7 +424,7 @@ impl NgpLearner {
                     d_rgb: &d_rgb,
                 },
             );
-            Some((kernel, bind))
+            Some(Prior { kernel, bind, _placed: placed })
         } else {
             None
         };
@@ -477,7 +488,6 @@ impl NgpLearner {
                 d_geo,
                 d_enc,
                 ray_used,
-                placed,
                 density_partials,
                 colour_partials,
                 cameras_buf,
@@ -539,8 +549,8 @@ impl NgpLearner {
         self.grid.write_march_params(&self.ctx, &self.buffers.march, &settings);
         let kept = MarchSettings { capacity: self.kept_capacity - self.n_prior, ..settings };
         self.grid.write_march_params(&self.ctx, &self.buffers.kept_march, &kept);
-        if let Some((prior, _)) = &self.prior {
-            prior.set(&self.ctx, &sparsity_params(c, &self.grid.cube, self.kept_capacity, t));
+        if let Some(p) = &self.prior {
+            p.kernel.set(&self.ctx, &sparsity_params(c, &self.grid.cube, self.kept_capacity, t));
         }
         let bg = if c.random_background {
             Background::Random { seed: c.seed }
@@ -572,16 +582,16 @@ impl NgpLearner {
                 self.visibility.record_count(pass, &self.visibility_bind, self.n_rays);
                 self.grid.record_scan(pass, &self.kept_scan_bind, self.n_rays);
                 self.visibility.record_copy(pass, &self.visibility_bind, self.n_rays);
-                if let Some((prior, bind)) = &self.prior {
-                    prior.record_place(pass, bind, self.n_prior);
+                if let Some(p) = &self.prior {
+                    p.kernel.record_place(pass, &p.bind, self.n_prior);
                 }
                 self.args.record(pass, &self.kept_args_bind);
             }
             NgpPass::Field(f) => self.training.record_pass(pass, &self.training_binds, &self.args, f),
             NgpPass::Volume => {
                 self.volume.record_train(pass, &self.volume_bind, self.n_rays);
-                if let Some((prior, bind)) = &self.prior {
-                    prior.record_grad(pass, bind, self.n_prior);
+                if let Some(p) = &self.prior {
+                    p.kernel.record_grad(pass, &p.bind, self.n_prior);
                 }
             }
             NgpPass::Adam => self.adam.record(pass, &self.adam_bind),
