@@ -255,6 +255,21 @@ fn host_mirrors_match_the_shaders() {
     let visibility_src = wgnerf::shaders::source("visibility");
     wgnerf::shaders::check_mirror(&visibility_src, "Visibility", size_of::<VisibilityGpu>(), &visibility)
         .unwrap();
+    use wgnerf::kernels::sparsity::SparsityGpu;
+    let sparsity = [
+        offset_of!(SparsityGpu, n_points),
+        offset_of!(SparsityGpu, capacity),
+        offset_of!(SparsityGpu, res),
+        offset_of!(SparsityGpu, n_cells),
+        offset_of!(SparsityGpu, seed),
+        offset_of!(SparsityGpu, step),
+        offset_of!(SparsityGpu, dt),
+        offset_of!(SparsityGpu, scale),
+        offset_of!(SparsityGpu, geo_stride),
+        offset_of!(SparsityGpu, sigma_col),
+    ];
+    let sparsity_src = wgnerf::shaders::source("sparsity");
+    wgnerf::shaders::check_mirror(&sparsity_src, "Sparsity", size_of::<SparsityGpu>(), &sparsity).unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }
