@@ -17,6 +17,11 @@ fn adam_groups_match_reference() {
     for gi in g.iter_mut().step_by(7) {
         *gi = 0.0;
     }
+    // Whole quads of zeros (the kernel's unit): in the skipping group, in a group that does
+    // not skip (its momentum and decay still move them), and across the two groups' border.
+    for i in (400..420).chain(1500..1520).chain(996..1008) {
+        g[i] = 0.0;
+    }
     let mut m = rounded(&uniform(&mut r, n, -0.05, 0.05));
     let mut v: Vec<f64> = rounded(&uniform(&mut r, n, 0.0, 0.01));
     let t = 1 + (r.next_u64() % 2000) as u32;
@@ -76,8 +81,11 @@ fn adam_groups_match_reference() {
     let got_step = step(got);
     assert_close("update", &as_f32(&got_step), &want, 1e-3, 1e-2);
     // Skipped parameters are bit-for-bit untouched; zeroed gradients are zero.
-    for i in (0..1000).step_by(7) {
+    for i in (0..1000).step_by(7).chain(400..420).chain(996..1001) {
         assert_eq!(got[i], p0[i] as f32, "param {i} has a zero gradient in a skipping group");
+    }
+    for i in (1001..1008).chain(1500..1520) {
+        assert_ne!(got[i], p0[i] as f32, "param {i} has a zero gradient in a group that does not skip");
     }
     assert_eq!(
         ctx.read::<f32>(&gb, 0, n).unwrap(),
