@@ -1,7 +1,8 @@
 // A sparsity prior (Plenoxels') against the dust a field leaves where no training ray pins it
-// down, such as behind surfaces from every camera: each step, `n_points` random points in
-// occupied cells of the occupancy grid join the kept samples after the rays' ones, so the
-// field's passes evaluate and differentiate them with the rest. Their loss is
+// down, such as behind surfaces from every camera: each step, `n_points` random points (in
+// occupied cells of the occupancy grid where TRIES draws find one) join the kept samples
+// after the rays' ones, so the field's passes evaluate and differentiate them with the rest.
+// Their loss is
 //   weight / n_points * sum_p (1 - exp(-sigma_p dt)),
 // the opacity of a march step at each point: faint density loses it, solid surfaces (opacity
 // near 1, gradient near 0) keep it, and the photometric loss holds what the images show.
@@ -27,6 +28,7 @@ struct Sparsity {
 
 override TRIES: u32;        // random draws per point looking for an occupied cell
 override SALT_PRIOR: u32;
+override SALT_PRIOR_OFFSET: u32;
 // volume.wgsl's clamp of the exp activation's derivative.
 override SIGMA_HAT_CLAMP: f32;
 
@@ -56,7 +58,8 @@ fn place(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     }
     let last = prm.n_cells - 1u;
     var cell = 0u;
-    // The first occupied cell drawn, else the last one drawn.
+    // The first occupied cell drawn, else the last one drawn (an empty cell: a point then
+    // only costs its evaluation).
     for (var j = 0u; j < TRIES; j++) {
         cell = hash3(prm.seed ^ SALT_PRIOR, prm.step, p * TRIES + j) & last;
         if ((bits[cell >> 5u] & (1u << (cell & 31u))) != 0u) {
@@ -65,7 +68,7 @@ fn place(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     }
     let res = prm.res;
     let xyz = vec3<u32>(cell % res, (cell / res) % res, cell / (res * res));
-    let r = pcg(hash3(prm.seed ^ SALT_PRIOR, prm.step, p * TRIES + TRIES));
+    let r = hash3(prm.seed ^ SALT_PRIOR_OFFSET, prm.step, p);
     let off = vec3<f32>(cell_offset(r), cell_offset(r >> 16u), cell_offset(pcg(r)));
     let u = (vec3<f32>(xyz) + off) * (1.0 / f32(res));
     let s = placed[0] + p;

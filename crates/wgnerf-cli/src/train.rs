@@ -136,7 +136,7 @@ pub struct Settings {
     #[arg(long, allow_negative_numbers = true)]
     pub distortion_loss: Option<f32>,
     /// ngp: weight of the sparsity prior, the mean opacity of a march step at random points
-    /// in occupied cells, which empties space that no training ray constrains [0].
+    /// in occupied cells, which empties faint density that the images do not hold [0].
     #[arg(long, allow_negative_numbers = true)]
     pub sparsity_loss: Option<f32>,
     /// ngp: the photometric loss, l2 or huber [l2].

@@ -36,11 +36,12 @@ pub fn jitter(seed: u32, step: u32, ray: u32, s: u32, n_samples: u32) -> f32 {
 
 /// Salts of the occupancy grid's draws (passed to `occupancy.wgsl` and `march.wgsl` as
 /// overrides): a point's cell and position, its tries among occupied cells, a ray's start;
-/// and of the sparsity prior's points (`sparsity.wgsl`).
+/// and of the sparsity prior's points (`sparsity.wgsl`): their tries, their positions.
 pub const SALT_GRID_POINT: u32 = 0x0cc0_0001;
 pub const SALT_GRID_OCCUPIED: u32 = 0x0cc0_0002;
 pub const SALT_MARCH: u32 = 0x0cc0_0003;
 pub const SALT_PRIOR: u32 = 0x0cc0_0004;
+pub const SALT_PRIOR_OFFSET: u32 = 0x0cc0_0005;
 
 /// The jitter in [0, 1) of training ray `ray`'s first marching position in step `step`.
 pub fn march_jitter(seed: u32, step: u32, ray: u32) -> f32 {

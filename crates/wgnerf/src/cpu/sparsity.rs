@@ -4,7 +4,7 @@
 use crate::kernels::occupancy::TRIES;
 use crate::kernels::sparsity::SparsityGpu;
 use crate::kernels::volume::Activation;
-use crate::rng::{hash3, pcg, SALT_PRIOR};
+use crate::rng::{hash3, pcg, SALT_PRIOR, SALT_PRIOR_OFFSET};
 
 use super::occupancy::{occupied, offset};
 
@@ -29,7 +29,7 @@ pub fn points(prm: &SparsityGpu, bits: &[u32], count: u32) -> Vec<[f32; 3]> {
             }
             let res = prm.res;
             let xyz = [cell % res, (cell / res) % res, cell / (res * res)];
-            let r = pcg(hash3(prm.seed ^ SALT_PRIOR, prm.step, p * TRIES + TRIES));
+            let r = hash3(prm.seed ^ SALT_PRIOR_OFFSET, prm.step, p);
             let off = [offset(r), offset(r >> 16), offset(pcg(r))];
             [0, 1, 2].map(|a| (xyz[a] as f32 + off[a]) * (1.0 / res as f32))
         })

@@ -1,5 +1,6 @@
-//! Host side of `shaders/sparsity.wgsl`: the sparsity prior's random points in occupied cells,
-//! appended to a step's kept samples, and the prior's gradient at them.
+//! Host side of `shaders/sparsity.wgsl`: the sparsity prior's random points (in occupied cells
+//! where the draws find one), appended to a step's kept samples, and the prior's gradient at
+//! them.
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel};
@@ -101,6 +102,7 @@ pub fn constants() -> Vec<(&'static str, f64)> {
     vec![
         ("TRIES", TRIES as f64),
         ("SALT_PRIOR", crate::rng::SALT_PRIOR as f64),
+        ("SALT_PRIOR_OFFSET", crate::rng::SALT_PRIOR_OFFSET as f64),
         ("SIGMA_HAT_CLAMP", SIGMA_HAT_CLAMP as f64),
     ]
 }

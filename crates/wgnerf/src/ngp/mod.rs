@@ -95,9 +95,10 @@ pub struct NgpConfig {
     /// Weight of mip-NeRF 360's distortion loss (distances in units of the scene cube's
     /// diagonal), averaged over the rays; 0 for none.
     pub distortion_loss: f32,
-    /// Weight of the sparsity prior: the mean opacity of a march step at random points in
-    /// occupied cells (`samples_per_step / 8` a step), which empties space no training ray
-    /// constrains (behind surfaces from every camera); 0 for none.
+    /// Weight of the sparsity prior: the mean opacity of a march step at random points
+    /// (`samples_per_step / 8` a step, each in the first occupied cell of 10 random draws,
+    /// else in the last, empty one), which empties faint density that the images do not
+    /// hold; 0 for none.
     pub sparsity_loss: f32,
 }
 
