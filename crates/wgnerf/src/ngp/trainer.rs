@@ -98,10 +98,20 @@ fn ray_granule(config: &NgpConfig) -> u32 {
     64 * config.rays_per_pixel()
 }
 
-/// The scene cube for a new run: the data's box, else the one the cameras look at.
+/// Free space the cube around a data's box leaves on each side, as a fraction of the box's
+/// largest side. Boxes are tight (NSVF's `bbox.txt` ends where Lego's base plate does), and a
+/// surface on a face of the cube is marched only from inside it: Lego's plate lost its end
+/// faces, and its val views about 4 dB at 540 s.
+pub const BOX_MARGIN: f64 = 0.05;
+
+/// The scene cube for a new run: around the data's box with `BOX_MARGIN`, else the one the
+/// cameras look at.
 pub fn scene_cube(scene_box: Option<crate::dataset::Aabb>, cameras: &[Camera]) -> Result<SceneCube> {
     match scene_box {
-        Some(b) => Ok(SceneCube::around(b.lo, b.hi)),
+        Some(b) => {
+            let pad = (0..3).map(|a| b.hi[a] - b.lo[a]).fold(0.0, f64::max) * BOX_MARGIN;
+            Ok(SceneCube::around(b.lo.map(|v| v - pad), b.hi.map(|v| v + pad)))
+        }
         None => SceneCube::from_cameras(cameras),
     }
 }
