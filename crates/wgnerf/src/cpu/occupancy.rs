@@ -4,14 +4,33 @@
 use crate::kernels::occupancy::{Activation, OccupancyGpu, DECAY, MAX_THRESHOLD, TRIES};
 use crate::rng::{hash3, pcg, SALT_GRID_OCCUPIED, SALT_GRID_POINT};
 
-/// Whether cell `c` is set in `bits`.
-pub fn occupied(bits: &[u32], c: u32) -> bool {
+fn occupied(bits: &[u32], c: u32) -> bool {
     bits[(c >> 5) as usize] & (1 << (c & 31)) != 0
 }
 
 /// `random.wgsl`'s `cell_offset`.
-pub fn offset(h: u32) -> f32 {
+fn offset(h: u32) -> f32 {
     (h & 0xffff) as f32 * (1.0 / 65536.0)
+}
+
+/// The first occupied cell of point `p`'s `TRIES` draws (`hash3(key, step, p TRIES + j) &
+/// last`), else the last one drawn: `occupancy.wgsl`'s and `sparsity.wgsl`'s loop.
+pub fn draw_occupied(bits: &[u32], key: u32, step: u32, p: u32, last: u32) -> u32 {
+    let mut cell = 0;
+    for j in 0..TRIES {
+        cell = hash3(key, step, p * TRIES + j) & last;
+        if occupied(bits, cell) {
+            break;
+        }
+    }
+    cell
+}
+
+/// The unit position of a point in cell `cell` of a `res`³ grid, its offsets from hash `r`.
+pub fn point_in(cell: u32, res: u32, r: u32) -> [f32; 3] {
+    let xyz = [cell % res, (cell / res) % res, cell / (res * res)];
+    let off = [offset(r), offset(r >> 16), offset(pcg(r))];
+    [0, 1, 2].map(|a| (xyz[a] as f32 + off[a]) * (1.0 / res as f32))
 }
 
 /// `write_points`: (unit position, cell index bits) of each of the update's points.
@@ -24,19 +43,10 @@ pub fn points(prm: &OccupancyGpu, bits: &[u32]) -> Vec<[f32; 4]> {
             if prm.all_cells == 0 {
                 cell = h & last;
                 if p >= prm.n_uniform {
-                    for j in 0..TRIES {
-                        cell = hash3(prm.seed ^ SALT_GRID_OCCUPIED, prm.step, p * TRIES + j) & last;
-                        if occupied(bits, cell) {
-                            break;
-                        }
-                    }
+                    cell = draw_occupied(bits, prm.seed ^ SALT_GRID_OCCUPIED, prm.step, p, last);
                 }
             }
-            let res = prm.res;
-            let xyz = [cell % res, (cell / res) % res, cell / (res * res)];
-            let r = pcg(h);
-            let off = [offset(r), offset(r >> 16), offset(pcg(r))];
-            let u = [0, 1, 2].map(|a| (xyz[a] as f32 + off[a]) * (1.0 / res as f32));
+            let u = point_in(cell, prm.res, pcg(h));
             [u[0], u[1], u[2], f32::from_bits(cell)]
         })
         .collect()

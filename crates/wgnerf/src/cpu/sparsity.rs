@@ -1,12 +1,11 @@
 //! Reference of `shaders/sparsity.wgsl`: the points exactly (integer hashes and exact f32),
 //! the prior's loss and gradient in f64.
 
-use crate::kernels::occupancy::TRIES;
 use crate::kernels::sparsity::SparsityGpu;
 use crate::kernels::volume::Activation;
-use crate::rng::{hash3, pcg, SALT_PRIOR, SALT_PRIOR_OFFSET};
+use crate::rng::{hash3, SALT_PRIOR, SALT_PRIOR_OFFSET};
 
-use super::occupancy::{occupied, offset};
+use super::occupancy::{draw_occupied, point_in};
 
 /// `reserve`: the points' first sample and how many fit behind `n_kept` kept samples.
 pub fn reserve(prm: &SparsityGpu, n_kept: u32) -> (u32, u32) {
@@ -20,18 +19,8 @@ pub fn points(prm: &SparsityGpu, bits: &[u32], count: u32) -> Vec<[f32; 3]> {
     let last = prm.n_cells - 1;
     (0..count)
         .map(|p| {
-            let mut cell = 0;
-            for j in 0..TRIES {
-                cell = hash3(prm.seed ^ SALT_PRIOR, prm.step, p * TRIES + j) & last;
-                if occupied(bits, cell) {
-                    break;
-                }
-            }
-            let res = prm.res;
-            let xyz = [cell % res, (cell / res) % res, cell / (res * res)];
-            let r = hash3(prm.seed ^ SALT_PRIOR_OFFSET, prm.step, p);
-            let off = [offset(r), offset(r >> 16), offset(pcg(r))];
-            [0, 1, 2].map(|a| (xyz[a] as f32 + off[a]) * (1.0 / res as f32))
+            let cell = draw_occupied(bits, prm.seed ^ SALT_PRIOR, prm.step, p, last);
+            point_in(cell, prm.res, hash3(prm.seed ^ SALT_PRIOR_OFFSET, prm.step, p))
         })
         .collect()
 }
