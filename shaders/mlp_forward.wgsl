@@ -6,7 +6,6 @@
 
 override HIDDEN: u32 = 128u;    // invocations per workgroup = trunk width
 override TILE_ROWS: u32 = 161u; // HIDDEN + widest encoding
-override STORE_ACTS: bool = true; // training keeps every layer's output for the backward pass
 const TILE: u32 = 32u;
 const TQ: u32 = 8u; // TILE / 4: the tile is stored as vec4 columns
 
@@ -14,7 +13,8 @@ const TQ: u32 = 8u; // TILE / 4: the tile is stored as vec4 columns
 @group(0) @binding(1) var<uniform> chunk: Chunk;
 @group(0) @binding(2) var<storage, read> params: array<f32>;
 @group(0) @binding(3) var<storage, read> enc: array<f32>;
-@group(0) @binding(4) var<storage, read_write> acts: array<f32>;
+// Binding 4 (`acts`, every layer's output) and `keep_acts` come from the `mlp_acts.wgsl`
+// prelude when training, from `mlp_no_acts.wgsl` (no binding, nothing kept) otherwise.
 @group(0) @binding(5) var<storage, read_write> out: array<vec4<f32>>; // (sigma, r, g, b)
 
 var<workgroup> tile: array<vec4<f32>, TILE_ROWS * TQ>;
@@ -80,16 +80,7 @@ fn store(acc: array<vec4<f32>, TQ>, j: u32, act_col: u32, first: u32) {
     for (var q = 0u; q < TQ; q++) {
         tile[j * TQ + q] = acc[q];
     }
-    if (STORE_ACTS) {
-        let n = chunk.n_samples;
-        let stride = net.acts_stride;
-        for (var r = 0u; r < TILE; r++) {
-            let s = first + r;
-            if (s < n) {
-                acts[s * stride + act_col + j] = acc[r / 4u][r % 4u];
-            }
-        }
-    }
+    keep_acts(acc, j, act_col, first);
 }
 
 // Trunk layer i, if the network has it. The trunk is written out as sixteen guarded calls

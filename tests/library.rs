@@ -174,12 +174,24 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
     let tex = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
     model(ctx.clone(), 3).render_into_texture(&camera, &tex).unwrap();
 
-    // wgpu's defaults: 8 storage buffers a stage, one short of a kernel whose uniforms are
-    // bound as storage (as on lavapipe, forced here on any adapter).
+    // wgpu's defaults: 8 storage buffers a stage, with uniforms bound as storage (as on
+    // lavapipe, forced here on any adapter). Rendering binds no more than 7 (no kernel binds
+    // what its entry points do not use), so it renders the same; the seed's training
+    // compositing binds 9, and training is refused, naming the limit.
     let (device, queue) = app_device(&adapter, wgpu::Limits::default());
     let mut short = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
     short.uniforms_as_storage = true;
-    match Model::from_checkpoint(Arc::new(short), &checkpoint(3), RenderOptions::default()) {
+    let short = Arc::new(short);
+    let rendered = model(short.clone(), 3).render(&camera).unwrap();
+    assert_eq!(rendered.rgb, theirs.rgb, "uniforms bound as storage render the same");
+    let (cams, images) = views(&mut r, 2, 9, 9);
+    let images: Vec<&[u8]> = images.iter().map(|i| i.as_slice()).collect();
+    let config = match checkpoint(3).model {
+        ModelConfig::Seed(c) => c,
+        ModelConfig::Ngp(_) => unreachable!("a seed checkpoint"),
+    };
+    let state = TrainState::initial(&config).unwrap();
+    match wgnerf::trainer::Trainer::new(short, config, &cams, &images, &state) {
         Err(e @ Error::Unsupported { .. }) => {
             let e = e.to_string();
             assert!(e.contains("max_storage_buffers_per_shader_stage") && !e.contains('\n'), "{e}");

@@ -4,7 +4,7 @@
 use wgnerf::kernels::march;
 use wgnerf::kernels::occupancy::{self, Activation};
 use wgnerf::network::NetConfig;
-use wgnerf::shaders::{validate, KERNELS};
+use wgnerf::shaders::{mlp_forward_source, validate, validate_source, KERNELS};
 
 fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64)> {
     let mut v = vec![("HIDDEN", c.hidden as f64), ("TILE_ROWS", c.tile_rows() as f64)];
@@ -35,10 +35,7 @@ fn every_kernel_validates() {
     ];
     for (name, _, _) in KERNELS {
         let sets: Vec<Vec<(&str, f64)>> = match *name {
-            "mlp_forward" => configs
-                .iter()
-                .flat_map(|c| [fused(c, &[("STORE_ACTS", 1.0)]), fused(c, &[("STORE_ACTS", 0.0)])])
-                .collect(),
+            "mlp_forward" => configs.iter().map(|c| fused(c, &[])).collect(),
             "mlp_backward" => configs.iter().map(|c| fused(c, &[])).collect(),
             "matmul" => vec![
                 vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
@@ -61,6 +58,13 @@ fn every_kernel_validates() {
             if let Err(e) = validate(name, &constants) {
                 panic!("{name} with {constants:?}:\n{e}");
             }
+        }
+    }
+    // The seed forward's inference variant (KERNELS holds the training one).
+    for c in &configs {
+        let constants = fused(c, &[]);
+        if let Err(e) = validate_source("mlp_forward (inference)", &mlp_forward_source(false), &constants) {
+            panic!("mlp_forward (inference) with {constants:?}:\n{e}");
         }
     }
 }

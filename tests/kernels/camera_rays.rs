@@ -1,5 +1,5 @@
 use wgnerf::cpu;
-use wgnerf::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_IMAGES};
+use wgnerf::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES};
 use wgnerf::kernels::rays::upload_images;
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng;
@@ -51,12 +51,10 @@ fn check(single_image: bool, sub: u32) {
             batch: &batch,
             cameras: &cams,
             rays: &rays_buf,
-            images: &view,
-            targets: &targets,
-            pixels: &pixels,
+            source: RaySource::Train { images: &view, targets: &targets },
         },
     );
-    run(|pass| kernel.record_train(pass, &bind, n_rays));
+    run(|pass| kernel.record(pass, &bind, n_rays));
     let cams64 = cameras_f32(&cameras);
     let (want, want_targets) = cpu::camera_rays::train(&cams64, &image_refs, image, key, n_pixels, sub);
     assert_close("rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
@@ -88,12 +86,10 @@ fn check(single_image: bool, sub: u32) {
             batch: &batch,
             cameras: &cams,
             rays: &out,
-            images: &view,
-            targets: &targets,
-            pixels: &pixels,
+            source: RaySource::Render { pixels: &pixels },
         };
         let bind = kernel.bind(ctx, &b);
-        run(|pass| kernel.record_render(pass, &bind, n_rays));
+        run(|pass| kernel.record(pass, &bind, n_rays));
         let list: Vec<u32> =
             if use_list == 1 { pixel_list[first as usize..].to_vec() } else { (first..first + n).collect() };
         let want = cpu::camera_rays::render(&cams64[cam as usize], &list, sub);

@@ -73,7 +73,7 @@ fn grid(r: &mut SplitMix64) -> Grid {
     all.extend(as_f32(&params));
     all.extend([f32::NAN; 5]);
     let buf = ctx.storage_init("params", &all);
-    let kernel = HashGrid::new(ctx, &layout, offset as u32).unwrap();
+    let kernel = HashGrid::new(ctx, &layout, offset as u32, true).unwrap();
     Grid { layout, kernel, params, offset, buf }
 }
 
@@ -88,7 +88,6 @@ fn hash_grid_forward_matches_reference() {
     let (stride, col) = (n_out + 4, 3usize);
     let pts = ctx.storage_init("points", &packed(&points));
     let enc = ctx.storage("enc", (n * stride * 4) as u64);
-    let (unused, unused_rw) = (ctx.storage("unused", 16), ctx.storage("unused rw", 16));
     let b = batch(ctx, n_valid as u32, 0);
     let io = HashGridIo {
         count: Count::Samples,
@@ -99,17 +98,13 @@ fn hash_grid_forward_matches_reference() {
         d_stride: 0,
         d_col: 0,
     };
-    let bufs = HashGridBuffers {
-        batch: &b,
-        points: &pts,
-        params: &g.buf,
-        enc: &enc,
-        d_enc: &unused,
-        grad: &unused_rw,
-    };
-    let bind = g.kernel.bind(ctx, &io, &bufs);
+    // The inference kernel (forward only, no gradient buffers bound).
+    let kernel = HashGrid::new(ctx, &g.layout, g.offset as u32, false).unwrap();
+    let bufs = HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, grads: None };
+    let bind = kernel.bind(ctx, &io, &bufs);
     // `n` dispatched, the batch bounds it to `n_valid`.
-    run(|pass| g.kernel.record(pass, &bind, n as u32));
+    ctx.poison(&enc);
+    run(|pass| kernel.record(pass, &bind, n as u32));
     let got: Vec<f32> = ctx.read_all(&enc).unwrap();
     let want = cpu::hash_grid::forward(&g.layout, &g.params, &points[..n_valid]);
     let enc_got = columns(&got, stride, col, n_out, n_valid);
@@ -164,8 +159,7 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
         points: &pts,
         params: &g.buf,
         enc: &unused_rw,
-        d_enc: &d_buf,
-        grad: &grad,
+        grads: Some((&d_buf, &grad)),
     };
     let bind = g.kernel.bind(ctx, &io, &bufs);
     run(|pass| g.kernel.record_backward(pass, &bind, n as u32));
@@ -238,8 +232,7 @@ fn hash_grid_indirect_matches_direct() {
             points: &pts,
             params: &g.buf,
             enc: &enc,
-            d_enc: &d_buf,
-            grad: &grad,
+            grads: Some((&d_buf, &grad)),
         };
         let bind = g.kernel.bind(ctx, &io, &bufs);
         run(|pass| {
@@ -336,7 +329,7 @@ fn throughput(config: HashGridConfig) {
     let enc = ctx.storage("enc", (n * n_out * 4) as u64);
     let d_enc = ctx.storage_init("d_enc", &vec![1e-3f32; n * n_out]);
     let b = batch(ctx, n as u32, 0);
-    let kernel = HashGrid::new(ctx, &layout, 0).unwrap();
+    let kernel = HashGrid::new(ctx, &layout, 0, true).unwrap();
     let io = HashGridIo {
         count: Count::Samples,
         in_stride: 2,
@@ -347,7 +340,7 @@ fn throughput(config: HashGridConfig) {
         d_col: 0,
     };
     let bufs =
-        HashGridBuffers { batch: &b, points: &pts, params: &params, enc: &enc, d_enc: &d_enc, grad: &grad };
+        HashGridBuffers { batch: &b, points: &pts, params: &params, enc: &enc, grads: Some((&d_enc, &grad)) };
     let bind = kernel.bind(ctx, &io, &bufs);
     let time = |backward: bool| {
         let go = || {

@@ -68,10 +68,12 @@ fn check(cfg: NetConfig, training: bool) {
             chunks: &chunks,
             params: &p_buf,
             enc: &e_buf,
-            acts: &acts,
+            acts: training.then_some(&acts),
             out: &out,
         },
     );
+    ctx.poison(&acts);
+    ctx.poison(&out);
     run(|pass| kernel.record(pass, &bind, 0, n as u32));
     let (want_acts, want_out) = cpu::mlp::forward(&net, &params, &enc);
     assert_close("sigma, rgb", &ctx.read_all::<f32>(&out).unwrap(), &flat4(&want_out), 1e-4, 0.1);
@@ -88,6 +90,7 @@ fn check(cfg: NetConfig, training: bool) {
             .collect();
         assert_close("activations", &pick(&got_acts), &want, 1e-4, 0.1);
     } else {
+        // Not even bound: a buffer beside the kernel stays as it was.
         assert!(got_acts.iter().all(|v| v.is_nan()), "inference must not write activations");
     }
 }

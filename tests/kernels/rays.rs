@@ -57,11 +57,10 @@ fn check(single_image: bool) {
             cameras: &cams,
             rays: &rays_buf,
             ts: &ts,
-            images: &view,
-            targets: &targets,
+            training: Some((&view, &targets)),
         },
     );
-    run(|pass| kernel.train(pass, &bind, 0, n_rays));
+    run(|pass| kernel.record(pass, &bind, 0, n_rays));
 
     let (want, want_targets) = cpu::rays::train_rays(
         &cameras_f32(&cameras),
@@ -93,7 +92,18 @@ fn check(single_image: bool) {
     chunks.write(ctx, 0, &ChunkGpu { ray_offset: first, n_rays, n_samples: n_rays * n_samples, index: 0 });
     ctx.poison(&rays_buf);
     ctx.poison(&ts);
-    run(|pass| kernel.eval(pass, &bind, 0, n_rays));
+    let bind = kernel.bind(
+        ctx,
+        &RaysBuffers {
+            sampling: &sampling,
+            chunks: &chunks,
+            cameras: &cams,
+            rays: &rays_buf,
+            ts: &ts,
+            training: None,
+        },
+    );
+    run(|pass| kernel.record(pass, &bind, 0, n_rays));
     let want =
         cpu::rays::eval_rays(&cameras_f32(&cameras)[cam_index as usize], &smp_f32(&smp), first, n_rays);
     assert_close("eval rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);

@@ -461,6 +461,9 @@ pub enum Binding {
     UniformDynamic,
     /// `texture_2d_array<f32>` read with `textureLoad`.
     TextureArray,
+    /// Declared in the shader but used by none of the kernel's entry points: left out of
+    /// the layout, so a bind group needs nothing there (no stand-in buffers).
+    Unused,
 }
 
 /// The entry points of one WGSL file, sharing one explicit bind group layout (group 0), so
@@ -469,12 +472,15 @@ pub enum Binding {
 pub struct Kernel {
     pub label: String,
     pub layout: wgpu::BindGroupLayout,
+    /// The binding index of each resource `bind` takes, in order (the `Unused` ones skipped).
+    slots: Vec<u32>,
     pipelines: Vec<wgpu::ComputePipeline>,
 }
 
 impl Kernel {
     /// Builds `entries` of `source`; `bindings[i]` declares `@binding(i)`. Pipeline errors come
-    /// back as `Error::Gpu` naming the kernel.
+    /// back as `Error::Gpu` naming the kernel (a binding marked `Unused` that an entry point
+    /// uses among them).
     pub fn new(
         ctx: &GpuContext,
         label: &str,
@@ -492,7 +498,7 @@ impl Kernel {
             .filter(|b| match b {
                 Binding::Storage | Binding::StorageRead => true,
                 Binding::Uniform | Binding::UniformDynamic => as_storage,
-                Binding::TextureArray => false,
+                Binding::TextureArray | Binding::Unused => false,
             })
             .count() as u32;
         let allowed = ctx.limits.max_storage_buffers_per_shader_stage;
@@ -511,11 +517,14 @@ impl Kernel {
         } else {
             std::borrow::Cow::Borrowed(source)
         };
-        let layout_entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+        let slots: Vec<u32> = (0..bindings.len() as u32)
+            .filter(|&i| !matches!(bindings[i as usize], Binding::Unused))
+            .collect();
+        let layout_entries: Vec<wgpu::BindGroupLayoutEntry> = slots
             .iter()
-            .enumerate()
+            .map(|&i| (i, &bindings[i as usize]))
             .map(|(i, b)| wgpu::BindGroupLayoutEntry {
-                binding: i as u32,
+                binding: i,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: match b {
                     Binding::Storage | Binding::StorageRead => wgpu::BindingType::Buffer {
@@ -538,6 +547,7 @@ impl Kernel {
                         view_dimension: wgpu::TextureViewDimension::D2Array,
                         multisampled: false,
                     },
+                    Binding::Unused => unreachable!("left out of the slots"),
                 },
                 count: None,
             })
@@ -575,14 +585,23 @@ impl Kernel {
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("building kernel '{label}': {e}")));
         }
-        Ok(Kernel { label: label.to_string(), layout, pipelines })
+        Ok(Kernel { label: label.to_string(), layout, slots, pipelines })
     }
 
+    /// A bind group of `resources`, one per binding of `new`'s list that is not `Unused`, in
+    /// index order.
     pub fn bind(&self, ctx: &GpuContext, resources: &[wgpu::BindingResource<'_>]) -> wgpu::BindGroup {
-        let entries: Vec<wgpu::BindGroupEntry> = resources
+        assert_eq!(
+            resources.len(),
+            self.slots.len(),
+            "kernel '{}': one resource per used binding",
+            self.label
+        );
+        let entries: Vec<wgpu::BindGroupEntry> = self
+            .slots
             .iter()
-            .enumerate()
-            .map(|(i, r)| wgpu::BindGroupEntry { binding: i as u32, resource: r.clone() })
+            .zip(resources)
+            .map(|(&i, r)| wgpu::BindGroupEntry { binding: i, resource: r.clone() })
             .collect();
         ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(&self.label),

@@ -14,7 +14,7 @@ use crate::gpu::{GpuContext, UniformSlots};
 use crate::kernels::composite::{Composite, CompositeBuffers};
 use crate::kernels::encode::Encode;
 use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
-use crate::kernels::rays::{empty_images, Rays, RaysBuffers, SamplingGpu};
+use crate::kernels::rays::{Rays, RaysBind, RaysBuffers, SamplingGpu};
 use crate::kernels::ChunkGpu;
 use crate::network::NetLayout;
 
@@ -81,11 +81,10 @@ pub struct Renderer {
     color: wgpu::Buffer,
     depth: wgpu::Buffer,
     batch_out: wgpu::Buffer,
-    binds: [wgpu::BindGroup; 3],
+    rays_bind: RaysBind,
+    binds: [wgpu::BindGroup; 2],
     net: wgpu::Buffer,
     enc: wgpu::Buffer,
-    /// Bound where a kernel's layout has a buffer rendering never touches.
-    unused: wgpu::Buffer,
     field: wgpu::Buffer,
 }
 
@@ -118,7 +117,7 @@ impl Renderer {
         let rays = Rays::new(&ctx)?;
         let encode = Encode::new(&ctx, layout, settings.samples)?;
         let forward = MlpForward::new(&ctx, layout, false)?;
-        let composite = Composite::new(&ctx, settings.samples, settings.background)?;
+        let composite = Composite::new(&ctx, settings.samples, settings.background, false)?;
         let sampling = ctx.uniform_init(
             "render sampling",
             &SamplingGpu {
@@ -136,23 +135,19 @@ impl Renderer {
         let field = ctx.storage("render field", samples * 16);
         let color = ctx.storage("render color", tile * 16);
         let depth = ctx.storage("render depth", tile * 4);
-        let unused = ctx.storage("unused", 16);
-        let unused_rw = ctx.storage("unused (written)", 16);
         let batch_out = ctx.storage("render batch", TILES_PER_BATCH as u64 * tile * 20);
-        let no_images = empty_images(&ctx);
+        let rays_bind = rays.bind(
+            &ctx,
+            &RaysBuffers {
+                sampling: &sampling,
+                chunks: &slots,
+                cameras: &camera,
+                rays: &ray_buf,
+                ts: &ts,
+                training: None,
+            },
+        );
         let binds = [
-            rays.bind(
-                &ctx,
-                &RaysBuffers {
-                    sampling: &sampling,
-                    chunks: &slots,
-                    cameras: &camera,
-                    rays: &ray_buf,
-                    ts: &ts,
-                    images: &no_images,
-                    targets: &unused_rw,
-                },
-            ),
             encode.bind(&ctx, &slots, &ray_buf, &ts, &enc),
             composite.bind(
                 &ctx,
@@ -163,8 +158,7 @@ impl Renderer {
                     rays: &ray_buf,
                     color: &color,
                     depth: &depth,
-                    d_color: &unused,
-                    d_field: &unused_rw,
+                    grads: None,
                 },
             ),
         ];
@@ -181,10 +175,10 @@ impl Renderer {
             color,
             depth,
             batch_out,
+            rays_bind,
             binds,
             net,
             enc,
-            unused,
             field,
         })
     }
@@ -198,7 +192,7 @@ impl Renderer {
                 chunks: &self.slots,
                 params,
                 enc: &self.enc,
-                acts: &self.unused,
+                acts: None,
                 out: &self.field,
             },
         )
@@ -241,10 +235,10 @@ impl Renderer {
                 let off = self.slots.offset(slot);
                 {
                     let mut pass = encoder.begin_compute_pass(&Default::default());
-                    self.rays.eval(&mut pass, &self.binds[0], off, n_rays);
-                    self.encode.record(&mut pass, &self.binds[1], off, chunk.n_samples);
+                    self.rays.record(&mut pass, &self.rays_bind, off, n_rays);
+                    self.encode.record(&mut pass, &self.binds[0], off, chunk.n_samples);
                     self.forward.record(&mut pass, &forward_bind, off, chunk.n_samples);
-                    self.composite.forward(&mut pass, &self.binds[2], off, n_rays);
+                    self.composite.forward(&mut pass, &self.binds[1], off, n_rays);
                 }
                 let base = slot as u64 * tile as u64;
                 encoder.copy_buffer_to_buffer(&self.color, 0, &self.batch_out, base * 16, n_rays as u64 * 16);

@@ -10,6 +10,8 @@ const NET: &str = include_str!("../../../shaders/net.wgsl");
 const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
 const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
 const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
+const MLP_ACTS: &str = include_str!("../../../shaders/mlp_acts.wgsl");
+const MLP_NO_ACTS: &str = include_str!("../../../shaders/mlp_no_acts.wgsl");
 
 /// A prelude a kernel file needs besides `chunk.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -22,6 +24,10 @@ pub enum Prelude {
     Random,
     /// `camera.wgsl`: pinhole cameras (needs `Random` before it).
     Camera,
+    /// `mlp_acts.wgsl`: the seed forward's training variant, which keeps activations.
+    MlpActs,
+    /// `mlp_no_acts.wgsl`: its inference variant, which binds no activation buffer.
+    MlpNoActs,
 }
 
 impl Prelude {
@@ -31,6 +37,8 @@ impl Prelude {
             Prelude::Batch => BATCH,
             Prelude::Random => RANDOM,
             Prelude::Camera => CAMERA,
+            Prelude::MlpActs => MLP_ACTS,
+            Prelude::MlpNoActs => MLP_NO_ACTS,
         }
     }
 }
@@ -44,7 +52,8 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
         &[Prelude::Random, Prelude::Camera, Prelude::Batch],
     ),
     ("encode", include_str!("../../../shaders/encode.wgsl"), &[]),
-    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net]),
+    // The training variant; `mlp_forward_source(false)` is the inference one.
+    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net, Prelude::MlpActs]),
     ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
     ("weight_grad", include_str!("../../../shaders/weight_grad.wgsl"), &[Prelude::Net]),
     ("composite", include_str!("../../../shaders/composite.wgsl"), &[]),
@@ -63,7 +72,15 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
 
 /// The preludes, by file name (the tests check that every shader file is known).
 #[cfg(feature = "internals")]
-pub const PRELUDES: &[&str] = &["chunk.wgsl", "net.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl"];
+pub const PRELUDES: &[&str] = &[
+    "chunk.wgsl",
+    "net.wgsl",
+    "batch.wgsl",
+    "random.wgsl",
+    "camera.wgsl",
+    "mlp_acts.wgsl",
+    "mlp_no_acts.wgsl",
+];
 
 /// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
 /// generated at run time).
@@ -83,6 +100,12 @@ pub fn source(name: &str) -> String {
     let (_, src, preludes) =
         KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
     compose(src, preludes)
+}
+
+/// The seed's fused MLP forward, keeping every layer's output (`training`) or not.
+pub fn mlp_forward_source(training: bool) -> String {
+    let acts = if training { Prelude::MlpActs } else { Prelude::MlpNoActs };
+    compose(include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net, acts])
 }
 
 #[cfg(feature = "validation")]

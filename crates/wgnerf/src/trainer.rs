@@ -15,7 +15,7 @@ use crate::kernels::encode::Encode;
 use crate::kernels::loss::{Loss, LossBuffers};
 use crate::kernels::mlp_backward::{BackwardBuffers, MlpBackward};
 use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
-use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
+use crate::kernels::rays::{upload_images, Rays, RaysBind, RaysBuffers, SamplingGpu, ALL_IMAGES};
 use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers, SLICE_ROWS};
 use crate::kernels::ChunkGpu;
 use crate::memory::Budget;
@@ -88,7 +88,7 @@ struct Kernels {
 }
 
 struct Binds {
-    rays: wgpu::BindGroup,
+    rays: RaysBind,
     encode: wgpu::BindGroup,
     forward: wgpu::BindGroup,
     backward: wgpu::BindGroup,
@@ -148,7 +148,7 @@ impl Trainer {
             forward: MlpForward::new(&ctx, &layout, true)?,
             backward: MlpBackward::new(&ctx, &layout)?,
             wgrad: WeightGrad::new(&ctx, &layout, max_samples)?,
-            composite: Composite::new(&ctx, config.samples, config.background)?,
+            composite: Composite::new(&ctx, config.samples, config.background, true)?,
             loss: Loss::new(&ctx, config.batch_rays, max_rays)?,
             adam: Adam::new(&ctx, layout.n_params)?,
         };
@@ -214,8 +214,7 @@ impl Trainer {
                     cameras: &b.cameras,
                     rays: &b.rays,
                     ts: &b.ts,
-                    images: &images_view,
-                    targets: &b.targets,
+                    training: Some((&images_view, &b.targets)),
                 },
             ),
             encode: kernels.encode.bind(&ctx, &chunks, &b.rays, &b.ts, &b.enc),
@@ -226,7 +225,7 @@ impl Trainer {
                     chunks: &chunks,
                     params: &params,
                     enc: &b.enc,
-                    acts: &b.acts,
+                    acts: Some(&b.acts),
                     out: &b.field,
                 },
             ),
@@ -263,8 +262,7 @@ impl Trainer {
                     rays: &b.rays,
                     color: &b.color,
                     depth: &b.depth,
-                    d_color: &b.d_color,
-                    d_field: &b.d_field,
+                    grads: Some((&b.d_color, &b.d_field)),
                 },
             ),
             loss: kernels.loss.bind(
@@ -446,7 +444,7 @@ impl Trainer {
     fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, off: u32, chunk: &ChunkGpu) {
         let (k, b) = (&self.kernels, &self.binds);
         match which {
-            StepPass::Rays => k.rays.train(pass, &b.rays, off, chunk.n_rays),
+            StepPass::Rays => k.rays.record(pass, &b.rays, off, chunk.n_rays),
             StepPass::Encode => k.encode.record(pass, &b.encode, off, chunk.n_samples),
             StepPass::MlpForward => k.forward.record(pass, &b.forward, off, chunk.n_samples),
             StepPass::CompositeForward => k.composite.forward(pass, &b.composite, off, chunk.n_rays),

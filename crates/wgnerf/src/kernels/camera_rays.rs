@@ -32,8 +32,18 @@ pub struct RayGenGpu {
     pub _p2: u32,
 }
 
+/// Two kernels of the one file, so that neither binds what only the other uses.
 pub struct CameraRays {
-    kernel: Kernel,
+    train: Kernel,
+    render: Kernel,
+}
+
+/// What the rays are drawn for.
+pub enum RaySource<'a> {
+    /// Training: pixels drawn per step, their straight RGBA from `images` into `targets`.
+    Train { images: &'a wgpu::TextureView, targets: &'a wgpu::Buffer },
+    /// Rendering: pixels of `RayGen::camera`, from `pixels` when `use_list`.
+    Render { pixels: &'a wgpu::Buffer },
 }
 
 /// Buffers of a ray-generation dispatch.
@@ -44,50 +54,44 @@ pub struct CameraRaysBuffers<'a> {
     pub cameras: &'a wgpu::Buffer,
     /// Two vec4 per ray: (origin, |d|), (d, 0).
     pub rays: &'a wgpu::Buffer,
-    pub images: &'a wgpu::TextureView,
-    /// Training: straight RGBA per pixel.
-    pub targets: &'a wgpu::Buffer,
-    /// Rendering: pixel indices, when `use_list`.
-    pub pixels: &'a wgpu::Buffer,
+    pub source: RaySource<'a>,
+}
+
+/// A bind group and the kernel it is for.
+pub struct CameraRaysBind {
+    group: wgpu::BindGroup,
+    train: bool,
 }
 
 impl CameraRays {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let kernel = Kernel::new(
-            ctx,
-            "camera_rays",
-            &crate::shaders::source("camera_rays"),
-            &["train", "render"],
-            &[Uniform, StorageRead, StorageRead, Storage, TextureArray, Storage, StorageRead],
-            &[],
-        )?;
-        Ok(CameraRays { kernel })
+        let src = crate::shaders::source("camera_rays");
+        let kernel = |label, entry, tail: [Binding; 3]| {
+            let b = [Uniform, StorageRead, StorageRead, Storage];
+            Kernel::new(ctx, label, &src, &[entry], &[&b[..], &tail[..]].concat(), &[])
+        };
+        Ok(CameraRays {
+            train: kernel("camera_rays train", "train", [TextureArray, Storage, Unused])?,
+            render: kernel("camera_rays render", "render", [Unused, Unused, StorageRead])?,
+        })
     }
 
-    pub fn bind(&self, ctx: &GpuContext, b: &CameraRaysBuffers<'_>) -> wgpu::BindGroup {
-        self.kernel.bind(
-            ctx,
-            &[
-                whole(b.gen),
-                whole(b.batch),
-                whole(b.cameras),
-                whole(b.rays),
-                wgpu::BindingResource::TextureView(b.images),
-                whole(b.targets),
-                whole(b.pixels),
-            ],
-        )
+    pub fn bind(&self, ctx: &GpuContext, b: &CameraRaysBuffers<'_>) -> CameraRaysBind {
+        let common = [whole(b.gen), whole(b.batch), whole(b.cameras), whole(b.rays)];
+        let (kernel, tail, train) = match b.source {
+            RaySource::Train { images, targets } => {
+                (&self.train, vec![wgpu::BindingResource::TextureView(images), whole(targets)], true)
+            }
+            RaySource::Render { pixels } => (&self.render, vec![whole(pixels)], false),
+        };
+        CameraRaysBind { group: kernel.bind(ctx, &[&common[..], &tail[..]].concat()), train }
     }
 
-    /// Training rays and targets for the batch's first `n_rays` rays (at most `batch.n_rays`,
-    /// whole pixels).
-    pub fn record_train(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(64));
-    }
-
-    /// Rays through pixels of `RayGen::camera`.
-    pub fn record_render(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 1, bind, &[], n_rays.div_ceil(64));
+    /// The batch's first `n_rays` rays (at most `batch.n_rays`, whole pixels): training rays
+    /// with their targets, or rays through pixels of `RayGen::camera`, as the bind's source.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &CameraRaysBind, n_rays: u32) {
+        let kernel = if bind.train { &self.train } else { &self.render };
+        kernel.dispatch(pass, 0, &bind.group, &[], n_rays.div_ceil(64));
     }
 }

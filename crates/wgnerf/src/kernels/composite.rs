@@ -15,9 +15,10 @@ struct CompositeGpu {
 pub struct Composite {
     kernel: Kernel,
     params: wgpu::Buffer,
+    training: bool,
 }
 
-/// Buffers of the compositing passes (`d_color`, `d_field` only used backwards).
+/// Buffers of the compositing passes.
 pub struct CompositeBuffers<'a> {
     pub chunks: &'a UniformSlots<ChunkGpu>,
     /// (sigma, r, g, b) per sample.
@@ -27,51 +28,49 @@ pub struct CompositeBuffers<'a> {
     /// (r, g, b, opacity) per ray.
     pub color: &'a wgpu::Buffer,
     pub depth: &'a wgpu::Buffer,
-    pub d_color: &'a wgpu::Buffer,
-    pub d_field: &'a wgpu::Buffer,
+    /// Training only: `d_color` (read) and `d_field` (written) of the backward pass.
+    pub grads: Option<(&'a wgpu::Buffer, &'a wgpu::Buffer)>,
 }
 
 impl Composite {
-    pub fn new(ctx: &GpuContext, samples_per_ray: u32, background: f32) -> Result<Self> {
+    /// `training` adds the backward pass (and its two buffers to the bind group).
+    pub fn new(ctx: &GpuContext, samples_per_ray: u32, background: f32, training: bool) -> Result<Self> {
         use Binding::*;
+        let (entries, grads): (&[&str], _) = if training {
+            (&["forward", "backward"], [StorageRead, Storage])
+        } else {
+            (&["forward"], [Unused, Unused])
+        };
+        let bindings = [Uniform, UniformDynamic, StorageRead, StorageRead, StorageRead, Storage, Storage];
         let kernel = Kernel::new(
             ctx,
             "composite",
             &crate::shaders::source("composite"),
-            &["forward", "backward"],
-            &[
-                Uniform,
-                UniformDynamic,
-                StorageRead,
-                StorageRead,
-                StorageRead,
-                Storage,
-                Storage,
-                StorageRead,
-                Storage,
-            ],
+            entries,
+            &[&bindings[..], &grads[..]].concat(),
             &[],
         )?;
         let params =
             ctx.uniform_init("composite params", &CompositeGpu { samples_per_ray, background, _pad: [0; 2] });
-        Ok(Composite { kernel, params })
+        Ok(Composite { kernel, params, training })
     }
 
+    /// `b.grads` must be given exactly when the kernel is the training one.
     pub fn bind(&self, ctx: &GpuContext, b: &CompositeBuffers<'_>) -> wgpu::BindGroup {
-        self.kernel.bind(
-            ctx,
-            &[
-                whole(&self.params),
-                b.chunks.binding(),
-                whole(b.field),
-                whole(b.ts),
-                whole(b.rays),
-                whole(b.color),
-                whole(b.depth),
-                whole(b.d_color),
-                whole(b.d_field),
-            ],
-        )
+        assert_eq!(b.grads.is_some(), self.training, "composite: gradients bound where the backward runs");
+        let mut res = vec![
+            whole(&self.params),
+            b.chunks.binding(),
+            whole(b.field),
+            whole(b.ts),
+            whole(b.rays),
+            whole(b.color),
+            whole(b.depth),
+        ];
+        if let Some((d_color, d_field)) = b.grads {
+            res.extend([whole(d_color), whole(d_field)]);
+        }
+        self.kernel.bind(ctx, &res)
     }
 
     pub fn forward(

@@ -259,18 +259,16 @@ impl HashGridIo {
     }
 }
 
-/// The buffers of one bind group. `d_enc` and `grad` are only touched backwards, `enc` only
-/// forwards (a one-way user binds small placeholders for the others: distinct buffers, as a
-/// buffer may not be bound both read-only and read-write); `grad` must be zeroed by the
-/// caller (gradients are added).
+/// The buffers of one bind group. `enc` is written forwards; `grads` (`d_enc` read, `grad`
+/// added to) are the backward's, given exactly when the kernel is the training one; `grad`
+/// must be zeroed by the caller.
 pub struct HashGridBuffers<'a> {
     /// A `Batch` (`kernels::BatchGpu`): the count bounds every dispatch.
     pub batch: &'a wgpu::Buffer,
     pub points: &'a wgpu::Buffer,
     pub params: &'a wgpu::Buffer,
     pub enc: &'a wgpu::Buffer,
-    pub d_enc: &'a wgpu::Buffer,
-    pub grad: &'a wgpu::Buffer,
+    pub grads: Option<(&'a wgpu::Buffer, &'a wgpu::Buffer)>,
 }
 
 /// A bind group with the count it covers.
@@ -281,6 +279,7 @@ pub struct HashGridBind {
 
 pub struct HashGrid {
     kernel: Kernel,
+    training: bool,
     grid: wgpu::Buffer,
     /// The tests size their buffers by it.
     #[cfg(feature = "internals")]
@@ -289,8 +288,9 @@ pub struct HashGrid {
 
 impl HashGrid {
     /// The encoding of a grid stored at `offset` (in f32s, even: the forward reads an entry's
-    /// two features at once) of the parameter buffer.
-    pub fn new(ctx: &GpuContext, layout: &HashGridLayout, offset: u32) -> Result<Self> {
+    /// two features at once) of the parameter buffer; `training` adds the backward (and its
+    /// buffers to the bind group).
+    pub fn new(ctx: &GpuContext, layout: &HashGridLayout, offset: u32, training: bool) -> Result<Self> {
         use Binding::*;
         if offset % FEATURES != 0 {
             return Err(Error::config(format!(
@@ -301,13 +301,18 @@ impl HashGrid {
             ctx,
             "hash_grid",
             &crate::shaders::source("hash_grid"),
-            &["forward", "backward"],
-            &[Uniform, Uniform, StorageRead, StorageRead, StorageRead, Storage, StorageRead, Storage],
+            if training { &["forward", "backward"] } else { &["forward"] },
+            &[
+                &[Uniform, Uniform, StorageRead, StorageRead, StorageRead, Storage][..],
+                &if training { [StorageRead, Storage] } else { [Unused, Unused] },
+            ]
+            .concat(),
             &[("GROUP_SAMPLES", GROUP_SAMPLES as f64)],
         )?;
         let grid = ctx.uniform_init("hash grid levels", &layout.gpu(offset));
         Ok(HashGrid {
             kernel,
+            training,
             grid,
             #[cfg(feature = "internals")]
             layout: layout.clone(),
@@ -316,20 +321,20 @@ impl HashGrid {
 
     pub fn bind(&self, ctx: &GpuContext, io: &HashGridIo, b: &HashGridBuffers<'_>) -> HashGridBind {
         // The bind group keeps its uniform alive.
+        assert_eq!(b.grads.is_some(), self.training, "hash grid: gradients bound where the backward runs");
         let io_buf = ctx.uniform_init("hash grid io", &io.gpu());
-        let group = self.kernel.bind(
-            ctx,
-            &[
-                whole(&self.grid),
-                whole(&io_buf),
-                whole(b.batch),
-                whole(b.points),
-                whole(b.params),
-                whole(b.enc),
-                whole(b.d_enc),
-                whole(b.grad),
-            ],
-        );
+        let mut res = vec![
+            whole(&self.grid),
+            whole(&io_buf),
+            whole(b.batch),
+            whole(b.points),
+            whole(b.params),
+            whole(b.enc),
+        ];
+        if let Some((d_enc, grad)) = b.grads {
+            res.extend([whole(d_enc), whole(grad)]);
+        }
+        let group = self.kernel.bind(ctx, &res);
         HashGridBind { group, count: io.count }
     }
 

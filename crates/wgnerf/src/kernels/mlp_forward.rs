@@ -25,6 +25,7 @@ pub fn net_uniform(ctx: &GpuContext, net: &NetLayout) -> wgpu::Buffer {
 
 pub struct MlpForward {
     kernel: Kernel,
+    training: bool,
 }
 
 /// Buffers of one forward dispatch.
@@ -33,8 +34,8 @@ pub struct ForwardBuffers<'a> {
     pub chunks: &'a UniformSlots<ChunkGpu>,
     pub params: &'a wgpu::Buffer,
     pub enc: &'a wgpu::Buffer,
-    /// Every layer's output (`acts_stride` floats per sample); untouched when not training.
-    pub acts: &'a wgpu::Buffer,
+    /// Every layer's output (`acts_stride` floats per sample): given exactly when training.
+    pub acts: Option<&'a wgpu::Buffer>,
     /// (sigma, r, g, b) per sample.
     pub out: &'a wgpu::Buffer,
 }
@@ -43,24 +44,30 @@ impl MlpForward {
     /// `training` keeps every layer's output in `acts` for the backward pass.
     pub fn new(ctx: &GpuContext, net: &NetLayout, training: bool) -> Result<Self> {
         use Binding::*;
-        let mut constants = fused_constants(ctx, net)?;
-        constants.push(("STORE_ACTS", if training { 1.0 } else { 0.0 }));
         let kernel = Kernel::new(
             ctx,
             "mlp_forward",
-            &crate::shaders::source("mlp_forward"),
+            &crate::shaders::mlp_forward_source(training),
             &["forward"],
-            &[Uniform, UniformDynamic, StorageRead, StorageRead, Storage, Storage],
-            &constants,
+            &[
+                Uniform,
+                UniformDynamic,
+                StorageRead,
+                StorageRead,
+                if training { Storage } else { Unused },
+                Storage,
+            ],
+            &fused_constants(ctx, net)?,
         )?;
-        Ok(MlpForward { kernel })
+        Ok(MlpForward { kernel, training })
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &ForwardBuffers<'_>) -> wgpu::BindGroup {
-        self.kernel.bind(
-            ctx,
-            &[whole(b.net), b.chunks.binding(), whole(b.params), whole(b.enc), whole(b.acts), whole(b.out)],
-        )
+        assert_eq!(b.acts.is_some(), self.training, "mlp_forward: activations bound where they are kept");
+        let mut res = vec![whole(b.net), b.chunks.binding(), whole(b.params), whole(b.enc)];
+        res.extend(b.acts.map(whole));
+        res.push(whole(b.out));
+        self.kernel.bind(ctx, &res)
     }
 
     pub fn record(

@@ -23,8 +23,10 @@ pub struct SamplingGpu {
     pub _pad: [u32; 3],
 }
 
+/// Two kernels of the one file, so that evaluation binds no images or targets.
 pub struct Rays {
-    kernel: Kernel,
+    train: Kernel,
+    eval: Kernel,
 }
 
 /// Buffers a ray-generation dispatch reads and writes.
@@ -36,79 +38,51 @@ pub struct RaysBuffers<'a> {
     pub rays: &'a wgpu::Buffer,
     /// One depth per sample.
     pub ts: &'a wgpu::Buffer,
-    pub images: &'a wgpu::TextureView,
-    /// One vec4 per ray (training only).
-    pub targets: &'a wgpu::Buffer,
+    /// Training: the images, and one target vec4 per ray written from them. `None`:
+    /// evaluation rays through `Sampling::camera`'s pixels.
+    pub training: Option<(&'a wgpu::TextureView, &'a wgpu::Buffer)>,
+}
+
+/// A bind group and the kernel it is for.
+pub struct RaysBind {
+    group: wgpu::BindGroup,
+    train: bool,
 }
 
 impl Rays {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let kernel = Kernel::new(
-            ctx,
-            "rays",
-            &crate::shaders::source("rays"),
-            &["train_rays", "eval_rays"],
-            &[Uniform, UniformDynamic, StorageRead, Storage, Storage, TextureArray, Storage],
-            &[],
-        )?;
-        Ok(Rays { kernel })
+        let src = crate::shaders::source("rays");
+        let kernel = |label, entry, tail: [Binding; 2]| {
+            let b = [Uniform, UniformDynamic, StorageRead, Storage, Storage];
+            Kernel::new(ctx, label, &src, &[entry], &[&b[..], &tail[..]].concat(), &[])
+        };
+        Ok(Rays {
+            train: kernel("rays train", "train_rays", [TextureArray, Storage])?,
+            eval: kernel("rays eval", "eval_rays", [Unused, Unused])?,
+        })
     }
 
-    pub fn bind(&self, ctx: &GpuContext, b: &RaysBuffers<'_>) -> wgpu::BindGroup {
-        self.kernel.bind(
-            ctx,
-            &[
-                whole(b.sampling),
-                b.chunks.binding(),
-                whole(b.cameras),
-                whole(b.rays),
-                whole(b.ts),
-                wgpu::BindingResource::TextureView(b.images),
-                whole(b.targets),
-            ],
-        )
+    pub fn bind(&self, ctx: &GpuContext, b: &RaysBuffers<'_>) -> RaysBind {
+        let mut res =
+            vec![whole(b.sampling), b.chunks.binding(), whole(b.cameras), whole(b.rays), whole(b.ts)];
+        let kernel = match b.training {
+            Some((images, targets)) => {
+                res.extend([wgpu::BindingResource::TextureView(images), whole(targets)]);
+                &self.train
+            }
+            None => &self.eval,
+        };
+        RaysBind { group: kernel.bind(ctx, &res), train: b.training.is_some() }
     }
 
-    /// Training rays (and their targets) for the chunk at `chunk_offset`.
-    pub fn train(
-        &self,
-        pass: &mut wgpu::ComputePass<'_>,
-        bind: &wgpu::BindGroup,
-        chunk_offset: u32,
-        n_rays: u32,
-    ) {
-        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_rays.div_ceil(64));
+    /// The rays of the chunk at `chunk_offset`: training rays with their targets, or
+    /// evaluation rays (pixels `ray_offset ..` of the camera in `Sampling::camera`), as the
+    /// bind's buffers.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &RaysBind, chunk_offset: u32, n_rays: u32) {
+        let kernel = if bind.train { &self.train } else { &self.eval };
+        kernel.dispatch(pass, 0, &bind.group, &[chunk_offset], n_rays.div_ceil(64));
     }
-
-    /// Evaluation rays: pixels `ray_offset ..` of the camera in `Sampling::camera`.
-    pub fn eval(
-        &self,
-        pass: &mut wgpu::ComputePass<'_>,
-        bind: &wgpu::BindGroup,
-        chunk_offset: u32,
-        n_rays: u32,
-    ) {
-        self.kernel.dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
-    }
-}
-
-/// A 1×1 texture array for dispatches that read no images (rendering).
-pub fn empty_images(ctx: &GpuContext) -> wgpu::TextureView {
-    let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("no images"),
-        size: wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba8Unorm,
-        usage: wgpu::TextureUsages::TEXTURE_BINDING,
-        view_formats: &[],
-    });
-    texture.create_view(&wgpu::TextureViewDescriptor {
-        dimension: Some(wgpu::TextureViewDimension::D2Array),
-        ..Default::default()
-    })
 }
 
 /// RGBA8 images, all of one size, as one texture array (8 bits per channel on the GPU).

@@ -156,12 +156,6 @@ pub struct InferenceBinds {
     colour: wgpu::BindGroup,
 }
 
-/// Stand-ins for the gradient bindings of the encoding's shared layout, which inference never
-/// touches (two buffers: one is bound read-only, the other read-write).
-fn no_gradients(ctx: &GpuContext) -> (wgpu::Buffer, wgpu::Buffer) {
-    (ctx.storage("no encoding gradient (inference)", 4), ctx.storage("no parameter gradient (inference)", 4))
-}
-
 fn sh_io() -> ShIo {
     ShIo { in_stride: 2, in_first: 1, out_stride: GEO_WIDTH, out_col: GEO_FEATURES }
 }
@@ -169,7 +163,7 @@ fn sh_io() -> ShIo {
 impl Inference {
     pub fn new(ctx: &GpuContext, field: &FieldLayout) -> Result<Self> {
         Ok(Inference {
-            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
+            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset, false)?,
             sh: SphericalHarmonics::new(ctx, &sh_io())?,
             density: FusedForward::new(ctx, &field.density, &field.density_io(Count::Samples), false)?,
             colour: FusedForward::new(ctx, &field.colour, &field.colour_io(), false)?,
@@ -177,7 +171,6 @@ impl Inference {
     }
 
     pub fn bind(&self, ctx: &GpuContext, field: &FieldLayout, b: &SampleBuffers<'_>) -> InferenceBinds {
-        let (d_enc, grad) = no_gradients(ctx);
         InferenceBinds {
             grid: self.grid.bind(
                 ctx,
@@ -187,8 +180,7 @@ impl Inference {
                     points: b.samples,
                     params: b.params,
                     enc: b.enc,
-                    d_enc: &d_enc,
-                    grad: &grad,
+                    grads: None,
                 },
             ),
             sh: self.sh.bind(ctx, b.batch, b.samples, b.geo),
@@ -260,7 +252,7 @@ impl PointDensity {
     fn with(ctx: &GpuContext, field: &FieldLayout, count: Count, stride: u32) -> Result<Self> {
         let io = MlpIo { y: Cols { col: 0, stride }, ..field.density_io(count) };
         Ok(PointDensity {
-            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
+            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset, false)?,
             density: FusedForward::new(ctx, &field.density, &io, false)?,
             count,
         })
@@ -274,7 +266,6 @@ impl PointDensity {
         first: u32,
         b: &PointBuffers<'_>,
     ) -> PointBinds {
-        let (d_enc, grad) = no_gradients(ctx);
         PointBinds {
             grid: self.grid.bind(
                 ctx,
@@ -284,8 +275,7 @@ impl PointDensity {
                     points: b.points,
                     params: b.params,
                     enc: b.enc,
-                    d_enc: &d_enc,
-                    grad: &grad,
+                    grads: None,
                 },
             ),
             density: self.density.bind(
@@ -370,7 +360,7 @@ impl Training {
             n_dx: e,
         };
         Ok(Training {
-            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset)?,
+            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset, true)?,
             sh: SphericalHarmonics::new(ctx, &sh_io())?,
             density: FusedForward::new(ctx, &field.density, &density_io, true)?,
             colour: FusedForward::new(ctx, &field.colour, &colour_io, true)?,
@@ -397,8 +387,7 @@ impl Training {
                     points: f.samples,
                     params: f.params,
                     enc: f.enc,
-                    d_enc: b.d_enc,
-                    grad: b.grad,
+                    grads: Some((b.d_enc, b.grad)),
                 },
             ),
             sh: self.sh.bind(ctx, f.batch, f.samples, f.geo),

@@ -11,10 +11,9 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::estimator::{march_params, MarchSettings};
 use crate::gpu::GpuContext;
-use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu};
+use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::{block_sums_len, March, MarchBuffers, DROPPED};
-use crate::kernels::rays::empty_images;
 use crate::kernels::volume::{RenderBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::ngp::field::{FieldLayout, Inference, SampleBuffers};
@@ -53,9 +52,6 @@ pub struct NgpRenderer {
     color: wgpu::Buffer,
     depth: wgpu::Buffer,
     readback: wgpu::Buffer,
-    /// Where the ray generator's training targets would go (renders have none).
-    no_targets: wgpu::Buffer,
-    no_images: wgpu::TextureView,
 }
 
 impl NgpRenderer {
@@ -100,8 +96,6 @@ impl NgpRenderer {
             color: st("render color", t * 16),
             depth: st("render depth", t * 4),
             readback: st("render readback", t * 28),
-            no_targets: st("no targets (rendering)", 16),
-            no_images: empty_images(&ctx),
             min_transmittance: crate::kernels::volume::TRAIN_MIN_TRANSMITTANCE,
             config: config.clone(),
             field,
@@ -146,9 +140,7 @@ impl NgpRenderer {
                 batch: &self.batch,
                 cameras: &self.camera,
                 rays: &self.ray_buf,
-                images: &self.no_images,
-                targets: &self.no_targets,
-                pixels: &self.pixels,
+                source: RaySource::Render { pixels: &self.pixels },
             },
         );
         let march_bind = self.march.bind(
@@ -238,7 +230,7 @@ impl NgpRenderer {
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             {
                 let mut pass = encoder.begin_compute_pass(&Default::default());
-                self.rays.record_render(&mut pass, &rays_bind, n_rays);
+                self.rays.record(&mut pass, &rays_bind, n_rays);
                 self.march.record(&mut pass, &march_bind, n_rays);
                 self.args.record(&mut pass, &args_bind);
                 self.inference.record(&mut pass, &field_binds, &self.args);

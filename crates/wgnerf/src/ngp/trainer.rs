@@ -18,7 +18,9 @@ use crate::error::{Error, Result};
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
-use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, ALL_IMAGES};
+use crate::kernels::camera_rays::{
+    CameraRays, CameraRaysBind, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
+};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
 use crate::kernels::rays::upload_images;
@@ -155,7 +157,7 @@ pub struct NgpLearner {
     n_rays: u32,
     buffers: Buffers,
     rays: CameraRays,
-    rays_bind: wgpu::BindGroup,
+    rays_bind: CameraRaysBind,
     march_bind: wgpu::BindGroup,
     args: DispatchArgs,
     args_bind: wgpu::BindGroup,
@@ -317,7 +319,6 @@ impl NgpLearner {
         let cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
         let cameras_buf = ctx.storage_init("cameras", &cams);
         let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
-        let no_pixels = ctx.storage("no pixel list (training draws its pixels)", 4);
         let rays = CameraRays::new(&ctx)?;
         let b = &buffers;
         let rays_bind = rays.bind(
@@ -327,9 +328,7 @@ impl NgpLearner {
                 batch: &b.batch,
                 cameras: &cameras_buf,
                 rays: &b.rays,
-                images: &images_view,
-                targets: &b.targets,
-                pixels: &no_pixels,
+                source: RaySource::Train { images: &images_view, targets: &b.targets },
             },
         );
         let block_sums = storage("block sums", block_sums_len(max_rays) as u64 * 4);
@@ -501,7 +500,6 @@ impl NgpLearner {
                 density_partials,
                 colour_partials,
                 cameras_buf,
-                no_pixels,
                 block_sums,
             ],
             ctx,
@@ -582,7 +580,7 @@ impl NgpLearner {
                     self.points.record(&self.ctx, pass, &self.grid, self.step, self.config.seed);
                 }
             }
-            NgpPass::Rays => self.rays.record_train(pass, &self.rays_bind, self.n_rays),
+            NgpPass::Rays => self.rays.record(pass, &self.rays_bind, self.n_rays),
             NgpPass::March => self.grid.record_march(pass, &self.march_bind, self.n_rays, None),
             NgpPass::DispatchArgs => self.args.record(pass, &self.args_bind),
             NgpPass::MarchedDensity => {
