@@ -49,18 +49,23 @@ fn check(single_image: bool) {
     let targets = ctx.storage("targets", n_rays as u64 * 16);
     let view = upload_images(ctx, w, h, &image_refs);
     let kernel = Rays::new(ctx).unwrap();
-    let bind = kernel.bind(
-        ctx,
-        &RaysBuffers {
-            sampling: &sampling,
-            chunks: &chunks,
-            cameras: &cams,
-            rays: &rays_buf,
-            ts: &ts,
-            training: Some((&view, &targets)),
-        },
-    );
-    run(|pass| kernel.record(pass, &bind, 0, n_rays));
+    let bind = |training| {
+        kernel.bind(
+            ctx,
+            &RaysBuffers {
+                sampling: &sampling,
+                chunks: &chunks,
+                cameras: &cams,
+                rays: &rays_buf,
+                ts: &ts,
+                training,
+            },
+        )
+    };
+    ctx.poison(&rays_buf);
+    ctx.poison(&ts);
+    ctx.poison(&targets);
+    run(|pass| kernel.record(pass, &bind(Some((&view, &targets))), 0, n_rays));
 
     let (want, want_targets) = cpu::rays::train_rays(
         &cameras_f32(&cameras),
@@ -92,18 +97,7 @@ fn check(single_image: bool) {
     chunks.write(ctx, 0, &ChunkGpu { ray_offset: first, n_rays, n_samples: n_rays * n_samples, index: 0 });
     ctx.poison(&rays_buf);
     ctx.poison(&ts);
-    let bind = kernel.bind(
-        ctx,
-        &RaysBuffers {
-            sampling: &sampling,
-            chunks: &chunks,
-            cameras: &cams,
-            rays: &rays_buf,
-            ts: &ts,
-            training: None,
-        },
-    );
-    run(|pass| kernel.record(pass, &bind, 0, n_rays));
+    run(|pass| kernel.record(pass, &bind(None), 0, n_rays));
     let want =
         cpu::rays::eval_rays(&cameras_f32(&cameras)[cam_index as usize], &smp_f32(&smp), first, n_rays);
     assert_close("eval rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
