@@ -492,19 +492,24 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
     }
 }
 
-/// Samples per second of each pass of the ngp MLPs at 65,536 samples (wall clock of
-/// submit-and-wait, median of 3): `cargo test --release -p wgnerf-tests --test kernels --
-/// --ignored fused_mlp_rates --nocapture`.
+/// Samples per second of each pass of the ngp MLPs at 65,536 samples and of the seed field's
+/// at 16,384 (its activations must fit one storage binding), wall clock of submit-and-wait,
+/// median of 3: `cargo test --release -p wgnerf-tests --test kernels -- --ignored
+/// fused_mlp_rates --nocapture`.
 #[test]
 #[ignore = "a measurement, not a check"]
 fn fused_mlp_rates() {
     let mut r = rng("fused_mlp rates");
-    let n = 65_536usize;
-    for (spec, style) in [MlpSpec::ngp_density(), MlpSpec::ngp_colour()]
-        .into_iter()
-        .flat_map(|s| styles(&s).into_iter().map(move |st| (s.clone(), st)))
+    let cases = [
+        (MlpSpec::ngp_density(), 16, 65_536usize),
+        (MlpSpec::ngp_colour(), 16, 65_536),
+        (MlpSpec::seed_density(), 0, 16_384),
+        (MlpSpec::seed_colour(), 128, 16_384),
+    ];
+    for (spec, n_dx, n, style) in
+        cases.into_iter().flat_map(|(s, d, n)| styles(&s).into_iter().map(move |st| (s.clone(), d, n, st)))
     {
-        let t = Setup::new(&mut r, spec, 16, n, Layout::Quads);
+        let t = Setup::new(&mut r, spec, n_dx, n, Layout::Quads);
         let p = Passes::new(&t, n as u32, style);
         let time = |f: &dyn Fn(&mut wgpu::ComputePass<'_>)| {
             let mut v: Vec<f64> = (0..4)
