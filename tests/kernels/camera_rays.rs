@@ -43,7 +43,8 @@ fn check(single_image: bool, sub: u32) {
     let pixel_list: Vec<u32> = (0..n_pixels).map(|_| (r.next_u64() % (w * h) as u64) as u32).collect();
     let pixels = ctx.storage_init("pixels", &pixel_list);
     let view = upload_images(ctx, w, h, &image_refs);
-    let kernel = CameraRays::new(ctx).unwrap();
+    let kernel = CameraRays::new(ctx, true).unwrap();
+    let render = CameraRays::new(ctx, false).unwrap();
     let bind = kernel.bind(
         ctx,
         &CameraRaysBuffers {
@@ -88,8 +89,8 @@ fn check(single_image: bool, sub: u32) {
             rays: &out,
             source: RaySource::Render { pixels: &pixels },
         };
-        let bind = kernel.bind(ctx, &b);
-        run(|pass| kernel.record(pass, &bind, n_rays));
+        let bind = render.bind(ctx, &b);
+        run(|pass| render.record(pass, &bind, n_rays));
         let list: Vec<u32> =
             if use_list == 1 { pixel_list[first as usize..].to_vec() } else { (first..first + n).collect() };
         let want = cpu::camera_rays::render(&cams64[cam as usize], &list, sub);

@@ -98,24 +98,28 @@ fn hash_grid_forward_matches_reference() {
         d_stride: 0,
         d_col: 0,
     };
-    // The inference kernel (forward only, no gradient buffers bound).
-    let kernel = HashGrid::new(ctx, &g.layout, g.offset as u32, false).unwrap();
-    let bufs = HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, grads: None };
-    let bind = kernel.bind(ctx, &io, &bufs);
-    // `n` dispatched, the batch bounds it to `n_valid`.
-    ctx.poison(&enc);
-    run(|pass| kernel.record(pass, &bind, n as u32));
-    let got: Vec<f32> = ctx.read_all(&enc).unwrap();
     let want = cpu::hash_grid::forward(&g.layout, &g.params, &points[..n_valid]);
-    let enc_got = columns(&got, stride, col, n_out, n_valid);
-    // f32 cell positions carry ~scale * 2^-24 of error into the weights.
-    assert_close("enc", &enc_got, &want, 1e-3, 0.1);
-    assert!(norm_rel_err(&enc_got, &want) < 1e-5);
-    // Nothing outside the encoding's columns and the batch's rows was written.
-    for (k, v) in got.iter().enumerate() {
-        let (i, c) = (k / stride, k % stride);
-        if i >= n_valid || c < col || c >= col + n_out {
-            assert!(v.is_nan(), "enc[{i}][{c}] written: {v}");
+    // The inference kernel (forward only, no gradient buffers bound), then the training one.
+    let inference = HashGrid::new(ctx, &g.layout, g.offset as u32, false).unwrap();
+    let (d_unused, grad_unused) =
+        (ctx.storage("d_enc (unread forwards)", 16), ctx.storage("grad (unwritten)", 16));
+    for (kernel, grads) in [(&inference, None), (&g.kernel, Some((&d_unused, &grad_unused)))] {
+        let bufs = HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, grads };
+        let bind = kernel.bind(ctx, &io, &bufs);
+        // `n` dispatched, the batch bounds it to `n_valid`.
+        ctx.poison(&enc);
+        run(|pass| kernel.record(pass, &bind, n as u32));
+        let got: Vec<f32> = ctx.read_all(&enc).unwrap();
+        let enc_got = columns(&got, stride, col, n_out, n_valid);
+        // f32 cell positions carry ~scale * 2^-24 of error into the weights.
+        assert_close("enc", &enc_got, &want, 1e-3, 0.1);
+        assert!(norm_rel_err(&enc_got, &want) < 1e-5);
+        // Nothing outside the encoding's columns and the batch's rows was written.
+        for (k, v) in got.iter().enumerate() {
+            let (i, c) = (k / stride, k % stride);
+            if i >= n_valid || c < col || c >= col + n_out {
+                assert!(v.is_nan(), "enc[{i}][{c}] written: {v}");
+            }
         }
     }
 }

@@ -77,8 +77,9 @@ fn check(cfg: NetConfig, training: bool) {
     run(|pass| kernel.record(pass, &bind, 0, n as u32));
     let (want_acts, want_out) = cpu::mlp::forward(&net, &params, &enc);
     assert_close("sigma, rgb", &ctx.read_all::<f32>(&out).unwrap(), &flat4(&want_out), 1e-4, 0.1);
-    let got_acts = ctx.read_all::<f32>(&acts).unwrap();
+    // Inference binds no activation buffer (its pipeline would be refused if it used one).
     if training {
+        let got_acts = ctx.read_all::<f32>(&acts).unwrap();
         // Compare the columns that hold layer outputs (the row's padding stays unwritten).
         let used = (net.config.layers + 1) * net.config.hidden + net.config.dir_hidden();
         let pick = |v: &[f32]| -> Vec<f32> {
@@ -89,9 +90,6 @@ fn check(cfg: NetConfig, training: bool) {
             .flat_map(|row| row[..used as usize].to_vec())
             .collect();
         assert_close("activations", &pick(&got_acts), &want, 1e-4, 0.1);
-    } else {
-        // Not even bound: a buffer beside the kernel stays as it was.
-        assert!(got_acts.iter().all(|v| v.is_nan()), "inference must not write activations");
     }
 }
 

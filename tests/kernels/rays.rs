@@ -48,8 +48,8 @@ fn check(single_image: bool) {
     let ts = ctx.storage("ts", (n_rays * n_samples) as u64 * 4);
     let targets = ctx.storage("targets", n_rays as u64 * 16);
     let view = upload_images(ctx, w, h, &image_refs);
-    let kernel = Rays::new(ctx).unwrap();
-    let bind = |training| {
+    let (kernel, eval) = (Rays::new(ctx, true).unwrap(), Rays::new(ctx, false).unwrap());
+    let bind = |kernel: &Rays, training| {
         kernel.bind(
             ctx,
             &RaysBuffers {
@@ -65,7 +65,7 @@ fn check(single_image: bool) {
     ctx.poison(&rays_buf);
     ctx.poison(&ts);
     ctx.poison(&targets);
-    run(|pass| kernel.record(pass, &bind(Some((&view, &targets))), 0, n_rays));
+    run(|pass| kernel.record(pass, &bind(&kernel, Some((&view, &targets))), 0, n_rays));
 
     let (want, want_targets) = cpu::rays::train_rays(
         &cameras_f32(&cameras),
@@ -97,7 +97,7 @@ fn check(single_image: bool) {
     chunks.write(ctx, 0, &ChunkGpu { ray_offset: first, n_rays, n_samples: n_rays * n_samples, index: 0 });
     ctx.poison(&rays_buf);
     ctx.poison(&ts);
-    run(|pass| kernel.record(pass, &bind(None), 0, n_rays));
+    run(|pass| eval.record(pass, &bind(&eval, None), 0, n_rays));
     let want =
         cpu::rays::eval_rays(&cameras_f32(&cameras)[cam_index as usize], &smp_f32(&smp), first, n_rays);
     assert_close("eval rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);

@@ -200,10 +200,10 @@ impl GpuContext {
     /// requested with limits of at least [`Requirements::minimum`]'s sizes: 16 MiB storage
     /// bindings, 8 KiB of workgroup memory, 64 invocations a workgroup and 8 storage buffers a
     /// stage; a device short of them is refused with [`Error::Unsupported`] naming the limit.
-    /// wgpu's default limits cover them except on downlevel devices, but larger models, and
-    /// lavapipe (where wgnerf binds uniforms as storage buffers), need more: they fail when
-    /// built, naming the limit. Request the adapter's own limits (`adapter.limits()`), which
-    /// also lets wgnerf use bigger chunks.
+    /// wgpu's default limits cover them except on downlevel devices, but training, larger
+    /// models, and the ngp model's rendering on lavapipe (where wgnerf binds uniforms as
+    /// storage buffers) need more: they fail when built, naming the limit. Request the
+    /// adapter's own limits (`adapter.limits()`), which also lets wgnerf use bigger chunks.
     ///
     /// wgnerf sets the device's uncaptured-error handler so that GPU errors come back as
     /// [`Error::Gpu`] from wgnerf's calls (replacing a handler the app set before).

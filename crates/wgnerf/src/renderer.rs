@@ -14,7 +14,7 @@ use crate::gpu::{GpuContext, UniformSlots};
 use crate::kernels::composite::{Composite, CompositeBuffers};
 use crate::kernels::encode::Encode;
 use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
-use crate::kernels::rays::{Rays, RaysBind, RaysBuffers, SamplingGpu};
+use crate::kernels::rays::{Rays, RaysBuffers, SamplingGpu};
 use crate::kernels::ChunkGpu;
 use crate::network::NetLayout;
 
@@ -81,7 +81,7 @@ pub struct Renderer {
     color: wgpu::Buffer,
     depth: wgpu::Buffer,
     batch_out: wgpu::Buffer,
-    rays_bind: RaysBind,
+    rays_bind: wgpu::BindGroup,
     binds: [wgpu::BindGroup; 2],
     net: wgpu::Buffer,
     enc: wgpu::Buffer,
@@ -114,7 +114,7 @@ impl Renderer {
         settings.tile_rays = settings.tile_rays.min(fits.min(u32::MAX as u64) as u32);
         let tile = settings.tile_rays as u64;
         let samples = tile * settings.samples as u64;
-        let rays = Rays::new(&ctx)?;
+        let rays = Rays::new(&ctx, false)?;
         let encode = Encode::new(&ctx, layout, settings.samples)?;
         let forward = MlpForward::new(&ctx, layout, false)?;
         let composite = Composite::new(&ctx, settings.samples, settings.background, false)?;

@@ -15,7 +15,7 @@ use crate::kernels::encode::Encode;
 use crate::kernels::loss::{Loss, LossBuffers};
 use crate::kernels::mlp_backward::{BackwardBuffers, MlpBackward};
 use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
-use crate::kernels::rays::{upload_images, Rays, RaysBind, RaysBuffers, SamplingGpu, ALL_IMAGES};
+use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
 use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers, SLICE_ROWS};
 use crate::kernels::ChunkGpu;
 use crate::memory::Budget;
@@ -88,7 +88,7 @@ struct Kernels {
 }
 
 struct Binds {
-    rays: RaysBind,
+    rays: wgpu::BindGroup,
     encode: wgpu::BindGroup,
     forward: wgpu::BindGroup,
     backward: wgpu::BindGroup,
@@ -143,7 +143,7 @@ impl Trainer {
         let r = max_rays as u64;
 
         let kernels = Kernels {
-            rays: Rays::new(&ctx)?,
+            rays: Rays::new(&ctx, true)?,
             encode: Encode::new(&ctx, &layout, config.samples)?,
             forward: MlpForward::new(&ctx, &layout, true)?,
             backward: MlpBackward::new(&ctx, &layout)?,

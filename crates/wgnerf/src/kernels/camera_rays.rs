@@ -32,10 +32,10 @@ pub struct RayGenGpu {
     pub _p2: u32,
 }
 
-/// Two kernels of the one file, so that neither binds what only the other uses.
+/// The training or the rendering entry point, each binding only what it uses.
 pub struct CameraRays {
-    train: Kernel,
-    render: Kernel,
+    kernel: Kernel,
+    training: bool,
 }
 
 /// What the rays are drawn for.
@@ -57,41 +57,40 @@ pub struct CameraRaysBuffers<'a> {
     pub source: RaySource<'a>,
 }
 
-/// A bind group and the kernel it is for.
-pub struct CameraRaysBind {
-    group: wgpu::BindGroup,
-    train: bool,
-}
-
 impl CameraRays {
-    pub fn new(ctx: &GpuContext) -> Result<Self> {
+    /// `training`: rays and targets for drawn pixels (`RaySource::Train`); else rays through
+    /// a camera's pixels (`RaySource::Render`).
+    pub fn new(ctx: &GpuContext, training: bool) -> Result<Self> {
         use Binding::*;
-        let src = crate::shaders::source("camera_rays");
-        let kernel = |label, entry, tail: [Binding; 3]| {
-            let b = [Uniform, StorageRead, StorageRead, Storage];
-            Kernel::new(ctx, label, &src, &[entry], &[&b[..], &tail[..]].concat(), &[])
+        let (label, entry, tail) = if training {
+            ("camera_rays train", "train", [TextureArray, Storage, Unused])
+        } else {
+            ("camera_rays render", "render", [Unused, Unused, StorageRead])
         };
-        Ok(CameraRays {
-            train: kernel("camera_rays train", "train", [TextureArray, Storage, Unused])?,
-            render: kernel("camera_rays render", "render", [Unused, Unused, StorageRead])?,
-        })
+        let bindings = [&[Uniform, StorageRead, StorageRead, Storage][..], &tail[..]].concat();
+        let src = crate::shaders::source("camera_rays");
+        Ok(CameraRays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])?, training })
     }
 
-    pub fn bind(&self, ctx: &GpuContext, b: &CameraRaysBuffers<'_>) -> CameraRaysBind {
-        let common = [whole(b.gen), whole(b.batch), whole(b.cameras), whole(b.rays)];
-        let (kernel, tail, train) = match b.source {
+    /// `b.source` must be the kernel's kind.
+    pub fn bind(&self, ctx: &GpuContext, b: &CameraRaysBuffers<'_>) -> wgpu::BindGroup {
+        let mut res = vec![whole(b.gen), whole(b.batch), whole(b.cameras), whole(b.rays)];
+        match b.source {
             RaySource::Train { images, targets } => {
-                (&self.train, vec![wgpu::BindingResource::TextureView(images), whole(targets)], true)
+                assert!(self.training, "camera_rays: training buffers bound to the rendering kernel");
+                res.extend([wgpu::BindingResource::TextureView(images), whole(targets)]);
             }
-            RaySource::Render { pixels } => (&self.render, vec![whole(pixels)], false),
-        };
-        CameraRaysBind { group: kernel.bind(ctx, &[&common[..], &tail[..]].concat()), train }
+            RaySource::Render { pixels } => {
+                assert!(!self.training, "camera_rays: a pixel list bound to the training kernel");
+                res.push(whole(pixels));
+            }
+        }
+        self.kernel.bind(ctx, &res)
     }
 
     /// The batch's first `n_rays` rays (at most `batch.n_rays`, whole pixels): training rays
-    /// with their targets, or rays through pixels of `RayGen::camera`, as the bind's source.
-    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &CameraRaysBind, n_rays: u32) {
-        let kernel = if bind.train { &self.train } else { &self.render };
-        kernel.dispatch(pass, 0, &bind.group, &[], n_rays.div_ceil(64));
+    /// with their targets, or rays through pixels of `RayGen::camera`.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(64));
     }
 }

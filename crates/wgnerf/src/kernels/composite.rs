@@ -90,6 +90,7 @@ impl Composite {
         chunk_offset: u32,
         n_rays: u32,
     ) {
+        assert!(self.training, "composite: backward on an inference kernel");
         self.kernel.dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 }

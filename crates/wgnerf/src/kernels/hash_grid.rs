@@ -357,6 +357,7 @@ impl HashGrid {
     /// Backward over `n` items: adds dL/dparams into `grad` (the tests' direct dispatch).
     #[cfg(feature = "internals")]
     pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
+        assert!(self.training, "hash grid: backward on an inference kernel");
         self.kernel.dispatch(pass, 1, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
     }
 
@@ -367,6 +368,7 @@ impl HashGrid {
         args: &DispatchArgs,
     ) {
         let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
+        assert!(self.training, "hash grid: backward on an inference kernel");
         self.kernel.dispatch_indirect(pass, 1, &bind.group, &[], &args.args, offset);
     }
 }

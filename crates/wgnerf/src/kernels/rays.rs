@@ -23,10 +23,10 @@ pub struct SamplingGpu {
     pub _pad: [u32; 3],
 }
 
-/// Two kernels of the one file, so that evaluation binds no images or targets.
+/// The training or the evaluation entry point, each binding only what it uses.
 pub struct Rays {
-    train: Kernel,
-    eval: Kernel,
+    kernel: Kernel,
+    training: bool,
 }
 
 /// Buffers a ray-generation dispatch reads and writes.
@@ -43,45 +43,46 @@ pub struct RaysBuffers<'a> {
     pub training: Option<(&'a wgpu::TextureView, &'a wgpu::Buffer)>,
 }
 
-/// A bind group and the kernel it is for.
-pub struct RaysBind {
-    group: wgpu::BindGroup,
-    train: bool,
-}
-
 impl Rays {
-    pub fn new(ctx: &GpuContext) -> Result<Self> {
+    /// `training`: rays, jittered depths and targets of the step's pixels; else evaluation
+    /// rays with bin-midpoint depths.
+    pub fn new(ctx: &GpuContext, training: bool) -> Result<Self> {
         use Binding::*;
-        let src = crate::shaders::source("rays");
-        let kernel = |label, entry, tail: [Binding; 2]| {
-            let b = [Uniform, UniformDynamic, StorageRead, Storage, Storage];
-            Kernel::new(ctx, label, &src, &[entry], &[&b[..], &tail[..]].concat(), &[])
+        let (label, entry, tail) = if training {
+            ("rays train", "train_rays", [TextureArray, Storage])
+        } else {
+            ("rays eval", "eval_rays", [Unused, Unused])
         };
-        Ok(Rays {
-            train: kernel("rays train", "train_rays", [TextureArray, Storage])?,
-            eval: kernel("rays eval", "eval_rays", [Unused, Unused])?,
-        })
+        let bindings = [&[Uniform, UniformDynamic, StorageRead, Storage, Storage][..], &tail[..]].concat();
+        let src = crate::shaders::source("rays");
+        Ok(Rays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])?, training })
     }
 
-    pub fn bind(&self, ctx: &GpuContext, b: &RaysBuffers<'_>) -> RaysBind {
+    /// `b.training` must be given exactly for the training kernel.
+    pub fn bind(&self, ctx: &GpuContext, b: &RaysBuffers<'_>) -> wgpu::BindGroup {
+        assert_eq!(
+            b.training.is_some(),
+            self.training,
+            "rays: images and targets bound where training rays are drawn"
+        );
         let mut res =
             vec![whole(b.sampling), b.chunks.binding(), whole(b.cameras), whole(b.rays), whole(b.ts)];
-        let kernel = match b.training {
-            Some((images, targets)) => {
-                res.extend([wgpu::BindingResource::TextureView(images), whole(targets)]);
-                &self.train
-            }
-            None => &self.eval,
-        };
-        RaysBind { group: kernel.bind(ctx, &res), train: b.training.is_some() }
+        if let Some((images, targets)) = b.training {
+            res.extend([wgpu::BindingResource::TextureView(images), whole(targets)]);
+        }
+        self.kernel.bind(ctx, &res)
     }
 
     /// The rays of the chunk at `chunk_offset`: training rays with their targets, or
-    /// evaluation rays (pixels `ray_offset ..` of the camera in `Sampling::camera`), as the
-    /// bind's buffers.
-    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &RaysBind, chunk_offset: u32, n_rays: u32) {
-        let kernel = if bind.train { &self.train } else { &self.eval };
-        kernel.dispatch(pass, 0, &bind.group, &[chunk_offset], n_rays.div_ceil(64));
+    /// evaluation rays (pixels `ray_offset ..` of the camera in `Sampling::camera`).
+    pub fn record(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &wgpu::BindGroup,
+        chunk_offset: u32,
+        n_rays: u32,
+    ) {
+        self.kernel.dispatch(pass, 0, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 }
 

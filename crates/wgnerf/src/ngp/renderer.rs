@@ -76,7 +76,7 @@ impl NgpRenderer {
         let st = |label: &str, bytes: u64| ctx.storage(label, bytes);
         let volume = Volume::new(&ctx, &volume_config(config, &config.cube()?))?;
         Ok(NgpRenderer {
-            rays: CameraRays::new(&ctx)?,
+            rays: CameraRays::new(&ctx, false)?,
             march: March::new(&ctx)?,
             args: DispatchArgs::new(&ctx)?,
             inference: Inference::new(&ctx, &field)?,

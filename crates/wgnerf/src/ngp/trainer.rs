@@ -18,9 +18,7 @@ use crate::error::{Error, Result};
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
-use crate::kernels::camera_rays::{
-    CameraRays, CameraRaysBind, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
-};
+use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
 use crate::kernels::rays::upload_images;
@@ -157,7 +155,7 @@ pub struct NgpLearner {
     n_rays: u32,
     buffers: Buffers,
     rays: CameraRays,
-    rays_bind: CameraRaysBind,
+    rays_bind: wgpu::BindGroup,
     march_bind: wgpu::BindGroup,
     args: DispatchArgs,
     args_bind: wgpu::BindGroup,
@@ -319,7 +317,7 @@ impl NgpLearner {
         let cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
         let cameras_buf = ctx.storage_init("cameras", &cams);
         let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
-        let rays = CameraRays::new(&ctx)?;
+        let rays = CameraRays::new(&ctx, true)?;
         let b = &buffers;
         let rays_bind = rays.bind(
             &ctx,
