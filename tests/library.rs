@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use wgnerf::checkpoint::TrainState;
+use wgnerf::checkpoint::{OccupancyState, TrainState};
 use wgnerf::model::TEXTURE_FORMATS;
 use wgnerf::{
     wgpu, Checkpoint, Error, GpuContext, Model, ModelConfig, NgpConfig, RenderOptions, TrainConfig,
@@ -185,6 +185,38 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
     let rendered = model(short.clone(), 3).render(&camera).unwrap();
     assert_eq!(rendered.rgb, theirs.rgb, "uniforms bound as storage render the same");
     let (cams, images) = views(&mut r, 2, 9, 9);
+    // The ngp renderer's volume kernel binds 9 there: refused, with the same error.
+    let ngp = wgnerf_tests::with!(
+        NgpConfig::default(),
+        occupancy_res = 16,
+        cube = Some(wgnerf::estimator::SceneCube::from_cameras(&cams).unwrap()),
+    );
+    let ngp = ModelConfig::Ngp(ngp);
+    let cells = ngp.estimator_cells() as usize;
+    let ngp_checkpoint = Checkpoint {
+        state: ngp.initial_state().unwrap(),
+        occupancy: Some(OccupancyState { density: vec![1.0; cells], bits: vec![u32::MAX; cells / 32] }),
+        model: ngp,
+    };
+    match Model::from_checkpoint(short.clone(), &ngp_checkpoint, RenderOptions::default()) {
+        Err(e @ Error::Unsupported { .. }) => {
+            let e = e.to_string();
+            assert!(e.contains("max_storage_buffers_per_shader_stage") && !e.contains('\n'), "{e}");
+        }
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("the ngp renderer was built within 8 storage buffers"),
+    }
+    // With uniforms bound as uniforms (any other driver) it fits wgpu's defaults and renders.
+    let mut plain = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
+    plain.uniforms_as_storage = false;
+    let ngp_view = Model::from_checkpoint(Arc::new(plain), &ngp_checkpoint, RenderOptions::default())
+        .unwrap()
+        .render(&camera)
+        .unwrap();
+    assert!(
+        ngp_view.rgb.iter().flatten().chain(&ngp_view.opacity).all(|v| v.is_finite()),
+        "non-finite pixels"
+    );
     let images: Vec<&[u8]> = images.iter().map(|i| i.as_slice()).collect();
     let config = match checkpoint(3).model {
         ModelConfig::Seed(c) => c,

@@ -328,7 +328,7 @@ fn training_matches_reference_and_finite_differences() {
         let bufs = upload(&sc, &mut r);
         let n = sc.samples.dt.len();
         let out = train_out(n, sc.ranges.len());
-        let volume = Volume::new(ctx, &config(&sc, loss, distortion)).unwrap();
+        let volume = Volume::new(ctx, &config(&sc, loss, distortion), true).unwrap();
         let background = if random {
             Background::Random { seed: r.next_u64() as u32 }
         } else {
@@ -399,7 +399,7 @@ fn random_background_matches_the_host_bit_for_bit() {
         .collect();
     let bufs = upload(&sc, &mut r);
     let out = train_out(sc.samples.dt.len(), n_rays);
-    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0)).unwrap();
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0), true).unwrap();
     let bind = bind_train(&volume, &bufs, &out);
     let loss_at = |step: u32| -> Vec<f32> {
         volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Random { seed }, step);
@@ -428,7 +428,7 @@ fn check_render(r: &mut SplitMix64, sub: u32) {
     let n_pixels = n_rays / sub as usize;
     let color = ctx.storage("color", n_pixels as u64 * 16);
     let depth = ctx.storage("depth", n_pixels as u64 * 4);
-    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0)).unwrap();
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0), false).unwrap();
     let bg = [0; 3].map(|_| r.next_f64() as f32);
     volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
     let bind = volume.bind_render(

@@ -13,7 +13,7 @@ use crate::kernels::whole;
 pub const GROUP: u32 = 64;
 
 /// Storage buffers the training entry binds: more than `Requirements::minimum()`, so
-/// `Volume::new` checks the adapter for them (render binds 8).
+/// `Volume::new` checks the adapter for them when training (render binds 8).
 pub const TRAIN_STORAGE_BUFFERS: u32 = 10;
 
 /// Rays a pixel may have (`VolumeConfig::sub_rays`); mirrors the shader's `MAX_SUB_RAYS`.
@@ -146,12 +146,12 @@ pub struct RenderBuffers<'a> {
     pub depth: &'a wgpu::Buffer,
 }
 
+/// The training or the rendering entry point (each binds only its own buffers).
 pub struct Volume {
     config: VolumeConfig,
-    train: Kernel,
-    render: Kernel,
-    train_params: wgpu::Buffer,
-    render_params: wgpu::Buffer,
+    kernel: Kernel,
+    training: bool,
+    params: wgpu::Buffer,
 }
 
 /// Loss partial slots a batch of up to `max_rays` rays writes (one per workgroup).
@@ -160,9 +160,10 @@ pub fn loss_slots(max_rays: u32) -> u32 {
 }
 
 impl Volume {
-    /// Pipelines for `config`; training starts at step 0 on a white background, renders on
-    /// white with training's termination threshold (see `set_train`, `set_render`).
-    pub fn new(ctx: &GpuContext, config: &VolumeConfig) -> Result<Self> {
+    /// The training pipeline for `config` (`training`), else the rendering one. Training
+    /// starts at step 0 on a white background, renders on white with training's termination
+    /// threshold (see `set_train`, `set_render`).
+    pub fn new(ctx: &GpuContext, config: &VolumeConfig, training: bool) -> Result<Self> {
         use Binding::*;
         if !(1..=MAX_SUB_RAYS).contains(&config.sub_rays) {
             return Err(Error::config(format!(
@@ -170,8 +171,10 @@ impl Volume {
                 config.sub_rays
             )));
         }
-        Requirements { storage_buffers: TRAIN_STORAGE_BUFFERS, ..Requirements::minimum() }
-            .check(&ctx.adapter, &ctx.limits)?;
+        if training {
+            Requirements { storage_buffers: TRAIN_STORAGE_BUFFERS, ..Requirements::minimum() }
+                .check(&ctx.adapter, &ctx.limits)?;
+        }
         let src = crate::shaders::source("volume");
         let constants = [
             ("WG", GROUP as f64),
@@ -179,20 +182,18 @@ impl Volume {
             ("LOSS", config.loss.index() as f64),
         ];
         let inputs = [Uniform, StorageRead, StorageRead, StorageRead, StorageRead, StorageRead, StorageRead];
-        let train_bindings: Vec<Binding> = inputs.iter().copied().chain([Storage; 4]).collect();
-        let render_bindings: Vec<Binding> = inputs.iter().copied().chain([Storage; 2]).collect();
-        let train = Kernel::new(ctx, "volume train", &src, &["train"], &train_bindings, &constants)?;
-        let render = Kernel::new(ctx, "volume render", &src, &["render"], &render_bindings, &constants)?;
-        let zero = VolumeGpu::default();
-        let volume = Volume {
-            config: *config,
-            train,
-            render,
-            train_params: ctx.uniform_init("volume train params", &zero),
-            render_params: ctx.uniform_init("volume render params", &zero),
-        };
-        volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Constant([1.0; 3]), 0);
-        volume.set_render(ctx, TRAIN_MIN_TRANSMITTANCE, [1.0; 3]);
+        let outputs = if training { 4 } else { 2 };
+        let bindings: Vec<Binding> =
+            inputs.iter().copied().chain(std::iter::repeat_n(Storage, outputs)).collect();
+        let (label, entry) = if training { ("volume train", "train") } else { ("volume render", "render") };
+        let kernel = Kernel::new(ctx, label, &src, &[entry], &bindings, &constants)?;
+        let params = ctx.uniform_init("volume params", &VolumeGpu::default());
+        let volume = Volume { config: *config, kernel, training, params };
+        if training {
+            volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Constant([1.0; 3]), 0);
+        } else {
+            volume.set_render(ctx, TRAIN_MIN_TRANSMITTANCE, [1.0; 3]);
+        }
         Ok(volume)
     }
 
@@ -220,21 +221,24 @@ impl Volume {
     /// The training pass's settings (queued: takes effect at the next submit). A random
     /// background changes with `step`, so a training loop calls this every step.
     pub fn set_train(&self, ctx: &GpuContext, min_transmittance: f32, background: Background, step: u32) {
+        assert!(self.training, "volume: training settings for the rendering kernel");
         let p = self.params(min_transmittance, background, step);
-        ctx.queue.write_buffer(&self.train_params, 0, bytemuck::bytes_of(&p));
+        ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
     /// The render pass's termination threshold and constant background.
     pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, background: [f32; 3]) {
+        assert!(!self.training, "volume: render settings for the training kernel");
         let p = self.params(min_transmittance, Background::Constant(background), 0);
-        ctx.queue.write_buffer(&self.render_params, 0, bytemuck::bytes_of(&p));
+        ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
     pub fn bind_train(&self, ctx: &GpuContext, b: &TrainBuffers<'_>) -> wgpu::BindGroup {
-        self.train.bind(
+        assert!(self.training, "volume: training buffers bound to the rendering kernel");
+        self.kernel.bind(
             ctx,
             &[
-                whole(&self.train_params),
+                whole(&self.params),
                 whole(b.batch),
                 whole(b.ray_ranges),
                 whole(b.samples),
@@ -250,10 +254,11 @@ impl Volume {
     }
 
     pub fn bind_render(&self, ctx: &GpuContext, b: &RenderBuffers<'_>) -> wgpu::BindGroup {
-        self.render.bind(
+        assert!(!self.training, "volume: render buffers bound to the training kernel");
+        self.kernel.bind(
             ctx,
             &[
-                whole(&self.render_params),
+                whole(&self.params),
                 whole(b.batch),
                 whole(b.ray_ranges),
                 whole(b.samples),
@@ -270,7 +275,7 @@ impl Volume {
     /// `batch.n_rays`).
     pub fn record_train(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         let pixels = n_rays.div_ceil(self.config.sub_rays);
-        self.train.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP).max(1));
+        self.kernel.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP).max(1));
     }
 
     /// Training over the batch's rays, sized by the GPU-written `args`. An empty batch runs no
@@ -283,7 +288,7 @@ impl Volume {
         bind: &wgpu::BindGroup,
         args: &DispatchArgs,
     ) {
-        self.train.dispatch_indirect(
+        self.kernel.dispatch_indirect(
             pass,
             0,
             bind,
@@ -296,7 +301,7 @@ impl Volume {
     /// Rendering the pixels of the batch's `n_rays` rays.
     pub fn record_render(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         let pixels = n_rays.div_ceil(self.config.sub_rays);
-        self.render.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP));
     }
 
     /// Rendering over the batch's rays, sized by the GPU-written `args` (the tests' dispatch).
@@ -307,7 +312,7 @@ impl Volume {
         bind: &wgpu::BindGroup,
         args: &DispatchArgs,
     ) {
-        self.render.dispatch_indirect(
+        self.kernel.dispatch_indirect(
             pass,
             0,
             bind,

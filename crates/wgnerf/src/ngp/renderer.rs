@@ -74,7 +74,7 @@ impl NgpRenderer {
             .next_multiple_of(256);
         let (t, s) = (tile_rays as u64, capacity as u64);
         let st = |label: &str, bytes: u64| ctx.storage(label, bytes);
-        let volume = Volume::new(&ctx, &volume_config(config, &config.cube()?))?;
+        let volume = Volume::new(&ctx, &volume_config(config, &config.cube()?), false)?;
         Ok(NgpRenderer {
             rays: CameraRays::new(&ctx, false)?,
             march: March::new(&ctx)?,

@@ -400,7 +400,7 @@ impl NgpLearner {
                 colour_partials: &colour_partials,
             },
         );
-        let volume = Volume::new(&ctx, &volume_config(&config, &cube))?;
+        let volume = Volume::new(&ctx, &volume_config(&config, &cube), true)?;
         let volume_bind = volume.bind_train(
             &ctx,
             &TrainBuffers {
