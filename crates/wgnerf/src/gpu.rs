@@ -474,6 +474,8 @@ pub struct Kernel {
     pub layout: wgpu::BindGroupLayout,
     /// The binding index of each resource `bind` takes, in order (the `Unused` ones skipped).
     slots: Vec<u32>,
+    /// The entry points built, in `new`'s order, and their pipelines.
+    entries: Vec<String>,
     pipelines: Vec<wgpu::ComputePipeline>,
 }
 
@@ -585,17 +587,21 @@ impl Kernel {
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("building kernel '{label}': {e}")));
         }
-        Ok(Kernel { label: label.to_string(), layout, slots, pipelines })
+        let entries = entries.iter().map(|e| e.to_string()).collect();
+        Ok(Kernel { label: label.to_string(), layout, slots, entries, pipelines })
     }
 
     /// A bind group of `resources`, one per binding of `new`'s list that is not `Unused`, in
-    /// index order.
+    /// index order (a variant built without some bindings takes fewer: a wrong count panics).
     pub fn bind(&self, ctx: &GpuContext, resources: &[wgpu::BindingResource<'_>]) -> wgpu::BindGroup {
         assert_eq!(
             resources.len(),
             self.slots.len(),
-            "kernel '{}': one resource per used binding",
-            self.label
+            "kernel '{}' (entry points {:?}) binds {} resources, given {}",
+            self.label,
+            self.entries,
+            self.slots.len(),
+            resources.len()
         );
         let entries: Vec<wgpu::BindGroupEntry> = self
             .slots
@@ -607,6 +613,14 @@ impl Kernel {
             label: Some(&self.label),
             layout: &self.layout,
             entries: &entries,
+        })
+    }
+
+    /// The pipeline of entry point `entry` (its index in `new`'s list); a variant built
+    /// without it panics, naming the kernel.
+    fn pipeline(&self, entry: usize) -> &wgpu::ComputePipeline {
+        self.pipelines.get(entry).unwrap_or_else(|| {
+            panic!("kernel '{}' was built with entry points {:?}, not a #{entry}", self.label, self.entries)
         })
     }
 
@@ -624,7 +638,7 @@ impl Kernel {
         if groups == 0 {
             return;
         }
-        pass.set_pipeline(&self.pipelines[entry]);
+        pass.set_pipeline(self.pipeline(entry));
         pass.set_bind_group(0, bind, offsets);
         let (x, y) = split_groups(groups);
         pass.dispatch_workgroups(x, y, 1);
@@ -643,7 +657,7 @@ impl Kernel {
         args: &wgpu::Buffer,
         offset: u64,
     ) {
-        pass.set_pipeline(&self.pipelines[entry]);
+        pass.set_pipeline(self.pipeline(entry));
         pass.set_bind_group(0, bind, offsets);
         pass.dispatch_workgroups_indirect(args, offset);
     }

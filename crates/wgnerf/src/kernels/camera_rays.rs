@@ -35,7 +35,6 @@ pub struct RayGenGpu {
 /// The training or the rendering entry point, each binding only what it uses.
 pub struct CameraRays {
     kernel: Kernel,
-    training: bool,
 }
 
 /// What the rays are drawn for.
@@ -69,7 +68,7 @@ impl CameraRays {
         };
         let bindings = [&[Uniform, StorageRead, StorageRead, Storage][..], &tail[..]].concat();
         let src = crate::shaders::source("camera_rays");
-        Ok(CameraRays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])?, training })
+        Ok(CameraRays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])? })
     }
 
     /// `b.source` must be the kernel's kind.
@@ -77,13 +76,9 @@ impl CameraRays {
         let mut res = vec![whole(b.gen), whole(b.batch), whole(b.cameras), whole(b.rays)];
         match b.source {
             RaySource::Train { images, targets } => {
-                assert!(self.training, "camera_rays: training buffers bound to the rendering kernel");
-                res.extend([wgpu::BindingResource::TextureView(images), whole(targets)]);
+                res.extend([wgpu::BindingResource::TextureView(images), whole(targets)])
             }
-            RaySource::Render { pixels } => {
-                assert!(!self.training, "camera_rays: a pixel list bound to the training kernel");
-                res.push(whole(pixels));
-            }
+            RaySource::Render { pixels } => res.push(whole(pixels)),
         }
         self.kernel.bind(ctx, &res)
     }

@@ -15,7 +15,6 @@ struct CompositeGpu {
 pub struct Composite {
     kernel: Kernel,
     params: wgpu::Buffer,
-    training: bool,
 }
 
 /// Buffers of the compositing passes.
@@ -52,12 +51,11 @@ impl Composite {
         )?;
         let params =
             ctx.uniform_init("composite params", &CompositeGpu { samples_per_ray, background, _pad: [0; 2] });
-        Ok(Composite { kernel, params, training })
+        Ok(Composite { kernel, params })
     }
 
     /// `b.grads` must be given exactly when the kernel is the training one.
     pub fn bind(&self, ctx: &GpuContext, b: &CompositeBuffers<'_>) -> wgpu::BindGroup {
-        assert_eq!(b.grads.is_some(), self.training, "composite: gradients bound where the backward runs");
         let mut res = vec![
             whole(&self.params),
             b.chunks.binding(),
@@ -90,7 +88,6 @@ impl Composite {
         chunk_offset: u32,
         n_rays: u32,
     ) {
-        assert!(self.training, "composite: backward on an inference kernel");
         self.kernel.dispatch(pass, 1, bind, &[chunk_offset], n_rays.div_ceil(64));
     }
 }

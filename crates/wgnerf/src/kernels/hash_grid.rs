@@ -279,7 +279,6 @@ pub struct HashGridBind {
 
 pub struct HashGrid {
     kernel: Kernel,
-    training: bool,
     grid: wgpu::Buffer,
     /// The tests size their buffers by it.
     #[cfg(feature = "internals")]
@@ -312,7 +311,6 @@ impl HashGrid {
         let grid = ctx.uniform_init("hash grid levels", &layout.gpu(offset));
         Ok(HashGrid {
             kernel,
-            training,
             grid,
             #[cfg(feature = "internals")]
             layout: layout.clone(),
@@ -321,7 +319,6 @@ impl HashGrid {
 
     pub fn bind(&self, ctx: &GpuContext, io: &HashGridIo, b: &HashGridBuffers<'_>) -> HashGridBind {
         // The bind group keeps its uniform alive.
-        assert_eq!(b.grads.is_some(), self.training, "hash grid: gradients bound where the backward runs");
         let io_buf = ctx.uniform_init("hash grid io", &io.gpu());
         let mut res = vec![
             whole(&self.grid),
@@ -357,7 +354,6 @@ impl HashGrid {
     /// Backward over `n` items: adds dL/dparams into `grad` (the tests' direct dispatch).
     #[cfg(feature = "internals")]
     pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
-        assert!(self.training, "hash grid: backward on an inference kernel");
         self.kernel.dispatch(pass, 1, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
     }
 
@@ -368,7 +364,6 @@ impl HashGrid {
         args: &DispatchArgs,
     ) {
         let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
-        assert!(self.training, "hash grid: backward on an inference kernel");
         self.kernel.dispatch_indirect(pass, 1, &bind.group, &[], &args.args, offset);
     }
 }

@@ -25,7 +25,6 @@ pub fn net_uniform(ctx: &GpuContext, net: &NetLayout) -> wgpu::Buffer {
 
 pub struct MlpForward {
     kernel: Kernel,
-    training: bool,
 }
 
 /// Buffers of one forward dispatch.
@@ -59,11 +58,10 @@ impl MlpForward {
             ],
             &fused_constants(ctx, net)?,
         )?;
-        Ok(MlpForward { kernel, training })
+        Ok(MlpForward { kernel })
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &ForwardBuffers<'_>) -> wgpu::BindGroup {
-        assert_eq!(b.acts.is_some(), self.training, "mlp_forward: activations bound where they are kept");
         let mut res = vec![whole(b.net), b.chunks.binding(), whole(b.params), whole(b.enc)];
         res.extend(b.acts.map(whole));
         res.push(whole(b.out));

@@ -26,7 +26,6 @@ pub struct SamplingGpu {
 /// The training or the evaluation entry point, each binding only what it uses.
 pub struct Rays {
     kernel: Kernel,
-    training: bool,
 }
 
 /// Buffers a ray-generation dispatch reads and writes.
@@ -55,16 +54,11 @@ impl Rays {
         };
         let bindings = [&[Uniform, UniformDynamic, StorageRead, Storage, Storage][..], &tail[..]].concat();
         let src = crate::shaders::source("rays");
-        Ok(Rays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])?, training })
+        Ok(Rays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])? })
     }
 
     /// `b.training` must be given exactly for the training kernel.
     pub fn bind(&self, ctx: &GpuContext, b: &RaysBuffers<'_>) -> wgpu::BindGroup {
-        assert_eq!(
-            b.training.is_some(),
-            self.training,
-            "rays: images and targets bound where training rays are drawn"
-        );
         let mut res =
             vec![whole(b.sampling), b.chunks.binding(), whole(b.cameras), whole(b.rays), whole(b.ts)];
         if let Some((images, targets)) = b.training {

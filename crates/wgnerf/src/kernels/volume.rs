@@ -150,7 +150,6 @@ pub struct RenderBuffers<'a> {
 pub struct Volume {
     config: VolumeConfig,
     kernel: Kernel,
-    training: bool,
     params: wgpu::Buffer,
 }
 
@@ -188,7 +187,7 @@ impl Volume {
         let (label, entry) = if training { ("volume train", "train") } else { ("volume render", "render") };
         let kernel = Kernel::new(ctx, label, &src, &[entry], &bindings, &constants)?;
         let params = ctx.uniform_init("volume params", &VolumeGpu::default());
-        let volume = Volume { config: *config, kernel, training, params };
+        let volume = Volume { config: *config, kernel, params };
         if training {
             volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Constant([1.0; 3]), 0);
         } else {
@@ -221,20 +220,17 @@ impl Volume {
     /// The training pass's settings (queued: takes effect at the next submit). A random
     /// background changes with `step`, so a training loop calls this every step.
     pub fn set_train(&self, ctx: &GpuContext, min_transmittance: f32, background: Background, step: u32) {
-        assert!(self.training, "volume: training settings for the rendering kernel");
         let p = self.params(min_transmittance, background, step);
         ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
     /// The render pass's termination threshold and constant background.
     pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, background: [f32; 3]) {
-        assert!(!self.training, "volume: render settings for the training kernel");
         let p = self.params(min_transmittance, Background::Constant(background), 0);
         ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
     pub fn bind_train(&self, ctx: &GpuContext, b: &TrainBuffers<'_>) -> wgpu::BindGroup {
-        assert!(self.training, "volume: training buffers bound to the rendering kernel");
         self.kernel.bind(
             ctx,
             &[
@@ -254,7 +250,6 @@ impl Volume {
     }
 
     pub fn bind_render(&self, ctx: &GpuContext, b: &RenderBuffers<'_>) -> wgpu::BindGroup {
-        assert!(!self.training, "volume: render buffers bound to the training kernel");
         self.kernel.bind(
             ctx,
             &[
