@@ -5,8 +5,7 @@
 // density pre-activation there; `splat` keeps the max of sigma * dt per cell, `decay` sets
 // density = max(that, DECAY * density) (0 where no training camera looks) and sums per
 // workgroup, `mean` finishes the mean in a fixed order, `write_bits` marks density > min(
-// MAX_THRESHOLD, mean). Needs the `chunk.wgsl`, `batch.wgsl` and
-// `random.wgsl` preludes.
+// MAX_THRESHOLD, mean). Needs the `chunk.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
 
 struct Occupancy {
     res: u32,
@@ -71,12 +70,7 @@ fn write_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
             }
         }
     }
-    let res = prm.res;
-    let xyz = vec3<u32>(cell % res, (cell / res) % res, cell / (res * res));
-    let r = pcg(h);
-    let off = vec3<f32>(cell_offset(r), cell_offset(r >> 16u), cell_offset(pcg(r)));
-    let u = (vec3<f32>(xyz) + off) * (1.0 / f32(res));
-    points[p] = vec4<f32>(u, bitcast<f32>(cell));
+    points[p] = vec4<f32>(point_in_cell(cell, prm.res, pcg(h)), bitcast<f32>(cell));
 }
 
 @compute @workgroup_size(256)

@@ -21,3 +21,11 @@ fn unit(h: u32) -> f32 {
 fn cell_offset(h: u32) -> f32 {
     return f32(h & 0xffffu) * (1.0 / 65536.0);
 }
+
+// A point of cell `cell` of a res³ grid over the unit cube, placed in the cell by hash `r`
+// (mirrored by cpu::occupancy::point_in).
+fn point_in_cell(cell: u32, res: u32, r: u32) -> vec3<f32> {
+    let xyz = vec3<u32>(cell % res, (cell / res) % res, cell / (res * res));
+    let off = vec3<f32>(cell_offset(r), cell_offset(r >> 16u), cell_offset(pcg(r)));
+    return (vec3<f32>(xyz) + off) * (1.0 / f32(res));
+}

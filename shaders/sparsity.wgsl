@@ -66,11 +66,7 @@ fn place(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
             break;
         }
     }
-    let res = prm.res;
-    let xyz = vec3<u32>(cell % res, (cell / res) % res, cell / (res * res));
-    let r = hash3(prm.seed ^ SALT_PRIOR_OFFSET, prm.step, p);
-    let off = vec3<f32>(cell_offset(r), cell_offset(r >> 16u), cell_offset(pcg(r)));
-    let u = (vec3<f32>(xyz) + off) * (1.0 / f32(res));
+    let u = point_in_cell(cell, prm.res, hash3(prm.seed ^ SALT_PRIOR_OFFSET, prm.step, p));
     let s = placed[0] + p;
     // No ray: t 0; the colour MLP's inputs need some unit direction.
     samples[2u * s] = vec4<f32>(u, 0.0);

@@ -12,6 +12,7 @@ const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
 const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
 const MLP_ACTS: &str = include_str!("../../../shaders/mlp_acts.wgsl");
 const MLP_NO_ACTS: &str = include_str!("../../../shaders/mlp_no_acts.wgsl");
+const MLP_FORWARD: &str = include_str!("../../../shaders/mlp_forward.wgsl");
 
 /// A prelude a kernel file needs besides `chunk.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,7 +54,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ),
     ("encode", include_str!("../../../shaders/encode.wgsl"), &[]),
     // The training variant; `mlp_forward_source(false)` is the inference one.
-    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net, Prelude::MlpActs]),
+    ("mlp_forward", MLP_FORWARD, &[Prelude::Net, Prelude::MlpActs]),
     ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
     ("weight_grad", include_str!("../../../shaders/weight_grad.wgsl"), &[Prelude::Net]),
     ("composite", include_str!("../../../shaders/composite.wgsl"), &[]),
@@ -105,7 +106,7 @@ pub fn source(name: &str) -> String {
 /// The seed's fused MLP forward, keeping every layer's output (`training`) or not.
 pub fn mlp_forward_source(training: bool) -> String {
     let acts = if training { Prelude::MlpActs } else { Prelude::MlpNoActs };
-    compose(include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net, acts])
+    compose(MLP_FORWARD, &[Prelude::Net, acts])
 }
 
 #[cfg(feature = "validation")]

@@ -26,7 +26,8 @@ pub fn draw_occupied(bits: &[u32], key: u32, step: u32, p: u32, last: u32) -> u3
     cell
 }
 
-/// The unit position of a point in cell `cell` of a `res`³ grid, its offsets from hash `r`.
+/// The unit position of a point in cell `cell` of a `res`³ grid, its offsets from hash `r`:
+/// `random.wgsl`'s `point_in_cell`.
 pub fn point_in(cell: u32, res: u32, r: u32) -> [f32; 3] {
     let xyz = [cell % res, (cell / res) % res, cell / (res * res)];
     let off = [offset(r), offset(r >> 16), offset(pcg(r))];
