@@ -159,6 +159,18 @@ fn app_device(adapter: &wgpu::Adapter, limits: wgpu::Limits) -> (wgpu::Device, w
     pollster::block_on(adapter.request_device(&desc)).expect("a device")
 }
 
+/// `built` failed with a one-line `Unsupported` error naming the storage-buffer limit.
+fn refused_for_storage_buffers<T>(built: wgnerf::Result<T>, what: &str) {
+    match built {
+        Err(e @ Error::Unsupported { .. }) => {
+            let e = e.to_string();
+            assert!(e.contains("max_storage_buffers_per_shader_stage") && !e.contains('\n'), "{e}");
+        }
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("{what} was built beyond the device's storage buffers"),
+    }
+}
+
 /// An app's own device renders as wgnerf's does, into the app's texture; one short of the
 /// limits wgnerf needs is refused, naming the limit.
 #[test]
@@ -198,14 +210,10 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         occupancy: Some(OccupancyState { density: vec![1.0; cells], bits: vec![u32::MAX; cells / 32] }),
         model: ngp,
     };
-    match Model::from_checkpoint(short.clone(), &ngp_checkpoint, RenderOptions::default()) {
-        Err(e @ Error::Unsupported { .. }) => {
-            let e = e.to_string();
-            assert!(e.contains("max_storage_buffers_per_shader_stage") && !e.contains('\n'), "{e}");
-        }
-        Err(e) => panic!("wrong error: {e}"),
-        Ok(_) => panic!("the ngp renderer was built within 8 storage buffers"),
-    }
+    refused_for_storage_buffers(
+        Model::from_checkpoint(short.clone(), &ngp_checkpoint, RenderOptions::default()),
+        "the ngp renderer",
+    );
     // With uniforms bound as uniforms (any other driver) it fits wgpu's defaults and renders.
     let mut plain = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
     plain.uniforms_as_storage = false;
@@ -223,14 +231,10 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         ModelConfig::Ngp(_) => unreachable!("a seed checkpoint"),
     };
     let state = TrainState::initial(&config).unwrap();
-    match wgnerf::trainer::Trainer::new(short, config, &cams, &images, &state) {
-        Err(e @ Error::Unsupported { .. }) => {
-            let e = e.to_string();
-            assert!(e.contains("max_storage_buffers_per_shader_stage") && !e.contains('\n'), "{e}");
-        }
-        Err(e) => panic!("wrong error: {e}"),
-        Ok(_) => panic!("a kernel beyond the device's storage buffers was built"),
-    }
+    refused_for_storage_buffers(
+        wgnerf::trainer::Trainer::new(short, config, &cams, &images, &state),
+        "the seed trainer",
+    );
 
     let (device, queue) = app_device(&adapter, wgpu::Limits::downlevel_webgl2_defaults());
     match GpuContext::from_device(&device, &queue, &adapter.get_info()) {
