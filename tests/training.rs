@@ -42,9 +42,10 @@ fn check_step(sample_from: SampleFrom) {
 
     let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
     let mut cpu = State { step: 7, params: f64s(&state.params), m: f64s(&state.m), v: f64s(&state.v) };
-    let (want_loss, want_grad) = train_step(&config, &cams, &refs, &mut cpu).unwrap();
-    assert_close("loss", &[loss as f32], &[want_loss], 1e-4, 0.0);
-    let err = norm_rel_err(&grad, &want_grad);
+    let reference = train_step(&config, &cams, &refs, &mut cpu).unwrap();
+    let want_grad = &reference.grad;
+    assert_close("loss", &[loss as f32], &[reference.loss], 1e-4, 0.0);
+    let err = norm_rel_err(&grad, want_grad);
     assert!(err < 1e-4, "gradient differs from the reference step: |dg|/|g| = {err:e}");
     assert_eq!(after.step, 8);
     // Adam divides by sqrt(v) + eps: where |g| is tiny the update hangs on the gradient's last
@@ -52,10 +53,18 @@ fn check_step(sample_from: SampleFrom) {
     let g_rms = (want_grad.iter().map(|g| g * g).sum::<f64>() / want_grad.len() as f64).sqrt();
     let lr = config.lr_at(7);
     assert!(after.params.iter().all(|p| p.is_finite()), "updated parameters hold NaN or infinity");
+    // A unit that some sample meets at its ReLU's kink may take the other side in f32: the
+    // gradient of its parameters then differs by that sample's term, so they are left out
+    // (a few percent of them).
+    let kinked = reference.near_kinks.iter().filter(|&&k| k).count();
+    assert!(kinked < want_grad.len() / 10, "{kinked} parameters at a ReLU's kink");
     let mut ambiguous = 0;
     for (i, g) in want_grad.iter().enumerate() {
         let (got, want) =
             (after.params[i] as f64 - state.params[i] as f64, cpu.params[i] - state.params[i] as f64);
+        if reference.near_kinks[i] {
+            continue;
+        }
         if *g != 0.0 && g.abs() < 1e-3 * g_rms {
             ambiguous += 1;
             continue;
@@ -67,9 +76,18 @@ fn check_step(sample_from: SampleFrom) {
     // From zero moments m is (1 - beta1) g, and an element of g sums 3200 samples' terms that
     // may cancel: judged on the tensor's scale (the worst over 100 runs was 4.6e-5 of its rms;
     // at a tenth of it, 3 runs in 100 failed).
-    assert_close("adam m", &after.m, &cpu.m, 2e-4, 1.0);
+    let off_kinks = |gpu: &[f32], cpu: &[f64]| -> (Vec<f32>, Vec<f64>) {
+        let keep = |i: &usize| !reference.near_kinks[*i];
+        (
+            (0..gpu.len()).filter(keep).map(|i| gpu[i]).collect(),
+            (0..cpu.len()).filter(keep).map(|i| cpu[i]).collect(),
+        )
+    };
+    let (m, want_m) = off_kinks(&after.m, &cpu.m);
+    assert_close("adam m", &m, &want_m, 2e-4, 1.0);
     // v holds g^2: the f32 gradient's error (summed over chunks and slices), doubled.
-    assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
+    let (v, want_v) = off_kinks(&after.v, &cpu.v);
+    assert_close("adam v", &v, &want_v, 1e-3, 0.1);
 }
 
 #[test]

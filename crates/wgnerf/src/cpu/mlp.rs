@@ -49,6 +49,37 @@ pub fn forward(net: &NetLayout, params: &[f64], enc: &[f64]) -> (Vec<f64>, Vec<[
     (acts, outs)
 }
 
+/// Parameters whose gradient hangs on the sign of a ReLU pre-activation that f32 arithmetic
+/// may not get right: the bias and incoming weights of every ReLU unit where some sample's
+/// pre-activation `z` lies within `rel` of the magnitude of its terms (`|b| + sum |w x|`).
+/// There the GPU and this reference may take opposite sides of the kink for that sample.
+pub fn near_kinks(net: &NetLayout, params: &[f64], acts: &[f64], enc: &[f64], rel: f64) -> Vec<bool> {
+    let n = enc.len() / net.enc_stride as usize;
+    let mut marked = vec![false; net.n_params as usize];
+    for s in 0..n {
+        let e = &enc[s * net.enc_stride as usize..][..net.enc_stride as usize];
+        let a = &acts[s * net.acts_stride as usize..][..net.acts_stride as usize];
+        for l in net.layers.iter().filter(|l| l.activation == Activation::Relu) {
+            for j in 0..l.fan_out as usize {
+                let b = params[l.b_off as usize + j];
+                let (mut z, mut mag) = (b, b.abs());
+                for k in 0..l.fan_in as usize {
+                    let t = params[l.w_off as usize + k * l.fan_out as usize + j] * input(l, a, e, k);
+                    z += t;
+                    mag += t.abs();
+                }
+                if z.abs() < rel * mag {
+                    marked[l.b_off as usize + j] = true;
+                    for k in 0..l.fan_in as usize {
+                        marked[l.w_off as usize + k * l.fan_out as usize + j] = true;
+                    }
+                }
+            }
+        }
+    }
+    marked
+}
+
 /// Pre-activation gradients of every layer (`dz_stride` per sample) from dL/d(sigma, rgb).
 pub fn backward(
     net: &NetLayout,

@@ -17,13 +17,30 @@ pub struct State {
     pub v: Vec<f64>,
 }
 
-/// Runs step `state.step` and advances `state`; returns (loss, gradient).
+/// What a reference step computed.
+#[derive(Clone, Debug)]
+pub struct StepResult {
+    /// The mean squared error of the batch.
+    pub loss: f64,
+    /// dL/dparams.
+    pub grad: Vec<f64>,
+    /// Parameters of ReLU units that some sample meets at the kink, within f32 rounding
+    /// ([`mlp::near_kinks`]): their gradient may differ on a GPU by that sample's term.
+    pub near_kinks: Vec<bool>,
+}
+
+/// Relative distance from a ReLU's kink, in units of its terms' magnitude, below which f32
+/// sums may take the other side: above the rounding of a sum of a few hundred f32 terms (the
+/// one seen to flip, in 1 run of about 100, was at 4e-8), and few units come this close.
+const KINK_REL: f64 = 1e-6;
+
+/// Runs step `state.step` and advances `state`.
 pub fn train_step(
     config: &TrainConfig,
     cameras: &[Camera],
     images: &[&[u8]],
     state: &mut State,
-) -> Result<(f64, Vec<f64>)> {
+) -> Result<StepResult> {
     let net = config.net.layout()?;
     let t = state.step;
     let image = match config.sample_from {
@@ -47,6 +64,7 @@ pub fn train_step(
     let d_field = composite::backward(&rays, &field, &colors, &d_color, bg);
     let dz = mlp::backward(&net, &state.params, &acts, &field, &d_field);
     let grad = mlp::weight_grad(&net, &acts, &enc, &dz);
+    let near_kinks = mlp::near_kinks(&net, &state.params, &acts, &enc, KINK_REL);
     let all = crate::kernels::adam::AdamGroup {
         start: 0,
         end: net.n_params,
@@ -60,5 +78,5 @@ pub fn train_step(
     let betas = (config.beta1, config.beta2);
     adam::step(&mut state.params, &mut g, &mut state.m, &mut state.v, t + 1, betas, &[all]);
     state.step += 1;
-    Ok((sum / (3.0 * config.batch_rays as f64), grad))
+    Ok(StepResult { loss: sum / (3.0 * config.batch_rays as f64), grad, near_kinks })
 }
