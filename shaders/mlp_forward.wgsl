@@ -13,12 +13,24 @@ const TQ: u32 = 8u; // TILE / 4: the tile is stored as vec4 columns
 @group(0) @binding(1) var<uniform> chunk: Chunk;
 @group(0) @binding(2) var<storage, read> params: array<f32>;
 @group(0) @binding(3) var<storage, read> enc: array<f32>;
-// Binding 4 (`acts`, every layer's output) and `keep_acts` come from the `mlp_acts.wgsl`
-// prelude when training, from `mlp_no_acts.wgsl` (no binding, nothing kept) otherwise.
+@group(0) @binding(4) var<storage, read_write> acts: array<f32>; // every layer's output
 @group(0) @binding(5) var<storage, read_write> out: array<vec4<f32>>; // (sigma, r, g, b)
 
 var<workgroup> tile: array<vec4<f32>, TILE_ROWS * TQ>;
 var<workgroup> heads: array<vec4<f32>, TILE>;
+
+// Neuron j's outputs of the tile starting at sample `first`, kept in `acts` (column act_col + j)
+// for the backward pass.
+fn keep_acts(acc: array<vec4<f32>, TQ>, j: u32, act_col: u32, first: u32) {
+    let n = chunk.n_samples;
+    let stride = net.acts_stride;
+    for (var r = 0u; r < TILE; r++) {
+        let s = first + r;
+        if (s < n) {
+            acts[s * stride + act_col + j] = acc[r / 4u][r % 4u];
+        }
+    }
+}
 
 // bias[j] + sum_k W[k][j] * tile[in_row + k][*]
 fn matvec(l: Layer, j: u32) -> array<vec4<f32>, TQ> {

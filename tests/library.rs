@@ -186,18 +186,18 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
     let tex = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
     model(ctx.clone(), 3).render_into_texture(&camera, &tex).unwrap();
 
-    // wgpu's defaults: 8 storage buffers a stage, with uniforms bound as storage (as on
-    // lavapipe, forced here on any adapter). Rendering binds no more than 7 (no kernel binds
-    // what its entry points do not use), so it renders the same; the seed's training
-    // compositing binds 9, and training is refused, naming the limit.
+    // wgpu's defaults: 8 storage buffers a stage. With uniforms bound as storage (as on
+    // lavapipe, forced here on any adapter) the renderer's volume kernel binds 9, and the
+    // seed's training compositing 9: both refused, naming the limit.
     let (device, queue) = app_device(&adapter, wgpu::Limits::default());
     let mut short = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
     short.uniforms_as_storage = true;
     let short = Arc::new(short);
-    let rendered = model(short.clone(), 3).render(&camera).unwrap();
-    assert_eq!(rendered.rgb, theirs.rgb, "uniforms bound as storage render the same");
+    refused_for_storage_buffers(
+        Model::from_checkpoint(short.clone(), &checkpoint(3), RenderOptions::default()),
+        "the seed renderer",
+    );
     let (cams, images) = views(&mut r, 2, 9, 9);
-    // The ngp renderer's volume kernel binds 9 there: refused, with the same error.
     let ngp = wgnerf_tests::with!(
         NgpConfig::default(),
         occupancy_res = 16,
@@ -214,10 +214,15 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         Model::from_checkpoint(short.clone(), &ngp_checkpoint, RenderOptions::default()),
         "the ngp renderer",
     );
-    // With uniforms bound as uniforms (any other driver) it fits wgpu's defaults and renders.
+    // With uniforms bound as uniforms (any other driver) rendering binds 8: both models render
+    // on wgpu's defaults (no kernel binds what its entry points do not use), the seed's as on
+    // wgnerf's own device.
     let mut plain = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
     plain.uniforms_as_storage = false;
-    let ngp_view = Model::from_checkpoint(Arc::new(plain), &ngp_checkpoint, RenderOptions::default())
+    let plain = Arc::new(plain);
+    let rendered = model(plain.clone(), 3).render(&camera).unwrap();
+    assert_eq!(rendered.rgb, theirs.rgb, "wgpu's default limits render the same");
+    let ngp_view = Model::from_checkpoint(plain, &ngp_checkpoint, RenderOptions::default())
         .unwrap()
         .render(&camera)
         .unwrap();

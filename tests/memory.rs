@@ -90,6 +90,7 @@ use wgnerf::camera::Camera;
 use wgnerf::config::TrainConfig;
 use wgnerf::network::NetConfig;
 use wgnerf::renderer::{RenderSettings, Renderer};
+use wgnerf::seed_field::SeedField;
 use wgnerf::trainer::{TrainState, Trainer};
 
 /// Growth allowed over the long run (allocator noise, lazily grown pools), in kB.
@@ -174,17 +175,17 @@ fn rss_is_flat_over_training_steps() {
 #[test]
 #[ignore]
 fn rss_is_flat_over_render_tiles() {
-    let (config, cams, imgs) = tiny();
-    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let (config, cams, _) = tiny();
     let state = TrainState::initial(&config).unwrap();
     let ctx = context();
-    let trainer = Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &state).unwrap();
     let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 16);
-    let renderer = Renderer::new(ctx, &trainer.layout, settings).unwrap();
+    let renderer = Renderer::seed(ctx.clone(), &config.net, &settings).unwrap();
+    let params = SeedField::new(&config.net).unwrap().from_net_params(&state.params).unwrap();
+    let params = ctx.storage_init("params", &params);
     // 16 tiles a view.
     let n = 2;
     let g = growth(n, || {
-        renderer.render(trainer.params(), &cams[0], &mut |_, _| {}).unwrap();
+        renderer.render(&params, None, &cams[0], &mut |_, _| {}).unwrap();
     });
     report("render views of 16 tiles", n, g);
 }

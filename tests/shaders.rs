@@ -4,7 +4,7 @@
 use wgnerf::kernels::march;
 use wgnerf::kernels::occupancy::{self, Activation};
 use wgnerf::network::NetConfig;
-use wgnerf::shaders::{mlp_forward_source, validate, validate_source, KERNELS};
+use wgnerf::shaders::{validate, KERNELS};
 
 fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64)> {
     let mut v = vec![("HIDDEN", c.hidden as f64), ("TILE_ROWS", c.tile_rows() as f64)];
@@ -26,7 +26,7 @@ fn every_kernel_validates() {
         ),
         wgnerf_tests::with!(
             NetConfig::default(),
-            hidden = 256,
+            hidden = 248,
             layers = 8,
             skip = 4,
             pos_freqs = 10,
@@ -58,13 +58,6 @@ fn every_kernel_validates() {
             if let Err(e) = validate(name, &constants) {
                 panic!("{name} with {constants:?}:\n{e}");
             }
-        }
-    }
-    // The seed forward's inference variant (KERNELS holds the training one).
-    for c in &configs {
-        let constants = fused(c, &[]);
-        if let Err(e) = validate_source("mlp_forward (inference)", &mlp_forward_source(false), &constants) {
-            panic!("mlp_forward (inference) with {constants:?}:\n{e}");
         }
     }
 }
@@ -274,6 +267,40 @@ fn host_mirrors_match_the_shaders() {
     ];
     let sparsity_src = wgnerf::shaders::source("sparsity");
     wgnerf::shaders::check_mirror(&sparsity_src, "Sparsity", size_of::<SparsityGpu>(), &sparsity).unwrap();
+    use wgnerf::kernels::rays::SamplingGpu;
+    let sampling = [
+        offset_of!(SamplingGpu, near),
+        offset_of!(SamplingGpu, far),
+        offset_of!(SamplingGpu, n_samples),
+        offset_of!(SamplingGpu, seed),
+        offset_of!(SamplingGpu, step),
+        offset_of!(SamplingGpu, image),
+        offset_of!(SamplingGpu, key),
+        offset_of!(SamplingGpu, n_images),
+    ];
+    let rays_src = wgnerf::shaders::source("rays");
+    wgnerf::shaders::check_mirror(&rays_src, "Sampling", size_of::<SamplingGpu>(), &sampling).unwrap();
+    use wgnerf::kernels::stratified::StratifiedGpu;
+    let stratified = [
+        offset_of!(StratifiedGpu, near),
+        offset_of!(StratifiedGpu, far),
+        offset_of!(StratifiedGpu, n_samples),
+    ];
+    let stratified_src = wgnerf::shaders::source("stratified");
+    wgnerf::shaders::check_mirror(&stratified_src, "Stratified", size_of::<StratifiedGpu>(), &stratified)
+        .unwrap();
+    use wgnerf::kernels::frequency_encoding::FrequencyEncodingGpu;
+    let frequency = [
+        offset_of!(FrequencyEncodingGpu, pos_freqs),
+        offset_of!(FrequencyEncodingGpu, dir_freqs),
+        offset_of!(FrequencyEncodingGpu, pos_stride),
+        offset_of!(FrequencyEncodingGpu, dir_stride),
+        offset_of!(FrequencyEncodingGpu, dir_col),
+        offset_of!(FrequencyEncodingGpu, dir_end),
+    ];
+    let frequency_src = wgnerf::shaders::source("frequency_encoding");
+    let size = size_of::<FrequencyEncodingGpu>();
+    wgnerf::shaders::check_mirror(&frequency_src, "FrequencyEncoding", size, &frequency).unwrap();
     // A wrong mirror is caught.
     assert!(wgnerf::shaders::check_mirror(&src, "Batch", 12, &batch[..2]).is_err());
 }
@@ -293,13 +320,8 @@ fn generated_fused_mlp_kernels_validate() {
         out_activation: OutActivation::Sigmoid,
         bias: true,
     };
-    let specs = [
-        MlpSpec::ngp_density(),
-        MlpSpec::ngp_colour(),
-        MlpSpec::seed_density(),
-        MlpSpec::seed_colour(),
-        small,
-    ];
+    let specs =
+        [MlpSpec::ngp_density(), MlpSpec::ngp_colour(), seed_field().density, seed_field().colour, small];
     // The lanes style only where a CPU rasterizer's 32 KiB of workgroup memory holds the weights.
     let lanes_fit = |s: &MlpSpec| wgnerf::mlp::lanes::workgroup_bytes(s) <= 32 << 10;
     let cases = specs.into_iter().flat_map(|s| {
@@ -348,4 +370,9 @@ fn fused_mlp_gradient_wiring_is_checked() {
     assert!(GradIo { dy_a: DySource { at, out: 1, width: 3 }, ..ok }.validate(&spec).is_err());
     assert!(GradIo { n_dx: 33, ..ok }.validate(&spec).is_err());
     assert!(GradIo { dy_b: Some(DySource { at, out: 0, width: 2 }), ..ok }.validate(&spec).is_err());
+}
+
+/// The seed field at the seed's defaults.
+fn seed_field() -> wgnerf::seed_field::SeedField {
+    wgnerf::seed_field::SeedField::new(&wgnerf::network::NetConfig::default()).unwrap()
 }

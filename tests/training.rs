@@ -157,3 +157,59 @@ fn checkpoints_without_held_out_views() {
     assert_eq!(summary.step, 5);
     assert!(summary.val_psnr.is_none());
 }
+
+/// A seed model's view through the renderer of every model (bin midpoints, the seed field's
+/// generated MLPs on parameters mapped from the network's order, volume rendering to the far
+/// bin) against the seed's reference chain: rays, encoding, its MLP and compositing.
+#[test]
+fn seed_render_matches_reference() {
+    use wgnerf::cpu::{composite, encode, mlp, rays};
+    use wgnerf::renderer::{RenderSettings, Renderer};
+    use wgnerf::seed_field::SeedField;
+    let mut r = rng("seed_render");
+    let (cams, _) = views(&mut r, 1, 13, 11);
+    let config = small_config(SampleFrom::Single, r.next_u64() as u32);
+    let net = config.net.layout().unwrap();
+    // Biases off zero, so that every parameter's place is checked.
+    let mut params = TrainState::initial(&config).unwrap().params;
+    for l in &net.layers {
+        for b in &mut params[l.b_off as usize..][..l.fan_out as usize] {
+            *b = r.range(-0.3, 0.3) as f32;
+        }
+    }
+    let ctx = context();
+    // Tiles of 64 rays: the view takes three.
+    let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 64);
+    let renderer = Renderer::seed(ctx.clone(), &config.net, &settings).unwrap();
+    let field = SeedField::new(&config.net).unwrap();
+    let field_params = ctx.storage_init("field params", &field.from_net_params(&params).unwrap());
+    let got = renderer.render(&field_params, None, &cams[0], &mut |_, _| {}).unwrap();
+
+    let smp = rays::Sampling {
+        near: config.near as f64,
+        far: config.far as f64,
+        n_samples: config.samples,
+        seed: 0,
+        step: 0,
+    };
+    let rays = rays::eval_rays(&cams[0], &smp, 0, cams[0].pixels());
+    let p64: Vec<f64> = params.iter().map(|&p| p as f64).collect();
+    let (_, out) = mlp::forward(&net, &p64, &encode::encode(&rays, &net));
+    let (colors, depths) = composite::forward(&rays, &out, config.background as f64);
+    let want: Vec<f64> = colors.iter().flat_map(|c| *c).collect();
+    let rgba: Vec<f32> = (0..got.rgb.len())
+        .flat_map(|i| [got.rgb[i][0], got.rgb[i][1], got.rgb[i][2], got.opacity[i]])
+        .collect();
+    assert!(want.iter().step_by(4).any(|&v| v < 0.9), "the view is not all background");
+    assert_close("rgb and opacity", &rgba, &want, 1e-4, 1e-3);
+    assert_close("depth", &got.depth, &depths, 1e-4, 1e-3);
+
+    // The GPU's mapping of the network's parameters equals the host's.
+    let net_params = ctx.storage_init("net params", &params);
+    let mapped = ctx.storage("mapped", field.params.len() as u64 * 4);
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    field.record_from_net_params(&mut encoder, &net_params, &mapped);
+    ctx.queue.submit([encoder.finish()]);
+    let on_gpu: Vec<f32> = ctx.read_all(&mapped).unwrap();
+    assert_eq!(on_gpu, field.from_net_params(&params).unwrap(), "GPU and host parameter maps");
+}

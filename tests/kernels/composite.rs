@@ -50,26 +50,21 @@ fn compositing_matches_reference_and_finite_differences() {
     let dc: Vec<f32> = d_color.iter().flat_map(|g| [g[0] as f32, g[1] as f32, g[2] as f32, 0.0]).collect();
     let dc_buf = ctx.storage_init("d_color", &dc);
     let d_field = ctx.storage("d_field", (n_rays * n_samples) as u64 * 16);
-    let buffers = |grads| CompositeBuffers {
-        chunks: &chunks,
-        field: &f_buf,
-        ts: &ts,
-        rays: &rays_buf,
-        color: &color,
-        depth: &depth,
-        grads,
-    };
     let (want_c, want_d) = cpu::composite::forward(&rays, &field, background);
-    // The rendering kernel (forward only, no gradient buffers), then the training one.
-    let render = Composite::new(ctx, n_samples as u32, background as f32, false).unwrap();
-    let render_bind = render.bind(ctx, &buffers(None));
-    ctx.poison(&color);
-    ctx.poison(&depth);
-    run(|pass| render.forward(pass, &render_bind, 0, n_rays as u32));
-    assert_close("render color", &ctx.read_all::<f32>(&color).unwrap(), &flat4(&want_c), 1e-4, 1e-3);
-    assert_close("render depth", &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-4, 1e-3);
-    let kernel = Composite::new(ctx, n_samples as u32, background as f32, true).unwrap();
-    let bind = kernel.bind(ctx, &buffers(Some((&dc_buf, &d_field))));
+    let kernel = Composite::new(ctx, n_samples as u32, background as f32).unwrap();
+    let bind = kernel.bind(
+        ctx,
+        &CompositeBuffers {
+            chunks: &chunks,
+            field: &f_buf,
+            ts: &ts,
+            rays: &rays_buf,
+            color: &color,
+            depth: &depth,
+            d_color: &dc_buf,
+            d_field: &d_field,
+        },
+    );
     ctx.poison(&color);
     ctx.poison(&depth);
     ctx.poison(&d_field);

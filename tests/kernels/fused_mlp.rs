@@ -23,8 +23,8 @@ fn cases() -> Vec<(MlpSpec, u32)> {
     vec![
         (MlpSpec::ngp_density(), 32),
         (MlpSpec::ngp_colour(), 16),
-        (MlpSpec::seed_density(), 33),
-        (MlpSpec::seed_colour(), 128),
+        (seed_field().density, 33),
+        (seed_field().colour, 128),
         (small, 0),
     ]
 }
@@ -503,8 +503,8 @@ fn fused_mlp_rates() {
     let cases = [
         (MlpSpec::ngp_density(), 16, 65_536usize),
         (MlpSpec::ngp_colour(), 16, 65_536),
-        (MlpSpec::seed_density(), 0, 16_384),
-        (MlpSpec::seed_colour(), 128, 16_384),
+        (seed_field().density, 0, 16_384),
+        (seed_field().colour, 128, 16_384),
     ];
     for (spec, n_dx, n, style) in
         cases.into_iter().flat_map(|(s, d, n)| styles(&s).into_iter().map(move |st| (s.clone(), d, n, st)))
@@ -537,4 +537,9 @@ fn fused_mlp_rates() {
             n as f64 / (tf + tb + tw)
         );
     }
+}
+
+/// The seed field at the seed's defaults.
+fn seed_field() -> wgnerf::seed_field::SeedField {
+    wgnerf::seed_field::SeedField::new(&wgnerf::network::NetConfig::default()).unwrap()
 }

@@ -43,7 +43,7 @@ pub fn configs() -> Vec<NetConfig> {
     ]
 }
 
-fn check(cfg: NetConfig, training: bool) {
+fn check(cfg: NetConfig) {
     let ctx = ctx();
     let mut r = rng("mlp_forward");
     let net = cfg.layout().unwrap();
@@ -60,7 +60,7 @@ fn check(cfg: NetConfig, training: bool) {
     let e_buf = ctx.storage_init("enc", &as_f32(&enc));
     let acts = ctx.storage("acts", (n * net.acts_stride as usize * 4) as u64);
     let out = ctx.storage("out", (n * 16) as u64);
-    let kernel = MlpForward::new(ctx, &net, training).unwrap();
+    let kernel = MlpForward::new(ctx, &net).unwrap();
     let bind = kernel.bind(
         ctx,
         &ForwardBuffers {
@@ -68,7 +68,7 @@ fn check(cfg: NetConfig, training: bool) {
             chunks: &chunks,
             params: &p_buf,
             enc: &e_buf,
-            acts: training.then_some(&acts),
+            acts: &acts,
             out: &out,
         },
     );
@@ -77,32 +77,20 @@ fn check(cfg: NetConfig, training: bool) {
     run(|pass| kernel.record(pass, &bind, 0, n as u32));
     let (want_acts, want_out) = cpu::mlp::forward(&net, &params, &enc);
     assert_close("sigma, rgb", &ctx.read_all::<f32>(&out).unwrap(), &flat4(&want_out), 1e-4, 0.1);
-    // Inference binds no activation buffer (its pipeline would be refused if it used one).
-    if training {
-        let got_acts = ctx.read_all::<f32>(&acts).unwrap();
-        // Compare the columns that hold layer outputs (the row's padding stays unwritten).
-        let used = (net.config.layers + 1) * net.config.hidden + net.config.dir_hidden();
-        let pick = |v: &[f32]| -> Vec<f32> {
-            v.chunks(net.acts_stride as usize).flat_map(|row| row[..used as usize].to_vec()).collect()
-        };
-        let want: Vec<f64> = want_acts
-            .chunks(net.acts_stride as usize)
-            .flat_map(|row| row[..used as usize].to_vec())
-            .collect();
-        assert_close("activations", &pick(&got_acts), &want, 1e-4, 0.1);
-    }
+    let got_acts = ctx.read_all::<f32>(&acts).unwrap();
+    // Compare the columns that hold layer outputs (the row's padding stays unwritten).
+    let used = (net.config.layers + 1) * net.config.hidden + net.config.dir_hidden();
+    let pick = |v: &[f32]| -> Vec<f32> {
+        v.chunks(net.acts_stride as usize).flat_map(|row| row[..used as usize].to_vec()).collect()
+    };
+    let want: Vec<f64> =
+        want_acts.chunks(net.acts_stride as usize).flat_map(|row| row[..used as usize].to_vec()).collect();
+    assert_close("activations", &pick(&got_acts), &want, 1e-4, 0.1);
 }
 
 #[test]
-fn forward_matches_reference_training() {
+fn forward_matches_reference() {
     for cfg in configs() {
-        check(cfg, true);
-    }
-}
-
-#[test]
-fn forward_matches_reference_inference() {
-    for cfg in configs() {
-        check(cfg, false);
+        check(cfg);
     }
 }

@@ -35,7 +35,6 @@ fn check(single_image: bool) {
             image: image.unwrap_or(ALL_IMAGES),
             key,
             n_images: n_img as u32,
-            ..Default::default()
         },
     );
     let chunks = UniformSlots::new(
@@ -48,24 +47,23 @@ fn check(single_image: bool) {
     let ts = ctx.storage("ts", (n_rays * n_samples) as u64 * 4);
     let targets = ctx.storage("targets", n_rays as u64 * 16);
     let view = upload_images(ctx, w, h, &image_refs);
-    let (kernel, eval) = (Rays::new(ctx, true).unwrap(), Rays::new(ctx, false).unwrap());
-    let bind = |kernel: &Rays, training| {
-        kernel.bind(
-            ctx,
-            &RaysBuffers {
-                sampling: &sampling,
-                chunks: &chunks,
-                cameras: &cams,
-                rays: &rays_buf,
-                ts: &ts,
-                training,
-            },
-        )
-    };
+    let kernel = Rays::new(ctx).unwrap();
+    let bind = kernel.bind(
+        ctx,
+        &RaysBuffers {
+            sampling: &sampling,
+            chunks: &chunks,
+            cameras: &cams,
+            rays: &rays_buf,
+            ts: &ts,
+            images: &view,
+            targets: &targets,
+        },
+    );
     ctx.poison(&rays_buf);
     ctx.poison(&ts);
     ctx.poison(&targets);
-    run(|pass| kernel.record(pass, &bind(&kernel, Some((&view, &targets))), 0, n_rays));
+    run(|pass| kernel.record(pass, &bind, 0, n_rays));
 
     let (want, want_targets) = cpu::rays::train_rays(
         &cameras_f32(&cameras),
@@ -80,28 +78,6 @@ fn check(single_image: bool) {
     assert_close("ts", &ctx.read_all::<f32>(&ts).unwrap(), &want.ts, 1e-4, 1e-2);
     let tg: Vec<f64> = want_targets.iter().flat_map(|t| [t[0], t[1], t[2], 1.0]).collect();
     assert_close("targets", &ctx.read_all::<f32>(&targets).unwrap(), &tg, 1e-4, 1e-2);
-    // Evaluation rays: the camera's pixels in order, bin midpoints.
-    let cam_index = (r.next_u64() % n_img as u64) as u32;
-    let first = 40u32;
-    ctx.queue.write_buffer(
-        &sampling,
-        0,
-        bytemuck::bytes_of(&SamplingGpu {
-            near: smp.near as f32,
-            far: smp.far as f32,
-            n_samples,
-            camera: cam_index,
-            ..Default::default()
-        }),
-    );
-    chunks.write(ctx, 0, &ChunkGpu { ray_offset: first, n_rays, n_samples: n_rays * n_samples, index: 0 });
-    ctx.poison(&rays_buf);
-    ctx.poison(&ts);
-    run(|pass| eval.record(pass, &bind(&eval, None), 0, n_rays));
-    let want =
-        cpu::rays::eval_rays(&cameras_f32(&cameras)[cam_index as usize], &smp_f32(&smp), first, n_rays);
-    assert_close("eval rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
-    assert_close("eval ts", &ctx.read_all::<f32>(&ts).unwrap(), &want.ts, 1e-4, 1e-2);
 }
 
 /// The reference at the f32 precision of the camera and sampling uniforms.

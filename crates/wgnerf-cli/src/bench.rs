@@ -13,6 +13,7 @@ use wgnerf::network::{NetConfig, NetLayout};
 use wgnerf::profile::PassTimer;
 use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::scene::{self, SceneViews};
+use wgnerf::seed_field::SeedField;
 use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf::{Error, Result};
 
@@ -228,11 +229,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let side = args.render_size;
         let cam = views.train[0].camera.resized(side, side);
         // The training integral (samples, bounds, background 1) in default-sized tiles.
-        let renderer = Renderer::new(ctx.clone(), &layout, RenderSettings::of(&config))?;
+        let renderer = Renderer::seed(ctx.clone(), &config.net, &RenderSettings::of(&config))?;
+        let field_params = SeedField::new(&config.net)?.from_net_params(&trainer.state()?.params)?;
+        let field_params = ctx.storage_init("seed field params", &field_params);
         let mut render_times = Vec::new();
         for rep in 0..args.warmup + args.reps.min(3) {
             let t0 = Instant::now();
-            renderer.render(trainer.params(), &cam, &mut |_, _| {})?;
+            renderer.render(&field_params, None, &cam, &mut |_, _| {})?;
             if rep >= args.warmup {
                 render_times.push(t0.elapsed().as_secs_f64());
             }

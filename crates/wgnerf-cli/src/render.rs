@@ -70,7 +70,7 @@ pub struct RenderArgs {
     /// Far bound, likewise [the checkpoint's; ngp: where the scene cube ends].
     #[arg(long)]
     pub far: Option<f32>,
-    /// ngp: a ray stops once its transmittance falls below this [1e-4].
+    /// A ray stops once its transmittance falls below this [ngp: 1e-4; seed: 0, the whole integral].
     #[arg(long)]
     pub min_transmittance: Option<f32>,
     /// Only these views of the split (comma-separated names).

@@ -82,6 +82,8 @@ pub mod renderer;
 #[doc(hidden)]
 pub mod rng;
 pub mod scene;
+#[doc(hidden)]
+pub mod seed_field;
 #[cfg(feature = "internals")]
 pub mod shaders;
 #[cfg(not(feature = "internals"))]

@@ -132,7 +132,7 @@ pub struct MlpSpec {
     pub hidden: Vec<u32>,
     pub n_out: u32,
     /// The network input is concatenated again before hidden layer `skip` (0-based, ≥ 1):
-    /// that layer's input is `[h_{skip-1} ++ x]`. The seed's density MLP has `Some(3)`.
+    /// that layer's input is `[h_{skip-1} ++ x]` (the seed field's density MLP has `Some(2)`).
     pub skip: Option<usize>,
     pub out_activation: OutActivation,
     pub bias: bool,
@@ -224,31 +224,6 @@ impl MlpSpec {
             skip: None,
             out_activation: OutActivation::Sigmoid,
             bias: false,
-        }
-    }
-
-    /// The seed field's density MLP: 4×128 with the input again before hidden layer 3,
-    /// σ̂ and 128 features out.
-    pub fn seed_density() -> Self {
-        MlpSpec {
-            n_in: 33,
-            hidden: vec![128; 4],
-            n_out: 129,
-            skip: Some(3),
-            out_activation: OutActivation::None,
-            bias: true,
-        }
-    }
-
-    /// The seed field's colour MLP: 128 features and 15 direction encodings in, RGB out.
-    pub fn seed_colour() -> Self {
-        MlpSpec {
-            n_in: 143,
-            hidden: vec![64],
-            n_out: 3,
-            skip: None,
-            out_activation: OutActivation::Sigmoid,
-            bias: true,
         }
     }
 

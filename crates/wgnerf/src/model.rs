@@ -11,8 +11,8 @@ use crate::error::Error;
 use crate::estimator::SceneCube;
 use crate::gpu::GpuContext;
 use crate::ngp::field::{Inference, PointBuffers, PointDensity, SampleBuffers};
-use crate::ngp::renderer::NgpRenderer;
 use crate::renderer::{RenderSettings, RenderedView, Renderer};
+use crate::seed_field::SeedField;
 use crate::trainer::TrainState;
 
 use serde::{Deserialize, Serialize};
@@ -103,7 +103,8 @@ pub struct RenderOptions {
     pub near: Option<f32>,
     /// The seed model's far sampling bound.
     pub far: Option<f32>,
-    /// The ngp model's early-termination threshold.
+    /// The early-termination threshold: a ray stops where its transmittance falls below it
+    /// (by default 1e-4 for ngp models and 0, the whole integral, for the seed's).
     pub min_transmittance: Option<f32>,
 }
 
@@ -114,7 +115,7 @@ enum Loaded {
         params: wgpu::Buffer,
     },
     Ngp {
-        renderer: Box<NgpRenderer>,
+        renderer: Box<Renderer>,
         params: wgpu::Buffer,
         bits: wgpu::Buffer,
         density: Box<PointDensity>,
@@ -165,27 +166,30 @@ impl Model {
     /// Loads `ck` (already read) for rendering.
     pub fn from_checkpoint(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
         let tile = options.tile_rays.unwrap_or(crate::renderer::DEFAULT_TILE_RAYS);
+        if let Some(t) = options.min_transmittance {
+            if !(0.0..1.0).contains(&t) {
+                return Err(Error::config(format!("--min-transmittance {t} must lie in [0, 1)")));
+            }
+        }
         let loaded = match &ck.model {
             ModelConfig::Seed(c) => {
-                let layout = c.net.layout()?;
                 let settings = RenderSettings {
                     near: options.near.unwrap_or(c.near),
                     far: options.far.unwrap_or(c.far),
                     tile_rays: tile,
                     ..RenderSettings::of(c)
                 };
-                let renderer = Renderer::new(ctx.clone(), &layout, settings)?;
-                Loaded::Seed {
-                    renderer: Box::new(renderer),
-                    params: ctx.storage_init("params", &ck.state.params),
+                let mut renderer = Renderer::seed(ctx.clone(), &c.net, &settings)?;
+                if let Some(t) = options.min_transmittance {
+                    renderer.min_transmittance = t;
                 }
+                // Version-1 parameters, in the network's order.
+                let params = SeedField::new(&c.net)?.from_net_params(&ck.state.params)?;
+                Loaded::Seed { renderer: Box::new(renderer), params: ctx.storage_init("params", &params) }
             }
             ModelConfig::Ngp(c) => {
-                let mut renderer = NgpRenderer::new(ctx.clone(), c, tile)?;
+                let mut renderer = Renderer::ngp(ctx.clone(), c, tile)?;
                 if let Some(t) = options.min_transmittance {
-                    if !(0.0..1.0).contains(&t) {
-                        return Err(Error::config(format!("--min-transmittance {t} must lie in [0, 1)")));
-                    }
                     renderer.min_transmittance = t;
                 }
                 let occupancy = ck
@@ -218,8 +222,10 @@ impl Model {
         progress: &mut dyn FnMut(u64, u64),
     ) -> Result<RenderedView> {
         match &self.loaded {
-            Loaded::Seed { renderer, params } => renderer.render(params, camera, progress),
-            Loaded::Ngp { renderer, params, bits, .. } => renderer.render(params, bits, camera, progress),
+            Loaded::Seed { renderer, params } => renderer.render(params, None, camera, progress),
+            Loaded::Ngp { renderer, params, bits, .. } => {
+                renderer.render(params, Some(bits), camera, progress)
+            }
         }
     }
 

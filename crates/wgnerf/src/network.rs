@@ -13,6 +13,8 @@ use crate::error::{Error, Result};
 
 /// Rows of samples one workgroup of the fused MLP kernels handles.
 pub const TILE: u32 = 32;
+/// The widest trunk.
+pub const MAX_HIDDEN: u32 = 248;
 /// Most layers the fused kernels' layer table holds (trunk plus the four heads).
 pub const MAX_LAYERS: usize = 20;
 
@@ -151,9 +153,11 @@ impl NetConfig {
     }
 
     pub fn validate(&self) -> Result<()> {
-        if self.hidden < 8 || self.hidden % 8 != 0 || self.hidden > 1024 {
+        // Renders run the σ̂ and feature heads as one generated layer of `hidden + 1` outputs,
+        // and a generated layer is at most 256 wide (`seed_field`).
+        if self.hidden < 8 || self.hidden % 8 != 0 || self.hidden > MAX_HIDDEN {
             return Err(Error::config(format!(
-                "--hidden {} must be a multiple of 8 between 8 and 1024",
+                "--hidden {} must be a multiple of 8 between 8 and {MAX_HIDDEN}",
                 self.hidden
             )));
         }

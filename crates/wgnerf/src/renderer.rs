@@ -1,27 +1,38 @@
-//! Rendering a camera tile by tile: per tile, evaluation rays, encoding, the fused MLP
-//! forward (inference variant) and compositing, with the results of a few tiles read back
-//! together. GPU memory depends on the tile size only, never on the image size.
+//! Rendering a camera tile by tile, one wiring for every model: rays through a tile's
+//! pixels, the model's estimator into packed samples (the occupancy march for `ngp`, without
+//! jitter; bin midpoints for `seed`), its field's inference pass over them, and volume
+//! rendering (with early termination at `min_transmittance`). A tile's packed samples have a
+//! fixed capacity: rays that do not fit are dropped by the march and rendered again in
+//! smaller tiles, so memory depends on the tile size only, never on the image or the scene.
+//! A pixel is the mean of its rays (supersampling, `ngp`).
 //!
-//! Apps render through [`crate::Model`] and get [`RenderedView`]s; the seed model's
-//! `Renderer` itself is `#[doc(hidden)]` plumbing.
+//! Apps render through [`crate::Model`] and get [`RenderedView`]s; `Renderer` itself is
+//! `#[doc(hidden)]` plumbing.
 
 use std::sync::Arc;
 
 use crate::camera::Camera;
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, UniformSlots};
-use crate::kernels::composite::{Composite, CompositeBuffers};
-use crate::kernels::encode::Encode;
-use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
-use crate::kernels::rays::{Rays, RaysBuffers, SamplingGpu};
-use crate::kernels::ChunkGpu;
-use crate::network::NetLayout;
+use crate::estimator::{march_params, MarchSettings};
+use crate::gpu::GpuContext;
+use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
+use crate::kernels::dispatch_args::DispatchArgs;
+use crate::kernels::march::{block_sums_len, March, MarchBuffers, MarchGpu, DROPPED};
+use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
+use crate::kernels::volume::{self, Loss, RenderBuffers, Volume, VolumeConfig};
+use crate::kernels::BatchGpu;
+use crate::network::NetConfig;
+use crate::ngp::field::{FieldLayout, Inference, InferenceBinds, SampleBuffers};
+use crate::ngp::trainer::volume_config;
+use crate::ngp::{NgpConfig, GEO_WIDTH};
+use crate::seed_field::{SeedField, SeedInference, SeedInferenceBinds, SIGMA_COL};
 
-/// Rays per tile by default: 4096 × 64 samples keep a tile's buffers near 60 MB.
+/// Rays per tile by default: 4096 rays of the seed's 64 samples keep a tile's buffers near
+/// 60 MB.
 pub const DEFAULT_TILE_RAYS: u32 = 4096;
-/// Tiles recorded per submission (and read back together).
-const TILES_PER_BATCH: usize = 8;
+/// Packed samples an `ngp` tile has room for, per ray of the tile (on average).
+const SAMPLES_PER_TILE_RAY: u32 = 64;
 
 /// What a render produces, row-major, one value per pixel.
 #[derive(Clone, Debug)]
@@ -38,7 +49,7 @@ pub struct RenderedView {
     pub depth: Vec<f32>,
 }
 
-/// Settings of the volume rendering integral (the training configuration's, normally).
+/// The seed model's volume rendering integral (the training configuration's, normally).
 #[derive(Clone, Copy, Debug)]
 #[non_exhaustive]
 pub struct RenderSettings {
@@ -67,151 +78,259 @@ impl RenderSettings {
     }
 }
 
-/// The seed model's renderer (apps use [`crate::Model`]).
+/// Where a model puts its samples.
+enum Estimator {
+    /// The occupancy grid's march (`ngp`), into the bits `render` is given.
+    Occupancy { march: March, params: wgpu::Buffer, block_sums: wgpu::Buffer, config: Box<NgpConfig> },
+    /// `n_samples` a ray at bin midpoints (`seed`).
+    Stratified { kernel: Stratified, n_samples: u32 },
+}
+
+/// The field the samples go through.
+enum Field {
+    Ngp { layout: Box<FieldLayout>, inference: Inference },
+    Seed { inference: SeedInference },
+}
+
+enum FieldBinds {
+    Ngp(InferenceBinds),
+    Seed(SeedInferenceBinds),
+}
+
+/// Renders views of one model (apps use [`crate::Model`]).
 #[doc(hidden)]
 pub struct Renderer {
     ctx: Arc<GpuContext>,
-    settings: RenderSettings,
-    rays: Rays,
-    encode: Encode,
-    forward: MlpForward,
-    composite: Composite,
+    estimator: Estimator,
+    field: Field,
+    tile_rays: u32,
+    rays_per_pixel: u32,
+    supersample: u32,
+    capacity: u32,
+    background: f32,
+    /// Transmittance below which a ray stops.
+    pub min_transmittance: f32,
+    rays: CameraRays,
+    args: DispatchArgs,
+    volume: Volume,
     camera: wgpu::Buffer,
-    slots: UniformSlots<ChunkGpu>,
+    gen: wgpu::Buffer,
+    batch: wgpu::Buffer,
+    pixels: wgpu::Buffer,
+    ray_buf: wgpu::Buffer,
+    ray_ranges: wgpu::Buffer,
+    samples: wgpu::Buffer,
+    enc: wgpu::Buffer,
+    geo: wgpu::Buffer,
+    rgb: wgpu::Buffer,
     color: wgpu::Buffer,
     depth: wgpu::Buffer,
-    batch_out: wgpu::Buffer,
-    rays_bind: wgpu::BindGroup,
-    binds: [wgpu::BindGroup; 2],
-    net: wgpu::Buffer,
-    enc: wgpu::Buffer,
-    field: wgpu::Buffer,
+    readback: wgpu::Buffer,
+}
+
+/// Per-sample floats of a field's two row buffers, `enc` and `geo`.
+struct Rows {
+    enc: u32,
+    geo: u32,
 }
 
 impl Renderer {
-    /// `settings.tile_rays` is an upper bound: tiles shrink to what one storage binding of the
-    /// adapter holds (the encoded samples are the largest buffer).
-    pub fn new(ctx: Arc<GpuContext>, layout: &NetLayout, mut settings: RenderSettings) -> Result<Self> {
-        if settings.tile_rays == 0 || settings.samples == 0 {
-            return Err(Error::config("render tiles and samples must be non-empty"));
-        }
+    /// An `ngp` model's renderer, in tiles of at most `tile_rays` rays, whole pixels (fewer
+    /// where the adapter's storage bindings are smaller than a tile's samples need; at least
+    /// one pixel).
+    pub fn ngp(ctx: Arc<GpuContext>, config: &NgpConfig, tile_rays: u32) -> Result<Self> {
+        let layout = FieldLayout::new(config)?;
+        let rows = Rows { enc: layout.enc_width(), geo: GEO_WIDTH };
+        let per_pixel = config.rays_per_pixel();
+        let tile_rays =
+            fit_tile(&ctx, tile_rays, &rows, SAMPLES_PER_TILE_RAY)?.max(per_pixel) / per_pixel * per_pixel;
+        // Room for at least one pixel's rays of the most samples.
+        let capacity = (tile_rays * SAMPLES_PER_TILE_RAY)
+            .max(per_pixel * config.max_samples_per_ray)
+            .next_multiple_of(256);
+        let estimator = Estimator::Occupancy {
+            march: March::new(&ctx)?,
+            params: ctx.uniform_init("render march", &MarchGpu::default()),
+            block_sums: ctx.storage("render block sums", block_sums_len(tile_rays) as u64 * 4),
+            config: Box::new(config.clone()),
+        };
+        let inference = Inference::new(&ctx, &layout)?;
+        let volume = Volume::new(&ctx, &volume_config(config, &config.cube()?), false)?;
+        let field = Field::Ngp { layout: Box::new(layout), inference };
+        Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, config.supersample)
+            .map(|r| Renderer { background: config.background, ..r })
+    }
+
+    /// A seed model's renderer, with the integral and tiles of `settings` (tiles shrink to
+    /// what one storage binding of the adapter holds).
+    pub fn seed(ctx: Arc<GpuContext>, net: &NetConfig, settings: &RenderSettings) -> Result<Self> {
         let (near, far) = (settings.near, settings.far);
         if !(near.is_finite() && far.is_finite() && near >= 0.0 && far > near) {
             return Err(Error::config(format!(
                 "--near {near} and --far {far} must be finite with 0 <= near < far"
             )));
         }
-        let binding = ctx.limits.max_storage_buffer_binding_size;
-        let fits = binding / (settings.samples as u64 * layout.enc_stride as u64 * 4);
-        // Whole workgroups of rays where more than one fits.
-        let fits = if fits >= 64 { fits / 64 * 64 } else { fits };
-        if fits == 0 {
-            return Err(Error::config(format!(
-                "one ray of {} samples exceeds the adapter's storage bindings ({binding} bytes); use fewer samples",
-                settings.samples
-            )));
+        let n = settings.samples;
+        if n == 0 || settings.tile_rays == 0 {
+            return Err(Error::config("render tiles and samples must be non-empty"));
         }
-        settings.tile_rays = settings.tile_rays.min(fits.min(u32::MAX as u64) as u32);
-        let tile = settings.tile_rays as u64;
-        let samples = tile * settings.samples as u64;
-        let rays = Rays::new(&ctx, false)?;
-        let encode = Encode::new(&ctx, layout, settings.samples)?;
-        let forward = MlpForward::new(&ctx, layout, false)?;
-        let composite = Composite::new(&ctx, settings.samples, settings.background, false)?;
-        let sampling = ctx.uniform_init(
-            "render sampling",
-            &SamplingGpu {
-                near: settings.near,
-                far: settings.far,
-                n_samples: settings.samples,
-                ..Default::default()
-            },
-        );
-        let camera = ctx.storage("render camera", std::mem::size_of::<crate::camera::CameraGpu>() as u64);
-        let slots = UniformSlots::new(&ctx, "render tiles", &[ChunkGpu::default(); TILES_PER_BATCH]);
-        let ray_buf = ctx.storage("render rays", tile * 32);
-        let ts = ctx.storage("render ts", samples * 4);
-        let enc = ctx.storage("render enc", samples * layout.enc_stride as u64 * 4);
-        let field = ctx.storage("render field", samples * 16);
-        let color = ctx.storage("render color", tile * 16);
-        let depth = ctx.storage("render depth", tile * 4);
-        let batch_out = ctx.storage("render batch", TILES_PER_BATCH as u64 * tile * 20);
-        let rays_bind = rays.bind(
-            &ctx,
-            &RaysBuffers {
-                sampling: &sampling,
-                chunks: &slots,
-                cameras: &camera,
-                rays: &ray_buf,
-                ts: &ts,
-                training: None,
-            },
-        );
-        let binds = [
-            encode.bind(&ctx, &slots, &ray_buf, &ts, &enc),
-            composite.bind(
-                &ctx,
-                &CompositeBuffers {
-                    chunks: &slots,
-                    field: &field,
-                    ts: &ts,
-                    rays: &ray_buf,
-                    color: &color,
-                    depth: &depth,
-                    grads: None,
-                },
-            ),
-        ];
-        let net = net_uniform(&ctx, layout);
+        let layout = SeedField::new(net)?;
+        let rows = Rows { enc: layout.pos_stride, geo: layout.geo_stride };
+        let tile_rays = fit_tile(&ctx, settings.tile_rays, &rows, n)?;
+        let capacity =
+            tile_rays.checked_mul(n).ok_or_else(|| Error::config("render tiles of too many samples"))?;
+        let estimator = Estimator::Stratified {
+            kernel: Stratified::new(&ctx, &StratifiedGpu { near, far, n_samples: n, _pad: 0 })?,
+            n_samples: n,
+        };
+        let config = VolumeConfig {
+            activation: volume::Activation::Relu,
+            loss: Loss::L2,
+            sigma_col: SIGMA_COL,
+            geo_stride: layout.geo_stride,
+            sub_rays: 1,
+            distortion: 0.0,
+        };
+        let volume = Volume::new(&ctx, &config, false)?;
+        let field = Field::Seed { inference: SeedInference::new(&ctx, &layout)? };
+        let r = Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, 1)?;
+        // The seed's integral runs every ray to its far bin.
+        Ok(Renderer { background: settings.background, min_transmittance: 0.0, ..r })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn with(
+        ctx: Arc<GpuContext>,
+        estimator: Estimator,
+        field: Field,
+        volume: Volume,
+        rows: Rows,
+        tile_rays: u32,
+        capacity: u32,
+        supersample: u32,
+    ) -> Result<Self> {
+        let (t, s) = (tile_rays as u64, capacity as u64);
+        let st = |label: &str, bytes: u64| ctx.storage(label, bytes);
         Ok(Renderer {
-            ctx,
-            settings,
-            rays,
-            encode,
-            forward,
-            composite,
-            camera,
-            slots,
-            color,
-            depth,
-            batch_out,
-            rays_bind,
-            binds,
-            net,
-            enc,
+            rays: CameraRays::new(&ctx, false)?,
+            args: DispatchArgs::new(&ctx)?,
+            camera: st("render camera", std::mem::size_of::<crate::camera::CameraGpu>() as u64),
+            gen: ctx.uniform_init("render ray gen", &RayGenGpu::default()),
+            batch: ctx.create_buffer("render batch", 16, crate::gpu::storage_usage()),
+            pixels: st("render pixel list", t * 4),
+            ray_buf: st("render rays", t * 32),
+            ray_ranges: st("render ray ranges", t * 8),
+            samples: st("render samples", s * 32),
+            enc: st("render enc", s * rows.enc as u64 * 4),
+            geo: st("render geo", s * rows.geo as u64 * 4),
+            rgb: st("render rgb", s * 16),
+            color: st("render color", t * 16),
+            depth: st("render depth", t * 4),
+            readback: st("render readback", t * 28),
+            min_transmittance: volume::TRAIN_MIN_TRANSMITTANCE,
+            background: 1.0,
+            rays_per_pixel: supersample * supersample,
+            supersample,
+            estimator,
             field,
+            volume,
+            tile_rays,
+            capacity,
+            ctx,
         })
     }
 
-    /// One bind group per render call: the parameters may be another buffer each time.
-    fn forward_bind(&self, params: &wgpu::Buffer) -> wgpu::BindGroup {
-        self.forward.bind(
-            &self.ctx,
-            &ForwardBuffers {
-                net: &self.net,
-                chunks: &self.slots,
-                params,
-                enc: &self.enc,
-                acts: None,
-                out: &self.field,
-            },
-        )
+    pub fn tile_rays(&self) -> u32 {
+        self.tile_rays
     }
 
-    /// Renders `cam` with the network weights in `params`; `progress(done, total)` is called
-    /// after each batch of tiles with pixel counts.
+    /// Renders `cam` with the field's parameters `params` (and for `ngp` the occupancy bits
+    /// `bits`); `progress(done, total)` after each tile, in pixels.
     pub fn render(
         &self,
         params: &wgpu::Buffer,
+        bits: Option<&wgpu::Buffer>,
         cam: &Camera,
         progress: &mut dyn FnMut(u64, u64),
     ) -> Result<RenderedView> {
-        let forward_bind = self.forward_bind(params);
-        let ctx = self.ctx.clone();
-        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
+        let ctx = &self.ctx;
         crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
+        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
+        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
+        let rays_bind = self.rays.bind(
+            ctx,
+            &CameraRaysBuffers {
+                gen: &self.gen,
+                batch: &self.batch,
+                cameras: &self.camera,
+                rays: &self.ray_buf,
+                source: RaySource::Render { pixels: &self.pixels },
+            },
+        );
+        let estimator_bind = match &self.estimator {
+            Estimator::Occupancy { march, params: prm, block_sums, config } => {
+                let bits = bits.ok_or_else(|| Error::config("an ngp render needs the occupancy bits"))?;
+                let cube = config.cube()?;
+                let settings = MarchSettings {
+                    training: false,
+                    seed: 0,
+                    step: 0,
+                    capacity: self.capacity,
+                    max_samples_per_ray: config.max_samples_per_ray,
+                };
+                let dt = cube.dt(config.steps_per_diagonal);
+                let mp = march_params(&cube, config.occupancy_res, dt, &settings);
+                ctx.queue.write_buffer(prm, 0, bytemuck::bytes_of(&mp));
+                march.bind(
+                    ctx,
+                    &MarchBuffers {
+                        params: prm,
+                        batch: &self.batch,
+                        rays: &self.ray_buf,
+                        bits,
+                        ray_ranges: &self.ray_ranges,
+                        block_sums,
+                        samples: &self.samples,
+                    },
+                )
+            }
+            Estimator::Stratified { kernel, .. } => kernel.bind(
+                ctx,
+                &StratifiedBuffers {
+                    batch: &self.batch,
+                    rays: &self.ray_buf,
+                    ray_ranges: &self.ray_ranges,
+                    samples: &self.samples,
+                },
+            ),
+        };
+        let args_bind = self.args.bind(ctx, &self.batch);
+        let sample_buffers = SampleBuffers {
+            batch: &self.batch,
+            params,
+            samples: &self.samples,
+            enc: &self.enc,
+            geo: &self.geo,
+            rgb: &self.rgb,
+        };
+        let field_binds = match &self.field {
+            Field::Ngp { layout, inference } => FieldBinds::Ngp(inference.bind(ctx, layout, &sample_buffers)),
+            Field::Seed { inference } => FieldBinds::Seed(inference.bind(ctx, &sample_buffers)),
+        };
+        let volume_bind = self.volume.bind_render(
+            ctx,
+            &RenderBuffers {
+                batch: &self.batch,
+                ray_ranges: &self.ray_ranges,
+                samples: &self.samples,
+                geo: &self.geo,
+                rgb: &self.rgb,
+                rays: &self.ray_buf,
+                color: &self.color,
+                depth: &self.depth,
+            },
+        );
         let total = cam.pixel_count();
-        let tile = self.settings.tile_rays;
         let n = total as usize;
         let mut out = RenderedView {
             width: cam.width,
@@ -220,48 +339,119 @@ impl Renderer {
             opacity: vec![0.0; n],
             depth: vec![0.0; n],
         };
-        let tiles: Vec<u32> = (0..cam.pixels()).step_by(tile as usize).collect();
-        for batch in tiles.chunks(TILES_PER_BATCH) {
+        let mut done = 0u64;
+        let per_pixel = self.rays_per_pixel;
+        let tile_pixels = self.tile_rays / per_pixel;
+        // Contiguous tiles first; then the dropped pixels from a list, in ever smaller tiles.
+        let mut retry: Vec<u32> = Vec::new();
+        let mut first = 0u32;
+        let mut list_tile = (tile_pixels / 2).max(1);
+        loop {
+            let (pixels, use_list): (Vec<u32>, bool) = if (first as u64) < total {
+                let k = tile_pixels.min(cam.pixels() - first);
+                let p = (first..first + k).collect();
+                first += k;
+                (p, false)
+            } else if !retry.is_empty() {
+                let k = retry.len().min(list_tile as usize);
+                (retry.drain(..k).collect(), true)
+            } else {
+                break;
+            };
+            let k = pixels.len() as u32;
+            let n_rays = k * per_pixel;
+            if use_list {
+                ctx.queue.write_buffer(&self.pixels, 0, bytemuck::cast_slice(&pixels));
+            }
+            let gen = RayGenGpu {
+                camera: 0,
+                first: if use_list { 0 } else { pixels[0] },
+                use_list: use_list as u32,
+                sub: self.supersample,
+                ..Default::default()
+            };
+            ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
+            // The march counts its samples on the GPU; bins are counted here.
+            let n_samples = match &self.estimator {
+                Estimator::Occupancy { .. } => 0,
+                Estimator::Stratified { n_samples, .. } => n_rays * n_samples,
+            };
+            ctx.queue.write_buffer(
+                &self.batch,
+                0,
+                bytemuck::bytes_of(&BatchGpu { n_rays, n_samples, ..Default::default() }),
+            );
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            for (slot, &first) in batch.iter().enumerate() {
-                let n_rays = tile.min(cam.pixels() - first);
-                let chunk = ChunkGpu {
-                    ray_offset: first,
-                    n_rays,
-                    n_samples: n_rays * self.settings.samples,
-                    index: 0,
-                };
-                self.slots.write(&ctx, slot, &chunk);
-                let off = self.slots.offset(slot);
-                {
-                    let mut pass = encoder.begin_compute_pass(&Default::default());
-                    self.rays.record(&mut pass, &self.rays_bind, off, n_rays);
-                    self.encode.record(&mut pass, &self.binds[0], off, chunk.n_samples);
-                    self.forward.record(&mut pass, &forward_bind, off, chunk.n_samples);
-                    self.composite.forward(&mut pass, &self.binds[1], off, n_rays);
+            {
+                let mut pass = encoder.begin_compute_pass(&Default::default());
+                self.rays.record(&mut pass, &rays_bind, n_rays);
+                match &self.estimator {
+                    Estimator::Occupancy { march, .. } => march.record(&mut pass, &estimator_bind, n_rays),
+                    Estimator::Stratified { kernel, .. } => kernel.record(&mut pass, &estimator_bind, n_rays),
                 }
-                let base = slot as u64 * tile as u64;
-                encoder.copy_buffer_to_buffer(&self.color, 0, &self.batch_out, base * 16, n_rays as u64 * 16);
-                let depth_at = TILES_PER_BATCH as u64 * tile as u64 * 16 + base * 4;
-                encoder.copy_buffer_to_buffer(&self.depth, 0, &self.batch_out, depth_at, n_rays as u64 * 4);
+                self.args.record(&mut pass, &args_bind);
+                match (&self.field, &field_binds) {
+                    (Field::Ngp { inference, .. }, FieldBinds::Ngp(b)) => {
+                        inference.record(&mut pass, b, &self.args)
+                    }
+                    (Field::Seed { inference }, FieldBinds::Seed(b)) => {
+                        inference.record(&mut pass, b, &self.args)
+                    }
+                    _ => unreachable!("binds are made for the renderer's field"),
+                }
+                self.volume.record_render(&mut pass, &volume_bind, n_rays);
             }
+            let t = self.tile_rays as u64;
+            encoder.copy_buffer_to_buffer(&self.color, 0, &self.readback, 0, k as u64 * 16);
+            encoder.copy_buffer_to_buffer(&self.depth, 0, &self.readback, t * 16, k as u64 * 4);
+            encoder.copy_buffer_to_buffer(&self.ray_ranges, 0, &self.readback, t * 20, n_rays as u64 * 8);
             ctx.queue.submit([encoder.finish()]);
-            let all: Vec<f32> = ctx.read_all(&self.batch_out)?;
-            let (colors, depths) = all.split_at(TILES_PER_BATCH * tile as usize * 4);
-            for (slot, &first) in batch.iter().enumerate() {
-                let n_rays = tile.min(cam.pixels() - first) as usize;
-                let base = slot * tile as usize;
-                for i in 0..n_rays {
-                    let p = first as usize + i;
-                    let c = &colors[(base + i) * 4..][..4];
-                    out.rgb[p] = [c[0], c[1], c[2]];
-                    out.opacity[p] = c[3];
-                    out.depth[p] = depths[base + i];
+            let words: Vec<u32> = ctx.read(&self.readback, 0, (t * 7) as usize)?;
+            let retried = retry.len();
+            for (i, &p) in pixels.iter().enumerate() {
+                let ranges = &words[(t * 5) as usize + 2 * i * per_pixel as usize..];
+                if (0..per_pixel as usize).any(|j| ranges[2 * j] == DROPPED) {
+                    if k == 1 {
+                        return Err(Error::Gpu(format!(
+                            "the rays of pixel {p} do not fit {} samples",
+                            self.capacity
+                        )));
+                    }
+                    retry.push(p);
+                    continue;
                 }
+                let c = &words[4 * i..4 * i + 4];
+                let p = p as usize;
+                out.rgb[p] = [0, 1, 2].map(|j| f32::from_bits(c[j]));
+                out.opacity[p] = f32::from_bits(c[3]);
+                out.depth[p] = f32::from_bits(words[(t * 4) as usize + i]);
+                done += 1;
             }
-            let done = batch.last().map(|&f| (f as u64 + tile as u64).min(total)).unwrap_or(total);
+            // Rays dropped from a list tile are too dense for its size: halve it.
+            if use_list && retry.len() > retried {
+                list_tile = (list_tile / 2).max(1);
+            }
             progress(done, total);
         }
         Ok(out)
     }
+}
+
+/// At most `tile_rays` rays, as many as one storage binding holds the rows of at
+/// `samples_per_ray` samples each.
+fn fit_tile(ctx: &GpuContext, tile_rays: u32, rows: &Rows, samples_per_ray: u32) -> Result<u32> {
+    if tile_rays == 0 {
+        return Err(Error::config("--tile-rays must be at least 1"));
+    }
+    let binding = ctx.limits.max_storage_buffer_binding_size;
+    let per_sample = (rows.enc.max(rows.geo) as u64 * 4).max(32);
+    let fit = binding / per_sample / samples_per_ray as u64;
+    // Whole workgroups of rays where more than one fits.
+    let fit = if fit >= 64 { fit / 64 * 64 } else { fit };
+    if fit == 0 {
+        return Err(Error::config(format!(
+            "one ray of {samples_per_ray} samples exceeds the adapter's storage bindings ({binding} bytes); use fewer samples"
+        )));
+    }
+    Ok(tile_rays.min(fit.min(u32::MAX as u64) as u32))
 }

@@ -10,9 +10,7 @@ const NET: &str = include_str!("../../../shaders/net.wgsl");
 const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
 const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
 const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
-const MLP_ACTS: &str = include_str!("../../../shaders/mlp_acts.wgsl");
-const MLP_NO_ACTS: &str = include_str!("../../../shaders/mlp_no_acts.wgsl");
-const MLP_FORWARD: &str = include_str!("../../../shaders/mlp_forward.wgsl");
+const FREQUENCIES: &str = include_str!("../../../shaders/frequencies.wgsl");
 
 /// A prelude a kernel file needs besides `chunk.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,10 +23,8 @@ pub enum Prelude {
     Random,
     /// `camera.wgsl`: pinhole cameras (needs `Random` before it).
     Camera,
-    /// `mlp_acts.wgsl`: the seed forward's training variant, which keeps activations.
-    MlpActs,
-    /// `mlp_no_acts.wgsl`: its inference variant, which binds no activation buffer.
-    MlpNoActs,
+    /// `frequencies.wgsl`: the frequency encoding's columns.
+    Frequencies,
 }
 
 impl Prelude {
@@ -38,8 +34,7 @@ impl Prelude {
             Prelude::Batch => BATCH,
             Prelude::Random => RANDOM,
             Prelude::Camera => CAMERA,
-            Prelude::MlpActs => MLP_ACTS,
-            Prelude::MlpNoActs => MLP_NO_ACTS,
+            Prelude::Frequencies => FREQUENCIES,
         }
     }
 }
@@ -52,9 +47,8 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
         include_str!("../../../shaders/camera_rays.wgsl"),
         &[Prelude::Random, Prelude::Camera, Prelude::Batch],
     ),
-    ("encode", include_str!("../../../shaders/encode.wgsl"), &[]),
-    // The training variant; `mlp_forward_source(false)` is the inference one.
-    ("mlp_forward", MLP_FORWARD, &[Prelude::Net, Prelude::MlpActs]),
+    ("encode", include_str!("../../../shaders/encode.wgsl"), &[Prelude::Frequencies]),
+    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net]),
     ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
     ("weight_grad", include_str!("../../../shaders/weight_grad.wgsl"), &[Prelude::Net]),
     ("composite", include_str!("../../../shaders/composite.wgsl"), &[]),
@@ -69,19 +63,18 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch, Prelude::Random]),
     ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
     ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch, Prelude::Random]),
+    ("stratified", include_str!("../../../shaders/stratified.wgsl"), &[Prelude::Batch]),
+    (
+        "frequency_encoding",
+        include_str!("../../../shaders/frequency_encoding.wgsl"),
+        &[Prelude::Batch, Prelude::Frequencies],
+    ),
 ];
 
 /// The preludes, by file name (the tests check that every shader file is known).
 #[cfg(feature = "internals")]
-pub const PRELUDES: &[&str] = &[
-    "chunk.wgsl",
-    "net.wgsl",
-    "batch.wgsl",
-    "random.wgsl",
-    "camera.wgsl",
-    "mlp_acts.wgsl",
-    "mlp_no_acts.wgsl",
-];
+pub const PRELUDES: &[&str] =
+    &["chunk.wgsl", "net.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl", "frequencies.wgsl"];
 
 /// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
 /// generated at run time).
@@ -101,12 +94,6 @@ pub fn source(name: &str) -> String {
     let (_, src, preludes) =
         KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
     compose(src, preludes)
-}
-
-/// The seed's fused MLP forward, keeping every layer's output (`training`) or not.
-pub fn mlp_forward_source(training: bool) -> String {
-    let acts = if training { Prelude::MlpActs } else { Prelude::MlpNoActs };
-    compose(MLP_FORWARD, &[Prelude::Net, acts])
 }
 
 #[cfg(feature = "validation")]

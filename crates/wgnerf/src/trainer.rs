@@ -23,6 +23,7 @@ use crate::model::ModelConfig;
 use crate::network::NetLayout;
 use crate::renderer::{RenderSettings, RenderedView, Renderer};
 use crate::rng;
+use crate::seed_field::SeedField;
 use crate::training::Learner;
 
 /// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
@@ -143,12 +144,12 @@ impl Trainer {
         let r = max_rays as u64;
 
         let kernels = Kernels {
-            rays: Rays::new(&ctx, true)?,
+            rays: Rays::new(&ctx)?,
             encode: Encode::new(&ctx, &layout, config.samples)?,
-            forward: MlpForward::new(&ctx, &layout, true)?,
+            forward: MlpForward::new(&ctx, &layout)?,
             backward: MlpBackward::new(&ctx, &layout)?,
             wgrad: WeightGrad::new(&ctx, &layout, max_samples)?,
-            composite: Composite::new(&ctx, config.samples, config.background, true)?,
+            composite: Composite::new(&ctx, config.samples, config.background)?,
             loss: Loss::new(&ctx, config.batch_rays, max_rays)?,
             adam: Adam::new(&ctx, layout.n_params)?,
         };
@@ -214,7 +215,8 @@ impl Trainer {
                     cameras: &b.cameras,
                     rays: &b.rays,
                     ts: &b.ts,
-                    training: Some((&images_view, &b.targets)),
+                    images: &images_view,
+                    targets: &b.targets,
                 },
             ),
             encode: kernels.encode.bind(&ctx, &chunks, &b.rays, &b.ts, &b.enc),
@@ -225,7 +227,7 @@ impl Trainer {
                     chunks: &chunks,
                     params: &params,
                     enc: &b.enc,
-                    acts: Some(&b.acts),
+                    acts: &b.acts,
                     out: &b.field,
                 },
             ),
@@ -262,7 +264,8 @@ impl Trainer {
                     rays: &b.rays,
                     color: &b.color,
                     depth: &b.depth,
-                    grads: Some((&b.d_color, &b.d_field)),
+                    d_color: &b.d_color,
+                    d_field: &b.d_field,
                 },
             ),
             loss: kernels.loss.bind(
@@ -333,7 +336,6 @@ impl Trainer {
             image,
             key: rng::step_key(c.seed, t),
             n_images: self.n_images,
-            ..Default::default()
         };
         self.ctx.queue.write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
         let all = AdamGroup {
@@ -490,10 +492,14 @@ impl Trainer {
     }
 }
 
-/// The seed model as the training loop drives it: its trainer and a renderer of its network.
+/// The seed model as the training loop drives it: its trainer, and the renderer of every
+/// model with the seed's field, whose parameters are mapped from the network's for each
+/// render.
 pub struct SeedLearner {
     pub trainer: Trainer,
     pub renderer: Renderer,
+    field: SeedField,
+    field_params: wgpu::Buffer,
 }
 
 impl SeedLearner {
@@ -506,8 +512,10 @@ impl SeedLearner {
         state: &TrainState,
     ) -> Result<Self> {
         let trainer = Trainer::new(ctx.clone(), config.clone(), cameras, images, state)?;
-        let renderer = Renderer::new(ctx, &trainer.layout, RenderSettings::of(&config))?;
-        Ok(SeedLearner { trainer, renderer })
+        let renderer = Renderer::seed(ctx.clone(), &config.net, &RenderSettings::of(&config))?;
+        let field = SeedField::new(&config.net)?;
+        let field_params = ctx.storage("seed field params", field.params.len() as u64 * 4);
+        Ok(SeedLearner { trainer, renderer, field, field_params })
     }
 }
 
@@ -528,7 +536,11 @@ impl Learner for SeedLearner {
         self.trainer.config.batch_rays as f64
     }
     fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        self.renderer.render(self.trainer.params(), camera, &mut |_, _| {})
+        let ctx = &self.trainer.ctx;
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        self.field.record_from_net_params(&mut encoder, self.trainer.params(), &self.field_params);
+        ctx.queue.submit([encoder.finish()]);
+        self.renderer.render(&self.field_params, None, camera, &mut |_, _| {})
     }
     fn checkpoint(&mut self) -> Result<Checkpoint> {
         let state = self.trainer.state()?;

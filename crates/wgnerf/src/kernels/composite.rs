@@ -27,26 +27,33 @@ pub struct CompositeBuffers<'a> {
     /// (r, g, b, opacity) per ray.
     pub color: &'a wgpu::Buffer,
     pub depth: &'a wgpu::Buffer,
-    /// Training only: `d_color` (read) and `d_field` (written) of the backward pass.
-    pub grads: Option<(&'a wgpu::Buffer, &'a wgpu::Buffer)>,
+    /// dL/d(rgb) per ray, read by the backward pass.
+    pub d_color: &'a wgpu::Buffer,
+    /// dL/d(sigma, rgb) per sample, written by the backward pass.
+    pub d_field: &'a wgpu::Buffer,
 }
 
 impl Composite {
-    /// `training` adds the backward pass (and its two buffers to the bind group).
-    pub fn new(ctx: &GpuContext, samples_per_ray: u32, background: f32, training: bool) -> Result<Self> {
+    /// The seed trainer's forward and backward passes.
+    pub fn new(ctx: &GpuContext, samples_per_ray: u32, background: f32) -> Result<Self> {
         use Binding::*;
-        let (entries, grads): (&[&str], _) = if training {
-            (&["forward", "backward"], [StorageRead, Storage])
-        } else {
-            (&["forward"], [Unused, Unused])
-        };
-        let bindings = [Uniform, UniformDynamic, StorageRead, StorageRead, StorageRead, Storage, Storage];
+        let bindings = [
+            Uniform,
+            UniformDynamic,
+            StorageRead,
+            StorageRead,
+            StorageRead,
+            Storage,
+            Storage,
+            StorageRead,
+            Storage,
+        ];
         let kernel = Kernel::new(
             ctx,
             "composite",
             &crate::shaders::source("composite"),
-            entries,
-            &[&bindings[..], &grads[..]].concat(),
+            &["forward", "backward"],
+            &bindings,
             &[],
         )?;
         let params =
@@ -54,9 +61,8 @@ impl Composite {
         Ok(Composite { kernel, params })
     }
 
-    /// `b.grads` must be given exactly when the kernel is the training one.
     pub fn bind(&self, ctx: &GpuContext, b: &CompositeBuffers<'_>) -> wgpu::BindGroup {
-        let mut res = vec![
+        let res = [
             whole(&self.params),
             b.chunks.binding(),
             whole(b.field),
@@ -64,10 +70,9 @@ impl Composite {
             whole(b.rays),
             whole(b.color),
             whole(b.depth),
+            whole(b.d_color),
+            whole(b.d_field),
         ];
-        if let Some((d_color, d_field)) = b.grads {
-            res.extend([whole(d_color), whole(d_field)]);
-        }
         self.kernel.bind(ctx, &res)
     }
 

@@ -33,38 +33,30 @@ pub struct ForwardBuffers<'a> {
     pub chunks: &'a UniformSlots<ChunkGpu>,
     pub params: &'a wgpu::Buffer,
     pub enc: &'a wgpu::Buffer,
-    /// Every layer's output (`acts_stride` floats per sample): given exactly when training.
-    pub acts: Option<&'a wgpu::Buffer>,
+    /// Every layer's output (`acts_stride` floats per sample), for the backward pass.
+    pub acts: &'a wgpu::Buffer,
     /// (sigma, r, g, b) per sample.
     pub out: &'a wgpu::Buffer,
 }
 
 impl MlpForward {
-    /// `training` keeps every layer's output in `acts` for the backward pass.
-    pub fn new(ctx: &GpuContext, net: &NetLayout, training: bool) -> Result<Self> {
+    /// The seed trainer's forward, keeping every layer's output in `acts` for the backward.
+    pub fn new(ctx: &GpuContext, net: &NetLayout) -> Result<Self> {
         use Binding::*;
         let kernel = Kernel::new(
             ctx,
             "mlp_forward",
-            &crate::shaders::mlp_forward_source(training),
+            &crate::shaders::source("mlp_forward"),
             &["forward"],
-            &[
-                Uniform,
-                UniformDynamic,
-                StorageRead,
-                StorageRead,
-                if training { Storage } else { Unused },
-                Storage,
-            ],
+            &[Uniform, UniformDynamic, StorageRead, StorageRead, Storage, Storage],
             &fused_constants(ctx, net)?,
         )?;
         Ok(MlpForward { kernel })
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &ForwardBuffers<'_>) -> wgpu::BindGroup {
-        let mut res = vec![whole(b.net), b.chunks.binding(), whole(b.params), whole(b.enc)];
-        res.extend(b.acts.map(whole));
-        res.push(whole(b.out));
+        let res =
+            [whole(b.net), b.chunks.binding(), whole(b.params), whole(b.enc), whole(b.acts), whole(b.out)];
         self.kernel.bind(ctx, &res)
     }
 

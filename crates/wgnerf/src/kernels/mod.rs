@@ -8,6 +8,7 @@ pub mod camera_rays;
 pub mod composite;
 pub mod dispatch_args;
 pub mod encode;
+pub mod frequency_encoding;
 // Its standalone dispatches serve the tests only; the models record it fused with other passes.
 #[cfg_attr(not(feature = "internals"), allow(dead_code))]
 pub mod fused_mlp;
@@ -23,6 +24,7 @@ pub mod occupancy;
 pub mod rays;
 pub mod sparsity;
 pub mod spherical_harmonics;
+pub mod stratified;
 pub mod visibility;
 pub mod volume;
 pub mod weight_grad;

@@ -19,11 +19,9 @@ pub struct SamplingGpu {
     pub image: u32,
     pub key: u32,
     pub n_images: u32,
-    pub camera: u32,
-    pub _pad: [u32; 3],
 }
 
-/// The training or the evaluation entry point, each binding only what it uses.
+/// The seed's training rays: a step's pixels, jittered depths and targets.
 pub struct Rays {
     kernel: Kernel,
 }
@@ -37,38 +35,34 @@ pub struct RaysBuffers<'a> {
     pub rays: &'a wgpu::Buffer,
     /// One depth per sample.
     pub ts: &'a wgpu::Buffer,
-    /// Training: the images, and one target vec4 per ray written from them. `None`:
-    /// evaluation rays through `Sampling::camera`'s pixels.
-    pub training: Option<(&'a wgpu::TextureView, &'a wgpu::Buffer)>,
+    /// The training images.
+    pub images: &'a wgpu::TextureView,
+    /// One target vec4 per ray, written from the images.
+    pub targets: &'a wgpu::Buffer,
 }
 
 impl Rays {
-    /// `training`: rays, jittered depths and targets of the step's pixels; else evaluation
-    /// rays with bin-midpoint depths.
-    pub fn new(ctx: &GpuContext, training: bool) -> Result<Self> {
+    pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let (label, entry, tail) = if training {
-            ("rays train", "train_rays", [TextureArray, Storage])
-        } else {
-            ("rays eval", "eval_rays", [Unused, Unused])
-        };
-        let bindings = [&[Uniform, UniformDynamic, StorageRead, Storage, Storage][..], &tail[..]].concat();
+        let bindings = [Uniform, UniformDynamic, StorageRead, Storage, Storage, TextureArray, Storage];
         let src = crate::shaders::source("rays");
-        Ok(Rays { kernel: Kernel::new(ctx, label, &src, &[entry], &bindings, &[])? })
+        Ok(Rays { kernel: Kernel::new(ctx, "rays", &src, &["train_rays"], &bindings, &[])? })
     }
 
-    /// `b.training` must be given exactly for the training kernel.
     pub fn bind(&self, ctx: &GpuContext, b: &RaysBuffers<'_>) -> wgpu::BindGroup {
-        let mut res =
-            vec![whole(b.sampling), b.chunks.binding(), whole(b.cameras), whole(b.rays), whole(b.ts)];
-        if let Some((images, targets)) = b.training {
-            res.extend([wgpu::BindingResource::TextureView(images), whole(targets)]);
-        }
+        let res = [
+            whole(b.sampling),
+            b.chunks.binding(),
+            whole(b.cameras),
+            whole(b.rays),
+            whole(b.ts),
+            wgpu::BindingResource::TextureView(b.images),
+            whole(b.targets),
+        ];
         self.kernel.bind(ctx, &res)
     }
 
-    /// The rays of the chunk at `chunk_offset`: training rays with their targets, or
-    /// evaluation rays (pixels `ray_offset ..` of the camera in `Sampling::camera`).
+    /// The training rays of the chunk at `chunk_offset`, with their targets.
     pub fn record(
         &self,
         pass: &mut wgpu::ComputePass<'_>,

@@ -1,14 +1,12 @@
 //! The instant-ngp-class model: a multiresolution hash grid and spherical harmonics feeding two
 //! small fused MLPs (`field`), an occupancy grid that places packed samples
 //! (`crate::estimator`), and volume rendering over the packed ray ranges with early
-//! termination (`kernels::volume`); `trainer` runs a training step as one GPU submission,
-//! `renderer` renders views tile by tile.
+//! termination (`kernels::volume`); `trainer` runs a training step as one GPU submission, and
+//! `crate::renderer` renders its views as every model's.
 
 // The model's GPU plumbing: public for the command-line tools, not part of the API.
 #[doc(hidden)]
 pub mod field;
-#[doc(hidden)]
-pub mod renderer;
 #[doc(hidden)]
 pub mod trainer;
 

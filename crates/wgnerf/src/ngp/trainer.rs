@@ -31,9 +31,8 @@ use crate::ngp::field::{
     FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds,
     TrainingBuffers,
 };
-use crate::ngp::renderer::NgpRenderer;
 use crate::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
-use crate::renderer::RenderedView;
+use crate::renderer::{RenderedView, Renderer};
 use crate::rng;
 use crate::trainer::TrainState;
 use crate::training::Learner;
@@ -175,7 +174,7 @@ pub struct NgpLearner {
     adam: Adam,
     adam_bind: wgpu::BindGroup,
     points: PointChunks,
-    renderer: NgpRenderer,
+    renderer: Renderer,
     in_flight: Option<wgpu::SubmissionIndex>,
     /// Owns the buffers the bind groups above refer to.
     _keep: Vec<wgpu::Buffer>,
@@ -438,7 +437,7 @@ impl NgpLearner {
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let points = PointChunks::new(&ctx, &field, &grid, &params)?;
-        let renderer = NgpRenderer::new(ctx.clone(), &config, crate::renderer::DEFAULT_TILE_RAYS)?;
+        let renderer = Renderer::ngp(ctx.clone(), &config, crate::renderer::DEFAULT_TILE_RAYS)?;
         let n_rays = initial_rays(&config, max_rays);
         ctx.check()?;
         Ok(NgpLearner {
@@ -872,7 +871,7 @@ impl Learner for NgpLearner {
 
     fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
         self.finish_queue()?;
-        self.renderer.render(&self.params, &self.grid.bits, camera, &mut |_, _| {})
+        self.renderer.render(&self.params, Some(&self.grid.bits), camera, &mut |_, _| {})
     }
 
     fn checkpoint(&mut self) -> Result<Checkpoint> {

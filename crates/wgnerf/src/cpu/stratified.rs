@@ -1,0 +1,24 @@
+//! Reference of `shaders/stratified.wgsl`.
+
+use crate::kernels::stratified::StratifiedGpu;
+
+/// Vanilla NeRF's last bin, so that a ray ends opaque wherever it has density.
+const FAR_DELTA: f64 = 1e10;
+
+/// Ray `r`'s packed samples `(x, t), (u, dt)` for rays in `camera_rays.wgsl`'s layout (two
+/// vec4 a ray): bin midpoints of z-depth in `[near, far]`, t and dt along the unit direction.
+pub fn place(prm: &StratifiedGpu, rays: &[[f32; 4]], r: usize) -> Vec<[[f64; 4]; 2]> {
+    let (od, d) = (rays[2 * r].map(|v| v as f64), rays[2 * r + 1].map(|v| v as f64));
+    let (near, far, n) = (prm.near as f64, prm.far as f64, prm.n_samples);
+    let z = |s: u32| near + (far - near) / n as f64 * (s as f64 + 0.5);
+    (0..n)
+        .map(|s| {
+            let dz = if s + 1 < n { z(s + 1) - z(s) } else { FAR_DELTA };
+            let norm = od[3];
+            [
+                [od[0] + z(s) * d[0], od[1] + z(s) * d[1], od[2] + z(s) * d[2], z(s) * norm],
+                [d[0] / norm, d[1] / norm, d[2] / norm, dz * norm],
+            ]
+        })
+        .collect()
+}
