@@ -7,5 +7,5 @@ struct Batch {
     n_rays: u32,    // rays of the batch
     n_samples: u32, // packed samples of those rays
     n_points: u32,  // points of an occupancy-grid update
-    _p0: u32,
+    first_ray: u32, // the batch's first ray in its step (the seed's chunks; else 0)
 }

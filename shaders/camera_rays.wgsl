@@ -52,7 +52,8 @@ fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     }
     let pixels = cameras[0].size.x * cameras[0].size.y;
     let per_pixel = sub_side() * sub_side();
-    let drawn = step_pixel(i / per_pixel, pixels, gen.image, gen.n_images, gen.key);
+    // The draw follows the ray's index in the step (a batch may be a chunk of it).
+    let drawn = step_pixel((batch.first_ray + i) / per_pixel, pixels, gen.image, gen.n_images, gen.key);
     let img = drawn.x;
     let pix = drawn.y;
     let cam = cameras[img];

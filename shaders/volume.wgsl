@@ -28,6 +28,7 @@ struct Volume {
     step: u32,
     sub_rays: u32,           // rays per pixel, at most MAX_SUB_RAYS
     distortion: f32,         // train: the distortion loss's weight per unit of t (0: none)
+    loss_pixels: u32,        // train: pixels the loss is a mean over (0: the batch's)
 }
 
 override WG: u32;         // invocations per workgroup (the host's indirect group size)
@@ -143,7 +144,7 @@ fn n_pixels() -> u32 {
 
 // Loss of one pixel (already divided by 3 n_pixels) and dL/dC into `grad`.
 fn pixel_loss(color: vec3<f32>, target_rgb: vec3<f32>, grad: ptr<function, vec3<f32>>) -> f32 {
-    let scale = 1.0 / (3.0 * f32(n_pixels()));
+    let scale = 1.0 / (3.0 * f32(select(n_pixels(), prm.loss_pixels, prm.loss_pixels != 0u)));
     let diff = color - target_rgb;
     if (LOSS == 0u) {
         *grad = 2.0 * scale * diff;

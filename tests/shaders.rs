@@ -97,8 +97,12 @@ fn host_mirrors_match_the_shaders() {
     use std::mem::{offset_of, size_of};
     use wgnerf::kernels::BatchGpu;
     let src = wgnerf::shaders::source("dispatch_args");
-    let batch =
-        [offset_of!(BatchGpu, n_rays), offset_of!(BatchGpu, n_samples), offset_of!(BatchGpu, n_points)];
+    let batch = [
+        offset_of!(BatchGpu, n_rays),
+        offset_of!(BatchGpu, n_samples),
+        offset_of!(BatchGpu, n_points),
+        offset_of!(BatchGpu, first_ray),
+    ];
     wgnerf::shaders::check_mirror(&src, "Batch", size_of::<BatchGpu>(), &batch).unwrap();
     use wgnerf::kernels::ChunkGpu;
     let chunk = [
@@ -230,6 +234,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(VolumeGpu, step),
         offset_of!(VolumeGpu, sub_rays),
         offset_of!(VolumeGpu, distortion),
+        offset_of!(VolumeGpu, loss_pixels),
     ];
     let volume_src = wgnerf::shaders::source("volume");
     wgnerf::shaders::check_mirror(&volume_src, "Volume", size_of::<VolumeGpu>(), &volume).unwrap();
@@ -285,6 +290,9 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(StratifiedGpu, near),
         offset_of!(StratifiedGpu, far),
         offset_of!(StratifiedGpu, n_samples),
+        offset_of!(StratifiedGpu, jitter),
+        offset_of!(StratifiedGpu, seed),
+        offset_of!(StratifiedGpu, step),
     ];
     let stratified_src = wgnerf::shaders::source("stratified");
     wgnerf::shaders::check_mirror(&stratified_src, "Stratified", size_of::<StratifiedGpu>(), &stratified)
@@ -310,7 +318,7 @@ fn host_mirrors_match_the_shaders() {
 #[test]
 fn generated_fused_mlp_kernels_validate() {
     use wgnerf::kernels::dispatch_args::Count;
-    use wgnerf::mlp::{Cols, DySource, GradIo, MlpIo, MlpSpec, MlpStyle, OutActivation};
+    use wgnerf::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle, OutActivation};
     use wgnerf::shaders::{storage_buffers_of, validate_source};
     let small = MlpSpec {
         n_in: 5,
@@ -342,7 +350,8 @@ fn generated_fused_mlp_kernels_validate() {
             let mut sources = vec![
                 ("forward", style.forward_source(&spec, &io, true)),
                 ("inference", style.forward_source(&spec, &io, false)),
-                ("weight_grad", style.weight_grad_source(&spec, &io, 1000)),
+                ("weight_grad", style.weight_grad_source(&spec, &io, 1000, GradWrite::Overwrite)),
+                ("weight_grad adding", style.weight_grad_source(&spec, &io, 1000, GradWrite::Add)),
             ];
             for (b, n_dx) in [(None, 0), (Some(dy_b), spec.n_in), (Some(dy_b), spec.n_in / 2)] {
                 let grads = GradIo { dy_a, dy_b: b, dx: Cols { col: 0, stride: spec.n_in }, n_dx };

@@ -33,7 +33,12 @@ fn check(single_image: bool, sub: u32) {
         ..Default::default()
     };
     let gen_buf = ctx.uniform_init("gen", &gen);
-    let batch = ctx.storage_init("batch", &[BatchGpu { n_rays, ..Default::default() }]);
+    // A chunk of a step: its rays draw from pixel 37 of the step's draws on.
+    let first_pixel = 37u32;
+    let batch = ctx.storage_init(
+        "batch",
+        &[BatchGpu { n_rays, first_ray: first_pixel * sub * sub, ..Default::default() }],
+    );
     let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
     let cams = ctx.storage_init("cameras", &gpu_cams);
     let rays_buf = ctx.storage("rays", n_rays as u64 * 32);
@@ -57,13 +62,14 @@ fn check(single_image: bool, sub: u32) {
     );
     run(|pass| kernel.record(pass, &bind, n_rays));
     let cams64 = cameras_f32(&cameras);
-    let (want, want_targets) = cpu::camera_rays::train(&cams64, &image_refs, image, key, n_pixels, sub);
+    let (want, want_targets) =
+        cpu::camera_rays::train(&cams64, &image_refs, image, key, (first_pixel, n_pixels), sub);
     assert_close("rays", &ctx.read_all::<f32>(&rays_buf).unwrap(), &rays_flat(&want), 1e-4, 1e-2);
     let tg: Vec<f64> = want_targets.iter().flatten().copied().collect();
     assert_close("targets", &ctx.read_all::<f32>(&targets).unwrap(), &tg, 1e-4, 1e-2);
     // The same draws as the seed's ray generator.
     let smp = cpu::rays::Sampling { near: 1.0, far: 2.0, n_samples: 1, seed, step };
-    let (seed_rays, _) = cpu::rays::train_rays(&cams64, &image_refs, &smp, image, key, 0, n_pixels);
+    let (seed_rays, _) = cpu::rays::train_rays(&cams64, &image_refs, &smp, image, key, first_pixel, n_pixels);
     if sub == 1 {
         assert_eq!(seed_rays.dirs, want.dirs, "the pipelines draw the same pixels");
     }

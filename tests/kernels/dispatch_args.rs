@@ -9,12 +9,12 @@ fn dispatch_args_cover_the_batch() {
     let mut r = rng("dispatch_args");
     let kernel = DispatchArgs::new(ctx).unwrap();
     for batch in [
-        BatchGpu { n_rays: 0, n_samples: 0, n_points: 0, _pad: 0 },
+        BatchGpu { n_rays: 0, n_samples: 0, n_points: 0, first_ray: 0 },
         BatchGpu {
             n_rays: 1 + (r.next_u64() % 5000) as u32,
             n_samples: (r.next_u64() % 3_000_000) as u32 + 40_000_000,
             n_points: (r.next_u64() % 100_000) as u32,
-            _pad: 0,
+            first_ray: 0,
         },
     ] {
         let b = ctx.storage_init("batch", &[batch]);

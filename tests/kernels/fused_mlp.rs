@@ -4,7 +4,7 @@ use wgnerf::kernels::fused_mlp::{
     BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
 };
 use wgnerf::kernels::BatchGpu;
-use wgnerf::mlp::{lanes, Cols, DySource, GradIo, MlpIo, MlpSpec, MlpStyle, OutActivation};
+use wgnerf::mlp::{lanes, Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle, OutActivation};
 use wgnerf::rng::SplitMix64;
 use wgnerf_tests::{
     as_f32, assert_close, assert_close_to_scale, ctx, norm_rel_err, rng, rounded, run, uniform,
@@ -210,11 +210,12 @@ struct Passes {
 }
 
 impl Passes {
-    fn new(t: &Setup, capacity: u32, style: MlpStyle) -> Self {
+    fn new(t: &Setup, capacity: u32, style: MlpStyle, write: GradWrite) -> Self {
         let ctx = ctx();
         let spec = &t.spec;
         let n = t.n as u32;
-        let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n, n_points: 0, _pad: 0 }]);
+        let batch =
+            ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: n, n_points: 0, first_ray: 0 }]);
         let params = ctx.storage_init("params", &as_f32(&t.store));
         let x = ctx.storage_init("x", &as_f32(&t.x));
         let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
@@ -223,11 +224,15 @@ impl Passes {
         let dy_b = ctx.storage_init("dy_b", &as_f32(&t.dy_b));
         let dz = ctx.storage("dz", n as u64 * spec.dz_width() as u64 * 4);
         let dx = ctx.storage("dx", n as u64 * t.grads.dx.stride as u64 * 4);
-        let grad = ctx.storage("grad", t.store.len() as u64 * 4);
+        // Poisoned where the reduce overwrites; known values where it adds.
+        let grad = match write {
+            GradWrite::Overwrite => ctx.storage("grad", t.store.len() as u64 * 4),
+            GradWrite::Add => ctx.storage_init("grad", &grad_before(t.store.len())),
+        };
 
         let fwd = FusedForward::with_style(ctx, spec, &t.io, true, style).unwrap();
         let bwd = FusedBackward::with_style(ctx, spec, &t.io, &t.grads, style).unwrap();
-        let wg = FusedWeightGrad::with_style(ctx, spec, &t.io, capacity, style).unwrap();
+        let wg = FusedWeightGrad::with_style(ctx, spec, &t.io, capacity, write, style).unwrap();
         let partials = ctx.storage("partials", wg.partials_len() * 4);
         let fb = fwd
             .bind(ctx, &ForwardBuffers { batch: &batch, params: &params, x: &x, y: &y, acts: Some(&acts) });
@@ -260,9 +265,9 @@ impl Passes {
 }
 
 /// Runs the three passes, direct or indirect (weight gradients sized for `capacity`).
-fn run_gpu(t: &Setup, indirect: bool, capacity: u32, style: MlpStyle) -> Results {
+fn run_gpu(t: &Setup, indirect: bool, capacity: u32, style: MlpStyle, write: GradWrite) -> Results {
     let ctx = ctx();
-    let p = Passes::new(t, capacity, style);
+    let p = Passes::new(t, capacity, style, write);
     if indirect {
         let args = DispatchArgs::new(ctx).unwrap();
         let ab = args.bind(ctx, &p.batch);
@@ -411,9 +416,33 @@ fn check_spec(i: usize) {
     for style in styles(&spec) {
         for layout in [Layout::Odd, Layout::Quads] {
             let t = Setup::new(&mut r, spec.clone(), n_dx, 70, layout);
-            let got = run_gpu(&t, false, 2100, style);
+            let got = run_gpu(&t, false, 2100, style, GradWrite::Overwrite);
             check_against_reference(&t, &got, style, layout);
             check_finite_differences(&mut r, &t, &got);
+        }
+    }
+}
+
+/// What the adding reduce finds in the gradient store.
+fn grad_before(n: usize) -> Vec<f32> {
+    (0..n).map(|i| (i as f32 * 0.37).sin()).collect()
+}
+
+/// The adding reduce (a step cut into chunks) adds exactly the overwriting one's sums to the
+/// store and leaves the rest of it as it was.
+#[test]
+fn fused_mlp_weight_grad_adds() {
+    let mut r = rng("fused_mlp add");
+    let (spec, n_dx) = cases().swap_remove(1);
+    for style in styles(&spec) {
+        let t = Setup::new(&mut r, spec.clone(), n_dx, 70, Layout::Quads);
+        let sums = run_gpu(&t, false, 2100, style, GradWrite::Overwrite).grad;
+        let added = run_gpu(&t, false, 2100, style, GradWrite::Add).grad;
+        let before = grad_before(added.len());
+        let (off, np) = (t.io.offset as usize, spec.n_params() as usize);
+        for (i, (&a, &b)) in added.iter().zip(&before).enumerate() {
+            let want = if (off..off + np).contains(&i) { b + sums[i] } else { b };
+            assert_eq!(a.to_bits(), want.to_bits(), "grad[{i}] {style:?}: {a} vs {want}");
         }
     }
 }
@@ -452,7 +481,8 @@ fn fused_mlp_inference_matches_training_forward() {
         let n = 45u32;
         let mut t = Setup::new(&mut r, spec, 0, n as usize, layout);
         t.io.count = Count::Points;
-        let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: 0, n_points: n, _pad: 0 }]);
+        let batch =
+            ctx.storage_init("batch", &[BatchGpu { n_rays: 0, n_samples: 0, n_points: n, first_ray: 0 }]);
         let params = ctx.storage_init("params", &as_f32(&t.store));
         let x = ctx.storage_init("x", &as_f32(&t.x));
         let y = ctx.storage("y", n as u64 * t.io.y.stride as u64 * 4);
@@ -486,7 +516,7 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
     for layout in [Layout::Odd, Layout::Quads] {
         let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 1300, layout);
         for style in styles(&t.spec) {
-            let got = run_gpu(&t, true, 4000, style);
+            let got = run_gpu(&t, true, 4000, style, GradWrite::Overwrite);
             check_against_reference(&t, &got, style, layout);
         }
     }
@@ -510,7 +540,7 @@ fn fused_mlp_rates() {
         cases.into_iter().flat_map(|(s, d, n)| styles(&s).into_iter().map(move |st| (s.clone(), d, n, st)))
     {
         let t = Setup::new(&mut r, spec, n_dx, n, Layout::Quads);
-        let p = Passes::new(&t, n as u32, style);
+        let p = Passes::new(&t, n as u32, style, GradWrite::Overwrite);
         let time = |f: &dyn Fn(&mut wgpu::ComputePass<'_>)| {
             let mut v: Vec<f64> = (0..4)
                 .map(|_| {

@@ -46,7 +46,7 @@ fn packed(points: &[[f64; 3]]) -> Vec<f32> {
 }
 
 fn batch(ctx: &wgnerf::gpu::GpuContext, n_samples: u32, n_points: u32) -> wgpu::Buffer {
-    ctx.storage_init("batch", &[BatchGpu { n_rays: 1, n_samples, n_points, _pad: 0 }])
+    ctx.storage_init("batch", &[BatchGpu { n_rays: 1, n_samples, n_points, first_ray: 0 }])
 }
 
 /// Rows of `n_cols` columns from `col` of a buffer with `stride` columns per row.

@@ -82,7 +82,7 @@ fn march(s: &Setup, settings: &MarchSettings, indirect: bool) -> Marched {
     let params = s.grid.march_params_buffer(ctx);
     s.grid.write_march_params(ctx, &params, settings);
     let batch =
-        ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: u32::MAX, n_points: 0, _pad: 0 }]);
+        ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: u32::MAX, n_points: 0, first_ray: 0 }]);
     let rays = ctx.storage_init("rays", &s.rays);
     let ranges = ctx.storage("ray ranges", n as u64 * 8);
     let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);
@@ -222,7 +222,7 @@ fn march_bench() {
         MarchSettings { training: true, seed: 1, step: 1, capacity: n * 240, max_samples_per_ray: 1024 };
     let params = s.grid.march_params_buffer(ctx);
     s.grid.write_march_params(ctx, &params, &settings);
-    let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: 0, n_points: 0, _pad: 0 }]);
+    let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: 0, n_points: 0, first_ray: 0 }]);
     let rays = ctx.storage_init("rays", &s.rays);
     let ranges = ctx.storage("ray ranges", n as u64 * 8);
     let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);

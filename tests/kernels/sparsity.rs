@@ -54,8 +54,10 @@ fn sparsity_matches_reference() {
             geo[((first as usize + p) * GEO_STRIDE as usize) + SIGMA_COL as usize] = s as f32;
         }
         kernel.set(ctx, &prm);
-        let kept_batch = ctx
-            .storage_init("kept batch", &[BatchGpu { n_rays: 77, n_samples: n_kept, n_points: 5, _pad: 0 }]);
+        let kept_batch = ctx.storage_init(
+            "kept batch",
+            &[BatchGpu { n_rays: 77, n_samples: n_kept, n_points: 5, first_ray: 0 }],
+        );
         let bits_buf = ctx.storage_init("bits", &bits);
         let geo = ctx.storage_init("geo", &geo);
         // Poisoned by the test context: every output.
@@ -81,7 +83,7 @@ fn sparsity_matches_reference() {
         });
 
         let got_batch = ctx.read_all::<BatchGpu>(&kept_batch).unwrap()[0];
-        assert_eq!(got_batch, BatchGpu { n_rays: 77, n_samples: first + count, n_points: 5, _pad: 0 });
+        assert_eq!(got_batch, BatchGpu { n_rays: 77, n_samples: first + count, n_points: 5, first_ray: 0 });
         assert_eq!(ctx.read_all::<u32>(&placed).unwrap(), vec![first, count]);
         let want = cpu::sparsity::points(&prm, &bits, count);
         let in_occupied = want

@@ -21,8 +21,10 @@ fn spherical_harmonics_match_reference() {
         dirs.iter().flat_map(|d| [0.3, 0.4, 0.5, 2.0, d[0] as f32, d[1] as f32, d[2] as f32, 0.01]).collect();
     let dirs_buf = ctx.storage_init("samples", &packed);
     let (stride, col) = (32usize, 16usize);
-    let batch =
-        ctx.storage_init("batch", &[BatchGpu { n_rays: 1, n_samples: n_valid as u32, n_points: 0, _pad: 0 }]);
+    let batch = ctx.storage_init(
+        "batch",
+        &[BatchGpu { n_rays: 1, n_samples: n_valid as u32, n_points: 0, first_ray: 0 }],
+    );
     let kernel = SphericalHarmonics::new(
         ctx,
         &ShIo { in_stride: 2, in_first: 1, out_stride: stride as u32, out_col: col as u32 },

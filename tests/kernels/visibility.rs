@@ -67,7 +67,7 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
     let n = m.sigma_hat.len();
     let batch = ctx.storage_init(
         "batch",
-        &[BatchGpu { n_rays: n_rays as u32, n_samples: n as u32, n_points: 0, _pad: 0 }],
+        &[BatchGpu { n_rays: n_rays as u32, n_samples: n as u32, n_points: 0, first_ray: 0 }],
     );
     let marched = ctx.storage_init("marched", &m.ranges);
     let samples = ctx.storage_init("samples", &m.samples);

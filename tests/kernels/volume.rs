@@ -189,7 +189,7 @@ fn upload(sc: &Scene, r: &mut SplitMix64) -> Buffers {
         .flat_map(|&nd| [r.next_f64(), r.next_f64(), r.next_f64(), nd, 1.0, 0.0, 0.0, 0.0])
         .map(|v| v as f32)
         .collect();
-    let batch = BatchGpu { n_rays: sc.ranges.len() as u32, n_samples: n as u32, n_points: 0, _pad: 0 };
+    let batch = BatchGpu { n_rays: sc.ranges.len() as u32, n_samples: n as u32, n_points: 0, first_ray: 0 };
     Buffers {
         batch: ctx.storage_init("batch", &[batch]),
         ranges: ctx.storage_init("ray_ranges", &sc.ranges),
@@ -201,7 +201,7 @@ fn upload(sc: &Scene, r: &mut SplitMix64) -> Buffers {
     }
 }
 
-fn config(sc: &Scene, loss: Loss, distortion: f32) -> VolumeConfig {
+fn config(sc: &Scene, loss: Loss, distortion: f32, loss_pixels: Option<u32>) -> VolumeConfig {
     VolumeConfig {
         activation: sc.act,
         loss,
@@ -209,6 +209,7 @@ fn config(sc: &Scene, loss: Loss, distortion: f32) -> VolumeConfig {
         geo_stride: sc.geo_stride,
         sub_rays: sc.sub,
         distortion,
+        loss_pixels,
     }
 }
 
@@ -328,7 +329,9 @@ fn training_matches_reference_and_finite_differences() {
         let bufs = upload(&sc, &mut r);
         let n = sc.samples.dt.len();
         let out = train_out(n, sc.ranges.len());
-        let volume = Volume::new(ctx, &config(&sc, loss, distortion), true).unwrap();
+        // The seed's case: the batch is a chunk of a step, whose loss is a mean over all of it.
+        let loss_pixels = (act == Activation::Relu && loss == Loss::L2).then_some(sc.ranges.len() as u32 * 3);
+        let volume = Volume::new(ctx, &config(&sc, loss, distortion, loss_pixels), true).unwrap();
         let background = if random {
             Background::Random { seed: r.next_u64() as u32 }
         } else {
@@ -344,6 +347,7 @@ fn training_matches_reference_and_finite_differences() {
             step,
             sub_rays: sub,
             distortion: distortion as f64,
+            loss_pixels,
         };
         let want = reference::train(&sc.samples, &set, &sc.ranges, &sc.targets);
         let what = format!("{act:?} {loss:?} {background:?} {sub} rays a pixel, distortion {distortion}");
@@ -399,7 +403,7 @@ fn random_background_matches_the_host_bit_for_bit() {
         .collect();
     let bufs = upload(&sc, &mut r);
     let out = train_out(sc.samples.dt.len(), n_rays);
-    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0), true).unwrap();
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0, None), true).unwrap();
     let bind = bind_train(&volume, &bufs, &out);
     let loss_at = |step: u32| -> Vec<f32> {
         volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Random { seed }, step);
@@ -428,7 +432,7 @@ fn check_render(r: &mut SplitMix64, sub: u32) {
     let n_pixels = n_rays / sub as usize;
     let color = ctx.storage("color", n_pixels as u64 * 16);
     let depth = ctx.storage("depth", n_pixels as u64 * 4);
-    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0), false).unwrap();
+    let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0, None), false).unwrap();
     let bg = [0; 3].map(|_| r.next_f64() as f32);
     volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
     let bind = volume.bind_render(

@@ -99,10 +99,16 @@ impl MlpStyle {
         }
     }
 
-    pub fn weight_grad_source(self, spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> String {
+    pub fn weight_grad_source(
+        self,
+        spec: &MlpSpec,
+        io: &MlpIo,
+        max_samples: u32,
+        write: GradWrite,
+    ) -> String {
         match self {
-            MlpStyle::Tiled => weight_grad_source(spec, io, max_samples),
-            MlpStyle::Lanes => lanes::weight_grad_source(spec, io, max_samples),
+            MlpStyle::Tiled => weight_grad_source(spec, io, max_samples, write),
+            MlpStyle::Lanes => lanes::weight_grad_source(spec, io, max_samples, write),
         }
     }
 }
@@ -177,6 +183,15 @@ pub struct DySource {
     pub at: Cols,
     pub out: u32,
     pub width: u32,
+}
+
+/// How the weight gradients' reduce writes the gradient store.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GradWrite {
+    /// `grad = sum`: one pass makes the step's gradient (ngp).
+    Overwrite,
+    /// `grad += sum`: a step cut into chunks adds them up (seed; the optimizer zeroes it).
+    Add,
 }
 
 /// The backward pass's gradient wiring: the output gradient is `dy_a` plus `dy_b` (a single
@@ -880,7 +895,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
 /// past the batch's samples return at once) and `reduce` (overwrites `grad[offset ..
 /// offset + n_params)` with the sum of the live slices). Bindings: batch, x, acts, dz,
 /// partials (`[slice][n_params]`), grad.
-pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> String {
+pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32, write: GradWrite) -> String {
     let tasks = spec.wgrad_tasks(KB, JB);
     let np = spec.n_params();
     let mut s = String::new();
@@ -976,13 +991,13 @@ fn task(slice: u32, row_end: u32, t: u32, p: Task) {{
         "    task(slice, row_end, t, p);
 }}"
     );
-    reduce_entry(&mut s, io, np, SLICE_ROWS, MlpSpec::slices(max_samples) * SLICE_ROWS);
+    reduce_entry(&mut s, io, np, SLICE_ROWS, MlpSpec::slices(max_samples) * SLICE_ROWS, write);
     crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
 }
 
-/// The `reduce` entry point of the weight gradients: overwrites `grad[offset .. offset +
+/// The `reduce` entry point of the weight gradients: writes (`write`) `grad[offset .. offset +
 /// np)` with the sum of the live slices (of `slice_rows` samples, `cap` at most) of `partials`.
-fn reduce_entry(s: &mut String, io: &MlpIo, np: u32, slice_rows: u32, cap: u32) {
+fn reduce_entry(s: &mut String, io: &MlpIo, np: u32, slice_rows: u32, cap: u32, write: GradWrite) {
     let _ = writeln!(
         s,
         "@compute @workgroup_size(256)
@@ -996,9 +1011,13 @@ fn reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
     for (var s = 0u; s < live; s++) {{
         sum += partials[s * {np}u + p];
     }}
-    grad[{off}u + p] = sum;
+    grad[{off}u + p] {op} sum;
 }}",
         cf = count_field(io.count),
-        off = io.offset
+        off = io.offset,
+        op = match write {
+            GradWrite::Overwrite => "=",
+            GradWrite::Add => "+=",
+        }
     );
 }

@@ -180,7 +180,7 @@ impl Renderer {
         let capacity =
             tile_rays.checked_mul(n).ok_or_else(|| Error::config("render tiles of too many samples"))?;
         let estimator = Estimator::Stratified {
-            kernel: Stratified::new(&ctx, &StratifiedGpu { near, far, n_samples: n, _pad: 0 })?,
+            kernel: Stratified::new(&ctx, &StratifiedGpu { near, far, n_samples: n, ..Default::default() })?,
             n_samples: n,
         };
         let config = VolumeConfig {
@@ -190,6 +190,7 @@ impl Renderer {
             geo_stride: layout.geo_stride,
             sub_rays: 1,
             distortion: 0.0,
+            loss_pixels: None,
         };
         let volume = Volume::new(&ctx, &config, false)?;
         let field = Field::Seed { inference: SeedInference::new(&ctx, &layout)? };

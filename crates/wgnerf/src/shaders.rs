@@ -63,7 +63,7 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch, Prelude::Random]),
     ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
     ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    ("stratified", include_str!("../../../shaders/stratified.wgsl"), &[Prelude::Batch]),
+    ("stratified", include_str!("../../../shaders/stratified.wgsl"), &[Prelude::Batch, Prelude::Random]),
     (
         "frequency_encoding",
         include_str!("../../../shaders/frequency_encoding.wgsl"),

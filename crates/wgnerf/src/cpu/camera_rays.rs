@@ -14,19 +14,19 @@ fn push(rays: &mut Rays, cam: &Camera, px: u32, py: u32, sub: u32) {
     }
 }
 
-/// Training rays of pixels `0..n_pixels` of a step, `sub`² a pixel (no sample depths), and
-/// the pixels' straight RGBA targets.
+/// Training rays of pixels `first..first + n_pixels` of a step, `sub`² a pixel (no sample
+/// depths), and the pixels' straight RGBA targets.
 pub fn train(
     cameras: &[Camera],
     images: &[&[u8]],
     image: Option<u32>,
     key: u32,
-    n_pixels: u32,
+    (first, n_pixels): (u32, u32),
     sub: u32,
 ) -> (Rays, Vec<[f64; 4]>) {
     let mut rays = Rays::default();
     let mut targets = Vec::new();
-    for g in 0..n_pixels {
+    for g in first..first + n_pixels {
         let (img, px, py) = train_pixel(g, cameras, image, key);
         let cam = &cameras[img as usize];
         push(&mut rays, cam, px, py, sub);

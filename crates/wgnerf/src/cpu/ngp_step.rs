@@ -37,8 +37,14 @@ pub fn train_rays(
 ) -> (Vec<[f32; 4]>, Vec<[f64; 4]>) {
     let image = step_image(config, step, cameras.len() as u32);
     let key = rng::step_key(config.seed, step);
-    let (rays, targets) =
-        camera_rays::train(cameras, images, image, key, n_rays / config.rays_per_pixel(), config.supersample);
+    let (rays, targets) = camera_rays::train(
+        cameras,
+        images,
+        image,
+        key,
+        (0, n_rays / config.rays_per_pixel()),
+        config.supersample,
+    );
     let mut out = Vec::with_capacity(2 * rays.len());
     for r in 0..rays.len() {
         let (o, d) = (rays.origins[r], rays.dirs[r]);
@@ -204,6 +210,7 @@ pub fn train_step(
         step: t,
         sub_rays: config.rays_per_pixel(),
         distortion: config.distortion_loss as f64 / cube.diagonal(),
+        loss_pixels: None,
     };
     let vol = volume::train(&samples, &set, &ranges, targets);
 

@@ -150,6 +150,8 @@ pub struct TrainSettings {
     pub sub_rays: u32,
     /// The distortion loss's weight per unit of t, averaged over the rays (0: none).
     pub distortion: f64,
+    /// Pixels the loss is a mean over (`None`: the batch's).
+    pub loss_pixels: Option<u32>,
 }
 
 /// One pixel's marches, background, colour (the mean of its rays') and target on the
@@ -191,7 +193,7 @@ pub fn pixel_loss_of(
     targets: &[[f64; 4]],
     pixel: usize,
 ) -> f64 {
-    let n_pixels = (ranges.len() / set.sub_rays as usize) as u32;
+    let n_pixels = set.loss_pixels.unwrap_or((ranges.len() / set.sub_rays as usize) as u32);
     let lambda = set.distortion / ranges.len() as f64;
     let k = set.sub_rays as usize;
     let rays = &ranges[pixel * k..][..k];
@@ -211,6 +213,7 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
     let n = s.dt.len();
     let k = set.sub_rays as usize;
     let n_pixels = (ranges.len() / k) as u32;
+    let loss_pixels = set.loss_pixels.unwrap_or(n_pixels);
     let mut out = Training {
         loss: 0.0,
         d_sigma: vec![0.0; n],
@@ -224,11 +227,11 @@ pub fn train(s: &Samples, set: &TrainSettings, ranges: &[[u32; 2]], targets: &[[
         else {
             continue;
         };
-        let (l, g) = pixel_loss(set.loss, color, tgt, n_pixels);
+        let (l, g) = pixel_loss(set.loss, color, tgt, loss_pixels);
         out.loss += l;
         // Each ray's share of dL/dC.
         let g = g.map(|g| g / k as f64);
-        let curvature = loss_curvature(set.loss, n_pixels) / k as f64;
+        let curvature = loss_curvature(set.loss, loss_pixels) / k as f64;
         let g_terms = [0, 1, 2].map(|c| g[c].abs() + curvature * (color[c].abs() + tgt[c].abs()));
         for (j, m) in marches.iter().enumerate() {
             let ray = pixel * k + j;

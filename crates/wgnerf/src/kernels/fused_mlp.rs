@@ -7,7 +7,7 @@ use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel, Requirements};
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::whole;
-use crate::mlp::{GradIo, MlpIo, MlpSpec, MlpStyle};
+use crate::mlp::{GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle};
 
 /// Checks what a fused kernel of `spec` needs beyond the portable minimum.
 fn check(ctx: &GpuContext, spec: &MlpSpec, style: MlpStyle, backward: bool) -> Result<()> {
@@ -203,9 +203,16 @@ pub struct WeightGradBuffers<'a> {
 }
 
 impl FusedWeightGrad {
-    /// For batches of up to `max_samples` items (more are ignored).
-    pub fn new(ctx: &GpuContext, spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> Result<Self> {
-        Self::with_style(ctx, spec, io, max_samples, MlpStyle::pick(ctx, spec))
+    /// For batches of up to `max_samples` items (more are ignored), writing `grad` as `write`
+    /// says.
+    pub fn new(
+        ctx: &GpuContext,
+        spec: &MlpSpec,
+        io: &MlpIo,
+        max_samples: u32,
+        write: GradWrite,
+    ) -> Result<Self> {
+        Self::with_style(ctx, spec, io, max_samples, write, MlpStyle::pick(ctx, spec))
     }
 
     pub fn with_style(
@@ -213,6 +220,7 @@ impl FusedWeightGrad {
         spec: &MlpSpec,
         io: &MlpIo,
         max_samples: u32,
+        write: GradWrite,
         style: MlpStyle,
     ) -> Result<Self> {
         use Binding::*;
@@ -226,7 +234,7 @@ impl FusedWeightGrad {
             }
             .check(&ctx.adapter, &ctx.limits)?;
         }
-        let src = style.weight_grad_source(spec, io, max_samples);
+        let src = style.weight_grad_source(spec, io, max_samples, write);
         let kernel = Kernel::new(
             ctx,
             "fused_mlp weight_grad",

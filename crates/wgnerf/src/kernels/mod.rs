@@ -47,7 +47,9 @@ pub struct BatchGpu {
     pub n_rays: u32,
     pub n_samples: u32,
     pub n_points: u32,
-    pub _pad: u32,
+    /// The batch's first ray within its step, when a step is cut into batches (the seed's
+    /// chunks); what a ray draws depends on its index in the step.
+    pub first_ray: u32,
 }
 
 /// Binding of a whole buffer.

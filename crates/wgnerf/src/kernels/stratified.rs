@@ -1,5 +1,6 @@
-//! Host side of `shaders/stratified.wgsl`: the seed model's estimator for renders, a fixed
-//! number of samples a ray at bin midpoints, packed as the occupancy march packs its samples.
+//! Host side of `shaders/stratified.wgsl`: the seed model's estimator, a fixed number of
+//! samples a ray in equal bins (jittered for training, midpoints for renders), packed as the
+//! occupancy march packs its samples.
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel};
@@ -16,7 +17,11 @@ pub struct StratifiedGpu {
     pub far: f32,
     /// Samples a ray.
     pub n_samples: u32,
-    pub _pad: u32,
+    /// 1: jittered inside the bins (training), 0: bin midpoints.
+    pub jitter: u32,
+    pub seed: u32,
+    pub step: u32,
+    pub _pad: [u32; 2],
 }
 
 /// The buffers of one placement (caller-owned).
@@ -49,6 +54,11 @@ impl Stratified {
         )?;
         let params = ctx.uniform_init("stratified", params);
         Ok(Stratified { kernel, params })
+    }
+
+    /// Sets the uniform (a training step's seed and step; they take effect at the next submit).
+    pub fn set(&self, ctx: &GpuContext, params: &StratifiedGpu) {
+        ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(params));
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &StratifiedBuffers<'_>) -> wgpu::BindGroup {

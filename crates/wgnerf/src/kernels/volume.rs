@@ -86,6 +86,9 @@ pub struct VolumeConfig {
     /// Training: the weight of the distortion loss per unit of t (so a weight relative to
     /// the scene's size divided by it), averaged over the rays; 0 for none.
     pub distortion: f32,
+    /// Training: the pixels the loss is a mean over, when a step is cut into batches (the
+    /// seed's chunks); `None`: the batch's.
+    pub loss_pixels: Option<u32>,
 }
 
 /// Mirrors `struct Volume` in the shader.
@@ -102,7 +105,8 @@ pub struct VolumeGpu {
     pub step: u32,
     pub sub_rays: u32,
     pub distortion: f32,
-    pub _pad: [u32; 3],
+    pub loss_pixels: u32,
+    pub _pad: [u32; 2],
 }
 
 /// Buffers of the training entry; sample arrays are indexed by packed sample, ray arrays by
@@ -213,7 +217,8 @@ impl Volume {
             sub_rays: self.config.sub_rays,
             // Render ignores it.
             distortion: self.config.distortion,
-            _pad: [0; 3],
+            loss_pixels: self.config.loss_pixels.unwrap_or(0),
+            _pad: [0; 2],
         }
     }
 

@@ -363,7 +363,7 @@ pub fn wgrad_tasks_per_slice(spec: &MlpSpec) -> u32 {
 
 /// The weight-gradient kernels (entry points `partial_sums` and `reduce`), the same
 /// bindings and partials layout as the tiled ones, over slices of `SLICE_ROWS` samples.
-pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32) -> String {
+pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32, write: super::GradWrite) -> String {
     let tasks = spec.wgrad_tasks(KB, 4 * JQ);
     let np = spec.n_params();
     let (aw, dw) = (spec.acts_width(), spec.dz_width());
@@ -512,6 +512,6 @@ fn out_grad(p: Task, smp: u32, q: u32, last: u32) -> vec4<f32> {{
     }}
 }}"
     );
-    super::reduce_entry(&mut s, io, np, SLICE_ROWS, cap);
+    super::reduce_entry(&mut s, io, np, SLICE_ROWS, cap, write);
     crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
 }

@@ -14,7 +14,7 @@ use crate::kernels::fused_mlp::{
 };
 use crate::kernels::hash_grid::{HashGrid, HashGridBind, HashGridBuffers, HashGridIo, HashGridLayout};
 use crate::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
-use crate::mlp::{Cols, DySource, GradIo, MlpIo, MlpSpec, OutActivation};
+use crate::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
 use crate::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
 use crate::params::{ParamLayout, ParamRange};
 
@@ -366,8 +366,20 @@ impl Training {
             colour: FusedForward::new(ctx, &field.colour, &colour_io, true)?,
             density_back: FusedBackward::new(ctx, &field.density, &density_io, &density_grads)?,
             colour_back: FusedBackward::new(ctx, &field.colour, &colour_io, &colour_grads)?,
-            density_wgrad: FusedWeightGrad::new(ctx, &field.density, &density_io, max_samples)?,
-            colour_wgrad: FusedWeightGrad::new(ctx, &field.colour, &colour_io, max_samples)?,
+            density_wgrad: FusedWeightGrad::new(
+                ctx,
+                &field.density,
+                &density_io,
+                max_samples,
+                GradWrite::Overwrite,
+            )?,
+            colour_wgrad: FusedWeightGrad::new(
+                ctx,
+                &field.colour,
+                &colour_io,
+                max_samples,
+                GradWrite::Overwrite,
+            )?,
         })
     }
 

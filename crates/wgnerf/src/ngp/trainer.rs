@@ -89,6 +89,7 @@ pub fn volume_config(config: &NgpConfig, cube: &SceneCube) -> VolumeConfig {
         geo_stride: GEO_WIDTH,
         sub_rays: config.rays_per_pixel(),
         distortion: (config.distortion_loss as f64 / cube.diagonal()) as f32,
+        loss_pixels: None,
     }
 }
 
