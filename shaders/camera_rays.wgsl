@@ -1,7 +1,8 @@
-// Rays of the GPU-sized pipeline, one invocation per ray, without sample depths (the estimator
-// places the samples): `train` draws pixels as `rays.wgsl` does (the same draws for the same
-// seed and step) and writes the straight RGBA target, so the volume renderer can composite it
-// on any background; `render` takes pixels of one camera, a contiguous range or a list (for
+// Rays of every model, one invocation per ray, without sample depths (the estimator places the
+// samples): `train` draws a step's pixels without replacement (a keyed Feistel permutation in
+// rounds, as in crates/wgnerf/src/rng.rs; ray i of a batch is ray first_ray + i of its step)
+// and writes the straight RGBA target, so the volume renderer can composite it on any
+// background; `render` takes pixels of one camera, a contiguous range or a list (for
 // rays a first pass had no room for). A pixel has `sub`² rays (supersampling) through the
 // centres of a `sub` × `sub` grid over it, consecutive: ray i is sub-ray i % sub² of pixel
 // i / sub², and a training pixel's target is written once. Needs the `random.wgsl`,

@@ -11,7 +11,7 @@
 // neighbouring encoding columns (coalesced) and spread their table reads over the levels.
 // `backward` scatter-adds w_corner * d_enc into `grad` with a compare-exchange loop on the f32
 // bits: WGSL has no float atomics in core (and lavapipe's native ones add wrongly).
-// Needs the `chunk.wgsl` and `batch.wgsl` preludes.
+// Needs the `groups.wgsl` and `batch.wgsl` preludes.
 
 override GROUP_SAMPLES: u32 = 64u; // samples per workgroup (the host sizes dispatches by it)
 const WG: u32 = 256u;

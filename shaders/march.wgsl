@@ -6,7 +6,7 @@
 // rays in a fixed order; a ray that does not fit inside `capacity` entirely is dropped, and
 // with it every later ray), `write` (the samples: (u, t), (unit dir, dt), t and dt in world
 // units). All arithmetic is mirrored by crates/wgnerf/src/cpu/march.rs; the only divisions are
-// reciprocals. Needs the `chunk.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
+// reciprocals. Needs the `groups.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
 
 struct March {
     lo: vec3<f32>,    // scene cube, world

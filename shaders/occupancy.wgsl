@@ -5,7 +5,7 @@
 // density pre-activation there; `splat` keeps the max of sigma * dt per cell, `decay` sets
 // density = max(that, DECAY * density) (0 where no training camera looks) and sums per
 // workgroup, `mean` finishes the mean in a fixed order, `write_bits` marks density > min(
-// MAX_THRESHOLD, mean). Needs the `chunk.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
+// MAX_THRESHOLD, mean). Needs the `groups.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
 
 struct Occupancy {
     res: u32,

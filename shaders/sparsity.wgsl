@@ -9,7 +9,7 @@
 // Passes: `reserve` (one invocation: the points' first sample is the kept count, which grows
 // by the points that fit), `place` (the points), `grad` (after the field's forward: dL/dσ̂
 // of each point, dL/d rgb 0). Mirrored by crates/wgnerf/src/cpu/sparsity.rs. Needs the
-// `chunk.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
+// `groups.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
 
 struct Sparsity {
     n_points: u32,

@@ -7,7 +7,7 @@
 // Passes: `count` (kept samples per ray into `kept`, and the ray count into `kept_batch`),
 // march.wgsl's scan over `kept` (offsets, `kept_batch.n_samples`), `copy` (the kept samples;
 // a dropped ray stays dropped). The transmittance is volume.wgsl's, term for term, with the
-// ngp model's exp density. Needs the `chunk.wgsl` and `batch.wgsl` preludes.
+// ngp model's exp density. Needs the `groups.wgsl` and `batch.wgsl` preludes.
 
 struct Visibility {
     min_transmittance: f32,

@@ -14,7 +14,7 @@
 //   sum_{i,j} w_i w_j |t_i - t_j| + 1/3 sum_i w_i^2 dt_i
 // over its used samples, averaged over the rays: it pulls a ray's weights together, against
 // floaters. Its gradient is added; the loss slots keep the photometric loss alone (the batch's
-// PSNR is read from it). Needs the `chunk.wgsl`, `batch.wgsl`
+// PSNR is read from it). Needs the `groups.wgsl`, `batch.wgsl`
 // and `random.wgsl` preludes.
 
 struct Volume {

@@ -187,8 +187,8 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
     model(ctx.clone(), 3).render_into_texture(&camera, &tex).unwrap();
 
     // wgpu's defaults: 8 storage buffers a stage. With uniforms bound as storage (as on
-    // lavapipe, forced here on any adapter) the renderer's volume kernel binds 9, and the
-    // seed's training compositing 9: both refused, naming the limit.
+    // lavapipe, forced here on any adapter) the renderer's volume kernel binds 9: refused,
+    // naming the limit; so is training, whose volume pass binds 10.
     let (device, queue) = app_device(&adapter, wgpu::Limits::default());
     let mut short = GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap();
     short.uniforms_as_storage = true;

@@ -42,7 +42,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {{
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                k.dispatch(&mut pass, 0, &bind, &[], 1);
+                k.dispatch(&mut pass, 0, &bind, 1);
             }
             ctx.queue.submit([enc.finish()]);
             ctx.wait().unwrap();

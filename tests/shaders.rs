@@ -3,40 +3,12 @@
 
 use wgnerf::kernels::march;
 use wgnerf::kernels::occupancy::{self, Activation};
-use wgnerf::network::NetConfig;
 use wgnerf::shaders::{validate, KERNELS};
-
-fn fused(c: &NetConfig, extra: &[(&'static str, f64)]) -> Vec<(&'static str, f64)> {
-    let mut v = vec![("HIDDEN", c.hidden as f64), ("TILE_ROWS", c.tile_rows() as f64)];
-    v.extend_from_slice(extra);
-    v
-}
 
 #[test]
 fn every_kernel_validates() {
-    let configs = [
-        NetConfig::default(),
-        wgnerf_tests::with!(
-            NetConfig::default(),
-            hidden = 64,
-            layers = 2,
-            skip = 1,
-            pos_freqs = 0,
-            dir_freqs = 0
-        ),
-        wgnerf_tests::with!(
-            NetConfig::default(),
-            hidden = 248,
-            layers = 8,
-            skip = 4,
-            pos_freqs = 10,
-            dir_freqs = 4
-        ),
-    ];
     for (name, _, _) in KERNELS {
         let sets: Vec<Vec<(&str, f64)>> = match *name {
-            "mlp_forward" => configs.iter().map(|c| fused(c, &[])).collect(),
-            "mlp_backward" => configs.iter().map(|c| fused(c, &[])).collect(),
             "matmul" => vec![
                 vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
                 vec![("WG", 64.0), ("N", 37.0), ("K", 250.0), ("M", 3.0)],
@@ -104,14 +76,6 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(BatchGpu, first_ray),
     ];
     wgnerf::shaders::check_mirror(&src, "Batch", size_of::<BatchGpu>(), &batch).unwrap();
-    use wgnerf::kernels::ChunkGpu;
-    let chunk = [
-        offset_of!(ChunkGpu, ray_offset),
-        offset_of!(ChunkGpu, n_rays),
-        offset_of!(ChunkGpu, n_samples),
-        offset_of!(ChunkGpu, index),
-    ];
-    wgnerf::shaders::check_mirror(&src, "Chunk", size_of::<ChunkGpu>(), &chunk).unwrap();
     use wgnerf::kernels::adam::{AdamGpu, GroupGpu};
     let adam = wgnerf::shaders::source("adam");
     let group = [
@@ -272,19 +236,6 @@ fn host_mirrors_match_the_shaders() {
     ];
     let sparsity_src = wgnerf::shaders::source("sparsity");
     wgnerf::shaders::check_mirror(&sparsity_src, "Sparsity", size_of::<SparsityGpu>(), &sparsity).unwrap();
-    use wgnerf::kernels::rays::SamplingGpu;
-    let sampling = [
-        offset_of!(SamplingGpu, near),
-        offset_of!(SamplingGpu, far),
-        offset_of!(SamplingGpu, n_samples),
-        offset_of!(SamplingGpu, seed),
-        offset_of!(SamplingGpu, step),
-        offset_of!(SamplingGpu, image),
-        offset_of!(SamplingGpu, key),
-        offset_of!(SamplingGpu, n_images),
-    ];
-    let rays_src = wgnerf::shaders::source("rays");
-    wgnerf::shaders::check_mirror(&rays_src, "Sampling", size_of::<SamplingGpu>(), &sampling).unwrap();
     use wgnerf::kernels::stratified::StratifiedGpu;
     let stratified = [
         offset_of!(StratifiedGpu, near),

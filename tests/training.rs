@@ -26,6 +26,39 @@ fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
     )
 }
 
+/// Moves `state`'s parameters off the ReLU kinks of the step's samples: where a sample's
+/// pre-activation lies within f32 rounding of zero, the GPU and the f64 reference may take
+/// opposite sides, and that one sample's term then moves its unit's gradient and, through
+/// the backward, every layer below (by a few percent of an element, in 1 step of 20). The
+/// units' biases move by 1e-3 until no sample is that close (`cpu::mlp::near_kinks`).
+fn off_the_kinks(
+    config: &TrainConfig,
+    cams: &[wgnerf::camera::Camera],
+    refs: &[&[u8]],
+    state: &mut TrainState,
+) {
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    let net = config.net.layout().unwrap();
+    for round in 0.. {
+        let mut probe =
+            State { step: state.step, params: f64s(&state.params), m: f64s(&state.m), v: f64s(&state.v) };
+        let kinks = train_step(config, cams, refs, &mut probe).unwrap().near_kinks;
+        let biases: Vec<usize> = net
+            .layers
+            .iter()
+            .flat_map(|l| l.b_off as usize..(l.b_off + l.fan_out) as usize)
+            .filter(|&i| kinks[i])
+            .collect();
+        if biases.is_empty() {
+            return;
+        }
+        assert!(round < 10, "parameters still at a kink after {round} moves");
+        for i in biases {
+            state.params[i] += 1e-3;
+        }
+    }
+}
+
 fn check_step(sample_from: SampleFrom) {
     let mut r = rng("train_step");
     let (cams, imgs) = views(&mut r, 5, 16, 12);
@@ -33,6 +66,7 @@ fn check_step(sample_from: SampleFrom) {
     let config = small_config(sample_from, r.next_u64() as u32);
     let mut state = TrainState::initial(&config).unwrap();
     state.step = 7; // a later step: the learning-rate schedule and bias corrections matter
+    off_the_kinks(&config, &cams, &refs, &mut state);
     let mut trainer = Trainer::new(context(), config.clone(), &cams, &refs, &state).unwrap();
     assert!(trainer.chunks().len() > 1);
     trainer.step().unwrap();
@@ -46,25 +80,17 @@ fn check_step(sample_from: SampleFrom) {
     let want_grad = &reference.grad;
     assert_close("loss", &[loss as f32], &[reference.loss], 1e-4, 0.0);
     let err = norm_rel_err(&grad, want_grad);
-    assert!(err < 1e-4, "gradient differs from the reference step: |dg|/|g| = {err:e}");
+    assert!(err < 1e-5, "gradient differs from the reference step: |dg|/|g| = {err:e}");
     assert_eq!(after.step, 8);
     // Adam divides by sqrt(v) + eps: where |g| is tiny the update hangs on the gradient's last
     // digits (and on eps), so those parameters are judged by m and v only.
     let g_rms = (want_grad.iter().map(|g| g * g).sum::<f64>() / want_grad.len() as f64).sqrt();
     let lr = config.lr_at(7);
     assert!(after.params.iter().all(|p| p.is_finite()), "updated parameters hold NaN or infinity");
-    // A unit that some sample meets at its ReLU's kink may take the other side in f32: the
-    // gradient of its parameters then differs by that sample's term, so they are left out
-    // (a few percent of them).
-    let kinked = reference.near_kinks.iter().filter(|&&k| k).count();
-    assert!(kinked < want_grad.len() / 10, "{kinked} parameters at a ReLU's kink");
     let mut ambiguous = 0;
     for (i, g) in want_grad.iter().enumerate() {
         let (got, want) =
             (after.params[i] as f64 - state.params[i] as f64, cpu.params[i] - state.params[i] as f64);
-        if reference.near_kinks[i] {
-            continue;
-        }
         if *g != 0.0 && g.abs() < 1e-3 * g_rms {
             ambiguous += 1;
             continue;
@@ -74,20 +100,10 @@ fn check_step(sample_from: SampleFrom) {
     }
     assert!(ambiguous < want_grad.len() / 4, "{ambiguous} parameters with tiny gradients");
     // From zero moments m is (1 - beta1) g, and an element of g sums 3200 samples' terms that
-    // may cancel: judged on the tensor's scale (the worst over 100 runs was 4.6e-5 of its rms;
-    // at a tenth of it, 3 runs in 100 failed).
-    let off_kinks = |gpu: &[f32], cpu: &[f64]| -> (Vec<f32>, Vec<f64>) {
-        let keep = |i: &usize| !reference.near_kinks[*i];
-        (
-            (0..gpu.len()).filter(keep).map(|i| gpu[i]).collect(),
-            (0..cpu.len()).filter(keep).map(|i| cpu[i]).collect(),
-        )
-    };
-    let (m, want_m) = off_kinks(&after.m, &cpu.m);
-    assert_close("adam m", &m, &want_m, 2e-4, 1.0);
+    // may cancel: judged on the tensor's scale.
+    assert_close("adam m", &after.m, &cpu.m, 2e-4, 1.0);
     // v holds g^2: the f32 gradient's error (summed over chunks and slices), doubled.
-    let (v, want_v) = off_kinks(&after.v, &cpu.v);
-    assert_close("adam v", &v, &want_v, 1e-3, 0.1);
+    assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
 }
 
 #[test]
@@ -204,12 +220,9 @@ fn seed_render_matches_reference() {
     assert_close("rgb and opacity", &rgba, &want, 1e-4, 1e-3);
     assert_close("depth", &got.depth, &depths, 1e-4, 1e-3);
 
-    // The GPU's mapping of the network's parameters equals the host's.
-    let net_params = ctx.storage_init("net params", &params);
-    let mapped = ctx.storage("mapped", field.params.len() as u64 * 4);
-    let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    field.record_from_net_params(&mut encoder, &net_params, &mapped);
-    ctx.queue.submit([encoder.finish()]);
-    let on_gpu: Vec<f32> = ctx.read_all(&mapped).unwrap();
-    assert_eq!(on_gpu, field.from_net_params(&params).unwrap(), "GPU and host parameter maps");
+    // The map is a permutation: back and forth in either order changes nothing.
+    let mapped = field.from_net_params(&params).unwrap();
+    assert_eq!(field.to_net_params(&mapped), params, "network -> field -> network");
+    let q: Vec<f32> = (0..mapped.len()).map(|i| i as f32).collect();
+    assert_eq!(field.from_net_params(&field.to_net_params(&q)).unwrap(), q, "field -> network -> field");
 }

@@ -1,12 +1,12 @@
 use wgnerf::cpu;
-use wgnerf::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES};
-use wgnerf::kernels::rays::upload_images;
+use wgnerf::kernels::camera_rays::{
+    upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
+};
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng;
 use wgnerf_tests::{assert_close, ctx, rng as test_rng, run};
 
 use super::random_camera;
-use super::rays::{cameras_f32, rays_flat};
 
 /// `sub`² rays a pixel.
 fn check(single_image: bool, sub: u32) {
@@ -69,7 +69,8 @@ fn check(single_image: bool, sub: u32) {
     assert_close("targets", &ctx.read_all::<f32>(&targets).unwrap(), &tg, 1e-4, 1e-2);
     // The same draws as the seed's ray generator.
     let smp = cpu::rays::Sampling { near: 1.0, far: 2.0, n_samples: 1, seed, step };
-    let (seed_rays, _) = cpu::rays::train_rays(&cams64, &image_refs, &smp, image, key, first_pixel, n_pixels);
+    let (seed_rays, _) =
+        cpu::rays::train_rays(&cams64, &image_refs, &smp, image, key, first_pixel, n_pixels, 1.0);
     if sub == 1 {
         assert_eq!(seed_rays.dirs, want.dirs, "the pipelines draw the same pixels");
     }
@@ -118,4 +119,27 @@ fn camera_rays_match_reference_supersampled() {
 fn camera_rays_match_reference_all_images() {
     check(false, 1);
     check(false, 2);
+}
+
+/// The reference at the f32 precision of the camera and sampling uniforms.
+pub fn cameras_f32(cams: &[wgnerf::camera::Camera]) -> Vec<wgnerf::camera::Camera> {
+    cams.iter()
+        .map(|c| {
+            let mut c = c.clone();
+            c.c2w = c.c2w.as_mat4().as_dmat4();
+            for v in [&mut c.fx, &mut c.fy, &mut c.cx, &mut c.cy] {
+                *v = *v as f32 as f64;
+            }
+            c
+        })
+        .collect()
+}
+
+pub fn rays_flat(r: &cpu::rays::Rays) -> Vec<f64> {
+    (0..r.len())
+        .flat_map(|i| {
+            let (o, d) = (r.origins[i], r.dirs[i]);
+            [o[0], o[1], o[2], r.norms[i], d[0], d[1], d[2], 0.0]
+        })
+        .collect()
 }

@@ -3,25 +3,18 @@
 
 mod adam;
 mod camera_rays;
-mod composite;
 mod dispatch_args;
-mod encode;
 mod frequency_encoding;
 mod fused_mlp;
 mod hash_grid;
-mod loss;
 mod march;
 mod matmul;
-mod mlp_backward;
-mod mlp_forward;
 mod occupancy;
-mod rays;
 mod sparsity;
 mod spherical_harmonics;
 mod stratified;
 mod visibility;
 mod volume;
-mod weight_grad;
 
 use glam::DVec3;
 use wgnerf::camera::Camera;

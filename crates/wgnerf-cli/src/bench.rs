@@ -9,7 +9,7 @@ use clap::Parser;
 use serde_json::json;
 use wgnerf::config::TrainConfig;
 use wgnerf::kernels::matmul::Matmul;
-use wgnerf::network::{NetConfig, NetLayout};
+use wgnerf::network::NetConfig;
 use wgnerf::profile::PassTimer;
 use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::scene::{self, SceneViews};
@@ -88,17 +88,20 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// FLOPs per sample of the three MLP passes: forward, backward data gradients (only the
 /// inputs that need them) and weight gradients.
-fn mlp_flops(layout: &NetLayout) -> (f64, f64, f64) {
-    let fwd = layout.forward_flops() as f64;
-    let depth = layout.depth();
-    let data: u64 = layout
-        .layers
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| *i != 0 && *i != depth) // l1's input is the encoding; sigma's data gradient is a rank-1 add
-        .map(|(_, l)| 2 * l.input.acts_len as u64 * l.fan_out as u64)
-        .sum();
-    (fwd, data as f64, fwd)
+/// FLOPs a sample costs in each of the seed field's MLP passes, by pass name: the forward's,
+/// and the backward's and the weight gradients' (as many as the forward; the density MLP's
+/// backward stops before its input, which has no parameters).
+fn mlp_flops(field: &SeedField) -> Vec<(&'static str, f64)> {
+    let (d, c) = (field.density.forward_flops() as f64, field.colour.forward_flops() as f64);
+    let first = 2.0 * field.density.n_in as f64 * field.density.hidden[0] as f64;
+    vec![
+        ("density_mlp", d),
+        ("colour_mlp", c),
+        ("colour_backward", c),
+        ("colour_weight_grad", c),
+        ("density_backward", d - first),
+        ("density_weight_grad", d),
+    ]
 }
 
 fn matmul_rate(ctx: &wgnerf::gpu::GpuContext, n: u32, k: u32, reps: usize, warmup: usize) -> Result<f64> {
@@ -173,7 +176,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     config.near = scene::NEAR;
     config.far = scene::FAR;
     config.validate()?;
-    let layout = net.layout()?;
+    let field = SeedField::new(&net)?;
     let timing = if ctx.has_timestamps() { "timestamp queries" } else { "submit and wait" };
     eprintln!("timing by {timing}");
 
@@ -219,23 +222,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let step_wall = median(step_wall);
         let passes: Vec<(&str, f64)> = per_pass.into_iter().map(|(n, v)| (n, median(v))).collect();
         let step_sum: f64 = passes.iter().map(|p| p.1).sum();
-        let (f_fwd, f_bwd, f_wgrad) = mlp_flops(&layout);
-        let rate = |name: &str, flops: f64| -> Option<f64> {
-            passes.iter().find(|p| p.0 == name).map(|p| flops * samples / p.1 / 1e9)
-        };
-        let (g_fwd, g_bwd, g_wgrad) =
-            (rate("mlp_forward", f_fwd), rate("mlp_backward", f_bwd), rate("weight_grad", f_wgrad));
+        // GFLOP/s of each MLP pass.
+        let rates: Vec<(&str, f64)> = mlp_flops(&field)
+            .into_iter()
+            .filter_map(|(name, flops)| {
+                passes.iter().find(|p| p.0 == name).map(|p| (name, flops * samples / p.1 / 1e9))
+            })
+            .collect();
+        let rate = |name: &str| rates.iter().find(|r| r.0 == name).map(|r| r.1);
 
         let side = args.render_size;
         let cam = views.train[0].camera.resized(side, side);
         // The training integral (samples, bounds, background 1) in default-sized tiles.
         let renderer = Renderer::seed(ctx.clone(), &config.net, &RenderSettings::of(&config))?;
-        let field_params = SeedField::new(&config.net)?.from_net_params(&trainer.state()?.params)?;
-        let field_params = ctx.storage_init("seed field params", &field_params);
         let mut render_times = Vec::new();
         for rep in 0..args.warmup + args.reps.min(3) {
             let t0 = Instant::now();
-            renderer.render(&field_params, None, &cam, &mut |_, _| {})?;
+            renderer.render(trainer.params(), None, &cam, &mut |_, _| {})?;
             if rep >= args.warmup {
                 render_times.push(t0.elapsed().as_secs_f64());
             }
@@ -256,12 +259,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
         println!("{:<20} {:>10} {:>7} {:>10}", "pass", "ms", "share", "GFLOP/s");
         for (name, dt) in &passes {
-            let g = match *name {
-                "mlp_forward" => g_fwd,
-                "mlp_backward" => g_bwd,
-                "weight_grad" => g_wgrad,
-                _ => None,
-            };
+            let g = rate(name);
             println!(
                 "{name:<20} {:>10.2} {:>6.1}% {:>10}",
                 dt * 1e3,
@@ -278,10 +276,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
         println!("render {side}x{side}: {render_rays:.0} rays/s");
         println!("yardstick matmul: {yard:.2} GFLOP/s");
-        for (name, g) in [("mlp_forward", g_fwd), ("mlp_backward", g_bwd), ("weight_grad", g_wgrad)] {
-            if let Some(g) = g {
-                println!("{name}: {:.0}% of the yardstick", 100.0 * g / yard);
-            }
+        for (name, g) in &rates {
+            println!("{name}: {:.0}% of the yardstick", 100.0 * g / yard);
         }
         let obj = report.as_object_mut().expect("object");
         obj.insert(
@@ -297,10 +293,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
         obj.insert("train_samples_per_s".into(), json!(samples / step_wall));
         obj.insert("train_rays_per_s".into(), json!(args.batch_rays as f64 / step_wall));
         obj.insert("render".into(), json!({"width": side, "height": side, "rays_per_s": render_rays}));
-        obj.insert(
-            "gflops".into(),
-            json!({"mlp_forward": g_fwd, "mlp_backward": g_bwd, "weight_grad": g_wgrad, "yardstick": yard}),
-        );
+        let mut gflops: serde_json::Map<String, serde_json::Value> =
+            rates.iter().map(|(n, g)| (n.to_string(), json!(g))).collect();
+        gflops.insert("yardstick".into(), json!(yard));
+        obj.insert("gflops".into(), json!(gflops));
     } else {
         println!("adapter: {}  ({timing})", ctx.adapter);
         println!("yardstick matmul: {yard:.2} GFLOP/s");

@@ -29,7 +29,7 @@ pub struct Camera {
     pub height: u32,
 }
 
-/// Mirrors `struct Camera` in `shaders/rays.wgsl`.
+/// Mirrors `struct Camera` in `shaders/camera.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
 #[doc(hidden)]

@@ -321,17 +321,6 @@ impl GpuContext {
         })
     }
 
-    /// Dynamic-offset alignment of a uniform slot, whether it is bound as uniform or storage.
-    #[doc(hidden)]
-    pub fn uniform_offset_alignment(&self) -> u64 {
-        let uniform = self.limits.min_uniform_buffer_offset_alignment as u64;
-        if self.uniforms_as_storage {
-            uniform.max(self.limits.min_storage_buffer_offset_alignment as u64)
-        } else {
-            uniform
-        }
-    }
-
     /// Fills `buffer` with the poison pattern.
     #[doc(hidden)]
     pub fn poison(&self, buffer: &wgpu::Buffer) {
@@ -434,7 +423,7 @@ impl Requirements {
         }
         if limits.max_storage_buffers_per_shader_stage < self.storage_buffers {
             return fail(format!(
-                "needs {} storage buffers per shader stage, adapter allows {}",
+                "needs {} storage buffers per shader stage, the device allows {} (max_storage_buffers_per_shader_stage; request the adapter's own limits)",
                 self.storage_buffers, limits.max_storage_buffers_per_shader_stage
             ));
         }
@@ -457,8 +446,6 @@ pub enum Binding {
     Storage,
     StorageRead,
     Uniform,
-    /// A uniform selected per dispatch with a dynamic offset (one slot per chunk).
-    UniformDynamic,
     /// `texture_2d_array<f32>` read with `textureLoad`.
     TextureArray,
     /// Declared in the shader but used by none of the kernel's entry points: left out of
@@ -499,7 +486,7 @@ impl Kernel {
             .iter()
             .filter(|b| match b {
                 Binding::Storage | Binding::StorageRead => true,
-                Binding::Uniform | Binding::UniformDynamic => as_storage,
+                Binding::Uniform => as_storage,
                 Binding::TextureArray | Binding::Unused => false,
             })
             .count() as u32;
@@ -534,14 +521,14 @@ impl Kernel {
                         has_dynamic_offset: false,
                         min_binding_size: None,
                     },
-                    Binding::Uniform | Binding::UniformDynamic if as_storage => wgpu::BindingType::Buffer {
+                    Binding::Uniform if as_storage => wgpu::BindingType::Buffer {
                         ty: wgpu::BufferBindingType::Storage { read_only: true },
-                        has_dynamic_offset: matches!(b, Binding::UniformDynamic),
+                        has_dynamic_offset: false,
                         min_binding_size: None,
                     },
-                    Binding::Uniform | Binding::UniformDynamic => wgpu::BindingType::Buffer {
+                    Binding::Uniform => wgpu::BindingType::Buffer {
                         ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: matches!(b, Binding::UniformDynamic),
+                        has_dynamic_offset: false,
                         min_binding_size: None,
                     },
                     Binding::TextureArray => wgpu::BindingType::Texture {
@@ -632,14 +619,13 @@ impl Kernel {
         pass: &mut wgpu::ComputePass<'_>,
         entry: usize,
         bind: &wgpu::BindGroup,
-        offsets: &[u32],
         groups: u32,
     ) {
         if groups == 0 {
             return;
         }
         pass.set_pipeline(self.pipeline(entry));
-        pass.set_bind_group(0, bind, offsets);
+        pass.set_bind_group(0, bind, &[]);
         let (x, y) = split_groups(groups);
         pass.dispatch_workgroups(x, y, 1);
     }
@@ -653,12 +639,11 @@ impl Kernel {
         pass: &mut wgpu::ComputePass<'_>,
         entry: usize,
         bind: &wgpu::BindGroup,
-        offsets: &[u32],
         args: &wgpu::Buffer,
         offset: u64,
     ) {
         pass.set_pipeline(self.pipeline(entry));
-        pass.set_bind_group(0, bind, offsets);
+        pass.set_bind_group(0, bind, &[]);
         pass.dispatch_workgroups_indirect(args, offset);
     }
 }
@@ -672,51 +657,5 @@ pub fn split_groups(groups: u32) -> (u32, u32) {
         (groups, 1)
     } else {
         (X, groups.div_ceil(X))
-    }
-}
-
-/// Uniform slots addressed by dynamic offset: one `T` per slot, each at the adapter's
-/// uniform offset alignment.
-#[doc(hidden)]
-pub struct UniformSlots<T> {
-    pub buffer: wgpu::Buffer,
-    pub stride: u64,
-    len: usize,
-    _marker: std::marker::PhantomData<T>,
-}
-
-impl<T: bytemuck::Pod> UniformSlots<T> {
-    pub fn new(ctx: &GpuContext, label: &str, values: &[T]) -> Self {
-        let align = ctx.uniform_offset_alignment();
-        let stride = (std::mem::size_of::<T>() as u64).next_multiple_of(align);
-        let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: stride * values.len().max(1) as u64,
-            usage: uniform_usage(),
-            mapped_at_creation: false,
-        });
-        let slots = UniformSlots { buffer, stride, len: values.len(), _marker: std::marker::PhantomData };
-        for (i, v) in values.iter().enumerate() {
-            slots.write(ctx, i, v);
-        }
-        slots
-    }
-
-    pub fn write(&self, ctx: &GpuContext, slot: usize, value: &T) {
-        assert!(slot < self.len, "uniform slot {slot} out of {}", self.len);
-        ctx.queue.write_buffer(&self.buffer, slot as u64 * self.stride, bytemuck::bytes_of(value));
-    }
-
-    pub fn offset(&self, slot: usize) -> u32 {
-        (slot as u64 * self.stride) as u32
-    }
-
-    /// The binding of one slot (the dynamic offset selects which).
-    pub fn binding(&self) -> wgpu::BindingResource<'_> {
-        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-            buffer: &self.buffer,
-            offset: 0,
-            size: std::num::NonZeroU64::new(std::mem::size_of::<T>() as u64),
-        })
     }
 }

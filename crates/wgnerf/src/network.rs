@@ -1,6 +1,7 @@
-//! The NeRF MLP's shape: its layers, where each tensor lives in the flat parameter vector,
-//! and where each layer's activations and gradients live in the per-sample buffers that the
-//! fused kernels, the weight-gradient pass and the CPU reference share.
+//! The seed's NeRF MLP: its layers and where each tensor lives in its flat parameter vector
+//! (the order of its checkpoints, which `seed_field` maps onto its two generated MLPs), and
+//! where each layer's activations and gradients live in the per-sample rows of the CPU
+//! reference (`cpu::mlp`).
 //!
 //! Layers, in order: trunk `l1..lD` (ReLU; the encoded position is concatenated to the input
 //! of layer `skip + 1`), `sigma` (ReLU density head on `lD`), `feat` (linear), `dir` (ReLU, on
@@ -11,12 +12,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// Rows of samples one workgroup of the fused MLP kernels handles.
-pub const TILE: u32 = 32;
 /// The widest trunk.
 pub const MAX_HIDDEN: u32 = 248;
-/// Most layers the fused kernels' layer table holds (trunk plus the four heads).
-pub const MAX_LAYERS: usize = 20;
+/// The deepest trunk.
+pub const MAX_LAYERS: u32 = 16;
 
 /// The seed model's MLP: encodings, width and depth.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -70,50 +69,11 @@ pub struct Layer {
     /// Offset of the `fan_out` biases.
     pub b_off: u32,
     pub input: InputParts,
-    /// First row of the input in the fused kernels' workgroup tile (hidden rows first,
-    /// then the encoding rows).
-    pub in_row: u32,
     /// Column of the output in the activation row (`None` for sigma and rgb, which go to the
     /// output buffer).
     pub act_off: Option<u32>,
     /// Column of the pre-activation gradient in the gradient row.
     pub dz_off: u32,
-}
-
-/// The layer table the WGSL kernels read (mirrors `struct Layer` in `shaders/net.wgsl`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct LayerGpu {
-    pub w_off: u32,
-    pub b_off: u32,
-    pub in_dim: u32,
-    pub out_dim: u32,
-    pub in_row: u32,
-    pub act_off: u32,
-    pub dz_off: u32,
-    pub x_acts_off: u32,
-    pub x_acts_len: u32,
-    pub x_enc_off: u32,
-    pub x_enc_len: u32,
-    pub _pad: u32,
-}
-
-/// Mirrors `struct Net` in `shaders/net.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct NetGpu {
-    pub depth: u32,
-    pub skip: u32,
-    pub hidden: u32,
-    pub pos_dim: u32,
-    pub dir_dim: u32,
-    pub enc_stride: u32,
-    pub acts_stride: u32,
-    pub dz_stride: u32,
-    pub n_params: u32,
-    pub dir_off: u32,
-    pub _pad: [u32; 2],
-    pub layers: [LayerGpu; MAX_LAYERS],
 }
 
 /// A configuration with every offset worked out.
@@ -122,8 +82,8 @@ pub struct NetLayout {
     pub config: NetConfig,
     pub layers: Vec<Layer>,
     pub n_params: u32,
-    /// Floats per sample in the encoding buffer: `[pos | pad | dir | pad]`, each part padded
-    /// to a multiple of 4 so the weight-gradient pass reads it as vec4.
+    /// Floats per sample in the encoding row: `[pos | pad | dir | pad]`, each part padded
+    /// to a multiple of 4.
     pub enc_stride: u32,
     /// Column of the direction encoding in the encoding row.
     pub dir_off: u32,
@@ -143,14 +103,6 @@ impl NetConfig {
     pub fn dir_hidden(&self) -> u32 {
         self.hidden / 2
     }
-    /// Rows of the fused kernels' workgroup tile: hidden units plus the widest encoding.
-    pub fn tile_rows(&self) -> u32 {
-        self.hidden + self.pos_dim().max(self.dir_dim())
-    }
-    /// Bytes of workgroup memory the fused kernels need.
-    pub fn workgroup_bytes(&self) -> u32 {
-        self.tile_rows() * TILE * 4 + TILE * 16
-    }
 
     pub fn validate(&self) -> Result<()> {
         // Renders run the σ̂ and feature heads as one generated layer of `hidden + 1` outputs,
@@ -161,11 +113,10 @@ impl NetConfig {
                 self.hidden
             )));
         }
-        if self.layers == 0 || self.layers as usize + 4 > MAX_LAYERS {
+        if self.layers == 0 || self.layers > MAX_LAYERS {
             return Err(Error::config(format!(
-                "--layers {} must be between 1 and {}",
-                self.layers,
-                MAX_LAYERS - 4
+                "--layers {} must be between 1 and {MAX_LAYERS}",
+                self.layers
             )));
         }
         if self.skip >= self.layers {
@@ -193,7 +144,7 @@ impl NetLayout {
         let (pos, dir, hd) = (config.pos_dim(), config.dir_dim(), config.dir_hidden());
         let mut layers = Vec::new();
         let mut off = 0u32;
-        let mut push = |name: String, input: InputParts, in_row, fan_out, activation, act_off, dz_off| {
+        let mut push = |name: String, input: InputParts, fan_out, activation, act_off, dz_off| {
             let fan_in = input.acts_len + input.enc_len;
             layers.push(Layer {
                 name,
@@ -203,7 +154,6 @@ impl NetLayout {
                 w_off: off,
                 b_off: off + fan_in * fan_out,
                 input,
-                in_row,
                 act_off,
                 dz_off,
             });
@@ -218,18 +168,17 @@ impl NetLayout {
             } else {
                 InputParts { acts_off: (i - 1) * h, acts_len: h, ..none }
             };
-            let in_row = if i == 0 { h } else { 0 };
-            push(format!("l{}", i + 1), input, in_row, h, Activation::Relu, Some(i * h), i * h);
+            push(format!("l{}", i + 1), input, h, Activation::Relu, Some(i * h), i * h);
         }
         let trunk_out = InputParts { acts_off: (d - 1) * h, acts_len: h, ..none };
         let dz_heads = (d + 1) * h + hd;
-        push("sigma".into(), trunk_out, 0, 1, Activation::Relu, None, dz_heads);
-        push("feat".into(), trunk_out, 0, h, Activation::Linear, Some(d * h), d * h);
+        push("sigma".into(), trunk_out, 1, Activation::Relu, None, dz_heads);
+        push("feat".into(), trunk_out, h, Activation::Linear, Some(d * h), d * h);
         let dir_off = pos.next_multiple_of(4);
         let dir_in = InputParts { acts_off: d * h, acts_len: h, enc_off: dir_off, enc_len: dir };
-        push("dir".into(), dir_in, 0, hd, Activation::Relu, Some((d + 1) * h), (d + 1) * h);
+        push("dir".into(), dir_in, hd, Activation::Relu, Some((d + 1) * h), (d + 1) * h);
         let rgb_in = InputParts { acts_off: (d + 1) * h, acts_len: hd, ..none };
-        push("rgb".into(), rgb_in, 0, 3, Activation::Sigmoid, None, dz_heads + 1);
+        push("rgb".into(), rgb_in, 3, Activation::Sigmoid, None, dz_heads + 1);
         NetLayout {
             config,
             layers,
@@ -256,40 +205,6 @@ impl NetLayout {
                 ]
             })
             .collect()
-    }
-
-    pub fn gpu(&self) -> NetGpu {
-        let mut layers = [LayerGpu::default(); MAX_LAYERS];
-        for (g, l) in layers.iter_mut().zip(&self.layers) {
-            *g = LayerGpu {
-                w_off: l.w_off,
-                b_off: l.b_off,
-                in_dim: l.fan_in,
-                out_dim: l.fan_out,
-                in_row: l.in_row,
-                act_off: l.act_off.unwrap_or(0),
-                dz_off: l.dz_off,
-                x_acts_off: l.input.acts_off,
-                x_acts_len: l.input.acts_len,
-                x_enc_off: l.input.enc_off,
-                x_enc_len: l.input.enc_len,
-                _pad: 0,
-            };
-        }
-        NetGpu {
-            depth: self.config.layers,
-            skip: self.config.skip,
-            hidden: self.config.hidden,
-            pos_dim: self.config.pos_dim(),
-            dir_dim: self.config.dir_dim(),
-            enc_stride: self.enc_stride,
-            acts_stride: self.acts_stride,
-            dz_stride: self.dz_stride,
-            n_params: self.n_params,
-            dir_off: self.dir_off,
-            _pad: [0; 2],
-            layers,
-        }
     }
 
     /// Glorot-uniform weights and zero biases (the original NeRF's Keras defaults), from a

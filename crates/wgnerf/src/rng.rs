@@ -1,5 +1,5 @@
-//! Counter-based random numbers shared bit for bit with `shaders/rays.wgsl` and
-//! `shaders/volume.wgsl`: every random choice of a training step is a hash of (seed, step,
+//! Counter-based random numbers shared bit for bit with `shaders/random.wgsl` (ray draws,
+//! jitter, backgrounds, the occupancy grid's choices): every random choice of a training step is a hash of (seed, step,
 //! ray, sample), so a resumed run draws exactly what an uninterrupted one would, and the CPU
 //! reference draws what the GPU draws.
 

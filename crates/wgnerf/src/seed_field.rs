@@ -6,15 +6,17 @@
 //! after them), `rgb [n][4]`.
 //!
 //! The seed's checkpoints keep its network's parameter order (`network::NetLayout`, version 1
-//! of the format); `SeedField::from_net_params` and `record_from_net_params` map them onto the
-//! field's two ranges, on the host or with copies on the GPU.
+//! of the format); `SeedField::from_net_params` and `to_net_params` map them onto the field's
+//! two ranges and back.
 
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::frequency_encoding::{FrequencyEncoding, FrequencyEncodingBuffers, FrequencyEncodingGpu};
-use crate::kernels::fused_mlp::{ForwardBuffers, FusedForward};
-use crate::mlp::{Cols, MlpIo, MlpSpec, OutActivation};
+use crate::kernels::fused_mlp::{
+    BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
+};
+use crate::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
 use crate::network::{NetConfig, NetLayout};
 use crate::ngp::field::SampleBuffers;
 use crate::params::ParamLayout;
@@ -146,16 +148,14 @@ impl SeedField {
         Ok(out)
     }
 
-    /// The same on the GPU: copies from `net_params` (the trainer's) into `params`.
-    pub fn record_from_net_params(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        net_params: &wgpu::Buffer,
-        params: &wgpu::Buffer,
-    ) {
+    /// The network's parameters (a version-1 checkpoint's order) from the field's.
+    pub fn to_net_params(&self, params: &[f32]) -> Vec<f32> {
+        let mut out = vec![0.0; self.net.n_params as usize];
         for (from, to, len) in self.segments() {
-            encoder.copy_buffer_to_buffer(net_params, from as u64 * 4, params, to as u64 * 4, len as u64 * 4);
+            let (from, to, len) = (from as usize, to as usize, len as usize);
+            out[from..from + len].copy_from_slice(&params[to..to + len]);
         }
+        out
     }
 }
 
@@ -203,5 +203,196 @@ impl SeedInference {
         self.encoding.record_indirect(pass, &binds.encoding, args);
         self.density.record_indirect(pass, &binds.density, args);
         self.colour.record_indirect(pass, &binds.colour, args);
+    }
+}
+
+/// The seed field's training passes: the forward keeping activations, the backward from the
+/// volume renderer's dL/dσ̂ and dL/d rgb to every parameter, the colour MLP's gradient of the
+/// features feeding the density MLP's feature outputs. The weight gradients add to `grad`,
+/// so a step cut into chunks sums them (the trainer clears it first).
+pub struct SeedTraining {
+    encoding: FrequencyEncoding,
+    density: FusedForward,
+    colour: FusedForward,
+    density_back: FusedBackward,
+    colour_back: FusedBackward,
+    density_wgrad: FusedWeightGrad,
+    colour_wgrad: FusedWeightGrad,
+}
+
+/// Training buffers, sized for the trainer's chunk.
+pub struct SeedTrainingBuffers<'a> {
+    pub forward: SampleBuffers<'a>,
+    pub grad: &'a wgpu::Buffer,
+    pub density_acts: &'a wgpu::Buffer,
+    pub colour_acts: &'a wgpu::Buffer,
+    pub density_dz: &'a wgpu::Buffer,
+    pub colour_dz: &'a wgpu::Buffer,
+    /// dL/dσ̂ per sample (from the volume renderer).
+    pub d_sigma: &'a wgpu::Buffer,
+    /// dL/d rgb per sample (vec4, from the volume renderer).
+    pub d_rgb: &'a wgpu::Buffer,
+    /// dL/d features `[n][hidden]` (the colour MLP's input gradient).
+    pub d_features: &'a wgpu::Buffer,
+    pub density_partials: &'a wgpu::Buffer,
+    pub colour_partials: &'a wgpu::Buffer,
+}
+
+pub struct SeedTrainingBinds {
+    encoding: wgpu::BindGroup,
+    density: wgpu::BindGroup,
+    colour: wgpu::BindGroup,
+    density_back: wgpu::BindGroup,
+    colour_back: wgpu::BindGroup,
+    density_wgrad: wgpu::BindGroup,
+    colour_wgrad: wgpu::BindGroup,
+}
+
+/// The seed field's training passes, in dispatch order within the forward and the backward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SeedFieldPass {
+    Encode,
+    DensityMlp,
+    ColourMlp,
+    ColourBackward,
+    ColourWeightGrad,
+    DensityBackward,
+    DensityWeightGrad,
+}
+
+impl SeedTraining {
+    /// For chunks of up to `max_samples` samples.
+    pub fn new(ctx: &GpuContext, field: &SeedField, max_samples: u32) -> Result<Self> {
+        let h = field.net.config.hidden;
+        let (density_io, colour_io) = (field.density_io(), field.colour_io());
+        let colour_grads = GradIo {
+            dy_a: DySource { at: Cols { col: 0, stride: 4 }, out: 0, width: 3 },
+            dy_b: None,
+            dx: Cols { col: 0, stride: h },
+            n_dx: h,
+        };
+        let density_grads = GradIo {
+            dy_a: DySource { at: Cols { col: 0, stride: h }, out: 1, width: h },
+            dy_b: Some(DySource { at: Cols { col: 0, stride: 1 }, out: 0, width: 1 }),
+            dx: Cols { col: 0, stride: 1 },
+            n_dx: 0,
+        };
+        Ok(SeedTraining {
+            encoding: FrequencyEncoding::new(ctx, &field.frequency_params())?,
+            density: FusedForward::new(ctx, &field.density, &density_io, true)?,
+            colour: FusedForward::new(ctx, &field.colour, &colour_io, true)?,
+            density_back: FusedBackward::new(ctx, &field.density, &density_io, &density_grads)?,
+            colour_back: FusedBackward::new(ctx, &field.colour, &colour_io, &colour_grads)?,
+            density_wgrad: FusedWeightGrad::new(
+                ctx,
+                &field.density,
+                &density_io,
+                max_samples,
+                GradWrite::Add,
+            )?,
+            colour_wgrad: FusedWeightGrad::new(ctx, &field.colour, &colour_io, max_samples, GradWrite::Add)?,
+        })
+    }
+
+    /// Floats of the two weight-gradient partial buffers.
+    pub fn partials_len(&self) -> (u64, u64) {
+        (self.density_wgrad.partials_len(), self.colour_wgrad.partials_len())
+    }
+
+    pub fn bind(&self, ctx: &GpuContext, b: &SeedTrainingBuffers<'_>) -> SeedTrainingBinds {
+        let f = &b.forward;
+        SeedTrainingBinds {
+            encoding: self.encoding.bind(
+                ctx,
+                &FrequencyEncodingBuffers { batch: f.batch, samples: f.samples, pos: f.enc, dir: f.geo },
+            ),
+            density: self.density.bind(
+                ctx,
+                &ForwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    x: f.enc,
+                    y: f.geo,
+                    acts: Some(b.density_acts),
+                },
+            ),
+            colour: self.colour.bind(
+                ctx,
+                &ForwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    x: f.geo,
+                    y: f.rgb,
+                    acts: Some(b.colour_acts),
+                },
+            ),
+            colour_back: self.colour_back.bind(
+                ctx,
+                &BackwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    acts: b.colour_acts,
+                    y: Some(f.rgb),
+                    dy_a: b.d_rgb,
+                    dy_b: None,
+                    dz: b.colour_dz,
+                    dx: Some(b.d_features),
+                },
+            ),
+            density_back: self.density_back.bind(
+                ctx,
+                &BackwardBuffers {
+                    batch: f.batch,
+                    params: f.params,
+                    acts: b.density_acts,
+                    y: None,
+                    dy_a: b.d_features,
+                    dy_b: Some(b.d_sigma),
+                    dz: b.density_dz,
+                    dx: None,
+                },
+            ),
+            colour_wgrad: self.colour_wgrad.bind(
+                ctx,
+                &WeightGradBuffers {
+                    batch: f.batch,
+                    x: f.geo,
+                    acts: b.colour_acts,
+                    dz: b.colour_dz,
+                    partials: b.colour_partials,
+                    grad: b.grad,
+                },
+            ),
+            density_wgrad: self.density_wgrad.bind(
+                ctx,
+                &WeightGradBuffers {
+                    batch: f.batch,
+                    x: f.enc,
+                    acts: b.density_acts,
+                    dz: b.density_dz,
+                    partials: b.density_partials,
+                    grad: b.grad,
+                },
+            ),
+        }
+    }
+
+    /// One pass over the chunk's `n` samples (the batch's `n_samples`).
+    pub fn record_pass(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        b: &SeedTrainingBinds,
+        which: SeedFieldPass,
+        n: u32,
+    ) {
+        match which {
+            SeedFieldPass::Encode => self.encoding.record(pass, &b.encoding, n),
+            SeedFieldPass::DensityMlp => self.density.record(pass, &b.density, n),
+            SeedFieldPass::ColourMlp => self.colour.record(pass, &b.colour, n),
+            SeedFieldPass::ColourBackward => self.colour_back.record(pass, &b.colour_back, n),
+            SeedFieldPass::ColourWeightGrad => self.colour_wgrad.record(pass, &b.colour_wgrad, n),
+            SeedFieldPass::DensityBackward => self.density_back.record(pass, &b.density_back, n),
+            SeedFieldPass::DensityWeightGrad => self.density_wgrad.record(pass, &b.density_wgrad, n),
+        }
     }
 }

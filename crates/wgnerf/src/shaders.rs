@@ -1,22 +1,19 @@
-//! The WGSL sources, composed with the shared preludes (`chunk.wgsl` for all, `net.wgsl` for
-//! the seed's MLP kernels, `batch.wgsl` for the GPU-sized kernels), their validation with naga
+//! The WGSL sources, composed with the shared preludes (`groups.wgsl` for all, `batch.wgsl`
+//! for the kernels of GPU-sized batches, ...), their validation with naga
 //! (no GPU needed), and the layouts naga computes for their structs, against which the host's
 //! `#[repr(C)]` mirrors are checked.
 //!
 //! Internal: public only with the `internals` feature; the naga checks need `validation`.
 
-const CHUNK: &str = include_str!("../../../shaders/chunk.wgsl");
-const NET: &str = include_str!("../../../shaders/net.wgsl");
+const GROUPS: &str = include_str!("../../../shaders/groups.wgsl");
 const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
 const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
 const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
 const FREQUENCIES: &str = include_str!("../../../shaders/frequencies.wgsl");
 
-/// A prelude a kernel file needs besides `chunk.wgsl`.
+/// A prelude a kernel file needs besides `groups.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Prelude {
-    /// `net.wgsl`: the seed MLP's layer table.
-    Net,
     /// `batch.wgsl`: the GPU-written batch sizes.
     Batch,
     /// `random.wgsl`: the counter-based random numbers of `rng`.
@@ -30,7 +27,6 @@ pub enum Prelude {
 impl Prelude {
     fn text(self) -> &'static str {
         match self {
-            Prelude::Net => NET,
             Prelude::Batch => BATCH,
             Prelude::Random => RANDOM,
             Prelude::Camera => CAMERA,
@@ -39,20 +35,13 @@ impl Prelude {
     }
 }
 
-/// Every kernel file: (name, source, preludes beyond `chunk.wgsl`).
+/// Every kernel file: (name, source, preludes beyond `groups.wgsl`).
 pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
-    ("rays", include_str!("../../../shaders/rays.wgsl"), &[Prelude::Random, Prelude::Camera]),
     (
         "camera_rays",
         include_str!("../../../shaders/camera_rays.wgsl"),
         &[Prelude::Random, Prelude::Camera, Prelude::Batch],
     ),
-    ("encode", include_str!("../../../shaders/encode.wgsl"), &[Prelude::Frequencies]),
-    ("mlp_forward", include_str!("../../../shaders/mlp_forward.wgsl"), &[Prelude::Net]),
-    ("mlp_backward", include_str!("../../../shaders/mlp_backward.wgsl"), &[Prelude::Net]),
-    ("weight_grad", include_str!("../../../shaders/weight_grad.wgsl"), &[Prelude::Net]),
-    ("composite", include_str!("../../../shaders/composite.wgsl"), &[]),
-    ("loss", include_str!("../../../shaders/loss.wgsl"), &[]),
     ("adam", include_str!("../../../shaders/adam.wgsl"), &[]),
     ("matmul", include_str!("../../../shaders/matmul.wgsl"), &[]),
     ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
@@ -74,12 +63,12 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
 /// The preludes, by file name (the tests check that every shader file is known).
 #[cfg(feature = "internals")]
 pub const PRELUDES: &[&str] =
-    &["chunk.wgsl", "net.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl", "frequencies.wgsl"];
+    &["groups.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl", "frequencies.wgsl"];
 
-/// `body` behind `chunk.wgsl` and `preludes`, as the device compiles it (also for kernels
+/// `body` behind `groups.wgsl` and `preludes`, as the device compiles it (also for kernels
 /// generated at run time).
 pub fn compose(body: &str, preludes: &[Prelude]) -> String {
-    let mut out = String::from(CHUNK);
+    let mut out = String::from(GROUPS);
     for p in preludes {
         out.push('\n');
         out.push_str(p.text());

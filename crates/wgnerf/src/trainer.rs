@@ -1,6 +1,10 @@
-//! The GPU side of training: every buffer of a step, and a step as one fixed sequence of
-//! dispatches (per chunk: rays, encoding, fused MLP forward, compositing, loss, compositing
-//! backward, fused MLP backward, split-K weight gradients; then Adam) with no readback.
+//! The GPU side of the seed model's training, on the parts every model shares: a step's rays
+//! (`camera_rays.wgsl`), the stratified estimator's jittered samples, the seed field
+//! (`seed_field`: frequency encodings, its network as two generated MLPs), volume rendering
+//! with the loss and its backward (`volume.wgsl`), the field's backward with split-K weight
+//! gradients, and Adam. The seed's 4096 rays of 64 samples hold more activations than one
+//! storage binding, so a step is cut into chunks whose gradients add up; the step is one
+//! submission with no readback.
 
 use std::sync::Arc;
 
@@ -8,22 +12,22 @@ use crate::camera::Camera;
 use crate::checkpoint::Checkpoint;
 use crate::config::{SampleFrom, TrainConfig};
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, UniformSlots};
+use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu, AdamGroup};
-use crate::kernels::composite::{Composite, CompositeBuffers};
-use crate::kernels::encode::Encode;
-use crate::kernels::loss::{Loss, LossBuffers};
-use crate::kernels::mlp_backward::{BackwardBuffers, MlpBackward};
-use crate::kernels::mlp_forward::{net_uniform, ForwardBuffers, MlpForward};
-use crate::kernels::rays::{upload_images, Rays, RaysBuffers, SamplingGpu, ALL_IMAGES};
-use crate::kernels::weight_grad::{WeightGrad, WeightGradBuffers, SLICE_ROWS};
-use crate::kernels::ChunkGpu;
+use crate::kernels::camera_rays::{
+    upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
+};
+use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
+use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
+use crate::kernels::BatchGpu;
 use crate::memory::Budget;
 use crate::model::ModelConfig;
-use crate::network::NetLayout;
+use crate::ngp::field::SampleBuffers;
 use crate::renderer::{RenderSettings, RenderedView, Renderer};
 use crate::rng;
-use crate::seed_field::SeedField;
+use crate::seed_field::{
+    SeedField, SeedFieldPass, SeedTraining, SeedTrainingBinds, SeedTrainingBuffers, SIGMA_COL,
+};
 use crate::training::Learner;
 
 /// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
@@ -35,7 +39,8 @@ const MAX_CHUNK_SAMPLES: u64 = 131_072;
 pub struct TrainState {
     /// Steps completed.
     pub step: u32,
-    /// The parameter vector (the model's `ParamLayout` says which range is what).
+    /// The parameter vector (the model's `ParamLayout` says which range is what; the seed's
+    /// is in its network's order, `network::NetLayout`).
     pub params: Vec<f32>,
     /// Adam's first moments, one per parameter.
     pub m: Vec<f32>,
@@ -58,68 +63,88 @@ impl TrainState {
     }
 }
 
-/// The buffers of one chunk of a training step.
-struct StepBuffers {
-    cameras: wgpu::Buffer,
-    rays: wgpu::Buffer,
-    ts: wgpu::Buffer,
-    targets: wgpu::Buffer,
-    enc: wgpu::Buffer,
-    acts: wgpu::Buffer,
-    field: wgpu::Buffer,
-    d_field: wgpu::Buffer,
-    dz: wgpu::Buffer,
-    color: wgpu::Buffer,
-    depth: wgpu::Buffer,
-    d_color: wgpu::Buffer,
+/// The passes of a chunk, in dispatch order (Adam follows the last chunk).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepPass {
+    Rays,
+    Samples,
+    Field(SeedFieldPass),
+    Volume,
+}
+
+impl StepPass {
+    pub const ALL: [StepPass; 10] = [
+        StepPass::Rays,
+        StepPass::Samples,
+        StepPass::Field(SeedFieldPass::Encode),
+        StepPass::Field(SeedFieldPass::DensityMlp),
+        StepPass::Field(SeedFieldPass::ColourMlp),
+        StepPass::Volume,
+        StepPass::Field(SeedFieldPass::ColourBackward),
+        StepPass::Field(SeedFieldPass::ColourWeightGrad),
+        StepPass::Field(SeedFieldPass::DensityBackward),
+        StepPass::Field(SeedFieldPass::DensityWeightGrad),
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StepPass::Rays => "rays",
+            StepPass::Samples => "stratified",
+            StepPass::Field(SeedFieldPass::Encode) => "frequency_encoding",
+            StepPass::Field(SeedFieldPass::DensityMlp) => "density_mlp",
+            StepPass::Field(SeedFieldPass::ColourMlp) => "colour_mlp",
+            StepPass::Volume => "volume",
+            StepPass::Field(SeedFieldPass::ColourBackward) => "colour_backward",
+            StepPass::Field(SeedFieldPass::ColourWeightGrad) => "colour_weight_grad",
+            StepPass::Field(SeedFieldPass::DensityBackward) => "density_backward",
+            StepPass::Field(SeedFieldPass::DensityWeightGrad) => "density_weight_grad",
+        }
+    }
+}
+
+/// Buffers the bind groups refer to, and the few the step reads or copies itself.
+struct Buffers {
+    /// The live batch record: each chunk's is copied in before its passes.
+    batch: wgpu::Buffer,
+    /// Every chunk's batch record.
+    chunk_batches: wgpu::Buffer,
+    gen: wgpu::Buffer,
+    /// The chunk's loss, one slot per workgroup of rays, copied after each chunk into
+    /// `step_losses`.
     loss_partials: wgpu::Buffer,
-    wgrad_partials: wgpu::Buffer,
+    step_losses: wgpu::Buffer,
     grad: wgpu::Buffer,
-}
-
-struct Kernels {
-    rays: Rays,
-    encode: Encode,
-    forward: MlpForward,
-    backward: MlpBackward,
-    wgrad: WeightGrad,
-    composite: Composite,
-    loss: Loss,
-    adam: Adam,
-}
-
-struct Binds {
-    rays: wgpu::BindGroup,
-    encode: wgpu::BindGroup,
-    forward: wgpu::BindGroup,
-    backward: wgpu::BindGroup,
-    wgrad: crate::kernels::weight_grad::WeightGradBinds,
-    composite: wgpu::BindGroup,
-    loss: wgpu::BindGroup,
-    adam: wgpu::BindGroup,
+    _keep: Vec<wgpu::Buffer>,
 }
 
 pub struct Trainer {
     ctx: Arc<GpuContext>,
     pub config: TrainConfig,
-    pub layout: NetLayout,
+    pub field: SeedField,
     step: u32,
     n_images: u32,
     params: wgpu::Buffer,
     m: wgpu::Buffer,
     v: wgpu::Buffer,
-    sampling: wgpu::Buffer,
-    chunks: UniformSlots<ChunkGpu>,
-    chunk_list: Vec<ChunkGpu>,
-    buffers: StepBuffers,
-    kernels: Kernels,
-    binds: Binds,
+    chunk_list: Vec<BatchGpu>,
+    loss_slots: u32,
+    buffers: Buffers,
+    rays: CameraRays,
+    rays_bind: wgpu::BindGroup,
+    stratified: Stratified,
+    stratified_bind: wgpu::BindGroup,
+    training: SeedTraining,
+    training_binds: SeedTrainingBinds,
+    volume: Volume,
+    volume_bind: wgpu::BindGroup,
+    adam: Adam,
+    adam_bind: wgpu::BindGroup,
     in_flight: Option<wgpu::SubmissionIndex>,
 }
 
 impl Trainer {
     /// A trainer on training views `cameras` with RGBA8 `images` (one per camera, all of the
-    /// cameras' size), continuing from `state`.
+    /// cameras' size), continuing from `state` (in the network's parameter order).
     pub fn new(
         ctx: Arc<GpuContext>,
         config: TrainConfig,
@@ -128,49 +153,48 @@ impl Trainer {
         state: &TrainState,
     ) -> Result<Self> {
         config.validate()?;
-        let layout = config.net.layout()?;
+        let field = SeedField::new(&config.net)?;
         check_views(cameras, images, &ctx)?;
-        let n = layout.n_params as usize;
+        let n = field.net.n_params as usize;
         if state.params.len() != n || state.m.len() != n || state.v.len() != n {
             return Err(Error::config(format!(
                 "state holds {} parameters, the network has {n}",
                 state.params.len()
             )));
         }
-        let chunk_list = plan_chunks(&config, &layout, &ctx);
+        let chunk_list = plan_chunks(&config, &field, &ctx);
         let max_rays = chunk_list.iter().map(|c| c.n_rays).max().unwrap_or(1);
         let max_samples = max_rays * config.samples;
-        let s = max_samples as u64;
-        let r = max_rays as u64;
-
-        let kernels = Kernels {
-            rays: Rays::new(&ctx)?,
-            encode: Encode::new(&ctx, &layout, config.samples)?,
-            forward: MlpForward::new(&ctx, &layout)?,
-            backward: MlpBackward::new(&ctx, &layout)?,
-            wgrad: WeightGrad::new(&ctx, &layout, max_samples)?,
-            composite: Composite::new(&ctx, config.samples, config.background)?,
-            loss: Loss::new(&ctx, config.batch_rays, max_rays)?,
-            adam: Adam::new(&ctx, layout.n_params)?,
-        };
-        let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
+        let (s, r) = (max_samples as u64, max_rays as u64);
+        let training = SeedTraining::new(&ctx, &field, max_samples)?;
+        let (pd, pc) = training.partials_len();
+        let loss_slots = volume::loss_slots(max_rays);
+        let h = config.net.hidden as u64;
+        let (d, c) = (&field.density, &field.colour);
         let p = adam::padded_len(n) as u64 * 4;
         let sizes = [
             ("rays", r * 32),
-            ("ts", s * 4),
             ("targets", r * 16),
-            ("enc", s * layout.enc_stride as u64 * 4),
-            ("acts", s * layout.acts_stride as u64 * 4),
-            ("field", s * 16),
-            ("d_field", s * 16),
-            ("dz", s * layout.dz_stride as u64 * 4),
-            ("color", r * 16),
-            ("depth", r * 4),
-            ("d_color", r * 16),
-            ("loss partials", chunk_list.len() as u64 * kernels.loss.groups_per_chunk as u64 * 4),
-            ("weight-gradient partials", kernels.wgrad.partials_len() * 4),
+            ("ray ranges", r * 8),
+            ("samples marched per ray", r * 4),
+            ("samples", s * 32),
+            ("position encodings", s * field.pos_stride as u64 * 4),
+            ("features and direction encodings", s * field.geo_stride as u64 * 4),
+            ("colours", s * 16),
+            ("density MLP activations", s * d.acts_width() as u64 * 4),
+            ("colour MLP activations", s * c.acts_width() as u64 * 4),
+            ("density MLP gradients", s * d.dz_width() as u64 * 4),
+            ("colour MLP gradients", s * c.dz_width() as u64 * 4),
+            ("density gradient", s * 4),
+            ("colour gradient", s * 16),
+            ("feature gradient", s * h * 4),
+            ("density weight-gradient partials", pd * 4),
+            ("colour weight-gradient partials", pc * 4),
+            ("loss partials", loss_slots as u64 * 4),
+            ("step losses", chunk_list.len() as u64 * loss_slots as u64 * 4),
             ("grad", p),
         ];
+        let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
         let fixed = [
             ("params", p),
             ("adam m", p),
@@ -179,123 +203,147 @@ impl Trainer {
         ];
         let image_bytes = images.iter().map(|i| i.len() as u64).sum();
         Budget::of(&ctx).check("seed training", &[&sizes[..], &fixed].concat(), image_bytes)?;
-        let [rays, ts, targets, enc, acts, field, d_field, dz, color, depth, d_color, loss_partials, wgrad_partials, grad] =
+        let [rays_buf, targets, ray_ranges, ray_used, samples, enc, geo, rgb, density_acts, colour_acts, density_dz, colour_dz, d_sigma, d_rgb, d_features, density_partials, colour_partials, loss_partials, step_losses, _] =
             sizes.map(|(label, bytes)| ctx.storage(label, bytes));
-        let buffers = StepBuffers {
-            cameras: ctx.storage_init("cameras", &gpu_cams),
-            rays,
-            ts,
-            targets,
-            enc,
-            acts,
-            field,
-            d_field,
-            dz,
-            color,
-            depth,
-            d_color,
-            loss_partials,
-            wgrad_partials,
-            grad,
-        };
-        let params = ctx.storage_init("params", &adam::padded(&state.params));
-        let m = ctx.storage_init("adam m", &adam::padded(&state.m));
-        let v = ctx.storage_init("adam v", &adam::padded(&state.v));
-        let sampling = ctx.uniform_init("sampling", &SamplingGpu::default());
-        let chunks = UniformSlots::new(&ctx, "chunks", &chunk_list);
+        let grad = ctx.storage_init("grad", &vec![0f32; adam::padded_len(n)]);
+        let mapped = |v: &[f32]| -> Result<Vec<f32>> { Ok(adam::padded(&field.from_net_params(v)?)) };
+        let params = ctx.storage_init("params", &mapped(&state.params)?);
+        let m = ctx.storage_init("adam m", &mapped(&state.m)?);
+        let v = ctx.storage_init("adam v", &mapped(&state.v)?);
+        let cameras_buf = ctx.storage_init("cameras", &gpu_cams);
         let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
-        let net = net_uniform(&ctx, &layout);
-        let b = &buffers;
-        let binds = Binds {
-            rays: kernels.rays.bind(
-                &ctx,
-                &RaysBuffers {
-                    sampling: &sampling,
-                    chunks: &chunks,
-                    cameras: &b.cameras,
-                    rays: &b.rays,
-                    ts: &b.ts,
-                    images: &images_view,
-                    targets: &b.targets,
-                },
-            ),
-            encode: kernels.encode.bind(&ctx, &chunks, &b.rays, &b.ts, &b.enc),
-            forward: kernels.forward.bind(
-                &ctx,
-                &ForwardBuffers {
-                    net: &net,
-                    chunks: &chunks,
+        let batch = ctx.storage_init("batch", &[BatchGpu::default()]);
+        let chunk_batches = ctx.storage_init("chunk batches", &chunk_list);
+        let gen = ctx.uniform_init("ray gen", &RayGenGpu::default());
+
+        let rays = CameraRays::new(&ctx, true)?;
+        let rays_bind = rays.bind(
+            &ctx,
+            &CameraRaysBuffers {
+                gen: &gen,
+                batch: &batch,
+                cameras: &cameras_buf,
+                rays: &rays_buf,
+                source: RaySource::Train { images: &images_view, targets: &targets },
+            },
+        );
+        let stratified = Stratified::new(
+            &ctx,
+            &StratifiedGpu {
+                near: config.near,
+                far: config.far,
+                n_samples: config.samples,
+                jitter: 1,
+                ..Default::default()
+            },
+        )?;
+        let stratified_bind = stratified.bind(
+            &ctx,
+            &StratifiedBuffers { batch: &batch, rays: &rays_buf, ray_ranges: &ray_ranges, samples: &samples },
+        );
+        let training_binds = training.bind(
+            &ctx,
+            &SeedTrainingBuffers {
+                forward: SampleBuffers {
+                    batch: &batch,
                     params: &params,
-                    enc: &b.enc,
-                    acts: &b.acts,
-                    out: &b.field,
+                    samples: &samples,
+                    enc: &enc,
+                    geo: &geo,
+                    rgb: &rgb,
                 },
-            ),
-            backward: kernels.backward.bind(
-                &ctx,
-                &BackwardBuffers {
-                    net: &net,
-                    chunks: &chunks,
-                    params: &params,
-                    acts: &b.acts,
-                    out: &b.field,
-                    d_out: &b.d_field,
-                    dz: &b.dz,
-                },
-            ),
-            wgrad: kernels.wgrad.bind(
-                &ctx,
-                &WeightGradBuffers {
-                    net: &net,
-                    chunks: &chunks,
-                    acts: &b.acts,
-                    enc: &b.enc,
-                    dz: &b.dz,
-                    partials: &b.wgrad_partials,
-                    grad: &b.grad,
-                },
-            ),
-            composite: kernels.composite.bind(
-                &ctx,
-                &CompositeBuffers {
-                    chunks: &chunks,
-                    field: &b.field,
-                    ts: &b.ts,
-                    rays: &b.rays,
-                    color: &b.color,
-                    depth: &b.depth,
-                    d_color: &b.d_color,
-                    d_field: &b.d_field,
-                },
-            ),
-            loss: kernels.loss.bind(
-                &ctx,
-                &LossBuffers {
-                    chunks: &chunks,
-                    color: &b.color,
-                    targets: &b.targets,
-                    d_color: &b.d_color,
-                    partials: &b.loss_partials,
-                },
-            ),
-            adam: kernels.adam.bind(&ctx, &params, &b.grad, &m, &v)?,
+                grad: &grad,
+                density_acts: &density_acts,
+                colour_acts: &colour_acts,
+                density_dz: &density_dz,
+                colour_dz: &colour_dz,
+                d_sigma: &d_sigma,
+                d_rgb: &d_rgb,
+                d_features: &d_features,
+                density_partials: &density_partials,
+                colour_partials: &colour_partials,
+            },
+        );
+        // The seed's integral: ReLU density, every sample to the far bin, the loss a mean
+        // over the whole step.
+        let volume_config = VolumeConfig {
+            activation: volume::Activation::Relu,
+            loss: Loss::L2,
+            sigma_col: SIGMA_COL,
+            geo_stride: field.geo_stride,
+            sub_rays: 1,
+            distortion: 0.0,
+            loss_pixels: Some(config.batch_rays),
         };
+        let volume = Volume::new(&ctx, &volume_config, true)?;
+        let volume_bind = volume.bind_train(
+            &ctx,
+            &TrainBuffers {
+                batch: &batch,
+                ray_ranges: &ray_ranges,
+                samples: &samples,
+                geo: &geo,
+                rgb: &rgb,
+                targets: &targets,
+                d_sigma: &d_sigma,
+                d_rgb: &d_rgb,
+                loss_partials: &loss_partials,
+                ray_used: &ray_used,
+            },
+        );
+        let adam = Adam::new(&ctx, n as u32)?;
+        let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         ctx.check()?;
+        let buffers = Buffers {
+            batch,
+            chunk_batches,
+            gen,
+            loss_partials,
+            step_losses,
+            grad,
+            _keep: vec![
+                cameras_buf,
+                targets,
+                rays_buf,
+                ray_ranges,
+                ray_used,
+                samples,
+                enc,
+                geo,
+                rgb,
+                density_acts,
+                colour_acts,
+                density_dz,
+                colour_dz,
+                d_sigma,
+                d_rgb,
+                d_features,
+                density_partials,
+                colour_partials,
+            ],
+        };
         Ok(Trainer {
             ctx,
             config,
-            layout,
+            field,
             step: state.step,
             n_images: cameras.len() as u32,
             params,
             m,
             v,
-            sampling,
-            chunks,
             chunk_list,
+            loss_slots,
             buffers,
-            kernels,
-            binds,
+            rays,
+            rays_bind,
+            stratified,
+            stratified_bind,
+            training,
+            training_binds,
+            volume,
+            volume_bind,
+            adam,
+            adam_bind,
             in_flight: None,
         })
     }
@@ -309,13 +357,13 @@ impl Trainer {
         &self.ctx
     }
 
-    /// The live parameter buffer (what a `Renderer` reads).
+    /// The live parameter buffer, in the field's order (what a `Renderer` reads).
     pub fn params(&self) -> &wgpu::Buffer {
         &self.params
     }
 
     /// How the batch is split into GPU chunks.
-    pub fn chunks(&self) -> &[ChunkGpu] {
+    pub fn chunks(&self) -> &[BatchGpu] {
         &self.chunk_list
     }
 
@@ -327,20 +375,32 @@ impl Trainer {
             SampleFrom::Single => rng::step_image(c.seed, t, self.n_images),
             SampleFrom::All => ALL_IMAGES,
         };
-        let sampling = SamplingGpu {
-            near: c.near,
-            far: c.far,
-            n_samples: c.samples,
+        let gen = RayGenGpu {
             seed: c.seed,
             step: t,
             image,
             key: rng::step_key(c.seed, t),
             n_images: self.n_images,
+            sub: 1,
+            ..Default::default()
         };
-        self.ctx.queue.write_buffer(&self.sampling, 0, bytemuck::bytes_of(&sampling));
+        self.ctx.queue.write_buffer(&self.buffers.gen, 0, bytemuck::bytes_of(&gen));
+        self.stratified.set(
+            &self.ctx,
+            &StratifiedGpu {
+                near: c.near,
+                far: c.far,
+                n_samples: c.samples,
+                jitter: 1,
+                seed: c.seed,
+                step: t,
+                _pad: [0; 2],
+            },
+        );
+        self.volume.set_train(&self.ctx, 0.0, Background::Constant([c.background; 3]), t);
         let all = AdamGroup {
             start: 0,
-            end: self.layout.n_params,
+            end: self.field.params.len(),
             lr: c.lr_at(t),
             eps: c.eps,
             weight_decay: 0.0,
@@ -348,7 +408,24 @@ impl Trainer {
             zero_grad: false,
         };
         let adam = AdamGpu::at(t + 1, c.beta1, c.beta2, &[all]);
-        self.kernels.adam.set(&self.ctx, &adam).expect("one group over the network's parameters");
+        self.adam.set(&self.ctx, &adam).expect("one group over the field's parameters");
+    }
+
+    /// Before chunk `i`'s passes: its batch record into the live one.
+    fn begin_chunk(&self, encoder: &mut wgpu::CommandEncoder, i: usize) {
+        encoder.copy_buffer_to_buffer(&self.buffers.chunk_batches, i as u64 * 16, &self.buffers.batch, 0, 16);
+    }
+
+    /// After chunk `i`'s volume pass: its loss slots into the step's.
+    fn keep_chunk_loss(&self, encoder: &mut wgpu::CommandEncoder, i: usize) {
+        let bytes = self.loss_slots as u64 * 4;
+        encoder.copy_buffer_to_buffer(
+            &self.buffers.loss_partials,
+            0,
+            &self.buffers.step_losses,
+            i as u64 * bytes,
+            bytes,
+        );
     }
 
     /// Queues one training step. At most two steps are in flight: this waits for the one
@@ -356,17 +433,24 @@ impl Trainer {
     pub fn step(&mut self) -> Result<()> {
         self.set_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("train step"),
-                timestamp_writes: None,
-            });
-            for (i, chunk) in self.chunk_list.iter().enumerate() {
+        // The chunks' weight gradients add up from zero.
+        encoder.clear_buffer(&self.buffers.grad, 0, None);
+        for (i, chunk) in self.chunk_list.iter().enumerate() {
+            self.begin_chunk(&mut encoder, i);
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("train chunk"),
+                    timestamp_writes: None,
+                });
                 for which in StepPass::ALL {
-                    self.record_pass(&mut pass, which, self.chunks.offset(i), chunk);
+                    self.record_pass(&mut pass, which, chunk);
                 }
             }
-            self.kernels.adam.record(&mut pass, &self.binds.adam);
+            self.keep_chunk_loss(&mut encoder, i);
+        }
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            self.adam.record(&mut pass, &self.adam_bind);
         }
         if let Some(prev) = self.in_flight.take() {
             self.ctx
@@ -391,15 +475,16 @@ impl Trainer {
         let mut passes: Vec<(&'static str, f64)> = StepPass::ALL.iter().map(|p| (p.name(), 0.0)).collect();
         passes.push(("adam", 0.0));
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        encoder.clear_buffer(&self.buffers.grad, 0, None);
         let mut waited = Vec::new();
-        let jobs: Vec<(Option<(usize, StepPass)>, &'static str)> = self
-            .chunk_list
-            .iter()
-            .enumerate()
-            .flat_map(|(i, _)| StepPass::ALL.map(|p| (Some((i, p)), p.name())))
+        let jobs: Vec<(Option<(usize, StepPass)>, &'static str)> = (0..self.chunk_list.len())
+            .flat_map(|i| StepPass::ALL.map(|p| (Some((i, p)), p.name())))
             .chain([(None, "adam")])
             .collect();
         for (job, label) in jobs {
+            if let Some((i, StepPass::Rays)) = job {
+                self.begin_chunk(&mut encoder, i);
+            }
             let t0 = std::time::Instant::now();
             {
                 let timestamp_writes = timer.as_deref_mut().map(|t| t.next(label));
@@ -408,11 +493,12 @@ impl Trainer {
                     timestamp_writes,
                 });
                 match job {
-                    Some((i, which)) => {
-                        self.record_pass(&mut pass, which, self.chunks.offset(i), &self.chunk_list[i])
-                    }
-                    None => self.kernels.adam.record(&mut pass, &self.binds.adam),
+                    Some((i, which)) => self.record_pass(&mut pass, which, &self.chunk_list[i]),
+                    None => self.adam.record(&mut pass, &self.adam_bind),
                 }
+            }
+            if let Some((i, StepPass::Volume)) = job {
+                self.keep_chunk_loss(&mut encoder, i);
             }
             if timer.is_none() {
                 let done = std::mem::replace(
@@ -442,19 +528,13 @@ impl Trainer {
         Ok(passes)
     }
 
-    /// One pass of a chunk.
-    fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, off: u32, chunk: &ChunkGpu) {
-        let (k, b) = (&self.kernels, &self.binds);
+    /// One pass of a chunk (its batch record already live).
+    fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, chunk: &BatchGpu) {
         match which {
-            StepPass::Rays => k.rays.record(pass, &b.rays, off, chunk.n_rays),
-            StepPass::Encode => k.encode.record(pass, &b.encode, off, chunk.n_samples),
-            StepPass::MlpForward => k.forward.record(pass, &b.forward, off, chunk.n_samples),
-            StepPass::CompositeForward => k.composite.forward(pass, &b.composite, off, chunk.n_rays),
-            StepPass::Loss => k.loss.record(pass, &b.loss, off),
-            StepPass::CompositeBackward => k.composite.backward(pass, &b.composite, off, chunk.n_rays),
-            StepPass::MlpBackward => k.backward.record(pass, &b.backward, off, chunk.n_samples),
-            StepPass::WeightGrad => k.wgrad.record_partials(pass, &b.wgrad, off),
-            StepPass::GradReduce => k.wgrad.record_reduce(pass, &b.wgrad, off),
+            StepPass::Rays => self.rays.record(pass, &self.rays_bind, chunk.n_rays),
+            StepPass::Samples => self.stratified.record(pass, &self.stratified_bind, chunk.n_rays),
+            StepPass::Field(f) => self.training.record_pass(pass, &self.training_binds, f, chunk.n_samples),
+            StepPass::Volume => self.volume.record_train(pass, &self.volume_bind, chunk.n_rays),
         }
     }
 
@@ -467,39 +547,33 @@ impl Trainer {
     /// The MSE of the last step (reads back a few partial sums; call at log points only).
     pub fn last_loss(&mut self) -> Result<f64> {
         self.finish()?;
-        let partials: Vec<f32> = self.ctx.read_all(&self.buffers.loss_partials)?;
-        let sum: f64 = partials.iter().map(|&v| v as f64).sum();
-        Ok(sum / (3.0 * self.config.batch_rays as f64))
+        let partials: Vec<f32> = self.ctx.read_all(&self.buffers.step_losses)?;
+        Ok(partials.iter().map(|&v| v as f64).sum())
     }
 
-    /// The gradient of the last step (for tests and diagnostics).
+    /// The gradient of the last step, in the network's order (for tests and diagnostics).
     pub fn last_grad(&mut self) -> Result<Vec<f32>> {
         self.finish()?;
-        self.ctx.read(&self.buffers.grad, 0, self.layout.n_params as usize)
+        let grad = self.ctx.read(&self.buffers.grad, 0, self.field.params.len() as usize)?;
+        Ok(self.field.to_net_params(&grad))
     }
 
-    /// Parameters and optimiser state, for a checkpoint.
+    /// Parameters and Adam's moments, in the network's order (a version-1 checkpoint's).
     pub fn state(&mut self) -> Result<TrainState> {
         self.finish()?;
         // The buffers hold Adam's padding past the parameters.
-        let n = self.layout.n_params as usize;
-        Ok(TrainState {
-            step: self.step,
-            params: self.ctx.read(&self.params, 0, n)?,
-            m: self.ctx.read(&self.m, 0, n)?,
-            v: self.ctx.read(&self.v, 0, n)?,
-        })
+        let n = self.field.params.len() as usize;
+        let read =
+            |b: &wgpu::Buffer| -> Result<Vec<f32>> { Ok(self.field.to_net_params(&self.ctx.read(b, 0, n)?)) };
+        Ok(TrainState { step: self.step, params: read(&self.params)?, m: read(&self.m)?, v: read(&self.v)? })
     }
 }
 
-/// The seed model as the training loop drives it: its trainer, and the renderer of every
-/// model with the seed's field, whose parameters are mapped from the network's for each
-/// render.
+/// The seed model as the training loop drives it: its trainer and the renderer of every
+/// model, with the seed's field and integral.
 pub struct SeedLearner {
     pub trainer: Trainer,
     pub renderer: Renderer,
-    field: SeedField,
-    field_params: wgpu::Buffer,
 }
 
 impl SeedLearner {
@@ -512,10 +586,8 @@ impl SeedLearner {
         state: &TrainState,
     ) -> Result<Self> {
         let trainer = Trainer::new(ctx.clone(), config.clone(), cameras, images, state)?;
-        let renderer = Renderer::seed(ctx.clone(), &config.net, &RenderSettings::of(&config))?;
-        let field = SeedField::new(&config.net)?;
-        let field_params = ctx.storage("seed field params", field.params.len() as u64 * 4);
-        Ok(SeedLearner { trainer, renderer, field, field_params })
+        let renderer = Renderer::seed(ctx, &config.net, &RenderSettings::of(&config))?;
+        Ok(SeedLearner { trainer, renderer })
     }
 }
 
@@ -536,11 +608,7 @@ impl Learner for SeedLearner {
         self.trainer.config.batch_rays as f64
     }
     fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        let ctx = &self.trainer.ctx;
-        let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        self.field.record_from_net_params(&mut encoder, self.trainer.params(), &self.field_params);
-        ctx.queue.submit([encoder.finish()]);
-        self.renderer.render(&self.field_params, None, camera, &mut |_, _| {})
+        self.renderer.render(self.trainer.params(), None, camera, &mut |_, _| {})
     }
     fn checkpoint(&mut self) -> Result<Checkpoint> {
         let state = self.trainer.state()?;
@@ -551,57 +619,18 @@ impl Learner for SeedLearner {
     }
 }
 
-/// The passes of a chunk, in dispatch order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum StepPass {
-    Rays,
-    Encode,
-    MlpForward,
-    CompositeForward,
-    Loss,
-    CompositeBackward,
-    MlpBackward,
-    WeightGrad,
-    GradReduce,
-}
-
-impl StepPass {
-    pub const ALL: [StepPass; 9] = [
-        StepPass::Rays,
-        StepPass::Encode,
-        StepPass::MlpForward,
-        StepPass::CompositeForward,
-        StepPass::Loss,
-        StepPass::CompositeBackward,
-        StepPass::MlpBackward,
-        StepPass::WeightGrad,
-        StepPass::GradReduce,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            StepPass::Rays => "rays",
-            StepPass::Encode => "encode",
-            StepPass::MlpForward => "mlp_forward",
-            StepPass::CompositeForward => "composite_forward",
-            StepPass::Loss => "loss",
-            StepPass::CompositeBackward => "composite_backward",
-            StepPass::MlpBackward => "mlp_backward",
-            StepPass::WeightGrad => "weight_grad",
-            StepPass::GradReduce => "grad_reduce",
-        }
-    }
-}
-
 /// Chunks of equal size (the last may be shorter) covering the batch, each small enough that
 /// its largest per-sample buffer fits one storage binding.
-fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Vec<ChunkGpu> {
+fn plan_chunks(config: &TrainConfig, field: &SeedField, ctx: &GpuContext) -> Vec<BatchGpu> {
     let binding = ctx.limits.max_storage_buffer_binding_size;
-    // A sample's row in the widest per-sample buffer: activations, their gradients or encodings.
-    let row_bytes = layout.acts_stride.max(layout.dz_stride).max(layout.enc_stride) as u64 * 4;
-    // The weight-gradient partial sums (one parameter vector per slice) must fit too.
-    let slices = (binding / (layout.n_params as u64 * 4)).max(1);
-    let fit = (binding / row_bytes).min(slices * SLICE_ROWS as u64).min(MAX_CHUNK_SAMPLES);
+    // A sample's row in the widest per-sample buffer: activations, their gradients, encodings.
+    let (d, c) = (&field.density, &field.colour);
+    let widest =
+        [d.acts_width(), d.dz_width(), c.acts_width(), c.dz_width(), field.geo_stride, field.pos_stride, 8];
+    let row_bytes = *widest.iter().max().expect("rows") as u64 * 4;
+    // The weight-gradient partial sums (one parameter block per slice of 256) must fit too.
+    let slices = (binding / (d.n_params().max(c.n_params()) as u64 * 4)).max(1);
+    let fit = (binding / row_bytes).min(slices * 256).min(MAX_CHUNK_SAMPLES);
     let mut chunk_rays = ((fit / config.samples as u64) as u32).max(1);
     if config.chunk_rays > 0 {
         chunk_rays = chunk_rays.min(config.chunk_rays);
@@ -610,9 +639,9 @@ fn plan_chunks(config: &TrainConfig, layout: &NetLayout, ctx: &GpuContext) -> Ve
     let chunk_rays = config.batch_rays.div_ceil(n_chunks);
     (0..n_chunks)
         .map(|i| {
-            let ray_offset = i * chunk_rays;
-            let n_rays = chunk_rays.min(config.batch_rays - ray_offset);
-            ChunkGpu { ray_offset, n_rays, n_samples: n_rays * config.samples, index: i }
+            let first_ray = i * chunk_rays;
+            let n_rays = chunk_rays.min(config.batch_rays - first_ray);
+            BatchGpu { n_rays, n_samples: n_rays * config.samples, n_points: 0, first_ray }
         })
         .collect()
 }

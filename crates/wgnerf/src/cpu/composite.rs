@@ -1,4 +1,5 @@
-//! Reference of `shaders/composite.wgsl`.
+//! Vanilla NeRF's compositing over the seed's stratified samples, forward and backward: the
+//! reference step's (`volume.wgsl` with ReLU density and no early termination on the GPU).
 
 use super::rays::Rays;
 

@@ -1,4 +1,5 @@
-//! Reference of `shaders/encode.wgsl`.
+//! The seed's positional encoding into its network's encoding rows (`frequency_encoding.wgsl`
+//! writes the same values into the seed field's rows).
 
 use super::rays::Rays;
 use crate::network::NetLayout;

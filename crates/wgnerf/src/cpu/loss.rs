@@ -1,4 +1,4 @@
-//! Reference of `shaders/loss.wgsl`.
+//! The seed's loss for the reference step: the mean squared error over the step's rays.
 
 /// Sum of squared errors and dL/dC for `L = sum / (3 * total_rays)`.
 pub fn mse(colors: &[[f64; 4]], targets: &[[f64; 3]], total_rays: usize) -> (f64, Vec<[f64; 3]>) {

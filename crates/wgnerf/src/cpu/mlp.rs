@@ -1,5 +1,6 @@
-//! Reference of `shaders/mlp_forward.wgsl`, `shaders/mlp_backward.wgsl` and
-//! `shaders/weight_grad.wgsl`, on the same per-sample buffers (`NetLayout` strides).
+//! The seed network in its own parameter order (`network::NetLayout`): forward, backward and
+//! weight gradients for the reference step, against which the seed field's two generated MLPs
+//! are checked through whole steps.
 
 use crate::network::{Activation, Layer, NetLayout};
 

@@ -1,9 +1,10 @@
-//! Reference of `shaders/rays.wgsl`.
+//! The seed's training rays and sample depths, as the reference step takes them: the pixels
+//! `camera_rays.wgsl` draws, `stratified.wgsl`'s depths (jittered; bin midpoints for renders).
 
 use crate::camera::Camera;
 use crate::rng;
 
-/// What `train_rays` / `eval_rays` read from the `Sampling` uniform.
+/// How a step's rays are sampled.
 #[derive(Clone, Copy, Debug)]
 pub struct Sampling {
     pub near: f64,
@@ -63,9 +64,8 @@ pub fn train_pixel(g: u32, cameras: &[Camera], image: Option<u32>, key: u32) -> 
     (img, pix % w, pix / w)
 }
 
-pub use crate::dataset::white_background;
-
-/// `train_rays` for rays `ray_offset .. ray_offset + n_rays`; returns the rays and targets.
+/// Training rays `ray_offset .. ray_offset + n_rays` of a step; returns the rays and their
+/// targets composited on grey level `background`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_rays(
     cameras: &[Camera],
@@ -75,6 +75,7 @@ pub fn train_rays(
     key: u32,
     ray_offset: u32,
     n_rays: u32,
+    background: f64,
 ) -> (Rays, Vec<[f64; 3]>) {
     let mut rays = Rays::default();
     let mut targets = Vec::new();
@@ -85,7 +86,8 @@ pub fn train_rays(
         rays.push(cam, px, py, smp, Some(g));
         let o = ((py * cam.width + px) * 4) as usize;
         let p = &images[img as usize][o..o + 4];
-        targets.push(white_background([p[0], p[1], p[2], p[3]]));
+        let a = p[3] as f64 / 255.0;
+        targets.push([0, 1, 2].map(|c| p[c] as f64 / 255.0 * a + (1.0 - a) * background));
     }
     (rays, targets)
 }

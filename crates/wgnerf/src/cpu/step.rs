@@ -1,5 +1,6 @@
-//! A whole training step on the CPU, chaining the references: what `Trainer::step` must
-//! compute, without chunking.
+//! A whole seed training step on the CPU, in the seed network's own terms (its parameter
+//! order, its MLP, vanilla NeRF's compositing): what `Trainer::step` must compute through the
+//! shared parts, without chunking.
 
 use crate::camera::Camera;
 use crate::config::{SampleFrom, TrainConfig};
@@ -54,11 +55,19 @@ pub fn train_step(
         seed: config.seed,
         step: t,
     };
-    let (rays, targets) =
-        rays::train_rays(cameras, images, &smp, image, rng::step_key(config.seed, t), 0, config.batch_rays);
+    let bg = config.background as f64;
+    let (rays, targets) = rays::train_rays(
+        cameras,
+        images,
+        &smp,
+        image,
+        rng::step_key(config.seed, t),
+        0,
+        config.batch_rays,
+        bg,
+    );
     let enc = encode::encode(&rays, &net);
     let (acts, field) = mlp::forward(&net, &state.params, &enc);
-    let bg = config.background as f64;
     let (colors, _) = composite::forward(&rays, &field, bg);
     let (sum, d_color) = loss::mse(&colors, &targets, config.batch_rays as usize);
     let d_field = composite::backward(&rays, &field, &colors, &d_color, bg);

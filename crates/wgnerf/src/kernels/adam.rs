@@ -149,6 +149,6 @@ impl Adam {
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel.dispatch(pass, 0, bind, &[], self.n.div_ceil(4 * 256));
+        self.kernel.dispatch(pass, 0, bind, self.n.div_ceil(4 * 256));
     }
 }

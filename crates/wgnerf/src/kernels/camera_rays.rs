@@ -1,11 +1,12 @@
-//! Host side of `shaders/camera_rays.wgsl`: rays without sample depths for the GPU-sized
-//! pipeline, drawn like the seed's (`rays.wgsl`) for training, by pixel for rendering.
+//! Host side of `shaders/camera_rays.wgsl`: every model's rays, without sample depths, drawn
+//! per step for training and by pixel for rendering; and the upload of the training images.
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel};
 use crate::kernels::whole;
 
-pub use crate::kernels::rays::ALL_IMAGES;
+/// `image` value that draws a step's rays from all training images.
+pub const ALL_IMAGES: u32 = u32::MAX;
 
 /// Mirrors `struct RayGen` in the shader.
 #[repr(C)]
@@ -86,6 +87,41 @@ impl CameraRays {
     /// The batch's first `n_rays` rays (at most `batch.n_rays`, whole pixels): training rays
     /// with their targets, or rays through pixels of `RayGen::camera`.
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(64));
+        self.kernel.dispatch(pass, 0, bind, n_rays.div_ceil(64));
     }
+}
+
+/// RGBA8 images, all of one size, as one texture array (8 bits per channel on the GPU).
+pub fn upload_images(ctx: &GpuContext, width: u32, height: u32, images: &[&[u8]]) -> wgpu::TextureView {
+    let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("training images"),
+        size: wgpu::Extent3d { width, height, depth_or_array_layers: images.len().max(1) as u32 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    for (layer, data) in images.iter().enumerate() {
+        ctx.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y: 0, z: layer as u32 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            data,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(width * 4),
+                rows_per_image: Some(height),
+            },
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        );
+    }
+    texture.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    })
 }

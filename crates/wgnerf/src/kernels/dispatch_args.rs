@@ -82,6 +82,6 @@ impl DispatchArgs {
 
     /// Writes `args` from the batch as it stands when this dispatch runs.
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel.dispatch(pass, 0, bind, &[], 1);
+        self.kernel.dispatch(pass, 0, bind, 1);
     }
 }

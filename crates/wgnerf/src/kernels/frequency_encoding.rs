@@ -64,7 +64,7 @@ impl FrequencyEncoding {
 
     /// Over `n` samples (at most the batch's `n_samples` are written).
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 0, bind, n.div_ceil(GROUP));
     }
 
     /// Over the batch's samples, sized by `args` (written from the same batch).
@@ -75,6 +75,6 @@ impl FrequencyEncoding {
         args: &DispatchArgs,
     ) {
         let offset = DispatchArgs::offset(Count::Samples, GROUP);
-        self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
+        self.kernel.dispatch_indirect(pass, 0, bind, &args.args, offset);
     }
 }

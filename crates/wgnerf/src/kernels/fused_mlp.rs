@@ -35,12 +35,12 @@ impl PerSample {
     }
 
     fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(self.group));
+        self.kernel.dispatch(pass, 0, bind, n.div_ceil(self.group));
     }
 
     fn record_indirect(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, args: &DispatchArgs) {
         let offset = DispatchArgs::offset(self.count, self.group);
-        self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
+        self.kernel.dispatch_indirect(pass, 0, bind, &args.args, offset);
     }
 }
 
@@ -265,13 +265,13 @@ impl FusedWeightGrad {
     }
 
     fn reduce(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel.dispatch(pass, 1, bind, &[], self.n_params.div_ceil(256));
+        self.kernel.dispatch(pass, 1, bind, self.n_params.div_ceil(256));
     }
 
     /// The slices of `n` items, then the reduce (which reads the count from the batch).
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
         let slices = n.div_ceil(self.style.slice_rows()).min(self.slices);
-        self.kernel.dispatch(pass, 0, bind, &[], slices * self.tasks);
+        self.kernel.dispatch(pass, 0, bind, slices * self.tasks);
         self.reduce(pass, bind);
     }
 
@@ -279,7 +279,7 @@ impl FusedWeightGrad {
     /// reduce skips them. (No indirect grid: the grid is slices × tasks, which the dispatch
     /// table's per-count entries cannot express; a dead slice's workgroup costs one read.)
     pub fn record_batch(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel.dispatch(pass, 0, bind, &[], self.slices * self.tasks);
+        self.kernel.dispatch(pass, 0, bind, self.slices * self.tasks);
         self.reduce(pass, bind);
     }
 }

@@ -337,7 +337,7 @@ impl HashGrid {
 
     /// Forward over `n` items (at most the batch's count are written).
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
-        self.kernel.dispatch(pass, 0, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
+        self.kernel.dispatch(pass, 0, &bind.group, n.div_ceil(GROUP_SAMPLES));
     }
 
     /// Forward over the batch's count, sized on the GPU.
@@ -348,13 +348,13 @@ impl HashGrid {
         args: &DispatchArgs,
     ) {
         let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
-        self.kernel.dispatch_indirect(pass, 0, &bind.group, &[], &args.args, offset);
+        self.kernel.dispatch_indirect(pass, 0, &bind.group, &args.args, offset);
     }
 
     /// Backward over `n` items: adds dL/dparams into `grad` (the tests' direct dispatch).
     #[cfg(feature = "internals")]
     pub fn record_backward(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
-        self.kernel.dispatch(pass, 1, &bind.group, &[], n.div_ceil(GROUP_SAMPLES));
+        self.kernel.dispatch(pass, 1, &bind.group, n.div_ceil(GROUP_SAMPLES));
     }
 
     pub fn record_backward_indirect(
@@ -364,6 +364,6 @@ impl HashGrid {
         args: &DispatchArgs,
     ) {
         let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
-        self.kernel.dispatch_indirect(pass, 1, &bind.group, &[], &args.args, offset);
+        self.kernel.dispatch_indirect(pass, 1, &bind.group, &args.args, offset);
     }
 }

@@ -37,7 +37,7 @@ pub struct MarchBuffers<'a> {
     pub params: &'a wgpu::Buffer,
     /// `Batch`: reads `n_rays`, writes `n_samples`.
     pub batch: &'a wgpu::Buffer,
-    /// Two vec4 per ray (`rays.wgsl`'s layout).
+    /// Two vec4 per ray (`camera_rays.wgsl`'s layout).
     pub rays: &'a wgpu::Buffer,
     /// The occupancy bitfield.
     pub bits: &'a wgpu::Buffer,
@@ -89,7 +89,7 @@ impl March {
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         let groups = n_rays.div_ceil(GROUP);
         for entry in 0..5 {
-            self.kernel.dispatch(pass, entry, bind, &[], if entry == 2 { TOTALS } else { groups });
+            self.kernel.dispatch(pass, entry, bind, if entry == 2 { TOTALS } else { groups });
         }
     }
 
@@ -98,7 +98,7 @@ impl March {
     pub fn record_scan(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         let groups = n_rays.div_ceil(GROUP).max(1);
         for entry in 1..4 {
-            self.kernel.dispatch(pass, entry, bind, &[], if entry == 2 { TOTALS } else { groups });
+            self.kernel.dispatch(pass, entry, bind, if entry == 2 { TOTALS } else { groups });
         }
     }
 
@@ -112,9 +112,9 @@ impl March {
         let offset = DispatchArgs::offset(Count::Rays, GROUP);
         for entry in 0..5 {
             if entry == 2 {
-                self.kernel.dispatch(pass, entry, bind, &[], TOTALS);
+                self.kernel.dispatch(pass, entry, bind, TOTALS);
             } else {
-                self.kernel.dispatch_indirect(pass, entry, bind, &[], &args.args, offset);
+                self.kernel.dispatch_indirect(pass, entry, bind, &args.args, offset);
             }
         }
     }

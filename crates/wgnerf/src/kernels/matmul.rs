@@ -42,6 +42,6 @@ impl Matmul {
     }
 
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
-        self.kernel.dispatch(pass, 0, bind, &[], self.groups);
+        self.kernel.dispatch(pass, 0, bind, self.groups);
     }
 }

@@ -5,39 +5,22 @@
 
 pub mod adam;
 pub mod camera_rays;
-pub mod composite;
 pub mod dispatch_args;
-pub mod encode;
 pub mod frequency_encoding;
 // Its standalone dispatches serve the tests only; the models record it fused with other passes.
 #[cfg_attr(not(feature = "internals"), allow(dead_code))]
 pub mod fused_mlp;
 pub mod hash_grid;
-pub mod loss;
 pub mod march;
 // A benchmark of raw matmul throughput, used by `bench` and the tests only.
 #[cfg(feature = "internals")]
 pub mod matmul;
-pub mod mlp_backward;
-pub mod mlp_forward;
 pub mod occupancy;
-pub mod rays;
 pub mod sparsity;
 pub mod spherical_harmonics;
 pub mod stratified;
 pub mod visibility;
 pub mod volume;
-pub mod weight_grad;
-
-/// Mirrors `struct Chunk` in the shaders: the slice of a batch one dispatch works on.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct ChunkGpu {
-    pub ray_offset: u32,
-    pub n_rays: u32,
-    pub n_samples: u32,
-    pub index: u32,
-}
 
 /// Mirrors `struct Batch` in `shaders/batch.wgsl`: sizes of a GPU-sized batch, written by the
 /// estimator on the GPU (tests write them from the host).

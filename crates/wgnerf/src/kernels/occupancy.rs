@@ -118,19 +118,19 @@ impl Occupancy {
 
     /// Writes `n_points` points and `batch.n_points`.
     pub fn points(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_points: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n_points.div_ceil(GROUP).max(1));
+        self.kernel.dispatch(pass, 0, bind, n_points.div_ceil(GROUP).max(1));
     }
 
     /// Max of sigma dt per cell over the `batch.n_points` points (`n_points` at most).
     pub fn splat(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_points: u32) {
-        self.kernel.dispatch(pass, 1, bind, &[], n_points.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 1, bind, n_points.div_ceil(GROUP));
     }
 
     /// Decay, mean and bitfield of all `n_cells` cells.
     pub fn update(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_cells: u32) {
-        self.kernel.dispatch(pass, 2, bind, &[], n_cells / GROUP);
-        self.kernel.dispatch(pass, 3, bind, &[], 1);
-        self.kernel.dispatch(pass, 4, bind, &[], n_cells / GROUP);
+        self.kernel.dispatch(pass, 2, bind, n_cells / GROUP);
+        self.kernel.dispatch(pass, 3, bind, 1);
+        self.kernel.dispatch(pass, 4, bind, n_cells / GROUP);
     }
 }
 

@@ -87,13 +87,13 @@ impl Sparsity {
     /// After the kept set is packed: room for up to `n_points` points behind it, and the
     /// points.
     pub fn record_place(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_points: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], 1);
-        self.kernel.dispatch(pass, 1, bind, &[], n_points.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 0, bind, 1);
+        self.kernel.dispatch(pass, 1, bind, n_points.div_ceil(GROUP));
     }
 
     /// After the field's forward over them: the points' dL/dσ̂ and dL/d rgb.
     pub fn record_grad(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_points: u32) {
-        self.kernel.dispatch(pass, 2, bind, &[], n_points.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 2, bind, n_points.div_ceil(GROUP));
     }
 }
 

@@ -56,7 +56,7 @@ impl SphericalHarmonics {
 
     /// Over `n` samples (at most the batch's `n_samples` are written).
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n.div_ceil(WG));
+        self.kernel.dispatch(pass, 0, bind, n.div_ceil(WG));
     }
 
     pub fn record_indirect(
@@ -66,6 +66,6 @@ impl SphericalHarmonics {
         args: &DispatchArgs,
     ) {
         let offset = DispatchArgs::offset(Count::Samples, WG);
-        self.kernel.dispatch_indirect(pass, 0, bind, &[], &args.args, offset);
+        self.kernel.dispatch_indirect(pass, 0, bind, &args.args, offset);
     }
 }

@@ -70,6 +70,6 @@ impl Stratified {
 
     /// Over `n_rays` rays (at least the batch's `n_rays`).
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 0, bind, n_rays.div_ceil(GROUP));
     }
 }

@@ -75,11 +75,11 @@ impl Visibility {
 
     /// The kept count of each of `n_rays` rays (at least the batch's).
     pub fn record_count(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 0, bind, &[], n_rays.div_ceil(GROUP).max(1));
+        self.kernel.dispatch(pass, 0, bind, n_rays.div_ceil(GROUP).max(1));
     }
 
     /// The kept samples into their new ranges (after the scan over the counts).
     pub fn record_copy(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 1, bind, &[], n_rays.div_ceil(GROUP).max(1));
+        self.kernel.dispatch(pass, 1, bind, n_rays.div_ceil(GROUP).max(1));
     }
 }

@@ -275,7 +275,7 @@ impl Volume {
     /// `batch.n_rays`).
     pub fn record_train(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         let pixels = n_rays.div_ceil(self.config.sub_rays);
-        self.kernel.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP).max(1));
+        self.kernel.dispatch(pass, 0, bind, pixels.div_ceil(GROUP).max(1));
     }
 
     /// Training over the batch's rays, sized by the GPU-written `args`. An empty batch runs no
@@ -288,20 +288,13 @@ impl Volume {
         bind: &wgpu::BindGroup,
         args: &DispatchArgs,
     ) {
-        self.kernel.dispatch_indirect(
-            pass,
-            0,
-            bind,
-            &[],
-            &args.args,
-            DispatchArgs::offset(Count::Rays, GROUP),
-        );
+        self.kernel.dispatch_indirect(pass, 0, bind, &args.args, DispatchArgs::offset(Count::Rays, GROUP));
     }
 
     /// Rendering the pixels of the batch's `n_rays` rays.
     pub fn record_render(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         let pixels = n_rays.div_ceil(self.config.sub_rays);
-        self.kernel.dispatch(pass, 0, bind, &[], pixels.div_ceil(GROUP));
+        self.kernel.dispatch(pass, 0, bind, pixels.div_ceil(GROUP));
     }
 
     /// Rendering over the batch's rays, sized by the GPU-written `args` (the tests' dispatch).
@@ -312,13 +305,6 @@ impl Volume {
         bind: &wgpu::BindGroup,
         args: &DispatchArgs,
     ) {
-        self.kernel.dispatch_indirect(
-            pass,
-            0,
-            bind,
-            &[],
-            &args.args,
-            DispatchArgs::offset(Count::Rays, GROUP),
-        );
+        self.kernel.dispatch_indirect(pass, 0, bind, &args.args, DispatchArgs::offset(Count::Rays, GROUP));
     }
 }

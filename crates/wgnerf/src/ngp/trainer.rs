@@ -18,10 +18,11 @@ use crate::error::{Error, Result};
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
-use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES};
+use crate::kernels::camera_rays::{
+    upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
+};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
-use crate::kernels::rays::upload_images;
 use crate::kernels::sparsity::{Sparsity, SparsityBuffers, SparsityGpu};
 use crate::kernels::visibility::{Visibility, VisibilityBuffers};
 use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
