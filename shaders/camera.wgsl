@@ -1,4 +1,4 @@
-// Shared by the ray generators: pinhole cameras in OpenCV axes (mirrors `CameraGpu` in
+// The ray generator's prelude: pinhole cameras in OpenCV axes (mirrors `CameraGpu` in
 // crates/wgnerf/src/camera.rs) and a random permutation of pixels (needs `random.wgsl`).
 
 struct Camera {
@@ -9,12 +9,8 @@ struct Camera {
     size: vec4<u32>, // width, height
 }
 
-// Origin and unnormalised direction (unit z-depth) through the centre of pixel (px, py).
-fn pixel_ray(cam: Camera, px: u32, py: u32) -> array<vec3<f32>, 2> {
-    return image_ray(cam, f32(px) + 0.5, f32(py) + 0.5);
-}
-
-// The same through image point (x, y), in pixels from the image's corner.
+// Origin and unnormalised direction (unit z-depth) through image point (x, y), in pixels from
+// the image's corner.
 fn image_ray(cam: Camera, x: f32, y: f32) -> array<vec3<f32>, 2> {
     let u = (x - cam.intr.z) / cam.intr.x;
     let v = (y - cam.intr.w) / cam.intr.y;

@@ -241,7 +241,13 @@ fn backward_ray(ray: u32, m: March, g: vec3<f32>, bg: vec3<f32>) {
         optical += tau;
         let next = exp(-optical);
         prefix += w * c;
-        var d_tau = dot(g, next * c - (m.fg - prefix) - end);
+        // Nothing lies behind the last used sample: the rounding of total - prefix there
+        // would be all there is, and the seed's far bin (dt 1e10 |d|) would blow it up.
+        var behind = m.fg - prefix;
+        if (i + 1u == m.used) {
+            behind = vec3<f32>(0.0);
+        }
+        var d_tau = dot(g, next * c - behind - end);
         if (lambda != 0.0) {
             let t = samples[2u * s].w;
             let d_w = 2.0 * (t * (2.0 * w_prefix - m.w_sum) + m.depth_t - 2.0 * wt_prefix) + 2.0 / 3.0 * w * dt;

@@ -18,9 +18,9 @@ fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
             layers = 3,
             skip = 1
         ),
-        batch_rays = 200,
+        batch_rays = 190,
         samples = 16,
-        chunk_rays = 64, // several chunks, so gradients accumulate across them
+        chunk_rays = 64, // chunks of 64, 64 and 62 rays, so gradients accumulate across them
         sample_from = sample_from,
         seed = seed,
     )
@@ -99,7 +99,7 @@ fn check_step(sample_from: SampleFrom) {
         assert!((got - want).abs() <= 1e-3 * lr, "param {i}: update {got} vs reference {want}");
     }
     assert!(ambiguous < want_grad.len() / 4, "{ambiguous} parameters with tiny gradients");
-    // From zero moments m is (1 - beta1) g, and an element of g sums 3200 samples' terms that
+    // From zero moments m is (1 - beta1) g, and an element of g sums 3040 samples' terms that
     // may cancel: judged on the tensor's scale.
     assert_close("adam m", &after.m, &cpu.m, 2e-4, 1.0);
     // v holds g^2: the f32 gradient's error (summed over chunks and slices), doubled.

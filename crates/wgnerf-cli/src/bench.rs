@@ -88,19 +88,23 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// FLOPs per sample of the three MLP passes: forward, backward data gradients (only the
 /// inputs that need them) and weight gradients.
-/// FLOPs a sample costs in each of the seed field's MLP passes, by pass name: the forward's,
-/// and the backward's and the weight gradients' (as many as the forward; the density MLP's
-/// backward stops before its input, which has no parameters).
+/// FLOPs a sample costs in each of the seed field's MLP passes, by pass name: the forward's
+/// and the weight gradients' (one multiply-add per weight each), and the backward's, which
+/// gives the input gradient of the first `n_dx` inputs only (the colour MLP's features, none
+/// of the density MLP's encoding; nor of the skip layer's).
 fn mlp_flops(field: &SeedField) -> Vec<(&'static str, f64)> {
-    let (d, c) = (field.density.forward_flops() as f64, field.colour.forward_flops() as f64);
-    let first = 2.0 * field.density.n_in as f64 * field.density.hidden[0] as f64;
+    let backward = |spec: &wgnerf::mlp::MlpSpec, n_dx: u32| -> f64 {
+        let rows = |l: usize, s: &wgnerf::mlp::LayerShape| if l == 0 { n_dx } else { s.n_prev };
+        spec.layers().iter().enumerate().map(|(l, s)| 2.0 * rows(l, s) as f64 * s.fan_out as f64).sum()
+    };
+    let (d, c) = (&field.density, &field.colour);
     vec![
-        ("density_mlp", d),
-        ("colour_mlp", c),
-        ("colour_backward", c),
-        ("colour_weight_grad", c),
-        ("density_backward", d - first),
-        ("density_weight_grad", d),
+        ("density_mlp", d.forward_flops() as f64),
+        ("colour_mlp", c.forward_flops() as f64),
+        ("colour_backward", backward(c, field.net.config.hidden)),
+        ("colour_weight_grad", c.forward_flops() as f64),
+        ("density_backward", backward(d, 0)),
+        ("density_weight_grad", d.forward_flops() as f64),
     ]
 }
 

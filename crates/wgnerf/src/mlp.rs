@@ -3,7 +3,7 @@
 //! pipelines are built (every layer unrolled, every width and offset a literal), so a driver
 //! compiles straight-line code with constant trip counts.
 //!
-//! Kernel design (as the seed's fused MLP, after tiny-cuda-nn): one workgroup runs the whole
+//! Kernel design (after tiny-cuda-nn's fully fused MLP): one workgroup runs the whole
 //! network on `TILE` samples; invocation j owns neuron j and keeps its `TILE` outputs in
 //! registers; a layer's input sits in workgroup memory as `[row][TILE]` (vec4 columns), so
 //! every weight is read once per workgroup against broadcast activations. Narrow output
@@ -892,8 +892,8 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
 }
 
 /// The weight-gradient kernels: `partial_sums` (one workgroup per (slice, task); slices at or
-/// past the batch's samples return at once) and `reduce` (overwrites `grad[offset ..
-/// offset + n_params)` with the sum of the live slices). Bindings: batch, x, acts, dz,
+/// past the batch's samples return at once) and `reduce` (writes `grad[offset ..
+/// offset + n_params)` with the sum of the live slices, or adds it, as `write` says). Bindings: batch, x, acts, dz,
 /// partials (`[slice][n_params]`), grad.
 pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32, write: GradWrite) -> String {
     let tasks = spec.wgrad_tasks(KB, JB);

@@ -183,7 +183,7 @@ impl Model {
                 if let Some(t) = options.min_transmittance {
                     renderer.min_transmittance = t;
                 }
-                // Version-1 parameters, in the network's order.
+                // Seed checkpoints keep the network's parameter order.
                 let params = SeedField::new(&c.net)?.from_net_params(&ck.state.params)?;
                 Loaded::Seed { renderer: Box::new(renderer), params: ctx.storage_init("params", &params) }
             }

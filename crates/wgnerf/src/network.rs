@@ -220,9 +220,4 @@ impl NetLayout {
         }
         p
     }
-
-    /// FLOPs of one sample's forward pass (2 per multiply-add).
-    pub fn forward_flops(&self) -> u64 {
-        self.layers.iter().map(|l| 2 * l.fan_in as u64 * l.fan_out as u64).sum()
-    }
 }

@@ -28,9 +28,11 @@ use crate::ngp::trainer::volume_config;
 use crate::ngp::{NgpConfig, GEO_WIDTH};
 use crate::seed_field::{SeedField, SeedInference, SeedInferenceBinds, SIGMA_COL};
 
-/// Rays per tile by default: 4096 rays of the seed's 64 samples keep a tile's buffers near
-/// 60 MB.
+/// Rays per tile by default (at most: see `SEED_TILE_BYTES`).
 pub const DEFAULT_TILE_RAYS: u32 = 4096;
+/// Bytes a seed tile's per-sample buffers take at most: its rays all have their 64 samples,
+/// about 780 bytes each at the seed's widths, so a tile keeps to about 1300 rays.
+const SEED_TILE_BYTES: u64 = 64 << 20;
 /// Packed samples an `ngp` tile has room for, per ray of the tile (on average).
 const SAMPLES_PER_TILE_RAY: u32 = 64;
 
@@ -176,7 +178,9 @@ impl Renderer {
         }
         let layout = SeedField::new(net)?;
         let rows = Rows { enc: layout.pos_stride, geo: layout.geo_stride };
-        let tile_rays = fit_tile(&ctx, settings.tile_rays, &rows, n)?;
+        let per_ray = n as u64 * (32 + 16 + 4 * (rows.enc + rows.geo) as u64);
+        let budget = ((SEED_TILE_BYTES / per_ray).max(1) as u32).min(settings.tile_rays);
+        let tile_rays = fit_tile(&ctx, budget, &rows, n)?;
         let capacity =
             tile_rays.checked_mul(n).ok_or_else(|| Error::config("render tiles of too many samples"))?;
         let estimator = Estimator::Stratified {

@@ -5,9 +5,9 @@
 //! (σ̂ in column `SIGMA_COL`, the features from `FEATURES_COL`, the encoded direction right
 //! after them), `rgb [n][4]`.
 //!
-//! The seed's checkpoints keep its network's parameter order (`network::NetLayout`, version 1
-//! of the format); `SeedField::from_net_params` and `to_net_params` map them onto the field's
-//! two ranges and back.
+//! The seed's checkpoints keep its network's parameter order (`network::NetLayout`, as the
+//! first version of the format did); `SeedField::from_net_params` and `to_net_params` map
+//! them onto the field's two ranges and back.
 
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
@@ -25,6 +25,8 @@ use crate::params::ParamLayout;
 pub const SIGMA_COL: u32 = 3;
 /// Column of the first feature in a `geo` row.
 pub const FEATURES_COL: u32 = 4;
+// The density MLP writes σ̂ and the features as one run of outputs.
+const _: () = assert!(SIGMA_COL + 1 == FEATURES_COL);
 
 /// The seed field's shapes and where its parameters live.
 #[derive(Clone, Debug)]
@@ -131,7 +133,7 @@ impl SeedField {
         seg
     }
 
-    /// The field's parameters from the network's (a version-1 checkpoint's order).
+    /// The field's parameters from the network's (a seed checkpoint's order).
     pub fn from_net_params(&self, net_params: &[f32]) -> Result<Vec<f32>> {
         if net_params.len() != self.net.n_params as usize {
             return Err(Error::config(format!(
@@ -148,7 +150,7 @@ impl SeedField {
         Ok(out)
     }
 
-    /// The network's parameters (a version-1 checkpoint's order) from the field's.
+    /// The network's parameters (a seed checkpoint's order) from the field's.
     pub fn to_net_params(&self, params: &[f32]) -> Vec<f32> {
         let mut out = vec![0.0; self.net.n_params as usize];
         for (from, to, len) in self.segments() {

@@ -192,10 +192,10 @@ impl Trainer {
             ("colour weight-gradient partials", pc * 4),
             ("loss partials", loss_slots as u64 * 4),
             ("step losses", chunk_list.len() as u64 * loss_slots as u64 * 4),
-            ("grad", p),
         ];
         let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
         let fixed = [
+            ("grad", p),
             ("params", p),
             ("adam m", p),
             ("adam v", p),
@@ -203,7 +203,7 @@ impl Trainer {
         ];
         let image_bytes = images.iter().map(|i| i.len() as u64).sum();
         Budget::of(&ctx).check("seed training", &[&sizes[..], &fixed].concat(), image_bytes)?;
-        let [rays_buf, targets, ray_ranges, ray_used, samples, enc, geo, rgb, density_acts, colour_acts, density_dz, colour_dz, d_sigma, d_rgb, d_features, density_partials, colour_partials, loss_partials, step_losses, _] =
+        let [rays_buf, targets, ray_ranges, ray_used, samples, enc, geo, rgb, density_acts, colour_acts, density_dz, colour_dz, d_sigma, d_rgb, d_features, density_partials, colour_partials, loss_partials, step_losses] =
             sizes.map(|(label, bytes)| ctx.storage(label, bytes));
         let grad = ctx.storage_init("grad", &vec![0f32; adam::padded_len(n)]);
         let mapped = |v: &[f32]| -> Result<Vec<f32>> { Ok(adam::padded(&field.from_net_params(v)?)) };
@@ -428,8 +428,8 @@ impl Trainer {
         );
     }
 
-    /// Queues one training step. At most two steps are in flight: this waits for the one
-    /// before the previous, so the queue cannot grow without bound.
+    /// Queues one training step once the previous one has finished, so the queue never
+    /// holds more than the step being recorded ahead of the GPU.
     pub fn step(&mut self) -> Result<()> {
         self.set_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
@@ -558,7 +558,7 @@ impl Trainer {
         Ok(self.field.to_net_params(&grad))
     }
 
-    /// Parameters and Adam's moments, in the network's order (a version-1 checkpoint's).
+    /// Parameters and Adam's moments, in the network's order (a seed checkpoint's).
     pub fn state(&mut self) -> Result<TrainState> {
         self.finish()?;
         // The buffers hold Adam's padding past the parameters.

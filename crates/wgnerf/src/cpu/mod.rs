@@ -1,6 +1,8 @@
 //! Plain-Rust references of every GPU pass, in f64, written for clarity rather than speed.
-//! Each mirrors the WGSL file of the same name; the tests run both on the same inputs.
-//! Chained together (`step`), they are a whole training step.
+//! Each kernel's mirrors the WGSL file of the same name; the tests run both on the same
+//! inputs. `rays`, `encode`, `mlp`, `composite` and `loss` are the seed model in its original
+//! terms (its network's parameter order, vanilla NeRF's compositing); chained together
+//! (`step`, `ngp_step`), the references are a whole training step of each model.
 
 pub mod adam;
 pub mod camera_rays;

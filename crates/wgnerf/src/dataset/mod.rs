@@ -116,15 +116,14 @@ pub struct Image {
 }
 
 impl Image {
-    /// Linear RGB over a white background (what training fits), as f64 for metrics.
+    /// Linear RGB over a white background (what scores compare with), as f64 for metrics.
     pub fn on_white(&self) -> Vec<[f64; 3]> {
         self.rgba.chunks(4).map(|p| white_background([p[0], p[1], p[2], p[3]])).collect()
     }
 }
 
-/// RGBA8 over a white background, as the shaders read it (the CPU references share it).
-#[doc(hidden)]
-pub fn white_background(rgba: [u8; 4]) -> [f64; 3] {
+/// RGBA8 over a white background, as scores read it.
+fn white_background(rgba: [u8; 4]) -> [f64; 3] {
     let a = rgba[3] as f64 / 255.0;
     [0, 1, 2].map(|c| rgba[c] as f64 / 255.0 * a + (1.0 - a))
 }
