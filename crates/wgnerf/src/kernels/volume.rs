@@ -86,8 +86,9 @@ pub struct VolumeConfig {
     /// Training: the weight of the distortion loss per unit of t (so a weight relative to
     /// the scene's size divided by it), averaged over the rays; 0 for none.
     pub distortion: f32,
-    /// Training: the pixels the loss is a mean over, when a step is cut into batches (the
-    /// seed's chunks); `None`: the batch's.
+    /// Training: the pixels the photometric loss is a mean over, when a step is cut into
+    /// batches (the seed's chunks); `None`: the batch's. The distortion loss stays a mean over
+    /// the batch's rays.
     pub loss_pixels: Option<u32>,
 }
 
