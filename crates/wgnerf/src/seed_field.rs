@@ -14,7 +14,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::frequency_encoding::{FrequencyEncoding, FrequencyEncodingBuffers, FrequencyEncodingGpu};
 use crate::kernels::fused_mlp::{
-    BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
+    ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds, MlpTrainingBuffers,
 };
 use crate::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
 use crate::network::{NetConfig, NetLayout};
@@ -214,12 +214,8 @@ impl SeedInference {
 /// so a step cut into chunks sums them (the trainer clears it first).
 pub struct SeedTraining {
     encoding: FrequencyEncoding,
-    density: FusedForward,
-    colour: FusedForward,
-    density_back: FusedBackward,
-    colour_back: FusedBackward,
-    density_wgrad: FusedWeightGrad,
-    colour_wgrad: FusedWeightGrad,
+    density: MlpTraining,
+    colour: MlpTraining,
 }
 
 /// Training buffers, sized for the trainer's chunk.
@@ -242,12 +238,8 @@ pub struct SeedTrainingBuffers<'a> {
 
 pub struct SeedTrainingBinds {
     encoding: wgpu::BindGroup,
-    density: wgpu::BindGroup,
-    colour: wgpu::BindGroup,
-    density_back: wgpu::BindGroup,
-    colour_back: wgpu::BindGroup,
-    density_wgrad: wgpu::BindGroup,
-    colour_wgrad: wgpu::BindGroup,
+    density: MlpTrainingBinds,
+    colour: MlpTrainingBinds,
 }
 
 /// The seed field's training passes, in dispatch order within the forward and the backward.
@@ -279,26 +271,17 @@ impl SeedTraining {
             dx: Cols { col: 0, stride: 1 },
             n_dx: 0,
         };
+        let write = GradWrite::Add;
         Ok(SeedTraining {
             encoding: FrequencyEncoding::new(ctx, &field.frequency_params())?,
-            density: FusedForward::new(ctx, &field.density, &density_io, true)?,
-            colour: FusedForward::new(ctx, &field.colour, &colour_io, true)?,
-            density_back: FusedBackward::new(ctx, &field.density, &density_io, &density_grads)?,
-            colour_back: FusedBackward::new(ctx, &field.colour, &colour_io, &colour_grads)?,
-            density_wgrad: FusedWeightGrad::new(
-                ctx,
-                &field.density,
-                &density_io,
-                max_samples,
-                GradWrite::Add,
-            )?,
-            colour_wgrad: FusedWeightGrad::new(ctx, &field.colour, &colour_io, max_samples, GradWrite::Add)?,
+            density: MlpTraining::new(ctx, &field.density, &density_io, &density_grads, max_samples, write)?,
+            colour: MlpTraining::new(ctx, &field.colour, &colour_io, &colour_grads, max_samples, write)?,
         })
     }
 
     /// Floats of the two weight-gradient partial buffers.
     pub fn partials_len(&self) -> (u64, u64) {
-        (self.density_wgrad.partials_len(), self.colour_wgrad.partials_len())
+        (self.density.partials_len(), self.colour.partials_len())
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &SeedTrainingBuffers<'_>) -> SeedTrainingBinds {
@@ -310,69 +293,33 @@ impl SeedTraining {
             ),
             density: self.density.bind(
                 ctx,
-                &ForwardBuffers {
+                &MlpTrainingBuffers {
                     batch: f.batch,
                     params: f.params,
                     x: f.enc,
                     y: f.geo,
-                    acts: Some(b.density_acts),
+                    acts: b.density_acts,
+                    dz: b.density_dz,
+                    dy_a: b.d_features,
+                    dy_b: Some(b.d_sigma),
+                    dx: None,
+                    partials: b.density_partials,
+                    grad: b.grad,
                 },
             ),
             colour: self.colour.bind(
                 ctx,
-                &ForwardBuffers {
+                &MlpTrainingBuffers {
                     batch: f.batch,
                     params: f.params,
                     x: f.geo,
                     y: f.rgb,
-                    acts: Some(b.colour_acts),
-                },
-            ),
-            colour_back: self.colour_back.bind(
-                ctx,
-                &BackwardBuffers {
-                    batch: f.batch,
-                    params: f.params,
                     acts: b.colour_acts,
-                    y: Some(f.rgb),
+                    dz: b.colour_dz,
                     dy_a: b.d_rgb,
                     dy_b: None,
-                    dz: b.colour_dz,
                     dx: Some(b.d_features),
-                },
-            ),
-            density_back: self.density_back.bind(
-                ctx,
-                &BackwardBuffers {
-                    batch: f.batch,
-                    params: f.params,
-                    acts: b.density_acts,
-                    y: None,
-                    dy_a: b.d_features,
-                    dy_b: Some(b.d_sigma),
-                    dz: b.density_dz,
-                    dx: None,
-                },
-            ),
-            colour_wgrad: self.colour_wgrad.bind(
-                ctx,
-                &WeightGradBuffers {
-                    batch: f.batch,
-                    x: f.geo,
-                    acts: b.colour_acts,
-                    dz: b.colour_dz,
                     partials: b.colour_partials,
-                    grad: b.grad,
-                },
-            ),
-            density_wgrad: self.density_wgrad.bind(
-                ctx,
-                &WeightGradBuffers {
-                    batch: f.batch,
-                    x: f.enc,
-                    acts: b.density_acts,
-                    dz: b.density_dz,
-                    partials: b.density_partials,
                     grad: b.grad,
                 },
             ),
@@ -389,12 +336,12 @@ impl SeedTraining {
     ) {
         match which {
             SeedFieldPass::Encode => self.encoding.record(pass, &b.encoding, n),
-            SeedFieldPass::DensityMlp => self.density.record(pass, &b.density, n),
-            SeedFieldPass::ColourMlp => self.colour.record(pass, &b.colour, n),
-            SeedFieldPass::ColourBackward => self.colour_back.record(pass, &b.colour_back, n),
-            SeedFieldPass::ColourWeightGrad => self.colour_wgrad.record(pass, &b.colour_wgrad, n),
-            SeedFieldPass::DensityBackward => self.density_back.record(pass, &b.density_back, n),
-            SeedFieldPass::DensityWeightGrad => self.density_wgrad.record(pass, &b.density_wgrad, n),
+            SeedFieldPass::DensityMlp => self.density.forward.record(pass, &b.density.forward, n),
+            SeedFieldPass::ColourMlp => self.colour.forward.record(pass, &b.colour.forward, n),
+            SeedFieldPass::ColourBackward => self.colour.backward.record(pass, &b.colour.backward, n),
+            SeedFieldPass::ColourWeightGrad => self.colour.wgrad.record(pass, &b.colour.wgrad, n),
+            SeedFieldPass::DensityBackward => self.density.backward.record(pass, &b.density.backward, n),
+            SeedFieldPass::DensityWeightGrad => self.density.wgrad.record(pass, &b.density.wgrad, n),
         }
     }
 }

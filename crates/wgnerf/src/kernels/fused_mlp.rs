@@ -283,3 +283,90 @@ impl FusedWeightGrad {
         self.reduce(pass, bind);
     }
 }
+
+/// One MLP's training passes over per-sample rows: the forward keeping activations, the
+/// backward, the split-K weight gradients. A field holds one per MLP.
+pub struct MlpTraining {
+    pub forward: FusedForward,
+    pub backward: FusedBackward,
+    pub wgrad: FusedWeightGrad,
+}
+
+/// The buffers of one MLP's training passes: its rows `x` and `y`, the activations and
+/// pre-activation gradients it keeps, the output gradient's sources (`dy_b` and the input
+/// gradient `dx` as its `GradIo` was built), scratch `partials` and the gradient store.
+pub struct MlpTrainingBuffers<'a> {
+    pub batch: &'a wgpu::Buffer,
+    pub params: &'a wgpu::Buffer,
+    pub x: &'a wgpu::Buffer,
+    pub y: &'a wgpu::Buffer,
+    pub acts: &'a wgpu::Buffer,
+    pub dz: &'a wgpu::Buffer,
+    pub dy_a: &'a wgpu::Buffer,
+    pub dy_b: Option<&'a wgpu::Buffer>,
+    pub dx: Option<&'a wgpu::Buffer>,
+    pub partials: &'a wgpu::Buffer,
+    pub grad: &'a wgpu::Buffer,
+}
+
+pub struct MlpTrainingBinds {
+    pub forward: wgpu::BindGroup,
+    pub backward: wgpu::BindGroup,
+    pub wgrad: wgpu::BindGroup,
+}
+
+impl MlpTraining {
+    /// For batches of up to `max_samples` items, the weight gradients written as `write`.
+    pub fn new(
+        ctx: &GpuContext,
+        spec: &MlpSpec,
+        io: &MlpIo,
+        grads: &GradIo,
+        max_samples: u32,
+        write: GradWrite,
+    ) -> Result<Self> {
+        Ok(MlpTraining {
+            forward: FusedForward::new(ctx, spec, io, true)?,
+            backward: FusedBackward::new(ctx, spec, io, grads)?,
+            wgrad: FusedWeightGrad::new(ctx, spec, io, max_samples, write)?,
+        })
+    }
+
+    /// Floats of the `partials` scratch buffer.
+    pub fn partials_len(&self) -> u64 {
+        self.wgrad.partials_len()
+    }
+
+    pub fn bind(&self, ctx: &GpuContext, b: &MlpTrainingBuffers<'_>) -> MlpTrainingBinds {
+        MlpTrainingBinds {
+            forward: self.forward.bind(
+                ctx,
+                &ForwardBuffers { batch: b.batch, params: b.params, x: b.x, y: b.y, acts: Some(b.acts) },
+            ),
+            backward: self.backward.bind(
+                ctx,
+                &BackwardBuffers {
+                    batch: b.batch,
+                    params: b.params,
+                    acts: b.acts,
+                    y: Some(b.y),
+                    dy_a: b.dy_a,
+                    dy_b: b.dy_b,
+                    dz: b.dz,
+                    dx: b.dx,
+                },
+            ),
+            wgrad: self.wgrad.bind(
+                ctx,
+                &WeightGradBuffers {
+                    batch: b.batch,
+                    x: b.x,
+                    acts: b.acts,
+                    dz: b.dz,
+                    partials: b.partials,
+                    grad: b.grad,
+                },
+            ),
+        }
+    }
+}

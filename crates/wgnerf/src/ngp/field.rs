@@ -10,7 +10,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::adam::AdamGroup;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::fused_mlp::{
-    BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
+    ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds, MlpTrainingBuffers,
 };
 use crate::kernels::hash_grid::{HashGrid, HashGridBind, HashGridBuffers, HashGridIo, HashGridLayout};
 use crate::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
@@ -303,12 +303,8 @@ impl PointDensity {
 pub struct Training {
     grid: HashGrid,
     sh: SphericalHarmonics,
-    density: FusedForward,
-    colour: FusedForward,
-    density_back: FusedBackward,
-    colour_back: FusedBackward,
-    density_wgrad: FusedWeightGrad,
-    colour_wgrad: FusedWeightGrad,
+    density: MlpTraining,
+    colour: MlpTraining,
 }
 
 /// Training buffers, sized for the trainer's sample capacity.
@@ -334,12 +330,8 @@ pub struct TrainingBuffers<'a> {
 pub struct TrainingBinds {
     grid: HashGridBind,
     sh: wgpu::BindGroup,
-    density: wgpu::BindGroup,
-    colour: wgpu::BindGroup,
-    density_back: wgpu::BindGroup,
-    colour_back: wgpu::BindGroup,
-    density_wgrad: wgpu::BindGroup,
-    colour_wgrad: wgpu::BindGroup,
+    density: MlpTrainingBinds,
+    colour: MlpTrainingBinds,
 }
 
 impl Training {
@@ -359,33 +351,18 @@ impl Training {
             dx: Cols { col: 0, stride: e },
             n_dx: e,
         };
+        let write = GradWrite::Overwrite;
         Ok(Training {
             grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset, true)?,
             sh: SphericalHarmonics::new(ctx, &sh_io())?,
-            density: FusedForward::new(ctx, &field.density, &density_io, true)?,
-            colour: FusedForward::new(ctx, &field.colour, &colour_io, true)?,
-            density_back: FusedBackward::new(ctx, &field.density, &density_io, &density_grads)?,
-            colour_back: FusedBackward::new(ctx, &field.colour, &colour_io, &colour_grads)?,
-            density_wgrad: FusedWeightGrad::new(
-                ctx,
-                &field.density,
-                &density_io,
-                max_samples,
-                GradWrite::Overwrite,
-            )?,
-            colour_wgrad: FusedWeightGrad::new(
-                ctx,
-                &field.colour,
-                &colour_io,
-                max_samples,
-                GradWrite::Overwrite,
-            )?,
+            density: MlpTraining::new(ctx, &field.density, &density_io, &density_grads, max_samples, write)?,
+            colour: MlpTraining::new(ctx, &field.colour, &colour_io, &colour_grads, max_samples, write)?,
         })
     }
 
     /// Floats of the two weight-gradient partial buffers.
     pub fn partials_len(&self) -> (u64, u64) {
-        (self.density_wgrad.partials_len(), self.colour_wgrad.partials_len())
+        (self.density.partials_len(), self.colour.partials_len())
     }
 
     pub fn bind(&self, ctx: &GpuContext, field: &FieldLayout, b: &TrainingBuffers<'_>) -> TrainingBinds {
@@ -405,69 +382,33 @@ impl Training {
             sh: self.sh.bind(ctx, f.batch, f.samples, f.geo),
             density: self.density.bind(
                 ctx,
-                &ForwardBuffers {
+                &MlpTrainingBuffers {
                     batch: f.batch,
                     params: f.params,
                     x: f.enc,
                     y: f.geo,
-                    acts: Some(b.density_acts),
+                    acts: b.density_acts,
+                    dz: b.density_dz,
+                    dy_a: b.d_geo,
+                    dy_b: Some(b.d_sigma),
+                    dx: Some(b.d_enc),
+                    partials: b.density_partials,
+                    grad: b.grad,
                 },
             ),
             colour: self.colour.bind(
                 ctx,
-                &ForwardBuffers {
+                &MlpTrainingBuffers {
                     batch: f.batch,
                     params: f.params,
                     x: f.geo,
                     y: f.rgb,
-                    acts: Some(b.colour_acts),
-                },
-            ),
-            colour_back: self.colour_back.bind(
-                ctx,
-                &BackwardBuffers {
-                    batch: f.batch,
-                    params: f.params,
                     acts: b.colour_acts,
-                    y: Some(f.rgb),
+                    dz: b.colour_dz,
                     dy_a: b.d_rgb,
                     dy_b: None,
-                    dz: b.colour_dz,
                     dx: Some(b.d_geo),
-                },
-            ),
-            density_back: self.density_back.bind(
-                ctx,
-                &BackwardBuffers {
-                    batch: f.batch,
-                    params: f.params,
-                    acts: b.density_acts,
-                    y: None,
-                    dy_a: b.d_geo,
-                    dy_b: Some(b.d_sigma),
-                    dz: b.density_dz,
-                    dx: Some(b.d_enc),
-                },
-            ),
-            colour_wgrad: self.colour_wgrad.bind(
-                ctx,
-                &WeightGradBuffers {
-                    batch: f.batch,
-                    x: f.geo,
-                    acts: b.colour_acts,
-                    dz: b.colour_dz,
                     partials: b.colour_partials,
-                    grad: b.grad,
-                },
-            ),
-            density_wgrad: self.density_wgrad.bind(
-                ctx,
-                &WeightGradBuffers {
-                    batch: f.batch,
-                    x: f.enc,
-                    acts: b.density_acts,
-                    dz: b.density_dz,
-                    partials: b.density_partials,
                     grad: b.grad,
                 },
             ),
@@ -487,13 +428,15 @@ impl Training {
     ) {
         match which {
             FieldPass::Encode => self.grid.record_indirect(pass, &b.grid, args),
-            FieldPass::DensityMlp => self.density.record_indirect(pass, &b.density, args),
+            FieldPass::DensityMlp => self.density.forward.record_indirect(pass, &b.density.forward, args),
             FieldPass::Harmonics => self.sh.record_indirect(pass, &b.sh, args),
-            FieldPass::ColourMlp => self.colour.record_indirect(pass, &b.colour, args),
-            FieldPass::ColourBackward => self.colour_back.record_indirect(pass, &b.colour_back, args),
-            FieldPass::ColourWeightGrad => self.colour_wgrad.record_batch(pass, &b.colour_wgrad),
-            FieldPass::DensityBackward => self.density_back.record_indirect(pass, &b.density_back, args),
-            FieldPass::DensityWeightGrad => self.density_wgrad.record_batch(pass, &b.density_wgrad),
+            FieldPass::ColourMlp => self.colour.forward.record_indirect(pass, &b.colour.forward, args),
+            FieldPass::ColourBackward => self.colour.backward.record_indirect(pass, &b.colour.backward, args),
+            FieldPass::ColourWeightGrad => self.colour.wgrad.record_batch(pass, &b.colour.wgrad),
+            FieldPass::DensityBackward => {
+                self.density.backward.record_indirect(pass, &b.density.backward, args)
+            }
+            FieldPass::DensityWeightGrad => self.density.wgrad.record_batch(pass, &b.density.wgrad),
             FieldPass::EncodeBackward => self.grid.record_backward_indirect(pass, &b.grid, args),
         }
     }
