@@ -106,6 +106,49 @@ fn check_step(sample_from: SampleFrom) {
     assert_close("adam v", &after.v, &cpu.v, 1e-3, 0.1);
 }
 
+/// The reference step's gradient (the seed's own backward: its MLP and vanilla NeRF's
+/// compositing) against central differences of its loss, off the ReLU kinks: the standard the
+/// GPU step is held to must itself be right.
+#[test]
+fn reference_step_gradient_matches_finite_differences() {
+    let mut r = rng("reference_step_fd");
+    let (cams, imgs) = views(&mut r, 3, 12, 10);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = wgnerf_tests::with!(small_config(SampleFrom::All, r.next_u64() as u32), batch_rays = 40);
+    let mut state = TrainState::initial(&config).unwrap();
+    // Biases off zero, so that their gradients are checked at a generic point.
+    let net = config.net.layout().unwrap();
+    for l in &net.layers {
+        for b in &mut state.params[l.b_off as usize..][..l.fan_out as usize] {
+            *b = r.range(-0.2, 0.2) as f32;
+        }
+    }
+    off_the_kinks(&config, &cams, &refs, &mut state);
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    let run = |params: &[f64]| {
+        let mut s = State { step: 0, params: params.to_vec(), m: f64s(&state.m), v: f64s(&state.v) };
+        train_step(&config, &cams, &refs, &mut s).unwrap()
+    };
+    let params = f64s(&state.params);
+    let grad = run(&params).grad;
+    let scale = grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
+    let mut checked = 0;
+    // Every layer's weights and biases, a few each.
+    for l in &net.layers {
+        for i in [l.w_off, l.w_off + l.fan_in * l.fan_out / 2, l.b_off, l.b_off + l.fan_out - 1] {
+            let fd = wgnerf_tests::finite_diff(&params, i as usize, 1e-7, |p| run(p).loss);
+            let g = grad[i as usize];
+            assert!(
+                (fd - g).abs() <= 1e-4 * fd.abs() + 1e-6 * scale,
+                "{} param {i}: backward {g} vs finite difference {fd}",
+                l.name
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 28, "only {checked} checks ran");
+}
+
 #[test]
 fn step_matches_reference_single_image() {
     check_step(SampleFrom::Single);
