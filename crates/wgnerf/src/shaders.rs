@@ -9,7 +9,6 @@ const GROUPS: &str = include_str!("../../../shaders/groups.wgsl");
 const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
 const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
 const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
-const FREQUENCIES: &str = include_str!("../../../shaders/frequencies.wgsl");
 
 /// A prelude a kernel file needs besides `groups.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -20,8 +19,6 @@ pub enum Prelude {
     Random,
     /// `camera.wgsl`: pinhole cameras (needs `Random` before it).
     Camera,
-    /// `frequencies.wgsl`: the frequency encoding's columns.
-    Frequencies,
 }
 
 impl Prelude {
@@ -30,7 +27,6 @@ impl Prelude {
             Prelude::Batch => BATCH,
             Prelude::Random => RANDOM,
             Prelude::Camera => CAMERA,
-            Prelude::Frequencies => FREQUENCIES,
         }
     }
 }
@@ -53,17 +49,12 @@ pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
     ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
     ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch, Prelude::Random]),
     ("stratified", include_str!("../../../shaders/stratified.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    (
-        "frequency_encoding",
-        include_str!("../../../shaders/frequency_encoding.wgsl"),
-        &[Prelude::Batch, Prelude::Frequencies],
-    ),
+    ("frequency_encoding", include_str!("../../../shaders/frequency_encoding.wgsl"), &[Prelude::Batch]),
 ];
 
 /// The preludes, by file name (the tests check that every shader file is known).
 #[cfg(feature = "internals")]
-pub const PRELUDES: &[&str] =
-    &["groups.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl", "frequencies.wgsl"];
+pub const PRELUDES: &[&str] = &["groups.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl"];
 
 /// `body` behind `groups.wgsl` and `preludes`, as the device compiles it (also for kernels
 /// generated at run time).
