@@ -147,6 +147,8 @@ fn zero_focal_length() {
     refused(&d, None, "transforms_train.json", "camera_angle_x 0");
 }
 
+/// A folder without training views loads (a split can be rendered from it); training refuses
+/// it, naming the folder. A folder without any view is refused at load.
 #[test]
 fn empty_training_split() {
     let d = nsvf("no-train");
@@ -154,7 +156,95 @@ fn empty_training_split() {
         std::fs::remove_file(d.join(format!("pose/{n}.txt"))).unwrap();
         std::fs::remove_file(d.join(format!("rgb/{n}.png"))).unwrap();
     }
-    refused(&d, None, "no-train", "training split is empty");
+    let ds = load(&d, None).unwrap();
+    assert_eq!((ds.train.len(), ds.val.len(), ds.test.len()), (0, 1, 1));
+    let e = ds.require_training().expect_err("no training views").to_string();
+    assert!(e.contains("no-train") && e.contains("training split is empty"), "{e}");
+    for n in ["1_val_0000", "2_test_0000"] {
+        std::fs::remove_file(d.join(format!("pose/{n}.txt"))).unwrap();
+    }
+    std::fs::remove_file(d.join("rgb/1_val_0000.png")).unwrap();
+    refused(&d, None, "pose", "no pose files");
+}
+
+/// The NeRF-synthetic layout exactly as the original ships it: frames named r_0, r_1, ... in
+/// train, val and test alike, file paths without extension, and test/ holding
+/// r_N_depth_0000.png (and normal maps) beside r_N.png. A Blender folder with only a val
+/// split loads too (to render it).
+#[test]
+fn blender_layout_as_the_original() {
+    let d = scratch!("blender-original");
+    let frame = |split: &str, i: u32| {
+        format!(
+            r#"{{"file_path": "./{split}/r_{i}", "rotation": 0.012, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,{}],[0,0,0,1]]}}"#,
+            4 + i
+        )
+    };
+    for (split, n) in [("train", 3), ("val", 2), ("test", 2)] {
+        std::fs::create_dir_all(d.join(split)).unwrap();
+        let frames: Vec<String> = (0..n).map(|i| frame(split, i)).collect();
+        write_transforms(
+            &d,
+            &format!("transforms_{split}.json"),
+            &format!(r#"{{"camera_angle_x": 0.6911112070083618, "frames": [{}]}}"#, frames.join(",")),
+        );
+        for i in 0..n {
+            png(&d.join(format!("{split}/r_{i}.png")), 4, 3);
+            if split == "test" {
+                png(&d.join(format!("test/r_{i}_depth_0000.png")), 4, 3);
+                png(&d.join(format!("test/r_{i}_normal_0000.png")), 4, 3);
+            }
+        }
+    }
+    let ds = load(&d, None).unwrap();
+    assert_eq!((ds.train.len(), ds.val.len(), ds.test.len()), (3, 2, 2));
+    for views in [&ds.train, &ds.val, &ds.test] {
+        let names: Vec<&str> = views.iter().map(|v| v.name.as_str()).collect();
+        assert_eq!(names[..2], ["r_0", "r_1"]);
+        assert!(views.iter().all(|v| v.image.is_some()));
+    }
+    // Within a split a name is still unique.
+    let dup = format!(r#"{{"camera_angle_x": 0.69, "frames": [{}, {}]}}"#, frame("val", 0), frame("val", 0));
+    write_transforms(&d, "transforms_val.json", &dup);
+    refused(&d, None, "transforms_val.json", "same name 'r_0'");
+    // Only a val split: loads, with no training views.
+    for f in ["transforms_train.json", "transforms_test.json"] {
+        std::fs::remove_file(d.join(f)).unwrap();
+    }
+    write_transforms(
+        &d,
+        "transforms_val.json",
+        &format!(r#"{{"camera_angle_x": 0.69, "frames": [{}]}}"#, frame("val", 1)),
+    );
+    let ds = load(&d, None).unwrap();
+    assert_eq!((ds.train.len(), ds.val.len()), (0, 1));
+}
+
+/// Camera matrices must be rigid: last row 0 0 0 1, rotation part orthonormal (a nearly
+/// orthonormal one, as exports round it, is made exactly so), no reflection.
+#[test]
+fn poses_must_be_rigid() {
+    let d = nsvf("projective");
+    let pose = d.join("pose/0_train_0001.txt");
+    std::fs::write(&pose, "1 0 0 0\n0 -1 0 0\n0 0 -1 4\n5 5 5 1\n").unwrap();
+    refused(&d, None, "0_train_0001.txt", "not 0 0 0 1");
+    std::fs::write(&pose, "2 0 0 0\n0 -2 0 0\n0 0 -2 4\n0 0 0 1\n").unwrap();
+    refused(&d, None, "0_train_0001.txt", "not orthonormal");
+    std::fs::write(&pose, "-1 0 0 0\n0 -1 0 0\n0 0 -1 4\n0 0 0 1\n").unwrap();
+    refused(&d, None, "0_train_0001.txt", "reflection");
+    // Rounded to 4 digits: taken, and orthonormal to f64 rounding.
+    let c = (0.3f64).cos();
+    let s = (0.3f64).sin();
+    std::fs::write(&pose, format!("{c:.4} {:.4} 0 0\n{s:.4} {c:.4} 0 0\n0 0 1 4\n0 0 0 1\n", -s)).unwrap();
+    let ds = load(&d, None).unwrap();
+    let v = ds.train.iter().find(|v| v.name == "0_train_0001").unwrap();
+    let r = glam::DMat3::from_mat4(v.camera.c2w);
+    let off = (r.transpose() * r - glam::DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .fold(0.0f64, |a, x| a.max(x.abs()));
+    assert!(off < 1e-12, "not orthonormalised: {off:e}");
+    assert!((r.x_axis.x - c).abs() < 1e-3 && v.camera.c2w.w_axis.z == 4.0);
 }
 
 #[test]

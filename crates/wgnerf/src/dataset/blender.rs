@@ -7,27 +7,33 @@ use super::ngp::{read_transforms, views};
 use super::{Dataset, Names, Outside, Split};
 use crate::error::{Error, Result};
 
+/// The split files, train's first: a folder with any of them is in the Blender layout.
+pub(super) const SPLIT_FILES: [&str; 3] =
+    ["transforms_train.json", "transforms_val.json", "transforms_test.json"];
+
 pub(super) fn load(root: &Path) -> Result<Dataset> {
     let mut ds = Dataset::empty(root, "Blender convention (2, 6)");
     let mut size = None;
-    let mut names = Names::default();
     let mut outside = Outside::new(root);
-    for (split, file) in [
-        (Split::Train, "transforms_train.json"),
-        (Split::Val, "transforms_val.json"),
-        (Split::Test, "transforms_test.json"),
-    ] {
+    let mut found = false;
+    for (split, file) in [Split::Train, Split::Val, Split::Test].into_iter().zip(SPLIT_FILES) {
         let path = root.join(file);
         if !path.exists() {
-            if split == Split::Train {
-                return Err(Error::bad_file(&path, "missing (the Blender layout needs it)"));
-            }
             continue;
         }
+        found = true;
         let t = read_transforms(&path)?;
+        // Names are unique within a split: the original names its frames r_0... in each.
+        let mut names = Names::default();
         for v in views(root, &path, &t, split, &mut size, &mut names, &mut outside)? {
             ds.push(split, v);
         }
+    }
+    if !found {
+        return Err(Error::bad_file(
+            root.join(SPLIT_FILES[0]),
+            "missing (the Blender layout needs a split file)",
+        ));
     }
     outside.report(&mut ds);
     Ok(ds)

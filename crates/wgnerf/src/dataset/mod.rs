@@ -116,22 +116,43 @@ pub struct Image {
 }
 
 impl Image {
-    /// Linear RGB over a white background (what scores compare with), as f64 for metrics.
-    pub fn on_white(&self) -> Vec<[f64; 3]> {
-        self.rgba.chunks(4).map(|p| white_background([p[0], p[1], p[2], p[3]])).collect()
+    /// Linear RGB over the grey level `background` (scores compare a render with its image on
+    /// the background it was rendered on), as f64 for metrics.
+    pub fn on_background(&self, background: f32) -> Vec<[f64; 3]> {
+        let bg = background as f64;
+        self.rgba
+            .chunks(4)
+            .map(|p| {
+                let a = p[3] as f64 / 255.0;
+                [0, 1, 2].map(|c| p[c] as f64 / 255.0 * a + (1.0 - a) * bg)
+            })
+            .collect()
+    }
+
+    /// The image resized to `width` x `height` (bilinear).
+    pub fn resized(&self, width: u32, height: u32) -> Image {
+        let buf = image::RgbaImage::from_raw(self.width, self.height, self.rgba.clone())
+            .expect("an image holds width x height RGBA pixels");
+        let out = image::imageops::resize(&buf, width, height, image::imageops::FilterType::Triangle);
+        Image { width, height, rgba: out.into_raw() }
+    }
+
+    /// Whether any pixel is not opaque: only such images can be trained on a random
+    /// background (an opaque image's own background is part of what it shows).
+    pub fn has_alpha(&self) -> bool {
+        has_alpha(&self.rgba)
     }
 }
 
-/// RGBA8 over a white background, as scores read it.
-fn white_background(rgba: [u8; 4]) -> [f64; 3] {
-    let a = rgba[3] as f64 / 255.0;
-    [0, 1, 2].map(|c| rgba[c] as f64 / 255.0 * a + (1.0 - a))
+/// Whether any RGBA8 pixel of `rgba` is not opaque.
+pub fn has_alpha(rgba: &[u8]) -> bool {
+    rgba.chunks(4).any(|p| p[3] < 255)
 }
 
 /// A posed view: a camera and, unless it is a pose to render only, its image.
 #[derive(Clone, Debug)]
 pub struct View {
-    /// The image or pose file stem (`1_val_0007`, `r_7`); unique within a dataset.
+    /// The image or pose file stem (`1_val_0007`, `r_7`); unique within its split.
     pub name: String,
     /// Where it was seen from.
     pub camera: Camera,
@@ -290,6 +311,14 @@ impl Dataset {
         }
     }
 
+    /// Refuses a dataset without training views (one loaded to render a split may have none).
+    pub fn require_training(&self) -> Result<()> {
+        if self.train.is_empty() {
+            return Err(Error::dataset(&self.source, "the training split is empty"));
+        }
+        Ok(())
+    }
+
     /// Training cameras and images, as `Trainer::new` takes them.
     pub fn training_views(&self) -> (Vec<Camera>, Vec<&[u8]>) {
         let cams = self.train.iter().map(|v| v.camera.clone()).collect();
@@ -348,8 +377,9 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
         Format::Ngp => ngp::load(root, opts)?,
         Format::Colmap => colmap::load(root, opts)?,
     };
-    if ds.train.is_empty() {
-        return Err(Error::dataset(root, "the training split is empty"));
+    // Training needs training views ([`Dataset::require_training`]); rendering a split only it.
+    if ds.train.is_empty() && ds.val.is_empty() && ds.test.is_empty() {
+        return Err(Error::dataset(root, "holds no views"));
     }
     one_size(&mut ds);
     Ok(ds)
@@ -363,8 +393,8 @@ fn formats_at(root: &Path) -> Vec<(Format, String)> {
     }
     if root.join("transforms.json").is_file() {
         found.push((Format::Ngp, "transforms.json".into()));
-    } else if root.join("transforms_train.json").is_file() {
-        found.push((Format::Blender, "transforms_train.json".into()));
+    } else if let Some(f) = blender::SPLIT_FILES.iter().find(|f| root.join(f).is_file()) {
+        found.push((Format::Blender, f.to_string()));
     }
     if let Some(layout) = colmap::Layout::find(root) {
         found.push((Format::Colmap, layout.describe(root)));
@@ -507,7 +537,46 @@ fn check_pose(path: &Path, m: &[f64]) -> Result<DMat4> {
     if mat.determinant().abs() < 1e-9 {
         return Err(Error::bad_file(path, "pose matrix is singular"));
     }
-    Ok(mat)
+    rigid(path, mat)
+}
+
+/// How far a pose's rotation part may be from orthonormal (max |RᵀR − I|) and still be
+/// taken (orthonormalised): exports round to 6-7 digits, a scaled or sheared one is off by far
+/// more.
+const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
+
+/// `m` as a rigid camera-to-world transform: its last row `0 0 0 1`, its rotation part
+/// orthonormal within `ORTHONORMAL_TOLERANCE` (then made exactly so) and not a reflection.
+fn rigid(path: &Path, m: DMat4) -> Result<DMat4> {
+    if (m.row(3) - DVec4::W).abs().max_element() > 1e-9 {
+        let r = m.row(3);
+        return Err(Error::bad_file(
+            path,
+            format!(
+                "pose's last row is {} {} {} {}, not 0 0 0 1: a projective matrix, not a camera",
+                r.x, r.y, r.z, r.w
+            ),
+        ));
+    }
+    let r = glam::DMat3::from_mat4(m);
+    let off = (r.transpose() * r - glam::DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    if off > ORTHONORMAL_TOLERANCE {
+        return Err(Error::bad_file(
+            path,
+            format!("pose's rotation part is not orthonormal (|RᵀR − I| = {off:.3e}): scaled or sheared"),
+        ));
+    }
+    if r.determinant() < 0.0 {
+        return Err(Error::bad_file(path, "pose's rotation part is a reflection (determinant −1)"));
+    }
+    // Gram-Schmidt: the nearest orthonormal frame to a nearly orthonormal one.
+    let x = r.x_axis.normalize();
+    let y = (r.y_axis - x * x.dot(r.y_axis)).normalize();
+    let z = x.cross(y);
+    Ok(DMat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), m.w_axis))
 }
 
 fn check_intrinsic(path: &Path, what: &str, v: f64) -> Result<f64> {
@@ -669,10 +738,7 @@ fn one_size(ds: &mut Dataset) {
         resized += 1;
         v.camera = v.camera.resized(w, h);
         if let Some(img) = &mut v.image {
-            let buf = image::RgbaImage::from_raw(img.width, img.height, std::mem::take(&mut img.rgba))
-                .expect("an image holds width x height RGBA pixels");
-            let out = image::imageops::resize(&buf, w, h, image::imageops::FilterType::Triangle);
-            *img = Image { width: w, height: h, rgba: out.into_raw() };
+            *img = img.resized(w, h);
         }
     }
     if resized > 0 {

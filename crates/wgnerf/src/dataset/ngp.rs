@@ -241,6 +241,8 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
             let path = root.join(file);
             if path.exists() {
                 let t = read_transforms(&path)?;
+                // Names are unique within a split (the Blender layout's r_0 is in each).
+                let mut names = Names::default();
                 for v in views(root, &path, &t, split, &mut size, &mut names, &mut outside)? {
                     ds.push(split, v);
                 }
