@@ -126,7 +126,7 @@ fn opencv(c: &Camera, d: &Distortion) -> [f64; 8] {
 }
 
 /// A COLMAP model of `cams` (one OPENCV camera each, distortion `d`) in `sparse` (text or
-/// binary), the images (`images[i]`) in `image_dir`.
+/// binary), the images (`images[i]`) in `image_dir`, the sparse points `points()`.
 pub fn colmap(
     sparse: &Path,
     image_dir: &Path,
@@ -135,12 +135,24 @@ pub fn colmap(
     images: &[image::RgbaImage],
     binary: bool,
 ) {
+    colmap_with_points(sparse, image_dir, cams, d, images, &points(), binary);
+}
+
+/// `colmap` with the sparse points `pts`.
+pub fn colmap_with_points(
+    sparse: &Path,
+    image_dir: &Path,
+    cams: &[Camera],
+    d: &Distortion,
+    images: &[image::RgbaImage],
+    pts: &[DVec3],
+    binary: bool,
+) {
     std::fs::create_dir_all(sparse).unwrap();
     std::fs::create_dir_all(image_dir).unwrap();
     for (i, img) in images.iter().enumerate() {
         img.save(image_dir.join(format!("{i:04}.png"))).unwrap();
     }
-    let pts = points();
     if binary {
         let mut b = (cams.len() as u64).to_le_bytes().to_vec();
         for (i, c) in cams.iter().enumerate() {

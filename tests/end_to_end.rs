@@ -1,6 +1,7 @@
 //! Training the built-in scene through the library's loop: the default model (ngp) reaches a
 //! held-out PSNR in a budget sized for CI on slow CPU rasterizers, checkpointing at every
-//! evaluation; the seed model's default run (300 steps, 25 dB) is kept as an ignored test.
+//! evaluation; its RGB-only and COLMAP copies train as well as the RGBA original; the seed
+//! model's default run (300 steps, 25 dB) is kept as an ignored test.
 
 use std::sync::Arc;
 
@@ -9,6 +10,11 @@ use wgnerf::ngp::trainer::NgpLearner;
 use wgnerf::scene::{self, SceneViews};
 use wgnerf::trainer::{SeedLearner, TrainState};
 use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
+
+// The loaders' tests use the rest of the fixtures.
+#[allow(dead_code)]
+#[path = "dataset_fixtures.rs"]
+mod fixtures;
 
 #[derive(Default)]
 struct Record {
@@ -96,4 +102,92 @@ fn seed_builtin_run_reaches_25_db_held_out() {
     assert_eq!(record.checkpoints, [100, 200, 300]);
     assert_eq!(record.evaluated.iter().map(|e| e.0).collect::<Vec<_>>(), [100, 200, 300]);
     assert!(val >= 25.0, "held-out PSNR {val:.2} dB < 25 dB");
+}
+
+/// Held-out PSNR of the ngp model after 160 steps on `data` (as the test above, shorter).
+fn ngp_psnr(data: &wgnerf::Dataset) -> f64 {
+    let (cams, imgs) = data.training_views();
+    let mut config = scene::ngp_config();
+    config.samples_per_step = 8192;
+    config.occupancy_res = 32;
+    config.fit_to(data).unwrap();
+    let state = wgnerf::model::ModelConfig::Ngp(config.clone()).initial_state().unwrap();
+    let mut learner = NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap();
+    let schedule = wgnerf_tests::with!(Schedule::default(), steps = 160, log_every = 40, final_eval = true);
+    let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut training::Quiet).unwrap();
+    summary.val_psnr.expect("held-out views have images")
+}
+
+/// Real captures have no alpha: the built-in scene composited on white (RGB only), and that
+/// written out as a COLMAP model (text and binary, PINHOLE-equivalent cameras, sparse points
+/// in the scene box, every 15th view held out so that the held-out views are the original's),
+/// train far from fog, and COLMAP's normalisation and box cost nothing. Before opaque images
+/// trained on the constant background, an RGB copy trained to fog: a random background per
+/// ray behind targets that keep their white.
+#[test]
+fn opaque_and_colmap_copies_train_like_the_original() {
+    use glam::DVec3;
+    let rgba = scene::builtin(wgnerf_tests::with!(
+        SceneViews::default(),
+        width = 48,
+        height = 48,
+        train = 30,
+        val = 3,
+        test = 0
+    ));
+    let on_white = |v: &wgnerf::View| {
+        let img = v.image.as_ref().unwrap();
+        let px = img.on_background(1.0);
+        let rgba =
+            px.iter().flat_map(|p| p.map(|c| (c * 255.0).round() as u8).into_iter().chain([255])).collect();
+        wgnerf::View { image: Some(wgnerf::Image { rgba, ..img.clone() }), ..v.clone() }
+    };
+    let mut rgb = rgba.clone();
+    rgb.train = rgba.train.iter().map(on_white).collect();
+    rgb.val = rgba.val.iter().map(on_white).collect();
+    assert!(rgba.train.iter().any(|v| v.image.as_ref().unwrap().has_alpha()));
+    assert!(!rgb.train.iter().any(|v| v.image.as_ref().unwrap().has_alpha()));
+    // Held out at 0, 15 and 30 of the name order.
+    let mut order = Vec::new();
+    let (mut val, mut train) = (rgb.val.iter(), rgb.train.iter());
+    for i in 0..rgb.train.len() + rgb.val.len() {
+        order.push(if i % 15 == 0 { val.next() } else { train.next() }.unwrap());
+    }
+    let cams: Vec<_> = order.iter().map(|v| v.camera.clone()).collect();
+    let images: Vec<_> = order
+        .iter()
+        .map(|v| {
+            let img = v.image.as_ref().unwrap();
+            image::RgbaImage::from_raw(img.width, img.height, img.rgba.clone()).unwrap()
+        })
+        .collect();
+    let mut r = wgnerf_tests::rng("colmap points");
+    let points: Vec<DVec3> =
+        (0..300).map(|_| DVec3::new(r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0))).collect();
+    let mut opts = wgnerf::dataset::LoadOptions::default();
+    opts.holdout_every = 15;
+    let mut colmap = Vec::new();
+    for binary in [false, true] {
+        let d = wgnerf_tests::scratch!(if binary { "capture-colmap-bin" } else { "capture-colmap-txt" });
+        let (sparse, dir) = (d.join("sparse/0"), d.join("images"));
+        let none = wgnerf::dataset::undistort::Distortion::default();
+        fixtures::colmap_with_points(&sparse, &dir, &cams, &none, &images, &points, binary);
+        let ds = wgnerf::dataset::load_with(&d, Some(wgnerf::dataset::Format::Colmap), &opts).unwrap();
+        let names: Vec<&str> = ds.val.iter().map(|v| v.name.as_str()).collect();
+        assert_eq!(names, ["0000", "0015", "0030"]);
+        colmap.push(ngp_psnr(&ds));
+    }
+    let (a, b) = (ngp_psnr(&rgba), ngp_psnr(&rgb));
+    eprintln!(
+        "held-out PSNR: RGBA {a:.2} dB, RGB {b:.2} dB, COLMAP text {:.2} dB, binary {:.2} dB",
+        colmap[0], colmap[1]
+    );
+    // Measured (seeds 0, 1, 2): RGBA 24.2, 25.0, 22.6 dB; RGB 18.8, 21.7, 20.8 dB, as the RGBA
+    // original trained on a constant background (18.8, 21.6, 20.7): what a random background
+    // adds in 160 steps here, which opaque images cannot have. COLMAP: 23.2-23.9 dB.
+    assert!(a >= 20.0, "the RGBA original reached only {a:.2} dB");
+    assert!(b >= 17.0 && b >= a - 6.0, "RGB {b:.2} dB against RGBA {a:.2} dB");
+    for c in colmap {
+        assert!(c >= b - 1.0, "COLMAP {c:.2} dB against RGB {b:.2} dB");
+    }
 }

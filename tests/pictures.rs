@@ -14,15 +14,16 @@ fn random_view(w: u32, h: u32) -> RenderedView {
         rgb: (0..n).map(|_| [f(-0.1, 1.1), f(-0.1, 1.1), f(-0.1, 1.1)]).collect(),
         opacity: (0..n).map(|_| f(0.0, 1.0)).collect(),
         depth: (0..n).map(|_| f(0.0, 6.0)).collect(),
+        background: 0.8,
     }
 }
 
 #[test]
 fn exr_holds_premultiplied_colour_opacity_and_depth() {
     let view = random_view(7, 5);
-    let background = 0.8;
+    let background = view.background;
     let path = scratch!("exr").join("view.exr");
-    picture::save_exr(&view, background, &path).unwrap();
+    picture::save_exr(&view, &path).unwrap();
     let image = exr::prelude::read_first_flat_layer_from_file(&path).unwrap();
     let layer = &image.layer_data;
     assert_eq!((layer.size.x(), layer.size.y()), (7, 5));

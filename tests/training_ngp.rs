@@ -9,9 +9,11 @@ use wgnerf::checkpoint::{Checkpoint, OccupancyState};
 use wgnerf::cpu::ngp_step::{occupancy_update, train_rays, train_step, Kink, NgpStep};
 use wgnerf::cpu::occupancy::{bits as occupancy_bits, threshold};
 use wgnerf::cpu::step::State;
+use wgnerf::dataset::has_alpha;
 use wgnerf::estimator::{visible_cells, SceneCube, UPDATE_EVERY};
 use wgnerf::gpu::GpuContext;
 use wgnerf::kernels::hash_grid::HashGridConfig;
+use wgnerf::kernels::volume::Background;
 use wgnerf::model::{Model, ModelConfig, RenderOptions};
 use wgnerf::ngp::field::FieldLayout;
 use wgnerf::ngp::trainer::NgpLearner;
@@ -164,10 +166,20 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
         1e-2,
     );
     let capacity = learner.capacity();
+    let background = config.training_background(refs.iter().any(|i| has_alpha(i)));
     let reference = |flipped: &[Kink]| {
         let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
-        let want =
-            train_step(config, &field, &gpu_rays, &targets, &occ_after.bits, capacity, flipped, &mut cpu);
+        let want = train_step(
+            config,
+            &field,
+            &gpu_rays,
+            &targets,
+            background,
+            &occ_after.bits,
+            capacity,
+            flipped,
+            &mut cpu,
+        );
         (want.unwrap(), cpu)
     };
     let (mut want, mut cpu) = reference(&[]);
@@ -220,9 +232,18 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
         // The prior weighs in: without it the reference's gradient is far from the GPU's.
         let plain = wgnerf_tests::with!(config.clone(), sparsity_loss = 0.0);
         let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
-        let without =
-            train_step(&plain, &field, &gpu_rays, &targets, &occ_after.bits, capacity, &[], &mut cpu)
-                .unwrap();
+        let without = train_step(
+            &plain,
+            &field,
+            &gpu_rays,
+            &targets,
+            background,
+            &occ_after.bits,
+            capacity,
+            &[],
+            &mut cpu,
+        )
+        .unwrap();
         let err = worst(&without);
         assert!(err > 1e-2, "the sparsity prior changed the gradient by only {err:e}");
     }
@@ -279,6 +300,14 @@ fn ngp_step_matches_reference() {
     let sparse = wgnerf_tests::with!(config.clone(), sparsity_loss = 0.5);
     check_a_step(w, &sparse, plain());
     check_a_step(w, &sparse, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
+    // Opaque images train on the constant background, random background or not.
+    let opaque: Vec<Vec<u8>> =
+        imgs.iter().map(|i| i.chunks(4).flat_map(|p| [p[0], p[1], p[2], 255]).collect()).collect();
+    let opaque_refs: Vec<&[u8]> = opaque.iter().map(|v| v.as_slice()).collect();
+    assert!(config.random_background);
+    assert_eq!(config.training_background(false), Background::Constant([config.background; 3]));
+    let grey = wgnerf_tests::with!(config.clone(), background = 0.25);
+    check_a_step(Warm { refs: &opaque_refs, ..w }, &grey, plain());
 }
 
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod export;
 pub mod render;
 pub mod run_folder;
+pub mod signals;
 pub mod train;
 
 use std::path::PathBuf;
@@ -121,9 +122,26 @@ pub fn exit_with(result: Result<ExitCode>) -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", one_line(&e.to_string()));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The most characters of an error line: parsers quote whole values and snippets.
+const MAX_ERROR: usize = 400;
+
+/// `message` on one line (parsers' multi-line snippets folded) of at most `MAX_ERROR`
+/// characters.
+pub fn one_line(message: &str) -> String {
+    clip(&message.split_whitespace().collect::<Vec<_>>().join(" "), MAX_ERROR)
+}
+
+/// At most `max` characters of `s`, marked where cut.
+pub fn clip(s: &str, max: usize) -> String {
+    match s.char_indices().nth(max) {
+        Some((i, _)) => format!("{}... (cut)", &s[..i]),
+        None => s.to_string(),
     }
 }
 

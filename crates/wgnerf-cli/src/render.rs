@@ -110,6 +110,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
+    let signals = crate::signals::Signals::install("the views written so far are kept")?;
     let file = if args.checkpoint.is_dir() {
         RunFolder { dir: args.checkpoint.clone() }.checkpoint_or_explain()?
     } else {
@@ -137,9 +138,10 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let progress = Progress::new(&poses);
     let mut rows = Vec::new();
     for (i, pose) in poses.iter().enumerate() {
+        signals.exit_if_received();
         let t0 = Instant::now();
         let rendered = model.render(&pose.camera, &mut |done, _| progress.within(i, &pose.name, done))?;
-        write_outputs(&args.out, pose, &rendered, near, far, args.exr.then_some(model.background()))?;
+        write_outputs(&args.out, pose, &rendered, near, far, args.exr)?;
         let (psnr, ssim) = score(&rendered, pose)?;
         let seconds = t0.elapsed().as_secs_f64();
         progress.finished(i, &pose.name, seconds);
@@ -348,13 +350,6 @@ impl Model {
         Ok(Model { model, adapter: ctx.adapter.to_string() })
     }
 
-    fn background(&self) -> f32 {
-        match &self.model.config {
-            ModelConfig::Seed(c) => c.background,
-            ModelConfig::Ngp(c) => c.background,
-        }
-    }
-
     fn render(&self, cam: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
         self.model.render_with_progress(cam, progress)
     }
@@ -421,16 +416,16 @@ fn clock(s: f64) -> String {
 // ---- Outputs ------------------------------------------------------------------------------
 
 /// A view's pictures: colour, turbo depth, raw 16-bit depth and its range, the comparison with
-/// ground truth, and the EXR when `exr_background` is given.
+/// ground truth, and the EXR when `exr` is set.
 pub fn write_outputs(
     out: &Path,
     pose: &Pose,
     view: &RenderedView,
     near: f32,
     far: f32,
-    exr_background: Option<f32>,
+    exr: bool,
 ) -> Result<()> {
-    let [png, depth, depth16, compare, depth_json, exr] = output_files(&pose.name).map(|f| out.join(f));
+    let [png, depth, depth16, compare, depth_json, exr_file] = output_files(&pose.name).map(|f| out.join(f));
     picture::save(&picture::rgb_image(view), &png)?;
     picture::save(&picture::depth_image(view, near, far), &depth)?;
     picture::save(&picture::depth16_image(view, near, far), &depth16)?;
@@ -447,8 +442,8 @@ pub fn write_outputs(
     if let Some(truth) = &pose.truth {
         picture::save(&picture::compare_image(view, truth)?, &compare)?;
     }
-    if let Some(background) = exr_background {
-        picture::save_exr(view, background, &exr)?;
+    if exr {
+        picture::save_exr(view, &exr_file)?;
     }
     Ok(())
 }
@@ -456,7 +451,7 @@ pub fn write_outputs(
 /// PSNR and SSIM against the pose's ground truth, where it has one.
 fn score(view: &RenderedView, pose: &Pose) -> Result<(Option<f64>, Option<f64>)> {
     let Some(truth) = &pose.truth else { return Ok((None, None)) };
-    let target = truth.on_white();
+    let target = truth.on_background(view.background);
     let psnr = metrics::psnr(metrics::mse(&view.rgb, &target));
     let small = view.width < metrics::SSIM_WINDOW || view.height < metrics::SSIM_WINDOW;
     let ssim = if small { None } else { Some(metrics::ssim(&view.rgb, &target, view.width, view.height)?) };

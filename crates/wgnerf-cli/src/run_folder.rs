@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use wgnerf::checkpoint::{self, Checkpoint};
+use wgnerf::io::{read_regular_to_string, MAX_TEXT};
 use wgnerf::model::ModelConfig;
 use wgnerf::{picture, Error, Result};
 
@@ -40,6 +41,8 @@ pub struct RunSchedule {
 pub const LOCK: &str = "train.lock";
 /// The manifest's name: one file name a line, each written before the file itself.
 pub const MANIFEST: &str = ".wgnerf-run";
+/// The most bytes of the lock, the manifest or config.json that are read (each is a few KiB).
+const SMALL_FILE: u64 = 1 << 20;
 
 /// Whether `name` is one a run writes (so a foreign file of that name would be overwritten).
 pub fn is_run_file_name(name: &str) -> bool {
@@ -108,7 +111,7 @@ impl RunFolder {
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
                 Err(e) => return Err(Error::io(&path, e)),
             }
-            let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+            let text = read_regular_to_string(&path, SMALL_FILE, "lock file")?;
             let pid: u32 = text.trim().parse().map_err(|_| {
                 Error::bad_file(&path, "holds no process id: remove it if no train works on this folder")
             })?;
@@ -127,11 +130,11 @@ impl RunFolder {
     /// The files this folder's run wrote, from its manifest.
     pub fn own_files(&self) -> Result<Vec<String>> {
         let path = self.path(MANIFEST);
-        match std::fs::read_to_string(&path) {
-            Ok(text) => Ok(text.lines().filter(|l| !l.is_empty()).map(String::from).collect()),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
-            Err(e) => Err(Error::io(&path, e)),
+        if std::fs::symlink_metadata(&path).is_err() {
+            return Ok(Vec::new());
         }
+        let text = read_regular_to_string(&path, SMALL_FILE, "run manifest")?;
+        Ok(text.lines().filter(|l| !l.is_empty()).map(String::from).collect())
     }
 
     /// The path of run file `name`, listed in the manifest before anything writes it.
@@ -185,7 +188,7 @@ impl RunFolder {
 
     pub fn read_config(dir: &Path) -> Result<RunConfig> {
         let path = dir.join("config.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let text = read_regular_to_string(&path, SMALL_FILE, "run config")?;
         serde_json::from_str(&text).map_err(|e| Error::bad_file(&path, format!("malformed run config: {e}")))
     }
 
@@ -230,7 +233,7 @@ impl RunFolder {
         if !path.exists() {
             return Ok(Vec::new());
         }
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let text = read_regular_to_string(&path, MAX_TEXT, "training log")?;
         Ok(text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect())
     }
 

@@ -7,14 +7,11 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
 use clap::{Args, Parser};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
-use signal_hook::consts::{SIGINT, SIGTERM};
 use wgnerf::checkpoint::Checkpoint;
 use wgnerf::config::TrainConfig;
 use wgnerf::dataset::Format;
@@ -26,7 +23,8 @@ use wgnerf::training::{self, EvalEvent, Learner, LogEvent, Observer, Schedule};
 use wgnerf::{picture, Error, Result};
 
 use crate::run_folder::{is_run_file_name, RunConfig, RunFolder, RunSchedule};
-use crate::{progress_bar, write_json, DataArgs, DataSource, GpuArgs};
+use crate::signals::{self, Signals};
+use crate::{clip, progress_bar, write_json, DataArgs, DataSource, GpuArgs};
 
 #[derive(Parser, Debug, Clone, Default)]
 #[command(name = "train", version, about = "Train a NeRF with WGSL compute shaders (wgpu).")]
@@ -142,6 +140,10 @@ pub struct Settings {
     /// ngp: the photometric loss, l2 or huber [l2].
     #[arg(long, value_parser = ["l2", "huber"])]
     pub loss: Option<String>,
+    /// ngp: train on a random background colour per ray where the training images have
+    /// alpha (opaque images always train on --background) [true].
+    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+    pub random_background: Option<bool>,
     /// ngp: L2 weight decay of the MLP weights [1e-6].
     #[arg(long, allow_negative_numbers = true)]
     pub weight_decay: Option<f64>,
@@ -236,6 +238,7 @@ const SETTINGS: &[(&str, &str, OnResume, For)] = &[
     ("distortion_loss", "/model/distortion_loss", OnResume::Keep, For::Ngp),
     ("sparsity_loss", "/model/sparsity_loss", OnResume::Keep, For::Ngp),
     ("loss", "/model/loss", OnResume::Keep, For::Ngp),
+    ("random_background", "/model/random_background", OnResume::Keep, For::Ngp),
     ("weight_decay", "/model/weight_decay", OnResume::Keep, For::Ngp),
     ("batch_rays", "/model/batch_rays", OnResume::Keep, For::Seed),
     ("samples", "/model/samples", OnResume::Keep, For::Seed),
@@ -354,6 +357,7 @@ impl Settings {
     fn from_table(mut table: Map<String, Value>, origin: &str) -> Result<Self> {
         if table.get("model").is_some_and(Value::is_object) {
             let run = Value::Object(table);
+            refuse_unapplied(&run, origin)?;
             table = SETTINGS
                 .iter()
                 .filter_map(|(key, ptr, _, _)| Some((key.to_string(), run.pointer(ptr)?.clone())))
@@ -371,7 +375,7 @@ impl Settings {
 
     /// A --config file (TOML or JSON, by its extension).
     fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = wgnerf::io::read_regular_to_string(path, 1 << 20, "--config file")?;
         let origin = format!("{}: ", path.display());
         let mut s = match path.extension().and_then(|e| e.to_str()) {
             Some("json") => {
@@ -401,6 +405,46 @@ impl Settings {
             .find(|p| p.0 == name)
             .ok_or_else(|| Error::config(format!("--preset {name}: unknown")))?;
         Self::from_toml(text, &format!("--preset {name}: "))
+    }
+}
+
+/// Refuses a run's config.json whose model holds a value that no setting applies and that
+/// differs from a new run's default: read and silently dropped, it would train another model
+/// than the file says. The scene cube is the data's, not a setting.
+fn refuse_unapplied(run: &Value, origin: &str) -> Result<()> {
+    let name = run.pointer("/model/model").and_then(Value::as_str).unwrap_or("ngp");
+    let default = match name {
+        "seed" => ModelConfig::Seed(TrainConfig::default()),
+        _ => ModelConfig::Ngp(NgpConfig::default()),
+    };
+    let default = serde_json::to_value(default).map_err(|e| Error::config(e.to_string()))?;
+    let mut leaves = Vec::new();
+    leaf_pointers(&run["model"], "/model".into(), &mut leaves);
+    for ptr in leaves {
+        let applied = ptr == "/model/cube"
+            || ptr.starts_with("/model/cube/")
+            || SETTINGS.iter().any(|s| ptr == s.1 || ptr.starts_with(&format!("{}/", s.1)));
+        let value = run.pointer(&ptr);
+        if !applied && value != default.pointer(&ptr) {
+            return Err(Error::config(format!(
+                "{origin}{ptr} = {} is not a setting train applies (its default is {}); remove it",
+                clip(&shown(value), 60),
+                clip(&shown(default.pointer(&ptr)), 60)
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The JSON pointers of `v`'s leaves (objects walked, arrays and scalars as leaves).
+fn leaf_pointers(v: &Value, at: String, out: &mut Vec<String>) {
+    match v {
+        Value::Object(m) => {
+            for (k, v) in m {
+                leaf_pointers(v, format!("{at}/{k}"), out);
+            }
+        }
+        _ => out.push(at),
     }
 }
 
@@ -478,43 +522,6 @@ impl Outcome {
             Outcome::Finished => ExitCode::SUCCESS,
             Outcome::Stopped(sig) => ExitCode::from((128 + sig) as u8),
         }
-    }
-}
-
-/// SIGINT and SIGTERM ask the loop to stop after the current step; a second one ends the
-/// process at once (the checkpoint is written atomically; the lock is taken over next time).
-struct Signals {
-    which: Arc<AtomicUsize>,
-}
-
-impl Signals {
-    fn install() -> Result<Self> {
-        let stopping = Arc::new(AtomicBool::new(false));
-        let which = Arc::new(AtomicUsize::new(0));
-        for sig in [SIGINT, SIGTERM] {
-            let err = |e: std::io::Error| Error::config(format!("cannot handle signal {sig}: {e}"));
-            // The order matters: the shutdown checks the flag before this signal sets it.
-            signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stopping.clone())
-                .map_err(err)?;
-            signal_hook::flag::register(sig, stopping.clone()).map_err(err)?;
-            signal_hook::flag::register_usize(sig, which.clone(), sig as usize).map_err(err)?;
-        }
-        Ok(Signals { which })
-    }
-
-    fn received(&self) -> Option<i32> {
-        match self.which.load(Ordering::SeqCst) {
-            0 => None,
-            s => Some(s as i32),
-        }
-    }
-}
-
-fn signal_name(sig: i32) -> &'static str {
-    if sig == SIGTERM {
-        "SIGTERM"
-    } else {
-        "SIGINT"
     }
 }
 
@@ -640,7 +647,7 @@ impl Observer for RunObserver<'_> {
         let depth = picture::depth_image(e.rendered, self.near_far.0, self.near_far.1);
         let mut panels = vec![pred];
         if let Some(img) = &e.view.image {
-            panels.push(picture::target_image(img));
+            panels.push(picture::target_image(img, e.rendered.background));
         }
         panels.push(depth);
         let refs: Vec<&picture::Rgb> = panels.iter().collect();
@@ -679,6 +686,7 @@ impl TrainArgs {
             data.holdout_every = n as u32;
         }
         let dataset = data.load()?;
+        dataset.require_training()?;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
         let (mut model, s) = defaults(kind, data.is_builtin(), ctx);
         match &mut model {
@@ -820,6 +828,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     if args.gpu.handle_list() {
         return Ok(Outcome::Finished);
     }
+    let signals = Signals::install("the run folder keeps its last checkpoint; continue with --resume")?;
     args.settings.check("")?;
     let file = args.config.as_deref().map(Settings::read).transpose()?;
     let preset = args.preset.as_deref().map(Settings::preset).transpose()?;
@@ -831,11 +840,11 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
 
     let run = RunFolder::create(&args.out)?;
     let _lock = run.lock()?;
-    let signals = Signals::install()?;
     let ctx = args.gpu.open()?;
     let (run_config, resumed, dataset) = if args.resume {
         let (rc, ck) = args.resumed_run(&run, &given, data)?;
         let dataset = rc.data.load()?;
+        dataset.require_training()?;
         (rc, Some(ck), dataset)
     } else {
         check_new_run_folder(&run, args.overwrite)?;
@@ -872,7 +881,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         }
     };
     if let Some(sig) = signals.received() {
-        eprintln!("{} before training started: {} is as it was", signal_name(sig), run.dir.display());
+        eprintln!("{} before training started: {} is as it was", signals::name(sig), run.dir.display());
         return Ok(Outcome::Stopped(sig));
     }
     // The folder changes only once the run has all it needs: a failed start leaves it as it was.
@@ -924,7 +933,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         bar.finish_and_clear();
         println!(
             "{} at step {}: checkpointed; continue with --resume --out {}",
-            signal_name(sig),
+            signals::name(sig),
             learner.step_count(),
             run.dir.display()
         );
@@ -938,18 +947,29 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         ));
     }
     let held_out: Vec<_> = dataset.val.iter().filter(|v| v.image.is_some()).cloned().collect();
-    let val_views = if args.no_final_eval || held_out.is_empty() {
-        Vec::new()
+    let (eval_scale, val_views) = if args.no_final_eval || held_out.is_empty() {
+        (None, Vec::new())
     } else {
-        bar.set_message(format!("final evaluation: 0/{} held-out views", held_out.len()));
         let hidden = bar.is_hidden();
-        training::evaluate_views(learner.as_mut(), &held_out, &mut |done, total| {
-            let msg = format!("final evaluation: {done}/{total} held-out views");
+        let say = |msg: String| {
             if hidden {
                 eprintln!("{msg}");
             }
             bar.set_message(msg);
-        })?
+        };
+        say(format!("final evaluation: scoring {} held-out views", held_out.len()));
+        let (scale, scores) =
+            training::final_evaluation(learner.as_mut(), &held_out, s.max_seconds, &mut |done, total| {
+                signals.exit_if_received();
+                say(format!("final evaluation: {done}/{total} held-out views"));
+            })?;
+        if scale < 1.0 {
+            observer.say(format!(
+                "final evaluation at {scale} of each side, to stay within {:.0}% of --max-seconds",
+                training::FINAL_EVAL_SHARE * 100.0
+            ));
+        }
+        (Some(scale), scores)
     };
     bar.finish_and_clear();
     let val_psnr =
@@ -966,6 +986,9 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
             "wall_seconds": observer.wall(),
             "timed_out": timed_out,
             "val_views": val_views.iter().map(|(n, p)| json!([n, score_json(*p)])).collect::<Vec<_>>(),
+            "eval_scale": eval_scale,
+            "scored_on": "each held-out image composited on the render's background",
+            "background": run_config.model.background(),
             "adapter": ctx.adapter,
             "command": std::env::args_os().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>(),
         }),

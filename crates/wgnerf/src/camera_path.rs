@@ -130,7 +130,7 @@ const FLIP_YZ: DMat4 = DMat4::from_cols(DVec4::X, DVec4::NEG_Y, DVec4::NEG_Z, DV
 /// Reads a nerfstudio camera path as cameras (OpenCV axes, principal point at the centre,
 /// square pixels: focal `0.5 H / tan(fov / 2)`, as nerfstudio renders it).
 pub fn read_camera_path(path: &Path) -> Result<Vec<Camera>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_regular_to_string(path, crate::io::MAX_TEXT, "camera path")?;
     let file: CameraPathFile =
         serde_json::from_str(&text).map_err(|e| Error::bad_file(path, format!("not a camera path: {e}")))?;
     cameras_of(&file).map_err(|reason| Error::bad_file(path, reason))

@@ -90,6 +90,14 @@ impl ModelConfig {
             ModelConfig::Ngp(_) => "ngp",
         }
     }
+
+    /// The grey level renders and scores composite on.
+    pub fn background(&self) -> f32 {
+        match self {
+            ModelConfig::Seed(c) => c.background,
+            ModelConfig::Ngp(c) => c.background,
+        }
+    }
 }
 
 /// Rendering options a caller may change from the training configuration's (`None`: the

@@ -76,7 +76,7 @@ pub fn compare_image(view: &RenderedView, truth: &Image) -> Result<Rgb> {
             view.width, view.height, truth.width, truth.height
         )));
     }
-    let target = truth.on_white();
+    let target = truth.on_background(view.background);
     let error = Rgb::from_fn(view.width, view.height, |x, y| {
         let i = (y * view.width + x) as usize;
         let p = view.rgb[i];
@@ -86,12 +86,12 @@ pub fn compare_image(view: &RenderedView, truth: &Image) -> Result<Rgb> {
         let c = colorous::INFERNO.eval_continuous(t);
         image::Rgb([c.r, c.g, c.b])
     });
-    Ok(side_by_side(&[&target_image(truth), &rgb_image(view), &error]))
+    Ok(side_by_side(&[&target_image(truth, view.background), &rgb_image(view), &error]))
 }
 
-/// A ground-truth image over white.
-pub fn target_image(img: &Image) -> Rgb {
-    let px = img.on_white();
+/// A ground-truth image over the grey level `background`.
+pub fn target_image(img: &Image, background: f32) -> Rgb {
+    let px = img.on_background(background);
     Rgb::from_fn(img.width, img.height, |x, y| {
         let c = px[(y * img.width + x) as usize];
         image::Rgb(c.map(|v| to_u8(v as f32)))
@@ -123,16 +123,16 @@ pub fn enlarge(img: &Rgb, min_height: u32) -> Rgb {
 
 /// Without the `exr` feature: OpenEXR output is refused with an error saying so.
 #[cfg(not(feature = "exr"))]
-pub fn save_exr(_view: &RenderedView, _background: f32, path: &Path) -> Result<()> {
+pub fn save_exr(_view: &RenderedView, path: &Path) -> Result<()> {
     Err(Error::bad_file(path, "OpenEXR output needs wgnerf built with its `exr` feature"))
 }
 
 /// Writes `view` as a 32-bit float OpenEXR file for compositing tools: R, G, B linear and
-/// premultiplied (the colour over black: `background` taken back out), A the accumulated
+/// premultiplied (the colour over black: the view's background taken back out), A the accumulated
 /// opacity, Z the depth of what the ray hit (`sum w_i t_i / A`; 0 where A < 1e-3). Needs the
 /// `exr` feature (on by default); without it this returns an error.
 #[cfg(feature = "exr")]
-pub fn save_exr(view: &RenderedView, background: f32, path: &Path) -> Result<()> {
+pub fn save_exr(view: &RenderedView, path: &Path) -> Result<()> {
     use exr::prelude::{Image, SpecificChannels, WritableImage};
     let w = view.width as usize;
     let pixels = SpecificChannels::build()
@@ -144,7 +144,7 @@ pub fn save_exr(view: &RenderedView, background: f32, path: &Path) -> Result<()>
         .with_pixel_fn(|p| {
             let i = p.y() * w + p.x();
             let a = view.opacity[i];
-            let c = view.rgb[i].map(|v| v - (1.0 - a) * background);
+            let c = view.rgb[i].map(|v| v - (1.0 - a) * view.background);
             let z = if a < 1e-3 { 0.0 } else { view.depth[i] / a };
             (c[0], c[1], c[2], a, z)
         });

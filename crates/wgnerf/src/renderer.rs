@@ -47,6 +47,8 @@ pub struct RenderedView {
     pub rgb: Vec<[f32; 3]>,
     /// Accumulated opacity.
     pub opacity: Vec<f32>,
+    /// The grey level the colour is composited on (scores put the ground truth on it too).
+    pub background: f32,
     /// Expected z-depth, `sum_i w_i t_i` (0 where the ray is empty).
     pub depth: Vec<f32>,
 }
@@ -342,6 +344,7 @@ impl Renderer {
             height: cam.height,
             rgb: vec![[0.0; 3]; n],
             opacity: vec![0.0; n],
+            background: self.background,
             depth: vec![0.0; n],
         };
         let mut done = 0u64;

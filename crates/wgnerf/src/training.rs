@@ -136,31 +136,90 @@ pub struct Summary {
     pub val_psnr: Option<f64>,
     /// Each held-out view's name and PSNR (empty without a final evaluation).
     pub val_views: Vec<(String, f64)>,
+    /// The fraction of each side the final evaluation rendered and scored at (below 1 where
+    /// `max_seconds` bounded it; see [`final_evaluation`]); None without one.
+    pub eval_scale: Option<f64>,
     /// Seconds of training, evaluations excluded.
     pub seconds: f64,
     /// The run ended at `max_seconds` before its last step.
     pub timed_out: bool,
 }
 
-/// PSNR of a rendered view against the view's image, if it has one.
+/// PSNR of a rendered view against the view's image on the render's background, if it has one.
 pub fn view_psnr(rendered: &RenderedView, view: &View) -> Option<f64> {
-    view.image.as_ref().map(|img| psnr(mse(&rendered.rgb, &img.on_white())))
+    view.image.as_ref().map(|img| psnr(mse(&rendered.rgb, &img.on_background(rendered.background))))
 }
 
-/// Renders and scores every view that has an image.
+/// Renders and scores every view that has an image, at `scale` of its size (camera and
+/// image resized together; 1 for full size).
 pub fn evaluate_views(
     learner: &mut dyn Learner,
     views: &[View],
+    scale: f64,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<(String, f64)>> {
     let mut out = Vec::new();
     let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
     for (i, v) in scored.iter().enumerate() {
+        let v = scaled_view(v, scale);
         let r = learner.render(&v.camera)?;
-        out.push((v.name.clone(), view_psnr(&r, v).expect("filtered to views with images")));
+        out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
         progress(i + 1, scored.len());
     }
     Ok(out)
+}
+
+/// `view` at `scale` of its size (at least one pixel a side).
+fn scaled_view(view: &View, scale: f64) -> View {
+    let c = &view.camera;
+    let side = |s: u32| ((s as f64 * scale).round() as u32).clamp(1, s);
+    let (w, h) = (side(c.width), side(c.height));
+    if (w, h) == (c.width, c.height) {
+        return view.clone();
+    }
+    View {
+        name: view.name.clone(),
+        camera: c.resized(w, h),
+        image: view.image.as_ref().map(|i| i.resized(w, h)),
+    }
+}
+
+/// The share of a `max_seconds` budget that the final scoring may take on top of it.
+pub const FINAL_EVAL_SHARE: f64 = 0.2;
+
+/// The final scoring of a run: every view of `views` with an image, at full size, or under a
+/// time budget (`max_seconds`, the run's) at the largest scale that should score them within
+/// `FINAL_EVAL_SHARE` of it. Returns the scale and each view's name and PSNR.
+pub fn final_evaluation(
+    learner: &mut dyn Learner,
+    views: &[View],
+    max_seconds: Option<f64>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(f64, Vec<(String, f64)>)> {
+    let scale = match max_seconds {
+        Some(m) => eval_scale_within(learner, views, FINAL_EVAL_SHARE * m)?,
+        None => 1.0,
+    };
+    Ok((scale, evaluate_views(learner, views, scale, progress)?))
+}
+
+/// The scales the final scoring may choose, largest first.
+pub const EVAL_SCALES: [f64; 6] = [1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125];
+
+/// The largest of `EVAL_SCALES` at which scoring every view of `views` with an image should
+/// take at most `budget_s` seconds, from the time one probe render of the first at about 64
+/// pixels a side takes (its fixed costs count as per-pixel ones: the estimate errs long).
+pub fn eval_scale_within(learner: &mut dyn Learner, views: &[View], budget_s: f64) -> Result<f64> {
+    let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
+    let Some(first) = scored.first() else { return Ok(1.0) };
+    let side = first.camera.width.max(first.camera.height) as f64;
+    let probe = scaled_view(first, (64.0 / side).min(1.0));
+    let t0 = Instant::now();
+    learner.render(&probe.camera)?;
+    let per_pixel = t0.elapsed().as_secs_f64() / probe.camera.pixel_count() as f64;
+    let pixels: f64 = scored.iter().map(|v| v.camera.pixel_count() as f64).sum();
+    let fits = |s: &&f64| pixels * *s * *s * per_pixel <= budget_s;
+    Ok(*EVAL_SCALES.iter().find(fits).unwrap_or(&EVAL_SCALES[EVAL_SCALES.len() - 1]))
 }
 
 /// Trains until `schedule.steps`, evaluating view `(k mod n)` of `val` at the k-th
@@ -233,16 +292,25 @@ pub fn train(
     let seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
     // A run stopped early skips the final evaluation: it is resumed, not finished.
     let finished = timed_out || learner.step_count() >= schedule.steps;
-    let val_views = if schedule.final_eval && finished {
+    let (eval_scale, val_views) = if schedule.final_eval && finished {
         let views: Vec<View> = held_out.into_iter().cloned().collect();
-        evaluate_views(learner, &views, &mut |_, _| {})?
+        let (scale, scores) = final_evaluation(learner, &views, schedule.max_seconds, &mut |_, _| {})?;
+        (Some(scale), scores)
     } else {
-        Vec::new()
+        (None, Vec::new())
     };
     let val_psnr =
         (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
     let train_psnr = train_psnr.is_finite().then_some(train_psnr);
-    Ok(Summary { step: learner.step_count(), train_psnr, val_psnr, val_views, seconds, timed_out })
+    Ok(Summary {
+        step: learner.step_count(),
+        train_psnr,
+        val_psnr,
+        val_views,
+        eval_scale,
+        seconds,
+        timed_out,
+    })
 }
 
 /// A model learning a dataset on the GPU: the library's face of training.
@@ -283,6 +351,7 @@ impl Trainer {
     /// ngp configuration without a scene cube gets the dataset's box, else the cube its
     /// cameras look at; the seed model samples between its configuration's `near` and `far`.
     pub fn new(ctx: Arc<GpuContext>, config: ModelConfig, dataset: &Dataset) -> Result<Self> {
+        dataset.require_training()?;
         let mut config = config;
         if let ModelConfig::Ngp(c) = &mut config {
             if c.cube.is_none() {
@@ -307,9 +376,7 @@ impl Trainer {
         state: &TrainState,
         occupancy: Option<&crate::checkpoint::OccupancyState>,
     ) -> Result<Self> {
-        if dataset.train.is_empty() {
-            return Err(Error::config("the dataset has no training views"));
-        }
+        dataset.require_training()?;
         if let Some(v) = dataset.train.iter().find(|v| v.image.is_none()) {
             return Err(Error::config(format!("training view '{}' has no image", v.name)));
         }

@@ -107,13 +107,15 @@ pub fn occupancy_update(
 
 /// Runs step `state.step` on `rays` (the layout of `train_rays`) with occupancy `bits` into
 /// `capacity` packed samples, and advances `state` (Adam over `FieldLayout::adam_groups`).
-/// The backward takes the ReLUs of the units in `flipped` on their other side.
+/// The backward takes the ReLUs of the units in `flipped` on their other side; `background`
+/// is `config.training_background` of the training images.
 #[allow(clippy::too_many_arguments)]
 pub fn train_step(
     config: &NgpConfig,
     field: &FieldLayout,
     rays: &[[f32; 4]],
     targets: &[[f64; 4]],
+    background: Background,
     bits: &[u32],
     capacity: u32,
     flipped: &[Kink],
@@ -202,11 +204,7 @@ pub fn train_step(
             LossKind::Huber => Loss::Huber { delta: config.huber_delta },
         },
         min_transmittance: volume_gpu::TRAIN_MIN_TRANSMITTANCE as f64,
-        background: if config.random_background {
-            Background::Random { seed: config.seed }
-        } else {
-            Background::Constant([config.background; 3])
-        },
+        background,
         step: t,
         sub_rays: config.rays_per_pixel(),
         distortion: config.distortion_loss as f64 / cube.diagonal(),

@@ -16,6 +16,7 @@ use crate::config::{check_adam, SampleFrom};
 use crate::error::{Error, Result};
 pub use crate::estimator::SceneCube;
 pub use crate::kernels::hash_grid::HashGridConfig;
+use crate::kernels::volume::Background;
 
 /// The photometric loss.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -76,9 +77,12 @@ pub struct NgpConfig {
     pub loss: LossKind,
     /// Where the Huber loss turns linear.
     pub huber_delta: f32,
-    /// Train on RGBA data against a random background colour per ray.
+    /// Train against a random background colour per ray where the training images have alpha
+    /// (instant-ngp's way to keep empty space empty); opaque images, whose background is part
+    /// of what they show, always train on `background` (see [`Self::training_background`]).
     pub random_background: bool,
-    /// Grey level behind evaluations and renders.
+    /// Grey level behind evaluations and renders, and behind training on opaque images or
+    /// without `random_background`.
     pub background: f32,
     /// Where a step's rays come from.
     pub sample_from: SampleFrom,
@@ -175,6 +179,17 @@ impl NgpConfig {
         let cube = crate::ngp::trainer::scene_cube(dataset.scene_box, &cams)?;
         self.fit_to_views(cube, &cams);
         Ok(())
+    }
+
+    /// What training composites behind the rays: a random colour per ray and step needs
+    /// images with alpha (`images_have_alpha`); against opaque images, whose targets keep
+    /// their own background, a random one could only be matched by fog in front of it.
+    pub fn training_background(&self, images_have_alpha: bool) -> Background {
+        if self.random_background && images_have_alpha {
+            Background::Random { seed: self.seed }
+        } else {
+            Background::Constant([self.background; 3])
+        }
     }
 
     /// Random points a step's sparsity prior evaluates (0 without the prior).

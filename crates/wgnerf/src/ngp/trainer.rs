@@ -144,6 +144,8 @@ pub struct NgpLearner {
     pub field: FieldLayout,
     step: u32,
     n_images: u32,
+    /// What training composites behind the rays (random only for images with alpha).
+    background: Background,
     params: wgpu::Buffer,
     m: wgpu::Buffer,
     v: wgpu::Buffer,
@@ -444,6 +446,7 @@ impl NgpLearner {
         ctx.check()?;
         Ok(NgpLearner {
             n_images: cameras.len() as u32,
+            background: config.training_background(images.iter().any(|i| crate::dataset::has_alpha(i))),
             step: state.step,
             config,
             field,
@@ -559,12 +562,7 @@ impl NgpLearner {
         if let Some(p) = &self.prior {
             p.kernel.set(&self.ctx, &sparsity_params(c, &self.grid.cube, self.kept_capacity, t));
         }
-        let bg = if c.random_background {
-            Background::Random { seed: c.seed }
-        } else {
-            Background::Constant([c.background; 3])
-        };
-        self.volume.set_train(&self.ctx, volume::TRAIN_MIN_TRANSMITTANCE, bg, t);
+        self.volume.set_train(&self.ctx, volume::TRAIN_MIN_TRANSMITTANCE, self.background, t);
         let groups = self.field.adam_groups(c, c.lr_at(t));
         self.adam
             .set(&self.ctx, &AdamGpu::at(t + 1, c.beta1, c.beta2, &groups))

@@ -1,0 +1,78 @@
+//! SIGINT and SIGTERM in every phase. The first asks the tool to stop where it can keep its
+//! work (train: after the current step, with a checkpoint); a watchdog ends the process
+//! `GRACE` later wherever it is (a GPU submission, a long render or a pipeline compile cannot
+//! be interrupted); a second signal ends it at once. Checkpoints are written to a temporary
+//! file and renamed, so none of these endings loses the last one.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use signal_hook::consts::{SIGINT, SIGTERM};
+use wgnerf::{Error, Result};
+
+/// How long a signalled process may take to stop on its own: schedulers wait 30 s before
+/// SIGKILL, users far less.
+pub const GRACE: Duration = Duration::from_secs(4);
+
+pub struct Signals {
+    which: Arc<AtomicUsize>,
+    ending: &'static str,
+}
+
+impl Signals {
+    /// Handles SIGINT and SIGTERM; `ending` says what a forced end keeps ("the last
+    /// checkpoint is kept").
+    pub fn install(ending: &'static str) -> Result<Self> {
+        let stopping = Arc::new(AtomicBool::new(false));
+        let which = Arc::new(AtomicUsize::new(0));
+        for sig in [SIGINT, SIGTERM] {
+            let err = |e: std::io::Error| Error::config(format!("cannot handle signal {sig}: {e}"));
+            // The order matters: the shutdown checks the flag before this signal sets it.
+            signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stopping.clone())
+                .map_err(err)?;
+            signal_hook::flag::register(sig, stopping.clone()).map_err(err)?;
+            signal_hook::flag::register_usize(sig, which.clone(), sig as usize).map_err(err)?;
+        }
+        let seen = which.clone();
+        std::thread::Builder::new()
+            .name("signal watchdog".into())
+            .spawn(move || loop {
+                let sig = seen.load(Ordering::SeqCst) as i32;
+                if sig != 0 {
+                    std::thread::sleep(GRACE);
+                    eprintln!("{}: not stopped within {} s; exiting ({ending})", name(sig), GRACE.as_secs());
+                    std::process::exit(128 + sig);
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            })
+            .map_err(|e| Error::config(format!("cannot start the signal watchdog: {e}")))?;
+        Ok(Signals { which, ending })
+    }
+
+    /// Ends the process with 128 + the signal if one was received (between the units of
+    /// work that are kept whole: rendered views, the final scoring's views).
+    pub fn exit_if_received(&self) {
+        if let Some(sig) = self.received() {
+            eprintln!("{}: stopped ({})", name(sig), self.ending);
+            std::process::exit(128 + sig);
+        }
+    }
+
+    /// The signal received, if any.
+    pub fn received(&self) -> Option<i32> {
+        match self.which.load(Ordering::SeqCst) {
+            0 => None,
+            s => Some(s as i32),
+        }
+    }
+}
+
+/// `SIGTERM` or `SIGINT`.
+pub fn name(sig: i32) -> &'static str {
+    if sig == SIGTERM {
+        "SIGTERM"
+    } else {
+        "SIGINT"
+    }
+}
