@@ -559,3 +559,94 @@ fn format_flag_takes_every_layout() {
     let refusal = tiny(&d.join("bad"), &["--data", data, "--format", "llff"]);
     assert_eq!(refusal.status.code(), Some(2), "clap refuses an unknown layout");
 }
+
+/// SIGTERM while the final evaluation renders (three 1600x1600 held-out views, seconds each
+/// on a CPU rasterizer) ends the process within 5 s, with 128 + the signal; the checkpoint
+/// written before the evaluation is kept.
+#[test]
+fn a_signal_during_the_final_evaluation_is_honoured_within_5_s() {
+    use std::io::BufRead;
+    let d = scratch("signal-final-eval");
+    let data = d.join("data");
+    std::fs::create_dir_all(data.join("pose")).unwrap();
+    std::fs::create_dir_all(data.join("rgb")).unwrap();
+    std::fs::write(data.join("intrinsics.txt"), "2000.0 800.0 800.0 0.\n0. 0. 0.\n0.\n1.\n1600 1600\n")
+        .unwrap();
+    for n in ["0_train_0000", "1_val_0000", "1_val_0001", "1_val_0002"] {
+        std::fs::write(data.join("pose").join(format!("{n}.txt")), "1 0 0 0\n0 -1 0 0\n0 0 -1 4\n0 0 0 1\n")
+            .unwrap();
+        image::RgbaImage::from_pixel(1600, 1600, image::Rgba([200, 100, 50, 255]))
+            .save(data.join("rgb").join(format!("{n}.png")))
+            .unwrap();
+    }
+    let run_dir = d.join("run");
+    let args = tiny_args(&run_dir, &["--data", data.to_str().unwrap(), "--eval-every", "0"]);
+    let mut child = command("train").args(&args).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.starts_with("final evaluation") {
+        line.clear();
+        assert!(stderr.read_line(&mut line).unwrap() > 0, "train ended before its final evaluation");
+    }
+    let sent = std::time::Instant::now();
+    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    let took = sent.elapsed().as_secs_f64();
+    assert_eq!(status.code(), Some(143), "exit status after SIGTERM");
+    assert!(took < 5.0, "SIGTERM took {took:.1} s to end the final evaluation");
+    assert!(run_dir.join("checkpoint.wgnerf").is_file(), "the checkpoint before the evaluation");
+}
+
+/// `render --split val` needs only the val split: a folder without training views renders.
+#[test]
+fn render_needs_only_the_split_it_renders() {
+    let d = scratch("render-no-train");
+    let data = d.join("data");
+    dataset(&data);
+    let run_dir = d.join("run");
+    ok(&tiny(&run_dir, &["--data", data.to_str().unwrap()]));
+    for n in ["0_train_0000", "0_train_0001"] {
+        std::fs::remove_file(data.join(format!("pose/{n}.txt"))).unwrap();
+        std::fs::remove_file(data.join(format!("rgb/{n}.png"))).unwrap();
+    }
+    let out = d.join("val");
+    let args =
+        ["--checkpoint", run_dir.to_str().unwrap(), "--data", data.to_str().unwrap(), "--split", "val"];
+    ok(&run("render", &[&args[..], &["--out", out.to_str().unwrap()]].concat()));
+    assert!(out.join("1_val_0000.png").is_file());
+    // Training on it is refused, naming the folder.
+    let out = tiny(&d.join("run2"), &["--data", data.to_str().unwrap()]);
+    refused(&out, "data", "training split is empty");
+}
+
+/// --config and run files that are FIFOs or devices are refused at once (a FIFO's open would
+/// wait for a writer, /dev/zero never ends); a run's config.json holding a value that no
+/// setting applies is refused, naming it.
+#[test]
+fn config_files_are_regular_and_applied() {
+    let d = scratch("config-files");
+    let fifo = d.join("settings.toml");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    refused(
+        &tiny(&d.join("run"), &["--config", fifo.to_str().unwrap()]),
+        "settings.toml",
+        "not a regular file",
+    );
+    let zero = d.join("zero.toml");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    refused(&tiny(&d.join("run"), &["--config", zero.to_str().unwrap()]), "zero.toml", "not a regular file");
+    let json = d.join("config.json");
+    std::fs::write(&json, r#"{"model": {"model": "seed", "eps": 0.5}, "schedule": {}}"#).unwrap();
+    refused(
+        &tiny(&d.join("run"), &["--config", json.to_str().unwrap()]),
+        "/model/eps = 0.5",
+        "not a setting",
+    );
+    // A run folder whose config.json is a FIFO: render refuses it without opening it.
+    let run_dir = d.join("fifo-run");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    assert!(Command::new("mkfifo").arg(run_dir.join("config.json")).status().unwrap().success());
+    let out =
+        run("render", &["--checkpoint", run_dir.to_str().unwrap(), "--out", d.join("r").to_str().unwrap()]);
+    refused(&out, "fifo-run", "config.json");
+}
