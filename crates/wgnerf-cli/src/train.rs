@@ -424,12 +424,13 @@ fn refuse_unapplied(run: &Value, origin: &str) -> Result<()> {
         let applied = ptr == "/model/cube"
             || ptr.starts_with("/model/cube/")
             || SETTINGS.iter().any(|s| ptr == s.1 || ptr.starts_with(&format!("{}/", s.1)));
-        let value = run.pointer(&ptr);
-        if !applied && value != default.pointer(&ptr) {
+        // The default is the model's config alone: its pointers lack the "/model" prefix.
+        let (value, default) = (run.pointer(&ptr), default.pointer(&ptr["/model".len()..]));
+        if !applied && value != default {
             return Err(Error::config(format!(
                 "{origin}{ptr} = {} is not a setting train applies (its default is {}); remove it",
                 clip(&shown(value), 60),
-                clip(&shown(default.pointer(&ptr)), 60)
+                clip(&shown(default), 60)
             )));
         }
     }
