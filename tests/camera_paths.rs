@@ -104,6 +104,8 @@ fn bad_camera_paths_are_refused_naming_the_file() {
         (good(identity).replace("\"fov\": 50", "\"fov\": NaN"), "not a camera path"),
         (good(identity).replace("\"fov\": 50", "\"fov\": 1e999"), "not a camera path"),
         (r#"{"render_width": 8, "render_height": 6, "camera_path": []}"#.to_string(), "no cameras"),
+        (good(identity).replacen('{', r#"{"camera_type": "equirectangular", "#, 1), "not supported"),
+        (good(identity).replacen('{', r#"{"camera_type": "fisheye", "#, 1), "not supported"),
     ];
     for (i, (text, problem)) in cases.iter().enumerate() {
         let path = dir.join(format!("bad{i}.json"));
@@ -111,6 +113,9 @@ fn bad_camera_paths_are_refused_naming_the_file() {
         let err = read_camera_path(&path).unwrap_err().to_string();
         assert!(err.contains(&format!("bad{i}.json")) && err.contains(problem), "case {i}: {err}");
     }
+    let path = dir.join("perspective.json");
+    std::fs::write(&path, good(identity).replacen('{', r#"{"camera_type": "perspective", "#, 1)).unwrap();
+    assert_eq!(read_camera_path(&path).unwrap().len(), 1);
     let path = dir.join("good.json");
     std::fs::write(&path, good(identity)).unwrap();
     let cam = &read_camera_path(&path).unwrap()[0];

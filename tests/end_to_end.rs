@@ -40,27 +40,36 @@ fn context() -> Arc<GpuContext> {
     Arc::new(GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}")))
 }
 
-/// The ngp model on a smaller copy of the built-in scene (48×48 views), 8192 samples a step
-/// and an occupancy grid of 32³ cells (its updates would otherwise cost more than training).
-#[test]
-fn ngp_builtin_run_reaches_23_db_held_out() {
-    let data = scene::builtin(wgnerf_tests::with!(
+/// A smaller copy of the built-in scene: 48×48 views, `train` of them for training, 3 held out.
+fn small_scene(train: usize) -> wgnerf::Dataset {
+    scene::builtin(wgnerf_tests::with!(
         SceneViews::default(),
         width = 48,
         height = 48,
-        train = 40,
+        train = train,
         val = 3,
         test = 0
-    ));
+    ))
+}
+
+/// A new ngp learner on `data` with 8192 samples a step and an occupancy grid of 32³ cells (its
+/// updates would otherwise cost more than training), fitted to the views as `train` fits a new
+/// run: finest level, levels and march step.
+fn ngp_learner(data: &wgnerf::Dataset) -> NgpLearner {
     let (cams, imgs) = data.training_views();
     let mut config = scene::ngp_config();
     config.samples_per_step = 8192;
     config.occupancy_res = 32;
-    // Fitted to the views as `train` fits a new run: finest level, levels and march step.
-    config.fit_to(&data).unwrap();
-    let model = wgnerf::model::ModelConfig::Ngp(config.clone());
-    let state = model.initial_state().unwrap();
-    let mut learner = NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap();
+    config.fit_to(data).unwrap();
+    let state = wgnerf::model::ModelConfig::Ngp(config.clone()).initial_state().unwrap();
+    NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap()
+}
+
+/// The ngp model on a smaller copy of the built-in scene.
+#[test]
+fn ngp_builtin_run_reaches_23_db_held_out() {
+    let data = small_scene(40);
+    let mut learner = ngp_learner(&data);
     let schedule = wgnerf_tests::with!(
         Schedule::default(),
         steps = 240,
@@ -106,13 +115,7 @@ fn seed_builtin_run_reaches_25_db_held_out() {
 
 /// Held-out PSNR of the ngp model after 160 steps on `data` (as the test above, shorter).
 fn ngp_psnr(data: &wgnerf::Dataset) -> f64 {
-    let (cams, imgs) = data.training_views();
-    let mut config = scene::ngp_config();
-    config.samples_per_step = 8192;
-    config.occupancy_res = 32;
-    config.fit_to(data).unwrap();
-    let state = wgnerf::model::ModelConfig::Ngp(config.clone()).initial_state().unwrap();
-    let mut learner = NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap();
+    let mut learner = ngp_learner(data);
     let schedule = wgnerf_tests::with!(Schedule::default(), steps = 160, log_every = 40, final_eval = true);
     let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut training::Quiet).unwrap();
     summary.val_psnr.expect("held-out views have images")
@@ -127,14 +130,7 @@ fn ngp_psnr(data: &wgnerf::Dataset) -> f64 {
 #[test]
 fn opaque_and_colmap_copies_train_like_the_original() {
     use glam::DVec3;
-    let rgba = scene::builtin(wgnerf_tests::with!(
-        SceneViews::default(),
-        width = 48,
-        height = 48,
-        train = 30,
-        val = 3,
-        test = 0
-    ));
+    let rgba = small_scene(30);
     let on_white = |v: &wgnerf::View| {
         let img = v.image.as_ref().unwrap();
         let px = img.on_background(1.0);

@@ -65,10 +65,10 @@ pub struct RenderArgs {
     pub height: Option<u32>,
     /// Near bound: the seed model's sampling and the depth pictures' range [the checkpoint's;
     /// ngp: where the scene cube begins].
-    #[arg(long)]
+    #[arg(long, value_parser = finite)]
     pub near: Option<f32>,
     /// Far bound, likewise [the checkpoint's; ngp: where the scene cube ends].
-    #[arg(long)]
+    #[arg(long, value_parser = finite)]
     pub far: Option<f32>,
     /// A ray stops once its transmittance falls below this [ngp: 1e-4; seed: 0, the whole integral].
     #[arg(long)]
@@ -312,6 +312,15 @@ fn same_dir(a: &Path, b: &Path) -> bool {
 }
 
 // ---- Rendering ----------------------------------------------------------------------------
+
+/// A flag's number, refused unless finite (NaN would pass every range check).
+fn finite(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number")),
+        Err(e) => Err(e.to_string()),
+    }
+}
 
 /// The depth range of the pictures: the flags, else the seed's sampling bounds, else the
 /// distances at which the first pose sees the ngp model's scene cube.

@@ -231,6 +231,11 @@ fn train_resume_render() {
     let out =
         run("render", &["--checkpoint", r, "--near", "5", "--far", "2", "--out", renders.to_str().unwrap()]);
     refused(&out, "--near 5", "near < far");
+    // NaN passes every comparison: clap refuses it (usage errors exit with 2).
+    let out = run("render", &["--checkpoint", r, "--near", "NaN", "--out", renders.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--near") && err.contains("not a finite number"), "{err}");
 
     // --overwrite starts a new run there, without the old run's files.
     let mut args = vec!["--out", r, "--overwrite", "--steps", "2", "--eval-every", "2"];

@@ -111,6 +111,10 @@ pub struct CameraPathFile {
     pub render_height: u32,
     /// Pixels across every frame.
     pub render_width: u32,
+    /// nerfstudio's projection: only `perspective` (the default when absent) is rendered;
+    /// `fisheye` and `equirectangular` are refused, not drawn as perspective.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_type: Option<String>,
 }
 
 /// One pose of a nerfstudio camera path.
@@ -143,6 +147,12 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
     }
     if file.camera_path.is_empty() {
         return Err("camera_path holds no cameras".into());
+    }
+    if let Some(t) = file.camera_type.as_deref().filter(|&t| t != "perspective") {
+        let shown: String = t.chars().take(40).collect();
+        return Err(format!(
+            "camera_type '{shown}' is not supported: wgnerf renders perspective cameras only"
+        ));
     }
     file.camera_path
         .iter()
@@ -213,7 +223,12 @@ pub fn write_camera_path(path: &Path, cameras: &[Camera]) -> Result<()> {
             }
         })
         .collect();
-    let file = CameraPathFile { camera_path, render_height: first.height, render_width: first.width };
+    let file = CameraPathFile {
+        camera_path,
+        render_height: first.height,
+        render_width: first.width,
+        camera_type: None,
+    };
     let text =
         serde_json::to_string_pretty(&file).map_err(|e| Error::bad_file(path, format!("JSON: {e}")))?;
     std::fs::write(path, text + "\n").map_err(|e| Error::io(path, e))
