@@ -1,5 +1,5 @@
-//! Every shader parses, validates and translates with naga under the constants the host
-//! uses. Needs no GPU.
+//! Every shader parses, validates and translates with naga (SPIR-V, MSL, HLSL and GLSL ES, as
+//! wgpu's back ends would) under the constants the host uses. Needs no GPU.
 
 use wgnerf::kernels::march;
 use wgnerf::kernels::occupancy::{self, Activation};
@@ -335,4 +335,17 @@ fn fused_mlp_gradient_wiring_is_checked() {
 /// The seed field at the seed's defaults.
 fn seed_field() -> wgnerf::seed_field::SeedField {
     wgnerf::seed_field::SeedField::new(&wgnerf::network::NetConfig::default()).unwrap()
+}
+
+/// The translation to the other back ends can fail: a kernel valid for Vulkan but not for
+/// GLSL ES (a 64-bit float, which GLSL ES lacks) is refused, naming the back end.
+#[test]
+fn translation_to_other_backends_catches_what_they_lack() {
+    let src = "@group(0) @binding(0) var<storage, read_write> out: array<f32>;\n\
+               @compute @workgroup_size(1) fn main() { let x: f64 = 1.0lf; out[0] = f32(x); }";
+    let e = wgnerf::shaders::validate_source("f64", src, &[]).expect_err("GLSL ES has no f64");
+    assert!(["MSL", "HLSL", "GLSL"].iter().any(|b| e.contains(b)), "{e}");
+    let ok = "@group(0) @binding(0) var<storage, read_write> out: array<f32>;\n\
+              @compute @workgroup_size(1) fn main() { out[0] = 1.0; }";
+    wgnerf::shaders::validate_source("f32", ok, &[]).unwrap();
 }

@@ -97,6 +97,43 @@ pub fn validate_source(label: &str, src: &str, constants: &[(&str, f64)]) -> Res
         .map_err(|e| format!("{label}: overrides: {e}"))?;
     naga::back::spv::write_vec(&module, &info, &naga::back::spv::Options::default(), None)
         .map_err(|e| format!("{label}: SPIR-V: {e}"))?;
+    translate_for_other_backends(label, &module, &info)
+}
+
+/// Translates `module` as wgpu's Metal, DX12 and GL back ends would (MSL 2.1, HLSL shader
+/// model 6.0, GLSL ES 3.10 compute, one entry point at a time): the only check of those
+/// back ends that runs without their drivers.
+#[cfg(feature = "validation")]
+fn translate_for_other_backends(
+    label: &str,
+    module: &naga::Module,
+    info: &naga::valid::ModuleInfo,
+) -> Result<(), String> {
+    use naga::back::{glsl, hlsl, msl};
+    let options = msl::Options { lang_version: (2, 1), ..Default::default() };
+    msl::write_string(module, info, &options, &msl::PipelineOptions::default())
+        .map_err(|e| format!("{label}: MSL: {e}"))?;
+    let options = hlsl::Options { shader_model: hlsl::ShaderModel::V6_0, ..Default::default() };
+    let mut out = String::new();
+    hlsl::Writer::new(&mut out, &options, &hlsl::PipelineOptions::default())
+        .write(module, info, None)
+        .map_err(|e| format!("{label}: HLSL: {e}"))?;
+    for ep in &module.entry_points {
+        let options = glsl::Options { version: glsl::Version::new_gles(310), ..Default::default() };
+        let pipeline =
+            glsl::PipelineOptions { shader_stage: ep.stage, entry_point: ep.name.clone(), multiview: None };
+        let mut out = String::new();
+        glsl::Writer::new(
+            &mut out,
+            module,
+            info,
+            &options,
+            &pipeline,
+            naga::proc::BoundsCheckPolicies::default(),
+        )
+        .and_then(|mut w| w.write().map(|_| ()))
+        .map_err(|e| format!("{label}: GLSL ({}): {e}", ep.name))?;
+    }
     Ok(())
 }
 
