@@ -10,9 +10,13 @@ use super::random_camera;
 
 /// `sub`² rays a pixel.
 fn check(single_image: bool, sub: u32) {
+    check_sized(single_image, sub, (23, 17, 3));
+}
+
+/// `check` with `n_img` images of `w`×`h`.
+fn check_sized(single_image: bool, sub: u32, (w, h, n_img): (u32, u32, usize)) {
     let ctx = ctx();
     let mut r = test_rng("camera_rays");
-    let (w, h, n_img) = (23u32, 17u32, 3usize);
     let cameras: Vec<_> = (0..n_img).map(|_| random_camera(&mut r, w, h)).collect();
     let images: Vec<Vec<u8>> =
         (0..n_img).map(|_| (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect()).collect();
@@ -119,6 +123,14 @@ fn camera_rays_match_reference_supersampled() {
 fn camera_rays_match_reference_all_images() {
     check(false, 1);
     check(false, 2);
+}
+
+/// Square images in 6 or 12 layers: wgpu's GL back end would make that texture a cube map
+/// (its array view then reads zeros) without the spare layer `upload_images` adds there.
+#[test]
+fn camera_rays_read_square_images_in_multiples_of_six() {
+    check_sized(false, 1, (12, 12, 6));
+    check_sized(false, 1, (12, 12, 12));
 }
 
 /// The reference at the f32 precision of the camera and sampling uniforms.

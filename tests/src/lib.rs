@@ -10,8 +10,7 @@ use wgnerf::rng::SplitMix64;
 pub fn ctx() -> &'static GpuContext {
     static CTX: OnceLock<GpuContext> = OnceLock::new();
     CTX.get_or_init(|| {
-        let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
-        ctx.poison_new_buffers = true;
+        let ctx = open();
         eprintln!("adapter: {}", ctx.adapter);
         ctx
     })
@@ -20,9 +19,19 @@ pub fn ctx() -> &'static GpuContext {
 /// A fresh GPU context of its own (poisoning every buffer it creates), for tests that need one
 /// per learner.
 pub fn context() -> std::sync::Arc<GpuContext> {
-    let mut ctx = GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
+    std::sync::Arc::new(open())
+}
+
+/// A device poisoning every buffer it creates, through the back end `WGNERF_TEST_BACKEND`
+/// names (`gl` for the GL job), else the default ones.
+fn open() -> GpuContext {
+    let backend = std::env::var("WGNERF_TEST_BACKEND")
+        .ok()
+        .map(|b| b.parse().unwrap_or_else(|e| panic!("WGNERF_TEST_BACKEND: {e}")));
+    let mut ctx =
+        GpuContext::open(None, backend).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}"));
     ctx.poison_new_buffers = true;
-    std::sync::Arc::new(ctx)
+    ctx
 }
 
 /// `n` cameras around the origin with f32-exact poses, and random RGBA images of `w`×`h`.

@@ -57,16 +57,56 @@ impl std::fmt::Display for AdapterSummary {
     }
 }
 
-fn instance() -> wgpu::Instance {
+/// A graphics API wgpu drives, to open an adapter through.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// Vulkan (Linux, Windows, Android; lavapipe without a GPU).
+    Vulkan,
+    /// OpenGL ES 3.1 / OpenGL through EGL: a way out where the Vulkan driver misbehaves.
+    Gl,
+    /// Metal (macOS, iOS).
+    Metal,
+    /// Direct3D 12 (Windows).
+    Dx12,
+}
+
+impl Backend {
+    fn backends(self) -> wgpu::Backends {
+        match self {
+            Backend::Vulkan => wgpu::Backends::VULKAN,
+            Backend::Gl => wgpu::Backends::GL,
+            Backend::Metal => wgpu::Backends::METAL,
+            Backend::Dx12 => wgpu::Backends::DX12,
+        }
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "vulkan" => Ok(Backend::Vulkan),
+            "gl" => Ok(Backend::Gl),
+            "metal" => Ok(Backend::Metal),
+            "dx12" => Ok(Backend::Dx12),
+            _ => Err(Error::config(format!("unknown backend '{s}' (vulkan, gl, metal or dx12)"))),
+        }
+    }
+}
+
+/// An instance of `backend`, or by default of every native back end but GL (GL is chosen
+/// only by name: where Vulkan works it is the faster and better-tested path).
+fn instance(backend: Option<Backend>) -> wgpu::Instance {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
-    // GL's compute support is too thin for our kernels; every other native backend is fine.
-    desc.backends &= wgpu::Backends::VULKAN | wgpu::Backends::METAL | wgpu::Backends::DX12;
+    desc.backends &= backend
+        .map_or(wgpu::Backends::VULKAN | wgpu::Backends::METAL | wgpu::Backends::DX12, Backend::backends);
     wgpu::Instance::new(desc)
 }
 
-/// Every adapter wgpu sees, in the order `GpuContext::new` prefers them.
-pub fn list_adapters() -> Vec<AdapterSummary> {
-    sorted_adapters(&instance()).iter().map(|a| AdapterSummary::from_info(&a.get_info())).collect()
+/// Every adapter wgpu sees (of `backend`, else of the default back ends), in the order
+/// `GpuContext::new` prefers them.
+pub fn list_adapters(backend: Option<Backend>) -> Vec<AdapterSummary> {
+    sorted_adapters(&instance(backend)).iter().map(|a| AdapterSummary::from_info(&a.get_info())).collect()
 }
 
 fn rank(t: wgpu::DeviceType) -> u8 {
@@ -133,10 +173,22 @@ impl GpuContext {
     /// Opens the adapter named by `choice` (a substring of its name), else by `WGNERF_ADAPTER`,
     /// else the best one: a real GPU before lavapipe.
     pub fn new(choice: Option<&str>) -> Result<Self> {
-        let instance = instance();
+        Self::open(choice, None)
+    }
+
+    /// As [`Self::new`], through `backend` only (`None`: Vulkan, Metal or DX12).
+    pub fn open(choice: Option<&str>, backend: Option<Backend>) -> Result<Self> {
+        let instance = instance(backend);
         let adapters = sorted_adapters(&instance);
         if adapters.is_empty() {
-            return Err(Error::NoAdapter(NO_ADAPTER_HINT.to_string()));
+            let hint = match backend {
+                Some(Backend::Gl) => {
+                    "no GL adapter found: the GL back end needs EGL and a GL driver (Debian/Ubuntu: \
+                                      `apt-get install libegl1 libegl-mesa0`)"
+                }
+                _ => NO_ADAPTER_HINT,
+            };
+            return Err(Error::NoAdapter(hint.to_string()));
         }
         let env_choice = std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty());
         let wanted = choice.map(str::to_string).or(env_choice);

@@ -93,9 +93,16 @@ impl CameraRays {
 
 /// RGBA8 images, all of one size, as one texture array (8 bits per channel on the GPU).
 pub fn upload_images(ctx: &GpuContext, width: u32, height: u32, images: &[&[u8]]) -> wgpu::TextureView {
+    let mut layers = images.len().max(1) as u32;
+    // wgpu's GL back end fixes a texture's target at creation and takes a square one of a
+    // multiple of 6 layers for a cube map (its 2D-array view then reads zeros): one spare
+    // layer keeps it an array.
+    if ctx.adapter.backend == "Gl" && width == height && layers % 6 == 0 {
+        layers += 1;
+    }
     let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
         label: Some("training images"),
-        size: wgpu::Extent3d { width, height, depth_or_array_layers: images.len().max(1) as u32 },
+        size: wgpu::Extent3d { width, height, depth_or_array_layers: layers },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
