@@ -86,6 +86,34 @@ fn corrupt_image() {
     refused(&d, None, "0_train_0000.png", "not a readable image");
 }
 
+/// A JPEG (here named .png) loads; cut short, it is refused (the decoder would fill the rest
+/// with grey); one whose header declares 8000x8000 pixels in a few hundred bytes is refused
+/// before anything is allocated for its pixels.
+#[test]
+fn truncated_and_bomb_jpegs_are_refused() {
+    let d = nsvf("jpeg");
+    std::fs::write(d.join("intrinsics.txt"), "50.0 32.0 24.0 0.\n64 48\n").unwrap();
+    let mut r = wgnerf_tests::rng("jpeg");
+    let mut jpeg = Vec::new();
+    image::RgbImage::from_fn(64, 48, |_, _| image::Rgb([0, 1, 2].map(|_| (r.next_u64() % 256) as u8)))
+        .write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg)
+        .unwrap();
+    for n in ["0_train_0000", "0_train_0001", "1_val_0000"] {
+        std::fs::write(d.join(format!("rgb/{n}.png")), &jpeg).unwrap();
+    }
+    load(&d, None).expect("a JPEG named .png is read by its content");
+    let file = d.join("rgb/0_train_0000.png");
+    std::fs::write(&file, &jpeg[..jpeg.len() - 200]).unwrap();
+    refused(&d, None, "0_train_0000.png", "truncated");
+    let sof = jpeg.windows(2).position(|w| w == [0xFF, 0xC0]).expect("a baseline JPEG's frame header");
+    let mut bomb = jpeg.clone();
+    bomb[sof + 5..sof + 9].copy_from_slice(&[0x1F, 0x40, 0x1F, 0x40]);
+    let big = d.join("bomb.jpg");
+    std::fs::write(&big, &bomb).unwrap();
+    let e = wgnerf::dataset::read_image(&big, None).expect_err("a bomb").to_string();
+    assert!(e.contains("bomb.jpg") && e.contains("8000x8000 pixels in"), "{e}");
+}
+
 #[test]
 fn image_size_disagrees_with_intrinsics() {
     let d = nsvf("wrong-size");

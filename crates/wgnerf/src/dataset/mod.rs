@@ -506,6 +506,18 @@ pub fn read_image(path: &Path, expect: Option<(u32, u32)>) -> Result<Image> {
             return Err(Error::bad_file(path, format!("image is {width}x{height}, the camera is {w}x{h}")));
         }
     }
+    // The best codecs spend about a bit on a pixel of flat colour; far fewer bytes than
+    // that for a large image is a header over missing data (or a decompression bomb).
+    let pixels = width as u64 * height as u64;
+    if pixels > 1 << 20 && pixels > bytes.len() as u64 * MAX_PIXELS_PER_BYTE {
+        return Err(Error::bad_file(
+            path,
+            format!("declares {width}x{height} pixels in {} bytes: truncated or not an image", bytes.len()),
+        ));
+    }
+    if jpeg_truncated(&bytes) {
+        return Err(Error::bad_file(path, "JPEG is truncated (its image data ends without an end marker)"));
+    }
     let mut decoder = reader()?;
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(width);
@@ -515,6 +527,25 @@ pub fn read_image(path: &Path, expect: Option<(u32, u32)>) -> Result<Image> {
     decoder.limits(limits);
     let img = decoder.decode().map_err(unreadable)?.to_rgba8();
     Ok(Image { width, height, rgba: img.into_raw() })
+}
+
+/// How many pixels one byte of an encoded image may hold at most (see `read_image`).
+const MAX_PIXELS_PER_BYTE: u64 = 4096;
+
+/// Whether `bytes`, a JPEG (SOI first), lacks the end-of-image marker after its last scan: the
+/// decoder would fill the missing rows with grey and say nothing. Inside a scan 0xFF is always
+/// followed by 0x00 or a restart marker, so FF D9 there is the real end; an EXIF thumbnail's
+/// own end marker lies before the main image's scans.
+fn jpeg_truncated(bytes: &[u8]) -> bool {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return false;
+    }
+    let last = |marker: u8| bytes.windows(2).rposition(|w| w == [0xFF, marker]);
+    match (last(0xDA), last(0xD9)) {
+        (Some(scan), Some(end)) => end < scan,
+        (_, None) => true,
+        (None, Some(_)) => false,
+    }
 }
 
 /// Poses and box corners beyond this are not a scene wgnerf can sample in f32.
