@@ -709,3 +709,39 @@ fn hostile_files() {
     std::fs::write(d.join("intrinsics.txt"), "7 4 3 0.\n70000 6\n").unwrap();
     refused(&d, None, "intrinsics.txt", "not two positive integers");
 }
+
+/// A transforms.json whose frames have images of two sizes and no w or h: each camera is its
+/// image's size, and the odd one is resized to the most common size, with a warning.
+#[test]
+fn mixed_image_sizes_without_w_and_h_are_resized() {
+    let d = scratch!("ngp-mixed");
+    std::fs::create_dir_all(d.join("images")).unwrap();
+    let mut frames = Vec::new();
+    for (i, (w, h)) in [(8, 6), (8, 6), (16, 12)].into_iter().enumerate() {
+        png(&d.join(format!("images/{i}.png")), w, h);
+        frames.push(format!(
+            r#"{{"file_path": "images/{i}.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,{}],[0,0,0,1]]}}"#,
+            4 + i
+        ));
+    }
+    write_transforms(
+        &d,
+        "transforms.json",
+        &format!(r#"{{"camera_angle_x": 0.7, "frames": [{}]}}"#, frames.join(",")),
+    );
+    let mut opts = LoadOptions::default();
+    opts.holdout_every = 0;
+    let ds = load_with(&d, None, &opts).unwrap();
+    assert_eq!(ds.train.len(), 3);
+    for v in &ds.train {
+        assert_eq!((v.camera.width, v.camera.height), (8, 6));
+        assert_eq!(v.image.as_ref().map(|i| (i.width, i.height)), Some((8, 6)));
+        // camera_angle_x over the width, whatever size the image was read at.
+        assert!((v.camera.fx - 4.0 / (0.35f64).tan()).abs() < 1e-9, "{}", v.camera.fx);
+    }
+    assert!(
+        ds.warnings.iter().any(|w| w.contains("1 view(s)") && w.contains("resized")),
+        "{:?}",
+        ds.warnings
+    );
+}

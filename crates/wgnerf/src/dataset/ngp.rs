@@ -92,8 +92,8 @@ pub(super) fn read_transforms(path: &Path) -> Result<Transforms> {
         .map_err(|e| Error::bad_file(path, format!("malformed transforms file: {e}")))
 }
 
-/// Views of the frames of `t` (read from `path`); `size` is the camera size for frames whose
-/// file gives none, taken from the first image read (Blender).
+/// Views of the frames of `t` (read from `path`); `size` is the camera size for frames with
+/// neither an image nor w and h, taken from the first image read (Blender's test poses).
 pub(super) fn views(
     root: &Path,
     path: &Path,
@@ -139,9 +139,10 @@ pub(super) fn views(
             (None, None) => None,
             _ => return Err(Error::bad_file(path, format!("frame '{fp}': w without h or h without w"))),
         };
-        let expect = given.or(*size);
+        // Without w and h a frame's camera is its image's size (mixed sizes are resized to one
+        // after loading); the first image's size serves only frames without an image.
         let image = if img_path.exists() {
-            let img = read_image(&img_path, expect)?;
+            let img = read_image(&img_path, given)?;
             size.get_or_insert((img.width, img.height));
             Some(img)
         } else if split == Split::Test {
