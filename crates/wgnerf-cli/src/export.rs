@@ -56,6 +56,21 @@ pub fn run(args: ExportArgs) -> Result<()> {
     }
 }
 
+/// Refuses an `--out` the mesh could not be written to, before any work: a folder, or in a
+/// folder that cannot be made or written (a probe file is created there and removed; clap
+/// refuses an empty one).
+fn check_out(out: &std::path::Path) -> Result<()> {
+    if out.is_dir() {
+        return Err(Error::bad_file(out, "--out is a folder: name the .ply file to write"));
+    }
+    let dir = out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let probe = dir.join(format!(".wgnerf-write-probe-{}", std::process::id()));
+    std::fs::File::create(&probe)
+        .map_err(|e| Error::bad_file(out, format!("--out cannot be written: {e}")))?;
+    std::fs::remove_file(&probe).map_err(|e| Error::io(&probe, e))
+}
+
 /// Points evaluated per call into the model: bounds host memory for the points and paces the
 /// progress report.
 const POINTS_PER_CALL: u64 = 1 << 20;
@@ -72,6 +87,7 @@ fn mesh(args: MeshArgs) -> Result<()> {
     if !t.is_finite() || t < 0.0 {
         return Err(Error::config(format!("--threshold {t} must be a finite density σ >= 0")));
     }
+    check_out(&args.out)?;
     let file = if args.checkpoint.is_dir() {
         RunFolder { dir: args.checkpoint.clone() }.checkpoint_or_explain()?
     } else {
@@ -99,9 +115,6 @@ fn mesh(args: MeshArgs) -> Result<()> {
             (points * 4) >> 20
         ))
     })?;
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    }
     let model = Model::from_checkpoint(args.gpu.open()?, &ck, RenderOptions::default())?;
     eprintln!(
         "meshing step {} of {}: {n}³ grid over the cube at {:?} side {}, {points} points, threshold σ = {t}",

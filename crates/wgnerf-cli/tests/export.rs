@@ -146,6 +146,25 @@ fn export_mesh_of_a_tiny_ngp_run() {
         "--threshold -1",
         "finite",
     );
+    // --out is checked before any work: a folder, a path under a file, empty.
+    refused(
+        &run("export", &["mesh", "--checkpoint", r, "--out", d.to_str().unwrap()]),
+        "export",
+        "is a folder",
+    );
+    let under = d.join("mesh.ply/inside.ply");
+    refused(&run("export", &["mesh", "--checkpoint", r, "--out", under.to_str().unwrap()]), "mesh.ply", "");
+    let out = run("export", &["mesh", "--checkpoint", r, "--out", ""]);
+    assert_eq!(out.status.code(), Some(2), "clap refuses an empty --out");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--out"));
+    // A folder without a checkpoint says why.
+    let empty = d.join("no-run");
+    std::fs::create_dir_all(&empty).unwrap();
+    refused(
+        &run("export", &["mesh", "--checkpoint", empty.to_str().unwrap(), "--out", p]),
+        "no-run",
+        "neither a checkpoint",
+    );
     let missing = d.join("nowhere.wgnerf");
     let m = missing.to_str().unwrap();
     refused(&run("export", &["mesh", "--checkpoint", m, "--out", p]), "nowhere.wgnerf", "No such file");
