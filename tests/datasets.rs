@@ -600,6 +600,50 @@ fn colmap_problems() {
     refused(&d, None, "cameras.bin", "not two positive integers");
 }
 
+/// The second round of hostile COLMAP models: duplicate image ids, names that are not UTF-8
+/// (refused, not rewritten), no images, a missing POINTS2D line (which would make the next
+/// image's line its points and drop that image), camera ids beyond u32; CRLF line ends load.
+#[test]
+fn colmap_hostile_models() {
+    let cams = fixtures::cameras(3);
+    let d = fixtures::colmap_at(&scratch!("colmap-hostile-bin"), &cams, true);
+    let file = d.join("sparse/0/images.bin");
+    let bytes = std::fs::read(&file).unwrap();
+    // Each image record: id, 7 pose values, camera id, "000i.png\0", one 2D point.
+    let record = 4 + 56 + 4 + 9 + 8 + 24;
+    assert_eq!(bytes.len(), 8 + 3 * record);
+    let mut dup = bytes.clone();
+    dup[8 + record..8 + record + 4].copy_from_slice(&1u32.to_le_bytes());
+    std::fs::write(&file, &dup).unwrap();
+    refused(&d, None, "images.bin", "image id 1 is listed twice");
+    let mut latin = bytes.clone();
+    latin[8 + 64] = 0xE9;
+    std::fs::write(&file, &latin).unwrap();
+    refused(&d, None, "images.bin", "not UTF-8");
+    std::fs::write(&file, 0u64.to_le_bytes()).unwrap();
+    refused(&d, None, "images.bin", "holds no registered images");
+
+    let d = fixtures::colmap_at(&scratch!("colmap-hostile-txt"), &cams, false);
+    let want = load(&d, None).unwrap();
+    let sparse = d.join("sparse/0");
+    for f in ["cameras.txt", "images.txt", "points3D.txt"] {
+        let text = std::fs::read_to_string(sparse.join(f)).unwrap();
+        std::fs::write(sparse.join(f), text.replace('\n', "\r\n")).unwrap();
+    }
+    let crlf = load(&d, None).unwrap();
+    let names = |ds: &Dataset| all_views(ds).iter().map(|v| v.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&crlf), names(&want));
+    let images = sparse.join("images.txt");
+    let text = std::fs::read_to_string(&images).unwrap();
+    std::fs::write(&images, text.replacen("1.5 2.5 0\r\n", "", 1)).unwrap();
+    refused(&d, None, "images.txt", "not the POINTS2D line");
+    std::fs::write(&images, &text).unwrap();
+    let cameras = sparse.join("cameras.txt");
+    let text = std::fs::read_to_string(&cameras).unwrap();
+    std::fs::write(&cameras, text.replacen("1 OPENCV", "4294967297 OPENCV", 1)).unwrap();
+    refused(&d, None, "cameras.txt", "camera id '4294967297' is not valid");
+}
+
 #[test]
 fn detection_and_forced_formats() {
     let cams = fixtures::cameras(3);

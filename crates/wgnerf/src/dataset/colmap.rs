@@ -119,6 +119,7 @@ fn camera(file: &Path, id: u32, model: usize, size: (u64, u64), p: &[f64]) -> Re
 
 /// A registered image: world-to-camera rotation and translation, its camera and file.
 struct Img {
+    id: u32,
     q: [f64; 4],
     t: [f64; 3],
     camera: u32,
@@ -180,6 +181,19 @@ fn read_text_model(layout: &Layout) -> Result<Model> {
         }
         if points_line_next {
             points_line_next = false;
+            // A missing POINTS2D line would make the next image's line its points, dropping
+            // that image: a points line is whole (x, y, point id) triples of numbers.
+            let tok: Vec<&str> = line.split_whitespace().collect();
+            let numbers = tok.iter().all(|t| t.parse::<f64>().is_ok());
+            if !(numbers && tok.len() % 3 == 0) {
+                return Err(Error::bad_file(
+                    &file,
+                    format!(
+                        "line {n}: not the POINTS2D line (X Y POINT3D_ID ...) of the image above: each image \
+                         takes two lines, the second may be blank"
+                    ),
+                ));
+            }
             continue;
         }
         if line.is_empty() {
@@ -197,6 +211,7 @@ fn read_text_model(layout: &Layout) -> Result<Model> {
             *v = parse(&file, n, Some(tok[1 + k]), "pose value")?;
         }
         images.push(Img {
+            id: parse(&file, n, Some(tok[0]), "image id")?,
             q: [num[0], num[1], num[2], num[3]],
             t: [num[4], num[5], num[6]],
             camera: parse(&file, n, Some(tok[8]), "camera id")?,
@@ -294,7 +309,7 @@ fn read_binary_model(layout: &Layout) -> Result<Model> {
     let n_images = r.count(64 + 8 + 1, "images")?;
     let mut images = Vec::with_capacity(n_images);
     for _ in 0..n_images {
-        r.u32()?;
+        let id = r.u32()?;
         let q = r.f64s::<4>()?;
         let t = r.f64s::<3>()?;
         let camera = r.u32()?;
@@ -302,11 +317,13 @@ fn read_binary_model(layout: &Layout) -> Result<Model> {
         let len = rest.iter().position(|&b| b == 0).ok_or_else(|| {
             Error::bad_file(&file, format!("image name at byte {} has no terminating zero", r.pos))
         })?;
-        let name =
-            String::from_utf8_lossy(r.take(len + 1)?.split_last().expect("len + 1 bytes").1).into_owned();
+        let at = r.pos;
+        // Refused rather than rewritten: a lossy name would name another file.
+        let name = String::from_utf8(r.take(len + 1)?.split_last().expect("len + 1 bytes").1.to_vec())
+            .map_err(|_| Error::bad_file(&file, format!("image name at byte {at} is not UTF-8")))?;
         let n_points = r.count(24, "2D points")?;
         r.skip(n_points, 24)?;
-        images.push(Img { q, t, camera, name });
+        images.push(Img { id, q, t, camera, name });
     }
 
     let file = layout.file("points3D");
@@ -344,8 +361,12 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
     let cameras_file = layout.file("cameras");
 
     let mut poses = Vec::with_capacity(model.images.len());
+    let mut ids = std::collections::HashSet::new();
     for img in &model.images {
         check_name(&images_file, &img.name)?;
+        if !ids.insert(img.id) {
+            return Err(Error::bad_file(&images_file, format!("image id {} is listed twice", img.id)));
+        }
         let bad = |why: &str| Error::bad_file(&images_file, format!("image '{}': {why}", img.name));
         if img.q.iter().chain(&img.t).any(|v| !v.is_finite()) {
             return Err(bad("pose holds NaN or infinity"));
