@@ -188,3 +188,60 @@ fn mutated_files_never_panic_hang_or_blow_up() {
         assert!(kib < 1 << 20, "peak resident memory {} MiB", kib / 1024);
     }
 }
+
+/// `mutate`d copies of `orig` written to `path`, each handed to `parse`: Ok or a one-line
+/// error, never a panic or a slow parse. Returns (loaded, refused).
+fn fuzz_file<T, E: std::fmt::Display>(
+    rng: &mut SplitMix64,
+    what: &str,
+    path: &Path,
+    orig: &[u8],
+    parse: impl Fn(&Path) -> Result<T, E>,
+) -> (usize, usize) {
+    std::panic::set_hook(Box::new(|_| {}));
+    let (mut ok, mut refused) = (0, 0);
+    let mut failures = Vec::new();
+    for case in 0..CASES {
+        let bytes = mutate(rng, orig, false);
+        std::fs::write(path, &bytes).unwrap();
+        let began = Instant::now();
+        match catch_unwind(AssertUnwindSafe(|| parse(path))) {
+            Ok(Ok(_)) => ok += 1,
+            Ok(Err(e)) if e.to_string().contains('\n') => {
+                failures.push(format!("case {case}: multi-line: {e}"))
+            }
+            Ok(Err(_)) => refused += 1,
+            Err(_) => failures.push(format!("case {case}: panic on {:?}", String::from_utf8_lossy(&bytes))),
+        }
+        if began.elapsed() > Duration::from_secs(2) {
+            failures.push(format!("case {case}: took {:?}", began.elapsed()));
+        }
+    }
+    let _ = std::panic::take_hook();
+    assert!(failures.is_empty(), "{what}: {} failures, first: {}", failures.len(), failures[0]);
+    eprintln!("fuzz {what}: {ok} loaded, {refused} refused");
+    (ok, refused)
+}
+
+/// The parsers added after the dataset loaders: nerfstudio camera paths and `train --config`
+/// files (TOML and JSON, a run's config.json among them).
+#[test]
+fn mutated_camera_paths_and_config_files_never_panic() {
+    let mut rng = wgnerf_tests::rng("fuzz_parsers");
+    let d = scratch!("fuzz-parsers");
+    let path = d.join("path.json");
+    let text = r#"{"render_width": 8, "render_height": 6, "camera_type": "perspective", "camera_path": [
+        {"camera_to_world": [1,0,0,0, 0,1,0,0, 0,0,1,4, 0,0,0,1], "fov": 50, "aspect": 1.33},
+        {"camera_to_world": [0,-1,0,0, 1,0,0,0, 0,0,1,3, 0,0,0,1], "fov": 40, "aspect": 1.33}]}"#;
+    let (ok, refused) =
+        fuzz_file(&mut rng, "camera path", &path, text.as_bytes(), wgnerf::camera_path::read_camera_path);
+    assert!(ok > 0 && refused > 0, "mutations that all load or all fail test nothing");
+    let toml = d.join("settings.toml");
+    let text = "steps = 300\nmax-seconds = 60.5\nlr = 1e-2\nmodel = \"ngp\"\nhash-table-log2 = 17\n";
+    fuzz_file(&mut rng, "TOML config", &toml, text.as_bytes(), wgnerf_cli::train::Settings::read);
+    let json = d.join("config.json");
+    let text = r#"{"data": {"path": null, "format": null, "holdout_every": 8},
+        "model": {"model": "seed", "batch_rays": 1024, "samples": 24, "lr": 0.004, "near": 2.0, "far": 6.0},
+        "schedule": {"steps": 300, "eval_every": 100, "save_every": 100, "log_every": 25, "max_seconds": null}}"#;
+    fuzz_file(&mut rng, "run config.json", &json, text.as_bytes(), wgnerf_cli::train::Settings::read);
+}

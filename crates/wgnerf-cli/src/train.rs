@@ -24,7 +24,7 @@ use wgnerf::{picture, Error, Result};
 
 use crate::run_folder::{is_run_file_name, RunConfig, RunFolder, RunSchedule};
 use crate::signals::{self, Signals};
-use crate::{clip, progress_bar, write_json, DataArgs, DataSource, GpuArgs};
+use crate::{clip, one_line, progress_bar, write_json, DataArgs, DataSource, GpuArgs};
 
 #[derive(Parser, Debug, Clone, Default)]
 #[command(name = "train", version, about = "Train a NeRF with WGSL compute shaders (wgpu).")]
@@ -370,16 +370,18 @@ impl Settings {
                 .collect();
         }
         let table: Map<String, Value> = table.into_iter().map(|(k, v)| (k.replace('-', "_"), v)).collect();
-        serde_json::from_value(Value::Object(table)).map_err(|e| Error::config(format!("{origin}{e}")))
+        serde_json::from_value(Value::Object(table))
+            .map_err(|e| Error::config(format!("{origin}{}", one_line(&e.to_string()))))
     }
 
     /// A --config file (TOML or JSON, by its extension).
-    fn read(path: &Path) -> Result<Self> {
+    pub fn read(path: &Path) -> Result<Self> {
         let text = wgnerf::io::read_regular_to_string(path, 1 << 20, "--config file")?;
         let origin = format!("{}: ", path.display());
         let mut s = match path.extension().and_then(|e| e.to_str()) {
             Some("json") => {
-                let table = serde_json::from_str(&text).map_err(|e| Error::bad_file(path, e.to_string()))?;
+                let table = serde_json::from_str(&text)
+                    .map_err(|e| Error::bad_file(path, one_line(&e.to_string())))?;
                 Self::from_table(table, &origin)?
             }
             Some("toml") => Self::from_toml(&text, &origin)?,
@@ -394,9 +396,12 @@ impl Settings {
 
     /// TOML goes straight to the struct so that `nan` stays a NaN to refuse.
     fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let table: toml::Table = toml::from_str(text).map_err(|e| Error::config(format!("{origin}{e}")))?;
+        let table: toml::Table = toml::from_str(text)
+            .map_err(|e| Error::config(format!("{origin}{}", one_line(&e.to_string()))))?;
         let table: toml::Table = table.into_iter().map(|(k, v)| (k.replace('-', "_"), v)).collect();
-        toml::Value::Table(table).try_into().map_err(|e| Error::config(format!("{origin}{e}")))
+        toml::Value::Table(table)
+            .try_into()
+            .map_err(|e| Error::config(format!("{origin}{}", one_line(&e.to_string()))))
     }
 
     fn preset(name: &str) -> Result<Self> {
