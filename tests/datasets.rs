@@ -551,6 +551,31 @@ fn ngp_problems() {
     refused(&d, None, "transforms.json", "malformed transforms file");
     std::fs::write(d.join("transforms.json"), text.replacen("\"k1\": 0", "\"k1\": 1e308", 1)).unwrap();
     refused(&d, None, "transforms.json", "out of reach");
+    // The second hostile round: a 512 KiB file path is refused with a bounded echo; deep
+    // nesting, aabb_scale as a string or 1e400 are malformed; a tiny scale or a huge offset
+    // gives a box beyond reach; w without h; a frame listed twice.
+    let t =
+        |from: &str, to: &str| std::fs::write(d.join("transforms.json"), text.replacen(from, to, 1)).unwrap();
+    t("./images/0000.jpg", &"x".repeat(512 << 10));
+    let e = load(&d, None).expect_err("a 512 KiB file path").to_string();
+    assert!(e.contains("longer than any path") && e.len() < 1000, "{} bytes: {}", e.len(), &e[..200]);
+    t("\"frames\"", &format!("\"deep\": {}{}, \"frames\"", "[".repeat(100_000), "]".repeat(100_000)));
+    refused(&d, None, "transforms.json", "malformed transforms file");
+    for bad in ["\"NaN\"", "1e400"] {
+        t("\"aabb_scale\": 4", &format!("\"aabb_scale\": {bad}"));
+        refused(&d, None, "transforms.json", "malformed transforms file");
+    }
+    t("\"aabb_scale\": 4", "\"aabb_scale\": 4, \"scale\": 1e-300");
+    refused(&d, None, "transforms.json", "huge");
+    t("\"aabb_scale\": 4", "\"aabb_scale\": 4, \"offset\": [1e308, 0, 0]");
+    refused(&d, None, "transforms.json", "huge");
+    t(", \"h\": 6", "");
+    refused(&d, None, "transforms.json", "w without h");
+    let first = text.find("{\"file_path\"").unwrap();
+    let len = text[first..].find("]]}").unwrap() + 3;
+    let frame = &text[first..first + len];
+    std::fs::write(d.join("transforms.json"), text.replacen(frame, &format!("{frame}, {frame}"), 1)).unwrap();
+    refused(&d, None, "transforms.json", "two views of the same name");
     std::fs::write(d.join("transforms.json"), &text).unwrap();
     std::fs::remove_file(d.join("images/0001.jpg")).unwrap();
     refused(&d, None, "0001.jpg", "missing image");

@@ -691,9 +691,25 @@ fn check_box(file: &Path, lo: DVec3, hi: DVec3) -> Result<Aabb> {
     Ok(Aabb { lo: lo.to_array(), hi: hi.to_array() })
 }
 
-/// An image name from a dataset file, refused when empty or holding control characters (a
-/// newline would break one-line errors and the file names of rendered views).
+/// The longest image name a dataset file may give (Linux's PATH_MAX): errors quote names, so
+/// this also bounds what they echo.
+const MAX_NAME: usize = 4096;
+
+/// An image name from a dataset file, refused when empty, longer than `MAX_NAME` bytes or
+/// holding control characters (a newline would break one-line errors and the file names of
+/// rendered views).
 fn check_name(listed_in: &Path, name: &str) -> Result<()> {
+    if name.len() > MAX_NAME {
+        let start: String = name.chars().take(40).collect();
+        return Err(Error::bad_file(
+            listed_in,
+            format!(
+                "image name '{}...' is {} bytes, longer than any path ({MAX_NAME})",
+                start.escape_debug(),
+                name.len()
+            ),
+        ));
+    }
     if name.is_empty() || name.chars().any(char::is_control) {
         return Err(Error::bad_file(
             listed_in,
