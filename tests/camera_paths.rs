@@ -98,6 +98,8 @@ fn bad_camera_paths_are_refused_naming_the_file() {
         (good("[1,0,0,0, 0,1,0,0, 0,0,1,0]"), "12 numbers"),
         (good("[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,2]"), "last row"),
         (good("[2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "not a rotation"),
+        // A scaled rotation of determinant 1 (x twice, y half).
+        (good("[2,0,0,0, 0,0.5,0,0, 0,0,1,0, 0,0,0,1]"), "not a rotation"),
         (good(identity).replace("\"fov\": 50", "\"fov\": 180"), "fov"),
         (good(identity).replace("1.33", "-1"), "aspect"),
         (good(identity).replace("\"render_width\": 8", "\"render_width\": 0"), "render_width"),

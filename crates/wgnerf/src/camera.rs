@@ -1,6 +1,6 @@
 //! Pinhole cameras in OpenCV axes (x right, y down, z forward), and their GPU form.
 
-use glam::{DMat4, DVec3};
+use glam::{DMat3, DMat4, DVec3};
 
 /// A pinhole camera: pose, intrinsics in pixels, image size. Pixel (px, py) covers
 /// `[px, px + 1) × [py, py + 1)`; its ray passes through the centre.
@@ -114,4 +114,13 @@ impl Camera {
         let c2w = DMat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), eye.extend(1.0));
         Camera { c2w, fx: focal, fy: focal, cx: width as f64 / 2.0, cy: height as f64 / 2.0, width, height }
     }
+}
+
+/// How far a pose's rotation part may be from orthonormal (max |RᵀR − I|) and still be
+/// taken: exports round to 6-7 digits, a scaled or sheared one is off by far more.
+pub const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
+
+/// max |RᵀR − I| over the entries: 0 for a rotation (or a reflection).
+pub fn orthonormal_error(r: DMat3) -> f64 {
+    (r.transpose() * r - DMat3::IDENTITY).to_cols_array().iter().fold(0.0, |a, v| a.max(v.abs()))
 }

@@ -182,8 +182,12 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
                 m[11], m[15],
             ]);
             let rot = DMat3::from_mat4(gl);
-            if (rot.determinant() - 1.0).abs() > 1e-3 {
-                return Err(format!("camera_path[{i}].camera_to_world's rotation is not a rotation"));
+            let off = crate::camera::orthonormal_error(rot);
+            if off > crate::camera::ORTHONORMAL_TOLERANCE || rot.determinant() < 0.0 {
+                return Err(format!(
+                    "camera_path[{i}].camera_to_world's rotation is not a rotation (|RᵀR − I| = {off:.1e}, determinant {:.3})",
+                    rot.determinant()
+                ));
             }
             let focal = 0.5 * h as f64 / (0.5 * c.fov.to_radians()).tan();
             Ok(Camera {

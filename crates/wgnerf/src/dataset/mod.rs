@@ -571,13 +571,9 @@ fn check_pose(path: &Path, m: &[f64]) -> Result<DMat4> {
     rigid(path, mat)
 }
 
-/// How far a pose's rotation part may be from orthonormal (max |RᵀR − I|) and still be
-/// taken (orthonormalised): exports round to 6-7 digits, a scaled or sheared one is off by far
-/// more.
-const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
-
 /// `m` as a rigid camera-to-world transform: its last row `0 0 0 1`, its rotation part
-/// orthonormal within `ORTHONORMAL_TOLERANCE` (then made exactly so) and not a reflection.
+/// orthonormal within `camera::ORTHONORMAL_TOLERANCE` (then made exactly so) and not a
+/// reflection.
 fn rigid(path: &Path, m: DMat4) -> Result<DMat4> {
     if (m.row(3) - DVec4::W).abs().max_element() > 1e-9 {
         let r = m.row(3);
@@ -590,11 +586,8 @@ fn rigid(path: &Path, m: DMat4) -> Result<DMat4> {
         ));
     }
     let r = glam::DMat3::from_mat4(m);
-    let off = (r.transpose() * r - glam::DMat3::IDENTITY)
-        .to_cols_array()
-        .iter()
-        .fold(0.0f64, |a, v| a.max(v.abs()));
-    if off > ORTHONORMAL_TOLERANCE {
+    let off = crate::camera::orthonormal_error(r);
+    if off > crate::camera::ORTHONORMAL_TOLERANCE {
         return Err(Error::bad_file(
             path,
             format!("pose's rotation part is not orthonormal (|RᵀR − I| = {off:.3e}): scaled or sheared"),
