@@ -814,3 +814,33 @@ fn mixed_image_sizes_without_w_and_h_are_resized() {
         ds.warnings
     );
 }
+
+/// Image kinds a capture may bring, each read as the RGBA8 it shows: grey, grey with alpha,
+/// 16-bit RGBA, lossless WebP and a 1×1 image.
+#[test]
+fn image_kinds_read_as_rgba8() {
+    let d = scratch!("image-kinds");
+    let (w, h) = (5u32, 4u32);
+    let px = |x: u32, y: u32| [(40 * x) as u8, (50 * y) as u8, 200, 255];
+    let want: Vec<u8> = (0..h).flat_map(|y| (0..w).flat_map(move |x| px(x, y))).collect();
+    let rgba = image::RgbaImage::from_fn(w, h, |x, y| image::Rgba(px(x, y)));
+    let grey = image::GrayImage::from_fn(w, h, |x, y| image::Luma([(40 * x + 10 * y) as u8]));
+    let grey_want: Vec<u8> = grey.pixels().flat_map(|p| [p[0], p[0], p[0], 255]).collect();
+    grey.save(d.join("grey.png")).unwrap();
+    let la = image::GrayAlphaImage::from_fn(w, h, |x, _| image::LumaA([90, (60 * x) as u8]));
+    la.save(d.join("grey_alpha.png")).unwrap();
+    let la_want: Vec<u8> = la.pixels().flat_map(|p| [90, 90, 90, p[1]]).collect();
+    let wide = image::ImageBuffer::<image::Rgba<u16>, _>::from_fn(w, h, |x, y| {
+        image::Rgba(px(x, y).map(|c| c as u16 * 257))
+    });
+    wide.save(d.join("wide.png")).unwrap();
+    image::DynamicImage::ImageRgba8(rgba.clone()).save(d.join("lossless.webp")).unwrap();
+    image::RgbaImage::from_pixel(1, 1, image::Rgba([1, 2, 3, 4])).save(d.join("one.png")).unwrap();
+    let read = |n: &str| wgnerf::dataset::read_image(&d.join(n), None).unwrap();
+    assert_eq!(read("grey.png").rgba, grey_want);
+    assert_eq!(read("grey_alpha.png").rgba, la_want);
+    assert_eq!(read("wide.png").rgba, want);
+    assert_eq!(read("lossless.webp").rgba, want);
+    let one = read("one.png");
+    assert_eq!((one.width, one.height, one.rgba), (1, 1, vec![1, 2, 3, 4]));
+}
