@@ -971,8 +971,9 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
             })?;
         if scale < 1.0 {
             observer.say(format!(
-                "final evaluation at {scale} of each side, to stay within {:.0}% of --max-seconds",
-                training::FINAL_EVAL_SHARE * 100.0
+                "final evaluation at {scale} of each side, to stay within {:.0}% of --max-seconds (at least {} s)",
+                training::FINAL_EVAL_SHARE * 100.0,
+                training::FINAL_EVAL_MIN_SECONDS
             ));
         }
         (Some(scale), scores)

@@ -186,10 +186,14 @@ fn scaled_view(view: &View, scale: f64) -> View {
 
 /// The share of a `max_seconds` budget that the final scoring may take on top of it.
 pub const FINAL_EVAL_SHARE: f64 = 0.2;
+/// The least time the final scoring is given under a budget: below it a tiny budget would
+/// score a few pixels a view, which says nothing.
+pub const FINAL_EVAL_MIN_SECONDS: f64 = 10.0;
 
 /// The final scoring of a run: every view of `views` with an image, at full size, or under a
 /// time budget (`max_seconds`, the run's) at the largest scale that should score them within
-/// `FINAL_EVAL_SHARE` of it. Returns the scale and each view's name and PSNR.
+/// `FINAL_EVAL_SHARE` of it (at least `FINAL_EVAL_MIN_SECONDS`). Returns the scale and each
+/// view's name and PSNR.
 pub fn final_evaluation(
     learner: &mut dyn Learner,
     views: &[View],
@@ -197,7 +201,7 @@ pub fn final_evaluation(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(f64, Vec<(String, f64)>)> {
     let scale = match max_seconds {
-        Some(m) => eval_scale_within(learner, views, FINAL_EVAL_SHARE * m)?,
+        Some(m) => eval_scale_within(learner, views, (FINAL_EVAL_SHARE * m).max(FINAL_EVAL_MIN_SECONDS))?,
         None => 1.0,
     };
     Ok((scale, evaluate_views(learner, views, scale, progress)?))
@@ -208,12 +212,14 @@ pub const EVAL_SCALES: [f64; 6] = [1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125];
 
 /// The largest of `EVAL_SCALES` at which scoring every view of `views` with an image should
 /// take at most `budget_s` seconds, from the time one probe render of the first at about 64
-/// pixels a side takes (its fixed costs count as per-pixel ones: the estimate errs long).
+/// pixels a side takes, after one untimed (which compiles the render pipelines); its fixed
+/// costs count as per-pixel ones, so the estimate errs long.
 pub fn eval_scale_within(learner: &mut dyn Learner, views: &[View], budget_s: f64) -> Result<f64> {
     let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
     let Some(first) = scored.first() else { return Ok(1.0) };
     let side = first.camera.width.max(first.camera.height) as f64;
     let probe = scaled_view(first, (64.0 / side).min(1.0));
+    learner.render(&probe.camera)?;
     let t0 = Instant::now();
     learner.render(&probe.camera)?;
     let per_pixel = t0.elapsed().as_secs_f64() / probe.camera.pixel_count() as f64;
