@@ -622,7 +622,7 @@ impl Observer for RunObserver<'_> {
             e.loss, e.train_psnr, e.rays_per_s
         );
         let s = self.schedule;
-        if self.evaluates && s.eval_every > 0 && e.step % s.eval_every == 0 {
+        if self.evaluates && s.eval_every > 0 && e.step.is_multiple_of(s.eval_every) {
             msg.push_str("  (evaluating a held-out view)");
         }
         // Without a terminal the bar is hidden: print the log point instead.

@@ -279,7 +279,7 @@ impl OccupancyGrid {
 
     /// Whether step `step` updates the grid (before it marches).
     pub fn needs_update(&self, step: u32) -> bool {
-        step % UPDATE_EVERY == 0
+        step.is_multiple_of(UPDATE_EVERY)
     }
 
     /// Points an update at `step` evaluates: every cell during warm-up, else half of them.

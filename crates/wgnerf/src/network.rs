@@ -107,7 +107,7 @@ impl NetConfig {
     pub fn validate(&self) -> Result<()> {
         // Renders run the σ̂ and feature heads as one generated layer of `hidden + 1` outputs,
         // and a generated layer is at most 256 wide (`seed_field`).
-        if self.hidden < 8 || self.hidden % 8 != 0 || self.hidden > MAX_HIDDEN {
+        if self.hidden < 8 || !self.hidden.is_multiple_of(8) || self.hidden > MAX_HIDDEN {
             return Err(Error::config(format!(
                 "--hidden {} must be a multiple of 8 between 8 and {MAX_HIDDEN}",
                 self.hidden

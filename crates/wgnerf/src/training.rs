@@ -254,12 +254,12 @@ pub fn train(
         observer.stepped(step);
         // The time limit is checked after each step: the last step is logged like any final one.
         timed_out = step < schedule.steps && out_of_time(eval_seconds);
-        let period_end = schedule.eval_every > 0 && step % schedule.eval_every == 0;
+        let period_end = schedule.eval_every > 0 && step.is_multiple_of(schedule.eval_every);
         let eval_now = period_end && !held_out.is_empty();
         let log_now = eval_now
             || step == schedule.steps
             || timed_out
-            || (schedule.log_every > 0 && step % schedule.log_every == 0);
+            || (schedule.log_every > 0 && step.is_multiple_of(schedule.log_every));
         if log_now {
             let loss = learner.last_loss()?;
             if !loss.is_finite() {

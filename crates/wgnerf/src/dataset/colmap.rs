@@ -185,7 +185,7 @@ fn read_text_model(layout: &Layout) -> Result<Model> {
             // that image: a points line is whole (x, y, point id) triples of numbers.
             let tok: Vec<&str> = line.split_whitespace().collect();
             let numbers = tok.iter().all(|t| t.parse::<f64>().is_ok());
-            if !(numbers && tok.len() % 3 == 0) {
+            if !(numbers && tok.len().is_multiple_of(3)) {
                 return Err(Error::bad_file(
                     &file,
                     format!(

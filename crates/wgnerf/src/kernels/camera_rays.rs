@@ -97,7 +97,7 @@ pub fn upload_images(ctx: &GpuContext, width: u32, height: u32, images: &[&[u8]]
     // wgpu's GL back end fixes a texture's target at creation and takes a square one of a
     // multiple of 6 layers for a cube map (its 2D-array view then reads zeros): one spare
     // layer keeps it an array.
-    if ctx.adapter.backend == "Gl" && width == height && layers % 6 == 0 {
+    if ctx.adapter.backend == "Gl" && width == height && layers.is_multiple_of(6) {
         layers += 1;
     }
     let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {

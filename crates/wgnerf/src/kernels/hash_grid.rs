@@ -291,7 +291,7 @@ impl HashGrid {
     /// buffers to the bind group).
     pub fn new(ctx: &GpuContext, layout: &HashGridLayout, offset: u32, training: bool) -> Result<Self> {
         use Binding::*;
-        if offset % FEATURES != 0 {
+        if !offset.is_multiple_of(FEATURES) {
             return Err(Error::config(format!(
                 "the hash grid's parameters start at {offset}, not a multiple of {FEATURES}"
             )));

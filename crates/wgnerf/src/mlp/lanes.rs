@@ -51,7 +51,7 @@ struct Row {
 
 impl Row {
     fn new(name: &'static str, c: Cols, n: u32, store: bool) -> Self {
-        let quads = c.stride % 4 == 0 && c.col % 4 == 0 && (!store || n % 4 == 0);
+        let quads = c.stride.is_multiple_of(4) && c.col.is_multiple_of(4) && (!store || n.is_multiple_of(4));
         Row { name, c, quads }
     }
 

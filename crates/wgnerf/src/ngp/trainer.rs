@@ -823,7 +823,7 @@ impl PointChunks {
 
 impl Learner for NgpLearner {
     fn step(&mut self) -> Result<()> {
-        if self.step % ADAPT_EVERY == 0 && self.step > 0 {
+        if self.step.is_multiple_of(ADAPT_EVERY) && self.step > 0 {
             let (marched, kept) = (self.last_batch()?, self.last_kept()?);
             self.adapt(marched, kept);
         }
