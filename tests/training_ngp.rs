@@ -167,7 +167,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     );
     let capacity = learner.capacity();
     let background = config.training_background(refs.iter().any(|i| has_alpha(i)));
-    let reference = |flipped: &[Kink]| {
+    let reference = |config: &NgpConfig, flipped: &[Kink]| {
         let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
         let want = train_step(
             config,
@@ -182,7 +182,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
         );
         (want.unwrap(), cpu)
     };
-    let (mut want, mut cpu) = reference(&[]);
+    let (mut want, mut cpu) = reference(config, &[]);
     assert_eq!(batch.n_samples, want.n_samples, "the march packed another sample set");
     // The field trained on the samples the rays visit (the gradient below tells whether they
     // were the right ones: the reference trains on all of them).
@@ -220,7 +220,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     for subset in 1..1u32 << kinks.len() {
         let flipped: Vec<Kink> =
             (0..kinks.len()).filter(|b| subset >> b & 1 == 1).map(|b| kinks[b]).collect();
-        let other = reference(&flipped);
+        let other = reference(config, &flipped);
         if worst(&other.0) < worst(&want) {
             (want, cpu) = other;
         }
@@ -231,19 +231,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     if config.sparsity_loss > 0.0 {
         // The prior weighs in: without it the reference's gradient is far from the GPU's.
         let plain = wgnerf_tests::with!(config.clone(), sparsity_loss = 0.0);
-        let mut cpu = State { step, params: f64s(params), m: vec![0.0; n], v: vec![0.0; n] };
-        let without = train_step(
-            &plain,
-            &field,
-            &gpu_rays,
-            &targets,
-            background,
-            &occ_after.bits,
-            capacity,
-            &[],
-            &mut cpu,
-        )
-        .unwrap();
+        let (without, _) = reference(&plain, &[]);
         let err = worst(&without);
         assert!(err > 1e-2, "the sparsity prior changed the gradient by only {err:e}");
     }

@@ -26,17 +26,18 @@ pub struct GpuArgs {
     /// Print the adapters wgpu sees, in order of preference, and exit.
     #[arg(long)]
     pub list_adapters: bool,
-    /// The graphics API to open the adapter through [vulkan, metal or dx12, whichever the
-    /// system has; gl only when named: a way out where the Vulkan driver misbehaves].
-    #[arg(long, value_parser = ["vulkan", "gl", "metal", "dx12"])]
-    pub backend: Option<String>,
+    /// The graphics API to open the adapter through: vulkan, gl, metal or dx12 [vulkan, metal
+    /// or dx12, whichever the system has; gl only when named: a way out where the Vulkan
+    /// driver misbehaves].
+    #[arg(long, value_parser = |s: &str| s.parse::<Backend>())]
+    pub backend: Option<Backend>,
 }
 
 impl GpuArgs {
     /// Prints the adapter list when asked (returns true: the caller exits).
     pub fn handle_list(&self) -> bool {
         if self.list_adapters {
-            let adapters = list_adapters(self.backend());
+            let adapters = list_adapters(self.backend);
             if adapters.is_empty() {
                 println!("no adapters found");
             }
@@ -48,12 +49,8 @@ impl GpuArgs {
         self.list_adapters
     }
 
-    fn backend(&self) -> Option<Backend> {
-        self.backend.as_deref().map(|b| b.parse().expect("clap checked the backend's name"))
-    }
-
     pub fn open(&self) -> Result<Arc<GpuContext>> {
-        let ctx = GpuContext::open(self.adapter.as_deref(), self.backend())?;
+        let ctx = GpuContext::open(self.adapter.as_deref(), self.backend)?;
         eprintln!("adapter: {}", ctx.adapter);
         Ok(Arc::new(ctx))
     }

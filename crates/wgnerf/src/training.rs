@@ -372,6 +372,7 @@ impl Trainer {
 
     /// Continues `checkpoint`'s model on `dataset`'s training views, from its step.
     pub fn resume(ctx: Arc<GpuContext>, checkpoint: &Checkpoint, dataset: &Dataset) -> Result<Self> {
+        dataset.require_training()?;
         Self::start(ctx, &checkpoint.model, dataset, &checkpoint.state, checkpoint.occupancy.as_ref())
     }
 
@@ -382,7 +383,6 @@ impl Trainer {
         state: &TrainState,
         occupancy: Option<&crate::checkpoint::OccupancyState>,
     ) -> Result<Self> {
-        dataset.require_training()?;
         if let Some(v) = dataset.train.iter().find(|v| v.image.is_none()) {
             return Err(Error::config(format!("training view '{}' has no image", v.name)));
         }
