@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use wgnerf::dataset::Aabb;
 use wgnerf::glam::DVec3;
-use wgnerf::training::{LogEvent, Observer};
+use wgnerf::trainer::{LogEvent, Observer};
 use wgnerf::{
     picture, scene, Camera, Dataset, GpuContext, Image, ModelConfig, Result, Schedule, Trainer, View,
 };

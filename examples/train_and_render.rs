@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::sync::Arc;
 
-use wgnerf::training::{EvalEvent, LogEvent, Observer};
+use wgnerf::trainer::{EvalEvent, LogEvent, Observer};
 use wgnerf::{
     picture, scene, wgpu, Error, GpuContext, ModelConfig, RenderOptions, Result, Schedule, Trainer,
 };

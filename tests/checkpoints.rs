@@ -1,11 +1,10 @@
 //! Checkpoints round-trip, and truncated, empty, foreign or corrupted files are refused with
 //! an error naming the file. Needs no GPU.
 
-use wgnerf::checkpoint::Checkpoint;
-use wgnerf::config::TrainConfig;
-use wgnerf::model::ModelConfig;
-use wgnerf::network::NetConfig;
-use wgnerf::trainer::TrainState;
+use wgnerf::models::seed::config::TrainConfig;
+use wgnerf::models::seed::network::NetConfig;
+use wgnerf::models::ModelConfig;
+use wgnerf::Checkpoint;
 use wgnerf_tests::scratch;
 
 fn sample() -> Checkpoint {
@@ -20,11 +19,11 @@ fn sample() -> Checkpoint {
             dir_freqs = 1
         )
     );
-    let mut state = TrainState::initial(&config).unwrap();
+    let mut state = config.initial_state().unwrap();
     state.step = 1234;
     state.m.iter_mut().enumerate().for_each(|(i, m)| *m = i as f32 * 1e-3);
     state.v.iter_mut().enumerate().for_each(|(i, v)| *v = i as f32 * 1e-6);
-    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None }
+    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None, seconds: None }
 }
 
 #[test]

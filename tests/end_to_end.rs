@@ -6,10 +6,10 @@
 use std::sync::Arc;
 
 use wgnerf::gpu::GpuContext;
-use wgnerf::ngp::trainer::NgpLearner;
+use wgnerf::models::ngp::learner::NgpLearner;
+use wgnerf::models::seed::learner::SeedLearner;
 use wgnerf::scene::{self, SceneViews};
-use wgnerf::trainer::{SeedLearner, TrainState};
-use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
+use wgnerf::trainer::{self, EvalEvent, Observer, Schedule};
 
 // The loaders' tests use the rest of the fixtures.
 #[allow(dead_code)]
@@ -27,10 +27,10 @@ impl Observer for Record {
         self.evaluated.push((e.step, e.psnr));
         Ok(())
     }
-    fn checkpoint(&mut self, step: u32, learner: &mut dyn Learner) -> wgnerf::Result<()> {
-        let ck = learner.checkpoint()?;
+    fn checkpoint(&mut self, step: u32, trainer: &mut wgnerf::Trainer) -> wgnerf::Result<()> {
+        let ck = trainer.checkpoint()?;
         assert_eq!(ck.state.step, step);
-        assert!(ck.occupancy.is_some() == matches!(ck.model, wgnerf::model::ModelConfig::Ngp(_)));
+        assert!(ck.occupancy.is_some() == matches!(ck.model, wgnerf::models::ModelConfig::Ngp(_)));
         self.checkpoints.push(step);
         Ok(())
     }
@@ -61,7 +61,7 @@ fn ngp_learner(data: &wgnerf::Dataset) -> NgpLearner {
     config.samples_per_step = 8192;
     config.occupancy_res = 32;
     config.fit_to(data).unwrap();
-    let state = wgnerf::model::ModelConfig::Ngp(config.clone()).initial_state().unwrap();
+    let state = wgnerf::models::ModelConfig::Ngp(config.clone()).initial_state().unwrap();
     NgpLearner::new(context(), config, &cams, &imgs, &state, None).unwrap()
 }
 
@@ -69,7 +69,7 @@ fn ngp_learner(data: &wgnerf::Dataset) -> NgpLearner {
 #[test]
 fn ngp_builtin_run_reaches_23_db_held_out() {
     let data = small_scene(40);
-    let mut learner = ngp_learner(&data);
+    let learner = ngp_learner(&data);
     let schedule = wgnerf_tests::with!(
         Schedule::default(),
         steps = 240,
@@ -79,7 +79,8 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
         max_seconds = None
     );
     let mut record = Record::default();
-    let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut record).unwrap();
+    let summary =
+        wgnerf::Trainer::from_learner(Box::new(learner), 0.0).run(&schedule, &data.val, &mut record).unwrap();
     let val = summary.val_psnr.expect("held-out views have images");
     eprintln!("ngp held-out PSNR after {} steps: {val:.2} dB ({:?})", summary.step, summary.val_views);
     assert_eq!(summary.step, schedule.steps);
@@ -99,11 +100,11 @@ fn seed_builtin_run_reaches_25_db_held_out() {
     let config = scene::training_config();
     let schedule = scene::schedule();
     let (cams, imgs) = data.training_views();
-    let mut learner =
-        SeedLearner::new(context(), config.clone(), &cams, &imgs, &TrainState::initial(&config).unwrap())
-            .unwrap();
+    let learner =
+        SeedLearner::new(context(), config.clone(), &cams, &imgs, &config.initial_state().unwrap()).unwrap();
     let mut record = Record::default();
-    let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut record).unwrap();
+    let summary =
+        wgnerf::Trainer::from_learner(Box::new(learner), 0.0).run(&schedule, &data.val, &mut record).unwrap();
     let val = summary.val_psnr.expect("held-out views have images");
     eprintln!("held-out PSNR after {} steps: {val:.2} dB ({:?})", summary.step, summary.val_views);
     assert_eq!(summary.step, schedule.steps);
@@ -115,9 +116,11 @@ fn seed_builtin_run_reaches_25_db_held_out() {
 
 /// Held-out PSNR of the ngp model after 160 steps on `data` (as the test above, shorter).
 fn ngp_psnr(data: &wgnerf::Dataset) -> f64 {
-    let mut learner = ngp_learner(data);
+    let learner = ngp_learner(data);
     let schedule = wgnerf_tests::with!(Schedule::default(), steps = 160, log_every = 40, final_eval = true);
-    let summary = training::train(&mut learner, &data.val, &schedule, 0.0, &mut training::Quiet).unwrap();
+    let summary = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)
+        .run(&schedule, &data.val, &mut trainer::Quiet)
+        .unwrap();
     summary.val_psnr.expect("held-out views have images")
 }
 

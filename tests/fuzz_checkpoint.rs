@@ -8,12 +8,11 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use wgnerf::checkpoint::Checkpoint;
-use wgnerf::config::TrainConfig;
-use wgnerf::model::ModelConfig;
-use wgnerf::network::NetConfig;
+use wgnerf::models::seed::config::TrainConfig;
+use wgnerf::models::seed::network::NetConfig;
+use wgnerf::models::ModelConfig;
 use wgnerf::rng::SplitMix64;
-use wgnerf::trainer::TrainState;
+use wgnerf::Checkpoint;
 use wgnerf_tests::{rng, scratch};
 
 const MUTANTS: usize = 4000;
@@ -34,9 +33,9 @@ fn seed_checkpoint() -> Checkpoint {
             dir_freqs = 1
         )
     );
-    let mut state = TrainState::initial(&config).unwrap();
+    let mut state = config.initial_state().unwrap();
     state.step = 77;
-    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None }
+    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None, seconds: None }
 }
 
 /// The file as the seed's first release wrote it.

@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
-use wgnerf::checkpoint::{OccupancyState, TrainState};
 use wgnerf::model::TEXTURE_FORMATS;
+use wgnerf::state::OccupancyState;
 use wgnerf::{
     wgpu, Checkpoint, Error, GpuContext, Model, ModelConfig, NgpConfig, RenderOptions, TrainConfig,
 };
@@ -14,11 +14,16 @@ use wgnerf_tests::{context, rng, views};
 fn checkpoint(seed: u32) -> Checkpoint {
     let config = wgnerf_tests::with!(
         TrainConfig::default(),
-        net = wgnerf_tests::with!(wgnerf::config::NetConfig::default(), hidden = 16, layers = 2, skip = 1),
+        net = wgnerf_tests::with!(
+            wgnerf::models::seed::config::NetConfig::default(),
+            hidden = 16,
+            layers = 2,
+            skip = 1
+        ),
         seed = seed,
     );
-    let state = TrainState::initial(&config).unwrap();
-    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None }
+    let state = config.initial_state().unwrap();
+    Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None, seconds: None }
 }
 
 fn model(ctx: Arc<GpuContext>, seed: u32) -> Model {
@@ -209,6 +214,7 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         state: ngp.initial_state().unwrap(),
         occupancy: Some(OccupancyState { density: vec![1.0; cells], bits: vec![u32::MAX; cells / 32] }),
         model: ngp,
+        seconds: None,
     };
     refused_for_storage_buffers(
         Model::from_checkpoint(short.clone(), &ngp_checkpoint, RenderOptions::default()),
@@ -235,9 +241,9 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         ModelConfig::Seed(c) => c,
         ModelConfig::Ngp(_) => unreachable!("a seed checkpoint"),
     };
-    let state = TrainState::initial(&config).unwrap();
+    let state = config.initial_state().unwrap();
     refused_for_storage_buffers(
-        wgnerf::trainer::Trainer::new(short, config, &cams, &images, &state),
+        wgnerf::models::seed::learner::SeedTrainer::new(short, config, &cams, &images, &state),
         "the seed trainer",
     );
 
@@ -270,4 +276,16 @@ fn older_configurations_still_read() {
         serde_json::from_str::<ModelConfig>(r#"{"occupancy_res": 64}"#).is_err(),
         "the model tag stays required"
     );
+}
+
+/// An app may move a trainer or a model to a worker thread, or hold one as a Bevy resource:
+/// this test does not compile if either stops being `Send` (or `Sync`, for a shared model).
+#[test]
+fn trainer_and_model_can_cross_threads() {
+    fn send<T: Send>() {}
+    fn sync<T: Sync>() {}
+    send::<wgnerf::Trainer>();
+    send::<wgnerf::Model>();
+    sync::<wgnerf::Model>();
+    send::<wgnerf::GpuContext>();
 }

@@ -87,11 +87,11 @@ use std::sync::Arc;
 
 use glam::DVec3;
 use wgnerf::camera::Camera;
-use wgnerf::config::TrainConfig;
-use wgnerf::network::NetConfig;
-use wgnerf::renderer::{RenderSettings, Renderer};
-use wgnerf::seed_field::SeedField;
-use wgnerf::trainer::{TrainState, Trainer};
+use wgnerf::models::renderer::{RenderSettings, Renderer};
+use wgnerf::models::seed::config::TrainConfig;
+use wgnerf::models::seed::field::SeedField;
+use wgnerf::models::seed::learner::SeedTrainer;
+use wgnerf::models::seed::network::NetConfig;
 
 /// Growth allowed over the long run (allocator noise, lazily grown pools), in kB.
 const SLACK_KB: u64 = 8 << 10;
@@ -157,8 +157,8 @@ fn context() -> Arc<GpuContext> {
 fn rss_is_flat_over_training_steps() {
     let (config, cams, imgs) = tiny();
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
-    let state = TrainState::initial(&config).unwrap();
-    let mut trainer = Trainer::new(context(), config, &cams, &refs, &state).unwrap();
+    let state = config.initial_state().unwrap();
+    let mut trainer = SeedTrainer::new(context(), config, &cams, &refs, &state).unwrap();
     let n = 20;
     let mut k = 0;
     let g = growth(n, || {
@@ -176,7 +176,7 @@ fn rss_is_flat_over_training_steps() {
 #[ignore]
 fn rss_is_flat_over_render_tiles() {
     let (config, cams, _) = tiny();
-    let state = TrainState::initial(&config).unwrap();
+    let state = config.initial_state().unwrap();
     let ctx = context();
     let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 16);
     let renderer = Renderer::seed(ctx.clone(), &config.net, &settings).unwrap();

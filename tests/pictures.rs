@@ -1,7 +1,7 @@
 //! Rendered views written as files read back as what was rendered. Needs no GPU.
 
 use wgnerf::picture;
-use wgnerf::renderer::RenderedView;
+use wgnerf::picture::RenderedView;
 use wgnerf_tests::{rng, scratch};
 
 fn random_view(w: u32, h: u32) -> RenderedView {

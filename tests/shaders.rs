@@ -269,7 +269,9 @@ fn host_mirrors_match_the_shaders() {
 #[test]
 fn generated_fused_mlp_kernels_validate() {
     use wgnerf::kernels::dispatch_args::Count;
-    use wgnerf::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle, OutActivation};
+    use wgnerf::kernels::fused_mlp::spec::{
+        Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle, OutActivation,
+    };
     use wgnerf::shaders::{storage_buffers_of, validate_source};
     let small = MlpSpec {
         n_in: 5,
@@ -282,7 +284,7 @@ fn generated_fused_mlp_kernels_validate() {
     let specs =
         [MlpSpec::ngp_density(), MlpSpec::ngp_colour(), seed_field().density, seed_field().colour, small];
     // The lanes style only where a CPU rasterizer's 32 KiB of workgroup memory holds the weights.
-    let lanes_fit = |s: &MlpSpec| wgnerf::mlp::lanes::workgroup_bytes(s) <= 32 << 10;
+    let lanes_fit = |s: &MlpSpec| wgnerf::kernels::fused_mlp::spec::lanes::workgroup_bytes(s) <= 32 << 10;
     let cases = specs.into_iter().flat_map(|s| {
         let lanes = lanes_fit(&s).then(|| (s.clone(), MlpStyle::Lanes));
         [(s, MlpStyle::Tiled)].into_iter().chain(lanes)
@@ -322,7 +324,7 @@ fn generated_fused_mlp_kernels_validate() {
 
 #[test]
 fn fused_mlp_gradient_wiring_is_checked() {
-    use wgnerf::mlp::{Cols, DySource, GradIo, MlpSpec};
+    use wgnerf::kernels::fused_mlp::spec::{Cols, DySource, GradIo, MlpSpec};
     let spec = MlpSpec::ngp_colour();
     let at = Cols { col: 0, stride: 4 };
     let ok = GradIo { dy_a: DySource { at, out: 0, width: 3 }, dy_b: None, dx: at, n_dx: 16 };
@@ -333,8 +335,8 @@ fn fused_mlp_gradient_wiring_is_checked() {
 }
 
 /// The seed field at the seed's defaults.
-fn seed_field() -> wgnerf::seed_field::SeedField {
-    wgnerf::seed_field::SeedField::new(&wgnerf::network::NetConfig::default()).unwrap()
+fn seed_field() -> wgnerf::models::seed::field::SeedField {
+    wgnerf::models::seed::field::SeedField::new(&wgnerf::models::seed::network::NetConfig::default()).unwrap()
 }
 
 /// The translation to the other back ends can fail: a kernel valid for Vulkan but not for

@@ -1,10 +1,11 @@
 //! Whole training steps on the GPU against the CPU reference step, and resuming.
 
-use wgnerf::config::{SampleFrom, TrainConfig};
 use wgnerf::cpu::step::{train_step, State};
-use wgnerf::network::NetConfig;
-use wgnerf::trainer::{SeedLearner, TrainState, Trainer};
-use wgnerf::training::{self, EvalEvent, Learner, Observer, Schedule};
+use wgnerf::models::seed::config::{SampleFrom, TrainConfig};
+use wgnerf::models::seed::learner::{SeedLearner, SeedTrainer};
+use wgnerf::models::seed::network::NetConfig;
+use wgnerf::state::TrainState;
+use wgnerf::trainer::{EvalEvent, Observer, Schedule};
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
 
 fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
@@ -30,7 +31,7 @@ fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
 /// pre-activation lies within f32 rounding of zero, the GPU and the f64 reference may take
 /// opposite sides, and that one sample's term then moves its unit's gradient and, through
 /// the backward, every layer below (by a few percent of an element, in 1 step of 20). The
-/// units' biases move by 1e-3 until no sample is that close (`cpu::mlp::near_kinks`).
+/// units' biases move by 1e-3 until no sample is that close (`cpu::kernels::fused_mlp::spec::near_kinks`).
 fn off_the_kinks(
     config: &TrainConfig,
     cams: &[wgnerf::camera::Camera],
@@ -64,10 +65,10 @@ fn check_step(sample_from: SampleFrom) {
     let (cams, imgs) = views(&mut r, 5, 16, 12);
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = small_config(sample_from, r.next_u64() as u32);
-    let mut state = TrainState::initial(&config).unwrap();
+    let mut state = config.initial_state().unwrap();
     state.step = 7; // a later step: the learning-rate schedule and bias corrections matter
     off_the_kinks(&config, &cams, &refs, &mut state);
-    let mut trainer = Trainer::new(context(), config.clone(), &cams, &refs, &state).unwrap();
+    let mut trainer = SeedTrainer::new(context(), config.clone(), &cams, &refs, &state).unwrap();
     assert!(trainer.chunks().len() > 1);
     trainer.step().unwrap();
     let loss = trainer.last_loss().unwrap();
@@ -115,7 +116,7 @@ fn reference_step_gradient_matches_finite_differences() {
     let (cams, imgs) = views(&mut r, 3, 12, 10);
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = wgnerf_tests::with!(small_config(SampleFrom::All, r.next_u64() as u32), batch_rays = 40);
-    let mut state = TrainState::initial(&config).unwrap();
+    let mut state = config.initial_state().unwrap();
     // Biases off zero, so that their gradients are checked at a generic point.
     let net = config.net.layout().unwrap();
     for l in &net.layers {
@@ -166,17 +167,17 @@ fn resumed_run_equals_uninterrupted_run() {
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = small_config(SampleFrom::Single, r.next_u64() as u32);
     let ctx = context();
-    let start = TrainState::initial(&config).unwrap();
-    let mut straight = Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &start).unwrap();
+    let start = config.initial_state().unwrap();
+    let mut straight = SeedTrainer::new(ctx.clone(), config.clone(), &cams, &refs, &start).unwrap();
     for _ in 0..4 {
         straight.step().unwrap();
     }
-    let mut first = Trainer::new(ctx.clone(), config.clone(), &cams, &refs, &start).unwrap();
+    let mut first = SeedTrainer::new(ctx.clone(), config.clone(), &cams, &refs, &start).unwrap();
     first.step().unwrap();
     first.step().unwrap();
     let mid = first.state().unwrap();
     drop(first);
-    let mut resumed = Trainer::new(ctx, config, &cams, &refs, &mid).unwrap();
+    let mut resumed = SeedTrainer::new(ctx, config, &cams, &refs, &mid).unwrap();
     resumed.step().unwrap();
     resumed.step().unwrap();
     assert_eq!(resumed.state().unwrap(), straight.state().unwrap(), "resuming changes nothing");
@@ -190,7 +191,7 @@ fn checkpoints_without_held_out_views() {
         fn evaluated(&mut self, e: &EvalEvent<'_>) -> wgnerf::Result<()> {
             panic!("evaluated {} with no held-out views", e.view.name)
         }
-        fn checkpoint(&mut self, step: u32, _learner: &mut dyn Learner) -> wgnerf::Result<()> {
+        fn checkpoint(&mut self, step: u32, _trainer: &mut wgnerf::Trainer) -> wgnerf::Result<()> {
             self.0.push(step);
             Ok(())
         }
@@ -200,8 +201,8 @@ fn checkpoints_without_held_out_views() {
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = small_config(SampleFrom::Single, r.next_u64() as u32);
     let ctx = context();
-    let mut learner =
-        SeedLearner::new(ctx, config.clone(), &cams, &refs, &TrainState::initial(&config).unwrap()).unwrap();
+    let learner =
+        SeedLearner::new(ctx, config.clone(), &cams, &refs, &config.initial_state().unwrap()).unwrap();
     let schedule = wgnerf_tests::with!(
         Schedule::default(),
         steps = 5,
@@ -211,7 +212,8 @@ fn checkpoints_without_held_out_views() {
         max_seconds = None
     );
     let mut seen = Checkpoints(Vec::new());
-    let summary = training::train(&mut learner, &[], &schedule, 0.0, &mut seen).unwrap();
+    let summary =
+        wgnerf::Trainer::from_learner(Box::new(learner), 0.0).run(&schedule, &[], &mut seen).unwrap();
     assert_eq!(seen.0, [2, 4]);
     assert_eq!(summary.step, 5);
     assert!(summary.val_psnr.is_none());
@@ -223,14 +225,14 @@ fn checkpoints_without_held_out_views() {
 #[test]
 fn seed_render_matches_reference() {
     use wgnerf::cpu::{composite, encode, mlp, rays};
-    use wgnerf::renderer::{RenderSettings, Renderer};
-    use wgnerf::seed_field::SeedField;
+    use wgnerf::models::renderer::{RenderSettings, Renderer};
+    use wgnerf::models::seed::field::SeedField;
     let mut r = rng("seed_render");
     let (cams, _) = views(&mut r, 1, 13, 11);
     let config = small_config(SampleFrom::Single, r.next_u64() as u32);
     let net = config.net.layout().unwrap();
     // Biases off zero, so that every parameter's place is checked.
-    let mut params = TrainState::initial(&config).unwrap().params;
+    let mut params = config.initial_state().unwrap().params;
     for l in &net.layers {
         for b in &mut params[l.b_off as usize..][..l.fan_out as usize] {
             *b = r.range(-0.3, 0.3) as f32;

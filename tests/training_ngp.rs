@@ -5,7 +5,6 @@ use std::path::Path;
 use std::sync::Arc;
 
 use wgnerf::camera::Camera;
-use wgnerf::checkpoint::{Checkpoint, OccupancyState};
 use wgnerf::cpu::ngp_step::{occupancy_update, train_rays, train_step, Kink, NgpStep};
 use wgnerf::cpu::occupancy::{bits as occupancy_bits, threshold};
 use wgnerf::cpu::step::State;
@@ -14,12 +13,13 @@ use wgnerf::estimator::{visible_cells, SceneCube, UPDATE_EVERY};
 use wgnerf::gpu::GpuContext;
 use wgnerf::kernels::hash_grid::HashGridConfig;
 use wgnerf::kernels::volume::Background;
-use wgnerf::model::{Model, ModelConfig, RenderOptions};
-use wgnerf::ngp::field::FieldLayout;
-use wgnerf::ngp::trainer::NgpLearner;
-use wgnerf::ngp::NgpConfig;
-use wgnerf::trainer::TrainState;
-use wgnerf::training::Learner;
+use wgnerf::model::{Model, RenderOptions};
+use wgnerf::models::learner::Learner;
+use wgnerf::models::ngp::field::FieldLayout;
+use wgnerf::models::ngp::learner::NgpLearner;
+use wgnerf::models::ngp::NgpConfig;
+use wgnerf::models::{Checkpoint, ModelConfig};
+use wgnerf::state::{OccupancyState, TrainState};
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
 
 fn tiny_config(seed: u32, cams: &[Camera]) -> NgpConfig {
@@ -422,7 +422,7 @@ fn defaults_follow_the_pixel_footprint() {
     let views = |w: u32| wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(w, w, 8, 0, 0));
     let cams = |d: &wgnerf::Dataset| d.train.iter().map(|v| v.camera.clone()).collect::<Vec<_>>();
     let (small, large) = (views(64), views(256));
-    let cube = wgnerf::ngp::trainer::scene_cube(small.scene_box, &cams(&small)).unwrap();
+    let cube = wgnerf::estimator::SceneCube::for_data(small.scene_box, &cams(&small)).unwrap();
     // 64 pixels at a 40° field of view, the side 2 at distance 4: 44 pixels across.
     let pixels = 32.0 / 20f64.to_radians().tan() * cube.size as f64 / 4.0;
     assert_eq!(cube.footprint_resolution(&cams(&small)), ((3.0 * pixels).ceil() as u32).next_multiple_of(16));
@@ -466,7 +466,7 @@ fn supersampled_render_is_the_same_in_any_tiling() {
     let cam = &cams[r.next_u64() as usize % cams.len()];
     let (a, b) = (whole.render(cam).unwrap(), tiled.render(cam).unwrap());
     assert!(a.opacity.iter().any(|&o| o > 0.0), "the model renders nothing");
-    let rgb = |v: &wgnerf::renderer::RenderedView| v.rgb.iter().flatten().copied().collect::<Vec<f32>>();
+    let rgb = |v: &wgnerf::picture::RenderedView| v.rgb.iter().flatten().copied().collect::<Vec<f32>>();
     assert_close("rgb", &rgb(&a), &f64s(&rgb(&b)), 1e-6, 1e-3);
     assert_close("opacity", &a.opacity, &f64s(&b.opacity), 1e-6, 1e-3);
     assert_close("depth", &a.depth, &f64s(&b.depth), 1e-6, 1e-3);

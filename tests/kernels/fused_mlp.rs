@@ -1,10 +1,12 @@
 use wgnerf::cpu::fused_mlp as reference;
 use wgnerf::kernels::dispatch_args::{Count, DispatchArgs};
+use wgnerf::kernels::fused_mlp::spec::{
+    lanes, Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle, OutActivation,
+};
 use wgnerf::kernels::fused_mlp::{
     BackwardBuffers, ForwardBuffers, FusedBackward, FusedForward, FusedWeightGrad, WeightGradBuffers,
 };
 use wgnerf::kernels::BatchGpu;
-use wgnerf::mlp::{lanes, Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, MlpStyle, OutActivation};
 use wgnerf::rng::SplitMix64;
 use wgnerf_tests::{
     as_f32, assert_close, assert_close_to_scale, ctx, norm_rel_err, rng, rounded, run, uniform,
@@ -570,6 +572,6 @@ fn fused_mlp_rates() {
 }
 
 /// The seed field at the seed's defaults.
-fn seed_field() -> wgnerf::seed_field::SeedField {
-    wgnerf::seed_field::SeedField::new(&wgnerf::network::NetConfig::default()).unwrap()
+fn seed_field() -> wgnerf::models::seed::field::SeedField {
+    wgnerf::models::seed::field::SeedField::new(&wgnerf::models::seed::network::NetConfig::default()).unwrap()
 }

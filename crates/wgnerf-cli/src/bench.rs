@@ -7,14 +7,14 @@ use std::time::Instant;
 
 use clap::Parser;
 use serde_json::json;
-use wgnerf::config::TrainConfig;
 use wgnerf::kernels::matmul::Matmul;
-use wgnerf::network::NetConfig;
+use wgnerf::models::renderer::{RenderSettings, Renderer};
+use wgnerf::models::seed::config::TrainConfig;
+use wgnerf::models::seed::field::SeedField;
+use wgnerf::models::seed::learner::SeedTrainer;
+use wgnerf::models::seed::network::NetConfig;
 use wgnerf::profile::PassTimer;
-use wgnerf::renderer::{RenderSettings, Renderer};
 use wgnerf::scene::{self, SceneViews};
-use wgnerf::seed_field::SeedField;
-use wgnerf::trainer::{TrainState, Trainer};
 use wgnerf::{Error, Result};
 
 use crate::{write_json, GpuArgs};
@@ -93,8 +93,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// gives the input gradient of the first `n_dx` inputs only (the colour MLP's features, none
 /// of the density MLP's encoding; nor of the skip layer's).
 fn mlp_flops(field: &SeedField) -> Vec<(&'static str, f64)> {
-    let backward = |spec: &wgnerf::mlp::MlpSpec, n_dx: u32| -> f64 {
-        let rows = |l: usize, s: &wgnerf::mlp::LayerShape| if l == 0 { n_dx } else { s.n_prev };
+    let backward = |spec: &wgnerf::kernels::fused_mlp::spec::MlpSpec, n_dx: u32| -> f64 {
+        let rows =
+            |l: usize, s: &wgnerf::kernels::fused_mlp::spec::LayerShape| if l == 0 { n_dx } else { s.n_prev };
         spec.layers().iter().enumerate().map(|(l, s)| 2.0 * rows(l, s) as f64 * s.fan_out as f64).sum()
     };
     let (d, c) = (&field.density, &field.colour);
@@ -199,7 +200,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let views = scene::builtin(SceneViews::new(100, 100, 8, 1, 0));
         let (cams, imgs) = views.training_views();
         let mut trainer =
-            Trainer::new(ctx.clone(), config.clone(), &cams, &imgs, &TrainState::initial(&config)?)?;
+            SeedTrainer::new(ctx.clone(), config.clone(), &cams, &imgs, &config.initial_state()?)?;
         let n_passes = trainer.chunks().len() as u32 * 10 + 1;
         let mut timer = PassTimer::new(&ctx, n_passes);
         let mut per_pass: Vec<(&'static str, Vec<f64>)> = Vec::new();
@@ -315,15 +316,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
 /// (median over `--reps` steps after `--ngp-warmup-steps`), its samples/s, the whole step's
 /// wall time and a render's rays/s.
 fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result<()> {
-    use wgnerf::ngp::trainer::{NgpLearner, NgpPass};
-    use wgnerf::training::Learner;
+    use wgnerf::models::learner::Learner;
+    use wgnerf::models::ngp::learner::{NgpLearner, NgpPass};
     let (views, mut config) = match &args.data {
         Some(dir) => {
-            let mut c = wgnerf::ngp::NgpConfig::default();
-            if ctx.adapter.device_type == "Cpu" {
-                c.occupancy_res = c.occupancy_res.min(wgnerf::ngp::CPU_OCCUPANCY_RES);
-                c.grid.log2_table = c.grid.log2_table.min(wgnerf::ngp::CPU_LOG2_TABLE);
-            }
+            // Its samples a step are the flag's, set below.
+            let mut c = wgnerf::models::ngp::NgpConfig::default();
+            c.fit_adapter(&ctx.adapter);
             (wgnerf::dataset::Dataset::load(dir)?, c)
         }
         None => (scene::builtin(SceneViews::new(100, 100, 16, 1, 0)), scene::ngp_config()),
@@ -331,7 +330,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     let (cams, imgs) = views.training_views();
     config.samples_per_step = args.samples_per_step;
     config.fit_to(&views)?;
-    let model = wgnerf::model::ModelConfig::Ngp(config.clone());
+    let model = wgnerf::models::ModelConfig::Ngp(config.clone());
     let mut learner = NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?;
     let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {
         Error::config("the ngp benchmark needs timestamp queries, which this adapter lacks")

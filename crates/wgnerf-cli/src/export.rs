@@ -7,10 +7,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
-use wgnerf::checkpoint::Checkpoint;
 use wgnerf::mesh::{mesh_from_density, write_ply};
-use wgnerf::model::{Model, ModelConfig, RenderOptions};
+use wgnerf::Checkpoint;
 use wgnerf::{Error, Result};
+use wgnerf::{Model, ModelConfig, RenderOptions};
 
 use crate::run_folder::RunFolder;
 use crate::{progress_bar, GpuArgs};

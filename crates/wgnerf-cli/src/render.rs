@@ -15,12 +15,14 @@ use clap::Parser;
 use serde_json::{json, Value};
 use wgnerf::camera::Camera;
 use wgnerf::camera_path::{fit_orbit, orbit, read_camera_path};
-use wgnerf::checkpoint::{self, Checkpoint};
+use wgnerf::checkpoint;
 use wgnerf::dataset::{Dataset, Image, Split};
-use wgnerf::model::{ModelConfig, RenderOptions};
-use wgnerf::renderer::{RenderedView, DEFAULT_TILE_RAYS};
+use wgnerf::models::renderer::DEFAULT_TILE_RAYS;
 use wgnerf::video::{self, VideoFormat};
+use wgnerf::Checkpoint;
+use wgnerf::RenderedView;
 use wgnerf::{memory, metrics, picture, Error, Result};
+use wgnerf::{ModelConfig, RenderOptions};
 
 use crate::run_folder::RunFolder;
 use crate::{progress_bar, write_json, DataArgs, GpuArgs};

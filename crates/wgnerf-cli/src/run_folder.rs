@@ -7,9 +7,10 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use wgnerf::checkpoint::{self, Checkpoint};
+use wgnerf::checkpoint;
 use wgnerf::io::{read_regular_to_string, MAX_TEXT};
-use wgnerf::model::ModelConfig;
+use wgnerf::models::ModelConfig;
+use wgnerf::Checkpoint;
 use wgnerf::{picture, Error, Result};
 
 use crate::DataSource;

@@ -12,15 +12,9 @@ use std::time::Instant;
 use clap::{Args, Parser};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
-use wgnerf::checkpoint::Checkpoint;
-use wgnerf::config::TrainConfig;
 use wgnerf::dataset::Format;
-use wgnerf::model::ModelConfig;
-use wgnerf::ngp::trainer::NgpLearner;
-use wgnerf::ngp::NgpConfig;
-use wgnerf::trainer::SeedLearner;
-use wgnerf::training::{self, EvalEvent, Learner, LogEvent, Observer, Schedule};
-use wgnerf::{picture, Error, Result};
+use wgnerf::trainer::{self as training, EvalEvent, LogEvent, Observer, Schedule, Trainer};
+use wgnerf::{picture, Checkpoint, Error, ModelConfig, NgpConfig, Result, TrainConfig};
 
 use crate::run_folder::{is_run_file_name, RunConfig, RunFolder, RunSchedule};
 use crate::signals::{self, Signals};
@@ -486,33 +480,6 @@ fn canonical(p: &Path) -> PathBuf {
     p.canonicalize().unwrap_or_else(|_| p.to_path_buf())
 }
 
-/// The defaults of a new run of `model`: for datasets the seed's hyperparameters or
-/// instant-ngp's; for the built-in scene smaller settings that finish in minutes on a CPU
-/// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid and smaller
-/// hash tables, where the adapter is a CPU.
-fn defaults(model: &str, builtin: bool, ctx: &wgnerf::gpu::GpuContext) -> (ModelConfig, Schedule) {
-    let schedule = |steps, eval_every, log_every| {
-        let mut s = Schedule::steps(steps);
-        s.eval_every = eval_every;
-        s.log_every = log_every;
-        s
-    };
-    match (model, builtin) {
-        ("seed", true) => (ModelConfig::Seed(wgnerf::scene::training_config()), wgnerf::scene::schedule()),
-        ("seed", false) => (ModelConfig::Seed(TrainConfig::default()), schedule(50_000, 500, 100)),
-        (_, builtin) => {
-            let mut c = if builtin { wgnerf::scene::ngp_config() } else { NgpConfig::default() };
-            if ctx.adapter.device_type == "Cpu" {
-                c.samples_per_step = c.samples_per_step.min(wgnerf::ngp::CPU_SAMPLES_PER_STEP);
-                c.occupancy_res = c.occupancy_res.min(wgnerf::ngp::CPU_OCCUPANCY_RES);
-                c.grid.log2_table = c.grid.log2_table.min(wgnerf::ngp::CPU_LOG2_TABLE);
-            }
-            let s = if builtin { wgnerf::scene::ngp_schedule() } else { schedule(35_000, 1000, 100) };
-            (ModelConfig::Ngp(c), s)
-        }
-    }
-}
-
 /// How `train` ended when it did not fail.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Outcome {
@@ -587,10 +554,10 @@ impl RunObserver<'_> {
 
     /// Saves the trainer's state unless it is not finite: a diverged run keeps its last good
     /// checkpoint.
-    fn save(&mut self, learner: &mut dyn Learner) -> Result<()> {
+    fn save(&mut self, trainer: &mut Trainer) -> Result<()> {
         self.flush()?;
-        let step = learner.step_count();
-        let ck = learner.checkpoint()?;
+        let step = trainer.step_count();
+        let ck = trainer.checkpoint()?;
         let state = &ck.state;
         if ![&state.params, &state.m, &state.v].iter().all(|b| b.iter().all(|x| x.is_finite())) {
             return Err(Error::config(format!(
@@ -663,7 +630,7 @@ impl Observer for RunObserver<'_> {
         Ok(())
     }
 
-    fn checkpoint(&mut self, _step: u32, _learner: &mut dyn Learner) -> Result<()> {
+    fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
         // Checkpoints follow --save-every (see `run`); a log point waiting for its
         // evaluation is complete by now.
         self.flush()
@@ -694,7 +661,7 @@ impl TrainArgs {
         let dataset = data.load()?;
         dataset.require_training()?;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
-        let (mut model, s) = defaults(kind, data.is_builtin(), ctx);
+        let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter);
         match &mut model {
             ModelConfig::Seed(c) => {
                 c.near = dataset.near;
@@ -875,17 +842,12 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         dataset.bounds_from
     );
     let resuming = resumed.is_some();
-    let (state, occupancy) = match resumed {
-        Some(ck) => (ck.state, ck.occupancy),
-        None => (run_config.model.initial_state()?, None),
+    let (mut trainer, resumed_seconds) = match &resumed {
+        Some(ck) => (Trainer::resume(ctx.clone(), ck, &dataset)?, ck.seconds),
+        // The settings are fitted to the data already: `new` takes them as they are.
+        None => (Trainer::new(ctx.clone(), run_config.model.clone(), &dataset)?, None),
     };
-    let (cams, imgs) = dataset.training_views();
-    let mut learner: Box<dyn Learner> = match &run_config.model {
-        ModelConfig::Seed(c) => Box::new(SeedLearner::new(ctx.clone(), c.clone(), &cams, &imgs, &state)?),
-        ModelConfig::Ngp(c) => {
-            Box::new(NgpLearner::new(ctx.clone(), c.clone(), &cams, &imgs, &state, occupancy.as_ref())?)
-        }
-    };
+    let start_step = trainer.step_count();
     if let Some(sig) = signals.received() {
         eprintln!("{} before training started: {} is as it was", signals::name(sig), run.dir.display());
         return Ok(Outcome::Stopped(sig));
@@ -893,17 +855,19 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     // The folder changes only once the run has all it needs: a failed start leaves it as it was.
     let log = if resuming {
         // Records past the checkpoint are redone.
-        run.truncate_log(state.step)?
+        run.truncate_log(start_step)?
     } else {
         run.clear()?;
         Vec::new()
     };
     run.write_config(&run_config)?;
     let last = |key: &str| log.last().and_then(|r| r.get(key)?.as_f64()).unwrap_or(0.0);
-    let mut elapsed = last("elapsed_s");
+    // Checkpoints before the count of seconds have the log's.
+    let mut elapsed = resumed_seconds.unwrap_or_else(|| last("elapsed_s"));
+    trainer.set_seconds(elapsed);
     let s = &run_config.schedule;
     let bar = progress_bar(s.steps as u64, "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg}");
-    bar.set_position(state.step as u64);
+    bar.set_position(start_step as u64);
     let mut observer = RunObserver {
         run: &run,
         near_far,
@@ -911,36 +875,36 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         bar: bar.clone(),
         pending: None,
         signals: &signals,
-        saved_at: resuming.then_some(state.step),
+        saved_at: resuming.then_some(start_step),
         evaluates: dataset.val.iter().any(|v| v.image.is_some()),
         session: Instant::now(),
         wall_before: last("wall_s"),
-        start: (state.step, elapsed),
+        start: (start_step, elapsed),
     };
     // The loop runs from checkpoint to checkpoint: the library checkpoints with its
     // evaluations, --save-every may differ.
     let mut train_psnr = None;
     let mut timed_out = false;
-    while learner.step_count() < s.steps && signals.received().is_none() && !timed_out {
-        let step = learner.step_count();
+    while trainer.step_count() < s.steps && signals.received().is_none() && !timed_out {
+        let step = trainer.step_count();
         let end = step.checked_div(s.save_every).map_or(s.steps, |k| (k + 1).saturating_mul(s.save_every));
         let mut schedule = Schedule::steps(end.min(s.steps));
         schedule.eval_every = s.eval_every;
         schedule.log_every = s.log_every;
         schedule.final_eval = false;
         schedule.max_seconds = s.max_seconds;
-        let summary = training::train(learner.as_mut(), &dataset.val, &schedule, elapsed, &mut observer)?;
+        let summary = trainer.run(&schedule, &dataset.val, &mut observer)?;
         elapsed = summary.seconds;
         train_psnr = summary.train_psnr.or(train_psnr);
         timed_out = summary.timed_out || s.max_seconds.is_some_and(|m| elapsed >= m);
-        observer.save(learner.as_mut())?;
+        observer.save(&mut trainer)?;
     }
     if let Some(sig) = signals.received() {
         bar.finish_and_clear();
         println!(
             "{} at step {}: checkpointed; continue with --resume --out {}",
             signals::name(sig),
-            learner.step_count(),
+            trainer.step_count(),
             run.dir.display()
         );
         return Ok(Outcome::Stopped(sig));
@@ -949,7 +913,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         observer.say(format!(
             "--max-seconds {}: stopping at step {}",
             s.max_seconds.unwrap_or(0.0),
-            learner.step_count()
+            trainer.step_count()
         ));
     }
     let held_out: Vec<_> = dataset.val.iter().filter(|v| v.image.is_some()).cloned().collect();
@@ -964,11 +928,10 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
             bar.set_message(msg);
         };
         say(format!("final evaluation: scoring {} held-out views", held_out.len()));
-        let (scale, scores) =
-            training::final_evaluation(learner.as_mut(), &held_out, s.max_seconds, &mut |done, total| {
-                signals.exit_if_received();
-                say(format!("final evaluation: {done}/{total} held-out views"));
-            })?;
+        let (scale, scores) = trainer.final_evaluation(&held_out, s.max_seconds, &mut |done, total| {
+            signals.exit_if_received();
+            say(format!("final evaluation: {done}/{total} held-out views"));
+        })?;
         if scale < 1.0 {
             observer.say(format!(
                 "final evaluation at {scale} of each side, to stay within {:.0}% of --max-seconds (at least {} s)",
@@ -982,7 +945,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let val_psnr =
         (!val_views.is_empty()).then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
     let train_psnr = train_psnr.or_else(|| run.read_log().ok()?.last()?.get("train_psnr")?.as_f64());
-    let step = learner.step_count();
+    let step = trainer.step_count();
     write_json(
         &run.own("summary.json")?,
         &json!({
@@ -1081,7 +1044,7 @@ mod tests {
                 ModelConfig::Seed(TrainConfig::default())
             } else {
                 let mut c = NgpConfig::default();
-                c.cube = Some(wgnerf::ngp::SceneCube { lo: [-1.0; 3], size: 2.0 });
+                c.cube = Some(wgnerf::models::ngp::SceneCube { lo: [-1.0; 3], size: 2.0 });
                 ModelConfig::Ngp(c)
             };
             let mut v = to_value(&RunConfig {

@@ -462,7 +462,7 @@ fn render_is_told_when_the_first_checkpoint_comes() {
     assert!(e.contains("neither a checkpoint"), "{e}");
     run.write_config(&RunConfig {
         data: wgnerf_cli::DataSource::new(None, None),
-        model: wgnerf::model::ModelConfig::Seed(Default::default()),
+        model: wgnerf::models::ModelConfig::Seed(Default::default()),
         schedule: RunSchedule {
             steps: 300,
             eval_every: 100,

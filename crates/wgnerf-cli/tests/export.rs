@@ -174,10 +174,10 @@ fn export_mesh_of_a_tiny_ngp_run() {
 fn export_mesh_refuses_a_seed_checkpoint() {
     let d = scratch("seed");
     // The seed model at step 0: no training needed to be refused.
-    let model = wgnerf::model::ModelConfig::Seed(Default::default());
+    let model = wgnerf::models::ModelConfig::Seed(Default::default());
     let state = model.initial_state().unwrap();
     let file = d.join("seed.wgnerf");
-    wgnerf::checkpoint::Checkpoint { model, state, occupancy: None }.save(&file).unwrap();
+    wgnerf::Checkpoint { model, state, occupancy: None, seconds: None }.save(&file).unwrap();
     let out = run(
         "export",
         &["mesh", "--checkpoint", file.to_str().unwrap(), "--out", d.join("m.ply").to_str().unwrap()],

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use wgnerf::checkpoint::{Checkpoint, FILE_NAME};
+use wgnerf::checkpoint::FILE_NAME;
+use wgnerf::Checkpoint;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("kill9-{name}"));

@@ -23,11 +23,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
+use serde::de::DeserializeOwned;
+
 use crate::error::{Error, Result};
-use crate::model::ModelConfig;
 use crate::params::ParamRange;
-pub use crate::trainer::TrainState;
+pub use crate::state::{OccupancyState, TrainState};
 
 /// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"WGNERFCK";
@@ -39,17 +39,24 @@ pub const FILE_NAME: &str = "checkpoint.wgnerf";
 pub const MAX_BYTES: u64 = 8 << 30;
 const MAX_HEADER: u32 = 16 << 20;
 
-/// The estimator's state (the occupancy grid): optical thickness per cell and the bitfield.
-#[derive(Clone, Debug, PartialEq)]
-pub struct OccupancyState {
-    /// Optical thickness per cell, as the last update left it.
-    pub density: Vec<f32>,
-    /// Occupied cells, one bit each, 32 to a word.
-    pub bits: Vec<u32>,
+/// What the format needs of a tagged model configuration: it knows tensors and this, not
+/// models (`crate::models::ModelConfig` implements it).
+pub trait CheckpointConfig: Clone + Serialize + DeserializeOwned {
+    /// Refuses values no run could use.
+    fn validate(&self) -> Result<()>;
+    /// The parameter ranges, in parameter-vector order.
+    fn ranges(&self) -> Result<Vec<ParamRange>>;
+    /// Cells of the estimator's state (0: none).
+    fn estimator_cells(&self) -> u32;
+    /// Adam's betas.
+    fn betas(&self) -> (f64, f64);
+    /// The configuration of a version-1 file, whose header held the seed model's untagged.
+    fn from_version_1(config: serde_json::Value) -> Result<Self>;
 }
 
 /// A model configuration and the state training reached: what [`Model`](crate::Model)
-/// renders and [`Trainer::resume`](crate::Trainer::resume) continues.
+/// renders and [`Trainer::resume`](crate::Trainer::resume) continues (the crate root's
+/// `Checkpoint` is this for [`ModelConfig`](crate::ModelConfig)).
 ///
 /// ```no_run
 /// let ck = wgnerf::Checkpoint::load(std::path::Path::new("runs/latest"))?;
@@ -57,13 +64,15 @@ pub struct OccupancyState {
 /// # Ok::<(), wgnerf::Error>(())
 /// ```
 #[derive(Clone, Debug, PartialEq)]
-pub struct Checkpoint {
+pub struct Checkpoint<C> {
     /// The model and its whole configuration.
-    pub model: ModelConfig,
+    pub model: C,
     /// Step, parameters and Adam's moments.
     pub state: TrainState,
     /// Present exactly when the model has an occupancy grid.
     pub occupancy: Option<OccupancyState>,
+    /// Seconds of training it took, where known (files before the count have none).
+    pub seconds: Option<f64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -81,18 +90,21 @@ struct Section {
 }
 
 #[derive(Serialize, Deserialize)]
-struct Header {
-    model: ModelConfig,
+#[serde(bound = "C: CheckpointConfig")]
+struct Header<C> {
+    model: C,
     step: u32,
     n_params: u32,
     ranges: Vec<ParamRange>,
     optimizer: Optimizer,
     sections: Vec<Section>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    seconds: Option<f64>,
 }
 
 #[derive(Deserialize)]
 struct HeaderV1 {
-    config: TrainConfig,
+    config: serde_json::Value,
     step: u32,
     n_params: u32,
     sections: Vec<String>,
@@ -103,8 +115,8 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 /// The sections a model's checkpoint holds, in order.
-fn sections_of(model: &ModelConfig) -> Result<(Vec<ParamRange>, Vec<Section>)> {
-    let ranges = model.params()?.ranges;
+fn sections_of<C: CheckpointConfig>(model: &C) -> Result<(Vec<ParamRange>, Vec<Section>)> {
+    let ranges = model.ranges()?;
     let mut sections = Vec::new();
     for kind in ["params", "adam_m", "adam_v"] {
         for r in &ranges {
@@ -127,7 +139,7 @@ fn sections_of(model: &ModelConfig) -> Result<(Vec<ParamRange>, Vec<Section>)> {
     Ok((ranges, sections))
 }
 
-impl Checkpoint {
+impl<C: CheckpointConfig> Checkpoint<C> {
     /// The file's bytes (see the module documentation for the layout).
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let (ranges, sections) = sections_of(&self.model)?;
@@ -135,6 +147,12 @@ impl Checkpoint {
         let s = &self.state;
         if [s.params.len(), s.m.len(), s.v.len()].iter().any(|&l| l != n as usize) {
             return Err(Error::config("checkpoint state does not match its model"));
+        }
+        if self.seconds.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+            return Err(Error::config(format!(
+                "refusing to checkpoint {:?} seconds of training",
+                self.seconds
+            )));
         }
         if let Some(i) = [&s.params, &s.m, &s.v].iter().flat_map(|v| v.iter()).position(|v| !v.is_finite()) {
             return Err(Error::config(format!(
@@ -156,6 +174,7 @@ impl Checkpoint {
             ranges: ranges.clone(),
             optimizer: Optimizer { kind: "adam".into(), beta1, beta2 },
             sections,
+            seconds: self.seconds,
         };
         let json =
             serde_json::to_vec(&header).map_err(|e| Error::config(format!("checkpoint header: {e}")))?;
@@ -188,7 +207,7 @@ impl Checkpoint {
         if bytes.len() < body {
             return Err(bad("truncated (header)".into()));
         }
-        let expect = body as u64 + header_payload(version, &bytes[16..body], path)?.1 + 8;
+        let expect = body as u64 + header_payload::<C>(version, &bytes[16..body], path)?.1 + 8;
         if bytes.len() as u64 != expect {
             return Err(bad(format!(
                 "truncated or padded: {} bytes, the header implies {expect}",
@@ -208,10 +227,16 @@ impl Checkpoint {
                     serde_json::from_slice(&bytes[16..body]).expect("checked by header_payload");
                 let n = h.n_params as usize;
                 let state = TrainState { step: h.step, params: f32s(n), m: f32s(n), v: f32s(n) };
-                Checkpoint { model: ModelConfig::Seed(h.config), state, occupancy: None }
+                Checkpoint {
+                    model: C::from_version_1(h.config).expect("checked by header_payload"),
+                    state,
+                    occupancy: None,
+                    seconds: None,
+                }
             }
             _ => {
-                let h: Header = serde_json::from_slice(&bytes[16..body]).expect("checked by header_payload");
+                let h: Header<C> =
+                    serde_json::from_slice(&bytes[16..body]).expect("checked by header_payload");
                 let n = h.n_params as usize;
                 let mut vecs = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
                 for v in vecs.iter_mut() {
@@ -226,13 +251,15 @@ impl Checkpoint {
                     OccupancyState { density, bits }
                 });
                 let [params, m, v] = vecs;
-                Checkpoint { model: h.model, state: TrainState { step: h.step, params, m, v }, occupancy }
+                let state = TrainState { step: h.step, params, m, v };
+                Checkpoint { model: h.model, state, occupancy, seconds: h.seconds }
             }
         };
         let s = &ck.state;
         let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
         if !(finite(&s.params) && finite(&s.m) && finite(&s.v))
             || ck.occupancy.as_ref().is_some_and(|o| !finite(&o.density))
+            || ck.seconds.is_some_and(|t| !(t.is_finite() && t >= 0.0))
         {
             return Err(bad(format!("step {}: holds NaN or infinite values (a diverged run)", s.step)));
         }
@@ -272,7 +299,7 @@ impl Checkpoint {
         }
         let mut header = vec![0u8; hlen as usize];
         f.read_exact(&mut header).map_err(|e| Error::io(&file, e))?;
-        let expect = 16 + hlen as u64 + header_payload(version, &header, &file)?.1 + 8;
+        let expect = 16 + hlen as u64 + header_payload::<C>(version, &header, &file)?.1 + 8;
         if meta.len() != expect {
             return Err(Error::bad_file(
                 &file,
@@ -308,7 +335,7 @@ fn prefix(bytes: &[u8], path: &Path) -> Result<(u32, u32)> {
 
 /// Checks a header against its model (the same rules as the flags) and returns the model's
 /// config and the byte length of the sections it announces.
-fn header_payload(version: u32, header: &[u8], path: &Path) -> Result<(ModelConfig, u64)> {
+fn header_payload<C: CheckpointConfig>(version: u32, header: &[u8], path: &Path) -> Result<(C, u64)> {
     let bad = |reason: String| Error::bad_file(path, reason);
     let (model, n, sections) = if version == 1 {
         let h: HeaderV1 = serde_json::from_slice(header).map_err(|e| bad(format!("corrupt header: {e}")))?;
@@ -317,9 +344,10 @@ fn header_payload(version: u32, header: &[u8], path: &Path) -> Result<(ModelConf
         }
         let n = h.n_params as u64;
         let sections = (0..3).map(|_| Section { name: String::new(), dtype: "f32".into(), len: n }).collect();
-        (ModelConfig::Seed(h.config), h.n_params, sections)
+        let model = C::from_version_1(h.config).map_err(|e| bad(format!("corrupt header: {e}")))?;
+        (model, h.n_params, sections)
     } else {
-        let h: Header = serde_json::from_slice(header).map_err(|e| bad(format!("corrupt header: {e}")))?;
+        let h: Header<C> = serde_json::from_slice(header).map_err(|e| bad(format!("corrupt header: {e}")))?;
         h.model.validate().map_err(|e| bad(format!("invalid model configuration: {e}")))?;
         let (ranges, sections) = sections_of(&h.model).map_err(|e| bad(e.to_string()))?;
         if h.ranges != ranges || h.sections != sections {
@@ -332,7 +360,7 @@ fn header_payload(version: u32, header: &[u8], path: &Path) -> Result<(ModelConf
         (h.model, h.n_params, h.sections)
     };
     model.validate().map_err(|e| bad(format!("invalid model configuration: {e}")))?;
-    let need = model.params().map_err(|e| bad(e.to_string()))?.len();
+    let need = model.ranges().map_err(|e| bad(e.to_string()))?.last().map_or(0, |r| r.end());
     if n != need {
         return Err(bad(format!("{n} parameters, its model needs {need}")));
     }

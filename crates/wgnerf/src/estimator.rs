@@ -30,7 +30,25 @@ pub struct SceneCube {
     pub size: f32,
 }
 
+/// Free space the cube around a data's box leaves on each side, as a fraction of the box's
+/// largest side. Boxes are tight (NSVF's `bbox.txt` ends where Lego's base plate does), and a
+/// surface on a face of the cube is marched only from inside it: Lego's plate lost its end
+/// faces, and its val views about 4 dB at 540 s.
+pub const BOX_MARGIN: f64 = 0.05;
+
 impl SceneCube {
+    /// The scene cube for a new run: around the data's box with `BOX_MARGIN`, else the one the
+    /// cameras look at.
+    pub fn for_data(scene_box: Option<crate::dataset::Aabb>, cameras: &[Camera]) -> Result<SceneCube> {
+        match scene_box {
+            Some(b) => {
+                let pad = (0..3).map(|a| b.hi[a] - b.lo[a]).fold(0.0, f64::max) * BOX_MARGIN;
+                Ok(SceneCube::around(b.lo.map(|v| v - pad), b.hi.map(|v| v + pad)))
+            }
+            None => SceneCube::from_cameras(cameras),
+        }
+    }
+
     /// The cube with the box's centre and its largest side.
     pub fn around(aabb_lo: [f64; 3], aabb_hi: [f64; 3]) -> SceneCube {
         let (lo, hi) = (DVec3::from(aabb_lo), DVec3::from(aabb_hi));
@@ -376,15 +394,15 @@ impl OccupancyGrid {
     }
 
     /// The grid's density and bits (for a checkpoint).
-    pub fn state(&self, ctx: &GpuContext) -> Result<crate::checkpoint::OccupancyState> {
-        Ok(crate::checkpoint::OccupancyState {
+    pub fn state(&self, ctx: &GpuContext) -> Result<crate::state::OccupancyState> {
+        Ok(crate::state::OccupancyState {
             density: ctx.read_all(&self.density)?,
             bits: ctx.read_all(&self.bits)?,
         })
     }
 
     /// Takes over a checkpoint's density and bits.
-    pub fn restore(&self, ctx: &GpuContext, state: &crate::checkpoint::OccupancyState) -> Result<()> {
+    pub fn restore(&self, ctx: &GpuContext, state: &crate::state::OccupancyState) -> Result<()> {
         let n = self.n_cells() as usize;
         if state.density.len() != n || state.bits.len() != n.div_ceil(32) {
             return Err(Error::Config(format!(

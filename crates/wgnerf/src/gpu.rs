@@ -41,6 +41,11 @@ pub struct AdapterSummary {
 }
 
 impl AdapterSummary {
+    /// A CPU rasterizer (lavapipe, WARP, SwiftShader): defaults that suit it differ.
+    pub fn is_cpu(&self) -> bool {
+        self.device_type == "Cpu"
+    }
+
     fn from_info(info: &wgpu::AdapterInfo) -> Self {
         AdapterSummary {
             name: info.name.clone(),

@@ -22,7 +22,7 @@
 //! let ctx = Arc::new(GpuContext::new(None)?);
 //! let data = scene::builtin(scene::SceneViews::default());
 //! let mut trainer = Trainer::new(ctx, ModelConfig::Ngp(scene::ngp_config()), &data)?;
-//! let summary = trainer.run(&scene::ngp_schedule(), &data.val, &mut wgnerf::training::Quiet)?;
+//! let summary = trainer.run(&scene::ngp_schedule(), &data.val, &mut wgnerf::trainer::Quiet)?;
 //! println!("held-out PSNR {:?} dB", summary.val_psnr);
 //! # Ok(())
 //! # }
@@ -49,7 +49,6 @@
 pub mod camera;
 pub mod camera_path;
 pub mod checkpoint;
-pub mod config;
 #[cfg(feature = "internals")]
 pub mod cpu;
 pub mod dataset;
@@ -67,30 +66,22 @@ mod kernels;
 pub mod memory;
 pub mod mesh;
 pub mod metrics;
-#[doc(hidden)]
-pub mod mlp;
 pub mod model;
-#[doc(hidden)]
-pub mod network;
-pub mod ngp;
+pub mod models;
 #[doc(hidden)]
 pub mod params;
 pub mod picture;
 #[doc(hidden)]
 pub mod profile;
-pub mod renderer;
 #[doc(hidden)]
 pub mod rng;
 pub mod scene;
-#[doc(hidden)]
-pub mod seed_field;
 #[cfg(feature = "internals")]
 pub mod shaders;
 #[cfg(not(feature = "internals"))]
 mod shaders;
-#[doc(hidden)]
+pub mod state;
 pub mod trainer;
-pub mod training;
 pub mod video;
 
 /// The versions wgnerf's API speaks: poses are glam matrices, textures wgpu's.
@@ -98,12 +89,12 @@ pub use glam;
 pub use wgpu;
 
 pub use camera::Camera;
-pub use checkpoint::Checkpoint;
-pub use config::TrainConfig;
 pub use dataset::{Dataset, Image, LoadOptions, View};
 pub use error::{Error, Result};
 pub use gpu::GpuContext;
-pub use model::{Model, ModelConfig, RenderOptions};
-pub use ngp::NgpConfig;
-pub use renderer::RenderedView;
-pub use training::{Observer, Schedule, Summary, Trainer};
+pub use model::{Model, RenderOptions};
+pub use models::ngp::NgpConfig;
+pub use models::seed::TrainConfig;
+pub use models::{Checkpoint, ModelConfig};
+pub use picture::RenderedView;
+pub use trainer::{Observer, Schedule, Summary, Trainer};

@@ -1,104 +1,18 @@
-//! Which model a run trains, as recorded in run folders and checkpoints (the seed's vanilla
-//! NeRF, or the instant-ngp-class model: hash grid, occupancy grid, small MLPs), and a trained
-//! model loaded on a GPU for rendering (`Model`).
+//! A trained model loaded on a GPU for rendering ([`Model`]): what an app holds.
 
 use std::path::Path;
 use std::sync::Arc;
 
 use crate::camera::Camera;
-use crate::checkpoint::Checkpoint;
-use crate::error::Error;
+use crate::error::{Error, Result};
 use crate::estimator::SceneCube;
 use crate::gpu::GpuContext;
-use crate::ngp::field::{Inference, PointBuffers, PointDensity, SampleBuffers};
-use crate::renderer::{RenderSettings, RenderedView, Renderer};
-use crate::seed_field::SeedField;
-use crate::trainer::TrainState;
-
-use serde::{Deserialize, Serialize};
-
-use crate::config::TrainConfig;
-use crate::error::Result;
-use crate::ngp::field::FieldLayout;
-use crate::ngp::NgpConfig;
-use crate::params::ParamLayout;
-
-/// A model's whole configuration, tagged by its kind (`"model": "seed"` in JSON).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "model", rename_all = "lowercase")]
-pub enum ModelConfig {
-    /// The seed's NeRF: positional encoding, one MLP, stratified samples.
-    Seed(TrainConfig),
-    /// instant-ngp's: hash grid, occupancy grid, small fused MLPs.
-    Ngp(NgpConfig),
-}
-
-impl ModelConfig {
-    /// Refuses values no run could use, naming the flag.
-    pub fn validate(&self) -> Result<()> {
-        match self {
-            ModelConfig::Seed(c) => c.validate(),
-            ModelConfig::Ngp(c) => c.validate(),
-        }
-    }
-
-    /// The parameter ranges, in parameter-vector order.
-    pub fn params(&self) -> Result<ParamLayout> {
-        match self {
-            ModelConfig::Seed(c) => {
-                let net = c.net.layout()?;
-                let mut layout = ParamLayout::default();
-                layout.push("network", net.n_params, net.tensors());
-                Ok(layout)
-            }
-            ModelConfig::Ngp(c) => Ok(FieldLayout::new(c)?.params),
-        }
-    }
-
-    /// Adam's betas.
-    pub fn betas(&self) -> (f64, f64) {
-        match self {
-            ModelConfig::Seed(c) => (c.beta1, c.beta2),
-            ModelConfig::Ngp(c) => (c.beta1, c.beta2),
-        }
-    }
-
-    /// Cells of the estimator's state that checkpoints keep (0: the estimator has none).
-    pub fn estimator_cells(&self) -> u32 {
-        match self {
-            ModelConfig::Seed(_) => 0,
-            ModelConfig::Ngp(c) => c.occupancy_res.pow(3),
-        }
-    }
-
-    /// Step 0: initial parameters from the configuration's seed, Adam's moments zero.
-    pub fn initial_state(&self) -> Result<TrainState> {
-        match self {
-            ModelConfig::Seed(c) => TrainState::initial(c),
-            ModelConfig::Ngp(c) => {
-                let params = FieldLayout::new(c)?.init_params(c.seed);
-                let n = params.len();
-                Ok(TrainState { step: 0, params, m: vec![0.0; n], v: vec![0.0; n] })
-            }
-        }
-    }
-
-    /// `"seed"` or `"ngp"`, as `--model` takes it.
-    pub fn name(&self) -> &'static str {
-        match self {
-            ModelConfig::Seed(_) => "seed",
-            ModelConfig::Ngp(_) => "ngp",
-        }
-    }
-
-    /// The grey level renders and scores composite on.
-    pub fn background(&self) -> f32 {
-        match self {
-            ModelConfig::Seed(c) => c.background,
-            ModelConfig::Ngp(c) => c.background,
-        }
-    }
-}
+use crate::models::field::SampleBuffers;
+use crate::models::ngp::field::{FieldLayout, Inference, PointBuffers, PointDensity};
+use crate::models::renderer::{RenderSettings, Renderer};
+use crate::models::seed::field::SeedField;
+use crate::models::{Checkpoint, ModelConfig};
+use crate::picture::RenderedView;
 
 /// Rendering options a caller may change from the training configuration's (`None`: the
 /// model's own). Built from `Default` and field assignment.
@@ -173,7 +87,7 @@ impl Model {
 
     /// Loads `ck` (already read) for rendering.
     pub fn from_checkpoint(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
-        let tile = options.tile_rays.unwrap_or(crate::renderer::DEFAULT_TILE_RAYS);
+        let tile = options.tile_rays.unwrap_or(crate::models::renderer::DEFAULT_TILE_RAYS);
         if let Some(t) = options.min_transmittance {
             if !(0.0..1.0).contains(&t) {
                 return Err(Error::config(format!("--min-transmittance {t} must lie in [0, 1)")));
@@ -365,7 +279,7 @@ impl Model {
         let chunk = (1u32 << 16) as usize;
         let samples = ctx.storage("colour samples", chunk as u64 * 32);
         let enc = ctx.storage("colour enc", chunk as u64 * field.enc_width() as u64 * 4);
-        let geo = ctx.storage("colour geo", chunk as u64 * crate::ngp::GEO_WIDTH as u64 * 4);
+        let geo = ctx.storage("colour geo", chunk as u64 * crate::models::ngp::GEO_WIDTH as u64 * 4);
         let rgb = ctx.storage("colour rgb", chunk as u64 * 16);
         let batch = ctx.create_buffer("colour batch", 16, crate::gpu::storage_usage());
         let binds = inference.bind(

@@ -8,7 +8,23 @@ use plotters::style::FontStyle;
 
 use crate::dataset::Image;
 use crate::error::{Error, Result};
-use crate::renderer::RenderedView;
+
+/// What a render produces, row-major, one value per pixel.
+#[derive(Clone, Debug)]
+pub struct RenderedView {
+    /// Pixels across.
+    pub width: u32,
+    /// Pixels down.
+    pub height: u32,
+    /// Colour on the background, linear [0, 1] (unclipped).
+    pub rgb: Vec<[f32; 3]>,
+    /// Accumulated opacity.
+    pub opacity: Vec<f32>,
+    /// The grey level the colour is composited on (scores put the ground truth on it too).
+    pub background: f32,
+    /// Expected z-depth, `sum_i w_i t_i` (0 where the ray is empty).
+    pub depth: Vec<f32>,
+}
 
 /// An 8-bit RGB picture.
 pub type Rgb = image::RgbImage;

@@ -206,8 +206,8 @@ pub fn builtin(views: SceneViews) -> Dataset {
 
 /// Training settings for the built-in scene: the seed's network at half width, fewer samples
 /// and rays per step, so that the default run takes minutes on a CPU rasterizer.
-pub fn training_config() -> crate::config::TrainConfig {
-    let mut c = crate::config::TrainConfig::default();
+pub fn training_config() -> crate::models::seed::config::TrainConfig {
+    let mut c = crate::models::seed::config::TrainConfig::default();
     c.net.hidden = 64;
     c.batch_rays = 1024;
     c.samples = 24;
@@ -218,8 +218,8 @@ pub fn training_config() -> crate::config::TrainConfig {
 
 /// The built-in scene's schedule: 300 steps (about 3½ minutes on lavapipe with 2 cores), an
 /// evaluation and checkpoint every 100.
-pub fn schedule() -> crate::training::Schedule {
-    crate::training::Schedule {
+pub fn schedule() -> crate::trainer::Schedule {
+    crate::trainer::Schedule {
         steps: 300,
         eval_every: 100,
         log_every: 25,
@@ -231,8 +231,8 @@ pub fn schedule() -> crate::training::Schedule {
 /// The ngp model for the built-in scene: instant-ngp's configuration with a hash table and
 /// finest level that suit 64×64 views, and an occupancy grid of 64³ cells (`train` refits the
 /// finest level, the levels and the march step to the views: [`crate::NgpConfig::fit_to_views`]).
-pub fn ngp_config() -> crate::ngp::NgpConfig {
-    let mut c = crate::ngp::NgpConfig::default();
+pub fn ngp_config() -> crate::models::ngp::NgpConfig {
+    let mut c = crate::models::ngp::NgpConfig::default();
     c.grid.log2_table = 16;
     c.grid.levels = 12;
     c.grid.finest_resolution = 512;
@@ -242,8 +242,8 @@ pub fn ngp_config() -> crate::ngp::NgpConfig {
 }
 
 /// The ngp model's schedule on the built-in scene: 400 steps, an evaluation every 100.
-pub fn ngp_schedule() -> crate::training::Schedule {
-    crate::training::Schedule {
+pub fn ngp_schedule() -> crate::trainer::Schedule {
+    crate::trainer::Schedule {
         steps: 400,
         eval_every: 100,
         log_every: 25,

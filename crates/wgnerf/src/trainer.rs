@@ -1,716 +1,467 @@
-//! The GPU side of the seed model's training, on the parts every model shares: a step's rays
-//! (`camera_rays.wgsl`), the stratified estimator's jittered samples, the seed field
-//! (`seed_field`: frequency encodings, its network as two generated MLPs), volume rendering
-//! with the loss and its backward (`volume.wgsl`), the field's backward with split-K weight
-//! gradients, and Adam. The seed's 4096 rays of 64 samples hold more activations than one
-//! storage binding, so a step is cut into chunks whose gradients add up; the step is one
-//! submission with no readback.
+//! Training: [`Trainer`] (a model learning a dataset, what an app holds), and the loop it
+//! runs ([`train`]): steps, log points, evaluations on held-out views and the final
+//! evaluation. The loop reports through an [`Observer`] and knows nothing of files or
+//! terminals; it drives any model's [`Learner`].
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use crate::camera::Camera;
-use crate::checkpoint::Checkpoint;
-use crate::config::{SampleFrom, TrainConfig};
+use crate::dataset::{Dataset, View};
 use crate::error::{Error, Result};
-use crate::gpu::GpuContext;
-use crate::kernels::adam::{self, Adam, AdamGpu, AdamGroup};
-use crate::kernels::camera_rays::{
-    upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
-};
-use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
-use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
-use crate::kernels::BatchGpu;
-use crate::memory::Budget;
-use crate::model::ModelConfig;
-use crate::ngp::field::SampleBuffers;
-use crate::renderer::{RenderSettings, RenderedView, Renderer};
-use crate::rng;
-use crate::seed_field::{
-    SeedField, SeedFieldPass, SeedTraining, SeedTrainingBinds, SeedTrainingBuffers, SIGMA_COL,
-};
-use crate::training::Learner;
+use crate::gpu::{AdapterSummary, GpuContext};
+use crate::metrics::{mse, psnr};
+use crate::model::{Model, RenderOptions};
+use crate::models::learner::Learner;
+use crate::models::ngp::NgpConfig;
+use crate::models::seed::TrainConfig;
+use crate::models::{Checkpoint, ModelConfig};
+use crate::picture::RenderedView;
 
-/// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
-/// bindings are.
-const MAX_CHUNK_SAMPLES: u64 = 131_072;
-
-/// What a checkpoint holds of a run besides its configuration.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrainState {
-    /// Steps completed.
-    pub step: u32,
-    /// The parameter vector (the model's `ParamLayout` says which range is what; the seed's
-    /// is in its network's order, `network::NetLayout`).
-    pub params: Vec<f32>,
-    /// Adam's first moments, one per parameter.
-    pub m: Vec<f32>,
-    /// Adam's second moments, one per parameter.
-    pub v: Vec<f32>,
+/// How long to train and how often to look: built with [`Schedule::steps`] (or `Default`) and
+/// field assignment.
+#[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
+pub struct Schedule {
+    /// Train until this many steps are done.
+    pub steps: u32,
+    /// Evaluate one held-out view and checkpoint every this many steps (0: only at the end).
+    pub eval_every: u32,
+    /// Read the loss back every this many steps (every evaluation is a log point too).
+    pub log_every: u32,
+    /// Score every held-out view when done.
+    pub final_eval: bool,
+    /// Stop once this many seconds of training (evaluations excluded, earlier sessions of a
+    /// resumed run included) have passed, even before `steps`; the run then ends as usual.
+    pub max_seconds: Option<f64>,
 }
 
-impl TrainState {
-    /// Step 0 of the seed model: Glorot-initialised parameters from the configuration's seed
-    /// (any model: [`ModelConfig::initial_state`](crate::ModelConfig::initial_state)).
-    pub fn initial(config: &TrainConfig) -> Result<Self> {
-        let layout = config.net.layout()?;
-        let n = layout.n_params as usize;
-        Ok(TrainState {
-            step: 0,
-            params: layout.init_params(config.seed as u64),
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-        })
+impl Default for Schedule {
+    /// 1000 steps, a log point every 100, no evaluation before the final one.
+    fn default() -> Self {
+        Schedule::steps(1000)
     }
 }
 
-/// The passes of a chunk, in dispatch order (Adam follows the last chunk).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum StepPass {
-    Rays,
-    Samples,
-    Field(SeedFieldPass),
-    Volume,
+impl Schedule {
+    /// `steps` steps, a log point every 100 (and at the end), held-out views scored at the end.
+    pub fn steps(steps: u32) -> Self {
+        Schedule { steps, eval_every: 0, log_every: 100, final_eval: true, max_seconds: None }
+    }
 }
 
-impl StepPass {
-    pub const ALL: [StepPass; 10] = [
-        StepPass::Rays,
-        StepPass::Samples,
-        StepPass::Field(SeedFieldPass::Encode),
-        StepPass::Field(SeedFieldPass::DensityMlp),
-        StepPass::Field(SeedFieldPass::ColourMlp),
-        StepPass::Volume,
-        StepPass::Field(SeedFieldPass::ColourBackward),
-        StepPass::Field(SeedFieldPass::ColourWeightGrad),
-        StepPass::Field(SeedFieldPass::DensityBackward),
-        StepPass::Field(SeedFieldPass::DensityWeightGrad),
-    ];
+/// A log point: the loss read back from the GPU.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct LogEvent {
+    /// Steps done.
+    pub step: u32,
+    /// The mean loss of the last step's batch.
+    pub loss: f64,
+    /// That loss as PSNR (dB; exact for the L2 loss).
+    pub train_psnr: f64,
+    /// The learning rate of the last update.
+    pub lr: f64,
+    /// Seconds of training so far, earlier sessions of a resumed run included.
+    pub elapsed_s: f64,
+    /// Rays per second since the previous log point.
+    pub rays_per_s: f64,
+}
 
-    pub fn name(self) -> &'static str {
-        match self {
-            StepPass::Rays => "rays",
-            StepPass::Samples => "stratified",
-            StepPass::Field(SeedFieldPass::Encode) => "frequency_encoding",
-            StepPass::Field(SeedFieldPass::DensityMlp) => "density_mlp",
-            StepPass::Field(SeedFieldPass::ColourMlp) => "colour_mlp",
-            StepPass::Volume => "volume",
-            StepPass::Field(SeedFieldPass::ColourBackward) => "colour_backward",
-            StepPass::Field(SeedFieldPass::ColourWeightGrad) => "colour_weight_grad",
-            StepPass::Field(SeedFieldPass::DensityBackward) => "density_backward",
-            StepPass::Field(SeedFieldPass::DensityWeightGrad) => "density_weight_grad",
+/// A periodic evaluation: one held-out view rendered and scored.
+pub struct EvalEvent<'a> {
+    /// Steps done.
+    pub step: u32,
+    /// The held-out view.
+    pub view: &'a View,
+    /// Its render with the current parameters.
+    pub rendered: &'a RenderedView,
+    /// PSNR of the render against the view's image (dB).
+    pub psnr: f64,
+}
+
+/// What the loop tells its caller. Every method has a do-nothing default.
+pub trait Observer {
+    /// After every queued step (cheap: for progress bars).
+    fn stepped(&mut self, _step: u32) {}
+    /// At every log point (`log_every`, evaluations, the last step); an error stops the loop.
+    fn logged(&mut self, _event: &LogEvent) -> Result<()> {
+        Ok(())
+    }
+    /// After a periodic evaluation.
+    fn evaluated(&mut self, _event: &EvalEvent<'_>) -> Result<()> {
+        Ok(())
+    }
+    /// Every `eval_every` steps, held-out views or not (after `evaluated` where there is one):
+    /// the time to save the trainer's state.
+    fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
+        Ok(())
+    }
+    /// Checked after every step: true stops the loop early (the run stays resumable).
+    fn should_stop(&mut self) -> bool {
+        false
+    }
+}
+
+/// An observer that ignores everything.
+pub struct Quiet;
+impl Observer for Quiet {}
+
+/// How a run ended.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Summary {
+    /// Steps done.
+    pub step: u32,
+    /// PSNR of the last logged step's batch (None when this session ran no step).
+    pub train_psnr: Option<f64>,
+    /// Mean PSNR over every held-out view with an image (None without any).
+    pub val_psnr: Option<f64>,
+    /// Each held-out view's name and PSNR (empty without a final evaluation).
+    pub val_views: Vec<(String, f64)>,
+    /// The fraction of each side the final evaluation rendered and scored at (below 1 where
+    /// `max_seconds` bounded it; see [`final_evaluation`]); None without one.
+    pub eval_scale: Option<f64>,
+    /// Seconds of training, evaluations excluded.
+    pub seconds: f64,
+    /// The run ended at `max_seconds` before its last step.
+    pub timed_out: bool,
+}
+
+/// PSNR of a rendered view against the view's image on the render's background, if it has one.
+pub fn view_psnr(rendered: &RenderedView, view: &View) -> Option<f64> {
+    view.image.as_ref().map(|img| psnr(mse(&rendered.rgb, &img.on_background(rendered.background))))
+}
+
+/// Renders and scores every view that has an image, at `scale` of its size (camera and
+/// image resized together; 1 for full size).
+pub fn evaluate_views(
+    learner: &mut dyn Learner,
+    views: &[View],
+    scale: f64,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<(String, f64)>> {
+    let mut out = Vec::new();
+    let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
+    for (i, v) in scored.iter().enumerate() {
+        let v = scaled_view(v, scale);
+        let r = learner.render(&v.camera)?;
+        out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
+        progress(i + 1, scored.len());
+    }
+    Ok(out)
+}
+
+/// `view` at `scale` of its size (at least one pixel a side).
+fn scaled_view(view: &View, scale: f64) -> View {
+    let c = &view.camera;
+    let side = |s: u32| ((s as f64 * scale).round() as u32).clamp(1, s);
+    let (w, h) = (side(c.width), side(c.height));
+    if (w, h) == (c.width, c.height) {
+        return view.clone();
+    }
+    View {
+        name: view.name.clone(),
+        camera: c.resized(w, h),
+        image: view.image.as_ref().map(|i| i.resized(w, h)),
+    }
+}
+
+/// The share of a `max_seconds` budget that the final scoring may take on top of it.
+pub const FINAL_EVAL_SHARE: f64 = 0.2;
+/// The least time the final scoring is given under a budget: below it a tiny budget would
+/// score a few pixels a view, which says nothing.
+pub const FINAL_EVAL_MIN_SECONDS: f64 = 10.0;
+
+/// The final scoring of a run: every view of `views` with an image, at full size, or under a
+/// time budget (`max_seconds`, the run's) at the largest scale that should score them within
+/// `FINAL_EVAL_SHARE` of it (at least `FINAL_EVAL_MIN_SECONDS`). Returns the scale and each
+/// view's name and PSNR.
+pub fn final_evaluation(
+    learner: &mut dyn Learner,
+    views: &[View],
+    max_seconds: Option<f64>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(f64, Vec<(String, f64)>)> {
+    let scale = match max_seconds {
+        Some(m) => eval_scale_within(learner, views, (FINAL_EVAL_SHARE * m).max(FINAL_EVAL_MIN_SECONDS))?,
+        None => 1.0,
+    };
+    Ok((scale, evaluate_views(learner, views, scale, progress)?))
+}
+
+/// The scales the final scoring may choose, largest first.
+pub const EVAL_SCALES: [f64; 6] = [1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125];
+
+/// The largest of `EVAL_SCALES` at which scoring every view of `views` with an image should
+/// take at most `budget_s` seconds, from the time one probe render of the first at about 64
+/// pixels a side takes, after one untimed (which compiles the render pipelines); its fixed
+/// costs count as per-pixel ones, so the estimate errs long.
+pub fn eval_scale_within(learner: &mut dyn Learner, views: &[View], budget_s: f64) -> Result<f64> {
+    let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
+    let Some(first) = scored.first() else { return Ok(1.0) };
+    let side = first.camera.width.max(first.camera.height) as f64;
+    let probe = scaled_view(first, (64.0 / side).min(1.0));
+    learner.render(&probe.camera)?;
+    let t0 = Instant::now();
+    learner.render(&probe.camera)?;
+    let per_pixel = t0.elapsed().as_secs_f64() / probe.camera.pixel_count() as f64;
+    let pixels: f64 = scored.iter().map(|v| v.camera.pixel_count() as f64).sum();
+    let fits = |s: &&f64| pixels * *s * *s * per_pixel <= budget_s;
+    Ok(*EVAL_SCALES.iter().find(fits).unwrap_or(&EVAL_SCALES[EVAL_SCALES.len() - 1]))
+}
+
+/// The defaults of a new run of `model` (`"seed"`, else ngp) on `adapter`, what `train` starts
+/// from before its flags: for datasets the seed's hyperparameters or
+/// instant-ngp's; for the built-in scene smaller settings that finish in minutes on a CPU
+/// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid and smaller
+/// hash tables, where the adapter is a CPU.
+pub fn defaults(model: &str, builtin: bool, adapter: &AdapterSummary) -> (ModelConfig, Schedule) {
+    let schedule = |steps, eval_every, log_every| {
+        let mut s = Schedule::steps(steps);
+        s.eval_every = eval_every;
+        s.log_every = log_every;
+        s
+    };
+    match (model, builtin) {
+        ("seed", true) => (ModelConfig::Seed(crate::scene::training_config()), crate::scene::schedule()),
+        ("seed", false) => (ModelConfig::Seed(TrainConfig::default()), schedule(50_000, 500, 100)),
+        (_, builtin) => {
+            let mut c = if builtin { crate::scene::ngp_config() } else { NgpConfig::default() };
+            c.fit_adapter(adapter);
+            let s = if builtin { crate::scene::ngp_schedule() } else { schedule(35_000, 1000, 100) };
+            (ModelConfig::Ngp(c), s)
         }
     }
 }
 
-/// Buffers the bind groups refer to, and the few the step reads or copies itself.
-struct Buffers {
-    /// The live batch record: each chunk's is copied in before its passes.
-    batch: wgpu::Buffer,
-    /// Every chunk's batch record.
-    chunk_batches: wgpu::Buffer,
-    gen: wgpu::Buffer,
-    /// The chunk's loss, one slot per workgroup of rays, copied after each chunk into
-    /// `step_losses`.
-    loss_partials: wgpu::Buffer,
-    step_losses: wgpu::Buffer,
-    grad: wgpu::Buffer,
-    _keep: Vec<wgpu::Buffer>,
-}
-
+/// A model learning a dataset on the GPU: the library's face of training, and exactly what
+/// `train` runs.
+///
+/// Build it from a [`ModelConfig`] and a [`Dataset`], then [`step`](Trainer::step) it yourself
+/// or [`run`](Trainer::run) a [`Schedule`] with an [`Observer`]; [`checkpoint`](Trainer::checkpoint)
+/// saves it and [`model`](Trainer::model) turns it into a [`Model`] for rendering. It is
+/// `Send`: an app may move it to a worker thread.
+///
+/// ```
+/// use std::sync::Arc;
+/// use wgnerf::{scene, GpuContext, ModelConfig, Trainer};
+///
+/// # fn main() -> wgnerf::Result<()> {
+/// let ctx = Arc::new(GpuContext::new(None)?);
+/// // Four 16×16 training views and one held out: a few seconds on a CPU rasterizer.
+/// let data = scene::builtin(scene::SceneViews::new(16, 16, 4, 1, 0));
+/// let mut config = scene::ngp_config();
+/// config.samples_per_step = 1 << 12;
+/// config.occupancy_res = 16;
+/// let mut trainer = Trainer::new(ctx, ModelConfig::Ngp(config), &data)?;
+/// for _ in 0..3 {
+///     trainer.step()?;
+/// }
+/// assert_eq!(trainer.step_count(), 3);
+/// assert!(trainer.loss()?.is_finite());
+/// let view = trainer.render(&data.val[0].camera)?;
+/// assert_eq!(view.rgb.len(), 16 * 16);
+/// # Ok(())
+/// # }
+/// ```
 pub struct Trainer {
-    ctx: Arc<GpuContext>,
-    pub config: TrainConfig,
-    pub field: SeedField,
-    step: u32,
-    n_images: u32,
-    params: wgpu::Buffer,
-    m: wgpu::Buffer,
-    v: wgpu::Buffer,
-    chunk_list: Vec<BatchGpu>,
-    loss_slots: u32,
-    buffers: Buffers,
-    rays: CameraRays,
-    rays_bind: wgpu::BindGroup,
-    stratified: Stratified,
-    stratified_bind: wgpu::BindGroup,
-    training: SeedTraining,
-    training_binds: SeedTrainingBinds,
-    volume: Volume,
-    volume_bind: wgpu::BindGroup,
-    adam: Adam,
-    adam_bind: wgpu::BindGroup,
-    in_flight: Option<wgpu::SubmissionIndex>,
+    learner: Box<dyn Learner>,
+    /// Seconds of training so far, earlier sessions of a resumed run included.
+    seconds: f64,
 }
 
 impl Trainer {
-    /// A trainer on training views `cameras` with RGBA8 `images` (one per camera, all of the
-    /// cameras' size), continuing from `state` (in the network's parameter order).
-    pub fn new(
-        ctx: Arc<GpuContext>,
-        config: TrainConfig,
-        cameras: &[Camera],
-        images: &[&[u8]],
-        state: &TrainState,
-    ) -> Result<Self> {
+    /// A new model of `config` (at its initial parameters) on `dataset`'s training views, as
+    /// `train` starts one. An ngp configuration without a scene cube is fitted to the views
+    /// first ([`NgpConfig::fit_to`](crate::NgpConfig::fit_to): the cube of the dataset's box,
+    /// else the one its cameras look at, and the march step and hash levels of their pixel
+    /// footprint); one with a cube is taken as it is. The seed model samples between its
+    /// configuration's `near` and `far`.
+    pub fn new(ctx: Arc<GpuContext>, config: ModelConfig, dataset: &Dataset) -> Result<Self> {
+        dataset.require_training()?;
+        let mut config = config;
+        if let ModelConfig::Ngp(c) = &mut config {
+            if c.cube.is_none() {
+                c.fit_to(dataset)?;
+            }
+        }
         config.validate()?;
-        let field = SeedField::new(&config.net)?;
-        check_views(cameras, images, &ctx)?;
-        let n = field.net.n_params as usize;
-        if state.params.len() != n || state.m.len() != n || state.v.len() != n {
-            return Err(Error::config(format!(
-                "state holds {} parameters, the network has {n}",
-                state.params.len()
-            )));
-        }
-        let chunk_list = plan_chunks(&config, &field, &ctx);
-        let max_rays = chunk_list.iter().map(|c| c.n_rays).max().unwrap_or(1);
-        let max_samples = max_rays * config.samples;
-        let (s, r) = (max_samples as u64, max_rays as u64);
-        let training = SeedTraining::new(&ctx, &field, max_samples)?;
-        let (pd, pc) = training.partials_len();
-        let loss_slots = volume::loss_slots(max_rays);
-        let h = config.net.hidden as u64;
-        let (d, c) = (&field.density, &field.colour);
-        let p = adam::padded_len(n) as u64 * 4;
-        let sizes = [
-            ("rays", r * 32),
-            ("targets", r * 16),
-            ("ray ranges", r * 8),
-            ("samples marched per ray", r * 4),
-            ("samples", s * 32),
-            ("position encodings", s * field.pos_stride as u64 * 4),
-            ("features and direction encodings", s * field.geo_stride as u64 * 4),
-            ("colours", s * 16),
-            ("density MLP activations", s * d.acts_width() as u64 * 4),
-            ("colour MLP activations", s * c.acts_width() as u64 * 4),
-            ("density MLP gradients", s * d.dz_width() as u64 * 4),
-            ("colour MLP gradients", s * c.dz_width() as u64 * 4),
-            ("density gradient", s * 4),
-            ("colour gradient", s * 16),
-            ("feature gradient", s * h * 4),
-            ("density weight-gradient partials", pd * 4),
-            ("colour weight-gradient partials", pc * 4),
-            ("loss partials", loss_slots as u64 * 4),
-            ("step losses", chunk_list.len() as u64 * loss_slots as u64 * 4),
-        ];
-        let gpu_cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
-        let fixed = [
-            ("grad", p),
-            ("params", p),
-            ("adam m", p),
-            ("adam v", p),
-            ("cameras", std::mem::size_of_val(&gpu_cams[..]) as u64),
-        ];
-        let image_bytes = images.iter().map(|i| i.len() as u64).sum();
-        Budget::of(&ctx).check("seed training", &[&sizes[..], &fixed].concat(), image_bytes)?;
-        let [rays_buf, targets, ray_ranges, ray_used, samples, enc, geo, rgb, density_acts, colour_acts, density_dz, colour_dz, d_sigma, d_rgb, d_features, density_partials, colour_partials, loss_partials, step_losses] =
-            sizes.map(|(label, bytes)| ctx.storage(label, bytes));
-        let grad = ctx.storage_init("grad", &vec![0f32; adam::padded_len(n)]);
-        let mapped = |v: &[f32]| -> Result<Vec<f32>> { Ok(adam::padded(&field.from_net_params(v)?)) };
-        let params = ctx.storage_init("params", &mapped(&state.params)?);
-        let m = ctx.storage_init("adam m", &mapped(&state.m)?);
-        let v = ctx.storage_init("adam v", &mapped(&state.v)?);
-        let cameras_buf = ctx.storage_init("cameras", &gpu_cams);
-        let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
-        let batch = ctx.storage_init("batch", &[BatchGpu::default()]);
-        let chunk_batches = ctx.storage_init("chunk batches", &chunk_list);
-        let gen = ctx.uniform_init("ray gen", &RayGenGpu::default());
+        let state = config.initial_state()?;
+        let learner = crate::models::learner_for(ctx, &config, dataset, &state, None)?;
+        Ok(Self::from_learner(learner, 0.0))
+    }
 
-        let rays = CameraRays::new(&ctx, true)?;
-        let rays_bind = rays.bind(
-            &ctx,
-            &CameraRaysBuffers {
-                gen: &gen,
-                batch: &batch,
-                cameras: &cameras_buf,
-                rays: &rays_buf,
-                source: RaySource::Train { images: &images_view, targets: &targets },
-            },
-        );
-        let stratified = Stratified::new(
-            &ctx,
-            &StratifiedGpu {
-                near: config.near,
-                far: config.far,
-                n_samples: config.samples,
-                jitter: 1,
-                ..Default::default()
-            },
-        )?;
-        let stratified_bind = stratified.bind(
-            &ctx,
-            &StratifiedBuffers { batch: &batch, rays: &rays_buf, ray_ranges: &ray_ranges, samples: &samples },
-        );
-        let training_binds = training.bind(
-            &ctx,
-            &SeedTrainingBuffers {
-                forward: SampleBuffers {
-                    batch: &batch,
-                    params: &params,
-                    samples: &samples,
-                    enc: &enc,
-                    geo: &geo,
-                    rgb: &rgb,
-                },
-                grad: &grad,
-                density_acts: &density_acts,
-                colour_acts: &colour_acts,
-                density_dz: &density_dz,
-                colour_dz: &colour_dz,
-                d_sigma: &d_sigma,
-                d_rgb: &d_rgb,
-                d_features: &d_features,
-                density_partials: &density_partials,
-                colour_partials: &colour_partials,
-            },
-        );
-        // The seed's integral: ReLU density, every sample to the far bin, the loss a mean
-        // over the whole step.
-        let volume_config = VolumeConfig {
-            activation: volume::Activation::Relu,
-            loss: Loss::L2,
-            sigma_col: SIGMA_COL,
-            geo_stride: field.geo_stride,
-            sub_rays: 1,
-            distortion: 0.0,
-            loss_pixels: Some(config.batch_rays),
-        };
-        let volume = Volume::new(&ctx, &volume_config, true)?;
-        let volume_bind = volume.bind_train(
-            &ctx,
-            &TrainBuffers {
-                batch: &batch,
-                ray_ranges: &ray_ranges,
-                samples: &samples,
-                geo: &geo,
-                rgb: &rgb,
-                targets: &targets,
-                d_sigma: &d_sigma,
-                d_rgb: &d_rgb,
-                loss_partials: &loss_partials,
-                ray_used: &ray_used,
-            },
-        );
-        let adam = Adam::new(&ctx, n as u32)?;
-        let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
-        ctx.check()?;
-        let buffers = Buffers {
-            batch,
-            chunk_batches,
-            gen,
-            loss_partials,
-            step_losses,
-            grad,
-            _keep: vec![
-                cameras_buf,
-                targets,
-                rays_buf,
-                ray_ranges,
-                ray_used,
-                samples,
-                enc,
-                geo,
-                rgb,
-                density_acts,
-                colour_acts,
-                density_dz,
-                colour_dz,
-                d_sigma,
-                d_rgb,
-                d_features,
-                density_partials,
-                colour_partials,
-            ],
-        };
-        Ok(Trainer {
+    /// Continues `checkpoint`'s model on `dataset`'s training views, from its step and with
+    /// its seconds of training (a [`Schedule::max_seconds`] counts them).
+    pub fn resume(ctx: Arc<GpuContext>, checkpoint: &Checkpoint, dataset: &Dataset) -> Result<Self> {
+        dataset.require_training()?;
+        let learner = crate::models::learner_for(
             ctx,
-            config,
-            field,
-            step: state.step,
-            n_images: cameras.len() as u32,
-            params,
-            m,
-            v,
-            chunk_list,
-            loss_slots,
-            buffers,
-            rays,
-            rays_bind,
-            stratified,
-            stratified_bind,
-            training,
-            training_binds,
-            volume,
-            volume_bind,
-            adam,
-            adam_bind,
-            in_flight: None,
-        })
+            &checkpoint.model,
+            dataset,
+            &checkpoint.state,
+            checkpoint.occupancy.as_ref(),
+        )?;
+        Ok(Self::from_learner(learner, checkpoint.seconds.unwrap_or(0.0)))
     }
 
-    /// Steps completed.
-    pub fn step_count(&self) -> u32 {
-        self.step
+    /// A trainer over a learner built by hand (wgnerf's tests and benchmarks), with `seconds`
+    /// of training before.
+    #[doc(hidden)]
+    pub fn from_learner(learner: Box<dyn Learner>, seconds: f64) -> Self {
+        Trainer { learner, seconds }
     }
 
-    pub fn context(&self) -> &Arc<GpuContext> {
-        &self.ctx
-    }
-
-    /// The live parameter buffer, in the field's order (what a `Renderer` reads).
-    pub fn params(&self) -> &wgpu::Buffer {
-        &self.params
-    }
-
-    /// How the batch is split into GPU chunks.
-    pub fn chunks(&self) -> &[BatchGpu] {
-        &self.chunk_list
-    }
-
-    /// Writes the uniforms of step `self.step` (they take effect at the next submit).
-    fn set_step_uniforms(&self) {
-        let t = self.step;
-        let c = &self.config;
-        let image = match c.sample_from {
-            SampleFrom::Single => rng::step_image(c.seed, t, self.n_images),
-            SampleFrom::All => ALL_IMAGES,
-        };
-        let gen = RayGenGpu {
-            seed: c.seed,
-            step: t,
-            image,
-            key: rng::step_key(c.seed, t),
-            n_images: self.n_images,
-            sub: 1,
-            ..Default::default()
-        };
-        self.ctx.queue.write_buffer(&self.buffers.gen, 0, bytemuck::bytes_of(&gen));
-        self.stratified.set(
-            &self.ctx,
-            &StratifiedGpu {
-                near: c.near,
-                far: c.far,
-                n_samples: c.samples,
-                jitter: 1,
-                seed: c.seed,
-                step: t,
-                _pad: [0; 2],
-            },
-        );
-        self.volume.set_train(&self.ctx, 0.0, Background::Constant([c.background; 3]), t);
-        let all = AdamGroup {
-            start: 0,
-            end: self.field.params.len(),
-            lr: c.lr_at(t),
-            eps: c.eps,
-            weight_decay: 0.0,
-            skip_zero_grad: false,
-            zero_grad: false,
-        };
-        let adam = AdamGpu::at(t + 1, c.beta1, c.beta2, &[all]);
-        self.adam.set(&self.ctx, &adam).expect("one group over the field's parameters");
-    }
-
-    /// Before chunk `i`'s passes: its batch record into the live one.
-    fn begin_chunk(&self, encoder: &mut wgpu::CommandEncoder, i: usize) {
-        encoder.copy_buffer_to_buffer(&self.buffers.chunk_batches, i as u64 * 16, &self.buffers.batch, 0, 16);
-    }
-
-    /// After chunk `i`'s volume pass: its loss slots into the step's.
-    fn keep_chunk_loss(&self, encoder: &mut wgpu::CommandEncoder, i: usize) {
-        let bytes = self.loss_slots as u64 * 4;
-        encoder.copy_buffer_to_buffer(
-            &self.buffers.loss_partials,
-            0,
-            &self.buffers.step_losses,
-            i as u64 * bytes,
-            bytes,
-        );
-    }
-
-    /// Queues one training step once the previous one has finished, so the queue never
-    /// holds more than the step being recorded ahead of the GPU.
+    /// Queues one training step (the GPU runs it while the caller goes on).
     pub fn step(&mut self) -> Result<()> {
-        self.set_step_uniforms();
-        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
-        // The chunks' weight gradients add up from zero.
-        encoder.clear_buffer(&self.buffers.grad, 0, None);
-        for (i, chunk) in self.chunk_list.iter().enumerate() {
-            self.begin_chunk(&mut encoder, i);
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("train chunk"),
-                    timestamp_writes: None,
-                });
-                for which in StepPass::ALL {
-                    self.record_pass(&mut pass, which, chunk);
-                }
-            }
-            self.keep_chunk_loss(&mut encoder, i);
-        }
-        {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            self.adam.record(&mut pass, &self.adam_bind);
-        }
-        if let Some(prev) = self.in_flight.take() {
-            self.ctx
-                .device
-                .poll(wgpu::PollType::Wait { submission_index: Some(prev), timeout: None })
-                .map_err(|e| Error::Gpu(format!("waiting for step {}: {e}", self.step)))?;
-        }
-        self.in_flight = Some(self.ctx.queue.submit([encoder.finish()]));
-        self.step += 1;
-        self.ctx.check()
+        self.learner.step()
     }
 
-    /// One training step with every pass timed: by timestamp queries when `timer` is given
-    /// (one submission), else by submitting and waiting for each pass. Returns each pass's
-    /// seconds summed over the chunks, in dispatch order, Adam last.
-    pub fn timed_step(
+    /// Steps done.
+    pub fn step_count(&self) -> u32 {
+        self.learner.step_count()
+    }
+
+    /// Seconds of training [`run`](Trainer::run) has counted, earlier sessions included
+    /// (steps taken with [`step`](Trainer::step) are not timed).
+    pub fn seconds(&self) -> f64 {
+        self.seconds
+    }
+
+    /// Sets the seconds of training before this session (for runs whose checkpoint predates
+    /// the count).
+    pub fn set_seconds(&mut self, seconds: f64) {
+        self.seconds = seconds;
+    }
+
+    /// The mean loss of the last step's batch (waits for the GPU).
+    pub fn loss(&mut self) -> Result<f64> {
+        self.learner.last_loss()
+    }
+
+    /// Renders `camera` with the current parameters, straight from the training buffers (no
+    /// parameter readback: cheap enough for a live preview).
+    pub fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
+        self.learner.render(camera)
+    }
+
+    /// The configuration and current state, to save ([`Checkpoint::save`]) or resume from.
+    pub fn checkpoint(&mut self) -> Result<Checkpoint> {
+        let mut ck = self.learner.checkpoint()?;
+        ck.seconds = Some(self.seconds);
+        Ok(ck)
+    }
+
+    /// The model as trained so far, ready to render with `options` (reads the parameters back
+    /// and builds a renderer: for keeping, not for every frame; see [`render`](Trainer::render)).
+    pub fn model(&mut self, options: RenderOptions) -> Result<Model> {
+        let ck = self.checkpoint()?;
+        Model::from_checkpoint(self.learner.context().clone(), &ck, options)
+    }
+
+    /// The loop's view of the model, for observers and wgnerf's tools.
+    #[doc(hidden)]
+    pub fn learner(&mut self) -> &mut dyn Learner {
+        self.learner.as_mut()
+    }
+
+    /// Scores `views` at the end of a run: every pixel, or where a time budget is given
+    /// (`max_seconds`), at the largest of [`EVAL_SCALES`] that fits [`FINAL_EVAL_SHARE`] of
+    /// it (at least [`FINAL_EVAL_MIN_SECONDS`]). Returns the scale and each view's PSNR.
+    pub fn final_evaluation(
         &mut self,
-        mut timer: Option<&mut crate::profile::PassTimer>,
-    ) -> Result<Vec<(&'static str, f64)>> {
-        self.finish()?;
-        self.set_step_uniforms();
-        let mut passes: Vec<(&'static str, f64)> = StepPass::ALL.iter().map(|p| (p.name(), 0.0)).collect();
-        passes.push(("adam", 0.0));
-        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
-        encoder.clear_buffer(&self.buffers.grad, 0, None);
-        let mut waited = Vec::new();
-        let jobs: Vec<(Option<(usize, StepPass)>, &'static str)> = (0..self.chunk_list.len())
-            .flat_map(|i| StepPass::ALL.map(|p| (Some((i, p)), p.name())))
-            .chain([(None, "adam")])
-            .collect();
-        for (job, label) in jobs {
-            if let Some((i, StepPass::Rays)) = job {
-                self.begin_chunk(&mut encoder, i);
-            }
-            let t0 = std::time::Instant::now();
-            {
-                let timestamp_writes = timer.as_deref_mut().map(|t| t.next(label));
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(label),
-                    timestamp_writes,
-                });
-                match job {
-                    Some((i, which)) => self.record_pass(&mut pass, which, &self.chunk_list[i]),
-                    None => self.adam.record(&mut pass, &self.adam_bind),
-                }
-            }
-            if let Some((i, StepPass::Volume)) = job {
-                self.keep_chunk_loss(&mut encoder, i);
-            }
-            if timer.is_none() {
-                let done = std::mem::replace(
-                    &mut encoder,
-                    self.ctx.device.create_command_encoder(&Default::default()),
-                );
-                self.ctx.queue.submit([done.finish()]);
-                self.ctx.wait()?;
-                waited.push((label, t0.elapsed().as_secs_f64()));
-            }
-        }
-        if let Some(t) = timer.as_deref_mut() {
-            t.resolve(&mut encoder);
-        }
-        self.ctx.queue.submit([encoder.finish()]);
-        self.ctx.wait()?;
-        let times = match timer {
-            Some(t) => t.read(&self.ctx)?,
-            None => waited,
+        views: &[View],
+        max_seconds: Option<f64>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(f64, Vec<(String, f64)>)> {
+        final_evaluation(self.learner.as_mut(), views, max_seconds, progress)
+    }
+
+    /// Trains until `schedule.steps` are done (or its time is up, counting earlier sessions,
+    /// or `observer` stops it), evaluating view `(k mod n)` of `val`'s views with images at the
+    /// k-th evaluation (so a resumed run evaluates what an uninterrupted one would), then every
+    /// view if `schedule.final_eval`.
+    pub fn run(&mut self, schedule: &Schedule, val: &[View], observer: &mut dyn Observer) -> Result<Summary> {
+        let held_out: Vec<&View> = val.iter().filter(|v| v.image.is_some()).collect();
+        let elapsed_before = self.seconds;
+        let start = Instant::now();
+        let mut last_log = (Instant::now(), self.step_count());
+        let mut train_psnr = f64::NAN;
+        let mut eval_seconds = 0.0;
+        let out_of_time = |eval_seconds: f64| {
+            schedule
+                .max_seconds
+                .is_some_and(|m| elapsed_before + start.elapsed().as_secs_f64() - eval_seconds >= m)
         };
-        for (label, dt) in times {
-            if let Some(p) = passes.iter_mut().find(|p| p.0 == label) {
-                p.1 += dt;
+        let mut timed_out = false;
+        while self.step_count() < schedule.steps && !observer.should_stop() && !timed_out {
+            self.learner.step()?;
+            let step = self.step_count();
+            observer.stepped(step);
+            // The time limit is checked after each step: the last step is logged like any final one.
+            timed_out = step < schedule.steps && out_of_time(eval_seconds);
+            let period_end = schedule.eval_every > 0 && step.is_multiple_of(schedule.eval_every);
+            let eval_now = period_end && !held_out.is_empty();
+            let log_now = eval_now
+                || step == schedule.steps
+                || timed_out
+                || (schedule.log_every > 0 && step.is_multiple_of(schedule.log_every));
+            if log_now {
+                let loss = self.learner.last_loss()?;
+                if !loss.is_finite() {
+                    return Err(Error::Diverged { step, what: format!("the loss is {loss}") });
+                }
+                train_psnr = psnr(loss);
+                let now = Instant::now();
+                let dt = now.duration_since(last_log.0).as_secs_f64();
+                let event = LogEvent {
+                    step,
+                    loss,
+                    train_psnr,
+                    lr: self.learner.lr_at(step - 1),
+                    elapsed_s: elapsed_before + start.elapsed().as_secs_f64() - eval_seconds,
+                    rays_per_s: (step - last_log.1) as f64 * self.learner.rays_per_step() / dt.max(1e-9),
+                };
+                observer.logged(&event)?;
+                last_log = (now, step);
+            }
+            if eval_now {
+                let t0 = Instant::now();
+                let view = held_out[((step / schedule.eval_every - 1) as usize) % held_out.len()];
+                let rendered = self.learner.render(&view.camera)?;
+                let psnr = view_psnr(&rendered, view).expect("held-out views have images");
+                observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
+                let spent = t0.elapsed().as_secs_f64();
+                eval_seconds += spent;
+                // Evaluation time is not training throughput.
+                last_log.0 += std::time::Duration::from_secs_f64(spent);
+            }
+            if period_end {
+                self.seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
+                observer.checkpoint(step, self)?;
             }
         }
-        self.step += 1;
-        Ok(passes)
-    }
-
-    /// One pass of a chunk (its batch record already live).
-    fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, chunk: &BatchGpu) {
-        match which {
-            StepPass::Rays => self.rays.record(pass, &self.rays_bind, chunk.n_rays),
-            StepPass::Samples => self.stratified.record(pass, &self.stratified_bind, chunk.n_rays),
-            StepPass::Field(f) => self.training.record_pass(pass, &self.training_binds, f, chunk.n_samples),
-            StepPass::Volume => self.volume.record_train(pass, &self.volume_bind, chunk.n_rays),
-        }
-    }
-
-    /// Waits for every queued step.
-    pub fn finish(&mut self) -> Result<()> {
-        self.in_flight = None;
-        self.ctx.wait()
-    }
-
-    /// The MSE of the last step (reads back a few partial sums; call at log points only).
-    pub fn last_loss(&mut self) -> Result<f64> {
-        self.finish()?;
-        let partials: Vec<f32> = self.ctx.read_all(&self.buffers.step_losses)?;
-        Ok(partials.iter().map(|&v| v as f64).sum())
-    }
-
-    /// The gradient of the last step, in the network's order (for tests and diagnostics).
-    pub fn last_grad(&mut self) -> Result<Vec<f32>> {
-        self.finish()?;
-        let grad = self.ctx.read(&self.buffers.grad, 0, self.field.params.len() as usize)?;
-        Ok(self.field.to_net_params(&grad))
-    }
-
-    /// Parameters and Adam's moments, in the network's order (a seed checkpoint's).
-    pub fn state(&mut self) -> Result<TrainState> {
-        self.finish()?;
-        // The buffers hold Adam's padding past the parameters.
-        let n = self.field.params.len() as usize;
-        let read =
-            |b: &wgpu::Buffer| -> Result<Vec<f32>> { Ok(self.field.to_net_params(&self.ctx.read(b, 0, n)?)) };
-        Ok(TrainState { step: self.step, params: read(&self.params)?, m: read(&self.m)?, v: read(&self.v)? })
-    }
-}
-
-/// The seed model as the training loop drives it: its trainer and the renderer of every
-/// model, with the seed's field and integral.
-pub struct SeedLearner {
-    pub trainer: Trainer,
-    pub renderer: Renderer,
-}
-
-impl SeedLearner {
-    /// A trainer on the training views and a renderer at the training configuration's integral.
-    pub fn new(
-        ctx: Arc<GpuContext>,
-        config: TrainConfig,
-        cameras: &[Camera],
-        images: &[&[u8]],
-        state: &TrainState,
-    ) -> Result<Self> {
-        let trainer = Trainer::new(ctx.clone(), config.clone(), cameras, images, state)?;
-        let renderer = Renderer::seed(ctx, &config.net, &RenderSettings::of(&config))?;
-        Ok(SeedLearner { trainer, renderer })
-    }
-}
-
-impl Learner for SeedLearner {
-    fn step(&mut self) -> Result<()> {
-        self.trainer.step()
-    }
-    fn step_count(&self) -> u32 {
-        self.trainer.step_count()
-    }
-    fn last_loss(&mut self) -> Result<f64> {
-        self.trainer.last_loss()
-    }
-    fn lr_at(&self, step: u32) -> f64 {
-        self.trainer.config.lr_at(step)
-    }
-    fn rays_per_step(&self) -> f64 {
-        self.trainer.config.batch_rays as f64
-    }
-    fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        self.renderer.render(self.trainer.params(), None, camera, &mut |_, _| {})
-    }
-    fn checkpoint(&mut self) -> Result<Checkpoint> {
-        let state = self.trainer.state()?;
-        Ok(Checkpoint { model: ModelConfig::Seed(self.trainer.config.clone()), state, occupancy: None })
-    }
-    fn finish(&mut self) -> Result<()> {
-        self.trainer.finish()
-    }
-}
-
-/// Chunks of equal size (the last may be shorter) covering the batch, each small enough that
-/// its largest per-sample buffer fits one storage binding.
-fn plan_chunks(config: &TrainConfig, field: &SeedField, ctx: &GpuContext) -> Vec<BatchGpu> {
-    let binding = ctx.limits.max_storage_buffer_binding_size;
-    // A sample's row in the widest per-sample buffer: activations, their gradients, encodings.
-    let (d, c) = (&field.density, &field.colour);
-    let widest =
-        [d.acts_width(), d.dz_width(), c.acts_width(), c.dz_width(), field.geo_stride, field.pos_stride, 8];
-    let row_bytes = *widest.iter().max().expect("rows") as u64 * 4;
-    // The weight-gradient partial sums (one parameter block per slice of 256) must fit too.
-    let slices = (binding / (d.n_params().max(c.n_params()) as u64 * 4)).max(1);
-    let fit = (binding / row_bytes).min(slices * 256).min(MAX_CHUNK_SAMPLES);
-    let mut chunk_rays = ((fit / config.samples as u64) as u32).max(1);
-    if config.chunk_rays > 0 {
-        chunk_rays = chunk_rays.min(config.chunk_rays);
-    }
-    let n_chunks = config.batch_rays.div_ceil(chunk_rays);
-    let chunk_rays = config.batch_rays.div_ceil(n_chunks);
-    (0..n_chunks)
-        .map(|i| {
-            let first_ray = i * chunk_rays;
-            let n_rays = chunk_rays.min(config.batch_rays - first_ray);
-            BatchGpu { n_rays, n_samples: n_rays * config.samples, n_points: 0, first_ray }
+        self.learner.finish()?;
+        self.seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
+        // A run stopped early skips the final evaluation: it is resumed, not finished.
+        let finished = timed_out || self.step_count() >= schedule.steps;
+        let (eval_scale, val_views) = if schedule.final_eval && finished {
+            let views: Vec<View> = held_out.into_iter().cloned().collect();
+            let (scale, scores) = self.final_evaluation(&views, schedule.max_seconds, &mut |_, _| {})?;
+            (Some(scale), scores)
+        } else {
+            (None, Vec::new())
+        };
+        let val_psnr = (!val_views.is_empty())
+            .then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
+        let train_psnr = train_psnr.is_finite().then_some(train_psnr);
+        Ok(Summary {
+            step: self.step_count(),
+            train_psnr,
+            val_psnr,
+            val_views,
+            eval_scale,
+            seconds: self.seconds,
+            timed_out,
         })
-        .collect()
-}
-
-pub(crate) fn check_views(cameras: &[Camera], images: &[&[u8]], ctx: &GpuContext) -> Result<()> {
-    let first = cameras.first().ok_or_else(|| Error::config("no training views"))?;
-    if images.len() != cameras.len() {
-        return Err(Error::config(format!("{} training cameras but {} images", cameras.len(), images.len())));
-    }
-    for (c, img) in cameras.iter().zip(images) {
-        if c.width != first.width || c.height != first.height {
-            return Err(Error::config("training views must share one image size"));
-        }
-        if img.len() as u64 != c.pixel_count() * 4 {
-            return Err(Error::config(format!(
-                "a training image holds {} bytes, its camera needs {}x{}x4",
-                img.len(),
-                c.width,
-                c.height
-            )));
-        }
-    }
-    check_texture_limits(cameras.len(), first.width, first.height, &ctx.limits, &ctx.adapter.name)
-}
-
-/// The training images live in one texture array: its layers and size bound the views.
-fn check_texture_limits(
-    views: usize,
-    width: u32,
-    height: u32,
-    l: &wgpu::Limits,
-    adapter: &str,
-) -> Result<()> {
-    let side = l.max_texture_dimension_2d;
-    if views as u64 > l.max_texture_array_layers as u64 {
-        return Err(Error::Unsupported {
-            adapter: adapter.into(),
-            reason: format!(
-                "{views} training images exceed its {} texture-array layers: train on at most {} \
-                 views (drop images from the dataset's train split, or use a smaller dataset)",
-                l.max_texture_array_layers, l.max_texture_array_layers
-            ),
-        });
-    }
-    if width > side || height > side {
-        return Err(Error::Unsupported {
-            adapter: adapter.into(),
-            reason: format!(
-                "training images of {width}x{height} exceed its {side}x{side} textures: downscale the \
-                 dataset's images to at most {side} pixels a side"
-            ),
-        });
-    }
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn too_many_views_for_a_fake_limit_are_refused_with_a_way_out() {
-        let limits =
-            wgpu::Limits { max_texture_array_layers: 4, max_texture_dimension_2d: 64, ..Default::default() };
-        assert!(super::check_texture_limits(4, 64, 64, &limits, "fake").is_ok());
-        let e = super::check_texture_limits(5, 8, 8, &limits, "fake").unwrap_err().to_string();
-        assert!(
-            e.contains("5 training images exceed its 4 texture-array layers") && e.contains("at most 4"),
-            "{e}"
-        );
-        let e = super::check_texture_limits(1, 65, 8, &limits, "fake").unwrap_err().to_string();
-        assert!(e.contains("65x8") && e.contains("downscale"), "{e}");
     }
 }

@@ -2,7 +2,7 @@
 //! writes the same values into the seed field's rows).
 
 use super::rays::Rays;
-use crate::network::NetLayout;
+use crate::models::seed::network::NetLayout;
 
 /// `[v, sin(2^k v), cos(2^k v)]` for k < freqs, k-major.
 pub fn encode_vec(v: [f64; 3], freqs: u32, out: &mut Vec<f64>) {

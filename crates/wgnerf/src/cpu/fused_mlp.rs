@@ -2,7 +2,7 @@
 //! `n_in`, `y` and output gradients of `n_out`, `acts` of `acts_width`, `dz` of `dz_width`
 //! floats per sample; `params` is the MLP's block of the store.
 
-use crate::mlp::{MlpSpec, OutActivation};
+use crate::kernels::fused_mlp::spec::{MlpSpec, OutActivation};
 
 /// The layer's input k for one sample (the network input follows the previous layer's
 /// output on the skip layer and is all of layer 0's input).

@@ -2,7 +2,7 @@
 //! weight gradients for the reference step, against which the seed field's two generated MLPs
 //! are checked through whole steps.
 
-use crate::network::{Activation, Layer, NetLayout};
+use crate::models::seed::network::{Activation, Layer, NetLayout};
 
 fn input(l: &Layer, acts: &[f64], enc: &[f64], k: usize) -> f64 {
     let a = l.input.acts_len as usize;

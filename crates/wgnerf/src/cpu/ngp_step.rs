@@ -3,14 +3,14 @@
 //! GPU used, so the packed sample set is exactly the GPU's); everything after it is f64.
 
 use crate::camera::Camera;
-use crate::config::SampleFrom;
 use crate::error::Result;
 use crate::estimator::{march_params, MarchSettings};
 use crate::kernels::occupancy::{Activation as OccActivation, OccupancyGpu};
 use crate::kernels::sparsity::SparsityGpu;
 use crate::kernels::volume::{self as volume_gpu, Activation, Background, Loss};
-use crate::ngp::field::FieldLayout;
-use crate::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::ngp::field::FieldLayout;
+use crate::models::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::seed::config::SampleFrom;
 use crate::rng;
 
 use super::step::State;

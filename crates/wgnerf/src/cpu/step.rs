@@ -3,8 +3,8 @@
 //! shared parts, without chunking.
 
 use crate::camera::Camera;
-use crate::config::{SampleFrom, TrainConfig};
 use crate::error::Result;
+use crate::models::seed::config::{SampleFrom, TrainConfig};
 use crate::rng;
 
 use super::{adam, composite, encode, loss, mlp, rays};

@@ -4,6 +4,17 @@ use crate::error::{Error, Result};
 use crate::gpu::{Binding, GpuContext, Kernel};
 use crate::kernels::whole;
 
+/// Adam's betas in [0, 1) and a positive, finite eps.
+pub fn check_adam(beta1: f64, beta2: f64, eps: f64) -> Result<()> {
+    if !((0.0..1.0).contains(&beta1) && (0.0..1.0).contains(&beta2)) {
+        return Err(Error::config(format!("Adam's betas {beta1}, {beta2} must lie in [0, 1)")));
+    }
+    if !(eps.is_finite() && eps > 0.0) {
+        return Err(Error::config(format!("Adam's eps {eps} must be positive")));
+    }
+    Ok(())
+}
+
 /// Most groups one Adam step holds (`MAX_GROUPS` in the shader, passed nowhere else: a test
 /// checks the mirror's size against the shader's struct).
 pub const MAX_GROUPS: usize = 4;

@@ -8,6 +8,27 @@ use crate::kernels::whole;
 /// `image` value that draws a step's rays from all training images.
 pub const ALL_IMAGES: u32 = u32::MAX;
 
+/// Where a step's rays come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SampleFrom {
+    /// All rays of a step from one random training image (the seed's choice).
+    Single,
+    /// Rays drawn from the pixels of every training image.
+    All,
+}
+
+impl SampleFrom {
+    /// The `image` a step's ray generation takes: a random one of `n_images` (`Single`), else
+    /// `ALL_IMAGES`.
+    pub fn image(self, seed: u32, step: u32, n_images: u32) -> u32 {
+        match self {
+            SampleFrom::Single => crate::rng::step_image(seed, step, n_images),
+            SampleFrom::All => ALL_IMAGES,
+        }
+    }
+}
+
 /// Mirrors `struct RayGen` in the shader.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]

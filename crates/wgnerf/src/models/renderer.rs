@@ -12,7 +12,6 @@
 use std::sync::Arc;
 
 use crate::camera::Camera;
-use crate::config::TrainConfig;
 use crate::error::{Error, Result};
 use crate::estimator::{march_params, MarchSettings};
 use crate::gpu::GpuContext;
@@ -22,11 +21,13 @@ use crate::kernels::march::{block_sums_len, March, MarchBuffers, MarchGpu, DROPP
 use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
 use crate::kernels::volume::{self, Loss, RenderBuffers, Volume, VolumeConfig};
 use crate::kernels::BatchGpu;
-use crate::network::NetConfig;
-use crate::ngp::field::{FieldLayout, Inference, InferenceBinds, SampleBuffers};
-use crate::ngp::trainer::volume_config;
-use crate::ngp::{NgpConfig, GEO_WIDTH};
-use crate::seed_field::{SeedField, SeedInference, SeedInferenceBinds, SIGMA_COL};
+use crate::models::field::SampleBuffers;
+use crate::models::ngp::field::{FieldLayout, Inference, InferenceBinds};
+use crate::models::ngp::{NgpConfig, GEO_WIDTH};
+use crate::models::seed::config::TrainConfig;
+use crate::models::seed::field::{SeedField, SeedInference, SeedInferenceBinds, SIGMA_COL};
+use crate::models::seed::network::NetConfig;
+use crate::picture::RenderedView;
 
 /// Rays per tile by default (at most: see `SEED_TILE_BYTES`).
 pub const DEFAULT_TILE_RAYS: u32 = 4096;
@@ -35,23 +36,6 @@ pub const DEFAULT_TILE_RAYS: u32 = 4096;
 const SEED_TILE_BYTES: u64 = 64 << 20;
 /// Packed samples an `ngp` tile has room for, per ray of the tile (on average).
 const SAMPLES_PER_TILE_RAY: u32 = 64;
-
-/// What a render produces, row-major, one value per pixel.
-#[derive(Clone, Debug)]
-pub struct RenderedView {
-    /// Pixels across.
-    pub width: u32,
-    /// Pixels down.
-    pub height: u32,
-    /// Colour on the background, linear [0, 1] (unclipped).
-    pub rgb: Vec<[f32; 3]>,
-    /// Accumulated opacity.
-    pub opacity: Vec<f32>,
-    /// The grey level the colour is composited on (scores put the ground truth on it too).
-    pub background: f32,
-    /// Expected z-depth, `sum_i w_i t_i` (0 where the ray is empty).
-    pub depth: Vec<f32>,
-}
 
 /// The seed model's volume rendering integral (the training configuration's, normally).
 #[derive(Clone, Copy, Debug)]
@@ -159,7 +143,7 @@ impl Renderer {
             config: Box::new(config.clone()),
         };
         let inference = Inference::new(&ctx, &layout)?;
-        let volume = Volume::new(&ctx, &volume_config(config, &config.cube()?), false)?;
+        let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), false)?;
         let field = Field::Ngp { layout: Box::new(layout), inference };
         Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, config.supersample)
             .map(|r| Renderer { background: config.background, ..r })

@@ -9,13 +9,14 @@ use crate::error::Result;
 use crate::gpu::GpuContext;
 use crate::kernels::adam::AdamGroup;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
+use crate::kernels::fused_mlp::spec::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
 use crate::kernels::fused_mlp::{
     ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds, MlpTrainingBuffers,
 };
 use crate::kernels::hash_grid::{HashGrid, HashGridBind, HashGridBuffers, HashGridIo, HashGridLayout};
 use crate::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
-use crate::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
-use crate::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::field::SampleBuffers;
+use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
 use crate::params::{ParamLayout, ParamRange};
 
 /// The field's shapes and where its parameters live.
@@ -126,19 +127,6 @@ impl FieldLayout {
         let e = self.enc_width();
         HashGridIo { count, in_stride, in_first, out_stride: e, out_col: 0, d_stride: e, d_col: 0 }
     }
-}
-
-/// Per-sample buffers of a forward pass over packed samples (owned by the trainer or the
-/// renderer, sized for their capacity).
-pub struct SampleBuffers<'a> {
-    /// A `Batch`: `n_samples` bounds every pass.
-    pub batch: &'a wgpu::Buffer,
-    pub params: &'a wgpu::Buffer,
-    /// Packed samples: (u, t), (dir, dt) per sample.
-    pub samples: &'a wgpu::Buffer,
-    pub enc: &'a wgpu::Buffer,
-    pub geo: &'a wgpu::Buffer,
-    pub rgb: &'a wgpu::Buffer,
 }
 
 /// The field's forward over packed samples without keeping activations (renders).

@@ -13,12 +13,12 @@ use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::frequency_encoding::{FrequencyEncoding, FrequencyEncodingBuffers, FrequencyEncodingGpu};
+use crate::kernels::fused_mlp::spec::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
 use crate::kernels::fused_mlp::{
     ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds, MlpTrainingBuffers,
 };
-use crate::mlp::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
-use crate::network::{NetConfig, NetLayout};
-use crate::ngp::field::SampleBuffers;
+use crate::models::field::SampleBuffers;
+use crate::models::seed::network::{NetConfig, NetLayout};
 use crate::params::ParamLayout;
 
 /// Column of σ̂ in a `geo` row; the features follow from `FEATURES_COL`, on a quad.

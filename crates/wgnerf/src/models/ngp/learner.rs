@@ -12,31 +12,30 @@
 use std::sync::Arc;
 
 use crate::camera::Camera;
-use crate::checkpoint::{Checkpoint, OccupancyState};
-use crate::config::SampleFrom;
 use crate::error::{Error, Result};
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
-use crate::kernels::camera_rays::{
-    upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource, ALL_IMAGES,
-};
+use crate::kernels::camera_rays::{upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
 use crate::kernels::sparsity::{Sparsity, SparsityBuffers, SparsityGpu};
 use crate::kernels::visibility::{Visibility, VisibilityBuffers};
-use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
+use crate::kernels::volume::{self, Background, TrainBuffers, Volume};
 use crate::kernels::BatchGpu;
-use crate::model::ModelConfig;
-use crate::ngp::field::{
-    FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, SampleBuffers, Training, TrainingBinds,
-    TrainingBuffers,
+use crate::models::field::SampleBuffers;
+use crate::models::learner::Learner;
+use crate::models::learner::StepQueue;
+use crate::models::ngp::field::{
+    FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, Training, TrainingBinds, TrainingBuffers,
 };
-use crate::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
-use crate::renderer::{RenderedView, Renderer};
+use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::renderer::Renderer;
+use crate::models::Checkpoint;
+use crate::models::ModelConfig;
+use crate::picture::RenderedView;
 use crate::rng;
-use crate::trainer::TrainState;
-use crate::training::Learner;
+use crate::state::{OccupancyState, TrainState};
 
 /// Steps between reads of the batch record that adapt the ray count.
 pub const ADAPT_EVERY: u32 = 16;
@@ -77,44 +76,9 @@ fn sparsity_params(config: &NgpConfig, cube: &SceneCube, capacity: u32, step: u3
     }
 }
 
-/// The volume renderer's configuration for `config` over `cube`.
-pub fn volume_config(config: &NgpConfig, cube: &SceneCube) -> VolumeConfig {
-    let loss = match config.loss {
-        LossKind::L2 => Loss::L2,
-        LossKind::Huber => Loss::Huber { delta: config.huber_delta },
-    };
-    VolumeConfig {
-        activation: volume::Activation::Exp,
-        loss,
-        sigma_col: 0,
-        geo_stride: GEO_WIDTH,
-        sub_rays: config.rays_per_pixel(),
-        distortion: (config.distortion_loss as f64 / cube.diagonal()) as f32,
-        loss_pixels: None,
-    }
-}
-
 /// A step's ray count is a multiple of this: whole pixels, in whole workgroups of rays.
 fn ray_granule(config: &NgpConfig) -> u32 {
     64 * config.rays_per_pixel()
-}
-
-/// Free space the cube around a data's box leaves on each side, as a fraction of the box's
-/// largest side. Boxes are tight (NSVF's `bbox.txt` ends where Lego's base plate does), and a
-/// surface on a face of the cube is marched only from inside it: Lego's plate lost its end
-/// faces, and its val views about 4 dB at 540 s.
-pub const BOX_MARGIN: f64 = 0.05;
-
-/// The scene cube for a new run: around the data's box with `BOX_MARGIN`, else the one the
-/// cameras look at.
-pub fn scene_cube(scene_box: Option<crate::dataset::Aabb>, cameras: &[Camera]) -> Result<SceneCube> {
-    match scene_box {
-        Some(b) => {
-            let pad = (0..3).map(|a| b.hi[a] - b.lo[a]).fold(0.0, f64::max) * BOX_MARGIN;
-            Ok(SceneCube::around(b.lo.map(|v| v - pad), b.hi.map(|v| v + pad)))
-        }
-        None => SceneCube::from_cameras(cameras),
-    }
 }
 
 struct Buffers {
@@ -142,7 +106,7 @@ pub struct NgpLearner {
     ctx: Arc<GpuContext>,
     pub config: NgpConfig,
     pub field: FieldLayout,
-    step: u32,
+    queue: StepQueue,
     n_images: u32,
     /// What training composites behind the rays (random only for images with alpha).
     background: Background,
@@ -179,7 +143,6 @@ pub struct NgpLearner {
     adam_bind: wgpu::BindGroup,
     points: PointChunks,
     renderer: Renderer,
-    in_flight: Option<wgpu::SubmissionIndex>,
     /// Owns the buffers the bind groups above refer to.
     _keep: Vec<wgpu::Buffer>,
 }
@@ -204,7 +167,7 @@ impl NgpLearner {
                 state.params.len()
             )));
         }
-        crate::trainer::check_views(cameras, images, &ctx)?;
+        crate::models::learner::check_views(cameras, images, &ctx)?;
         // Capacity: the target samples with slack, within one storage binding of the widest
         // per-sample buffer (the colour MLP's activations).
         let binding = ctx.limits.max_storage_buffer_binding_size;
@@ -403,7 +366,7 @@ impl NgpLearner {
                 colour_partials: &colour_partials,
             },
         );
-        let volume = Volume::new(&ctx, &volume_config(&config, &cube), true)?;
+        let volume = Volume::new(&ctx, &config.volume_config(&cube), true)?;
         let volume_bind = volume.bind_train(
             &ctx,
             &TrainBuffers {
@@ -441,13 +404,13 @@ impl NgpLearner {
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let points = PointChunks::new(&ctx, &field, &grid, &params)?;
-        let renderer = Renderer::ngp(ctx.clone(), &config, crate::renderer::DEFAULT_TILE_RAYS)?;
+        let renderer = Renderer::ngp(ctx.clone(), &config, crate::models::renderer::DEFAULT_TILE_RAYS)?;
         let n_rays = initial_rays(&config, max_rays);
         ctx.check()?;
         Ok(NgpLearner {
             n_images: cameras.len() as u32,
             background: config.training_background(images.iter().any(|i| crate::dataset::has_alpha(i))),
-            step: state.step,
+            queue: StepQueue::new(state.step),
             config,
             field,
             params,
@@ -481,7 +444,6 @@ impl NgpLearner {
             adam_bind,
             points,
             renderer,
-            in_flight: None,
             _keep: vec![
                 samples,
                 kept_samples,
@@ -528,11 +490,8 @@ impl NgpLearner {
     }
 
     fn write_step_uniforms(&self) {
-        let (c, t) = (&self.config, self.step);
-        let image = match c.sample_from {
-            SampleFrom::Single => rng::step_image(c.seed, t, self.n_images),
-            SampleFrom::All => ALL_IMAGES,
-        };
+        let (c, t) = (&self.config, self.queue.step());
+        let image = c.sample_from.image(c.seed, t, self.n_images);
         let gen = RayGenGpu {
             seed: c.seed,
             step: t,
@@ -569,12 +528,12 @@ impl NgpLearner {
             .expect("the field's groups cover its parameters");
     }
 
-    /// One pass of step `self.step`.
+    /// One pass of the step being recorded.
     fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: NgpPass) {
         match which {
             NgpPass::OccupancyUpdate => {
-                if self.grid.needs_update(self.step) {
-                    self.points.record(&self.ctx, pass, &self.grid, self.step, self.config.seed);
+                if self.grid.needs_update(self.queue.step()) {
+                    self.points.record(&self.ctx, pass, &self.grid, self.queue.step(), self.config.seed);
                 }
             }
             NgpPass::Rays => self.rays.record(pass, &self.rays_bind, self.n_rays),
@@ -621,10 +580,8 @@ impl NgpLearner {
             self.record_pass(&mut pass, which);
         }
         timer.resolve(&mut encoder);
-        self.ctx.queue.submit([encoder.finish()]);
-        self.ctx.wait()?;
+        self.queue.submit_and_wait(&self.ctx, encoder)?;
         let times = timer.read(&self.ctx)?;
-        self.step += 1;
         let batch = self.last_batch()?;
         Ok((times, batch))
     }
@@ -655,8 +612,7 @@ impl NgpLearner {
     }
 
     fn finish_queue(&mut self) -> Result<()> {
-        self.in_flight = None;
-        self.ctx.wait()
+        self.queue.finish(&self.ctx)
     }
 
     /// The ray count for a measured step: the target samples at its kept samples per ray,
@@ -682,15 +638,8 @@ impl NgpLearner {
 
     /// Parameters and Adam moments.
     pub fn state(&mut self) -> Result<TrainState> {
-        self.finish_queue()?;
-        // The buffers hold Adam's padding past the parameters.
         let n = self.field.params.len() as usize;
-        Ok(TrainState {
-            step: self.step,
-            params: self.ctx.read(&self.params, 0, n)?,
-            m: self.ctx.read(&self.m, 0, n)?,
-            v: self.ctx.read(&self.v, 0, n)?,
-        })
+        self.queue.read_state(&self.ctx, [&self.params, &self.m, &self.v], n, |v| v)
     }
 }
 
@@ -823,7 +772,7 @@ impl PointChunks {
 
 impl Learner for NgpLearner {
     fn step(&mut self) -> Result<()> {
-        if self.step.is_multiple_of(ADAPT_EVERY) && self.step > 0 {
+        if self.queue.step().is_multiple_of(ADAPT_EVERY) && self.queue.step() > 0 {
             let (marched, kept) = (self.last_batch()?, self.last_kept()?);
             self.adapt(marched, kept);
         }
@@ -838,19 +787,11 @@ impl Learner for NgpLearner {
                 self.record_pass(&mut pass, which);
             }
         }
-        if let Some(prev) = self.in_flight.take() {
-            self.ctx
-                .device
-                .poll(wgpu::PollType::Wait { submission_index: Some(prev), timeout: None })
-                .map_err(|e| Error::Gpu(format!("waiting for step {}: {e}", self.step)))?;
-        }
-        self.in_flight = Some(self.ctx.queue.submit([encoder.finish()]));
-        self.step += 1;
-        self.ctx.check()
+        self.queue.submit(&self.ctx, encoder)
     }
 
     fn step_count(&self) -> u32 {
-        self.step
+        self.queue.step()
     }
 
     fn last_loss(&mut self) -> Result<f64> {
@@ -877,10 +818,14 @@ impl Learner for NgpLearner {
     fn checkpoint(&mut self) -> Result<Checkpoint> {
         let state = self.state()?;
         let occupancy = Some(self.occupancy()?);
-        Ok(Checkpoint { model: ModelConfig::Ngp(self.config.clone()), state, occupancy })
+        Ok(Checkpoint { model: ModelConfig::Ngp(self.config.clone()), state, occupancy, seconds: None })
     }
 
     fn finish(&mut self) -> Result<()> {
         self.finish_queue()
+    }
+
+    fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
     }
 }

@@ -7,17 +7,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-pub use crate::network::NetConfig;
-
-/// Where a step's rays come from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SampleFrom {
-    /// All rays of a step from one random training image (the seed's choice).
-    Single,
-    /// Rays drawn from the pixels of every training image.
-    All,
-}
+use crate::kernels::adam::check_adam;
+pub use crate::kernels::camera_rays::SampleFrom;
+pub use crate::models::seed::network::NetConfig;
+use crate::state::TrainState;
 
 /// The most rays of one seed step (and of one chunk): 2^22, far beyond any useful batch,
 /// low enough that a step's per-chunk bookkeeping stays small.
@@ -105,6 +98,12 @@ impl TrainConfig {
         self.lr * self.lr_decay.powf(if self.lr_staircase { e.floor() } else { e })
     }
 
+    /// Step 0: Glorot-initialised parameters from the configuration's seed, in the network's
+    /// order (any model: [`ModelConfig::initial_state`](crate::ModelConfig::initial_state)).
+    pub fn initial_state(&self) -> Result<TrainState> {
+        Ok(TrainState::at_start(self.net.layout()?.init_params(self.seed as u64)))
+    }
+
     /// Refuses values no run could use, naming the flag (`--batch-rays ...`).
     pub fn validate(&self) -> Result<()> {
         self.net.validate()?;
@@ -147,17 +146,6 @@ impl TrainConfig {
         }
         Ok(())
     }
-}
-
-/// Adam's betas in [0, 1) and a positive, finite eps.
-pub fn check_adam(beta1: f64, beta2: f64, eps: f64) -> Result<()> {
-    if !((0.0..1.0).contains(&beta1) && (0.0..1.0).contains(&beta2)) {
-        return Err(Error::config(format!("Adam's betas {beta1}, {beta2} must lie in [0, 1)")));
-    }
-    if !(eps.is_finite() && eps > 0.0) {
-        return Err(Error::config(format!("Adam's eps {eps} must be positive")));
-    }
-    Ok(())
 }
 
 #[cfg(test)]

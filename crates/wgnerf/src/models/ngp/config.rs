@@ -1,22 +1,13 @@
-//! The instant-ngp-class model: a multiresolution hash grid and spherical harmonics feeding two
-//! small fused MLPs (`field`), an occupancy grid that places packed samples
-//! (`crate::estimator`), and volume rendering over the packed ray ranges with early
-//! termination (`kernels::volume`); `trainer` runs a training step as one GPU submission, and
-//! `crate::renderer` renders its views as every model's.
-
-// The model's GPU plumbing: public for the command-line tools, not part of the API.
-#[doc(hidden)]
-pub mod field;
-#[doc(hidden)]
-pub mod trainer;
+//! The ngp model's configuration ([`NgpConfig`]) and what follows from it alone.
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{check_adam, SampleFrom};
 use crate::error::{Error, Result};
 pub use crate::estimator::SceneCube;
+use crate::kernels::adam::check_adam;
+pub use crate::kernels::camera_rays::SampleFrom;
 pub use crate::kernels::hash_grid::HashGridConfig;
-use crate::kernels::volume::Background;
+use crate::kernels::volume::{self, Background, Loss, VolumeConfig};
 
 /// The photometric loss.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -161,6 +152,16 @@ impl NgpConfig {
         self.lr * self.lr_decay.powf(step as f64 / self.lr_decay_steps.max(1) as f64)
     }
 
+    /// Caps what costs most on a CPU rasterizer at the `CPU_*` constants (samples a step,
+    /// occupancy cells, hash-table entries); a GPU keeps every value.
+    pub fn fit_adapter(&mut self, adapter: &crate::gpu::AdapterSummary) {
+        if adapter.is_cpu() {
+            self.samples_per_step = self.samples_per_step.min(CPU_SAMPLES_PER_STEP);
+            self.occupancy_res = self.occupancy_res.min(CPU_OCCUPANCY_RES);
+            self.grid.log2_table = self.grid.log2_table.min(CPU_LOG2_TABLE);
+        }
+    }
+
     /// Sets the scene cube and fits the march step, the finest hash level and the number of
     /// levels to the pixel footprint of `cams` there (what `train` does for a new run; see
     /// [`SceneCube::footprint_steps`], [`SceneCube::footprint_resolution`] and
@@ -176,7 +177,7 @@ impl NgpConfig {
     /// one its cameras look at): what `train` does for a new run.
     pub fn fit_to(&mut self, dataset: &crate::dataset::Dataset) -> Result<()> {
         let (cams, _) = dataset.training_views();
-        let cube = crate::ngp::trainer::scene_cube(dataset.scene_box, &cams)?;
+        let cube = SceneCube::for_data(dataset.scene_box, &cams)?;
         self.fit_to_views(cube, &cams);
         Ok(())
     }
@@ -189,6 +190,23 @@ impl NgpConfig {
             Background::Random { seed: self.seed }
         } else {
             Background::Constant([self.background; 3])
+        }
+    }
+
+    /// The volume renderer's configuration over `cube`.
+    pub fn volume_config(&self, cube: &SceneCube) -> VolumeConfig {
+        let loss = match self.loss {
+            LossKind::L2 => Loss::L2,
+            LossKind::Huber => Loss::Huber { delta: self.huber_delta },
+        };
+        VolumeConfig {
+            activation: volume::Activation::Exp,
+            loss,
+            sigma_col: 0,
+            geo_stride: GEO_WIDTH,
+            sub_rays: self.rays_per_pixel(),
+            distortion: (self.distortion_loss as f64 / cube.diagonal()) as f32,
+            loss_pixels: None,
         }
     }
 

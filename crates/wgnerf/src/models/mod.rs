@@ -1,0 +1,143 @@
+//! The models and what they share: each model's folder holds its configuration, its field
+//! and its learner (`ngp`: hash grid, occupancy grid, small fused MLPs; `seed`: the seed's
+//! vanilla NeRF); `learner` is the core both learners rest on, `renderer` renders any
+//! model's field. [`ModelConfig`] names a model with its whole configuration, as run folders
+//! and checkpoints record it.
+
+pub mod field;
+pub mod learner;
+pub mod ngp;
+#[doc(hidden)]
+pub mod renderer;
+pub mod seed;
+
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::CheckpointConfig;
+use crate::error::{Error, Result};
+use crate::params::{ParamLayout, ParamRange};
+use std::sync::Arc;
+
+use crate::dataset::Dataset;
+use crate::gpu::GpuContext;
+use crate::state::{OccupancyState, TrainState};
+use learner::Learner;
+use ngp::field::FieldLayout;
+use ngp::learner::NgpLearner;
+use ngp::NgpConfig;
+use seed::learner::SeedLearner;
+use seed::TrainConfig;
+
+/// The learner of `config` on `dataset`'s training views, from `state` (and the occupancy
+/// grid's, for models that have one; `None` starts it empty).
+pub fn learner_for(
+    ctx: Arc<GpuContext>,
+    config: &ModelConfig,
+    dataset: &Dataset,
+    state: &TrainState,
+    occupancy: Option<&OccupancyState>,
+) -> Result<Box<dyn Learner>> {
+    if let Some(v) = dataset.train.iter().find(|v| v.image.is_none()) {
+        return Err(Error::config(format!("training view '{}' has no image", v.name)));
+    }
+    let (cams, imgs) = dataset.training_views();
+    Ok(match config {
+        ModelConfig::Seed(c) => Box::new(SeedLearner::new(ctx, c.clone(), &cams, &imgs, state)?),
+        ModelConfig::Ngp(c) => Box::new(NgpLearner::new(ctx, c.clone(), &cams, &imgs, state, occupancy)?),
+    })
+}
+
+/// A checkpoint of any model: what [`Model`](crate::Model) renders and
+/// [`Trainer::resume`](crate::Trainer::resume) continues.
+pub type Checkpoint = crate::checkpoint::Checkpoint<ModelConfig>;
+
+/// A model's whole configuration, tagged by its kind (`"model": "seed"` in JSON).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "model", rename_all = "lowercase")]
+pub enum ModelConfig {
+    /// The seed's NeRF: positional encoding, one MLP, stratified samples.
+    Seed(TrainConfig),
+    /// instant-ngp's: hash grid, occupancy grid, small fused MLPs.
+    Ngp(NgpConfig),
+}
+
+impl ModelConfig {
+    /// Refuses values no run could use, naming the flag.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            ModelConfig::Seed(c) => c.validate(),
+            ModelConfig::Ngp(c) => c.validate(),
+        }
+    }
+
+    /// The parameter ranges, in parameter-vector order.
+    pub fn params(&self) -> Result<ParamLayout> {
+        match self {
+            ModelConfig::Seed(c) => {
+                let net = c.net.layout()?;
+                let mut layout = ParamLayout::default();
+                layout.push("network", net.n_params, net.tensors());
+                Ok(layout)
+            }
+            ModelConfig::Ngp(c) => Ok(FieldLayout::new(c)?.params),
+        }
+    }
+
+    /// Adam's betas.
+    pub fn betas(&self) -> (f64, f64) {
+        match self {
+            ModelConfig::Seed(c) => (c.beta1, c.beta2),
+            ModelConfig::Ngp(c) => (c.beta1, c.beta2),
+        }
+    }
+
+    /// Cells of the estimator's state that checkpoints keep (0: the estimator has none).
+    pub fn estimator_cells(&self) -> u32 {
+        match self {
+            ModelConfig::Seed(_) => 0,
+            ModelConfig::Ngp(c) => c.occupancy_res.pow(3),
+        }
+    }
+
+    /// Step 0: initial parameters from the configuration's seed, Adam's moments zero.
+    pub fn initial_state(&self) -> Result<TrainState> {
+        match self {
+            ModelConfig::Seed(c) => c.initial_state(),
+            ModelConfig::Ngp(c) => Ok(TrainState::at_start(FieldLayout::new(c)?.init_params(c.seed))),
+        }
+    }
+
+    /// `"seed"` or `"ngp"`, as `--model` takes it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ModelConfig::Seed(_) => "seed",
+            ModelConfig::Ngp(_) => "ngp",
+        }
+    }
+
+    /// The grey level renders and scores composite on.
+    pub fn background(&self) -> f32 {
+        match self {
+            ModelConfig::Seed(c) => c.background,
+            ModelConfig::Ngp(c) => c.background,
+        }
+    }
+}
+
+impl CheckpointConfig for ModelConfig {
+    fn validate(&self) -> Result<()> {
+        ModelConfig::validate(self)
+    }
+    fn ranges(&self) -> Result<Vec<ParamRange>> {
+        Ok(self.params()?.ranges)
+    }
+    fn estimator_cells(&self) -> u32 {
+        ModelConfig::estimator_cells(self)
+    }
+    fn betas(&self) -> (f64, f64) {
+        ModelConfig::betas(self)
+    }
+    fn from_version_1(config: serde_json::Value) -> Result<Self> {
+        serde_json::from_value(config).map(ModelConfig::Seed).map_err(|e| Error::config(e.to_string()))
+    }
+}
