@@ -1,7 +1,7 @@
 //! Host memory over many training steps and render tiles: RSS must stay flat. Slow on a CPU
 //! rasterizer, so ignored by default; run with
 //! `cargo test --release -p wgnerf-tests --test memory -- --ignored --nocapture --test-threads 1`
-//! (`WGNERF_UNIFORMS_AS_STORAGE=0` shows the lavapipe growth the workaround in `gpu.rs` avoids).
+//! (`uniforms_as_storage` off shows the lavapipe growth the workaround in `gpu.rs` avoids).
 
 use wgnerf::gpu::{Binding, GpuContext, Kernel};
 

@@ -15,13 +15,13 @@ use std::sync::Arc;
 
 use clap::Args;
 use wgnerf::dataset::{self, Dataset, Format};
-use wgnerf::gpu::{list_adapters, Backend, GpuContext, ADAPTER_ENV};
+use wgnerf::gpu::{list_adapters, Backend, GpuContext};
 use wgnerf::{Error, Result};
 
 #[derive(Args, Debug, Clone, Default)]
 pub struct GpuArgs {
-    /// Use the adapter whose name contains NAME (case-insensitive); also WGNERF_ADAPTER.
-    #[arg(long, value_name = "NAME")]
+    /// Use the adapter whose name contains NAME (case-insensitive).
+    #[arg(long, value_name = "NAME", env = "WGNERF_ADAPTER")]
     pub adapter: Option<String>,
     /// Print the adapters wgpu sees, in order of preference, and exit.
     #[arg(long)]
@@ -31,6 +31,13 @@ pub struct GpuArgs {
     /// driver misbehaves].
     #[arg(long, value_parser = |s: &str| s.parse::<Backend>())]
     pub backend: Option<Backend>,
+    /// Force the fused MLPs' kernels, tiled or lanes (for side-by-side benchmarks) [lanes on
+    /// a CPU rasterizer where they fit, else tiled].
+    #[arg(long, hide = true, env = "WGNERF_MLP", value_parser = ["tiled", "lanes"])]
+    pub mlp: Option<String>,
+    /// Bind uniforms as storage buffers, 1 or 0 [1 on lavapipe, whose uniforms leak memory].
+    #[arg(long, hide = true, env = "WGNERF_UNIFORMS_AS_STORAGE", value_parser = clap::builder::BoolishValueParser::new())]
+    pub uniforms_as_storage: Option<bool>,
 }
 
 impl GpuArgs {
@@ -44,13 +51,17 @@ impl GpuArgs {
             for (i, a) in adapters.iter().enumerate() {
                 println!("{i}: {a}");
             }
-            println!("(first is the default; choose with --adapter NAME or {ADAPTER_ENV}=NAME)");
+            println!("(first is the default; choose with --adapter NAME or WGNERF_ADAPTER=NAME)");
         }
         self.list_adapters
     }
 
     pub fn open(&self) -> Result<Arc<GpuContext>> {
-        let ctx = GpuContext::open(self.adapter.as_deref(), self.backend)?;
+        let mut ctx = GpuContext::open(self.adapter.as_deref(), self.backend)?;
+        ctx.mlp_lanes = self.mlp.as_deref().map(|m| m == "lanes");
+        if let Some(on) = self.uniforms_as_storage {
+            ctx.uniforms_as_storage = on;
+        }
         eprintln!("adapter: {}", ctx.adapter);
         Ok(Arc::new(ctx))
     }

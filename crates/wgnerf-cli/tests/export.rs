@@ -13,9 +13,17 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// `train ARGS`, or `wgnerf export ARGS` (the umbrella binary's subcommand).
 fn run(bin: &str, args: &[&str]) -> Output {
-    let exe = if bin == "train" { env!("CARGO_BIN_EXE_train") } else { env!("CARGO_BIN_EXE_export") };
-    Command::new(exe).args(args).output().expect("binary runs")
+    let mut command = match bin {
+        "train" => Command::new(env!("CARGO_BIN_EXE_train")),
+        _ => {
+            let mut c = Command::new(env!("CARGO_BIN_EXE_wgnerf"));
+            c.arg(bin);
+            c
+        }
+    };
+    command.args(args).output().expect("binary runs")
 }
 
 fn ok(out: &Output) -> String {

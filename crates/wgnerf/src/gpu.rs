@@ -12,12 +12,6 @@ use wgpu::util::DeviceExt;
 
 use crate::error::{Error, Result};
 
-/// Environment variable that picks an adapter by (case-insensitive) name substring.
-pub const ADAPTER_ENV: &str = "WGNERF_ADAPTER";
-
-/// Environment variable forcing `GpuContext::uniforms_as_storage` on (`1`) or off (`0`).
-pub const UNIFORMS_AS_STORAGE_ENV: &str = "WGNERF_UNIFORMS_AS_STORAGE";
-
 /// Byte pattern written into buffers that a kernel is expected to overwrite (NaN as f32,
 /// `u32::MAX` as u32), so an element no invocation wrote shows up in comparisons.
 #[doc(hidden)]
@@ -159,6 +153,11 @@ pub struct GpuContext {
     /// lavapipe; see `uniforms_leak`). Set before building kernels.
     #[doc(hidden)]
     pub uniforms_as_storage: bool,
+    /// Forces the fused MLPs' kernel style: `Some(true)` the lanes kernels where they fit,
+    /// `Some(false)` the tiled ones; `None` picks by adapter (for side-by-side benchmarks).
+    /// Set before building kernels.
+    #[doc(hidden)]
+    pub mlp_lanes: Option<bool>,
 }
 
 /// Whether the adapter is Mesa's lavapipe (llvmpipe), whose Vulkan driver "inlines" uniform
@@ -175,7 +174,7 @@ pub fn uniforms_leak(info: &wgpu::AdapterInfo) -> bool {
 }
 
 impl GpuContext {
-    /// Opens the adapter named by `choice` (a substring of its name), else by `WGNERF_ADAPTER`,
+    /// Opens the adapter named by `choice` (a substring of its name), else
     /// else the best one: a real GPU before lavapipe.
     pub fn new(choice: Option<&str>) -> Result<Self> {
         Self::open(choice, None)
@@ -195,9 +194,7 @@ impl GpuContext {
             };
             return Err(Error::NoAdapter(hint.to_string()));
         }
-        let env_choice = std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty());
-        let wanted = choice.map(str::to_string).or(env_choice);
-        let adapter = match &wanted {
+        let adapter = match choice {
             None => adapters.into_iter().next().expect("checked non-empty"),
             Some(name) => {
                 let needle = name.to_lowercase();
@@ -300,11 +297,8 @@ impl GpuContext {
             queue,
             errors,
             poison_new_buffers: false,
-            uniforms_as_storage: match std::env::var(UNIFORMS_AS_STORAGE_ENV).as_deref() {
-                Ok("0") => false,
-                Ok("1") => true,
-                _ => uniforms_leak(info),
-            },
+            uniforms_as_storage: uniforms_leak(info),
+            mlp_lanes: None,
         })
     }
 

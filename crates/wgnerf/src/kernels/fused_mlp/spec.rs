@@ -29,13 +29,11 @@ pub enum MlpStyle {
 
 impl MlpStyle {
     /// `Lanes` on a CPU rasterizer when all of `spec`'s weights fit its workgroup memory,
-    /// else `Tiled`; `WGNERF_MLP=tiled|lanes` forces one (for side-by-side benchmarks).
+    /// else `Tiled`; the context's `mlp_lanes` forces one (for side-by-side benchmarks).
     pub fn pick(ctx: &crate::gpu::GpuContext, spec: &MlpSpec) -> Self {
         let fits = lanes::workgroup_bytes(spec) <= ctx.limits.max_compute_workgroup_storage_size;
-        match std::env::var("WGNERF_MLP").as_deref() {
-            Ok("tiled") => MlpStyle::Tiled,
-            Ok("lanes") if fits => MlpStyle::Lanes,
-            _ if fits && ctx.adapter.device_type == "Cpu" => MlpStyle::Lanes,
+        match ctx.mlp_lanes.unwrap_or(ctx.adapter.is_cpu()) {
+            true if fits => MlpStyle::Lanes,
             _ => MlpStyle::Tiled,
         }
     }

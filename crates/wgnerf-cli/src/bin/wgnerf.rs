@@ -1,0 +1,32 @@
+use clap::{Parser, Subcommand};
+
+/// The tool as one command with subcommands, as cargo and git are (`train` and `render` are
+/// also binaries of their own).
+#[derive(Parser, Debug)]
+#[command(name = "wgnerf", version, about = "NeRFs trained and rendered with WGSL compute shaders (wgpu).")]
+struct Wgnerf {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Train a NeRF on a dataset or the built-in scene.
+    Train(Box<wgnerf_cli::train::TrainArgs>),
+    /// Render novel views from a checkpoint.
+    Render(wgnerf_cli::render::RenderArgs),
+    /// Export what a checkpoint learnt (a mesh).
+    Export(wgnerf_cli::export::ExportArgs),
+    /// Benchmark the passes on an adapter.
+    Bench(wgnerf_cli::bench::BenchArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    use wgnerf_cli::{bench, exit, exit_with, export, render, train};
+    match Wgnerf::parse().command {
+        Command::Train(args) => exit_with(train::run(*args).map(train::Outcome::exit_code)),
+        Command::Render(args) => exit(render::run(args)),
+        Command::Export(args) => exit(export::run(args)),
+        Command::Bench(args) => exit(bench::run(args)),
+    }
+}
