@@ -21,15 +21,15 @@ use wgnerf::{Error, Result};
 #[derive(Args, Debug, Clone, Default)]
 pub struct GpuArgs {
     /// Use the adapter whose name contains NAME (case-insensitive).
-    #[arg(long, value_name = "NAME", env = "WGNERF_ADAPTER")]
+    #[arg(long, value_name = "NAME", env = "WGNERF_ADAPTER", help_heading = "Device")]
     pub adapter: Option<String>,
     /// Print the adapters wgpu sees, in order of preference, and exit.
-    #[arg(long)]
+    #[arg(long, help_heading = "Device")]
     pub list_adapters: bool,
     /// The graphics API to open the adapter through: vulkan, gl, metal or dx12 [vulkan, metal
     /// or dx12, whichever the system has; gl only when named: a way out where the Vulkan
     /// driver misbehaves].
-    #[arg(long, value_parser = |s: &str| s.parse::<Backend>())]
+    #[arg(long, help_heading = "Device", value_parser = |s: &str| s.parse::<Backend>())]
     pub backend: Option<Backend>,
     /// Force the fused MLPs' kernels, tiled or lanes (for side-by-side benchmarks) [lanes on
     /// a CPU rasterizer where they fit, else tiled].
@@ -71,10 +71,10 @@ impl GpuArgs {
 pub struct DataArgs {
     /// Dataset folder (NSVF, Blender, transforms.json or COLMAP layout); without it, the
     /// built-in procedural scene.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", help_heading = "Data")]
     pub data: Option<PathBuf>,
     /// Force the dataset layout instead of detecting it.
-    #[arg(long, value_parser = ["nsvf", "blender", "ngp", "colmap"])]
+    #[arg(long, help_heading = "Data", value_parser = ["nsvf", "blender", "ngp", "colmap"])]
     pub format: Option<String>,
 }
 

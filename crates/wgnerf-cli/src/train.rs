@@ -26,172 +26,63 @@ pub struct TrainArgs {
     #[command(flatten)]
     pub data: DataArgs,
     /// Run folder: config.json, log.jsonl, checkpoint, pictures, summary.json.
-    #[arg(long, value_name = "RUN_DIR", default_value = "runs/latest")]
+    #[arg(long, value_name = "RUN_DIR", default_value = "runs/latest", help_heading = "Output")]
     pub out: PathBuf,
     /// Continue the run in --out from its checkpoint (its settings given again are accepted).
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     pub resume: bool,
     /// With --resume and --data: continue on another dataset folder than the run's.
-    #[arg(long, requires = "resume")]
+    #[arg(long, requires = "resume", help_heading = "Output")]
     pub data_changed: bool,
     /// Start a new run in an --out that holds one, deleting that run's files (only those).
-    #[arg(long, conflicts_with = "resume")]
+    #[arg(long, conflicts_with = "resume", help_heading = "Output")]
     pub overwrite: bool,
     /// Settings from a TOML or JSON file (flag names as keys, or a run's config.json); flags
     /// override it.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", help_heading = "Settings")]
     pub config: Option<PathBuf>,
     /// Start from a named set of settings (see the README); --config and flags override it.
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(PRESETS.iter().map(|p| p.0)))]
+    #[arg(long, help_heading = "Settings", value_parser = clap::builder::PossibleValuesParser::new(PRESETS.iter().map(|p| p.0)))]
     pub preset: Option<String>,
     #[command(flatten)]
     pub settings: Settings,
     /// Skip scoring every held-out view at the end (for timing runs).
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     pub no_final_eval: bool,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
 
-/// The settings a run keeps in config.json; None (or absent in a file) is "not given".
-#[derive(Args, Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Settings {
-    /// Dataset folder: only from a --config file (relative to the file's folder).
-    #[arg(skip)]
-    #[serde(skip_serializing)]
-    pub data: Option<PathBuf>,
-    /// Dataset layout: only from a --config file.
-    #[arg(skip)]
-    #[serde(skip_serializing)]
-    pub format: Option<String>,
-    /// Hold out every Nth view (in name order, from the first) as val, for transforms.json or
-    /// COLMAP data without a split of its own; 0 holds out none [8].
-    #[arg(long, value_name = "N")]
-    pub holdout_every: Option<u32>,
-    /// Train until this many steps are done [dataset: 50000; built-in scene: 300].
-    #[arg(long)]
-    pub steps: Option<u32>,
-    /// Evaluate a held-out view every N steps, 0 for never [500; built-in scene: 100].
-    #[arg(long)]
-    pub eval_every: Option<u32>,
-    /// Write the checkpoint every N steps, 0 for only at the end [--eval-every].
-    #[arg(long)]
-    pub save_every: Option<u32>,
-    /// Read the loss back every N steps [100; built-in scene: 25].
-    #[arg(long)]
-    pub log_every: Option<u32>,
-    /// Stop after this many seconds of training (evaluations excluded) and finish as usual.
-    #[arg(long, value_name = "SECONDS")]
-    pub max_seconds: Option<f64>,
-    /// The model: instant-ngp's (hash grid, occupancy grid, small MLPs) or the seed's
-    /// vanilla NeRF [ngp].
-    #[arg(long, value_parser = ["ngp", "seed"])]
-    pub model: Option<String>,
-    /// ngp: samples a step trains on (those its rays visit before they terminate); its ray
-    /// count follows [2^18 on a GPU, 2^14 on a CPU rasterizer].
-    #[arg(long)]
-    pub samples_per_step: Option<u32>,
-    /// ngp: hash-grid levels [the fewest that grow by at most instant-ngp's factor of 1.38 a
-    /// level from --hash-base-res to --hash-finest-res: 16 for 16 to 2048].
-    #[arg(long)]
-    pub hash_levels: Option<u32>,
-    /// ngp: log2 of a hashed level's table entries [19].
-    #[arg(long)]
-    pub hash_table_log2: Option<u32>,
-    /// ngp: resolution of the coarsest level [16].
-    #[arg(long)]
-    pub hash_base_res: Option<u32>,
-    /// ngp: resolution of the finest level [three cells a training pixel's footprint across
-    /// the scene cube, at most 2048].
-    #[arg(long)]
-    pub hash_finest_res: Option<u32>,
-    /// ngp: width of the density MLP's hidden layer, a multiple of 8 [64].
-    #[arg(long)]
-    pub density_hidden: Option<u32>,
-    /// ngp: width of the colour MLP's two hidden layers, a multiple of 8 [64].
-    #[arg(long)]
-    pub colour_hidden: Option<u32>,
-    /// ngp: cells per side of the occupancy grid [128].
-    #[arg(long)]
-    pub occupancy_res: Option<u32>,
-    /// ngp: march steps along the scene cube's diagonal [two a pixel footprint of the
-    /// training views at the cube's centre, 256 to 1024].
-    #[arg(long)]
-    pub steps_per_diagonal: Option<u32>,
-    /// ngp: rays per pixel side, 1 to 4: a pixel is the mean of N² rays through it, in
-    /// training and renders [1].
-    #[arg(long)]
-    pub supersample: Option<u32>,
-    /// ngp: weight of the distortion loss (mip-NeRF 360's; distances in scene-cube
-    /// diagonals), which pulls a ray's weights together against floaters [0].
-    #[arg(long, allow_negative_numbers = true)]
-    pub distortion_loss: Option<f32>,
-    /// ngp: weight of the sparsity prior, the mean opacity of a march step at random points
-    /// in occupied cells, which empties faint density that the images do not hold [0].
-    #[arg(long, allow_negative_numbers = true)]
-    pub sparsity_loss: Option<f32>,
-    /// ngp: the photometric loss, l2 or huber [l2].
-    #[arg(long, value_parser = ["l2", "huber"])]
-    pub loss: Option<String>,
-    /// ngp: train on a random background colour per ray where the training images have
-    /// alpha (opaque images always train on --background) [true].
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub random_background: Option<bool>,
-    /// ngp: L2 weight decay of the MLP weights [1e-6].
-    #[arg(long, allow_negative_numbers = true)]
-    pub weight_decay: Option<f64>,
-    /// seed: rays per step [4096; built-in scene: 1024].
-    #[arg(long)]
-    pub batch_rays: Option<u32>,
-    /// Stratified samples per ray [64; built-in scene: 24].
-    #[arg(long)]
-    pub samples: Option<u32>,
-    /// Positional-encoding frequencies of positions, 0 to switch it off [5].
-    #[arg(long)]
-    pub pos_freqs: Option<u32>,
-    /// Positional-encoding frequencies of view directions, 0 to switch it off [2].
-    #[arg(long)]
-    pub dir_freqs: Option<u32>,
-    /// Neurons per trunk layer [128; built-in scene: 64].
-    #[arg(long)]
-    pub hidden: Option<u32>,
-    /// Trunk layers [4].
-    #[arg(long)]
-    pub layers: Option<u32>,
-    /// Concatenate the encoded position again after this many layers, 0 for never [2].
-    #[arg(long)]
-    pub skip: Option<u32>,
-    /// Adam learning rate [4e-3].
-    #[arg(long)]
-    pub lr: Option<f64>,
-    /// Learning-rate factor per --lr-decay-steps [0.25].
-    #[arg(long)]
-    pub lr_decay: Option<f64>,
-    /// Steps over which the learning rate falls by --lr-decay [50000].
-    #[arg(long)]
-    pub lr_decay_steps: Option<u32>,
-    /// Decay the learning rate in whole steps rather than smoothly.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub lr_staircase: Option<bool>,
-    /// Near sampling bound [from bbox.txt, else the dataset's convention].
-    #[arg(long)]
-    pub near: Option<f32>,
-    /// Far sampling bound [from bbox.txt, else the dataset's convention].
-    #[arg(long)]
-    pub far: Option<f32>,
-    /// Draw a step's rays from one random training image or from all of them [single].
-    #[arg(long, value_parser = ["single", "all"])]
-    pub sample_from: Option<String>,
-    /// Background grey level (0 black to 1 white) composited behind every ray [1].
-    #[arg(long)]
-    pub background: Option<f32>,
-    /// Seed of the initial weights and of every random choice [0].
-    #[arg(long)]
-    pub seed: Option<u32>,
-    /// Rays per GPU chunk of a step [chosen from the adapter's limits].
-    #[arg(long)]
-    pub chunk_rays: Option<u32>,
+/// Declares every setting once: its doc comment is its help, then its name and type, its place
+/// in config.json, whether `--resume` may change it, which models have it, its help heading
+/// and its other clap attributes. From each row come a field of [`Settings`] (a flag, a key of
+/// --config files and presets) and a row of [`SETTINGS`]; its default is the library's
+/// (`wgnerf::trainer::defaults`), shown in `--help` by [`with_defaults`].
+macro_rules! settings {
+    ($($(#[doc = $doc:literal])* $key:ident: $ty:ty = ($ptr:literal, $on:ident, $for:ident, $heading:literal) [$($arg:tt)*];)*) => {
+        /// The settings a run keeps in config.json; None (or absent in a file) is "not given".
+        #[derive(Args, Debug, Clone, Default, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct Settings {
+            /// Dataset folder: only from a --config file (relative to the file's folder).
+            #[arg(skip)]
+            #[serde(skip_serializing)]
+            pub data: Option<PathBuf>,
+            /// Dataset layout: only from a --config file.
+            #[arg(skip)]
+            #[serde(skip_serializing)]
+            pub format: Option<String>,
+            $(
+                $(#[doc = $doc])*
+                #[arg(long, help_heading = $heading, $($arg)*)]
+                pub $key: Option<$ty>,
+            )*
+        }
+
+        /// Every field of [`Settings`] (bar data and format): its place in config.json,
+        /// whether `--resume` may change it, which models have it.
+        const SETTINGS: &[(&str, &str, OnResume, For)] = &[$((stringify!($key), $ptr, OnResume::$on, For::$for),)*];
+    };
 }
 
 /// Whether `--resume` may give a setting another value than the run's.
@@ -209,49 +100,158 @@ enum For {
     Ngp,
 }
 
-/// Every field of [`Settings`] (bar data and format): its place in config.json, whether
-/// `--resume` may change it, which models have it.
-const SETTINGS: &[(&str, &str, OnResume, For)] = &[
-    ("holdout_every", "/data/holdout_every", OnResume::Keep, For::Both),
-    ("steps", "/schedule/steps", OnResume::Change, For::Both),
-    ("eval_every", "/schedule/eval_every", OnResume::Change, For::Both),
-    ("save_every", "/schedule/save_every", OnResume::Change, For::Both),
-    ("log_every", "/schedule/log_every", OnResume::Change, For::Both),
-    ("max_seconds", "/schedule/max_seconds", OnResume::Change, For::Both),
-    ("model", "/model/model", OnResume::Keep, For::Both),
-    ("samples_per_step", "/model/samples_per_step", OnResume::Keep, For::Ngp),
-    ("hash_levels", "/model/grid/levels", OnResume::Keep, For::Ngp),
-    ("hash_table_log2", "/model/grid/log2_table", OnResume::Keep, For::Ngp),
-    ("hash_base_res", "/model/grid/base_resolution", OnResume::Keep, For::Ngp),
-    ("hash_finest_res", "/model/grid/finest_resolution", OnResume::Keep, For::Ngp),
-    ("density_hidden", "/model/density_hidden", OnResume::Keep, For::Ngp),
-    ("colour_hidden", "/model/colour_hidden", OnResume::Keep, For::Ngp),
-    ("occupancy_res", "/model/occupancy_res", OnResume::Keep, For::Ngp),
-    ("steps_per_diagonal", "/model/steps_per_diagonal", OnResume::Keep, For::Ngp),
-    ("supersample", "/model/supersample", OnResume::Keep, For::Ngp),
-    ("distortion_loss", "/model/distortion_loss", OnResume::Keep, For::Ngp),
-    ("sparsity_loss", "/model/sparsity_loss", OnResume::Keep, For::Ngp),
-    ("loss", "/model/loss", OnResume::Keep, For::Ngp),
-    ("random_background", "/model/random_background", OnResume::Keep, For::Ngp),
-    ("weight_decay", "/model/weight_decay", OnResume::Keep, For::Ngp),
-    ("batch_rays", "/model/batch_rays", OnResume::Keep, For::Seed),
-    ("samples", "/model/samples", OnResume::Keep, For::Seed),
-    ("pos_freqs", "/model/net/pos_freqs", OnResume::Keep, For::Seed),
-    ("dir_freqs", "/model/net/dir_freqs", OnResume::Keep, For::Seed),
-    ("hidden", "/model/net/hidden", OnResume::Keep, For::Seed),
-    ("layers", "/model/net/layers", OnResume::Keep, For::Seed),
-    ("skip", "/model/net/skip", OnResume::Keep, For::Seed),
-    ("lr", "/model/lr", OnResume::Keep, For::Both),
-    ("lr_decay", "/model/lr_decay", OnResume::Keep, For::Both),
-    ("lr_decay_steps", "/model/lr_decay_steps", OnResume::Keep, For::Both),
-    ("lr_staircase", "/model/lr_staircase", OnResume::Keep, For::Seed),
-    ("near", "/model/near", OnResume::Keep, For::Seed),
-    ("far", "/model/far", OnResume::Keep, For::Seed),
-    ("sample_from", "/model/sample_from", OnResume::Keep, For::Both),
-    ("background", "/model/background", OnResume::Keep, For::Both),
-    ("seed", "/model/seed", OnResume::Keep, For::Both),
-    ("chunk_rays", "/model/chunk_rays", OnResume::Keep, For::Seed),
-];
+settings! {
+    /// Hold out every Nth view (in name order, from the first) as val, for transforms.json or
+    /// COLMAP data without a split of its own; 0 holds out none.
+    holdout_every: u32 = ("/data/holdout_every", Keep, Both, "Data") [value_name = "N"];
+    /// Train until this many steps are done.
+    steps: u32 = ("/schedule/steps", Change, Both, "Schedule") [];
+    /// Evaluate a held-out view every N steps, 0 for never.
+    eval_every: u32 = ("/schedule/eval_every", Change, Both, "Schedule") [];
+    /// Write the checkpoint every N steps, 0 for only at the end [--eval-every].
+    save_every: u32 = ("/schedule/save_every", Change, Both, "Schedule") [];
+    /// Read the loss back every N steps.
+    log_every: u32 = ("/schedule/log_every", Change, Both, "Schedule") [];
+    /// Stop after this many seconds of training (evaluations excluded) and finish as usual.
+    max_seconds: f64 = ("/schedule/max_seconds", Change, Both, "Schedule") [value_name = "SECONDS"];
+    /// The model: instant-ngp's (hash grid, occupancy grid, small MLPs) or the seed's vanilla NeRF.
+    model: String = ("/model/model", Keep, Both, "Both models") [value_parser = ["ngp", "seed"]];
+    /// Samples a step trains on (those its rays visit before they terminate); its ray count
+    /// follows from them.
+    samples_per_step: u32 = ("/model/samples_per_step", Keep, Ngp, "ngp model") [];
+    /// Hash-grid levels [the fewest that grow by at most instant-ngp's factor of 1.38 a level from
+    /// --hash-base-res to --hash-finest-res: 16 for 16 to 2048].
+    hash_levels: u32 = ("/model/grid/levels", Keep, Ngp, "ngp model") [];
+    /// Log2 of a hashed level's table entries.
+    hash_table_log2: u32 = ("/model/grid/log2_table", Keep, Ngp, "ngp model") [];
+    /// Resolution of the coarsest level.
+    hash_base_res: u32 = ("/model/grid/base_resolution", Keep, Ngp, "ngp model") [];
+    /// Resolution of the finest level [three cells a training pixel's footprint across the scene
+    /// cube, at most 2048].
+    hash_finest_res: u32 = ("/model/grid/finest_resolution", Keep, Ngp, "ngp model") [];
+    /// Width of the density MLP's hidden layer, a multiple of 8.
+    density_hidden: u32 = ("/model/density_hidden", Keep, Ngp, "ngp model") [];
+    /// Width of the colour MLP's two hidden layers, a multiple of 8.
+    colour_hidden: u32 = ("/model/colour_hidden", Keep, Ngp, "ngp model") [];
+    /// Cells per side of the occupancy grid.
+    occupancy_res: u32 = ("/model/occupancy_res", Keep, Ngp, "ngp model") [];
+    /// March steps along the scene cube's diagonal [two a pixel footprint of the training views at
+    /// the cube's centre, 256 to 1024].
+    steps_per_diagonal: u32 = ("/model/steps_per_diagonal", Keep, Ngp, "ngp model") [];
+    /// Rays per pixel side, 1 to 4: a pixel is the mean of N² rays through it, in training and
+    /// renders.
+    supersample: u32 = ("/model/supersample", Keep, Ngp, "ngp model") [];
+    /// Weight of the distortion loss (mip-NeRF 360's; distances in scene-cube diagonals), which
+    /// pulls a ray's weights together against floaters.
+    distortion_loss: f32 = ("/model/distortion_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    /// Weight of the sparsity prior, the mean opacity of a march step at random points in occupied
+    /// cells, which empties faint density that the images do not hold.
+    sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    /// The photometric loss, l2 or huber.
+    loss: String = ("/model/loss", Keep, Ngp, "ngp model") [value_parser = ["l2", "huber"]];
+    /// Train on a random background colour per ray where the training images have alpha (opaque
+    /// images always train on --background).
+    random_background: bool = ("/model/random_background", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
+    /// L2 weight decay of the MLP weights.
+    weight_decay: f64 = ("/model/weight_decay", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    /// Rays per step.
+    batch_rays: u32 = ("/model/batch_rays", Keep, Seed, "seed model") [];
+    /// Stratified samples per ray.
+    samples: u32 = ("/model/samples", Keep, Seed, "seed model") [];
+    /// Positional-encoding frequencies of positions, 0 to switch it off.
+    pos_freqs: u32 = ("/model/net/pos_freqs", Keep, Seed, "seed model") [];
+    /// Positional-encoding frequencies of view directions, 0 to switch it off.
+    dir_freqs: u32 = ("/model/net/dir_freqs", Keep, Seed, "seed model") [];
+    /// Neurons per trunk layer.
+    hidden: u32 = ("/model/net/hidden", Keep, Seed, "seed model") [];
+    /// Trunk layers.
+    layers: u32 = ("/model/net/layers", Keep, Seed, "seed model") [];
+    /// Concatenate the encoded position again after this many layers, 0 for never.
+    skip: u32 = ("/model/net/skip", Keep, Seed, "seed model") [];
+    /// Adam learning rate.
+    lr: f64 = ("/model/lr", Keep, Both, "Both models") [];
+    /// Learning-rate factor per --lr-decay-steps.
+    lr_decay: f64 = ("/model/lr_decay", Keep, Both, "Both models") [];
+    /// Steps over which the learning rate falls by --lr-decay.
+    lr_decay_steps: u32 = ("/model/lr_decay_steps", Keep, Both, "Both models") [];
+    /// Decay the learning rate in whole steps rather than smoothly.
+    lr_staircase: bool = ("/model/lr_staircase", Keep, Seed, "seed model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
+    /// Near sampling bound [from bbox.txt, else the dataset's convention].
+    near: f32 = ("/model/near", Keep, Seed, "seed model") [];
+    /// Far sampling bound [from bbox.txt, else the dataset's convention].
+    far: f32 = ("/model/far", Keep, Seed, "seed model") [];
+    /// Draw a step's rays from one random training image or from all of them.
+    sample_from: String = ("/model/sample_from", Keep, Both, "Both models") [value_parser = ["single", "all"]];
+    /// Background grey level (0 black to 1 white) composited behind every ray.
+    background: f32 = ("/model/background", Keep, Both, "Both models") [];
+    /// Seed of the initial weights and of every random choice.
+    seed: u32 = ("/model/seed", Keep, Both, "Both models") [];
+
+}
+
+/// `train`'s command with each setting's help ending in its defaults, read from the library's
+/// (`wgnerf::trainer::defaults`) for each model on a dataset and on the built-in scene, on a
+/// GPU and on a CPU rasterizer. A help that ends in `[...]` explains a default fitted to the
+/// data and is kept.
+pub fn with_defaults(cmd: clap::Command) -> clap::Command {
+    let gpu = wgnerf::gpu::AdapterSummary {
+        name: String::new(),
+        backend: String::new(),
+        device_type: "DiscreteGpu".into(),
+        driver: String::new(),
+    };
+    let cpu = wgnerf::gpu::AdapterSummary { device_type: "Cpu".into(), ..gpu.clone() };
+    let run = |model: &str, builtin: bool, adapter| {
+        let (m, s) = training::defaults(model, builtin, adapter);
+        json!({
+            "model": m,
+            "schedule": {"steps": s.steps, "eval_every": s.eval_every, "save_every": s.eval_every,
+                         "log_every": s.log_every, "max_seconds": s.max_seconds},
+            "data": {"holdout_every": wgnerf::LoadOptions::default().holdout_every},
+        })
+    };
+    // (dataset, GPU), (dataset, CPU), (built-in, GPU), (built-in, CPU) for each model.
+    let runs = |model| {
+        [run(model, false, &gpu), run(model, false, &cpu), run(model, true, &gpu), run(model, true, &cpu)]
+    };
+    let (ngp, seed) = (runs("ngp"), runs("seed"));
+    let text = |runs: &[Value; 4], ptr: &str| -> Option<String> {
+        let [dg, dc, bg, bc] =
+            runs.each_ref().map(|r| r.pointer(ptr).filter(|v| !v.is_null()).map(|v| shown(Some(v))));
+        let mut notes = Vec::new();
+        if dc != dg {
+            notes.push(format!("CPU rasterizer: {}", shown_opt(&dc)));
+        }
+        if bg != dg || bc != dc {
+            let cpu = if bc != bg { format!(", {} on a CPU", shown_opt(&bc)) } else { String::new() };
+            notes.push(format!("built-in scene: {}{cpu}", shown_opt(&bg)));
+        }
+        let base = dg?;
+        Some(if notes.is_empty() { base } else { format!("{base} ({})", notes.join("; ")) })
+    };
+    SETTINGS.iter().fold(cmd, |cmd, &(key, ptr, _, applies)| {
+        let shown = match (applies, key) {
+            (For::Ngp, _) | (_, "model") => text(&ngp, ptr),
+            (For::Seed, _) => text(&seed, ptr),
+            (For::Both, _) => match (text(&ngp, ptr), text(&seed, ptr)) {
+                (n, s) if n == s => n,
+                (Some(n), Some(s)) => Some(format!("ngp: {n}; seed: {s}")),
+                (n, s) => n.or(s),
+            },
+        };
+        cmd.mut_arg(key, |a| {
+            let help = a.get_help().map(ToString::to_string).unwrap_or_default();
+            match shown {
+                Some(d) if !help.ends_with(']') => a.help(format!("{} [{d}]", help.trim_end_matches('.'))),
+                _ => a,
+            }
+        })
+    })
+}
+
+fn shown_opt(v: &Option<String>) -> &str {
+    v.as_deref().unwrap_or("none")
+}
 
 /// Named settings (TOML, read like a --config file).
 pub const PRESETS: &[(&str, &str)] = &[
@@ -638,6 +638,13 @@ impl Observer for RunObserver<'_> {
 }
 
 impl TrainArgs {
+    /// The process's arguments, parsed by the command whose --help shows the library's
+    /// defaults ([`with_defaults`]); exits on a bad flag as clap does.
+    pub fn from_env() -> Self {
+        let matches = with_defaults(<Self as clap::CommandFactory>::command()).get_matches();
+        <Self as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
+    }
+
     /// The data the flags or the --config file name (parts not given are None).
     fn data_given(&self, file: Option<&Settings>) -> Result<(Option<PathBuf>, Option<Format>)> {
         let path = self.data.data.clone().or_else(|| file.and_then(|f| f.data.clone()));

@@ -1,4 +1,4 @@
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// The tool as one command with subcommands, as cargo and git are (`train` and `render` are
 /// also binaries of their own).
@@ -23,7 +23,10 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     use wgnerf_cli::{bench, exit, exit_with, export, render, train};
-    match Wgnerf::parse().command {
+    // `train --help` shows the library's defaults, as the train binary's does.
+    let matches = Wgnerf::command().mut_subcommand("train", train::with_defaults).get_matches();
+    let parsed = Wgnerf::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    match parsed.command {
         Command::Train(args) => exit_with(train::run(*args).map(train::Outcome::exit_code)),
         Command::Render(args) => exit(render::run(args)),
         Command::Export(args) => exit(export::run(args)),
