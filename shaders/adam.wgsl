@@ -1,3 +1,5 @@
+#import groups
+
 // Adam with bias correction and parameter groups, one invocation per four parameters (one
 // 16-byte load per buffer: CPU rasterizers pay per load instruction, and a GPU per transaction):
 //   g += wd p;  m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2;  p -= lr (m / c1) / (sqrt(v / c2) + eps)

@@ -1,5 +1,7 @@
+#import random
+
 // The ray generator's prelude: pinhole cameras in OpenCV axes (mirrors `CameraGpu` in
-// crates/wgnerf/src/camera.rs) and a random permutation of pixels (needs `random.wgsl`).
+// crates/wgnerf/src/camera.rs) and a random permutation of pixels.
 
 struct Camera {
     c2w0: vec4<f32>, // rows of the 3x4 camera-to-world matrix

@@ -1,3 +1,7 @@
+#import groups
+#import batch
+#import camera
+
 // Rays of every model, one invocation per ray, without sample depths (the estimator places the
 // samples): `train` draws a step's pixels without replacement (a keyed Feistel permutation in
 // rounds, as in crates/wgnerf/src/rng.rs; ray i of a batch is ray first_ray + i of its step)
@@ -5,8 +9,7 @@
 // background; `render` takes pixels of one camera, a contiguous range or a list (for
 // rays a first pass had no room for). A pixel has `sub`² rays (supersampling) through the
 // centres of a `sub` × `sub` grid over it, consecutive: ray i is sub-ray i % sub² of pixel
-// i / sub², and a training pixel's target is written once. Needs the `random.wgsl`,
-// `camera.wgsl` and `batch.wgsl` preludes.
+// i / sub², and a training pixel's target is written once.
 
 struct RayGen {
     seed: u32,

@@ -1,7 +1,9 @@
+#import groups
+#import batch
+
 // Indirect dispatch arguments from the GPU-written batch sizes, one invocation: for every
 // (count, workgroup size) pair of the host's table, x * y workgroups covering the count, x at
-// most GROUP_STRIDE (kernels fold `workgroup_id.y` back with `group_index`). Needs the
-// `groups.wgsl` and `batch.wgsl` preludes.
+// most GROUP_STRIDE (kernels fold `workgroup_id.y` back with `group_index`).
 
 // Which count an entry covers (mirrors `Count` in crates/wgnerf/src/kernels/dispatch_args.rs).
 const COUNT_RAYS: u32 = 0u;

@@ -1,3 +1,6 @@
+#import groups
+#import batch
+
 // The seed field's encodings over packed samples, one invocation per sample: the position
 // (xyz of the sample's first vec4) frequency-encoded into row i of `pos` (`pos_stride`
 // floats, zeros past the encoding), and the unit direction (xyz of its second vec4) into
@@ -5,7 +8,7 @@
 // encoding), beside the features the density MLP writes there for the colour MLP. The
 // encoding of v is [v, sin(2^k v), cos(2^k v)] for k < N (k-major, as in the reference);
 // arguments are range-reduced before sin/cos because GPU sin/cos are only specified to be
-// accurate near [-pi, pi]. Needs the `batch.wgsl` prelude.
+// accurate near [-pi, pi].
 
 struct FrequencyEncoding {
     pos_freqs: u32,

@@ -1,3 +1,6 @@
+#import groups
+#import batch
+
 // Multiresolution hash-grid encoding (instant-ngp, Müller et al. 2022) with F = 2 features
 // per entry. Level l has scale s_l = base * b^l - 1 and resolution ceil(s_l) + 1; a point p in
 // [0,1]^3 sits at p * s_l + 0.5 in its grid and interpolates the 8 corners of its cell
@@ -11,7 +14,6 @@
 // neighbouring encoding columns (coalesced) and spread their table reads over the levels.
 // `backward` scatter-adds w_corner * d_enc into `grad` with a compare-exchange loop on the f32
 // bits: WGSL has no float atomics in core (and lavapipe's native ones add wrongly).
-// Needs the `groups.wgsl` and `batch.wgsl` preludes.
 
 override GROUP_SAMPLES: u32 = 64u; // samples per workgroup (the host sizes dispatches by it)
 const WG: u32 = 256u;

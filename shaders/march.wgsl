@@ -1,3 +1,7 @@
+#import groups
+#import batch
+#import random
+
 // Ray marching through the occupancy grid into PACKED samples, one invocation per ray of
 // `batch.n_rays`. A ray visits s0 + k ds (s in unit-cube lengths along the unit direction; s0
 // the cube entry, jittered by up to one step in training); a position in an occupied cell
@@ -6,7 +10,7 @@
 // rays in a fixed order; a ray that does not fit inside `capacity` entirely is dropped, and
 // with it every later ray), `write` (the samples: (u, t), (unit dir, dt), t and dt in world
 // units). All arithmetic is mirrored by crates/wgnerf/src/cpu/march.rs; the only divisions are
-// reciprocals. Needs the `groups.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
+// reciprocals.
 
 struct March {
     lo: vec3<f32>,    // scene cube, world

@@ -1,3 +1,5 @@
+#import groups
+
 // The yardstick: a register-blocked matrix multiply Y[N][M] = X[N][K] W[K][M] with the same
 // inner loop as the fused MLP kernels (invocation = output column, TILE rows of accumulators in
 // registers, X staged in workgroup memory as [k][TILE]). Its FLOP rate on an adapter is what

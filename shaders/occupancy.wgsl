@@ -1,3 +1,7 @@
+#import groups
+#import batch
+#import random
+
 // Occupancy-grid update (instant-ngp's estimator) over res^3 cells, cell x + y res + z res^2 of
 // the scene cube. `write_points` picks the points to evaluate: every cell during warm-up, else
 // n_uniform random cells then as many drawn among the occupied ones (TRIES random cells, the
@@ -5,7 +9,7 @@
 // density pre-activation there; `splat` keeps the max of sigma * dt per cell, `decay` sets
 // density = max(that, DECAY * density) (0 where no training camera looks) and sums per
 // workgroup, `mean` finishes the mean in a fixed order, `write_bits` marks density > min(
-// MAX_THRESHOLD, mean). Needs the `groups.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
+// MAX_THRESHOLD, mean).
 
 struct Occupancy {
     res: u32,

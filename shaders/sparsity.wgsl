@@ -1,3 +1,7 @@
+#import groups
+#import batch
+#import random
+
 // A sparsity prior (Plenoxels') against the dust a field leaves where no training ray pins it
 // down, such as behind surfaces from every camera: each step, `n_points` random points (in
 // occupied cells of the occupancy grid where TRIES draws find one) join the kept samples
@@ -8,8 +12,7 @@
 // near 1, gradient near 0) keep it, and the photometric loss holds what the images show.
 // Passes: `reserve` (one invocation: the points' first sample is the kept count, which grows
 // by the points that fit), `place` (the points), `grad` (after the field's forward: dL/dσ̂
-// of each point, dL/d rgb 0). Mirrored by crates/wgnerf/src/cpu/sparsity.rs. Needs the
-// `groups.wgsl`, `batch.wgsl` and `random.wgsl` preludes.
+// of each point, dL/d rgb 0). Mirrored by crates/wgnerf/src/cpu/sparsity.rs.
 
 struct Sparsity {
     n_points: u32,

@@ -1,7 +1,9 @@
+#import groups
+#import batch
+
 // Real spherical harmonics of degree 4 (16 values, bands 0..3) of a unit direction, with the
 // basis and constants of tiny-cuda-nn's SphericalHarmonics encoding (which first maps its
 // [0,1] input by 2x - 1; here the input already is the direction). One invocation per sample.
-// Needs the `groups.wgsl` and `batch.wgsl` preludes.
 
 override WG: u32 = 64u; // samples per workgroup (the host sizes dispatches by it)
 

@@ -1,10 +1,13 @@
+#import groups
+#import batch
+#import random
+
 // The seed model's estimator: `n_samples` samples a ray in equal bins of z-depth between
 // `near` and `far`, each jittered inside its bin for training (`rng::jitter` of the ray's
 // index in the step) or at its midpoint for renders, packed ray after ray (ray i's range is
 // (i n, n)) in the volume renderer's layout: (x, t), (u, dt) with x = o + z d, u = d / |d|,
 // t = z |d| (along u) and dt = (z_{s+1} - z_s) |d|, the last 1e10 |d| (vanilla NeRF's far
-// bin, so that a ray ends opaque wherever it has density). One invocation per ray. Needs the
-// `batch.wgsl` and `random.wgsl` preludes.
+// bin, so that a ray ends opaque wherever it has density). One invocation per ray.
 
 struct Stratified {
     near: f32,

@@ -1,3 +1,6 @@
+#import groups
+#import batch
+
 // Early ray termination ahead of the field's training passes (nerfacc's render_visibility):
 // from σ̂ of every marched sample (the hash grid and the density MLP alone), each ray keeps
 // the samples before its transmittance falls below `min_transmittance` — exactly those the
@@ -7,7 +10,7 @@
 // Passes: `count` (kept samples per ray into `kept`, and the ray count into `kept_batch`),
 // march.wgsl's scan over `kept` (offsets, `kept_batch.n_samples`), `copy` (the kept samples;
 // a dropped ray stays dropped). The transmittance is volume.wgsl's, term for term, with the
-// ngp model's exp density. Needs the `groups.wgsl` and `batch.wgsl` preludes.
+// ngp model's exp density.
 
 struct Visibility {
     min_transmittance: f32,

@@ -1,3 +1,7 @@
+#import groups
+#import batch
+#import random
+
 // Volume rendering over packed ray ranges (the ngp pipeline), one invocation per pixel, with
 // early ray termination as in instant-ngp:
 //   sigma_i = act(sigma_hat_i),  a_i = 1 - exp(-sigma_i dt_i),  T_i = prod_{j<i} (1 - a_j),
@@ -14,8 +18,7 @@
 //   sum_{i,j} w_i w_j |t_i - t_j| + 1/3 sum_i w_i^2 dt_i
 // over its used samples, averaged over the rays: it pulls a ray's weights together, against
 // floaters. Its gradient is added; the loss slots keep the photometric loss alone (the batch's
-// PSNR is read from it). Needs the `groups.wgsl`, `batch.wgsl`
-// and `random.wgsl` preludes.
+// PSNR is read from it).
 
 struct Volume {
     sigma_col: u32,          // column of sigma_hat in a `geo` row

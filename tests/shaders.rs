@@ -7,7 +7,7 @@ use wgnerf::shaders::{validate, KERNELS};
 
 #[test]
 fn every_kernel_validates() {
-    for (name, _, _) in KERNELS {
+    for (name, _) in KERNELS {
         let sets: Vec<Vec<(&str, f64)>> = match *name {
             "matmul" => vec![
                 vec![("WG", 128.0), ("N", 1000.0), ("K", 128.0), ("M", 128.0)],
@@ -43,17 +43,103 @@ fn shader_files_on_disk_are_the_ones_compiled_in() {
         .filter(|n| n.ends_with(".wgsl"))
         .collect();
     on_disk.sort();
-    let mut known: Vec<String> = KERNELS.iter().map(|(n, _, _)| format!("{n}.wgsl")).collect();
-    known.extend(wgnerf::shaders::PRELUDES.iter().map(|p| p.to_string()));
+    let known = KERNELS.iter().chain(wgnerf::shaders::PRELUDES).map(|(n, _)| format!("{n}.wgsl"));
+    let mut known: Vec<String> = known.collect();
     known.sort();
     assert_eq!(on_disk, known, "every .wgsl file is a kernel or a prelude, and validated");
+}
+
+/// `name`s of the `#import name` lines of `src` (an independent reading of the directive, to
+/// check the composer against).
+fn imports_of(src: &str) -> Vec<&str> {
+    src.lines().filter_map(|l| l.trim().strip_prefix("#import ")).map(str::trim).collect()
+}
+
+/// `src` without its `#import` lines, as the composer pastes it.
+fn without_imports(src: &str) -> String {
+    src.lines().filter(|l| !l.trim_start().starts_with("#import")).map(|l| format!("{l}\n")).collect()
+}
+
+#[test]
+fn every_import_resolves_and_each_prelude_is_composed_in_once() {
+    use wgnerf::shaders::{compose, PRELUDES};
+    let prelude = |name: &str| PRELUDES.iter().find(|p| p.0 == name).map(|p| p.1);
+    for (name, src) in KERNELS.iter().chain(PRELUDES) {
+        let composed = compose(name, src);
+        assert!(!composed.contains("#import"), "{name}: the directives are stripped");
+        // Every prelude `name` needs, directly or through another prelude.
+        let mut needed: Vec<&str> = Vec::new();
+        let mut todo = imports_of(src);
+        while let Some(i) = todo.pop() {
+            let text = prelude(i).unwrap_or_else(|| panic!("{name}: unknown import '{i}'"));
+            if !needed.contains(&i) {
+                needed.push(i);
+                todo.extend(imports_of(text));
+            }
+        }
+        let at = |p: &str| {
+            let text = without_imports(prelude(p).unwrap());
+            assert_eq!(composed.matches(text.as_str()).count(), 1, "{name}: prelude {p} exactly once");
+            composed.find(text.as_str()).unwrap()
+        };
+        for &p in &needed {
+            let pos = at(p);
+            for q in imports_of(prelude(p).unwrap()) {
+                assert!(at(q) < pos, "{name}: {q} comes before {p}, which imports it");
+            }
+        }
+        for (p, text) in PRELUDES {
+            if !needed.contains(p) && p != name {
+                assert!(!composed.contains(without_imports(text).as_str()), "{name}: {p} is not imported");
+            }
+        }
+    }
+    // Kernels generated at run time say what they need the same way.
+    use wgnerf::kernels::dispatch_args::Count;
+    use wgnerf::mlp::{Cols, MlpIo, MlpSpec, MlpStyle};
+    let spec = MlpSpec::ngp_density();
+    let x = Cols { col: 0, stride: spec.n_in };
+    let io = MlpIo { offset: 0, x, y: Cols { col: 0, stride: spec.n_out }, count: Count::Samples };
+    let generated = MlpStyle::Tiled.forward_source(&spec, &io, false);
+    assert!(!generated.contains("#import"));
+    assert_eq!(generated.matches(without_imports(prelude("batch").unwrap()).as_str()).count(), 1);
+}
+
+#[test]
+fn the_composer_orders_dedupes_and_refuses_bad_imports() {
+    use wgnerf::shaders::try_compose_with;
+    let files = [
+        ("a", "// a\n#import b\n#import c\nconst A: u32 = 1u;\n"),
+        ("b", "#import c\nconst B: u32 = 2u;\n"),
+        ("c", "const C: u32 = 3u;\n"),
+        ("x", "#import y\n"),
+        ("y", "#import x\n"),
+    ];
+    let out = try_compose_with("body", "#import a\n\n#import c\nfn f() {}\n", &files).unwrap();
+    assert_eq!(out, "const C: u32 = 3u;\n\nconst B: u32 = 2u;\n\n// a\nconst A: u32 = 1u;\n\n\nfn f() {}\n");
+    let err = |src: &str| try_compose_with("body", src, &files).unwrap_err();
+    let e = err("#import a\n#import nosuch\n");
+    assert!(e.contains("unknown import 'nosuch'"), "{e}");
+    let e = err("#import x\n");
+    assert!(e.contains("cycle"), "{e}");
+    let e = err("fn f() {}\n#import a\n");
+    assert!(e.contains("at the top"), "{e}");
+    for bad in ["#importa\n", "#import a b\n", "#import\n"] {
+        assert!(err(bad).contains("malformed"), "{bad}");
+    }
+}
+
+#[test]
+#[should_panic(expected = "unknown import 'nosuch'")]
+fn composing_an_unknown_import_panics() {
+    wgnerf::shaders::compose("generated", "#import nosuch\n");
 }
 
 #[test]
 fn the_device_minimum_covers_every_kernels_storage_buffers() {
     let allowed = wgnerf::gpu::Requirements::minimum().storage_buffers as usize;
     assert_eq!(allowed, 8, "the minimum is WebGPU's default per-stage limit");
-    for (name, _, _) in KERNELS {
+    for (name, _) in KERNELS {
         let n = wgnerf::shaders::storage_buffers(name).unwrap();
         // Kernels past the minimum check the adapter for what they bind in their wrapper.
         let allowed = match *name {

@@ -512,7 +512,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let layers = spec.layers();
     let n_hidden = spec.hidden.len();
     let p = io.offset;
-    let mut s = String::new();
+    let mut s = String::from("#import groups\n#import batch\n");
     header(&mut s, if training { "forward, training" } else { "forward, inference" }, spec);
     forward_bindings(&mut s, training, ["array<f32>"; 3]);
     let _ = writeln!(s, "var<workgroup> tile: array<vec4<f32>, {}u>;", spec.forward_rows() * TILE / 4);
@@ -671,7 +671,7 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
             w = p + l.w_off
         );
     }
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+    crate::shaders::compose("generated MLP forward", &s)
 }
 
 /// The bindings of the backward kernel, in order (optional ones only when used).
@@ -700,7 +700,7 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
     let n_hidden = spec.hidden.len();
     let p = io.offset;
     let (aw, dw, no) = (spec.acts_width(), spec.dz_width(), spec.n_out);
-    let mut s = String::new();
+    let mut s = String::from("#import groups\n#import batch\n");
     header(&mut s, "backward", spec);
     for (i, name) in backward_bindings(spec, grads).iter().enumerate() {
         match *name {
@@ -888,7 +888,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
         );
     }
     s.push_str("}\n");
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+    crate::shaders::compose("generated MLP backward", &s)
 }
 
 /// The weight-gradient kernels: `partial_sums` (one workgroup per (slice, task); slices at or
@@ -898,7 +898,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
 pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32, write: GradWrite) -> String {
     let tasks = spec.wgrad_tasks(KB, JB);
     let np = spec.n_params();
-    let mut s = String::new();
+    let mut s = String::from("#import groups\n#import batch\n");
     header(&mut s, "weight gradients", spec);
     weight_grad_bindings(&mut s, [false; 3]);
     let kq = KB / 4;
@@ -992,7 +992,7 @@ fn task(slice: u32, row_end: u32, t: u32, p: Task) {{
 }}"
     );
     reduce_entry(&mut s, io, np, SLICE_ROWS, MlpSpec::slices(max_samples) * SLICE_ROWS, write);
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+    crate::shaders::compose("generated MLP weight gradients", &s)
 }
 
 /// The `reduce` entry point of the weight gradients: writes (`write`) `grad[offset .. offset +

@@ -1,79 +1,125 @@
-//! The WGSL sources, composed with the shared preludes (`groups.wgsl` for all, `batch.wgsl`
-//! for the kernels of GPU-sized batches, ...), their validation with naga
-//! (no GPU needed), and the layouts naga computes for their structs, against which the host's
-//! `#[repr(C)]` mirrors are checked.
+//! The WGSL sources, composed with the shared preludes that each file names in `#import`
+//! lines (`groups.wgsl`, `batch.wgsl` for the kernels of GPU-sized batches, ...), their
+//! validation with naga (no GPU needed), and the layouts naga computes for their structs,
+//! against which the host's `#[repr(C)]` mirrors are checked.
 //!
 //! Internal: public only with the `internals` feature; the naga checks need `validation`.
 
-const GROUPS: &str = include_str!("../../../shaders/groups.wgsl");
-const BATCH: &str = include_str!("../../../shaders/batch.wgsl");
-const CAMERA: &str = include_str!("../../../shaders/camera.wgsl");
-const RANDOM: &str = include_str!("../../../shaders/random.wgsl");
-
-/// A prelude a kernel file needs besides `groups.wgsl`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Prelude {
-    /// `batch.wgsl`: the GPU-written batch sizes.
-    Batch,
-    /// `random.wgsl`: the counter-based random numbers of `rng`.
-    Random,
-    /// `camera.wgsl`: pinhole cameras (needs `Random` before it).
-    Camera,
-}
-
-impl Prelude {
-    fn text(self) -> &'static str {
-        match self {
-            Prelude::Batch => BATCH,
-            Prelude::Random => RANDOM,
-            Prelude::Camera => CAMERA,
-        }
-    }
-}
-
-/// Every kernel file: (name, source, preludes beyond `groups.wgsl`).
-pub const KERNELS: &[(&str, &str, &[Prelude])] = &[
-    (
-        "camera_rays",
-        include_str!("../../../shaders/camera_rays.wgsl"),
-        &[Prelude::Random, Prelude::Camera, Prelude::Batch],
-    ),
-    ("adam", include_str!("../../../shaders/adam.wgsl"), &[]),
-    ("matmul", include_str!("../../../shaders/matmul.wgsl"), &[]),
-    ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl"), &[Prelude::Batch]),
-    ("hash_grid", include_str!("../../../shaders/hash_grid.wgsl"), &[Prelude::Batch]),
-    ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl"), &[Prelude::Batch]),
-    ("occupancy", include_str!("../../../shaders/occupancy.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    ("march", include_str!("../../../shaders/march.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    ("volume", include_str!("../../../shaders/volume.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    ("visibility", include_str!("../../../shaders/visibility.wgsl"), &[Prelude::Batch]),
-    ("sparsity", include_str!("../../../shaders/sparsity.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    ("stratified", include_str!("../../../shaders/stratified.wgsl"), &[Prelude::Batch, Prelude::Random]),
-    ("frequency_encoding", include_str!("../../../shaders/frequency_encoding.wgsl"), &[Prelude::Batch]),
+/// The importable WGSL files (`shaders/<name>.wgsl`), by name. Only the sources live here,
+/// for Rust to embed them: what a file needs it says itself with `#import` lines.
+pub const PRELUDES: &[(&str, &str)] = &[
+    ("groups", include_str!("../../../shaders/groups.wgsl")),
+    ("batch", include_str!("../../../shaders/batch.wgsl")),
+    ("random", include_str!("../../../shaders/random.wgsl")),
+    ("camera", include_str!("../../../shaders/camera.wgsl")),
 ];
 
-/// The preludes, by file name (the tests check that every shader file is known).
-#[cfg(feature = "internals")]
-pub const PRELUDES: &[&str] = &["groups.wgsl", "batch.wgsl", "random.wgsl", "camera.wgsl"];
+/// The kernel files (`shaders/<name>.wgsl`, each with entry points), by name.
+pub const KERNELS: &[(&str, &str)] = &[
+    ("camera_rays", include_str!("../../../shaders/camera_rays.wgsl")),
+    ("adam", include_str!("../../../shaders/adam.wgsl")),
+    ("matmul", include_str!("../../../shaders/matmul.wgsl")),
+    ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl")),
+    ("hash_grid", include_str!("../../../shaders/hash_grid.wgsl")),
+    ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl")),
+    ("occupancy", include_str!("../../../shaders/occupancy.wgsl")),
+    ("march", include_str!("../../../shaders/march.wgsl")),
+    ("volume", include_str!("../../../shaders/volume.wgsl")),
+    ("visibility", include_str!("../../../shaders/visibility.wgsl")),
+    ("sparsity", include_str!("../../../shaders/sparsity.wgsl")),
+    ("stratified", include_str!("../../../shaders/stratified.wgsl")),
+    ("frequency_encoding", include_str!("../../../shaders/frequency_encoding.wgsl")),
+];
 
-/// `body` behind `groups.wgsl` and `preludes`, as the device compiles it (also for kernels
-/// generated at run time).
-pub fn compose(body: &str, preludes: &[Prelude]) -> String {
-    let mut out = String::from(GROUPS);
-    for p in preludes {
-        out.push('\n');
-        out.push_str(p.text());
+/// The directive naming a prelude a file needs: a line `#import name` (`shaders/name.wgsl`),
+/// one per line, before the file's first line of code (comments and blank lines may come
+/// before and between them).
+const IMPORT: &str = "#import";
+
+/// `src`'s imports in order, and `src` without its `#import` lines (naga cannot parse them).
+fn split_imports<'a>(label: &str, src: &'a str) -> Result<(Vec<&'a str>, String), String> {
+    let mut imports = Vec::new();
+    let mut body = String::with_capacity(src.len());
+    let mut in_header = true;
+    for (i, line) in src.lines().enumerate() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix(IMPORT) {
+            let name = rest.trim();
+            let valid = rest.starts_with(char::is_whitespace)
+                && !name.is_empty()
+                && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+            if !valid {
+                return Err(format!("{label}:{}: malformed import '{t}' (expected `{IMPORT} name`)", i + 1));
+            }
+            if !in_header {
+                return Err(format!("{label}:{}: '{t}' after code: imports go at the top", i + 1));
+            }
+            imports.push(name);
+            continue;
+        }
+        if !(t.is_empty() || t.starts_with("//")) {
+            in_header = false;
+        }
+        body.push_str(line);
+        body.push('\n');
     }
-    out.push('\n');
-    out.push_str(body);
-    out
+    Ok((imports, body))
+}
+
+/// `src` behind the preludes it imports, resolved in `preludes` (name, source): recursively,
+/// each once, every prelude after those it imports, with the `#import` lines stripped. Fails
+/// on an unknown name, a malformed or misplaced directive, or a cycle.
+pub fn try_compose_with(label: &str, src: &str, preludes: &[(&str, &str)]) -> Result<String, String> {
+    fn visit(
+        from: &str,
+        name: &str,
+        preludes: &[(&str, &str)],
+        done: &mut Vec<String>,
+        open: &mut Vec<String>,
+        out: &mut String,
+    ) -> Result<(), String> {
+        if done.iter().any(|d| d == name) {
+            return Ok(());
+        }
+        if open.iter().any(|o| o == name) {
+            return Err(format!("import cycle: {} -> {name}", open.join(" -> ")));
+        }
+        let Some(&(_, text)) = preludes.iter().find(|(n, _)| *n == name) else {
+            let known: Vec<&str> = preludes.iter().map(|p| p.0).collect();
+            return Err(format!("{from}: unknown import '{name}' (the preludes are {known:?})"));
+        };
+        let (imports, body) = split_imports(name, text)?;
+        open.push(name.to_string());
+        for i in imports {
+            visit(name, i, preludes, done, open, out)?;
+        }
+        open.pop();
+        done.push(name.to_string());
+        out.push_str(&body);
+        out.push('\n');
+        Ok(())
+    }
+    let (imports, body) = split_imports(label, src)?;
+    let (mut done, mut open, mut out) = (Vec::new(), Vec::new(), String::new());
+    for i in imports {
+        visit(label, i, preludes, &mut done, &mut open, &mut out)?;
+    }
+    out.push_str(&body);
+    Ok(out)
+}
+
+/// `src` as the device compiles it: behind the preludes its `#import` lines name (also for
+/// kernels generated at run time). Panics on a bad import, a programming error that the
+/// tests catch for every file.
+pub fn compose(label: &str, src: &str) -> String {
+    try_compose_with(label, src, PRELUDES).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// The full source of kernel file `name`.
 pub fn source(name: &str) -> String {
-    let (_, src, preludes) =
-        KERNELS.iter().find(|(n, _, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
-    compose(src, preludes)
+    let (_, src) =
+        KERNELS.iter().find(|(n, _)| *n == name).unwrap_or_else(|| panic!("unknown kernel '{name}'"));
+    compose(name, src)
 }
 
 #[cfg(feature = "validation")]

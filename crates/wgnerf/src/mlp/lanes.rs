@@ -216,7 +216,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
     let x = Row::new("x", io.x, spec.n_in, false);
     let y = Row::new("y", io.y, spec.n_out, true);
     let acts = |col: u32| Row { name: "acts", c: Cols { col, stride: aw }, quads: hidden_quads(spec) };
-    let mut s = String::new();
+    let mut s = String::from("#import groups\n#import batch\n");
     header(&mut s, if training { "lanes forward, training" } else { "lanes forward, inference" }, spec);
     forward_bindings(&mut s, training, [x.ty(), y.ty(), acts(0).ty()]);
     stage_weights(&mut s, spec, io);
@@ -253,7 +253,7 @@ pub fn forward_source(spec: &MlpSpec, io: &MlpIo, training: bool) -> String {
         }
     }
     s.push_str("}\n");
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+    crate::shaders::compose("generated lanes MLP forward", &s)
 }
 
 /// `v` packed into quads named `{name}_{q}` (zeros past `len`).
@@ -286,7 +286,7 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
     let y = Row::new("y", io.y, no, false);
     let dy_a = Row::new("dy_a", a.at, a.width, false);
     let dx = Row::new("dx", grads.dx, grads.n_dx, true);
-    let mut s = String::new();
+    let mut s = String::from("#import groups\n#import batch\n");
     header(&mut s, "lanes backward", spec);
     for (i, name) in super::backward_bindings(spec, grads).iter().enumerate() {
         match *name {
@@ -353,7 +353,7 @@ pub fn backward_source(spec: &MlpSpec, io: &MlpIo, grads: &GradIo) -> String {
         dx.store(&mut s, "dx_", grads.n_dx);
     }
     s.push_str("}\n");
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+    crate::shaders::compose("generated lanes MLP backward", &s)
 }
 
 /// Workgroups of the weight-gradient partial sums per slice.
@@ -368,7 +368,7 @@ pub fn weight_grad_source(spec: &MlpSpec, io: &MlpIo, max_samples: u32, write: s
     let np = spec.n_params();
     let (aw, dw) = (spec.acts_width(), spec.dz_width());
     let cap = max_samples.div_ceil(SLICE_ROWS).max(1) * SLICE_ROWS;
-    let mut s = String::new();
+    let mut s = String::from("#import groups\n#import batch\n");
     header(&mut s, "lanes weight gradients", spec);
     // Rows are read a quad at a time where they are laid out in whole quads (see `Row`).
     // acts and dz rows are whole quads together, when every hidden layer is.
@@ -513,5 +513,5 @@ fn out_grad(p: Task, smp: u32, q: u32, last: u32) -> vec4<f32> {{
 }}"
     );
     super::reduce_entry(&mut s, io, np, SLICE_ROWS, cap, write);
-    crate::shaders::compose(&s, &[crate::shaders::Prelude::Batch])
+    crate::shaders::compose("generated lanes MLP weight gradients", &s)
 }
