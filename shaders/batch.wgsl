@@ -9,3 +9,7 @@ struct Batch {
     n_points: u32,  // points of an occupancy-grid update
     first_ray: u32, // the batch's first ray in its step (the seed's chunks; else 0)
 }
+
+// A ray's packed samples are `ray_ranges[r] = (first, count)`; a ray the march had no room
+// for is (DROPPED, 0) (mirrors `kernels::march::DROPPED`).
+const DROPPED: u32 = 0xffffffffu;

@@ -21,7 +21,6 @@ const F: u32 = 2u;
 const MAX_LEVELS: u32 = 32u;
 const PRIME_Y: u32 = 2654435761u;
 const PRIME_Z: u32 = 805459861u;
-const COUNT_SAMPLES: u32 = 0u;
 
 struct Level {
     offset: u32,  // of the level's first parameter, relative to the grid's
@@ -42,9 +41,14 @@ struct Grid {
     level: array<Level, MAX_LEVELS>,
 }
 
+// What `Io.count` covers (as `HashGridIo::gpu` on the host writes it; not the COUNT_* of
+// dispatch_args.wgsl).
+const IO_SAMPLES: u32 = 0u;
+const IO_POINTS: u32 = 1u;
+
 // Where a bind group reads and writes (element strides and columns of f32 rows).
 struct Io {
-    count: u32,      // 0: batch.n_samples items, 1: batch.n_points
+    count: u32,      // IO_SAMPLES: batch.n_samples items, IO_POINTS: batch.n_points
     in_stride: u32,  // point i is points[in_first + i * in_stride].xyz
     in_first: u32,
     out_stride: u32, // enc[i * out_stride + out_col + l * F + f]
@@ -64,10 +68,10 @@ struct Io {
 @group(0) @binding(7) var<storage, read_write> grad: array<atomic<u32>>;
 
 fn n_items() -> u32 {
-    if (io.count == COUNT_SAMPLES) {
+    if (io.count == IO_SAMPLES) {
         return batch.n_samples;
     }
-    return batch.n_points;
+    return batch.n_points; // IO_POINTS
 }
 
 // The cell of point i in level `lv`: its low corner and the position within it. Points are

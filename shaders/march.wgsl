@@ -29,7 +29,6 @@ struct March {
     _p0: u32,
 }
 
-const DROPPED: u32 = 0xffffffffu;
 // Direction components smaller than this are treated as this (never divide by zero).
 const TINY: f32 = 1e-9;
 

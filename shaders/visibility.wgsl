@@ -19,8 +19,6 @@ struct Visibility {
     _p0: u32,
 }
 
-const DROPPED: u32 = 0xffffffffu;
-
 @group(0) @binding(0) var<uniform> prm: Visibility;
 @group(0) @binding(1) var<storage, read> batch: Batch;                     // the march's
 @group(0) @binding(2) var<storage, read> marched: array<vec2<u32>>;        // (first, count)

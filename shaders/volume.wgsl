@@ -38,7 +38,6 @@ override WG: u32;         // invocations per workgroup (the host's indirect grou
 override ACTIVATION: u32; // 0: sigma = exp(sigma_hat), 1: sigma = relu(sigma_hat)
 override LOSS: u32;       // 0: squared error, 1: Huber with `huber_delta`
 
-const DROPPED: u32 = 0xffffffffu;
 const MAX_SUB_RAYS: u32 = 16u;
 // instant-ngp clamps the exponent of the exp activation's derivative, so that one huge
 // sigma_hat cannot blow up its gradient (the forward stays unclamped).

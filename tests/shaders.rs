@@ -135,6 +135,25 @@ fn composing_an_unknown_import_panics() {
     wgnerf::shaders::compose("generated", "#import nosuch\n");
 }
 
+/// A `const` is declared in one WGSL file only: one shared by several lives in a prelude they
+/// import (two with one name but different meanings would also clash in one composition).
+#[test]
+fn no_const_is_declared_in_two_shader_files() {
+    let mut seen: Vec<(String, &str)> = Vec::new();
+    for (file, src) in KERNELS.iter().chain(wgnerf::shaders::PRELUDES) {
+        for line in src.lines() {
+            let Some(rest) = line.trim_start().strip_prefix("const ") else { continue };
+            let name: String = rest.chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
+            if let Some((_, other)) = seen.iter().find(|(n, _)| *n == name) {
+                panic!("const {name} is declared in {other}.wgsl and {file}.wgsl");
+            }
+            seen.push((name, file));
+        }
+    }
+    assert!(seen.iter().any(|(n, f)| n == "GROUP_STRIDE" && *f == "groups"), "the scan finds consts");
+    assert!(seen.iter().any(|(n, f)| n == "DROPPED" && *f == "batch"));
+}
+
 #[test]
 fn the_device_minimum_covers_every_kernels_storage_buffers() {
     let allowed = wgnerf::gpu::Requirements::minimum().storage_buffers as usize;
@@ -162,6 +181,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(BatchGpu, first_ray),
     ];
     wgnerf::shaders::check_mirror(&src, "Batch", size_of::<BatchGpu>(), &batch).unwrap();
+    assert_eq!(wgnerf::shaders::const_u32(&src, "DROPPED"), Ok(wgnerf::kernels::march::DROPPED));
     use wgnerf::kernels::adam::{AdamGpu, GroupGpu};
     let adam = wgnerf::shaders::source("adam");
     let group = [
