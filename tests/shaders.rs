@@ -181,6 +181,17 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(BatchGpu, first_ray),
     ];
     wgnerf::shaders::check_mirror(&src, "Batch", size_of::<BatchGpu>(), &batch).unwrap();
+    use wgnerf::kernels::dispatch_args::{Count, EntryGpu};
+    let entry = [offset_of!(EntryGpu, count), offset_of!(EntryGpu, group_size)];
+    wgnerf::shaders::check_mirror(&src, "Entry", size_of::<EntryGpu>(), &entry).unwrap();
+    for count in [Count::Rays, Count::Samples, Count::Points] {
+        let name = match count {
+            Count::Rays => "COUNT_RAYS",
+            Count::Samples => "COUNT_SAMPLES",
+            Count::Points => "COUNT_POINTS",
+        };
+        assert_eq!(wgnerf::shaders::const_u32(&src, name), Ok(count as u32), "{name}");
+    }
     assert_eq!(wgnerf::shaders::const_u32(&src, "DROPPED"), Ok(wgnerf::kernels::march::DROPPED));
     use wgnerf::kernels::adam::{AdamGpu, GroupGpu};
     let adam = wgnerf::shaders::source("adam");

@@ -6,7 +6,8 @@ use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel};
 use crate::kernels::whole;
 
-/// Which count of `Batch` an indirect dispatch covers.
+/// Which count of `Batch` an indirect dispatch covers (the discriminants are the shader's
+/// `COUNT_*`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum Count {
@@ -28,12 +29,14 @@ pub const ENTRIES: &[(Count, u32)] = &[
     (Count::Points, 256),
 ];
 
+/// Mirrors `struct Entry` in the shader: one row of `ENTRIES`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct EntryGpu {
-    count: u32,
-    group_size: u32,
-    _pad: [u32; 2],
+pub struct EntryGpu {
+    /// A `Count` discriminant (the shader's `COUNT_*`).
+    pub count: u32,
+    pub group_size: u32,
+    pub _pad: [u32; 2],
 }
 
 pub struct DispatchArgs {
