@@ -6,29 +6,31 @@
 //! Internal: public only with the `internals` feature; the naga checks need `validation`.
 
 /// The importable WGSL files (`shaders/<name>.wgsl`), by name. Only the sources live here,
-/// for Rust to embed them: what a file needs it says itself with `#import` lines.
+/// for Rust to embed them: what a file needs it says itself with `#import` lines. (They are
+/// read through `crates/wgnerf/shaders`, a link to the repository's `shaders/`, so that the
+/// packaged crate carries them as files.)
 pub const PRELUDES: &[(&str, &str)] = &[
-    ("groups", include_str!("../../../shaders/groups.wgsl")),
-    ("batch", include_str!("../../../shaders/batch.wgsl")),
-    ("random", include_str!("../../../shaders/random.wgsl")),
-    ("camera", include_str!("../../../shaders/camera.wgsl")),
+    ("groups", include_str!("../shaders/groups.wgsl")),
+    ("batch", include_str!("../shaders/batch.wgsl")),
+    ("random", include_str!("../shaders/random.wgsl")),
+    ("camera", include_str!("../shaders/camera.wgsl")),
 ];
 
 /// The kernel files (`shaders/<name>.wgsl`, each with entry points), by name.
 pub const KERNELS: &[(&str, &str)] = &[
-    ("camera_rays", include_str!("../../../shaders/camera_rays.wgsl")),
-    ("adam", include_str!("../../../shaders/adam.wgsl")),
-    ("matmul", include_str!("../../../shaders/matmul.wgsl")),
-    ("dispatch_args", include_str!("../../../shaders/dispatch_args.wgsl")),
-    ("hash_grid", include_str!("../../../shaders/hash_grid.wgsl")),
-    ("spherical_harmonics", include_str!("../../../shaders/spherical_harmonics.wgsl")),
-    ("occupancy", include_str!("../../../shaders/occupancy.wgsl")),
-    ("march", include_str!("../../../shaders/march.wgsl")),
-    ("volume", include_str!("../../../shaders/volume.wgsl")),
-    ("visibility", include_str!("../../../shaders/visibility.wgsl")),
-    ("sparsity", include_str!("../../../shaders/sparsity.wgsl")),
-    ("stratified", include_str!("../../../shaders/stratified.wgsl")),
-    ("frequency_encoding", include_str!("../../../shaders/frequency_encoding.wgsl")),
+    ("camera_rays", include_str!("../shaders/camera_rays.wgsl")),
+    ("adam", include_str!("../shaders/adam.wgsl")),
+    ("matmul", include_str!("../shaders/matmul.wgsl")),
+    ("dispatch_args", include_str!("../shaders/dispatch_args.wgsl")),
+    ("hash_grid", include_str!("../shaders/hash_grid.wgsl")),
+    ("spherical_harmonics", include_str!("../shaders/spherical_harmonics.wgsl")),
+    ("occupancy", include_str!("../shaders/occupancy.wgsl")),
+    ("march", include_str!("../shaders/march.wgsl")),
+    ("volume", include_str!("../shaders/volume.wgsl")),
+    ("visibility", include_str!("../shaders/visibility.wgsl")),
+    ("sparsity", include_str!("../shaders/sparsity.wgsl")),
+    ("stratified", include_str!("../shaders/stratified.wgsl")),
+    ("frequency_encoding", include_str!("../shaders/frequency_encoding.wgsl")),
 ];
 
 /// The directive naming a prelude a file needs: a line `#import name` (`shaders/name.wgsl`),
