@@ -1,3 +1,6 @@
+#import groups
+#import batch
+
 // Multiresolution hash-grid encoding (instant-ngp, Müller et al. 2022) with F = 2 features
 // per entry. Level l has scale s_l = base * b^l - 1 and resolution ceil(s_l) + 1; a point p in
 // [0,1]^3 sits at p * s_l + 0.5 in its grid and interpolates the 8 corners of its cell
@@ -11,7 +14,6 @@
 // neighbouring encoding columns (coalesced) and spread their table reads over the levels.
 // `backward` scatter-adds w_corner * d_enc into `grad` with a compare-exchange loop on the f32
 // bits: WGSL has no float atomics in core (and lavapipe's native ones add wrongly).
-// Needs the `groups.wgsl` and `batch.wgsl` preludes.
 
 override GROUP_SAMPLES: u32 = 64u; // samples per workgroup (the host sizes dispatches by it)
 const WG: u32 = 256u;
@@ -19,7 +21,6 @@ const F: u32 = 2u;
 const MAX_LEVELS: u32 = 32u;
 const PRIME_Y: u32 = 2654435761u;
 const PRIME_Z: u32 = 805459861u;
-const COUNT_SAMPLES: u32 = 0u;
 
 struct Level {
     offset: u32,  // of the level's first parameter, relative to the grid's
@@ -40,9 +41,14 @@ struct Grid {
     level: array<Level, MAX_LEVELS>,
 }
 
+// What `Io.count` covers (as `HashGridIo::gpu` on the host writes it; not the COUNT_* of
+// dispatch_args.wgsl).
+const IO_SAMPLES: u32 = 0u;
+const IO_POINTS: u32 = 1u;
+
 // Where a bind group reads and writes (element strides and columns of f32 rows).
 struct Io {
-    count: u32,      // 0: batch.n_samples items, 1: batch.n_points
+    count: u32,      // IO_SAMPLES: batch.n_samples items, IO_POINTS: batch.n_points
     in_stride: u32,  // point i is points[in_first + i * in_stride].xyz
     in_first: u32,
     out_stride: u32, // enc[i * out_stride + out_col + l * F + f]
@@ -62,10 +68,10 @@ struct Io {
 @group(0) @binding(7) var<storage, read_write> grad: array<atomic<u32>>;
 
 fn n_items() -> u32 {
-    if (io.count == COUNT_SAMPLES) {
+    if (io.count == IO_SAMPLES) {
         return batch.n_samples;
     }
-    return batch.n_points;
+    return batch.n_points; // IO_POINTS
 }
 
 // The cell of point i in level `lv`: its low corner and the position within it. Points are

@@ -1,3 +1,7 @@
+#import groups
+#import batch
+#import random
+
 // Volume rendering over packed ray ranges (the ngp pipeline), one invocation per pixel, with
 // early ray termination as in instant-ngp:
 //   sigma_i = act(sigma_hat_i),  a_i = 1 - exp(-sigma_i dt_i),  T_i = prod_{j<i} (1 - a_j),
@@ -14,8 +18,7 @@
 //   sum_{i,j} w_i w_j |t_i - t_j| + 1/3 sum_i w_i^2 dt_i
 // over its used samples, averaged over the rays: it pulls a ray's weights together, against
 // floaters. Its gradient is added; the loss slots keep the photometric loss alone (the batch's
-// PSNR is read from it). Needs the `groups.wgsl`, `batch.wgsl`
-// and `random.wgsl` preludes.
+// PSNR is read from it).
 
 struct Volume {
     sigma_col: u32,          // column of sigma_hat in a `geo` row
@@ -35,7 +38,6 @@ override WG: u32;         // invocations per workgroup (the host's indirect grou
 override ACTIVATION: u32; // 0: sigma = exp(sigma_hat), 1: sigma = relu(sigma_hat)
 override LOSS: u32;       // 0: squared error, 1: Huber with `huber_delta`
 
-const DROPPED: u32 = 0xffffffffu;
 const MAX_SUB_RAYS: u32 = 16u;
 // instant-ngp clamps the exponent of the exp activation's derivative, so that one huge
 // sigma_hat cannot blow up its gradient (the forward stays unclamped).
