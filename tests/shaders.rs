@@ -96,7 +96,7 @@ fn every_import_resolves_and_each_prelude_is_composed_in_once() {
     }
     // Kernels generated at run time say what they need the same way.
     use wgnerf::kernels::dispatch_args::Count;
-    use wgnerf::mlp::{Cols, MlpIo, MlpSpec, MlpStyle};
+    use wgnerf::kernels::fused_mlp::spec::{Cols, MlpIo, MlpSpec, MlpStyle};
     let spec = MlpSpec::ngp_density();
     let x = Cols { col: 0, stride: spec.n_in };
     let io = MlpIo { offset: 0, x, y: Cols { col: 0, stride: spec.n_out }, count: Count::Samples };
