@@ -130,7 +130,7 @@ fn hostile_checkpoints_are_refused_early() {
     };
     let mut h = header.clone();
     h["model"]["samples"] = 4096.into();
-    refused(&with_header(&h), "--samples 4096");
+    refused(&with_header(&h), "samples 4096");
     let mut h = header.clone();
     h["model"]["beta2"] = 1.5.into();
     refused(&with_header(&h), "betas");

@@ -133,12 +133,25 @@ pub fn exit(result: Result<()>) -> ExitCode {
     exit_with(result.map(|()| ExitCode::SUCCESS))
 }
 
+/// An error as the tools say it: a library setting by the flag that sets it (`grid.levels`
+/// is `--hash-levels`; render's options are its flags of the same names).
+pub fn as_flags(e: Error) -> String {
+    match e {
+        Error::Setting { setting, problem } => {
+            let at = format!("/model/{}", setting.replace('.', "/"));
+            let flag = train::setting_at(&at).unwrap_or(&setting).replace('_', "-");
+            format!("--{flag} {problem}")
+        }
+        e => e.to_string(),
+    }
+}
+
 /// As [`exit`], for a body that chooses its exit code.
 pub fn exit_with(result: Result<ExitCode>) -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {}", one_line(&e.to_string()));
+            eprintln!("error: {}", one_line(&as_flags(e)));
             ExitCode::FAILURE
         }
     }

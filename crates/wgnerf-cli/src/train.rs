@@ -275,6 +275,11 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The setting whose place in config.json is `pointer`.
+pub fn setting_at(pointer: &str) -> Option<&'static str> {
+    SETTINGS.iter().find(|s| s.1 == pointer).map(|s| s.0)
+}
+
 fn flag_name(key: &str) -> String {
     format!("--{}", key.replace('_', "-"))
 }

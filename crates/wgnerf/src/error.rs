@@ -54,7 +54,16 @@ pub enum Error {
         /// What was not finite.
         what: String,
     },
-    /// The user asked for something inconsistent (bad flag values, incompatible checkpoint).
+    /// A configuration value no run could use: `setting` is its name in the configuration
+    /// (`samples_per_step`, `grid.levels`; a tool maps it to its flag).
+    #[error("{setting} {problem}")]
+    Setting {
+        /// The field, dotted where nested.
+        setting: String,
+        /// The value and the rule it breaks.
+        problem: String,
+    },
+    /// The user asked for something inconsistent (an incompatible checkpoint, a bad file name).
     #[error("{0}")]
     Config(String),
 }
@@ -78,7 +87,13 @@ impl Error {
         Error::Dataset { path: path.as_ref().to_path_buf(), reason: reason.into() }
     }
 
-    /// The request is inconsistent: `reason` says how (naming the flag where there is one).
+    /// Configuration field `setting` holds a value no run could use: `problem` gives it and the
+    /// rule.
+    pub fn setting(setting: impl Into<String>, problem: impl Into<String>) -> Self {
+        Error::Setting { setting: setting.into(), problem: problem.into() }
+    }
+
+    /// The request is inconsistent: `reason` says how.
     pub fn config(reason: impl Into<String>) -> Self {
         Error::Config(reason.into())
     }

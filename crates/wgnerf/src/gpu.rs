@@ -468,7 +468,7 @@ impl Requirements {
         }
         if limits.max_compute_workgroup_storage_size < self.workgroup_storage {
             return fail(format!(
-                "needs {} bytes of workgroup memory, adapter allows {} (try a smaller --hidden)",
+                "needs {} bytes of workgroup memory, adapter allows {} (try narrower hidden layers)",
                 self.workgroup_storage, limits.max_compute_workgroup_storage_size
             ));
         }
@@ -482,7 +482,7 @@ impl Requirements {
             || limits.max_compute_workgroup_size_x < self.invocations
         {
             return fail(format!(
-                "needs workgroups of {} invocations, adapter allows {} (try a smaller --hidden)",
+                "needs workgroups of {} invocations, adapter allows {} (try narrower hidden layers)",
                 self.invocations, limits.max_compute_invocations_per_workgroup
             ));
         }

@@ -26,7 +26,7 @@ pub fn check_render_size(width: u32, height: u32, available: Option<u64>) -> Res
     let bytes = pixels * RENDER_BYTES_PER_PIXEL;
     let refuse = |limit: String| {
         Err(Error::config(format!(
-            "--width {width} --height {height}: {pixels} pixels need {bytes} bytes of host memory for \
+            "a {width}x{height} view: {pixels} pixels need {bytes} bytes of host memory for \
              the view's colour, opacity and depth, over {limit}"
         )))
     };
@@ -92,7 +92,7 @@ mod tests {
         assert!(check_render_size(800, 800, None).is_ok());
         assert!(check_render_size(16384, 16384, None).is_ok());
         let e = check_render_size(65536, 65536, None).unwrap_err().to_string();
-        assert!(e.contains("--width 65536 --height 65536") && e.contains("85899345920 bytes"), "{e}");
+        assert!(e.contains("a 65536x65536 view") && e.contains("85899345920 bytes"), "{e}");
         let e = check_render_size(100_000, 100_000, None).unwrap_err().to_string();
         assert!(e.contains("200000000000 bytes"), "{e}");
         let e = check_render_size(1000, 1000, Some(1_000_000)).unwrap_err().to_string();

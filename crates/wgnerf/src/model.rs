@@ -90,7 +90,7 @@ impl Model {
         let tile = options.tile_rays.unwrap_or(crate::models::renderer::DEFAULT_TILE_RAYS);
         if let Some(t) = options.min_transmittance {
             if !(0.0..1.0).contains(&t) {
-                return Err(Error::config(format!("--min-transmittance {t} must lie in [0, 1)")));
+                return Err(Error::setting("min_transmittance", format!("{t} must lie in [0, 1)")));
             }
         }
         let loaded = match &ck.model {

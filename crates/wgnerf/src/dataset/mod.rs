@@ -413,7 +413,7 @@ fn detect(root: &Path) -> Result<Format> {
         _ => {
             return Err(Error::dataset(
                 root,
-                format!("holds several datasets: {}; choose one with --format", list(&found)),
+                format!("holds several datasets: {}; choose one by naming its format", list(&found)),
             ))
         }
     }

@@ -54,10 +54,10 @@ impl HashGridConfig {
     /// Refuses shapes the kernels cannot run, naming the flag.
     pub fn validate(&self) -> Result<()> {
         if !(1..=MAX_LEVELS as u32).contains(&self.levels) {
-            return Err(Error::config(format!(
-                "--hash-levels must be 1..={MAX_LEVELS}, not {}",
-                self.levels
-            )));
+            return Err(Error::setting(
+                "grid.levels",
+                format!("must be 1..={MAX_LEVELS}, not {}", self.levels),
+            ));
         }
         if self.features != FEATURES {
             return Err(Error::config(format!(
@@ -66,19 +66,25 @@ impl HashGridConfig {
             )));
         }
         if !(10..=24).contains(&self.log2_table) {
-            return Err(Error::config(format!("--hash-table-log2 must be 10..=24, not {}", self.log2_table)));
+            return Err(Error::setting(
+                "grid.log2_table",
+                format!("must be 10..=24, not {}", self.log2_table),
+            ));
         }
         if self.base_resolution < 2 {
-            return Err(Error::config(format!(
-                "--hash-base-res must be at least 2, not {}",
-                self.base_resolution
-            )));
+            return Err(Error::setting(
+                "grid.base_resolution",
+                format!("must be at least 2, not {}", self.base_resolution),
+            ));
         }
         if self.finest_resolution < self.base_resolution {
-            return Err(Error::config(format!(
-                "--hash-finest-res must be at least --hash-base-res ({}), not {}",
-                self.base_resolution, self.finest_resolution
-            )));
+            return Err(Error::setting(
+                "grid.finest_resolution",
+                format!(
+                    "must be at least the base resolution ({}), not {}",
+                    self.base_resolution, self.finest_resolution
+                ),
+            ));
         }
         Ok(())
     }

@@ -154,9 +154,10 @@ impl Renderer {
     pub fn seed(ctx: Arc<GpuContext>, net: &NetConfig, settings: &RenderSettings) -> Result<Self> {
         let (near, far) = (settings.near, settings.far);
         if !(near.is_finite() && far.is_finite() && near >= 0.0 && far > near) {
-            return Err(Error::config(format!(
-                "--near {near} and --far {far} must be finite with 0 <= near < far"
-            )));
+            return Err(Error::setting(
+                "near",
+                format!("{near} and the far bound {far} must be finite with 0 <= near < far"),
+            ));
         }
         let n = settings.samples;
         if n == 0 || settings.tile_rays == 0 {
@@ -433,7 +434,7 @@ impl Renderer {
 /// `samples_per_ray` samples each.
 fn fit_tile(ctx: &GpuContext, tile_rays: u32, rows: &Rows, samples_per_ray: u32) -> Result<u32> {
     if tile_rays == 0 {
-        return Err(Error::config("--tile-rays must be at least 1"));
+        return Err(Error::setting("tile_rays", "must be at least 1"));
     }
     let binding = ctx.limits.max_storage_buffer_binding_size;
     let per_sample = (rows.enc.max(rows.geo) as u64 * 4).max(32);

@@ -228,71 +228,79 @@ impl NgpConfig {
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
         if !(1..=4).contains(&self.supersample) {
-            return Err(Error::config(format!(
-                "--supersample {} must be between 1 and 4 (rays per pixel side)",
-                self.supersample
-            )));
+            return Err(Error::setting(
+                "supersample",
+                format!("{} must be between 1 and 4 (rays per pixel side)", self.supersample),
+            ));
         }
-        for (flag, w) in [("--density-hidden", self.density_hidden), ("--colour-hidden", self.colour_hidden)]
-        {
+        for (setting, w) in [("density_hidden", self.density_hidden), ("colour_hidden", self.colour_hidden)] {
             if !(8..=256).contains(&w) || w % 8 != 0 {
-                return Err(Error::config(format!("{flag} {w} must be a multiple of 8 between 8 and 256")));
+                return Err(Error::setting(
+                    setting,
+                    format!("{w} must be a multiple of 8 between 8 and 256"),
+                ));
             }
         }
         if !self.occupancy_res.is_power_of_two() || !(16..=256).contains(&self.occupancy_res) {
-            return Err(Error::config(format!(
-                "--occupancy-res {} must be a power of two between 16 and 256",
-                self.occupancy_res
-            )));
+            return Err(Error::setting(
+                "occupancy_res",
+                format!("{} must be a power of two between 16 and 256", self.occupancy_res),
+            ));
         }
         if !(16..=8192).contains(&self.steps_per_diagonal) {
-            return Err(Error::config(format!(
-                "--steps-per-diagonal {} must be between 16 and 8192",
-                self.steps_per_diagonal
-            )));
+            return Err(Error::setting(
+                "steps_per_diagonal",
+                format!("{} must be between 16 and 8192", self.steps_per_diagonal),
+            ));
         }
         if !(1..=4096).contains(&self.max_samples_per_ray) {
-            return Err(Error::config(format!(
-                "--max-samples-per-ray {} must be between 1 and 4096",
-                self.max_samples_per_ray
-            )));
+            return Err(Error::setting(
+                "max_samples_per_ray",
+                format!("{} must be between 1 and 4096", self.max_samples_per_ray),
+            ));
         }
         if !(1024..=1 << 24).contains(&self.samples_per_step) {
-            return Err(Error::config(format!(
-                "--samples-per-step {} must be between 1024 and 16777216",
-                self.samples_per_step
-            )));
+            return Err(Error::setting(
+                "samples_per_step",
+                format!("{} must be between 1024 and 16777216", self.samples_per_step),
+            ));
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(Error::config(format!("--lr {} must be positive", self.lr)));
+            return Err(Error::setting("lr", format!("{} must be positive", self.lr)));
         }
-        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) || self.lr_decay_steps == 0 {
-            return Err(Error::config("--lr-decay must be positive and --lr-decay-steps at least 1"));
+        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
+            return Err(Error::setting("lr_decay", format!("{} must be positive", self.lr_decay)));
+        }
+        if self.lr_decay_steps == 0 {
+            return Err(Error::setting("lr_decay_steps", "must be at least 1"));
         }
         check_adam(self.beta1, self.beta2, self.eps)?;
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
-            return Err(Error::config(format!("--weight-decay {} must be non-negative", self.weight_decay)));
+            return Err(Error::setting(
+                "weight_decay",
+                format!("{} must be non-negative", self.weight_decay),
+            ));
         }
         if !(self.distortion_loss.is_finite() && self.distortion_loss >= 0.0) {
-            return Err(Error::config(format!(
-                "--distortion-loss {} must be non-negative",
-                self.distortion_loss
-            )));
+            return Err(Error::setting(
+                "distortion_loss",
+                format!("{} must be non-negative", self.distortion_loss),
+            ));
         }
         if !(self.sparsity_loss.is_finite() && self.sparsity_loss >= 0.0) {
-            return Err(Error::config(format!(
-                "--sparsity-loss {} must be non-negative",
-                self.sparsity_loss
-            )));
+            return Err(Error::setting(
+                "sparsity_loss",
+                format!("{} must be non-negative", self.sparsity_loss),
+            ));
         }
         if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
-            return Err(Error::config(format!("--huber-delta {} must be positive", self.huber_delta)));
+            return Err(Error::setting("huber_delta", format!("{} must be positive", self.huber_delta)));
         }
         if !(0.0..=1.0).contains(&self.background) {
-            return Err(Error::config(format!(
-                "--background {} must be a grey level in [0, 1]",
-                self.background
-            )));
+            return Err(Error::setting(
+                "background",
+                format!("{} must be a grey level in [0, 1]", self.background),
+            ));
         }
         if let Some(c) = &self.cube {
             if !(c.lo.iter().all(|v| v.is_finite()) && c.size.is_finite() && c.size > 0.0) {

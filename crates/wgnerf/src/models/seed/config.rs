@@ -108,41 +108,44 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<()> {
         self.net.validate()?;
         if self.batch_rays == 0 || self.batch_rays > MAX_BATCH_RAYS {
-            return Err(Error::config(format!(
-                "--batch-rays {} must be between 1 and {MAX_BATCH_RAYS}",
-                self.batch_rays
-            )));
+            return Err(Error::setting(
+                "batch_rays",
+                format!("{} must be between 1 and {MAX_BATCH_RAYS}", self.batch_rays),
+            ));
         }
         if self.chunk_rays > MAX_BATCH_RAYS {
-            return Err(Error::config(format!(
-                "--chunk-rays {} must be at most {MAX_BATCH_RAYS} (0: chosen from the adapter's limits)",
-                self.chunk_rays
-            )));
+            return Err(Error::setting(
+                "chunk_rays",
+                format!(
+                    "{} must be at most {MAX_BATCH_RAYS} (0: chosen from the adapter's limits)",
+                    self.chunk_rays
+                ),
+            ));
         }
         if self.samples == 0 || self.samples > 1024 {
-            return Err(Error::config(format!("--samples {} must be between 1 and 1024", self.samples)));
+            return Err(Error::setting("samples", format!("{} must be between 1 and 1024", self.samples)));
         }
         if !(self.near.is_finite() && self.far.is_finite() && self.near >= 0.0 && self.far > self.near) {
-            return Err(Error::config(format!(
-                "--near {} and --far {} must be finite with 0 <= near < far",
-                self.near, self.far
-            )));
+            return Err(Error::setting(
+                "near",
+                format!("{} and the far bound {} must be finite with 0 <= near < far", self.near, self.far),
+            ));
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(Error::config(format!("--lr {} must be positive", self.lr)));
+            return Err(Error::setting("lr", format!("{} must be positive", self.lr)));
         }
         if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
-            return Err(Error::config(format!("--lr-decay {} must be positive", self.lr_decay)));
+            return Err(Error::setting("lr_decay", format!("{} must be positive", self.lr_decay)));
         }
         if self.lr_decay_steps == 0 {
-            return Err(Error::config("--lr-decay-steps must be at least 1"));
+            return Err(Error::setting("lr_decay_steps", "must be at least 1"));
         }
         check_adam(self.beta1, self.beta2, self.eps)?;
         if !(0.0..=1.0).contains(&self.background) {
-            return Err(Error::config(format!(
-                "--background {} must be a grey level in [0, 1]",
-                self.background
-            )));
+            return Err(Error::setting(
+                "background",
+                format!("{} must be a grey level in [0, 1]", self.background),
+            ));
         }
         Ok(())
     }
@@ -176,9 +179,9 @@ mod tests {
     }
 
     #[test]
-    fn huge_batches_are_refused_naming_the_flag() {
+    fn huge_batches_are_refused_naming_the_setting() {
         for (batch, chunk, flag) in
-            [(u32::MAX, 0, "--batch-rays"), (0, 0, "--batch-rays"), (4096, u32::MAX, "--chunk-rays")]
+            [(u32::MAX, 0, "batch_rays"), (0, 0, "batch_rays"), (4096, u32::MAX, "chunk_rays")]
         {
             let c = TrainConfig { batch_rays: batch, chunk_rays: chunk, ..TrainConfig::default() };
             let e = c.validate().unwrap_err().to_string();

@@ -108,22 +108,25 @@ impl NetConfig {
         // Renders run the σ̂ and feature heads as one generated layer of `hidden + 1` outputs,
         // and a generated layer is at most 256 wide (`seed_field`).
         if self.hidden < 8 || !self.hidden.is_multiple_of(8) || self.hidden > MAX_HIDDEN {
-            return Err(Error::config(format!(
-                "--hidden {} must be a multiple of 8 between 8 and {MAX_HIDDEN}",
-                self.hidden
-            )));
+            return Err(Error::setting(
+                "net.hidden",
+                format!("{} must be a multiple of 8 between 8 and {MAX_HIDDEN}", self.hidden),
+            ));
         }
         if self.layers == 0 || self.layers > MAX_LAYERS {
-            return Err(Error::config(format!(
-                "--layers {} must be between 1 and {MAX_LAYERS}",
-                self.layers
-            )));
+            return Err(Error::setting(
+                "net.layers",
+                format!("{} must be between 1 and {MAX_LAYERS}", self.layers),
+            ));
         }
         if self.skip >= self.layers {
-            return Err(Error::config(format!(
-                "--skip {} must be below --layers {} (0 disables the skip connection)",
-                self.skip, self.layers
-            )));
+            return Err(Error::setting(
+                "net.skip",
+                format!(
+                    "{} must be below the layer count {} (0 disables the skip connection)",
+                    self.skip, self.layers
+                ),
+            ));
         }
         if self.pos_freqs > 16 || self.dir_freqs > 16 {
             return Err(Error::config("encoding frequencies above 16 overflow f32 precision"));
