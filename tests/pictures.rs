@@ -111,18 +111,3 @@ fn compare_shows_truth_prediction_and_error() {
     let small = wgnerf::dataset::Image { width: 3, height: 4, rgba: vec![255; 3 * 4 * 4] };
     assert!(picture::compare_image(&view, &small).unwrap_err().to_string().contains("6x4"));
 }
-
-#[test]
-fn psnr_plot_draws_both_curves_with_text() {
-    let train: Vec<(u32, f64)> = (0..50).map(|s| (s * 10, 10.0 + s as f64 * 0.3)).collect();
-    let val = [(100, 14.0), (300, f64::NAN), (490, 22.0)];
-    let img = picture::psnr_plot(&train, &val).unwrap();
-    assert_eq!((img.width(), img.height()), (720, 420));
-    let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
-    assert!(count([40, 110, 220]) > 100, "the train curve");
-    assert!(count([230, 90, 30]) > 50, "the validation points");
-    // Text is anti-aliased grey-to-black: some dark pixels that are neither curve.
-    assert!(img.pixels().filter(|p| p.0.iter().all(|&v| v < 100)).count() > 200, "labels");
-    let empty = picture::psnr_plot(&[], &[]).unwrap();
-    assert_eq!(empty.width(), 720);
-}

@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod export;
+pub mod plot;
 pub mod render;
 pub mod run_folder;
 pub mod signals;

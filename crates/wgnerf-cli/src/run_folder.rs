@@ -275,7 +275,7 @@ impl RunFolder {
                 .collect()
         };
         picture::save(
-            &picture::psnr_plot(&series("train_psnr"), &series("val_psnr"))?,
+            &crate::plot::psnr_plot(&series("train_psnr"), &series("val_psnr"))?,
             &self.own("psnr.png")?,
         )
     }
