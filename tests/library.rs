@@ -289,3 +289,36 @@ fn trainer_and_model_can_cross_threads() {
     sync::<wgnerf::Model>();
     send::<wgnerf::GpuContext>();
 }
+
+/// On an app's device wgnerf leaves the app's error handler in place: an error of wgnerf's
+/// own work comes back from its call, the app's errors still reach the app's handler.
+#[test]
+fn an_apps_error_handler_is_left_alone() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let adapter = app_adapter();
+    let (device, queue) = app_device(&adapter, adapter.limits());
+    let seen = Arc::new(AtomicUsize::new(0));
+    let count = seen.clone();
+    device.on_uncaptured_error(Arc::new(move |_| {
+        count.fetch_add(1, Ordering::SeqCst);
+    }));
+    let ctx = Arc::new(GpuContext::from_device(&device, &queue, &adapter.get_info()).unwrap());
+    let camera = views(&mut rng("handler"), 1, 9, 9).0.remove(0);
+    let model = model(ctx.clone(), 3);
+    model.render(&camera).unwrap();
+    // A destroyed texture passes wgnerf's checks: a validation error of wgnerf's copy.
+    let gone = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba8Unorm, wgpu::TextureUsages::COPY_DST);
+    gone.destroy();
+    let e = model.render_into_texture(&camera, &gone).unwrap_err();
+    assert!(matches!(e, Error::Gpu(_)), "{e}");
+    assert_eq!(seen.load(Ordering::SeqCst), 0, "wgnerf's error reached the app's handler");
+    // The app's own mistake (a mappable storage buffer) is the app's handler's to hear.
+    let _bad = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("app's bad buffer"),
+        size: 16,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
+    assert_eq!(seen.load(Ordering::SeqCst), 1, "the app's handler was replaced");
+}

@@ -145,7 +145,9 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// The device's features (wgnerf uses only `TIMESTAMP_QUERY`, where present, for benchmarks).
     pub features: wgpu::Features,
-    errors: Arc<Mutex<Vec<String>>>,
+    /// Errors the device reported, where wgnerf owns its error handler (`None`: the app's
+    /// device, whose errors wgnerf catches in error scopes around its calls).
+    errors: Option<Arc<Mutex<Vec<String>>>>,
     /// Fill every buffer made by `create_buffer` with `POISON_BYTE` (tests set this).
     #[doc(hidden)]
     pub poison_new_buffers: bool,
@@ -244,7 +246,13 @@ impl GpuContext {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| Error::Gpu(format!("could not open a device on {summary}: {e}")))?;
-        Self::wrap(device, queue, &info)
+        // wgnerf's own device: its handler collects the errors that `check` reports.
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap_or_else(|p| p.into_inner()).push(e.to_string());
+        }));
+        Self::wrap(device, queue, &info, Some(errors))
     }
 
     /// Wraps an app's own device, so that wgnerf renders into the app's textures and shares its
@@ -259,8 +267,8 @@ impl GpuContext {
     /// storage buffers) need more: they fail when built, naming the limit. Request the
     /// adapter's own limits (`adapter.limits()`), which also lets wgnerf use bigger chunks.
     ///
-    /// wgnerf sets the device's uncaptured-error handler so that GPU errors come back as
-    /// [`Error::Gpu`] from wgnerf's calls (replacing a handler the app set before).
+    /// The app's uncaptured-error handler is left alone: wgnerf's calls catch the errors of
+    /// their own work in error scopes and return them as [`Error::Gpu`].
     ///
     /// ```no_run
     /// # fn app(device: &wgpu::Device, queue: &wgpu::Queue, adapter: &wgpu::Adapter) -> wgnerf::Result<()> {
@@ -280,15 +288,15 @@ impl GpuContext {
             });
         }
         Requirements::minimum().check(&summary, &device.limits())?;
-        Self::wrap(device.clone(), queue.clone(), info)
+        Self::wrap(device.clone(), queue.clone(), info, None)
     }
 
-    fn wrap(device: wgpu::Device, queue: wgpu::Queue, info: &wgpu::AdapterInfo) -> Result<Self> {
-        let errors = Arc::new(Mutex::new(Vec::new()));
-        let sink = errors.clone();
-        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            sink.lock().unwrap_or_else(|p| p.into_inner()).push(e.to_string());
-        }));
+    fn wrap(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: &wgpu::AdapterInfo,
+        errors: Option<Arc<Mutex<Vec<String>>>>,
+    ) -> Result<Self> {
         Ok(GpuContext {
             adapter: AdapterSummary::from_info(info),
             limits: device.limits(),
@@ -307,13 +315,37 @@ impl GpuContext {
         self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
-    /// The first error wgpu reported since the last call, as an `Error`.
+    /// The first error wgpu reported since the last call, as an `Error` (on the app's device
+    /// they surface at the end of the call, from [`Self::scoped`]).
     pub fn check(&self) -> Result<()> {
-        let mut errors = self.errors.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(errors) = &self.errors else { return Ok(()) };
+        let mut errors = errors.lock().unwrap_or_else(|p| p.into_inner());
         let first = errors.drain(..).next();
         match first {
             Some(e) => Err(Error::Gpu(e)),
             None => Ok(()),
+        }
+    }
+
+    /// Runs `f`, one call of wgnerf's API; on the app's device inside error scopes, so that
+    /// the errors of its work come back as its `Err` and not to the app's handler.
+    pub fn scoped<T>(&self, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        if self.errors.is_some() {
+            return f();
+        }
+        use wgpu::ErrorFilter::*;
+        let scopes = [OutOfMemory, Validation, Internal].map(|filter| self.device.push_error_scope(filter));
+        let out = f();
+        // Scopes pop in the reverse order of their pushes.
+        let mut first = None;
+        for scope in scopes.into_iter().rev() {
+            if let Some(e) = pollster::block_on(scope.pop()) {
+                first.get_or_insert(e);
+            }
+        }
+        match (out, first) {
+            (Ok(_), Some(e)) => Err(Error::Gpu(e.to_string())),
+            (out, _) => out,
         }
     }
 

@@ -87,6 +87,10 @@ impl Model {
 
     /// Loads `ck` (already read) for rendering.
     pub fn from_checkpoint(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
+        ctx.clone().scoped(|| Self::build(ctx, ck, options))
+    }
+
+    fn build(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
         let tile = options.tile_rays.unwrap_or(crate::models::renderer::DEFAULT_TILE_RAYS);
         if let Some(t) = options.min_transmittance {
             if !(0.0..1.0).contains(&t) {
@@ -143,6 +147,10 @@ impl Model {
         camera: &Camera,
         progress: &mut dyn FnMut(u64, u64),
     ) -> Result<RenderedView> {
+        self.ctx.scoped(|| self.render_unscoped(camera, progress))
+    }
+
+    fn render_unscoped(&self, camera: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
         match &self.loaded {
             Loaded::Seed { renderer, params } => renderer.render(params, None, camera, progress),
             Loaded::Ngp { renderer, params, bits, .. } => {
@@ -184,7 +192,18 @@ impl Model {
         if !texture.usage().contains(wgpu::TextureUsages::COPY_DST) {
             return Err(Error::config("the texture needs COPY_DST usage for wgnerf to write it"));
         }
-        let view = self.render(camera)?;
+        self.ctx.scoped(|| self.write_texture(camera, texture, format, bytes_per_texel))
+    }
+
+    fn write_texture(
+        &self,
+        camera: &Camera,
+        texture: &wgpu::Texture,
+        format: wgpu::TextureFormat,
+        bytes_per_texel: u32,
+    ) -> Result<()> {
+        let size = texture.size();
+        let view = self.render_unscoped(camera, &mut |_, _| {})?;
         let texels = view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]);
         let bytes: Vec<u8> = match format {
             wgpu::TextureFormat::Rgba32Float => {
@@ -228,6 +247,10 @@ impl Model {
 
     /// Density σ at `points` given in unit coordinates of the scene cube (ngp models only).
     pub fn densities(&self, points: &[[f32; 3]]) -> Result<Vec<f32>> {
+        self.ctx.scoped(|| self.densities_unscoped(points))
+    }
+
+    fn densities_unscoped(&self, points: &[[f32; 3]]) -> Result<Vec<f32>> {
         let Loaded::Ngp { params, density, field, .. } = &self.loaded else {
             return Err(Error::config(
                 "densities at points need an ngp model (the seed model has no scene box)",
@@ -269,6 +292,10 @@ impl Model {
     /// direction is a stand-in for "looking inward along the normal": it needs no gradient of
     /// the density and is the view of a camera outside a surface that faces outward.
     pub fn colours(&self, points: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
+        self.ctx.scoped(|| self.colours_unscoped(points))
+    }
+
+    fn colours_unscoped(&self, points: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
         let Loaded::Ngp { params, field, .. } = &self.loaded else {
             return Err(Error::config(
                 "colours at points need an ngp model (the seed model has no scene box)",

@@ -286,22 +286,23 @@ impl Trainer {
         }
         config.validate()?;
         let state = config.initial_state()?;
-        let learner = crate::models::learner_for(ctx, &config, dataset, &state, None)?;
-        Ok(Self::from_learner(learner, 0.0))
+        let scope = ctx.clone();
+        scope.scoped(|| {
+            Ok(Self::from_learner(crate::models::learner_for(ctx, &config, dataset, &state, None)?, 0.0))
+        })
     }
 
     /// Continues `checkpoint`'s model on `dataset`'s training views, from its step and with
     /// its seconds of training (a [`Schedule::max_seconds`] counts them).
     pub fn resume(ctx: Arc<GpuContext>, checkpoint: &Checkpoint, dataset: &Dataset) -> Result<Self> {
         dataset.require_training()?;
-        let learner = crate::models::learner_for(
-            ctx,
-            &checkpoint.model,
-            dataset,
-            &checkpoint.state,
-            checkpoint.occupancy.as_ref(),
-        )?;
-        Ok(Self::from_learner(learner, checkpoint.seconds.unwrap_or(0.0)))
+        let scope = ctx.clone();
+        scope.scoped(|| {
+            let ck = checkpoint;
+            let learner =
+                crate::models::learner_for(ctx, &ck.model, dataset, &ck.state, ck.occupancy.as_ref())?;
+            Ok(Self::from_learner(learner, ck.seconds.unwrap_or(0.0)))
+        })
     }
 
     /// A trainer over a learner built by hand (wgnerf's tests and benchmarks), with `seconds`
@@ -313,7 +314,7 @@ impl Trainer {
 
     /// Queues one training step (the GPU runs it while the caller goes on).
     pub fn step(&mut self) -> Result<()> {
-        self.learner.step()
+        self.learner.context().clone().scoped(|| self.learner.step())
     }
 
     /// Steps done.
@@ -335,18 +336,18 @@ impl Trainer {
 
     /// The mean loss of the last step's batch (waits for the GPU).
     pub fn loss(&mut self) -> Result<f64> {
-        self.learner.last_loss()
+        self.learner.context().clone().scoped(|| self.learner.last_loss())
     }
 
     /// Renders `camera` with the current parameters, straight from the training buffers (no
     /// parameter readback: cheap enough for a live preview).
     pub fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        self.learner.render(camera)
+        self.learner.context().clone().scoped(|| self.learner.render(camera))
     }
 
     /// The configuration and current state, to save ([`Checkpoint::save`]) or resume from.
     pub fn checkpoint(&mut self) -> Result<Checkpoint> {
-        let mut ck = self.learner.checkpoint()?;
+        let mut ck = self.learner.context().clone().scoped(|| self.learner.checkpoint())?;
         ck.seconds = Some(self.seconds);
         Ok(ck)
     }
@@ -373,7 +374,8 @@ impl Trainer {
         max_seconds: Option<f64>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(f64, Vec<(String, f64)>)> {
-        final_evaluation(self.learner.as_mut(), views, max_seconds, progress)
+        let ctx = self.learner.context().clone();
+        ctx.scoped(|| final_evaluation(self.learner.as_mut(), views, max_seconds, progress))
     }
 
     /// Trains until `schedule.steps` are done (or its time is up, counting earlier sessions,
@@ -381,6 +383,15 @@ impl Trainer {
     /// k-th evaluation (so a resumed run evaluates what an uninterrupted one would), then every
     /// view if `schedule.final_eval`.
     pub fn run(&mut self, schedule: &Schedule, val: &[View], observer: &mut dyn Observer) -> Result<Summary> {
+        self.learner.context().clone().scoped(|| self.run_unscoped(schedule, val, observer))
+    }
+
+    fn run_unscoped(
+        &mut self,
+        schedule: &Schedule,
+        val: &[View],
+        observer: &mut dyn Observer,
+    ) -> Result<Summary> {
         let held_out: Vec<&View> = val.iter().filter(|v| v.image.is_some()).collect();
         let elapsed_before = self.seconds;
         let start = Instant::now();
