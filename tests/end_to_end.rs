@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use wgnerf::gpu::GpuContext;
 use wgnerf::models::ngp::learner::NgpLearner;
-use wgnerf::models::seed::learner::SeedLearner;
+use wgnerf::models::seed::learner::SeedTrainer;
 use wgnerf::scene::{self, SceneViews};
 use wgnerf::trainer::{self, EvalEvent, Observer, Schedule};
 
@@ -79,8 +79,10 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
         max_seconds = None
     );
     let mut record = Record::default();
-    let summary =
-        wgnerf::Trainer::from_learner(Box::new(learner), 0.0).run(&schedule, &data.val, &mut record).unwrap();
+    let summary = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)
+        .unwrap()
+        .run(&schedule, &data.val, &mut record)
+        .unwrap();
     let val = summary.val_psnr.expect("held-out views have images");
     eprintln!("ngp held-out PSNR after {} steps: {val:.2} dB ({:?})", summary.step, summary.val_views);
     assert_eq!(summary.step, schedule.steps);
@@ -101,10 +103,12 @@ fn seed_builtin_run_reaches_25_db_held_out() {
     let schedule = scene::schedule();
     let (cams, imgs) = data.training_views();
     let learner =
-        SeedLearner::new(context(), config.clone(), &cams, &imgs, &config.initial_state().unwrap()).unwrap();
+        SeedTrainer::new(context(), config.clone(), &cams, &imgs, &config.initial_state().unwrap()).unwrap();
     let mut record = Record::default();
-    let summary =
-        wgnerf::Trainer::from_learner(Box::new(learner), 0.0).run(&schedule, &data.val, &mut record).unwrap();
+    let summary = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)
+        .unwrap()
+        .run(&schedule, &data.val, &mut record)
+        .unwrap();
     let val = summary.val_psnr.expect("held-out views have images");
     eprintln!("held-out PSNR after {} steps: {val:.2} dB ({:?})", summary.step, summary.val_views);
     assert_eq!(summary.step, schedule.steps);
@@ -119,6 +123,7 @@ fn ngp_psnr(data: &wgnerf::Dataset) -> f64 {
     let learner = ngp_learner(data);
     let schedule = wgnerf_tests::with!(Schedule::default(), steps = 160, log_every = 40, final_eval = true);
     let summary = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)
+        .unwrap()
         .run(&schedule, &data.val, &mut trainer::Quiet)
         .unwrap();
     summary.val_psnr.expect("held-out views have images")

@@ -2,7 +2,7 @@
 
 use wgnerf::cpu::step::{train_step, State};
 use wgnerf::models::seed::config::{SampleFrom, TrainConfig};
-use wgnerf::models::seed::learner::{SeedLearner, SeedTrainer};
+use wgnerf::models::seed::learner::SeedTrainer;
 use wgnerf::models::seed::network::NetConfig;
 use wgnerf::state::TrainState;
 use wgnerf::trainer::{EvalEvent, Observer, Schedule};
@@ -202,7 +202,7 @@ fn checkpoints_without_held_out_views() {
     let config = small_config(SampleFrom::Single, r.next_u64() as u32);
     let ctx = context();
     let learner =
-        SeedLearner::new(ctx, config.clone(), &cams, &refs, &config.initial_state().unwrap()).unwrap();
+        SeedTrainer::new(ctx, config.clone(), &cams, &refs, &config.initial_state().unwrap()).unwrap();
     let schedule = wgnerf_tests::with!(
         Schedule::default(),
         steps = 5,
@@ -212,8 +212,10 @@ fn checkpoints_without_held_out_views() {
         max_seconds = None
     );
     let mut seen = Checkpoints(Vec::new());
-    let summary =
-        wgnerf::Trainer::from_learner(Box::new(learner), 0.0).run(&schedule, &[], &mut seen).unwrap();
+    let summary = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)
+        .unwrap()
+        .run(&schedule, &[], &mut seen)
+        .unwrap();
     assert_eq!(seen.0, [2, 4]);
     assert_eq!(summary.step, 5);
     assert!(summary.val_psnr.is_none());

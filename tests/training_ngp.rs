@@ -407,7 +407,7 @@ fn ngp_checkpoint_round_trip() {
     assert!(rgb.iter().chain(&view.opacity).chain(&view.depth).all(|v| v.is_finite()), "non-finite pixels");
     assert!(view.opacity.iter().any(|&a| a > 0.0), "the model renders nothing");
     // The learner's own render of the same state: the same renderer on the same buffers.
-    let want = learner.render(cam).unwrap();
+    let want = wgnerf::Trainer::from_learner(Box::new(learner), 0.0).unwrap().render(cam).unwrap();
     let f = |v: &[f32]| f64s(v);
     assert_close("rgb", &rgb, &f(&want.rgb.iter().flatten().copied().collect::<Vec<_>>()), 1e-5, 1e-3);
     assert_close("opacity", &view.opacity, &f(&want.opacity), 1e-5, 1e-3);

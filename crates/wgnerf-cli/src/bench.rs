@@ -373,7 +373,8 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     let sum: f64 = passes.iter().map(|p| p.1).sum();
     let cam = views.train[0].camera.clone();
     let t0 = Instant::now();
-    let view = learner.render(&cam)?;
+    let mut trainer = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)?;
+    let view = trainer.render(&cam)?;
     let render_s = t0.elapsed().as_secs_f64();
     println!("adapter: {}  (timestamp queries)", ctx.adapter);
     println!(

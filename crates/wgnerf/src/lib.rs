@@ -76,6 +76,7 @@ pub mod profile;
 #[doc(hidden)]
 pub mod rng;
 pub mod scene;
+pub mod schedule;
 #[cfg(feature = "internals")]
 pub mod shaders;
 #[cfg(not(feature = "internals"))]
@@ -97,4 +98,5 @@ pub use models::ngp::NgpConfig;
 pub use models::seed::TrainConfig;
 pub use models::{Checkpoint, ModelConfig};
 pub use picture::RenderedView;
-pub use trainer::{Observer, Schedule, Summary, Trainer};
+pub use schedule::Schedule;
+pub use trainer::{Observer, Summary, Trainer};

@@ -218,8 +218,8 @@ pub fn training_config() -> crate::models::seed::config::TrainConfig {
 
 /// The built-in scene's schedule: 300 steps (about 3½ minutes on lavapipe with 2 cores), an
 /// evaluation and checkpoint every 100.
-pub fn schedule() -> crate::trainer::Schedule {
-    crate::trainer::Schedule {
+pub fn schedule() -> crate::schedule::Schedule {
+    crate::schedule::Schedule {
         steps: 300,
         eval_every: 100,
         log_every: 25,
@@ -242,8 +242,8 @@ pub fn ngp_config() -> crate::models::ngp::NgpConfig {
 }
 
 /// The ngp model's schedule on the built-in scene: 400 steps, an evaluation every 100.
-pub fn ngp_schedule() -> crate::trainer::Schedule {
-    crate::trainer::Schedule {
+pub fn ngp_schedule() -> crate::schedule::Schedule {
+    crate::schedule::Schedule {
         steps: 400,
         eval_every: 100,
         log_every: 25,

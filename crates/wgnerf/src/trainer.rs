@@ -14,41 +14,11 @@ use crate::metrics::{mse, psnr};
 use crate::model::{Model, RenderOptions};
 use crate::models::learner::Learner;
 use crate::models::ngp::NgpConfig;
+use crate::models::renderer::Renderer;
 use crate::models::seed::TrainConfig;
 use crate::models::{Checkpoint, ModelConfig};
 use crate::picture::RenderedView;
-
-/// How long to train and how often to look: built with [`Schedule::steps`] (or `Default`) and
-/// field assignment.
-#[derive(Clone, Copy, Debug)]
-#[non_exhaustive]
-pub struct Schedule {
-    /// Train until this many steps are done.
-    pub steps: u32,
-    /// Evaluate one held-out view and checkpoint every this many steps (0: only at the end).
-    pub eval_every: u32,
-    /// Read the loss back every this many steps (every evaluation is a log point too).
-    pub log_every: u32,
-    /// Score every held-out view when done.
-    pub final_eval: bool,
-    /// Stop once this many seconds of training (evaluations excluded, earlier sessions of a
-    /// resumed run included) have passed, even before `steps`; the run then ends as usual.
-    pub max_seconds: Option<f64>,
-}
-
-impl Default for Schedule {
-    /// 1000 steps, a log point every 100, no evaluation before the final one.
-    fn default() -> Self {
-        Schedule::steps(1000)
-    }
-}
-
-impl Schedule {
-    /// `steps` steps, a log point every 100 (and at the end), held-out views scored at the end.
-    pub fn steps(steps: u32) -> Self {
-        Schedule { steps, eval_every: 0, log_every: 100, final_eval: true, max_seconds: None }
-    }
-}
+pub use crate::schedule::Schedule;
 
 /// A log point: the loss read back from the GPU.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -131,25 +101,6 @@ pub fn view_psnr(rendered: &RenderedView, view: &View) -> Option<f64> {
     view.image.as_ref().map(|img| psnr(mse(&rendered.rgb, &img.on_background(rendered.background))))
 }
 
-/// Renders and scores every view that has an image, at `scale` of its size (camera and
-/// image resized together; 1 for full size).
-pub fn evaluate_views(
-    learner: &mut dyn Learner,
-    views: &[View],
-    scale: f64,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<Vec<(String, f64)>> {
-    let mut out = Vec::new();
-    let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
-    for (i, v) in scored.iter().enumerate() {
-        let v = scaled_view(v, scale);
-        let r = learner.render(&v.camera)?;
-        out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
-        progress(i + 1, scored.len());
-    }
-    Ok(out)
-}
-
 /// `view` at `scale` of its size (at least one pixel a side).
 fn scaled_view(view: &View, scale: f64) -> View {
     let c = &view.camera;
@@ -171,43 +122,8 @@ pub const FINAL_EVAL_SHARE: f64 = 0.2;
 /// score a few pixels a view, which says nothing.
 pub const FINAL_EVAL_MIN_SECONDS: f64 = 10.0;
 
-/// The final scoring of a run: every view of `views` with an image, at full size, or under a
-/// time budget (`max_seconds`, the run's) at the largest scale that should score them within
-/// `FINAL_EVAL_SHARE` of it (at least `FINAL_EVAL_MIN_SECONDS`). Returns the scale and each
-/// view's name and PSNR.
-pub fn final_evaluation(
-    learner: &mut dyn Learner,
-    views: &[View],
-    max_seconds: Option<f64>,
-    progress: &mut dyn FnMut(usize, usize),
-) -> Result<(f64, Vec<(String, f64)>)> {
-    let scale = match max_seconds {
-        Some(m) => eval_scale_within(learner, views, (FINAL_EVAL_SHARE * m).max(FINAL_EVAL_MIN_SECONDS))?,
-        None => 1.0,
-    };
-    Ok((scale, evaluate_views(learner, views, scale, progress)?))
-}
-
 /// The scales the final scoring may choose, largest first.
 pub const EVAL_SCALES: [f64; 6] = [1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125];
-
-/// The largest of `EVAL_SCALES` at which scoring every view of `views` with an image should
-/// take at most `budget_s` seconds, from the time one probe render of the first at about 64
-/// pixels a side takes, after one untimed (which compiles the render pipelines); its fixed
-/// costs count as per-pixel ones, so the estimate errs long.
-pub fn eval_scale_within(learner: &mut dyn Learner, views: &[View], budget_s: f64) -> Result<f64> {
-    let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
-    let Some(first) = scored.first() else { return Ok(1.0) };
-    let side = first.camera.width.max(first.camera.height) as f64;
-    let probe = scaled_view(first, (64.0 / side).min(1.0));
-    learner.render(&probe.camera)?;
-    let t0 = Instant::now();
-    learner.render(&probe.camera)?;
-    let per_pixel = t0.elapsed().as_secs_f64() / probe.camera.pixel_count() as f64;
-    let pixels: f64 = scored.iter().map(|v| v.camera.pixel_count() as f64).sum();
-    let fits = |s: &&f64| pixels * *s * *s * per_pixel <= budget_s;
-    Ok(*EVAL_SCALES.iter().find(fits).unwrap_or(&EVAL_SCALES[EVAL_SCALES.len() - 1]))
-}
 
 /// The defaults of a new run of `model` (`"seed"`, else ngp) on `adapter`, what `train` starts
 /// from before its flags: for datasets the seed's hyperparameters or
@@ -265,6 +181,8 @@ pub fn defaults(model: &str, builtin: bool, adapter: &AdapterSummary) -> (ModelC
 /// ```
 pub struct Trainer {
     learner: Box<dyn Learner>,
+    /// Renders the learner's field from its own buffers.
+    renderer: Renderer,
     /// Seconds of training so far, earlier sessions of a resumed run included.
     seconds: f64,
 }
@@ -288,7 +206,7 @@ impl Trainer {
         let state = config.initial_state()?;
         let scope = ctx.clone();
         scope.scoped(|| {
-            Ok(Self::from_learner(crate::models::learner_for(ctx, &config, dataset, &state, None)?, 0.0))
+            Self::from_learner(crate::models::learner_for(ctx, &config, dataset, &state, None)?, 0.0)
         })
     }
 
@@ -301,15 +219,16 @@ impl Trainer {
             let ck = checkpoint;
             let learner =
                 crate::models::learner_for(ctx, &ck.model, dataset, &ck.state, ck.occupancy.as_ref())?;
-            Ok(Self::from_learner(learner, ck.seconds.unwrap_or(0.0)))
+            Self::from_learner(learner, ck.seconds.unwrap_or(0.0))
         })
     }
 
     /// A trainer over a learner built by hand (wgnerf's tests and benchmarks), with `seconds`
     /// of training before.
     #[doc(hidden)]
-    pub fn from_learner(learner: Box<dyn Learner>, seconds: f64) -> Self {
-        Trainer { learner, seconds }
+    pub fn from_learner(learner: Box<dyn Learner>, seconds: f64) -> Result<Self> {
+        let renderer = Renderer::for_model(learner.context().clone(), &learner.model())?;
+        Ok(Trainer { learner, renderer, seconds })
     }
 
     /// Queues one training step (the GPU runs it while the caller goes on).
@@ -342,7 +261,49 @@ impl Trainer {
     /// Renders `camera` with the current parameters, straight from the training buffers (no
     /// parameter readback: cheap enough for a live preview).
     pub fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        self.learner.context().clone().scoped(|| self.learner.render(camera))
+        self.learner.context().clone().scoped(|| self.render_unscoped(camera))
+    }
+
+    /// Renders and scores every view that has an image, at `scale` of its size (camera and
+    /// image resized together; 1 for full size).
+    fn evaluate_views(
+        &mut self,
+        views: &[View],
+        scale: f64,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<(String, f64)>> {
+        let mut out = Vec::new();
+        let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
+        for (i, v) in scored.iter().enumerate() {
+            let v = scaled_view(v, scale);
+            let r = self.render_unscoped(&v.camera)?;
+            out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
+            progress(i + 1, scored.len());
+        }
+        Ok(out)
+    }
+
+    /// The largest of `EVAL_SCALES` at which scoring every view of `views` with an image should
+    /// take at most `budget_s` seconds, from the time one probe render of the first at about 64
+    /// pixels a side takes, after one untimed (which compiles the render pipelines); its fixed
+    /// costs count as per-pixel ones, so the estimate errs long.
+    fn eval_scale_within(&mut self, views: &[View], budget_s: f64) -> Result<f64> {
+        let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
+        let Some(first) = scored.first() else { return Ok(1.0) };
+        let side = first.camera.width.max(first.camera.height) as f64;
+        let probe = scaled_view(first, (64.0 / side).min(1.0));
+        self.render_unscoped(&probe.camera)?;
+        let t0 = Instant::now();
+        self.render_unscoped(&probe.camera)?;
+        let per_pixel = t0.elapsed().as_secs_f64() / probe.camera.pixel_count() as f64;
+        let pixels: f64 = scored.iter().map(|v| v.camera.pixel_count() as f64).sum();
+        let fits = |s: &&f64| pixels * *s * *s * per_pixel <= budget_s;
+        Ok(*EVAL_SCALES.iter().find(fits).unwrap_or(&EVAL_SCALES[EVAL_SCALES.len() - 1]))
+    }
+
+    fn render_unscoped(&mut self, camera: &Camera) -> Result<RenderedView> {
+        let (params, bits) = self.learner.field()?;
+        self.renderer.render(params, bits, camera, &mut |_, _| {})
     }
 
     /// The configuration and current state, to save ([`Checkpoint::save`]) or resume from.
@@ -375,7 +336,15 @@ impl Trainer {
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(f64, Vec<(String, f64)>)> {
         let ctx = self.learner.context().clone();
-        ctx.scoped(|| final_evaluation(self.learner.as_mut(), views, max_seconds, progress))
+        ctx.scoped(|| {
+            let scale = match max_seconds {
+                None => 1.0,
+                Some(m) => {
+                    self.eval_scale_within(views, (FINAL_EVAL_SHARE * m).max(FINAL_EVAL_MIN_SECONDS))?
+                }
+            };
+            Ok((scale, self.evaluate_views(views, scale, progress)?))
+        })
     }
 
     /// Trains until `schedule.steps` are done (or its time is up, counting earlier sessions,
@@ -438,7 +407,7 @@ impl Trainer {
             if eval_now {
                 let t0 = Instant::now();
                 let view = held_out[((step / schedule.eval_every - 1) as usize) % held_out.len()];
-                let rendered = self.learner.render(&view.camera)?;
+                let rendered = self.render_unscoped(&view.camera)?;
                 let psnr = view_psnr(&rendered, view).expect("held-out views have images");
                 observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
                 let spent = t0.elapsed().as_secs_f64();

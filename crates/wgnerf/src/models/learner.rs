@@ -7,12 +7,11 @@ use std::sync::Arc;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
-use crate::models::Checkpoint;
-use crate::picture::RenderedView;
+use crate::models::{Checkpoint, ModelConfig};
 use crate::state::TrainState;
 
-/// What the loop trains: a model's GPU trainer together with the renderer of its field.
-/// `Send`, so that an app may train on a worker thread.
+/// What the loop trains: a model's GPU trainer, whose field the trainer renders straight from
+/// its buffers. `Send`, so that an app may train on a worker thread.
 pub trait Learner: Send {
     /// Queues one training step.
     fn step(&mut self) -> Result<()>;
@@ -24,8 +23,11 @@ pub trait Learner: Send {
     fn lr_at(&self, step: u32) -> f64;
     /// Rays a step trains on (the latest steps', where the model adapts it).
     fn rays_per_step(&self) -> f64;
-    /// Renders `camera` with the current parameters, from the trainer's own buffers.
-    fn render(&mut self, camera: &Camera) -> Result<RenderedView>;
+    /// The model and its whole configuration.
+    fn model(&self) -> ModelConfig;
+    /// The buffers a render of the current field reads: the parameters and, for a model with
+    /// one, the occupancy grid's bits (waits for the queued steps).
+    fn field(&mut self) -> Result<(&wgpu::Buffer, Option<&wgpu::Buffer>)>;
     /// The configuration and state, for a checkpoint.
     fn checkpoint(&mut self) -> Result<Checkpoint>;
     /// Waits for the queued steps.

@@ -25,7 +25,7 @@ use learner::Learner;
 use ngp::field::FieldLayout;
 use ngp::learner::NgpLearner;
 use ngp::NgpConfig;
-use seed::learner::SeedLearner;
+use seed::learner::SeedTrainer;
 use seed::TrainConfig;
 
 /// The learner of `config` on `dataset`'s training views, from `state` (and the occupancy
@@ -42,7 +42,7 @@ pub fn learner_for(
     }
     let (cams, imgs) = dataset.training_views();
     Ok(match config {
-        ModelConfig::Seed(c) => Box::new(SeedLearner::new(ctx, c.clone(), &cams, &imgs, state)?),
+        ModelConfig::Seed(c) => Box::new(SeedTrainer::new(ctx, c.clone(), &cams, &imgs, state)?),
         ModelConfig::Ngp(c) => Box::new(NgpLearner::new(ctx, c.clone(), &cams, &imgs, state, occupancy)?),
     })
 }

@@ -123,6 +123,15 @@ struct Rows {
 }
 
 impl Renderer {
+    /// The renderer of `model` at its training configuration's integral, in the default tiles
+    /// (what a trainer renders its evaluations and previews with).
+    pub fn for_model(ctx: Arc<GpuContext>, model: &crate::models::ModelConfig) -> Result<Self> {
+        match model {
+            crate::models::ModelConfig::Seed(c) => Self::seed(ctx, &c.net, &RenderSettings::of(c)),
+            crate::models::ModelConfig::Ngp(c) => Self::ngp(ctx, c, DEFAULT_TILE_RAYS),
+        }
+    }
+
     /// An `ngp` model's renderer, in tiles of at most `tile_rays` rays, whole pixels (fewer
     /// where the adapter's storage bindings are smaller than a tile's samples need; at least
     /// one pixel).

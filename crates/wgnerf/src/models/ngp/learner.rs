@@ -30,10 +30,8 @@ use crate::models::ngp::field::{
     FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, Training, TrainingBinds, TrainingBuffers,
 };
 use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
-use crate::models::renderer::Renderer;
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
-use crate::picture::RenderedView;
 use crate::rng;
 use crate::state::{OccupancyState, TrainState};
 
@@ -142,7 +140,6 @@ pub struct NgpLearner {
     adam: Adam,
     adam_bind: wgpu::BindGroup,
     points: PointChunks,
-    renderer: Renderer,
     /// Owns the buffers the bind groups above refer to.
     _keep: Vec<wgpu::Buffer>,
 }
@@ -404,7 +401,6 @@ impl NgpLearner {
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let points = PointChunks::new(&ctx, &field, &grid, &params)?;
-        let renderer = Renderer::ngp(ctx.clone(), &config, crate::models::renderer::DEFAULT_TILE_RAYS)?;
         let n_rays = initial_rays(&config, max_rays);
         ctx.check()?;
         Ok(NgpLearner {
@@ -443,7 +439,6 @@ impl NgpLearner {
             adam,
             adam_bind,
             points,
-            renderer,
             _keep: vec![
                 samples,
                 kept_samples,
@@ -810,9 +805,13 @@ impl Learner for NgpLearner {
         self.n_rays as f64
     }
 
-    fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
+    fn model(&self) -> ModelConfig {
+        ModelConfig::Ngp(self.config.clone())
+    }
+
+    fn field(&mut self) -> Result<(&wgpu::Buffer, Option<&wgpu::Buffer>)> {
         self.finish_queue()?;
-        self.renderer.render(&self.params, Some(&self.grid.bits), camera, &mut |_, _| {})
+        Ok((&self.params, Some(&self.grid.bits)))
     }
 
     fn checkpoint(&mut self) -> Result<Checkpoint> {

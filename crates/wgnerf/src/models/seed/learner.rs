@@ -19,14 +19,12 @@ use crate::kernels::BatchGpu;
 use crate::memory::Budget;
 use crate::models::field::SampleBuffers;
 use crate::models::learner::{check_views, Learner, StepQueue};
-use crate::models::renderer::{RenderSettings, Renderer};
 use crate::models::seed::config::TrainConfig;
 use crate::models::seed::field::{
     SeedField, SeedFieldPass, SeedTraining, SeedTrainingBinds, SeedTrainingBuffers, SIGMA_COL,
 };
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
-use crate::picture::RenderedView;
 use crate::rng;
 use crate::state::TrainState;
 
@@ -521,62 +519,43 @@ impl SeedTrainer {
     }
 }
 
-/// The seed model as the training loop drives it: its trainer and the renderer of every
-/// model, with the seed's field and integral.
-pub struct SeedLearner {
-    pub trainer: SeedTrainer,
-    pub renderer: Renderer,
-}
-
-impl SeedLearner {
-    /// A trainer on the training views and a renderer at the training configuration's integral.
-    pub fn new(
-        ctx: Arc<GpuContext>,
-        config: TrainConfig,
-        cameras: &[Camera],
-        images: &[&[u8]],
-        state: &TrainState,
-    ) -> Result<Self> {
-        let trainer = SeedTrainer::new(ctx.clone(), config.clone(), cameras, images, state)?;
-        let renderer = Renderer::seed(ctx, &config.net, &RenderSettings::of(&config))?;
-        Ok(SeedLearner { trainer, renderer })
-    }
-}
-
-impl Learner for SeedLearner {
+impl Learner for SeedTrainer {
     fn step(&mut self) -> Result<()> {
-        self.trainer.step()
+        SeedTrainer::step(self)
     }
     fn step_count(&self) -> u32 {
-        self.trainer.step_count()
+        SeedTrainer::step_count(self)
     }
     fn last_loss(&mut self) -> Result<f64> {
-        self.trainer.last_loss()
+        SeedTrainer::last_loss(self)
     }
     fn lr_at(&self, step: u32) -> f64 {
-        self.trainer.config.lr_at(step)
+        self.config.lr_at(step)
     }
     fn rays_per_step(&self) -> f64 {
-        self.trainer.config.batch_rays as f64
+        self.config.batch_rays as f64
     }
-    fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        self.renderer.render(self.trainer.params(), None, camera, &mut |_, _| {})
+    fn model(&self) -> ModelConfig {
+        ModelConfig::Seed(self.config.clone())
+    }
+    fn field(&mut self) -> Result<(&wgpu::Buffer, Option<&wgpu::Buffer>)> {
+        SeedTrainer::finish(self)?;
+        Ok((&self.params, None))
     }
     fn checkpoint(&mut self) -> Result<Checkpoint> {
-        let state = self.trainer.state()?;
+        let state = self.state()?;
         Ok(Checkpoint {
-            model: ModelConfig::Seed(self.trainer.config.clone()),
+            model: ModelConfig::Seed(self.config.clone()),
             state,
             occupancy: None,
             seconds: None,
         })
     }
     fn finish(&mut self) -> Result<()> {
-        self.trainer.finish()
+        SeedTrainer::finish(self)
     }
-
     fn context(&self) -> &Arc<GpuContext> {
-        self.trainer.context()
+        &self.ctx
     }
 }
 

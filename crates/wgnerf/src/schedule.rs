@@ -1,0 +1,33 @@
+//! How long a run trains and how often it looks: [`Schedule`].
+
+/// How long to train and how often to look: built with [`Schedule::steps`] (or `Default`) and
+/// field assignment.
+#[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
+pub struct Schedule {
+    /// Train until this many steps are done.
+    pub steps: u32,
+    /// Evaluate one held-out view and checkpoint every this many steps (0: only at the end).
+    pub eval_every: u32,
+    /// Read the loss back every this many steps (every evaluation is a log point too).
+    pub log_every: u32,
+    /// Score every held-out view when done.
+    pub final_eval: bool,
+    /// Stop once this many seconds of training (evaluations excluded, earlier sessions of a
+    /// resumed run included) have passed, even before `steps`; the run then ends as usual.
+    pub max_seconds: Option<f64>,
+}
+
+impl Default for Schedule {
+    /// 1000 steps, a log point every 100, no evaluation before the final one.
+    fn default() -> Self {
+        Schedule::steps(1000)
+    }
+}
+
+impl Schedule {
+    /// `steps` steps, a log point every 100 (and at the end), held-out views scored at the end.
+    pub fn steps(steps: u32) -> Self {
+        Schedule { steps, eval_every: 0, log_every: 100, final_eval: true, max_seconds: None }
+    }
+}
