@@ -7,6 +7,7 @@
 pub mod field;
 pub mod learner;
 pub mod ngp;
+pub mod rays;
 #[doc(hidden)]
 pub mod renderer;
 pub mod seed;

@@ -16,7 +16,6 @@ use crate::error::{Error, Result};
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
-use crate::kernels::camera_rays::{upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::block_sums_len;
 use crate::kernels::sparsity::{Sparsity, SparsityBuffers, SparsityGpu};
@@ -30,9 +29,9 @@ use crate::models::ngp::field::{
     FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, Training, TrainingBinds, TrainingBuffers,
 };
 use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::rays::{RayBuffers, TrainingRays};
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
-use crate::rng;
 use crate::state::{OccupancyState, TrainState};
 
 /// Steps between reads of the batch record that adapt the ray count.
@@ -82,7 +81,6 @@ fn ray_granule(config: &NgpConfig) -> u32 {
 struct Buffers {
     batch: wgpu::Buffer,
     kept_batch: wgpu::Buffer,
-    gen: wgpu::Buffer,
     march: wgpu::Buffer,
     /// The march's parameters with the kept set's capacity, for its scan.
     kept_march: wgpu::Buffer,
@@ -105,7 +103,6 @@ pub struct NgpLearner {
     pub config: NgpConfig,
     pub field: FieldLayout,
     queue: StepQueue,
-    n_images: u32,
     /// What training composites behind the rays (random only for images with alpha).
     background: Background,
     params: wgpu::Buffer,
@@ -119,8 +116,7 @@ pub struct NgpLearner {
     max_rays: u32,
     n_rays: u32,
     buffers: Buffers,
-    rays: CameraRays,
-    rays_bind: wgpu::BindGroup,
+    rays: TrainingRays,
     march_bind: wgpu::BindGroup,
     args: DispatchArgs,
     args_bind: wgpu::BindGroup,
@@ -260,7 +256,6 @@ impl NgpLearner {
         let d_enc = storage("d_enc", s * e * 4);
         let ray_used = storage("ray_used", r * 4);
         let buffers = Buffers {
-            gen: ctx.uniform_init("ray gen", &RayGenGpu::default()),
             march: grid.march_params_buffer(&ctx),
             kept_march: grid.march_params_buffer(&ctx),
             kept_batch,
@@ -277,21 +272,9 @@ impl NgpLearner {
         let params = ctx.storage_init("params", &adam::padded(&state.params));
         let m = ctx.storage_init("adam m", &adam::padded(&state.m));
         let v = ctx.storage_init("adam v", &adam::padded(&state.v));
-        let cams: Vec<_> = cameras.iter().map(|c| c.gpu()).collect();
-        let cameras_buf = ctx.storage_init("cameras", &cams);
-        let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
-        let rays = CameraRays::new(&ctx, true)?;
         let b = &buffers;
-        let rays_bind = rays.bind(
-            &ctx,
-            &CameraRaysBuffers {
-                gen: &b.gen,
-                batch: &b.batch,
-                cameras: &cameras_buf,
-                rays: &b.rays,
-                source: RaySource::Train { images: &images_view, targets: &b.targets },
-            },
-        );
+        let rays_in = RayBuffers { batch: &b.batch, rays: &b.rays, targets: &b.targets };
+        let rays = TrainingRays::new(&ctx, cameras, images, config.supersample, &rays_in)?;
         let block_sums = storage("block sums", block_sums_len(max_rays) as u64 * 4);
         let march_bind = grid.bind_march(
             &ctx,
@@ -404,8 +387,7 @@ impl NgpLearner {
         let n_rays = initial_rays(&config, max_rays);
         ctx.check()?;
         Ok(NgpLearner {
-            n_images: cameras.len() as u32,
-            background: config.training_background(images.iter().any(|i| crate::dataset::has_alpha(i))),
+            background: config.training_background(rays.images_have_alpha),
             queue: StepQueue::new(state.step),
             config,
             field,
@@ -420,7 +402,6 @@ impl NgpLearner {
             n_rays,
             buffers,
             rays,
-            rays_bind,
             march_bind,
             args,
             args_bind,
@@ -458,7 +439,6 @@ impl NgpLearner {
                 ray_used,
                 density_partials,
                 colour_partials,
-                cameras_buf,
                 block_sums,
             ],
             ctx,
@@ -486,18 +466,8 @@ impl NgpLearner {
 
     fn write_step_uniforms(&self) {
         let (c, t) = (&self.config, self.queue.step());
-        let image = c.sample_from.image(c.seed, t, self.n_images);
-        let gen = RayGenGpu {
-            seed: c.seed,
-            step: t,
-            image,
-            key: rng::step_key(c.seed, t),
-            n_images: self.n_images,
-            sub: c.supersample,
-            ..Default::default()
-        };
+        self.rays.set_step(&self.ctx, c.seed, t, c.sample_from);
         let q = &self.ctx.queue;
-        q.write_buffer(&self.buffers.gen, 0, bytemuck::bytes_of(&gen));
         q.write_buffer(
             &self.buffers.batch,
             0,
@@ -531,7 +501,7 @@ impl NgpLearner {
                     self.points.record(&self.ctx, pass, &self.grid, self.queue.step(), self.config.seed);
                 }
             }
-            NgpPass::Rays => self.rays.record(pass, &self.rays_bind, self.n_rays),
+            NgpPass::Rays => self.rays.record(pass, self.n_rays),
             NgpPass::March => self.grid.record_march(pass, &self.march_bind, self.n_rays, None),
             NgpPass::DispatchArgs => self.args.record(pass, &self.args_bind),
             NgpPass::MarchedDensity => {

@@ -12,20 +12,19 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu, AdamGroup};
-use crate::kernels::camera_rays::{upload_images, CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
 use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
 use crate::kernels::BatchGpu;
 use crate::memory::Budget;
 use crate::models::field::SampleBuffers;
 use crate::models::learner::{check_views, Learner, StepQueue};
+use crate::models::rays::{RayBuffers, TrainingRays};
 use crate::models::seed::config::TrainConfig;
 use crate::models::seed::field::{
     SeedField, SeedFieldPass, SeedTraining, SeedTrainingBinds, SeedTrainingBuffers, SIGMA_COL,
 };
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
-use crate::rng;
 use crate::state::TrainState;
 
 /// Most samples in one chunk: enough to fill a large GPU; smaller when the adapter's storage
@@ -77,7 +76,6 @@ struct Buffers {
     batch: wgpu::Buffer,
     /// Every chunk's batch record.
     chunk_batches: wgpu::Buffer,
-    gen: wgpu::Buffer,
     /// The chunk's loss, one slot per workgroup of rays, copied after each chunk into
     /// `step_losses`.
     loss_partials: wgpu::Buffer,
@@ -91,15 +89,13 @@ pub struct SeedTrainer {
     pub config: TrainConfig,
     pub field: SeedField,
     queue: StepQueue,
-    n_images: u32,
     params: wgpu::Buffer,
     m: wgpu::Buffer,
     v: wgpu::Buffer,
     chunk_list: Vec<BatchGpu>,
     loss_slots: u32,
     buffers: Buffers,
-    rays: CameraRays,
-    rays_bind: wgpu::BindGroup,
+    rays: TrainingRays,
     stratified: Stratified,
     stratified_bind: wgpu::BindGroup,
     training: SeedTraining,
@@ -178,23 +174,15 @@ impl SeedTrainer {
         let params = ctx.storage_init("params", &mapped(&state.params)?);
         let m = ctx.storage_init("adam m", &mapped(&state.m)?);
         let v = ctx.storage_init("adam v", &mapped(&state.v)?);
-        let cameras_buf = ctx.storage_init("cameras", &gpu_cams);
-        let images_view = upload_images(&ctx, cameras[0].width, cameras[0].height, images);
         let batch = ctx.storage_init("batch", &[BatchGpu::default()]);
         let chunk_batches = ctx.storage_init("chunk batches", &chunk_list);
-        let gen = ctx.uniform_init("ray gen", &RayGenGpu::default());
-
-        let rays = CameraRays::new(&ctx, true)?;
-        let rays_bind = rays.bind(
+        let rays = TrainingRays::new(
             &ctx,
-            &CameraRaysBuffers {
-                gen: &gen,
-                batch: &batch,
-                cameras: &cameras_buf,
-                rays: &rays_buf,
-                source: RaySource::Train { images: &images_view, targets: &targets },
-            },
-        );
+            cameras,
+            images,
+            1,
+            &RayBuffers { batch: &batch, rays: &rays_buf, targets: &targets },
+        )?;
         let stratified = Stratified::new(
             &ctx,
             &StratifiedGpu {
@@ -265,12 +253,10 @@ impl SeedTrainer {
         let buffers = Buffers {
             batch,
             chunk_batches,
-            gen,
             loss_partials,
             step_losses,
             grad,
             _keep: vec![
-                cameras_buf,
                 targets,
                 rays_buf,
                 ray_ranges,
@@ -295,7 +281,7 @@ impl SeedTrainer {
             config,
             field,
             queue: StepQueue::new(state.step),
-            n_images: cameras.len() as u32,
+
             params,
             m,
             v,
@@ -303,7 +289,6 @@ impl SeedTrainer {
             loss_slots,
             buffers,
             rays,
-            rays_bind,
             stratified,
             stratified_bind,
             training,
@@ -338,17 +323,7 @@ impl SeedTrainer {
     fn set_step_uniforms(&self) {
         let t = self.queue.step();
         let c = &self.config;
-        let image = c.sample_from.image(c.seed, t, self.n_images);
-        let gen = RayGenGpu {
-            seed: c.seed,
-            step: t,
-            image,
-            key: rng::step_key(c.seed, t),
-            n_images: self.n_images,
-            sub: 1,
-            ..Default::default()
-        };
-        self.ctx.queue.write_buffer(&self.buffers.gen, 0, bytemuck::bytes_of(&gen));
+        self.rays.set_step(&self.ctx, c.seed, t, c.sample_from);
         self.stratified.set(
             &self.ctx,
             &StratifiedGpu {
@@ -485,7 +460,7 @@ impl SeedTrainer {
     /// One pass of a chunk (its batch record already live).
     fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: StepPass, chunk: &BatchGpu) {
         match which {
-            StepPass::Rays => self.rays.record(pass, &self.rays_bind, chunk.n_rays),
+            StepPass::Rays => self.rays.record(pass, chunk.n_rays),
             StepPass::Samples => self.stratified.record(pass, &self.stratified_bind, chunk.n_rays),
             StepPass::Field(f) => self.training.record_pass(pass, &self.training_binds, f, chunk.n_samples),
             StepPass::Volume => self.volume.record_train(pass, &self.volume_bind, chunk.n_rays),
