@@ -123,7 +123,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     let n = params.len();
     let state = TrainState { step, params: params.to_vec(), m: vec![0.0; n], v: vec![0.0; n] };
     let mut learner = NgpLearner::new(ctx.clone(), config.clone(), cams, refs, &state, Some(occ)).unwrap();
-    let updates = learner.grid.needs_update(step);
+    let updates = learner.sampler.grid.needs_update(step);
     learner.step().unwrap();
     let batch = learner.last_batch().unwrap();
     let gpu_rays = learner.last_rays().unwrap();
@@ -136,8 +136,8 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     // The grid: unchanged, or the reference update of the old grid.
     if updates {
         let mask = visible_cells(cams, &config.cube.unwrap(), config.occupancy_res);
-        let prm = learner.grid.update_params(step, config.seed);
-        let g = &learner.grid;
+        let prm = learner.sampler.grid.update_params(step, config.seed);
+        let g = &learner.sampler.grid;
         let (want, mean) =
             occupancy_update(&field, &f64s(params), &prm, &occ.density, &occ.bits, &mask, g.dt);
         // exp(σ̂) of f32 MLP outputs: a few ulps of σ̂, relative.
@@ -374,7 +374,7 @@ fn ngp_resume_matches_uninterrupted() {
     let density_tol = relative(&ob.density, 1e-2, 1e-3);
     let parted = |c: usize| (oa.density[c] - ob.density[c]).abs() as f64 > density_tol(ob.density[c]);
     assert_mostly_close("occupancy density", &oa.density, &ob.density, &density_tol);
-    let thr = threshold(straight.grid.read_mean(straight.context()).unwrap());
+    let thr = threshold(straight.sampler.grid.read_mean(straight.context()).unwrap());
     assert_bits(&oa.bits, &ob.bits, &ob.density, thr, 1e-3, parted);
     assert!(occupied(&ob.bits) > 0, "an empty grid");
 }

@@ -13,21 +13,15 @@ use std::sync::Arc;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
-use crate::kernels::dispatch_args::DispatchArgs;
-use crate::kernels::march::block_sums_len;
-use crate::kernels::sparsity::{Sparsity, SparsityBuffers, SparsityGpu};
-use crate::kernels::visibility::{Visibility, VisibilityBuffers};
 use crate::kernels::volume::{self, Background, TrainBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::SampleBuffers;
 use crate::models::learner::Learner;
 use crate::models::learner::StepQueue;
-use crate::models::ngp::field::{
-    FieldLayout, FieldPass, PointBinds, PointBuffers, PointDensity, Training, TrainingBinds, TrainingBuffers,
-};
+use crate::models::ngp::field::{FieldLayout, FieldPass, Training, TrainingBinds, TrainingBuffers};
+use crate::models::ngp::sampler::{Sampler, SamplerBuffers, POINT_CHUNK};
 use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
 use crate::models::rays::{RayBuffers, TrainingRays};
 use crate::models::Checkpoint;
@@ -36,42 +30,12 @@ use crate::state::{OccupancyState, TrainState};
 
 /// Steps between reads of the batch record that adapt the ray count.
 pub const ADAPT_EVERY: u32 = 16;
-/// Points of the occupancy update evaluated per dispatch.
-const POINT_CHUNK: u32 = 1 << 18;
 /// Room for this many times the target samples, so a step whose rays run longer than the
 /// last measurement still fits (the rays that do not are dropped, not truncated).
 const CAPACITY_SLACK: f64 = 1.5;
 /// Room for marching this many times the kept samples: late in training a third to a half of
 /// the marched samples lie behind surfaces.
 const MARCH_ROOM: u64 = 2;
-
-/// The sparsity prior's kernel, bound to the trainer's buffers.
-struct Prior {
-    kernel: Sparsity,
-    bind: wgpu::BindGroup,
-    /// Where its points lie among the kept samples (the bind group refers to it).
-    _placed: wgpu::Buffer,
-}
-
-/// The sparsity prior's uniforms at step `step` over `cube`, its points behind the kept
-/// samples of a buffer holding `capacity`.
-fn sparsity_params(config: &NgpConfig, cube: &SceneCube, capacity: u32, step: u32) -> SparsityGpu {
-    let n_points = config.sparsity_points();
-    let res = config.occupancy_res;
-    SparsityGpu {
-        n_points,
-        capacity,
-        res,
-        n_cells: res * res * res,
-        seed: config.seed,
-        step,
-        dt: cube.dt(config.steps_per_diagonal),
-        scale: config.sparsity_loss / n_points.max(1) as f32,
-        geo_stride: GEO_WIDTH,
-        sigma_col: 0,
-        ..Default::default()
-    }
-}
 
 /// A step's ray count is a multiple of this: whole pixels, in whole workgroups of rays.
 fn ray_granule(config: &NgpConfig) -> u32 {
@@ -81,21 +45,10 @@ fn ray_granule(config: &NgpConfig) -> u32 {
 struct Buffers {
     batch: wgpu::Buffer,
     kept_batch: wgpu::Buffer,
-    march: wgpu::Buffer,
-    /// The march's parameters with the kept set's capacity, for its scan.
-    kept_march: wgpu::Buffer,
     rays: wgpu::Buffer,
     targets: wgpu::Buffer,
     ray_ranges: wgpu::Buffer,
     loss_partials: wgpu::Buffer,
-}
-
-/// The occupancy update's chunks: a batch record and binds per chunk of points.
-struct PointChunks {
-    kernel: PointDensity,
-    batches: Vec<wgpu::Buffer>,
-    binds: Vec<(PointBinds, wgpu::BindGroup)>,
-    update: wgpu::BindGroup,
 }
 
 pub struct NgpLearner {
@@ -109,7 +62,8 @@ pub struct NgpLearner {
     m: wgpu::Buffer,
     v: wgpu::Buffer,
     grad: wgpu::Buffer,
-    pub grid: OccupancyGrid,
+    /// The occupancy grid, the march and the kept samples.
+    pub sampler: Sampler,
     /// Packed samples a march has room for, and the kept set.
     capacity: u32,
     kept_capacity: u32,
@@ -117,25 +71,12 @@ pub struct NgpLearner {
     n_rays: u32,
     buffers: Buffers,
     rays: TrainingRays,
-    march_bind: wgpu::BindGroup,
-    args: DispatchArgs,
-    args_bind: wgpu::BindGroup,
-    marched_density: PointDensity,
-    marched_density_bind: PointBinds,
-    visibility: Visibility,
-    visibility_bind: wgpu::BindGroup,
-    kept_scan_bind: wgpu::BindGroup,
-    kept_args_bind: wgpu::BindGroup,
     training: Training,
     training_binds: TrainingBinds,
     volume: Volume,
     volume_bind: wgpu::BindGroup,
-    /// The sparsity prior (none without it) and its points a step.
-    prior: Option<Prior>,
-    n_prior: u32,
     adam: Adam,
     adam_bind: wgpu::BindGroup,
-    points: PointChunks,
     /// Owns the buffers the bind groups above refer to.
     _keep: Vec<wgpu::Buffer>,
 }
@@ -225,15 +166,6 @@ impl NgpLearner {
         ];
         let image_bytes = images.iter().map(|i| i.len() as u64).sum();
         crate::memory::Budget::of(&ctx).check("ngp training", &sizes, image_bytes)?;
-        let cube = config.cube()?;
-        let res = config.occupancy_res;
-        let dt = cube.dt(config.steps_per_diagonal);
-        let mask = visible_cells(cameras, &cube, res);
-        let grid = OccupancyGrid::new(&ctx, cube, res, &mask, dt)?;
-        if let Some(o) = occupancy {
-            grid.restore(&ctx, o)?;
-        }
-
         let storage = |label: &str, bytes: u64| ctx.storage(label, bytes);
         // Zeroed: a learner resumed at a multiple of ADAPT_EVERY reads it before any step
         // wrote it, and an empty record leaves the initial ray count.
@@ -256,8 +188,6 @@ impl NgpLearner {
         let d_enc = storage("d_enc", s * e * 4);
         let ray_used = storage("ray_used", r * 4);
         let buffers = Buffers {
-            march: grid.march_params_buffer(&ctx),
-            kept_march: grid.march_params_buffer(&ctx),
             kept_batch,
             rays: storage("rays", r * 32),
             targets: storage("targets", r * 16),
@@ -275,52 +205,28 @@ impl NgpLearner {
         let b = &buffers;
         let rays_in = RayBuffers { batch: &b.batch, rays: &b.rays, targets: &b.targets };
         let rays = TrainingRays::new(&ctx, cameras, images, config.supersample, &rays_in)?;
-        let block_sums = storage("block sums", block_sums_len(max_rays) as u64 * 4);
-        let march_bind = grid.bind_march(
+        let sampler = Sampler::new(
             &ctx,
-            &MarchIo {
-                params: &b.march,
-                batch: &b.batch,
-                rays: &b.rays,
-                ray_ranges: &b.ray_ranges,
-                block_sums: &block_sums,
-                samples: &samples,
-            },
-        );
-        let args = DispatchArgs::new(&ctx)?;
-        let args_bind = args.bind(&ctx, &b.batch);
-        let kept_args_bind = args.bind(&ctx, &b.kept_batch);
-        let marched_density = PointDensity::for_samples(&ctx, &field)?;
-        let marched_density_bind = marched_density.bind(
-            &ctx,
+            &config,
             &field,
-            0,
-            &PointBuffers { batch: &b.batch, params: &params, points: &samples, enc: &enc, geo: &geo },
-        );
-        let visibility = Visibility::new(&ctx, volume::TRAIN_MIN_TRANSMITTANCE, GEO_WIDTH, 0)?;
-        let visibility_bind = visibility.bind(
-            &ctx,
-            &VisibilityBuffers {
+            cameras,
+            occupancy,
+            max_rays,
+            &SamplerBuffers {
                 batch: &b.batch,
-                marched: &b.ray_ranges,
-                samples: &samples,
-                geo: &geo,
                 kept_batch: &b.kept_batch,
-                kept: &kept_ranges,
-                kept_samples: &kept_samples,
-            },
-        );
-        let kept_scan_bind = grid.bind_march(
-            &ctx,
-            &MarchIo {
-                params: &b.kept_march,
-                batch: &b.kept_batch,
                 rays: &b.rays,
-                ray_ranges: &kept_ranges,
-                block_sums: &block_sums,
-                samples: &kept_samples,
+                samples: &samples,
+                ray_ranges: &b.ray_ranges,
+                kept_samples: &kept_samples,
+                kept_ranges: &kept_ranges,
+                enc: &enc,
+                geo: &geo,
+                params: &params,
+                d_sigma: &d_sigma,
+                d_rgb: &d_rgb,
             },
-        );
+        )?;
         let training_binds = training.bind(
             &ctx,
             &field,
@@ -346,7 +252,7 @@ impl NgpLearner {
                 colour_partials: &colour_partials,
             },
         );
-        let volume = Volume::new(&ctx, &config.volume_config(&cube), true)?;
+        let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), true)?;
         let volume_bind = volume.bind_train(
             &ctx,
             &TrainBuffers {
@@ -362,28 +268,8 @@ impl NgpLearner {
                 ray_used: &ray_used,
             },
         );
-        let prior = if n_prior > 0 {
-            let kernel = Sparsity::new(&ctx)?;
-            let placed = storage("sparsity prior's points", 8);
-            let bind = kernel.bind(
-                &ctx,
-                &SparsityBuffers {
-                    kept_batch: &b.kept_batch,
-                    bits: &grid.bits,
-                    placed: &placed,
-                    samples: &kept_samples,
-                    geo: &geo,
-                    d_sigma: &d_sigma,
-                    d_rgb: &d_rgb,
-                },
-            );
-            Some(Prior { kernel, bind, _placed: placed })
-        } else {
-            None
-        };
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
-        let points = PointChunks::new(&ctx, &field, &grid, &params)?;
         let n_rays = initial_rays(&config, max_rays);
         ctx.check()?;
         Ok(NgpLearner {
@@ -395,31 +281,19 @@ impl NgpLearner {
             m,
             v,
             grad: grad.clone(),
-            grid,
+            sampler,
             capacity,
             kept_capacity,
             max_rays,
             n_rays,
             buffers,
             rays,
-            march_bind,
-            args,
-            args_bind,
-            marched_density,
-            marched_density_bind,
-            visibility,
-            visibility_bind,
-            kept_scan_bind,
-            kept_args_bind,
             training,
             training_binds,
             volume,
             volume_bind,
-            prior,
-            n_prior,
             adam,
             adam_bind,
-            points,
             _keep: vec![
                 samples,
                 kept_samples,
@@ -439,7 +313,6 @@ impl NgpLearner {
                 ray_used,
                 density_partials,
                 colour_partials,
-                block_sums,
             ],
             ctx,
         })
@@ -473,19 +346,7 @@ impl NgpLearner {
             0,
             bytemuck::bytes_of(&BatchGpu { n_rays: self.n_rays, ..Default::default() }),
         );
-        let settings = MarchSettings {
-            training: true,
-            seed: c.seed,
-            step: t,
-            capacity: self.capacity,
-            max_samples_per_ray: c.max_samples_per_ray,
-        };
-        self.grid.write_march_params(&self.ctx, &self.buffers.march, &settings);
-        let kept = MarchSettings { capacity: self.kept_capacity - self.n_prior, ..settings };
-        self.grid.write_march_params(&self.ctx, &self.buffers.kept_march, &kept);
-        if let Some(p) = &self.prior {
-            p.kernel.set(&self.ctx, &sparsity_params(c, &self.grid.cube, self.kept_capacity, t));
-        }
+        self.sampler.set_step(&self.ctx, c, t, self.capacity, self.kept_capacity);
         self.volume.set_train(&self.ctx, volume::TRAIN_MIN_TRANSMITTANCE, self.background, t);
         let groups = self.field.adam_groups(c, c.lr_at(t));
         self.adam
@@ -497,31 +358,19 @@ impl NgpLearner {
     fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: NgpPass) {
         match which {
             NgpPass::OccupancyUpdate => {
-                if self.grid.needs_update(self.queue.step()) {
-                    self.points.record(&self.ctx, pass, &self.grid, self.queue.step(), self.config.seed);
-                }
+                self.sampler.record_update(&self.ctx, pass, self.queue.step(), self.config.seed)
             }
             NgpPass::Rays => self.rays.record(pass, self.n_rays),
-            NgpPass::March => self.grid.record_march(pass, &self.march_bind, self.n_rays, None),
-            NgpPass::DispatchArgs => self.args.record(pass, &self.args_bind),
-            NgpPass::MarchedDensity => {
-                self.marched_density.record_indirect(pass, &self.marched_density_bind, &self.args)
+            NgpPass::March => self.sampler.record_march(pass, self.n_rays),
+            NgpPass::DispatchArgs => self.sampler.record_args(pass),
+            NgpPass::MarchedDensity => self.sampler.record_marched_density(pass),
+            NgpPass::Visibility => self.sampler.record_visibility(pass, self.n_rays),
+            NgpPass::Field(f) => {
+                self.training.record_pass(pass, &self.training_binds, self.sampler.args(), f)
             }
-            NgpPass::Visibility => {
-                self.visibility.record_count(pass, &self.visibility_bind, self.n_rays);
-                self.grid.record_scan(pass, &self.kept_scan_bind, self.n_rays);
-                self.visibility.record_copy(pass, &self.visibility_bind, self.n_rays);
-                if let Some(p) = &self.prior {
-                    p.kernel.record_place(pass, &p.bind, self.n_prior);
-                }
-                self.args.record(pass, &self.kept_args_bind);
-            }
-            NgpPass::Field(f) => self.training.record_pass(pass, &self.training_binds, &self.args, f),
             NgpPass::Volume => {
                 self.volume.record_train(pass, &self.volume_bind, self.n_rays);
-                if let Some(p) = &self.prior {
-                    p.kernel.record_grad(pass, &p.bind, self.n_prior);
-                }
+                self.sampler.record_prior_grad(pass);
             }
             NgpPass::Adam => self.adam.record(pass, &self.adam_bind),
         }
@@ -587,7 +436,7 @@ impl NgpLearner {
             return;
         }
         let rays = marched.n_rays as f64;
-        let kept_per_ray = (kept.n_samples.saturating_sub(self.n_prior) as f64 / rays).max(1.0);
+        let kept_per_ray = (kept.n_samples.saturating_sub(self.sampler.n_prior()) as f64 / rays).max(1.0);
         let marched_per_ray = (marched.n_samples as f64 / rays).max(1.0);
         let n = (self.config.samples_per_step as f64 / kept_per_ray)
             .min(self.capacity as f64 / (CAPACITY_SLACK * marched_per_ray));
@@ -598,7 +447,7 @@ impl NgpLearner {
     /// The occupancy grid's state, for a checkpoint.
     pub fn occupancy(&mut self) -> Result<OccupancyState> {
         self.finish_queue()?;
-        self.grid.state(&self.ctx)
+        self.sampler.grid.state(&self.ctx)
     }
 
     /// Parameters and Adam moments.
@@ -678,63 +527,6 @@ fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
     (config.samples_per_step / 64).clamp(granule, max_rays) / granule * granule
 }
 
-impl PointChunks {
-    fn new(
-        ctx: &GpuContext,
-        field: &FieldLayout,
-        grid: &OccupancyGrid,
-        params: &wgpu::Buffer,
-    ) -> Result<Self> {
-        let kernel = PointDensity::new(ctx, field)?;
-        let n_cells = grid.n_cells();
-        let chunk = POINT_CHUNK.min(n_cells);
-        let e = field.enc_width() as u64;
-        let enc = ctx.storage("point enc", chunk as u64 * e * 4);
-        let geo = ctx.storage("point geo", chunk as u64 * GEO_FEATURES as u64 * 4);
-        let mut batches = Vec::new();
-        let mut binds = Vec::new();
-        for first in (0..n_cells).step_by(chunk as usize) {
-            let batch = ctx.create_buffer("point chunk batch", 16, crate::gpu::storage_usage());
-            let b = PointBuffers { batch: &batch, params, points: &grid.points, enc: &enc, geo: &geo };
-            let density = kernel.bind(ctx, field, first, &b);
-            let splat = grid.bind_splat(ctx, &batch, &geo, 0, GEO_FEATURES, first);
-            binds.push((density, splat));
-            batches.push(batch);
-        }
-        let whole_batch = ctx.create_buffer("occupancy batch", 16, crate::gpu::storage_usage());
-        let update = grid.bind_update(ctx, &whole_batch, &geo, 0, GEO_FEATURES);
-        batches.push(whole_batch);
-        Ok(PointChunks { kernel, batches, binds, update })
-    }
-
-    /// The occupancy update of `step`: points, their densities chunk by chunk, the splat of
-    /// each chunk, then the decayed max, mean and bitfield over all cells.
-    fn record(
-        &self,
-        ctx: &GpuContext,
-        pass: &mut wgpu::ComputePass<'_>,
-        grid: &OccupancyGrid,
-        step: u32,
-        seed: u32,
-    ) {
-        grid.record_points(ctx, pass, &self.update, step, seed);
-        let n_points = grid.n_points(step);
-        let chunk = POINT_CHUNK.min(grid.n_cells());
-        for (i, (density, splat)) in self.binds.iter().enumerate() {
-            let first = i as u32 * chunk;
-            if first >= n_points {
-                break;
-            }
-            let n = chunk.min(n_points - first);
-            let record = BatchGpu { n_points: n, ..Default::default() };
-            ctx.queue.write_buffer(&self.batches[i], 0, bytemuck::bytes_of(&record));
-            self.kernel.record(pass, density, n);
-            grid.record_splat(pass, splat, n);
-        }
-        grid.record_cells_update(pass, &self.update);
-    }
-}
-
 impl Learner for NgpLearner {
     fn step(&mut self) -> Result<()> {
         if self.queue.step().is_multiple_of(ADAPT_EVERY) && self.queue.step() > 0 {
@@ -781,7 +573,7 @@ impl Learner for NgpLearner {
 
     fn field(&mut self) -> Result<(&wgpu::Buffer, Option<&wgpu::Buffer>)> {
         self.finish_queue()?;
-        Ok((&self.params, Some(&self.grid.bits)))
+        Ok((&self.params, Some(&self.sampler.grid.bits)))
     }
 
     fn checkpoint(&mut self) -> Result<Checkpoint> {

@@ -10,5 +10,7 @@ pub mod config;
 pub mod field;
 #[doc(hidden)]
 pub mod learner;
+#[doc(hidden)]
+pub mod sampler;
 
 pub use config::*;
