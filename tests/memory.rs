@@ -179,7 +179,7 @@ fn rss_is_flat_over_render_tiles() {
     let state = config.initial_state().unwrap();
     let ctx = context();
     let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 16);
-    let renderer = Renderer::seed(ctx.clone(), &config.net, &settings).unwrap();
+    let renderer = Renderer::seed(ctx.clone(), &config, &settings).unwrap();
     let params = SeedField::new(&config.net).unwrap().from_net_params(&state.params).unwrap();
     let params = ctx.storage_init("params", &params);
     // 16 tiles a view.

@@ -264,7 +264,7 @@ fn seed_render_matches_reference() {
     let ctx = context();
     // Tiles of 64 rays: the view takes three.
     let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 64);
-    let renderer = Renderer::seed(ctx.clone(), &config.net, &settings).unwrap();
+    let renderer = Renderer::seed(ctx.clone(), &config, &settings).unwrap();
     let field = SeedField::new(&config.net).unwrap();
     let field_params = ctx.storage_init("field params", &field.from_net_params(&params).unwrap());
     let got = renderer.render(&field_params, None, &cams[0], &mut |_, _| {}).unwrap();

@@ -239,7 +239,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let side = args.render_size;
         let cam = views.train[0].camera.resized(side, side);
         // The training integral (samples, bounds, background 1) in default-sized tiles.
-        let renderer = Renderer::seed(ctx.clone(), &config.net, &RenderSettings::of(&config))?;
+        let renderer = Renderer::seed(ctx.clone(), &config, &RenderSettings::of(&config))?;
         let mut render_times = Vec::new();
         for rep in 0..args.warmup + args.reps.min(3) {
             let t0 = Instant::now();

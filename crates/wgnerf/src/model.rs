@@ -105,7 +105,7 @@ impl Model {
                     tile_rays: tile,
                     ..RenderSettings::of(c)
                 };
-                let mut renderer = Renderer::seed(ctx.clone(), &c.net, &settings)?;
+                let mut renderer = Renderer::seed(ctx.clone(), c, &settings)?;
                 if let Some(t) = options.min_transmittance {
                     renderer.min_transmittance = t;
                 }

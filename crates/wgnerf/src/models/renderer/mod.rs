@@ -9,25 +9,25 @@
 //! Apps render through [`crate::Model`] and get [`RenderedView`]s; `Renderer` itself is
 //! `#[doc(hidden)]` plumbing.
 
+mod estimator;
+mod field;
+
 use std::sync::Arc;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::estimator::{march_params, MarchSettings};
 use crate::gpu::GpuContext;
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
-use crate::kernels::march::{block_sums_len, March, MarchBuffers, MarchGpu, DROPPED};
-use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
-use crate::kernels::volume::{self, Loss, RenderBuffers, Volume, VolumeConfig};
+use crate::kernels::march::DROPPED;
+use crate::kernels::volume::{self, RenderBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::SampleBuffers;
-use crate::models::ngp::field::{FieldLayout, Inference, InferenceBinds};
-use crate::models::ngp::{NgpConfig, GEO_WIDTH};
-use crate::models::seed::config::TrainConfig;
-use crate::models::seed::field::{SeedField, SeedInference, SeedInferenceBinds, SIGMA_COL};
-use crate::models::seed::network::NetConfig;
+use crate::models::ngp::NgpConfig;
+use crate::models::seed::TrainConfig;
 use crate::picture::RenderedView;
+use estimator::{Estimator, EstimatorBuffers};
+use field::{Field, Rows};
 
 /// Rays per tile by default (at most: see `SEED_TILE_BYTES`).
 pub const DEFAULT_TILE_RAYS: u32 = 4096;
@@ -66,25 +66,6 @@ impl RenderSettings {
     }
 }
 
-/// Where a model puts its samples.
-enum Estimator {
-    /// The occupancy grid's march (`ngp`), into the bits `render` is given.
-    Occupancy { march: March, params: wgpu::Buffer, block_sums: wgpu::Buffer, config: Box<NgpConfig> },
-    /// `n_samples` a ray at bin midpoints (`seed`).
-    Stratified { kernel: Stratified, n_samples: u32 },
-}
-
-/// The field the samples go through.
-enum Field {
-    Ngp { layout: Box<FieldLayout>, inference: Inference },
-    Seed { inference: SeedInference },
-}
-
-enum FieldBinds {
-    Ngp(InferenceBinds),
-    Seed(SeedInferenceBinds),
-}
-
 /// Renders views of one model (apps use [`crate::Model`]).
 #[doc(hidden)]
 pub struct Renderer {
@@ -116,18 +97,12 @@ pub struct Renderer {
     readback: wgpu::Buffer,
 }
 
-/// Per-sample floats of a field's two row buffers, `enc` and `geo`.
-struct Rows {
-    enc: u32,
-    geo: u32,
-}
-
 impl Renderer {
     /// The renderer of `model` at its training configuration's integral, in the default tiles
     /// (what a trainer renders its evaluations and previews with).
     pub fn for_model(ctx: Arc<GpuContext>, model: &crate::models::ModelConfig) -> Result<Self> {
         match model {
-            crate::models::ModelConfig::Seed(c) => Self::seed(ctx, &c.net, &RenderSettings::of(c)),
+            crate::models::ModelConfig::Seed(c) => Self::seed(ctx, c, &RenderSettings::of(c)),
             crate::models::ModelConfig::Ngp(c) => Self::ngp(ctx, c, DEFAULT_TILE_RAYS),
         }
     }
@@ -136,8 +111,7 @@ impl Renderer {
     /// where the adapter's storage bindings are smaller than a tile's samples need; at least
     /// one pixel).
     pub fn ngp(ctx: Arc<GpuContext>, config: &NgpConfig, tile_rays: u32) -> Result<Self> {
-        let layout = FieldLayout::new(config)?;
-        let rows = Rows { enc: layout.enc_width(), geo: GEO_WIDTH };
+        let (field, rows) = Field::ngp(&ctx, config)?;
         let per_pixel = config.rays_per_pixel();
         let tile_rays =
             fit_tile(&ctx, tile_rays, &rows, SAMPLES_PER_TILE_RAY)?.max(per_pixel) / per_pixel * per_pixel;
@@ -145,22 +119,15 @@ impl Renderer {
         let capacity = (tile_rays * SAMPLES_PER_TILE_RAY)
             .max(per_pixel * config.max_samples_per_ray)
             .next_multiple_of(256);
-        let estimator = Estimator::Occupancy {
-            march: March::new(&ctx)?,
-            params: ctx.uniform_init("render march", &MarchGpu::default()),
-            block_sums: ctx.storage("render block sums", block_sums_len(tile_rays) as u64 * 4),
-            config: Box::new(config.clone()),
-        };
-        let inference = Inference::new(&ctx, &layout)?;
+        let estimator = Estimator::occupancy(&ctx, config, tile_rays)?;
         let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), false)?;
-        let field = Field::Ngp { layout: Box::new(layout), inference };
         Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, config.supersample)
             .map(|r| Renderer { background: config.background, ..r })
     }
 
     /// A seed model's renderer, with the integral and tiles of `settings` (tiles shrink to
     /// what one storage binding of the adapter holds).
-    pub fn seed(ctx: Arc<GpuContext>, net: &NetConfig, settings: &RenderSettings) -> Result<Self> {
+    pub fn seed(ctx: Arc<GpuContext>, config: &TrainConfig, settings: &RenderSettings) -> Result<Self> {
         let (near, far) = (settings.near, settings.far);
         if !(near.is_finite() && far.is_finite() && near >= 0.0 && far > near) {
             return Err(Error::setting(
@@ -172,28 +139,14 @@ impl Renderer {
         if n == 0 || settings.tile_rays == 0 {
             return Err(Error::config("render tiles and samples must be non-empty"));
         }
-        let layout = SeedField::new(net)?;
-        let rows = Rows { enc: layout.pos_stride, geo: layout.geo_stride };
+        let (field, rows, volume) = Field::seed(&ctx, config)?;
         let per_ray = n as u64 * (32 + 16 + 4 * (rows.enc + rows.geo) as u64);
         let budget = ((SEED_TILE_BYTES / per_ray).max(1) as u32).min(settings.tile_rays);
         let tile_rays = fit_tile(&ctx, budget, &rows, n)?;
         let capacity =
             tile_rays.checked_mul(n).ok_or_else(|| Error::config("render tiles of too many samples"))?;
-        let estimator = Estimator::Stratified {
-            kernel: Stratified::new(&ctx, &StratifiedGpu { near, far, n_samples: n, ..Default::default() })?,
-            n_samples: n,
-        };
-        let config = VolumeConfig {
-            activation: volume::Activation::Relu,
-            loss: Loss::L2,
-            sigma_col: SIGMA_COL,
-            geo_stride: layout.geo_stride,
-            sub_rays: 1,
-            distortion: 0.0,
-            loss_pixels: None,
-        };
-        let volume = Volume::new(&ctx, &config, false)?;
-        let field = Field::Seed { inference: SeedInference::new(&ctx, &layout)? };
+        let estimator = Estimator::stratified(&ctx, near, far, n)?;
+        let volume = Volume::new(&ctx, &volume, false)?;
         let r = Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, 1)?;
         // The seed's integral runs every ray to its far bin.
         Ok(Renderer { background: settings.background, min_transmittance: 0.0, ..r })
@@ -268,43 +221,17 @@ impl Renderer {
                 source: RaySource::Render { pixels: &self.pixels },
             },
         );
-        let estimator_bind = match &self.estimator {
-            Estimator::Occupancy { march, params: prm, block_sums, config } => {
-                let bits = bits.ok_or_else(|| Error::config("an ngp render needs the occupancy bits"))?;
-                let cube = config.cube()?;
-                let settings = MarchSettings {
-                    training: false,
-                    seed: 0,
-                    step: 0,
-                    capacity: self.capacity,
-                    max_samples_per_ray: config.max_samples_per_ray,
-                };
-                let dt = cube.dt(config.steps_per_diagonal);
-                let mp = march_params(&cube, config.occupancy_res, dt, &settings);
-                ctx.queue.write_buffer(prm, 0, bytemuck::bytes_of(&mp));
-                march.bind(
-                    ctx,
-                    &MarchBuffers {
-                        params: prm,
-                        batch: &self.batch,
-                        rays: &self.ray_buf,
-                        bits,
-                        ray_ranges: &self.ray_ranges,
-                        block_sums,
-                        samples: &self.samples,
-                    },
-                )
-            }
-            Estimator::Stratified { kernel, .. } => kernel.bind(
-                ctx,
-                &StratifiedBuffers {
-                    batch: &self.batch,
-                    rays: &self.ray_buf,
-                    ray_ranges: &self.ray_ranges,
-                    samples: &self.samples,
-                },
-            ),
-        };
+        let estimator_bind = self.estimator.bind(
+            ctx,
+            bits,
+            self.capacity,
+            &EstimatorBuffers {
+                batch: &self.batch,
+                rays: &self.ray_buf,
+                ray_ranges: &self.ray_ranges,
+                samples: &self.samples,
+            },
+        )?;
         let args_bind = self.args.bind(ctx, &self.batch);
         let sample_buffers = SampleBuffers {
             batch: &self.batch,
@@ -314,10 +241,7 @@ impl Renderer {
             geo: &self.geo,
             rgb: &self.rgb,
         };
-        let field_binds = match &self.field {
-            Field::Ngp { layout, inference } => FieldBinds::Ngp(inference.bind(ctx, layout, &sample_buffers)),
-            Field::Seed { inference } => FieldBinds::Seed(inference.bind(ctx, &sample_buffers)),
-        };
+        let field_binds = self.field.bind(ctx, &sample_buffers);
         let volume_bind = self.volume.bind_render(
             ctx,
             &RenderBuffers {
@@ -374,10 +298,7 @@ impl Renderer {
             };
             ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
             // The march counts its samples on the GPU; bins are counted here.
-            let n_samples = match &self.estimator {
-                Estimator::Occupancy { .. } => 0,
-                Estimator::Stratified { n_samples, .. } => n_rays * n_samples,
-            };
+            let n_samples = self.estimator.samples_of(n_rays);
             ctx.queue.write_buffer(
                 &self.batch,
                 0,
@@ -387,20 +308,9 @@ impl Renderer {
             {
                 let mut pass = encoder.begin_compute_pass(&Default::default());
                 self.rays.record(&mut pass, &rays_bind, n_rays);
-                match &self.estimator {
-                    Estimator::Occupancy { march, .. } => march.record(&mut pass, &estimator_bind, n_rays),
-                    Estimator::Stratified { kernel, .. } => kernel.record(&mut pass, &estimator_bind, n_rays),
-                }
+                self.estimator.record(&mut pass, &estimator_bind, n_rays);
                 self.args.record(&mut pass, &args_bind);
-                match (&self.field, &field_binds) {
-                    (Field::Ngp { inference, .. }, FieldBinds::Ngp(b)) => {
-                        inference.record(&mut pass, b, &self.args)
-                    }
-                    (Field::Seed { inference }, FieldBinds::Seed(b)) => {
-                        inference.record(&mut pass, b, &self.args)
-                    }
-                    _ => unreachable!("binds are made for the renderer's field"),
-                }
+                self.field.record(&mut pass, &field_binds, &self.args);
                 self.volume.record_render(&mut pass, &volume_bind, n_rays);
             }
             let t = self.tile_rays as u64;
