@@ -17,7 +17,7 @@ use wgnerf::camera::Camera;
 use wgnerf::camera_path::{fit_orbit, orbit, read_camera_path};
 use wgnerf::checkpoint;
 use wgnerf::dataset::{Dataset, Image, Split};
-use wgnerf::models::renderer::DEFAULT_TILE_RAYS;
+use wgnerf::model::DEFAULT_TILE_RAYS;
 use wgnerf::video::{self, VideoFormat};
 use wgnerf::Checkpoint;
 use wgnerf::RenderedView;

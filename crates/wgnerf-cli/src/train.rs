@@ -2,8 +2,10 @@
 //! folder.
 //!
 //! Settings come in layers, later ones winning: the defaults, `--preset`, `--config FILE`,
-//! the flags. Each setting is one field of [`Settings`] and one row of [`SETTINGS`] (where it
-//! lives in config.json, whether `--resume` may change it): adding a flag is adding both.
+//! the flags. A setting is one row of the `settings!` table: its help, name and type, where
+//! it lives in config.json, whether `--resume` may change it, which models have it and its
+//! help heading. Its default and its range are the library's (`wgnerf::trainer::defaults`, the
+//! configurations' `validate`); `--help` shows the defaults from there.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -82,8 +84,41 @@ macro_rules! settings {
         /// Every field of [`Settings`] (bar data and format): its place in config.json,
         /// whether `--resume` may change it, which models have it.
         const SETTINGS: &[(&str, &str, OnResume, For)] = &[$((stringify!($key), $ptr, OnResume::$on, For::$for),)*];
+
+        impl Settings {
+            /// The first given number that is not finite (JSON, which config.json and the
+            /// layers merge through, cannot hold one).
+            fn non_finite(&self) -> Option<(&'static str, f64)> {
+                $(
+                    if let Some(v) = self.$key.as_ref().and_then(Finite::non_finite) {
+                        return Some((stringify!($key), v));
+                    }
+                )*
+                None
+            }
+        }
     };
 }
+
+/// Floats that are not finite; other values never are.
+trait Finite {
+    fn non_finite(&self) -> Option<f64> {
+        None
+    }
+}
+impl Finite for f64 {
+    fn non_finite(&self) -> Option<f64> {
+        (!self.is_finite()).then_some(*self)
+    }
+}
+impl Finite for f32 {
+    fn non_finite(&self) -> Option<f64> {
+        (!self.is_finite()).then_some(*self as f64)
+    }
+}
+impl Finite for u32 {}
+impl Finite for bool {}
+impl Finite for String {}
 
 /// Whether `--resume` may give a setting another value than the run's.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -147,6 +182,10 @@ settings! {
     /// Weight of the sparsity prior, the mean opacity of a march step at random points in occupied
     /// cells, which empties faint density that the images do not hold.
     sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
+    max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
+    /// The Huber loss's threshold between its quadratic and linear parts (with --loss huber).
+    huber_delta: f32 = ("/model/huber_delta", Keep, Ngp, "ngp model") [];
     /// The photometric loss, l2 or huber.
     loss: String = ("/model/loss", Keep, Ngp, "ngp model") [value_parser = ["l2", "huber"]];
     /// Train on a random background colour per ray where the training images have alpha (opaque
@@ -294,52 +333,45 @@ fn shown(v: Option<&Value>) -> String {
 }
 
 impl Settings {
-    /// Refuses values no run could use: `origin` names where they came from ("" for flags).
+    /// Refuses values no run could use, by the library's rules (each setting on the defaults
+    /// of the model it applies to) before anything is loaded or written: `origin` names where
+    /// they came from ("" for flags).
     fn check(&self, origin: &str) -> Result<()> {
-        let floats = [
-            ("lr", self.lr),
-            ("lr_decay", self.lr_decay),
-            ("near", self.near.map(f64::from)),
-            ("far", self.far.map(f64::from)),
-            ("background", self.background.map(f64::from)),
-            ("max_seconds", self.max_seconds),
-        ];
-        for (key, v) in floats {
-            if let Some(v) = v.filter(|v| !v.is_finite()) {
-                return Err(Error::config(format!(
-                    "{origin}{} {v}: must be a finite number",
-                    flag_name(key)
-                )));
-            }
+        if let Some((key, v)) = self.non_finite() {
+            return Err(Error::config(format!("{origin}{} {v}: must be a finite number", flag_name(key))));
         }
         if let Some(m) = self.max_seconds.filter(|&m| m <= 0.0) {
             return Err(Error::config(format!("{origin}--max-seconds {m}: must be positive")));
         }
-        if let Some(b) = self.background.filter(|b| !(0.0..=1.0).contains(b)) {
-            return Err(Error::config(format!("{origin}--background {b}: must be between 0 and 1")));
-        }
-        if let Some(m) = self.model.as_deref().filter(|m| !["ngp", "seed"].contains(m)) {
-            return Err(Error::config(format!("{origin}--model {m}: must be ngp or seed")));
-        }
-        if let Some(l) = self.loss.as_deref().filter(|l| !["l2", "huber"].contains(l)) {
-            return Err(Error::config(format!("{origin}--loss {l}: must be l2 or huber")));
-        }
-        if let Some(w) = self.weight_decay.filter(|w| !(w.is_finite() && *w >= 0.0)) {
-            return Err(Error::config(format!("{origin}--weight-decay {w}: must be a finite number >= 0")));
-        }
-        if let Some(w) = self.distortion_loss.filter(|w| !(w.is_finite() && *w >= 0.0)) {
-            return Err(Error::config(format!(
-                "{origin}--distortion-loss {w}: must be a finite number >= 0"
-            )));
-        }
-        if let Some(w) = self.sparsity_loss.filter(|w| !(w.is_finite() && *w >= 0.0)) {
-            return Err(Error::config(format!("{origin}--sparsity-loss {w}: must be a finite number >= 0")));
-        }
-        if let Some(f) = self.sample_from.as_deref().filter(|f| !["single", "all"].contains(f)) {
-            return Err(Error::config(format!("{origin}--sample-from {f}: must be single or all")));
-        }
         if let Some(f) = &self.format {
             f.parse::<Format>().map_err(|e| Error::config(format!("{origin}format: {e}")))?;
+        }
+        // Each on the defaults of a model it applies to (shared ones on the run's; one of the
+        // other model is refused as such when applied); the seed's sampling bounds come from
+        // the data unless both are given.
+        let mut given = self.given()?;
+        if !(given.contains_key("near") && given.contains_key("far")) {
+            given.remove("near");
+            given.remove("far");
+        }
+        let run_kind = self.model.as_deref().unwrap_or("ngp");
+        for (kind, own) in [("ngp", For::Ngp), ("seed", For::Seed)] {
+            let (model, _) = training::defaults(kind, false, &wgnerf::gpu::AdapterSummary::default());
+            let mut run = json!({ "model": model });
+            let mut applied = false;
+            for (key, value) in &given {
+                let (_, ptr, _, applies) = SETTINGS.iter().find(|s| s.0 == key).expect("a row per setting");
+                let here = *applies == own || (*applies == For::Both && kind == run_kind);
+                if let Some(slot) = run.pointer_mut(ptr).filter(|_| here) {
+                    *slot = value.clone();
+                    applied = true;
+                }
+            }
+            if applied {
+                let model: ModelConfig = serde_json::from_value(run["model"].take())
+                    .map_err(|e| Error::config(format!("{origin}{}", one_line(&e.to_string()))))?;
+                model.validate().map_err(|e| Error::config(format!("{origin}{}", crate::as_flags(e))))?;
+            }
         }
         Ok(())
     }

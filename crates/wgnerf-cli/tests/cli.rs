@@ -15,6 +15,7 @@ fn command(bin: &str) -> Command {
     Command::new(match bin {
         "train" => env!("CARGO_BIN_EXE_train"),
         "render" => env!("CARGO_BIN_EXE_render"),
+        "wgnerf" => env!("CARGO_BIN_EXE_wgnerf"),
         _ => env!("CARGO_BIN_EXE_bench"),
     })
 }
@@ -392,10 +393,12 @@ fn bad_numbers_are_refused() {
         ("--far", "inf", "finite"),
         ("--max-seconds", "0", "positive"),
         ("--max-seconds", "NaN", "finite"),
-        ("--background", "2", "between 0 and 1"),
-        ("--distortion-loss", "-0.5", "finite number >= 0"),
-        ("--sparsity-loss", "NaN", "finite number >= 0"),
-        ("--weight-decay", "-0.5", "finite number >= 0"),
+        ("--background", "2", "grey level in [0, 1]"),
+        ("--distortion-loss", "-0.5", "non-negative"),
+        ("--sparsity-loss", "NaN", "finite number"),
+        ("--weight-decay", "-0.5", "non-negative"),
+        ("--max-samples-per-ray", "0", "between 1 and 4096"),
+        ("--huber-delta", "0", "positive"),
     ] {
         refused(&tiny(&d, &[flag, value]), &format!("{flag} {value}"), problem);
     }
@@ -654,4 +657,45 @@ fn config_files_are_regular_and_applied() {
     let out =
         run("render", &["--checkpoint", run_dir.to_str().unwrap(), "--out", d.join("r").to_str().unwrap()]);
     refused(&out, "fifo-run", "config.json");
+}
+
+/// `train --help` states the defaults the library starts a run from (the default model's
+/// first), under headings, with each model's own flags under its own.
+#[test]
+fn help_states_the_librarys_defaults() {
+    for bin in ["train", "wgnerf"] {
+        let args: &[&str] = if bin == "wgnerf" { &["train", "--help"] } else { &["--help"] };
+        let out = run(bin, args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let help = String::from_utf8_lossy(&out.stdout).into_owned();
+        let gpu = wgnerf::gpu::AdapterSummary { device_type: "DiscreteGpu".into(), ..Default::default() };
+        let defaults = |model, builtin| wgnerf::trainer::defaults(model, builtin, &gpu);
+        let ((ngp, ngp_s), (seed, seed_s), (_, ngp_b)) =
+            (defaults("ngp", false), defaults("seed", false), defaults("ngp", true));
+        let (wgnerf::ModelConfig::Ngp(ngp), wgnerf::ModelConfig::Seed(seed)) = (ngp, seed) else {
+            panic!("the models' defaults")
+        };
+        let line = |flag: &str| {
+            help.lines()
+                .skip_while(|l| !l.trim_start().starts_with(flag))
+                .take(2)
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let steps = line("--steps");
+        assert!(
+            steps.contains(&format!("ngp: {} (built-in scene: {})", ngp_s.steps, ngp_b.steps)),
+            "{steps}"
+        );
+        assert!(steps.contains(&format!("seed: {}", seed_s.steps)), "{steps}");
+        let lr = line("--lr ");
+        assert!(lr.contains(&format!("[ngp: {}; seed: {}]", ngp.lr, seed.lr)), "{lr}");
+        assert!(line("--samples-per-step").contains(&ngp.samples_per_step.to_string()));
+        for heading in ["Data:", "Output:", "Schedule:", "Both models:", "ngp model:", "seed model:"] {
+            assert!(help.lines().any(|l| l == heading), "no heading {heading}:\n{help}");
+        }
+        // A seed-only flag sits under the seed's heading.
+        let seed_part = &help[help.find("seed model:").unwrap()..];
+        assert!(seed_part.contains("--batch-rays"), "{help}");
+    }
 }

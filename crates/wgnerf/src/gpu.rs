@@ -22,7 +22,7 @@ on Linux without a GPU install the software rasterizer lavapipe (Debian/Ubuntu: 
 `apt-get install mesa-vulkan-drivers`)";
 
 /// What a device was created with, for reports and benchmark output.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct AdapterSummary {
     /// The adapter's name (`llvmpipe (LLVM 15.0.7, 256 bits)`, `NVIDIA GeForce RTX 4090`).
     pub name: String,

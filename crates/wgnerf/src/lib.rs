@@ -14,15 +14,20 @@
 //! - [`ModelConfig`]: which model and its hyperparameters ([`NgpConfig`], the default, or the
 //!   seed's [`TrainConfig`]).
 //!
+//! `train` is these calls: [`trainer::defaults`] gives the configuration and schedule it
+//! starts from (per model, for a dataset or the built-in scene, on a GPU or a CPU
+//! rasterizer), and [`Trainer::new`] fits an ngp configuration to the views as `train` does.
+//!
 //! ```no_run
 //! use std::sync::Arc;
-//! use wgnerf::{scene, GpuContext, ModelConfig, Trainer};
+//! use wgnerf::{scene, GpuContext, Trainer};
 //!
 //! # fn main() -> wgnerf::Result<()> {
 //! let ctx = Arc::new(GpuContext::new(None)?);
 //! let data = scene::builtin(scene::SceneViews::default());
-//! let mut trainer = Trainer::new(ctx, ModelConfig::Ngp(scene::ngp_config()), &data)?;
-//! let summary = trainer.run(&scene::ngp_schedule(), &data.val, &mut wgnerf::trainer::Quiet)?;
+//! let (config, schedule) = wgnerf::trainer::defaults("ngp", true, &ctx.adapter);
+//! let mut trainer = Trainer::new(ctx, config, &data)?;
+//! let summary = trainer.run(&schedule, &data.val, &mut wgnerf::trainer::Quiet)?;
 //! println!("held-out PSNR {:?} dB", summary.val_psnr);
 //! # Ok(())
 //! # }
@@ -40,9 +45,28 @@
 //!   `kernels` (one host wrapper per WGSL file), their CPU references in `cpu`, the `shaders`
 //!   sources, and `gpu`'s kernel and uniform-slot types. It is not part of the API and may
 //!   change in any release. Without it those modules are private (`cpu` is not compiled).
-//!   Modules the command-line tools reach into (`trainer`, `estimator`, `mlp`, the
-//!   submodules of `ngp`, ...) are `#[doc(hidden)]` rather than gated: they are public only
-//!   so that the tools stay thin, and are not covered by semver either.
+//!   The GPU plumbing of the models (`estimator`, `models::{ngp, seed}::{field, learner}`,
+//!   `models::renderer`) is `#[doc(hidden)]` rather than gated, for wgnerf's benchmarks; it
+//!   is not covered by semver either.
+//!
+//! # Layers
+//!
+//! Modules import only from the layers below their own (no module imports one that imports
+//! it back, and none reaches into more than 15):
+//!
+//! 1. Foundation: [`error`], [`io`], `rng`, `params`, [`camera`], [`camera_path`], [`gpu`]
+//!    (the device and kernel plumbing), `shaders` (the WGSL and its `#import` composer),
+//!    `memory`, `profile`, [`state`] (what training reaches: parameters, moments, the
+//!    occupancy grid), [`checkpoint`] (the file format over a tagged configuration),
+//!    [`dataset`], [`picture`], [`video`], [`mesh`], [`metrics`].
+//! 2. Kernels: `kernels` (a host wrapper per WGSL file, and the fused MLPs' generator) with
+//!    their CPU references in `cpu`.
+//! 3. Parts: `estimator` (the scene cube, the occupancy grid and its march).
+//! 4. Models: [`models`]: what every model shares (`field`, `learner`, `rays`, `renderer`)
+//!    and a folder per model ([`models::ngp`], [`models::seed`]) with its configuration,
+//!    field and learner.
+//! 5. Training and rendering: [`schedule`], [`scene`] (the built-in scene), [`trainer`]
+//!    ([`Trainer`]), [`model`] ([`Model`]).
 
 #![cfg_attr(not(feature = "internals"), warn(missing_docs))]
 
@@ -56,7 +80,6 @@ pub mod error;
 #[doc(hidden)]
 pub mod estimator;
 pub mod gpu;
-#[doc(hidden)]
 pub mod io;
 #[cfg(feature = "internals")]
 pub mod kernels;

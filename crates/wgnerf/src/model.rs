@@ -14,6 +14,9 @@ use crate::models::seed::field::SeedField;
 use crate::models::{Checkpoint, ModelConfig};
 use crate::picture::RenderedView;
 
+/// Rays per render tile by default (`RenderOptions::tile_rays`).
+pub use crate::models::renderer::DEFAULT_TILE_RAYS;
+
 /// Rendering options a caller may change from the training configuration's (`None`: the
 /// model's own). Built from `Default` and field assignment.
 #[derive(Clone, Copy, Debug, Default)]
