@@ -43,12 +43,13 @@ PY
     rows+=("$row")
   done
 done
-printf '%s\n' "${rows[@]}" | python3 -c '
+printf '%s\n' "${rows[@]}" | python3 <(cat <<'PY'
 import json, sys
 rows = [json.loads(l) for l in sys.stdin]
 json.dump(rows, open(sys.argv[1], "w"), indent=1)
 print("| scene | binary | yardstick GFLOP/s | held-out PSNR dB | steps | s of training | s of process |")
 print("|---|---|---|---|---|---|---|")
 for r in rows:
-    print(f"| {r[\"scene\"]} | {r[\"binary\"]} | {r[\"yardstick_gflops\"]} | {r[\"val_psnr\"]:.2f} | {r[\"step\"]} | {r[\"seconds\"]:.1f} | {r[\"process_seconds\"]:.1f} |")
-' "$out/before_after.json"
+    print("| {scene} | {binary} | {yardstick_gflops} | {val_psnr:.2f} | {step} | {seconds:.1f} | {process_seconds:.1f} |".format(**r))
+PY
+) "$out/before_after.json"

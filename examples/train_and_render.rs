@@ -71,8 +71,8 @@ fn run() -> Result<()> {
     // Small steps and a coarse occupancy grid: a couple of minutes on a CPU rasterizer.
     config.samples_per_step = 1 << 13;
     config.occupancy_res = 32;
-    // The hash grid's finest level, its levels and the march step fitted to the views.
-    config.fit_to(&data)?;
+    // `Trainer::new` fits the hash grid's finest level, its levels and the march step to the
+    // views, as `train` does.
     let mut trainer = Trainer::new(ctx.clone(), ModelConfig::Ngp(config), &data)?;
     let mut schedule = Schedule::steps(150);
     schedule.log_every = 25;

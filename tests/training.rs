@@ -1,9 +1,10 @@
 //! Whole training steps on the GPU against the CPU reference step, and resuming.
 
-use wgnerf::cpu::step::{train_step, State};
+use wgnerf::cpu::adam::State;
 use wgnerf::models::seed::config::{SampleFrom, TrainConfig};
 use wgnerf::models::seed::learner::SeedTrainer;
 use wgnerf::models::seed::network::NetConfig;
+use wgnerf::models::seed::reference::train_step;
 use wgnerf::state::TrainState;
 use wgnerf::trainer::{EvalEvent, Observer, Schedule};
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
@@ -226,9 +227,10 @@ fn checkpoints_without_held_out_views() {
 /// bin) against the seed's reference chain: rays, encoding, its MLP and compositing.
 #[test]
 fn seed_render_matches_reference() {
-    use wgnerf::cpu::{composite, encode, mlp, rays};
+    use wgnerf::cpu::{composite, rays};
     use wgnerf::models::renderer::{RenderSettings, Renderer};
     use wgnerf::models::seed::field::SeedField;
+    use wgnerf::models::seed::reference::{encode, mlp};
     let mut r = rng("seed_render");
     let (cams, _) = views(&mut r, 1, 13, 11);
     let config = small_config(SampleFrom::Single, r.next_u64() as u32);

@@ -1,13 +1,12 @@
-//! Whole ngp training steps on the GPU against the CPU reference step (`cpu::ngp_step`),
+//! Whole ngp training steps on the GPU against the CPU reference step (`models::ngp::reference`),
 //! resuming from a checkpoint, and the checkpoint's round trip into a renderable `Model`.
 
 use std::path::Path;
 use std::sync::Arc;
 
 use wgnerf::camera::Camera;
-use wgnerf::cpu::ngp_step::{occupancy_update, train_rays, train_step, Kink, NgpStep};
+use wgnerf::cpu::adam::State;
 use wgnerf::cpu::occupancy::{bits as occupancy_bits, threshold};
-use wgnerf::cpu::step::State;
 use wgnerf::dataset::has_alpha;
 use wgnerf::estimator::{visible_cells, SceneCube, UPDATE_EVERY};
 use wgnerf::gpu::GpuContext;
@@ -17,6 +16,7 @@ use wgnerf::model::{Model, RenderOptions};
 use wgnerf::models::learner::Learner;
 use wgnerf::models::ngp::field::FieldLayout;
 use wgnerf::models::ngp::learner::NgpLearner;
+use wgnerf::models::ngp::reference::{occupancy_update, train_rays, train_step, Kink, NgpStep};
 use wgnerf::models::ngp::NgpConfig;
 use wgnerf::models::{Checkpoint, ModelConfig};
 use wgnerf::state::{OccupancyState, TrainState};

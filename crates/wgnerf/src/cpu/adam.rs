@@ -2,6 +2,15 @@
 
 use crate::kernels::adam::AdamGroup;
 
+/// Parameters and Adam state in f64.
+#[derive(Clone, Debug)]
+pub struct State {
+    pub step: u32,
+    pub params: Vec<f64>,
+    pub m: Vec<f64>,
+    pub v: Vec<f64>,
+}
+
 /// Runs update `t` (1 for the first) over `groups`; `g` is zeroed where a group says so.
 pub fn step(
     p: &mut [f64],

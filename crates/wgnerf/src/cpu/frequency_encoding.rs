@@ -1,7 +1,17 @@
 //! Reference of `shaders/frequency_encoding.wgsl`.
 
-use super::encode::encode_vec;
 use crate::kernels::frequency_encoding::FrequencyEncodingGpu;
+
+/// `[v, sin(2^k v), cos(2^k v)]` for k < freqs, k-major.
+pub fn encode_vec(v: [f64; 3], freqs: u32, out: &mut Vec<f64>) {
+    out.extend_from_slice(&v);
+    for k in 0..freqs {
+        out.extend(v.iter().map(|x| (x * (1u32 << k) as f64).sin()));
+    }
+    for k in 0..freqs {
+        out.extend(v.iter().map(|x| (x * (1u32 << k) as f64).cos()));
+    }
+}
 
 /// The position's row (`pos_stride` floats) and the direction's columns `dir_col..dir_end`
 /// of a sample at `x` looking along `u`.

@@ -4,8 +4,37 @@ use crate::error::{Error, Result};
 use crate::gpu::{Binding, GpuContext, Kernel};
 use crate::kernels::whole;
 
+/// Adam's settings as every model has them: the learning rate `lr`, falling by `lr_decay`
+/// every `lr_decay_steps`, and Adam's betas and eps.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamSettings {
+    pub lr: f64,
+    pub lr_decay: f64,
+    pub lr_decay_steps: u32,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl AdamSettings {
+    /// A positive learning rate and decay, a decay period of at least a step, betas in
+    /// [0, 1) and a positive, finite eps.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(Error::setting("lr", format!("{} must be positive", self.lr)));
+        }
+        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
+            return Err(Error::setting("lr_decay", format!("{} must be positive", self.lr_decay)));
+        }
+        if self.lr_decay_steps == 0 {
+            return Err(Error::setting("lr_decay_steps", "must be at least 1"));
+        }
+        check_adam(self.beta1, self.beta2, self.eps)
+    }
+}
+
 /// Adam's betas in [0, 1) and a positive, finite eps.
-pub fn check_adam(beta1: f64, beta2: f64, eps: f64) -> Result<()> {
+fn check_adam(beta1: f64, beta2: f64, eps: f64) -> Result<()> {
     if !((0.0..1.0).contains(&beta1) && (0.0..1.0).contains(&beta2)) {
         return Err(Error::config(format!("Adam's betas {beta1}, {beta2} must lie in [0, 1)")));
     }

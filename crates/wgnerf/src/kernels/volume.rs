@@ -26,6 +26,14 @@ pub const SIGMA_HAT_CLAMP: f32 = 15.0;
 /// instant-ngp's termination threshold for training.
 pub const TRAIN_MIN_TRANSMITTANCE: f32 = 1e-4;
 
+/// A background grey level: in [0, 1], the colours training fits.
+pub fn check_background(background: f32) -> Result<()> {
+    if !(0.0..=1.0).contains(&background) {
+        return Err(Error::setting("background", format!("{background} must be a grey level in [0, 1]")));
+    }
+    Ok(())
+}
+
 /// The density activation: sigma = act(sigma_hat).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Activation {

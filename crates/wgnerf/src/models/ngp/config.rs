@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 pub use crate::estimator::SceneCube;
-use crate::kernels::adam::check_adam;
+use crate::kernels::adam::AdamSettings;
 pub use crate::kernels::camera_rays::SampleFrom;
 pub use crate::kernels::hash_grid::HashGridConfig;
 use crate::kernels::volume::{self, Background, Loss, VolumeConfig};
@@ -265,16 +265,9 @@ impl NgpConfig {
                 format!("{} must be between 1024 and 16777216", self.samples_per_step),
             ));
         }
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(Error::setting("lr", format!("{} must be positive", self.lr)));
-        }
-        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
-            return Err(Error::setting("lr_decay", format!("{} must be positive", self.lr_decay)));
-        }
-        if self.lr_decay_steps == 0 {
-            return Err(Error::setting("lr_decay_steps", "must be at least 1"));
-        }
-        check_adam(self.beta1, self.beta2, self.eps)?;
+        let (lr, lr_decay, lr_decay_steps) = (self.lr, self.lr_decay, self.lr_decay_steps);
+        let (beta1, beta2, eps) = (self.beta1, self.beta2, self.eps);
+        AdamSettings { lr, lr_decay, lr_decay_steps, beta1, beta2, eps }.validate()?;
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
             return Err(Error::setting(
                 "weight_decay",
@@ -296,12 +289,7 @@ impl NgpConfig {
         if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
             return Err(Error::setting("huber_delta", format!("{} must be positive", self.huber_delta)));
         }
-        if !(0.0..=1.0).contains(&self.background) {
-            return Err(Error::setting(
-                "background",
-                format!("{} must be a grey level in [0, 1]", self.background),
-            ));
-        }
+        crate::kernels::volume::check_background(self.background)?;
         if let Some(c) = &self.cube {
             if !(c.lo.iter().all(|v| v.is_finite()) && c.size.is_finite() && c.size > 0.0) {
                 return Err(Error::config("the scene cube must be finite with a positive side"));

@@ -10,12 +10,10 @@ use crate::gpu::GpuContext;
 use crate::kernels::adam::AdamGroup;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::fused_mlp::spec::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
-use crate::kernels::fused_mlp::{
-    ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds, MlpTrainingBuffers,
-};
+use crate::kernels::fused_mlp::{ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds};
 use crate::kernels::hash_grid::{HashGrid, HashGridBind, HashGridBuffers, HashGridIo, HashGridLayout};
 use crate::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
-use crate::models::field::SampleBuffers;
+use crate::models::field::{MlpPairBuffers, SampleBuffers};
 use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
 use crate::params::{ParamLayout, ParamRange};
 
@@ -295,24 +293,12 @@ pub struct Training {
     colour: MlpTraining,
 }
 
-/// Training buffers, sized for the trainer's sample capacity.
+/// Training buffers: the MLPs' (`mlps.d_features` is dL/d geometry features `[n][16]`) and
+/// the hash grid's input gradient.
 pub struct TrainingBuffers<'a> {
-    pub forward: SampleBuffers<'a>,
-    pub grad: &'a wgpu::Buffer,
-    pub density_acts: &'a wgpu::Buffer,
-    pub colour_acts: &'a wgpu::Buffer,
-    pub density_dz: &'a wgpu::Buffer,
-    pub colour_dz: &'a wgpu::Buffer,
-    /// dL/dσ̂ per sample (from the volume renderer).
-    pub d_sigma: &'a wgpu::Buffer,
-    /// dL/d rgb per sample (vec4, from the volume renderer).
-    pub d_rgb: &'a wgpu::Buffer,
-    /// dL/d geometry features `[n][16]` (the colour MLP's input gradient).
-    pub d_geo: &'a wgpu::Buffer,
+    pub mlps: MlpPairBuffers<'a>,
     /// dL/d encoding `[n][E]` (the density MLP's input gradient).
     pub d_enc: &'a wgpu::Buffer,
-    pub density_partials: &'a wgpu::Buffer,
-    pub colour_partials: &'a wgpu::Buffer,
 }
 
 pub struct TrainingBinds {
@@ -354,7 +340,7 @@ impl Training {
     }
 
     pub fn bind(&self, ctx: &GpuContext, field: &FieldLayout, b: &TrainingBuffers<'_>) -> TrainingBinds {
-        let f = &b.forward;
+        let f = &b.mlps.forward;
         TrainingBinds {
             grid: self.grid.bind(
                 ctx,
@@ -364,42 +350,12 @@ impl Training {
                     points: f.samples,
                     params: f.params,
                     enc: f.enc,
-                    grads: Some((b.d_enc, b.grad)),
+                    grads: Some((b.d_enc, b.mlps.grad)),
                 },
             ),
             sh: self.sh.bind(ctx, f.batch, f.samples, f.geo),
-            density: self.density.bind(
-                ctx,
-                &MlpTrainingBuffers {
-                    batch: f.batch,
-                    params: f.params,
-                    x: f.enc,
-                    y: f.geo,
-                    acts: b.density_acts,
-                    dz: b.density_dz,
-                    dy_a: b.d_geo,
-                    dy_b: Some(b.d_sigma),
-                    dx: Some(b.d_enc),
-                    partials: b.density_partials,
-                    grad: b.grad,
-                },
-            ),
-            colour: self.colour.bind(
-                ctx,
-                &MlpTrainingBuffers {
-                    batch: f.batch,
-                    params: f.params,
-                    x: f.geo,
-                    y: f.rgb,
-                    acts: b.colour_acts,
-                    dz: b.colour_dz,
-                    dy_a: b.d_rgb,
-                    dy_b: None,
-                    dx: Some(b.d_geo),
-                    partials: b.colour_partials,
-                    grad: b.grad,
-                },
-            ),
+            density: self.density.bind(ctx, &b.mlps.density(Some(b.d_enc))),
+            colour: self.colour.bind(ctx, &b.mlps.colour()),
         }
     }
 

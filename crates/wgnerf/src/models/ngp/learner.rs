@@ -17,7 +17,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
 use crate::kernels::volume::{self, Background, TrainBuffers, Volume};
 use crate::kernels::BatchGpu;
-use crate::models::field::SampleBuffers;
+use crate::models::field::{MlpPairBuffers, SampleBuffers};
 use crate::models::learner::Learner;
 use crate::models::learner::StepQueue;
 use crate::models::ngp::field::{FieldLayout, FieldPass, Training, TrainingBinds, TrainingBuffers};
@@ -231,25 +231,27 @@ impl NgpLearner {
             &ctx,
             &field,
             &TrainingBuffers {
-                forward: SampleBuffers {
-                    batch: &b.kept_batch,
-                    params: &params,
-                    samples: &kept_samples,
-                    enc: &enc,
-                    geo: &geo,
-                    rgb: &rgb,
+                mlps: MlpPairBuffers {
+                    forward: SampleBuffers {
+                        batch: &b.kept_batch,
+                        params: &params,
+                        samples: &kept_samples,
+                        enc: &enc,
+                        geo: &geo,
+                        rgb: &rgb,
+                    },
+                    grad: &grad,
+                    density_acts: &density_acts,
+                    colour_acts: &colour_acts,
+                    density_dz: &density_dz,
+                    colour_dz: &colour_dz,
+                    d_sigma: &d_sigma,
+                    d_rgb: &d_rgb,
+                    d_features: &d_geo,
+                    density_partials: &density_partials,
+                    colour_partials: &colour_partials,
                 },
-                grad: &grad,
-                density_acts: &density_acts,
-                colour_acts: &colour_acts,
-                density_dz: &density_dz,
-                colour_dz: &colour_dz,
-                d_sigma: &d_sigma,
-                d_rgb: &d_rgb,
-                d_geo: &d_geo,
                 d_enc: &d_enc,
-                density_partials: &density_partials,
-                colour_partials: &colour_partials,
             },
         );
         let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), true)?;

@@ -10,6 +10,9 @@ pub mod config;
 pub mod field;
 #[doc(hidden)]
 pub mod learner;
+// The whole step on the CPU, for the tests.
+#[cfg(feature = "internals")]
+pub mod reference;
 #[doc(hidden)]
 pub mod sampler;
 

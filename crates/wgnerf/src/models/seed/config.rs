@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::kernels::adam::check_adam;
+use crate::kernels::adam::AdamSettings;
 pub use crate::kernels::camera_rays::SampleFrom;
 pub use crate::models::seed::network::NetConfig;
 use crate::state::TrainState;
@@ -131,22 +131,10 @@ impl TrainConfig {
                 format!("{} and the far bound {} must be finite with 0 <= near < far", self.near, self.far),
             ));
         }
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(Error::setting("lr", format!("{} must be positive", self.lr)));
-        }
-        if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
-            return Err(Error::setting("lr_decay", format!("{} must be positive", self.lr_decay)));
-        }
-        if self.lr_decay_steps == 0 {
-            return Err(Error::setting("lr_decay_steps", "must be at least 1"));
-        }
-        check_adam(self.beta1, self.beta2, self.eps)?;
-        if !(0.0..=1.0).contains(&self.background) {
-            return Err(Error::setting(
-                "background",
-                format!("{} must be a grey level in [0, 1]", self.background),
-            ));
-        }
+        let (lr, lr_decay, lr_decay_steps) = (self.lr, self.lr_decay, self.lr_decay_steps);
+        let (beta1, beta2, eps) = (self.beta1, self.beta2, self.eps);
+        AdamSettings { lr, lr_decay, lr_decay_steps, beta1, beta2, eps }.validate()?;
+        crate::kernels::volume::check_background(self.background)?;
         Ok(())
     }
 }

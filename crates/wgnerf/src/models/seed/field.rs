@@ -14,10 +14,8 @@ use crate::gpu::GpuContext;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::frequency_encoding::{FrequencyEncoding, FrequencyEncodingBuffers, FrequencyEncodingGpu};
 use crate::kernels::fused_mlp::spec::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
-use crate::kernels::fused_mlp::{
-    ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds, MlpTrainingBuffers,
-};
-use crate::models::field::SampleBuffers;
+use crate::kernels::fused_mlp::{ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds};
+use crate::models::field::{MlpPairBuffers, SampleBuffers};
 use crate::models::seed::network::{NetConfig, NetLayout};
 use crate::params::ParamLayout;
 
@@ -218,24 +216,6 @@ pub struct SeedTraining {
     colour: MlpTraining,
 }
 
-/// Training buffers, sized for the trainer's chunk.
-pub struct SeedTrainingBuffers<'a> {
-    pub forward: SampleBuffers<'a>,
-    pub grad: &'a wgpu::Buffer,
-    pub density_acts: &'a wgpu::Buffer,
-    pub colour_acts: &'a wgpu::Buffer,
-    pub density_dz: &'a wgpu::Buffer,
-    pub colour_dz: &'a wgpu::Buffer,
-    /// dL/dσ̂ per sample (from the volume renderer).
-    pub d_sigma: &'a wgpu::Buffer,
-    /// dL/d rgb per sample (vec4, from the volume renderer).
-    pub d_rgb: &'a wgpu::Buffer,
-    /// dL/d features `[n][hidden]` (the colour MLP's input gradient).
-    pub d_features: &'a wgpu::Buffer,
-    pub density_partials: &'a wgpu::Buffer,
-    pub colour_partials: &'a wgpu::Buffer,
-}
-
 pub struct SeedTrainingBinds {
     encoding: wgpu::BindGroup,
     density: MlpTrainingBinds,
@@ -284,45 +264,17 @@ impl SeedTraining {
         (self.density.partials_len(), self.colour.partials_len())
     }
 
-    pub fn bind(&self, ctx: &GpuContext, b: &SeedTrainingBuffers<'_>) -> SeedTrainingBinds {
+    /// The passes bound to `b` (sized for the trainer's chunk; `d_features` is dL/d the
+    /// features `[n][hidden]`).
+    pub fn bind(&self, ctx: &GpuContext, b: &MlpPairBuffers<'_>) -> SeedTrainingBinds {
         let f = &b.forward;
         SeedTrainingBinds {
             encoding: self.encoding.bind(
                 ctx,
                 &FrequencyEncodingBuffers { batch: f.batch, samples: f.samples, pos: f.enc, dir: f.geo },
             ),
-            density: self.density.bind(
-                ctx,
-                &MlpTrainingBuffers {
-                    batch: f.batch,
-                    params: f.params,
-                    x: f.enc,
-                    y: f.geo,
-                    acts: b.density_acts,
-                    dz: b.density_dz,
-                    dy_a: b.d_features,
-                    dy_b: Some(b.d_sigma),
-                    dx: None,
-                    partials: b.density_partials,
-                    grad: b.grad,
-                },
-            ),
-            colour: self.colour.bind(
-                ctx,
-                &MlpTrainingBuffers {
-                    batch: f.batch,
-                    params: f.params,
-                    x: f.geo,
-                    y: f.rgb,
-                    acts: b.colour_acts,
-                    dz: b.colour_dz,
-                    dy_a: b.d_rgb,
-                    dy_b: None,
-                    dx: Some(b.d_features),
-                    partials: b.colour_partials,
-                    grad: b.grad,
-                },
-            ),
+            density: self.density.bind(ctx, &b.density(None)),
+            colour: self.colour.bind(ctx, &b.colour()),
         }
     }
 

@@ -16,13 +16,11 @@ use crate::kernels::stratified::{Stratified, StratifiedBuffers, StratifiedGpu};
 use crate::kernels::volume::{self, Background, Loss, TrainBuffers, Volume, VolumeConfig};
 use crate::kernels::BatchGpu;
 use crate::memory::Budget;
-use crate::models::field::SampleBuffers;
+use crate::models::field::{MlpPairBuffers, SampleBuffers};
 use crate::models::learner::{check_views, Learner, StepQueue};
 use crate::models::rays::{RayBuffers, TrainingRays};
 use crate::models::seed::config::TrainConfig;
-use crate::models::seed::field::{
-    SeedField, SeedFieldPass, SeedTraining, SeedTrainingBinds, SeedTrainingBuffers, SIGMA_COL,
-};
+use crate::models::seed::field::{SeedField, SeedFieldPass, SeedTraining, SeedTrainingBinds, SIGMA_COL};
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
 use crate::state::TrainState;
@@ -199,7 +197,7 @@ impl SeedTrainer {
         );
         let training_binds = training.bind(
             &ctx,
-            &SeedTrainingBuffers {
+            &MlpPairBuffers {
                 forward: SampleBuffers {
                     batch: &batch,
                     params: &params,

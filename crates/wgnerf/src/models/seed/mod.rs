@@ -9,5 +9,8 @@ pub mod field;
 pub mod learner;
 #[doc(hidden)]
 pub mod network;
+// The whole step on the CPU in the seed's original terms, for the tests.
+#[cfg(feature = "internals")]
+pub mod reference;
 
 pub use config::*;

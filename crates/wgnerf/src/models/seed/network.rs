@@ -1,7 +1,7 @@
 //! The seed's NeRF MLP: its layers and where each tensor lives in its flat parameter vector
 //! (the order of its checkpoints, which `seed_field` maps onto its two generated MLPs), and
 //! where each layer's activations and gradients live in the per-sample rows of the CPU
-//! reference (`cpu::mlp`).
+//! reference (`models::seed::reference::mlp`).
 //!
 //! Layers, in order: trunk `l1..lD` (ReLU; the encoded position is concatenated to the input
 //! of layer `skip + 1`), `sigma` (ReLU density head on `lD`), `feat` (linear), `dir` (ReLU, on

@@ -1,5 +1,5 @@
 //! A whole seed training step on the CPU, in the seed network's own terms (its parameter
-//! order, its MLP, vanilla NeRF's compositing): what `Trainer::step` must compute through the
+//! order, its MLP, vanilla NeRF's compositing): what `SeedTrainer::step` must compute through the
 //! shared parts, without chunking.
 
 use crate::camera::Camera;
@@ -7,16 +7,11 @@ use crate::error::Result;
 use crate::models::seed::config::{SampleFrom, TrainConfig};
 use crate::rng;
 
-use super::{adam, composite, encode, loss, mlp, rays};
+pub use crate::cpu::adam::State;
+use crate::cpu::{adam, composite, loss, rays};
 
-/// Parameters and Adam state in f64.
-#[derive(Clone, Debug)]
-pub struct State {
-    pub step: u32,
-    pub params: Vec<f64>,
-    pub m: Vec<f64>,
-    pub v: Vec<f64>,
-}
+pub mod encode;
+pub mod mlp;
 
 /// What a reference step computed.
 #[derive(Clone, Debug)]

@@ -1,58 +1,22 @@
 //! A whole ngp training step on the CPU, chaining the references: what `NgpLearner::step`
 //! must compute. Marching runs on f32 rays and occupancy bits (the caller passes the ones the
 //! GPU used, so the packed sample set is exactly the GPU's); everything after it is f64.
+//! `samples` places the step's samples and `occupancy` updates the grid, as the learner's
+//! sampler does on the GPU.
 
-use crate::camera::Camera;
+mod occupancy;
+mod samples;
+
 use crate::error::Result;
-use crate::estimator::{march_params, MarchSettings};
-use crate::kernels::occupancy::{Activation as OccActivation, OccupancyGpu};
-use crate::kernels::sparsity::SparsityGpu;
 use crate::kernels::volume::{self as volume_gpu, Activation, Background, Loss};
 use crate::models::ngp::field::FieldLayout;
 use crate::models::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
-use crate::models::seed::config::SampleFrom;
-use crate::rng;
 
-use super::step::State;
-use super::{
-    adam, camera_rays, fused_mlp, hash_grid, march, occupancy, sparsity, spherical_harmonics, volume,
-};
-
-/// The image a step draws from (`None`: all of them).
-fn step_image(config: &NgpConfig, step: u32, n_images: u32) -> Option<u32> {
-    match config.sample_from {
-        SampleFrom::Single => Some(rng::step_image(config.seed, step, n_images)),
-        SampleFrom::All => None,
-    }
-}
-
-/// The `n_rays` training rays of step `step` in the GPU's layout (two vec4 per ray, rounded
-/// to f32; `config.rays_per_pixel()` a pixel) and their pixels' RGBA targets.
-pub fn train_rays(
-    config: &NgpConfig,
-    cameras: &[Camera],
-    images: &[&[u8]],
-    step: u32,
-    n_rays: u32,
-) -> (Vec<[f32; 4]>, Vec<[f64; 4]>) {
-    let image = step_image(config, step, cameras.len() as u32);
-    let key = rng::step_key(config.seed, step);
-    let (rays, targets) = camera_rays::train(
-        cameras,
-        images,
-        image,
-        key,
-        (0, n_rays / config.rays_per_pixel()),
-        config.supersample,
-    );
-    let mut out = Vec::with_capacity(2 * rays.len());
-    for r in 0..rays.len() {
-        let (o, d) = (rays.origins[r], rays.dirs[r]);
-        out.push([o[0] as f32, o[1] as f32, o[2] as f32, rays.norms[r] as f32]);
-        out.push([d[0] as f32, d[1] as f32, d[2] as f32, 0.0]);
-    }
-    (out, targets)
-}
+use crate::cpu::adam::State;
+use crate::cpu::{adam, fused_mlp, hash_grid, sparsity, spherical_harmonics, volume};
+pub use occupancy::{density_pre, occupancy_update};
+pub use samples::train_rays;
+use samples::StepSamples;
 
 /// How near its ReLU's kink a hidden unit lies, relative to the magnitude of its terms, for
 /// `NgpStep::kinks` to list it: the GPU's f32 rounding reaches a few 1e-7 of that magnitude.
@@ -80,31 +44,6 @@ pub struct NgpStep {
     pub kinks: Vec<Kink>,
 }
 
-/// The density pre-activation σ̂ (column 0 of the density MLP) at unit positions `points`.
-pub fn density_pre(field: &FieldLayout, params: &[f64], points: &[[f64; 3]]) -> Vec<f64> {
-    let enc = hash_grid::forward(&field.grid, &params[field.range("hash_grid").span()], points);
-    let (_, y) = fused_mlp::forward(&field.density, &params[field.range("density_mlp").span()], &enc);
-    y.chunks(GEO_FEATURES as usize).map(|r| r[0]).collect()
-}
-
-/// The occupancy update of step `prm.step`: the new density of every cell and its mean,
-/// from the old density and bits (the update's points are drawn from the old bits).
-pub fn occupancy_update(
-    field: &FieldLayout,
-    params: &[f64],
-    prm: &OccupancyGpu,
-    density: &[f32],
-    bits: &[u32],
-    mask: &[u32],
-    dt: f32,
-) -> (Vec<f64>, f64) {
-    let pts = occupancy::points(prm, bits);
-    let unit: Vec<[f64; 3]> = pts.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
-    let cells: Vec<u32> = pts.iter().map(|p| p[3].to_bits()).collect();
-    let pre: Vec<f32> = density_pre(field, params, &unit).iter().map(|&s| s as f32).collect();
-    occupancy::update(density, &cells, &pre, mask, dt, OccActivation::Exp)
-}
-
 /// Runs step `state.step` on `rays` (the layout of `train_rays`) with occupancy `bits` into
 /// `capacity` packed samples, and advances `state` (Adam over `FieldLayout::adam_groups`).
 /// The backward takes the ReLUs of the units in `flipped` on their other side; `background`
@@ -123,42 +62,8 @@ pub fn train_step(
 ) -> Result<NgpStep> {
     let t = state.step;
     let cube = config.cube()?;
-    let settings = MarchSettings {
-        training: true,
-        seed: config.seed,
-        step: t,
-        capacity,
-        max_samples_per_ray: config.max_samples_per_ray,
-    };
-    let prm = march_params(&cube, config.occupancy_res, cube.dt(config.steps_per_diagonal), &settings);
-    let n_rays = (rays.len() / 2) as u32;
-    let per_ray: Vec<_> = (0..n_rays).map(|r| march::march_ray(&prm, rays, bits, r)).collect();
-    let counts: Vec<u32> = per_ray.iter().map(|s| s.len() as u32).collect();
-    let (ranges, n_samples) = march::pack(&counts, capacity);
-    let mut packed = Vec::new();
-    for (range, s) in ranges.iter().zip(&per_ray) {
-        if range[0] != volume::DROPPED {
-            packed.extend_from_slice(s);
-        }
-    }
-    // The sparsity prior's points behind the rays' samples (the caller leaves them room).
-    let n_prior = config.sparsity_points();
-    let res = config.occupancy_res;
-    let prior = SparsityGpu {
-        n_points: n_prior,
-        capacity: u32::MAX,
-        res,
-        n_cells: res.pow(3),
-        seed: config.seed,
-        step: t,
-        dt: cube.dt(config.steps_per_diagonal),
-        scale: if n_prior > 0 { config.sparsity_loss / n_prior as f32 } else { 0.0 },
-        ..Default::default()
-    };
-    let first_prior = packed.len();
-    for u in sparsity::points(&prior, bits, prior.n_points) {
-        packed.push(sparsity::sample(&prior, u));
-    }
+    let StepSamples { packed, ranges, n_samples, first_prior, prior } =
+        samples::step_samples(config, rays, bits, capacity, t)?;
     let n = packed.len();
     let points: Vec<[f64; 3]> = packed.iter().map(|s| [0, 1, 2].map(|a| s[0][a] as f64)).collect();
 

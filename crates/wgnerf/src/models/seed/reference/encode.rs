@@ -1,19 +1,9 @@
 //! The seed's positional encoding into its network's encoding rows (`frequency_encoding.wgsl`
 //! writes the same values into the seed field's rows).
 
-use super::rays::Rays;
+use crate::cpu::frequency_encoding::encode_vec;
+use crate::cpu::rays::Rays;
 use crate::models::seed::network::NetLayout;
-
-/// `[v, sin(2^k v), cos(2^k v)]` for k < freqs, k-major.
-pub fn encode_vec(v: [f64; 3], freqs: u32, out: &mut Vec<f64>) {
-    out.extend_from_slice(&v);
-    for k in 0..freqs {
-        out.extend(v.iter().map(|x| (x * (1u32 << k) as f64).sin()));
-    }
-    for k in 0..freqs {
-        out.extend(v.iter().map(|x| (x * (1u32 << k) as f64).cos()));
-    }
-}
 
 /// Encoding rows `[pos | 0.. | dir | 0..]` (`net.enc_stride` each) of every sample of `rays`.
 pub fn encode(rays: &Rays, net: &NetLayout) -> Vec<f64> {
