@@ -295,12 +295,12 @@ fn hash_grid_layout_follows_instant_ngp() {
         assert!(e.contains(flag) && !e.contains('\n'), "{e}");
     };
     let d = HashGridConfig::default();
-    bad(wgnerf_tests::with!(d, levels = 0), "--hash-levels");
-    bad(wgnerf_tests::with!(d, levels = 33), "--hash-levels");
-    bad(wgnerf_tests::with!(d, log2_table = 9), "--hash-table-log2");
-    bad(wgnerf_tests::with!(d, log2_table = 25), "--hash-table-log2");
-    bad(wgnerf_tests::with!(d, base_resolution = 1), "--hash-base-res");
-    bad(wgnerf_tests::with!(d, finest_resolution = 8), "--hash-finest-res");
+    bad(wgnerf_tests::with!(d, levels = 0), "grid.levels");
+    bad(wgnerf_tests::with!(d, levels = 33), "grid.levels");
+    bad(wgnerf_tests::with!(d, log2_table = 9), "grid.log2_table");
+    bad(wgnerf_tests::with!(d, log2_table = 25), "grid.log2_table");
+    bad(wgnerf_tests::with!(d, base_resolution = 1), "grid.base_resolution");
+    bad(wgnerf_tests::with!(d, finest_resolution = 8), "grid.finest_resolution");
     wgnerf_tests::with!(d, levels = 1, finest_resolution = 16).layout().unwrap();
 }
 
