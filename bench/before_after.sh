@@ -7,7 +7,8 @@
 #   bench/before_after.sh BEFORE_TRAIN AFTER_TRAIN [OUT_DIR]
 #
 # Environment: SECONDS_BUDGET (540), SCENES ("builtin lego": the built-in scene and
-# ../shared/data/lego/nsvf_100), BENCH (the bench binary for the yardstick; default
+# ../shared/data/lego/nsvf_100), ORDER ("before after"; "after before" runs the new binary
+# first, against drift), BENCH (the bench binary for the yardstick; default
 # target/release/bench).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -23,7 +24,7 @@ for scene in ${SCENES:-builtin lego}; do
   data=()
   [ "$scene" = lego ] && data=(--data "$root/../shared/data/lego/nsvf_100")
   yard=$("$bench" --kernels-only 2>&1 | sed -n 's/.*yardstick matmul [^:]*: *\([0-9.]*\) GFLOP\/s.*/\1/p' | head -n 1)
-  for which in before after; do
+  for which in ${ORDER:-before after}; do
     bin=$before
     [ "$which" = after ] && bin=$after
     dir=$out/${scene}_$which
