@@ -1,7 +1,7 @@
 //! What every model's field shares: the per-sample buffers its passes read and write, and
 //! those of its two MLPs in training.
 
-use crate::kernels::fused_mlp::MlpTrainingBuffers;
+use crate::kernels::fused_mlp::{ForwardBuffers, MlpTrainingBuffers};
 
 /// Per-sample buffers of a forward pass over packed samples (owned by the trainer or the
 /// renderer, sized for their capacity).
@@ -18,6 +18,18 @@ pub struct SampleBuffers<'a> {
     pub geo: &'a wgpu::Buffer,
     /// The colour per sample.
     pub rgb: &'a wgpu::Buffer,
+}
+
+impl<'a> SampleBuffers<'a> {
+    /// The density MLP's inference: from the encoding to σ̂ and the features.
+    pub fn density(&self) -> ForwardBuffers<'a> {
+        ForwardBuffers { batch: self.batch, params: self.params, x: self.enc, y: self.geo, acts: None }
+    }
+
+    /// The colour MLP's inference: from the features to rgb.
+    pub fn colour(&self) -> ForwardBuffers<'a> {
+        ForwardBuffers { batch: self.batch, params: self.params, x: self.geo, y: self.rgb, acts: None }
+    }
 }
 
 /// The buffers of a field's two MLPs in training: the density MLP, and the colour MLP on its

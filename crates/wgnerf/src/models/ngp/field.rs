@@ -170,14 +170,8 @@ impl Inference {
                 },
             ),
             sh: self.sh.bind(ctx, b.batch, b.samples, b.geo),
-            density: self.density.bind(
-                ctx,
-                &ForwardBuffers { batch: b.batch, params: b.params, x: b.enc, y: b.geo, acts: None },
-            ),
-            colour: self.colour.bind(
-                ctx,
-                &ForwardBuffers { batch: b.batch, params: b.params, x: b.geo, y: b.rgb, acts: None },
-            ),
+            density: self.density.bind(ctx, &b.density()),
+            colour: self.colour.bind(ctx, &b.colour()),
         }
     }
 

@@ -14,7 +14,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::frequency_encoding::{FrequencyEncoding, FrequencyEncodingBuffers, FrequencyEncodingGpu};
 use crate::kernels::fused_mlp::spec::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
-use crate::kernels::fused_mlp::{ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds};
+use crate::kernels::fused_mlp::{FusedForward, MlpTraining, MlpTrainingBinds};
 use crate::models::field::{MlpPairBuffers, SampleBuffers};
 use crate::models::seed::network::{NetConfig, NetLayout};
 use crate::params::ParamLayout;
@@ -187,14 +187,8 @@ impl SeedInference {
                 ctx,
                 &FrequencyEncodingBuffers { batch: b.batch, samples: b.samples, pos: b.enc, dir: b.geo },
             ),
-            density: self.density.bind(
-                ctx,
-                &ForwardBuffers { batch: b.batch, params: b.params, x: b.enc, y: b.geo, acts: None },
-            ),
-            colour: self.colour.bind(
-                ctx,
-                &ForwardBuffers { batch: b.batch, params: b.params, x: b.geo, y: b.rgb, acts: None },
-            ),
+            density: self.density.bind(ctx, &b.density()),
+            colour: self.colour.bind(ctx, &b.colour()),
         }
     }
 
