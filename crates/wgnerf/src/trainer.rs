@@ -320,12 +320,6 @@ impl Trainer {
         Model::from_checkpoint(self.learner.context().clone(), &ck, options)
     }
 
-    /// The loop's view of the model, for observers and wgnerf's tools.
-    #[doc(hidden)]
-    pub fn learner(&mut self) -> &mut dyn Learner {
-        self.learner.as_mut()
-    }
-
     /// Scores `views` at the end of a run: every pixel, or where a time budget is given
     /// (`max_seconds`), at the largest of [`EVAL_SCALES`] that fits [`FINAL_EVAL_SHARE`] of
     /// it (at least [`FINAL_EVAL_MIN_SECONDS`]). Returns the scale and each view's PSNR.

@@ -330,10 +330,6 @@ impl NgpLearner {
         self.n_rays
     }
 
-    pub fn context(&self) -> &Arc<GpuContext> {
-        &self.ctx
-    }
-
     /// The live parameter buffer.
     pub fn params(&self) -> &wgpu::Buffer {
         &self.params

@@ -303,10 +303,6 @@ impl SeedTrainer {
         self.queue.step()
     }
 
-    pub fn context(&self) -> &Arc<GpuContext> {
-        &self.ctx
-    }
-
     /// The live parameter buffer, in the field's order (what a `Renderer` reads).
     pub fn params(&self) -> &wgpu::Buffer {
         &self.params
