@@ -130,6 +130,70 @@ fn render_into_texture_writes_the_render() {
     }
 }
 
+/// An ngp model at its initial weights with every occupancy cell set, over `cams`' cube: a
+/// ray through the cube takes hundreds of samples.
+fn ngp_checkpoint(cams: &[wgnerf::Camera], supersample: u32) -> Checkpoint {
+    let ngp = wgnerf_tests::with!(
+        NgpConfig::default(),
+        occupancy_res = 16,
+        supersample = supersample,
+        cube = Some(wgnerf::estimator::SceneCube::from_cameras(cams).unwrap()),
+    );
+    let ngp = ModelConfig::Ngp(ngp);
+    let cells = ngp.estimator_cells() as usize;
+    Checkpoint {
+        state: ngp.initial_state().unwrap(),
+        occupancy: Some(OccupancyState { density: vec![1.0; cells], bits: vec![u32::MAX; cells / 32] }),
+        model: ngp,
+        seconds: None,
+    }
+}
+
+#[test]
+fn texture_renders_take_up_dropped_rays_on_the_gpu() {
+    let ctx = context();
+    let mut r = rng("texture_renders_drop");
+    let (w, h) = (23, 11);
+    for supersample in [1, 2] {
+        let cams = views(&mut r, 2, w, h).0;
+        // Tiles of 16 rays have room for 1024 samples (one pixel's most): most tiles drop rays.
+        let options = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(16));
+        let model =
+            Model::from_checkpoint(ctx.clone(), &ngp_checkpoint(&cams, supersample), options).unwrap();
+        let usage = wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC;
+        let textures: Vec<wgpu::Texture> =
+            cams.iter().map(|_| texture(&ctx, w, h, wgpu::TextureFormat::Rgba32Float, usage)).collect();
+        // Both views in one encoder: each has its own cursor and image.
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        for (camera, tex) in cams.iter().zip(&textures) {
+            ctx.queue.write_texture(
+                tex.as_image_copy(),
+                &vec![0xff; (w * h * 16) as usize],
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(w * 16),
+                    rows_per_image: Some(h),
+                },
+                tex.size(),
+            );
+            model.record_into_texture(camera, tex, &mut encoder).unwrap();
+        }
+        ctx.queue.submit([encoder.finish()]);
+        for (camera, tex) in cams.iter().zip(&textures) {
+            let mut tiles = 0;
+            let view = model.render_with_progress(camera, &mut |_, _| tiles += 1).unwrap();
+            let tile_pixels = 16 / (supersample * supersample);
+            assert!(tiles > (w * h).div_ceil(tile_pixels), "no tile dropped rays ({tiles} tiles)");
+            let want: Vec<f32> =
+                view.rgb.iter().zip(&view.opacity).flat_map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
+            assert!(want.iter().all(|v| v.is_finite()));
+            let got = read_texture(&ctx, tex, 16);
+            let got: &[f32] = bytemuck::cast_slice(&got);
+            assert_eq!(got, &want[..], "supersample {supersample}");
+        }
+    }
+}
+
 #[test]
 fn render_into_texture_refuses_what_it_cannot_write() {
     let ctx = context();
@@ -203,19 +267,7 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         "the seed renderer",
     );
     let (cams, images) = views(&mut r, 2, 9, 9);
-    let ngp = wgnerf_tests::with!(
-        NgpConfig::default(),
-        occupancy_res = 16,
-        cube = Some(wgnerf::estimator::SceneCube::from_cameras(&cams).unwrap()),
-    );
-    let ngp = ModelConfig::Ngp(ngp);
-    let cells = ngp.estimator_cells() as usize;
-    let ngp_checkpoint = Checkpoint {
-        state: ngp.initial_state().unwrap(),
-        occupancy: Some(OccupancyState { density: vec![1.0; cells], bits: vec![u32::MAX; cells / 32] }),
-        model: ngp,
-        seconds: None,
-    };
+    let ngp_checkpoint = ngp_checkpoint(&cams, 1);
     refused_for_storage_buffers(
         Model::from_checkpoint(short.clone(), &ngp_checkpoint, RenderOptions::default()),
         "the ngp renderer",

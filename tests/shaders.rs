@@ -365,6 +365,27 @@ fn host_mirrors_match_the_shaders() {
     let stratified_src = wgnerf::shaders::source("stratified");
     wgnerf::shaders::check_mirror(&stratified_src, "Stratified", size_of::<StratifiedGpu>(), &stratified)
         .unwrap();
+    use wgnerf::kernels::view_tiles::{CursorGpu, Format, ViewTilesGpu};
+    let view_src = wgnerf::shaders::source("view_tiles");
+    let view = [
+        offset_of!(ViewTilesGpu, pixels),
+        offset_of!(ViewTilesGpu, tile_pixels),
+        offset_of!(ViewTilesGpu, rays_per_pixel),
+        offset_of!(ViewTilesGpu, samples_per_ray),
+        offset_of!(ViewTilesGpu, width),
+        offset_of!(ViewTilesGpu, row_words),
+        offset_of!(ViewTilesGpu, format),
+    ];
+    wgnerf::shaders::check_mirror(&view_src, "ViewTiles", size_of::<ViewTilesGpu>(), &view).unwrap();
+    let cursor = [offset_of!(CursorGpu, next), offset_of!(CursorGpu, first), offset_of!(CursorGpu, n_pixels)];
+    wgnerf::shaders::check_mirror(&view_src, "Cursor", size_of::<CursorGpu>(), &cursor).unwrap();
+    for (name, format) in [
+        ("FORMAT_RGBA8", Format::Rgba8),
+        ("FORMAT_BGRA8", Format::Bgra8),
+        ("FORMAT_RGBA32F", Format::Rgba32Float),
+    ] {
+        assert_eq!(wgnerf::shaders::const_u32(&view_src, name), Ok(format as u32), "{name}");
+    }
     use wgnerf::kernels::frequency_encoding::FrequencyEncodingGpu;
     let frequency = [
         offset_of!(FrequencyEncodingGpu, pos_freqs),

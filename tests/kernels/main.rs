@@ -13,6 +13,7 @@ mod occupancy;
 mod sparsity;
 mod spherical_harmonics;
 mod stratified;
+mod view_tiles;
 mod visibility;
 mod volume;
 

@@ -10,7 +10,8 @@
 //! - [`Trainer`]: a model learning a dataset, one [`Trainer::step`] at a time or
 //!   [`Trainer::run`] with an [`Observer`] that hears of log points and evaluations.
 //! - [`Model`]: a trained model loaded from a [`Checkpoint`] that renders a [`Camera`] to
-//!   pixels ([`Model::render`]) or into the app's texture ([`Model::render_into_texture`]).
+//!   pixels ([`Model::render`]) or into the app's texture on the GPU
+//!   ([`Model::render_into_texture`], or [`Model::record_into_texture`] into the app's encoder).
 //! - [`ModelConfig`]: which model and its hyperparameters ([`NgpConfig`], the default, or the
 //!   seed's [`TrainConfig`]).
 //!

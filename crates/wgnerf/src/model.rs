@@ -48,14 +48,7 @@ enum Loaded {
     },
 }
 
-/// The texture formats [`Model::render_into_texture`] writes.
-pub const TEXTURE_FORMATS: [wgpu::TextureFormat; 5] = [
-    wgpu::TextureFormat::Rgba8Unorm,
-    wgpu::TextureFormat::Rgba8UnormSrgb,
-    wgpu::TextureFormat::Bgra8Unorm,
-    wgpu::TextureFormat::Bgra8UnormSrgb,
-    wgpu::TextureFormat::Rgba32Float,
-];
+pub use crate::models::renderer::TEXTURE_FORMATS;
 
 /// A trained model on a GPU, ready to render: what an app holds.
 ///
@@ -166,78 +159,48 @@ impl Model {
     /// device ([`GpuContext::from_device`]) of the camera's size with `COPY_DST` usage, in one of
     /// [`TEXTURE_FORMATS`]. RGB is the render's colour over the model's background (the image
     /// values training fitted, so an sRGB format displays them as the photos looked), A the
-    /// accumulated opacity; 8-bit formats clamp to [0, 1] and round. The pixels pass through
-    /// host memory on the way (the renderer reads its tiles back).
+    /// accumulated opacity; 8-bit formats clamp to [0, 1] and round. The render stays on the
+    /// GPU: see [`record_into_texture`](Model::record_into_texture), which this submits.
     pub fn render_into_texture(&self, camera: &Camera, texture: &wgpu::Texture) -> Result<()> {
-        let size = texture.size();
-        let format = texture.format();
-        let bytes_per_texel = match format {
-            wgpu::TextureFormat::Rgba32Float => 16,
-            f if TEXTURE_FORMATS.contains(&f) => 4,
-            f => {
-                return Err(Error::config(format!(
-                    "cannot render into a {f:?} texture: use one of {TEXTURE_FORMATS:?}"
-                )))
-            }
-        };
-        if texture.dimension() != wgpu::TextureDimension::D2
-            || size.depth_or_array_layers != 1
-            || texture.sample_count() != 1
-        {
-            return Err(Error::config("a render goes into a single-sampled 2D texture of one layer"));
-        }
-        if (size.width, size.height) != (camera.width, camera.height) {
-            return Err(Error::config(format!(
-                "the texture is {}x{}, the camera {}x{}: they must match",
-                size.width, size.height, camera.width, camera.height
-            )));
-        }
-        if !texture.usage().contains(wgpu::TextureUsages::COPY_DST) {
-            return Err(Error::config("the texture needs COPY_DST usage for wgnerf to write it"));
-        }
-        self.ctx.scoped(|| self.write_texture(camera, texture, format, bytes_per_texel))
+        self.ctx.scoped(|| {
+            let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+            self.record_unscoped(camera, texture, &mut encoder)?;
+            self.ctx.queue.submit([encoder.finish()]);
+            // A texture of another device, say, is a validation error rather than a panic.
+            self.ctx.check()
+        })
     }
 
-    fn write_texture(
+    /// Records the render of [`render_into_texture`](Model::render_into_texture) into the app's
+    /// `encoder`, to run when the app submits it (after the commands recorded before it).
+    /// Nothing is read back: the GPU takes each tile where the last one ended, and the host
+    /// records as many tiles as the densest view could need, so a view costs some empty
+    /// dispatches beyond its tiles. The texture is checked here; errors in recording show when
+    /// the app finishes the encoder.
+    pub fn record_into_texture(
         &self,
         camera: &Camera,
         texture: &wgpu::Texture,
-        format: wgpu::TextureFormat,
-        bytes_per_texel: u32,
+        encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
-        let size = texture.size();
-        let view = self.render_unscoped(camera, &mut |_, _| {})?;
-        let texels = view.rgb.iter().zip(&view.opacity).map(|(c, &a)| [c[0], c[1], c[2], a]);
-        let bytes: Vec<u8> = match format {
-            wgpu::TextureFormat::Rgba32Float => {
-                texels.flat_map(|t| t.map(f32::to_le_bytes)).flatten().collect()
+        self.ctx.scoped(|| self.record_unscoped(camera, texture, encoder))
+    }
+
+    fn record_unscoped(
+        &self,
+        camera: &Camera,
+        texture: &wgpu::Texture,
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<()> {
+        let format = crate::models::renderer::texture_format(camera, texture)?;
+        match &self.loaded {
+            Loaded::Seed { renderer, params } => {
+                renderer.record_into_texture(params, None, camera, texture, format, encoder)
             }
-            _ => {
-                let bgr =
-                    matches!(format, wgpu::TextureFormat::Bgra8Unorm | wgpu::TextureFormat::Bgra8UnormSrgb);
-                texels
-                    .flat_map(|[r, g, b, a]| if bgr { [b, g, r, a] } else { [r, g, b, a] })
-                    .map(|x| (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)
-                    .collect()
+            Loaded::Ngp { renderer, params, bits, .. } => {
+                renderer.record_into_texture(params, Some(bits), camera, texture, format, encoder)
             }
-        };
-        self.ctx.queue.write_texture(
-            wgpu::TexelCopyTextureInfo {
-                texture,
-                mip_level: 0,
-                origin: wgpu::Origin3d::ZERO,
-                aspect: wgpu::TextureAspect::All,
-            },
-            &bytes,
-            wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(size.width * bytes_per_texel),
-                rows_per_image: Some(size.height),
-            },
-            size,
-        );
-        // A texture of another device, say, is a validation error rather than a panic.
-        self.ctx.check()
+        }
     }
 
     /// The scene cube of an ngp model (`None` for the seed's, which has only near and far).

@@ -30,6 +30,7 @@ pub const KERNELS: &[(&str, &str)] = &[
     ("visibility", include_str!("../shaders/visibility.wgsl")),
     ("sparsity", include_str!("../shaders/sparsity.wgsl")),
     ("stratified", include_str!("../shaders/stratified.wgsl")),
+    ("view_tiles", include_str!("../shaders/view_tiles.wgsl")),
     ("frequency_encoding", include_str!("../shaders/frequency_encoding.wgsl")),
 ];
 

@@ -264,6 +264,23 @@ impl Trainer {
         self.learner.context().clone().scoped(|| self.render_unscoped(camera))
     }
 
+    /// Records a render of `camera` with the current parameters into the app's `encoder`, into
+    /// `texture`, as [`Model::record_into_texture`] does, straight from the training buffers:
+    /// a live view that reads nothing back. It runs after the steps submitted before the app
+    /// submits `encoder`.
+    pub fn record_into_texture(
+        &mut self,
+        camera: &Camera,
+        texture: &wgpu::Texture,
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<()> {
+        let format = crate::models::renderer::texture_format(camera, texture)?;
+        self.learner.context().clone().scoped(|| {
+            let (params, bits) = self.learner.field()?;
+            self.renderer.record_into_texture(params, bits, camera, texture, format, encoder)
+        })
+    }
+
     /// Renders and scores every view that has an image, at `scale` of its size (camera and
     /// image resized together; 1 for full size).
     fn evaluate_views(

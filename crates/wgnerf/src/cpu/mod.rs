@@ -18,5 +18,6 @@ pub mod rays;
 pub mod sparsity;
 pub mod spherical_harmonics;
 pub mod stratified;
+pub mod view_tiles;
 pub mod visibility;
 pub mod volume;

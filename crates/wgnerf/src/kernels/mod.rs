@@ -19,6 +19,7 @@ pub mod occupancy;
 pub mod sparsity;
 pub mod spherical_harmonics;
 pub mod stratified;
+pub mod view_tiles;
 pub mod visibility;
 pub mod volume;
 

@@ -6,6 +6,10 @@
 //! smaller tiles, so memory depends on the tile size only, never on the image or the scene.
 //! A pixel is the mean of its rays (supersampling, `ngp`).
 //!
+//! A render into a texture stays on the GPU: a cursor there takes each tile where the last
+//! one's dropped rays began (`kernels::view_tiles`), so the host records every tile of a view
+//! into one encoder, as many as the worst case needs, and reads nothing back.
+//!
 //! Apps render through [`crate::Model`] and get [`RenderedView`]s; `Renderer` itself is
 //! `#[doc(hidden)]` plumbing.
 
@@ -20,6 +24,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::DROPPED;
+use crate::kernels::view_tiles::{CursorGpu, Format, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
 use crate::kernels::volume::{self, RenderBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::SampleBuffers;
@@ -27,7 +32,7 @@ use crate::models::ngp::NgpConfig;
 use crate::models::seed::TrainConfig;
 use crate::picture::RenderedView;
 use estimator::{Estimator, EstimatorBuffers};
-use field::{Field, Rows};
+use field::{Field, FieldBinds, Rows};
 
 /// Rays per tile by default (at most: see `SEED_TILE_BYTES`).
 pub const DEFAULT_TILE_RAYS: u32 = 4096;
@@ -82,6 +87,7 @@ pub struct Renderer {
     rays: CameraRays,
     args: DispatchArgs,
     volume: Volume,
+    view_tiles: ViewTiles,
     camera: wgpu::Buffer,
     gen: wgpu::Buffer,
     batch: wgpu::Buffer,
@@ -168,6 +174,7 @@ impl Renderer {
         Ok(Renderer {
             rays: CameraRays::new(&ctx, false)?,
             args: DispatchArgs::new(&ctx)?,
+            view_tiles: ViewTiles::new(&ctx)?,
             camera: st("render camera", std::mem::size_of::<crate::camera::CameraGpu>() as u64),
             gen: ctx.uniform_init("render ray gen", &RayGenGpu::default()),
             batch: ctx.create_buffer("render batch", 16, crate::gpu::storage_usage()),
@@ -221,40 +228,7 @@ impl Renderer {
                 source: RaySource::Render { pixels: &self.pixels },
             },
         );
-        let estimator_bind = self.estimator.bind(
-            ctx,
-            bits,
-            self.capacity,
-            &EstimatorBuffers {
-                batch: &self.batch,
-                rays: &self.ray_buf,
-                ray_ranges: &self.ray_ranges,
-                samples: &self.samples,
-            },
-        )?;
-        let args_bind = self.args.bind(ctx, &self.batch);
-        let sample_buffers = SampleBuffers {
-            batch: &self.batch,
-            params,
-            samples: &self.samples,
-            enc: &self.enc,
-            geo: &self.geo,
-            rgb: &self.rgb,
-        };
-        let field_binds = self.field.bind(ctx, &sample_buffers);
-        let volume_bind = self.volume.bind_render(
-            ctx,
-            &RenderBuffers {
-                batch: &self.batch,
-                ray_ranges: &self.ray_ranges,
-                samples: &self.samples,
-                geo: &self.geo,
-                rgb: &self.rgb,
-                rays: &self.ray_buf,
-                color: &self.color,
-                depth: &self.depth,
-            },
-        );
+        let binds = self.binds(params, bits)?;
         let total = cam.pixel_count();
         let n = total as usize;
         let mut out = RenderedView {
@@ -308,10 +282,7 @@ impl Renderer {
             {
                 let mut pass = encoder.begin_compute_pass(&Default::default());
                 self.rays.record(&mut pass, &rays_bind, n_rays);
-                self.estimator.record(&mut pass, &estimator_bind, n_rays);
-                self.args.record(&mut pass, &args_bind);
-                self.field.record(&mut pass, &field_binds, &self.args);
-                self.volume.record_render(&mut pass, &volume_bind, n_rays);
+                self.record_tile(&mut pass, &binds, n_rays);
             }
             let t = self.tile_rays as u64;
             encoder.copy_buffer_to_buffer(&self.color, 0, &self.readback, 0, k as u64 * 16);
@@ -347,6 +318,205 @@ impl Renderer {
         }
         Ok(out)
     }
+    /// The bind groups of a tile's passes after its rays.
+    fn binds(&self, params: &wgpu::Buffer, bits: Option<&wgpu::Buffer>) -> Result<TileBinds> {
+        let ctx = &self.ctx;
+        let estimator = self.estimator.bind(
+            ctx,
+            bits,
+            self.capacity,
+            &EstimatorBuffers {
+                batch: &self.batch,
+                rays: &self.ray_buf,
+                ray_ranges: &self.ray_ranges,
+                samples: &self.samples,
+            },
+        )?;
+        let sample_buffers = SampleBuffers {
+            batch: &self.batch,
+            params,
+            samples: &self.samples,
+            enc: &self.enc,
+            geo: &self.geo,
+            rgb: &self.rgb,
+        };
+        let volume = self.volume.bind_render(
+            ctx,
+            &RenderBuffers {
+                batch: &self.batch,
+                ray_ranges: &self.ray_ranges,
+                samples: &self.samples,
+                geo: &self.geo,
+                rgb: &self.rgb,
+                rays: &self.ray_buf,
+                color: &self.color,
+                depth: &self.depth,
+            },
+        );
+        Ok(TileBinds {
+            estimator,
+            args: self.args.bind(ctx, &self.batch),
+            field: self.field.bind(ctx, &sample_buffers),
+            volume,
+        })
+    }
+
+    /// A tile's passes after its rays, over at most `n_rays` rays (the batch's).
+    fn record_tile(&self, pass: &mut wgpu::ComputePass<'_>, binds: &TileBinds, n_rays: u32) {
+        self.estimator.record(pass, &binds.estimator, n_rays);
+        self.args.record(pass, &binds.args);
+        self.field.record(pass, &binds.field, &self.args);
+        self.volume.record_render(pass, &binds.volume, n_rays);
+    }
+
+    /// Records `cam`'s view with the field's parameters `params` (and for `ngp` the occupancy
+    /// bits `bits`) into `encoder`, ending in a copy into `texture` (of the camera's size, with
+    /// texels laid out as `format`): nothing is read back. Every buffer of the view is its own,
+    /// so views recorded into one encoder do not disturb each other.
+    pub fn record_into_texture(
+        &self,
+        params: &wgpu::Buffer,
+        bits: Option<&wgpu::Buffer>,
+        cam: &Camera,
+        texture: &wgpu::Texture,
+        format: Format,
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<()> {
+        let ctx = &self.ctx;
+        let row_bytes = (cam.width as u64 * format.words() as u64 * 4)
+            .next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64);
+        let image_bytes = row_bytes * cam.height as u64;
+        let binding = ctx.limits.max_storage_buffer_binding_size;
+        if image_bytes > binding {
+            return Err(Error::config(format!(
+                "a {}x{} {format:?} view takes {image_bytes} bytes, more than the adapter's largest \
+                 storage binding ({binding} bytes): render it in parts, or to pixels",
+                cam.width, cam.height
+            )));
+        }
+        let per_pixel = self.rays_per_pixel;
+        let tile_pixels = self.tile_rays / per_pixel;
+        // A tile stores at least the pixels whose rays fit even at their most samples.
+        let sure = (self.capacity / (per_pixel * self.estimator.max_samples_per_ray())).clamp(1, tile_pixels);
+        let rounds = cam.pixels().div_ceil(sure);
+        let camera = ctx.storage_init("view camera", &[cam.gpu()]);
+        let gen = ctx.uniform_init(
+            "view ray gen",
+            &RayGenGpu { camera: 0, first: 0, use_list: 0, sub: self.supersample, ..Default::default() },
+        );
+        let view_params = ctx.uniform_init(
+            "view tiles",
+            &ViewTilesGpu {
+                pixels: cam.pixels(),
+                tile_pixels,
+                rays_per_pixel: per_pixel,
+                samples_per_ray: self.estimator.samples_of(1),
+                width: cam.width,
+                row_words: (row_bytes / 4) as u32,
+                format: format as u32,
+                _pad: 0,
+            },
+        );
+        let cursor = ctx.storage_init("view cursor", &[CursorGpu::default()]);
+        let image = ctx.storage("view image", image_bytes);
+        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
+        let rays_bind = self.rays.bind(
+            ctx,
+            &CameraRaysBuffers {
+                gen: &gen,
+                batch: &self.batch,
+                cameras: &camera,
+                rays: &self.ray_buf,
+                source: RaySource::Render { pixels: &self.pixels },
+            },
+        );
+        let binds = self.binds(params, bits)?;
+        let tiles_bind = self.view_tiles.bind(
+            ctx,
+            &ViewTilesBuffers {
+                params: &view_params,
+                cursor: &cursor,
+                batch: &self.batch,
+                ray_ranges: &self.ray_ranges,
+                color: &self.color,
+                image: &image,
+            },
+        );
+        let first_at = std::mem::offset_of!(CursorGpu, first) as u64;
+        let gen_first_at = std::mem::offset_of!(RayGenGpu, first) as u64;
+        for _ in 0..rounds {
+            self.view_tiles.record_next(&mut encoder.begin_compute_pass(&Default::default()), &tiles_bind);
+            encoder.copy_buffer_to_buffer(&cursor, first_at, &gen, gen_first_at, 4);
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            self.rays.record(&mut pass, &rays_bind, self.tile_rays);
+            self.record_tile(&mut pass, &binds, self.tile_rays);
+            self.view_tiles.record_store(&mut pass, &tiles_bind, tile_pixels);
+        }
+        encoder.copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo {
+                buffer: &image,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row_bytes as u32),
+                    rows_per_image: Some(cam.height),
+                },
+            },
+            texture.as_image_copy(),
+            wgpu::Extent3d { width: cam.width, height: cam.height, depth_or_array_layers: 1 },
+        );
+        Ok(())
+    }
+}
+
+/// The bind groups of a tile's estimator, field and volume passes.
+struct TileBinds {
+    estimator: wgpu::BindGroup,
+    args: wgpu::BindGroup,
+    field: FieldBinds,
+    volume: wgpu::BindGroup,
+}
+
+/// The texture formats a render goes into.
+pub const TEXTURE_FORMATS: [wgpu::TextureFormat; 5] = [
+    wgpu::TextureFormat::Rgba8Unorm,
+    wgpu::TextureFormat::Rgba8UnormSrgb,
+    wgpu::TextureFormat::Bgra8Unorm,
+    wgpu::TextureFormat::Bgra8UnormSrgb,
+    wgpu::TextureFormat::Rgba32Float,
+];
+
+/// The texel layout a render of `camera` writes into `texture`, or why it cannot: the
+/// texture must be a single-sampled 2D one of one layer, of the camera's size, in one of
+/// `TEXTURE_FORMATS`, with `COPY_DST` usage.
+pub fn texture_format(camera: &Camera, texture: &wgpu::Texture) -> Result<Format> {
+    use wgpu::TextureFormat as F;
+    let format = match texture.format() {
+        F::Rgba32Float => Format::Rgba32Float,
+        F::Rgba8Unorm | F::Rgba8UnormSrgb => Format::Rgba8,
+        F::Bgra8Unorm | F::Bgra8UnormSrgb => Format::Bgra8,
+        f => {
+            return Err(Error::config(format!(
+                "cannot render into a {f:?} texture: use one of {TEXTURE_FORMATS:?}"
+            )))
+        }
+    };
+    let size = texture.size();
+    if texture.dimension() != wgpu::TextureDimension::D2
+        || size.depth_or_array_layers != 1
+        || texture.sample_count() != 1
+    {
+        return Err(Error::config("a render goes into a single-sampled 2D texture of one layer"));
+    }
+    if (size.width, size.height) != (camera.width, camera.height) {
+        return Err(Error::config(format!(
+            "the texture is {}x{}, the camera {}x{}: they must match",
+            size.width, size.height, camera.width, camera.height
+        )));
+    }
+    if !texture.usage().contains(wgpu::TextureUsages::COPY_DST) {
+        return Err(Error::config("the texture needs COPY_DST usage for wgnerf to write it"));
+    }
+    Ok(format)
 }
 
 /// At most `tile_rays` rays, as many as one storage binding holds the rows of at

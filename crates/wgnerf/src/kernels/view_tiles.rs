@@ -1,0 +1,123 @@
+//! Host side of `shaders/view_tiles.wgsl`: a view's tiles taken from a cursor on the GPU
+//! (`next`) and stored into its image once rendered (`store`), so that a whole view can be
+//! recorded into one encoder without reading anything back.
+
+use crate::error::Result;
+use crate::gpu::{Binding, GpuContext, Kernel};
+use crate::kernels::whole;
+
+/// Pixels per `store` workgroup.
+const GROUP: u32 = 64;
+
+/// Texel layouts of the image (the shader's `FORMAT_*`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Format {
+    /// Bytes r, g, b, a: unorm, clamped to [0, 1] and rounded.
+    Rgba8 = 0,
+    /// Bytes b, g, r, a.
+    Bgra8 = 1,
+    /// Four f32 words.
+    Rgba32Float = 2,
+}
+
+impl Format {
+    /// u32 words a texel takes.
+    pub fn words(self) -> u32 {
+        match self {
+            Format::Rgba32Float => 4,
+            Format::Rgba8 | Format::Bgra8 => 1,
+        }
+    }
+}
+
+/// Mirrors `struct ViewTiles` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ViewTilesGpu {
+    /// Pixels of the view.
+    pub pixels: u32,
+    /// Pixels a tile takes at most.
+    pub tile_pixels: u32,
+    pub rays_per_pixel: u32,
+    /// Fixed samples a ray (bins), or 0 where the estimator counts its own.
+    pub samples_per_ray: u32,
+    pub width: u32,
+    /// u32 words an image row takes.
+    pub row_words: u32,
+    /// A `Format` discriminant.
+    pub format: u32,
+    pub _pad: u32,
+}
+
+/// Mirrors `struct Cursor` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct CursorGpu {
+    /// The first pixel not stored yet.
+    pub next: u32,
+    /// The current tile's first pixel.
+    pub first: u32,
+    /// The current tile's pixels.
+    pub n_pixels: u32,
+    pub _pad: u32,
+}
+
+/// The buffers of one view (caller-owned).
+pub struct ViewTilesBuffers<'a> {
+    /// A `ViewTilesGpu` uniform.
+    pub params: &'a wgpu::Buffer,
+    /// A `CursorGpu`, `next` 0 at the view's start.
+    pub cursor: &'a wgpu::Buffer,
+    /// The `Batch` the tile's passes run on.
+    pub batch: &'a wgpu::Buffer,
+    /// `(first, count)` per ray of the tile.
+    pub ray_ranges: &'a wgpu::Buffer,
+    /// RGBA per pixel of the tile (the volume renderer's).
+    pub color: &'a wgpu::Buffer,
+    /// `row_words` words a row of the view.
+    pub image: &'a wgpu::Buffer,
+}
+
+pub struct ViewTiles {
+    kernel: Kernel,
+}
+
+impl ViewTiles {
+    pub fn new(ctx: &GpuContext) -> Result<Self> {
+        use Binding::*;
+        let kernel = Kernel::new(
+            ctx,
+            "view_tiles",
+            &crate::shaders::source("view_tiles"),
+            &["next", "store"],
+            &[Uniform, Storage, Storage, StorageRead, StorageRead, Storage],
+            &[],
+        )?;
+        Ok(ViewTiles { kernel })
+    }
+
+    pub fn bind(&self, ctx: &GpuContext, b: &ViewTilesBuffers<'_>) -> wgpu::BindGroup {
+        self.kernel.bind(
+            ctx,
+            &[
+                whole(b.params),
+                whole(b.cursor),
+                whole(b.batch),
+                whole(b.ray_ranges),
+                whole(b.color),
+                whole(b.image),
+            ],
+        )
+    }
+
+    /// Takes the next tile and sizes the batch for it.
+    pub fn record_next(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup) {
+        self.kernel.dispatch(pass, 0, bind, 1);
+    }
+
+    /// Stores the tile's pixels, of which there are at most `tile_pixels`.
+    pub fn record_store(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, tile_pixels: u32) {
+        self.kernel.dispatch(pass, 1, bind, tile_pixels.div_ceil(GROUP));
+    }
+}
