@@ -1,5 +1,5 @@
 //! Training: [`Trainer`] (a model learning a dataset, what an app holds), and the loop it
-//! runs ([`train`]): steps, log points, evaluations on held-out views and the final
+//! runs ([`Trainer::run`]): steps, log points, evaluations on held-out views and the final
 //! evaluation. The loop reports through an [`Observer`] and knows nothing of files or
 //! terminals; it drives any model's [`Learner`].
 
@@ -88,7 +88,7 @@ pub struct Summary {
     /// Each held-out view's name and PSNR (empty without a final evaluation).
     pub val_views: Vec<(String, f64)>,
     /// The fraction of each side the final evaluation rendered and scored at (below 1 where
-    /// `max_seconds` bounded it; see [`final_evaluation`]); None without one.
+    /// `max_seconds` bounded it; see [`Trainer::final_evaluation`]); None without one.
     pub eval_scale: Option<f64>,
     /// Seconds of training, evaluations excluded.
     pub seconds: f64,
