@@ -1,24 +1,24 @@
 #import groups
 #import batch
 
-// A view rendered tile after tile on the GPU, the host recording the passes without reading
-// anything back: `next` (one invocation) takes the tile at the cursor, pixels [next, next + n)
-// with n = min(tile_pixels, pixels - next), and sizes the batch for it; the tile's rays, samples,
+// A view (or a band of its rows) rendered tile after tile on the GPU, the host recording the
+// passes without reading anything back: `next` (one invocation) takes the tile at the cursor,
+// pixels [next, next + n) with n = min(tile_pixels, end - next), and sizes the batch for it; the tile's rays, samples,
 // field and volume passes follow; then `store` packs each pixel whose rays all found room
-// into the image, at its texel, and moves the cursor past the last such pixel. The march drops
+// into the image (the band's rows, from `row0`), at its texel, and moves the cursor past the last such pixel. The march drops
 // a suffix of a tile's rays (a ray without room, and every later one), so the stored pixels
 // are a prefix and the next tile starts at the first pixel dropped. Mirrored by
 // crates/wgnerf/src/cpu/view_tiles.rs.
 
 struct ViewTiles {
-    pixels: u32,          // of the view
+    end: u32,             // the pixel after the band's last (the cursor starts at its first)
     tile_pixels: u32,     // pixels a tile takes at most
     rays_per_pixel: u32,
     samples_per_ray: u32, // fixed samples a ray (bins), or 0 where the estimator counts them
     width: u32,           // of the view
     row_words: u32,       // u32 words an image row takes (padded for a buffer-to-texture copy)
     format: u32,          // FORMAT_*
-    _p0: u32,
+    row0: u32,            // the band's first row: the image's row 0
 }
 
 struct Cursor {
@@ -42,8 +42,8 @@ const FORMAT_RGBA32F: u32 = 2u; // four f32 words
 
 @compute @workgroup_size(1)
 fn next() {
-    let first = min(cursor.next, prm.pixels);
-    let n = min(prm.tile_pixels, prm.pixels - first);
+    let first = min(cursor.next, prm.end);
+    let n = min(prm.tile_pixels, prm.end - first);
     cursor.first = first;
     cursor.n_pixels = n;
     let rays = n * prm.rays_per_pixel;
@@ -78,7 +78,7 @@ fn store(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         cursor.next = cursor.first + i + 1u;
     }
     let p = cursor.first + i;
-    let row = (p / prm.width) * prm.row_words;
+    let row = (p / prm.width - prm.row0) * prm.row_words;
     let x = p % prm.width;
     let c = color[i];
     switch prm.format {

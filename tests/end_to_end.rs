@@ -92,6 +92,61 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
     assert!(val >= 23.0, "held-out PSNR {val:.2} dB < 23 dB");
 }
 
+/// A live view, as the viewer records it: bands of rows straight from the training buffers
+/// into a texture, between steps, equal to the trainer's own render.
+#[test]
+fn a_live_view_renders_what_the_trainer_renders() {
+    let data = small_scene(8);
+    let mut trainer = wgnerf::Trainer::from_learner(Box::new(ngp_learner(&data)), 0.0).unwrap();
+    let ctx = trainer.context().clone();
+    let camera = &data.val[0].camera;
+    let (w, h) = (camera.width, camera.height);
+    let texture = ctx.device.create_texture(&wgnerf::wgpu::TextureDescriptor {
+        label: Some("live view"),
+        size: wgnerf::wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgnerf::wgpu::TextureDimension::D2,
+        format: wgnerf::wgpu::TextureFormat::Rgba32Float,
+        usage: wgnerf::wgpu::TextureUsages::COPY_DST | wgnerf::wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    for _ in 0..30 {
+        trainer.step().unwrap();
+    }
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    for rows in [0..h / 3, h / 3..h] {
+        trainer.record_rows_into_texture(camera, rows, &texture, &mut encoder).unwrap();
+    }
+    ctx.queue.submit([encoder.finish()]);
+    let want = trainer.render(camera).unwrap();
+    let row = (w * 16).next_multiple_of(256);
+    let buffer = ctx.storage("readback", (row * h) as u64);
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    encoder.copy_texture_to_buffer(
+        texture.as_image_copy(),
+        wgnerf::wgpu::TexelCopyBufferInfo {
+            buffer: &buffer,
+            layout: wgnerf::wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(row),
+                rows_per_image: Some(h),
+            },
+        },
+        texture.size(),
+    );
+    ctx.queue.submit([encoder.finish()]);
+    let got: Vec<f32> = ctx.read_all(&buffer).unwrap();
+    for y in 0..h as usize {
+        for x in 0..w as usize {
+            let g = &got[y * row as usize / 4 + 4 * x..][..4];
+            let i = y * w as usize + x;
+            let c = want.rgb[i];
+            assert_eq!(g, [c[0], c[1], c[2], want.opacity[i]], "pixel ({x}, {y})");
+        }
+    }
+}
+
 /// `train --model seed` on the built-in scene: its network and its 300-step schedule reach
 /// 25 dB. About 3½ minutes on a fast 2-core host, an hour on the slowest CI hosts, hence
 /// ignored: `cargo test --release -p wgnerf-tests --test end_to_end -- --ignored`.

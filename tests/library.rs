@@ -190,8 +190,57 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
             let got = read_texture(&ctx, tex, 16);
             let got: &[f32] = bytemuck::cast_slice(&got);
             assert_eq!(got, &want[..], "supersample {supersample}");
+            // A band of rows writes those rows only; bands make up the view.
+            let (a, b) = (1 + r.next_u64() as u32 % (h - 2), h - 1);
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            poison(&ctx, tex);
+            model.record_rows_into_texture(camera, a..b, tex, &mut encoder).unwrap();
+            ctx.queue.submit([encoder.finish()]);
+            let got = read_texture(&ctx, tex, 16);
+            let got: &[f32] = bytemuck::cast_slice(&got);
+            let row = 4 * w as usize;
+            let inside = a as usize * row..b as usize * row;
+            assert_eq!(got[inside.clone()], want[inside.clone()], "rows {a}..{b}");
+            assert!(
+                got[..inside.start].iter().chain(&got[inside.end..]).all(|v| v.is_nan()),
+                "rows outside {a}..{b}"
+            );
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            for rows in [0..a, a..b, b..h] {
+                model.record_rows_into_texture(camera, rows, tex, &mut encoder).unwrap();
+            }
+            ctx.queue.submit([encoder.finish()]);
+            let got = read_texture(&ctx, tex, 16);
+            assert_eq!(bytemuck::cast_slice::<u8, f32>(&got), &want[..], "three bands");
         }
     }
+    let model = Model::from_checkpoint(
+        ctx.clone(),
+        &ngp_checkpoint(&views(&mut r, 2, w, h).0, 1),
+        Default::default(),
+    )
+    .unwrap();
+    let tex = texture(&ctx, w, h, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
+    let camera = views(&mut r, 1, w, h).0.remove(0);
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    for rows in [3..3, 5..4, 0..h + 1] {
+        let e = model
+            .record_rows_into_texture(&camera, rows.clone(), &tex, &mut encoder)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&format!("rows {}..{}", rows.start, rows.end)), "{e}");
+    }
+}
+
+/// Fills an RGBA32F `texture` with NaN.
+fn poison(ctx: &GpuContext, texture: &wgpu::Texture) {
+    let (w, h) = (texture.width(), texture.height());
+    ctx.queue.write_texture(
+        texture.as_image_copy(),
+        &vec![0xff; (w * h * 16) as usize],
+        wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(w * 16), rows_per_image: Some(h) },
+        texture.size(),
+    );
 }
 
 #[test]

@@ -368,13 +368,14 @@ fn host_mirrors_match_the_shaders() {
     use wgnerf::kernels::view_tiles::{CursorGpu, Format, ViewTilesGpu};
     let view_src = wgnerf::shaders::source("view_tiles");
     let view = [
-        offset_of!(ViewTilesGpu, pixels),
+        offset_of!(ViewTilesGpu, end),
         offset_of!(ViewTilesGpu, tile_pixels),
         offset_of!(ViewTilesGpu, rays_per_pixel),
         offset_of!(ViewTilesGpu, samples_per_ray),
         offset_of!(ViewTilesGpu, width),
         offset_of!(ViewTilesGpu, row_words),
         offset_of!(ViewTilesGpu, format),
+        offset_of!(ViewTilesGpu, row0),
     ];
     wgnerf::shaders::check_mirror(&view_src, "ViewTiles", size_of::<ViewTilesGpu>(), &view).unwrap();
     let cursor = [offset_of!(CursorGpu, next), offset_of!(CursorGpu, first), offset_of!(CursorGpu, n_pixels)];

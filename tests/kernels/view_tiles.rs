@@ -16,25 +16,28 @@ fn view_tiles_match_reference() {
     for case in 0..24 {
         let format = [Format::Rgba8, Format::Bgra8, Format::Rgba32Float][case % 3];
         let (width, height) = (1 + below(&mut r, 40), 1 + below(&mut r, 12));
-        let pixels = width * height;
+        // A band of the view's rows: all of them, or some.
+        let row0 = if case % 2 == 0 { 0 } else { below(&mut r, height) };
+        let rows = 1 + below(&mut r, height - row0);
+        let end = (row0 + rows) * width;
         let rays_per_pixel = [1, 4][case / 3 % 2];
         let tile_pixels = 1 + below(&mut r, 150);
         // Rows padded as a texture copy pads them, and sometimes more.
         let row_words = (width * format.words()).next_multiple_of(64) + below(&mut r, 3) * 64;
         let prm = ViewTilesGpu {
-            pixels,
+            end,
             tile_pixels,
             rays_per_pixel,
             samples_per_ray: [0, 7][case / 6 % 2],
             width,
             row_words,
             format: format as u32,
-            _pad: 0,
+            row0,
         };
-        // The cursor anywhere, at the view's end included (a round after the last tile).
+        // The cursor anywhere in the band, at its end included (a round after the last tile).
         let start = match case % 4 {
-            0 => pixels,
-            _ => below(&mut r, pixels),
+            0 => end,
+            _ => row0 * width + below(&mut r, rows * width),
         };
         let cursor0 = CursorGpu { next: start, first: POISON, n_pixels: POISON, _pad: 0 };
         let tile_rays = (tile_pixels * rays_per_pixel) as usize;
@@ -55,7 +58,7 @@ fn view_tiles_match_reference() {
         let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: POISON, ..Default::default() }]);
         let ranges_buf = ctx.storage_init("ranges", &ranges);
         let color_buf = ctx.storage_init("color", &color);
-        let image = ctx.storage("image", (row_words * height) as u64 * 4);
+        let image = ctx.storage("image", (row_words * rows) as u64 * 4);
         ctx.poison(&image);
         let bind = kernel.bind(
             ctx,
@@ -74,7 +77,7 @@ fn view_tiles_match_reference() {
         });
         let mut want_cursor = cursor0;
         let want_batch = cpu::view_tiles::next(&prm, &mut want_cursor);
-        let mut want_image = vec![POISON; (row_words * height) as usize];
+        let mut want_image = vec![POISON; (row_words * rows) as usize];
         let n = want_cursor.n_pixels as usize;
         cpu::view_tiles::store(&prm, &mut want_cursor, &ranges, &color[..n], &mut want_image);
         let got_batch: Vec<BatchGpu> = ctx.read_all(&batch).unwrap();

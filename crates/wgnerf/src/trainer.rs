@@ -258,26 +258,33 @@ impl Trainer {
         self.learner.context().clone().scoped(|| self.learner.last_loss())
     }
 
+    /// The device it trains on (an app records its live views there).
+    pub fn context(&self) -> &Arc<GpuContext> {
+        self.learner.context()
+    }
+
     /// Renders `camera` with the current parameters, straight from the training buffers (no
     /// parameter readback: cheap enough for a live preview).
     pub fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
         self.learner.context().clone().scoped(|| self.render_unscoped(camera))
     }
 
-    /// Records a render of `camera` with the current parameters into the app's `encoder`, into
-    /// `texture`, as [`Model::record_into_texture`] does, straight from the training buffers:
-    /// a live view that reads nothing back. It runs after the steps submitted before the app
-    /// submits `encoder`.
-    pub fn record_into_texture(
+    /// Records a render of the band `rows` of `camera`'s view (`0..camera.height` for all of
+    /// it) with the current parameters into the app's `encoder`, into the same rows of
+    /// `texture`, as [`Model::record_rows_into_texture`] does, straight from the training
+    /// buffers: a live view that reads nothing back. It runs after the steps submitted before
+    /// the app submits `encoder`.
+    pub fn record_rows_into_texture(
         &mut self,
         camera: &Camera,
+        rows: std::ops::Range<u32>,
         texture: &wgpu::Texture,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
         let format = crate::models::renderer::texture_format(camera, texture)?;
         self.learner.context().clone().scoped(|| {
             let (params, bits) = self.learner.field()?;
-            self.renderer.record_into_texture(params, bits, camera, texture, format, encoder)
+            self.renderer.record_into_texture(params, bits, camera, rows, texture, format, encoder)
         })
     }
 

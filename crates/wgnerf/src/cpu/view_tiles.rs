@@ -6,8 +6,8 @@ use crate::kernels::BatchGpu;
 
 /// `next`: the tile at the cursor, and the batch sized for it.
 pub fn next(prm: &ViewTilesGpu, cursor: &mut CursorGpu) -> BatchGpu {
-    let first = cursor.next.min(prm.pixels);
-    let n = prm.tile_pixels.min(prm.pixels - first);
+    let first = cursor.next.min(prm.end);
+    let n = prm.tile_pixels.min(prm.end - first);
     cursor.first = first;
     cursor.n_pixels = n;
     let n_rays = n * prm.rays_per_pixel;
@@ -15,7 +15,7 @@ pub fn next(prm: &ViewTilesGpu, cursor: &mut CursorGpu) -> BatchGpu {
 }
 
 /// `store`: the tile's pixels whose rays all have samples go into `image` (`prm.row_words`
-/// words a row) from the tile's `ranges` (per ray) and `color` (per pixel); the cursor moves
+/// words a row, from row `prm.row0`) from the tile's `ranges` (per ray) and `color` (per pixel); the cursor moves
 /// past the last of them.
 pub fn store(
     prm: &ViewTilesGpu,
@@ -33,7 +33,7 @@ pub fn store(
     for (i, &c) in color.iter().enumerate().take(stored) {
         let p = cursor.first as usize + i;
         let (x, y) = (p % prm.width as usize, p / prm.width as usize);
-        let row = y * prm.row_words as usize;
+        let row = (y - prm.row0 as usize) * prm.row_words as usize;
         match prm.format {
             f if f == Format::Rgba32Float as u32 => {
                 for (j, v) in c.iter().enumerate() {

@@ -1,6 +1,6 @@
 //! Host side of `shaders/view_tiles.wgsl`: a view's tiles taken from a cursor on the GPU
-//! (`next`) and stored into its image once rendered (`store`), so that a whole view can be
-//! recorded into one encoder without reading anything back.
+//! (`next`) and stored into its image once rendered (`store`), so that a whole view, or a
+//! band of its rows, can be recorded into one encoder without reading anything back.
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel};
@@ -35,8 +35,8 @@ impl Format {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct ViewTilesGpu {
-    /// Pixels of the view.
-    pub pixels: u32,
+    /// The pixel after the band's last (the cursor starts at its first).
+    pub end: u32,
     /// Pixels a tile takes at most.
     pub tile_pixels: u32,
     pub rays_per_pixel: u32,
@@ -47,7 +47,8 @@ pub struct ViewTilesGpu {
     pub row_words: u32,
     /// A `Format` discriminant.
     pub format: u32,
-    pub _pad: u32,
+    /// The band's first row: the image's row 0.
+    pub row0: u32,
 }
 
 /// Mirrors `struct Cursor` in the shader.
@@ -67,7 +68,7 @@ pub struct CursorGpu {
 pub struct ViewTilesBuffers<'a> {
     /// A `ViewTilesGpu` uniform.
     pub params: &'a wgpu::Buffer,
-    /// A `CursorGpu`, `next` 0 at the view's start.
+    /// A `CursorGpu`, `next` the band's first pixel at its start.
     pub cursor: &'a wgpu::Buffer,
     /// The `Batch` the tile's passes run on.
     pub batch: &'a wgpu::Buffer,
@@ -75,7 +76,7 @@ pub struct ViewTilesBuffers<'a> {
     pub ray_ranges: &'a wgpu::Buffer,
     /// RGBA per pixel of the tile (the volume renderer's).
     pub color: &'a wgpu::Buffer,
-    /// `row_words` words a row of the view.
+    /// `row_words` words a row of the band.
     pub image: &'a wgpu::Buffer,
 }
 

@@ -369,36 +369,46 @@ impl Renderer {
         self.volume.record_render(pass, &binds.volume, n_rays);
     }
 
-    /// Records `cam`'s view with the field's parameters `params` (and for `ngp` the occupancy
-    /// bits `bits`) into `encoder`, ending in a copy into `texture` (of the camera's size, with
-    /// texels laid out as `format`): nothing is read back. Every buffer of the view is its own,
-    /// so views recorded into one encoder do not disturb each other.
+    /// Records the `rows` of `cam`'s view with the field's parameters `params` (and for `ngp`
+    /// the occupancy bits `bits`) into `encoder`, ending in a copy into those rows of `texture`
+    /// (of the camera's size, with texels laid out as `format`): nothing is read back. Every
+    /// buffer of the view is its own, so views recorded into one encoder do not disturb each
+    /// other.
+    #[allow(clippy::too_many_arguments)]
     pub fn record_into_texture(
         &self,
         params: &wgpu::Buffer,
         bits: Option<&wgpu::Buffer>,
         cam: &Camera,
+        rows: std::ops::Range<u32>,
         texture: &wgpu::Texture,
         format: Format,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
         let ctx = &self.ctx;
+        if rows.start >= rows.end || rows.end > cam.height {
+            return Err(Error::config(format!(
+                "rows {}..{} are not a band of the view's {} rows",
+                rows.start, rows.end, cam.height
+            )));
+        }
+        let band = rows.end - rows.start;
         let row_bytes = (cam.width as u64 * format.words() as u64 * 4)
             .next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64);
-        let image_bytes = row_bytes * cam.height as u64;
+        let image_bytes = row_bytes * band as u64;
         let binding = ctx.limits.max_storage_buffer_binding_size;
         if image_bytes > binding {
             return Err(Error::config(format!(
-                "a {}x{} {format:?} view takes {image_bytes} bytes, more than the adapter's largest \
-                 storage binding ({binding} bytes): render it in parts, or to pixels",
-                cam.width, cam.height
+                "{band} rows of a {}-wide {format:?} view take {image_bytes} bytes, more than the \
+                 adapter's largest storage binding ({binding} bytes): render fewer rows at once",
+                cam.width
             )));
         }
         let per_pixel = self.rays_per_pixel;
         let tile_pixels = self.tile_rays / per_pixel;
         // A tile stores at least the pixels whose rays fit even at their most samples.
         let sure = (self.capacity / (per_pixel * self.estimator.max_samples_per_ray())).clamp(1, tile_pixels);
-        let rounds = cam.pixels().div_ceil(sure);
+        let rounds = (band * cam.width).div_ceil(sure);
         let camera = ctx.storage_init("view camera", &[cam.gpu()]);
         let gen = ctx.uniform_init(
             "view ray gen",
@@ -407,17 +417,18 @@ impl Renderer {
         let view_params = ctx.uniform_init(
             "view tiles",
             &ViewTilesGpu {
-                pixels: cam.pixels(),
+                end: rows.end * cam.width,
                 tile_pixels,
                 rays_per_pixel: per_pixel,
                 samples_per_ray: self.estimator.samples_of(1),
                 width: cam.width,
                 row_words: (row_bytes / 4) as u32,
                 format: format as u32,
-                _pad: 0,
+                row0: rows.start,
             },
         );
-        let cursor = ctx.storage_init("view cursor", &[CursorGpu::default()]);
+        let start = CursorGpu { next: rows.start * cam.width, ..Default::default() };
+        let cursor = ctx.storage_init("view cursor", &[start]);
         let image = ctx.storage("view image", image_bytes);
         self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
         let rays_bind = self.rays.bind(
@@ -458,11 +469,16 @@ impl Renderer {
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(row_bytes as u32),
-                    rows_per_image: Some(cam.height),
+                    rows_per_image: Some(band),
                 },
             },
-            texture.as_image_copy(),
-            wgpu::Extent3d { width: cam.width, height: cam.height, depth_or_array_layers: 1 },
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y: rows.start, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::Extent3d { width: cam.width, height: band, depth_or_array_layers: 1 },
         );
         Ok(())
     }
