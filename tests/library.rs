@@ -223,7 +223,8 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
     let tex = texture(&ctx, w, h, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
     let camera = views(&mut r, 1, w, h).0.remove(0);
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    for rows in [3..3, 5..4, 0..h + 1] {
+    // Empty, reversed, and past the last row.
+    for rows in [3..3, std::ops::Range { start: 5, end: 4 }, 0..h + 1] {
         let e = model
             .record_rows_into_texture(&camera, rows.clone(), &tex, &mut encoder)
             .unwrap_err()
