@@ -9,6 +9,8 @@ pub mod render;
 pub mod run_folder;
 pub mod signals;
 pub mod train;
+#[cfg(feature = "view")]
+pub mod view;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -94,8 +94,10 @@ impl std::str::FromStr for Backend {
 }
 
 /// An instance of `backend`, or by default of every native back end but GL (GL is chosen
-/// only by name: where Vulkan works it is the faster and better-tested path).
-fn instance(backend: Option<Backend>) -> wgpu::Instance {
+/// only by name: where Vulkan works it is the faster and better-tested path). An app that
+/// draws into a window makes its surface on it, then opens the device with
+/// [`GpuContext::open_for_surface`].
+pub fn instance(backend: Option<Backend>) -> wgpu::Instance {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
     desc.backends &= backend
         .map_or(wgpu::Backends::VULKAN | wgpu::Backends::METAL | wgpu::Backends::DX12, Backend::backends);
@@ -122,6 +124,18 @@ fn sorted_adapters(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
     let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
     adapters.sort_by_key(|a| rank(a.get_info().device_type));
     adapters
+}
+
+/// The first of `adapters` (sorted, not empty) whose name contains `choice`, else the first.
+fn pick(adapters: Vec<wgpu::Adapter>, choice: Option<&str>) -> Result<wgpu::Adapter> {
+    let Some(name) = choice else {
+        return Ok(adapters.into_iter().next().expect("checked non-empty"));
+    };
+    let needle = name.to_lowercase();
+    let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+    adapters.into_iter().find(|a| a.get_info().name.to_lowercase().contains(&needle)).ok_or_else(|| {
+        Error::NoAdapter(format!("no GPU adapter matches '{name}'; available: {}", names.join(", ")))
+    })
 }
 
 /// A device with the limits wgnerf asks for, plus the error sink that replaces wgpu's
@@ -184,8 +198,7 @@ impl GpuContext {
 
     /// As [`Self::new`], through `backend` only (`None`: Vulkan, Metal or DX12).
     pub fn open(choice: Option<&str>, backend: Option<Backend>) -> Result<Self> {
-        let instance = instance(backend);
-        let adapters = sorted_adapters(&instance);
+        let adapters = sorted_adapters(&instance(backend));
         if adapters.is_empty() {
             let hint = match backend {
                 Some(Backend::Gl) => {
@@ -196,22 +209,29 @@ impl GpuContext {
             };
             return Err(Error::NoAdapter(hint.to_string()));
         }
-        let adapter = match choice {
-            None => adapters.into_iter().next().expect("checked non-empty"),
-            Some(name) => {
-                let needle = name.to_lowercase();
-                let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
-                adapters.into_iter().find(|a| a.get_info().name.to_lowercase().contains(&needle)).ok_or_else(
-                    || {
-                        Error::NoAdapter(format!(
-                            "no GPU adapter matches '{name}'; available: {}",
-                            names.join(", ")
-                        ))
-                    },
-                )?
-            }
-        };
-        Self::from_adapter(adapter)
+        Self::from_adapter(pick(adapters, choice)?)
+    }
+
+    /// As [`Self::open`], among the adapters of `instance` ([`instance`]) that can present to
+    /// `surface`, a window's, with what the surface supports on the adapter chosen: a viewer
+    /// trains and draws on one device.
+    pub fn open_for_surface(
+        instance: &wgpu::Instance,
+        surface: &wgpu::Surface<'_>,
+        choice: Option<&str>,
+    ) -> Result<(Self, wgpu::SurfaceCapabilities)> {
+        let adapters: Vec<wgpu::Adapter> =
+            sorted_adapters(instance).into_iter().filter(|a| a.is_surface_supported(surface)).collect();
+        if adapters.is_empty() {
+            return Err(Error::NoAdapter(
+                "no GPU adapter can draw into this window (on Linux without a GPU, lavapipe can: \
+                 `apt-get install mesa-vulkan-drivers`)"
+                    .into(),
+            ));
+        }
+        let adapter = pick(adapters, choice)?;
+        let caps = surface.get_capabilities(&adapter);
+        Ok((Self::from_adapter(adapter)?, caps))
     }
 
     fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {

@@ -19,6 +19,9 @@ enum Command {
     Export(wgnerf_cli::export::ExportArgs),
     /// Benchmark the passes on an adapter.
     Bench(wgnerf_cli::bench::BenchArgs),
+    /// Look around a checkpoint in a window.
+    #[cfg(feature = "view")]
+    View(wgnerf_cli::view::ViewArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -31,5 +34,7 @@ fn main() -> std::process::ExitCode {
         Command::Render(args) => exit(render::run(args)),
         Command::Export(args) => exit(export::run(args)),
         Command::Bench(args) => exit(bench::run(args)),
+        #[cfg(feature = "view")]
+        Command::View(args) => exit(wgnerf_cli::view::run(args)),
     }
 }

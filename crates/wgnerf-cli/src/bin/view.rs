@@ -1,0 +1,5 @@
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    wgnerf_cli::exit(wgnerf_cli::view::run(wgnerf_cli::view::ViewArgs::parse()))
+}

@@ -1,0 +1,152 @@
+//! `view`: a native window on a checkpoint. winit and a wgpu surface on wgnerf's own device,
+//! egui panels; the model renders into textures from its own GPU buffers (nothing read back),
+//! coarse at once after a move and finer while the camera rests, in bands of rows that keep
+//! each frame within its time. Orbit, pan, dolly and fly; the dataset's cameras; a
+//! camera-path editor that saves what `render --camera-path` reads; scripted input and a
+//! screenshot for headless tests.
+
+mod controls;
+mod path;
+mod refine;
+mod script;
+mod window;
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use wgnerf::glam::DVec3;
+use wgnerf::{checkpoint, Camera, Checkpoint, Error, ModelConfig, Result};
+
+use crate::run_folder::RunFolder;
+use crate::GpuArgs;
+
+#[derive(Parser, Debug, Clone)]
+#[command(name = "view", version, about = "Look around a wgnerf checkpoint in a window.")]
+pub struct ViewArgs {
+    /// A run folder (its checkpoint, and config.json for the dataset's cameras) or a
+    /// checkpoint file.
+    #[arg(long, value_name = "RUN_DIR_OR_FILE")]
+    pub checkpoint: PathBuf,
+    /// The window's size in pixels, WIDTHxHEIGHT.
+    #[arg(long, default_value = "800x800", value_parser = parse_size)]
+    pub size: (u32, u32),
+    /// Start at this camera of the dataset (a train or val view's name) [the first val view's].
+    #[arg(long, value_name = "NAME")]
+    pub camera: Option<String>,
+    /// Save the window's pixels to OUT.png once the first view is at full resolution, and exit.
+    #[arg(long, value_name = "OUT.png")]
+    pub screenshot: Option<PathBuf>,
+    /// Replay the input steps of a JSON script (moves, clicks, keys and panel actions, at
+    /// times in seconds), for tests.
+    #[arg(long, value_name = "FILE")]
+    pub script: Option<PathBuf>,
+    /// The frame-time target in milliseconds that dynamic resolution holds.
+    #[arg(long, default_value_t = 33.3, value_parser = frame_ms)]
+    pub frame_ms: f64,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let bad = || format!("'{s}' is not WIDTHxHEIGHT, each 16 to 8192 pixels");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
+    if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn frame_ms(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (1.0..=10_000.0).contains(&v) => Ok(v),
+        _ => Err(format!("'{s}' is not a frame time between 1 and 10000 ms")),
+    }
+}
+
+/// A named camera of the dataset the run trained on.
+pub struct NamedCamera {
+    pub name: String,
+    pub camera: Camera,
+}
+
+/// What a window shows: the model, where it starts, the cameras to step through, and where
+/// the scene is.
+pub struct Scene {
+    pub checkpoint: Checkpoint,
+    /// The run folder, where saved paths and views go (`None` for a bare checkpoint file).
+    pub run: Option<PathBuf>,
+    /// Val views first, then train views.
+    pub cameras: Vec<NamedCamera>,
+    pub start: Camera,
+    pub centre: DVec3,
+    pub up: DVec3,
+}
+
+/// Fails with one line where no window can open, before any window code runs.
+fn check_display() -> Result<()> {
+    #[cfg(all(unix, not(target_os = "macos")))]
+    {
+        let set = |v: &str| std::env::var_os(v).is_some_and(|s| !s.is_empty());
+        if !set("DISPLAY") && !set("WAYLAND_DISPLAY") {
+            return Err(Error::config(
+                "view needs a display: neither DISPLAY nor WAYLAND_DISPLAY is set (run it on a desktop, or \
+                 headless under `xvfb-run`)",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Reads the checkpoint and the cameras of the dataset it trained on.
+fn load_scene(args: &ViewArgs) -> Result<Scene> {
+    let file = checkpoint::resolve(&args.checkpoint);
+    let checkpoint = Checkpoint::load(&file)?;
+    let dir = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+    let run = dir.join("config.json").exists().then(|| dir.clone());
+    let mut cameras = Vec::new();
+    if let Some(run) = &run {
+        let data = RunFolder::read_config(run)?.data.load()?;
+        for v in data.val.iter().chain(&data.train) {
+            cameras.push(NamedCamera { name: v.name.clone(), camera: v.camera.clone() });
+        }
+    }
+    let fit = (!cameras.is_empty())
+        .then(|| {
+            let train: Vec<Camera> = cameras.iter().map(|c| c.camera.clone()).collect();
+            wgnerf::camera_path::fit_orbit(&train).ok()
+        })
+        .flatten();
+    let (centre, up) = match (&checkpoint.model, fit) {
+        (_, Some(f)) => (f.center, f.up),
+        (ModelConfig::Ngp(c), None) => {
+            let centre = c
+                .cube
+                .map_or(DVec3::ZERO, |cube| DVec3::from(cube.lo.map(|v| v as f64)) + 0.5 * cube.size as f64);
+            (centre, DVec3::Z)
+        }
+        (ModelConfig::Seed(_), None) => (DVec3::ZERO, DVec3::Z),
+    };
+    let start = match &args.camera {
+        Some(name) => {
+            cameras.iter().find(|c| &c.name == name).map(|c| c.camera.clone()).ok_or_else(|| {
+                Error::config(format!("--camera {name}: the run's dataset has no view of that name"))
+            })?
+        }
+        None => match cameras.first() {
+            Some(c) => c.camera.clone(),
+            None => Camera::look_at(centre + DVec3::new(0.0, -4.0, 2.0), centre, up, 400.0, 400, 400),
+        },
+    };
+    Ok(Scene { checkpoint, run, cameras, start, centre, up })
+}
+
+pub fn run(args: ViewArgs) -> Result<()> {
+    if args.gpu.handle_list() {
+        return Ok(());
+    }
+    check_display()?;
+    let scene = load_scene(&args)?;
+    let script = args.script.as_deref().map(script::read).transpose()?;
+    window::run(args, scene, script.unwrap_or_default())
+}
