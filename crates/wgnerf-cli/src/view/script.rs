@@ -1,5 +1,5 @@
 //! Scripted input, so tests can drive the viewer: a JSON list of steps, each at `t` seconds
-//! after the first frame. Pointer, button, wheel and key steps become the same egui input events
+//! after the first frame or later (one step a frame, in order). Pointer, button, wheel and key steps become the same egui input events
 //! a person's hand makes; the rest are the panels' actions.
 //!
 //! ```json

@@ -257,7 +257,9 @@ impl Viewer {
         let mut raw = self.egui.take_egui_input(&self.window);
         let elapsed = (now - started).as_secs_f64();
         let mut actions = Vec::new();
-        while self.script.first().is_some_and(|s| s.t <= elapsed) {
+        // One step a frame at most: a slow frame does not merge a press, its moves and its
+        // release into one, which would drag nothing.
+        if self.script.first().is_some_and(|s| s.t <= elapsed) {
             match self.script.remove(0).input {
                 Input::Event(e) => raw.events.push(e),
                 Input::Action(a) => actions.push(a),
