@@ -9,6 +9,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::Instant;
 
 use clap::{Args, Parser};
@@ -16,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
 use wgnerf::dataset::Format;
 use wgnerf::trainer::{self as training, EvalEvent, LogEvent, Observer, Schedule, Trainer};
-use wgnerf::{picture, Checkpoint, Error, ModelConfig, NgpConfig, Result, TrainConfig};
+use wgnerf::{picture, Checkpoint, Error, GpuContext, ModelConfig, NgpConfig, Result, TrainConfig};
 
 use crate::run_folder::{is_run_file_name, RunConfig, RunFolder, RunSchedule};
 use crate::signals::{self, Signals};
@@ -51,8 +52,34 @@ pub struct TrainArgs {
     /// Skip scoring every held-out view at the end (for timing runs).
     #[arg(long, help_heading = "Output")]
     pub no_final_eval: bool,
+    /// Watch it learn: open a window on the run as it trains (closing it stops nothing).
+    #[cfg(feature = "view")]
+    #[arg(long, help_heading = "Output")]
+    pub view: bool,
+    /// Input steps for the --view window to replay (as `view --script`; for tests).
+    #[cfg(feature = "view")]
+    #[arg(long, value_name = "FILE", requires = "view", hide = true)]
+    pub view_script: Option<PathBuf>,
     #[command(flatten)]
     pub gpu: GpuArgs,
+}
+
+/// What a live view asks of the training loop between two steps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LiveAsk {
+    Continue,
+    /// Save a checkpoint now.
+    Save,
+}
+
+/// A window watching a run (`train --view`): it hears of the dataset, each log point and
+/// evaluation, and gets the trainer between steps to record its views.
+pub trait LiveHook {
+    /// Training is about to start on `dataset`, in the run folder `run`.
+    fn started(&mut self, dataset: &wgnerf::Dataset, run: &std::path::Path, model: &ModelConfig);
+    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<LiveAsk>;
+    fn logged(&mut self, event: &LogEvent);
+    fn evaluated(&mut self, step: u32, psnr: f64);
 }
 
 /// Declares every setting once: its doc comment is its help, then its name and type, its place
@@ -559,6 +586,7 @@ struct RunObserver<'a> {
     wall_before: f64,
     /// Where this session started: step and training seconds, for the ETA.
     start: (u32, f64),
+    live: Option<&'a mut dyn LiveHook>,
 }
 
 impl RunObserver<'_> {
@@ -614,6 +642,18 @@ impl Observer for RunObserver<'_> {
         self.bar.set_position(step as u64);
     }
 
+    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<()> {
+        let ask = match self.live.as_mut() {
+            Some(live) => live.between_steps(trainer)?,
+            None => LiveAsk::Continue,
+        };
+        if ask == LiveAsk::Save {
+            self.save(trainer)?;
+            self.say(format!("step {}: checkpoint saved (asked by the view)", trainer.step_count()));
+        }
+        Ok(())
+    }
+
     fn should_stop(&mut self) -> bool {
         self.signals.received().is_some()
     }
@@ -639,6 +679,9 @@ impl Observer for RunObserver<'_> {
             );
         }
         self.bar.set_message(msg);
+        if let Some(live) = self.live.as_mut() {
+            live.logged(e);
+        }
         let mut record = serde_json::to_value(e).map_err(|e| Error::config(e.to_string()))?;
         if let Value::Object(m) = &mut record {
             m.insert("wall_s".into(), json!(self.wall()));
@@ -664,6 +707,9 @@ impl Observer for RunObserver<'_> {
         let panel = picture::enlarge(&picture::side_by_side(&refs), 256);
         picture::save(&panel, &self.run.own(&format!("eval_{:06}.png", e.step))?)?;
         self.say(format!("step {}: {} {:.2} dB (held out)", e.step, e.view.name, e.psnr));
+        if let Some(live) = self.live.as_mut() {
+            live.evaluated(e.step, e.psnr);
+        }
         Ok(())
     }
 
@@ -842,6 +888,19 @@ fn check_new_run_folder(run: &RunFolder, overwrite: bool) -> Result<()> {
 }
 
 pub fn run(args: TrainArgs) -> Result<Outcome> {
+    #[cfg(feature = "view")]
+    if args.view && !args.gpu.list_adapters {
+        return crate::view::live::run(args);
+    }
+    run_on(args, None, None)
+}
+
+/// `run` on the device `ctx` (else the one --adapter names), watched by `live`.
+pub fn run_on(
+    args: TrainArgs,
+    ctx: Option<Arc<GpuContext>>,
+    mut live: Option<&mut dyn LiveHook>,
+) -> Result<Outcome> {
     if args.gpu.handle_list() {
         return Ok(Outcome::Finished);
     }
@@ -857,7 +916,10 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
 
     let run = RunFolder::create(&args.out)?;
     let _lock = run.lock()?;
-    let ctx = args.gpu.open()?;
+    let ctx = match ctx {
+        Some(ctx) => ctx,
+        None => args.gpu.open()?,
+    };
     let (run_config, resumed, dataset) = if args.resume {
         let (rc, ck) = args.resumed_run(&run, &given, data)?;
         let dataset = rc.data.load()?;
@@ -892,6 +954,9 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         None => (Trainer::new(ctx.clone(), run_config.model.clone(), &dataset)?, None),
     };
     let start_step = trainer.step_count();
+    if let Some(live) = live.as_mut() {
+        live.started(&dataset, &run.dir, &run_config.model);
+    }
     if let Some(sig) = signals.received() {
         eprintln!("{} before training started: {} is as it was", signals::name(sig), run.dir.display());
         return Ok(Outcome::Stopped(sig));
@@ -924,6 +989,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         session: Instant::now(),
         wall_before: last("wall_s"),
         start: (start_step, elapsed),
+        live: live.map(|l| l as &mut dyn LiveHook),
     };
     // The loop runs from checkpoint to checkpoint: the library checkpoints with its
     // evaluations, --save-every may differ.

@@ -53,6 +53,12 @@ pub struct EvalEvent<'a> {
 pub trait Observer {
     /// After every queued step (cheap: for progress bars).
     fn stepped(&mut self, _step: u32) {}
+    /// After every queued step, with the trainer: a live view records its renders here
+    /// ([`Trainer::record_rows_into_texture`]), between steps on the training thread. An
+    /// error stops the loop.
+    fn between_steps(&mut self, _trainer: &mut Trainer) -> Result<()> {
+        Ok(())
+    }
     /// At every log point (`log_every`, evaluations, the last step); an error stops the loop.
     fn logged(&mut self, _event: &LogEvent) -> Result<()> {
         Ok(())
@@ -395,6 +401,7 @@ impl Trainer {
             self.learner.step()?;
             let step = self.step_count();
             observer.stepped(step);
+            observer.between_steps(self)?;
             // The time limit is checked after each step: the last step is logged like any final one.
             timed_out = step < schedule.steps && out_of_time(eval_seconds);
             let period_end = schedule.eval_every > 0 && step.is_multiple_of(schedule.eval_every);

@@ -6,6 +6,7 @@
 //! screenshot for headless tests.
 
 mod controls;
+pub mod live;
 mod path;
 mod refine;
 mod script;
@@ -43,6 +44,9 @@ pub struct ViewArgs {
     /// The frame-time target in milliseconds that dynamic resolution holds.
     #[arg(long, default_value_t = 33.3, value_parser = frame_ms)]
     pub frame_ms: f64,
+    /// Print each resolution level's render time as it completes (for benchmarks).
+    #[arg(long)]
+    pub timings: bool,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
@@ -73,7 +77,8 @@ pub struct NamedCamera {
 /// What a window shows: the model, where it starts, the cameras to step through, and where
 /// the scene is.
 pub struct Scene {
-    pub checkpoint: Checkpoint,
+    /// The model's name, `ngp` or `seed`.
+    pub model: &'static str,
     /// The run folder, where saved paths and views go (`None` for a bare checkpoint file).
     pub run: Option<PathBuf>,
     /// Val views first, then train views.
@@ -84,7 +89,7 @@ pub struct Scene {
 }
 
 /// Fails with one line where no window can open, before any window code runs.
-fn check_display() -> Result<()> {
+pub(crate) fn check_display() -> Result<()> {
     #[cfg(all(unix, not(target_os = "macos")))]
     {
         let set = |v: &str| std::env::var_os(v).is_some_and(|s| !s.is_empty());
@@ -99,17 +104,27 @@ fn check_display() -> Result<()> {
 }
 
 /// Reads the checkpoint and the cameras of the dataset it trained on.
-fn load_scene(args: &ViewArgs) -> Result<Scene> {
+fn load_scene(args: &ViewArgs) -> Result<(Scene, Checkpoint)> {
     let file = checkpoint::resolve(&args.checkpoint);
     let checkpoint = Checkpoint::load(&file)?;
     let dir = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let run = dir.join("config.json").exists().then(|| dir.clone());
+    let data = run.as_ref().map(|run| RunFolder::read_config(run)?.data.load()).transpose()?;
+    let scene = scene_of(data.as_ref(), run, &checkpoint.model, args.camera.as_deref())?;
+    Ok((scene, checkpoint))
+}
+
+/// Where a view of `model` starts and what it can step through, from the dataset it trains
+/// on (if known).
+pub(crate) fn scene_of(
+    data: Option<&wgnerf::Dataset>,
+    run: Option<PathBuf>,
+    model: &ModelConfig,
+    camera: Option<&str>,
+) -> Result<Scene> {
     let mut cameras = Vec::new();
-    if let Some(run) = &run {
-        let data = RunFolder::read_config(run)?.data.load()?;
-        for v in data.val.iter().chain(&data.train) {
-            cameras.push(NamedCamera { name: v.name.clone(), camera: v.camera.clone() });
-        }
+    for v in data.iter().flat_map(|d| d.val.iter().chain(&d.train)) {
+        cameras.push(NamedCamera { name: v.name.clone(), camera: v.camera.clone() });
     }
     let fit = (!cameras.is_empty())
         .then(|| {
@@ -117,7 +132,7 @@ fn load_scene(args: &ViewArgs) -> Result<Scene> {
             wgnerf::camera_path::fit_orbit(&train).ok()
         })
         .flatten();
-    let (centre, up) = match (&checkpoint.model, fit) {
+    let (centre, up) = match (model, fit) {
         (_, Some(f)) => (f.center, f.up),
         (ModelConfig::Ngp(c), None) => {
             let centre = c
@@ -127,9 +142,9 @@ fn load_scene(args: &ViewArgs) -> Result<Scene> {
         }
         (ModelConfig::Seed(_), None) => (DVec3::ZERO, DVec3::Z),
     };
-    let start = match &args.camera {
+    let start = match camera {
         Some(name) => {
-            cameras.iter().find(|c| &c.name == name).map(|c| c.camera.clone()).ok_or_else(|| {
+            cameras.iter().find(|c| c.name == name).map(|c| c.camera.clone()).ok_or_else(|| {
                 Error::config(format!("--camera {name}: the run's dataset has no view of that name"))
             })?
         }
@@ -138,7 +153,7 @@ fn load_scene(args: &ViewArgs) -> Result<Scene> {
             None => Camera::look_at(centre + DVec3::new(0.0, -4.0, 2.0), centre, up, 400.0, 400, 400),
         },
     };
-    Ok(Scene { checkpoint, run, cameras, start, centre, up })
+    Ok(Scene { model: model.name(), run, cameras, start, centre, up })
 }
 
 pub fn run(args: ViewArgs) -> Result<()> {
@@ -146,7 +161,8 @@ pub fn run(args: ViewArgs) -> Result<()> {
         return Ok(());
     }
     check_display()?;
-    let scene = load_scene(&args)?;
+    let (scene, checkpoint) = load_scene(&args)?;
     let script = args.script.as_deref().map(script::read).transpose()?;
-    window::run(args, scene, script.unwrap_or_default())
+    window::run(args, window::Start::Checkpoint(Box::new((scene, checkpoint))), script.unwrap_or_default())
+        .map(|_| ())
 }

@@ -1,6 +1,6 @@
 //! Dynamic resolution: after the camera moves, one coarse frame at once (as coarse as the
-//! frame-time target needs), then ever finer levels, each cut into bands of rows that fit the
-//! target, until the view is at full resolution. Times come from the GPU's completions, so
+//! frame-time target needs), then ever finer levels, each cut into bands of rows that fit a
+//! few frames' time, until the view is at full resolution. Times come from the GPU's completions, so
 //! the schedule follows the adapter: full resolution at once on a fast GPU, a few seconds of
 //! refinement on lavapipe.
 
@@ -10,6 +10,13 @@ use std::ops::Range;
 pub const MAX_DIVISOR: u32 = 16;
 /// The first level's divisor before any band has been timed.
 const FIRST_GUESS: u32 = 8;
+/// Frames' time a refining band may take: the camera rests, and each frame's fixed costs
+/// (the panels, the present, a band's set-up) would otherwise take most of it on a slow
+/// adapter.
+pub const REFINE_FRAMES: f64 = 3.0;
+/// Pixels a refining band takes at least: a render tile's worth (`wgnerf::model::DEFAULT_TILE_RAYS`),
+/// since a band shorter than a tile costs a tile's passes all the same.
+pub const MIN_BAND_PIXELS: f64 = wgnerf::model::DEFAULT_TILE_RAYS as f64;
 
 /// One resolution level of a view: the window's size divided by `divisor`, rounded up.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -41,8 +48,9 @@ pub struct Refiner {
     pub target: f64,
     /// Pixels a second the adapter renders (a running mean of the bands timed).
     rate: Option<f64>,
-    /// The level being built and its rows done; `None`: the next band starts a new view.
-    building: Option<(Level, u32)>,
+    /// The level being built, its rows handed out and its rows done; `None`: the next band
+    /// starts a new level (a new view where nothing is shown).
+    building: Option<(Level, u32, u32)>,
     /// The finest level completed for the current view.
     shown: Option<Level>,
     size: (u32, u32),
@@ -74,7 +82,7 @@ impl Refiner {
 
     /// The level being built and its rows done.
     pub fn building(&self) -> Option<(Level, u32)> {
-        self.building
+        self.building.map(|(l, _, done)| (l, done))
     }
 
     /// Whether the view is at full resolution.
@@ -92,8 +100,10 @@ impl Refiner {
             return None;
         }
         let budget = self.rate.map(|r| r * self.target);
-        let (level, done) = match (self.building, self.shown) {
-            (Some(b), _) => b,
+        let (level, issued) = match (self.building, self.shown) {
+            // Every row handed out: the next level waits for them.
+            (Some((l, issued, _)), _) if issued >= l.height => return None,
+            (Some((l, issued, _)), _) => (l, issued),
             // A new view: the level that fits one frame, whole.
             (None, None) => {
                 let divisor = match budget {
@@ -102,17 +112,21 @@ impl Refiner {
                         .clamp(1, MAX_DIVISOR),
                 };
                 let level = Level::of(divisor, width, height);
-                self.building = Some((level, 0));
+                self.building = Some((level, level.height, 0));
                 return Some(Band { level, rows: 0..level.height, view: self.view });
             }
             (None, Some(shown)) => (Level::of(shown.divisor / 2, width, height), 0),
         };
-        self.building = Some((level, done));
         let rows = match budget {
-            None => level.height - done,
-            Some(px) => ((px / level.width as f64) as u32).clamp(1, level.height - done),
+            None => level.height - issued,
+            Some(px) => {
+                let px = (px * REFINE_FRAMES).max(MIN_BAND_PIXELS);
+                ((px / level.width as f64) as u32).clamp(1, level.height - issued)
+            }
         };
-        Some(Band { level, rows: done..done + rows, view: self.view })
+        let done = self.building.map_or(0, |b| b.2);
+        self.building = Some((level, issued + rows, done));
+        Some(Band { level, rows: issued..issued + rows, view: self.view })
     }
 
     /// `band` finished on the GPU after `seconds`.
@@ -123,14 +137,18 @@ impl Refiner {
             self.rate = Some(self.rate.map_or(rate, |r| 0.7 * r + 0.3 * rate));
         }
         // A band of a view since replaced counts for the rate only.
-        if band.view != self.view || self.building.map(|(l, _)| l) != Some(band.level) {
+        let Some((level, issued, done)) =
+            self.building.filter(|b| band.view == self.view && b.0 == band.level)
+        else {
             return;
-        }
-        if band.rows.end >= band.level.height {
-            self.shown = Some(band.level);
+        };
+        // Bands finish in the order they were handed out.
+        let done = done.max(band.rows.end);
+        if done >= level.height {
+            self.shown = Some(level);
             self.building = None;
         } else {
-            self.building = Some((band.level, band.rows.end));
+            self.building = Some((level, issued, done));
         }
     }
 }
@@ -170,7 +188,8 @@ mod tests {
         // Once timed, a band fits the target (or is a single row).
         let last = bands.last().unwrap();
         let px = (last.rows.end - last.rows.start) * last.level.width;
-        assert!(px as f64 <= 16_000.0 / 30.0 * 1.01 || last.rows.len() == 1);
+        let budget = (16_000.0 / 30.0 * REFINE_FRAMES).max(MIN_BAND_PIXELS);
+        assert!(px as f64 <= budget * 1.01 || last.rows.len() == 1);
     }
 
     #[test]
@@ -191,6 +210,23 @@ mod tests {
         refine(&mut fast, 800, 800, 1e9);
         assert!(fast.next_band(800, 800).is_none());
         assert!(fast.next_band(640, 480).is_some());
+    }
+
+    #[test]
+    fn bands_can_be_handed_out_before_the_last_is_done() {
+        let mut r = Refiner::new(1.0 / 30.0);
+        let seconds = |b: &Band| (b.rows.end - b.rows.start) as f64 * b.level.width as f64 / 16_000.0;
+        refine(&mut r, 800, 800, 16_000.0);
+        r.restart();
+        let coarse = r.next_band(800, 800).unwrap();
+        assert!(r.next_band(800, 800).is_none(), "the next level waits for the coarse frame");
+        r.done(&coarse, seconds(&coarse));
+        let (a, b) = (r.next_band(800, 800).unwrap(), r.next_band(800, 800).unwrap());
+        assert_eq!((a.level, a.rows.end), (b.level, b.rows.start), "the second band follows the first");
+        r.done(&a, seconds(&a));
+        assert_eq!(r.building(), Some((a.level, a.rows.end)));
+        r.done(&b, seconds(&b));
+        assert_eq!(r.building().map(|b| b.1), Some(b.rows.end));
     }
 
     #[test]

@@ -19,8 +19,10 @@ use wgnerf::{Error, Result};
 pub enum Action {
     AddKeyframe,
     SavePath(PathBuf),
-    /// Saves the window's pixels once the view is at full resolution.
+    /// Saves the window's pixels, panels and all, once the view is at full resolution.
     Screenshot(PathBuf),
+    /// Saves the view alone (panels hidden) at full resolution.
+    SaveView(PathBuf),
     NextCamera,
     Reset,
     Quit,
@@ -113,12 +115,13 @@ pub fn parse(text: &str) -> std::result::Result<Vec<Step>, String> {
                 "add keyframe" => Action::AddKeyframe,
                 "save path" => Action::SavePath(path()?),
                 "screenshot" => Action::Screenshot(path()?),
+                "save view" => Action::SaveView(path()?),
                 "next camera" => Action::NextCamera,
                 "reset" => Action::Reset,
                 "quit" => Action::Quit,
                 _ => {
                     return Err(step(format!(
-                        "no action {a} (add keyframe, save path, screenshot, next camera, reset, quit)"
+                        "no action {a} (add keyframe, save path, screenshot, save view, next camera, reset, quit)"
                     )))
                 }
             })

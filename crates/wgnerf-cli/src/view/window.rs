@@ -25,30 +25,58 @@ const VIEW_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// Frames a second of a saved camera path.
 const PATH_FPS: f64 = 24.0;
 
-pub fn run(args: ViewArgs, scene: Scene, script: Vec<Step>) -> Result<()> {
+/// What a window opens on.
+pub enum Start {
+    /// A trained checkpoint and the scene around it.
+    Checkpoint(Box<(Scene, wgnerf::Checkpoint)>),
+    /// A run that trains as the window watches (`train --view`).
+    Live(Box<super::live::Launch>),
+}
+
+/// Runs the window until it closes; a live run's training thread is handed back, still going.
+pub fn run(args: ViewArgs, start: Start, script: Vec<Step>) -> Result<Option<super::live::Training>> {
     let event_loop =
         EventLoop::new().map_err(|e| Error::config(format!("view cannot open a window: {e}")))?;
     event_loop.set_control_flow(ControlFlow::Poll);
-    let mut app = App { args, scene: Some(scene), script, viewer: None, result: Ok(()) };
+    let mut app = App { args, start: Some(start), script, viewer: None, training: None, result: Ok(()) };
     event_loop.run_app(&mut app).map_err(|e| Error::config(format!("view's event loop failed: {e}")))?;
-    app.result
+    // The viewer (and its hold on the live link) goes before training is waited for.
+    app.viewer = None;
+    app.result.map(|()| app.training)
 }
 
 struct App {
     args: ViewArgs,
-    scene: Option<Scene>,
+    start: Option<Start>,
     script: Vec<Step>,
     viewer: Option<Viewer>,
+    training: Option<super::live::Training>,
     result: Result<()>,
+}
+
+impl App {
+    fn open(&mut self, event_loop: &ActiveEventLoop, start: Start) -> Result<Viewer> {
+        let display = Display::open(event_loop, &self.args)?;
+        let (scene, source) = match start {
+            Start::Checkpoint(b) => {
+                let (scene, ck) = *b;
+                let model = Model::from_checkpoint(display.ctx.clone(), &ck, RenderOptions::default())?;
+                (scene, Source::Model(model))
+            }
+            Start::Live(launch) => {
+                let (scene, link, training) = launch.start(display.ctx.clone())?;
+                self.training = Some(training);
+                (scene, Source::Live(link))
+            }
+        };
+        Viewer::new(display, &self.args, scene, source, std::mem::take(&mut self.script))
+    }
 }
 
 impl ApplicationHandler for App {
     fn resumed(&mut self, event_loop: &ActiveEventLoop) {
-        if self.viewer.is_some() {
-            return;
-        }
-        let Some(scene) = self.scene.take() else { return };
-        match Viewer::new(event_loop, &self.args, scene, std::mem::take(&mut self.script)) {
+        let Some(start) = self.start.take() else { return };
+        match self.open(event_loop, start) {
             Ok(v) => self.viewer = Some(v),
             Err(e) => {
                 self.result = Err(e);
@@ -86,53 +114,16 @@ impl ApplicationHandler for App {
     }
 }
 
-/// A level's texture, registered with egui.
-struct LevelTexture {
-    level: Level,
-    texture: wgpu::Texture,
-    id: egui::TextureId,
-}
-
-/// A band submitted to the GPU, not yet known to be done.
-struct InFlight {
-    band: Band,
-    submitted: Instant,
-    done: Arc<AtomicBool>,
-}
-
-struct Viewer {
+/// The window, its surface and the device both draw with.
+struct Display {
     window: Arc<Window>,
     surface: wgpu::Surface<'static>,
     config: wgpu::SurfaceConfiguration,
     ctx: Arc<GpuContext>,
-    model: Model,
-    egui: egui_winit::State,
-    painter: egui_wgpu::Renderer,
-    scene: Scene,
-    controls: Controls,
-    refiner: Refiner,
-    shown: Option<LevelTexture>,
-    building: Option<LevelTexture>,
-    in_flight: Option<InFlight>,
-    path: CameraPath,
-    /// Seconds into the path the preview shows, while it plays.
-    preview: Option<f64>,
-    /// The dataset camera last stepped to.
-    camera_index: usize,
-    script: Vec<Step>,
-    started: Option<Instant>,
-    last_frame: Instant,
-    frame_seconds: f64,
-    /// Where to save the window's pixels once the view is at full resolution, and whether to
-    /// exit then.
-    screenshot: Option<(PathBuf, bool)>,
-    show_panels: bool,
-    status: String,
-    quit: bool,
 }
 
-impl Viewer {
-    fn new(event_loop: &ActiveEventLoop, args: &ViewArgs, scene: Scene, script: Vec<Step>) -> Result<Self> {
+impl Display {
+    fn open(event_loop: &ActiveEventLoop, args: &ViewArgs) -> Result<Self> {
         let (w, h) = args.size;
         let attributes = Window::default_attributes()
             .with_title("wgnerf view")
@@ -150,6 +141,7 @@ impl Viewer {
         if let Some(on) = args.gpu.uniforms_as_storage {
             ctx.uniforms_as_storage = on;
         }
+        ctx.mlp_lanes = args.gpu.mlp.as_deref().map(|m| m == "lanes");
         eprintln!("adapter: {}", ctx.adapter);
         let ctx = Arc::new(ctx);
         // Gamma-space formats first (egui's preference), else whatever the surface offers.
@@ -175,7 +167,85 @@ impl Viewer {
             view_formats: vec![],
         };
         surface.configure(&ctx.device, &config);
-        let model = Model::from_checkpoint(ctx.clone(), &scene.checkpoint, RenderOptions::default())?;
+        Ok(Display { window, surface, config, ctx })
+    }
+}
+
+/// What the views render from: a loaded model, or a run training on another thread.
+enum Source {
+    Model(Model),
+    Live(super::live::Link),
+}
+
+/// A level's texture, registered with egui.
+struct LevelTexture {
+    level: Level,
+    texture: wgpu::Texture,
+    id: egui::TextureId,
+}
+
+/// A picture of the window to save once the view is at full resolution.
+struct Shot {
+    file: PathBuf,
+    /// Close the viewer after it (`--screenshot`).
+    exit: bool,
+    /// With the panels, or the view alone.
+    panels: bool,
+}
+
+/// A band submitted to the GPU, not yet known to be done.
+struct InFlight {
+    band: Band,
+    submitted: Instant,
+    done: Arc<AtomicBool>,
+}
+
+struct Viewer {
+    window: Arc<Window>,
+    surface: wgpu::Surface<'static>,
+    config: wgpu::SurfaceConfiguration,
+    ctx: Arc<GpuContext>,
+    source: Source,
+    egui: egui_winit::State,
+    painter: egui_wgpu::Renderer,
+    scene: Scene,
+    controls: Controls,
+    refiner: Refiner,
+    shown: Option<LevelTexture>,
+    building: Option<LevelTexture>,
+    /// Bands on the GPU, oldest first: two, so that it never waits for the next.
+    in_flight: std::collections::VecDeque<InFlight>,
+    /// When the last band was seen done (a band's time starts there or at its submission).
+    last_done: Instant,
+    path: CameraPath,
+    /// Seconds into the path the preview shows, while it plays.
+    preview: Option<f64>,
+    /// The dataset camera last stepped to.
+    camera_index: usize,
+    script: Vec<Step>,
+    started: Option<Instant>,
+    last_frame: Instant,
+    frame_seconds: f64,
+    /// Where to save the window's pixels once the view is at full resolution, and whether to
+    /// exit then.
+    screenshot: Option<Shot>,
+    show_panels: bool,
+    /// Print each level's render time (`--timings`), from its first band's submission.
+    timings: Option<Option<Instant>>,
+    status: String,
+    quit: bool,
+}
+
+impl Viewer {
+    fn new(
+        display: Display,
+        args: &ViewArgs,
+        scene: Scene,
+        source: Source,
+        script: Vec<Step>,
+    ) -> Result<Self> {
+        let Display { window, surface, config, ctx } = display;
+        let format = config.format;
         let egui_ctx = egui::Context::default();
         let max_side = ctx.limits.max_texture_dimension_2d as usize;
         let egui = egui_winit::State::new(
@@ -190,14 +260,15 @@ impl Viewer {
         let options = egui_wgpu::RendererOptions { dithering: false, ..Default::default() };
         let painter = egui_wgpu::Renderer::new(&ctx.device, format, options);
         let controls = Controls::from_camera(&scene.start, scene.centre, scene.up);
-        let screenshot = args.screenshot.clone().map(|p| (p, true));
+        let screenshot = args.screenshot.clone().map(|file| Shot { file, exit: true, panels: false });
         Ok(Viewer {
             show_panels: screenshot.is_none(),
+            timings: args.timings.then_some(None),
             window,
             surface,
             config,
             ctx,
-            model,
+            source,
             egui,
             painter,
             scene,
@@ -205,7 +276,8 @@ impl Viewer {
             refiner: Refiner::new(args.frame_ms / 1000.0),
             shown: None,
             building: None,
-            in_flight: None,
+            in_flight: Default::default(),
+            last_done: Instant::now(),
             path: CameraPath::default(),
             preview: None,
             camera_index: 0,
@@ -271,7 +343,8 @@ impl Viewer {
         let preview_before = self.preview;
         let output = egui_ctx.run_ui(raw, |ui| {
             self.steer(ui.ctx());
-            if self.show_panels {
+            // Hidden while a screenshot waits: it is the view's pixels.
+            if self.show_panels && self.screenshot.as_ref().is_none_or(|s| s.panels) {
                 self.panels(ui, &mut actions);
             }
             self.paint_view(ui.ctx());
@@ -287,11 +360,18 @@ impl Viewer {
         }
         if self.controls != before || self.preview != preview_before {
             self.refiner.restart();
+        } else if let Source::Live(link) = &mut self.source {
+            // A resting view of a run in training is drawn again as the model changes, at a
+            // pace that leaves the GPU to training most of the time.
+            if link.redraw_due(self.refiner.finished()) {
+                self.refiner.restart();
+            }
         }
         self.submit_band()?;
         self.egui.handle_platform_output(&self.window, output.platform_output.clone());
         self.draw(&egui_ctx, output)?;
-        Ok(!self.quit)
+        // A quit waits for the screenshot asked before it.
+        Ok(!(self.quit && self.screenshot.is_none()))
     }
 
     /// Camera moves from the pointer, wheel and keys that the panels did not take.
@@ -339,12 +419,12 @@ impl Viewer {
         let ctx = ui.ctx().clone();
         egui::Window::new("wgnerf").default_pos([8.0, 8.0]).default_width(260.0).show(&ctx, |ui| {
             ui.label(&self.status);
-            let ck = &self.scene.checkpoint;
-            let model = match ck.model {
-                wgnerf::ModelConfig::Ngp(_) => "ngp",
-                wgnerf::ModelConfig::Seed(_) => "seed",
-            };
-            ui.label(format!("{model} model, step {}", ck.state.step));
+            match &self.source {
+                Source::Model(m) => {
+                    ui.label(format!("{} model, step {}", self.scene.model, m.step));
+                }
+                Source::Live(link) => link.panel(ui, self.scene.model),
+            }
             ui.separator();
             let mut fov = self.controls.fov_deg();
             if ui.add(egui::Slider::new(&mut fov, 5.0..=150.0).text("field of view °")).changed() {
@@ -365,6 +445,13 @@ impl Viewer {
                     actions.push(Action::NextCamera);
                 }
             });
+            if ui
+                .button("save view")
+                .on_hover_text("the view at full resolution, as a PNG beside the checkpoint")
+                .clicked()
+            {
+                actions.push(Action::SaveView(self.free_file("view", "png")));
+            }
             if let Some(c) = self.scene.cameras.get(self.camera_index) {
                 ui.label(format!(
                     "camera {} of {}: {}",
@@ -418,15 +505,16 @@ impl Viewer {
                     self.preview = if playing { None } else { Some(0.0) };
                 }
                 if ui.add_enabled(!self.path.keys.is_empty(), egui::Button::new("save path")).clicked() {
-                    actions.push(Action::SavePath(self.default_path_file()));
+                    actions.push(Action::SavePath(self.free_file("camera_path", "json")));
                 }
             });
         });
     }
 
-    /// Where the panel saves a camera path: beside the checkpoint.
-    fn default_path_file(&self) -> PathBuf {
-        self.scene.run.clone().unwrap_or_default().join("camera_path.json")
+    /// `stem_NNNN.ext` beside the checkpoint, the first such name not taken.
+    fn free_file(&self, stem: &str, ext: &str) -> PathBuf {
+        let dir = self.scene.run.clone().unwrap_or_default();
+        (0..).map(|i| dir.join(format!("{stem}_{i:04}.{ext}"))).find(|p| !p.exists()).expect("a free name")
     }
 
     fn act(&mut self, action: Action) -> Result<()> {
@@ -439,7 +527,8 @@ impl Viewer {
                 self.status = format!("saved {} frames to {}", frames.len(), file.display());
                 eprintln!("{}", self.status);
             }
-            Action::Screenshot(file) => self.screenshot = Some((file, false)),
+            Action::Screenshot(file) => self.screenshot = Some(Shot { file, exit: false, panels: true }),
+            Action::SaveView(file) => self.screenshot = Some(Shot { file, exit: false, panels: false }),
             Action::NextCamera => {
                 if !self.scene.cameras.is_empty() {
                     self.camera_index = (self.camera_index + 1) % self.scene.cameras.len();
@@ -492,19 +581,37 @@ impl Viewer {
         }
     }
 
-    /// Takes the band in flight once the GPU is done with it.
+    /// Takes the bands the GPU is done with, in order.
     fn collect_band(&mut self) -> Result<()> {
         self.ctx
             .device
             .poll(wgpu::PollType::Poll)
             .map_err(|e| Error::Gpu(format!("polling the GPU failed: {e}")))?;
-        let Some(f) = self.in_flight.take_if(|f| f.done.load(Ordering::Acquire)) else {
-            return Ok(());
-        };
-        let seconds = f.submitted.elapsed().as_secs_f64();
+        while self.in_flight.front().is_some_and(|f| f.done.load(Ordering::Acquire)) {
+            let f = self.in_flight.pop_front().expect("checked");
+            self.band_done(f);
+        }
+        Ok(())
+    }
+
+    fn band_done(&mut self, f: InFlight) {
+        let now = Instant::now();
+        let seconds = (now - f.submitted.max(self.last_done)).as_secs_f64();
+        self.last_done = now;
         let shown_before = self.refiner.shown();
         self.refiner.done(&f.band, seconds);
         if self.refiner.shown() != shown_before && self.refiner.shown() == Some(f.band.level) {
+            if let Some(Some(t0)) = self.timings.take() {
+                let l = f.band.level;
+                eprintln!(
+                    "level 1/{} ({}x{}): {:.3} s",
+                    l.divisor,
+                    l.width,
+                    l.height,
+                    t0.elapsed().as_secs_f64()
+                );
+                self.timings = Some(None);
+            }
             if let Some(old) = self.shown.take() {
                 self.painter.free_texture(&old.id);
             }
@@ -517,12 +624,11 @@ impl Viewer {
             .map_or("none yet".into(), |l| format!("1/{} ({}x{})", l.divisor, l.width, l.height));
         let rate = self.refiner.rate().map_or(String::new(), |r| format!(", {:.0} px/s", r));
         self.status = format!("{w}x{h}, shown {level}, frame {:.0} ms{rate}", self.frame_seconds * 1000.0);
-        Ok(())
     }
 
-    /// Records and submits the next band, unless one is still on the GPU.
+    /// Records and submits the next band, unless two are on the GPU.
     fn submit_band(&mut self) -> Result<()> {
-        if self.in_flight.is_some() {
+        if self.in_flight.len() >= 2 {
             return Ok(());
         }
         let (w, h) = self.view_size();
@@ -549,15 +655,40 @@ impl Viewer {
             let id = self.painter.register_native_texture(&self.ctx.device, &view, wgpu::FilterMode::Linear);
             self.building = Some(LevelTexture { level: band.level, texture, id });
         }
+        if band.rows.start == 0 {
+            if let Some(t) = self.timings.as_mut() {
+                *t = Some(Instant::now());
+            }
+        }
         let target = &self.building.as_ref().expect("made above").texture;
         let camera = self.camera(band.level.width, band.level.height);
-        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
-        self.model.record_rows_into_texture(&camera, band.rows.clone(), target, &mut encoder)?;
-        self.ctx.queue.submit([encoder.finish()]);
         let done = Arc::new(AtomicBool::new(false));
-        let flag = done.clone();
-        self.ctx.queue.on_submitted_work_done(move || flag.store(true, Ordering::Release));
-        self.in_flight = Some(InFlight { band, submitted: Instant::now(), done });
+        match &self.source {
+            Source::Model(model) => {
+                let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+                model.record_rows_into_texture(&camera, band.rows.clone(), target, &mut encoder)?;
+                self.ctx.queue.submit([encoder.finish()]);
+                let flag = done.clone();
+                self.ctx.queue.on_submitted_work_done(move || flag.store(true, Ordering::Release));
+            }
+            Source::Live(link) => {
+                if !link.request(camera, band.rows.clone(), target.clone(), done.clone()) {
+                    // Training has ended: the run's checkpoint is the model from now on.
+                    return self.show_checkpoint();
+                }
+            }
+        }
+        self.in_flight.push_back(InFlight { band, submitted: Instant::now(), done });
+        Ok(())
+    }
+
+    /// Goes on from the live run's final checkpoint.
+    fn show_checkpoint(&mut self) -> Result<()> {
+        let run = self.scene.run.clone().unwrap_or_default();
+        let model = Model::load(self.ctx.clone(), &run, RenderOptions::default())?;
+        self.status = format!("training ended at step {}: showing its checkpoint", model.step);
+        self.source = Source::Model(model);
+        self.refiner.restart();
         Ok(())
     }
 
@@ -636,10 +767,11 @@ impl Viewer {
         for id in &output.textures_delta.free {
             self.painter.free_texture(id);
         }
-        if let (Some(texture), Some((file, exit))) = (shot, self.screenshot.clone()) {
+        if let Some((texture, Shot { file, exit, .. })) =
+            shot.and_then(|t| Some((t, self.screenshot.take()?)))
+        {
             save_texture(&self.ctx, &texture, &file)?;
             eprintln!("screenshot -> {}", file.display());
-            self.screenshot = None;
             if exit {
                 self.quit = true;
             }
