@@ -56,6 +56,10 @@ pub struct TrainArgs {
     #[cfg(feature = "view")]
     #[arg(long, help_heading = "Output")]
     pub view: bool,
+    /// The --view window's size in pixels, WIDTHxHEIGHT.
+    #[cfg(feature = "view")]
+    #[arg(long, value_name = "WxH", default_value = "800x800", requires = "view", help_heading = "Output", value_parser = crate::view::parse_size)]
+    pub view_size: (u32, u32),
     /// Input steps for the --view window to replay (as `view --script`; for tests).
     #[cfg(feature = "view")]
     #[arg(long, value_name = "FILE", requires = "view", hide = true)]

@@ -147,3 +147,28 @@ fn without_a_display_it_says_so() {
     assert!(line.contains("DISPLAY") && line.contains("WAYLAND_DISPLAY"), "{line}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn train_view_watches_the_run_and_closing_it_stops_nothing() {
+    let d = scratch("live");
+    let (run, shot) = (d.join("run"), d.join("live.png"));
+    let script = serde_json::json!([
+        {"t": 0.5, "action": "save view", "path": shot},
+        {"t": 1.7, "action": "quit"},
+    ]);
+    let script_file = d.join("script.json");
+    std::fs::write(&script_file, script.to_string()).unwrap();
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1024x900x24", env!("CARGO_BIN_EXE_train")])
+        .args(["--out", run.to_str().unwrap(), "--steps", "80", "--eval-every", "40", "--no-final-eval"])
+        .args(["--view", "--view-size", "200x150", "--view-script", script_file.to_str().unwrap()])
+        .output()
+        .unwrap_or_else(|e| panic!("the viewer's tests need xvfb-run (apt-get install xvfb): {e}"));
+    let out = ok(out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    let grey: Vec<u8> = rgb(&shot).pixels().map(|p| p[1]).collect();
+    assert!(grey.iter().max().unwrap() - grey.iter().min().unwrap() > 40, "a flat live view");
+    // Training went on to its last step after the window closed.
+    let ck = wgnerf::Checkpoint::load(&run).unwrap();
+    assert_eq!(ck.state.step, 80, "stderr:\n{err}");
+}

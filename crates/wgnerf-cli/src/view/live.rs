@@ -235,7 +235,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
     let script = args.view_script.as_deref().map(super::script::read).transpose()?.unwrap_or_default();
     let view = ViewArgs {
         checkpoint: args.out.clone(),
-        size: (800, 800),
+        size: args.view_size,
         camera: None,
         screenshot: None,
         script: args.view_script.clone(),

@@ -51,7 +51,7 @@ pub struct ViewArgs {
     pub gpu: GpuArgs,
 }
 
-fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+pub(crate) fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
     let bad = || format!("'{s}' is not WIDTHxHEIGHT, each 16 to 8192 pixels");
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
     let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
@@ -143,11 +143,9 @@ pub(crate) fn scene_of(
         (ModelConfig::Seed(_), None) => (DVec3::ZERO, DVec3::Z),
     };
     let start = match camera {
-        Some(name) => {
-            cameras.iter().find(|c| c.name == name).map(|c| c.camera.clone()).ok_or_else(|| {
-                Error::config(format!("--camera {name}: the run's dataset has no view of that name"))
-            })?
-        }
+        Some(name) => cameras.iter().find(|c| c.name == name).map(|c| c.camera.clone()).ok_or_else(|| {
+            Error::config(format!("--camera {name}: the run's dataset has no view of that name"))
+        })?,
         None => match cameras.first() {
             Some(c) => c.camera.clone(),
             None => Camera::look_at(centre + DVec3::new(0.0, -4.0, 2.0), centre, up, 400.0, 400, 400),
