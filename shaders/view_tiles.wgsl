@@ -19,6 +19,10 @@ struct ViewTiles {
     row_words: u32,       // u32 words an image row takes (padded for a buffer-to-texture copy)
     format: u32,          // FORMAT_*
     row0: u32,            // the band's first row: the image's row 0
+    show: u32,            // SHOW_*
+    near: f32,            // SHOW_DEPTH's range
+    far: f32,
+    _p0: u32,
 }
 
 struct Cursor {
@@ -33,12 +37,21 @@ const FORMAT_RGBA8: u32 = 0u;   // bytes r, g, b, a: unorm, clamped and rounded
 const FORMAT_BGRA8: u32 = 1u;   // bytes b, g, r, a
 const FORMAT_RGBA32F: u32 = 2u; // four f32 words
 
+// What a texel shows.
+const SHOW_COLOUR: u32 = 0u;  // RGB over the background, A the opacity
+const SHOW_DEPTH: u32 = 1u;   // the depth of what the ray hit, turbo from near to far, faded by
+                              // opacity (black where it hit nothing); A 1
+const SHOW_OPACITY: u32 = 2u; // the opacity as grey; A 1
+// Opacity below which a ray hit nothing (mirrors `picture::EMPTY`, checked by the tests).
+const EMPTY: f32 = 1e-3;
+
 @group(0) @binding(0) var<uniform> prm: ViewTiles;
 @group(0) @binding(1) var<storage, read_write> cursor: Cursor;
 @group(0) @binding(2) var<storage, read_write> batch: Batch;
 @group(0) @binding(3) var<storage, read> ray_ranges: array<vec2<u32>>;
 @group(0) @binding(4) var<storage, read> color: array<vec4<f32>>; // RGB over the background, opacity; per pixel
 @group(0) @binding(5) var<storage, read_write> image: array<u32>;
+@group(0) @binding(6) var<storage, read> depth: array<f32>; // sum w t per pixel of the tile
 
 @compute @workgroup_size(1)
 fn next() {
@@ -63,6 +76,35 @@ fn kept(i: u32) -> bool {
     return true;
 }
 
+// Turbo (Mikhailov's polynomial fit) at t in [0, 1].
+fn turbo(t: f32) -> vec3<f32> {
+    let r = 0.13572138 + t * (4.61539260 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
+    let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
+    let b = 0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
+    return clamp(vec3<f32>(r, g, b), vec3<f32>(0.0), vec3<f32>(1.0));
+}
+
+// The texel pixel i of the tile shows.
+fn shown(i: u32) -> vec4<f32> {
+    let c = color[i];
+    let a = clamp(c.a, 0.0, 1.0);
+    switch prm.show {
+        case SHOW_DEPTH: {
+            if (c.a < EMPTY) {
+                return vec4<f32>(0.0, 0.0, 0.0, 1.0);
+            }
+            let t = clamp((depth[i] / c.a - prm.near) / (prm.far - prm.near), 0.0, 1.0);
+            return vec4<f32>(turbo(t) * a, 1.0);
+        }
+        case SHOW_OPACITY: {
+            return vec4<f32>(a, a, a, 1.0);
+        }
+        default: {
+            return c;
+        }
+    }
+}
+
 fn unorm8(x: f32) -> u32 {
     return u32(clamp(x, 0.0, 1.0) * 255.0 + 0.5);
 }
@@ -80,7 +122,7 @@ fn store(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     let p = cursor.first + i;
     let row = (p / prm.width - prm.row0) * prm.row_words;
     let x = p % prm.width;
-    let c = color[i];
+    let c = shown(i);
     switch prm.format {
         case FORMAT_RGBA32F: {
             for (var k = 0u; k < 4u; k++) {

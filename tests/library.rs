@@ -194,7 +194,7 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
             let (a, b) = (1 + r.next_u64() as u32 % (h - 2), h - 1);
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             poison(&ctx, tex);
-            model.record_rows_into_texture(camera, a..b, tex, &mut encoder).unwrap();
+            model.record_rows_into_texture(camera, a..b, Default::default(), tex, &mut encoder).unwrap();
             ctx.queue.submit([encoder.finish()]);
             let got = read_texture(&ctx, tex, 16);
             let got: &[f32] = bytemuck::cast_slice(&got);
@@ -207,11 +207,31 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
             );
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             for rows in [0..a, a..b, b..h] {
-                model.record_rows_into_texture(camera, rows, tex, &mut encoder).unwrap();
+                model.record_rows_into_texture(camera, rows, Default::default(), tex, &mut encoder).unwrap();
             }
             ctx.queue.submit([encoder.finish()]);
             let got = read_texture(&ctx, tex, 16);
             assert_eq!(bytemuck::cast_slice::<u8, f32>(&got), &want[..], "three bands");
+            // Depth and opacity views: the reference's texels of the same render.
+            use wgnerf::model::Show;
+            for show in [Show::Depth { near: 2.0, far: 6.0 }, Show::Opacity] {
+                let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                model.record_rows_into_texture(camera, 0..h, show, tex, &mut encoder).unwrap();
+                ctx.queue.submit([encoder.finish()]);
+                let got = read_texture(&ctx, tex, 16);
+                let got: &[f32] = bytemuck::cast_slice(&got);
+                let (code, near, far) = show.code();
+                let prm =
+                    wgnerf::kernels::view_tiles::ViewTilesGpu { show: code, near, far, ..Default::default() };
+                for (i, g) in got.chunks(4).enumerate() {
+                    let c = [view.rgb[i][0], view.rgb[i][1], view.rgb[i][2], view.opacity[i]];
+                    let w = wgnerf::cpu::view_tiles::shown(&prm, c, view.depth[i]);
+                    assert!(
+                        g.iter().zip(w).all(|(&g, w)| (g - w).abs() <= 1e-5),
+                        "{show:?} pixel {i}: {g:?}, want {w:?}"
+                    );
+                }
+            }
         }
     }
     let model = Model::from_checkpoint(
@@ -226,7 +246,7 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
     // Empty, reversed, and past the last row.
     for rows in [3..3, std::ops::Range { start: 5, end: 4 }, 0..h + 1] {
         let e = model
-            .record_rows_into_texture(&camera, rows.clone(), &tex, &mut encoder)
+            .record_rows_into_texture(&camera, rows.clone(), Default::default(), &tex, &mut encoder)
             .unwrap_err()
             .to_string();
         assert!(e.contains(&format!("rows {}..{}", rows.start, rows.end)), "{e}");

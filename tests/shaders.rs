@@ -376,6 +376,9 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(ViewTilesGpu, row_words),
         offset_of!(ViewTilesGpu, format),
         offset_of!(ViewTilesGpu, row0),
+        offset_of!(ViewTilesGpu, show),
+        offset_of!(ViewTilesGpu, near),
+        offset_of!(ViewTilesGpu, far),
     ];
     wgnerf::shaders::check_mirror(&view_src, "ViewTiles", size_of::<ViewTilesGpu>(), &view).unwrap();
     let cursor = [offset_of!(CursorGpu, next), offset_of!(CursorGpu, first), offset_of!(CursorGpu, n_pixels)];
@@ -387,6 +390,14 @@ fn host_mirrors_match_the_shaders() {
     ] {
         assert_eq!(wgnerf::shaders::const_u32(&view_src, name), Ok(format as u32), "{name}");
     }
+    use wgnerf::model::Show;
+    let depth = Show::Depth { near: 0.0, far: 1.0 };
+    for (name, show) in
+        [("SHOW_COLOUR", Show::Colour), ("SHOW_DEPTH", depth), ("SHOW_OPACITY", Show::Opacity)]
+    {
+        assert_eq!(wgnerf::shaders::const_u32(&view_src, name), Ok(show.code().0), "{name}");
+    }
+    assert_eq!(wgnerf::shaders::const_f32(&view_src, "EMPTY"), Ok(wgnerf::picture::EMPTY));
     use wgnerf::kernels::frequency_encoding::FrequencyEncodingGpu;
     let frequency = [
         offset_of!(FrequencyEncodingGpu, pos_freqs),

@@ -1,6 +1,6 @@
 use wgnerf::cpu;
 use wgnerf::kernels::march::DROPPED;
-use wgnerf::kernels::view_tiles::{CursorGpu, Format, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
+use wgnerf::kernels::view_tiles::{CursorGpu, Format, Show, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
 use wgnerf::kernels::BatchGpu;
 use wgnerf_tests::{ctx, rng, run};
 
@@ -24,6 +24,11 @@ fn view_tiles_match_reference() {
         let tile_pixels = 1 + below(&mut r, 150);
         // Rows padded as a texture copy pads them, and sometimes more.
         let row_words = (width * format.words()).next_multiple_of(64) + below(&mut r, 3) * 64;
+        // Every display: the depth range anywhere.
+        let near = r.range(0.5, 3.0) as f32;
+        let show = [Show::Colour, Show::Depth { near, far: near + r.range(0.5, 4.0) as f32 }, Show::Opacity]
+            [case / 4 % 3];
+        let (show, near, far) = show.code();
         let prm = ViewTilesGpu {
             end,
             tile_pixels,
@@ -33,6 +38,10 @@ fn view_tiles_match_reference() {
             row_words,
             format: format as u32,
             row0,
+            show,
+            near,
+            far,
+            _pad: 0,
         };
         // The cursor anywhere in the band, at its end included (a round after the last tile).
         let start = match case % 4 {
@@ -51,13 +60,20 @@ fn view_tiles_match_reference() {
             .map(|i| if i < cut { [below(&mut r, 1000), below(&mut r, 50)] } else { [DROPPED, 0] })
             .collect();
         // Outside [0, 1] too: 8-bit texels clamp.
-        let color: Vec<[f32; 4]> =
+        let mut color: Vec<[f32; 4]> =
             (0..tile_pixels).map(|_| [0; 4].map(|_| r.range(-0.2, 1.2) as f32)).collect();
+        // Some rays hit nothing.
+        for c in color.iter_mut().step_by(5) {
+            c[3] = r.range(0.0, 1e-3) as f32;
+        }
+        // Depth sums: opacity times a depth around the range (outside it too).
+        let depth: Vec<f32> = color.iter().map(|c| c[3] * r.range(0.0, 8.0) as f32).collect();
         let params = ctx.uniform_init("view tiles", &prm);
         let cursor = ctx.storage_init("cursor", &[cursor0]);
         let batch = ctx.storage_init("batch", &[BatchGpu { n_rays: POISON, ..Default::default() }]);
         let ranges_buf = ctx.storage_init("ranges", &ranges);
         let color_buf = ctx.storage_init("color", &color);
+        let depth_buf = ctx.storage_init("depth", &depth);
         let image = ctx.storage("image", (row_words * rows) as u64 * 4);
         ctx.poison(&image);
         let bind = kernel.bind(
@@ -69,6 +85,7 @@ fn view_tiles_match_reference() {
                 ray_ranges: &ranges_buf,
                 color: &color_buf,
                 image: &image,
+                depth: &depth_buf,
             },
         );
         run(|pass| {
@@ -79,7 +96,7 @@ fn view_tiles_match_reference() {
         let want_batch = cpu::view_tiles::next(&prm, &mut want_cursor);
         let mut want_image = vec![POISON; (row_words * rows) as usize];
         let n = want_cursor.n_pixels as usize;
-        cpu::view_tiles::store(&prm, &mut want_cursor, &ranges, &color[..n], &mut want_image);
+        cpu::view_tiles::store(&prm, &mut want_cursor, &ranges, &color[..n], &depth[..n], &mut want_image);
         let got_batch: Vec<BatchGpu> = ctx.read_all(&batch).unwrap();
         let got_cursor: Vec<CursorGpu> = ctx.read_all(&cursor).unwrap();
         let got_image: Vec<u32> = ctx.read_all(&image).unwrap();
@@ -87,7 +104,11 @@ fn view_tiles_match_reference() {
         assert_eq!(got_cursor[0], want_cursor, "case {case}: cursor");
         for (i, (&g, &w)) in got_image.iter().zip(&want_image).enumerate() {
             let close = match format {
-                Format::Rgba32Float => g == w && !f32::from_bits(g).is_nan(),
+                // The turbo polynomial is evaluated in f32 here, f64 there.
+                Format::Rgba32Float => {
+                    let (g, w) = (f32::from_bits(g), f32::from_bits(w));
+                    !g.is_nan() && (g - w).abs() <= 1e-5 * w.abs().max(1.0)
+                }
                 // A product rounded to the nearest byte may land one off where it is a half.
                 _ => {
                     (g == POISON) == (w == POISON)

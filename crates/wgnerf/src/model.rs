@@ -48,6 +48,7 @@ enum Loaded {
     },
 }
 
+pub use crate::kernels::view_tiles::Show;
 pub use crate::models::renderer::TEXTURE_FORMATS;
 
 /// A trained model on a GPU, ready to render: what an app holds.
@@ -164,7 +165,7 @@ impl Model {
     pub fn render_into_texture(&self, camera: &Camera, texture: &wgpu::Texture) -> Result<()> {
         self.ctx.scoped(|| {
             let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
-            self.record_unscoped(camera, 0..camera.height, texture, &mut encoder)?;
+            self.record_unscoped(camera, 0..camera.height, Show::Colour, texture, &mut encoder)?;
             self.ctx.queue.submit([encoder.finish()]);
             // A texture of another device, say, is a validation error rather than a panic.
             self.ctx.check()
@@ -183,38 +184,38 @@ impl Model {
         texture: &wgpu::Texture,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
-        self.ctx.scoped(|| self.record_unscoped(camera, 0..camera.height, texture, encoder))
+        self.ctx.scoped(|| self.record_unscoped(camera, 0..camera.height, Show::Colour, texture, encoder))
     }
 
     /// Records the render of the band `rows` of `camera`'s view only, into the same rows of
-    /// `texture`: a view cut into bands across an app's frames, so that none of them waits
-    /// long. The other rows of the texture keep what they held.
+    /// `texture`, showing `show` (the colour, the depth or the opacity): a view cut into bands
+    /// across an app's frames, so that none of them waits long. The other rows of the texture
+    /// keep what they held.
     pub fn record_rows_into_texture(
         &self,
         camera: &Camera,
         rows: std::ops::Range<u32>,
+        show: Show,
         texture: &wgpu::Texture,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
-        self.ctx.scoped(|| self.record_unscoped(camera, rows, texture, encoder))
+        self.ctx.scoped(|| self.record_unscoped(camera, rows, show, texture, encoder))
     }
 
     fn record_unscoped(
         &self,
         camera: &Camera,
         rows: std::ops::Range<u32>,
+        show: Show,
         texture: &wgpu::Texture,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
         let format = crate::models::renderer::texture_format(camera, texture)?;
-        match &self.loaded {
-            Loaded::Seed { renderer, params } => {
-                renderer.record_into_texture(params, None, camera, rows, texture, format, encoder)
-            }
-            Loaded::Ngp { renderer, params, bits, .. } => {
-                renderer.record_into_texture(params, Some(bits), camera, rows, texture, format, encoder)
-            }
-        }
+        let (renderer, params, bits) = match &self.loaded {
+            Loaded::Seed { renderer, params } => (renderer, params, None),
+            Loaded::Ngp { renderer, params, bits, .. } => (renderer, params, Some(bits)),
+        };
+        renderer.record_into_texture(params, bits, camera, rows, show, texture, format, encoder)
     }
 
     /// The scene cube of an ngp model (`None` for the seed's, which has only near and far).

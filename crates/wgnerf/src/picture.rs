@@ -37,8 +37,8 @@ pub fn rgb_image(view: &RenderedView) -> Rgb {
     })
 }
 
-/// Where a pixel's ray hit nothing: no depth.
-const EMPTY: f32 = 1e-3;
+/// Opacity below which a pixel's ray hit nothing: no depth.
+pub const EMPTY: f32 = 1e-3;
 
 /// The depth of what a pixel's ray hit (`sum w_i t_i / A`), None where it hit nothing.
 fn hit_depth(view: &RenderedView, i: usize) -> Option<f32> {

@@ -284,13 +284,14 @@ impl Trainer {
         &mut self,
         camera: &Camera,
         rows: std::ops::Range<u32>,
+        show: crate::model::Show,
         texture: &wgpu::Texture,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
         let format = crate::models::renderer::texture_format(camera, texture)?;
         self.learner.context().clone().scoped(|| {
             let (params, bits) = self.learner.field()?;
-            self.renderer.record_into_texture(params, bits, camera, rows, texture, format, encoder)
+            self.renderer.record_into_texture(params, bits, camera, rows, show, texture, format, encoder)
         })
     }
 

@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use wgnerf::model::Show;
 use wgnerf::trainer::{LogEvent, Trainer};
 use wgnerf::{wgpu, Camera, Dataset, Error, GpuContext, ModelConfig, Result};
 
@@ -38,6 +39,7 @@ pub struct Stats {
 struct Request {
     camera: Camera,
     rows: Range<u32>,
+    show: Show,
     texture: wgpu::Texture,
     done: Arc<AtomicBool>,
 }
@@ -60,10 +62,11 @@ impl Link {
         &self,
         camera: Camera,
         rows: Range<u32>,
+        show: Show,
         texture: wgpu::Texture,
         done: Arc<AtomicBool>,
     ) -> bool {
-        self.requests.send(Request { camera, rows, texture, done }).is_ok()
+        self.requests.send(Request { camera, rows, show, texture, done }).is_ok()
     }
 
     fn stats(&self) -> Stats {
@@ -130,7 +133,7 @@ impl Hook {
     fn serve(trainer: &mut Trainer, r: Request) -> Result<()> {
         let ctx = trainer.context().clone();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        trainer.record_rows_into_texture(&r.camera, r.rows, &r.texture, &mut encoder)?;
+        trainer.record_rows_into_texture(&r.camera, r.rows, r.show, &r.texture, &mut encoder)?;
         ctx.queue.submit([encoder.finish()]);
         let done = r.done;
         ctx.queue.on_submitted_work_done(move || done.store(true, Ordering::Release));

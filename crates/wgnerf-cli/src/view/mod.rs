@@ -86,6 +86,8 @@ pub struct Scene {
     pub start: Camera,
     pub centre: DVec3,
     pub up: DVec3,
+    /// How far the scene reaches from `centre` (the depth view's range is around it).
+    pub radius: f64,
 }
 
 /// Fails with one line where no window can open, before any window code runs.
@@ -151,7 +153,11 @@ pub(crate) fn scene_of(
             None => Camera::look_at(centre + DVec3::new(0.0, -4.0, 2.0), centre, up, 400.0, 400, 400),
         },
     };
-    Ok(Scene { model: model.name(), run, cameras, start, centre, up })
+    let radius = match model {
+        ModelConfig::Ngp(c) => c.cube.map_or(1.5, |cube| cube.size as f64 * 0.5 * 3f64.sqrt()),
+        ModelConfig::Seed(c) => 0.5 * (c.far - c.near) as f64,
+    };
+    Ok(Scene { model: model.name(), run, cameras, start, centre, up, radius })
 }
 
 pub fn run(args: ViewArgs) -> Result<()> {

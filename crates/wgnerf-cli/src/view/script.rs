@@ -14,6 +14,14 @@ use std::path::{Path, PathBuf};
 
 use wgnerf::{Error, Result};
 
+/// What the view shows (the depth range follows the camera).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shown {
+    Colour,
+    Depth,
+    Opacity,
+}
+
 /// What a panel button does (the script names them as the buttons are labelled).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Action {
@@ -25,6 +33,7 @@ pub enum Action {
     SaveView(PathBuf),
     NextCamera,
     Reset,
+    Show(Shown),
     Quit,
 }
 
@@ -118,10 +127,13 @@ pub fn parse(text: &str) -> std::result::Result<Vec<Step>, String> {
                 "save view" => Action::SaveView(path()?),
                 "next camera" => Action::NextCamera,
                 "reset" => Action::Reset,
+                "show colour" => Action::Show(Shown::Colour),
+                "show depth" => Action::Show(Shown::Depth),
+                "show opacity" => Action::Show(Shown::Opacity),
                 "quit" => Action::Quit,
                 _ => {
                     return Err(step(format!(
-                        "no action {a} (add keyframe, save path, screenshot, save view, next camera, reset, quit)"
+                        "no action {a} (add keyframe, save path, screenshot, save view, next camera, reset, show colour, show depth, show opacity, quit)"
                     )))
                 }
             })

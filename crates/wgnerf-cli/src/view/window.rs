@@ -16,7 +16,7 @@ use winit::window::{Window, WindowId};
 use super::controls::Controls;
 use super::path::CameraPath;
 use super::refine::{Band, Level, Refiner};
-use super::script::{Action, Input, Step};
+use super::script::{Action, Input, Shown, Step};
 use super::{Scene, ViewArgs};
 
 /// The view's texels: egui samples them as gamma-space colour, which they are (the image
@@ -230,6 +230,8 @@ struct Viewer {
     /// exit then.
     screenshot: Option<Shot>,
     show_panels: bool,
+    /// What the view shows: colour, depth or opacity.
+    display: Shown,
     /// Print each level's render time (`--timings`), from its first band's submission.
     timings: Option<Option<Instant>>,
     status: String,
@@ -263,6 +265,7 @@ impl Viewer {
         let screenshot = args.screenshot.clone().map(|file| Shot { file, exit: true, panels: false });
         Ok(Viewer {
             show_panels: screenshot.is_none(),
+            display: Shown::Colour,
             timings: args.timings.then_some(None),
             window,
             surface,
@@ -445,6 +448,18 @@ impl Viewer {
                     actions.push(Action::NextCamera);
                 }
             });
+            let before = self.display;
+            ui.horizontal(|ui| {
+                ui.selectable_value(&mut self.display, Shown::Colour, "colour");
+                ui.selectable_value(&mut self.display, Shown::Depth, "depth");
+                ui.selectable_value(&mut self.display, Shown::Opacity, "opacity");
+            });
+            if let wgnerf::model::Show::Depth { near, far } = self.show() {
+                ui.label(format!("depth {near:.2} (blue) to {far:.2} (red)"));
+            }
+            if self.display != before {
+                self.refiner.restart();
+            }
             if ui
                 .button("save view")
                 .on_hover_text("the view at full resolution, as a PNG beside the checkpoint")
@@ -511,6 +526,20 @@ impl Viewer {
         });
     }
 
+    /// What the views show now; depth over the scene's extent as seen from the camera.
+    fn show(&self) -> wgnerf::model::Show {
+        use wgnerf::model::Show;
+        match self.display {
+            Shown::Colour => Show::Colour,
+            Shown::Opacity => Show::Opacity,
+            Shown::Depth => {
+                let d = (self.controls.eye - self.scene.centre).length();
+                let r = self.scene.radius;
+                Show::Depth { near: (d - r).max(0.01 * r) as f32, far: (d + r) as f32 }
+            }
+        }
+    }
+
     /// `stem_NNNN.ext` beside the checkpoint, the first such name not taken.
     fn free_file(&self, stem: &str, ext: &str) -> PathBuf {
         let dir = self.scene.run.clone().unwrap_or_default();
@@ -538,6 +567,10 @@ impl Viewer {
             }
             Action::Reset => {
                 self.controls = Controls::from_camera(&self.scene.start, self.scene.centre, self.scene.up);
+            }
+            Action::Show(shown) => {
+                self.display = shown;
+                self.refiner.restart();
             }
             Action::Quit => self.quit = true,
         }
@@ -663,16 +696,17 @@ impl Viewer {
         let target = &self.building.as_ref().expect("made above").texture;
         let camera = self.camera(band.level.width, band.level.height);
         let done = Arc::new(AtomicBool::new(false));
+        let show = self.show();
         match &self.source {
             Source::Model(model) => {
                 let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
-                model.record_rows_into_texture(&camera, band.rows.clone(), target, &mut encoder)?;
+                model.record_rows_into_texture(&camera, band.rows.clone(), show, target, &mut encoder)?;
                 self.ctx.queue.submit([encoder.finish()]);
                 let flag = done.clone();
                 self.ctx.queue.on_submitted_work_done(move || flag.store(true, Ordering::Release));
             }
             Source::Live(link) => {
-                if !link.request(camera, band.rows.clone(), target.clone(), done.clone()) {
+                if !link.request(camera, band.rows.clone(), show, target.clone(), done.clone()) {
                     // Training has ended: the run's checkpoint is the model from now on.
                     return self.show_checkpoint();
                 }

@@ -31,9 +31,33 @@ impl Format {
     }
 }
 
+/// What a texel shows (the shader's `SHOW_*`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Show {
+    /// RGB over the background, A the opacity.
+    #[default]
+    Colour,
+    /// The depth of what the ray hit, turbo from `near` (blue) to `far` (red), faded by
+    /// opacity, black where it hit nothing; A 1.
+    Depth { near: f32, far: f32 },
+    /// The accumulated opacity as grey; A 1.
+    Opacity,
+}
+
+impl Show {
+    /// The shader's `SHOW_*` code and the depth range.
+    pub fn code(self) -> (u32, f32, f32) {
+        match self {
+            Show::Colour => (0, 0.0, 1.0),
+            Show::Depth { near, far } => (1, near, far),
+            Show::Opacity => (2, 0.0, 1.0),
+        }
+    }
+}
+
 /// Mirrors `struct ViewTiles` in the shader.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct ViewTilesGpu {
     /// The pixel after the band's last (the cursor starts at its first).
     pub end: u32,
@@ -49,6 +73,12 @@ pub struct ViewTilesGpu {
     pub format: u32,
     /// The band's first row: the image's row 0.
     pub row0: u32,
+    /// A `Show` code.
+    pub show: u32,
+    /// `Show::Depth`'s range.
+    pub near: f32,
+    pub far: f32,
+    pub _pad: u32,
 }
 
 /// Mirrors `struct Cursor` in the shader.
@@ -78,6 +108,8 @@ pub struct ViewTilesBuffers<'a> {
     pub color: &'a wgpu::Buffer,
     /// `row_words` words a row of the band.
     pub image: &'a wgpu::Buffer,
+    /// `sum w t` per pixel of the tile (the volume renderer's depth).
+    pub depth: &'a wgpu::Buffer,
 }
 
 pub struct ViewTiles {
@@ -92,7 +124,7 @@ impl ViewTiles {
             "view_tiles",
             &crate::shaders::source("view_tiles"),
             &["next", "store"],
-            &[Uniform, Storage, Storage, StorageRead, StorageRead, Storage],
+            &[Uniform, Storage, Storage, StorageRead, StorageRead, Storage, StorageRead],
             &[],
         )?;
         Ok(ViewTiles { kernel })
@@ -108,6 +140,7 @@ impl ViewTiles {
                 whole(b.ray_ranges),
                 whole(b.color),
                 whole(b.image),
+                whole(b.depth),
             ],
         )
     }

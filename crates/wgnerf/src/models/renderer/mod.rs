@@ -24,7 +24,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::DROPPED;
-use crate::kernels::view_tiles::{CursorGpu, Format, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
+use crate::kernels::view_tiles::{CursorGpu, Format, Show, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
 use crate::kernels::volume::{self, RenderBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::SampleBuffers;
@@ -371,7 +371,8 @@ impl Renderer {
 
     /// Records the `rows` of `cam`'s view with the field's parameters `params` (and for `ngp`
     /// the occupancy bits `bits`) into `encoder`, ending in a copy into those rows of `texture`
-    /// (of the camera's size, with texels laid out as `format`): nothing is read back. Every
+    /// (of the camera's size, with texels laid out as `format`, showing `show`): nothing is
+    /// read back. Every
     /// buffer of the view is its own, so views recorded into one encoder do not disturb each
     /// other.
     #[allow(clippy::too_many_arguments)]
@@ -381,6 +382,7 @@ impl Renderer {
         bits: Option<&wgpu::Buffer>,
         cam: &Camera,
         rows: std::ops::Range<u32>,
+        show: Show,
         texture: &wgpu::Texture,
         format: Format,
         encoder: &mut wgpu::CommandEncoder,
@@ -393,6 +395,12 @@ impl Renderer {
             )));
         }
         let band = rows.end - rows.start;
+        let (show, near, far) = show.code();
+        if !(near.is_finite() && far.is_finite() && far > near) {
+            return Err(Error::config(format!(
+                "a depth view's range {near} to {far} must be finite and increasing"
+            )));
+        }
         let row_bytes = (cam.width as u64 * format.words() as u64 * 4)
             .next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64);
         let image_bytes = row_bytes * band as u64;
@@ -425,6 +433,10 @@ impl Renderer {
                 row_words: (row_bytes / 4) as u32,
                 format: format as u32,
                 row0: rows.start,
+                show,
+                near,
+                far,
+                _pad: 0,
             },
         );
         let start = CursorGpu { next: rows.start * cam.width, ..Default::default() };
@@ -451,6 +463,7 @@ impl Renderer {
                 ray_ranges: &self.ray_ranges,
                 color: &self.color,
                 image: &image,
+                depth: &self.depth,
             },
         );
         let first_at = std::mem::offset_of!(CursorGpu, first) as u64;
