@@ -4,7 +4,7 @@
 #
 #   cargo build --release --bins && cargo test --release --workspace --no-run
 #
-# then carry target/release/{train,render,bench} and target/release/deps/ (the test
+# then carry target/release/{train,render,bench,view} and target/release/deps/ (the test
 # executables) along with the working tree, and run
 #
 #   bench/gpu.sh OUT_DIR
@@ -70,6 +70,17 @@ bench() {
 bench ngp 120 --model ngp --samples-per-step 262144 --reps 5
 bench seed 120 --reps 5
 bench width64 60 --hidden 64 --reps 5
+
+note "== viewer frame times (800x800, the built-in scene)"
+if command -v xvfb-run >/dev/null 2>&1 && [ -x "$rel/view" ]; then
+  timeout "$(limit 90)" "$rel/train" --out "$out/view_run" --overwrite --no-final-eval >"$out/view_train.txt" 2>&1
+  # Each resolution level's time from its first band, and the frame time of a moving camera.
+  timeout "$(limit 60)" xvfb-run -a -s "-screen 0 1024x900x24" "$rel/view" --checkpoint "$out/view_run" \
+    --size 800x800 --timings --screenshot "$out/view_800.png" >"$out/view.txt" 2>&1
+  grep -E '^level' "$out/view.txt" | tee -a "$summary" || note "view: no timings (see view.txt)"
+else
+  note "no xvfb-run or view binary: viewer frame times skipped"
+fi
 
 note "== side by side with the reference"
 if python3 -c 'import jax, numpy, PIL' 2>/dev/null; then
