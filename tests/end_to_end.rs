@@ -120,26 +120,10 @@ fn a_live_view_renders_what_the_trainer_renders() {
     }
     ctx.queue.submit([encoder.finish()]);
     let want = trainer.render(camera).unwrap();
-    let row = (w * 16).next_multiple_of(256);
-    let buffer = ctx.storage("readback", (row * h) as u64);
-    let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    encoder.copy_texture_to_buffer(
-        texture.as_image_copy(),
-        wgnerf::wgpu::TexelCopyBufferInfo {
-            buffer: &buffer,
-            layout: wgnerf::wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(row),
-                rows_per_image: Some(h),
-            },
-        },
-        texture.size(),
-    );
-    ctx.queue.submit([encoder.finish()]);
-    let got: Vec<f32> = ctx.read_all(&buffer).unwrap();
+    let got: Vec<f32> = bytemuck::cast_slice(&ctx.read_texture(&texture, 16).unwrap()).to_vec();
     for y in 0..h as usize {
         for x in 0..w as usize {
-            let g = &got[y * row as usize / 4 + 4 * x..][..4];
+            let g = &got[4 * (y * w as usize + x)..][..4];
             let i = y * w as usize + x;
             let c = want.rgb[i];
             assert_eq!(g, [c[0], c[1], c[2], want.opacity[i]], "pixel ({x}, {y})");

@@ -51,25 +51,7 @@ fn texture(
 
 /// The texture's bytes, rows unpadded.
 fn read_texture(ctx: &GpuContext, texture: &wgpu::Texture, bytes_per_texel: u32) -> Vec<u8> {
-    let (w, h) = (texture.width(), texture.height());
-    let row = (w * bytes_per_texel).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
-    let buffer = ctx.storage("texture readback", (row * h) as u64);
-    let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    encoder.copy_texture_to_buffer(
-        texture.as_image_copy(),
-        wgpu::TexelCopyBufferInfo {
-            buffer: &buffer,
-            layout: wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(row),
-                rows_per_image: Some(h),
-            },
-        },
-        texture.size(),
-    );
-    ctx.queue.submit([encoder.finish()]);
-    let padded: Vec<u8> = ctx.read_all(&buffer).unwrap();
-    padded.chunks(row as usize).flat_map(|r| &r[..(w * bytes_per_texel) as usize]).copied().collect()
+    ctx.read_texture(texture, bytes_per_texel).unwrap()
 }
 
 #[test]

@@ -465,6 +465,31 @@ impl GpuContext {
         Ok(out)
     }
 
+    /// The texels of mip level 0 of a 2D `texture` with `COPY_SRC` usage and `bytes_per_texel`
+    /// bytes a texel, row after row without padding (waits for the GPU).
+    pub fn read_texture(&self, texture: &wgpu::Texture, bytes_per_texel: u32) -> Result<Vec<u8>> {
+        let (w, h) = (texture.width(), texture.height());
+        let row = (w * bytes_per_texel).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
+        let buffer = self.storage("texture readback", (row * h) as u64);
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        encoder.copy_texture_to_buffer(
+            texture.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &buffer,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row),
+                    rows_per_image: Some(h),
+                },
+            },
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        );
+        self.queue.submit([encoder.finish()]);
+        let padded: Vec<u8> = self.read_all(&buffer)?;
+        let used = (w * bytes_per_texel) as usize;
+        Ok(padded.chunks(row as usize).flat_map(|r| &r[..used]).copied().collect())
+    }
+
     #[doc(hidden)]
     pub fn read_all<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
         self.read(buffer, 0, (buffer.size() / std::mem::size_of::<T>() as u64) as usize)

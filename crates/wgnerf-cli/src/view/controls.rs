@@ -62,13 +62,8 @@ impl Controls {
                 ..lens.clone()
             }
         };
-        let r = self.rotation;
-        c.c2w = DMat4::from_cols(
-            r.x_axis.extend(0.0),
-            r.y_axis.extend(0.0),
-            r.z_axis.extend(0.0),
-            self.eye.extend(1.0),
-        );
+        c.c2w = DMat4::from_mat3(self.rotation);
+        c.c2w.w_axis = self.eye.extend(1.0);
         c
     }
 

@@ -3,7 +3,7 @@
 //! linearly), and its frames as cameras: the preview shows them and the saved nerfstudio
 //! camera path holds them, so `render --camera-path` renders what the preview showed.
 
-use wgnerf::glam::{DMat3, DMat4, DQuat, DVec3};
+use wgnerf::glam::{DMat4, DQuat, DVec3};
 use wgnerf::Camera;
 
 use super::controls::Controls;
@@ -95,15 +95,9 @@ impl CameraPath {
     /// point, as a nerfstudio camera path renders.
     pub fn camera_at(&self, t: f64, width: u32, height: u32) -> Option<Camera> {
         let (eye, rotation, fov) = self.at(t)?;
-        let r = DMat3::from_quat(rotation);
         let focal = 0.5 * height as f64 / (0.5 * fov.to_radians()).tan();
         Some(Camera {
-            c2w: DMat4::from_cols(
-                r.x_axis.extend(0.0),
-                r.y_axis.extend(0.0),
-                r.z_axis.extend(0.0),
-                eye.extend(1.0),
-            ),
+            c2w: DMat4::from_rotation_translation(rotation, eye),
             fx: focal,
             fy: focal,
             cx: width as f64 / 2.0,
@@ -171,7 +165,9 @@ mod tests {
         assert!((a - b).length() < 1e-4);
         let frames = p.frames(10.0, 64, 48);
         assert_eq!(frames.len(), 41);
-        assert!(frames.iter().all(|c| wgnerf::camera::orthonormal_error(DMat3::from_mat4(c.c2w)) < 1e-9));
+        assert!(frames
+            .iter()
+            .all(|c| wgnerf::camera::orthonormal_error(wgnerf::glam::DMat3::from_mat4(c.c2w)) < 1e-9));
     }
 
     #[test]

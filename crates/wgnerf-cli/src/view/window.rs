@@ -816,38 +816,12 @@ impl Viewer {
 
 /// Saves an 8-bit RGBA or BGRA `texture` as an RGB PNG.
 fn save_texture(ctx: &GpuContext, texture: &wgpu::Texture, file: &Path) -> Result<()> {
-    let (w, h) = (texture.width(), texture.height());
-    let row = (w * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
-    let buffer = ctx.storage("screenshot", (row * h) as u64);
-    let mut encoder = ctx.device.create_command_encoder(&Default::default());
-    encoder.copy_texture_to_buffer(
-        texture.as_image_copy(),
-        wgpu::TexelCopyBufferInfo {
-            buffer: &buffer,
-            layout: wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(row),
-                rows_per_image: Some(h),
-            },
-        },
-        texture.size(),
-    );
-    ctx.queue.submit([encoder.finish()]);
-    let bytes: Vec<u8> = ctx.read_all(&buffer)?;
+    let bytes = ctx.read_texture(texture, 4)?;
     let bgr =
         matches!(texture.format(), wgpu::TextureFormat::Bgra8Unorm | wgpu::TextureFormat::Bgra8UnormSrgb);
-    let rgb: Vec<u8> = bytes
-        .chunks(row as usize)
-        .flat_map(|r| {
-            r[..(w * 4) as usize].chunks(4).flat_map(|p| {
-                if bgr {
-                    [p[2], p[1], p[0]]
-                } else {
-                    [p[0], p[1], p[2]]
-                }
-            })
-        })
-        .collect();
-    let img = wgnerf::picture::Rgb::from_raw(w, h, rgb).expect("the texture's size");
+    let rgb: Vec<u8> =
+        bytes.chunks(4).flat_map(|p| if bgr { [p[2], p[1], p[0]] } else { [p[0], p[1], p[2]] }).collect();
+    let img =
+        wgnerf::picture::Rgb::from_raw(texture.width(), texture.height(), rgb).expect("the texture's size");
     wgnerf::picture::save(&img, file)
 }
