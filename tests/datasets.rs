@@ -844,3 +844,65 @@ fn image_kinds_read_as_rgba8() {
     let one = read("one.png");
     assert_eq!((one.width, one.height, one.rgba), (1, 1, vec![1, 2, 3, 4]));
 }
+
+#[test]
+fn downscale_shrinks_images_and_intrinsics_together() {
+    let d = nsvf("downscale");
+    let full = load(&d, None).unwrap();
+    let half = load_with(&d, None, &wgnerf_tests::with!(LoadOptions::default(), downscale = 2)).unwrap();
+    let (a, b) = (&full.train[0], &half.train[0]);
+    // 4x3 by 2: 2x1, the partial bottom row dropped.
+    assert_eq!((b.camera.width, b.camera.height), (2, 1));
+    assert_eq!(b.image.as_ref().map(|i| (i.width, i.height)), Some((2, 1)));
+    assert_eq!(half.test[0].camera.width, 2, "poses without images shrink too");
+    // A new pixel's centre looks where its block's centre did.
+    for (x, y) in [(0.5, 0.5), (1.5, 0.5), (0.2, 0.9)] {
+        let (p, q) = (b.camera.direction_at(x, y), a.camera.direction_at(2.0 * x, 2.0 * y));
+        assert!((p.normalize() - q.normalize()).length() < 1e-12, "({x}, {y}): {p} vs {q}");
+    }
+    for n in [0, 65] {
+        let e = load_with(&d, None, &wgnerf_tests::with!(LoadOptions::default(), downscale = n)).unwrap_err();
+        assert!(e.to_string().contains(&format!("downscale {n} must be between 1 and 64")), "{e}");
+    }
+    let e = load_with(&d, None, &wgnerf_tests::with!(LoadOptions::default(), downscale = 4)).unwrap_err();
+    assert!(e.to_string().contains("smaller than that"), "{e}");
+}
+
+#[test]
+fn the_box_filter_weights_colour_by_alpha() {
+    let mut r = wgnerf_tests::rng("box_filter");
+    let (w, h, n) = (7u32, 5u32, 2u32);
+    let rgba: Vec<u8> = (0..w * h * 4).map(|_| (r.next_u64() % 256) as u8).collect();
+    let mut img = wgnerf::dataset::Image { width: w, height: h, rgba };
+    // A block with no alpha at all keeps its plain colour.
+    for p in [0usize, 1, 7, 8] {
+        img.rgba[4 * p + 3] = 0;
+    }
+    let small = img.downscaled(n);
+    assert_eq!((small.width, small.height), (3, 2));
+    for y in 0..2usize {
+        for x in 0..3usize {
+            let px: Vec<&[u8]> = (0..4)
+                .map(|k| {
+                    let (sx, sy) = (2 * x + k % 2, 2 * y + k / 2);
+                    &img.rgba[4 * (sy * w as usize + sx)..][..4]
+                })
+                .collect();
+            let alpha: f64 = px.iter().map(|p| p[3] as f64).sum();
+            let got = &small.rgba[4 * (y * 3 + x)..][..4];
+            for c in 0..3 {
+                let want = if alpha > 0.0 {
+                    px.iter().map(|p| p[c] as f64 * p[3] as f64).sum::<f64>() / alpha
+                } else {
+                    px.iter().map(|p| p[c] as f64).sum::<f64>() / 4.0
+                };
+                assert!(
+                    (got[c] as f64 - want).abs() <= 0.5 + 1e-9,
+                    "({x}, {y}) channel {c}: {} vs {want}",
+                    got[c]
+                );
+            }
+            assert!((got[3] as f64 - alpha / 4.0).abs() <= 0.5 + 1e-9);
+        }
+    }
+}

@@ -92,10 +92,18 @@ pub struct DataSource {
     /// loader's default.
     #[serde(default = "default_holdout_every")]
     pub holdout_every: u32,
+    /// Each view shrunk this many times a side (`LoadOptions::downscale`); config.json files
+    /// from before the flag read as 1.
+    #[serde(default = "default_downscale")]
+    pub downscale: u32,
 }
 
 fn default_holdout_every() -> u32 {
     dataset::LoadOptions::default().holdout_every
+}
+
+fn default_downscale() -> u32 {
+    dataset::LoadOptions::default().downscale
 }
 
 impl DataArgs {
@@ -108,7 +116,7 @@ impl DataArgs {
 impl DataSource {
     /// A source with the loader's default options.
     pub fn new(path: Option<PathBuf>, format: Option<Format>) -> Self {
-        DataSource { path, format, holdout_every: default_holdout_every() }
+        DataSource { path, format, holdout_every: default_holdout_every(), downscale: default_downscale() }
     }
 
     pub fn load(&self) -> Result<Dataset> {
@@ -117,6 +125,7 @@ impl DataSource {
                 eprintln!("loading {}", p.display());
                 let mut opts = dataset::LoadOptions::default();
                 opts.holdout_every = self.holdout_every;
+                opts.downscale = self.downscale;
                 dataset::load_with(p, self.format, &opts)
             }
             None => {

@@ -224,7 +224,9 @@ fn load_dataset(args: &RenderArgs) -> Result<Dataset> {
     let source = if args.data.data.is_some() {
         let mut source = args.data.source()?;
         if dir.join("config.json").exists() {
-            source.holdout_every = RunFolder::read_config(&dir)?.data.holdout_every;
+            let run = RunFolder::read_config(&dir)?.data;
+            // Split and sized as the run's own data.
+            (source.holdout_every, source.downscale) = (run.holdout_every, run.downscale);
         }
         source
     } else {

@@ -170,6 +170,9 @@ settings! {
     /// Hold out every Nth view (in name order, from the first) as val, for transforms.json or
     /// COLMAP data without a split of its own; 0 holds out none.
     holdout_every: u32 = ("/data/holdout_every", Keep, Both, "Data") [value_name = "N"];
+    /// Shrink every view N times a side before training (a box filter; intrinsics scaled with
+    /// it), for captures larger than the model needs: 1 keeps them as they are.
+    downscale: u32 = ("/data/downscale", Keep, Both, "Data") [value_name = "N"];
     /// Train until this many steps are done.
     steps: u32 = ("/schedule/steps", Change, Both, "Schedule") [];
     /// Evaluate a held-out view every N steps, 0 for never.
@@ -277,7 +280,8 @@ pub fn with_defaults(cmd: clap::Command) -> clap::Command {
             "model": m,
             "schedule": {"steps": s.steps, "eval_every": s.eval_every, "save_every": s.eval_every,
                          "log_every": s.log_every, "max_seconds": s.max_seconds},
-            "data": {"holdout_every": wgnerf::LoadOptions::default().holdout_every},
+            "data": {"holdout_every": wgnerf::LoadOptions::default().holdout_every,
+                     "downscale": wgnerf::LoadOptions::default().downscale},
         })
     };
     // (dataset, GPU), (dataset, CPU), (built-in, GPU), (built-in, CPU) for each model.
@@ -751,6 +755,9 @@ impl TrainArgs {
         // The split is the data's: it is chosen before loading, the rest of `given` after.
         if let Some(n) = given.get("holdout_every").and_then(Value::as_u64) {
             data.holdout_every = n as u32;
+        }
+        if let Some(n) = given.get("downscale").and_then(Value::as_u64) {
+            data.downscale = n.try_into().unwrap_or(u32::MAX);
         }
         let dataset = data.load()?;
         dataset.require_training()?;

@@ -96,11 +96,17 @@ pub struct LoadOptions {
     /// every Nth view (in name order, starting with the first) as the validation split;
     /// 0 holds out none.
     pub holdout_every: u32,
+    /// Every view shrunk this many times a side (`1`: as they are), `DOWNSCALE_MAX` at most:
+    /// the box filter of `Image::downscaled`, intrinsics divided with it.
+    pub downscale: u32,
 }
+
+/// The most `LoadOptions::downscale` takes.
+pub const DOWNSCALE_MAX: u32 = 64;
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions { holdout_every: 8 }
+        LoadOptions { holdout_every: 8, downscale: 1 }
     }
 }
 
@@ -135,6 +141,41 @@ impl Image {
             .expect("an image holds width x height RGBA pixels");
         let out = image::imageops::resize(&buf, width, height, image::imageops::FilterType::Triangle);
         Image { width, height, rgba: out.into_raw() }
+    }
+
+    /// The image shrunk `n` times a side by a box filter: pixel (x, y) is the mean of the
+    /// source's `n` × `n` block at (n x, n y), colours weighted by alpha (so transparent
+    /// pixels lend no colour to an edge); a partial block at the right or bottom is dropped.
+    pub fn downscaled(&self, n: u32) -> Image {
+        let (w, h) = (self.width / n, self.height / n);
+        let mut rgba = Vec::with_capacity((w * h * 4) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let (mut sum, mut alpha) = ([0u64; 3], 0u64);
+                let mut plain = [0u64; 3];
+                for dy in 0..n {
+                    let row = ((y * n + dy) * self.width + x * n) as usize * 4;
+                    for p in self.rgba[row..row + 4 * n as usize].chunks(4) {
+                        let a = p[3] as u64;
+                        for c in 0..3 {
+                            sum[c] += p[c] as u64 * a;
+                            plain[c] += p[c] as u64;
+                        }
+                        alpha += a;
+                    }
+                }
+                let count = (n * n) as u64;
+                // Fully transparent blocks keep their plain mean colour.
+                let rgb = if alpha > 0 {
+                    sum.map(|s| (s + alpha / 2) / alpha)
+                } else {
+                    plain.map(|s| (s + count / 2) / count)
+                };
+                rgba.extend(rgb.map(|v| v as u8));
+                rgba.push(((alpha + count / 2) / count) as u8);
+            }
+        }
+        Image { width: w, height: h, rgba }
     }
 
     /// Whether any pixel is not opaque: only such images can be trained on a random
@@ -363,6 +404,12 @@ pub fn load(root: &Path, format: Option<Format>) -> Result<Dataset> {
 
 /// Loads the dataset at `root`, in `format` or the layout found there.
 pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Result<Dataset> {
+    if !(1..=DOWNSCALE_MAX).contains(&opts.downscale) {
+        return Err(Error::setting(
+            "downscale",
+            format!("{} must be between 1 and {DOWNSCALE_MAX}", opts.downscale),
+        ));
+    }
     let meta = std::fs::metadata(root).map_err(|e| Error::io(root, e))?;
     if !meta.is_dir() {
         return Err(Error::dataset(root, "is not a folder"));
@@ -382,7 +429,32 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
         return Err(Error::dataset(root, "holds no views"));
     }
     one_size(&mut ds);
+    if opts.downscale > 1 {
+        downscale(&mut ds, opts.downscale).map_err(|e| Error::dataset(root, e))?;
+    }
     Ok(ds)
+}
+
+/// Every view shrunk `n` times a side: images by `Image::downscaled`, cameras with them (a
+/// new pixel covers an `n` × `n` block of old ones from the top-left corner, so focal lengths
+/// and the principal point divide by `n`).
+fn downscale(ds: &mut Dataset, n: u32) -> std::result::Result<(), String> {
+    for v in ds.train.iter_mut().chain(&mut ds.val).chain(&mut ds.test) {
+        let c = &mut v.camera;
+        if c.width < n || c.height < n {
+            return Err(format!(
+                "--downscale {n}: view {} is {}x{}, smaller than that",
+                v.name, c.width, c.height
+            ));
+        }
+        let k = n as f64;
+        (c.fx, c.fy, c.cx, c.cy) = (c.fx / k, c.fy / k, c.cx / k, c.cy / k);
+        (c.width, c.height) = (c.width / n, c.height / n);
+        if let Some(img) = &mut v.image {
+            *img = img.downscaled(n);
+        }
+    }
+    Ok(())
 }
 
 /// The formats whose files are at `root`, each with the file that shows it.

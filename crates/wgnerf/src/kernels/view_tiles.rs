@@ -39,7 +39,12 @@ pub enum Show {
     Colour,
     /// The depth of what the ray hit, turbo from `near` (blue) to `far` (red), faded by
     /// opacity, black where it hit nothing; A 1.
-    Depth { near: f32, far: f32 },
+    Depth {
+        /// The depth shown blue.
+        near: f32,
+        /// The depth shown red.
+        far: f32,
+    },
     /// The accumulated opacity as grey; A 1.
     Opacity,
 }
