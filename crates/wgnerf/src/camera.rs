@@ -112,6 +112,12 @@ impl Camera {
         let x = z.cross(up).normalize();
         let y = z.cross(x);
         let c2w = DMat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), eye.extend(1.0));
+        Camera::centred(c2w, focal, width, height)
+    }
+
+    /// A camera at pose `c2w` with square pixels of focal length `focal` and the principal
+    /// point at the image's centre (as nerfstudio's camera paths and viewers have them).
+    pub fn centred(c2w: DMat4, focal: f64, width: u32, height: u32) -> Camera {
         Camera { c2w, fx: focal, fy: focal, cx: width as f64 / 2.0, cy: height as f64 / 2.0, width, height }
     }
 }

@@ -190,15 +190,7 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
                 ));
             }
             let focal = 0.5 * h as f64 / (0.5 * c.fov.to_radians()).tan();
-            Ok(Camera {
-                c2w: gl * FLIP_YZ,
-                fx: focal,
-                fy: focal,
-                cx: w as f64 / 2.0,
-                cy: h as f64 / 2.0,
-                width: w,
-                height: h,
-            })
+            Ok(Camera::centred(gl * FLIP_YZ, focal, w, h))
         })
         .collect()
 }

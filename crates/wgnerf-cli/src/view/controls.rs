@@ -51,16 +51,7 @@ impl Controls {
         let mut c = if same_aspect {
             lens.resized(width, height)
         } else {
-            let f = lens.fy * height as f64 / lens.height as f64;
-            Camera {
-                fx: f,
-                fy: f,
-                cx: width as f64 / 2.0,
-                cy: height as f64 / 2.0,
-                width,
-                height,
-                ..lens.clone()
-            }
+            Camera::centred(lens.c2w, lens.fy * height as f64 / lens.height as f64, width, height)
         };
         c.c2w = DMat4::from_mat3(self.rotation);
         c.c2w.w_axis = self.eye.extend(1.0);

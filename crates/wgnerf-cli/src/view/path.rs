@@ -96,15 +96,7 @@ impl CameraPath {
     pub fn camera_at(&self, t: f64, width: u32, height: u32) -> Option<Camera> {
         let (eye, rotation, fov) = self.at(t)?;
         let focal = 0.5 * height as f64 / (0.5 * fov.to_radians()).tan();
-        Some(Camera {
-            c2w: DMat4::from_rotation_translation(rotation, eye),
-            fx: focal,
-            fy: focal,
-            cx: width as f64 / 2.0,
-            cy: height as f64 / 2.0,
-            width,
-            height,
-        })
+        Some(Camera::centred(DMat4::from_rotation_translation(rotation, eye), focal, width, height))
     }
 
     /// Every frame at `fps` from the first keyframe to the last, both included.
