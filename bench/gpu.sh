@@ -74,7 +74,7 @@ bench width64 60 --hidden 64 --reps 5
 note "== viewer frame times (800x800, the built-in scene)"
 if command -v xvfb-run >/dev/null 2>&1 && [ -x "$rel/view" ]; then
   timeout "$(limit 90)" "$rel/train" --out "$out/view_run" --overwrite --no-final-eval >"$out/view_train.txt" 2>&1
-  # Each resolution level's time from its first band, and the frame time of a moving camera.
+  # Each resolution level's time, from its first band to its last.
   timeout "$(limit 60)" xvfb-run -a -s "-screen 0 1024x900x24" "$rel/view" --checkpoint "$out/view_run" \
     --size 800x800 --timings --screenshot "$out/view_800.png" >"$out/view.txt" 2>&1
   grep -E '^level' "$out/view.txt" | tee -a "$summary" || note "view: no timings (see view.txt)"
