@@ -4,7 +4,7 @@
 
 // Ray marching through the occupancy grid into PACKED samples, one invocation per ray of
 // `batch.n_rays`. A ray visits s0 + k ds (s in unit-cube lengths along the unit direction; s0
-// the cube entry, jittered by up to one step in training); a position in an occupied cell
+// the entry into the cube, or into the crop box inside it, jittered by up to one step in training); a position in an occupied cell
 // emits a sample, an empty cell is skipped to its exit, re-aligned to the ds lattice. Passes:
 // `count` (samples per ray), `scan_blocks` + `scan_totals` + `apply` (exclusive prefix sum over
 // rays in a fixed order; a ray that does not fit inside `capacity` entirely is dropped, and
@@ -27,6 +27,10 @@ struct March {
     seed: u32,
     step: u32,
     _p0: u32,
+    crop_lo: vec3<f32>, // the part of the cube marched, unit coordinates: (0, 1) but for a crop box
+    _p1: u32,
+    crop_hi: vec3<f32>,
+    _p2: u32,
 }
 
 // Direction components smaller than this are treated as this (never divide by zero).
@@ -54,8 +58,8 @@ fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
     let ou = (od.xyz - prm.lo) * prm.inv_size;
     let safe = select(du, vec3<f32>(TINY), abs(du) < vec3<f32>(TINY));
     let inv = 1.0 / safe;
-    let ta = -ou * inv;
-    let tb = (1.0 - ou) * inv;
+    let ta = (prm.crop_lo - ou) * inv;
+    let tb = (prm.crop_hi - ou) * inv;
     let lo = min(ta, tb);
     let hi = max(ta, tb);
     let s_in = max(max(max(lo.x, lo.y), lo.z), 0.0);

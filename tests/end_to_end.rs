@@ -116,7 +116,9 @@ fn a_live_view_renders_what_the_trainer_renders() {
     }
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     for rows in [0..h / 3, h / 3..h] {
-        trainer.record_rows_into_texture(camera, rows, Default::default(), &texture, &mut encoder).unwrap();
+        trainer
+            .record_rows_into_texture(camera, rows, Default::default(), None, &texture, &mut encoder)
+            .unwrap();
     }
     ctx.queue.submit([encoder.finish()]);
     let want = trainer.render(camera).unwrap();

@@ -1,7 +1,7 @@
 use wgnerf::cpu;
 use wgnerf::estimator::{MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use wgnerf::kernels::dispatch_args::DispatchArgs;
-use wgnerf::kernels::march::{block_sums_len, DROPPED};
+use wgnerf::kernels::march::{block_sums_len, MarchGpu, DROPPED};
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
 use wgnerf_tests::{ctx, rng, run};
@@ -76,11 +76,22 @@ struct Marched {
     n_samples: u32,
 }
 
+/// A crop box inside the cube, in its unit coordinates.
+type Crop = Option<([f32; 3], [f32; 3])>;
+
+fn params(s: &Setup, settings: &MarchSettings, crop: Crop) -> MarchGpu {
+    let prm = s.grid.march_params(settings);
+    crop.map_or(prm, |(lo, hi)| prm.cropped(lo, hi))
+}
+
 fn march(s: &Setup, settings: &MarchSettings, indirect: bool) -> Marched {
+    march_cropped(s, settings, None, indirect)
+}
+
+fn march_cropped(s: &Setup, settings: &MarchSettings, crop: Crop, indirect: bool) -> Marched {
     let ctx = ctx();
     let n = (s.rays.len() / 2) as u32;
-    let params = s.grid.march_params_buffer(ctx);
-    s.grid.write_march_params(ctx, &params, settings);
+    let params = ctx.uniform_init("march params", &params(s, settings, crop));
     let batch =
         ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: u32::MAX, n_points: 0, first_ray: 0 }]);
     let rays = ctx.storage_init("rays", &s.rays);
@@ -119,7 +130,11 @@ fn march(s: &Setup, settings: &MarchSettings, indirect: bool) -> Marched {
 
 /// The reference's samples of every ray, and the GPU's packing checked against them.
 fn check(s: &Setup, settings: &MarchSettings, got: &Marched) -> u32 {
-    let prm = s.grid.march_params(settings);
+    check_cropped(s, settings, None, got)
+}
+
+fn check_cropped(s: &Setup, settings: &MarchSettings, crop: Crop, got: &Marched) -> u32 {
+    let prm = params(s, settings, crop);
     let n = s.rays.len() / 2;
     let want: Vec<_> = (0..n as u32).map(|r| cpu::march::march_ray(&prm, &s.rays, &s.bits, r)).collect();
     let counts: Vec<u32> = want.iter().map(|w| w.len() as u32).collect();
@@ -167,6 +182,33 @@ fn march_matches_reference() {
                 assert!(gap > 0.999, "samples at least dt apart: {gap}");
             }
         }
+    }
+}
+
+/// A crop box: the samples match the reference's bit for bit, and every one lies inside the
+/// box (what lies outside is never sampled), though the uncropped march samples outside it.
+#[test]
+fn march_crops_to_a_box() {
+    let mut r = rng("march_crop");
+    let s = setup(&mut r, 32, 300, 1024);
+    let lo: [f32; 3] = [0; 3].map(|_| r.range(0.1, 0.4) as f32);
+    let hi: [f32; 3] = [0; 3].map(|_| r.range(0.6, 0.9) as f32);
+    let inside = |p: &[f32; 4]| (0..3).all(|a| p[a] >= lo[a] - 1e-5 && p[a] <= hi[a] + 1e-5);
+    for training in [true, false] {
+        let settings = MarchSettings {
+            training,
+            seed: r.next_u64() as u32,
+            step: 9,
+            capacity: 300 * 1024,
+            max_samples_per_ray: 1024,
+        };
+        let got = march_cropped(&s, &settings, Some((lo, hi)), false);
+        let total = check_cropped(&s, &settings, Some((lo, hi)), &got);
+        assert!(total > 300, "samples inside the box: {total}");
+        let out = got.samples.iter().filter(|p| !inside(&p[0])).count();
+        assert_eq!(out, 0, "{out} of {total} samples outside the crop box");
+        let all = march(&s, &settings, false);
+        assert!(all.samples.iter().any(|p| !inside(&p[0])), "the uncropped march samples outside the box");
     }
 }
 

@@ -46,6 +46,10 @@ pub struct MeshArgs {
     /// The surface: density σ (per world unit) at this value; inside is denser.
     #[arg(long, value_name = "SIGMA", default_value_t = DEFAULT_THRESHOLD, allow_negative_numbers = true)]
     pub threshold: f32,
+    /// Mesh only what lies inside this box, in world coordinates: XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX
+    /// (the viewer's crop panel shows the flag of its box).
+    #[arg(long, value_name = "BOX", value_parser = crate::parse_crop, allow_hyphen_values = true)]
+    pub crop: Option<wgnerf::dataset::Aabb>,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
@@ -124,7 +128,8 @@ fn mesh(args: MeshArgs) -> Result<()> {
         cube.size
     );
     let start = Instant::now();
-    densities(&model, n, &mut grid)?;
+    let crop = args.crop.map(|c| cube.crop_to_unit(&c));
+    densities(&model, n, crop, &mut grid)?;
     let (lo_d, hi_d) =
         grid.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     eprintln!("densities in {:.1} s: σ from {lo_d} to {hi_d}", start.elapsed().as_secs_f64());
@@ -155,7 +160,9 @@ fn mesh(args: MeshArgs) -> Result<()> {
 
 /// Fills `grid` (x fastest) with σ at sample (i, j, k) = unit point (i, j, k) / (n - 1), whole
 /// z slices per call, reporting progress over points: a bar on a terminal, lines otherwise.
-fn densities(model: &Model, n: u32, grid: &mut Vec<f32>) -> Result<()> {
+/// The density at each of `n`³ grid points over the cube, 0 outside `crop` (unit coordinates)
+/// so that the surface closes at the box.
+fn densities(model: &Model, n: u32, crop: Option<([f32; 3], [f32; 3])>, grid: &mut Vec<f32>) -> Result<()> {
     let total = (n as u64).pow(3);
     let slice = (n as u64).pow(2);
     let slices_per_call = (POINTS_PER_CALL / slice).max(1) as u32;
@@ -171,7 +178,11 @@ fn densities(model: &Model, n: u32, grid: &mut Vec<f32>) -> Result<()> {
         let points: Vec<[f32; 3]> = (z0..z1)
             .flat_map(|z| (0..n).flat_map(move |y| (0..n).map(move |x| [x, y, z].map(|i| i as f32 * step))))
             .collect();
-        grid.extend(model.densities(&points)?);
+        let sigma = model.densities(&points)?;
+        grid.extend(points.iter().zip(sigma).map(|(p, s)| match crop {
+            Some((lo, hi)) if (0..3).any(|a| p[a] < lo[a] || p[a] > hi[a]) => 0.0,
+            _ => s,
+        }));
         let done = grid.len() as u64;
         bar.set_position(done);
         // Without a terminal, a line every tenth of the way.

@@ -186,6 +186,24 @@ pub fn clip(s: &str, max: usize) -> String {
     }
 }
 
+/// A crop box from `XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX` (world coordinates): six finite numbers,
+/// each low below its high.
+pub(crate) fn parse_crop(s: &str) -> std::result::Result<wgnerf::dataset::Aabb, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| format!("'{s}' is not six comma-separated numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX"))?;
+    if v.len() != 6 || !v.iter().all(|x| x.is_finite()) {
+        return Err(format!("'{s}' is not six finite numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX"));
+    }
+    let (lo, hi) = ([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+    if let Some(a) = (0..3).find(|&a| lo[a] >= hi[a]) {
+        return Err(format!("'{s}': the box's {} range {} to {} is empty", ["x", "y", "z"][a], lo[a], hi[a]));
+    }
+    Ok(wgnerf::dataset::Aabb { lo, hi })
+}
+
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(|e| Error::config(format!("JSON: {e}")))?;
     std::fs::write(path, text + "\n").map_err(|e| Error::io(path, e))

@@ -84,6 +84,10 @@ pub struct RenderArgs {
     /// Render at most this many views.
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Render only what lies inside this box, in world coordinates: XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX
+    /// (ngp models; the viewer's crop panel shows the flag of its box).
+    #[arg(long, value_name = "BOX", value_parser = crate::parse_crop, allow_hyphen_values = true)]
+    pub crop: Option<wgnerf::dataset::Aabb>,
     /// Rays per tile at most: bounds GPU memory whatever the image size.
     #[arg(long, default_value_t = DEFAULT_TILE_RAYS, value_parser = clap::value_parser!(u32).range(1..=1 << 22))]
     pub tile_rays: u32,
@@ -359,6 +363,7 @@ impl Model {
         options.near = Some(near);
         options.far = Some(far);
         options.min_transmittance = args.min_transmittance;
+        options.crop = args.crop;
         let model = wgnerf::model::Model::from_checkpoint(ctx.clone(), ck, options)?;
         Ok(Model { model, adapter: ctx.adapter.to_string() })
     }

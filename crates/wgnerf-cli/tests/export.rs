@@ -92,7 +92,7 @@ fn export_mesh_of_a_tiny_ngp_run() {
 
     // The library: densities on a grid over the cube are finite and non-negative.
     let ctx = Arc::new(wgnerf::gpu::GpuContext::new(None).unwrap());
-    let model = wgnerf::model::Model::load(ctx, &run_dir, Default::default()).unwrap();
+    let mut model = wgnerf::model::Model::load(ctx, &run_dir, Default::default()).unwrap();
     let cube = model.scene_cube().expect("an ngp model has a scene cube");
     let g = 8;
     let points: Vec<[f32; 3]> =
@@ -117,6 +117,31 @@ fn export_mesh_of_a_tiny_ngp_run() {
     let mean = |p: &[[f32; 3]]| model.densities(p).unwrap().iter().sum::<f32>() / p.len() as f32;
     let (on, off) = (mean(&shell), mean(&empty));
     assert!(on > off, "σ on the sphere {on} not above empty space's {off}");
+    // A crop box: one holding the whole cube renders what no box does, bit for bit; one off
+    // to the side renders nothing; a box that is not one is refused.
+    let eye = wgnerf::glam::DVec3::new(0.0, -4.0, 2.5);
+    let camera =
+        wgnerf::Camera::look_at(eye, wgnerf::glam::DVec3::ZERO, wgnerf::glam::DVec3::Z, 60.0, 24, 24);
+    let whole = model.render(&camera).unwrap();
+    assert!(whole.opacity.iter().any(|&a| a > 0.5), "the view shows the scene");
+    let bits = |v: &wgnerf::RenderedView| {
+        v.rgb.iter().flatten().chain(&v.opacity).map(|x| x.to_bits()).collect::<Vec<_>>()
+    };
+    let aabb = |lo: [f64; 3], hi: [f64; 3]| Some(wgnerf::dataset::Aabb { lo, hi });
+    model.set_crop(aabb([-100.0; 3], [100.0; 3])).unwrap();
+    assert_eq!(
+        bits(&model.render(&camera).unwrap()),
+        bits(&whole),
+        "a crop around the cube changes the render"
+    );
+    let c = cube.lo.map(|l| l as f64 + cube.size as f64 * 0.5);
+    model.set_crop(aabb([c[0] + 0.3, c[1], c[2]], [c[0] + 0.31, c[1] + 0.01, c[2] + 0.01])).unwrap();
+    let empty = model.render(&camera).unwrap();
+    assert!(empty.opacity.iter().all(|&a| a < 0.05), "a tiny box shows little");
+    assert!(model.set_crop(aabb([0.0; 3], [1.0, f64::NAN, 1.0])).is_err(), "a NaN corner");
+    assert!(model.set_crop(aabb([0.0; 3], [1.0, 0.0, 1.0])).is_err(), "an empty box");
+    model.set_crop(None).unwrap();
+
     // 40 steps leave the densities low: a threshold between their extremes has a surface.
     let (lo, hi) = sigma.iter().fold((f32::MAX, 0f32), |(a, b), &s| (a.min(s), b.max(s)));
     let threshold = format!("{}", (lo + hi) / 2.0);
@@ -138,6 +163,24 @@ fn export_mesh_of_a_tiny_ngp_run() {
         "a vertex outside the cube"
     );
     assert!(faces.iter().flatten().all(|&i| (i as usize) < vertices.len()));
+    // --crop: the surface ends at the box (within a grid cell), where the whole mesh goes on.
+    let mid = cube.lo[0] + cube.size * 0.5;
+    let crop = format!("{},-100,-100,{mid},100,100", cube.lo[0] - 1.0);
+    let cropped = d.join("cropped.ply");
+    #[rustfmt::skip]
+    let args = [
+        "mesh", "--checkpoint", r, "--out", cropped.to_str().unwrap(), "--resolution", "32",
+        "--threshold", &threshold, "--crop", &crop,
+    ];
+    ok(&run("export", &args));
+    let (kept, _) = read_ply(&cropped);
+    let cell = cube.size / 31.0;
+    assert!(!kept.is_empty() && kept.iter().all(|v| v[0] <= mid + cell), "a vertex past the crop box");
+    assert!(vertices.iter().any(|v| v[0] > mid + cell), "the whole mesh reaches past the box's face");
+    let out = run("export", &["mesh", "--checkpoint", r, "--out", p, "--crop", "0,0,0,1,1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "clap refuses a box of five numbers:\n{err}");
+    assert!(err.contains("--crop") && err.contains("six"), "{err}");
 
     refused(
         &run("export", &["mesh", "--checkpoint", r, "--out", p, "--resolution", "5"]),

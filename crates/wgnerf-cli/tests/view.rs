@@ -88,6 +88,54 @@ fn the_screenshot_is_the_render_of_the_same_camera() {
     assert!(grey.iter().max().unwrap() - grey.iter().min().unwrap() > 40, "a flat screenshot");
 }
 
+/// `view --crop` shows what `render --crop` renders, and the box hides part of the scene.
+#[test]
+fn the_crop_box_hides_the_same_in_the_viewer_and_in_render() {
+    let run = run_folder();
+    let d = scratch("crop");
+    // The built-in scene's cube is [-1, 1]³; the box cuts its large sphere (centre x = 0.25).
+    let crop = "-1,-1,-1,0.25,1,1";
+    let shot = d.join("shot.png");
+    let r = run.to_str().unwrap();
+    ok(view(&[
+        "--checkpoint",
+        r,
+        "--size",
+        "112x112",
+        "--crop",
+        crop,
+        "--screenshot",
+        shot.to_str().unwrap(),
+    ]));
+    let render = |name: &str, extra: &[&str]| {
+        let out = d.join(name);
+        ok(Command::new(env!("CARGO_BIN_EXE_render"))
+            .args(["--checkpoint", r, "--split", "val", "--limit", "1", "--width", "112", "--height", "112"])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap());
+        let first = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| {
+                p.extension().is_some_and(|e| e == "png")
+                    && !p.to_string_lossy().contains("depth")
+                    && !p.to_string_lossy().contains("compare")
+            })
+            .min()
+            .expect("render wrote a view");
+        rgb(&first)
+    };
+    let (cropped, whole) = (render("cropped", &["--crop", crop]), render("whole", &[]));
+    let (same, cut) = (psnr(&rgb(&shot), &cropped), psnr(&cropped, &whole));
+    eprintln!(
+        "cropped screenshot against render --crop: {same:.1} dB; against the uncropped render: {cut:.1} dB"
+    );
+    assert!(same >= 40.0, "the cropped screenshot differs from render --crop's view: {same:.1} dB");
+    assert!(cut < 30.0, "the crop box hides little: {cut:.1} dB from the whole view");
+}
+
 #[test]
 fn a_scripted_drag_moves_the_camera_and_the_saved_path_renders() {
     let run = run_folder();

@@ -88,6 +88,11 @@ impl SceneCube {
         Ok(SceneCube { lo: (centre - DVec3::splat(half)).as_vec3().to_array(), size: (2.0 * half) as f32 })
     }
 
+    /// `crop`'s corners in unit coordinates, for the march's crop.
+    pub fn crop_to_unit(&self, crop: &crate::dataset::Aabb) -> ([f32; 3], [f32; 3]) {
+        (self.to_unit(crop.lo).map(|v| v as f32), self.to_unit(crop.hi).map(|v| v as f32))
+    }
+
     pub fn to_unit(&self, x: [f64; 3]) -> [f64; 3] {
         [0, 1, 2].map(|a| (x[a] - self.lo[a] as f64) / self.size as f64)
     }
@@ -192,6 +197,10 @@ pub fn march_params(cube: &SceneCube, res: u32, dt: f32, s: &MarchSettings) -> M
         seed: s.seed,
         step: s.step,
         _pad: 0,
+        crop_lo: [0.0; 3],
+        _pad1: 0,
+        crop_hi: [1.0; 3],
+        _pad2: 0,
     }
 }
 

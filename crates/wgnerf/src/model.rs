@@ -4,6 +4,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::camera::Camera;
+use crate::dataset::Aabb;
 use crate::error::{Error, Result};
 use crate::estimator::SceneCube;
 use crate::gpu::GpuContext;
@@ -31,6 +32,9 @@ pub struct RenderOptions {
     /// The early-termination threshold: a ray stops where its transmittance falls below it
     /// (by default 1e-4 for ngp models and 0, the whole integral, for the seed's).
     pub min_transmittance: Option<f32>,
+    /// Render only what lies inside this box (world coordinates), as instant-ngp's crop box
+    /// does; ngp models only (see [`Model::set_crop`]).
+    pub crop: Option<Aabb>,
 }
 
 enum Loaded {
@@ -106,6 +110,7 @@ impl Model {
                 if let Some(t) = options.min_transmittance {
                     renderer.min_transmittance = t;
                 }
+                renderer.set_crop(options.crop)?;
                 // Seed checkpoints keep the network's parameter order.
                 let params = SeedField::new(&c.net)?.from_net_params(&ck.state.params)?;
                 Loaded::Seed { renderer: Box::new(renderer), params: ctx.storage_init("params", &params) }
@@ -115,6 +120,7 @@ impl Model {
                 if let Some(t) = options.min_transmittance {
                     renderer.min_transmittance = t;
                 }
+                renderer.set_crop(options.crop)?;
                 let occupancy = ck
                     .occupancy
                     .as_ref()
@@ -216,6 +222,26 @@ impl Model {
             Loaded::Ngp { renderer, params, bits, .. } => (renderer, params, Some(bits)),
         };
         renderer.record_into_texture(params, bits, camera, rows, show, texture, format, encoder)
+    }
+
+    /// Renders from now on only what lies inside `crop` (world coordinates; `None`: all of
+    /// it). A box that is not one (a corner not finite, a low not below its high) or a seed
+    /// model (no scene box) is an error.
+    pub fn set_crop(&mut self, crop: Option<Aabb>) -> Result<()> {
+        self.renderer_mut().set_crop(crop)
+    }
+
+    /// The crop box renders keep to.
+    pub fn crop(&self) -> Option<Aabb> {
+        match &self.loaded {
+            Loaded::Seed { renderer, .. } | Loaded::Ngp { renderer, .. } => renderer.crop(),
+        }
+    }
+
+    fn renderer_mut(&mut self) -> &mut Renderer {
+        match &mut self.loaded {
+            Loaded::Seed { renderer, .. } | Loaded::Ngp { renderer, .. } => renderer,
+        }
     }
 
     /// The scene cube of an ngp model (`None` for the seed's, which has only near and far).

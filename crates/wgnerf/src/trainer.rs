@@ -279,20 +279,26 @@ impl Trainer {
     /// it) with the current parameters into the app's `encoder`, into the same rows of
     /// `texture`, as [`Model::record_rows_into_texture`] does, straight from the training
     /// buffers: a live view that reads nothing back. It runs after the steps submitted before
-    /// the app submits `encoder`.
+    /// the app submits `encoder`. With `crop` (world coordinates), only what lies inside the
+    /// box shows ([`Model::set_crop`](crate::Model::set_crop)); evaluations never crop.
+    #[allow(clippy::too_many_arguments)]
     pub fn record_rows_into_texture(
         &mut self,
         camera: &Camera,
         rows: std::ops::Range<u32>,
         show: crate::model::Show,
+        crop: Option<crate::dataset::Aabb>,
         texture: &wgpu::Texture,
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
         let format = crate::models::renderer::texture_format(camera, texture)?;
-        self.learner.context().clone().scoped(|| {
+        self.renderer.set_crop(crop)?;
+        let recorded = self.learner.context().clone().scoped(|| {
             let (params, bits) = self.learner.field()?;
             self.renderer.record_into_texture(params, bits, camera, rows, show, texture, format, encoder)
-        })
+        });
+        self.renderer.set_crop(None)?;
+        recorded
     }
 
     /// Renders and scores every view that has an image, at `scale` of its size (camera and

@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use wgnerf::dataset::Aabb;
 use wgnerf::model::Show;
 use wgnerf::trainer::{LogEvent, Trainer};
 use wgnerf::{wgpu, Camera, Dataset, Error, GpuContext, ModelConfig, Result};
@@ -40,6 +41,7 @@ struct Request {
     camera: Camera,
     rows: Range<u32>,
     show: Show,
+    crop: Option<Aabb>,
     texture: wgpu::Texture,
     done: Arc<AtomicBool>,
 }
@@ -63,10 +65,11 @@ impl Link {
         camera: Camera,
         rows: Range<u32>,
         show: Show,
+        crop: Option<Aabb>,
         texture: wgpu::Texture,
         done: Arc<AtomicBool>,
     ) -> bool {
-        self.requests.send(Request { camera, rows, show, texture, done }).is_ok()
+        self.requests.send(Request { camera, rows, show, crop, texture, done }).is_ok()
     }
 
     fn stats(&self) -> Stats {
@@ -133,7 +136,7 @@ impl Hook {
     fn serve(trainer: &mut Trainer, r: Request) -> Result<()> {
         let ctx = trainer.context().clone();
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        trainer.record_rows_into_texture(&r.camera, r.rows, r.show, &r.texture, &mut encoder)?;
+        trainer.record_rows_into_texture(&r.camera, r.rows, r.show, r.crop, &r.texture, &mut encoder)?;
         ctx.queue.submit([encoder.finish()]);
         let done = r.done;
         ctx.queue.on_submitted_work_done(move || done.store(true, Ordering::Release));
@@ -242,6 +245,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
         camera: None,
         screenshot: None,
         script: args.view_script.clone(),
+        crop: None,
         frame_ms: 1000.0 / 30.0,
         timings: false,
         gpu: args.gpu.clone(),

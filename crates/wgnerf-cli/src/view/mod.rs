@@ -15,6 +15,7 @@ mod window;
 use std::path::PathBuf;
 
 use clap::Parser;
+use wgnerf::dataset::Aabb;
 use wgnerf::glam::DVec3;
 use wgnerf::{checkpoint, Camera, Checkpoint, Error, ModelConfig, Result};
 
@@ -41,6 +42,10 @@ pub struct ViewArgs {
     /// times in seconds), for tests.
     #[arg(long, value_name = "FILE")]
     pub script: Option<PathBuf>,
+    /// Start with this crop box on, in world coordinates: XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX
+    /// (ngp models; the panel edits it).
+    #[arg(long, value_name = "BOX", value_parser = crate::parse_crop, allow_hyphen_values = true)]
+    pub crop: Option<Aabb>,
     /// The frame-time target in milliseconds that dynamic resolution holds.
     #[arg(long, default_value_t = 33.3, value_parser = frame_ms)]
     pub frame_ms: f64,
@@ -88,6 +93,8 @@ pub struct Scene {
     pub up: DVec3,
     /// How far the scene reaches from `centre` (the depth view's range is around it).
     pub radius: f64,
+    /// The scene cube, world coordinates (ngp models): the crop box's limits.
+    pub cube: Option<Aabb>,
 }
 
 /// Fails with one line where no window can open, before any window code runs.
@@ -157,7 +164,13 @@ pub(crate) fn scene_of(
         ModelConfig::Ngp(c) => c.cube.map_or(1.5, |cube| cube.size as f64 * 0.5 * 3f64.sqrt()),
         ModelConfig::Seed(c) => 0.5 * (c.far - c.near) as f64,
     };
-    Ok(Scene { model: model.name(), run, cameras, start, centre, up, radius })
+    let cube = match model {
+        ModelConfig::Ngp(c) => {
+            c.cube.map(|c| Aabb { lo: c.lo.map(f64::from), hi: c.lo.map(|l| l as f64 + c.size as f64) })
+        }
+        ModelConfig::Seed(_) => None,
+    };
+    Ok(Scene { model: model.name(), run, cameras, start, centre, up, radius, cube })
 }
 
 pub fn run(args: ViewArgs) -> Result<()> {

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
+use wgnerf::dataset::Aabb;
 use wgnerf::glam::DVec3;
 use wgnerf::{wgpu, Error, GpuContext, Model, RenderOptions, Result};
 use winit::application::ApplicationHandler;
@@ -232,6 +233,10 @@ struct Viewer {
     show_panels: bool,
     /// What the view shows: colour, depth or opacity.
     display: Shown,
+    /// The crop box the panel edits (`None` for a seed model: no scene box), and whether it
+    /// applies.
+    crop_box: Option<Aabb>,
+    crop_on: bool,
     /// Print each level's render time (`--timings`), from its first band's submission.
     timings: Option<Option<Instant>>,
     status: String,
@@ -263,9 +268,12 @@ impl Viewer {
         let painter = egui_wgpu::Renderer::new(&ctx.device, format, options);
         let controls = Controls::from_camera(&scene.start, scene.centre, scene.up);
         let screenshot = args.screenshot.clone().map(|file| Shot { file, exit: true, panels: false });
+        let crop_box = args.crop.or(scene.cube);
         Ok(Viewer {
             show_panels: screenshot.is_none(),
             display: Shown::Colour,
+            crop_on: args.crop.is_some(),
+            crop_box,
             timings: args.timings.then_some(None),
             window,
             surface,
@@ -460,6 +468,7 @@ impl Viewer {
             if self.display != before {
                 self.refiner.restart();
             }
+            self.crop_panel(ui);
             if ui
                 .button("save view")
                 .on_hover_text("the view at full resolution, as a PNG beside the checkpoint")
@@ -524,6 +533,40 @@ impl Viewer {
                 }
             });
         });
+    }
+
+    /// The crop box: on or off, and each axis's range within the scene cube.
+    fn crop_panel(&mut self, ui: &mut egui::Ui) {
+        let (Some(cube), Some(mut b)) = (self.scene.cube, self.crop_box) else { return };
+        let mut on = self.crop_on;
+        ui.checkbox(&mut on, "crop box")
+            .on_hover_text("hide what lies outside the box; render and export mesh take it as --crop");
+        if on {
+            for (a, name) in ["x", "y", "z"].iter().enumerate() {
+                let speed = (cube.hi[a] - cube.lo[a]) / 200.0;
+                ui.horizontal(|ui| {
+                    ui.label(*name);
+                    ui.add(egui::DragValue::new(&mut b.lo[a]).speed(speed).range(cube.lo[a]..=b.hi[a]));
+                    ui.add(egui::DragValue::new(&mut b.hi[a]).speed(speed).range(b.lo[a]..=cube.hi[a]));
+                });
+            }
+            ui.label(format!(
+                "--crop {}",
+                b.lo.iter().chain(&b.hi).map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(",")
+            ));
+        }
+        // A box of no thickness is no box: the last edit is kept back until it has some.
+        let changed = on != self.crop_on || Some(b) != self.crop_box;
+        if changed && (0..3).all(|a| b.lo[a] < b.hi[a]) {
+            self.crop_on = on;
+            self.crop_box = Some(b);
+            self.refiner.restart();
+        }
+    }
+
+    /// The crop box the views keep to now.
+    fn crop(&self) -> Option<Aabb> {
+        self.crop_box.filter(|_| self.crop_on)
     }
 
     /// What the views show now; depth over the scene's extent as seen from the camera.
@@ -697,8 +740,12 @@ impl Viewer {
         let camera = self.camera(band.level.width, band.level.height);
         let done = Arc::new(AtomicBool::new(false));
         let show = self.show();
-        match &self.source {
+        let crop = self.crop();
+        match &mut self.source {
             Source::Model(model) => {
+                if model.crop() != crop {
+                    model.set_crop(crop)?;
+                }
                 let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
                 model.record_rows_into_texture(&camera, band.rows.clone(), show, target, &mut encoder)?;
                 self.ctx.queue.submit([encoder.finish()]);
@@ -706,7 +753,7 @@ impl Viewer {
                 self.ctx.queue.on_submitted_work_done(move || flag.store(true, Ordering::Release));
             }
             Source::Live(link) => {
-                if !link.request(camera, band.rows.clone(), show, target.clone(), done.clone()) {
+                if !link.request(camera, band.rows.clone(), show, crop, target.clone(), done.clone()) {
                     // Training has ended: the run's checkpoint is the model from now on.
                     return self.show_checkpoint();
                 }

@@ -23,8 +23,8 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
     let du = v3(|a| d[a] * inv_n);
     let ou = v3(|a| (od[a] - prm.lo[a]) * prm.inv_size);
     let inv = v3(|a| 1.0 / if du[a].abs() < TINY { TINY } else { du[a] });
-    let ta = v3(|a| -ou[a] * inv[a]);
-    let tb = v3(|a| (1.0 - ou[a]) * inv[a]);
+    let ta = v3(|a| (prm.crop_lo[a] - ou[a]) * inv[a]);
+    let tb = v3(|a| (prm.crop_hi[a] - ou[a]) * inv[a]);
     let lo = v3(|a| ta[a].min(tb[a]));
     let hi = v3(|a| ta[a].max(tb[a]));
     let s_in = lo[0].max(lo[1]).max(lo[2]).max(0.0);

@@ -29,6 +29,20 @@ pub struct MarchGpu {
     pub seed: u32,
     pub step: u32,
     pub _pad: u32,
+    /// The part of the cube marched, in its unit coordinates: `[0; 3]` to `[1; 3]`, or a crop
+    /// box's ([`MarchGpu::cropped`]).
+    pub crop_lo: [f32; 3],
+    pub _pad1: u32,
+    pub crop_hi: [f32; 3],
+    pub _pad2: u32,
+}
+
+impl MarchGpu {
+    /// Marches only inside `lo..hi` (unit coordinates of the cube, clamped to it): what lies
+    /// outside is never sampled, so it shows the background.
+    pub fn cropped(self, lo: [f32; 3], hi: [f32; 3]) -> Self {
+        MarchGpu { crop_lo: lo.map(|v| v.clamp(0.0, 1.0)), crop_hi: hi.map(|v| v.clamp(0.0, 1.0)), ..self }
+    }
 }
 
 /// The buffers of one march (caller-owned).

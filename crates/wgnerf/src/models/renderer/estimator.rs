@@ -1,6 +1,7 @@
 //! Where a render puts a tile's samples: the occupancy grid's march without jitter (`ngp`),
 //! or bin midpoints (`seed`).
 
+use crate::dataset::Aabb;
 use crate::error::{Error, Result};
 use crate::estimator::{march_params, MarchSettings};
 use crate::gpu::GpuContext;
@@ -42,12 +43,13 @@ impl Estimator {
     }
 
     /// The bind group of a render into `b` with room for `capacity` samples (the march reads
-    /// the occupancy `bits`).
+    /// the occupancy `bits`, inside `crop` if given: world coordinates).
     pub fn bind(
         &self,
         ctx: &GpuContext,
         bits: Option<&wgpu::Buffer>,
         capacity: u32,
+        crop: Option<&Aabb>,
         b: &EstimatorBuffers<'_>,
     ) -> Result<wgpu::BindGroup> {
         Ok(match self {
@@ -63,6 +65,10 @@ impl Estimator {
                 };
                 let dt = cube.dt(config.steps_per_diagonal);
                 let mp = march_params(&cube, config.occupancy_res, dt, &settings);
+                let mp = crop.map_or(mp, |c| {
+                    let (lo, hi) = cube.crop_to_unit(c);
+                    mp.cropped(lo, hi)
+                });
                 ctx.queue.write_buffer(params, 0, bytemuck::bytes_of(&mp));
                 march.bind(
                     ctx,

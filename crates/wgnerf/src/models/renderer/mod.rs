@@ -19,6 +19,7 @@ mod field;
 use std::sync::Arc;
 
 use crate::camera::Camera;
+use crate::dataset::Aabb;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
@@ -84,6 +85,7 @@ pub struct Renderer {
     background: f32,
     /// Transmittance below which a ray stops.
     pub min_transmittance: f32,
+    crop: Option<Aabb>,
     rays: CameraRays,
     args: DispatchArgs,
     volume: Volume,
@@ -189,6 +191,7 @@ impl Renderer {
             depth: st("render depth", t * 4),
             readback: st("render readback", t * 28),
             min_transmittance: volume::TRAIN_MIN_TRANSMITTANCE,
+            crop: None,
             background: 1.0,
             rays_per_pixel: supersample * supersample,
             supersample,
@@ -203,6 +206,32 @@ impl Renderer {
 
     pub fn tile_rays(&self) -> u32 {
         self.tile_rays
+    }
+
+    /// Renders only what lies inside `crop` (world coordinates; `None`: everything). An ngp
+    /// model's march skips the rest; the seed model has no scene box to crop: an error.
+    pub fn set_crop(&mut self, crop: Option<Aabb>) -> Result<()> {
+        if let Some(b) = &crop {
+            if matches!(self.estimator, Estimator::Stratified { .. }) {
+                return Err(Error::setting(
+                    "crop",
+                    "a crop box needs an ngp model (the seed model has no scene box)",
+                ));
+            }
+            if !(b.lo.iter().chain(&b.hi).all(|v| v.is_finite()) && (0..3).all(|a| b.lo[a] < b.hi[a])) {
+                return Err(Error::setting(
+                    "crop",
+                    format!("{:?} to {:?} is not a box: finite corners, each low below its high", b.lo, b.hi),
+                ));
+            }
+        }
+        self.crop = crop;
+        Ok(())
+    }
+
+    /// The crop box renders keep to (see [`Renderer::set_crop`]).
+    pub fn crop(&self) -> Option<Aabb> {
+        self.crop
     }
 
     /// Renders `cam` with the field's parameters `params` (and for `ngp` the occupancy bits
@@ -325,6 +354,7 @@ impl Renderer {
             ctx,
             bits,
             self.capacity,
+            self.crop.as_ref(),
             &EstimatorBuffers {
                 batch: &self.batch,
                 rays: &self.ray_buf,
