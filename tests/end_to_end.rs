@@ -92,6 +92,36 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
     assert!(val >= 23.0, "held-out PSNR {val:.2} dB < 23 dB");
 }
 
+/// A pause between steps (a window's pause button) is no training time: the trainer's
+/// seconds, which `max_seconds` counts, leave it out.
+#[test]
+fn a_pause_between_steps_is_not_training_time() {
+    struct Pause;
+    impl Observer for Pause {
+        fn between_steps(&mut self, trainer: &mut wgnerf::Trainer) -> wgnerf::Result<std::time::Duration> {
+            let pause = std::time::Duration::from_millis(if trainer.step_count() == 3 { 2500 } else { 0 });
+            std::thread::sleep(pause);
+            Ok(pause)
+        }
+    }
+    let data = small_scene(8);
+    let mut trainer = wgnerf::Trainer::from_learner(Box::new(ngp_learner(&data)), 0.0).unwrap();
+    let schedule = wgnerf_tests::with!(
+        Schedule::default(),
+        steps = 6,
+        eval_every = 0,
+        log_every = 1,
+        final_eval = false
+    );
+    let start = std::time::Instant::now();
+    let summary = trainer.run(&schedule, &data.val, &mut Pause).unwrap();
+    let wall = start.elapsed().as_secs_f64();
+    assert_eq!(summary.step, 6);
+    let trained = trainer.seconds();
+    eprintln!("{trained:.2} s of training in {wall:.2} s, a 2.5-s pause between");
+    assert!(trained > 0.0 && trained <= wall - 2.5 + 0.05, "{trained:.2} s of training in {wall:.2} s");
+}
+
 /// A live view, as the viewer records it: bands of rows straight from the training buffers
 /// into a texture, between steps, equal to the trainer's own render.
 #[test]

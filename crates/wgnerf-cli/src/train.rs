@@ -81,7 +81,9 @@ pub enum LiveAsk {
 pub trait LiveHook {
     /// Training is about to start on `dataset`, in the run folder `run`.
     fn started(&mut self, dataset: &wgnerf::Dataset, run: &std::path::Path, model: &ModelConfig);
-    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<LiveAsk>;
+    /// Serves the window between steps; returns what it asks and how long training was
+    /// paused (not training time).
+    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<(LiveAsk, std::time::Duration)>;
     fn logged(&mut self, event: &LogEvent);
     fn evaluated(&mut self, step: u32, psnr: f64);
 }
@@ -650,16 +652,16 @@ impl Observer for RunObserver<'_> {
         self.bar.set_position(step as u64);
     }
 
-    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<()> {
-        let ask = match self.live.as_mut() {
+    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<std::time::Duration> {
+        let (ask, paused) = match self.live.as_mut() {
             Some(live) => live.between_steps(trainer)?,
-            None => LiveAsk::Continue,
+            None => (LiveAsk::Continue, std::time::Duration::ZERO),
         };
         if ask == LiveAsk::Save {
             self.save(trainer)?;
             self.say(format!("step {}: checkpoint saved (asked by the view)", trainer.step_count()));
         }
-        Ok(())
+        Ok(paused)
     }
 
     fn should_stop(&mut self) -> bool {

@@ -4,7 +4,7 @@
 //! terminals; it drives any model's [`Learner`].
 
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::camera::Camera;
 use crate::dataset::{Dataset, View};
@@ -54,10 +54,11 @@ pub trait Observer {
     /// After every queued step (cheap: for progress bars).
     fn stepped(&mut self, _step: u32) {}
     /// After every queued step, with the trainer: a live view records its renders here
-    /// ([`Trainer::record_rows_into_texture`]), between steps on the training thread. An
-    /// error stops the loop.
-    fn between_steps(&mut self, _trainer: &mut Trainer) -> Result<()> {
-        Ok(())
+    /// ([`Trainer::record_rows_into_texture`]), between steps on the training thread. Returns
+    /// how much of its time training was paused (a window's pause button): that time counts
+    /// neither toward `max_seconds` nor in rays/s. An error stops the loop.
+    fn between_steps(&mut self, _trainer: &mut Trainer) -> Result<Duration> {
+        Ok(Duration::ZERO)
     }
     /// At every log point (`log_every`, evaluations, the last step); an error stops the loop.
     fn logged(&mut self, _event: &LogEvent) -> Result<()> {
@@ -397,6 +398,7 @@ impl Trainer {
         let start = Instant::now();
         let mut last_log = (Instant::now(), self.step_count());
         let mut train_psnr = f64::NAN;
+        // Evaluations and pauses: not training time.
         let mut eval_seconds = 0.0;
         let out_of_time = |eval_seconds: f64| {
             schedule
@@ -408,7 +410,9 @@ impl Trainer {
             self.learner.step()?;
             let step = self.step_count();
             observer.stepped(step);
-            observer.between_steps(self)?;
+            let paused = observer.between_steps(self)?;
+            eval_seconds += paused.as_secs_f64();
+            last_log.0 += paused;
             // The time limit is checked after each step: the last step is logged like any final one.
             timed_out = step < schedule.steps && out_of_time(eval_seconds);
             let period_end = schedule.eval_every > 0 && step.is_multiple_of(schedule.eval_every);

@@ -160,8 +160,9 @@ impl LiveHook for Hook {
         }
     }
 
-    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<LiveAsk> {
+    fn between_steps(&mut self, trainer: &mut Trainer) -> Result<(LiveAsk, Duration)> {
         self.update(|s| s.step = trainer.step_count());
+        let mut paused_since = None;
         loop {
             while let Ok(r) = self.requests.try_recv() {
                 Self::serve(trainer, r)?;
@@ -169,6 +170,7 @@ impl LiveHook for Hook {
             if !self.paused.load(Ordering::Relaxed) {
                 break;
             }
+            paused_since.get_or_insert_with(Instant::now);
             // Paused: the view is still drawn, until the window closes.
             match self.requests.recv_timeout(Duration::from_millis(20)) {
                 Ok(r) => Self::serve(trainer, r)?,
@@ -178,7 +180,8 @@ impl LiveHook for Hook {
                 }
             }
         }
-        Ok(if self.save.swap(false, Ordering::Relaxed) { LiveAsk::Save } else { LiveAsk::Continue })
+        let ask = if self.save.swap(false, Ordering::Relaxed) { LiveAsk::Save } else { LiveAsk::Continue };
+        Ok((ask, paused_since.map_or(Duration::ZERO, |t| t.elapsed())))
     }
 
     fn logged(&mut self, e: &LogEvent) {
