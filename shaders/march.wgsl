@@ -26,7 +26,7 @@ struct March {
     jitter: u32,      // training: 1
     seed: u32,
     step: u32,
-    _p0: u32,
+    contract: u32,    // 1: unbounded, the space beyond the cube contracted (march_contracted)
     crop_lo: vec3<f32>, // the part of the cube marched, unit coordinates: (0, 1) but for a crop box
     _p1: u32,
     crop_hi: vec3<f32>,
@@ -35,6 +35,8 @@ struct March {
 
 // Direction components smaller than this are treated as this (never divide by zero).
 const TINY: f32 = 1e-9;
+// Contracted marches end where the max norm reaches this (u within 1/4096 of the grid's edge).
+const FAR_NORM: f32 = 1024.0;
 
 override SALT_MARCH: u32;
 
@@ -107,6 +109,95 @@ fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
     return n;
 }
 
+// mip-NeRF 360's contraction in the max norm, of a point in the cube's unit coordinates:
+// x = 2 p - 1 maps the cube to [-1, 1]³, beyond it x becomes (2 - 1/n) x / n with n = max |x_i|,
+// and u = (c + 2) / 4 puts all of space in [0, 1]³, the cube in its middle half. Returns (u, n).
+fn contract_unit(p: vec3<f32>) -> vec4<f32> {
+    let x = 2.0 * p - 1.0;
+    let a = abs(x);
+    let n = max(max(a.x, a.y), a.z);
+    var c = x;
+    if (n > 1.0) {
+        let r = 1.0 / n;
+        c = x * ((2.0 - r) * r);
+    }
+    return vec4<f32>((c + 2.0) * 0.25, n);
+}
+
+// Marches ray r through contracted space (`prm.contract`): from the camera (or the crop box's
+// entry) outward to FAR_NORM. Inside the cube the step is ds on the ray's lattice, empty cells
+// skipped to their exit as in `march_ray`; beyond it ds n², so that a step spans about the same
+// contracted length everywhere (an outward ray's outer part costs at most its inner part).
+fn march_contracted(r: u32, emit: bool, first: u32) -> u32 {
+    let od = rays[2u * r];
+    let du = rays[2u * r + 1u].xyz * (1.0 / od.w);
+    let ou = (od.xyz - prm.lo) * prm.inv_size;
+    let safe = select(du, vec3<f32>(TINY), abs(du) < vec3<f32>(TINY));
+    let inv = 1.0 / safe;
+    let ta = (prm.crop_lo - ou) * inv;
+    let tb = (prm.crop_hi - ou) * inv;
+    let lo = min(ta, tb);
+    let hi = max(ta, tb);
+    let s_in = max(max(max(lo.x, lo.y), lo.z), 0.0);
+    let s_out = min(min(hi.x, hi.y), hi.z);
+    if (!(s_in < s_out)) {
+        return 0u;
+    }
+    var j = 0.0;
+    if (prm.jitter != 0u) {
+        j = unit(hash3(prm.seed ^ SALT_MARCH, prm.step, r));
+    }
+    let s0 = s_in + prm.ds * j;
+    let res = f32(prm.res);
+    let up = select(vec3<f32>(0.0), vec3<f32>(1.0), du > vec3<f32>(0.0));
+    var n = 0u;
+    var k = 0u;
+    var s = s0;
+    loop {
+        if (n >= prm.max_samples || k > prm.max_steps || !(s < s_out)) {
+            break;
+        }
+        let un = contract_unit(ou + du * s);
+        let norm = un.w;
+        if (!(norm < FAR_NORM)) {
+            break;
+        }
+        let u = un.xyz;
+        let cf = clamp(floor(u * res), vec3<f32>(0.0), vec3<f32>(res - 1.0));
+        let ci = vec3<u32>(cf);
+        let c = ci.x + (ci.y + ci.z * prm.res) * prm.res;
+        let m = max(norm, 1.0);
+        let ds = prm.ds * (m * m);
+        if ((bits[c >> 5u] & (1u << (c & 31u))) != 0u) {
+            if (emit) {
+                let i = first + n;
+                samples[2u * i] = vec4<f32>(u, s * prm.size);
+                samples[2u * i + 1u] = vec4<f32>(du, ds * prm.size);
+            }
+            n += 1u;
+            s = s + ds;
+        } else if (norm < 1.0) {
+            // Inside the cube the map is affine (p = 2u - 1/2): the cell's exit, on the lattice.
+            let sb = ((2.0 * ((cf + up) * (1.0 / res)) - 0.5) - ou) * inv;
+            let s_exit = min(min(sb.x, sb.y), sb.z);
+            let kf = ceil((s_exit - s0) * prm.inv_ds);
+            s = max(s + ds, s0 + kf * prm.ds);
+        } else {
+            s = s + ds;
+        }
+        k += 1u;
+    }
+    return n;
+}
+
+// The march of ray r in the grid's space.
+fn march(r: u32, emit: bool, first: u32) -> u32 {
+    if (prm.contract != 0u) {
+        return march_contracted(r, emit, first);
+    }
+    return march_ray(r, emit, first);
+}
+
 fn ray_index(wid: vec3<u32>, lid: u32) -> u32 {
     return group_index(wid) * 64u + lid;
 }
@@ -117,7 +208,7 @@ fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     if (r >= batch.n_rays) {
         return;
     }
-    ray_ranges[r] = vec2<u32>(0u, march_ray(r, false, 0u));
+    ray_ranges[r] = vec2<u32>(0u, march(r, false, 0u));
 }
 
 // Per block of 64 rays: the exclusive prefix within the block into `first`, the block's total.
@@ -230,6 +321,6 @@ fn write(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     }
     let range = ray_ranges[r];
     if (range.x != DROPPED) {
-        march_ray(r, true, range.x);
+        march(r, true, range.x);
     }
 }

@@ -301,6 +301,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(MarchGpu, jitter),
         offset_of!(MarchGpu, seed),
         offset_of!(MarchGpu, step),
+        offset_of!(MarchGpu, contract),
         offset_of!(MarchGpu, crop_lo),
         offset_of!(MarchGpu, crop_hi),
     ];

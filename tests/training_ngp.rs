@@ -135,7 +135,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
 
     // The grid: unchanged, or the reference update of the old grid.
     if updates {
-        let mask = visible_cells(cams, &config.cube.unwrap(), config.occupancy_res);
+        let mask = visible_cells(cams, &config.cube.unwrap(), config.occupancy_res, config.contract);
         let prm = learner.sampler.grid.update_params(step, config.seed);
         let g = &learner.sampler.grid;
         let (want, mean) =
@@ -251,7 +251,11 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
         // Entries no sample touched (gradient exactly zero) must not move at all.
         assert!((got - exp).abs() <= 1e-3 * lr, "param {i}: update {got} vs reference {exp} (grad {g})");
     }
-    assert!(ambiguous < n / 20, "{ambiguous} of {n} parameters with tiny gradients");
+    // They are mostly hash entries that only samples behind a ray's termination touch: the
+    // GPU drops those samples, the reference trains on them with tiny weights. Contracted rays
+    // march on far beyond the cube, through many more such entries.
+    let most = if config.contract { n / 4 } else { n / 20 };
+    assert!(ambiguous < most, "{ambiguous} of {n} parameters with tiny gradients");
     assert_close("adam m", &after.m, &cpu.m, 1e-3, 0.1);
     // v holds g^2: the gradient's error doubled.
     assert_close("adam v", &after.v, &cpu.v, 2e-3, 0.1);
@@ -288,6 +292,12 @@ fn ngp_step_matches_reference() {
     let sparse = wgnerf_tests::with!(config.clone(), sparsity_loss = 0.5);
     check_a_step(w, &sparse, plain());
     check_a_step(w, &sparse, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
+    // Unbounded: the space beyond the cube contracted into the grids, at a step with an update
+    // and one without (its rays march further: room for the kept samples of the first rays).
+    let contracted =
+        wgnerf_tests::with!(config.clone(), contract = true, samples_per_step = 4 * config.samples_per_step);
+    check_a_step(w, &contracted, plain());
+    check_a_step(w, &contracted, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
     // Opaque images train on the constant background, random background or not.
     let opaque: Vec<Vec<u8>> =
         imgs.iter().map(|i| i.chunks(4).flat_map(|p| [p[0], p[1], p[2], 255]).collect()).collect();

@@ -185,6 +185,69 @@ fn march_matches_reference() {
     }
 }
 
+/// The unbounded march (space beyond the cube contracted into the grid) produces the
+/// reference's samples bit for bit, from cameras inside and outside the cube: in the grid,
+/// in order along each ray, a cube step apart or more inside the cube, reaching far beyond it.
+#[test]
+fn contracted_march_matches_reference() {
+    let mut r = rng("march_contracted");
+    let mut s = setup(&mut r, 32, 300, 512);
+    s.grid.contract = true;
+    for training in [true, false] {
+        let settings = MarchSettings {
+            training,
+            seed: r.next_u64() as u32,
+            step: (r.next_u64() % 1000) as u32,
+            capacity: 300 * 1024,
+            max_samples_per_ray: 1024,
+        };
+        let got = march(&s, &settings, false);
+        let total = check(&s, &settings, &got);
+        assert!(total > 300 * 20, "enough samples to mean something: {total}");
+        let size = s.grid.cube.size;
+        let (mut outer, mut far) = (0, 0);
+        for w in got.samples.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            assert!(a[0][..3].iter().all(|u| (0.0..=1.0).contains(u)), "a sample outside the grid: {a:?}");
+            let inner = |p: &[f32; 4]| p[..3].iter().all(|u| *u > 0.25 && *u < 0.75);
+            outer += !inner(&a[0]) as u32;
+            far += (a[0][3] > 4.0 * size) as u32;
+            if a[1] == b[1] && b[0][3] > a[0][3] && inner(&a[0]) && inner(&b[0]) {
+                let gap = (b[0][3] - a[0][3]) / s.grid.dt;
+                assert!(gap > 0.999, "inner samples at least a step apart: {gap}");
+            }
+        }
+        assert!(outer > 100 && far > 10, "samples beyond the cube ({outer}) and far beyond it ({far})");
+    }
+    // A crop box in the cube's unit coordinates, beyond the cube too: the reference's samples.
+    let settings =
+        MarchSettings { training: true, seed: 3, step: 4, capacity: 300 * 1024, max_samples_per_ray: 1024 };
+    let crop = Some(([-0.5, 0.2, 0.1], [1.2, 0.9, 2.0]));
+    let got = march_cropped(&s, &settings, crop, false);
+    assert!(check_cropped(&s, &settings, crop, &got) > 300, "samples in the crop box");
+}
+
+/// The contraction and its inverse: points of the cube stay (the cube fills the grid's middle
+/// half), points beyond it come back from the shell around.
+#[test]
+fn uncontract_inverts_the_contraction() {
+    let mut r = rng("uncontract");
+    for i in 0..2000 {
+        let scale = [0.5, 2.0, 50.0, 400.0][i % 4];
+        let p: [f32; 3] = [0; 3].map(|_| (0.5 + r.range(-scale, scale)) as f32);
+        let (u, n) = wgnerf::estimator::contract_unit(p);
+        assert!(u.iter().all(|v| (0.0..=1.0).contains(v)), "{p:?} -> {u:?}");
+        if n <= 1.0 {
+            assert!(u.iter().all(|v| (0.25..=0.75).contains(v)), "{p:?} in the cube -> {u:?}");
+        }
+        let back = wgnerf::estimator::uncontract(wgnerf::glam::DVec3::from(u.map(f64::from)));
+        for a in 0..3 {
+            let err = (back[a] - p[a] as f64).abs() / (p[a] as f64 - 0.5).abs().max(1.0);
+            assert!(err < 1e-3 * n.max(1.0) as f64, "{p:?} -> {u:?} -> {back:?}");
+        }
+    }
+}
+
 /// A crop box: the samples match the reference's bit for bit, and every one lies inside the
 /// box (what lies outside is never sampled), though the uncropped march samples outside it.
 #[test]

@@ -132,7 +132,7 @@ fn visible_cells_are_the_ones_in_front_of_a_camera_and_in_its_image() {
     let res = 16;
     // Larger than the cameras' distance: cells behind all of them exist.
     let cube = SceneCube { lo: [-10.0; 3], size: 20.0 };
-    let mask = wgnerf::estimator::visible_cells(&cams, &cube, res);
+    let mask = wgnerf::estimator::visible_cells(&cams, &cube, res, false);
     let seen = |c: u32| mask[c as usize / 32] >> (c % 32) & 1 == 1;
     assert!(seen(8 + 8 * res + 8 * res * res), "the cameras look at the centre");
     let ones: u32 = mask.iter().map(|w| w.count_ones()).sum();
@@ -141,7 +141,7 @@ fn visible_cells_are_the_ones_in_front_of_a_camera_and_in_its_image() {
     let cam = &cams[0];
     let behind = cam.origin() - cam.c2w.transform_vector3(glam::DVec3::Z).normalize() * 5.0;
     let lo = (behind - glam::DVec3::splat(0.5)).as_vec3().to_array();
-    let far = wgnerf::estimator::visible_cells(&cams[..1], &SceneCube { lo, size: 1.0 }, res);
+    let far = wgnerf::estimator::visible_cells(&cams[..1], &SceneCube { lo, size: 1.0 }, res, false);
     assert!(far.iter().all(|&w| w == 0), "cells behind the camera are unseen");
 }
 

@@ -207,7 +207,8 @@ settings! {
     /// Cells per side of the occupancy grid.
     occupancy_res: u32 = ("/model/occupancy_res", Keep, Ngp, "ngp model") [];
     /// March steps along the scene cube's diagonal [two a pixel footprint of the training views at
-    /// the cube's centre, 256 to 1024].
+    /// the cube's centre, 256 to 1024, and at most --samples-per-step / 64 so that a step holds
+    /// 64 rays across the whole cube].
     steps_per_diagonal: u32 = ("/model/steps_per_diagonal", Keep, Ngp, "ngp model") [];
     /// Rays per pixel side, 1 to 4: a pixel is the mean of N² rays through it, in training and
     /// renders.
@@ -218,6 +219,10 @@ settings! {
     /// Weight of the sparsity prior, the mean opacity of a march step at random points in occupied
     /// cells, which empties faint density that the images do not hold.
     sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    /// Model all of space, not only the scene box: mip-NeRF 360's contraction of what lies
+    /// beyond the box, for captures of a room or a landscape [true for transforms.json and COLMAP
+    /// captures whose training cameras do not all look at the scene box's centre].
+    contract: bool = ("/model/contract", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
     /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
     max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
     /// The Huber loss's threshold between its quadratic and linear parts (with --loss huber).
@@ -770,7 +775,11 @@ impl TrainArgs {
                 c.near = dataset.near;
                 c.far = dataset.far;
             }
-            ModelConfig::Ngp(c) => c.fit_to(&dataset)?,
+            // The cube depends on whether space is contracted: chosen before the fit.
+            ModelConfig::Ngp(c) => match given.get("contract").and_then(Value::as_bool) {
+                Some(contract) => c.fit_to_contracting(&dataset, contract)?,
+                None => c.fit_to(&dataset)?,
+            },
         }
         let base = RunConfig {
             data,

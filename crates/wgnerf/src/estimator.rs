@@ -154,15 +154,18 @@ pub const FINEST_CELLS_PER_PIXEL: f64 = 3.0;
 pub const MAX_FINEST_RESOLUTION: u32 = 2048;
 
 /// The cells some camera sees, as a bitfield (cell c: word c/32, bit c%32): a cell is seen
-/// if its centre lies in front of a camera and projects inside its image.
-pub fn visible_cells(cameras: &[Camera], cube: &SceneCube, res: u32) -> Vec<u32> {
+/// if its centre lies in front of a camera and projects inside its image. With `contract`,
+/// the grid's cells are of contracted space ([`uncontract`] puts their centres in the world).
+pub fn visible_cells(cameras: &[Camera], cube: &SceneCube, res: u32, contract: bool) -> Vec<u32> {
     let n = (res as usize).pow(3);
     let mut words = vec![0u32; n.div_ceil(32)];
     let w2c: Vec<_> = cameras.iter().map(|c| c.c2w.inverse()).collect();
-    let cell = cube.size as f64 / res as f64;
+    let lo = DVec3::from(cube.lo.map(f64::from));
     for c in 0..n {
         let (x, y, z) = (c % res as usize, (c / res as usize) % res as usize, c / (res as usize).pow(2));
-        let p = DVec3::from(cube.lo.map(f64::from)) + (DVec3::new(x as f64, y as f64, z as f64) + 0.5) * cell;
+        let u = (DVec3::new(x as f64, y as f64, z as f64) + 0.5) / res as f64;
+        let unit = if contract { uncontract(u) } else { u };
+        let p = lo + unit * cube.size as f64;
         let seen = cameras.iter().zip(&w2c).any(|(cam, m)| {
             let q = m.transform_point3(p);
             if q.z <= 0.0 {
@@ -178,9 +181,43 @@ pub fn visible_cells(cameras: &[Camera], cube: &SceneCube, res: u32) -> Vec<u32>
     words
 }
 
-/// The marching uniform of a grid of `res`³ cells over `cube` with step `dt`.
-pub fn march_params(cube: &SceneCube, res: u32, dt: f32, s: &MarchSettings) -> MarchGpu {
+/// `shaders/march.wgsl`'s `contract_unit`, in its f32 arithmetic: a point in the cube's unit
+/// coordinates to the grid's contracted ones (the cube in the middle half, all of space beyond
+/// it in the shell around), and its max norm after `x = 2 p - 1`.
+pub fn contract_unit(p: [f32; 3]) -> ([f32; 3], f32) {
+    let x: [f32; 3] = std::array::from_fn(|a| 2.0 * p[a] - 1.0);
+    let n = x[0].abs().max(x[1].abs()).max(x[2].abs());
+    let c = if n > 1.0 {
+        let r = 1.0 / n;
+        let f = (2.0 - r) * r;
+        std::array::from_fn(|a| x[a] * f)
+    } else {
+        x
+    };
+    (std::array::from_fn(|a| (c[a] + 2.0) * 0.25), n)
+}
+
+/// The point of the cube's unit coordinates that the contraction (`shaders/march.wgsl`'s
+/// `contract_unit`) maps to `u` (inside the grid's outer edge).
+pub fn uncontract(u: DVec3) -> DVec3 {
+    let c = 4.0 * u - 2.0;
+    let n = c.abs().max_element();
+    let x = if n <= 1.0 { c } else { c * (1.0 / (2.0 - n) / n) };
+    (x + 1.0) * 0.5
+}
+
+/// The marching uniform of a grid of `res`³ cells over `cube` with step `dt`; with `contract`,
+/// over all of space contracted into the grid (see `shaders/march.wgsl`).
+pub fn march_params(cube: &SceneCube, res: u32, dt: f32, contract: bool, s: &MarchSettings) -> MarchGpu {
     let ds = dt as f64 / cube.size as f64;
+    // Lattice positions along the diagonal, with slack for the jitter; a contracted march
+    // crosses the cube and, on either side of it, about as many steps again.
+    let diagonal_steps = (3f64.sqrt() / ds).ceil() as u32 + 2;
+    let (max_steps, crop_lo, crop_hi) = if contract {
+        (4 * diagonal_steps, [f32::MIN; 3], [f32::MAX; 3])
+    } else {
+        (diagonal_steps, [0.0; 3], [1.0; 3])
+    };
     MarchGpu {
         lo: cube.lo,
         size: cube.size,
@@ -190,16 +227,15 @@ pub fn march_params(cube: &SceneCube, res: u32, dt: f32, s: &MarchSettings) -> M
         dt,
         res,
         max_samples: s.max_samples_per_ray,
-        // Lattice positions along the diagonal, with slack for the jitter.
-        max_steps: (3f64.sqrt() / ds).ceil() as u32 + 2,
+        max_steps,
         capacity: s.capacity,
         jitter: s.training as u32,
         seed: s.seed,
         step: s.step,
-        _pad: 0,
-        crop_lo: [0.0; 3],
+        contract: contract as u32,
+        crop_lo,
         _pad1: 0,
-        crop_hi: [1.0; 3],
+        crop_hi,
         _pad2: 0,
     }
 }
@@ -237,6 +273,8 @@ pub struct MarchIo<'a> {
 pub struct OccupancyGrid {
     pub cube: SceneCube,
     pub res: u32,
+    /// The grid covers all of space contracted (unbounded scenes), not just the cube.
+    pub contract: bool,
     /// March step in world units (the density is sigma times it).
     pub dt: f32,
     kernel: Occupancy,
@@ -285,6 +323,7 @@ impl OccupancyGrid {
         }
         Ok(OccupancyGrid {
             cube,
+            contract: false,
             res,
             dt,
             kernel: Occupancy::new(ctx, activation)?,
@@ -437,7 +476,7 @@ impl OccupancyGrid {
 
     /// The marching uniform for `settings`.
     pub fn march_params(&self, s: &MarchSettings) -> MarchGpu {
-        march_params(&self.cube, self.res, self.dt, s)
+        march_params(&self.cube, self.res, self.dt, self.contract, s)
     }
 
     /// A marching uniform, written with `write_march_params` (one per march in a submission).

@@ -252,6 +252,15 @@ impl Model {
         }
     }
 
+    /// Where the field's grids hold a point of the cube's unit coordinates: the point itself,
+    /// or with `NgpConfig::contract` its contraction.
+    fn grid_point(&self, p: [f32; 3]) -> [f32; 3] {
+        match &self.config {
+            ModelConfig::Ngp(c) if c.contract => crate::estimator::contract_unit(p).0,
+            _ => p,
+        }
+    }
+
     /// Density σ at `points` given in unit coordinates of the scene cube (ngp models only).
     pub fn densities(&self, points: &[[f32; 3]]) -> Result<Vec<f32>> {
         self.ctx.scoped(|| self.densities_unscoped(points))
@@ -278,7 +287,13 @@ impl Model {
         );
         let mut out = Vec::with_capacity(points.len());
         for part in points.chunks(chunk) {
-            let v: Vec<[f32; 4]> = part.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
+            let v: Vec<[f32; 4]> = part
+                .iter()
+                .map(|p| {
+                    let g = self.grid_point(*p);
+                    [g[0], g[1], g[2], 0.0]
+                })
+                .collect();
             ctx.queue.write_buffer(&pts, 0, bytemuck::cast_slice(&v));
             let record = crate::kernels::BatchGpu { n_points: part.len() as u32, ..Default::default() };
             ctx.queue.write_buffer(&batch, 0, bytemuck::bytes_of(&record));
@@ -331,7 +346,8 @@ impl Model {
                     let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                     // At the centre itself any direction will do.
                     let d = if len > 1e-6 { d.map(|c| c / len) } else { [0.0, 0.0, 1.0] };
-                    [[p[0], p[1], p[2], 0.0], [d[0], d[1], d[2], 0.0]]
+                    let g = self.grid_point(*p);
+                    [[g[0], g[1], g[2], 0.0], [d[0], d[1], d[2], 0.0]]
                 })
                 .collect();
             ctx.queue.write_buffer(&samples, 0, bytemuck::cast_slice(&v));

@@ -3,10 +3,12 @@
 
 use std::cmp::Ordering::Less;
 
+use crate::estimator::contract_unit;
 use crate::kernels::march::{MarchGpu, DROPPED};
 use crate::rng;
 
 const TINY: f32 = 1e-9;
+const FAR_NORM: f32 = 1024.0;
 
 fn occupied(bits: &[u32], c: u32) -> bool {
     bits[(c >> 5) as usize] & (1 << (c & 31)) != 0
@@ -18,6 +20,9 @@ fn v3(f: impl Fn(usize) -> f32) -> [f32; 3] {
 
 /// The packed samples of ray `r`: `[(u, t), (unit dir, dt)]` each.
 pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
+    if prm.contract != 0 {
+        return march_contracted(prm, rays, bits, r);
+    }
     let (od, d) = (rays[2 * r as usize], rays[2 * r as usize + 1]);
     let inv_n = 1.0 / od[3];
     let du = v3(|a| d[a] * inv_n);
@@ -56,6 +61,53 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
             let kf = ((s_exit - s0) * prm.inv_ds).ceil().clamp(0.0, (prm.max_steps + 1) as f32);
             k = (k + 1).max(kf as u32);
         }
+    }
+    out
+}
+
+/// The shader's `march_contracted`.
+fn march_contracted(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
+    let (od, d) = (rays[2 * r as usize], rays[2 * r as usize + 1]);
+    let inv_n = 1.0 / od[3];
+    let du = v3(|a| d[a] * inv_n);
+    let ou = v3(|a| (od[a] - prm.lo[a]) * prm.inv_size);
+    let inv = v3(|a| 1.0 / if du[a].abs() < TINY { TINY } else { du[a] });
+    let ta = v3(|a| (prm.crop_lo[a] - ou[a]) * inv[a]);
+    let tb = v3(|a| (prm.crop_hi[a] - ou[a]) * inv[a]);
+    let lo = v3(|a| ta[a].min(tb[a]));
+    let hi = v3(|a| ta[a].max(tb[a]));
+    let s_in = lo[0].max(lo[1]).max(lo[2]).max(0.0);
+    let s_out = hi[0].min(hi[1]).min(hi[2]);
+    let mut out = Vec::new();
+    if s_in.partial_cmp(&s_out) != Some(Less) {
+        return out;
+    }
+    let j = if prm.jitter != 0 { rng::march_jitter(prm.seed, prm.step, r) } else { 0.0 };
+    let s0 = s_in + prm.ds * j;
+    let res = prm.res as f32;
+    let up = v3(|a| if du[a] > 0.0 { 1.0 } else { 0.0 });
+    let (mut k, mut s) = (0u32, s0);
+    while (out.len() as u32) < prm.max_samples && k <= prm.max_steps && s.partial_cmp(&s_out) == Some(Less) {
+        let (u, norm) = contract_unit(v3(|a| ou[a] + du[a] * s));
+        if norm.partial_cmp(&FAR_NORM) != Some(Less) {
+            break;
+        }
+        let cf = v3(|a| (u[a] * res).floor().clamp(0.0, res - 1.0));
+        let c = cf[0] as u32 + (cf[1] as u32 + cf[2] as u32 * prm.res) * prm.res;
+        let m = norm.max(1.0);
+        let ds = prm.ds * (m * m);
+        if occupied(bits, c) {
+            out.push([[u[0], u[1], u[2], s * prm.size], [du[0], du[1], du[2], ds * prm.size]]);
+            s += ds;
+        } else if norm < 1.0 {
+            let sb = v3(|a| ((2.0 * ((cf[a] + up[a]) * (1.0 / res)) - 0.5) - ou[a]) * inv[a]);
+            let s_exit = sb[0].min(sb[1]).min(sb[2]);
+            let kf = ((s_exit - s0) * prm.inv_ds).ceil();
+            s = (s + ds).max(s0 + kf * prm.ds);
+        } else {
+            s += ds;
+        }
+        k += 1;
     }
     out
 }

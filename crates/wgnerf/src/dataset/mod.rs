@@ -235,6 +235,10 @@ pub struct Dataset {
     /// The box that holds the scene (`bbox.txt`, ...), for estimators that need one; None
     /// when the data does not say (the estimator then derives one from the cameras).
     pub scene_box: Option<Aabb>,
+    /// For captures whose scene goes on beyond the part in front (the room around an object,
+    /// a landscape): the box of that part. Models keep it at full resolution and contract the
+    /// space beyond it (`NgpConfig::contract`). None: everything lies in `scene_box`.
+    pub foreground_box: Option<Aabb>,
     /// What the loader did that the user should know about, one line each (files read from
     /// outside the dataset folder, views resized).
     pub warnings: Vec<String>,
@@ -252,6 +256,7 @@ impl Dataset {
             far: 6.0,
             bounds_from: why.into(),
             scene_box: None,
+            foreground_box: None,
             warnings: vec![],
         }
     }
@@ -386,6 +391,19 @@ impl Dataset {
         }
     }
 
+    /// Whether every training camera looks at the centre of `scene_box` (it lies in front
+    /// and inside the image): an object-centred capture, else one that looks out at a scene.
+    fn cameras_look_inward(&self) -> bool {
+        let Some(b) = self.scene_box else { return true };
+        let centre = (DVec3::from(b.lo) + DVec3::from(b.hi)) * 0.5;
+        self.train.iter().all(|v| {
+            let c = &v.camera;
+            let q = c.c2w.inverse().transform_point3(centre);
+            let (x, y) = (c.fx * q.x / q.z + c.cx, c.fy * q.y / q.z + c.cy);
+            q.z > 0.0 && (0.0..c.width as f64).contains(&x) && (0.0..c.height as f64).contains(&y)
+        })
+    }
+
     /// Near and far from `scene_box` seen from the training cameras.
     fn bounds_from_scene_box(&mut self, file: &Path, what: &str) -> Result<()> {
         let b = self.scene_box.ok_or_else(|| Error::bad_file(file, "no box for the bounds"))?;
@@ -464,7 +482,10 @@ fn formats_at(root: &Path) -> Vec<(Format, String)> {
         found.push((Format::Nsvf, "intrinsics.txt".to_string()));
     }
     if root.join("transforms.json").is_file() {
-        found.push((Format::Ngp, "transforms.json".into()));
+        // A copy of the COLMAP model beside it (`wgnerf prepare` writes one) is that model.
+        if !(colmap::Layout::find(root).is_some() && copies_colmap(&root.join("transforms.json"))) {
+            found.push((Format::Ngp, "transforms.json".into()));
+        }
     } else if let Some(f) = blender::SPLIT_FILES.iter().find(|f| root.join(f).is_file()) {
         found.push((Format::Blender, f.to_string()));
     }
@@ -472,6 +493,16 @@ fn formats_at(root: &Path) -> Vec<(Format, String)> {
         found.push((Format::Colmap, layout.describe(root)));
     }
     found
+}
+
+/// Whether a transforms.json names the COLMAP model it was made from (`"colmap_model"`).
+fn copies_colmap(file: &Path) -> bool {
+    let Ok(f) = std::fs::File::open(file) else { return false };
+    let mut head = Vec::new();
+    // The key comes before the frames; a prefix is enough to find it.
+    use std::io::Read;
+    let _ = f.take(64 * 1024).read_to_end(&mut head);
+    String::from_utf8_lossy(&head).contains("\"colmap_model\"")
 }
 
 fn detect(root: &Path) -> Result<Format> {

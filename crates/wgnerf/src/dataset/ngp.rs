@@ -208,7 +208,11 @@ pub(super) fn views(
 
 /// The world box instant-ngp samples in for `t`'s `aabb_scale`, `scale` and `offset`.
 fn scene_box(path: &Path, t: &Transforms) -> Result<super::Aabb> {
-    let a = t.aabb_scale.unwrap_or(1.0);
+    scene_box_of(path, t, t.aabb_scale.unwrap_or(1.0))
+}
+
+/// The world box of `t`'s `scale` and `offset` at aabb_scale `a`.
+fn scene_box_of(path: &Path, t: &Transforms, a: f64) -> Result<super::Aabb> {
     let scale = t.scale.unwrap_or(0.33);
     let offset = match &t.offset {
         None => DVec3::splat(0.5),
@@ -235,6 +239,7 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
     let main = if split_files { root.join("transforms_train.json") } else { root.join("transforms.json") };
     let t = read_transforms(&main)?;
     ds.scene_box = Some(scene_box(&main, &t)?);
+
     if split_files {
         let train = views(root, &main, &t, Split::Train, &mut size, &mut names, &mut outside)?;
         ds.train = train;
@@ -255,6 +260,11 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
     }
     if !ds.train.is_empty() {
         ds.bounds_from_scene_box(&main, "the aabb_scale box")?;
+    }
+    // Cameras that look out at a scene see it go on beyond the box: instant-ngp's unit cube
+    // is then its foreground.
+    if !ds.cameras_look_inward() {
+        ds.foreground_box = Some(scene_box_of(&main, &t, 1.0)?);
     }
     outside.report(&mut ds);
     Ok(ds)

@@ -28,7 +28,8 @@ pub struct MarchGpu {
     pub jitter: u32,
     pub seed: u32,
     pub step: u32,
-    pub _pad: u32,
+    /// 1: the space beyond the cube contracted into the grid (unbounded scenes).
+    pub contract: u32,
     /// The part of the cube marched, in its unit coordinates: `[0; 3]` to `[1; 3]`, or a crop
     /// box's ([`MarchGpu::cropped`]).
     pub crop_lo: [f32; 3],
@@ -38,9 +39,12 @@ pub struct MarchGpu {
 }
 
 impl MarchGpu {
-    /// Marches only inside `lo..hi` (unit coordinates of the cube, clamped to it): what lies
-    /// outside is never sampled, so it shows the background.
+    /// Marches only inside `lo..hi` (unit coordinates of the cube; a bounded march keeps to
+    /// the cube as well): what lies outside is never sampled, so it shows the background.
     pub fn cropped(self, lo: [f32; 3], hi: [f32; 3]) -> Self {
+        if self.contract != 0 {
+            return MarchGpu { crop_lo: lo, crop_hi: hi, ..self };
+        }
         MarchGpu { crop_lo: lo.map(|v| v.clamp(0.0, 1.0)), crop_hi: hi.map(|v| v.clamp(0.0, 1.0)), ..self }
     }
 }

@@ -81,6 +81,11 @@ pub struct NgpConfig {
     pub seed: u32,
     /// The scene cube, fixed when a run starts (from the data's box, else the cameras).
     pub cube: Option<SceneCube>,
+    /// Model all of space, not just the cube (unbounded scenes: a capture's room or
+    /// landscape): the hash grid and the occupancy grid cover mip-NeRF 360's contraction of
+    /// space (in the max norm), the cube in their middle half and everything beyond it in the
+    /// shell around, and the march steps grow with the distance beyond the cube.
+    pub contract: bool,
     /// Rays per pixel side: a pixel is the mean of `supersample`² rays through the centres
     /// of a grid over it, in training (the loss is taken on the mean, as the images' pixels
     /// are means over their area) and in renders.
@@ -120,12 +125,19 @@ impl Default for NgpConfig {
             sample_from: SampleFrom::All,
             seed: 0,
             cube: None,
+            contract: false,
             supersample: 1,
             distortion_loss: 0.0,
             sparsity_loss: 0.0,
         }
     }
 }
+
+/// Rays crossing the whole cube that a step's samples hold at the fitted march step (see
+/// `NgpConfig::budget_steps`). instant-ngp's fox (135×240, 43 views) on lavapipe, 240 s: the
+/// footprint's 1024 steps gave 322 steps of about 85 rays, 21.45 dB held out; 256 steps gave
+/// 481 steps of about 250 rays, 23.07 dB.
+pub const RAYS_ACROSS: u32 = 64;
 
 /// Samples a step trains on by default on a CPU rasterizer (lavapipe), where a GPU's 2^18
 /// would make steps of tens of seconds.
@@ -167,17 +179,36 @@ impl NgpConfig {
     /// [`SceneCube::footprint_steps`], [`SceneCube::footprint_resolution`] and
     /// [`HashGridConfig::levels_for_spacing`]).
     pub fn fit_to_views(&mut self, cube: SceneCube, cams: &[crate::camera::Camera]) {
-        self.steps_per_diagonal = cube.footprint_steps(cams);
-        self.grid.finest_resolution = cube.footprint_resolution(cams).max(self.grid.base_resolution);
+        self.steps_per_diagonal = cube.footprint_steps(cams).min(self.budget_steps());
+        // Contracted, the cube spans half the grid's side: twice the cells for its detail.
+        let finest = cube.footprint_resolution(cams) * if self.contract { 2 } else { 1 };
+        let finest = finest.min(crate::estimator::MAX_FINEST_RESOLUTION);
+        self.grid.finest_resolution = finest.max(self.grid.base_resolution);
         self.grid.levels = self.grid.levels_for_spacing();
         self.cube = Some(cube);
     }
 
+    /// The most march steps along the cube's diagonal that leave a step's samples room for
+    /// `RAYS_ACROSS` rays crossing the whole cube: finer steps starve training of rays where
+    /// the occupancy grid stays full (captures whose box holds a room).
+    fn budget_steps(&self) -> u32 {
+        (self.samples_per_step / RAYS_ACROSS).next_multiple_of(64).max(64)
+    }
+
     /// [`Self::fit_to_views`] on `dataset`'s training views, in the cube of its box (else the
-    /// one its cameras look at): what `train` does for a new run.
+    /// one its cameras look at), contracting the space beyond its foreground box where it has
+    /// one (a capture whose scene goes on): what `train` does for a new run.
     pub fn fit_to(&mut self, dataset: &crate::dataset::Dataset) -> Result<()> {
+        self.fit_to_contracting(dataset, dataset.foreground_box.is_some())
+    }
+
+    /// [`Self::fit_to`], contracting or not as `contract` says: the cube is then the one of
+    /// the dataset's foreground box (else of its scene box).
+    pub fn fit_to_contracting(&mut self, dataset: &crate::dataset::Dataset, contract: bool) -> Result<()> {
         let (cams, _) = dataset.training_views();
-        let cube = SceneCube::for_data(dataset.scene_box, &cams)?;
+        let inner = if contract { dataset.foreground_box.or(dataset.scene_box) } else { dataset.scene_box };
+        let cube = SceneCube::for_data(inner, &cams)?;
+        self.contract = contract;
         self.fit_to_views(cube, &cams);
         Ok(())
     }

@@ -173,8 +173,9 @@ impl Sampler {
         let cube = config.cube()?;
         let res = config.occupancy_res;
         let dt = cube.dt(config.steps_per_diagonal);
-        let mask = visible_cells(cameras, &cube, res);
-        let grid = OccupancyGrid::new(ctx, cube, res, &mask, dt)?;
+        let mask = visible_cells(cameras, &cube, res, config.contract);
+        let mut grid = OccupancyGrid::new(ctx, cube, res, &mask, dt)?;
+        grid.contract = config.contract;
         if let Some(o) = occupancy {
             grid.restore(ctx, o)?;
         }

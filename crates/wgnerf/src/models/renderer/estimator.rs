@@ -64,7 +64,7 @@ impl Estimator {
                     max_samples_per_ray: config.max_samples_per_ray,
                 };
                 let dt = cube.dt(config.steps_per_diagonal);
-                let mp = march_params(&cube, config.occupancy_res, dt, &settings);
+                let mp = march_params(&cube, config.occupancy_res, dt, config.contract, &settings);
                 let mp = crop.map_or(mp, |c| {
                     let (lo, hi) = cube.crop_to_unit(c);
                     mp.cropped(lo, hi)

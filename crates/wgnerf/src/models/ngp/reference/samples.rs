@@ -77,7 +77,13 @@ pub fn step_samples(
         capacity,
         max_samples_per_ray: config.max_samples_per_ray,
     };
-    let prm = march_params(&cube, config.occupancy_res, cube.dt(config.steps_per_diagonal), &settings);
+    let prm = march_params(
+        &cube,
+        config.occupancy_res,
+        cube.dt(config.steps_per_diagonal),
+        config.contract,
+        &settings,
+    );
     let n_rays = (rays.len() / 2) as u32;
     let per_ray: Vec<_> = (0..n_rays).map(|r| march::march_ray(&prm, rays, bits, r)).collect();
     let counts: Vec<u32> = per_ray.iter().map(|s| s.len() as u32).collect();
