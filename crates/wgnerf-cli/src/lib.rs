@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod export;
 pub mod plot;
+pub mod prepare;
 pub mod render;
 pub mod run_folder;
 pub mod signals;

@@ -130,6 +130,86 @@ fn trace(solids: &[Solid], o: DVec3, d: DVec3) -> Option<DVec3> {
     Some(albedo * (0.4 + 0.6 * n.dot(light).max(0.0)))
 }
 
+/// Value noise in [0, 1] at `p` (hashed lattice values, smoothly interpolated).
+fn noise(p: DVec3) -> f64 {
+    let cell = p.floor();
+    let f = p - cell;
+    let s = f * f * (DVec3::splat(3.0) - 2.0 * f);
+    let at = |dx: i64, dy: i64, dz: i64| {
+        let (x, y, z) = (cell.x as i64 + dx, cell.y as i64 + dy, cell.z as i64 + dz);
+        let h = (x.wrapping_mul(73_856_093) ^ y.wrapping_mul(19_349_663) ^ z.wrapping_mul(83_492_791)) as u64;
+        (SplitMix64::new(h).next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+    let x00 = lerp(at(0, 0, 0), at(1, 0, 0), s.x);
+    let x10 = lerp(at(0, 1, 0), at(1, 1, 0), s.x);
+    let x01 = lerp(at(0, 0, 1), at(1, 0, 1), s.x);
+    let x11 = lerp(at(0, 1, 1), at(1, 1, 1), s.x);
+    lerp(lerp(x00, x10, s.y), lerp(x01, x11, s.y), s.z)
+}
+
+/// The built-in solids with a texture of their own, inside a textured room (a box 6 wide whose
+/// inside walls every ray ends on): what a real capture of an object in a room looks like to
+/// the pipeline, opaque and with features enough for SIFT.
+fn trace_capture(solids: &[Solid], o: DVec3, d: DVec3) -> DVec3 {
+    let light = DVec3::new(0.4, -0.3, 0.85).normalize();
+    let detail = |p: DVec3| (0.45 + 0.55 * noise(p * 9.0)) * (0.75 + 0.25 * noise(p * 31.0));
+    if let Some((t, n, s)) = solids
+        .iter()
+        .filter_map(|s| hit(&s.shape, o, d).map(|(t, n)| (t, n, s)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+    {
+        let p = o + t * d;
+        let f = ((p.z - s.z_range.0) / (s.z_range.1 - s.z_range.0)).clamp(0.0, 1.0);
+        return s.low.lerp(s.high, f) * detail(p) * (0.4 + 0.6 * n.dot(light).max(0.0));
+    }
+    // The room's walls, from inside: where the ray leaves the box.
+    let half = DVec3::splat(ROOM_HALF);
+    let exit = ((half - o) / d).max((-half - o) / d).min_element();
+    let p = o + exit * d;
+    let tile = ((p.x * 2.0).floor() + (p.y * 2.0).floor() + (p.z * 2.0).floor()).rem_euclid(2.0);
+    let base = DVec3::new(0.55, 0.5, 0.45).lerp(DVec3::new(0.3, 0.35, 0.45), tile);
+    base * detail(p * 0.7)
+}
+
+/// Half the side of the capture scene's room.
+pub const ROOM_HALF: f64 = 3.0;
+
+/// `frames` opaque views of the built-in solids in a textured room (`trace_capture`), from
+/// cameras on an arc at `radius` from the centre, a third of a turn in all, rising and falling
+/// between 10 and 40 degrees up as a hand-held camera does, each looking at the centre: a
+/// video's frames, for the capture pipeline's tests.
+pub fn capture(frames: usize, width: u32, height: u32, radius: f64) -> Vec<View> {
+    let solids = solids();
+    let focal = 0.5 * width as f64 / (30f64.to_radians()).tan();
+    (0..frames)
+        .map(|i| {
+            let az = -0.6 + 2.1 * i as f64 / frames.max(2).saturating_sub(1) as f64;
+            let el = (25.0 + 15.0 * (i as f64 * 0.7).sin()).to_radians();
+            let eye = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * radius;
+            let camera = Camera::look_at(eye, DVec3::ZERO, DVec3::Z, focal, width, height);
+            let o = camera.origin();
+            let mut rgba = Vec::with_capacity(camera.pixel_count() as usize * 4);
+            for py in 0..height {
+                for px in 0..width {
+                    let mut sum = DVec3::ZERO;
+                    for (sx, sy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
+                        let u = (px as f64 + sx - camera.cx) / camera.fx;
+                        let v = (py as f64 + sy - camera.cy) / camera.fy;
+                        let d = camera.c2w.transform_vector3(DVec3::new(u, v, 1.0)).normalize();
+                        sum += trace_capture(&solids, o, d);
+                    }
+                    let c = sum / 4.0;
+                    let q = |x: f64| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
+                    rgba.extend_from_slice(&[q(c.x), q(c.y), q(c.z), 255]);
+                }
+            }
+            let image = Some(Image { width, height, rgba });
+            View { name: format!("frame_{i:04}"), camera, image }
+        })
+        .collect()
+}
+
 /// One RGBA view with 3×3 supersampling (straight alpha: colour of the covered part).
 pub fn render_view(cam: &Camera) -> Image {
     let solids = solids();
@@ -200,6 +280,7 @@ pub fn builtin(views: SceneViews) -> Dataset {
         far: FAR,
         bounds_from: "built-in scene".into(),
         scene_box: Some(crate::dataset::Aabb { lo: [-1.0; 3], hi: [1.0; 3] }),
+        foreground_box: None,
         warnings: vec![],
     }
 }

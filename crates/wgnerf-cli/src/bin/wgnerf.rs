@@ -17,6 +17,8 @@ enum Command {
     Render(wgnerf_cli::render::RenderArgs),
     /// Export what a checkpoint learnt (a mesh).
     Export(wgnerf_cli::export::ExportArgs),
+    /// Make a dataset from a video or a folder of photos (ffmpeg, COLMAP).
+    Prepare(wgnerf_cli::prepare::PrepareArgs),
     /// Benchmark the passes on an adapter.
     Bench(wgnerf_cli::bench::BenchArgs),
     /// Look around a checkpoint in a window.
@@ -34,6 +36,7 @@ fn main() -> std::process::ExitCode {
         Command::Render(args) => exit(render::run(args)),
         Command::Export(args) => exit(export::run(args)),
         Command::Bench(args) => exit(bench::run(args)),
+        Command::Prepare(args) => exit(wgnerf_cli::prepare::run(args)),
         #[cfg(feature = "view")]
         Command::View(args) => exit(wgnerf_cli::view::run(args)),
     }
