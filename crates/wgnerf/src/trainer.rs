@@ -123,8 +123,9 @@ fn scaled_view(view: &View, scale: f64) -> View {
     }
 }
 
-/// The share of a `max_seconds` budget that the final scoring may take on top of it.
-pub const FINAL_EVAL_SHARE: f64 = 0.2;
+/// The share of a `max_seconds` budget that the final scoring may take on top of it: with
+/// loading and the shaders' first compile, a `max_seconds` run ends within a tenth more.
+pub const FINAL_EVAL_SHARE: f64 = 0.05;
 /// The least time the final scoring is given under a budget: below it a tiny budget would
 /// score a few pixels a view, which says nothing.
 pub const FINAL_EVAL_MIN_SECONDS: f64 = 10.0;
