@@ -868,6 +868,30 @@ fn downscale_shrinks_images_and_intrinsics_together() {
     assert!(e.to_string().contains("smaller than that"), "{e}");
 }
 
+/// Images too large for the GPU's budget shrink by the least factor that fits it (or the
+/// texture side), every split with them; images that fit stay as they are.
+#[test]
+fn images_shrink_to_fit_the_gpu_memory() {
+    let ds = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(40, 30, 3, 1, 1));
+    let per_view = 40 * 30 * 4;
+    let mut fits = ds.clone();
+    assert_eq!(fits.fit_to_memory(3 * per_view, 64).unwrap(), None);
+    assert_eq!(fits.train[0].camera, ds.train[0].camera);
+    // Over by a little: 2 a side (a quarter of the bytes); over by more than 4x: 3.
+    for (budget, side, want) in [(3 * per_view - 1, 64, 2), (3 * per_view / 5, 64, 3), (3 * per_view, 15, 3)]
+    {
+        let mut small = ds.clone();
+        assert_eq!(small.fit_to_memory(budget, side).unwrap(), Some(want), "budget {budget}, side {side}");
+        for (a, b) in ds.train.iter().chain(&ds.val).zip(small.train.iter().chain(&small.val)) {
+            assert_eq!((b.camera.width, b.camera.height), (40 / want, 30 / want));
+            assert_eq!(b.image.as_ref().map(|i| i.width), Some(40 / want));
+            assert!((b.camera.fx - a.camera.fx / want as f64).abs() < 1e-12);
+        }
+    }
+    let e = ds.clone().fit_to_memory(10, 64).unwrap_err();
+    assert!(e.to_string().contains("do not fit"), "{e}");
+}
+
 #[test]
 fn the_box_filter_weights_colour_by_alpha() {
     let mut r = wgnerf_tests::rng("box_filter");

@@ -61,8 +61,10 @@ pub enum Matcher {
 const EXHAUSTIVE_MAX: usize = 200;
 /// Candidate frames a video gives per frame kept.
 const CANDIDATES: u32 = 3;
-/// What `prepare` writes in --out, and only that is removed by --overwrite.
-const OURS: [&str; 6] = ["images", "sparse", "logs", "database.db", "transforms.json", "prepare.json"];
+/// What `prepare` writes in --out (`candidates` while it picks a video's frames), and only
+/// that is removed by --overwrite.
+const OURS: [&str; 7] =
+    ["images", "candidates", "sparse", "logs", "database.db", "transforms.json", "prepare.json"];
 /// The image files a folder input offers.
 const IMAGE_EXTENSIONS: [&str; 6] = ["jpg", "jpeg", "png", "webp", "bmp", "tif"];
 
@@ -143,6 +145,8 @@ pub fn run(args: PrepareArgs) -> Result<()> {
                     "10",
                 ]),
             ),
+            // Blocks of 10 images: COLMAP reports each pair of blocks, a progress count for
+            // sets smaller than its default block of 50.
             Matcher::Exhaustive => (
                 "exhaustive_matcher",
                 args_of(&[
@@ -152,6 +156,8 @@ pub fn run(args: PrepareArgs) -> Result<()> {
                     "0",
                     "--SiftMatching.num_threads",
                     &threads,
+                    "--ExhaustiveMatching.block_size",
+                    "10",
                 ]),
             ),
         },

@@ -220,8 +220,9 @@ settings! {
     /// cells, which empties faint density that the images do not hold.
     sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
     /// Model all of space, not only the scene box: mip-NeRF 360's contraction of what lies
-    /// beyond the box, for captures of a room or a landscape [true for transforms.json and COLMAP
-    /// captures whose training cameras do not all look at the scene box's centre].
+    /// beyond the box (for transforms.json with aabb_scale > 1, beyond instant-ngp's unit
+    /// cube), for captures that look out at a landscape [false: on instant-ngp's fox and a
+    /// bonsai photo set it scored 0.8 and 1.0 dB below the box].
     contract: bool = ("/model/contract", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
     /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
     max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
@@ -766,8 +767,27 @@ impl TrainArgs {
         if let Some(n) = given.get("downscale").and_then(Value::as_u64) {
             data.downscale = n.try_into().unwrap_or(u32::MAX);
         }
-        let dataset = data.load()?;
+        let mut dataset = data.load()?;
         dataset.require_training()?;
+        // Images too large for the GPU train smaller, unless a --downscale was chosen.
+        if !given.contains_key("downscale") {
+            let (n, first) = (dataset.train.len(), dataset.train[0].camera.clone());
+            let budget = wgnerf::dataset::IMAGE_MEMORY_BUDGET;
+            if let Some(k) = dataset.fit_to_memory(budget, ctx.limits.max_texture_dimension_2d)? {
+                dataset.warnings.push(format!(
+                    "{n} training images of {}x{} need {} MiB on the GPU, over the {} MiB kept for them (and {} \
+                     pixels a side): training at --downscale {k} ({}x{}); pass --downscale N to choose",
+                    first.width,
+                    first.height,
+                    (n as u64 * first.pixel_count() * 4) >> 20,
+                    budget >> 20,
+                    ctx.limits.max_texture_dimension_2d,
+                    first.width / k,
+                    first.height / k
+                ));
+                data.downscale = k;
+            }
+        }
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
         let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter);
         match &mut model {

@@ -457,9 +457,5 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
     if !ds.train.is_empty() {
         ds.bounds_from_scene_box(&points_file, what)?;
     }
-    // Cameras that look out at a scene see it go on beyond the sparse points' box.
-    if !ds.cameras_look_inward() {
-        ds.foreground_box = ds.scene_box;
-    }
     Ok(ds)
 }

@@ -235,9 +235,9 @@ pub struct Dataset {
     /// The box that holds the scene (`bbox.txt`, ...), for estimators that need one; None
     /// when the data does not say (the estimator then derives one from the cameras).
     pub scene_box: Option<Aabb>,
-    /// For captures whose scene goes on beyond the part in front (the room around an object,
-    /// a landscape): the box of that part. Models keep it at full resolution and contract the
-    /// space beyond it (`NgpConfig::contract`). None: everything lies in `scene_box`.
+    /// Where the data says its scene goes on beyond the part in front (instant-ngp's
+    /// `aabb_scale` > 1): the box of that part, which a contracted model keeps at full
+    /// resolution (`NgpConfig::contract`). None: a contracted model keeps `scene_box`.
     pub foreground_box: Option<Aabb>,
     /// What the loader did that the user should know about, one line each (files read from
     /// outside the dataset folder, views resized).
@@ -391,19 +391,6 @@ impl Dataset {
         }
     }
 
-    /// Whether every training camera looks at the centre of `scene_box` (it lies in front
-    /// and inside the image): an object-centred capture, else one that looks out at a scene.
-    fn cameras_look_inward(&self) -> bool {
-        let Some(b) = self.scene_box else { return true };
-        let centre = (DVec3::from(b.lo) + DVec3::from(b.hi)) * 0.5;
-        self.train.iter().all(|v| {
-            let c = &v.camera;
-            let q = c.c2w.inverse().transform_point3(centre);
-            let (x, y) = (c.fx * q.x / q.z + c.cx, c.fy * q.y / q.z + c.cy);
-            q.z > 0.0 && (0.0..c.width as f64).contains(&x) && (0.0..c.height as f64).contains(&y)
-        })
-    }
-
     /// Near and far from `scene_box` seen from the training cameras.
     fn bounds_from_scene_box(&mut self, file: &Path, what: &str) -> Result<()> {
         let b = self.scene_box.ok_or_else(|| Error::bad_file(file, "no box for the bounds"))?;
@@ -451,6 +438,38 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
         downscale(&mut ds, opts.downscale).map_err(|e| Error::dataset(root, e))?;
     }
     Ok(ds)
+}
+
+/// GPU memory the training images (one RGBA8 texture array) may take before
+/// [`Dataset::fit_to_memory`] shrinks them: a quarter of an 8 GiB GPU. instant-ngp runs out of
+/// memory on 86 photos of 4000×3000 (its issue 182): 3.8 GiB of RGBA8 here.
+pub const IMAGE_MEMORY_BUDGET: u64 = 2 << 30;
+
+impl Dataset {
+    /// Shrinks every view (all splits, cameras with images) by the least whole factor that
+    /// puts the training images within `budget` bytes of RGBA8 and each side within
+    /// `max_side` pixels, as `--downscale` would; returns the factor where it shrank them.
+    pub fn fit_to_memory(&mut self, budget: u64, max_side: u32) -> Result<Option<u32>> {
+        let Some(first) = self.train.first().map(|v| v.camera.clone()) else { return Ok(None) };
+        let bytes =
+            |n: u32| self.train.len() as u64 * (first.width / n) as u64 * (first.height / n) as u64 * 4;
+        let fits = |n: u32| bytes(n) <= budget && first.width / n <= max_side && first.height / n <= max_side;
+        if fits(1) {
+            return Ok(None);
+        }
+        let most = DOWNSCALE_MAX.min(first.width).min(first.height);
+        let n = (2..=most).find(|&n| fits(n)).ok_or_else(|| {
+            Error::config(format!(
+                "{} training images of {}x{} do not fit {} MiB even at --downscale {most}",
+                self.train.len(),
+                first.width,
+                first.height,
+                budget >> 20
+            ))
+        })?;
+        downscale(self, n).map_err(Error::config)?;
+        Ok(Some(n))
+    }
 }
 
 /// Every view shrunk `n` times a side: images by `Image::downscaled`, cameras with them (a

@@ -261,9 +261,8 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
     if !ds.train.is_empty() {
         ds.bounds_from_scene_box(&main, "the aabb_scale box")?;
     }
-    // Cameras that look out at a scene see it go on beyond the box: instant-ngp's unit cube
-    // is then its foreground.
-    if !ds.cameras_look_inward() {
+    // aabb_scale > 1 says the scene goes on beyond instant-ngp's unit cube, its foreground.
+    if t.aabb_scale.is_some_and(|a| a > 1.0) {
         ds.foreground_box = Some(scene_box_of(&main, &t, 1.0)?);
     }
     outside.report(&mut ds);

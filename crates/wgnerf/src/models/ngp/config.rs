@@ -196,14 +196,14 @@ impl NgpConfig {
     }
 
     /// [`Self::fit_to_views`] on `dataset`'s training views, in the cube of its box (else the
-    /// one its cameras look at), contracting the space beyond its foreground box where it has
-    /// one (a capture whose scene goes on): what `train` does for a new run.
+    /// one its cameras look at), contracting or not as `self.contract` says: what `train` does
+    /// for a new run.
     pub fn fit_to(&mut self, dataset: &crate::dataset::Dataset) -> Result<()> {
-        self.fit_to_contracting(dataset, dataset.foreground_box.is_some())
+        self.fit_to_contracting(dataset, self.contract)
     }
 
-    /// [`Self::fit_to`], contracting or not as `contract` says: the cube is then the one of
-    /// the dataset's foreground box (else of its scene box).
+    /// [`Self::fit_to`], contracting or not as `contract` says: a contracted cube is the one of
+    /// the dataset's foreground box where it has one, else of its scene box.
     pub fn fit_to_contracting(&mut self, dataset: &crate::dataset::Dataset, contract: bool) -> Result<()> {
         let (cams, _) = dataset.training_views();
         let inner = if contract { dataset.foreground_box.or(dataset.scene_box) } else { dataset.scene_box };
