@@ -53,8 +53,20 @@ var<workgroup> scan256: array<u32, 256>;
 var<workgroup> cut_block: atomic<u32>;
 var<workgroup> cut_samples: atomic<u32>;
 
-// Marches ray r; with `emit`, writes its samples from packed index `first`. Returns the count.
-fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
+// Ray r in the cube's unit coordinates (origin, unit direction, the direction's safe
+// reciprocals) and the part of it marched: from s0 (the entry into the cube or crop box, not
+// before the origin, jittered in training) to s_out; `hit` false where that part is empty.
+struct Span {
+    ou: vec3<f32>,
+    s0: f32,
+    du: vec3<f32>,
+    s_out: f32,
+    inv: vec3<f32>,
+    hit: bool,
+    up: vec3<f32>, // 1 along the axes the ray goes up, else 0: a cell's exit face
+}
+
+fn span(r: u32) -> Span {
     let od = rays[2u * r];
     let du = rays[2u * r + 1u].xyz * (1.0 / od.w);
     let ou = (od.xyz - prm.lo) * prm.inv_size;
@@ -66,27 +78,32 @@ fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
     let hi = max(ta, tb);
     let s_in = max(max(max(lo.x, lo.y), lo.z), 0.0);
     let s_out = min(min(hi.x, hi.y), hi.z);
-    if (!(s_in < s_out)) {
-        return 0u;
-    }
     var j = 0.0;
     if (prm.jitter != 0u) {
         j = unit(hash3(prm.seed ^ SALT_MARCH, prm.step, r));
     }
-    let s0 = s_in + prm.ds * j;
-    let res = f32(prm.res);
     let up = select(vec3<f32>(0.0), vec3<f32>(1.0), du > vec3<f32>(0.0));
+    return Span(ou, s_in + prm.ds * j, du, s_out, inv, s_in < s_out, up);
+}
+
+// Marches ray r; with `emit`, writes its samples from packed index `first`. Returns the count.
+fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
+    let sp = span(r);
+    if (!sp.hit) {
+        return 0u;
+    }
+    let res = f32(prm.res);
     var n = 0u;
     var k = 0u;
     loop {
         if (n >= prm.max_samples || k > prm.max_steps) {
             break;
         }
-        let s = s0 + f32(k) * prm.ds;
-        if (!(s < s_out)) {
+        let s = sp.s0 + f32(k) * prm.ds;
+        if (!(s < sp.s_out)) {
             break;
         }
-        let p = ou + du * s;
+        let p = sp.ou + sp.du * s;
         let cf = clamp(floor(p * res), vec3<f32>(0.0), vec3<f32>(res - 1.0));
         let ci = vec3<u32>(cf);
         let c = ci.x + (ci.y + ci.z * prm.res) * prm.res;
@@ -94,15 +111,15 @@ fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
             if (emit) {
                 let i = first + n;
                 samples[2u * i] = vec4<f32>(p, s * prm.size);
-                samples[2u * i + 1u] = vec4<f32>(du, prm.dt);
+                samples[2u * i + 1u] = vec4<f32>(sp.du, prm.dt);
             }
             n += 1u;
             k += 1u;
         } else {
             // The first lattice position past the cell's exit (at least the next one).
-            let sb = ((cf + up) * (1.0 / res) - ou) * inv;
+            let sb = ((cf + sp.up) * (1.0 / res) - sp.ou) * sp.inv;
             let s_exit = min(min(sb.x, sb.y), sb.z);
-            let kf = clamp(ceil((s_exit - s0) * prm.inv_ds), 0.0, f32(prm.max_steps + 1u));
+            let kf = clamp(ceil((s_exit - sp.s0) * prm.inv_ds), 0.0, f32(prm.max_steps + 1u));
             k = max(k + 1u, u32(kf));
         }
     }
@@ -129,35 +146,19 @@ fn contract_unit(p: vec3<f32>) -> vec4<f32> {
 // skipped to their exit as in `march_ray`; beyond it ds n², so that a step spans about the same
 // contracted length everywhere (an outward ray's outer part costs at most its inner part).
 fn march_contracted(r: u32, emit: bool, first: u32) -> u32 {
-    let od = rays[2u * r];
-    let du = rays[2u * r + 1u].xyz * (1.0 / od.w);
-    let ou = (od.xyz - prm.lo) * prm.inv_size;
-    let safe = select(du, vec3<f32>(TINY), abs(du) < vec3<f32>(TINY));
-    let inv = 1.0 / safe;
-    let ta = (prm.crop_lo - ou) * inv;
-    let tb = (prm.crop_hi - ou) * inv;
-    let lo = min(ta, tb);
-    let hi = max(ta, tb);
-    let s_in = max(max(max(lo.x, lo.y), lo.z), 0.0);
-    let s_out = min(min(hi.x, hi.y), hi.z);
-    if (!(s_in < s_out)) {
+    let sp = span(r);
+    if (!sp.hit) {
         return 0u;
     }
-    var j = 0.0;
-    if (prm.jitter != 0u) {
-        j = unit(hash3(prm.seed ^ SALT_MARCH, prm.step, r));
-    }
-    let s0 = s_in + prm.ds * j;
     let res = f32(prm.res);
-    let up = select(vec3<f32>(0.0), vec3<f32>(1.0), du > vec3<f32>(0.0));
     var n = 0u;
     var k = 0u;
-    var s = s0;
+    var s = sp.s0;
     loop {
-        if (n >= prm.max_samples || k > prm.max_steps || !(s < s_out)) {
+        if (n >= prm.max_samples || k > prm.max_steps || !(s < sp.s_out)) {
             break;
         }
-        let un = contract_unit(ou + du * s);
+        let un = contract_unit(sp.ou + sp.du * s);
         let norm = un.w;
         if (!(norm < FAR_NORM)) {
             break;
@@ -172,16 +173,16 @@ fn march_contracted(r: u32, emit: bool, first: u32) -> u32 {
             if (emit) {
                 let i = first + n;
                 samples[2u * i] = vec4<f32>(u, s * prm.size);
-                samples[2u * i + 1u] = vec4<f32>(du, ds * prm.size);
+                samples[2u * i + 1u] = vec4<f32>(sp.du, ds * prm.size);
             }
             n += 1u;
             s = s + ds;
         } else if (norm < 1.0) {
             // Inside the cube the map is affine (p = 2u - 1/2): the cell's exit, on the lattice.
-            let sb = ((2.0 * ((cf + up) * (1.0 / res)) - 0.5) - ou) * inv;
+            let sb = ((2.0 * ((cf + sp.up) * (1.0 / res)) - 0.5) - sp.ou) * sp.inv;
             let s_exit = min(min(sb.x, sb.y), sb.z);
-            let kf = ceil((s_exit - s0) * prm.inv_ds);
-            s = max(s + ds, s0 + kf * prm.ds);
+            let kf = ceil((s_exit - sp.s0) * prm.inv_ds);
+            s = max(s + ds, sp.s0 + kf * prm.ds);
         } else {
             s = s + ds;
         }

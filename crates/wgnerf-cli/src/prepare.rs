@@ -131,35 +131,22 @@ pub fn run(args: PrepareArgs) -> Result<()> {
                 &threads,
             ]),
         ),
-        match matcher {
-            Matcher::Sequential => (
-                "sequential_matcher",
-                args_of(&[
-                    "--database_path",
-                    &db_s,
-                    "--SiftMatching.use_gpu",
-                    "0",
-                    "--SiftMatching.num_threads",
-                    &threads,
-                    "--SequentialMatching.overlap",
-                    "10",
-                ]),
-            ),
-            // Blocks of 10 images: COLMAP reports each pair of blocks, a progress count for
-            // sets smaller than its default block of 50.
-            Matcher::Exhaustive => (
-                "exhaustive_matcher",
-                args_of(&[
-                    "--database_path",
-                    &db_s,
-                    "--SiftMatching.use_gpu",
-                    "0",
-                    "--SiftMatching.num_threads",
-                    &threads,
-                    "--ExhaustiveMatching.block_size",
-                    "10",
-                ]),
-            ),
+        {
+            let (stage, own) = match matcher {
+                Matcher::Sequential => ("sequential_matcher", ["--SequentialMatching.overlap", "10"]),
+                // Blocks of 10 images: COLMAP reports each pair of blocks, a progress count
+                // for sets smaller than its default block of 50.
+                Matcher::Exhaustive => ("exhaustive_matcher", ["--ExhaustiveMatching.block_size", "10"]),
+            };
+            let common = [
+                "--database_path",
+                &db_s,
+                "--SiftMatching.use_gpu",
+                "0",
+                "--SiftMatching.num_threads",
+                &threads,
+            ];
+            (stage, args_of(&common).into_iter().chain(args_of(&own)).collect())
         },
         (
             "mapper",

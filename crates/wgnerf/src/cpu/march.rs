@@ -18,11 +18,17 @@ fn v3(f: impl Fn(usize) -> f32) -> [f32; 3] {
     [f(0), f(1), f(2)]
 }
 
-/// The packed samples of ray `r`: `[(u, t), (unit dir, dt)]` each.
-pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
-    if prm.contract != 0 {
-        return march_contracted(prm, rays, bits, r);
-    }
+/// The shader's `Span`: ray r in the cube's unit coordinates and the part of it marched.
+struct Span {
+    ou: [f32; 3],
+    du: [f32; 3],
+    inv: [f32; 3],
+    up: [f32; 3],
+    s0: f32,
+    s_out: f32,
+}
+
+fn span(prm: &MarchGpu, rays: &[[f32; 4]], r: u32) -> Option<Span> {
     let (od, d) = (rays[2 * r as usize], rays[2 * r as usize + 1]);
     let inv_n = 1.0 / od[3];
     let du = v3(|a| d[a] * inv_n);
@@ -34,15 +40,23 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
     let hi = v3(|a| ta[a].max(tb[a]));
     let s_in = lo[0].max(lo[1]).max(lo[2]).max(0.0);
     let s_out = hi[0].min(hi[1]).min(hi[2]);
-    let mut out = Vec::new();
     // NaN-safe like the shader: anything but a proper interval is empty.
     if s_in.partial_cmp(&s_out) != Some(Less) {
-        return out;
+        return None;
     }
     let j = if prm.jitter != 0 { rng::march_jitter(prm.seed, prm.step, r) } else { 0.0 };
-    let s0 = s_in + prm.ds * j;
-    let res = prm.res as f32;
     let up = v3(|a| if du[a] > 0.0 { 1.0 } else { 0.0 });
+    Some(Span { ou, du, inv, up, s0: s_in + prm.ds * j, s_out })
+}
+
+/// The packed samples of ray `r`: `[(u, t), (unit dir, dt)]` each.
+pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
+    if prm.contract != 0 {
+        return march_contracted(prm, rays, bits, r);
+    }
+    let mut out = Vec::new();
+    let Some(Span { ou, du, inv, up, s0, s_out }) = span(prm, rays, r) else { return out };
+    let res = prm.res as f32;
     let mut k = 0u32;
     while (out.len() as u32) < prm.max_samples && k <= prm.max_steps {
         let s = s0 + k as f32 * prm.ds;
@@ -67,25 +81,9 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
 
 /// The shader's `march_contracted`.
 fn march_contracted(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
-    let (od, d) = (rays[2 * r as usize], rays[2 * r as usize + 1]);
-    let inv_n = 1.0 / od[3];
-    let du = v3(|a| d[a] * inv_n);
-    let ou = v3(|a| (od[a] - prm.lo[a]) * prm.inv_size);
-    let inv = v3(|a| 1.0 / if du[a].abs() < TINY { TINY } else { du[a] });
-    let ta = v3(|a| (prm.crop_lo[a] - ou[a]) * inv[a]);
-    let tb = v3(|a| (prm.crop_hi[a] - ou[a]) * inv[a]);
-    let lo = v3(|a| ta[a].min(tb[a]));
-    let hi = v3(|a| ta[a].max(tb[a]));
-    let s_in = lo[0].max(lo[1]).max(lo[2]).max(0.0);
-    let s_out = hi[0].min(hi[1]).min(hi[2]);
     let mut out = Vec::new();
-    if s_in.partial_cmp(&s_out) != Some(Less) {
-        return out;
-    }
-    let j = if prm.jitter != 0 { rng::march_jitter(prm.seed, prm.step, r) } else { 0.0 };
-    let s0 = s_in + prm.ds * j;
+    let Some(Span { ou, du, inv, up, s0, s_out }) = span(prm, rays, r) else { return out };
     let res = prm.res as f32;
-    let up = v3(|a| if du[a] > 0.0 { 1.0 } else { 0.0 });
     let (mut k, mut s) = (0u32, s0);
     while (out.len() as u32) < prm.max_samples && k <= prm.max_steps && s.partial_cmp(&s_out) == Some(Less) {
         let (u, norm) = contract_unit(v3(|a| ou[a] + du[a] * s));
