@@ -125,11 +125,12 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
     let got_batch = ctx.read_all::<BatchGpu>(&kept_batch).unwrap()[0];
     assert_eq!((got_batch.n_rays, got_batch.n_samples), (nr, n_kept), "kept batch");
     // Rays cut short and rays kept whole, both in numbers (and past a small capacity, rays
-    // dropped by the cut).
+    // dropped by the cut). A tenth each: past a small capacity about 30 rays live, and a fifth
+    // failed one draw in 150 (5 of 31 cut short).
     let live: Vec<usize> = (0..n_rays).filter(|&i| want[i][0] != DROPPED && m.ranges[i][1] > 0).collect();
     let cut = live.iter().filter(|&&i| want[i][1] < m.ranges[i][1]).count();
     assert!(
-        cut >= live.len() / 5 && live.len() - cut >= live.len() / 5,
+        cut >= live.len() / 10 && live.len() - cut >= live.len() / 10,
         "{cut} of {} rays cut short",
         live.len()
     );
