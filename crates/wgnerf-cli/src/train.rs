@@ -207,8 +207,8 @@ settings! {
     /// Cells per side of the occupancy grid.
     occupancy_res: u32 = ("/model/occupancy_res", Keep, Ngp, "ngp model") [];
     /// March steps along the scene cube's diagonal [two a pixel footprint of the training views at
-    /// the cube's centre, 256 to 1024, and at most --samples-per-step / 64 so that a step holds
-    /// 64 rays across the whole cube].
+    /// the cube's centre, 256 to 1024, and at most --samples-per-step / 64 (but 256) so that a
+    /// step holds 64 rays across the whole cube].
     steps_per_diagonal: u32 = ("/model/steps_per_diagonal", Keep, Ngp, "ngp model") [];
     /// Rays per pixel side, 1 to 4: a pixel is the mean of N² rays through it, in training and
     /// renders.

@@ -189,10 +189,11 @@ impl NgpConfig {
     }
 
     /// The most march steps along the cube's diagonal that leave a step's samples room for
-    /// `RAYS_ACROSS` rays crossing the whole cube: finer steps starve training of rays where
-    /// the occupancy grid stays full (captures whose box holds a room).
+    /// `RAYS_ACROSS` rays crossing the whole cube (and at least 256): finer steps starve
+    /// training of rays where the occupancy grid stays full (captures whose box holds a room).
     fn budget_steps(&self) -> u32 {
-        (self.samples_per_step / RAYS_ACROSS).next_multiple_of(64).max(64)
+        // Never below the footprint rule's own floor: small steps of samples keep its 256.
+        (self.samples_per_step / RAYS_ACROSS).next_multiple_of(64).max(256)
     }
 
     /// [`Self::fit_to_views`] on `dataset`'s training views, in the cube of its box (else the
