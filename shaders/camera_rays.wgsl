@@ -29,7 +29,7 @@ struct RayGen {
 @group(0) @binding(0) var<uniform> gen: RayGen;
 @group(0) @binding(1) var<storage, read> batch: Batch;
 @group(0) @binding(2) var<storage, read> cameras: array<Camera>;
-@group(0) @binding(3) var<storage, read_write> rays: array<vec4<f32>>; // (o, |d|), (d, 0)
+@group(0) @binding(3) var<storage, read_write> rays: array<vec4<f32>>; // (o, |d|), (d, image)
 @group(0) @binding(4) var images: texture_2d_array<f32>;
 @group(0) @binding(5) var<storage, read_write> targets: array<vec4<f32>>; // straight RGBA, per pixel
 @group(0) @binding(6) var<storage, read> pixels: array<u32>;
@@ -38,14 +38,15 @@ fn sub_side() -> u32 {
     return max(gen.sub, 1u);
 }
 
-// Ray i through its cell of pixel (px, py).
-fn put_ray(i: u32, cam: Camera, px: u32, py: u32) {
+// Ray i through its cell of pixel (px, py), of training image `image` (0 for renders: the
+// appearance embeddings read it).
+fn put_ray(i: u32, cam: Camera, px: u32, py: u32, image: u32) {
     let s = sub_side();
     let j = i % (s * s);
     let at = (vec2<f32>(f32(j % s), f32(j / s)) + 0.5) / f32(s);
     let r = image_ray(cam, f32(px) + at.x, f32(py) + at.y);
     rays[2u * i] = vec4<f32>(r[0], length(r[1]));
-    rays[2u * i + 1u] = vec4<f32>(r[1], 0.0);
+    rays[2u * i + 1u] = vec4<f32>(r[1], f32(image));
 }
 
 @compute @workgroup_size(64)
@@ -63,7 +64,7 @@ fn train(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     let cam = cameras[img];
     let px = pix % cam.size.x;
     let py = pix / cam.size.x;
-    put_ray(i, cam, px, py);
+    put_ray(i, cam, px, py, img);
     if (i % per_pixel == 0u) {
         targets[i / per_pixel] = textureLoad(images, vec2<i32>(i32(px), i32(py)), i32(img), 0);
     }
@@ -81,5 +82,5 @@ fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
     if (gen.use_list != 0u) {
         pix = pixels[at];
     }
-    put_ray(i, cam, pix % cam.size.x, pix / cam.size.x);
+    put_ray(i, cam, pix % cam.size.x, pix / cam.size.x, 0u);
 }

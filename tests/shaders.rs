@@ -266,6 +266,19 @@ fn host_mirrors_match_the_shaders() {
         &sh,
     )
     .unwrap();
+    use wgnerf::kernels::appearance::{AppearanceGpu, MAX_WIDTH};
+    let app = [
+        offset_of!(AppearanceGpu, width),
+        offset_of!(AppearanceGpu, n_images),
+        offset_of!(AppearanceGpu, offset),
+        offset_of!(AppearanceGpu, geo_stride),
+        offset_of!(AppearanceGpu, geo_col),
+        offset_of!(AppearanceGpu, d_stride),
+        offset_of!(AppearanceGpu, d_col),
+    ];
+    let src = wgnerf::shaders::source("appearance");
+    wgnerf::shaders::check_mirror(&src, "Appearance", size_of::<AppearanceGpu>(), &app).unwrap();
+    assert_eq!(wgnerf::shaders::const_u32(&src, "MAX_WIDTH"), Ok(MAX_WIDTH));
     use wgnerf::kernels::occupancy::{FieldLayoutGpu, OccupancyGpu};
     let src = wgnerf::shaders::source("occupancy");
     let occ = [

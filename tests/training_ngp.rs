@@ -198,21 +198,28 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
         return false;
     }
 
-    // The gradient: the MLPs' from the buffer, the hash grid's from m = (1 - beta1) g.
-    let grid = field.range("hash_grid").span();
-    assert!(grad[grid.clone()].iter().all(|&g| g == 0.0), "Adam left the hash grid's gradient");
+    // The gradient: the MLPs' from the buffer, the hash grid's and the embeddings' from
+    // m = (1 - beta1) g.
     let one_minus_b1 = 1.0 - config.beta1 as f32;
     let mut gpu_grad = grad.clone();
-    for i in grid {
-        gpu_grad[i] = after.m[i] / one_minus_b1;
+    let scattered =
+        ["hash_grid", "appearance"].map(|name| field.params.range(name).map(|r| (name, r.span())));
+    for (name, range) in scattered.into_iter().flatten() {
+        assert!(grad[range.clone()].iter().all(|&g| g == 0.0), "Adam left the {name} gradient");
+        for i in range {
+            gpu_grad[i] = after.m[i] / one_minus_b1;
+        }
     }
     // The hash grid's is scatter-added with float atomics (any order): f32 rounding of sums
     // over thousands of samples, about 1e-6 here, the MLPs' a few 1e-7.
     let errors = |want: &NgpStep| {
-        ["hash_grid", "density_mlp", "colour_mlp"].map(|name| {
-            let r = field.range(name).span();
-            (name, norm_rel_err(&gpu_grad[r.clone()], &want.grad[r]))
-        })
+        ["hash_grid", "density_mlp", "colour_mlp", "appearance"]
+            .into_iter()
+            .filter_map(|name| {
+                let r = field.params.range(name)?.span();
+                Some((name, norm_rel_err(&gpu_grad[r.clone()], &want.grad[r])))
+            })
+            .collect::<Vec<_>>()
     };
     let worst = |want: &NgpStep| errors(want).iter().map(|e| e.1).fold(0.0, f64::max);
     // Judged against the reference that flips the subset of the kinks nearest to the GPU.
@@ -306,6 +313,18 @@ fn ngp_step_matches_reference() {
     assert_eq!(config.training_background(false), Background::Constant([config.background; 3]));
     let grey = wgnerf_tests::with!(config.clone(), background = 0.25);
     check_a_step(Warm { refs: &opaque_refs, ..w }, &grey, plain());
+    // With appearance embeddings, from a state of their own (more parameters) that a few
+    // steps moved off their zero start, at a step with an update and one without.
+    let app = wgnerf_tests::with!(config.clone(), appearance = 8, appearance_images = cams.len() as u32);
+    let mut warm = trained(&ctx, &app, &cams, &refs, 3);
+    let ck = warm.checkpoint().unwrap();
+    drop(warm);
+    let table = FieldLayout::new(&app).unwrap().range("appearance").span();
+    assert!(ck.state.params[table].iter().any(|&e| e != 0.0), "the embeddings never moved");
+    let occ = ck.occupancy.unwrap();
+    let w = Warm { params: &ck.state.params, occ: &occ, ..w };
+    check_a_step(w, &app, plain());
+    check_a_step(w, &app, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
 }
 
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.

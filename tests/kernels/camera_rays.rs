@@ -151,7 +151,8 @@ pub fn rays_flat(r: &cpu::rays::Rays) -> Vec<f64> {
     (0..r.len())
         .flat_map(|i| {
             let (o, d) = (r.origins[i], r.dirs[i]);
-            [o[0], o[1], o[2], r.norms[i], d[0], d[1], d[2], 0.0]
+            let image = r.images.get(i).map_or(0.0, |&m| m as f64);
+            [o[0], o[1], o[2], r.norms[i], d[0], d[1], d[2], image]
         })
         .collect()
 }

@@ -2,6 +2,7 @@
 //! beforehand; backward passes also against finite differences. One module per kernel.
 
 mod adam;
+mod appearance;
 mod camera_rays;
 mod dispatch_args;
 mod frequency_encoding;

@@ -219,6 +219,11 @@ settings! {
     /// Weight of the sparsity prior, the mean opacity of a march step at random points in occupied
     /// cells, which empties faint density that the images do not hold.
     sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    /// Floats of a learned appearance embedding per training image (NeRF-W's), which enters the
+    /// colour MLP so that exposure and white balance that change between a capture's images are
+    /// not baked into the geometry; held-out views and renders take the mean embedding. 0 for
+    /// none, at most 64.
+    appearance: u32 = ("/model/appearance", Keep, Ngp, "ngp model") [value_name = "FLOATS"];
     /// Model all of space, not only the scene box: mip-NeRF 360's contraction of what lies
     /// beyond the box (for transforms.json with aabb_scale > 1, beyond instant-ngp's unit
     /// cube), for captures that look out at a landscape [false: on instant-ngp's fox and a

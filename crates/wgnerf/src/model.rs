@@ -328,7 +328,7 @@ impl Model {
         let chunk = (1u32 << 16) as usize;
         let samples = ctx.storage("colour samples", chunk as u64 * 32);
         let enc = ctx.storage("colour enc", chunk as u64 * field.enc_width() as u64 * 4);
-        let geo = ctx.storage("colour geo", chunk as u64 * crate::models::ngp::GEO_WIDTH as u64 * 4);
+        let geo = ctx.storage("colour geo", chunk as u64 * field.geo_width() as u64 * 4);
         let rgb = ctx.storage("colour rgb", chunk as u64 * 16);
         let batch = ctx.create_buffer("colour batch", 16, crate::gpu::storage_usage());
         let binds = inference.bind(

@@ -30,6 +30,7 @@ pub fn train(
         let (img, px, py) = train_pixel(g, cameras, image, key);
         let cam = &cameras[img as usize];
         push(&mut rays, cam, px, py, sub);
+        rays.images.resize(rays.len(), img);
         let o = ((py * cam.width + px) * 4) as usize;
         let p = &images[img as usize][o..o + 4];
         targets.push([0, 1, 2, 3].map(|c| p[c] as f64 / 255.0));

@@ -6,6 +6,7 @@
 //! `models::ngp::reference`.
 
 pub mod adam;
+pub mod appearance;
 pub mod camera_rays;
 pub mod composite;
 pub mod frequency_encoding;

@@ -22,6 +22,9 @@ pub struct Rays {
     pub norms: Vec<f64>,
     /// `[ray][sample]`, flattened.
     pub ts: Vec<f64>,
+    /// The training image of each ray, where they are training rays (`camera_rays::train`;
+    /// the GPU's in the w of a ray's second vec4), else empty (0 there).
+    pub images: Vec<u32>,
 }
 
 impl Rays {

@@ -4,6 +4,7 @@
 //! Internal: public only with the `internals` feature (the tests drive every kernel alone).
 
 pub mod adam;
+pub mod appearance;
 pub mod camera_rays;
 pub mod dispatch_args;
 pub mod frequency_encoding;

@@ -98,6 +98,14 @@ pub struct NgpConfig {
     /// else in the last, empty one), which empties faint density that the images do not
     /// hold; 0 for none.
     pub sparsity_loss: f32,
+    /// Floats of a learned per-image appearance embedding (NeRF-W's, nerfacto's) that enters
+    /// the colour MLP, so that exposure and white balance that change between a capture's
+    /// images are not baked into the geometry; 0 for none. Held-out views and renders take
+    /// the mean embedding.
+    pub appearance: u32,
+    /// Training images, each with its own embedding (set from the views by
+    /// [`Self::fit_to_views`]; only read with `appearance`).
+    pub appearance_images: u32,
 }
 
 impl Default for NgpConfig {
@@ -129,6 +137,8 @@ impl Default for NgpConfig {
             supersample: 1,
             distortion_loss: 0.0,
             sparsity_loss: 0.0,
+            appearance: 0,
+            appearance_images: 0,
         }
     }
 }
@@ -155,10 +165,17 @@ pub const CPU_LOG2_TABLE: u32 = 17;
 
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
-/// Columns of the colour MLP's input: the geometry features, then 16 spherical harmonics.
+/// Columns of the colour MLP's input without appearance embeddings: the geometry features,
+/// then 16 spherical harmonics (see [`NgpConfig::geo_width`]).
 pub const GEO_WIDTH: u32 = 32;
 
 impl NgpConfig {
+    /// Columns of the colour MLP's input rows: the geometry features, the appearance
+    /// embedding, then the 16 spherical harmonics of the direction.
+    pub fn geo_width(&self) -> u32 {
+        GEO_WIDTH + self.appearance
+    }
+
     /// The learning rate of the update made at `step` (0-based).
     pub fn lr_at(&self, step: u32) -> f64 {
         self.lr * self.lr_decay.powf(step as f64 / self.lr_decay_steps.max(1) as f64)
@@ -186,6 +203,7 @@ impl NgpConfig {
         self.grid.finest_resolution = finest.max(self.grid.base_resolution);
         self.grid.levels = self.grid.levels_for_spacing();
         self.cube = Some(cube);
+        self.appearance_images = cams.len() as u32;
     }
 
     /// The most march steps along the cube's diagonal that leave a step's samples room for
@@ -235,7 +253,7 @@ impl NgpConfig {
             activation: volume::Activation::Exp,
             loss,
             sigma_col: 0,
-            geo_stride: GEO_WIDTH,
+            geo_stride: self.geo_width(),
             sub_rays: self.rays_per_pixel(),
             distortion: (self.distortion_loss as f64 / cube.diagonal()) as f32,
             loss_pixels: None,
@@ -310,6 +328,13 @@ impl NgpConfig {
             return Err(Error::setting(
                 "distortion_loss",
                 format!("{} must be non-negative", self.distortion_loss),
+            ));
+        }
+        let max_width = crate::kernels::appearance::MAX_WIDTH;
+        if self.appearance > max_width {
+            return Err(Error::setting(
+                "appearance",
+                format!("{} floats: at most {max_width}", self.appearance),
             ));
         }
         if !(self.sparsity_loss.is_finite() && self.sparsity_loss >= 0.0) {

@@ -22,7 +22,7 @@ use crate::models::learner::Learner;
 use crate::models::learner::StepQueue;
 use crate::models::ngp::field::{FieldLayout, FieldPass, Training, TrainingBinds, TrainingBuffers};
 use crate::models::ngp::sampler::{Sampler, SamplerBuffers, POINT_CHUNK};
-use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::ngp::NgpConfig;
 use crate::models::rays::{RayBuffers, TrainingRays};
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
@@ -102,13 +102,20 @@ impl NgpLearner {
             )));
         }
         crate::models::learner::check_views(cameras, images, &ctx)?;
+        if config.appearance > 0 && cameras.len() != config.appearance_images as usize {
+            return Err(Error::config(format!(
+                "the model has appearance embeddings of {} images, the data {}",
+                config.appearance_images,
+                cameras.len()
+            )));
+        }
+        let (geo_width, d_geo_width) = (field.geo_width() as u64, field.d_geo_width() as u64);
         // Capacity: the target samples with slack, within one storage binding of the widest
         // per-sample buffer (the colour MLP's activations).
         let binding = ctx.limits.max_storage_buffer_binding_size;
-        let widest =
-            (field.colour.acts_width().max(field.colour.dz_width()).max(field.enc_width()).max(GEO_WIDTH)
-                as u64)
-                * 4;
+        let widest = (field.colour.acts_width().max(field.colour.dz_width()).max(field.enc_width()) as u64)
+            .max(geo_width)
+            * 4;
         let capacity =
             ((config.samples_per_step as f64 * CAPACITY_SLACK) as u64).min(binding / widest) as u32;
         let kept_capacity = capacity / 256 * 256;
@@ -124,7 +131,7 @@ impl NgpLearner {
             });
         }
         // The march's samples, encodings and density rows (the kept set's are a prefix).
-        let marched_widest = (field.enc_width().max(GEO_WIDTH) as u64 * 4).max(32);
+        let marched_widest = (field.enc_width() as u64).max(geo_width) * 4;
         let capacity = (kept_capacity as u64 * MARCH_ROOM).min(binding / marched_widest) as u32 / 256 * 256;
         let max_rays = (kept_capacity / 2).max(ray_granule(&config));
         let m = capacity as u64;
@@ -143,8 +150,8 @@ impl NgpLearner {
             ("kept samples", s * 32),
             ("encoding", m * e * 4),
             ("encoding gradient", s * e * 4),
-            ("geometry features", m * GEO_WIDTH as u64 * 4),
-            ("geometry gradient", s * GEO_FEATURES as u64 * 4),
+            ("geometry features", m * geo_width * 4),
+            ("geometry gradient", s * d_geo_width * 4),
             ("colours", s * 16),
             ("colour gradient", s * 16),
             ("density gradient", s * 4),
@@ -175,7 +182,7 @@ impl NgpLearner {
         let kept_samples = storage("kept samples", s * 32);
         let kept_ranges = storage("kept ray ranges", r * 8);
         let enc = storage("enc", m * e * 4);
-        let geo = storage("geo", m * GEO_WIDTH as u64 * 4);
+        let geo = storage("geo", m * geo_width * 4);
         let rgb = storage("rgb", s * 16);
         let grad = ctx.storage_init("grad", &vec![0f32; adam::padded_len(n)]);
         let density_acts = storage("density acts", s * field.density.acts_width() as u64 * 4);
@@ -184,7 +191,7 @@ impl NgpLearner {
         let colour_dz = storage("colour dz", s * field.colour.dz_width() as u64 * 4);
         let d_sigma = storage("d_sigma", s * 4);
         let d_rgb = storage("d_rgb", s * 16);
-        let d_geo = storage("d_geo", s * GEO_FEATURES as u64 * 4);
+        let d_geo = storage("d_geo", s * d_geo_width * 4);
         let d_enc = storage("d_enc", s * e * 4);
         let ray_used = storage("ray_used", r * 4);
         let buffers = Buffers {
@@ -252,6 +259,8 @@ impl NgpLearner {
                     colour_partials: &colour_partials,
                 },
                 d_enc: &d_enc,
+                rays: &b.rays,
+                ranges: &kept_ranges,
             },
         );
         let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), true)?;
@@ -364,7 +373,7 @@ impl NgpLearner {
             NgpPass::MarchedDensity => self.sampler.record_marched_density(pass),
             NgpPass::Visibility => self.sampler.record_visibility(pass, self.n_rays),
             NgpPass::Field(f) => {
-                self.training.record_pass(pass, &self.training_binds, self.sampler.args(), f)
+                self.training.record_pass(pass, &self.training_binds, self.sampler.args(), self.n_rays, f)
             }
             NgpPass::Volume => {
                 self.volume.record_train(pass, &self.volume_bind, self.n_rays);
@@ -471,7 +480,7 @@ pub enum NgpPass {
 }
 
 impl NgpPass {
-    pub const ALL: [NgpPass; 17] = [
+    pub const ALL: [NgpPass; 19] = [
         NgpPass::OccupancyUpdate,
         NgpPass::Rays,
         NgpPass::March,
@@ -481,9 +490,11 @@ impl NgpPass {
         NgpPass::Field(FieldPass::Encode),
         NgpPass::Field(FieldPass::DensityMlp),
         NgpPass::Field(FieldPass::Harmonics),
+        NgpPass::Field(FieldPass::Appearance),
         NgpPass::Field(FieldPass::ColourMlp),
         NgpPass::Volume,
         NgpPass::Field(FieldPass::ColourBackward),
+        NgpPass::Field(FieldPass::AppearanceBackward),
         NgpPass::Field(FieldPass::ColourWeightGrad),
         NgpPass::Field(FieldPass::DensityBackward),
         NgpPass::Field(FieldPass::DensityWeightGrad),
@@ -507,9 +518,11 @@ impl NgpPass {
             NgpPass::Field(FieldPass::Encode) => "hash_grid_forward",
             NgpPass::Field(FieldPass::DensityMlp) => "density_mlp_forward",
             NgpPass::Field(FieldPass::Harmonics) => "spherical_harmonics",
+            NgpPass::Field(FieldPass::Appearance) => "appearance",
             NgpPass::Field(FieldPass::ColourMlp) => "colour_mlp_forward",
             NgpPass::Volume => "volume_loss_backward",
             NgpPass::Field(FieldPass::ColourBackward) => "colour_mlp_backward",
+            NgpPass::Field(FieldPass::AppearanceBackward) => "appearance_backward",
             NgpPass::Field(FieldPass::ColourWeightGrad) => "colour_weight_grad",
             NgpPass::Field(FieldPass::DensityBackward) => "density_mlp_backward",
             NgpPass::Field(FieldPass::DensityWeightGrad) => "density_weight_grad",

@@ -14,7 +14,7 @@ use crate::kernels::visibility::{Visibility, VisibilityBuffers};
 use crate::kernels::volume::TRAIN_MIN_TRANSMITTANCE;
 use crate::kernels::BatchGpu;
 use crate::models::ngp::field::{FieldLayout, PointBinds, PointBuffers, PointDensity};
-use crate::models::ngp::{NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::ngp::{NgpConfig, GEO_FEATURES};
 use crate::state::OccupancyState;
 
 /// Points of the occupancy update evaluated per dispatch.
@@ -64,7 +64,7 @@ fn sparsity_params(config: &NgpConfig, cube: &SceneCube, capacity: u32, step: u3
         step,
         dt: cube.dt(config.steps_per_diagonal),
         scale: config.sparsity_loss / n_points.max(1) as f32,
-        geo_stride: GEO_WIDTH,
+        geo_stride: config.geo_width(),
         sigma_col: 0,
         ..Default::default()
     }
@@ -203,7 +203,7 @@ impl Sampler {
             0,
             &PointBuffers { batch: b.batch, params: b.params, points: b.samples, enc: b.enc, geo: b.geo },
         );
-        let visibility = Visibility::new(ctx, TRAIN_MIN_TRANSMITTANCE, GEO_WIDTH, 0)?;
+        let visibility = Visibility::new(ctx, TRAIN_MIN_TRANSMITTANCE, field.geo_width(), 0)?;
         let visibility_bind = visibility.bind(
             ctx,
             &VisibilityBuffers {

@@ -7,7 +7,7 @@ use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::volume::{self, Loss, VolumeConfig};
 use crate::models::field::SampleBuffers;
 use crate::models::ngp::field::{FieldLayout, Inference, InferenceBinds};
-use crate::models::ngp::{NgpConfig, GEO_WIDTH};
+use crate::models::ngp::NgpConfig;
 use crate::models::seed::field::{SeedField, SeedInference, SeedInferenceBinds, SIGMA_COL};
 use crate::models::seed::TrainConfig;
 
@@ -33,7 +33,7 @@ impl Field {
     /// The ngp field of `config`, with its rows.
     pub fn ngp(ctx: &GpuContext, config: &NgpConfig) -> Result<(Self, Rows)> {
         let layout = FieldLayout::new(config)?;
-        let rows = Rows { enc: layout.enc_width(), geo: GEO_WIDTH };
+        let rows = Rows { enc: layout.enc_width(), geo: layout.geo_width() };
         let inference = Inference::new(ctx, &layout)?;
         Ok((Field::Ngp { layout: Box::new(layout), inference }, rows))
     }

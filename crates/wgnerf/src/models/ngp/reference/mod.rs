@@ -10,10 +10,10 @@ mod samples;
 use crate::error::Result;
 use crate::kernels::volume::{self as volume_gpu, Activation, Background, Loss};
 use crate::models::ngp::field::FieldLayout;
-use crate::models::ngp::{LossKind, NgpConfig, GEO_FEATURES, GEO_WIDTH};
+use crate::models::ngp::{LossKind, NgpConfig, GEO_FEATURES};
 
 use crate::cpu::adam::State;
-use crate::cpu::{adam, fused_mlp, hash_grid, sparsity, spherical_harmonics, volume};
+use crate::cpu::{adam, appearance, fused_mlp, hash_grid, sparsity, spherical_harmonics, volume};
 pub use occupancy::{density_pre, occupancy_update};
 pub use samples::train_rays;
 use samples::StepSamples;
@@ -76,12 +76,21 @@ pub fn train_step(
     );
     let enc = hash_grid::forward(&field.grid, &p[grid_r.clone()], &points);
     let dens = fused_mlp::forward_with_pre_activations(&field.density, &p[dens_r.clone()], &enc);
-    let (gf, gw) = (GEO_FEATURES as usize, GEO_WIDTH as usize);
+    // Rows of the colour MLP: features, the appearance embedding (each ray's image's, the
+    // mean for the prior's points), harmonics.
+    let (gf, gw, a) = (GEO_FEATURES as usize, field.geo_width() as usize, field.appearance as usize);
+    let images: Vec<u32> = rays.chunks(2).map(|r| r[1][3] as u32).collect();
+    let app_r = field.params.range("appearance").map(|r| r.span());
+    let embeddings = match &app_r {
+        Some(r) => appearance::rows(&p[r.clone()], a, &images, &ranges, n),
+        None => Vec::new(),
+    };
     let mut geo = vec![0.0; n * gw];
     for i in 0..n {
         geo[i * gw..][..gf].copy_from_slice(&dens.y[i * gf..][..gf]);
+        geo[i * gw + gf..][..a].copy_from_slice(&embeddings[i * a..][..a]);
         let sh = spherical_harmonics::encode([0, 1, 2].map(|a| packed[i][1][a] as f64));
-        geo[i * gw + gf..][..gw - gf].copy_from_slice(&sh);
+        geo[i * gw + gf + a..][..16].copy_from_slice(&sh);
     }
     let col = fused_mlp::forward_with_pre_activations(&field.colour, &p[col_r.clone()], &geo);
     let kinks: Vec<Kink> = (dens.near_kinks(KINK_MARGIN).into_iter().map(Kink::Density))
@@ -129,6 +138,11 @@ pub fn train_step(
     }
     let (d_dz, d_enc) = fused_mlp::backward(&field.density, &p[dens_r.clone()], &d_acts, &d_y, &d_geo);
     let mut grad = vec![0.0; p.len()];
+    if let Some(r) = app_r {
+        let d_rows: Vec<f64> = (0..n).flat_map(|i| c_dx[i * gw + gf..][..a].to_vec()).collect();
+        let n_images = field.appearance_images as usize;
+        grad[r].copy_from_slice(&appearance::grad(a, n_images, &images, &ranges, &d_rows));
+    }
     grad[grid_r].copy_from_slice(&hash_grid::backward(&field.grid, &points, &d_enc));
     grad[dens_r].copy_from_slice(&fused_mlp::weight_grad(&field.density, &enc, &d_acts, &d_dz));
     grad[col_r].copy_from_slice(&fused_mlp::weight_grad(&field.colour, &geo, &c_acts, &c_dz));

@@ -20,7 +20,8 @@ fn step_image(config: &NgpConfig, step: u32, n_images: u32) -> Option<u32> {
 }
 
 /// The `n_rays` training rays of step `step` in the GPU's layout (two vec4 per ray, rounded
-/// to f32; `config.rays_per_pixel()` a pixel) and their pixels' RGBA targets.
+/// to f32, the image index in the second's w; `config.rays_per_pixel()` a pixel) and their
+/// pixels' RGBA targets.
 pub fn train_rays(
     config: &NgpConfig,
     cameras: &[Camera],
@@ -42,7 +43,7 @@ pub fn train_rays(
     for r in 0..rays.len() {
         let (o, d) = (rays.origins[r], rays.dirs[r]);
         out.push([o[0] as f32, o[1] as f32, o[2] as f32, rays.norms[r] as f32]);
-        out.push([d[0] as f32, d[1] as f32, d[2] as f32, 0.0]);
+        out.push([d[0] as f32, d[1] as f32, d[2] as f32, rays.images[r] as f32]);
     }
     (out, targets)
 }
