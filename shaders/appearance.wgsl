@@ -1,5 +1,6 @@
 #import groups
 #import batch
+#import grad_add
 
 // Per-image appearance (NeRF-W's, nerfacto's): a learned embedding of `width` floats per
 // training image enters the colour MLP beside the geometry features, so that exposure and
@@ -7,8 +8,7 @@
 // the mean embedding into every sample's row (renders, held-out views, and the sparsity
 // prior's points); `gather` writes each training ray's own image's embedding into its samples'
 // rows (the image index is the ray's second vec4's w); `scatter` adds each ray's summed
-// gradient of its samples' embedding columns to its image's embedding (float adds by compare-
-// exchange on the bits: WGSL has no float atomics in core).
+// gradient of its samples' embedding columns to its image's embedding (`grad_add.wgsl`).
 
 override WG: u32 = 64u; // invocations per workgroup (the host sizes dispatches by it)
 const MAX_WIDTH: u32 = 64u;
@@ -60,14 +60,20 @@ fn ray_image(r: u32) -> u32 {
     return min(u32(rays[2u * r + 1u].w), io.n_images - 1u);
 }
 
+// Ray r's samples (first, count): none past the batch's rays or for a dropped ray.
+fn ray_samples(r: u32) -> vec2<u32> {
+    if (r >= batch.n_rays) {
+        return vec2<u32>(0u);
+    }
+    let range = ray_ranges[r];
+    return select(range, vec2<u32>(0u), range.x == DROPPED);
+}
+
 @compute @workgroup_size(WG)
 fn gather(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let r = group_index(wid) * WG + lid;
-    if (r >= batch.n_rays) {
-        return;
-    }
-    let range = ray_ranges[r];
-    if (range.x == DROPPED) {
+    let range = ray_samples(r);
+    if (range.y == 0u) {
         return;
     }
     let src = io.offset + ray_image(r) * io.width;
@@ -79,25 +85,11 @@ fn gather(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
     }
 }
 
-fn add_grad(e: u32, v: f32) {
-    var old = atomicLoad(&grad[e]);
-    loop {
-        let r = atomicCompareExchangeWeak(&grad[e], old, bitcast<u32>(bitcast<f32>(old) + v));
-        if (r.exchanged) {
-            break;
-        }
-        old = r.old_value;
-    }
-}
-
 @compute @workgroup_size(WG)
 fn scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let r = group_index(wid) * WG + lid;
-    if (r >= batch.n_rays) {
-        return;
-    }
-    let range = ray_ranges[r];
-    if (range.x == DROPPED) {
+    let range = ray_samples(r);
+    if (range.y == 0u) {
         return;
     }
     let to = io.offset + ray_image(r) * io.width;
@@ -106,7 +98,7 @@ fn scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         for (var i = 0u; i < range.y; i++) {
             sum += d_geo[(range.x + i) * io.d_stride + io.d_col + k];
         }
-        // Rays with no samples, or no gradient, cost no atomics.
+        // No gradient costs no atomics.
         if (sum != 0.0) {
             add_grad(to + k, sum);
         }

@@ -1,5 +1,6 @@
 #import groups
 #import batch
+#import grad_add
 
 // Multiresolution hash-grid encoding (instant-ngp, Müller et al. 2022) with F = 2 features
 // per entry. Level l has scale s_l = base * b^l - 1 and resolution ceil(s_l) + 1; a point p in
@@ -12,8 +13,7 @@
 // One invocation per (sample, level) pair: a workgroup takes GROUP_SAMPLES samples and walks
 // their GROUP_SAMPLES * levels pairs sample-major, so neighbouring invocations write
 // neighbouring encoding columns (coalesced) and spread their table reads over the levels.
-// `backward` scatter-adds w_corner * d_enc into `grad` with a compare-exchange loop on the f32
-// bits: WGSL has no float atomics in core (and lavapipe's native ones add wrongly).
+// `backward` scatter-adds w_corner * d_enc into `grad` (`grad_add.wgsl`).
 
 override GROUP_SAMPLES: u32 = 64u; // samples per workgroup (the host sizes dispatches by it)
 const WG: u32 = 256u;
@@ -104,17 +104,6 @@ fn corner(lv: Level, cell: Cell, c: u32) -> Corner {
     }
     let w3 = select(1.0 - cell.frac, cell.frac, bits == vec3<u32>(1u));
     return Corner(grid.offset + lv.offset + (idx % lv.entries) * F, w3.x * w3.y * w3.z);
-}
-
-fn add_grad(e: u32, v: f32) {
-    var old = atomicLoad(&grad[e]);
-    loop {
-        let r = atomicCompareExchangeWeak(&grad[e], old, bitcast<u32>(bitcast<f32>(old) + v));
-        if (r.exchanged) {
-            break;
-        }
-        old = r.old_value;
-    }
 }
 
 @compute @workgroup_size(WG)

@@ -14,6 +14,7 @@ pub const PRELUDES: &[(&str, &str)] = &[
     ("batch", include_str!("../shaders/batch.wgsl")),
     ("random", include_str!("../shaders/random.wgsl")),
     ("camera", include_str!("../shaders/camera.wgsl")),
+    ("grad_add", include_str!("../shaders/grad_add.wgsl")),
 ];
 
 /// The kernel files (`shaders/<name>.wgsl`, each with entry points), by name.
