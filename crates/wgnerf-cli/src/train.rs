@@ -682,9 +682,12 @@ impl Observer for RunObserver<'_> {
     fn logged(&mut self, e: &LogEvent) -> Result<()> {
         self.flush()?;
         let eta = self.eta(e.step, e.elapsed_s).map_or("-".into(), clock);
+        let per_ray = e.samples_per_ray.map_or(String::new(), |s| {
+            format!(", {:.0} of {:.0} marched samples a ray kept", s.kept, s.marched)
+        });
         let mut msg = format!(
-            "loss {:.5}  batch {:.2} dB  {:.0} rays/s  eta {eta}",
-            e.loss, e.train_psnr, e.rays_per_s
+            "loss {:.5}  batch {:.2} dB  {:.0} rays/s ({:.0} a step{per_ray})  eta {eta}",
+            e.loss, e.train_psnr, e.rays_per_s, e.rays_per_step
         );
         let s = self.schedule;
         if self.evaluates && s.eval_every > 0 && e.step.is_multiple_of(s.eval_every) {

@@ -35,6 +35,11 @@ pub struct LogEvent {
     pub elapsed_s: f64,
     /// Rays per second since the previous log point.
     pub rays_per_s: f64,
+    /// Rays the latest step trained on.
+    pub rays_per_step: f64,
+    /// Samples a ray marched and kept at the model's last measurement (the ngp model's,
+    /// every `models::ngp::learner::ADAPT_EVERY` steps; `None` before it or for the seed).
+    pub samples_per_ray: Option<crate::models::learner::SamplesPerRay>,
 }
 
 /// A periodic evaluation: one held-out view rendered and scored.
@@ -437,6 +442,8 @@ impl Trainer {
                     lr: self.learner.lr_at(step - 1),
                     elapsed_s: elapsed_before + start.elapsed().as_secs_f64() - eval_seconds,
                     rays_per_s: (step - last_log.1) as f64 * self.learner.rays_per_step() / dt.max(1e-9),
+                    rays_per_step: self.learner.rays_per_step(),
+                    samples_per_ray: self.learner.samples_per_ray(),
                 };
                 observer.logged(&event)?;
                 last_log = (now, step);

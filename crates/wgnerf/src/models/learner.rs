@@ -10,6 +10,16 @@ use crate::gpu::GpuContext;
 use crate::models::{Checkpoint, ModelConfig};
 use crate::state::TrainState;
 
+/// Samples per ray of a step: those its estimator marched and those it trained on (the
+/// samples a ray visits before it terminates).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SamplesPerRay {
+    /// Marched through the occupied cells, on average.
+    pub marched: f64,
+    /// Before the ray's transmittance fell below the threshold: what the step trained on.
+    pub kept: f64,
+}
+
 /// What the loop trains: a model's GPU trainer, whose field the trainer renders straight from
 /// its buffers. `Send`, so that an app may train on a worker thread.
 pub trait Learner: Send {
@@ -23,6 +33,11 @@ pub trait Learner: Send {
     fn lr_at(&self, step: u32) -> f64;
     /// Rays a step trains on (the latest steps', where the model adapts it).
     fn rays_per_step(&self) -> f64;
+    /// Samples a ray marched and kept at the last measurement, where the model measures
+    /// them (the ngp model, from the batch records it reads to adapt its ray count).
+    fn samples_per_ray(&self) -> Option<SamplesPerRay> {
+        None
+    }
     /// The model and its whole configuration.
     fn model(&self) -> ModelConfig;
     /// The buffers a render of the current field reads: the parameters and, for a model with

@@ -18,8 +18,8 @@ use crate::kernels::adam::{self, Adam, AdamGpu};
 use crate::kernels::volume::{self, Background, TrainBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::{MlpPairBuffers, SampleBuffers};
-use crate::models::learner::Learner;
 use crate::models::learner::StepQueue;
+use crate::models::learner::{Learner, SamplesPerRay};
 use crate::models::ngp::field::{FieldLayout, FieldPass, Training, TrainingBinds, TrainingBuffers};
 use crate::models::ngp::sampler::{Sampler, SamplerBuffers, POINT_CHUNK};
 use crate::models::ngp::NgpConfig;
@@ -69,6 +69,8 @@ pub struct NgpLearner {
     kept_capacity: u32,
     max_rays: u32,
     n_rays: u32,
+    /// The last measurement of the samples a ray marched and kept.
+    per_ray: Option<SamplesPerRay>,
     buffers: Buffers,
     rays: TrainingRays,
     training: Training,
@@ -297,6 +299,7 @@ impl NgpLearner {
             kept_capacity,
             max_rays,
             n_rays,
+            per_ray: None,
             buffers,
             rays,
             training,
@@ -443,8 +446,13 @@ impl NgpLearner {
             return;
         }
         let rays = marched.n_rays as f64;
-        let kept_per_ray = (kept.n_samples.saturating_sub(self.sampler.n_prior()) as f64 / rays).max(1.0);
-        let marched_per_ray = (marched.n_samples as f64 / rays).max(1.0);
+        let per_ray = SamplesPerRay {
+            marched: marched.n_samples as f64 / rays,
+            kept: kept.n_samples.saturating_sub(self.sampler.n_prior()) as f64 / rays,
+        };
+        self.per_ray = Some(per_ray);
+        let kept_per_ray = per_ray.kept.max(1.0);
+        let marched_per_ray = per_ray.marched.max(1.0);
         let n = (self.config.samples_per_step as f64 / kept_per_ray)
             .min(self.capacity as f64 / (CAPACITY_SLACK * marched_per_ray));
         let granule = ray_granule(&self.config);
@@ -576,6 +584,10 @@ impl Learner for NgpLearner {
 
     fn rays_per_step(&self) -> f64 {
         self.n_rays as f64
+    }
+
+    fn samples_per_ray(&self) -> Option<SamplesPerRay> {
+        self.per_ray
     }
 
     fn model(&self) -> ModelConfig {
