@@ -19,7 +19,7 @@ struct Occupancy {
     seed: u32,
     step: u32,
     all_cells: u32, // warm-up: point p lies in cell p
-    dt: f32,        // the march step: density is optical thickness sigma * dt
+    dt: f32,        // density is optical thickness sigma * dt (a 1024th of the diagonal)
 }
 
 struct FieldLayout {

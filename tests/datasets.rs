@@ -930,3 +930,27 @@ fn the_box_filter_weights_colour_by_alpha() {
         }
     }
 }
+
+/// A new run on opaque images (a capture's) gets the distortion loss, one on images with alpha
+/// keeps none, and a weight already set is kept.
+#[test]
+fn opaque_images_fit_the_capture_distortion_loss() {
+    use wgnerf::models::ngp::{NgpConfig, CAPTURE_DISTORTION_LOSS};
+    let with_alpha = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(24, 24, 3, 1, 1));
+    assert!(with_alpha.train.iter().any(|v| v.image.as_ref().unwrap().has_alpha()));
+    let mut opaque = with_alpha.clone();
+    for v in &mut opaque.train {
+        for p in v.image.as_mut().unwrap().rgba.chunks_mut(4) {
+            p[3] = 255;
+        }
+    }
+    let fitted = |data: &Dataset, weight: f32| {
+        let mut c = NgpConfig::default();
+        c.distortion_loss = weight;
+        c.fit_to(data).unwrap();
+        c.distortion_loss
+    };
+    assert_eq!(fitted(&with_alpha, 0.0), 0.0);
+    assert_eq!(fitted(&opaque, 0.0), CAPTURE_DISTORTION_LOSS);
+    assert_eq!(fitted(&opaque, 0.05), 0.05);
+}

@@ -138,8 +138,9 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
         let mask = visible_cells(cams, &config.cube.unwrap(), config.occupancy_res, config.contract);
         let prm = learner.sampler.grid.update_params(step, config.seed);
         let g = &learner.sampler.grid;
-        let (want, mean) =
-            occupancy_update(&field, &f64s(params), &prm, &occ.density, &occ.bits, &mask, g.dt);
+        // The thickness is instant-ngp's, over a 1024th of the diagonal, not over the march step.
+        assert_eq!(prm.dt, config.cube.unwrap().dt(wgnerf::estimator::THICKNESS_STEPS));
+        let (want, mean) = occupancy_update(&field, &f64s(params), &prm, &occ.density, &occ.bits, &mask);
         // exp(σ̂) of f32 MLP outputs: a few ulps of σ̂, relative.
         assert_close("occupancy density", &occ_after.density, &want, 1e-4, 1e-3);
         let gpu_mean = g.read_mean(learner.context()).unwrap();

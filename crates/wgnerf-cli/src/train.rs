@@ -214,7 +214,8 @@ settings! {
     /// renders.
     supersample: u32 = ("/model/supersample", Keep, Ngp, "ngp model") [];
     /// Weight of the distortion loss (mip-NeRF 360's; distances in scene-cube diagonals), which
-    /// pulls a ray's weights together against floaters.
+    /// pulls a ray's weights together against floaters [0.01 where the training images are
+    /// opaque, as captures are; else 0].
     distortion_loss: f32 = ("/model/distortion_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
     /// Weight of the sparsity prior, the mean opacity of a march step at random points in occupied
     /// cells, which empties faint density that the images do not hold.
@@ -1193,6 +1194,17 @@ mod tests {
             }
         }
         assert_eq!(ids.len(), SETTINGS.len(), "a row without a flag");
+    }
+
+    /// The one default the help states in its own words (it depends on the data) is the
+    /// library's.
+    #[test]
+    fn distortion_help_states_the_capture_default() {
+        let args = Settings::augment_args(Command::new("t"));
+        let arg = args.get_arguments().find(|a| a.get_id() == "distortion_loss").unwrap();
+        let help = arg.get_help().unwrap().to_string();
+        let want = format!("[{} where", wgnerf::models::ngp::CAPTURE_DISTORTION_LOSS);
+        assert!(help.contains(&want), "{help}");
     }
 
     #[test]

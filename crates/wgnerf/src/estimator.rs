@@ -22,6 +22,12 @@ pub const WARMUP_STEPS: u32 = 256;
 pub const STEPS_PER_DIAGONAL: u32 = 1024;
 /// Default cap of samples per ray.
 pub const MAX_SAMPLES_PER_RAY: u32 = 1024;
+/// The grid measures a cell's density as its optical thickness over this fraction of the
+/// cube's diagonal, whatever the march step: instant-ngp's (`NERF_STEPS`), so that its
+/// threshold means what it does there. Taken over the fitted step instead (256 a diagonal on
+/// the fox), it let cells 4 times fainter count as occupied: instant-ngp's fox at 240 s kept
+/// 128 rays a step with half its grid occupied, against 448 rays (see bench/RESULTS.md).
+pub const THICKNESS_STEPS: u32 = 1024;
 
 /// The scene's bounding cube in world coordinates; unit coordinates are `(x - lo) / size`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -275,12 +281,13 @@ pub struct OccupancyGrid {
     pub res: u32,
     /// The grid covers all of space contracted (unbounded scenes), not just the cube.
     pub contract: bool,
-    /// March step in world units (the density is sigma times it).
+    /// March step in world units.
     pub dt: f32,
     kernel: Occupancy,
     march: March,
     params: wgpu::Buffer,
-    /// f32 per cell: optical thickness sigma * dt.
+    /// f32 per cell: optical thickness over `THICKNESS_STEPS` a diagonal, sigma times
+    /// [`OccupancyGrid::thickness_dt`].
     pub density: wgpu::Buffer,
     /// Occupied cells (cell c: word c/32, bit c%32).
     pub bits: wgpu::Buffer,
@@ -343,6 +350,11 @@ impl OccupancyGrid {
         self.res.pow(3)
     }
 
+    /// The length, world units, over which the grid takes a cell's optical thickness.
+    pub fn thickness_dt(&self) -> f32 {
+        self.cube.dt(THICKNESS_STEPS)
+    }
+
     /// Whether step `step` updates the grid (before it marches).
     pub fn needs_update(&self, step: u32) -> bool {
         step.is_multiple_of(UPDATE_EVERY)
@@ -368,7 +380,7 @@ impl OccupancyGrid {
             seed,
             step,
             all_cells: (step < WARMUP_STEPS) as u32,
-            dt: self.dt,
+            dt: self.thickness_dt(),
         }
     }
 

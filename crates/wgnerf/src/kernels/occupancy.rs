@@ -10,7 +10,9 @@ use crate::rng;
 pub const DECAY: f32 = 0.95;
 /// Random cells tried per point drawn among the occupied ones.
 pub const TRIES: u32 = 10;
-/// A cell is occupied when its density exceeds min(MAX_THRESHOLD, mean density).
+/// A cell is occupied when its density (optical thickness over `OccupancyGpu::dt`, which
+/// `estimator::OccupancyGrid` sets to a 1024th of the cube's diagonal) exceeds
+/// min(MAX_THRESHOLD, mean density): instant-ngp's.
 pub const MAX_THRESHOLD: f32 = 0.01;
 /// Cells per workgroup of every pass (also points per workgroup).
 pub const GROUP: u32 = 256;

@@ -149,6 +149,12 @@ impl Default for NgpConfig {
 /// 481 steps of about 250 rays, 23.07 dB.
 pub const RAYS_ACROSS: u32 = 64;
 
+/// The distortion loss's weight for opaque training images, as captures are (see
+/// [`NgpConfig::fit_to_contracting`]): its pull of a ray's weights together keeps a capture's
+/// rays short. instant-ngp's fox at 240 s on lavapipe: 0 → 21.98 dB held out, 0.01 → 22.71,
+/// 0.1 → 12.08 (everything collapsed onto near surfaces); see bench/RESULTS.md.
+pub const CAPTURE_DISTORTION_LOSS: f32 = 0.01;
+
 /// Samples a step trains on by default on a CPU rasterizer (lavapipe), where a GPU's 2^18
 /// would make steps of tens of seconds.
 pub const CPU_SAMPLES_PER_STEP: u32 = 1 << 14;
@@ -223,12 +229,17 @@ impl NgpConfig {
 
     /// [`Self::fit_to`], contracting or not as `contract` says: a contracted cube is the one of
     /// the dataset's foreground box where it has one, else of its scene box.
+    /// Opaque training images (captures) get the distortion loss at
+    /// `CAPTURE_DISTORTION_LOSS` where none is set.
     pub fn fit_to_contracting(&mut self, dataset: &crate::dataset::Dataset, contract: bool) -> Result<()> {
-        let (cams, _) = dataset.training_views();
+        let (cams, images) = dataset.training_views();
         let inner = if contract { dataset.foreground_box.or(dataset.scene_box) } else { dataset.scene_box };
         let cube = SceneCube::for_data(inner, &cams)?;
         self.contract = contract;
         self.fit_to_views(cube, &cams);
+        if self.distortion_loss == 0.0 && !images.iter().any(|i| crate::dataset::has_alpha(i)) {
+            self.distortion_loss = CAPTURE_DISTORTION_LOSS;
+        }
         Ok(())
     }
 

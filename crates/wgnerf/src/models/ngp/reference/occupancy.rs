@@ -15,7 +15,8 @@ pub fn density_pre(field: &FieldLayout, params: &[f64], points: &[[f64; 3]]) -> 
 }
 
 /// The occupancy update of step `prm.step`: the new density of every cell and its mean,
-/// from the old density and bits (the update's points are drawn from the old bits).
+/// from the old density and bits (the update's points are drawn from the old bits), each
+/// cell's thickness taken over `prm.dt`.
 pub fn occupancy_update(
     field: &FieldLayout,
     params: &[f64],
@@ -23,11 +24,10 @@ pub fn occupancy_update(
     density: &[f32],
     bits: &[u32],
     mask: &[u32],
-    dt: f32,
 ) -> (Vec<f64>, f64) {
     let pts = occupancy::points(prm, bits);
     let unit: Vec<[f64; 3]> = pts.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
     let cells: Vec<u32> = pts.iter().map(|p| p[3].to_bits()).collect();
     let pre: Vec<f32> = density_pre(field, params, &unit).iter().map(|&s| s as f32).collect();
-    occupancy::update(density, &cells, &pre, mask, dt, OccActivation::Exp)
+    occupancy::update(density, &cells, &pre, mask, prm.dt, OccActivation::Exp)
 }
