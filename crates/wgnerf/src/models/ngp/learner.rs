@@ -33,9 +33,11 @@ pub const ADAPT_EVERY: u32 = 16;
 /// Room for this many times the target samples, so a step whose rays run longer than the
 /// last measurement still fits (the rays that do not are dropped, not truncated).
 const CAPACITY_SLACK: f64 = 1.5;
-/// Room for marching this many times the kept samples: late in training a third to a half of
-/// the marched samples lie behind surfaces.
-const MARCH_ROOM: u64 = 2;
+/// Room for marching this many times the kept samples: late in training most marched samples
+/// lie behind surfaces (instant-ngp's fox late in a 600-s lavapipe run: 16–19 kept of 61
+/// marched a ray). Twice the room held its steps to 512 rays (27.51 dB held out); four times
+/// let them reach 960, which the kept samples bound (27.92 dB).
+const MARCH_ROOM: u64 = 4;
 
 /// A step's ray count is a multiple of this: whole pixels, in whole workgroups of rays.
 fn ray_granule(config: &NgpConfig) -> u32 {
