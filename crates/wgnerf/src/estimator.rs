@@ -25,8 +25,9 @@ pub const MAX_SAMPLES_PER_RAY: u32 = 1024;
 /// The grid measures a cell's density as its optical thickness over this fraction of the
 /// cube's diagonal, whatever the march step: instant-ngp's (`NERF_STEPS`), so that its
 /// threshold means what it does there. Taken over the fitted step instead (256 a diagonal on
-/// the fox), it let cells 4 times fainter count as occupied: instant-ngp's fox at 240 s kept
-/// 128 rays a step with half its grid occupied, against 448 rays (see bench/RESULTS.md).
+/// the fox), it let cells 4 times fainter count as occupied: half of the fox's grid after a
+/// 600-s lavapipe run, whose steps held 192 rays; 512 with this rule and the capture
+/// distortion loss (see bench/RESULTS.md).
 pub const THICKNESS_STEPS: u32 = 1024;
 
 /// The scene's bounding cube in world coordinates; unit coordinates are `(x - lo) / size`.
