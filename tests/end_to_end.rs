@@ -261,8 +261,10 @@ fn opaque_and_colmap_copies_train_like_the_original() {
     // 24.2, 25.0, 22.6 dB; RGB 18.8, 21.7, 20.8 dB, as the RGBA original trained on a constant
     // background (18.8, 21.6, 20.7); COLMAP 23.2-23.9 dB. With instant-ngp's threshold (over a
     // 1024th of the diagonal): RGBA 27.3, RGB 28.3-28.6, COLMAP 23.8-24.0 dB, with and without
-    // the distortion loss. Why the COLMAP copies did not gain with the others is open; they
-    // must keep what they reached.
+    // the distortion loss. The COLMAP copies' cube is their sparse points' box, 1.17 times the
+    // others' a side: the RGB copy in cubes of 1.15, 1.17 and 1.22 times its own scored 28.9,
+    // 25.9 and 24.3 dB. At this size and step count the score jumps with the cube, so the
+    // COLMAP copies must keep what they reached.
     assert!(a >= 20.0, "the RGBA original reached only {a:.2} dB");
     assert!(b >= 17.0 && b >= a - 6.0, "RGB {b:.2} dB against RGBA {a:.2} dB");
     for c in colmap {
