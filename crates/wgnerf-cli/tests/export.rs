@@ -84,7 +84,7 @@ fn export_mesh_of_a_tiny_ngp_run() {
     let r = run_dir.to_str().unwrap();
     #[rustfmt::skip]
     let train = [
-        "--out", r, "--steps", "40", "--samples-per-step", "4096", "--hash-levels", "4",
+        "--out", r, "--steps", "80", "--samples-per-step", "4096", "--hash-levels", "4",
         "--hash-table-log2", "12", "--hash-finest-res", "64", "--occupancy-res", "32",
         "--eval-every", "0", "--no-final-eval",
     ];
