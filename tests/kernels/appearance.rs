@@ -83,7 +83,9 @@ fn appearance_matches_reference() {
                     assert!(v.is_nan(), "{what}: geo[{s}][{c}] written: {v}");
                 }
             }
-            assert_close(what, &rows, want, 1e-5, 1e-3);
+            // The mean is an f32 sum over up to 40 images: near zero it keeps about 1e-8 of
+            // the summands' scale, which is 1e-5 of neither the value nor the rms.
+            assert_close(what, &rows, want, 1e-4, 1e-3);
         };
 
         // Inference: the mean everywhere.
