@@ -2,7 +2,7 @@ use wgnerf::cpu;
 use wgnerf::kernels::appearance::{Appearance, AppearanceBuffers, AppearanceGpu, AppearanceGrads};
 use wgnerf::kernels::march::DROPPED;
 use wgnerf::kernels::BatchGpu;
-use wgnerf_tests::{assert_close, ctx, finite_diff, rng, run, uniform};
+use wgnerf_tests::{assert_close_to_scale, ctx, finite_diff, rng, run, uniform};
 
 /// Random rays over `n_images` images with contiguous sample ranges (some empty, some
 /// dropped), leaving `spare` samples after them that belong to no ray.
@@ -72,6 +72,8 @@ fn appearance_matches_reference() {
             }
         }
         let d_geo = ctx.storage_init("d_geo", &d_geo);
+        let abs_table: Vec<f64> = table.iter().map(|t| t.abs()).collect();
+        let abs_mean = cpu::appearance::mean(&abs_table, width as usize);
         let check_rows = |geo: &wgpu::Buffer, want: &[f64], what: &str| {
             let got: Vec<f32> = ctx.read_all(geo).unwrap();
             let mut rows = Vec::new();
@@ -83,9 +85,10 @@ fn appearance_matches_reference() {
                     assert!(v.is_nan(), "{what}: geo[{s}][{c}] written: {v}");
                 }
             }
-            // The mean is an f32 sum over up to 40 images: near zero it keeps about 1e-8 of
-            // the summands' scale, which is 1e-5 of neither the value nor the rms.
-            assert_close(what, &rows, want, 1e-4, 1e-3);
+            // The mean is an f32 sum over up to 40 images that may cancel to near zero: each
+            // element is judged against its summands' magnitude, not its own value.
+            let floor: Vec<f64> = (0..want.len()).map(|i| 0.1 * abs_mean[i % width as usize]).collect();
+            assert_close_to_scale(what, &rows, want, 1e-4, &floor);
         };
 
         // Inference: the mean everywhere.
@@ -136,8 +139,13 @@ fn appearance_matches_reference() {
             &got[offset as usize + want.len()..],
         );
         assert!(before.iter().chain(after).all(|&g| g == 0.0), "gradient outside the table");
-        // Sums of up to hundreds of f32 terms in any order.
-        assert_close("embedding gradient", table_grad, &want, 1e-4, 1e-3);
+        // Sums of up to hundreds of f32 terms in any order, which may cancel: each element is
+        // judged against the magnitude of its terms (CI drew one at 1e-3 of the tensor's rms
+        // whose terms summed to far more).
+        let abs_d_rows: Vec<f64> = d_rows.iter().map(|d| d.abs()).collect();
+        let magnitude = cpu::appearance::grad(w, n_images as usize, &images, &ranges, &abs_d_rows);
+        let floor: Vec<f64> = magnitude.iter().map(|m| 0.1 * m).collect();
+        assert_close_to_scale("embedding gradient", table_grad, &want, 1e-4, &floor);
         // Finite differences of L = sum(d_rows * rows) over the table: the gradient is its own.
         let loss = |t: &[f64]| {
             let rows = cpu::appearance::rows(t, w, &images, &ranges, n_samples as usize);
