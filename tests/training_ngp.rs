@@ -328,6 +328,35 @@ fn ngp_step_matches_reference() {
     check_a_step(w, &app, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
 }
 
+/// A frozen field (NeRF-W's held-out fit) trains its appearance embeddings alone: across an
+/// occupancy update, every other parameter and the whole grid stay as they were.
+#[test]
+fn a_frozen_field_trains_only_its_embeddings() {
+    let mut r = rng("ngp_frozen");
+    let (cams, imgs) = views(&mut r, 3, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = tiny_config(r.next_u64() as u32, &cams);
+    let app = wgnerf_tests::with!(config, appearance = 8, appearance_images = cams.len() as u32);
+    let ctx = context();
+    let mut learner = trained(&ctx, &app, &cams, &refs, 3);
+    let before = learner.checkpoint().unwrap();
+    learner.freeze_field();
+    // Steps 3..=UPDATE_EVERY: the last one would update the grid.
+    for _ in 3..=UPDATE_EVERY {
+        learner.step().unwrap();
+    }
+    let after = learner.checkpoint().unwrap();
+    assert_eq!(after.state.step, UPDATE_EVERY + 1);
+    let table = FieldLayout::new(&app).unwrap().range("appearance").span();
+    let (p0, p1) = (&before.state.params, &after.state.params);
+    let moved = (0..p0.len()).filter(|i| !table.contains(i) && p0[*i] != p1[*i]).count();
+    assert_eq!(moved, 0, "{moved} parameters outside the embeddings moved");
+    let changed = table.clone().filter(|&i| p0[i] != p1[i]).count();
+    assert!(changed * 2 > table.len(), "only {changed} of {} embedding floats moved", table.len());
+    assert!(p1[table].iter().all(|e| e.is_finite()), "non-finite embeddings");
+    assert_eq!(after.occupancy, before.occupancy, "the occupancy grid changed");
+}
+
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.
 fn relative(want: &[f32], tol: f64, floor: f64) -> impl Fn(f32) -> f64 {
     let rms = (want.iter().map(|&x| (x as f64).powi(2)).sum::<f64>() / want.len() as f64).sqrt();

@@ -81,6 +81,8 @@ pub struct NgpLearner {
     volume_bind: wgpu::BindGroup,
     adam: Adam,
     adam_bind: wgpu::BindGroup,
+    /// Only the appearance embeddings train (`freeze_field`).
+    frozen: bool,
     /// Owns the buffers the bind groups above refer to.
     _keep: Vec<wgpu::Buffer>,
 }
@@ -310,6 +312,7 @@ impl NgpLearner {
             volume_bind,
             adam,
             adam_bind,
+            frozen: false,
             _keep: vec![
                 samples,
                 kept_samples,
@@ -332,6 +335,14 @@ impl NgpLearner {
             ],
             ctx,
         })
+    }
+
+    /// From the next step on, only the appearance embeddings train: every other parameter
+    /// (Adam at a zero rate) and the occupancy grid stay as they are. A held-out view's
+    /// embedding is fitted so (`appearance_fit`), where the grid's update would empty the
+    /// cells its few rays do not see.
+    pub fn freeze_field(&mut self) {
+        self.frozen = true;
     }
 
     /// Packed samples a step's march has room for.
@@ -360,7 +371,13 @@ impl NgpLearner {
         );
         self.sampler.set_step(&self.ctx, c, t, self.capacity, self.kept_capacity);
         self.volume.set_train(&self.ctx, volume::TRAIN_MIN_TRANSMITTANCE, self.background, t);
-        let groups = self.field.adam_groups(c, c.lr_at(t));
+        let mut groups = self.field.adam_groups(c, c.lr_at(t));
+        if self.frozen {
+            let embeddings = self.field.params.range("appearance").map(|r| r.offset);
+            for g in groups.iter_mut().filter(|g| Some(g.start) != embeddings) {
+                g.lr = 0.0;
+            }
+        }
         self.adam
             .set(&self.ctx, &AdamGpu::at(t + 1, c.beta1, c.beta2, &groups))
             .expect("the field's groups cover its parameters");
@@ -369,6 +386,7 @@ impl NgpLearner {
     /// One pass of the step being recorded.
     fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: NgpPass) {
         match which {
+            NgpPass::OccupancyUpdate if self.frozen => {}
             NgpPass::OccupancyUpdate => {
                 self.sampler.record_update(&self.ctx, pass, self.queue.step(), self.config.seed)
             }
