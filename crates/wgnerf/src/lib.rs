@@ -67,10 +67,11 @@
 //!    and a folder per model ([`models::ngp`], [`models::seed`]) with its configuration,
 //!    field and learner.
 //! 5. Training and rendering: [`schedule`], [`scene`] (the built-in scene), [`trainer`]
-//!    ([`Trainer`]), [`model`] ([`Model`]).
+//!    ([`Trainer`]), [`model`] ([`Model`]), [`appearance_fit`] (NeRF-W's held-out protocol).
 
 #![cfg_attr(not(feature = "internals"), warn(missing_docs))]
 
+pub mod appearance_fit;
 pub mod camera;
 pub mod camera_path;
 pub mod checkpoint;
