@@ -9,19 +9,21 @@
 use std::collections::HashMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use clap::Parser;
 use serde_json::{json, Value};
+use wgnerf::appearance_fit::{fit_appearance, right_half_psnr};
 use wgnerf::camera::Camera;
 use wgnerf::camera_path::{fit_orbit, orbit, read_camera_path};
 use wgnerf::checkpoint;
-use wgnerf::dataset::{Dataset, Image, Split};
+use wgnerf::dataset::{Dataset, Image, Split, View};
 use wgnerf::model::DEFAULT_TILE_RAYS;
 use wgnerf::video::{self, VideoFormat};
 use wgnerf::Checkpoint;
 use wgnerf::RenderedView;
-use wgnerf::{memory, metrics, picture, Error, Result};
+use wgnerf::{memory, metrics, picture, Error, GpuContext, Result};
 use wgnerf::{ModelConfig, RenderOptions};
 
 use crate::run_folder::RunFolder;
@@ -91,6 +93,12 @@ pub struct RenderArgs {
     /// Rays per tile at most: bounds GPU memory whatever the image size.
     #[arg(long, default_value_t = DEFAULT_TILE_RAYS, value_parser = clap::value_parser!(u32).range(1..=1 << 22))]
     pub tile_rays: u32,
+    /// Also score each view as NeRF-W does, for models with appearance embeddings: fit an
+    /// embedding to the left half of its image in STEPS steps (the rest of the model fixed),
+    /// render with it (<view>_fitted.png) and score the right halves, fitted and with the
+    /// training images' mean embedding.
+    #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u32).range(1..=100_000), conflicts_with_all = ["orbit", "camera_path"])]
+    pub fit_appearance: Option<u32>,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
@@ -110,6 +118,9 @@ struct Row {
     /// None without ground truth, or for images smaller than SSIM's window.
     ssim: Option<f64>,
     seconds: f64,
+    /// With --fit-appearance: the right half's PSNR with the mean embedding and with the
+    /// fitted one.
+    halves: Option<(f64, f64)>,
 }
 
 pub fn run(args: RenderArgs) -> Result<()> {
@@ -136,8 +147,12 @@ pub fn run(args: RenderArgs) -> Result<()> {
     for pose in &poses {
         memory::check_render_size(pose.camera.width, pose.camera.height, available)?;
     }
+    if let Some(steps) = args.fit_appearance {
+        check_fit(&ck.model, &poses, steps)?;
+    }
     let (near, far) = depth_range(&args, &ck.model, poses.first().map(|p| &p.camera));
-    let model = Model::open(&args, &ck, near, far)?;
+    let ctx = args.gpu.open()?;
+    let model = Model::open(ctx.clone(), &args, &ck, near, far)?;
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
     eprintln!("rendering {} {what} poses of step {} into {}", poses.len(), ck.state.step, args.out.display());
     let start = Instant::now();
@@ -149,13 +164,32 @@ pub fn run(args: RenderArgs) -> Result<()> {
         let rendered = model.render(&pose.camera, &mut |done, _| progress.within(i, &pose.name, done))?;
         write_outputs(&args.out, pose, &rendered, near, far, args.exr)?;
         let (psnr, ssim) = score(&rendered, pose)?;
+        let halves = match (args.fit_appearance, &pose.truth) {
+            (Some(steps), Some(truth)) => {
+                let view =
+                    View { name: pose.name.clone(), camera: pose.camera.clone(), image: Some(truth.clone()) };
+                let fitted = fit_appearance(ctx.clone(), &ck, &view, steps, &mut |done, steps| {
+                    signals.exit_if_received();
+                    progress.fitting(i, &pose.name, done, steps);
+                })?;
+                let fitted = Model::open(ctx.clone(), &args, &fitted, near, far)?
+                    .render(&pose.camera, &mut |_, _| signals.exit_if_received())?;
+                picture::save(
+                    &picture::rgb_image(&fitted),
+                    &args.out.join(format!("{}_fitted.png", pose.name)),
+                )?;
+                Some((right_half_psnr(&rendered, truth)?, right_half_psnr(&fitted, truth)?))
+            }
+            _ => None,
+        };
         let seconds = t0.elapsed().as_secs_f64();
         progress.finished(i, &pose.name, seconds);
-        rows.push(Row { name: pose.name.clone(), psnr, ssim, seconds });
+        rows.push(Row { name: pose.name.clone(), psnr, ssim, seconds, halves });
     }
     progress.clear();
     let total = start.elapsed().as_secs_f64();
     print_table(&rows);
+    print_halves(&rows);
     let meta =
         json!({"step": ck.state.step, "split": what, "near": near, "far": far, "adapter": model.adapter});
     write_metrics(&args.out.join("metrics.json"), meta, &rows, total)?;
@@ -170,6 +204,22 @@ pub fn run(args: RenderArgs) -> Result<()> {
             "PSNR is NaN (the render holds non-finite values) for view{} {}",
             if broken.len() == 1 { "" } else { "s" },
             broken.join(", ")
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses --fit-appearance where it cannot run: a model without appearance embeddings, or
+/// poses without ground truth at their rendered size.
+fn check_fit(model: &ModelConfig, poses: &[Pose], steps: u32) -> Result<()> {
+    if !matches!(model, ModelConfig::Ngp(c) if c.appearance > 0) {
+        return Err(Error::config(format!(
+            "--fit-appearance {steps}: the checkpoint's model has no appearance embeddings (train it with --appearance FLOATS)"
+        )));
+    }
+    if poses.iter().all(|p| p.truth.is_none()) {
+        return Err(Error::config(format!(
+            "--fit-appearance {steps}: no view has ground truth at the size rendered (leave out --width and --height)"
         )));
     }
     Ok(())
@@ -267,11 +317,12 @@ fn resized(args: &RenderArgs, cam: &Camera) -> Result<Camera> {
 
 // ---- Output names -------------------------------------------------------------------------
 
-/// What `write_outputs` writes for a view, after its name: colour, turbo depth, 16-bit depth,
-/// comparison, depth range, EXR.
-const SUFFIXES: [&str; 6] = [".png", "_depth.png", "_depth16.png", "_compare.png", "_depth.json", ".exr"];
+/// What a view's files are called, after its name: colour, turbo depth, 16-bit depth,
+/// comparison, depth range, EXR (`write_outputs`), and the render with a fitted appearance.
+const SUFFIXES: [&str; 7] =
+    [".png", "_depth.png", "_depth16.png", "_compare.png", "_depth.json", ".exr", "_fitted.png"];
 
-fn output_files(name: &str) -> [String; 6] {
+fn output_files(name: &str) -> [String; 7] {
     SUFFIXES.map(|s| format!("{name}{s}"))
 }
 
@@ -356,16 +407,16 @@ struct Model {
 }
 
 impl Model {
-    fn open(args: &RenderArgs, ck: &Checkpoint, near: f32, far: f32) -> Result<Model> {
-        let ctx = args.gpu.open()?;
+    fn open(ctx: Arc<GpuContext>, args: &RenderArgs, ck: &Checkpoint, near: f32, far: f32) -> Result<Model> {
         let mut options = RenderOptions::default();
         options.tile_rays = Some(args.tile_rays);
         options.near = Some(near);
         options.far = Some(far);
         options.min_transmittance = args.min_transmittance;
         options.crop = args.crop;
-        let model = wgnerf::model::Model::from_checkpoint(ctx.clone(), ck, options)?;
-        Ok(Model { model, adapter: ctx.adapter.to_string() })
+        let adapter = ctx.adapter.to_string();
+        let model = wgnerf::model::Model::from_checkpoint(ctx, ck, options)?;
+        Ok(Model { model, adapter })
     }
 
     fn render(&self, cam: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
@@ -402,6 +453,14 @@ impl Progress {
     fn within(&self, i: usize, name: &str, done: u64) {
         self.bar.set_position(self.before[i] + done);
         self.bar.set_message(format!("view {}/{} {name}", i + 1, self.views));
+    }
+
+    fn fitting(&self, i: usize, name: &str, done: u32, steps: u32) {
+        self.bar.set_message(format!(
+            "view {}/{} {name}: fitting its appearance, step {done}/{steps}",
+            i + 1,
+            self.views
+        ));
     }
 
     fn finished(&self, i: usize, name: &str, seconds: f64) {
@@ -443,7 +502,8 @@ pub fn write_outputs(
     far: f32,
     exr: bool,
 ) -> Result<()> {
-    let [png, depth, depth16, compare, depth_json, exr_file] = output_files(&pose.name).map(|f| out.join(f));
+    let [png, depth, depth16, compare, depth_json, exr_file, _] =
+        output_files(&pose.name).map(|f| out.join(f));
     picture::save(&picture::rgb_image(view), &png)?;
     picture::save(&picture::depth_image(view, near, far), &depth)?;
     picture::save(&picture::depth16_image(view, near, far), &depth16)?;
@@ -508,17 +568,46 @@ fn print_table(rows: &[Row]) {
     println!("{:<24} {:>9} {:>7}", "mean", cell(p, 2), cell(s, 4));
 }
 
-/// metrics.json: `meta`'s fields, then per view `view`, `psnr`, `ssim`, `seconds`, and
-/// `mean_psnr`, `mean_ssim`, `seconds`.
+/// With --fit-appearance, the right halves' scores (NeRF-W's protocol) with their means.
+fn print_halves(rows: &[Row]) {
+    if rows.iter().all(|r| r.halves.is_none()) {
+        return;
+    }
+    println!("right halves (the left fitted an appearance embedding):");
+    println!("{:<24} {:>13} {:>15}", "view", "mean emb. dB", "fitted emb. dB");
+    for r in rows {
+        let (m, f) = (r.halves.map(|h| h.0), r.halves.map(|h| h.1));
+        println!("{:<24} {:>13} {:>15}", r.name, cell(m, 2), cell(f, 2));
+    }
+    let (m, f) =
+        (mean(rows.iter().map(|r| r.halves.map(|h| h.0))), mean(rows.iter().map(|r| r.halves.map(|h| h.1))));
+    println!("{:<24} {:>13} {:>15}", "mean", cell(m, 2), cell(f, 2));
+}
+
+/// metrics.json: `meta`'s fields, then per view `view`, `psnr`, `ssim`, `seconds` (and the
+/// right halves' scores with --fit-appearance), and their means and `seconds`.
 fn write_metrics(path: &Path, meta: Value, rows: &[Row], seconds: f64) -> Result<()> {
     let mut doc = meta;
     let views: Vec<Value> = rows
         .iter()
-        .map(|r| json!({"view": r.name, "psnr": json_score(r.psnr), "ssim": json_score(r.ssim), "seconds": r.seconds}))
+        .map(|r| {
+            let mut v = json!({"view": r.name, "psnr": json_score(r.psnr), "ssim": json_score(r.ssim), "seconds": r.seconds});
+            if let Some((m, f)) = r.halves {
+                v["right_half_psnr_mean_embedding"] = json_score(Some(m));
+                v["right_half_psnr_fitted_embedding"] = json_score(Some(f));
+            }
+            v
+        })
         .collect();
     doc["views"] = json!(views);
     doc["mean_psnr"] = json_score(mean(rows.iter().map(|r| r.psnr)));
     doc["mean_ssim"] = json_score(mean(rows.iter().map(|r| r.ssim)));
+    if rows.iter().any(|r| r.halves.is_some()) {
+        doc["mean_right_half_psnr_mean_embedding"] =
+            json_score(mean(rows.iter().map(|r| r.halves.map(|h| h.0))));
+        doc["mean_right_half_psnr_fitted_embedding"] =
+            json_score(mean(rows.iter().map(|r| r.halves.map(|h| h.1))));
+    }
     doc["seconds"] = json!(seconds);
     write_json(path, &doc)
 }

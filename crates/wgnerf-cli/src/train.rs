@@ -222,8 +222,8 @@ settings! {
     sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
     /// Floats of a learned appearance embedding per training image (NeRF-W's), which enters the
     /// colour MLP so that exposure and white balance that change between a capture's images are
-    /// not baked into the geometry; held-out views and renders take the mean embedding. 0 for
-    /// none, at most 64.
+    /// not baked into the geometry; held-out views and renders take the mean embedding
+    /// (`render --fit-appearance` fits one to half of a view instead). 0 for none, at most 64.
     appearance: u32 = ("/model/appearance", Keep, Ngp, "ngp model") [value_name = "FLOATS"];
     /// Model all of space, not only the scene box: mip-NeRF 360's contraction of what lies
     /// beyond the box (for transforms.json with aabb_scale > 1, beyond instant-ngp's unit

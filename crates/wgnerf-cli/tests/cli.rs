@@ -627,6 +627,48 @@ fn render_needs_only_the_split_it_renders() {
     refused(&out, "data", "training split is empty");
 }
 
+/// `render --fit-appearance` on a tiny ngp run with embeddings: the fitted render and both
+/// right-half scores, in the table and metrics.json; a model without embeddings is refused.
+#[test]
+fn render_fits_a_held_out_appearance() {
+    let d = scratch("fit-appearance");
+    let run_dir = d.join("run");
+    #[rustfmt::skip]
+    let train = [
+        "--out", run_dir.to_str().unwrap(), "--appearance", "4", "--steps", "4",
+        "--samples-per-step", "4096", "--hash-levels", "4", "--hash-table-log2", "12",
+        "--hash-finest-res", "64", "--occupancy-res", "32", "--eval-every", "0", "--no-final-eval",
+    ];
+    ok(&run("train", &train));
+    let out = d.join("val");
+    let args = [
+        "--checkpoint",
+        run_dir.to_str().unwrap(),
+        "--split",
+        "val",
+        "--limit",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let rendered = run("render", &[&args[..], &["--fit-appearance", "3"]].concat());
+    ok(&rendered);
+    let table = String::from_utf8_lossy(&rendered.stdout);
+    assert!(table.contains("right halves"), "no right-half table:\n{table}");
+    let metrics = read_json(&out.join("metrics.json"));
+    let view = &metrics["views"][0];
+    assert!(out.join(format!("{}_fitted.png", view["view"].as_str().unwrap())).is_file());
+    for key in ["right_half_psnr_mean_embedding", "right_half_psnr_fitted_embedding"] {
+        assert!(view[key].as_f64().is_some_and(f64::is_finite), "{key}: {:?}", view[key]);
+        assert!(metrics[format!("mean_{key}")].as_f64().is_some(), "mean_{key}");
+    }
+    let seed = d.join("seed");
+    ok(&tiny(&seed, &[]));
+    let args = ["--checkpoint", seed.to_str().unwrap(), "--split", "val", "--out", out.to_str().unwrap()];
+    let out = run("render", &[&args[..], &["--fit-appearance", "3"]].concat());
+    refused(&out, "--fit-appearance", "no appearance embeddings");
+}
+
 /// --config and run files that are FIFOs or devices are refused at once (a FIFO's open would
 /// wait for a writer, /dev/zero never ends); a run's config.json holding a value that no
 /// setting applies is refused, naming it.
