@@ -1,7 +1,7 @@
 //! Orbits and nerfstudio camera paths, against their definitions. Needs no GPU.
 
 use glam::{DMat4, DVec3};
-use wgnerf::camera::Camera;
+use wgnerf::camera::{look_inward, Camera};
 use wgnerf::camera_path::{fit_orbit, orbit, read_camera_path, write_camera_path};
 use wgnerf_tests::scratch;
 
@@ -57,6 +57,34 @@ fn orbit_fit_recovers_the_circle_the_cameras_sit_on() {
     let parallel = vec![template(); 3];
     assert!(fit_orbit(&parallel).unwrap_err().to_string().contains("parallel"));
     assert!(fit_orbit(&[]).is_err());
+}
+
+/// `cam` turned to look the other way from where it stands (a half turn about its up axis).
+fn turned(cam: &Camera) -> Camera {
+    let (x, y, z) = (cam.c2w.x_axis, cam.c2w.y_axis, cam.c2w.z_axis);
+    Camera { c2w: DMat4::from_cols(-x, y, -z, cam.c2w.w_axis), ..cam.clone() }
+}
+
+/// Cameras around an object look inward; the same cameras turned outward, a ring at the
+/// centre looking out, cameras all looking one way, or a quarter turned away do not.
+#[test]
+fn cameras_around_an_object_look_inward() {
+    let around = orbit(12, DVec3::new(0.3, -0.2, 0.5), 3.5, 25.0, DVec3::Z, &template()).unwrap();
+    assert!(look_inward(&around));
+    let builtin = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(32, 32, 20, 0, 0));
+    assert!(look_inward(&builtin.training_views().0), "the built-in scene's cameras");
+    let outward: Vec<Camera> = around.iter().map(turned).collect();
+    assert!(!look_inward(&outward), "the ring turned outward");
+    let room = orbit(12, DVec3::ZERO, 0.2, 0.0, DVec3::Z, &template()).unwrap();
+    assert!(!look_inward(&room.iter().map(turned).collect::<Vec<_>>()), "a ring at the centre looking out");
+    assert!(!look_inward(&vec![template(); 4]), "parallel axes");
+    // One of 12 turned away (under a tenth) still looks inward; three do not.
+    let mut some = around.clone();
+    some[4] = turned(&some[4]);
+    assert!(look_inward(&some), "one camera of 12 turned away");
+    some[0] = turned(&some[0]);
+    some[8] = turned(&some[8]);
+    assert!(!look_inward(&some), "three cameras of 12 turned away");
 }
 
 #[test]

@@ -130,3 +130,37 @@ pub const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
 pub fn orthonormal_error(r: DMat3) -> f64 {
     (r.transpose() * r - DMat3::IDENTITY).to_cols_array().iter().fold(0.0, |a, v| a.max(v.abs()))
 }
+
+/// The point nearest every camera's optical axis in the least-squares sense, where their
+/// axes fix one: it solves `sum(I - d dᵀ) p = sum(I - d dᵀ) o`. None for fewer than two
+/// cameras or axes (nearly) parallel.
+pub fn nearest_to_axes(cams: &[Camera]) -> Option<DVec3> {
+    let (mut a, mut b) = (DMat3::ZERO, DVec3::ZERO);
+    for cam in cams {
+        let d = cam.c2w.z_axis.truncate().normalize();
+        // Projection onto the plane orthogonal to the axis.
+        let m = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
+        a += m;
+        b += m * cam.origin();
+    }
+    let fixed = cams.len() >= 2 && a.determinant().abs() >= 1e-9 * (cams.len() as f64).powi(3);
+    let p = fixed.then(|| a.inverse() * b)?;
+    p.is_finite().then_some(p)
+}
+
+/// The share of cameras that must see the point their axes meet at for them to look inward.
+pub const INWARD_SHARE: f64 = 0.9;
+
+/// Whether the cameras look inward, at one object, as synthetic scenes and object captures
+/// do: their optical axes meet near a point that lies in front of, and inside the frame of,
+/// at least [`INWARD_SHARE`] of them. Cameras that look out at a room or a landscape, or all
+/// one way, do not.
+pub fn look_inward(cams: &[Camera]) -> bool {
+    let Some(p) = nearest_to_axes(cams) else { return false };
+    let sees = |c: &Camera| {
+        let local = c.c2w.inverse().transform_point3(p);
+        let (x, y) = (c.fx * local.x / local.z + c.cx, c.fy * local.y / local.z + c.cy);
+        local.z > 0.0 && (0.0..=c.width as f64).contains(&x) && (0.0..=c.height as f64).contains(&y)
+    };
+    cams.iter().filter(|c| sees(c)).count() as f64 >= INWARD_SHARE * cams.len() as f64
+}

@@ -27,19 +27,9 @@ pub fn fit_orbit(cameras: &[Camera]) -> Result<OrbitFit> {
     if cameras.is_empty() {
         return Err(Error::config("no cameras to fit an orbit to"));
     }
-    // The point minimising the squared distances to every optical axis solves
-    // sum(I - d dᵀ) p = sum(I - d dᵀ) o.
-    let (mut a, mut b) = (DMat3::ZERO, DVec3::ZERO);
-    for cam in cameras {
-        let d = cam.c2w.z_axis.truncate().normalize();
-        let m = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
-        a += m;
-        b += m * cam.origin();
-    }
-    if a.determinant().abs() < 1e-9 * cameras.len().pow(3) as f64 {
-        return Err(Error::config("the cameras' optical axes are parallel: they look at no centre to orbit"));
-    }
-    let center = a.inverse() * b;
+    let center = crate::camera::nearest_to_axes(cameras).ok_or_else(|| {
+        Error::config("the cameras' optical axes are parallel: they look at no centre to orbit")
+    })?;
     let mean_up: DVec3 = cameras.iter().map(|c| -c.c2w.y_axis.truncate().normalize()).sum();
     let up = if mean_up.length() > 0.5 * cameras.len() as f64 { mean_up.normalize() } else { DVec3::Z };
     let n = cameras.len() as f64;

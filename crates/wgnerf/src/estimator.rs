@@ -3,7 +3,7 @@
 //! update and the ray marching into packed samples (`shaders/occupancy.wgsl`,
 //! `shaders/march.wgsl`).
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -69,22 +69,9 @@ impl SceneCube {
     /// and θ_i its larger half field of view — the extent any camera sees at the centre's
     /// depth. Cameras whose axes are all parallel have no such point: an error.
     pub fn from_cameras(cams: &[Camera]) -> Result<SceneCube> {
-        let axis = |c: &Camera| c.c2w.transform_vector3(DVec3::Z).normalize();
-        let mut a = DMat3::ZERO;
-        let mut b = DVec3::ZERO;
-        for c in cams {
-            let d = axis(c);
-            // Projection onto the plane orthogonal to the axis: I - d d^T.
-            let p = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
-            a += p;
-            b += p * c.origin();
-        }
-        if cams.len() < 2 || a.determinant().abs() < 1e-9 * (cams.len() as f64).powi(3) {
-            return Err(Error::Config(
-                "the cameras' optical axes do not meet near one point: give the scene a box".into(),
-            ));
-        }
-        let centre = a.inverse() * b;
+        let centre = crate::camera::nearest_to_axes(cams).ok_or_else(|| {
+            Error::Config("the cameras' optical axes do not meet near one point: give the scene a box".into())
+        })?;
         let half = cams
             .iter()
             .map(|c| {
