@@ -227,8 +227,10 @@ settings! {
     appearance: u32 = ("/model/appearance", Keep, Ngp, "ngp model") [value_name = "FLOATS"];
     /// Model all of space, not only the scene box: mip-NeRF 360's contraction of what lies
     /// beyond the box (for transforms.json with aabb_scale > 1, beyond instant-ngp's unit
-    /// cube), for captures that look out at a landscape [false: on instant-ngp's fox and a
-    /// bonsai photo set it scored 0.8 and 1.0 dB below the box].
+    /// cube), for captures that look out at a room or a landscape [true where the training
+    /// cameras do not all look inward at one object (`wgnerf::camera::look_inward`), else
+    /// false: on instant-ngp's fox and a bonsai photo set, both inward, it scored 0.8 and 1.0
+    /// dB below the box].
     contract: bool = ("/model/contract", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
     /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
     max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
@@ -804,11 +806,22 @@ impl TrainArgs {
                 c.near = dataset.near;
                 c.far = dataset.far;
             }
-            // The cube depends on whether space is contracted: chosen before the fit.
-            ModelConfig::Ngp(c) => match given.get("contract").and_then(Value::as_bool) {
-                Some(contract) => c.fit_to_contracting(&dataset, contract)?,
-                None => c.fit_to(&dataset)?,
-            },
+            // The cube depends on whether space is contracted: chosen before the fit, by the
+            // flag, else by where the cameras look.
+            ModelConfig::Ngp(c) => {
+                let contract = match given.get("contract").and_then(Value::as_bool) {
+                    Some(contract) => contract,
+                    None => !wgnerf::camera::look_inward(&dataset.training_views().0),
+                };
+                if contract && !given.contains_key("contract") {
+                    dataset.warnings.push(
+                        "the training cameras do not all look inward at one object: modelling all of space \
+                         (--contract; --contract false keeps the scene box)"
+                            .into(),
+                    );
+                }
+                c.fit_to_contracting(&dataset, contract)?
+            }
         }
         let base = RunConfig {
             data,

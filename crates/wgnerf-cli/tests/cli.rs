@@ -669,6 +669,55 @@ fn render_fits_a_held_out_appearance() {
     refused(&out, "--fit-appearance", "no appearance embeddings");
 }
 
+/// A tiny NSVF dataset of four 16x12 cameras on a ring of radius 0.5 looking out, and a
+/// held-out one: a capture of a room from its middle.
+fn outward_dataset(dir: &Path) {
+    std::fs::create_dir_all(dir.join("pose")).unwrap();
+    std::fs::create_dir_all(dir.join("rgb")).unwrap();
+    std::fs::write(dir.join("intrinsics.txt"), "20.0 8.0 6.0 0.\n0. 0. 0.\n0.\n1.\n16 12\n").unwrap();
+    for (i, n) in
+        ["0_train_0000", "0_train_0001", "0_train_0002", "0_train_0003", "1_val_0000"].iter().enumerate()
+    {
+        let a = i as f64 * std::f64::consts::TAU / 5.0;
+        let (c, s) = (a.cos(), a.sin());
+        // OpenCV axes: x = (s, -c, 0), y (down) = (0, 0, -1), z (forward, outward) = (c, s, 0).
+        let pose = format!("{s} 0 {c} {}\n{} 0 {s} {}\n0 -1 0 0\n0 0 0 1\n", 0.5 * c, -c, 0.5 * s);
+        std::fs::write(dir.join("pose").join(format!("{n}.txt")), pose).unwrap();
+        image::RgbaImage::from_pixel(16, 12, image::Rgba([200, 100, 50 + 40 * i as u8, 255]))
+            .save(dir.join("rgb").join(format!("{n}.png")))
+            .unwrap();
+    }
+}
+
+/// Space is contracted by default where the training cameras do not look inward (said in a
+/// warning); the flag decides where given; the built-in scene keeps its box.
+#[test]
+fn cameras_looking_out_contract_space_by_default() {
+    let d = scratch("contract-default");
+    let data = d.join("data");
+    outward_dataset(&data);
+    #[rustfmt::skip]
+    let small = [
+        "--steps", "2", "--samples-per-step", "4096", "--hash-levels", "4", "--hash-table-log2", "12",
+        "--hash-finest-res", "64", "--occupancy-res", "32", "--eval-every", "0", "--no-final-eval",
+    ];
+    let contract = |run: &Path| read_json(&run.join("config.json"))["model"]["contract"].as_bool();
+    let train = |name: &str, extra: &[&str]| {
+        let dir = d.join(name);
+        let args = [&["--out", dir.to_str().unwrap()][..], &small, extra].concat();
+        (ok(&run("train", &args)), dir)
+    };
+    let (err, out) = train("out", &["--data", data.to_str().unwrap()]);
+    assert!(err.contains("do not all look inward"), "no warning:\n{err}");
+    assert_eq!(contract(&out), Some(true));
+    let (err, boxed) = train("boxed", &["--data", data.to_str().unwrap(), "--contract", "false"]);
+    assert!(!err.contains("look inward"), "{err}");
+    assert_eq!(contract(&boxed), Some(false));
+    let (err, builtin) = train("builtin", &[]);
+    assert!(!err.contains("look inward"), "{err}");
+    assert_eq!(contract(&builtin), Some(false));
+}
+
 /// --config and run files that are FIFOs or devices are refused at once (a FIFO's open would
 /// wait for a writer, /dev/zero never ends); a run's config.json holding a value that no
 /// setting applies is refused, naming it.

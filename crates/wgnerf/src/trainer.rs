@@ -205,7 +205,9 @@ impl Trainer {
     /// `train` starts one. An ngp configuration without a scene cube is fitted to the views
     /// first ([`NgpConfig::fit_to`](crate::NgpConfig::fit_to): the cube of the dataset's box,
     /// else the one its cameras look at, and the march step and hash levels of their pixel
-    /// footprint); one with a cube is taken as it is. The seed model samples between its
+    /// footprint; space is contracted only where `contract` is set, while `train` also
+    /// contracts where [`camera::look_inward`](crate::camera::look_inward) is false); one with
+    /// a cube is taken as it is. The seed model samples between its
     /// configuration's `near` and `far`.
     pub fn new(ctx: Arc<GpuContext>, config: ModelConfig, dataset: &Dataset) -> Result<Self> {
         dataset.require_training()?;
