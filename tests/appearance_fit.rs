@@ -29,14 +29,7 @@ fn render(ck: &Checkpoint, view: &View) -> wgnerf::RenderedView {
 #[test]
 fn a_fitted_embedding_scores_the_held_half_better_than_the_mean() {
     let mut r = rng("appearance_fit");
-    let mut data = scene::builtin(wgnerf_tests::with!(
-        SceneViews::default(),
-        width = 48,
-        height = 48,
-        train = 24,
-        val = 1,
-        test = 0
-    ));
+    let mut data = scene::builtin(SceneViews::new(48, 48, 24, 1, 0));
     // Every other training image at 0.7 of the full exposure.
     for (i, v) in data.train.iter_mut().enumerate() {
         let e = if i % 2 == 0 { 1.0 } else { 0.7 };
@@ -90,14 +83,7 @@ fn a_fitted_embedding_scores_the_held_half_better_than_the_mean() {
 /// line that says why.
 #[test]
 fn what_cannot_be_fitted_is_refused() {
-    let data = scene::builtin(wgnerf_tests::with!(
-        SceneViews::default(),
-        width = 16,
-        height = 16,
-        train = 4,
-        val = 1,
-        test = 0
-    ));
+    let data = scene::builtin(SceneViews::new(16, 16, 4, 1, 0));
     let mut config = scene::ngp_config();
     config.fit_to(&data).unwrap();
     let state = ModelConfig::Ngp(config.clone()).initial_state().unwrap();
