@@ -338,7 +338,7 @@ impl NgpLearner {
     }
 
     /// From the next step on, only the appearance embeddings train: every other parameter
-    /// (Adam at a zero rate) and the occupancy grid stay as they are. A held-out view's
+    /// (Adam and the backward passes skip them) and the occupancy grid stay as they are. A held-out view's
     /// embedding is fitted so (`appearance_fit`), where the grid's update would empty the
     /// cells its few rays do not see.
     pub fn freeze_field(&mut self) {
@@ -374,9 +374,7 @@ impl NgpLearner {
         let mut groups = self.field.adam_groups(c, c.lr_at(t));
         if self.frozen {
             let embeddings = self.field.params.range("appearance").map(|r| r.offset);
-            for g in groups.iter_mut().filter(|g| Some(g.start) != embeddings) {
-                g.lr = 0.0;
-            }
+            groups.retain(|g| Some(g.start) == embeddings);
         }
         self.adam
             .set(&self.ctx, &AdamGpu::at(t + 1, c.beta1, c.beta2, &groups))
@@ -386,7 +384,14 @@ impl NgpLearner {
     /// One pass of the step being recorded.
     fn record_pass(&self, pass: &mut wgpu::ComputePass<'_>, which: NgpPass) {
         match which {
-            NgpPass::OccupancyUpdate if self.frozen => {}
+            // Frozen, nothing reads the field's own gradients.
+            NgpPass::OccupancyUpdate
+            | NgpPass::Field(
+                FieldPass::ColourWeightGrad
+                | FieldPass::DensityBackward
+                | FieldPass::DensityWeightGrad
+                | FieldPass::EncodeBackward,
+            ) if self.frozen => {}
             NgpPass::OccupancyUpdate => {
                 self.sampler.record_update(&self.ctx, pass, self.queue.step(), self.config.seed)
             }
