@@ -811,15 +811,18 @@ impl TrainArgs {
             ModelConfig::Ngp(c) => {
                 let contract = match given.get("contract").and_then(Value::as_bool) {
                     Some(contract) => contract,
-                    None => !wgnerf::camera::look_inward(&dataset.training_views().0),
+                    None => {
+                        let out = !wgnerf::camera::look_inward(&dataset.training_views().0);
+                        if out {
+                            dataset.warnings.push(
+                                "the training cameras do not all look inward at one object: modelling all of \
+                                 space (--contract; --contract false keeps the scene box)"
+                                    .into(),
+                            );
+                        }
+                        out
+                    }
                 };
-                if contract && !given.contains_key("contract") {
-                    dataset.warnings.push(
-                        "the training cameras do not all look inward at one object: modelling all of space \
-                         (--contract; --contract false keeps the scene box)"
-                            .into(),
-                    );
-                }
                 c.fit_to_contracting(&dataset, contract)?
             }
         }

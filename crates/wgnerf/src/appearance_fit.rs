@@ -112,10 +112,12 @@ pub fn right_half_psnr(rendered: &RenderedView, truth: &Image) -> Result<f64> {
         )));
     }
     let (w, x0) = (rendered.width as usize, rendered.width as usize / 2);
-    let target = truth.on_background(rendered.background);
-    let right = |i: &usize| i % w >= x0;
-    let pred: Vec<[f32; 3]> = (0..rendered.rgb.len()).filter(right).map(|i| rendered.rgb[i]).collect();
-    let target: Vec<[f64; 3]> = (0..target.len()).filter(right).map(|i| target[i]).collect();
+    let (pred, target): (Vec<[f32; 3]>, Vec<[f64; 3]>) = (rendered.rgb.iter().copied())
+        .zip(truth.on_background(rendered.background))
+        .enumerate()
+        .filter(|(i, _)| i % w >= x0)
+        .map(|(_, pair)| pair)
+        .unzip();
     Ok(metrics::psnr(metrics::mse(&pred, &target)))
 }
 
