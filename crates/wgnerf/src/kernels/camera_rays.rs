@@ -112,6 +112,9 @@ impl CameraRays {
     }
 }
 
+/// How many bytes of images `upload_images` stages before it waits for them to be copied.
+const UPLOAD_CHUNK: u64 = 64 << 20;
+
 /// RGBA8 images, all of one size, as one texture array (8 bits per channel on the GPU).
 pub fn upload_images(ctx: &GpuContext, width: u32, height: u32, images: &[&[u8]]) -> wgpu::TextureView {
     let mut layers = images.len().max(1) as u32;
@@ -131,7 +134,16 @@ pub fn upload_images(ctx: &GpuContext, width: u32, height: u32, images: &[&[u8]]
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
+    let mut staged = 0u64;
     for (layer, data) in images.iter().enumerate() {
+        // Each write is staged in host-visible memory until a submission consumes it: waiting
+        // every UPLOAD_CHUNK keeps that at one chunk, not a second copy of every image.
+        if staged >= UPLOAD_CHUNK {
+            ctx.queue.submit([]);
+            let _ = ctx.device.poll(wgpu::PollType::wait_indefinitely());
+            staged = 0;
+        }
+        staged += data.len() as u64;
         ctx.queue.write_texture(
             wgpu::TexelCopyTextureInfo {
                 texture: &texture,
