@@ -102,13 +102,15 @@ fn undistort_row(img: &Image, cam: &Camera, d: &Distortion, py: usize, out: &mut
         // Continuous source coordinates with pixel centres on integers, clamped to the edge.
         let sx = (xd * cam.fx + cam.cx - 0.5).clamp(0.0, (w - 1) as f64);
         let sy = (yd * cam.fy + cam.cy - 0.5).clamp(0.0, (h - 1) as f64);
-        let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+        // Both are non-negative, so truncation is floor (and rounding adds a half below):
+        // without SSE4.1 `floor` and `round` are calls, most of the load time of a capture.
+        let (x0, y0) = (sx as usize, sy as usize);
         let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
         let (fx, fy) = (sx - x0 as f64, sy - y0 as f64);
         for c in 0..4 {
             let top = texel(x0, y0, c) * (1.0 - fx) + texel(x1, y0, c) * fx;
             let bottom = texel(x0, y1, c) * (1.0 - fx) + texel(x1, y1, c) * fx;
-            out[px * 4 + c] = (top * (1.0 - fy) + bottom * fy).round() as u8;
+            out[px * 4 + c] = (top * (1.0 - fy) + bottom * fy + 0.5) as u8;
         }
     }
 }
