@@ -527,6 +527,26 @@ fn distortion_round_trip() {
     assert_eq!(err, raw_err, "both views undistort alike");
     // Left distorted, the picture would be far off: the test can tell.
     assert!(kept_err > 4.0 * err, "distorted {kept_err:.2} vs undistorted {err:.2}");
+
+    // Shrunk as it loads (the distortion removed after the box filter), the pattern is where
+    // the smaller camera looks, as near as a box filter of a smooth pattern allows.
+    let half = load_with(&dir, None, &wgnerf_tests::with!(LoadOptions::default(), downscale = 2)).unwrap();
+    let (small, sc) = (half.train[0].image.as_ref().unwrap(), &half.train[0].camera);
+    let (mut err, mut kept_err, mut n) = (0.0, 0.0, 0.0);
+    let kept = image::imageops::resize(&distorted, w / 2, h / 2, image::imageops::FilterType::Triangle);
+    for py in 2..h / 2 - 2 {
+        for px in 2..w / 2 - 2 {
+            let want = pattern((px as f64 + 0.5 - sc.cx) / sc.fx, (py as f64 + 0.5 - sc.cy) / sc.fy);
+            let i = ((py * (w / 2) + px) * 4) as usize;
+            for (c, want) in want.iter().enumerate() {
+                err += (small.rgba[i + c] as f64 - want).abs();
+                kept_err += (kept.as_raw()[i + c] as f64 - want).abs();
+            }
+            n += 3.0;
+        }
+    }
+    let (err, kept_err) = (err / n, kept_err / n);
+    assert!(err < 1.0 && kept_err > 4.0 * err, "shrunk: undistorted {err:.2}, distorted {kept_err:.2}");
 }
 
 #[test]
@@ -868,28 +888,38 @@ fn downscale_shrinks_images_and_intrinsics_together() {
     assert!(e.to_string().contains("smaller than that"), "{e}");
 }
 
-/// Images too large for the GPU's budget shrink by the least factor that fits it (or the
-/// texture side), every split with them; images that fit stay as they are.
+/// Images too large for a budget load shrunk by the least factor that fits it (or the side),
+/// every split with them, and say so; images that fit load as they are.
 #[test]
-fn images_shrink_to_fit_the_gpu_memory() {
-    let ds = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(40, 30, 3, 1, 1));
-    let per_view = 40 * 30 * 4;
-    let mut fits = ds.clone();
-    assert_eq!(fits.fit_to_memory(3 * per_view, 64).unwrap(), None);
-    assert_eq!(fits.train[0].camera, ds.train[0].camera);
-    // Over by a little: 2 a side (a quarter of the bytes); over by more than 4x: 3.
-    for (budget, side, want) in [(3 * per_view - 1, 64, 2), (3 * per_view / 5, 64, 3), (3 * per_view, 15, 3)]
-    {
-        let mut small = ds.clone();
-        assert_eq!(small.fit_to_memory(budget, side).unwrap(), Some(want), "budget {budget}, side {side}");
-        for (a, b) in ds.train.iter().chain(&ds.val).zip(small.train.iter().chain(&small.val)) {
-            assert_eq!((b.camera.width, b.camera.height), (40 / want, 30 / want));
-            assert_eq!(b.image.as_ref().map(|i| i.width), Some(40 / want));
-            assert!((b.camera.fx - a.camera.fx / want as f64).abs() < 1e-12);
+fn images_shrink_to_fit_a_memory_budget() {
+    // Two training views of 4x3, one held out, one test pose.
+    let d = nsvf("fit");
+    let per_view = 4 * 3 * 4;
+    let fit = |bytes: u64, max_side: u32, downscale: u32| {
+        let budget = wgnerf::dataset::ImageBudget { bytes, max_side };
+        let opts = wgnerf_tests::with!(LoadOptions::default(), downscale = downscale, fit = Some(budget));
+        load_with(&d, None, &opts)
+    };
+    let full = load(&d, None).unwrap();
+    let fits = fit(2 * per_view, 4, 1).unwrap();
+    assert_eq!((fits.downscale, fits.train[0].camera.clone()), (1, full.train[0].camera.clone()));
+    assert!(fits.warnings.is_empty(), "{:?}", fits.warnings);
+    // Over by a byte or a pixel a side: 2 (2x1, a quarter of the bytes); from a chosen
+    // downscale that fits, that one.
+    for (bytes, side, from) in [(2 * per_view - 1, 4, 1), (2 * per_view, 3, 1), (per_view, 4, 2)] {
+        let small = fit(bytes, side, from).unwrap();
+        assert_eq!(small.downscale, 2, "budget {bytes}, side {side}, from {from}");
+        for (a, b) in all_views(&full).iter().zip(all_views(&small)) {
+            assert_eq!((b.camera.width, b.camera.height), (2, 1));
+            assert_eq!(b.image.as_ref().map(|i| (i.width, i.height)), a.image.as_ref().map(|_| (2, 1)));
+            assert!((b.camera.fx - a.camera.fx / 2.0).abs() < 1e-12);
         }
+        assert_eq!(small.train[0].image, full.train[0].image.as_ref().map(|i| i.downscaled(2)));
+        let said = small.warnings.iter().any(|w| w.contains("loaded at --downscale 2 (2x1)"));
+        assert_eq!(said, from == 1, "{:?}", small.warnings);
     }
-    let e = ds.clone().fit_to_memory(10, 64).unwrap_err();
-    assert!(e.to_string().contains("do not fit"), "{e}");
+    let e = fit(7, 4, 1).unwrap_err();
+    assert!(e.to_string().contains("do not fit 0 MiB even at --downscale 3"), "{e}");
 }
 
 #[test]

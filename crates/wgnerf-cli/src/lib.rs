@@ -120,13 +120,21 @@ impl DataSource {
         DataSource { path, format, holdout_every: default_holdout_every(), downscale: default_downscale() }
     }
 
+    /// The dataset as recorded (its `downscale`).
     pub fn load(&self) -> Result<Dataset> {
+        self.load_within(None)
+    }
+
+    /// The dataset, shrunk further where its training images would not fit `fit`
+    /// (`LoadOptions::fit`; the result's `downscale` says how far).
+    pub fn load_within(&self, fit: Option<dataset::ImageBudget>) -> Result<Dataset> {
         match &self.path {
             Some(p) => {
                 eprintln!("loading {}", p.display());
                 let mut opts = dataset::LoadOptions::default();
                 opts.holdout_every = self.holdout_every;
                 opts.downscale = self.downscale;
+                opts.fit = fit;
                 dataset::load_with(p, self.format, &opts)
             }
             None => {

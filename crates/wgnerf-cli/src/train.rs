@@ -778,27 +778,14 @@ impl TrainArgs {
         if let Some(n) = given.get("downscale").and_then(Value::as_u64) {
             data.downscale = n.try_into().unwrap_or(u32::MAX);
         }
-        let mut dataset = data.load()?;
-        dataset.require_training()?;
         // Images too large for the GPU train smaller, unless a --downscale was chosen.
-        if !given.contains_key("downscale") {
-            let (n, first) = (dataset.train.len(), dataset.train[0].camera.clone());
-            let budget = wgnerf::dataset::IMAGE_MEMORY_BUDGET;
-            if let Some(k) = dataset.fit_to_memory(budget, ctx.limits.max_texture_dimension_2d)? {
-                dataset.warnings.push(format!(
-                    "{n} training images of {}x{} need {} MiB on the GPU, over the {} MiB kept for them (and {} \
-                     pixels a side): training at --downscale {k} ({}x{}); pass --downscale N to choose",
-                    first.width,
-                    first.height,
-                    (n as u64 * first.pixel_count() * 4) >> 20,
-                    budget >> 20,
-                    ctx.limits.max_texture_dimension_2d,
-                    first.width / k,
-                    first.height / k
-                ));
-                data.downscale = k;
-            }
-        }
+        let budget = wgnerf::dataset::ImageBudget {
+            bytes: wgnerf::dataset::IMAGE_MEMORY_BUDGET,
+            max_side: ctx.limits.max_texture_dimension_2d,
+        };
+        let mut dataset = data.load_within((!given.contains_key("downscale")).then_some(budget))?;
+        dataset.require_training()?;
+        data.downscale = dataset.downscale;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
         let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter);
         match &mut model {

@@ -17,6 +17,19 @@ pub const MAX_BINARY: u64 = 1 << 30;
 /// The bytes of the regular file `path`, at most `max_bytes` of them; `what` names the kind
 /// of file in errors ("image", "transforms file").
 pub fn read_regular(path: &Path, max_bytes: u64, what: &str) -> Result<Vec<u8>> {
+    let (file, len) = open_regular(path, max_bytes, what)?;
+    // The file may grow between the check and the read: read one byte past the limit to see.
+    let mut bytes = Vec::with_capacity(len as usize);
+    file.take(max_bytes + 1).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(Error::bad_file(path, format!("{what} grew past the {max_bytes} bytes allowed")));
+    }
+    Ok(bytes)
+}
+
+/// The regular file `path` opened, and its length, where it is at most `max_bytes`; `what`
+/// names the kind of file in errors.
+pub fn open_regular(path: &Path, max_bytes: u64, what: &str) -> Result<(std::fs::File, u64)> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     if !meta.is_file() {
         let kind = if meta.is_dir() { "a folder" } else { "not a regular file" };
@@ -29,13 +42,7 @@ pub fn read_regular(path: &Path, max_bytes: u64, what: &str) -> Result<Vec<u8>> 
         ));
     }
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    // The file may grow between the check and the read: read one byte past the limit to see.
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
-    file.take(max_bytes + 1).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
-    if bytes.len() as u64 > max_bytes {
-        return Err(Error::bad_file(path, format!("{what} grew past the {max_bytes} bytes allowed")));
-    }
-    Ok(bytes)
+    Ok((file, meta.len()))
 }
 
 /// `read_regular` for UTF-8 text.

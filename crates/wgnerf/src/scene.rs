@@ -282,6 +282,7 @@ pub fn builtin(views: SceneViews) -> Dataset {
         scene_box: Some(crate::dataset::Aabb { lo: [-1.0; 3], hi: [1.0; 3] }),
         foreground_box: None,
         warnings: vec![],
+        downscale: 1,
     }
 }
 

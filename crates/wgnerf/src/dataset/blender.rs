@@ -3,17 +3,17 @@
 
 use std::path::Path;
 
-use super::ngp::{read_transforms, views};
-use super::{Dataset, Names, Outside, Split};
+use super::ngp::{read_transforms, views, Images};
+use super::{Dataset, Names, Outside, Pixels, Split};
 use crate::error::{Error, Result};
 
 /// The split files, train's first: a folder with any of them is in the Blender layout.
 pub(super) const SPLIT_FILES: [&str; 3] =
     ["transforms_train.json", "transforms_val.json", "transforms_test.json"];
 
-pub(super) fn load(root: &Path) -> Result<Dataset> {
+pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
     let mut ds = Dataset::empty(root, "Blender convention (2, 6)");
-    let mut size = None;
+    let mut images = Images { pixels, first_size: None };
     let mut outside = Outside::new(root);
     let mut found = false;
     for (split, file) in [Split::Train, Split::Val, Split::Test].into_iter().zip(SPLIT_FILES) {
@@ -25,7 +25,7 @@ pub(super) fn load(root: &Path) -> Result<Dataset> {
         let t = read_transforms(&path)?;
         // Names are unique within a split: the original names its frames r_0... in each.
         let mut names = Names::default();
-        for v in views(root, &path, &t, split, &mut size, &mut names, &mut outside)? {
+        for v in views(root, &path, &t, split, &mut images, &mut names, &mut outside)? {
             ds.push(split, v);
         }
     }

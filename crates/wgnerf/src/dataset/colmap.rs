@@ -14,10 +14,10 @@ use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DMat4, DQuat, DVec3};
 
-use super::undistort::{undistort, Distortion};
+use super::undistort::Distortion;
 use super::{
-    check_box, check_camera, check_name, check_size, read_image, read_text, stem, Dataset, LoadOptions,
-    Names, Outside, View, MAX_COORD,
+    check_box, check_camera, check_name, check_size, read_text, stem, view_image, Dataset, LoadOptions,
+    Names, Outside, Pixels, View, MAX_COORD,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -348,7 +348,7 @@ fn percentiles(v: &mut [f64]) -> (f64, f64) {
     (at(0.01), at(0.99))
 }
 
-pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
+pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Dataset> {
     let layout = Layout::find(root).ok_or_else(|| {
         Error::dataset(
             root,
@@ -425,12 +425,11 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
                 format!("missing image (listed in {})", images_file.display()),
             ));
         }
-        let mut image = read_image(&path, Some((cam.width, cam.height)))?;
         if !cam.d.is_none() {
             cam.d.check(&cameras_file, &name, &camera)?;
-            image = undistort(&image, &camera, &cam.d);
         }
-        views.push(View { name, camera, image: Some(image) });
+        let image = view_image(&path, &camera, &cam.d, pixels)?;
+        views.push(View { name, camera, image });
     }
     ds.hold_out(views, opts);
     outside.report(&mut ds);

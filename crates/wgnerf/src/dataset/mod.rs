@@ -22,7 +22,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::io::{read_regular, read_regular_to_string, MAX_IMAGE, MAX_TEXT};
+use crate::io::{open_regular, read_regular, read_regular_to_string, MAX_IMAGE, MAX_TEXT};
+use undistort::{undistort, Distortion};
 
 /// A dataset layout on disk.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -97,8 +98,23 @@ pub struct LoadOptions {
     /// 0 holds out none.
     pub holdout_every: u32,
     /// Every view shrunk this many times a side (`1`: as they are), `DOWNSCALE_MAX` at most:
-    /// the box filter of `Image::downscaled`, intrinsics divided with it.
+    /// the box filter of `Image::downscaled`, intrinsics divided with it. Each image is shrunk
+    /// as it is read, so no more than one is ever held at its file's size.
     pub downscale: u32,
+    /// Shrink further where the training images would not fit this budget: by the least
+    /// factor from `downscale` up at which they do, chosen from the cameras before any pixel
+    /// is decoded, with a warning naming it (`Dataset::downscale` says which). None: no limit.
+    pub fit: Option<ImageBudget>,
+}
+
+/// What the training images may take: `bytes` of RGBA8 in all and `max_side` pixels a side
+/// (a GPU's texture-array memory and side; [`IMAGE_MEMORY_BUDGET`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ImageBudget {
+    /// RGBA8 bytes of all training images together.
+    pub bytes: u64,
+    /// The longest side an image may have.
+    pub max_side: u32,
 }
 
 /// The most `LoadOptions::downscale` takes.
@@ -106,7 +122,7 @@ pub const DOWNSCALE_MAX: u32 = 64;
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions { holdout_every: 8, downscale: 1 }
+        LoadOptions { holdout_every: 8, downscale: 1, fit: None }
     }
 }
 
@@ -242,6 +258,9 @@ pub struct Dataset {
     /// What the loader did that the user should know about, one line each (files read from
     /// outside the dataset folder, views resized).
     pub warnings: Vec<String>,
+    /// How many times a side every view was shrunk from its file (`LoadOptions::downscale`,
+    /// or more where `LoadOptions::fit` asked for it); 1 for views made in memory.
+    pub downscale: u32,
 }
 
 impl Dataset {
@@ -258,6 +277,7 @@ impl Dataset {
             scene_box: None,
             foreground_box: None,
             warnings: vec![],
+            downscale: 1,
         }
     }
 
@@ -423,59 +443,83 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
         Some(f) => f,
         None => detect(root)?,
     };
-    let mut ds = match format {
-        Format::Nsvf => nsvf::load(root)?,
-        Format::Blender => blender::load(root)?,
-        Format::Ngp => ngp::load(root, opts)?,
-        Format::Colmap => colmap::load(root, opts)?,
+    let read = |pixels: Pixels| -> Result<Dataset> {
+        let mut ds = match format {
+            Format::Nsvf => nsvf::load(root, pixels)?,
+            Format::Blender => blender::load(root, pixels)?,
+            Format::Ngp => ngp::load(root, opts, pixels)?,
+            Format::Colmap => colmap::load(root, opts, pixels)?,
+        };
+        // Training needs training views ([`Dataset::require_training`]); rendering a split only it.
+        if ds.train.is_empty() && ds.val.is_empty() && ds.test.is_empty() {
+            return Err(Error::dataset(root, "holds no views"));
+        }
+        let n = match pixels {
+            Pixels::Shrunk(n) => n,
+            Pixels::Skipped => 1,
+        };
+        shrink_cameras(&mut ds, n).map_err(|e| Error::dataset(root, e))?;
+        one_size(&mut ds);
+        ds.downscale = n;
+        Ok(ds)
     };
-    // Training needs training views ([`Dataset::require_training`]); rendering a split only it.
-    if ds.train.is_empty() && ds.val.is_empty() && ds.test.is_empty() {
-        return Err(Error::dataset(root, "holds no views"));
-    }
-    one_size(&mut ds);
-    if opts.downscale > 1 {
-        downscale(&mut ds, opts.downscale).map_err(|e| Error::dataset(root, e))?;
+    let Some(budget) = opts.fit else { return read(Pixels::Shrunk(opts.downscale)) };
+    // The factor comes from the cameras alone, so that no image is decoded at a size that
+    // does not fit.
+    let cameras = read(Pixels::Skipped)?;
+    let n = budget.factor(&cameras.train, opts.downscale)?;
+    let mut ds = read(Pixels::Shrunk(n))?;
+    if n > opts.downscale {
+        let (count, first) = (cameras.train.len() as u64, &cameras.train[0].camera);
+        ds.warnings.push(format!(
+            "{count} training images of {}x{} need {} MiB, over the {} MiB (and {} pixels a side) they may \
+             take: loaded at --downscale {n} ({}x{}); pass --downscale N to choose",
+            first.width,
+            first.height,
+            (count * first.pixel_count() * 4) >> 20,
+            budget.bytes >> 20,
+            budget.max_side,
+            first.width / n,
+            first.height / n
+        ));
     }
     Ok(ds)
 }
 
-/// GPU memory the training images (one RGBA8 texture array) may take before
-/// [`Dataset::fit_to_memory`] shrinks them: a quarter of an 8 GiB GPU. instant-ngp runs out of
-/// memory on 86 photos of 4000×3000 (its issue 182): 3.8 GiB of RGBA8 here.
+/// The bytes `train` lets its training images take on the GPU (one RGBA8 texture array): a
+/// quarter of an 8 GiB GPU. instant-ngp runs out of memory on 86 photos of 4000×3000 (its
+/// issue 182): 3.8 GiB of RGBA8 here.
 pub const IMAGE_MEMORY_BUDGET: u64 = 2 << 30;
 
-impl Dataset {
-    /// Shrinks every view (all splits, cameras with images) by the least whole factor that
-    /// puts the training images within `budget` bytes of RGBA8 and each side within
-    /// `max_side` pixels, as `--downscale` would; returns the factor where it shrank them.
-    pub fn fit_to_memory(&mut self, budget: u64, max_side: u32) -> Result<Option<u32>> {
-        let Some(first) = self.train.first().map(|v| v.camera.clone()) else { return Ok(None) };
-        let bytes =
-            |n: u32| self.train.len() as u64 * (first.width / n) as u64 * (first.height / n) as u64 * 4;
-        let fits = |n: u32| bytes(n) <= budget && first.width / n <= max_side && first.height / n <= max_side;
-        if fits(1) {
-            return Ok(None);
-        }
-        let most = DOWNSCALE_MAX.min(first.width).min(first.height);
-        let n = (2..=most).find(|&n| fits(n)).ok_or_else(|| {
+impl ImageBudget {
+    /// The least factor from `from` up at which the training views `train` (cameras of one
+    /// size) fit.
+    fn factor(&self, train: &[View], from: u32) -> Result<u32> {
+        let Some(first) = train.first().map(|v| &v.camera) else { return Ok(from) };
+        let bytes = |n: u32| train.len() as u64 * (first.width / n) as u64 * (first.height / n) as u64 * 4;
+        let fits = |n: u32| {
+            bytes(n) <= self.bytes && first.width / n <= self.max_side && first.height / n <= self.max_side
+        };
+        let most = DOWNSCALE_MAX.min(first.width).min(first.height).max(from);
+        (from..=most).find(|&n| fits(n)).ok_or_else(|| {
             Error::config(format!(
                 "{} training images of {}x{} do not fit {} MiB even at --downscale {most}",
-                self.train.len(),
+                train.len(),
                 first.width,
                 first.height,
-                budget >> 20
+                self.bytes >> 20
             ))
-        })?;
-        downscale(self, n).map_err(Error::config)?;
-        Ok(Some(n))
+        })
     }
 }
 
-/// Every view shrunk `n` times a side: images by `Image::downscaled`, cameras with them (a
-/// new pixel covers an `n` × `n` block of old ones from the top-left corner, so focal lengths
-/// and the principal point divide by `n`).
-fn downscale(ds: &mut Dataset, n: u32) -> std::result::Result<(), String> {
+/// Every camera shrunk `n` times a side, as its image was when it was read (a new pixel
+/// covers an `n` × `n` block of old ones from the top-left corner, so focal lengths and the
+/// principal point divide by `n`).
+fn shrink_cameras(ds: &mut Dataset, n: u32) -> std::result::Result<(), String> {
+    if n == 1 {
+        return Ok(());
+    }
     for v in ds.train.iter_mut().chain(&mut ds.val).chain(&mut ds.test) {
         let c = &mut v.camera;
         if c.width < n || c.height < n {
@@ -484,14 +528,49 @@ fn downscale(ds: &mut Dataset, n: u32) -> std::result::Result<(), String> {
                 v.name, c.width, c.height
             ));
         }
-        let k = n as f64;
-        (c.fx, c.fy, c.cx, c.cy) = (c.fx / k, c.fy / k, c.cx / k, c.cy / k);
-        (c.width, c.height) = (c.width / n, c.height / n);
-        if let Some(img) = &mut v.image {
-            *img = img.downscaled(n);
-        }
+        *c = shrunk(c, n);
     }
     Ok(())
+}
+
+fn shrunk(c: &Camera, n: u32) -> Camera {
+    let k = n as f64;
+    Camera {
+        fx: c.fx / k,
+        fy: c.fy / k,
+        cx: c.cx / k,
+        cy: c.cy / k,
+        width: c.width / n,
+        height: c.height / n,
+        c2w: c.c2w,
+    }
+}
+
+/// How far a loader reads its views' images.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Pixels {
+    /// Decoded, undistorted and shrunk `n` times a side (`Image::downscaled`) one at a time.
+    Shrunk(u32),
+    /// Not decoded (views get no image): the cameras alone, to choose a factor from.
+    Skipped,
+}
+
+/// The image at `path` of a view taken by `camera` (the file's size) through lens distortion
+/// `d`, read as `pixels` says.
+fn view_image(path: &Path, camera: &Camera, d: &Distortion, pixels: Pixels) -> Result<Option<Image>> {
+    let Pixels::Shrunk(n) = pixels else { return Ok(None) };
+    let mut image = read_image(path, Some((camera.width, camera.height)))?;
+    // A view smaller than `n` is refused with its camera (`shrink_cameras`).
+    let n = if image.width >= n && image.height >= n { n } else { 1 };
+    if n > 1 {
+        image = image.downscaled(n);
+    }
+    // The distortion is a map of the normalised image plane, the same at any size: removed
+    // after shrinking, it costs n² times less.
+    if !d.is_none() {
+        image = undistort(&image, &shrunk(camera, n), d);
+    }
+    Ok(Some(image))
 }
 
 /// The formats whose files are at `root`, each with the file that shows it.
@@ -617,17 +696,7 @@ pub fn read_image(path: &Path, expect: Option<(u32, u32)>) -> Result<Image> {
     };
     let unreadable = |e: image::ImageError| Error::bad_file(path, format!("not a readable image: {e}"));
     let (width, height) = reader()?.into_dimensions().map_err(unreadable)?;
-    if width == 0 || height == 0 || width as u64 * height as u64 > MAX_PIXELS {
-        return Err(Error::bad_file(
-            path,
-            format!("image is {width}x{height}, not between 1 and {MAX_PIXELS} pixels"),
-        ));
-    }
-    if let Some((w, h)) = expect {
-        if (w, h) != (width, height) {
-            return Err(Error::bad_file(path, format!("image is {width}x{height}, the camera is {w}x{h}")));
-        }
-    }
+    check_image_size(path, (width, height), expect)?;
     // The best codecs spend about a bit on a pixel of flat colour; far fewer bytes than
     // that for a large image is a header over missing data (or a decompression bomb).
     let pixels = width as u64 * height as u64;
@@ -649,6 +718,34 @@ pub fn read_image(path: &Path, expect: Option<(u32, u32)>) -> Result<Image> {
     decoder.limits(limits);
     let img = decoder.decode().map_err(unreadable)?.to_rgba8();
     Ok(Image { width, height, rgba: img.into_raw() })
+}
+
+/// The size in the header of the image at `path`, checked as `read_image` checks it; the
+/// pixels are not read.
+pub fn image_size(path: &Path, expect: Option<(u32, u32)>) -> Result<(u32, u32)> {
+    let (file, _) = open_regular(path, MAX_IMAGE, "image")?;
+    let size = image::ImageReader::new(std::io::BufReader::new(file))
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?
+        .into_dimensions()
+        .map_err(|e| Error::bad_file(path, format!("not a readable image: {e}")))?;
+    check_image_size(path, size, expect)?;
+    Ok(size)
+}
+
+fn check_image_size(path: &Path, (width, height): (u32, u32), expect: Option<(u32, u32)>) -> Result<()> {
+    if width == 0 || height == 0 || width as u64 * height as u64 > MAX_PIXELS {
+        return Err(Error::bad_file(
+            path,
+            format!("image is {width}x{height}, not between 1 and {MAX_PIXELS} pixels"),
+        ));
+    }
+    match expect {
+        Some((w, h)) if (w, h) != (width, height) => {
+            Err(Error::bad_file(path, format!("image is {width}x{height}, the camera is {w}x{h}")))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// How many pixels one byte of an encoded image may hold at most (see `read_image`).

@@ -12,10 +12,10 @@ use std::path::Path;
 use glam::{DMat4, DVec3, DVec4};
 use serde::Deserialize;
 
-use super::undistort::{undistort, Distortion};
+use super::undistort::Distortion;
 use super::{
-    check_box, check_camera, check_name, check_pose, check_size, image_path, read_image, read_text, stem,
-    Dataset, LoadOptions, Names, Outside, Split, View,
+    check_box, check_camera, check_name, check_pose, check_size, image_path, image_size, read_text, stem,
+    view_image, Dataset, LoadOptions, Names, Outside, Pixels, Split, View,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -92,14 +92,21 @@ pub(super) fn read_transforms(path: &Path) -> Result<Transforms> {
         .map_err(|e| Error::bad_file(path, format!("malformed transforms file: {e}")))
 }
 
-/// Views of the frames of `t` (read from `path`); `size` is the camera size for frames with
-/// neither an image nor w and h, taken from the first image read (Blender's test poses).
+/// How `views` reads frames' images.
+pub(super) struct Images {
+    pub pixels: Pixels,
+    /// The first image's size: the camera size of frames with neither an image nor w and h
+    /// (Blender's test poses).
+    pub first_size: Option<(u32, u32)>,
+}
+
+/// Views of the frames of `t` (read from `path`).
 pub(super) fn views(
     root: &Path,
     path: &Path,
     t: &Transforms,
     split: Split,
-    size: &mut Option<(u32, u32)>,
+    images: &mut Images,
     names: &mut Names,
     outside: &mut Outside,
 ) -> Result<Vec<View>> {
@@ -141,18 +148,18 @@ pub(super) fn views(
         };
         // Without w and h a frame's camera is its image's size (mixed sizes are resized to one
         // after loading); the first image's size serves only frames without an image.
-        let image = if img_path.exists() {
-            let img = read_image(&img_path, given)?;
-            size.get_or_insert((img.width, img.height));
-            Some(img)
+        let found = if img_path.exists() {
+            let found = image_size(&img_path, given)?;
+            images.first_size.get_or_insert(found);
+            Some(found)
         } else if split == Split::Test {
             None
         } else {
             return Err(Error::bad_file(&img_path, "missing image for a training or validation frame"));
         };
         let (w, h) = given
-            .or(image.as_ref().map(|i| (i.width, i.height)))
-            .or(*size)
+            .or(found)
+            .or(images.first_size)
             .ok_or_else(|| Error::bad_file(&img_path, "no image and no w, h give the camera size"))?;
         let angle = |a: f64, what: &str, side: u32| {
             if a.is_finite() && a > 0.0 && a < std::f64::consts::PI {
@@ -195,11 +202,12 @@ pub(super) fn views(
             p1: intr.p1.unwrap_or(0.0),
             p2: intr.p2.unwrap_or(0.0),
         };
-        let image = if d.is_none() {
-            image
-        } else {
+        if !d.is_none() {
             d.check(path, &name, &camera)?;
-            image.map(|i| undistort(&i, &camera, &d))
+        }
+        let image = match found {
+            Some(_) => view_image(&img_path, &camera, &d, images.pixels)?,
+            None => None,
         };
         out.push(View { name, camera, image });
     }
@@ -230,18 +238,18 @@ fn scene_box_of(path: &Path, t: &Transforms, a: f64) -> Result<super::Aabb> {
     check_box(path, (DVec3::splat(0.5 - half) - offset) / scale, (DVec3::splat(0.5 + half) - offset) / scale)
 }
 
-pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
+pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Dataset> {
     let mut ds = Dataset::empty(root, "");
     let mut names = Names::default();
     let mut outside = Outside::new(root);
-    let mut size = None;
+    let mut images = Images { pixels, first_size: None };
     let split_files = root.join("transforms_train.json").exists();
     let main = if split_files { root.join("transforms_train.json") } else { root.join("transforms.json") };
     let t = read_transforms(&main)?;
     ds.scene_box = Some(scene_box(&main, &t)?);
 
     if split_files {
-        let train = views(root, &main, &t, Split::Train, &mut size, &mut names, &mut outside)?;
+        let train = views(root, &main, &t, Split::Train, &mut images, &mut names, &mut outside)?;
         ds.train = train;
         for (split, file) in [(Split::Val, "transforms_val.json"), (Split::Test, "transforms_test.json")] {
             let path = root.join(file);
@@ -249,13 +257,13 @@ pub(super) fn load(root: &Path, opts: &LoadOptions) -> Result<Dataset> {
                 let t = read_transforms(&path)?;
                 // Names are unique within a split (the Blender layout's r_0 is in each).
                 let mut names = Names::default();
-                for v in views(root, &path, &t, split, &mut size, &mut names, &mut outside)? {
+                for v in views(root, &path, &t, split, &mut images, &mut names, &mut outside)? {
                     ds.push(split, v);
                 }
             }
         }
     } else {
-        let all = views(root, &main, &t, Split::Train, &mut size, &mut names, &mut outside)?;
+        let all = views(root, &main, &t, Split::Train, &mut images, &mut names, &mut outside)?;
         ds.hold_out(all, opts);
     }
     if !ds.train.is_empty() {

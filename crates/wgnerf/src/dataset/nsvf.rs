@@ -7,12 +7,12 @@ use glam::DVec3;
 
 use super::{
     check_box, check_camera, check_intrinsic, check_pose, check_size, has_ext, is_image, list_dir,
-    parse_floats, read_image, read_text, stem, Dataset, Split, View,
+    parse_floats, read_text, stem, view_image, Dataset, Pixels, Split, View,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 
-pub(super) fn load(root: &Path) -> Result<Dataset> {
+pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
     let ipath = root.join("intrinsics.txt");
     let text = read_text(&ipath)?;
     let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -65,7 +65,7 @@ pub(super) fn load(root: &Path) -> Result<Dataset> {
         let camera = Camera { c2w, fx: focal, fy: focal, cx, cy, width, height };
         let img_path = images.iter().find(|p| stem(p) == name && is_image(p)).cloned();
         let image = match (&img_path, split) {
-            (Some(p), _) => Some(read_image(p, Some((width, height)))?),
+            (Some(p), _) => view_image(p, &camera, &Default::default(), pixels)?,
             (None, Split::Test) => None,
             (None, _) => {
                 return Err(Error::bad_file(
