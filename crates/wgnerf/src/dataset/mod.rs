@@ -4,7 +4,7 @@
 //!
 //! Every file is read through [`crate::io::read_regular`] (regular files only, size-limited);
 //! image headers are checked before decoding; lens distortion is removed at load
-//! ([`undistort`]); views of other sizes than the most common one are resized to it.
+//! ([`mod@undistort`]); views of other sizes than the most common one are resized to it.
 
 mod blender;
 mod colmap;
