@@ -412,7 +412,10 @@ fn colmap_text_and_binary_give_the_same_dataset() {
         let m = (x.camera.c2w - want.c2w).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
         assert!(m < 1e-9, "COLMAP pose to camera-to-world: off by {m}");
     }
-    // The box holds the normalised sparse points, padded.
+    // The box holds the normalised sparse points, padded; the scene goes on beyond it (a
+    // capture's room), unlike a synthetic scene's.
+    assert!(t.unbounded && b.unbounded);
+    assert!(!load(&nsvf("colmap-vs-nsvf"), None).unwrap().unbounded);
     let sb = t.scene_box.unwrap();
     for p in fixtures::points() {
         let q = (p - mean) / spread;

@@ -227,10 +227,12 @@ settings! {
     appearance: u32 = ("/model/appearance", Keep, Ngp, "ngp model") [value_name = "FLOATS"];
     /// Model all of space, not only the scene box: mip-NeRF 360's contraction of what lies
     /// beyond the box (for transforms.json with aabb_scale > 1, beyond instant-ngp's unit
-    /// cube), for captures that look out at a room or a landscape [true where the training
-    /// cameras do not all look inward at one object (`wgnerf::camera::look_inward`), else
-    /// false: on instant-ngp's fox and a bonsai photo set, both inward, it scored 0.8 and 1.0
-    /// dB below the box].
+    /// cube), for captures of an object in a room or that look out at a room or a landscape
+    /// [true for COLMAP captures, whose box holds the core of their sparse points and not the
+    /// room around them (`Dataset::unbounded`; on a phone capture of a plush toy in a room it
+    /// scored 27.5 dB held out against 22.5 in the box), and where the training cameras do
+    /// not all look inward at one object (`wgnerf::camera::look_inward`); else false, as for
+    /// instant-ngp's fox, whose `aabb_scale` 4 box holds its room (0.8 dB below the box)].
     contract: bool = ("/model/contract", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
     /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
     max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
@@ -794,20 +796,24 @@ impl TrainArgs {
                 c.far = dataset.far;
             }
             // The cube depends on whether space is contracted: chosen before the fit, by the
-            // flag, else by where the cameras look.
+            // flag, else by the data and where the cameras look.
             ModelConfig::Ngp(c) => {
                 let contract = match given.get("contract").and_then(Value::as_bool) {
                     Some(contract) => contract,
                     None => {
-                        let out = !wgnerf::camera::look_inward(&dataset.training_views().0);
-                        if out {
-                            dataset.warnings.push(
-                                "the training cameras do not all look inward at one object: modelling all of \
-                                 space (--contract; --contract false keeps the scene box)"
-                                    .into(),
-                            );
+                        let why = if dataset.unbounded {
+                            Some("the scene goes on beyond its box (a COLMAP capture's sparse points)")
+                        } else if !wgnerf::camera::look_inward(&dataset.training_views().0) {
+                            Some("the training cameras do not all look inward at one object")
+                        } else {
+                            None
+                        };
+                        if let Some(why) = why {
+                            dataset.warnings.push(format!(
+                                "{why}: modelling all of space (--contract; --contract false keeps the scene box)"
+                            ));
                         }
-                        out
+                        why.is_some()
                     }
                 };
                 c.fit_to_contracting(&dataset, contract)?

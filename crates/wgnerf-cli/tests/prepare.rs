@@ -139,7 +139,12 @@ fn prepare_recovers_the_poses_of_a_rendered_capture() {
             "train", "--data", dir.to_str().unwrap(), "--out", run.to_str().unwrap(), "--downscale", "2",
             "--steps", "150", "--eval-every", "0", "--log-every", "50",
         ];
-        ok(wgnerf(&args));
+        let err = ok(wgnerf(&args));
+        // A COLMAP capture models the space beyond its sparse points' box by default.
+        assert!(err.contains("goes on beyond its box"), "no contraction warning:\n{err}");
+        let config: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+        assert_eq!(config["model"]["contract"].as_bool(), Some(true));
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
         summary["val_psnr"].as_f64().unwrap_or_else(|| panic!("no val_psnr in {summary}"))

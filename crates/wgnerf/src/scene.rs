@@ -281,6 +281,7 @@ pub fn builtin(views: SceneViews) -> Dataset {
         bounds_from: "built-in scene".into(),
         scene_box: Some(crate::dataset::Aabb { lo: [-1.0; 3], hi: [1.0; 3] }),
         foreground_box: None,
+        unbounded: false,
         warnings: vec![],
         downscale: 1,
     }

@@ -389,6 +389,7 @@ pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Da
     let scale = if spread > 1e-9 { 1.0 / spread } else { 1.0 };
 
     let mut ds = Dataset::empty(root, "");
+    ds.unbounded = true;
     let mut names = Names::default();
     let mut outside = Outside::new(root);
     let mut views = Vec::with_capacity(poses.len());

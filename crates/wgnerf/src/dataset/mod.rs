@@ -255,6 +255,10 @@ pub struct Dataset {
     /// `aabb_scale` > 1): the box of that part, which a contracted model keeps at full
     /// resolution (`NgpConfig::contract`). None: a contracted model keeps `scene_box`.
     pub foreground_box: Option<Aabb>,
+    /// Whether the scene goes on beyond `scene_box` all round: a COLMAP capture's box holds
+    /// the core of its sparse points, not the room or the land around them. `train`
+    /// contracts space for such data by default (`NgpConfig::contract`).
+    pub unbounded: bool,
     /// What the loader did that the user should know about, one line each (files read from
     /// outside the dataset folder, views resized).
     pub warnings: Vec<String>,
@@ -276,6 +280,7 @@ impl Dataset {
             bounds_from: why.into(),
             scene_box: None,
             foreground_box: None,
+            unbounded: false,
             warnings: vec![],
             downscale: 1,
         }
