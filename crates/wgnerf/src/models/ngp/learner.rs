@@ -36,8 +36,10 @@ const CAPACITY_SLACK: f64 = 1.5;
 /// Room for marching this many times the kept samples: late in training most marched samples
 /// lie behind surfaces (instant-ngp's fox late in a 600-s lavapipe run: 16–19 kept of 61
 /// marched a ray). Twice the room held its steps to 512 rays (27.51 dB held out); four times
-/// let them reach 960, which the kept samples bound (27.92 dB).
-const MARCH_ROOM: u64 = 4;
+/// let them reach 960, which the kept samples bound (27.92 dB). Contracted captures march
+/// 125–170 samples a ray through the shells: eight times let a plush in a room reach 1024
+/// rays a step where four held 512 (28.38 dB held out after 600 s against 27.51).
+const MARCH_ROOM: u64 = 8;
 
 /// A step's ray count is a multiple of this: whole pixels, in whole workgroups of rays.
 fn ray_granule(config: &NgpConfig) -> u32 {
