@@ -158,15 +158,24 @@ fn no_const_is_declared_in_two_shader_files() {
 fn the_device_minimum_covers_every_kernels_storage_buffers() {
     let allowed = wgnerf::gpu::Requirements::minimum().storage_buffers as usize;
     assert_eq!(allowed, 8, "the minimum is WebGPU's default per-stage limit");
+    let mut entries = 0;
     for (name, _) in KERNELS {
-        let n = wgnerf::shaders::storage_buffers(name).unwrap();
-        // Kernels past the minimum check the adapter for what they bind in their wrapper.
-        let allowed = match *name {
-            "volume" => wgnerf::kernels::volume::TRAIN_STORAGE_BUFFERS as usize,
-            _ => allowed,
-        };
-        assert!(n <= allowed, "{name} binds {n} storage buffers, the device minimum is {allowed}");
+        for (entry, n) in wgnerf::shaders::storage_buffers(name).unwrap() {
+            // Entries past the minimum check the adapter for what they bind in their wrapper.
+            let allowed = match (*name, entry.as_str()) {
+                ("volume", "train") => wgnerf::kernels::volume::TRAIN_STORAGE_BUFFERS as usize,
+                _ => allowed,
+            };
+            assert!(
+                n <= allowed,
+                "{name}'s {entry} binds {n} storage buffers, the device minimum is {allowed}"
+            );
+            entries += 1;
+        }
     }
+    assert!(entries > KERNELS.len(), "entry points counted: {entries}");
+    let volume = wgnerf::shaders::storage_buffers("volume").unwrap();
+    assert!(volume.contains(&("train".to_string(), 10)), "volume's train entry binds 10: {volume:?}");
 }
 
 #[test]
@@ -481,8 +490,9 @@ fn generated_fused_mlp_kernels_validate() {
                 if let Err(e) = validate_source(&label, &src, &[]) {
                     panic!("{e}\n{src}");
                 }
-                let n = storage_buffers_of(&label, &src).unwrap();
-                assert!(n <= 8, "{label} binds {n} storage buffers");
+                for (entry, n) in storage_buffers_of(&label, &src).unwrap() {
+                    assert!(n <= 8, "{label}'s {entry} binds {n} storage buffers");
+                }
             }
         }
     }

@@ -194,20 +194,36 @@ pub fn validate(name: &str, constants: &[(&str, f64)]) -> Result<(), String> {
     validate_source(name, &source(name), constants)
 }
 
-/// How many storage buffers `src` binds (what `max_storage_buffers_per_shader_stage` must
-/// allow).
+/// How many storage buffers each entry point of `src` uses, by name (what
+/// `max_storage_buffers_per_shader_stage` must allow of a kernel built with that entry).
 #[cfg(feature = "validation")]
-pub fn storage_buffers_of(label: &str, src: &str) -> Result<usize, String> {
-    Ok(parse(label, src)?
-        .global_variables
+pub fn storage_buffers_of(label: &str, src: &str) -> Result<Vec<(String, usize)>, String> {
+    use naga::valid::{Capabilities, ValidationFlags, Validator};
+    let module = parse(label, src)?;
+    let info = Validator::new(ValidationFlags::all(), Capabilities::all())
+        .validate(&module)
+        .map_err(|e| format!("{label}: {}", e.emit_to_string(src)))?;
+    Ok(module
+        .entry_points
         .iter()
-        .filter(|(_, g)| matches!(g.space, naga::AddressSpace::Storage { .. }))
-        .count())
+        .enumerate()
+        .map(|(i, entry)| {
+            let uses = info.get_entry_point(i);
+            let n = module
+                .global_variables
+                .iter()
+                .filter(|(h, g)| {
+                    matches!(g.space, naga::AddressSpace::Storage { .. }) && !uses[*h].is_empty()
+                })
+                .count();
+            (entry.name.clone(), n)
+        })
+        .collect())
 }
 
 /// `storage_buffers_of` kernel file `name`.
 #[cfg(feature = "validation")]
-pub fn storage_buffers(name: &str) -> Result<usize, String> {
+pub fn storage_buffers(name: &str) -> Result<Vec<(String, usize)>, String> {
     storage_buffers_of(name, &source(name))
 }
 
