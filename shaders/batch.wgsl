@@ -13,3 +13,9 @@ struct Batch {
 // A ray's packed samples are `ray_ranges[r] = (first, count)`; a ray the march had no room
 // for is (DROPPED, 0) (mirrors `kernels::march::DROPPED`).
 const DROPPED: u32 = 0xffffffffu;
+
+// A ray's `resume` state in a render's rounds (mirrors `kernels::march::RESUME_*`): 0 (the
+// host clears the buffer) not yet marched, paused after a round, or done (marched to its end,
+// or made opaque by volume rendering).
+const RESUME_PAUSED: u32 = 1u;
+const RESUME_DONE: u32 = 2u;

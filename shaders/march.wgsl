@@ -11,6 +11,11 @@
 // with it every later ray), `write` (the samples: (u, t), (unit dir, dt), t and dt in world
 // units). All arithmetic is mirrored by crates/wgnerf/src/cpu/march.rs; the only divisions are
 // reciprocals.
+//
+// In rounds (`round_samples` > 0, renders), a ray emits at most `round_samples` samples per march
+// and `write` keeps where it paused in `resume`, so the next march goes on from there: volume
+// rendering in between ends the rays it finds opaque, and samples behind a surface are never
+// evaluated. A ray's samples over its rounds are the one march's, bit for bit.
 
 struct March {
     lo: vec3<f32>,    // scene cube, world
@@ -28,7 +33,7 @@ struct March {
     step: u32,
     contract: u32,    // 1: unbounded, the space beyond the cube contracted (march_contracted)
     crop_lo: vec3<f32>, // the part of the cube marched, unit coordinates: (0, 1) but for a crop box
-    _p1: u32,
+    round_samples: u32, // samples a ray emits per round at most (0: one march, no rounds)
     crop_hi: vec3<f32>,
     _p2: u32,
 }
@@ -47,6 +52,8 @@ override SALT_MARCH: u32;
 @group(0) @binding(4) var<storage, read_write> ray_ranges: array<vec2<u32>>; // (first, count)
 @group(0) @binding(5) var<storage, read_write> block_sums: array<u32>; // per 64 rays
 @group(0) @binding(6) var<storage, read_write> samples: array<vec4<f32>>;
+// Per ray in rounds: (lattice step k, s as bits, samples so far, state); written by `write`.
+@group(0) @binding(7) var<storage, read_write> resume: array<vec4<u32>>;
 
 var<workgroup> scan64: array<u32, 64>;
 var<workgroup> scan256: array<u32, 256>;
@@ -86,21 +93,59 @@ fn span(r: u32) -> Span {
     return Span(ou, s_in + prm.ds * j, du, s_out, inv, s_in < s_out, up);
 }
 
+// Where ray r's march starts: (k, s, samples before), from `resume` in rounds.
+struct Cursor {
+    k: u32,
+    s: f32,
+    before: u32,
+}
+
+fn rounds() -> bool {
+    return prm.round_samples != 0u;
+}
+
+// Whether ray r has nothing left to march (in rounds: done).
+fn finished(r: u32) -> bool {
+    return rounds() && resume[r].w == RESUME_DONE;
+}
+
+fn cursor(r: u32, s0: f32) -> Cursor {
+    if (rounds() && resume[r].w == RESUME_PAUSED) {
+        let c = resume[r];
+        return Cursor(c.x, bitcast<f32>(c.y), c.z);
+    }
+    return Cursor(0u, s0, 0u);
+}
+
+// In rounds, the write pass keeps where ray r paused (`paused`) or that it is done.
+fn keep(r: u32, emit: bool, k: u32, s: f32, total: u32, paused: bool) {
+    if (emit && rounds()) {
+        resume[r] = vec4<u32>(k, bitcast<u32>(s), total, select(RESUME_DONE, RESUME_PAUSED, paused));
+    }
+}
+
 // Marches ray r; with `emit`, writes its samples from packed index `first`. Returns the count.
 fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
     let sp = span(r);
-    if (!sp.hit) {
+    if (!sp.hit || finished(r)) {
+        keep(r, emit, 0u, 0.0, 0u, false);
         return 0u;
     }
     let res = f32(prm.res);
+    let at = cursor(r, sp.s0);
     var n = 0u;
-    var k = 0u;
+    var k = at.k;
+    var paused = false;
     loop {
-        if (n >= prm.max_samples || k > prm.max_steps) {
+        if (at.before + n >= prm.max_samples || k > prm.max_steps) {
             break;
         }
         let s = sp.s0 + f32(k) * prm.ds;
         if (!(s < sp.s_out)) {
+            break;
+        }
+        if (rounds() && n >= prm.round_samples) {
+            paused = true;
             break;
         }
         let p = sp.ou + sp.du * s;
@@ -123,6 +168,7 @@ fn march_ray(r: u32, emit: bool, first: u32) -> u32 {
             k = max(k + 1u, u32(kf));
         }
     }
+    keep(r, emit, k, 0.0, at.before + n, paused);
     return n;
 }
 
@@ -147,20 +193,27 @@ fn contract_unit(p: vec3<f32>) -> vec4<f32> {
 // contracted length everywhere (an outward ray's outer part costs at most its inner part).
 fn march_contracted(r: u32, emit: bool, first: u32) -> u32 {
     let sp = span(r);
-    if (!sp.hit) {
+    if (!sp.hit || finished(r)) {
+        keep(r, emit, 0u, 0.0, 0u, false);
         return 0u;
     }
     let res = f32(prm.res);
+    let at = cursor(r, sp.s0);
     var n = 0u;
-    var k = 0u;
-    var s = sp.s0;
+    var k = at.k;
+    var s = at.s;
+    var paused = false;
     loop {
-        if (n >= prm.max_samples || k > prm.max_steps || !(s < sp.s_out)) {
+        if (at.before + n >= prm.max_samples || k > prm.max_steps || !(s < sp.s_out)) {
             break;
         }
         let un = contract_unit(sp.ou + sp.du * s);
         let norm = un.w;
         if (!(norm < FAR_NORM)) {
+            break;
+        }
+        if (rounds() && n >= prm.round_samples) {
+            paused = true;
             break;
         }
         let u = un.xyz;
@@ -188,6 +241,7 @@ fn march_contracted(r: u32, emit: bool, first: u32) -> u32 {
         }
         k += 1u;
     }
+    keep(r, emit, k, s, at.before + n, paused);
     return n;
 }
 

@@ -19,6 +19,9 @@
 // over its used samples, averaged over the rays: it pulls a ray's weights together, against
 // floaters. Its gradient is added; the loss slots keep the photometric loss alone (the batch's
 // PSNR is read from it).
+// A render in rounds (`march.wgsl`'s `round_samples`) composites each round's samples onto a
+// ray's `carry` (`render_round`, one invocation per ray: the march above, resumed), ends the
+// rays it finds opaque and counts the rest; `render_finish` then makes the pixels as `render`.
 
 struct Volume {
     sigma_col: u32,          // column of sigma_hat in a `geo` row
@@ -59,6 +62,11 @@ const SIGMA_HAT_CLAMP: f32 = 15.0;
 @group(0) @binding(8) var<storage, read_write> out_vec: array<vec4<f32>>;
 @group(0) @binding(9) var<storage, read_write> loss_partials: array<f32>; // per workgroup
 @group(0) @binding(10) var<storage, read_write> ray_used: array<u32>;     // samples marched
+// Rounds: per ray (fg, optical depth), (depth_t, 0, 0, 0); the march's `resume` entries; the
+// rays left to march after the round.
+@group(0) @binding(11) var<storage, read_write> carry: array<vec4<f32>>;
+@group(0) @binding(12) var<storage, read_write> resume: array<vec4<u32>>;
+@group(0) @binding(13) var<storage, read_write> alive: atomic<u32>;
 
 var<workgroup> sums: array<f32, WG>;
 
@@ -109,13 +117,24 @@ struct March {
     used: u32,      // N
     w_sum: f32,     // sum_i w_i (with distortion)
     dist: f32,      // the distortion sum, unweighted (with distortion)
+    optical: f32,   // sum_i tau_i: T_N = exp(-optical)
 }
 
-// T is exp of the summed optical depth rather than a running product: the product's
-// rounding (and exp's bias) would compound over hundreds of samples.
+fn unmarched() -> March {
+    return March(vec3<f32>(0.0), 1.0, 0.0, 0u, 0.0, 0.0, 0.0);
+}
+
 fn march(first: u32, count: u32, with_depth: bool, with_distortion: bool) -> March {
-    var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u, 0.0, 0.0);
-    var optical = 0.0;
+    return march_on(unmarched(), first, count, with_depth, with_distortion);
+}
+
+// The march over `count` samples from `first`, going on from `m` (its `used` counts this
+// call's samples). T is exp of the summed optical depth rather than a running product: the
+// product's rounding (and exp's bias) would compound over hundreds of samples.
+fn march_on(start: March, first: u32, count: u32, with_depth: bool, with_distortion: bool) -> March {
+    var m = start;
+    m.used = 0u;
+    var optical = m.optical;
     for (; m.used < count; m.used++) {
         if (m.trans < prm.min_transmittance) {
             break;
@@ -137,6 +156,7 @@ fn march(first: u32, count: u32, with_depth: bool, with_distortion: bool) -> Mar
         optical += tau;
         m.trans = exp(-optical);
     }
+    m.optical = optical;
     return m;
 }
 
@@ -306,13 +326,75 @@ fn render(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index
     for (var j = 0u; j < k; j++) {
         let ray = pixel * k + j;
         let range = ray_ranges[ray];
-        var m = March(vec3<f32>(0.0), 1.0, 0.0, 0u, 0.0, 0.0);
+        var m = unmarched();
         if (range.x != DROPPED) {
             m = march(range.x, range.y, true, false);
         }
-        // t runs along the unit direction; z-depth is t / |d| (d has camera z-depth 1).
-        depth += m.depth_t / per_ray[2u * ray].w;
-        color += vec4<f32>(m.fg + m.trans * prm.background.rgb, 1.0 - m.trans);
+        depth += ray_depth(m, ray);
+        color += ray_color(m);
+    }
+    let inv = 1.0 / f32(k);
+    out_scalar[pixel] = depth * inv;
+    out_vec[pixel] = color * inv;
+}
+
+// t runs along the unit direction; z-depth is t / |d| (d has camera z-depth 1).
+fn ray_depth(m: March, ray: u32) -> f32 {
+    return m.depth_t / per_ray[2u * ray].w;
+}
+
+fn ray_color(m: March) -> vec4<f32> {
+    return vec4<f32>(m.fg + m.trans * prm.background.rgb, 1.0 - m.trans);
+}
+
+fn carried(ray: u32) -> March {
+    let a = carry[2u * ray];
+    var m = unmarched();
+    m.fg = a.xyz;
+    m.optical = a.w;
+    m.trans = exp(-a.w);
+    m.depth_t = carry[2u * ray + 1u].x;
+    return m;
+}
+
+@compute @workgroup_size(WG)
+fn render_round(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let ray = group_index(wid) * WG + lid;
+    if (ray >= batch.n_rays) {
+        return;
+    }
+    let range = ray_ranges[ray];
+    // Ended in an earlier round (the march gave it nothing since).
+    if (resume[ray].w == RESUME_DONE && range.y == 0u) {
+        return;
+    }
+    if (range.x != DROPPED) {
+        let m = march_on(carried(ray), range.x, range.y, true, false);
+        carry[2u * ray] = vec4<f32>(m.fg, m.optical);
+        carry[2u * ray + 1u] = vec4<f32>(m.depth_t, 0.0, 0.0, 0.0);
+        if (m.trans < prm.min_transmittance) {
+            resume[ray].w = RESUME_DONE;
+        }
+    }
+    if (resume[ray].w != RESUME_DONE) {
+        atomicAdd(&alive, 1u);
+    }
+}
+
+@compute @workgroup_size(WG)
+fn render_finish(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let pixel = group_index(wid) * WG + lid;
+    if (pixel >= n_pixels()) {
+        return;
+    }
+    let k = prm.sub_rays;
+    var color = vec4<f32>(0.0);
+    var depth = 0.0;
+    for (var j = 0u; j < k; j++) {
+        let ray = pixel * k + j;
+        let m = carried(ray);
+        depth += ray_depth(m, ray);
+        color += ray_color(m);
     }
     let inv = 1.0 / f32(k);
     out_scalar[pixel] = depth * inv;

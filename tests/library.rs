@@ -138,7 +138,8 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
     let (w, h) = (23, 11);
     for supersample in [1, 2] {
         let cams = views(&mut r, 2, w, h).0;
-        // Tiles of 16 rays have room for 1024 samples (one pixel's most): most tiles drop rays.
+        // Tiles of 16 rays have room for 1024 samples (one pixel's most): most of a texture
+        // render's tiles drop rays.
         let options = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(16));
         let model =
             Model::from_checkpoint(ctx.clone(), &ngp_checkpoint(&cams, supersample), options).unwrap();
@@ -164,8 +165,10 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
         for (camera, tex) in cams.iter().zip(&textures) {
             let mut tiles = 0;
             let view = model.render_with_progress(camera, &mut |_, _| tiles += 1).unwrap();
+            // The readback render marches in rounds: contiguous tiles, none dropped, the
+            // pixels the texture's tiles make of the rays they drop and take up again.
             let tile_pixels = 16 / (supersample * supersample);
-            assert!(tiles > (w * h).div_ceil(tile_pixels), "no tile dropped rays ({tiles} tiles)");
+            assert_eq!(tiles, (w * h).div_ceil(tile_pixels), "tiles of the readback render");
             let want: Vec<f32> =
                 view.rgb.iter().zip(&view.opacity).flat_map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
             assert!(want.iter().all(|v| v.is_finite()));

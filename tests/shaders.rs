@@ -202,6 +202,12 @@ fn host_mirrors_match_the_shaders() {
         assert_eq!(wgnerf::shaders::const_u32(&src, name), Ok(count as u32), "{name}");
     }
     assert_eq!(wgnerf::shaders::const_u32(&src, "DROPPED"), Ok(wgnerf::kernels::march::DROPPED));
+    for (name, value) in [
+        ("RESUME_PAUSED", wgnerf::kernels::march::RESUME_PAUSED),
+        ("RESUME_DONE", wgnerf::kernels::march::RESUME_DONE),
+    ] {
+        assert_eq!(wgnerf::shaders::const_u32(&src, name), Ok(value), "{name}");
+    }
     use wgnerf::kernels::adam::{AdamGpu, GroupGpu};
     let adam = wgnerf::shaders::source("adam");
     let group = [
@@ -325,6 +331,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(MarchGpu, step),
         offset_of!(MarchGpu, contract),
         offset_of!(MarchGpu, crop_lo),
+        offset_of!(MarchGpu, round_samples),
         offset_of!(MarchGpu, crop_hi),
     ];
     wgnerf::shaders::check_mirror(&src_march, "March", size_of::<MarchGpu>(), &m).unwrap();

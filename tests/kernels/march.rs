@@ -1,7 +1,7 @@
 use wgnerf::cpu;
 use wgnerf::estimator::{MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use wgnerf::kernels::dispatch_args::DispatchArgs;
-use wgnerf::kernels::march::{block_sums_len, MarchGpu, DROPPED};
+use wgnerf::kernels::march::{block_sums_len, March, MarchBuffers, MarchGpu, DROPPED, RESUME_DONE};
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
 use wgnerf_tests::{ctx, rng, run};
@@ -312,6 +312,95 @@ fn march_scan_spans_many_blocks_indirect() {
     let cut = MarchSettings { capacity: total - total / 3, ..settings };
     let got = march(&s, &cut, true);
     check(&s, &cut, &got);
+}
+
+/// A render's march in rounds, with the room of a round too small for every ray: each round's
+/// packing, samples and `resume` entries are the reference's bit for bit (a dropped ray keeps
+/// its entry and waits), and a ray's samples over all its rounds are the one march's.
+#[test]
+fn march_in_rounds_resumes_the_one_march() {
+    let ctx = ctx();
+    let mut r = rng("march_rounds");
+    for contract in [false, true] {
+        let mut s = setup(&mut r, 32, 300, 512);
+        s.grid.contract = contract;
+        let n = (s.rays.len() / 2) as u32;
+        let capacity = n * 4;
+        let settings =
+            MarchSettings { training: false, seed: 0, step: 0, capacity, max_samples_per_ray: 1024 };
+        let whole = params(&s, &settings, None);
+        let march = March::new(ctx).unwrap();
+        let prm = ctx.uniform_init("march params", &whole);
+        let batch =
+            ctx.storage_init("batch", &[BatchGpu { n_rays: n, n_samples: 0, n_points: 0, first_ray: 0 }]);
+        let rays = ctx.storage_init("rays", &s.rays);
+        let ranges = ctx.storage("ray ranges", n as u64 * 8);
+        let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);
+        let samples = ctx.storage("samples", capacity as u64 * 32);
+        let resume = ctx.storage_init("resume", &vec![[0u32; 4]; n as usize]);
+        let bind = march.bind(
+            ctx,
+            &MarchBuffers {
+                params: &prm,
+                batch: &batch,
+                rays: &rays,
+                bits: &s.grid.bits,
+                ray_ranges: &ranges,
+                block_sums: &blocks,
+                samples: &samples,
+                resume: &resume,
+            },
+        );
+        let mut state = vec![[0u32; 4]; n as usize];
+        let mut marched: Vec<Vec<[[f32; 4]; 2]>> = vec![Vec::new(); n as usize];
+        let (mut rounds, mut dropped) = (0, 0);
+        while state.iter().any(|e| e[3] != RESUME_DONE) {
+            rounds += 1;
+            assert!(rounds < 5000, "rays still marching after {rounds} rounds");
+            let round = MarchGpu { round_samples: 1 + (r.next_u64() % 16) as u32, ..whole };
+            ctx.queue.write_buffer(&prm, 0, bytemuck::bytes_of(&round));
+            ctx.poison(&ranges);
+            ctx.poison(&samples);
+            run(|pass| march.record(pass, &bind, n));
+            let want: Vec<_> = (0..n)
+                .map(|i| cpu::march::march_round(&round, &s.rays, &s.bits, i, state[i as usize]))
+                .collect();
+            let counts: Vec<u32> = want.iter().map(|w| w.0.len() as u32).collect();
+            let (want_ranges, want_n) = cpu::march::pack(&counts, capacity);
+            let got_n = ctx.read_all::<BatchGpu>(&batch).unwrap()[0].n_samples;
+            assert_eq!(got_n, want_n, "round {rounds}: batch.n_samples");
+            let got_ranges: Vec<[u32; 2]> = ctx.read_all(&ranges).unwrap();
+            let got: Vec<[f32; 4]> = ctx.read(&samples, 0, 2 * want_n as usize).unwrap();
+            for i in 0..n as usize {
+                assert_eq!(got_ranges[i], want_ranges[i], "round {rounds}, ray {i}: (first, count)");
+                if want_ranges[i][0] == DROPPED {
+                    dropped += 1;
+                    continue;
+                }
+                let first = want_ranges[i][0] as usize;
+                for (k, w) in want[i].0.iter().enumerate() {
+                    let g = [got[2 * (first + k)], got[2 * (first + k) + 1]];
+                    assert_eq!(
+                        g.map(|v| v.map(f32::to_bits)),
+                        w.map(|v| v.map(f32::to_bits)),
+                        "round {rounds}, ray {i}, sample {k}"
+                    );
+                }
+                marched[i].extend(&want[i].0);
+                state[i] = want[i].1;
+            }
+            let got_state: Vec<[u32; 4]> = ctx.read_all(&resume).unwrap();
+            assert_eq!(got_state, state, "round {rounds}: resume entries");
+        }
+        assert!(dropped > 0 && rounds > 3, "{rounds} rounds, {dropped} rays dropped in some round");
+        let mut total = 0;
+        for i in 0..n {
+            let one = cpu::march::march_ray(&whole, &s.rays, &s.bits, i);
+            total += one.len();
+            assert!(one == marched[i as usize], "ray {i}: its rounds' samples are not the one march's");
+        }
+        assert!(total > 300 * 20, "enough samples to mean something: {total}");
+    }
 }
 
 /// Marching throughput at res 128 on this adapter (`cargo test --release -p wgnerf-tests

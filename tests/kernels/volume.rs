@@ -1,8 +1,9 @@
 use wgnerf::cpu::volume::{self as reference, Samples, TrainSettings, DROPPED};
 use wgnerf::kernels::dispatch_args::DispatchArgs;
+use wgnerf::kernels::march::{RESUME_DONE, RESUME_PAUSED};
 use wgnerf::kernels::volume::{
-    loss_slots, Activation, Background, Loss, RenderBuffers, TrainBuffers, Volume, VolumeConfig,
-    TRAIN_MIN_TRANSMITTANCE,
+    loss_slots, Activation, Background, Loss, RenderBuffers, RoundBuffers, TrainBuffers, Volume,
+    VolumeConfig, TRAIN_MIN_TRANSMITTANCE,
 };
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
@@ -472,6 +473,126 @@ fn check_render(r: &mut SplitMix64, sub: u32) {
             }
         });
         let what = format!("{sub} rays a pixel, indirect {indirect}");
+        assert_close(&format!("color, {what}"), &ctx.read_all::<f32>(&color).unwrap(), &want_c, 1e-3, 1e-3);
+        assert_close(&format!("depth, {what}"), &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-3, 1e-3);
+    }
+}
+
+/// Whether, going on from optical depth `optical` over the samples `idx`, the transmittance
+/// comes within 2% of the render threshold before any sample or after the last (where f32 and
+/// f64 could end the ray differently).
+fn near_render_threshold(s: &Samples, act: Activation, idx: &[usize], mut optical: f64) -> bool {
+    let near = |optical: f64| (optical + RENDER_MIN_TRANSMITTANCE.ln()).abs() < 0.02;
+    for &i in idx {
+        if near(optical) {
+            return true;
+        }
+        if optical > -RENDER_MIN_TRANSMITTANCE.ln() {
+            return false;
+        }
+        optical += reference::density(act, s.sigma_hat[i]) * s.dt[i];
+    }
+    near(optical)
+}
+
+/// A render's round: each ray's samples composited onto its march so far (`carry`) as the
+/// reference does, the rays that turn opaque set done, the rest counted (a dropped ray waits,
+/// a ray done without samples is left alone); then the finish makes the reference's pixels.
+#[test]
+fn render_rounds_match_reference() {
+    let ctx = ctx();
+    let mut r = rng("volume rounds");
+    for sub in [1, 4] {
+        let act = if r.next_f64() < 0.5 { Activation::Exp } else { Activation::Relu };
+        let sc = scene(&mut r, act, sub, 172, 0, 32);
+        let bufs = upload(&sc, &mut r);
+        let n_rays = sc.ranges.len();
+        // Marches so far of every kind: none, thin, near opaque; the entries the march left.
+        let carry: Vec<reference::March> = sc
+            .ranges
+            .iter()
+            .map(|range| {
+                let idx: Vec<usize> =
+                    (range[0]..range[0].wrapping_add(range[1])).map(|i| i as usize).collect();
+                let idx = if range[0] == DROPPED { Vec::new() } else { idx };
+                let optical = [0.0, f32r(r.range(0.0, 2.0)), f32r(r.range(3.0, 4.4))]
+                    .into_iter()
+                    .cycle()
+                    .skip((r.next_u64() % 3) as usize)
+                    .take(3)
+                    .find(|&o| !near_render_threshold(&sc.samples, act, &idx, o))
+                    .unwrap_or(0.0);
+                let fg = [0; 3].map(|_| f32r(r.range(0.0, 0.5)));
+                let trans = (-optical).exp();
+                reference::March { fg, trans, depth_t: f32r(r.range(0.0, 3.0)), used: 0, optical }
+            })
+            .collect();
+        let resume: Vec<[u32; 4]> = (0..n_rays)
+            .map(|_| {
+                let state = [0, RESUME_PAUSED, RESUME_DONE][(r.next_u64() % 3) as usize];
+                [r.next_u64() as u32, r.next_u64() as u32, r.next_u64() as u32, state]
+            })
+            .collect();
+        let carry_gpu: Vec<[f32; 4]> = carry
+            .iter()
+            .flat_map(|m| {
+                [[m.fg[0], m.fg[1], m.fg[2], m.optical], [m.depth_t, 0.0, 0.0, 0.0]]
+                    .map(|v| v.map(|x| x as f32))
+            })
+            .collect();
+        let carry_buf = ctx.storage_init("carry", &carry_gpu);
+        let resume_buf = ctx.storage_init("resume", &resume);
+        let alive = ctx.storage_init("alive", &[0u32]);
+        let color = ctx.storage("color", (n_rays / sub as usize) as u64 * 16);
+        let depth = ctx.storage("depth", (n_rays / sub as usize) as u64 * 4);
+        ctx.poison(&color);
+        ctx.poison(&depth);
+        let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0, None), false).unwrap();
+        let bg = [0; 3].map(|_| r.next_f64() as f32);
+        volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
+        let rounds = volume.rounds(ctx).unwrap();
+        let binds = rounds.bind(
+            ctx,
+            &RoundBuffers {
+                batch: &bufs.batch,
+                ray_ranges: &bufs.ranges,
+                samples: &bufs.samples,
+                geo: &bufs.geo,
+                rgb: &bufs.rgb,
+                carry: &carry_buf,
+                resume: &resume_buf,
+                alive: &alive,
+                rays: &bufs.rays,
+                color: &color,
+                depth: &depth,
+            },
+        );
+        run(|pass| rounds.record_round(pass, &binds, n_rays as u32));
+        let (mut want_carry, mut want_resume) = (carry.clone(), resume.clone());
+        let want_alive = reference::render_round(
+            &sc.samples,
+            act,
+            RENDER_MIN_TRANSMITTANCE,
+            &sc.ranges,
+            &mut want_carry,
+            &mut want_resume,
+        );
+        let what = format!("{sub} rays a pixel");
+        assert_eq!(ctx.read_all::<[u32; 4]>(&resume_buf).unwrap(), want_resume, "resume entries, {what}");
+        assert_eq!(ctx.read_all::<u32>(&alive).unwrap()[0], want_alive, "rays alive, {what}");
+        let ended =
+            (0..n_rays).filter(|&i| resume[i][3] != RESUME_DONE && want_resume[i][3] == RESUME_DONE).count();
+        let waiting = (0..n_rays).filter(|&i| want_resume[i][3] != RESUME_DONE).count();
+        assert!(ended > 5 && waiting > 5, "{ended} rays ended, {waiting} going on");
+        let flat: Vec<f64> = want_carry
+            .iter()
+            .flat_map(|m| [m.fg[0], m.fg[1], m.fg[2], m.optical, m.depth_t, 0.0, 0.0, 0.0])
+            .collect();
+        let got: Vec<f32> = ctx.read_all(&carry_buf).unwrap();
+        assert_close(&format!("carry, {what}"), &got, &flat, 1e-3, 1e-3);
+        run(|pass| rounds.record_finish(pass, &binds, n_rays as u32));
+        let (want_c, want_d) = reference::render_finish(&want_carry, bg.map(f64::from), &sc.norms, sub);
+        let want_c: Vec<f64> = want_c.into_iter().flatten().collect();
         assert_close(&format!("color, {what}"), &ctx.read_all::<f32>(&color).unwrap(), &want_c, 1e-3, 1e-3);
         assert_close(&format!("depth, {what}"), &ctx.read_all::<f32>(&depth).unwrap(), &want_d, 1e-3, 1e-3);
     }

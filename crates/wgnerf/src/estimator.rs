@@ -228,7 +228,7 @@ pub fn march_params(cube: &SceneCube, res: u32, dt: f32, contract: bool, s: &Mar
         step: s.step,
         contract: contract as u32,
         crop_lo,
-        _pad1: 0,
+        round_samples: 0,
         crop_hi,
         _pad2: 0,
     }
@@ -273,6 +273,8 @@ pub struct OccupancyGrid {
     pub dt: f32,
     kernel: Occupancy,
     march: March,
+    /// The march's `resume` binding, which marches in one go never touch.
+    no_rounds: wgpu::Buffer,
     params: wgpu::Buffer,
     /// f32 per cell: optical thickness over `THICKNESS_STEPS` a diagonal, sigma times
     /// [`OccupancyGrid::thickness_dt`].
@@ -323,6 +325,7 @@ impl OccupancyGrid {
             dt,
             kernel: Occupancy::new(ctx, activation)?,
             march: March::new(ctx)?,
+            no_rounds: ctx.storage("march resume (unused)", 16),
             params: ctx.uniform_init("occupancy params", &OccupancyGpu::default()),
             density: ctx.storage_init("occupancy density", &vec![0f32; n as usize]),
             // Before the first update every visible cell counts as occupied.
@@ -500,6 +503,7 @@ impl OccupancyGrid {
                 ray_ranges: io.ray_ranges,
                 block_sums: io.block_sums,
                 samples: io.samples,
+                resume: &self.no_rounds,
             },
         )
     }

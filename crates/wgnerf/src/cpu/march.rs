@@ -4,7 +4,7 @@
 use std::cmp::Ordering::Less;
 
 use crate::estimator::contract_unit;
-use crate::kernels::march::{MarchGpu, DROPPED};
+use crate::kernels::march::{MarchGpu, DROPPED, RESUME_DONE, RESUME_PAUSED};
 use crate::rng;
 
 const TINY: f32 = 1e-9;
@@ -19,6 +19,7 @@ fn v3(f: impl Fn(usize) -> f32) -> [f32; 3] {
 }
 
 /// The shader's `Span`: ray r in the cube's unit coordinates and the part of it marched.
+#[derive(Clone, Copy)]
 struct Span {
     ou: [f32; 3],
     du: [f32; 3],
@@ -51,17 +52,73 @@ fn span(prm: &MarchGpu, rays: &[[f32; 4]], r: u32) -> Option<Span> {
 
 /// The packed samples of ray `r`: `[(u, t), (unit dir, dt)]` each.
 pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
-    if prm.contract != 0 {
-        return march_contracted(prm, rays, bits, r);
+    march_round(prm, rays, bits, r, [0; 4]).0
+}
+
+/// Ray `r`'s samples in one round from its `resume` entry `(k, s bits, samples before,
+/// state)`, and the entry the write pass leaves (`prm.round_samples` 0: the whole march, the
+/// entry ignored).
+pub fn march_round(
+    prm: &MarchGpu,
+    rays: &[[f32; 4]],
+    bits: &[u32],
+    r: u32,
+    resume: [u32; 4],
+) -> (Vec<[[f32; 4]; 2]>, [u32; 4]) {
+    let rounds = prm.round_samples != 0;
+    let done = [0, 0, 0, RESUME_DONE];
+    let Some(sp) = span(prm, rays, r) else { return (Vec::new(), done) };
+    if rounds && resume[3] == RESUME_DONE {
+        return (Vec::new(), done);
     }
+    let at = if rounds && resume[3] == RESUME_PAUSED {
+        Cursor { k: resume[0], s: f32::from_bits(resume[1]), before: resume[2] }
+    } else {
+        Cursor { k: 0, s: sp.s0, before: 0 }
+    };
     let mut out = Vec::new();
-    let Some(Span { ou, du, inv, up, s0, s_out }) = span(prm, rays, r) else { return out };
+    let (k, s, paused) = if prm.contract != 0 {
+        march_contracted(prm, bits, &sp, at, &mut out)
+    } else {
+        march_lattice(prm, bits, &sp, at, &mut out)
+    };
+    let state = if paused { RESUME_PAUSED } else { RESUME_DONE };
+    let total = at.before + out.len() as u32;
+    (out, [k, s.to_bits(), total, state])
+}
+
+/// Where a march starts: the shader's `Cursor`.
+#[derive(Clone, Copy)]
+struct Cursor {
+    k: u32,
+    s: f32,
+    before: u32,
+}
+
+/// Whether a round's march stops with `n` samples emitted (the shader checks it after the
+/// march's own ends).
+fn round_full(prm: &MarchGpu, n: usize) -> bool {
+    prm.round_samples != 0 && n as u32 >= prm.round_samples
+}
+
+/// The shader's `march_ray`: (k, s, paused) where it stopped.
+fn march_lattice(
+    prm: &MarchGpu,
+    bits: &[u32],
+    sp: &Span,
+    at: Cursor,
+    out: &mut Vec<[[f32; 4]; 2]>,
+) -> (u32, f32, bool) {
+    let Span { ou, du, inv, up, s0, s_out } = *sp;
     let res = prm.res as f32;
-    let mut k = 0u32;
-    while (out.len() as u32) < prm.max_samples && k <= prm.max_steps {
+    let mut k = at.k;
+    while at.before + (out.len() as u32) < prm.max_samples && k <= prm.max_steps {
         let s = s0 + k as f32 * prm.ds;
         if s.partial_cmp(&s_out) != Some(Less) {
             break;
+        }
+        if round_full(prm, out.len()) {
+            return (k, 0.0, true);
         }
         let p = v3(|a| ou[a] + du[a] * s);
         let cf = v3(|a| (p[a] * res).floor().clamp(0.0, res - 1.0));
@@ -76,19 +133,30 @@ pub fn march_ray(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec
             k = (k + 1).max(kf as u32);
         }
     }
-    out
+    (k, 0.0, false)
 }
 
-/// The shader's `march_contracted`.
-fn march_contracted(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> Vec<[[f32; 4]; 2]> {
-    let mut out = Vec::new();
-    let Some(Span { ou, du, inv, up, s0, s_out }) = span(prm, rays, r) else { return out };
+/// The shader's `march_contracted`: (k, s, paused) where it stopped.
+fn march_contracted(
+    prm: &MarchGpu,
+    bits: &[u32],
+    sp: &Span,
+    at: Cursor,
+    out: &mut Vec<[[f32; 4]; 2]>,
+) -> (u32, f32, bool) {
+    let Span { ou, du, inv, up, s0, s_out } = *sp;
     let res = prm.res as f32;
-    let (mut k, mut s) = (0u32, s0);
-    while (out.len() as u32) < prm.max_samples && k <= prm.max_steps && s.partial_cmp(&s_out) == Some(Less) {
+    let (mut k, mut s) = (at.k, at.s);
+    while at.before + (out.len() as u32) < prm.max_samples
+        && k <= prm.max_steps
+        && s.partial_cmp(&s_out) == Some(Less)
+    {
         let (u, norm) = contract_unit(v3(|a| ou[a] + du[a] * s));
         if norm.partial_cmp(&FAR_NORM) != Some(Less) {
             break;
+        }
+        if round_full(prm, out.len()) {
+            return (k, s, true);
         }
         let cf = v3(|a| (u[a] * res).floor().clamp(0.0, res - 1.0));
         let c = cf[0] as u32 + (cf[1] as u32 + cf[2] as u32 * prm.res) * prm.res;
@@ -107,7 +175,7 @@ fn march_contracted(prm: &MarchGpu, rays: &[[f32; 4]], bits: &[u32], r: u32) -> 
         }
         k += 1;
     }
-    out
+    (k, s, false)
 }
 
 /// `ray_ranges` and `n_samples` from per-ray counts: exclusive prefix sums, rays that do not

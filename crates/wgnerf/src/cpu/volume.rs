@@ -1,6 +1,7 @@
 //! Reference of `shaders/volume.wgsl`: the march with early termination, the loss and the
 //! backward over packed ray ranges.
 
+use crate::kernels::march::RESUME_DONE;
 use crate::kernels::volume::{Activation, Background, Loss};
 
 pub const DROPPED: u32 = u32::MAX;
@@ -40,15 +41,33 @@ pub struct March {
     pub trans: f64,
     /// sum_i w_i t_i.
     pub depth_t: f64,
-    /// N, the samples before termination.
+    /// N, the samples before termination (of the last call of [`march_on`]).
     pub used: u32,
+    /// sum_i tau_i: T_N = exp(-optical).
+    pub optical: f64,
+}
+
+impl March {
+    /// Before any sample.
+    pub const UNMARCHED: March = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0, optical: 0.0 };
 }
 
 /// The march over `count` samples from `first`, stopping before the first sample whose
 /// transmittance is below `min_transmittance`.
 pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, count: u32) -> March {
-    let mut m = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 };
-    let mut optical = 0.0;
+    march_on(s, act, min_transmittance, March::UNMARCHED, first, count)
+}
+
+/// [`march`] going on from `start` (a ray's march so far).
+pub fn march_on(
+    s: &Samples,
+    act: Activation,
+    min_transmittance: f64,
+    start: March,
+    first: u32,
+    count: u32,
+) -> March {
+    let mut m = March { used: 0, ..start };
     while m.used < count && m.trans >= min_transmittance {
         let i = (first + m.used) as usize;
         let tau = density(act, s.sigma_hat[i]) * s.dt[i];
@@ -57,8 +76,8 @@ pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, c
             m.fg[k] += w * s.rgb[i][k];
         }
         m.depth_t += w * s.t[i];
-        optical += tau;
-        m.trans = (-optical).exp();
+        m.optical += tau;
+        m.trans = (-m.optical).exp();
         m.used += 1;
     }
     m
@@ -335,16 +354,58 @@ pub fn render(
     norms: &[f64],
     sub_rays: u32,
 ) -> (Vec<[f64; 4]>, Vec<f64>) {
-    let k = sub_rays as usize;
-    let per_ray: Vec<([f64; 4], f64)> = ranges
+    let marches: Vec<March> = ranges
         .iter()
-        .zip(norms)
-        .map(|(&range, &norm)| {
-            let m = if range[0] == DROPPED {
-                March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0 }
+        .map(|&range| {
+            if range[0] == DROPPED {
+                March::UNMARCHED
             } else {
                 march(s, act, min_transmittance, range[0], range[1])
-            };
+            }
+        })
+        .collect();
+    render_finish(&marches, background, norms, sub_rays)
+}
+
+/// The `render_round` entry: each ray's samples of the round composited onto its march so far
+/// (`carry`), a ray found below `min_transmittance` set done in `resume` (a dropped ray
+/// waits; a ray done with no samples is left alone). Returns the rays not done.
+pub fn render_round(
+    s: &Samples,
+    act: Activation,
+    min_transmittance: f64,
+    ranges: &[[u32; 2]],
+    carry: &mut [March],
+    resume: &mut [[u32; 4]],
+) -> u32 {
+    let mut alive = 0;
+    for (r, &range) in ranges.iter().enumerate() {
+        if resume[r][3] == RESUME_DONE && range[1] == 0 {
+            continue;
+        }
+        if range[0] != DROPPED {
+            carry[r] = march_on(s, act, min_transmittance, carry[r], range[0], range[1]);
+            if carry[r].trans < min_transmittance {
+                resume[r][3] = RESUME_DONE;
+            }
+        }
+        alive += u32::from(resume[r][3] != RESUME_DONE);
+    }
+    alive
+}
+
+/// The `render_finish` entry: [`render`]'s pixels from each ray's whole march.
+pub fn render_finish(
+    marches: &[March],
+    background: [f64; 3],
+    norms: &[f64],
+    sub_rays: u32,
+) -> (Vec<[f64; 4]>, Vec<f64>) {
+    let k = sub_rays as usize;
+    let per_ray: Vec<([f64; 4], f64)> = marches
+        .iter()
+        .zip(norms)
+        .map(|(m, &norm)| {
             let c = [0, 1, 2].map(|q| m.fg[q] + m.trans * background[q]);
             ([c[0], c[1], c[2], 1.0 - m.trans], m.depth_t / norm)
         })

@@ -10,6 +10,13 @@ use crate::kernels::whole;
 pub const GROUP: u32 = 64;
 /// `ray_ranges` entry of a dropped ray: `(DROPPED, 0)`.
 pub const DROPPED: u32 = u32::MAX;
+/// A ray's `resume` state in rounds (`batch.wgsl`'s `RESUME_*`): 0 (a cleared buffer) not
+/// yet marched, paused after a round, done. The renderer only clears them; the reference and
+/// the tests read them.
+#[cfg(feature = "internals")]
+pub const RESUME_PAUSED: u32 = 1;
+#[cfg(feature = "internals")]
+pub const RESUME_DONE: u32 = 2;
 
 /// Mirrors `struct March` in the shader.
 #[repr(C)]
@@ -33,7 +40,9 @@ pub struct MarchGpu {
     /// The part of the cube marched, in its unit coordinates: `[0; 3]` to `[1; 3]`, or a crop
     /// box's ([`MarchGpu::cropped`]).
     pub crop_lo: [f32; 3],
-    pub _pad1: u32,
+    /// Samples a ray emits per march at most, pausing there (renders in rounds); 0: the
+    /// whole march at once.
+    pub round_samples: u32,
     pub crop_hi: [f32; 3],
     pub _pad2: u32,
 }
@@ -65,6 +74,9 @@ pub struct MarchBuffers<'a> {
     pub block_sums: &'a wgpu::Buffer,
     /// Two vec4 per packed sample, `capacity` samples.
     pub samples: &'a wgpu::Buffer,
+    /// `(k, s bits, samples before, state)` per ray, where rounds pause (read and written
+    /// only when `round_samples` > 0: at least 16 bytes otherwise).
+    pub resume: &'a wgpu::Buffer,
 }
 
 pub struct March {
@@ -82,7 +94,7 @@ impl March {
             "march",
             &crate::shaders::source("march"),
             &["count", "scan_blocks", "scan_totals", "apply", "write"],
-            &[Uniform, Storage, StorageRead, StorageRead, Storage, Storage, Storage],
+            &[Uniform, Storage, StorageRead, StorageRead, Storage, Storage, Storage, Storage],
             &constants(),
         )?;
         Ok(March { kernel })
@@ -99,6 +111,7 @@ impl March {
                 whole(b.ray_ranges),
                 whole(b.block_sums),
                 whole(b.samples),
+                whole(b.resume),
             ],
         )
     }

@@ -159,11 +159,96 @@ pub struct RenderBuffers<'a> {
     pub depth: &'a wgpu::Buffer,
 }
 
+/// Buffers of a render's rounds: `render_round`'s, then `render_finish`'s.
+pub struct RoundBuffers<'a> {
+    pub batch: &'a wgpu::Buffer,
+    pub ray_ranges: &'a wgpu::Buffer,
+    pub samples: &'a wgpu::Buffer,
+    pub geo: &'a wgpu::Buffer,
+    pub rgb: &'a wgpu::Buffer,
+    /// Per ray `(fg, optical depth), (depth_t, 0, 0, 0)`, zero before a tile's first round.
+    pub carry: &'a wgpu::Buffer,
+    /// The march's `resume` entries: a ray found opaque is set done.
+    pub resume: &'a wgpu::Buffer,
+    /// u32, added to: the rays still to march after the round.
+    pub alive: &'a wgpu::Buffer,
+    /// `(o, |d|), (d, 0)` per ray.
+    pub rays: &'a wgpu::Buffer,
+    /// Written by the finish: as [`RenderBuffers`]'.
+    pub color: &'a wgpu::Buffer,
+    pub depth: &'a wgpu::Buffer,
+}
+
+/// The entry points of a render in rounds (see `march.wgsl`): each round composites the
+/// samples marched onto the rays' carry and ends the opaque ones; the finish makes pixels.
+pub struct RenderRounds {
+    round: Kernel,
+    finish: Kernel,
+    params: wgpu::Buffer,
+    sub_rays: u32,
+}
+
+/// The bind groups of a render's rounds.
+pub struct RoundBinds {
+    round: wgpu::BindGroup,
+    finish: wgpu::BindGroup,
+}
+
+impl RenderRounds {
+    pub fn bind(&self, ctx: &GpuContext, b: &RoundBuffers<'_>) -> RoundBinds {
+        let round = self.round.bind(
+            ctx,
+            &[
+                whole(&self.params),
+                whole(b.batch),
+                whole(b.ray_ranges),
+                whole(b.samples),
+                whole(b.geo),
+                whole(b.rgb),
+                whole(b.carry),
+                whole(b.resume),
+                whole(b.alive),
+            ],
+        );
+        let finish = self.finish.bind(
+            ctx,
+            &[
+                whole(&self.params),
+                whole(b.batch),
+                whole(b.rays),
+                whole(b.depth),
+                whole(b.color),
+                whole(b.carry),
+            ],
+        );
+        RoundBinds { round, finish }
+    }
+
+    /// One round over the batch's `n_rays` rays.
+    pub fn record_round(&self, pass: &mut wgpu::ComputePass<'_>, binds: &RoundBinds, n_rays: u32) {
+        self.round.dispatch(pass, 0, &binds.round, n_rays.div_ceil(GROUP));
+    }
+
+    /// The pixels of the batch's `n_rays` rays from their carry.
+    pub fn record_finish(&self, pass: &mut wgpu::ComputePass<'_>, binds: &RoundBinds, n_rays: u32) {
+        self.finish.dispatch(pass, 0, &binds.finish, n_rays.div_ceil(self.sub_rays).div_ceil(GROUP));
+    }
+}
+
 /// The training or the rendering entry point (each binds only its own buffers).
 pub struct Volume {
     config: VolumeConfig,
     kernel: Kernel,
     params: wgpu::Buffer,
+}
+
+/// The override constants of `volume.wgsl` for `config`.
+fn constants(config: &VolumeConfig) -> [(&'static str, f64); 3] {
+    [
+        ("WG", GROUP as f64),
+        ("ACTIVATION", config.activation as u32 as f64),
+        ("LOSS", config.loss.index() as f64),
+    ]
 }
 
 /// Loss partial slots a batch of up to `max_rays` rays writes (one per workgroup).
@@ -188,11 +273,7 @@ impl Volume {
                 .check(&ctx.adapter, &ctx.limits)?;
         }
         let src = crate::shaders::source("volume");
-        let constants = [
-            ("WG", GROUP as f64),
-            ("ACTIVATION", config.activation as u32 as f64),
-            ("LOSS", config.loss.index() as f64),
-        ];
+        let constants = constants(config);
         let inputs = [Uniform, StorageRead, StorageRead, StorageRead, StorageRead, StorageRead, StorageRead];
         let outputs = if training { 4 } else { 2 };
         let bindings: Vec<Binding> =
@@ -207,6 +288,25 @@ impl Volume {
             volume.set_render(ctx, TRAIN_MIN_TRANSMITTANCE, [1.0; 3]);
         }
         Ok(volume)
+    }
+
+    /// The entry points of a render in rounds, with this render pass's settings
+    /// ([`Volume::set_render`]).
+    pub fn rounds(&self, ctx: &GpuContext) -> Result<RenderRounds> {
+        use Binding::*;
+        let src = crate::shaders::source("volume");
+        let constants = constants(&self.config);
+        let read = StorageRead;
+        let round = [Uniform, read, read, read, read, read, Unused, Unused, Unused, Unused, Unused];
+        let round: Vec<Binding> = round.into_iter().chain([Storage; 3]).collect();
+        let finish =
+            [Uniform, read, Unused, Unused, Unused, Unused, read, Storage, Storage, Unused, Unused, Storage];
+        Ok(RenderRounds {
+            round: Kernel::new(ctx, "volume round", &src, &["render_round"], &round, &constants)?,
+            finish: Kernel::new(ctx, "volume finish", &src, &["render_finish"], &finish, &constants)?,
+            params: self.params.clone(),
+            sub_rays: self.config.sub_rays,
+        })
     }
 
     fn params(&self, min_transmittance: f32, background: Background, step: u32) -> VolumeGpu {

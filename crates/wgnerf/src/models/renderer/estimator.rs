@@ -15,6 +15,8 @@ pub struct EstimatorBuffers<'a> {
     pub rays: &'a wgpu::Buffer,
     pub ray_ranges: &'a wgpu::Buffer,
     pub samples: &'a wgpu::Buffer,
+    /// The march's place per ray between rounds.
+    pub resume: &'a wgpu::Buffer,
 }
 
 /// A model's estimator at render time.
@@ -80,6 +82,7 @@ impl Estimator {
                         ray_ranges: b.ray_ranges,
                         block_sums,
                         samples: b.samples,
+                        resume: b.resume,
                     },
                 )
             }
@@ -93,6 +96,15 @@ impl Estimator {
                 },
             ),
         })
+    }
+
+    /// Marches in rounds of at most `k` samples a ray from the next submission on (0: in one
+    /// go, as [`Estimator::bind`] sets); bins have no rounds.
+    pub fn set_round_samples(&self, ctx: &GpuContext, k: u32) {
+        if let Estimator::Occupancy { params, .. } = self {
+            let at = std::mem::offset_of!(MarchGpu, round_samples) as u64;
+            ctx.queue.write_buffer(params, at, bytemuck::bytes_of(&k));
+        }
     }
 
     /// The samples of `n_rays` rays where the host knows them (bins); the march counts its own

@@ -6,6 +6,12 @@
 //! smaller tiles, so memory depends on the tile size only, never on the image or the scene.
 //! A pixel is the mean of its rays (supersampling, `ngp`).
 //!
+//! An `ngp` render read back marches in rounds: each marches a few more samples of every ray
+//! still going, evaluates them and composites them onto the ray, ending the rays it finds
+//! opaque, so samples behind a surface (most of a ray's, on real captures) are never
+//! evaluated. A round's samples a ray grow as rays end (instant-ngp's compaction, without
+//! moving rays); the pixels are the one march's, bit for bit.
+//!
 //! A render into a texture stays on the GPU: a cursor there takes each tile where the last
 //! one's dropped rays began (`kernels::view_tiles`), so the host records every tile of a view
 //! into one encoder, as many as the worst case needs, and reads nothing back.
@@ -26,7 +32,7 @@ use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RayS
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::DROPPED;
 use crate::kernels::view_tiles::{CursorGpu, Format, Show, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
-use crate::kernels::volume::{self, RenderBuffers, Volume};
+use crate::kernels::volume::{self, RenderBuffers, RenderRounds, RoundBinds, RoundBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::SampleBuffers;
 use crate::models::ngp::NgpConfig;
@@ -42,6 +48,9 @@ pub const DEFAULT_TILE_RAYS: u32 = 4096;
 const SEED_TILE_BYTES: u64 = 64 << 20;
 /// Packed samples an `ngp` tile has room for, per ray of the tile (on average).
 const SAMPLES_PER_TILE_RAY: u32 = 64;
+/// Samples a round of an `ngp` tile marches, per ray of the tile: the first round's for each
+/// ray, and more for each as rays end.
+const ROUND_SAMPLES_PER_TILE_RAY: u32 = 8;
 
 /// The seed model's volume rendering integral (the training configuration's, normally).
 #[derive(Clone, Copy, Debug)]
@@ -103,6 +112,17 @@ pub struct Renderer {
     color: wgpu::Buffer,
     depth: wgpu::Buffer,
     readback: wgpu::Buffer,
+    /// The march's place per ray between rounds.
+    resume: wgpu::Buffer,
+    /// Rendering in rounds (`ngp`).
+    rounds: Option<Rounds>,
+}
+
+/// A render's rounds and their per-ray state.
+struct Rounds {
+    volume: RenderRounds,
+    carry: wgpu::Buffer,
+    alive: wgpu::Buffer,
 }
 
 impl Renderer {
@@ -129,8 +149,13 @@ impl Renderer {
             .next_multiple_of(256);
         let estimator = Estimator::occupancy(&ctx, config, tile_rays)?;
         let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), false)?;
+        let rounds = Rounds {
+            volume: volume.rounds(&ctx)?,
+            carry: ctx.storage("render carry", tile_rays as u64 * 32),
+            alive: ctx.storage("render rays alive", 4),
+        };
         Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, config.supersample)
-            .map(|r| Renderer { background: config.background, ..r })
+            .map(|r| Renderer { background: config.background, rounds: Some(rounds), ..r })
     }
 
     /// A seed model's renderer, with the integral and tiles of `settings` (tiles shrink to
@@ -190,6 +215,8 @@ impl Renderer {
             color: st("render color", t * 16),
             depth: st("render depth", t * 4),
             readback: st("render readback", t * 28),
+            resume: st("render resume", t * 16),
+            rounds: None,
             min_transmittance: volume::TRAIN_MIN_TRANSMITTANCE,
             crop: None,
             background: 1.0,
@@ -243,31 +270,12 @@ impl Renderer {
         cam: &Camera,
         progress: &mut dyn FnMut(u64, u64),
     ) -> Result<RenderedView> {
+        if let Some(rounds) = &self.rounds {
+            return self.render_rounds(rounds, params, bits, cam, progress);
+        }
         let ctx = &self.ctx;
-        crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
-        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
-        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
-        let rays_bind = self.rays.bind(
-            ctx,
-            &CameraRaysBuffers {
-                gen: &self.gen,
-                batch: &self.batch,
-                cameras: &self.camera,
-                rays: &self.ray_buf,
-                source: RaySource::Render { pixels: &self.pixels },
-            },
-        );
-        let binds = self.binds(params, bits)?;
+        let (rays_bind, binds, mut out) = self.begin(params, bits, cam)?;
         let total = cam.pixel_count();
-        let n = total as usize;
-        let mut out = RenderedView {
-            width: cam.width,
-            height: cam.height,
-            rgb: vec![[0.0; 3]; n],
-            opacity: vec![0.0; n],
-            background: self.background,
-            depth: vec![0.0; n],
-        };
         let mut done = 0u64;
         let per_pixel = self.rays_per_pixel;
         let tile_pixels = self.tile_rays / per_pixel;
@@ -347,6 +355,146 @@ impl Renderer {
         }
         Ok(out)
     }
+    /// [`Renderer::render`] in rounds, in contiguous tiles: no ray is ever dropped, a ray
+    /// the march has no room for in a round waits for the next.
+    fn render_rounds(
+        &self,
+        rounds: &Rounds,
+        params: &wgpu::Buffer,
+        bits: Option<&wgpu::Buffer>,
+        cam: &Camera,
+        progress: &mut dyn FnMut(u64, u64),
+    ) -> Result<RenderedView> {
+        let ctx = &self.ctx;
+        let (rays_bind, binds, mut out) = self.begin(params, bits, cam)?;
+        let round_binds = self.round_binds(rounds);
+        let total = cam.pixel_count();
+        let per_pixel = self.rays_per_pixel;
+        let tile_pixels = self.tile_rays / per_pixel;
+        let max_samples = self.estimator.max_samples_per_ray();
+        // Every round ends at least one ray or marches at least one more sample of each.
+        let max_rounds = (max_samples as u64 + 1) * self.tile_rays as u64;
+        let mut first = 0u32;
+        while first < cam.pixels() {
+            let k = tile_pixels.min(cam.pixels() - first);
+            let n_rays = k * per_pixel;
+            let gen =
+                RayGenGpu { camera: 0, first, use_list: 0, sub: self.supersample, ..Default::default() };
+            ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
+            ctx.queue.write_buffer(
+                &self.batch,
+                0,
+                bytemuck::bytes_of(&BatchGpu { n_rays, ..Default::default() }),
+            );
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            encoder.clear_buffer(&rounds.carry, 0, None);
+            encoder.clear_buffer(&self.resume, 0, None);
+            self.rays.record(&mut encoder.begin_compute_pass(&Default::default()), &rays_bind, n_rays);
+            ctx.queue.submit([encoder.finish()]);
+            let mut alive = n_rays;
+            let mut round = 0u64;
+            while alive > 0 {
+                round += 1;
+                if round > max_rounds {
+                    return Err(Error::Gpu(format!(
+                        "a render's rays still marching after {max_rounds} rounds"
+                    )));
+                }
+                let per_ray = (self.tile_rays * ROUND_SAMPLES_PER_TILE_RAY / alive)
+                    .clamp(ROUND_SAMPLES_PER_TILE_RAY, (self.capacity / alive).max(1))
+                    .min(max_samples);
+                self.estimator.set_round_samples(ctx, per_ray);
+                let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                encoder.clear_buffer(&rounds.alive, 0, None);
+                {
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    self.estimator.record(&mut pass, &binds.estimator, n_rays);
+                    self.args.record(&mut pass, &binds.args);
+                    self.field.record(&mut pass, &binds.field, &self.args);
+                    rounds.volume.record_round(&mut pass, &round_binds, n_rays);
+                }
+                ctx.queue.submit([encoder.finish()]);
+                alive = ctx.read::<u32>(&rounds.alive, 0, 1)?[0];
+            }
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            rounds.volume.record_finish(
+                &mut encoder.begin_compute_pass(&Default::default()),
+                &round_binds,
+                n_rays,
+            );
+            let t = self.tile_rays as u64;
+            encoder.copy_buffer_to_buffer(&self.color, 0, &self.readback, 0, k as u64 * 16);
+            encoder.copy_buffer_to_buffer(&self.depth, 0, &self.readback, t * 16, k as u64 * 4);
+            ctx.queue.submit([encoder.finish()]);
+            let words: Vec<u32> = ctx.read(&self.readback, 0, (t * 5) as usize)?;
+            for i in 0..k as usize {
+                let p = first as usize + i;
+                let c = &words[4 * i..4 * i + 4];
+                out.rgb[p] = [0, 1, 2].map(|j| f32::from_bits(c[j]));
+                out.opacity[p] = f32::from_bits(c[3]);
+                out.depth[p] = f32::from_bits(words[(t * 4) as usize + i]);
+            }
+            first += k;
+            progress(first as u64, total);
+        }
+        // Renders into textures march in one go.
+        self.estimator.set_round_samples(ctx, 0);
+        Ok(out)
+    }
+
+    /// A readback render's first steps: the camera and settings written, the bind groups of
+    /// its rays and of its tiles' passes, and the view to fill.
+    fn begin(
+        &self,
+        params: &wgpu::Buffer,
+        bits: Option<&wgpu::Buffer>,
+        cam: &Camera,
+    ) -> Result<(wgpu::BindGroup, TileBinds, RenderedView)> {
+        let ctx = &self.ctx;
+        crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
+        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
+        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
+        let rays_bind = self.rays.bind(
+            ctx,
+            &CameraRaysBuffers {
+                gen: &self.gen,
+                batch: &self.batch,
+                cameras: &self.camera,
+                rays: &self.ray_buf,
+                source: RaySource::Render { pixels: &self.pixels },
+            },
+        );
+        let n = cam.pixel_count() as usize;
+        let out = RenderedView {
+            width: cam.width,
+            height: cam.height,
+            rgb: vec![[0.0; 3]; n],
+            opacity: vec![0.0; n],
+            background: self.background,
+            depth: vec![0.0; n],
+        };
+        Ok((rays_bind, self.binds(params, bits)?, out))
+    }
+
+    fn round_binds(&self, rounds: &Rounds) -> RoundBinds {
+        rounds.volume.bind(
+            &self.ctx,
+            &RoundBuffers {
+                batch: &self.batch,
+                ray_ranges: &self.ray_ranges,
+                samples: &self.samples,
+                geo: &self.geo,
+                rgb: &self.rgb,
+                carry: &rounds.carry,
+                resume: &self.resume,
+                alive: &rounds.alive,
+                rays: &self.ray_buf,
+                color: &self.color,
+                depth: &self.depth,
+            },
+        )
+    }
+
     /// The bind groups of a tile's passes after its rays.
     fn binds(&self, params: &wgpu::Buffer, bits: Option<&wgpu::Buffer>) -> Result<TileBinds> {
         let ctx = &self.ctx;
@@ -360,6 +508,7 @@ impl Renderer {
                 rays: &self.ray_buf,
                 ray_ranges: &self.ray_ranges,
                 samples: &self.samples,
+                resume: &self.resume,
             },
         )?;
         let sample_buffers = SampleBuffers {
