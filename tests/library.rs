@@ -132,14 +132,14 @@ fn ngp_checkpoint(cams: &[wgnerf::Camera], supersample: u32) -> Checkpoint {
 }
 
 #[test]
-fn texture_renders_take_up_dropped_rays_on_the_gpu() {
+fn texture_renders_in_small_tiles_match_the_readback_render() {
     let ctx = context();
     let mut r = rng("texture_renders_drop");
     let (w, h) = (23, 11);
     for supersample in [1, 2] {
         let cams = views(&mut r, 2, w, h).0;
-        // Tiles of 16 rays have room for 1024 samples (one pixel's most): most of a texture
-        // render's tiles drop rays.
+        // Tiles of 16 rays with room for 1024 samples (one pixel's most) march in many
+        // rounds, sized on the GPU for the texture.
         let options = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(16));
         let model =
             Model::from_checkpoint(ctx.clone(), &ngp_checkpoint(&cams, supersample), options).unwrap();
@@ -165,8 +165,7 @@ fn texture_renders_take_up_dropped_rays_on_the_gpu() {
         for (camera, tex) in cams.iter().zip(&textures) {
             let mut tiles = 0;
             let view = model.render_with_progress(camera, &mut |_, _| tiles += 1).unwrap();
-            // The readback render marches in rounds: contiguous tiles, none dropped, the
-            // pixels the texture's tiles make of the rays they drop and take up again.
+            // Rounds drop no ray: contiguous tiles.
             let tile_pixels = 16 / (supersample * supersample);
             assert_eq!(tiles, (w * h).div_ceil(tile_pixels), "tiles of the readback render");
             let want: Vec<f32> =

@@ -335,6 +335,22 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(MarchGpu, crop_hi),
     ];
     wgnerf::shaders::check_mirror(&src_march, "March", size_of::<MarchGpu>(), &m).unwrap();
+    use wgnerf::kernels::rounds::{RoundStateGpu, RoundsGpu, MAX_DOUBLINGS};
+    let rounds = wgnerf::shaders::source("rounds");
+    let prm = [
+        offset_of!(RoundsGpu, tile_rays),
+        offset_of!(RoundsGpu, capacity),
+        offset_of!(RoundsGpu, max_samples),
+        offset_of!(RoundsGpu, first),
+    ];
+    wgnerf::shaders::check_mirror(&rounds, "Rounds", size_of::<RoundsGpu>(), &prm).unwrap();
+    let state = [
+        offset_of!(RoundStateGpu, alive),
+        offset_of!(RoundStateGpu, round),
+        offset_of!(RoundStateGpu, round_samples),
+    ];
+    wgnerf::shaders::check_mirror(&rounds, "RoundState", size_of::<RoundStateGpu>(), &state).unwrap();
+    assert_eq!(wgnerf::shaders::const_u32(&rounds, "MAX_DOUBLINGS"), Ok(MAX_DOUBLINGS));
     use wgnerf::kernels::volume::VolumeGpu;
     let volume = [
         offset_of!(VolumeGpu, sigma_col),

@@ -33,6 +33,7 @@ pub const KERNELS: &[(&str, &str)] = &[
     ("sparsity", include_str!("../shaders/sparsity.wgsl")),
     ("stratified", include_str!("../shaders/stratified.wgsl")),
     ("view_tiles", include_str!("../shaders/view_tiles.wgsl")),
+    ("rounds", include_str!("../shaders/rounds.wgsl")),
     ("frequency_encoding", include_str!("../shaders/frequency_encoding.wgsl")),
 ];
 

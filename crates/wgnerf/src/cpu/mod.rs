@@ -16,6 +16,7 @@ pub mod loss;
 pub mod march;
 pub mod occupancy;
 pub mod rays;
+pub mod rounds;
 pub mod sparsity;
 pub mod spherical_harmonics;
 pub mod stratified;

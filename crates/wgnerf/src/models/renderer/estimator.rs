@@ -98,12 +98,14 @@ impl Estimator {
         })
     }
 
-    /// Marches in rounds of at most `k` samples a ray from the next submission on (0: in one
-    /// go, as [`Estimator::bind`] sets); bins have no rounds.
-    pub fn set_round_samples(&self, ctx: &GpuContext, k: u32) {
-        if let Estimator::Occupancy { params, .. } = self {
-            let at = std::mem::offset_of!(MarchGpu, round_samples) as u64;
-            ctx.queue.write_buffer(params, at, bytemuck::bytes_of(&k));
+    /// Where a round's samples a ray go in the march's uniform (a buffer and byte offset),
+    /// for the GPU to write; bins have no rounds. [`Estimator::bind`] sets 0: one march.
+    pub fn round_samples_slot(&self) -> Option<(&wgpu::Buffer, u64)> {
+        match self {
+            Estimator::Occupancy { params, .. } => {
+                Some((params, std::mem::offset_of!(MarchGpu, round_samples) as u64))
+            }
+            Estimator::Stratified { .. } => None,
         }
     }
 

@@ -1,20 +1,22 @@
 //! Rendering a camera tile by tile, one wiring for every model: rays through a tile's
 //! pixels, the model's estimator into packed samples (the occupancy march for `ngp`, without
 //! jitter; bin midpoints for `seed`), its field's inference pass over them, and volume
-//! rendering (with early termination at `min_transmittance`). A tile's packed samples have a
-//! fixed capacity: rays that do not fit are dropped by the march and rendered again in
-//! smaller tiles, so memory depends on the tile size only, never on the image or the scene.
-//! A pixel is the mean of its rays (supersampling, `ngp`).
+//! rendering (with early termination at `min_transmittance`). A pixel is the mean of its rays
+//! (supersampling, `ngp`). Memory depends on the tile size only, never on the image or the
+//! scene.
 //!
-//! An `ngp` render read back marches in rounds: each marches a few more samples of every ray
-//! still going, evaluates them and composites them onto the ray, ending the rays it finds
-//! opaque, so samples behind a surface (most of a ray's, on real captures) are never
-//! evaluated. A round's samples a ray grow as rays end (instant-ngp's compaction, without
-//! moving rays); the pixels are the one march's, bit for bit.
+//! An `ngp` tile marches in rounds: each marches a few more samples of every ray still
+//! going, evaluates them and composites them onto the ray, ending the rays it finds opaque,
+//! so samples behind a surface (most of a ray's, on real captures) are never evaluated. A
+//! round's samples a ray grow as rays end (instant-ngp's compaction, without moving rays),
+//! and are worked out on the GPU (`kernels::rounds`) so that no ray ever misses the tile's
+//! sample room; the pixels are the one march's, bit for bit. A render read back reads after
+//! each round whether rays are still going; a render into a texture records the rounds the
+//! worst tile needs (those after its rays end do nothing) and reads nothing back.
 //!
-//! A render into a texture stays on the GPU: a cursor there takes each tile where the last
-//! one's dropped rays began (`kernels::view_tiles`), so the host records every tile of a view
-//! into one encoder, as many as the worst case needs, and reads nothing back.
+//! The seed's bins always fit their tile. A render into a texture stays on the GPU: a cursor
+//! there takes each tile where the last one's stored pixels ended (`kernels::view_tiles`), so
+//! the host records every tile of a view into one encoder.
 //!
 //! Apps render through [`crate::Model`] and get [`RenderedView`]s; `Renderer` itself is
 //! `#[doc(hidden)]` plumbing.
@@ -31,6 +33,7 @@ use crate::gpu::GpuContext;
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::march::DROPPED;
+use crate::kernels::rounds::{RoundStateGpu, Rounds, RoundsGpu, ROUND_SAMPLES_AT};
 use crate::kernels::view_tiles::{CursorGpu, Format, Show, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
 use crate::kernels::volume::{self, RenderBuffers, RenderRounds, RoundBinds, RoundBuffers, Volume};
 use crate::kernels::BatchGpu;
@@ -115,14 +118,16 @@ pub struct Renderer {
     /// The march's place per ray between rounds.
     resume: wgpu::Buffer,
     /// Rendering in rounds (`ngp`).
-    rounds: Option<Rounds>,
+    rounds: Option<InRounds>,
 }
 
-/// A render's rounds and their per-ray state.
-struct Rounds {
+/// A render's rounds: their sizing, volume passes and per-ray carry.
+struct InRounds {
+    sizing: Rounds,
     volume: RenderRounds,
     carry: wgpu::Buffer,
-    alive: wgpu::Buffer,
+    /// Rounds that take any tile's rays to their ends (what a texture render records).
+    to_finish: u32,
 }
 
 impl Renderer {
@@ -149,10 +154,20 @@ impl Renderer {
             .next_multiple_of(256);
         let estimator = Estimator::occupancy(&ctx, config, tile_rays)?;
         let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), false)?;
-        let rounds = Rounds {
+        let sizing = Rounds::new(
+            &ctx,
+            RoundsGpu {
+                tile_rays,
+                capacity,
+                max_samples: config.max_samples_per_ray,
+                first: ROUND_SAMPLES_PER_TILE_RAY,
+            },
+        )?;
+        let rounds = InRounds {
+            to_finish: sizing.to_finish(),
+            sizing,
             volume: volume.rounds(&ctx)?,
             carry: ctx.storage("render carry", tile_rays as u64 * 32),
-            alive: ctx.storage("render rays alive", 4),
         };
         Self::with(ctx, estimator, field, volume, rows, tile_rays, capacity, config.supersample)
             .map(|r| Renderer { background: config.background, rounds: Some(rounds), ..r })
@@ -355,11 +370,11 @@ impl Renderer {
         }
         Ok(out)
     }
-    /// [`Renderer::render`] in rounds, in contiguous tiles: no ray is ever dropped, a ray
-    /// the march has no room for in a round waits for the next.
+    /// [`Renderer::render`] in rounds, in contiguous tiles (no ray is ever dropped), reading
+    /// back after each round how many rays are still going.
     fn render_rounds(
         &self,
-        rounds: &Rounds,
+        rounds: &InRounds,
         params: &wgpu::Buffer,
         bits: Option<&wgpu::Buffer>,
         cam: &Camera,
@@ -371,9 +386,6 @@ impl Renderer {
         let total = cam.pixel_count();
         let per_pixel = self.rays_per_pixel;
         let tile_pixels = self.tile_rays / per_pixel;
-        let max_samples = self.estimator.max_samples_per_ray();
-        // Every round ends at least one ray or marches at least one more sample of each.
-        let max_rounds = (max_samples as u64 + 1) * self.tile_rays as u64;
         let mut first = 0u32;
         while first < cam.pixels() {
             let k = tile_pixels.min(cam.pixels() - first);
@@ -387,39 +399,28 @@ impl Renderer {
                 bytemuck::bytes_of(&BatchGpu { n_rays, ..Default::default() }),
             );
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            encoder.clear_buffer(&rounds.carry, 0, None);
-            encoder.clear_buffer(&self.resume, 0, None);
-            self.rays.record(&mut encoder.begin_compute_pass(&Default::default()), &rays_bind, n_rays);
+            self.record_tile_start(&mut encoder, rounds, &round_binds, &rays_bind, n_rays);
             ctx.queue.submit([encoder.finish()]);
-            let mut alive = n_rays;
-            let mut round = 0u64;
-            while alive > 0 {
+            let mut round = 0;
+            loop {
+                let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                self.record_round(&mut encoder, rounds, &binds, &round_binds, n_rays);
+                ctx.queue.submit([encoder.finish()]);
                 round += 1;
-                if round > max_rounds {
+                let alive = ctx.read::<RoundStateGpu>(&rounds.sizing.state, 0, 1)?[0].alive;
+                if alive == 0 {
+                    break;
+                }
+                if round >= rounds.to_finish {
                     return Err(Error::Gpu(format!(
-                        "a render's rays still marching after {max_rounds} rounds"
+                        "{alive} rays of a render still marching after {round} rounds"
                     )));
                 }
-                let per_ray = (self.tile_rays * ROUND_SAMPLES_PER_TILE_RAY / alive)
-                    .clamp(ROUND_SAMPLES_PER_TILE_RAY, (self.capacity / alive).max(1))
-                    .min(max_samples);
-                self.estimator.set_round_samples(ctx, per_ray);
-                let mut encoder = ctx.device.create_command_encoder(&Default::default());
-                encoder.clear_buffer(&rounds.alive, 0, None);
-                {
-                    let mut pass = encoder.begin_compute_pass(&Default::default());
-                    self.estimator.record(&mut pass, &binds.estimator, n_rays);
-                    self.args.record(&mut pass, &binds.args);
-                    self.field.record(&mut pass, &binds.field, &self.args);
-                    rounds.volume.record_round(&mut pass, &round_binds, n_rays);
-                }
-                ctx.queue.submit([encoder.finish()]);
-                alive = ctx.read::<u32>(&rounds.alive, 0, 1)?[0];
             }
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             rounds.volume.record_finish(
                 &mut encoder.begin_compute_pass(&Default::default()),
-                &round_binds,
+                &round_binds.volume,
                 n_rays,
             );
             let t = self.tile_rays as u64;
@@ -437,9 +438,45 @@ impl Renderer {
             first += k;
             progress(first as u64, total);
         }
-        // Renders into textures march in one go.
-        self.estimator.set_round_samples(ctx, 0);
         Ok(out)
+    }
+
+    /// A tile's start in rounds, after its batch is written: its rays, every ray going with
+    /// nothing marched (`n_rays` at least the batch's).
+    fn record_tile_start(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        rounds: &InRounds,
+        round_binds: &InRoundsBinds,
+        rays_bind: &wgpu::BindGroup,
+        n_rays: u32,
+    ) {
+        encoder.clear_buffer(&rounds.carry, 0, None);
+        encoder.clear_buffer(&self.resume, 0, None);
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        self.rays.record(&mut pass, rays_bind, n_rays);
+        rounds.sizing.record_start(&mut pass, &round_binds.sizing);
+    }
+
+    /// One round of the tile: sized on the GPU from the rays the last left going (the size
+    /// copied into the march's uniform), marched, evaluated and composited.
+    fn record_round(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        rounds: &InRounds,
+        binds: &TileBinds,
+        round_binds: &InRoundsBinds,
+        n_rays: u32,
+    ) {
+        rounds.sizing.record_size(&mut encoder.begin_compute_pass(&Default::default()), &round_binds.sizing);
+        let (march_params, at) =
+            self.estimator.round_samples_slot().expect("rounds march the occupancy grid");
+        encoder.copy_buffer_to_buffer(&rounds.sizing.state, ROUND_SAMPLES_AT, march_params, at, 4);
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        self.estimator.record(&mut pass, &binds.estimator, n_rays);
+        self.args.record(&mut pass, &binds.args);
+        self.field.record(&mut pass, &binds.field, &self.args);
+        rounds.volume.record_round(&mut pass, &round_binds.volume, n_rays);
     }
 
     /// A readback render's first steps: the camera and settings written, the bind groups of
@@ -476,8 +513,8 @@ impl Renderer {
         Ok((rays_bind, self.binds(params, bits)?, out))
     }
 
-    fn round_binds(&self, rounds: &Rounds) -> RoundBinds {
-        rounds.volume.bind(
+    fn round_binds(&self, rounds: &InRounds) -> InRoundsBinds {
+        let volume = rounds.volume.bind(
             &self.ctx,
             &RoundBuffers {
                 batch: &self.batch,
@@ -487,12 +524,13 @@ impl Renderer {
                 rgb: &self.rgb,
                 carry: &rounds.carry,
                 resume: &self.resume,
-                alive: &rounds.alive,
+                alive: &rounds.sizing.state,
                 rays: &self.ray_buf,
                 color: &self.color,
                 depth: &self.depth,
             },
-        )
+        );
+        InRoundsBinds { sizing: rounds.sizing.bind(&self.ctx, &self.batch), volume }
     }
 
     /// The bind groups of a tile's passes after its rays.
@@ -593,9 +631,16 @@ impl Renderer {
         }
         let per_pixel = self.rays_per_pixel;
         let tile_pixels = self.tile_rays / per_pixel;
-        // A tile stores at least the pixels whose rays fit even at their most samples.
-        let sure = (self.capacity / (per_pixel * self.estimator.max_samples_per_ray())).clamp(1, tile_pixels);
-        let rounds = (band * cam.width).div_ceil(sure);
+        let tiles = match &self.rounds {
+            // In rounds no ray is dropped: a tile stores all its pixels.
+            Some(_) => (band * cam.width).div_ceil(tile_pixels),
+            // A tile stores at least the pixels whose rays fit even at their most samples.
+            None => {
+                let sure = (self.capacity / (per_pixel * self.estimator.max_samples_per_ray()))
+                    .clamp(1, tile_pixels);
+                (band * cam.width).div_ceil(sure)
+            }
+        };
         let camera = ctx.storage_init("view camera", &[cam.gpu()]);
         let gen = ctx.uniform_init(
             "view ray gen",
@@ -647,13 +692,29 @@ impl Renderer {
         );
         let first_at = std::mem::offset_of!(CursorGpu, first) as u64;
         let gen_first_at = std::mem::offset_of!(RayGenGpu, first) as u64;
-        for _ in 0..rounds {
+        let round_binds = self.rounds.as_ref().map(|r| (r, self.round_binds(r)));
+        let t = self.tile_rays;
+        for _ in 0..tiles {
             self.view_tiles.record_next(&mut encoder.begin_compute_pass(&Default::default()), &tiles_bind);
             encoder.copy_buffer_to_buffer(&cursor, first_at, &gen, gen_first_at, 4);
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            self.rays.record(&mut pass, &rays_bind, self.tile_rays);
-            self.record_tile(&mut pass, &binds, self.tile_rays);
-            self.view_tiles.record_store(&mut pass, &tiles_bind, tile_pixels);
+            match &round_binds {
+                // As many rounds as the worst tile needs: those after its rays end do nothing.
+                Some((rounds, rb)) => {
+                    self.record_tile_start(encoder, rounds, rb, &rays_bind, t);
+                    for _ in 0..rounds.to_finish {
+                        self.record_round(encoder, rounds, &binds, rb, t);
+                    }
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    rounds.volume.record_finish(&mut pass, &rb.volume, t);
+                    self.view_tiles.record_store(&mut pass, &tiles_bind, tile_pixels);
+                }
+                None => {
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    self.rays.record(&mut pass, &rays_bind, t);
+                    self.record_tile(&mut pass, &binds, t);
+                    self.view_tiles.record_store(&mut pass, &tiles_bind, tile_pixels);
+                }
+            }
         }
         encoder.copy_buffer_to_texture(
             wgpu::TexelCopyBufferInfo {
@@ -674,6 +735,12 @@ impl Renderer {
         );
         Ok(())
     }
+}
+
+/// The bind groups of a render's rounds.
+struct InRoundsBinds {
+    sizing: wgpu::BindGroup,
+    volume: RoundBinds,
 }
 
 /// The bind groups of a tile's estimator, field and volume passes.
