@@ -16,8 +16,8 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 
 use super::undistort::Distortion;
 use super::{
-    check_box, check_camera, check_name, check_size, read_text, stem, view_image, Dataset, LoadOptions,
-    Names, Outside, Pixels, View, MAX_COORD,
+    check_box, check_camera, check_name, check_size, image_job, read_text, stem, with_images, Dataset,
+    LoadOptions, Names, Outside, Pixels, View, MAX_COORD,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -429,10 +429,10 @@ pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Da
         if !cam.d.is_none() {
             cam.d.check(&cameras_file, &name, &camera)?;
         }
-        let image = view_image(&path, &camera, &cam.d, pixels)?;
-        views.push(View { name, camera, image });
+        let job = image_job(&path, &camera, &cam.d, pixels);
+        views.push(((), View { name, camera, image: None }, job));
     }
-    ds.hold_out(views, opts);
+    ds.hold_out(with_images(views)?.into_iter().map(|(_, v)| v).collect(), opts);
     outside.report(&mut ds);
 
     let points_file = layout.file("points3D");

@@ -560,22 +560,80 @@ enum Pixels {
     Skipped,
 }
 
+/// An image a loader decodes once all its views are listed ([`with_images`]): the file, the
+/// camera that took it (of the file's size), its lens distortion, the factor it is shrunk by.
+struct ImageJob {
+    path: PathBuf,
+    camera: Camera,
+    d: Distortion,
+    n: u32,
+}
+
+impl ImageJob {
+    /// Read, shrunk, undistorted.
+    fn decode(&self) -> Result<Image> {
+        let mut image = read_image(&self.path, Some((self.camera.width, self.camera.height)))?;
+        // A view smaller than `n` is refused with its camera (`shrink_cameras`).
+        let n = if image.width >= self.n && image.height >= self.n { self.n } else { 1 };
+        if n > 1 {
+            image = image.downscaled(n);
+        }
+        // The distortion is a map of the normalised image plane, the same at any size: removed
+        // after shrinking, it costs n² times less.
+        if !self.d.is_none() {
+            image = undistort(&image, &shrunk(&self.camera, n), &self.d);
+        }
+        Ok(image)
+    }
+}
+
 /// The image at `path` of a view taken by `camera` (the file's size) through lens distortion
-/// `d`, read as `pixels` says.
-fn view_image(path: &Path, camera: &Camera, d: &Distortion, pixels: Pixels) -> Result<Option<Image>> {
-    let Pixels::Shrunk(n) = pixels else { return Ok(None) };
-    let mut image = read_image(path, Some((camera.width, camera.height)))?;
-    // A view smaller than `n` is refused with its camera (`shrink_cameras`).
-    let n = if image.width >= n && image.height >= n { n } else { 1 };
-    if n > 1 {
-        image = image.downscaled(n);
+/// `d`, to read as `pixels` says (`None`: not read).
+fn image_job(path: &Path, camera: &Camera, d: &Distortion, pixels: Pixels) -> Option<ImageJob> {
+    let Pixels::Shrunk(n) = pixels else { return None };
+    Some(ImageJob { path: path.to_path_buf(), camera: camera.clone(), d: *d, n })
+}
+
+/// `items`' views, each with its job's image: decoded on every core, each worker holding one
+/// image at its file's size at a time. A failing job is the error (the first in order).
+fn with_images<T: Send>(items: Vec<(T, View, Option<ImageJob>)>) -> Result<Vec<(T, View)>> {
+    use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+    let jobs: Vec<(usize, &ImageJob)> =
+        items.iter().enumerate().filter_map(|(i, (_, _, job))| job.as_ref().map(|j| (i, j))).collect();
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, jobs.len().max(1));
+    let next = AtomicUsize::new(0);
+    // Jobs past the first failure need not run.
+    let failed_at = AtomicUsize::new(usize::MAX);
+    let decoded: Vec<(usize, Result<Image>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Relaxed);
+                        if k >= jobs.len() || k > failed_at.load(Relaxed) {
+                            return done;
+                        }
+                        let image = jobs[k].1.decode();
+                        if image.is_err() {
+                            failed_at.fetch_min(k, Relaxed);
+                        }
+                        done.push((jobs[k].0, image));
+                    }
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+    });
+    let mut images: Vec<Option<Result<Image>>> = (0..items.len()).map(|_| None).collect();
+    for (i, image) in decoded {
+        images[i] = Some(image);
     }
-    // The distortion is a map of the normalised image plane, the same at any size: removed
-    // after shrinking, it costs n² times less.
-    if !d.is_none() {
-        image = undistort(&image, &shrunk(camera, n), d);
-    }
-    Ok(Some(image))
+    items
+        .into_iter()
+        .zip(images)
+        .map(|((tag, view, _), image)| Ok((tag, View { image: image.transpose()?, ..view })))
+        .collect()
 }
 
 /// The formats whose files are at `root`, each with the file that shows it.

@@ -14,8 +14,8 @@ use serde::Deserialize;
 
 use super::undistort::Distortion;
 use super::{
-    check_box, check_camera, check_name, check_pose, check_size, image_path, image_size, read_text, stem,
-    view_image, Dataset, LoadOptions, Names, Outside, Pixels, Split, View,
+    check_box, check_camera, check_name, check_pose, check_size, image_job, image_path, image_size,
+    read_text, stem, with_images, Dataset, LoadOptions, Names, Outside, Pixels, Split, View,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -205,13 +205,10 @@ pub(super) fn views(
         if !d.is_none() {
             d.check(path, &name, &camera)?;
         }
-        let image = match found {
-            Some(_) => view_image(&img_path, &camera, &d, images.pixels)?,
-            None => None,
-        };
-        out.push(View { name, camera, image });
+        let job = found.and_then(|_| image_job(&img_path, &camera, &d, images.pixels));
+        out.push(((), View { name, camera, image: None }, job));
     }
-    Ok(out)
+    Ok(with_images(out)?.into_iter().map(|(_, v)| v).collect())
 }
 
 /// The world box instant-ngp samples in for `t`'s `aabb_scale`, `scale` and `offset`.

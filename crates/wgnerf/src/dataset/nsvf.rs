@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use super::{
-    check_box, check_camera, check_intrinsic, check_pose, check_size, has_ext, is_image, list_dir,
-    parse_floats, read_text, stem, view_image, Dataset, Pixels, Split, View,
+    check_box, check_camera, check_intrinsic, check_pose, check_size, has_ext, image_job, is_image, list_dir,
+    parse_floats, read_text, stem, with_images, Dataset, Pixels, Split, View,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -50,6 +50,7 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
         }
     }
     let mut ds = Dataset::empty(root, "NSVF convention (2, 6): no bbox.txt");
+    let mut views = Vec::new();
     for pose_path in poses {
         let name = stem(&pose_path);
         let split = match name.split('_').next() {
@@ -64,8 +65,8 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
         let c2w = check_pose(&pose_path, &nums)?;
         let camera = Camera { c2w, fx: focal, fy: focal, cx, cy, width, height };
         let img_path = images.iter().find(|p| stem(p) == name && is_image(p)).cloned();
-        let image = match (&img_path, split) {
-            (Some(p), _) => view_image(p, &camera, &Default::default(), pixels)?,
+        let job = match (&img_path, split) {
+            (Some(p), _) => image_job(p, &camera, &Default::default(), pixels),
             (None, Split::Test) => None,
             (None, _) => {
                 return Err(Error::bad_file(
@@ -74,7 +75,10 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
                 ))
             }
         };
-        ds.push(split, View { name, camera, image });
+        views.push((split, View { name, camera, image: None }, job));
+    }
+    for (split, view) in with_images(views)? {
+        ds.push(split, view);
     }
     let bbox = root.join("bbox.txt");
     if bbox.exists() {
