@@ -8,7 +8,9 @@ use crate::kernels::whole;
 
 /// Rays per workgroup of the per-ray passes (and per block of the scan).
 pub const GROUP: u32 = 64;
-/// `ray_ranges` entry of a dropped ray: `(DROPPED, 0)`.
+/// `ray_ranges` entry of a dropped ray: `(DROPPED, 0)`. Only the shaders act on one (renders
+/// drop no ray); the reference and the tests read it.
+#[cfg(feature = "internals")]
 pub const DROPPED: u32 = u32::MAX;
 /// A ray's `resume` state in rounds (`batch.wgsl`'s `RESUME_*`): 0 (a cleared buffer) not
 /// yet marched, paused after a round, done. The renderer only clears them; the reference and

@@ -118,14 +118,6 @@ impl Estimator {
         }
     }
 
-    /// The most samples a ray can have.
-    pub fn max_samples_per_ray(&self) -> u32 {
-        match self {
-            Estimator::Occupancy { config, .. } => config.max_samples_per_ray,
-            Estimator::Stratified { n_samples, .. } => *n_samples,
-        }
-    }
-
     /// The samples of `n_rays` rays.
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         match self {

@@ -32,7 +32,6 @@ use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::camera_rays::{CameraRays, CameraRaysBuffers, RayGenGpu, RaySource};
 use crate::kernels::dispatch_args::DispatchArgs;
-use crate::kernels::march::DROPPED;
 use crate::kernels::rounds::{RoundStateGpu, Rounds, RoundsGpu, ROUND_SAMPLES_AT};
 use crate::kernels::view_tiles::{CursorGpu, Format, Show, ViewTiles, ViewTilesBuffers, ViewTilesGpu};
 use crate::kernels::volume::{self, RenderBuffers, RenderRounds, RoundBinds, RoundBuffers, Volume};
@@ -220,7 +219,8 @@ impl Renderer {
             camera: st("render camera", std::mem::size_of::<crate::camera::CameraGpu>() as u64),
             gen: ctx.uniform_init("render ray gen", &RayGenGpu::default()),
             batch: ctx.create_buffer("render batch", 16, crate::gpu::storage_usage()),
-            pixels: st("render pixel list", t * 4),
+            // Tiles are contiguous: the ray generator's pixel list is never read.
+            pixels: st("render pixel list (unread)", 4),
             ray_buf: st("render rays", t * 32),
             ray_ranges: st("render ray ranges", t * 8),
             samples: st("render samples", s * 32),
@@ -229,7 +229,7 @@ impl Renderer {
             rgb: st("render rgb", s * 16),
             color: st("render color", t * 16),
             depth: st("render depth", t * 4),
-            readback: st("render readback", t * 28),
+            readback: st("render readback", t * 20),
             resume: st("render resume", t * 16),
             rounds: None,
             min_transmittance: volume::TRAIN_MIN_TRANSMITTANCE,
@@ -277,7 +277,9 @@ impl Renderer {
     }
 
     /// Renders `cam` with the field's parameters `params` (and for `ngp` the occupancy bits
-    /// `bits`); `progress(done, total)` after each tile, in pixels.
+    /// `bits`) in contiguous tiles, none of whose rays is dropped (rounds give no ray more
+    /// than the tile's room; the seed's bins fill it exactly); `progress(done, total)` after
+    /// each tile, in pixels.
     pub fn render(
         &self,
         params: &wgpu::Buffer,
@@ -285,43 +287,41 @@ impl Renderer {
         cam: &Camera,
         progress: &mut dyn FnMut(u64, u64),
     ) -> Result<RenderedView> {
-        if let Some(rounds) = &self.rounds {
-            return self.render_rounds(rounds, params, bits, cam, progress);
-        }
         let ctx = &self.ctx;
-        let (rays_bind, binds, mut out) = self.begin(params, bits, cam)?;
+        crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
+        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
+        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
+        let rays_bind = self.rays.bind(
+            ctx,
+            &CameraRaysBuffers {
+                gen: &self.gen,
+                batch: &self.batch,
+                cameras: &self.camera,
+                rays: &self.ray_buf,
+                source: RaySource::Render { pixels: &self.pixels },
+            },
+        );
+        let binds = self.binds(params, bits)?;
+        let round_binds = self.rounds.as_ref().map(|r| (r, self.round_binds(r)));
         let total = cam.pixel_count();
-        let mut done = 0u64;
+        let n = total as usize;
+        let mut out = RenderedView {
+            width: cam.width,
+            height: cam.height,
+            rgb: vec![[0.0; 3]; n],
+            opacity: vec![0.0; n],
+            background: self.background,
+            depth: vec![0.0; n],
+        };
         let per_pixel = self.rays_per_pixel;
         let tile_pixels = self.tile_rays / per_pixel;
-        // Contiguous tiles first; then the dropped pixels from a list, in ever smaller tiles.
-        let mut retry: Vec<u32> = Vec::new();
+        let t = self.tile_rays as u64;
         let mut first = 0u32;
-        let mut list_tile = (tile_pixels / 2).max(1);
-        loop {
-            let (pixels, use_list): (Vec<u32>, bool) = if (first as u64) < total {
-                let k = tile_pixels.min(cam.pixels() - first);
-                let p = (first..first + k).collect();
-                first += k;
-                (p, false)
-            } else if !retry.is_empty() {
-                let k = retry.len().min(list_tile as usize);
-                (retry.drain(..k).collect(), true)
-            } else {
-                break;
-            };
-            let k = pixels.len() as u32;
+        while first < cam.pixels() {
+            let k = tile_pixels.min(cam.pixels() - first);
             let n_rays = k * per_pixel;
-            if use_list {
-                ctx.queue.write_buffer(&self.pixels, 0, bytemuck::cast_slice(&pixels));
-            }
-            let gen = RayGenGpu {
-                camera: 0,
-                first: if use_list { 0 } else { pixels[0] },
-                use_list: use_list as u32,
-                sub: self.supersample,
-                ..Default::default()
-            };
+            let gen =
+                RayGenGpu { camera: 0, first, use_list: 0, sub: self.supersample, ..Default::default() };
             ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
             // The march counts its samples on the GPU; bins are counted here.
             let n_samples = self.estimator.samples_of(n_rays);
@@ -331,99 +331,21 @@ impl Renderer {
                 bytemuck::bytes_of(&BatchGpu { n_rays, n_samples, ..Default::default() }),
             );
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            {
-                let mut pass = encoder.begin_compute_pass(&Default::default());
-                self.rays.record(&mut pass, &rays_bind, n_rays);
-                self.record_tile(&mut pass, &binds, n_rays);
-            }
-            let t = self.tile_rays as u64;
-            encoder.copy_buffer_to_buffer(&self.color, 0, &self.readback, 0, k as u64 * 16);
-            encoder.copy_buffer_to_buffer(&self.depth, 0, &self.readback, t * 16, k as u64 * 4);
-            encoder.copy_buffer_to_buffer(&self.ray_ranges, 0, &self.readback, t * 20, n_rays as u64 * 8);
-            ctx.queue.submit([encoder.finish()]);
-            let words: Vec<u32> = ctx.read(&self.readback, 0, (t * 7) as usize)?;
-            let retried = retry.len();
-            for (i, &p) in pixels.iter().enumerate() {
-                let ranges = &words[(t * 5) as usize + 2 * i * per_pixel as usize..];
-                if (0..per_pixel as usize).any(|j| ranges[2 * j] == DROPPED) {
-                    if k == 1 {
-                        return Err(Error::Gpu(format!(
-                            "the rays of pixel {p} do not fit {} samples",
-                            self.capacity
-                        )));
-                    }
-                    retry.push(p);
-                    continue;
+            match &round_binds {
+                Some((rounds, rb)) => {
+                    self.record_tile_start(&mut encoder, rounds, rb, &rays_bind, n_rays);
+                    ctx.queue.submit([encoder.finish()]);
+                    self.march_rounds(rounds, &binds, rb, n_rays)?;
+                    encoder = ctx.device.create_command_encoder(&Default::default());
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    rounds.volume.record_finish(&mut pass, &rb.volume, n_rays);
                 }
-                let c = &words[4 * i..4 * i + 4];
-                let p = p as usize;
-                out.rgb[p] = [0, 1, 2].map(|j| f32::from_bits(c[j]));
-                out.opacity[p] = f32::from_bits(c[3]);
-                out.depth[p] = f32::from_bits(words[(t * 4) as usize + i]);
-                done += 1;
-            }
-            // Rays dropped from a list tile are too dense for its size: halve it.
-            if use_list && retry.len() > retried {
-                list_tile = (list_tile / 2).max(1);
-            }
-            progress(done, total);
-        }
-        Ok(out)
-    }
-    /// [`Renderer::render`] in rounds, in contiguous tiles (no ray is ever dropped), reading
-    /// back after each round how many rays are still going.
-    fn render_rounds(
-        &self,
-        rounds: &InRounds,
-        params: &wgpu::Buffer,
-        bits: Option<&wgpu::Buffer>,
-        cam: &Camera,
-        progress: &mut dyn FnMut(u64, u64),
-    ) -> Result<RenderedView> {
-        let ctx = &self.ctx;
-        let (rays_bind, binds, mut out) = self.begin(params, bits, cam)?;
-        let round_binds = self.round_binds(rounds);
-        let total = cam.pixel_count();
-        let per_pixel = self.rays_per_pixel;
-        let tile_pixels = self.tile_rays / per_pixel;
-        let mut first = 0u32;
-        while first < cam.pixels() {
-            let k = tile_pixels.min(cam.pixels() - first);
-            let n_rays = k * per_pixel;
-            let gen =
-                RayGenGpu { camera: 0, first, use_list: 0, sub: self.supersample, ..Default::default() };
-            ctx.queue.write_buffer(&self.gen, 0, bytemuck::bytes_of(&gen));
-            ctx.queue.write_buffer(
-                &self.batch,
-                0,
-                bytemuck::bytes_of(&BatchGpu { n_rays, ..Default::default() }),
-            );
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            self.record_tile_start(&mut encoder, rounds, &round_binds, &rays_bind, n_rays);
-            ctx.queue.submit([encoder.finish()]);
-            let mut round = 0;
-            loop {
-                let mut encoder = ctx.device.create_command_encoder(&Default::default());
-                self.record_round(&mut encoder, rounds, &binds, &round_binds, n_rays);
-                ctx.queue.submit([encoder.finish()]);
-                round += 1;
-                let alive = ctx.read::<RoundStateGpu>(&rounds.sizing.state, 0, 1)?[0].alive;
-                if alive == 0 {
-                    break;
-                }
-                if round >= rounds.to_finish {
-                    return Err(Error::Gpu(format!(
-                        "{alive} rays of a render still marching after {round} rounds"
-                    )));
+                None => {
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    self.rays.record(&mut pass, &rays_bind, n_rays);
+                    self.record_tile(&mut pass, &binds, n_rays);
                 }
             }
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            rounds.volume.record_finish(
-                &mut encoder.begin_compute_pass(&Default::default()),
-                &round_binds.volume,
-                n_rays,
-            );
-            let t = self.tile_rays as u64;
             encoder.copy_buffer_to_buffer(&self.color, 0, &self.readback, 0, k as u64 * 16);
             encoder.copy_buffer_to_buffer(&self.depth, 0, &self.readback, t * 16, k as u64 * 4);
             ctx.queue.submit([encoder.finish()]);
@@ -439,6 +361,33 @@ impl Renderer {
             progress(first as u64, total);
         }
         Ok(out)
+    }
+
+    /// A started tile's rounds, submitted one at a time until no ray is going (each reads
+    /// back how many are).
+    fn march_rounds(
+        &self,
+        rounds: &InRounds,
+        binds: &TileBinds,
+        rb: &InRoundsBinds,
+        n_rays: u32,
+    ) -> Result<()> {
+        let ctx = &self.ctx;
+        for round in 1..=rounds.to_finish {
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            self.record_round(&mut encoder, rounds, binds, rb, n_rays);
+            ctx.queue.submit([encoder.finish()]);
+            let alive = ctx.read::<RoundStateGpu>(&rounds.sizing.state, 0, 1)?[0].alive;
+            if alive == 0 {
+                return Ok(());
+            }
+            if round == rounds.to_finish {
+                return Err(Error::Gpu(format!(
+                    "{alive} rays of a render still marching after {round} rounds"
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// A tile's start in rounds, after its batch is written: its rays, every ray going with
@@ -477,40 +426,6 @@ impl Renderer {
         self.args.record(&mut pass, &binds.args);
         self.field.record(&mut pass, &binds.field, &self.args);
         rounds.volume.record_round(&mut pass, &round_binds.volume, n_rays);
-    }
-
-    /// A readback render's first steps: the camera and settings written, the bind groups of
-    /// its rays and of its tiles' passes, and the view to fill.
-    fn begin(
-        &self,
-        params: &wgpu::Buffer,
-        bits: Option<&wgpu::Buffer>,
-        cam: &Camera,
-    ) -> Result<(wgpu::BindGroup, TileBinds, RenderedView)> {
-        let ctx = &self.ctx;
-        crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
-        ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
-        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
-        let rays_bind = self.rays.bind(
-            ctx,
-            &CameraRaysBuffers {
-                gen: &self.gen,
-                batch: &self.batch,
-                cameras: &self.camera,
-                rays: &self.ray_buf,
-                source: RaySource::Render { pixels: &self.pixels },
-            },
-        );
-        let n = cam.pixel_count() as usize;
-        let out = RenderedView {
-            width: cam.width,
-            height: cam.height,
-            rgb: vec![[0.0; 3]; n],
-            opacity: vec![0.0; n],
-            background: self.background,
-            depth: vec![0.0; n],
-        };
-        Ok((rays_bind, self.binds(params, bits)?, out))
     }
 
     fn round_binds(&self, rounds: &InRounds) -> InRoundsBinds {
@@ -631,16 +546,8 @@ impl Renderer {
         }
         let per_pixel = self.rays_per_pixel;
         let tile_pixels = self.tile_rays / per_pixel;
-        let tiles = match &self.rounds {
-            // In rounds no ray is dropped: a tile stores all its pixels.
-            Some(_) => (band * cam.width).div_ceil(tile_pixels),
-            // A tile stores at least the pixels whose rays fit even at their most samples.
-            None => {
-                let sure = (self.capacity / (per_pixel * self.estimator.max_samples_per_ray()))
-                    .clamp(1, tile_pixels);
-                (band * cam.width).div_ceil(sure)
-            }
-        };
+        // No tile drops a ray: each stores all its pixels.
+        let tiles = (band * cam.width).div_ceil(tile_pixels);
         let camera = ctx.storage_init("view camera", &[cam.gpu()]);
         let gen = ctx.uniform_init(
             "view ray gen",
