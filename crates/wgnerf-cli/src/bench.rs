@@ -33,8 +33,12 @@ pub struct BenchArgs {
     pub ngp_warmup_steps: u32,
     /// ngp: time the step on this dataset with the model `train` would give it (default: the
     /// built-in scene with its settings).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "checkpoint")]
     pub data: Option<PathBuf>,
+    /// ngp: time the step of a trained run (its folder), on its data, from its checkpoint's
+    /// parameters and occupancy grid: a step as late in training is, not as at its start.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub checkpoint: Option<PathBuf>,
     /// Rays per step.
     #[arg(long, default_value_t = 4096)]
     pub batch_rays: u32,
@@ -318,20 +322,36 @@ pub fn run(args: BenchArgs) -> Result<()> {
 fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result<()> {
     use wgnerf::models::learner::Learner;
     use wgnerf::models::ngp::learner::{NgpLearner, NgpPass};
-    let (views, mut config) = match &args.data {
-        Some(dir) => {
-            // Its samples a step are the flag's, set below.
-            let mut c = wgnerf::models::ngp::NgpConfig::default();
-            c.fit_adapter(&ctx.adapter);
-            (wgnerf::dataset::Dataset::load(dir)?, c)
+    let (mut learner, cam) = match &args.checkpoint {
+        Some(run) => {
+            let ck = wgnerf::Checkpoint::load(&crate::run_folder::RunFolder { dir: run.clone() }.checkpoint_or_explain()?)?;
+            let wgnerf::models::ModelConfig::Ngp(mut config) = ck.model else {
+                return Err(Error::config(format!("--checkpoint {}: not an ngp run", run.display())));
+            };
+            let views = crate::run_folder::RunFolder::read_config(run)?.data.load()?;
+            let (cams, imgs) = views.training_views();
+            config.samples_per_step = args.samples_per_step;
+            let cam = cams[0].clone();
+            (NgpLearner::new(ctx.clone(), config, &cams, &imgs, &ck.state, ck.occupancy.as_ref())?, cam)
         }
-        None => (scene::builtin(SceneViews::new(100, 100, 16, 1, 0)), scene::ngp_config()),
+        None => {
+            let (views, mut config) = match &args.data {
+                Some(dir) => {
+                    // Its samples a step are the flag's, set below.
+                    let mut c = wgnerf::models::ngp::NgpConfig::default();
+                    c.fit_adapter(&ctx.adapter);
+                    (wgnerf::dataset::Dataset::load(dir)?, c)
+                }
+                None => (scene::builtin(SceneViews::new(100, 100, 16, 1, 0)), scene::ngp_config()),
+            };
+            let (cams, imgs) = views.training_views();
+            config.samples_per_step = args.samples_per_step;
+            config.fit_to(&views)?;
+            let model = wgnerf::models::ModelConfig::Ngp(config.clone());
+            let cam = cams[0].clone();
+            (NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?, cam)
+        }
     };
-    let (cams, imgs) = views.training_views();
-    config.samples_per_step = args.samples_per_step;
-    config.fit_to(&views)?;
-    let model = wgnerf::models::ModelConfig::Ngp(config.clone());
-    let mut learner = NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?;
     let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {
         Error::config("the ngp benchmark needs timestamp queries, which this adapter lacks")
     })?;
@@ -371,7 +391,6 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
         })
         .collect();
     let sum: f64 = passes.iter().map(|p| p.1).sum();
-    let cam = views.train[0].camera.clone();
     let t0 = Instant::now();
     let mut trainer = wgnerf::Trainer::from_learner(Box::new(learner), 0.0)?;
     let view = trainer.render(&cam)?;
