@@ -12,7 +12,7 @@
 // units). All arithmetic is mirrored by crates/wgnerf/src/cpu/march.rs; the only divisions are
 // reciprocals.
 //
-// In rounds (`round_samples` > 0, renders), a ray emits at most `round_samples` samples per march
+// In rounds (`round_samples` > 0: renders, and a training step's two), a ray emits at most `round_samples` samples per march
 // and `write` keeps where it paused in `resume`, so the next march goes on from there: volume
 // rendering in between ends the rays it finds opaque, and samples behind a surface are never
 // evaluated. A ray's samples over its rounds are the one march's, bit for bit.
@@ -35,7 +35,7 @@ struct March {
     crop_lo: vec3<f32>, // the part of the cube marched, unit coordinates: (0, 1) but for a crop box
     round_samples: u32, // samples a ray emits per round at most (0: one march, no rounds)
     crop_hi: vec3<f32>,
-    _p2: u32,
+    fresh: u32,         // 1: every ray starts afresh, whatever `resume` holds (a training step's first round)
 }
 
 // Direction components smaller than this are treated as this (never divide by zero).
@@ -104,13 +104,18 @@ fn rounds() -> bool {
     return prm.round_samples != 0u;
 }
 
+// Whether `resume` tells where ray r is (rounds after the first).
+fn resumes() -> bool {
+    return rounds() && prm.fresh == 0u;
+}
+
 // Whether ray r has nothing left to march (in rounds: done).
 fn finished(r: u32) -> bool {
-    return rounds() && resume[r].w == RESUME_DONE;
+    return resumes() && resume[r].w == RESUME_DONE;
 }
 
 fn cursor(r: u32, s0: f32) -> Cursor {
-    if (rounds() && resume[r].w == RESUME_PAUSED) {
+    if (resumes() && resume[r].w == RESUME_PAUSED) {
         let c = resume[r];
         return Cursor(c.x, bitcast<f32>(c.y), c.z);
     }

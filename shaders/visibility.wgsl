@@ -6,11 +6,17 @@
 // the samples before its transmittance falls below `min_transmittance` — exactly those the
 // volume pass goes on to use; it gives the rest zero gradient — and the kept samples are
 // packed anew, so that the colour MLP, every backward pass and the weight gradients run on
-// them only. Late in training about a third of the marched samples lie behind surfaces.
-// Passes: `count` (kept samples per ray into `kept`, and the ray count into `kept_batch`),
-// march.wgsl's scan over `kept` (offsets, `kept_batch.n_samples`), `copy` (the kept samples;
-// a dropped ray stays dropped). The transmittance is volume.wgsl's, term for term, with the
-// ngp model's exp density.
+// them only.
+//
+// A training step marches in two rounds (march.wgsl's `round_samples`): a first of a few
+// samples a ray, whose σ̂ `end_opaque` reads to end the rays already opaque (their `resume`
+// entry set done), then the rest of the rays still going. Late in training most marched
+// samples lie behind surfaces, and the first round's room keeps their σ̂ from being evaluated.
+// Passes: `end_opaque` (after the first round; also the ray count into `kept_batch`), `count`
+// (kept samples per ray over both rounds, into `kept`), march.wgsl's scan over `kept`
+// (offsets, `kept_batch.n_samples`), `copy` (the kept samples; a ray dropped in either round
+// is dropped). The transmittance is volume.wgsl's, term for term, with the ngp model's exp
+// density, over a ray's first round and then its rest: the one march's.
 
 struct Visibility {
     min_transmittance: f32,
@@ -21,36 +27,52 @@ struct Visibility {
 
 @group(0) @binding(0) var<uniform> prm: Visibility;
 @group(0) @binding(1) var<storage, read> batch: Batch;                     // the march's
-@group(0) @binding(2) var<storage, read> marched: array<vec2<u32>>;        // (first, count)
+@group(0) @binding(2) var<storage, read> marched: array<vec2<u32>>;        // (first, count), first round
 @group(0) @binding(3) var<storage, read> samples: array<vec4<f32>>;        // (u, t), (dir, dt)
 @group(0) @binding(4) var<storage, read> geo: array<f32>;
 @group(0) @binding(5) var<storage, read_write> kept_batch: Batch;
 @group(0) @binding(6) var<storage, read_write> kept: array<vec2<u32>>;     // (first, count)
 @group(0) @binding(7) var<storage, read_write> kept_samples: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> resume: array<vec4<u32>>;   // march.wgsl's
+@group(0) @binding(9) var<storage, read> rest: array<vec2<u32>>;           // the second round's
+@group(0) @binding(10) var<storage, read> rest_samples: array<vec4<f32>>;
+@group(0) @binding(11) var<storage, read> rest_geo: array<f32>;
 
 fn ray_index(wid: vec3<u32>, lid: u32) -> u32 {
     return group_index(wid) * 64u + lid;
 }
 
-// The samples of `range` that the volume pass's march visits.
-fn visible(range: vec2<u32>) -> u32 {
-    var trans = 1.0;
-    var optical = 0.0;
-    var used = 0u;
-    for (; used < range.y; used++) {
-        if (trans < prm.min_transmittance) {
+// A ray's march: transmittance, optical depth, samples visited.
+struct Seen {
+    trans: f32,
+    optical: f32,
+    used: u32,
+}
+
+// A ray's march through the samples of its first round's range `first`, then its second's.
+fn see(first: vec2<u32>, second: vec2<u32>) -> Seen {
+    var m = Seen(1.0, 0.0, 0u);
+    for (var i = 0u; i < first.y + second.y; i++) {
+        if (m.trans < prm.min_transmittance) {
             break;
         }
-        let s = range.x + used;
-        let tau = exp(geo[s * prm.geo_stride + prm.sigma_col]) * samples[2u * s + 1u].w;
-        optical += tau;
-        trans = exp(-optical);
+        var tau: f32;
+        if (i < first.y) {
+            let s = first.x + i;
+            tau = exp(geo[s * prm.geo_stride + prm.sigma_col]) * samples[2u * s + 1u].w;
+        } else {
+            let s = second.x + i - first.y;
+            tau = exp(rest_geo[s * prm.geo_stride + prm.sigma_col]) * rest_samples[2u * s + 1u].w;
+        }
+        m.optical += tau;
+        m.trans = exp(-m.optical);
+        m.used++;
     }
-    return used;
+    return m;
 }
 
 @compute @workgroup_size(64)
-fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn end_opaque(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let r = ray_index(wid, lid);
     let n_rays = batch.n_rays;
     if (r == 0u) {
@@ -60,9 +82,23 @@ fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         return;
     }
     let range = marched[r];
+    // A ray the first round dropped is not marched further (its entry is not its own).
+    if (range.x == DROPPED || see(range, vec2<u32>(0u)).trans < prm.min_transmittance) {
+        resume[r] = vec4<u32>(0u, 0u, 0u, RESUME_DONE);
+    }
+}
+
+@compute @workgroup_size(64)
+fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let r = ray_index(wid, lid);
+    if (r >= batch.n_rays) {
+        return;
+    }
+    let first = marched[r];
+    let second = rest[r];
     var n = 0u;
-    if (range.x != DROPPED) {
-        n = visible(range);
+    if (first.x != DROPPED && second.x != DROPPED) {
+        n = see(first, second).used;
     }
     kept[r] = vec2<u32>(0u, n);
 }
@@ -73,8 +109,9 @@ fn copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (r >= batch.n_rays) {
         return;
     }
-    let src = marched[r];
-    if (src.x == DROPPED) {
+    let first = marched[r];
+    let second = rest[r];
+    if (first.x == DROPPED || second.x == DROPPED) {
         kept[r] = vec2<u32>(DROPPED, 0u);
         return;
     }
@@ -82,8 +119,14 @@ fn copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (to.x == DROPPED) {
         return;
     }
-    for (var i = 0u; i < to.y; i++) {
-        kept_samples[2u * (to.x + i)] = samples[2u * (src.x + i)];
-        kept_samples[2u * (to.x + i) + 1u] = samples[2u * (src.x + i) + 1u];
+    let from_first = min(to.y, first.y);
+    for (var i = 0u; i < from_first; i++) {
+        kept_samples[2u * (to.x + i)] = samples[2u * (first.x + i)];
+        kept_samples[2u * (to.x + i) + 1u] = samples[2u * (first.x + i) + 1u];
+    }
+    for (var i = from_first; i < to.y; i++) {
+        let s = second.x + i - from_first;
+        kept_samples[2u * (to.x + i)] = rest_samples[2u * s];
+        kept_samples[2u * (to.x + i) + 1u] = rest_samples[2u * s + 1u];
     }
 }

@@ -333,6 +333,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(MarchGpu, crop_lo),
         offset_of!(MarchGpu, round_samples),
         offset_of!(MarchGpu, crop_hi),
+        offset_of!(MarchGpu, fresh),
     ];
     wgnerf::shaders::check_mirror(&src_march, "March", size_of::<MarchGpu>(), &m).unwrap();
     use wgnerf::kernels::rounds::{RoundStateGpu, RoundsGpu, MAX_DOUBLINGS};

@@ -124,8 +124,12 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     let state = TrainState { step, params: params.to_vec(), m: vec![0.0; n], v: vec![0.0; n] };
     let mut learner = NgpLearner::new(ctx.clone(), config.clone(), cams, refs, &state, Some(occ)).unwrap();
     let updates = learner.sampler.grid.needs_update(step);
+    // A first round of a few samples a ray: most rays go on into the second.
+    learner.set_first_round_samples(Some(3));
     learner.step().unwrap();
     let batch = learner.last_batch().unwrap();
+    let rest = learner.last_rest_batch().unwrap();
+    assert!(rest.n_samples > batch.n_samples / 4, "{rest:?} of {batch:?} marched in the second round");
     let gpu_rays = learner.last_rays().unwrap();
     let loss = learner.last_loss().unwrap();
     let grad = learner.last_grad().unwrap();

@@ -107,6 +107,7 @@ fn march_cropped(s: &Setup, settings: &MarchSettings, crop: Crop, indirect: bool
             ray_ranges: &ranges,
             block_sums: &blocks,
             samples: &samples,
+            resume: None,
         },
     );
     if indirect {
@@ -337,7 +338,10 @@ fn march_in_rounds_resumes_the_one_march() {
         let ranges = ctx.storage("ray ranges", n as u64 * 8);
         let blocks = ctx.storage("block sums", block_sums_len(n) as u64 * 4);
         let samples = ctx.storage("samples", capacity as u64 * 32);
-        let resume = ctx.storage_init("resume", &vec![[0u32; 4]; n as usize]);
+        // What an earlier march left: the first round starts afresh (`fresh`), as a training
+        // step's does, with room for all its rays (a ray it dropped would keep this entry).
+        let stale: Vec<[u32; 4]> = (0..n).map(|_| [0; 4].map(|_| r.next_u64() as u32 % 3)).collect();
+        let resume = ctx.storage_init("resume", &stale);
         let bind = march.bind(
             ctx,
             &MarchBuffers {
@@ -351,13 +355,17 @@ fn march_in_rounds_resumes_the_one_march() {
                 resume: &resume,
             },
         );
-        let mut state = vec![[0u32; 4]; n as usize];
+        let mut state = stale.clone();
         let mut marched: Vec<Vec<[[f32; 4]; 2]>> = vec![Vec::new(); n as usize];
         let (mut rounds, mut dropped) = (0, 0);
         while state.iter().any(|e| e[3] != RESUME_DONE) {
             rounds += 1;
             assert!(rounds < 5000, "rays still marching after {rounds} rounds");
-            let round = MarchGpu { round_samples: 1 + (r.next_u64() % 16) as u32, ..whole };
+            let round = if rounds == 1 {
+                MarchGpu { round_samples: 1 + (r.next_u64() % 4) as u32, fresh: 1, ..whole }
+            } else {
+                MarchGpu { round_samples: 1 + (r.next_u64() % 16) as u32, ..whole }
+            };
             ctx.queue.write_buffer(&prm, 0, bytemuck::bytes_of(&round));
             ctx.poison(&ranges);
             ctx.poison(&samples);
@@ -430,6 +438,7 @@ fn march_bench() {
             ray_ranges: &ranges,
             block_sums: &blocks,
             samples: &samples,
+            resume: None,
         },
     );
     run(|pass| s.grid.record_march(pass, &bind, n, None));

@@ -1,6 +1,7 @@
 use wgnerf::cpu;
+use wgnerf::cpu::visibility::Round;
 use wgnerf::estimator::{MarchIo, MarchSettings, OccupancyGrid, SceneCube};
-use wgnerf::kernels::march::{block_sums_len, DROPPED};
+use wgnerf::kernels::march::{block_sums_len, DROPPED, RESUME_DONE, RESUME_PAUSED};
 use wgnerf::kernels::visibility::{Visibility, VisibilityBuffers};
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
@@ -11,14 +12,38 @@ const MIN_T: f32 = 1e-4;
 const GEO_STRIDE: u32 = 5;
 const SIGMA_COL: u32 = 2;
 
-/// A march's output: rays with 0–40 samples, some dropped; per ray a density scale so that
-/// some terminate early, some late and some never. No sample's transmittance lies within
-/// 0.1% of the threshold (f32 rounding of the optical depth could decide those either way).
-struct Marched {
+/// One round's packed samples: ranges, two vec4 per sample, σ̂ and dt.
+#[derive(Default)]
+struct Packed {
     ranges: Vec<[u32; 2]>,
     samples: Vec<[f32; 4]>,
     sigma_hat: Vec<f32>,
     dt: Vec<f32>,
+}
+
+impl Packed {
+    fn push(&mut self, samples: &[[[f32; 4]; 2]], sh: &[f32], dt: &[f32]) {
+        self.ranges.push([self.sigma_hat.len() as u32, sh.len() as u32]);
+        self.samples.extend(samples.iter().flatten());
+        self.sigma_hat.extend(sh);
+        self.dt.extend(dt);
+    }
+
+    fn f64s(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.sigma_hat.iter().map(|&v| v as f64).collect(), self.dt.iter().map(|&v| v as f64).collect())
+    }
+}
+
+/// A training step's two rounds: rays with 0–40 samples in all, the first round taking a
+/// random part of each, the second the rest of the rays the first left going (none of the
+/// opaque ones'); some rays dropped in the first round, some in the second. Per ray a density
+/// scale so that some terminate early, some late and some never. No sample's transmittance
+/// lies within 0.1% of the threshold (f32 rounding of the optical depth could decide those
+/// either way). Also the one march: every ray's samples in one round.
+struct Marched {
+    first: Packed,
+    rest: Packed,
+    one: Packed,
 }
 
 fn ambiguous(sigma_hat: &[f32], dt: &[f32]) -> bool {
@@ -33,13 +58,15 @@ fn ambiguous(sigma_hat: &[f32], dt: &[f32]) -> bool {
     false
 }
 
+/// Whether the transmittance after `sigma_hat` and `dt` is below the threshold.
+fn opaque(sigma_hat: &[f32], dt: &[f32]) -> bool {
+    let optical: f64 = sigma_hat.iter().zip(dt).map(|(&sh, &d)| (sh as f64).exp() * d as f64).sum();
+    (-optical).exp() < MIN_T as f64
+}
+
 fn random_march(r: &mut SplitMix64, n_rays: usize) -> Marched {
-    let mut m = Marched { ranges: Vec::new(), samples: Vec::new(), sigma_hat: Vec::new(), dt: Vec::new() };
+    let mut m = Marched { first: Packed::default(), rest: Packed::default(), one: Packed::default() };
     for i in 0..n_rays {
-        if i % 11 == 5 {
-            m.ranges.push([DROPPED, 0]);
-            continue;
-        }
         let count = (r.next_u64() % 41) as usize;
         let (sh, dt) = loop {
             let level = r.range(-3.0, 6.0);
@@ -49,33 +76,60 @@ fn random_march(r: &mut SplitMix64, n_rays: usize) -> Marched {
                 break (sh, dt);
             }
         };
-        m.ranges.push([m.sigma_hat.len() as u32, count as u32]);
-        for &dt in &dt {
-            m.samples.push([0; 4].map(|_| r.range(-1.0, 1.0) as f32));
-            let d = [0; 3].map(|_| r.range(-1.0, 1.0) as f32);
-            m.samples.push([d[0], d[1], d[2], dt]);
+        let samples: Vec<[[f32; 4]; 2]> = dt
+            .iter()
+            .map(|&dt| {
+                let d = [0; 3].map(|_| r.range(-1.0, 1.0) as f32);
+                [[0; 4].map(|_| r.range(-1.0, 1.0) as f32), [d[0], d[1], d[2], dt]]
+            })
+            .collect();
+        m.one.push(&samples, &sh, &dt);
+        if i % 11 == 5 {
+            m.first.ranges.push([DROPPED, 0]);
+            m.rest.push(&[], &[], &[]);
+            continue;
         }
-        m.sigma_hat.extend(sh);
-        m.dt.extend(dt);
+        let c = (r.next_u64() % (count as u64 + 1)) as usize;
+        m.first.push(&samples[..c], &sh[..c], &dt[..c]);
+        if i % 13 == 7 && !opaque(&sh[..c], &dt[..c]) {
+            m.rest.ranges.push([DROPPED, 0]);
+        } else if opaque(&sh[..c], &dt[..c]) {
+            m.rest.push(&[], &[], &[]);
+        } else {
+            m.rest.push(&samples[c..], &sh[c..], &dt[c..]);
+        }
     }
     m
+}
+
+/// Geometry rows of σ̂ at `SIGMA_COL`, poison elsewhere.
+fn geo_rows(sigma_hat: &[f32]) -> Vec<f32> {
+    let mut geo = vec![f32::NAN; sigma_hat.len().max(1) * GEO_STRIDE as usize];
+    for (i, &sh) in sigma_hat.iter().enumerate() {
+        geo[i * GEO_STRIDE as usize + SIGMA_COL as usize] = sh;
+    }
+    geo
 }
 
 fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
     let ctx = ctx();
     let m = random_march(r, n_rays);
-    let n = m.sigma_hat.len();
+    let n = m.first.sigma_hat.len();
     let batch = ctx.storage_init(
         "batch",
         &[BatchGpu { n_rays: n_rays as u32, n_samples: n as u32, n_points: 0, first_ray: 0 }],
     );
-    let marched = ctx.storage_init("marched", &m.ranges);
-    let samples = ctx.storage_init("samples", &m.samples);
-    let mut geo = vec![f32::NAN; n * GEO_STRIDE as usize];
-    for (i, &sh) in m.sigma_hat.iter().enumerate() {
-        geo[i * GEO_STRIDE as usize + SIGMA_COL as usize] = sh;
-    }
-    let geo = ctx.storage_init("geo", &geo);
+    let marched = ctx.storage_init("marched", &m.first.ranges);
+    let samples = ctx.storage_init("samples", &m.first.samples);
+    let geo = ctx.storage_init("geo", &geo_rows(&m.first.sigma_hat));
+    let rest = ctx.storage_init("rest", &m.rest.ranges);
+    let mut rest_samples = m.rest.samples.clone();
+    rest_samples.resize(rest_samples.len().max(2), [f32::NAN; 4]);
+    let rest_samples = ctx.storage_init("rest samples", &rest_samples);
+    let rest_geo = ctx.storage_init("rest geo", &geo_rows(&m.rest.sigma_hat));
+    // Where the first round paused each ray: `end_opaque` ends the opaque ones only.
+    let paused: Vec<[u32; 4]> = (0..n_rays as u32).map(|i| [i, 7, 3, RESUME_PAUSED]).collect();
+    let resume = ctx.storage_init("resume", &paused);
     // Poisoned by the test context: every output.
     let kept_batch = ctx.storage("kept batch", 16);
     let kept = ctx.storage("kept", n_rays as u64 * 8);
@@ -88,6 +142,10 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
             marched: &marched,
             samples: &samples,
             geo: &geo,
+            resume: &resume,
+            rest: &rest,
+            rest_samples: &rest_samples,
+            rest_geo: &rest_geo,
             kept_batch: &kept_batch,
             kept: &kept,
             kept_samples: &kept_samples,
@@ -110,40 +168,58 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
             ray_ranges: &kept,
             block_sums: &blocks,
             samples: &kept_samples,
+            resume: None,
         },
     );
     let nr = n_rays as u32;
     run(|pass| {
+        vis.record_end_opaque(pass, &bind, nr);
         vis.record_count(pass, &bind, nr);
         grid.record_scan(pass, &scan, nr);
         vis.record_copy(pass, &bind, nr);
     });
 
-    let sh: Vec<f64> = m.sigma_hat.iter().map(|&v| v as f64).collect();
-    let dt: Vec<f64> = m.dt.iter().map(|&v| v as f64).collect();
-    let (want, n_kept, source) = cpu::visibility::visibility(&m.ranges, &sh, &dt, MIN_T as f64, capacity);
+    let (sh, dt) = m.first.f64s();
+    let first = Round { ranges: &m.first.ranges, sigma_hat: &sh, dt: &dt };
+    let (rsh, rdt) = m.rest.f64s();
+    let second = Round { ranges: &m.rest.ranges, sigma_hat: &rsh, dt: &rdt };
+    // The first round's opaque rays (and its dropped ones) are done; the others wait.
+    let ended = cpu::visibility::ended(&first, MIN_T as f64);
+    let want_resume: Vec<[u32; 4]> =
+        (0..n_rays).map(|i| if ended[i] { [0, 0, 0, RESUME_DONE] } else { paused[i] }).collect();
+    assert_eq!(ctx.read_all::<[u32; 4]>(&resume).unwrap(), want_resume, "resume entries");
+    let live_ended = (0..n_rays).filter(|&i| ended[i] && m.first.ranges[i][0] != DROPPED).count();
+    assert!(
+        live_ended >= n_rays / 10 && n_rays - live_ended >= n_rays / 10,
+        "{live_ended} of {n_rays} rays opaque after the first round"
+    );
+
+    let (want, n_kept, source) = cpu::visibility::visibility(&first, &second, MIN_T as f64, capacity);
     let got_batch = ctx.read_all::<BatchGpu>(&kept_batch).unwrap()[0];
     assert_eq!((got_batch.n_rays, got_batch.n_samples), (nr, n_kept), "kept batch");
     // Rays cut short and rays kept whole, both in numbers (and past a small capacity, rays
     // dropped by the cut). A tenth each: past a small capacity about 30 rays live, and a fifth
     // failed one draw in 150 (5 of 31 cut short).
-    let live: Vec<usize> = (0..n_rays).filter(|&i| want[i][0] != DROPPED && m.ranges[i][1] > 0).collect();
-    let cut = live.iter().filter(|&&i| want[i][1] < m.ranges[i][1]).count();
+    let total = |i: usize| m.first.ranges[i][1] + m.rest.ranges[i][1];
+    let live: Vec<usize> = (0..n_rays).filter(|&i| want[i][0] != DROPPED && total(i) > 0).collect();
+    let cut = live.iter().filter(|&&i| want[i][1] < m.one.ranges[i][1]).count();
     assert!(
         cut >= live.len() / 10 && live.len() - cut >= live.len() / 10,
         "{cut} of {} rays cut short",
         live.len()
     );
-    let dropped = (0..n_rays).filter(|&i| want[i][0] == DROPPED && m.ranges[i][0] != DROPPED).count();
-    let all = cpu::visibility::visibility(&m.ranges, &sh, &dt, MIN_T as f64, u32::MAX).1;
+    let marched_whole = |i: usize| m.first.ranges[i][0] != DROPPED && m.rest.ranges[i][0] != DROPPED;
+    let dropped = (0..n_rays).filter(|&i| want[i][0] == DROPPED && marched_whole(i)).count();
+    let all = cpu::visibility::visibility(&first, &second, MIN_T as f64, u32::MAX).1;
     assert_eq!(dropped > 0, all > capacity, "rays dropped by the capacity");
     let got: Vec<[u32; 2]> = ctx.read_all(&kept).unwrap();
     assert_eq!(got, want, "kept ranges");
     let got_samples: Vec<[f32; 4]> = ctx.read_all(&kept_samples).unwrap();
-    for (k, &src) in source.iter().enumerate() {
+    for (k, &(round, src)) in source.iter().enumerate() {
+        let from = if round == 0 { &m.first.samples } else { &m.rest.samples };
         for h in 0..2 {
-            let (g, w) = (got_samples[2 * k + h], m.samples[2 * src as usize + h]);
-            assert_eq!(g.map(f32::to_bits), w.map(f32::to_bits), "kept sample {k} (marched {src})");
+            let (g, w) = (got_samples[2 * k + h], from[2 * src as usize + h]);
+            assert_eq!(g.map(f32::to_bits), w.map(f32::to_bits), "kept sample {k} (round {round}, {src})");
         }
     }
     // Past the kept set the buffer keeps its poison.
@@ -151,6 +227,19 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
         got_samples[2 * n_kept as usize..].iter().flatten().all(|v| v.is_nan()),
         "written past the kept set"
     );
+
+    // The two rounds keep what one march of the same rays keeps, ray by ray.
+    let (osh, odt) = m.one.f64s();
+    let one = Round { ranges: &m.one.ranges, sigma_hat: &osh, dt: &odt };
+    let none: Vec<[u32; 2]> = vec![[0, 0]; n_rays];
+    let empty = Round { ranges: &none, sigma_hat: &[], dt: &[] };
+    let (one_kept, ..) = cpu::visibility::visibility(&one, &empty, MIN_T as f64, u32::MAX);
+    let (two_kept, ..) = cpu::visibility::visibility(&first, &second, MIN_T as f64, u32::MAX);
+    for i in 0..n_rays {
+        if two_kept[i][0] != DROPPED {
+            assert_eq!(two_kept[i][1], one_kept[i][1], "ray {i}: kept samples over two rounds and one");
+        }
+    }
 }
 
 #[test]

@@ -230,7 +230,7 @@ pub fn march_params(cube: &SceneCube, res: u32, dt: f32, contract: bool, s: &Mar
         crop_lo,
         round_samples: 0,
         crop_hi,
-        _pad2: 0,
+        fresh: 0,
     }
 }
 
@@ -260,6 +260,9 @@ pub struct MarchIo<'a> {
     pub block_sums: &'a wgpu::Buffer,
     /// Two vec4 per packed sample.
     pub samples: &'a wgpu::Buffer,
+    /// Where each ray paused, for marches in rounds (`MarchGpu::round_samples`); None: a
+    /// march in one go.
+    pub resume: Option<&'a wgpu::Buffer>,
 }
 
 /// The occupancy grid: density, bitfield and mask over res³ cells of the scene cube, the
@@ -503,7 +506,7 @@ impl OccupancyGrid {
                 ray_ranges: io.ray_ranges,
                 block_sums: io.block_sums,
                 samples: io.samples,
-                resume: &self.no_rounds,
+                resume: io.resume.unwrap_or(&self.no_rounds),
             },
         )
     }

@@ -65,13 +65,13 @@ pub fn march_round(
     r: u32,
     resume: [u32; 4],
 ) -> (Vec<[[f32; 4]; 2]>, [u32; 4]) {
-    let rounds = prm.round_samples != 0;
+    let resumes = prm.round_samples != 0 && prm.fresh == 0;
     let done = [0, 0, 0, RESUME_DONE];
     let Some(sp) = span(prm, rays, r) else { return (Vec::new(), done) };
-    if rounds && resume[3] == RESUME_DONE {
+    if resumes && resume[3] == RESUME_DONE {
         return (Vec::new(), done);
     }
-    let at = if rounds && resume[3] == RESUME_PAUSED {
+    let at = if resumes && resume[3] == RESUME_PAUSED {
         Cursor { k: resume[0], s: f32::from_bits(resume[1]), before: resume[2] }
     } else {
         Cursor { k: 0, s: sp.s0, before: 0 }

@@ -46,7 +46,9 @@ pub struct MarchGpu {
     /// whole march at once.
     pub round_samples: u32,
     pub crop_hi: [f32; 3],
-    pub _pad2: u32,
+    /// 1: every ray starts afresh in this round, whatever `resume` holds from an earlier
+    /// march (a training step's first round, where `resume` is the last step's).
+    pub fresh: u32,
 }
 
 impl MarchGpu {

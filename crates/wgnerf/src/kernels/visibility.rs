@@ -1,5 +1,6 @@
 //! Host side of `shaders/visibility.wgsl`: the marched samples a ray's volume rendering visits
-//! before it terminates, packed anew for the field's training passes.
+//! before it terminates, over a training step's two rounds of marching, packed anew for the
+//! field's training passes; between the rounds, the rays already opaque are ended.
 
 use crate::error::Result;
 use crate::gpu::{Binding, GpuContext, Kernel};
@@ -22,11 +23,17 @@ pub struct VisibilityGpu {
 pub struct VisibilityBuffers<'a> {
     /// The march's `Batch` (reads `n_rays`).
     pub batch: &'a wgpu::Buffer,
-    /// The march's `(first, count)` per ray and its packed samples.
+    /// The first round's `(first, count)` per ray and its packed samples.
     pub marched: &'a wgpu::Buffer,
     pub samples: &'a wgpu::Buffer,
-    /// The density MLP's rows over the marched samples (σ̂ at the configured column).
+    /// The density MLP's rows over the first round's samples (σ̂ at the configured column).
     pub geo: &'a wgpu::Buffer,
+    /// The march's `resume` entries: `end_opaque` sets the opaque rays' done.
+    pub resume: &'a wgpu::Buffer,
+    /// The second round's ranges, samples and rows, likewise.
+    pub rest: &'a wgpu::Buffer,
+    pub rest_samples: &'a wgpu::Buffer,
+    pub rest_geo: &'a wgpu::Buffer,
     /// The kept set's `Batch` (`n_rays` copied here; the scan writes `n_samples`), ranges and
     /// samples.
     pub kept_batch: &'a wgpu::Buffer,
@@ -48,8 +55,21 @@ impl Visibility {
             ctx,
             "visibility",
             &crate::shaders::source("visibility"),
-            &["count", "copy"],
-            &[Uniform, StorageRead, StorageRead, StorageRead, StorageRead, Storage, Storage, Storage],
+            &["end_opaque", "count", "copy"],
+            &[
+                Uniform,
+                StorageRead,
+                StorageRead,
+                StorageRead,
+                StorageRead,
+                Storage,
+                Storage,
+                Storage,
+                Storage,
+                StorageRead,
+                StorageRead,
+                StorageRead,
+            ],
             &[],
         )?;
         let prm = VisibilityGpu { min_transmittance, geo_stride, sigma_col, _pad: 0 };
@@ -69,17 +89,26 @@ impl Visibility {
                 whole(b.kept_batch),
                 whole(b.kept),
                 whole(b.kept_samples),
+                whole(b.resume),
+                whole(b.rest),
+                whole(b.rest_samples),
+                whole(b.rest_geo),
             ],
         )
     }
 
-    /// The kept count of each of `n_rays` rays (at least the batch's).
-    pub fn record_count(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+    /// Between the rounds: the rays the first left opaque are done, for the second march.
+    pub fn record_end_opaque(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
         self.kernel.dispatch(pass, 0, bind, n_rays.div_ceil(GROUP).max(1));
+    }
+
+    /// The kept count of each of `n_rays` rays (at least the batch's) over both rounds.
+    pub fn record_count(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
+        self.kernel.dispatch(pass, 1, bind, n_rays.div_ceil(GROUP).max(1));
     }
 
     /// The kept samples into their new ranges (after the scan over the counts).
     pub fn record_copy(&self, pass: &mut wgpu::ComputePass<'_>, bind: &wgpu::BindGroup, n_rays: u32) {
-        self.kernel.dispatch(pass, 1, bind, n_rays.div_ceil(GROUP).max(1));
+        self.kernel.dispatch(pass, 2, bind, n_rays.div_ceil(GROUP).max(1));
     }
 }

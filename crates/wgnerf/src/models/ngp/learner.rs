@@ -1,7 +1,9 @@
 //! Training the ngp model: a step is one submission with no readback — rays, marching through
-//! the occupancy grid into packed samples, indirect dispatch sizes from the GPU's sample count,
-//! the density at every marched sample and the samples each ray's volume rendering visits
-//! before it terminates, packed anew (`kernels::visibility`; with the sparsity prior, its
+//! the occupancy grid into packed samples in two rounds (a few samples a ray, their densities,
+//! the rays already opaque ended, then the rest of the rays still going), indirect dispatch
+//! sizes from the GPU's sample counts, the density at every marched sample and the samples
+//! each ray's volume rendering visits before it terminates, packed anew
+//! (`kernels::visibility`; with the sparsity prior, its
 //! random points behind them, `kernels::sparsity`), the field forward on those,
 //! volume rendering fused with the loss and its backward, the field backward, Adam — preceded
 //! every 16 steps by an occupancy-grid update. The ray count of a step follows the samples per
@@ -33,12 +35,13 @@ pub const ADAPT_EVERY: u32 = 16;
 /// Room for this many times the target samples, so a step whose rays run longer than the
 /// last measurement still fits (the rays that do not are dropped, not truncated).
 const CAPACITY_SLACK: f64 = 1.5;
-/// Room for marching this many times the kept samples: late in training most marched samples
-/// lie behind surfaces (instant-ngp's fox late in a 600-s lavapipe run: 16–19 kept of 61
-/// marched a ray). Twice the room held its steps to 512 rays (27.51 dB held out); four times
-/// let them reach 960, which the kept samples bound (27.92 dB). Contracted captures march
-/// 125–170 samples a ray through the shells: eight times let a plush in a room reach 1024
-/// rays a step where four held 512 (28.38 dB held out after 600 s against 27.51).
+/// Room for marching this many times the kept samples, in each of the two rounds: late in
+/// training most occupied-cell samples lie behind surfaces (instant-ngp's fox late in a 600-s
+/// lavapipe run: 16–19 kept of 61 a ray). Marching in one round, twice the room held its
+/// steps to 512 rays (27.51 dB held out); four times let them reach 960, which the kept
+/// samples bound (27.92 dB). Contracted captures march 125–170 samples a ray through the
+/// shells: eight times let a plush in a room reach 1024 rays a step where four held 512
+/// (28.38 dB held out after 600 s against 27.51).
 const MARCH_ROOM: u64 = 8;
 
 /// A step's ray count is a multiple of this: whole pixels, in whole workgroups of rays.
@@ -47,7 +50,9 @@ fn ray_granule(config: &NgpConfig) -> u32 {
 }
 
 struct Buffers {
+    /// The first round's batch record, and the second's.
     batch: wgpu::Buffer,
+    rest_batch: wgpu::Buffer,
     kept_batch: wgpu::Buffer,
     rays: wgpu::Buffer,
     targets: wgpu::Buffer,
@@ -75,6 +80,8 @@ pub struct NgpLearner {
     n_rays: u32,
     /// The last measurement of the samples a ray marched and kept.
     per_ray: Option<SamplesPerRay>,
+    /// The first round's samples a ray where fixed (`set_first_round_samples`), not measured.
+    first_round: Option<u32>,
     buffers: Buffers,
     rays: TrainingRays,
     training: Training,
@@ -154,7 +161,10 @@ impl NgpLearner {
         // Adam reads four values at a time: its buffers are padded.
         let param_bytes = adam::padded_len(n) as u64 * 4;
         let sizes = [
-            ("marched samples", m * 32),
+            ("marched samples (first round)", m * 32),
+            ("marched samples (second round)", m * 32),
+            ("second round's density rows", m * geo_width * 4),
+            ("march resume entries and second round's ranges", r * 24),
             ("kept samples", s * 32),
             ("encoding", m * e * 4),
             ("encoding gradient", s * e * 4),
@@ -186,6 +196,11 @@ impl NgpLearner {
         // wrote it, and an empty record leaves the initial ray count.
         let batch = ctx.storage_init("batch", &[0u32; 4]);
         let kept_batch = ctx.storage_init("kept batch", &[0u32; 4]);
+        let rest_batch = ctx.storage_init("rest batch", &[0u32; 4]);
+        let resume = storage("march resume", r * 16);
+        let rest_ranges = storage("rest ray ranges", r * 8);
+        let rest_samples = storage("rest samples", m * 32);
+        let rest_geo = storage("rest geo", m * geo_width * 4);
         let samples = storage("marched samples", m * 32);
         let kept_samples = storage("kept samples", s * 32);
         let kept_ranges = storage("kept ray ranges", r * 8);
@@ -209,6 +224,7 @@ impl NgpLearner {
             ray_ranges: storage("ray ranges", r * 8),
             loss_partials: storage("loss partials", volume::loss_slots(max_rays) as u64 * 4),
             batch,
+            rest_batch,
         };
         let training = Training::new(&ctx, &field, kept_capacity)?;
         let (pd, pc) = training.partials_len();
@@ -233,6 +249,11 @@ impl NgpLearner {
                 rays: &b.rays,
                 samples: &samples,
                 ray_ranges: &b.ray_ranges,
+                resume: &resume,
+                rest_batch: &b.rest_batch,
+                rest_ranges: &rest_ranges,
+                rest_samples: &rest_samples,
+                rest_geo: &rest_geo,
                 kept_samples: &kept_samples,
                 kept_ranges: &kept_ranges,
                 enc: &enc,
@@ -306,6 +327,7 @@ impl NgpLearner {
             max_rays,
             n_rays,
             per_ray: None,
+            first_round: None,
             buffers,
             rays,
             training,
@@ -317,6 +339,10 @@ impl NgpLearner {
             frozen: false,
             _keep: vec![
                 samples,
+                resume,
+                rest_ranges,
+                rest_samples,
+                rest_geo,
                 kept_samples,
                 kept_ranges,
                 enc,
@@ -347,6 +373,13 @@ impl NgpLearner {
         self.frozen = true;
     }
 
+    /// Fixes the first round's samples a ray (within its room) instead of deriving them from
+    /// the kept samples a ray, for tests and benchmarks; None: derived again.
+    #[cfg(feature = "internals")]
+    pub fn set_first_round_samples(&mut self, samples: Option<u32>) {
+        self.first_round = samples;
+    }
+
     /// Packed samples a step's march has room for.
     pub fn capacity(&self) -> u32 {
         self.capacity
@@ -366,12 +399,12 @@ impl NgpLearner {
         let (c, t) = (&self.config, self.queue.step());
         self.rays.set_step(&self.ctx, c.seed, t, c.sample_from);
         let q = &self.ctx.queue;
-        q.write_buffer(
-            &self.buffers.batch,
-            0,
-            bytemuck::bytes_of(&BatchGpu { n_rays: self.n_rays, ..Default::default() }),
-        );
-        self.sampler.set_step(&self.ctx, c, t, self.capacity, self.kept_capacity);
+        let record = BatchGpu { n_rays: self.n_rays, ..Default::default() };
+        for batch in [&self.buffers.batch, &self.buffers.rest_batch] {
+            q.write_buffer(batch, 0, bytemuck::bytes_of(&record));
+        }
+        let first_round = first_round_samples(self.per_ray, self.first_round, self.n_rays, self.capacity);
+        self.sampler.set_step(&self.ctx, c, t, self.n_rays, first_round, self.capacity, self.kept_capacity);
         self.volume.set_train(&self.ctx, volume::TRAIN_MIN_TRANSMITTANCE, self.background, t);
         let mut groups = self.field.adam_groups(c, c.lr_at(t));
         if self.frozen {
@@ -401,6 +434,9 @@ impl NgpLearner {
             NgpPass::March => self.sampler.record_march(pass, self.n_rays),
             NgpPass::DispatchArgs => self.sampler.record_args(pass),
             NgpPass::MarchedDensity => self.sampler.record_marched_density(pass),
+            NgpPass::EndOpaque => self.sampler.record_end_opaque(pass, self.n_rays),
+            NgpPass::MarchRest => self.sampler.record_march_rest(pass, self.n_rays),
+            NgpPass::RestDensity => self.sampler.record_rest_density(pass),
             NgpPass::Visibility => self.sampler.record_visibility(pass, self.n_rays),
             NgpPass::Field(f) => {
                 self.training.record_pass(pass, &self.training_binds, self.sampler.args(), self.n_rays, f)
@@ -437,10 +473,18 @@ impl NgpLearner {
         Ok((times, batch))
     }
 
-    /// Reads the batch record of the last step's march: (rays, packed samples).
+    /// Reads the batch record of the last step's march: (rays, packed samples of both rounds).
     pub fn last_batch(&mut self) -> Result<BatchGpu> {
         self.finish_queue()?;
-        Ok(self.ctx.read::<BatchGpu>(&self.buffers.batch, 0, 1)?[0])
+        let first = self.ctx.read::<BatchGpu>(&self.buffers.batch, 0, 1)?[0];
+        let rest = self.ctx.read::<BatchGpu>(&self.buffers.rest_batch, 0, 1)?[0];
+        Ok(BatchGpu { n_samples: first.n_samples + rest.n_samples, ..first })
+    }
+
+    /// Reads the second round's batch record: (rays, packed samples).
+    pub fn last_rest_batch(&mut self) -> Result<BatchGpu> {
+        self.finish_queue()?;
+        Ok(self.ctx.read::<BatchGpu>(&self.buffers.rest_batch, 0, 1)?[0])
     }
 
     /// Reads the record of the samples the last step trained on: (rays, kept samples).
@@ -467,8 +511,9 @@ impl NgpLearner {
     }
 
     /// The ray count for a measured step: the target samples at its kept samples per ray,
-    /// within the march's room at its marched samples per ray.
-    fn adapt(&mut self, marched: BatchGpu, kept: BatchGpu) {
+    /// within the second round's room at its samples per ray there (the first round's is
+    /// sized to the rays, `first_round_samples`).
+    fn adapt(&mut self, marched: BatchGpu, rest: BatchGpu, kept: BatchGpu) {
         if marched.n_rays == 0 {
             return;
         }
@@ -479,9 +524,9 @@ impl NgpLearner {
         };
         self.per_ray = Some(per_ray);
         let kept_per_ray = per_ray.kept.max(1.0);
-        let marched_per_ray = per_ray.marched.max(1.0);
+        let rest_per_ray = (rest.n_samples as f64 / rays).max(1.0);
         let n = (self.config.samples_per_step as f64 / kept_per_ray)
-            .min(self.capacity as f64 / (CAPACITY_SLACK * marched_per_ray));
+            .min(self.capacity as f64 / (CAPACITY_SLACK * rest_per_ray));
         let granule = ray_granule(&self.config);
         self.n_rays = (n as u32).clamp(granule, self.max_rays) / granule * granule;
     }
@@ -508,6 +553,9 @@ pub enum NgpPass {
     March,
     DispatchArgs,
     MarchedDensity,
+    EndOpaque,
+    MarchRest,
+    RestDensity,
     Visibility,
     Field(FieldPass),
     Volume,
@@ -515,12 +563,15 @@ pub enum NgpPass {
 }
 
 impl NgpPass {
-    pub const ALL: [NgpPass; 19] = [
+    pub const ALL: [NgpPass; 22] = [
         NgpPass::OccupancyUpdate,
         NgpPass::Rays,
         NgpPass::March,
         NgpPass::DispatchArgs,
         NgpPass::MarchedDensity,
+        NgpPass::EndOpaque,
+        NgpPass::MarchRest,
+        NgpPass::RestDensity,
         NgpPass::Visibility,
         NgpPass::Field(FieldPass::Encode),
         NgpPass::Field(FieldPass::DensityMlp),
@@ -549,6 +600,9 @@ impl NgpPass {
             NgpPass::March => "march",
             NgpPass::DispatchArgs => "dispatch_args",
             NgpPass::MarchedDensity => "marched_density",
+            NgpPass::EndOpaque => "end_opaque",
+            NgpPass::MarchRest => "march_rest",
+            NgpPass::RestDensity => "rest_density",
             NgpPass::Visibility => "visibility",
             NgpPass::Field(FieldPass::Encode) => "hash_grid_forward",
             NgpPass::Field(FieldPass::DensityMlp) => "density_mlp_forward",
@@ -567,6 +621,20 @@ impl NgpPass {
     }
 }
 
+/// The first round's samples a ray: `fixed`, else twice the kept samples a ray at the last
+/// measurement (rounded up to 8), so that most rays end in it and the second round marches
+/// few; before one, all the room gives (one round, nearly). Never more than the room holds
+/// for every ray.
+fn first_round_samples(per_ray: Option<SamplesPerRay>, fixed: Option<u32>, n_rays: u32, room: u32) -> u32 {
+    let most = (room / n_rays.max(1)).max(1);
+    let want = match (fixed, per_ray) {
+        (Some(n), _) => n,
+        (None, Some(p)) => ((2.0 * p.kept).ceil() as u32).max(8).next_multiple_of(8),
+        (None, None) => most,
+    };
+    want.clamp(1, most)
+}
+
 fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
     // Until the first measurement: a guess of 64 samples a ray.
     let granule = ray_granule(config);
@@ -576,8 +644,8 @@ fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
 impl Learner for NgpLearner {
     fn step(&mut self) -> Result<()> {
         if self.queue.step().is_multiple_of(ADAPT_EVERY) && self.queue.step() > 0 {
-            let (marched, kept) = (self.last_batch()?, self.last_kept()?);
-            self.adapt(marched, kept);
+            let (marched, rest, kept) = (self.last_batch()?, self.last_rest_batch()?, self.last_kept()?);
+            self.adapt(marched, rest, kept);
         }
         self.write_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());

@@ -1,14 +1,15 @@
 //! Where an ngp step's samples come from: the occupancy grid and its update, the march of
-//! the step's rays through it, the densities at the marched samples, the visibility pass
-//! that keeps the samples a ray sees before it terminates, and the sparsity prior's points
-//! behind them.
+//! the step's rays through it in two rounds (a few samples a ray, their densities, the rays
+//! already opaque ended; then the rest of the rays still going, and their densities), the
+//! visibility pass that keeps the samples a ray sees before it terminates, and the sparsity
+//! prior's points behind them.
 
 use crate::camera::Camera;
 use crate::error::Result;
 use crate::estimator::{visible_cells, MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use crate::gpu::GpuContext;
 use crate::kernels::dispatch_args::DispatchArgs;
-use crate::kernels::march::block_sums_len;
+use crate::kernels::march::{block_sums_len, MarchGpu};
 use crate::kernels::sparsity::{Sparsity, SparsityBuffers, SparsityGpu};
 use crate::kernels::visibility::{Visibility, VisibilityBuffers};
 use crate::kernels::volume::TRAIN_MIN_TRANSMITTANCE;
@@ -27,13 +28,21 @@ pub struct SamplerBuffers<'a> {
     pub kept_batch: &'a wgpu::Buffer,
     /// The step's rays.
     pub rays: &'a wgpu::Buffer,
-    /// Marched samples and their ray ranges.
+    /// The first round's marched samples and their ray ranges.
     pub samples: &'a wgpu::Buffer,
     pub ray_ranges: &'a wgpu::Buffer,
+    /// Where the first round paused each ray.
+    pub resume: &'a wgpu::Buffer,
+    /// The second round's batch record, ranges, samples and density rows.
+    pub rest_batch: &'a wgpu::Buffer,
+    pub rest_ranges: &'a wgpu::Buffer,
+    pub rest_samples: &'a wgpu::Buffer,
+    pub rest_geo: &'a wgpu::Buffer,
     /// Kept samples and their ray ranges.
     pub kept_samples: &'a wgpu::Buffer,
     pub kept_ranges: &'a wgpu::Buffer,
-    /// The encodings and density rows of the marched samples (the kept set's are a prefix).
+    /// The encodings and density rows of the first round's samples (the kept set's are a
+    /// prefix; the encodings are the second round's too).
     pub enc: &'a wgpu::Buffer,
     pub geo: &'a wgpu::Buffer,
     pub params: &'a wgpu::Buffer,
@@ -139,6 +148,10 @@ impl PointChunks {
 pub struct Sampler {
     pub grid: OccupancyGrid,
     march_params: wgpu::Buffer,
+    rest_march_params: wgpu::Buffer,
+    rest_march_bind: wgpu::BindGroup,
+    rest_args_bind: wgpu::BindGroup,
+    rest_density_bind: PointBinds,
     /// The march's parameters with the kept set's capacity, for its scan.
     kept_march_params: wgpu::Buffer,
     march_bind: wgpu::BindGroup,
@@ -180,6 +193,7 @@ impl Sampler {
             grid.restore(ctx, o)?;
         }
         let march_params = grid.march_params_buffer(ctx);
+        let rest_march_params = grid.march_params_buffer(ctx);
         let kept_march_params = grid.march_params_buffer(ctx);
         let block_sums = ctx.storage("block sums", block_sums_len(max_rays) as u64 * 4);
         let march_bind = grid.bind_march(
@@ -191,10 +205,24 @@ impl Sampler {
                 ray_ranges: b.ray_ranges,
                 block_sums: &block_sums,
                 samples: b.samples,
+                resume: Some(b.resume),
+            },
+        );
+        let rest_march_bind = grid.bind_march(
+            ctx,
+            &MarchIo {
+                params: &rest_march_params,
+                batch: b.rest_batch,
+                rays: b.rays,
+                ray_ranges: b.rest_ranges,
+                block_sums: &block_sums,
+                samples: b.rest_samples,
+                resume: Some(b.resume),
             },
         );
         let args = DispatchArgs::new(ctx)?;
         let args_bind = args.bind(ctx, b.batch);
+        let rest_args_bind = args.bind(ctx, b.rest_batch);
         let kept_args_bind = args.bind(ctx, b.kept_batch);
         let marched_density = PointDensity::for_samples(ctx, field)?;
         let marched_density_bind = marched_density.bind(
@@ -202,6 +230,18 @@ impl Sampler {
             field,
             0,
             &PointBuffers { batch: b.batch, params: b.params, points: b.samples, enc: b.enc, geo: b.geo },
+        );
+        let rest_density_bind = marched_density.bind(
+            ctx,
+            field,
+            0,
+            &PointBuffers {
+                batch: b.rest_batch,
+                params: b.params,
+                points: b.rest_samples,
+                enc: b.enc,
+                geo: b.rest_geo,
+            },
         );
         let visibility = Visibility::new(ctx, TRAIN_MIN_TRANSMITTANCE, field.geo_width(), 0)?;
         let visibility_bind = visibility.bind(
@@ -211,6 +251,10 @@ impl Sampler {
                 marched: b.ray_ranges,
                 samples: b.samples,
                 geo: b.geo,
+                resume: b.resume,
+                rest: b.rest_ranges,
+                rest_samples: b.rest_samples,
+                rest_geo: b.rest_geo,
                 kept_batch: b.kept_batch,
                 kept: b.kept_ranges,
                 kept_samples: b.kept_samples,
@@ -225,6 +269,7 @@ impl Sampler {
                 ray_ranges: b.kept_ranges,
                 block_sums: &block_sums,
                 samples: b.kept_samples,
+                resume: None,
             },
         );
         let n_prior = config.sparsity_points();
@@ -251,6 +296,10 @@ impl Sampler {
         Ok(Sampler {
             grid,
             march_params,
+            rest_march_params,
+            rest_march_bind,
+            rest_args_bind,
+            rest_density_bind,
             kept_march_params,
             march_bind,
             kept_scan_bind,
@@ -278,16 +327,25 @@ impl Sampler {
         self.n_prior
     }
 
-    /// Sets the march of step `step` (room for `capacity` marched and `kept_capacity` kept
-    /// samples, the prior's among them) and the prior's draw.
+    /// Sets the march of step `step`: `n_rays` rays, `first_round` samples a ray at most in
+    /// the first round (its room, `capacity`, must hold `n_rays` times that: no ray is dropped
+    /// there), room for `capacity` in the second round and for `kept_capacity` kept samples,
+    /// the prior's among them; and the prior's draw.
+    #[allow(clippy::too_many_arguments)]
     pub fn set_step(
         &self,
         ctx: &GpuContext,
         config: &NgpConfig,
         step: u32,
+        n_rays: u32,
+        first_round: u32,
         capacity: u32,
         kept_capacity: u32,
     ) {
+        assert!(
+            first_round >= 1 && n_rays as u64 * first_round as u64 <= capacity as u64,
+            "the first round drops no ray"
+        );
         let settings = MarchSettings {
             training: true,
             seed: config.seed,
@@ -295,7 +353,12 @@ impl Sampler {
             capacity,
             max_samples_per_ray: config.max_samples_per_ray,
         };
-        self.grid.write_march_params(ctx, &self.march_params, &settings);
+        let whole = self.grid.march_params(&settings);
+        let first = MarchGpu { round_samples: first_round, fresh: 1, ..whole };
+        ctx.queue.write_buffer(&self.march_params, 0, bytemuck::bytes_of(&first));
+        // The second round marches each ray still going to its end.
+        let rest = MarchGpu { round_samples: config.max_samples_per_ray.max(1), ..whole };
+        ctx.queue.write_buffer(&self.rest_march_params, 0, bytemuck::bytes_of(&rest));
         let kept = MarchSettings { capacity: kept_capacity - self.n_prior, ..settings };
         self.grid.write_march_params(ctx, &self.kept_march_params, &kept);
         if let Some(p) = &self.prior {
@@ -320,9 +383,25 @@ impl Sampler {
         self.args.record(pass, &self.args_bind);
     }
 
-    /// The densities at the marched samples.
+    /// The densities at the first round's samples.
     pub fn record_marched_density(&self, pass: &mut wgpu::ComputePass<'_>) {
         self.marched_density.record_indirect(pass, &self.marched_density_bind, &self.args);
+    }
+
+    /// Between the rounds: the rays the first left opaque are done.
+    pub fn record_end_opaque(&self, pass: &mut wgpu::ComputePass<'_>, n_rays: u32) {
+        self.visibility.record_end_opaque(pass, &self.visibility_bind, n_rays);
+    }
+
+    /// The second round's march of the rays still going, and the dispatches over its samples.
+    pub fn record_march_rest(&self, pass: &mut wgpu::ComputePass<'_>, n_rays: u32) {
+        self.grid.record_march(pass, &self.rest_march_bind, n_rays, None);
+        self.args.record(pass, &self.rest_args_bind);
+    }
+
+    /// The densities at the second round's samples.
+    pub fn record_rest_density(&self, pass: &mut wgpu::ComputePass<'_>) {
+        self.marched_density.record_indirect(pass, &self.rest_density_bind, &self.args);
     }
 
     /// The kept samples of `n_rays` rays, the prior's points behind them, and the indirect
