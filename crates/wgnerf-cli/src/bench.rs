@@ -39,6 +39,10 @@ pub struct BenchArgs {
     /// parameters and occupancy grid: a step as late in training is, not as at its start.
     #[arg(long, value_name = "RUN_DIR")]
     pub checkpoint: Option<PathBuf>,
+    /// ngp: samples a ray in the first of a step's two rounds of marching, fixed [twice the
+    /// kept samples a ray at the last measurement].
+    #[arg(long, value_name = "N")]
+    pub first_round_samples: Option<u32>,
     /// Rays per step.
     #[arg(long, default_value_t = 4096)]
     pub batch_rays: u32,
@@ -324,7 +328,9 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     use wgnerf::models::ngp::learner::{NgpLearner, NgpPass};
     let (mut learner, cam) = match &args.checkpoint {
         Some(run) => {
-            let ck = wgnerf::Checkpoint::load(&crate::run_folder::RunFolder { dir: run.clone() }.checkpoint_or_explain()?)?;
+            let ck = wgnerf::Checkpoint::load(
+                &crate::run_folder::RunFolder { dir: run.clone() }.checkpoint_or_explain()?,
+            )?;
             let wgnerf::models::ModelConfig::Ngp(mut config) = ck.model else {
                 return Err(Error::config(format!("--checkpoint {}: not an ngp run", run.display())));
             };
@@ -355,13 +361,14 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     let mut timer = PassTimer::new(&ctx, NgpPass::ALL.len() as u32).ok_or_else(|| {
         Error::config("the ngp benchmark needs timestamp queries, which this adapter lacks")
     })?;
+    learner.set_first_round_samples(args.first_round_samples);
     eprintln!("{} untimed steps", args.ngp_warmup_steps);
     for _ in 0..args.ngp_warmup_steps {
         learner.step()?;
     }
     let mut per_pass: Vec<(&'static str, Vec<f64>)> =
         NgpPass::ALL.iter().map(|p| (p.name(), Vec::new())).collect();
-    let (mut marched, mut samples, mut rays) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut marched, mut rests, mut samples, mut rays) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for rep in 0..args.reps {
         eprintln!("timed step {}/{}", rep + 1, args.reps);
         let (times, batch) = learner.timed_step(&mut timer)?;
@@ -369,6 +376,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
             v.push(t);
         }
         marched.push(batch.n_samples as f64);
+        rests.push(learner.last_rest_batch()?.n_samples as f64);
         samples.push(learner.last_kept()?.n_samples as f64);
         rays.push(batch.n_rays as f64);
     }
@@ -379,15 +387,23 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
         learner.finish()?;
         wall.push(t0.elapsed().as_secs_f64());
     }
-    let (m, n, r, wall) = (median(marched), median(samples), median(rays), median(wall));
-    // (name, seconds, samples/s) per pass, the rate over the samples it runs on: the marched
-    // ones up to the visibility pass, the kept ones after.
+    let (m, rest, n, r, wall) = (median(marched), median(rests), median(samples), median(rays), median(wall));
+    // (name, seconds, samples/s) per pass, the rate over the samples it runs on: a round's
+    // marched ones up to the visibility pass (both rounds' there), the kept ones after.
     let passes: Vec<(&str, f64, f64)> = NgpPass::ALL
         .iter()
         .zip(per_pass)
         .map(|(p, (name, v))| {
             let t = median(v);
-            (name, t, if p.on_kept_samples() { n } else { m } / t.max(1e-12))
+            let over = match p {
+                _ if p.on_kept_samples() => n,
+                NgpPass::MarchRest | NgpPass::RestDensity => rest,
+                NgpPass::March | NgpPass::DispatchArgs | NgpPass::MarchedDensity | NgpPass::EndOpaque => {
+                    m - rest
+                }
+                _ => m,
+            };
+            (name, t, over / t.max(1e-12))
         })
         .collect();
     let sum: f64 = passes.iter().map(|p| p.1).sum();
@@ -397,8 +413,9 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     let render_s = t0.elapsed().as_secs_f64();
     println!("adapter: {}  (timestamp queries)", ctx.adapter);
     println!(
-        "ngp step: {r:.0} rays, {m:.0} marched samples ({:.1} a ray), {n:.0} kept ({:.1} a ray)",
+        "ngp step: {r:.0} rays, {m:.0} marched samples ({:.1} a ray, {:.1} in the second round), {n:.0} kept ({:.1} a ray)",
         m / r.max(1.0),
+        rest / r.max(1.0),
         n / r.max(1.0)
     );
     println!("{:<22} {:>10} {:>7} {:>14}", "pass", "ms", "share", "samples/s");
