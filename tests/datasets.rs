@@ -72,6 +72,30 @@ fn valid_datasets_load() {
     assert!((fwd.z + 1.0).abs() < 1e-9, "{fwd}");
 }
 
+/// A load tells how far its decoding has got: each image once, never more than listed, up to
+/// all of them; fitted to a budget (the cameras read first, without their images) the same.
+#[test]
+fn loading_tells_its_progress() {
+    use std::sync::{Arc, Mutex};
+    let d = nsvf("progress");
+    for fit in [None, Some(wgnerf::dataset::ImageBudget { bytes: 1 << 30, max_side: 1 << 14 })] {
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let log = seen.clone();
+        let mut opts = LoadOptions::default();
+        opts.fit = fit;
+        opts.progress = Some(wgnerf::LoadProgress(Arc::new(move |done, listed| {
+            log.lock().unwrap().push((done, listed))
+        })));
+        let ds = load_with(&d, None, &opts).unwrap();
+        let with_image = all_views(&ds).iter().filter(|v| v.image.is_some()).count();
+        assert_eq!(with_image, 3);
+        // Listed (nothing decoded yet), then one report per decoded image, from any worker.
+        let mut reports = seen.lock().unwrap().clone();
+        reports.sort();
+        assert_eq!(reports, [(0, 3), (1, 3), (2, 3), (3, 3)], "fit {fit:?}");
+    }
+}
+
 #[test]
 fn missing_image() {
     let d = nsvf("missing-image");

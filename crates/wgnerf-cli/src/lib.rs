@@ -13,6 +13,7 @@ pub mod train;
 #[cfg(feature = "view")]
 pub mod view;
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -131,11 +132,26 @@ impl DataSource {
         match &self.path {
             Some(p) => {
                 eprintln!("loading {}", p.display());
+                let bar = progress_bar(0, "{elapsed_precise} [{bar:30}] {pos}/{len} images decoded");
+                if !std::io::stderr().is_terminal() {
+                    bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+                }
+                let shown = bar.clone();
                 let mut opts = dataset::LoadOptions::default();
                 opts.holdout_every = self.holdout_every;
                 opts.downscale = self.downscale;
                 opts.fit = fit;
-                dataset::load_with(p, self.format, &opts)
+                opts.progress = Some(wgnerf::LoadProgress(Arc::new(move |done, listed| {
+                    shown.set_length(listed as u64);
+                    shown.set_position(done as u64);
+                })));
+                let start = std::time::Instant::now();
+                let loaded = dataset::load_with(p, self.format, &opts);
+                bar.finish_and_clear();
+                if bar.length().is_some_and(|n| n > 0) {
+                    eprintln!("{} images decoded in {:.1} s", bar.position(), start.elapsed().as_secs_f64());
+                }
+                loaded
             }
             None => {
                 eprintln!("using the built-in scene");

@@ -115,7 +115,7 @@ pub use glam;
 pub use wgpu;
 
 pub use camera::Camera;
-pub use dataset::{Dataset, Image, LoadOptions, View};
+pub use dataset::{Dataset, Image, LoadOptions, LoadProgress, View};
 pub use error::{Error, Result};
 pub use gpu::GpuContext;
 pub use model::{Model, RenderOptions};

@@ -432,7 +432,7 @@ pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Da
         let job = image_job(&path, &camera, &cam.d, pixels);
         views.push(((), View { name, camera, image: None }, job));
     }
-    ds.hold_out(with_images(views)?.into_iter().map(|(_, v)| v).collect(), opts);
+    ds.hold_out(with_images(views, pixels)?.into_iter().map(|(_, v)| v).collect(), opts);
     outside.report(&mut ds);
 
     let points_file = layout.file("points3D");

@@ -90,7 +90,7 @@ impl std::str::FromStr for Split {
 }
 
 /// How to load formats that leave some choices open (`Default`, then assign fields).
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug)]
 #[non_exhaustive]
 pub struct LoadOptions {
     /// Formats without a split of their own (a single `transforms.json`, COLMAP) hold out
@@ -105,6 +105,21 @@ pub struct LoadOptions {
     /// factor from `downscale` up at which they do, chosen from the cameras before any pixel
     /// is decoded, with a warning naming it (`Dataset::downscale` says which). None: no limit.
     pub fit: Option<ImageBudget>,
+    /// Told as the images are decoded (on every core): images decoded, images listed so far.
+    /// A layout of several split files lists each split's in turn, so the second count can
+    /// grow. None: not told.
+    pub progress: Option<LoadProgress>,
+}
+
+/// A callback of [`LoadOptions::progress`], called from the decoding threads with (images
+/// decoded, images listed so far).
+#[derive(Clone)]
+pub struct LoadProgress(pub std::sync::Arc<dyn Fn(usize, usize) + Send + Sync>);
+
+impl std::fmt::Debug for LoadProgress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LoadProgress(..)")
+    }
 }
 
 /// What the training images may take: `bytes` of RGBA8 in all and `max_side` pixels a side
@@ -122,7 +137,7 @@ pub const DOWNSCALE_MAX: u32 = 64;
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions { holdout_every: 8, downscale: 1, fit: None }
+        LoadOptions { holdout_every: 8, downscale: 1, fit: None, progress: None }
     }
 }
 
@@ -448,6 +463,7 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
         Some(f) => f,
         None => detect(root)?,
     };
+    let decoded = Decoded::new(opts.progress.as_ref());
     let read = |pixels: Pixels| -> Result<Dataset> {
         let mut ds = match format {
             Format::Nsvf => nsvf::load(root, pixels)?,
@@ -460,7 +476,7 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
             return Err(Error::dataset(root, "holds no views"));
         }
         let n = match pixels {
-            Pixels::Shrunk(n) => n,
+            Pixels::Shrunk(n, _) => n,
             Pixels::Skipped => 1,
         };
         shrink_cameras(&mut ds, n).map_err(|e| Error::dataset(root, e))?;
@@ -468,12 +484,12 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
         ds.downscale = n;
         Ok(ds)
     };
-    let Some(budget) = opts.fit else { return read(Pixels::Shrunk(opts.downscale)) };
+    let Some(budget) = opts.fit else { return read(Pixels::Shrunk(opts.downscale, &decoded)) };
     // The factor comes from the cameras alone, so that no image is decoded at a size that
     // does not fit.
     let cameras = read(Pixels::Skipped)?;
     let n = budget.factor(&cameras.train, opts.downscale)?;
-    let mut ds = read(Pixels::Shrunk(n))?;
+    let mut ds = read(Pixels::Shrunk(n, &decoded))?;
     if n > opts.downscale {
         let (count, first) = (cameras.train.len() as u64, &cameras.train[0].camera);
         ds.warnings.push(format!(
@@ -552,12 +568,42 @@ fn shrunk(c: &Camera, n: u32) -> Camera {
 }
 
 /// How far a loader reads its views' images.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Pixels {
-    /// Decoded, undistorted and shrunk `n` times a side (`Image::downscaled`) one at a time.
-    Shrunk(u32),
+#[derive(Clone, Copy)]
+enum Pixels<'a> {
+    /// Decoded, undistorted and shrunk `n` times a side (`Image::downscaled`) one at a time,
+    /// each counted in the load's tally.
+    Shrunk(u32, &'a Decoded<'a>),
     /// Not decoded (views get no image): the cameras alone, to choose a factor from.
     Skipped,
+}
+
+/// A load's images decoded and listed so far, told to its `LoadOptions::progress`.
+struct Decoded<'a> {
+    progress: Option<&'a LoadProgress>,
+    listed: std::sync::atomic::AtomicUsize,
+    done: std::sync::atomic::AtomicUsize,
+}
+
+impl<'a> Decoded<'a> {
+    fn new(progress: Option<&'a LoadProgress>) -> Self {
+        Decoded { progress, listed: Default::default(), done: Default::default() }
+    }
+
+    fn list(&self, n: usize) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let listed = self.listed.fetch_add(n, Relaxed) + n;
+        if let Some(p) = self.progress {
+            (p.0)(self.done.load(Relaxed), listed);
+        }
+    }
+
+    fn one_done(&self) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let done = self.done.fetch_add(1, Relaxed) + 1;
+        if let Some(p) = self.progress {
+            (p.0)(done, self.listed.load(Relaxed));
+        }
+    }
 }
 
 /// An image a loader decodes once all its views are listed ([`with_images`]): the file, the
@@ -590,16 +636,24 @@ impl ImageJob {
 /// The image at `path` of a view taken by `camera` (the file's size) through lens distortion
 /// `d`, to read as `pixels` says (`None`: not read).
 fn image_job(path: &Path, camera: &Camera, d: &Distortion, pixels: Pixels) -> Option<ImageJob> {
-    let Pixels::Shrunk(n) = pixels else { return None };
+    let Pixels::Shrunk(n, _) = pixels else { return None };
     Some(ImageJob { path: path.to_path_buf(), camera: camera.clone(), d: *d, n })
 }
 
 /// `items`' views, each with its job's image: decoded on every core, each worker holding one
-/// image at its file's size at a time. A failing job is the error (the first in order).
-fn with_images<T: Send>(items: Vec<(T, View, Option<ImageJob>)>) -> Result<Vec<(T, View)>> {
+/// image at its file's size at a time, each counted in `pixels`' tally. A failing job is the
+/// error (the first in order).
+fn with_images<T: Send>(items: Vec<(T, View, Option<ImageJob>)>, pixels: Pixels) -> Result<Vec<(T, View)>> {
     use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
     let jobs: Vec<(usize, &ImageJob)> =
         items.iter().enumerate().filter_map(|(i, (_, _, job))| job.as_ref().map(|j| (i, j))).collect();
+    let tally = match pixels {
+        Pixels::Shrunk(_, tally) => Some(tally),
+        Pixels::Skipped => None,
+    };
+    if let Some(t) = tally.filter(|_| !jobs.is_empty()) {
+        t.list(jobs.len());
+    }
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, jobs.len().max(1));
     let next = AtomicUsize::new(0);
     // Jobs past the first failure need not run.
@@ -617,6 +671,8 @@ fn with_images<T: Send>(items: Vec<(T, View, Option<ImageJob>)>) -> Result<Vec<(
                         let image = jobs[k].1.decode();
                         if image.is_err() {
                             failed_at.fetch_min(k, Relaxed);
+                        } else if let Some(t) = tally {
+                            t.one_done();
                         }
                         done.push((jobs[k].0, image));
                     }

@@ -93,8 +93,8 @@ pub(super) fn read_transforms(path: &Path) -> Result<Transforms> {
 }
 
 /// How `views` reads frames' images.
-pub(super) struct Images {
-    pub pixels: Pixels,
+pub(super) struct Images<'a> {
+    pub pixels: Pixels<'a>,
     /// The first image's size: the camera size of frames with neither an image nor w and h
     /// (Blender's test poses).
     pub first_size: Option<(u32, u32)>,
@@ -208,7 +208,7 @@ pub(super) fn views(
         let job = found.and_then(|_| image_job(&img_path, &camera, &d, images.pixels));
         out.push(((), View { name, camera, image: None }, job));
     }
-    Ok(with_images(out)?.into_iter().map(|(_, v)| v).collect())
+    Ok(with_images(out, images.pixels)?.into_iter().map(|(_, v)| v).collect())
 }
 
 /// The world box instant-ngp samples in for `t`'s `aabb_scale`, `scale` and `offset`.

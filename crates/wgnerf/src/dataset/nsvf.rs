@@ -77,7 +77,7 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
         };
         views.push((split, View { name, camera, image: None }, job));
     }
-    for (split, view) in with_images(views)? {
+    for (split, view) in with_images(views, pixels)? {
         ds.push(split, view);
     }
     let bbox = root.join("bbox.txt");
