@@ -513,13 +513,13 @@ impl NgpLearner {
     /// The ray count for a measured step: the target samples at its kept samples per ray,
     /// within the second round's room at its samples per ray there (the first round's is
     /// sized to the rays, `first_round_samples`).
-    fn adapt(&mut self, marched: BatchGpu, rest: BatchGpu, kept: BatchGpu) {
-        if marched.n_rays == 0 {
+    fn adapt(&mut self, first: BatchGpu, rest: BatchGpu, kept: BatchGpu) {
+        if first.n_rays == 0 {
             return;
         }
-        let rays = marched.n_rays as f64;
+        let rays = first.n_rays as f64;
         let per_ray = SamplesPerRay {
-            marched: marched.n_samples as f64 / rays,
+            marched: (first.n_samples + rest.n_samples) as f64 / rays,
             kept: kept.n_samples.saturating_sub(self.sampler.n_prior()) as f64 / rays,
         };
         self.per_ray = Some(per_ray);
@@ -644,8 +644,14 @@ fn initial_rays(config: &NgpConfig, max_rays: u32) -> u32 {
 impl Learner for NgpLearner {
     fn step(&mut self) -> Result<()> {
         if self.queue.step().is_multiple_of(ADAPT_EVERY) && self.queue.step() > 0 {
-            let (marched, rest, kept) = (self.last_batch()?, self.last_rest_batch()?, self.last_kept()?);
-            self.adapt(marched, rest, kept);
+            self.finish_queue()?;
+            let read = |b: &wgpu::Buffer| self.ctx.read::<BatchGpu>(b, 0, 1).map(|r| r[0]);
+            let (first, rest, kept) = (
+                read(&self.buffers.batch)?,
+                read(&self.buffers.rest_batch)?,
+                read(&self.buffers.kept_batch)?,
+            );
+            self.adapt(first, rest, kept);
         }
         self.write_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
