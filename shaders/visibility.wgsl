@@ -3,10 +3,10 @@
 
 // Early ray termination ahead of the field's training passes (nerfacc's render_visibility):
 // from σ̂ of every marched sample (the hash grid and the density MLP alone), each ray keeps
-// the samples before its transmittance falls below `min_transmittance` — exactly those the
-// volume pass goes on to use; it gives the rest zero gradient — and the kept samples are
-// packed anew, so that the colour MLP, every backward pass and the weight gradients run on
-// them only.
+// the samples before its transmittance falls below `min_transmittance`, less those thinner
+// than `min_tau` (empty space) — exactly those the volume pass goes on to use; it gives the
+// rest zero gradient — and the kept samples are packed anew, so that the colour MLP, every
+// backward pass and the weight gradients run on them only.
 //
 // A training step marches in two rounds (march.wgsl's `round_samples`): a first of a few
 // samples a ray, whose σ̂ `end_opaque` reads to end the rays already opaque (their `resume`
@@ -22,7 +22,9 @@ struct Visibility {
     min_transmittance: f32,
     geo_stride: u32, // floats per `geo` row
     sigma_col: u32,  // column of σ̂ in a row
-    _p0: u32,
+    // Samples of optical thickness below this are empty space (nerfacc's alpha_thre): not
+    // kept, and no part of the transmittance here or in the volume pass after (0: none).
+    min_tau: f32,
 }
 
 @group(0) @binding(0) var<uniform> prm: Visibility;
@@ -42,31 +44,51 @@ fn ray_index(wid: vec3<u32>, lid: u32) -> u32 {
     return group_index(wid) * 64u + lid;
 }
 
-// A ray's march: transmittance, optical depth, samples visited.
+// A ray's march: transmittance, optical depth, samples kept.
 struct Seen {
     trans: f32,
     optical: f32,
-    used: u32,
+    kept: u32,
 }
 
-// A ray's march through the samples of its first round's range `first`, then its second's.
+// Sample i of a ray's march through its first round's range `first`, then its second's:
+// (round, index in that round's samples).
+fn sample_at(first: vec2<u32>, second: vec2<u32>, i: u32) -> vec2<u32> {
+    if (i < first.y) {
+        return vec2<u32>(0u, first.x + i);
+    }
+    return vec2<u32>(1u, second.x + i - first.y);
+}
+
+fn tau_of(at: vec2<u32>) -> f32 {
+    let s = at.y;
+    if (at.x == 0u) {
+        return exp(geo[s * prm.geo_stride + prm.sigma_col]) * samples[2u * s + 1u].w;
+    }
+    return exp(rest_geo[s * prm.geo_stride + prm.sigma_col]) * rest_samples[2u * s + 1u].w;
+}
+
+// Whether the march keeps a sample of optical thickness `tau` (not empty space), and if so
+// `m` past it.
+fn take(m: ptr<function, Seen>, tau: f32) -> bool {
+    if (tau < prm.min_tau) {
+        return false;
+    }
+    (*m).optical += tau;
+    (*m).trans = exp(-(*m).optical);
+    (*m).kept++;
+    return true;
+}
+
+fn unseen() -> Seen {
+    return Seen(1.0, 0.0, 0u);
+}
+
+// A ray's march through `first` then `second` until it is opaque.
 fn see(first: vec2<u32>, second: vec2<u32>) -> Seen {
-    var m = Seen(1.0, 0.0, 0u);
-    for (var i = 0u; i < first.y + second.y; i++) {
-        if (m.trans < prm.min_transmittance) {
-            break;
-        }
-        var tau: f32;
-        if (i < first.y) {
-            let s = first.x + i;
-            tau = exp(geo[s * prm.geo_stride + prm.sigma_col]) * samples[2u * s + 1u].w;
-        } else {
-            let s = second.x + i - first.y;
-            tau = exp(rest_geo[s * prm.geo_stride + prm.sigma_col]) * rest_samples[2u * s + 1u].w;
-        }
-        m.optical += tau;
-        m.trans = exp(-m.optical);
-        m.used++;
+    var m = unseen();
+    for (var i = 0u; i < first.y + second.y && m.trans >= prm.min_transmittance; i++) {
+        _ = take(&m, tau_of(sample_at(first, second, i)));
     }
     return m;
 }
@@ -98,7 +120,7 @@ fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     let second = rest[r];
     var n = 0u;
     if (first.x != DROPPED && second.x != DROPPED) {
-        n = see(first, second).used;
+        n = see(first, second).kept;
     }
     kept[r] = vec2<u32>(0u, n);
 }
@@ -115,18 +137,23 @@ fn copy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         kept[r] = vec2<u32>(DROPPED, 0u);
         return;
     }
-    let to = kept[r];
-    if (to.x == DROPPED) {
+    let to = kept[r].x;
+    if (to == DROPPED) {
         return;
     }
-    let from_first = min(to.y, first.y);
-    for (var i = 0u; i < from_first; i++) {
-        kept_samples[2u * (to.x + i)] = samples[2u * (first.x + i)];
-        kept_samples[2u * (to.x + i) + 1u] = samples[2u * (first.x + i) + 1u];
-    }
-    for (var i = from_first; i < to.y; i++) {
-        let s = second.x + i - from_first;
-        kept_samples[2u * (to.x + i)] = rest_samples[2u * s];
-        kept_samples[2u * (to.x + i) + 1u] = rest_samples[2u * s + 1u];
+    // `see`'s march, copying what it keeps.
+    var m = unseen();
+    for (var i = 0u; i < first.y + second.y && m.trans >= prm.min_transmittance; i++) {
+        let at = sample_at(first, second, i);
+        let k = to + m.kept;
+        if (take(&m, tau_of(at))) {
+            if (at.x == 0u) {
+                kept_samples[2u * k] = samples[2u * at.y];
+                kept_samples[2u * k + 1u] = samples[2u * at.y + 1u];
+            } else {
+                kept_samples[2u * k] = rest_samples[2u * at.y];
+                kept_samples[2u * k + 1u] = rest_samples[2u * at.y + 1u];
+            }
+        }
     }
 }

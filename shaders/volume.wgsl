@@ -35,6 +35,9 @@ struct Volume {
     sub_rays: u32,           // rays per pixel, at most MAX_SUB_RAYS
     distortion: f32,         // train: the distortion loss's weight per unit of t (0: none)
     loss_pixels: u32,        // train: pixels the loss is a mean over (0: the batch's)
+    // Render: samples of optical thickness below this are empty space, as training's
+    // visibility.wgsl skips them (its kept samples reach train, which takes 0).
+    min_tau: f32,
 }
 
 override WG: u32;         // invocations per workgroup (the host's indirect group size)
@@ -142,6 +145,9 @@ fn march_on(start: March, first: u32, count: u32, with_depth: bool, with_distort
         let s = first + m.used;
         let dt = samples[2u * s + 1u].w;
         let tau = density(sigma_hat(s)) * dt;
+        if (tau < prm.min_tau) {
+            continue;
+        }
         let w = m.trans * one_minus_exp_neg(tau);
         m.fg += w * rgb[s].xyz;
         if (with_distortion) {

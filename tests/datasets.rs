@@ -1011,3 +1011,30 @@ fn opaque_images_fit_the_capture_distortion_loss() {
     assert_eq!(fitted(&opaque, 0.0), CAPTURE_DISTORTION_LOSS);
     assert_eq!(fitted(&opaque, 0.05), 0.05);
 }
+
+/// Contracted space gets `CAPTURE_MIN_ALPHA` where no threshold is set, the box keeps none;
+/// the threshold in force is capped by the occupancy grid's mean density, and a grid without
+/// one (none measured, or a NaN) skips nothing.
+#[test]
+fn contracted_space_skips_faint_samples() {
+    use wgnerf::models::ngp::{NgpConfig, CAPTURE_MIN_ALPHA};
+    let data = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(24, 24, 3, 1, 1));
+    let fitted = |contract: bool, min_alpha: f32| {
+        let mut c = NgpConfig::default();
+        c.min_alpha = min_alpha;
+        c.fit_to_contracting(&data, contract).unwrap();
+        c
+    };
+    assert_eq!(fitted(false, 0.0).min_alpha, 0.0);
+    let c = fitted(true, 0.0);
+    assert_eq!(c.min_alpha, CAPTURE_MIN_ALPHA);
+    assert_eq!(fitted(true, 0.05).min_alpha, 0.05);
+    assert_eq!(c.skipped_alpha(1.0), CAPTURE_MIN_ALPHA);
+    assert_eq!(c.skipped_alpha(CAPTURE_MIN_ALPHA / 4.0), CAPTURE_MIN_ALPHA / 4.0);
+    assert_eq!(c.skipped_alpha(0.0), 0.0);
+    assert_eq!(c.skipped_alpha(f32::NAN), 0.0);
+    for bad in [-0.1, 1.0, f32::NAN] {
+        let err = wgnerf_tests::with!(c.clone(), min_alpha = bad).validate().unwrap_err().to_string();
+        assert!(err.contains("min_alpha"), "{bad}: {err}");
+    }
+}

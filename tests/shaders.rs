@@ -164,6 +164,8 @@ fn the_device_minimum_covers_every_kernels_storage_buffers() {
             // Entries past the minimum check the adapter for what they bind in their wrapper.
             let allowed = match (*name, entry.as_str()) {
                 ("volume", "train") => wgnerf::kernels::volume::TRAIN_STORAGE_BUFFERS as usize,
+                // Its kernel's layout binds all 11 (Kernel::new checks them against the adapter).
+                ("visibility", "copy") => 9,
                 _ => allowed,
             };
             assert!(
@@ -365,6 +367,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(VolumeGpu, sub_rays),
         offset_of!(VolumeGpu, distortion),
         offset_of!(VolumeGpu, loss_pixels),
+        offset_of!(VolumeGpu, min_tau),
     ];
     let volume_src = wgnerf::shaders::source("volume");
     wgnerf::shaders::check_mirror(&volume_src, "Volume", size_of::<VolumeGpu>(), &volume).unwrap();
@@ -383,6 +386,7 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(VisibilityGpu, min_transmittance),
         offset_of!(VisibilityGpu, geo_stride),
         offset_of!(VisibilityGpu, sigma_col),
+        offset_of!(VisibilityGpu, min_tau),
     ];
     let visibility_src = wgnerf::shaders::source("visibility");
     wgnerf::shaders::check_mirror(&visibility_src, "Visibility", size_of::<VisibilityGpu>(), &visibility)

@@ -15,7 +15,7 @@ use wgnerf::kernels::volume::Background;
 use wgnerf::model::{Model, RenderOptions};
 use wgnerf::models::learner::Learner;
 use wgnerf::models::ngp::field::FieldLayout;
-use wgnerf::models::ngp::learner::NgpLearner;
+use wgnerf::models::ngp::learner::{NgpLearner, ADAPT_EVERY};
 use wgnerf::models::ngp::reference::{occupancy_update, train_rays, train_step, Kink, NgpStep};
 use wgnerf::models::ngp::NgpConfig;
 use wgnerf::models::{Checkpoint, ModelConfig};
@@ -359,6 +359,34 @@ fn a_frozen_field_trains_only_its_embeddings() {
     assert!(changed * 2 > table.len(), "only {changed} of {} embedding floats moved", table.len());
     assert!(p1[table].iter().all(|e| e.is_finite()), "non-finite embeddings");
     assert_eq!(after.occupancy, before.occupancy, "the occupancy grid changed");
+}
+
+/// With `min_alpha`, the learner skips faint samples from its first measurement on, at the
+/// threshold capped by the grid's mean density (read back with the batch records); without,
+/// at none.
+#[test]
+fn faint_samples_are_skipped_at_the_grids_mean() {
+    let mut r = rng("ngp_min_alpha");
+    let (cams, imgs) = views(&mut r, 3, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = tiny_config(r.next_u64() as u32, &cams);
+    let ctx = context();
+    for min_alpha in [0.0, 0.5] {
+        let c = wgnerf_tests::with!(config.clone(), contract = true, min_alpha = min_alpha);
+        // Steps 0..ADAPT_EVERY: the grid updated at step 0 only.
+        let mut learner = trained(&ctx, &c, &cams, &refs, ADAPT_EVERY);
+        assert_eq!(learner.min_alpha(), 0.0, "skipping before the first measurement");
+        let mean = learner.checkpoint().unwrap().occupancy.unwrap().mean_density();
+        learner.step().unwrap();
+        let got = learner.min_alpha();
+        if min_alpha == 0.0 {
+            assert_eq!(got, 0.0);
+        } else {
+            // The cap binds: no cell's density comes near 0.5.
+            assert!(mean > 0.0 && mean < min_alpha, "grid mean {mean}");
+            assert!((got / mean - 1.0).abs() < 1e-4, "skipping below {got}, the grid's mean {mean}");
+        }
+    }
 }
 
 /// |got - want| <= tol * (|want| + floor * rms(want)), as `assert_close` judges.

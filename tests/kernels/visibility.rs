@@ -1,5 +1,5 @@
 use wgnerf::cpu;
-use wgnerf::cpu::visibility::Round;
+use wgnerf::cpu::visibility::{Keep, Round};
 use wgnerf::estimator::{MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use wgnerf::kernels::march::{block_sums_len, DROPPED, RESUME_DONE, RESUME_PAUSED};
 use wgnerf::kernels::visibility::{Visibility, VisibilityBuffers};
@@ -37,34 +37,44 @@ impl Packed {
 /// A training step's two rounds: rays with 0–40 samples in all, the first round taking a
 /// random part of each, the second the rest of the rays the first left going (none of the
 /// opaque ones'); some rays dropped in the first round, some in the second. Per ray a density
-/// scale so that some terminate early, some late and some never. No sample's transmittance
-/// lies within 0.1% of the threshold (f32 rounding of the optical depth could decide those
-/// either way). Also the one march: every ray's samples in one round.
+/// scale so that some terminate early, some late and some never, and with `min_alpha` many
+/// samples are too faint to keep. No sample's transmittance lies within 0.1% of the threshold,
+/// nor its alpha within 0.1% of `min_alpha` (f32 rounding could decide those either way).
+/// Also the one march: every ray's samples in one round.
 struct Marched {
     first: Packed,
     rest: Packed,
     one: Packed,
 }
 
-fn ambiguous(sigma_hat: &[f32], dt: &[f32]) -> bool {
+/// The optical thickness of each sample, 0 for those fainter than `min_alpha` (skipped), and
+/// whether any lies within rounding of a threshold.
+fn thickness(sigma_hat: &[f32], dt: &[f32], min_alpha: f64) -> (Vec<f64>, bool) {
     let mut optical = 0.0;
-    for (&sh, &d) in sigma_hat.iter().zip(dt) {
-        optical += (sh as f64).exp() * d as f64;
-        let t = (-optical).exp();
-        if (t / MIN_T as f64 - 1.0).abs() < 1e-3 {
-            return true;
-        }
-    }
-    false
+    let mut ambiguous = false;
+    let taus = sigma_hat
+        .iter()
+        .zip(dt)
+        .map(|(&sh, &d)| {
+            let tau = (sh as f64).exp() * d as f64;
+            let alpha = -(-tau).exp_m1();
+            ambiguous |= min_alpha > 0.0 && (alpha / min_alpha - 1.0).abs() < 1e-3;
+            let tau = if alpha < min_alpha { 0.0 } else { tau };
+            optical += tau;
+            ambiguous |= ((-optical).exp() / MIN_T as f64 - 1.0).abs() < 1e-3;
+            tau
+        })
+        .collect();
+    (taus, ambiguous)
 }
 
 /// Whether the transmittance after `sigma_hat` and `dt` is below the threshold.
-fn opaque(sigma_hat: &[f32], dt: &[f32]) -> bool {
-    let optical: f64 = sigma_hat.iter().zip(dt).map(|(&sh, &d)| (sh as f64).exp() * d as f64).sum();
+fn opaque(sigma_hat: &[f32], dt: &[f32], min_alpha: f64) -> bool {
+    let optical: f64 = thickness(sigma_hat, dt, min_alpha).0.iter().sum();
     (-optical).exp() < MIN_T as f64
 }
 
-fn random_march(r: &mut SplitMix64, n_rays: usize) -> Marched {
+fn random_march(r: &mut SplitMix64, n_rays: usize, min_alpha: f64) -> Marched {
     let mut m = Marched { first: Packed::default(), rest: Packed::default(), one: Packed::default() };
     for i in 0..n_rays {
         let count = (r.next_u64() % 41) as usize;
@@ -72,7 +82,7 @@ fn random_march(r: &mut SplitMix64, n_rays: usize) -> Marched {
             let level = r.range(-3.0, 6.0);
             let sh: Vec<f32> = (0..count).map(|_| (level + r.range(-2.0, 2.0)) as f32).collect();
             let dt: Vec<f32> = (0..count).map(|_| r.range(0.005, 0.05) as f32).collect();
-            if !ambiguous(&sh, &dt) {
+            if !thickness(&sh, &dt, min_alpha).1 {
                 break (sh, dt);
             }
         };
@@ -91,9 +101,10 @@ fn random_march(r: &mut SplitMix64, n_rays: usize) -> Marched {
         }
         let c = (r.next_u64() % (count as u64 + 1)) as usize;
         m.first.push(&samples[..c], &sh[..c], &dt[..c]);
-        if i % 13 == 7 && !opaque(&sh[..c], &dt[..c]) {
+        let opaque = opaque(&sh[..c], &dt[..c], min_alpha);
+        if i % 13 == 7 && !opaque {
             m.rest.ranges.push([DROPPED, 0]);
-        } else if opaque(&sh[..c], &dt[..c]) {
+        } else if opaque {
             m.rest.push(&[], &[], &[]);
         } else {
             m.rest.push(&samples[c..], &sh[c..], &dt[c..]);
@@ -111,9 +122,9 @@ fn geo_rows(sigma_hat: &[f32]) -> Vec<f32> {
     geo
 }
 
-fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
+fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32, min_alpha: f32) {
     let ctx = ctx();
-    let m = random_march(r, n_rays);
+    let m = random_march(r, n_rays, min_alpha as f64);
     let n = m.first.sigma_hat.len();
     let batch = ctx.storage_init(
         "batch",
@@ -135,6 +146,9 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
     let kept = ctx.storage("kept", n_rays as u64 * 8);
     let kept_samples = ctx.storage("kept samples", capacity as u64 * 32);
     let vis = Visibility::new(ctx, MIN_T, GEO_STRIDE, SIGMA_COL).unwrap();
+    if min_alpha > 0.0 {
+        vis.set_min_alpha(ctx, min_alpha);
+    }
     let bind = vis.bind(
         ctx,
         &VisibilityBuffers {
@@ -184,7 +198,8 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
     let (rsh, rdt) = m.rest.f64s();
     let second = Round { ranges: &m.rest.ranges, sigma_hat: &rsh, dt: &rdt };
     // The first round's opaque rays (and its dropped ones) are done; the others wait.
-    let ended = cpu::visibility::ended(&first, MIN_T as f64);
+    let keep = Keep { min_transmittance: MIN_T as f64, min_alpha: min_alpha as f64 };
+    let ended = cpu::visibility::ended(&first, keep);
     let want_resume: Vec<[u32; 4]> =
         (0..n_rays).map(|i| if ended[i] { [0, 0, 0, RESUME_DONE] } else { paused[i] }).collect();
     assert_eq!(ctx.read_all::<[u32; 4]>(&resume).unwrap(), want_resume, "resume entries");
@@ -194,23 +209,23 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
         "{live_ended} of {n_rays} rays opaque after the first round"
     );
 
-    let (want, n_kept, source) = cpu::visibility::visibility(&first, &second, MIN_T as f64, capacity);
+    let (want, n_kept, source) = cpu::visibility::visibility(&first, &second, keep, capacity);
     let got_batch = ctx.read_all::<BatchGpu>(&kept_batch).unwrap()[0];
     assert_eq!((got_batch.n_rays, got_batch.n_samples), (nr, n_kept), "kept batch");
     // Rays cut short and rays kept whole, both in numbers (and past a small capacity, rays
     // dropped by the cut). A tenth each: past a small capacity about 30 rays live, and a fifth
-    // failed one draw in 150 (5 of 31 cut short).
+    // failed one draw in 150 (5 of 31 cut short). Skipping leaves few rays whole.
     let total = |i: usize| m.first.ranges[i][1] + m.rest.ranges[i][1];
     let live: Vec<usize> = (0..n_rays).filter(|&i| want[i][0] != DROPPED && total(i) > 0).collect();
     let cut = live.iter().filter(|&&i| want[i][1] < m.one.ranges[i][1]).count();
     assert!(
-        cut >= live.len() / 10 && live.len() - cut >= live.len() / 10,
+        cut >= live.len() / 10 && (min_alpha > 0.0 || live.len() - cut >= live.len() / 10),
         "{cut} of {} rays cut short",
         live.len()
     );
     let marched_whole = |i: usize| m.first.ranges[i][0] != DROPPED && m.rest.ranges[i][0] != DROPPED;
     let dropped = (0..n_rays).filter(|&i| want[i][0] == DROPPED && marched_whole(i)).count();
-    let all = cpu::visibility::visibility(&first, &second, MIN_T as f64, u32::MAX).1;
+    let all = cpu::visibility::visibility(&first, &second, keep, u32::MAX).1;
     assert_eq!(dropped > 0, all > capacity, "rays dropped by the capacity");
     let got: Vec<[u32; 2]> = ctx.read_all(&kept).unwrap();
     assert_eq!(got, want, "kept ranges");
@@ -228,13 +243,29 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
         "written past the kept set"
     );
 
+    // With min_alpha, faint samples are left out in numbers, within rays as well as after.
+    if min_alpha > 0.0 {
+        let all = Keep { min_alpha: 0.0, ..keep };
+        let (unskipped, ..) = cpu::visibility::visibility(&first, &second, all, u32::MAX);
+        let (skipped, ..) = cpu::visibility::visibility(&first, &second, keep, u32::MAX);
+        let fewer = live.iter().filter(|&&i| skipped[i][1] < unskipped[i][1]).count();
+        assert!(fewer >= live.len() / 4, "{fewer} of {} rays kept fewer samples", live.len());
+        let gapped = |i: &&usize| {
+            let [at, n] = want[**i];
+            let ray = &source[at as usize..(at + n) as usize];
+            ray.windows(2).any(|w| w[0].0 == w[1].0 && w[1].1 > w[0].1 + 1)
+        };
+        let inner = live.iter().filter(gapped).count();
+        assert!(inner >= live.len() / 10, "{inner} of {} rays skip samples between kept ones", live.len());
+    }
+
     // The two rounds keep what one march of the same rays keeps, ray by ray.
     let (osh, odt) = m.one.f64s();
     let one = Round { ranges: &m.one.ranges, sigma_hat: &osh, dt: &odt };
     let none: Vec<[u32; 2]> = vec![[0, 0]; n_rays];
     let empty = Round { ranges: &none, sigma_hat: &[], dt: &[] };
-    let (one_kept, ..) = cpu::visibility::visibility(&one, &empty, MIN_T as f64, u32::MAX);
-    let (two_kept, ..) = cpu::visibility::visibility(&first, &second, MIN_T as f64, u32::MAX);
+    let (one_kept, ..) = cpu::visibility::visibility(&one, &empty, keep, u32::MAX);
+    let (two_kept, ..) = cpu::visibility::visibility(&first, &second, keep, u32::MAX);
     for i in 0..n_rays {
         if two_kept[i][0] != DROPPED {
             assert_eq!(two_kept[i][1], one_kept[i][1], "ray {i}: kept samples over two rounds and one");
@@ -245,12 +276,18 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32) {
 #[test]
 fn visibility_matches_reference() {
     let mut r = rng("visibility");
-    check(&mut r, 700, 1 << 16);
+    check(&mut r, 700, 1 << 16, 0.0);
+}
+
+#[test]
+fn visibility_skips_faint_samples() {
+    let mut r = rng("visibility faint");
+    check(&mut r, 700, 1 << 16, 0.01);
 }
 
 #[test]
 fn visibility_drops_rays_past_the_capacity() {
     let mut r = rng("visibility capacity");
     // About a third of the kept samples fit: the rays after the cut are dropped.
-    check(&mut r, 300, 600);
+    check(&mut r, 300, 600, 0.01);
 }

@@ -1,6 +1,7 @@
-use wgnerf::cpu::volume::{self as reference, Samples, TrainSettings, DROPPED};
+use wgnerf::cpu::volume::{self as reference, Samples, Stop, TrainSettings, DROPPED};
 use wgnerf::kernels::dispatch_args::DispatchArgs;
 use wgnerf::kernels::march::{RESUME_DONE, RESUME_PAUSED};
+use wgnerf::kernels::visibility::min_tau;
 use wgnerf::kernels::volume::{
     loss_slots, Activation, Background, Loss, RenderBuffers, RoundBuffers, TrainBuffers, Volume,
     VolumeConfig, TRAIN_MIN_TRANSMITTANCE,
@@ -419,12 +420,13 @@ fn random_background_matches_the_host_bit_for_bit() {
 #[test]
 fn render_matches_reference() {
     let mut r = rng("volume render");
-    for sub in [1, 4] {
-        check_render(&mut r, sub);
+    for (sub, min_alpha) in [(1, 0.0), (4, 0.0), (1, 0.01)] {
+        check_render(&mut r, sub, min_alpha);
     }
 }
 
-fn check_render(r: &mut SplitMix64, sub: u32) {
+/// With `min_alpha`, samples fainter are empty space (checked to change the pixels).
+fn check_render(r: &mut SplitMix64, sub: u32, min_alpha: f32) {
     let ctx = ctx();
     let act = if r.next_f64() < 0.5 { Activation::Exp } else { Activation::Relu };
     let sc = scene(r, act, sub, 172, 0, 32);
@@ -435,7 +437,7 @@ fn check_render(r: &mut SplitMix64, sub: u32) {
     let depth = ctx.storage("depth", n_pixels as u64 * 4);
     let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0, None), false).unwrap();
     let bg = [0; 3].map(|_| r.next_f64() as f32);
-    volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
+    volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, min_alpha, bg);
     let bind = volume.bind_render(
         ctx,
         &RenderBuffers {
@@ -449,16 +451,16 @@ fn check_render(r: &mut SplitMix64, sub: u32) {
             depth: &depth,
         },
     );
-    let (want_c, want_d) = reference::render(
-        &sc.samples,
-        act,
-        RENDER_MIN_TRANSMITTANCE,
-        bg.map(f64::from),
-        &sc.ranges,
-        &sc.norms,
-        sub,
-    );
-    let want_c: Vec<f64> = want_c.into_iter().flatten().collect();
+    let render = |min_alpha: f32| {
+        let stop = Stop { min_transmittance: RENDER_MIN_TRANSMITTANCE, min_tau: min_tau(min_alpha) as f64 };
+        let (c, d) = reference::render(&sc.samples, act, stop, bg.map(f64::from), &sc.ranges, &sc.norms, sub);
+        (c.into_iter().flatten().collect::<Vec<f64>>(), d)
+    };
+    let (want_c, want_d) = render(min_alpha);
+    if min_alpha > 0.0 {
+        let changed = want_c.iter().zip(&render(0.0).0).filter(|(a, b)| (*a - *b).abs() > 1e-3).count();
+        assert!(changed > want_c.len() / 100, "{changed} of {} channels changed by skipping", want_c.len());
+    }
     let args = DispatchArgs::new(ctx).unwrap();
     let args_bind = args.bind(ctx, &bufs.batch);
     for indirect in [false, true] {
@@ -549,7 +551,9 @@ fn render_rounds_match_reference() {
         ctx.poison(&depth);
         let volume = Volume::new(ctx, &config(&sc, Loss::L2, 0.0, None), false).unwrap();
         let bg = [0; 3].map(|_| r.next_f64() as f32);
-        volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, bg);
+        // Faint samples skipped in one of the two.
+        let min_alpha = if sub == 4 { 0.01 } else { 0.0 };
+        volume.set_render(ctx, RENDER_MIN_TRANSMITTANCE as f32, min_alpha, bg);
         let rounds = volume.rounds(ctx).unwrap();
         let binds = rounds.bind(
             ctx,
@@ -572,7 +576,7 @@ fn render_rounds_match_reference() {
         let want_alive = reference::render_round(
             &sc.samples,
             act,
-            RENDER_MIN_TRANSMITTANCE,
+            Stop { min_transmittance: RENDER_MIN_TRANSMITTANCE, min_tau: min_tau(min_alpha) as f64 },
             &sc.ranges,
             &mut want_carry,
             &mut want_resume,

@@ -43,6 +43,9 @@ pub struct BenchArgs {
     /// kept samples a ray at the last measurement].
     #[arg(long, value_name = "N")]
     pub first_round_samples: Option<u32>,
+    /// ngp: the alpha below which samples are empty space [the run's, else the model's].
+    #[arg(long, value_name = "ALPHA")]
+    pub min_alpha: Option<f32>,
     /// Rays per step.
     #[arg(long, default_value_t = 4096)]
     pub batch_rays: u32,
@@ -337,6 +340,8 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
             let views = crate::run_folder::RunFolder::read_config(run)?.data.load()?;
             let (cams, imgs) = views.training_views();
             config.samples_per_step = args.samples_per_step;
+            config.min_alpha = args.min_alpha.unwrap_or(config.min_alpha);
+            config.validate()?;
             let cam = cams[0].clone();
             (NgpLearner::new(ctx.clone(), config, &cams, &imgs, &ck.state, ck.occupancy.as_ref())?, cam)
         }
@@ -353,6 +358,8 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
             let (cams, imgs) = views.training_views();
             config.samples_per_step = args.samples_per_step;
             config.fit_to(&views)?;
+            config.min_alpha = args.min_alpha.unwrap_or(config.min_alpha);
+            config.validate()?;
             let model = wgnerf::models::ModelConfig::Ngp(config.clone());
             let cam = cams[0].clone();
             (NgpLearner::new(ctx.clone(), config, &cams, &imgs, &model.initial_state()?, None)?, cam)

@@ -234,6 +234,10 @@ settings! {
     /// not all look inward at one object (`wgnerf::camera::look_inward`); else false, as for
     /// instant-ngp's fox, whose `aabb_scale` 4 box holds its room (0.8 dB below the box)].
     contract: bool = ("/model/contract", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
+    /// Samples whose alpha is below this are empty space in training and renders (nerfacc's
+    /// alpha_thre), capped by the occupancy grid's mean density so that early training skips
+    /// nothing; 0 for none [0.01 with --contract; else 0].
+    min_alpha: f32 = ("/model/min_alpha", Keep, Ngp, "ngp model") [];
     /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
     max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
     /// The Huber loss's threshold between its quadratic and linear parts (with --loss huber).
@@ -1213,6 +1217,15 @@ mod tests {
         let arg = args.get_arguments().find(|a| a.get_id() == "distortion_loss").unwrap();
         let help = arg.get_help().unwrap().to_string();
         let want = format!("[{} where", wgnerf::models::ngp::CAPTURE_DISTORTION_LOSS);
+        assert!(help.contains(&want), "{help}");
+    }
+
+    #[test]
+    fn min_alpha_help_states_the_contracted_default() {
+        let args = Settings::augment_args(Command::new("t"));
+        let arg = args.get_arguments().find(|a| a.get_id() == "min_alpha").unwrap();
+        let help = arg.get_help().unwrap().to_string();
+        let want = format!("[{} with --contract", wgnerf::models::ngp::CAPTURE_MIN_ALPHA);
         assert!(help.contains(&want), "{help}");
     }
 

@@ -690,7 +690,8 @@ fn outward_dataset(dir: &Path) {
 }
 
 /// Space is contracted by default where the training cameras do not look inward (said in a
-/// warning); the flag decides where given; the built-in scene keeps its box.
+/// warning), skipping faint samples; the flag decides where given; the built-in scene keeps
+/// its box.
 #[test]
 fn cameras_looking_out_contract_space_by_default() {
     let d = scratch("contract-default");
@@ -702,6 +703,10 @@ fn cameras_looking_out_contract_space_by_default() {
         "--hash-finest-res", "64", "--occupancy-res", "32", "--eval-every", "0", "--no-final-eval",
     ];
     let contract = |run: &Path| read_json(&run.join("config.json"))["model"]["contract"].as_bool();
+    // Contracted space skips faint samples.
+    let min_alpha =
+        |run: &Path| read_json(&run.join("config.json"))["model"]["min_alpha"].as_f64().map(|a| a as f32);
+    let capture = Some(wgnerf::models::ngp::CAPTURE_MIN_ALPHA);
     let train = |name: &str, extra: &[&str]| {
         let dir = d.join(name);
         let args = [&["--out", dir.to_str().unwrap()][..], &small, extra].concat();
@@ -710,9 +715,11 @@ fn cameras_looking_out_contract_space_by_default() {
     let (err, out) = train("out", &["--data", data.to_str().unwrap()]);
     assert!(err.contains("do not all look inward"), "no warning:\n{err}");
     assert_eq!(contract(&out), Some(true));
+    assert_eq!(min_alpha(&out), capture);
     let (err, boxed) = train("boxed", &["--data", data.to_str().unwrap(), "--contract", "false"]);
     assert!(!err.contains("look inward"), "{err}");
     assert_eq!(contract(&boxed), Some(false));
+    assert_eq!(min_alpha(&boxed), Some(0.0));
     let (err, builtin) = train("builtin", &[]);
     assert!(!err.contains("look inward"), "{err}");
     assert_eq!(contract(&builtin), Some(false));

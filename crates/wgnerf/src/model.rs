@@ -125,6 +125,7 @@ impl Model {
                     .occupancy
                     .as_ref()
                     .ok_or_else(|| Error::config("an ngp checkpoint without its occupancy grid"))?;
+                renderer.min_alpha = c.skipped_alpha(occupancy.mean_density());
                 let field = FieldLayout::new(c)?;
                 Loaded::Ngp {
                     renderer: Box::new(renderer),

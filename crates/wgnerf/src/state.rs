@@ -31,3 +31,11 @@ pub struct OccupancyState {
     /// Occupied cells, one bit each, 32 to a word.
     pub bits: Vec<u32>,
 }
+
+impl OccupancyState {
+    /// The mean optical thickness over the cells (the update's own mean, up to rounding).
+    pub fn mean_density(&self) -> f32 {
+        let sum: f64 = self.density.iter().copied().map(f64::from).sum();
+        (sum / self.density.len().max(1) as f64) as f32
+    }
+}

@@ -302,6 +302,7 @@ impl Trainer {
     ) -> Result<()> {
         let format = crate::models::renderer::texture_format(camera, texture)?;
         self.renderer.set_crop(crop)?;
+        self.renderer.min_alpha = self.learner.min_alpha();
         let recorded = self.learner.context().clone().scoped(|| {
             let (params, bits) = self.learner.field()?;
             self.renderer.record_into_texture(params, bits, camera, rows, show, texture, format, encoder)
@@ -348,6 +349,7 @@ impl Trainer {
     }
 
     fn render_unscoped(&mut self, camera: &Camera) -> Result<RenderedView> {
+        self.renderer.min_alpha = self.learner.min_alpha();
         let (params, bits) = self.learner.field()?;
         self.renderer.render(params, bits, camera, &mut |_, _| {})
     }

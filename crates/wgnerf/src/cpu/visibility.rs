@@ -1,10 +1,10 @@
 //! Reference of `shaders/visibility.wgsl`: the marched samples each ray's volume rendering
-//! visits before it terminates, over a training step's two rounds of marching, packed anew;
-//! and between the rounds, the rays already opaque.
+//! visits before it terminates, less those too faint to be anything but empty space, over a
+//! training step's two rounds of marching, packed anew; and between the rounds, the rays
+//! already opaque.
 
 use crate::cpu::march::pack;
-use crate::cpu::volume::{self, March, Samples, DROPPED};
-use crate::kernels::volume::Activation;
+use crate::cpu::volume::DROPPED;
 
 /// One round's march: `(first, count)` per ray into samples with `sigma_hat` and `dt`.
 pub struct Round<'a> {
@@ -13,32 +13,57 @@ pub struct Round<'a> {
     pub dt: &'a [f64],
 }
 
-impl Round<'_> {
-    fn samples(&self) -> Samples {
-        let n = self.sigma_hat.len();
-        Samples {
-            t: vec![0.0; n],
-            dt: self.dt.to_vec(),
-            sigma_hat: self.sigma_hat.to_vec(),
-            rgb: vec![[0.0; 3]; n],
+/// What ends a ray's kept samples and what it skips.
+#[derive(Clone, Copy, Debug)]
+pub struct Keep {
+    /// A ray ends before the first sample that finds its transmittance below this.
+    pub min_transmittance: f64,
+    /// Samples of alpha below this are empty space: not kept, no part of the transmittance.
+    pub min_alpha: f64,
+}
+
+/// A ray's march so far: its optical depth, and per kept sample its round and index there.
+#[derive(Clone, Debug, Default)]
+struct Seen {
+    optical: f64,
+    kept: Vec<(u32, u32)>,
+}
+
+impl Seen {
+    fn transmittance(&self) -> f64 {
+        (-self.optical).exp()
+    }
+
+    /// Ray `r`'s march going on through `round` (number `which`) until it is opaque; the exp
+    /// density of the ngp model, as volume.wgsl takes it.
+    fn go_on(&mut self, round: &Round, which: u32, keep: Keep, r: usize) {
+        let [first, count] = round.ranges[r];
+        for i in first..first + count {
+            if self.transmittance() < keep.min_transmittance {
+                return;
+            }
+            let tau = round.sigma_hat[i as usize].exp() * round.dt[i as usize];
+            // alpha = 1 - exp(-tau) below min_alpha, in the form without cancellation.
+            if -(-tau).exp_m1() < keep.min_alpha {
+                continue;
+            }
+            self.optical += tau;
+            self.kept.push((which, i));
         }
     }
 }
 
-/// Ray `r`'s march through `round` going on from `start` (the volume reference's, exp density).
-fn see(round: &Round, s: &Samples, min_transmittance: f64, start: March, r: usize) -> March {
-    let [first, count] = round.ranges[r];
-    volume::march_on(s, Activation::Exp, min_transmittance, start, first, count)
-}
-
-/// The rays `end_opaque` ends after the first round: those it left below `min_transmittance`,
-/// and those it dropped.
-pub fn ended(first: &Round, min_transmittance: f64) -> Vec<bool> {
-    let s = first.samples();
+/// The rays `end_opaque` ends after the first round: those it left opaque, and those it
+/// dropped.
+pub fn ended(first: &Round, keep: Keep) -> Vec<bool> {
     (0..first.ranges.len())
         .map(|r| {
-            first.ranges[r][0] == DROPPED
-                || see(first, &s, min_transmittance, March::UNMARCHED, r).trans < min_transmittance
+            if first.ranges[r][0] == DROPPED {
+                return true;
+            }
+            let mut seen = Seen::default();
+            seen.go_on(first, 0, keep, r);
+            seen.transmittance() < keep.min_transmittance
         })
         .collect()
 }
@@ -49,30 +74,28 @@ pub fn ended(first: &Round, min_transmittance: f64) -> Vec<bool> {
 pub fn visibility(
     first: &Round,
     rest: &Round,
-    min_transmittance: f64,
+    keep: Keep,
     capacity: u32,
 ) -> (Vec<[u32; 2]>, u32, Vec<(u32, u32)>) {
-    let (a, b) = (first.samples(), rest.samples());
     let dropped = |r: usize| first.ranges[r][0] == DROPPED || rest.ranges[r][0] == DROPPED;
-    let seen: Vec<(u32, u32)> = (0..first.ranges.len())
+    let seen: Vec<Seen> = (0..first.ranges.len())
         .map(|r| {
-            if dropped(r) {
-                return (0, 0);
+            let mut seen = Seen::default();
+            if !dropped(r) {
+                seen.go_on(first, 0, keep, r);
+                seen.go_on(rest, 1, keep, r);
             }
-            let m = see(first, &a, min_transmittance, March::UNMARCHED, r);
-            (m.used, see(rest, &b, min_transmittance, m, r).used)
+            seen
         })
         .collect();
-    let counts: Vec<u32> = seen.iter().map(|&(x, y)| x + y).collect();
+    let counts: Vec<u32> = seen.iter().map(|s| s.kept.len() as u32).collect();
     let (mut kept, n_kept) = pack(&counts, capacity);
     let mut source = Vec::new();
     for (r, k) in kept.iter_mut().enumerate() {
         if dropped(r) {
             *k = [DROPPED, 0];
         } else if k[0] != DROPPED {
-            let (x, y) = seen[r];
-            source.extend((0..x).map(|i| (0, first.ranges[r][0] + i)));
-            source.extend((0..y).map(|i| (1, rest.ranges[r][0] + i)));
+            source.extend_from_slice(&seen[r].kept);
         }
     }
     (kept, n_kept, source)

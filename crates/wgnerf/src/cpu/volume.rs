@@ -52,25 +52,39 @@ impl March {
     pub const UNMARCHED: March = March { fg: [0.0; 3], trans: 1.0, depth_t: 0.0, used: 0, optical: 0.0 };
 }
 
-/// The march over `count` samples from `first`, stopping before the first sample whose
-/// transmittance is below `min_transmittance`.
-pub fn march(s: &Samples, act: Activation, min_transmittance: f64, first: u32, count: u32) -> March {
-    march_on(s, act, min_transmittance, March::UNMARCHED, first, count)
+/// Where a march stops, and what it takes for empty space.
+#[derive(Clone, Copy, Debug)]
+pub struct Stop {
+    /// A ray stops before the first sample that finds its transmittance below this.
+    pub min_transmittance: f64,
+    /// Samples of optical thickness below this are skipped: no weight, no part of the
+    /// transmittance (the shaders' `min_tau`; 0 for none).
+    pub min_tau: f64,
 }
 
-/// [`march`] going on from `start` (a ray's march so far).
-pub fn march_on(
-    s: &Samples,
-    act: Activation,
-    min_transmittance: f64,
-    start: March,
-    first: u32,
-    count: u32,
-) -> March {
+impl Stop {
+    /// Stopping below `min_transmittance`, skipping nothing.
+    pub fn at(min_transmittance: f64) -> Stop {
+        Stop { min_transmittance, min_tau: 0.0 }
+    }
+}
+
+/// The march over `count` samples from `first`, as `stop` says.
+pub fn march(s: &Samples, act: Activation, stop: Stop, first: u32, count: u32) -> March {
+    march_on(s, act, stop, March::UNMARCHED, first, count)
+}
+
+/// [`march`] going on from `start` (a ray's march so far); `used` counts the samples visited,
+/// skipped ones too.
+pub fn march_on(s: &Samples, act: Activation, stop: Stop, start: March, first: u32, count: u32) -> March {
     let mut m = March { used: 0, ..start };
-    while m.used < count && m.trans >= min_transmittance {
+    while m.used < count && m.trans >= stop.min_transmittance {
         let i = (first + m.used) as usize;
         let tau = density(act, s.sigma_hat[i]) * s.dt[i];
+        if tau < stop.min_tau {
+            m.used += 1;
+            continue;
+        }
         let w = m.trans * -(-tau).exp_m1();
         for k in 0..3 {
             m.fg[k] += w * s.rgb[i][k];
@@ -196,7 +210,7 @@ fn pixel_colour(
         return None;
     }
     let marches: Vec<March> =
-        rays.iter().map(|r| march(s, set.activation, set.min_transmittance, r[0], r[1])).collect();
+        rays.iter().map(|r| march(s, set.activation, Stop::at(set.min_transmittance), r[0], r[1])).collect();
     let bg = background(set.background, set.step, pixel as u32);
     let color = [0, 1, 2].map(|c| marches.iter().map(|m| m.fg[c] + m.trans * bg[c]).sum::<f64>() / k as f64);
     let target = [0, 1, 2].map(|c| target[c] * target[3] + (1.0 - target[3]) * bg[c]);
@@ -348,7 +362,7 @@ fn distortion_backward(
 pub fn render(
     s: &Samples,
     act: Activation,
-    min_transmittance: f64,
+    stop: Stop,
     background: [f64; 3],
     ranges: &[[u32; 2]],
     norms: &[f64],
@@ -356,24 +370,26 @@ pub fn render(
 ) -> (Vec<[f64; 4]>, Vec<f64>) {
     let marches: Vec<March> = ranges
         .iter()
-        .map(|&range| {
-            if range[0] == DROPPED {
-                March::UNMARCHED
-            } else {
-                march(s, act, min_transmittance, range[0], range[1])
-            }
-        })
+        .map(
+            |&range| {
+                if range[0] == DROPPED {
+                    March::UNMARCHED
+                } else {
+                    march(s, act, stop, range[0], range[1])
+                }
+            },
+        )
         .collect();
     render_finish(&marches, background, norms, sub_rays)
 }
 
 /// The `render_round` entry: each ray's samples of the round composited onto its march so far
-/// (`carry`), a ray found below `min_transmittance` set done in `resume` (a dropped ray
+/// (`carry`), a ray found below `stop.min_transmittance` set done in `resume` (a dropped ray
 /// waits; a ray done with no samples is left alone). Returns the rays not done.
 pub fn render_round(
     s: &Samples,
     act: Activation,
-    min_transmittance: f64,
+    stop: Stop,
     ranges: &[[u32; 2]],
     carry: &mut [March],
     resume: &mut [[u32; 4]],
@@ -384,8 +400,8 @@ pub fn render_round(
             continue;
         }
         if range[0] != DROPPED {
-            carry[r] = march_on(s, act, min_transmittance, carry[r], range[0], range[1]);
-            if carry[r].trans < min_transmittance {
+            carry[r] = march_on(s, act, stop, carry[r], range[0], range[1]);
+            if carry[r].trans < stop.min_transmittance {
                 resume[r][3] = RESUME_DONE;
             }
         }

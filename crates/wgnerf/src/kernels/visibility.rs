@@ -16,7 +16,12 @@ pub struct VisibilityGpu {
     pub min_transmittance: f32,
     pub geo_stride: u32,
     pub sigma_col: u32,
-    pub _pad: u32,
+    pub min_tau: f32,
+}
+
+/// The optical thickness of a sample of alpha `min_alpha`: -ln(1 - min_alpha).
+pub fn min_tau(min_alpha: f32) -> f32 {
+    -(-min_alpha).ln_1p()
 }
 
 /// The buffers of one visibility pass (caller-owned).
@@ -48,7 +53,8 @@ pub struct Visibility {
 
 impl Visibility {
     /// σ̂ at column `sigma_col` of `geo` rows of `geo_stride` floats; rays stop before the
-    /// first sample that finds the transmittance below `min_transmittance`.
+    /// first sample that finds the transmittance below `min_transmittance`; no sample is
+    /// skipped until [`Self::set_min_alpha`].
     pub fn new(ctx: &GpuContext, min_transmittance: f32, geo_stride: u32, sigma_col: u32) -> Result<Self> {
         use Binding::*;
         let kernel = Kernel::new(
@@ -72,9 +78,16 @@ impl Visibility {
             ],
             &[],
         )?;
-        let prm = VisibilityGpu { min_transmittance, geo_stride, sigma_col, _pad: 0 };
+        let prm = VisibilityGpu { min_transmittance, geo_stride, sigma_col, min_tau: 0.0 };
         let params = ctx.uniform_init("visibility", &prm);
         Ok(Visibility { kernel, params })
+    }
+
+    /// Samples whose alpha (1 - exp(-sigma dt)) is below `min_alpha` in [0, 1) are empty
+    /// space from the next pass recorded on: neither kept nor part of any transmittance.
+    pub fn set_min_alpha(&self, ctx: &GpuContext, min_alpha: f32) {
+        let at = std::mem::offset_of!(VisibilityGpu, min_tau) as u64;
+        ctx.queue.write_buffer(&self.params, at, bytemuck::bytes_of(&min_tau(min_alpha)));
     }
 
     pub fn bind(&self, ctx: &GpuContext, b: &VisibilityBuffers<'_>) -> wgpu::BindGroup {

@@ -115,7 +115,8 @@ pub struct VolumeGpu {
     pub sub_rays: u32,
     pub distortion: f32,
     pub loss_pixels: u32,
-    pub _pad: [u32; 2],
+    pub min_tau: f32,
+    pub _pad: u32,
 }
 
 /// Buffers of the training entry; sample arrays are indexed by packed sample, ray arrays by
@@ -285,7 +286,7 @@ impl Volume {
         if training {
             volume.set_train(ctx, TRAIN_MIN_TRANSMITTANCE, Background::Constant([1.0; 3]), 0);
         } else {
-            volume.set_render(ctx, TRAIN_MIN_TRANSMITTANCE, [1.0; 3]);
+            volume.set_render(ctx, TRAIN_MIN_TRANSMITTANCE, 0.0, [1.0; 3]);
         }
         Ok(volume)
     }
@@ -309,7 +310,7 @@ impl Volume {
         })
     }
 
-    fn params(&self, min_transmittance: f32, background: Background, step: u32) -> VolumeGpu {
+    fn params(&self, min_transmittance: f32, min_alpha: f32, background: Background, step: u32) -> VolumeGpu {
         let (rgb, random, seed) = match background {
             Background::Constant(c) => (c, 0, 0),
             Background::Random { seed } => ([0.0; 3], 1, seed),
@@ -327,20 +328,22 @@ impl Volume {
             // Render ignores it.
             distortion: self.config.distortion,
             loss_pixels: self.config.loss_pixels.unwrap_or(0),
-            _pad: [0; 2],
+            min_tau: crate::kernels::visibility::min_tau(min_alpha),
+            _pad: 0,
         }
     }
 
     /// The training pass's settings (queued: takes effect at the next submit). A random
     /// background changes with `step`, so a training loop calls this every step.
     pub fn set_train(&self, ctx: &GpuContext, min_transmittance: f32, background: Background, step: u32) {
-        let p = self.params(min_transmittance, background, step);
+        let p = self.params(min_transmittance, 0.0, background, step);
         ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
-    /// The render pass's termination threshold and constant background.
-    pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, background: [f32; 3]) {
-        let p = self.params(min_transmittance, Background::Constant(background), 0);
+    /// The render pass's termination threshold, constant background and the alpha below
+    /// which a sample is empty space (`Visibility::set_min_alpha`'s, 0 for none).
+    pub fn set_render(&self, ctx: &GpuContext, min_transmittance: f32, min_alpha: f32, background: [f32; 3]) {
+        let p = self.params(min_transmittance, min_alpha, Background::Constant(background), 0);
         ctx.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 

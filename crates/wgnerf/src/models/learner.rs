@@ -38,6 +38,11 @@ pub trait Learner: Send {
     fn samples_per_ray(&self) -> Option<SamplesPerRay> {
         None
     }
+    /// The alpha below which its training takes samples for empty space, for renders of the
+    /// field to match (0: none).
+    fn min_alpha(&self) -> f32 {
+        0.0
+    }
     /// The model and its whole configuration.
     fn model(&self) -> ModelConfig;
     /// The buffers a render of the current field reads: the parameters and, for a model with

@@ -86,6 +86,11 @@ pub struct NgpConfig {
     /// space (in the max norm), the cube in their middle half and everything beyond it in the
     /// shell around, and the march steps grow with the distance beyond the cube.
     pub contract: bool,
+    /// Samples whose alpha (1 - exp(-sigma dt)) is below this are empty space in training and
+    /// renders (nerfacc's `alpha_thre`): not trained on, and no part of a ray's transmittance.
+    /// It is capped by the occupancy grid's mean density ([`Self::skipped_alpha`]); 0 for
+    /// none.
+    pub min_alpha: f32,
     /// Rays per pixel side: a pixel is the mean of `supersample`² rays through the centres
     /// of a grid over it, in training (the loss is taken on the mean, as the images' pixels
     /// are means over their area) and in renders.
@@ -134,6 +139,7 @@ impl Default for NgpConfig {
             seed: 0,
             cube: None,
             contract: false,
+            min_alpha: 0.0,
             supersample: 1,
             distortion_loss: 0.0,
             sparsity_loss: 0.0,
@@ -154,6 +160,12 @@ pub const RAYS_ACROSS: u32 = 64;
 /// rays short. instant-ngp's fox at 240 s on lavapipe: 0 → 21.98 dB held out, 0.01 → 22.71,
 /// 0.1 → 12.08 (everything collapsed onto near surfaces); see bench/RESULTS.md.
 pub const CAPTURE_DISTORTION_LOSS: f32 = 0.01;
+
+/// The alpha below which a contracted model's samples are empty space (see
+/// [`NgpConfig::fit_to_contracting`]; nerfacc's for unbounded scenes). Most of a capture's
+/// samples before its rays terminate are faint: on a trained bonsai (COLMAP, contracted) it
+/// took the kept samples a ray from 24.0 to 15.2, and a step's rays from 640 to 1024.
+pub const CAPTURE_MIN_ALPHA: f32 = 0.01;
 
 /// Samples a step trains on by default on a CPU rasterizer (lavapipe), where a GPU's 2^18
 /// would make steps of tens of seconds.
@@ -230,17 +242,33 @@ impl NgpConfig {
     /// [`Self::fit_to`], contracting or not as `contract` says: a contracted cube is the one of
     /// the dataset's foreground box where it has one, else of its scene box.
     /// Opaque training images (captures) get the distortion loss at
-    /// `CAPTURE_DISTORTION_LOSS` where none is set.
+    /// `CAPTURE_DISTORTION_LOSS` where none is set; contracted space gets `min_alpha` at
+    /// `CAPTURE_MIN_ALPHA` where none is set.
     pub fn fit_to_contracting(&mut self, dataset: &crate::dataset::Dataset, contract: bool) -> Result<()> {
         let (cams, images) = dataset.training_views();
         let inner = if contract { dataset.foreground_box.or(dataset.scene_box) } else { dataset.scene_box };
         let cube = SceneCube::for_data(inner, &cams)?;
         self.contract = contract;
         self.fit_to_views(cube, &cams);
+        if contract && self.min_alpha == 0.0 {
+            self.min_alpha = CAPTURE_MIN_ALPHA;
+        }
         if self.distortion_loss == 0.0 && !images.iter().any(|i| crate::dataset::has_alpha(i)) {
             self.distortion_loss = CAPTURE_DISTORTION_LOSS;
         }
         Ok(())
+    }
+
+    /// The alpha below which samples are empty space while the occupancy grid's mean density
+    /// (optical thickness over its `dt`) is `grid_mean`: `min_alpha`, capped by the mean as
+    /// nerfacc caps it, so that early training, when every density is faint, skips nothing.
+    pub fn skipped_alpha(&self, grid_mean: f32) -> f32 {
+        // A NaN mean (a diverged field) skips nothing.
+        if grid_mean > 0.0 {
+            self.min_alpha.min(grid_mean)
+        } else {
+            0.0
+        }
     }
 
     /// What training composites behind the rays: a random colour per ray and step needs
@@ -340,6 +368,9 @@ impl NgpConfig {
                 "distortion_loss",
                 format!("{} must be non-negative", self.distortion_loss),
             ));
+        }
+        if !(0.0..1.0).contains(&self.min_alpha) {
+            return Err(Error::setting("min_alpha", format!("{} must lie in [0, 1)", self.min_alpha)));
         }
         let max_width = crate::kernels::appearance::MAX_WIDTH;
         if self.appearance > max_width {

@@ -2,14 +2,16 @@
 //! the occupancy grid into packed samples in two rounds (a few samples a ray, their densities,
 //! the rays already opaque ended, then the rest of the rays still going), indirect dispatch
 //! sizes from the GPU's sample counts, the density at every marched sample and the samples
-//! each ray's volume rendering visits before it terminates, packed anew
-//! (`kernels::visibility`; with the sparsity prior, its
+//! each ray's volume rendering visits before it terminates, less those too faint to be more
+//! than empty space (`NgpConfig::min_alpha`), packed anew (`kernels::visibility`; with the
+//! sparsity prior, its
 //! random points behind them, `kernels::sparsity`), the field forward on those,
 //! volume rendering fused with the loss and its backward, the field backward, Adam — preceded
 //! every 16 steps by an occupancy-grid update. The ray count of a step follows the samples per
 //! ray: every `ADAPT_EVERY` steps the two 16-byte batch records (marched and kept) are read
 //! back (the one readback between log points; without it the ray count could not track how the
-//! grid empties) and the next steps draw `samples_per_step / kept_samples_per_ray` rays.
+//! grid empties) and the next steps draw `samples_per_step / kept_samples_per_ray` rays; with
+//! `min_alpha`, the grid's mean density is read with them, which caps it.
 
 use std::sync::Arc;
 
@@ -82,6 +84,9 @@ pub struct NgpLearner {
     per_ray: Option<SamplesPerRay>,
     /// The first round's samples a ray where fixed (`set_first_round_samples`), not measured.
     first_round: Option<u32>,
+    /// The alpha below which samples are empty space (`NgpConfig::skipped_alpha` at the last
+    /// measurement).
+    min_alpha: f32,
     buffers: Buffers,
     rays: TrainingRays,
     training: Training,
@@ -311,6 +316,9 @@ impl NgpLearner {
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let n_rays = initial_rays(&config, max_rays);
+        // A resumed grid's faint samples are skipped from its first step, as they were before.
+        let min_alpha = occupancy.map_or(0.0, |o| config.skipped_alpha(o.mean_density()));
+        sampler.set_min_alpha(&ctx, min_alpha);
         ctx.check()?;
         Ok(NgpLearner {
             background: config.training_background(rays.images_have_alpha),
@@ -328,6 +336,7 @@ impl NgpLearner {
             n_rays,
             per_ray: None,
             first_round: None,
+            min_alpha,
             buffers,
             rays,
             training,
@@ -652,6 +661,14 @@ impl Learner for NgpLearner {
                 read(&self.buffers.kept_batch)?,
             );
             self.adapt(first, rest, kept);
+            if self.config.min_alpha > 0.0 {
+                // 0 until the grid's first update (since a restore, whose own mean is set).
+                let mean = self.sampler.grid.read_mean(&self.ctx)?;
+                if mean > 0.0 {
+                    self.min_alpha = self.config.skipped_alpha(mean);
+                    self.sampler.set_min_alpha(&self.ctx, self.min_alpha);
+                }
+            }
         }
         self.write_step_uniforms();
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
@@ -689,6 +706,10 @@ impl Learner for NgpLearner {
 
     fn samples_per_ray(&self) -> Option<SamplesPerRay> {
         self.per_ray
+    }
+
+    fn min_alpha(&self) -> f32 {
+        self.min_alpha
     }
 
     fn model(&self) -> ModelConfig {

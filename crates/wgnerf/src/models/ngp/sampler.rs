@@ -388,6 +388,11 @@ impl Sampler {
         self.marched_density.record_indirect(pass, &self.marched_density_bind, &self.args);
     }
 
+    /// Samples of alpha below `min_alpha` are empty space to visibility from the next step on.
+    pub fn set_min_alpha(&self, ctx: &GpuContext, min_alpha: f32) {
+        self.visibility.set_min_alpha(ctx, min_alpha);
+    }
+
     /// Between the rounds: the rays the first left opaque are done.
     pub fn record_end_opaque(&self, pass: &mut wgpu::ComputePass<'_>, n_rays: u32) {
         self.visibility.record_end_opaque(pass, &self.visibility_bind, n_rays);

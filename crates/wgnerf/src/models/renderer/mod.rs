@@ -96,6 +96,9 @@ pub struct Renderer {
     background: f32,
     /// Transmittance below which a ray stops.
     pub min_transmittance: f32,
+    /// Alpha below which a sample is empty space, as in the training it renders
+    /// ([`crate::models::ngp::NgpConfig::skipped_alpha`]; 0 for none).
+    pub min_alpha: f32,
     crop: Option<Aabb>,
     rays: CameraRays,
     args: DispatchArgs,
@@ -233,6 +236,7 @@ impl Renderer {
             resume: st("render resume", t * 16),
             rounds: None,
             min_transmittance: volume::TRAIN_MIN_TRANSMITTANCE,
+            min_alpha: 0.0,
             crop: None,
             background: 1.0,
             rays_per_pixel: supersample * supersample,
@@ -290,7 +294,7 @@ impl Renderer {
         let ctx = &self.ctx;
         crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
         ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
-        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
+        self.volume.set_render(ctx, self.min_transmittance, self.min_alpha, [self.background; 3]);
         let rays_bind = self.rays.bind(
             ctx,
             &CameraRaysBuffers {
@@ -573,7 +577,7 @@ impl Renderer {
         let start = CursorGpu { next: rows.start * cam.width, ..Default::default() };
         let cursor = ctx.storage_init("view cursor", &[start]);
         let image = ctx.storage("view image", image_bytes);
-        self.volume.set_render(ctx, self.min_transmittance, [self.background; 3]);
+        self.volume.set_render(ctx, self.min_transmittance, self.min_alpha, [self.background; 3]);
         let rays_bind = self.rays.bind(
             ctx,
             &CameraRaysBuffers {
