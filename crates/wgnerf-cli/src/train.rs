@@ -1209,24 +1209,20 @@ mod tests {
         assert_eq!(ids.len(), SETTINGS.len(), "a row without a flag");
     }
 
-    /// The one default the help states in its own words (it depends on the data) is the
+    /// The defaults the help states in its own words (they depend on the data) are the
     /// library's.
     #[test]
-    fn distortion_help_states_the_capture_default() {
+    fn help_states_the_capture_defaults() {
         let args = Settings::augment_args(Command::new("t"));
-        let arg = args.get_arguments().find(|a| a.get_id() == "distortion_loss").unwrap();
-        let help = arg.get_help().unwrap().to_string();
-        let want = format!("[{} where", wgnerf::models::ngp::CAPTURE_DISTORTION_LOSS);
-        assert!(help.contains(&want), "{help}");
-    }
-
-    #[test]
-    fn min_alpha_help_states_the_contracted_default() {
-        let args = Settings::augment_args(Command::new("t"));
-        let arg = args.get_arguments().find(|a| a.get_id() == "min_alpha").unwrap();
-        let help = arg.get_help().unwrap().to_string();
-        let want = format!("[{} with --contract", wgnerf::models::ngp::CAPTURE_MIN_ALPHA);
-        assert!(help.contains(&want), "{help}");
+        use wgnerf::models::ngp::{CAPTURE_DISTORTION_LOSS, CAPTURE_MIN_ALPHA};
+        for (id, want) in [
+            ("distortion_loss", format!("[{CAPTURE_DISTORTION_LOSS} where")),
+            ("min_alpha", format!("[{CAPTURE_MIN_ALPHA} with --contract")),
+        ] {
+            let arg = args.get_arguments().find(|a| a.get_id() == id).unwrap();
+            let help = arg.get_help().unwrap().to_string();
+            assert!(help.contains(&want), "{id}: {help}");
+        }
     }
 
     #[test]
