@@ -165,8 +165,8 @@ pub const CAPTURE_DISTORTION_LOSS: f32 = 0.01;
 /// [`NgpConfig::fit_to_contracting`]; nerfacc's for unbounded scenes). Many of a capture's
 /// samples before its rays terminate are faint: on a trained bonsai (COLMAP, contracted) it
 /// took the kept samples a ray from 24.7 to 15.7, and a step's rays from 704 to 1088; after
-/// 600 s on lavapipe the bonsai scored 28.13 dB held out against 26.72, a plush toy 28.44 and
-/// 28.24 against 28.74 and 28.24 (see bench/RESULTS.md).
+/// 600 s on lavapipe the bonsai scored 28.13 and 27.35 dB held out against 26.72 and 27.26,
+/// a plush toy 28.44 and 28.24 against 28.74 and 28.24 (see bench/RESULTS.md).
 pub const CAPTURE_MIN_ALPHA: f32 = 0.01;
 
 /// Samples a step trains on by default on a CPU rasterizer (lavapipe), where a GPU's 2^18
