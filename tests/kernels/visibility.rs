@@ -1,8 +1,9 @@
 use wgnerf::cpu;
-use wgnerf::cpu::visibility::{Keep, Round};
+use wgnerf::cpu::visibility::Round;
+use wgnerf::cpu::volume::Stop;
 use wgnerf::estimator::{MarchIo, MarchSettings, OccupancyGrid, SceneCube};
 use wgnerf::kernels::march::{block_sums_len, DROPPED, RESUME_DONE, RESUME_PAUSED};
-use wgnerf::kernels::visibility::{Visibility, VisibilityBuffers};
+use wgnerf::kernels::visibility::{min_tau, Visibility, VisibilityBuffers};
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
 use wgnerf_tests::{ctx, rng, run};
@@ -198,8 +199,8 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32, min_alpha: f32) {
     let (rsh, rdt) = m.rest.f64s();
     let second = Round { ranges: &m.rest.ranges, sigma_hat: &rsh, dt: &rdt };
     // The first round's opaque rays (and its dropped ones) are done; the others wait.
-    let keep = Keep { min_transmittance: MIN_T as f64, min_alpha: min_alpha as f64 };
-    let ended = cpu::visibility::ended(&first, keep);
+    let stop = Stop { min_transmittance: MIN_T as f64, min_tau: min_tau(min_alpha) as f64 };
+    let ended = cpu::visibility::ended(&first, stop);
     let want_resume: Vec<[u32; 4]> =
         (0..n_rays).map(|i| if ended[i] { [0, 0, 0, RESUME_DONE] } else { paused[i] }).collect();
     assert_eq!(ctx.read_all::<[u32; 4]>(&resume).unwrap(), want_resume, "resume entries");
@@ -209,7 +210,7 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32, min_alpha: f32) {
         "{live_ended} of {n_rays} rays opaque after the first round"
     );
 
-    let (want, n_kept, source) = cpu::visibility::visibility(&first, &second, keep, capacity);
+    let (want, n_kept, source) = cpu::visibility::visibility(&first, &second, stop, capacity);
     let got_batch = ctx.read_all::<BatchGpu>(&kept_batch).unwrap()[0];
     assert_eq!((got_batch.n_rays, got_batch.n_samples), (nr, n_kept), "kept batch");
     // Rays cut short and rays kept whole, both in numbers (and past a small capacity, rays
@@ -225,7 +226,7 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32, min_alpha: f32) {
     );
     let marched_whole = |i: usize| m.first.ranges[i][0] != DROPPED && m.rest.ranges[i][0] != DROPPED;
     let dropped = (0..n_rays).filter(|&i| want[i][0] == DROPPED && marched_whole(i)).count();
-    let all = cpu::visibility::visibility(&first, &second, keep, u32::MAX).1;
+    let all = cpu::visibility::visibility(&first, &second, stop, u32::MAX).1;
     assert_eq!(dropped > 0, all > capacity, "rays dropped by the capacity");
     let got: Vec<[u32; 2]> = ctx.read_all(&kept).unwrap();
     assert_eq!(got, want, "kept ranges");
@@ -245,9 +246,9 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32, min_alpha: f32) {
 
     // With min_alpha, faint samples are left out in numbers, within rays as well as after.
     if min_alpha > 0.0 {
-        let all = Keep { min_alpha: 0.0, ..keep };
+        let all = Stop { min_tau: 0.0, ..stop };
         let (unskipped, ..) = cpu::visibility::visibility(&first, &second, all, u32::MAX);
-        let (skipped, ..) = cpu::visibility::visibility(&first, &second, keep, u32::MAX);
+        let (skipped, ..) = cpu::visibility::visibility(&first, &second, stop, u32::MAX);
         let fewer = live.iter().filter(|&&i| skipped[i][1] < unskipped[i][1]).count();
         assert!(fewer >= live.len() / 4, "{fewer} of {} rays kept fewer samples", live.len());
         let gapped = |i: &&usize| {
@@ -264,8 +265,8 @@ fn check(r: &mut SplitMix64, n_rays: usize, capacity: u32, min_alpha: f32) {
     let one = Round { ranges: &m.one.ranges, sigma_hat: &osh, dt: &odt };
     let none: Vec<[u32; 2]> = vec![[0, 0]; n_rays];
     let empty = Round { ranges: &none, sigma_hat: &[], dt: &[] };
-    let (one_kept, ..) = cpu::visibility::visibility(&one, &empty, keep, u32::MAX);
-    let (two_kept, ..) = cpu::visibility::visibility(&first, &second, keep, u32::MAX);
+    let (one_kept, ..) = cpu::visibility::visibility(&one, &empty, stop, u32::MAX);
+    let (two_kept, ..) = cpu::visibility::visibility(&first, &second, stop, u32::MAX);
     for i in 0..n_rays {
         if two_kept[i][0] != DROPPED {
             assert_eq!(two_kept[i][1], one_kept[i][1], "ray {i}: kept samples over two rounds and one");

@@ -4,22 +4,13 @@
 //! already opaque.
 
 use crate::cpu::march::pack;
-use crate::cpu::volume::DROPPED;
+use crate::cpu::volume::{Stop, DROPPED};
 
 /// One round's march: `(first, count)` per ray into samples with `sigma_hat` and `dt`.
 pub struct Round<'a> {
     pub ranges: &'a [[u32; 2]],
     pub sigma_hat: &'a [f64],
     pub dt: &'a [f64],
-}
-
-/// What ends a ray's kept samples and what it skips.
-#[derive(Clone, Copy, Debug)]
-pub struct Keep {
-    /// A ray ends before the first sample that finds its transmittance below this.
-    pub min_transmittance: f64,
-    /// Samples of alpha below this are empty space: not kept, no part of the transmittance.
-    pub min_alpha: f64,
 }
 
 /// A ray's march so far: its optical depth, and per kept sample its round and index there.
@@ -36,15 +27,14 @@ impl Seen {
 
     /// Ray `r`'s march going on through `round` (number `which`) until it is opaque; the exp
     /// density of the ngp model, as volume.wgsl takes it.
-    fn go_on(&mut self, round: &Round, which: u32, keep: Keep, r: usize) {
+    fn go_on(&mut self, round: &Round, which: u32, stop: Stop, r: usize) {
         let [first, count] = round.ranges[r];
         for i in first..first + count {
-            if self.transmittance() < keep.min_transmittance {
+            if self.transmittance() < stop.min_transmittance {
                 return;
             }
             let tau = round.sigma_hat[i as usize].exp() * round.dt[i as usize];
-            // alpha = 1 - exp(-tau) below min_alpha, in the form without cancellation.
-            if -(-tau).exp_m1() < keep.min_alpha {
+            if tau < stop.min_tau {
                 continue;
             }
             self.optical += tau;
@@ -55,15 +45,15 @@ impl Seen {
 
 /// The rays `end_opaque` ends after the first round: those it left opaque, and those it
 /// dropped.
-pub fn ended(first: &Round, keep: Keep) -> Vec<bool> {
+pub fn ended(first: &Round, stop: Stop) -> Vec<bool> {
     (0..first.ranges.len())
         .map(|r| {
             if first.ranges[r][0] == DROPPED {
                 return true;
             }
             let mut seen = Seen::default();
-            seen.go_on(first, 0, keep, r);
-            seen.transmittance() < keep.min_transmittance
+            seen.go_on(first, 0, stop, r);
+            seen.transmittance() < stop.min_transmittance
         })
         .collect()
 }
@@ -74,7 +64,7 @@ pub fn ended(first: &Round, keep: Keep) -> Vec<bool> {
 pub fn visibility(
     first: &Round,
     rest: &Round,
-    keep: Keep,
+    stop: Stop,
     capacity: u32,
 ) -> (Vec<[u32; 2]>, u32, Vec<(u32, u32)>) {
     let dropped = |r: usize| first.ranges[r][0] == DROPPED || rest.ranges[r][0] == DROPPED;
@@ -82,8 +72,8 @@ pub fn visibility(
         .map(|r| {
             let mut seen = Seen::default();
             if !dropped(r) {
-                seen.go_on(first, 0, keep, r);
-                seen.go_on(rest, 1, keep, r);
+                seen.go_on(first, 0, stop, r);
+                seen.go_on(rest, 1, stop, r);
             }
             seen
         })
