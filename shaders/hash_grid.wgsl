@@ -13,7 +13,9 @@
 // One invocation per (sample, level) pair: a workgroup takes GROUP_SAMPLES samples and walks
 // their GROUP_SAMPLES * levels pairs sample-major, so neighbouring invocations write
 // neighbouring encoding columns (coalesced) and spread their table reads over the levels.
-// `backward` scatter-adds w_corner * d_enc into `grad` (`grad_add.wgsl`).
+// `backward` scatter-adds w_corner * d_enc into `grad` (`grad_add.wgsl`). `positions` (one
+// invocation per sample, over its levels) writes dL/dp, the gradient of the encoding with
+// respect to the point, for camera refinement: zero along an axis where p is clamped.
 
 override GROUP_SAMPLES: u32 = 64u; // samples per workgroup (the host sizes dispatches by it)
 const WG: u32 = 256u;
@@ -66,6 +68,7 @@ struct Io {
 @group(0) @binding(5) var<storage, read_write> enc: array<f32>;
 @group(0) @binding(6) var<storage, read> d_enc: array<f32>;
 @group(0) @binding(7) var<storage, read_write> grad: array<atomic<u32>>;
+@group(0) @binding(8) var<storage, read_write> d_points: array<vec4<f32>>; // (dL/dp, 0)
 
 fn n_items() -> u32 {
     if (io.count == IO_SAMPLES) {
@@ -157,4 +160,35 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             }
         }
     }
+}
+
+@compute @workgroup_size(WG)
+fn positions(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = group_index(wid) * WG + lid;
+    if (i >= n_items()) {
+        return;
+    }
+    let p = points[io.in_first + i * io.in_stride].xyz;
+    let inside = vec3<f32>(p >= vec3<f32>(0.0) & p <= vec3<f32>(1.0));
+    var dp = vec3<f32>(0.0);
+    for (var l = 0u; l < grid.n_levels; l++) {
+        let o = i * io.d_stride + io.d_col + l * F;
+        let g = vec2<f32>(d_enc[o], d_enc[o + 1u]);
+        if (all(g == vec2<f32>(0.0))) {
+            continue;
+        }
+        let lv = grid.level[l];
+        let cell = cell_of(i, lv);
+        for (var c = 0u; c < 8u; c++) {
+            let k = corner(lv, cell, c);
+            let bits = vec3<u32>(c, c >> 1u, c >> 2u) & vec3<u32>(1u);
+            let one = bits == vec3<u32>(1u);
+            // The weight's factors along each axis, and their derivatives in the cell's frame.
+            let w3 = select(1.0 - cell.frac, cell.frac, one);
+            let dw = select(vec3<f32>(-1.0), vec3<f32>(1.0), one);
+            let v = dot(params[k.e / F], g);
+            dp += v * dw * vec3<f32>(w3.y * w3.z, w3.x * w3.z, w3.x * w3.y) * lv.scale;
+        }
+    }
+    d_points[i] = vec4<f32>(dp * inside, 0.0);
 }

@@ -269,6 +269,19 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(IoGpu, d_col),
     ];
     wgnerf::shaders::check_mirror(&src, "Io", size_of::<IoGpu>(), &io).unwrap();
+    assert_eq!(wgnerf::shaders::const_u32(&src, "WG"), Ok(wgnerf::kernels::hash_grid::WG));
+    use wgnerf::kernels::poses::PosesGpu;
+    let poses = [
+        offset_of!(PosesGpu, lo),
+        offset_of!(PosesGpu, size),
+        offset_of!(PosesGpu, inv_size),
+        offset_of!(PosesGpu, offset),
+        offset_of!(PosesGpu, n_images),
+        offset_of!(PosesGpu, contract),
+    ];
+    let src = wgnerf::shaders::source("poses");
+    wgnerf::shaders::check_mirror(&src, "Poses", size_of::<PosesGpu>(), &poses).unwrap();
+    assert_eq!(wgnerf::shaders::const_u32(&src, "PER_IMAGE"), Ok(wgnerf::cpu::poses::PER_IMAGE as u32));
     use wgnerf::kernels::spherical_harmonics::ShIo;
     let sh = [
         offset_of!(ShIo, in_stride),

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use wgnerf::camera::Camera;
 use wgnerf::cpu::adam::State;
 use wgnerf::cpu::occupancy::{bits as occupancy_bits, threshold};
+use wgnerf::cpu::poses::{PoseRay, PoseSpace, PER_IMAGE};
 use wgnerf::dataset::has_alpha;
 use wgnerf::estimator::{visible_cells, SceneCube, UPDATE_EVERY};
 use wgnerf::gpu::GpuContext;
@@ -340,7 +341,9 @@ fn a_frozen_field_trains_only_its_embeddings() {
     let (cams, imgs) = views(&mut r, 3, 16, 12);
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = tiny_config(r.next_u64() as u32, &cams);
-    let app = wgnerf_tests::with!(config, appearance = 8, appearance_images = cams.len() as u32);
+    // Pose corrections stay too (a held-out view's camera is as given).
+    let app =
+        wgnerf_tests::with!(config, appearance = 8, appearance_images = cams.len() as u32, camera_lr = 1e-2);
     let ctx = context();
     let mut learner = trained(&ctx, &app, &cams, &refs, 3);
     let before = learner.checkpoint().unwrap();
@@ -359,6 +362,53 @@ fn a_frozen_field_trains_only_its_embeddings() {
     assert!(changed * 2 > table.len(), "only {changed} of {} embedding floats moved", table.len());
     assert!(p1[table].iter().all(|e| e.is_finite()), "non-finite embeddings");
     assert_eq!(after.occupancy, before.occupancy, "the occupancy grid changed");
+}
+
+/// With `camera_lr`, every training image's pose correction trains (finite, its pads zero),
+/// and a step's rays are its cameras' moved by the corrections as they stood at the step's
+/// start (the reference generator's, through `cpu::poses::correct`).
+#[test]
+fn camera_refinement_moves_the_rays_by_the_learned_corrections() {
+    let mut r = rng("ngp_poses");
+    let (cams, imgs) = views(&mut r, 3, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let config = tiny_config(r.next_u64() as u32, &cams);
+    let c = wgnerf_tests::with!(config, camera_lr = 1e-2, appearance_images = cams.len() as u32);
+    let poses = FieldLayout::new(&c).unwrap().range("poses").span();
+    assert_eq!(poses.len(), PER_IMAGE * cams.len());
+    let ctx = context();
+    let steps = 6;
+    let mut learner = trained(&ctx, &c, &cams, &refs, steps);
+    let table: Vec<f64> =
+        learner.checkpoint().unwrap().state.params[poses].iter().map(|&v| v as f64).collect();
+    for (j, e) in table.chunks(PER_IMAGE).enumerate() {
+        assert!(e.iter().all(|v| v.is_finite()) && e[3] == 0.0 && e[7] == 0.0, "image {j}: {e:?}");
+        // Adam's first step moves each entry by the learning rate (1e-2).
+        let moved = e.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(moved > 2e-3, "image {j}'s correction hardly moved: {e:?}");
+    }
+    learner.step().unwrap();
+    let n_rays = learner.last_batch().unwrap().n_rays;
+    let gpu: Vec<f32> = learner.last_rays().unwrap().into_iter().flatten().collect();
+    let (plain, _) = train_rays(&c, &cams, &refs, steps, n_rays);
+    let cube = c.cube.unwrap();
+    let space = PoseSpace { lo: cube.lo.map(|v| v as f64), size: cube.size as f64, contract: false };
+    let mut want = Vec::new();
+    let mut shift = 0.0f64;
+    for pair in plain.chunks(2) {
+        let ray = PoseRay {
+            o: [0, 1, 2].map(|a| pair[0][a] as f64),
+            d: [0, 1, 2].map(|a| pair[1][a] as f64),
+            image: pair[1][3] as u32,
+        };
+        let moved = wgnerf::cpu::poses::correct(&space, &table, &ray);
+        shift = shift.max((0..3).map(|a| (moved.o[a] - ray.o[a]).abs()).fold(0.0, f64::max));
+        want.extend([moved.o[0], moved.o[1], moved.o[2], pair[0][3] as f64]);
+        want.extend([moved.d[0], moved.d[1], moved.d[2], pair[1][3] as f64]);
+    }
+    assert!(shift > 1e-3 * space.size, "the corrections moved no origin by more than {shift}");
+    // f32 rounding of the direction's components, against a floor of 1% of their scale.
+    assert_close("corrected rays", &gpu, &want, 1e-4, 1e-2);
 }
 
 /// With `min_alpha`, the learner skips faint samples from its first measurement on, at the

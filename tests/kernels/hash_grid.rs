@@ -3,7 +3,7 @@ use wgnerf::kernels::dispatch_args::{Count, DispatchArgs};
 use wgnerf::kernels::hash_grid::{HashGrid, HashGridBuffers, HashGridConfig, HashGridIo, HashGridLayout};
 use wgnerf::kernels::BatchGpu;
 use wgnerf::rng::SplitMix64;
-use wgnerf_tests::{as_f32, assert_close, ctx, norm_rel_err, rng, run};
+use wgnerf_tests::{as_f32, assert_close, assert_close_to_scale, ctx, norm_rel_err, rng, run};
 
 /// Coarse levels dense, fine ones hashed.
 fn small() -> HashGridLayout {
@@ -104,7 +104,8 @@ fn hash_grid_forward_matches_reference() {
     let (d_unused, grad_unused) =
         (ctx.storage("d_enc (unread forwards)", 16), ctx.storage("grad (unwritten)", 16));
     for (kernel, grads) in [(&inference, None), (&g.kernel, Some((&d_unused, &grad_unused)))] {
-        let bufs = HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, grads };
+        let bufs =
+            HashGridBuffers { batch: &b, points: &pts, params: &g.buf, enc: &enc, grads, d_points: None };
         let bind = kernel.bind(ctx, &io, &bufs);
         // `n` dispatched, the batch bounds it to `n_valid`.
         ctx.poison(&enc);
@@ -164,6 +165,7 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
         params: &g.buf,
         enc: &unused_rw,
         grads: Some((&d_buf, &grad)),
+        d_points: None,
     };
     let bind = g.kernel.bind(ctx, &io, &bufs);
     run(|pass| g.kernel.record_backward(pass, &bind, n as u32));
@@ -203,6 +205,125 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
     }
 }
 
+/// `positions` (dL/dpoint, for camera refinement) against the reference, rows past the batch
+/// keeping their poison and axes outside the cube zero; the reference against finite
+/// differences of L = sum d_enc . enc over the points.
+#[test]
+fn hash_grid_positions_match_reference_and_finite_differences() {
+    let ctx = ctx();
+    let mut r = rng("hash_grid positions");
+    let g = grid(&mut r);
+    let kernel = HashGrid::with_positions(ctx, &g.layout, g.offset as u32).unwrap();
+    let (n, n_valid) = (2000usize, 1985usize);
+    let mut points = random_points(&mut r, n, 300);
+    // A few just outside the cube, on one axis: that axis has no gradient.
+    for (i, p) in points.iter_mut().enumerate().skip(500).step_by(97) {
+        p[i % 3] = if i % 2 == 0 { -0.01 } else { 1.02 };
+    }
+    let n_out = g.layout.n_outputs() as usize;
+    let d_enc: Vec<f64> = (0..n * n_out)
+        .map(|k| if (k / n_out) % 11 == 3 { 0.0 } else { r.range(-1.0, 1.0) as f32 as f64 })
+        .collect();
+    let (stride, col) = (n_out + 3, 2usize);
+    let mut d_rows = vec![f32::NAN; n * stride];
+    for i in 0..n {
+        for k in 0..n_out {
+            d_rows[i * stride + col + k] = d_enc[i * n_out + k] as f32;
+        }
+    }
+    let pts = ctx.storage_init("points", &packed(&points));
+    let d_buf = ctx.storage_init("d_enc", &d_rows);
+    let (enc, grad) = (ctx.storage("enc (unwritten)", 16), ctx.storage("grad (unwritten)", 16));
+    let d_points = ctx.storage("d_points", (n * 16) as u64);
+    ctx.poison(&d_points);
+    let b = batch(ctx, n_valid as u32, 0);
+    let io = HashGridIo {
+        count: Count::Samples,
+        in_stride: 2,
+        in_first: 0,
+        out_stride: 0,
+        out_col: 0,
+        d_stride: stride as u32,
+        d_col: col as u32,
+    };
+    let bufs = HashGridBuffers {
+        batch: &b,
+        points: &pts,
+        params: &g.buf,
+        enc: &enc,
+        grads: Some((&d_buf, &grad)),
+        d_points: Some(&d_points),
+    };
+    let bind = kernel.bind(ctx, &io, &bufs);
+    run(|pass| kernel.record_positions(pass, &bind, n as u32));
+    let got: Vec<f32> = ctx.read_all(&d_points).unwrap();
+    let want = cpu::hash_grid::positions(&g.layout, &g.params, &points[..n_valid], &d_enc[..n_valid * n_out]);
+    // The gradient jumps at cell faces: a component within rounding of one at some level may
+    // take the other cell on the GPU, and is left out.
+    let on_face = |v: f64, margin: f64| {
+        g.layout.levels.iter().any(|l| {
+            let pos = v.clamp(0.0, 1.0) * l.scale as f64 + 0.5;
+            (pos - pos.round()).abs() < margin * l.scale as f64
+        })
+    };
+    let compared: Vec<(usize, usize)> = (0..n_valid)
+        .flat_map(|i| (0..3).map(move |k| (i, k)))
+        .filter(|&(i, k)| !on_face(points[i][k], 1e-6))
+        .collect();
+    assert!(compared.len() > 3 * n_valid * 9 / 10, "{} compared", compared.len());
+    let want_flat: Vec<f64> = compared.iter().map(|&(i, k)| want[i][k]).collect();
+    let got_flat: Vec<f32> = compared.iter().map(|&(i, k)| got[4 * i + k]).collect();
+    // Products of f32 cell fractions at up to 128 cells a side, summed over levels whose terms
+    // may cancel: each element is judged against its terms' magnitude (parameters within ±1).
+    assert!(norm_rel_err(&got_flat, &want_flat) < 1e-3, "{}", norm_rel_err(&got_flat, &want_flat));
+    let floor: Vec<f64> = compared
+        .iter()
+        .map(|&(i, _)| {
+            let m: f64 = (g.layout.levels.iter().enumerate())
+                .map(|(l, lv)| {
+                    lv.scale as f64 * (d_enc[i * n_out + 2 * l].abs() + d_enc[i * n_out + 2 * l + 1].abs())
+                })
+                .sum();
+            1e-2 * m
+        })
+        .collect();
+    assert_close_to_scale("dL/dpoint", &got_flat, &want_flat, 1e-3, &floor);
+    assert!((0..n_valid).all(|i| got[4 * i + 3] == 0.0), "w written");
+    assert!(got[4 * n_valid..].iter().all(|v| v.is_nan()), "rows past the batch written");
+    let outside = (0..n_valid)
+        .flat_map(|i| (0..3).map(move |k| (i, k)))
+        .filter(|&(i, k)| !(0.0..=1.0).contains(&points[i][k]));
+    let outside: Vec<(usize, usize)> = outside.collect();
+    assert!(outside.len() >= 10);
+    assert!(outside.iter().all(|&(i, k)| got[4 * i + k] == 0.0), "gradient along a clamped axis");
+    // The reference against central differences: within a cell the encoding is linear along
+    // each axis, so they agree to rounding; coordinates whose step would cross a cell face of
+    // some level are skipped.
+    let few: Vec<usize> = (0..n_valid).step_by(13).filter(|&i| d_enc[i * n_out] != 0.0).collect();
+    let h = 1e-8;
+    let mut checked = 0;
+    for &i in &few {
+        let d = &d_enc[i * n_out..][..n_out];
+        let loss = |p: &[f64]| -> f64 {
+            let enc = cpu::hash_grid::forward(&g.layout, &g.params, &[[p[0], p[1], p[2]]]);
+            enc.iter().zip(d).map(|(e, d)| e * d).sum()
+        };
+        for k in 0..3 {
+            if !(h..=1.0 - h).contains(&points[i][k]) || on_face(points[i][k], 2.0 * h) {
+                continue;
+            }
+            let fd = wgnerf_tests::finite_diff(&points[i], k, h, loss);
+            let an = want[i][k];
+            assert!(
+                (fd - an).abs() <= 1e-4 * (an.abs() + 1.0),
+                "point {i} axis {k}: {an} vs finite difference {fd}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 300, "{checked} coordinates checked");
+}
+
 #[test]
 fn hash_grid_indirect_matches_direct() {
     let ctx = ctx();
@@ -237,6 +358,7 @@ fn hash_grid_indirect_matches_direct() {
             params: &g.buf,
             enc: &enc,
             grads: Some((&d_buf, &grad)),
+            d_points: None,
         };
         let bind = g.kernel.bind(ctx, &io, &bufs);
         run(|pass| {
@@ -343,8 +465,14 @@ fn throughput(config: HashGridConfig) {
         d_stride: n_out as u32,
         d_col: 0,
     };
-    let bufs =
-        HashGridBuffers { batch: &b, points: &pts, params: &params, enc: &enc, grads: Some((&d_enc, &grad)) };
+    let bufs = HashGridBuffers {
+        batch: &b,
+        points: &pts,
+        params: &params,
+        enc: &enc,
+        grads: Some((&d_enc, &grad)),
+        d_points: None,
+    };
     let bind = kernel.bind(ctx, &io, &bufs);
     let time = |backward: bool| {
         let go = || {

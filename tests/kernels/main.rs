@@ -11,6 +11,7 @@ mod hash_grid;
 mod march;
 mod matmul;
 mod occupancy;
+mod poses;
 mod rounds;
 mod sparsity;
 mod spherical_harmonics;

@@ -238,6 +238,10 @@ settings! {
     /// alpha_thre), capped by the occupancy grid's mean density so that early training skips
     /// nothing; 0 for none [0.01 with --contract; else 0].
     min_alpha: f32 = ("/model/min_alpha", Keep, Ngp, "ngp model") [];
+    /// Camera refinement: the learning rate of a learned correction of each training image's
+    /// pose (rotation in radians, translation in scene-cube sides), decayed as the field's; 0
+    /// for none. Held-out views keep their cameras as given.
+    camera_lr: f32 = ("/model/camera_lr", Keep, Ngp, "ngp model") [];
     /// Most samples one ray marches through the occupied cells (a longer ray is cut there).
     max_samples_per_ray: u32 = ("/model/max_samples_per_ray", Keep, Ngp, "ngp model") [];
     /// The Huber loss's threshold between its quadratic and linear parts (with --loss huber).
@@ -1090,6 +1094,17 @@ pub fn run_on(
             trainer.step_count()
         ));
     }
+    let cameras = camera_refinement(&mut trainer, &run_config.model)?;
+    if let Some(c) = &cameras {
+        observer.say(format!(
+            "camera refinement: the {} training cameras turned by {:.3}° (median; at most {:.3}°) and moved {:.2}% of the scene cube (median; at most {:.2}%)",
+            c.cameras,
+            c.median_degrees,
+            c.max_degrees,
+            100.0 * c.median_shift,
+            100.0 * c.max_shift
+        ));
+    }
     let held_out: Vec<_> = dataset.val.iter().filter(|v| v.image.is_some()).cloned().collect();
     let (eval_scale, val_views) = if args.no_final_eval || held_out.is_empty() {
         (None, Vec::new())
@@ -1131,6 +1146,13 @@ pub fn run_on(
             "timed_out": timed_out,
             "val_views": val_views.iter().map(|(n, p)| json!([n, score_json(*p)])).collect::<Vec<_>>(),
             "eval_scale": eval_scale,
+            "camera_corrections": cameras.map(|c| json!({
+                "cameras": c.cameras,
+                "median_degrees": c.median_degrees,
+                "max_degrees": c.max_degrees,
+                "median_shift_in_cube_sides": c.median_shift,
+                "max_shift_in_cube_sides": c.max_shift,
+            })),
             "scored_on": "each held-out image composited on the render's background",
             "background": run_config.model.background(),
             "adapter": ctx.adapter,
@@ -1154,6 +1176,34 @@ pub fn run_on(
         )));
     }
     Ok(Outcome::Finished)
+}
+
+/// How far camera refinement moved the training cameras: medians and maxima.
+struct CameraMoves {
+    cameras: usize,
+    median_degrees: f64,
+    max_degrees: f64,
+    median_shift: f64,
+    max_shift: f64,
+}
+
+/// The training cameras' learned corrections, for a model with camera refinement.
+fn camera_refinement(trainer: &mut Trainer, model: &ModelConfig) -> Result<Option<CameraMoves>> {
+    if !matches!(model, ModelConfig::Ngp(c) if c.camera_lr > 0.0) {
+        return Ok(None);
+    }
+    let ck = trainer.checkpoint()?;
+    let moves = ck.model.camera_corrections(&ck.state.params)?;
+    if moves.is_empty() {
+        return Ok(None);
+    }
+    let stats = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2], v[v.len() - 1])
+    };
+    let (median_degrees, max_degrees) = stats(moves.iter().map(|m| m.degrees).collect());
+    let (median_shift, max_shift) = stats(moves.iter().map(|m| m.shift).collect());
+    Ok(Some(CameraMoves { cameras: moves.len(), median_degrees, max_degrees, median_shift, max_shift }))
 }
 
 /// A PSNR for JSON: JSON has no NaN or infinity (serde_json writes them as `null`, which

@@ -669,6 +669,45 @@ fn render_fits_a_held_out_appearance() {
     refused(&out, "--fit-appearance", "no appearance embeddings");
 }
 
+/// Camera refinement: its learning rate in config.json, how far the cameras moved in the
+/// summary, and a held-out view's appearance fitted without the training images' corrections.
+#[test]
+fn camera_refinement_reports_the_moves_and_fits_appearance_without_them() {
+    let d = scratch("camera-refinement");
+    let run_dir = d.join("run");
+    #[rustfmt::skip]
+    let train = [
+        "--out", run_dir.to_str().unwrap(), "--camera-lr", "1e-3", "--appearance", "4", "--steps", "4",
+        "--samples-per-step", "4096", "--hash-levels", "4", "--hash-table-log2", "12",
+        "--hash-finest-res", "64", "--occupancy-res", "32", "--eval-every", "0", "--no-final-eval",
+    ];
+    let err = ok(&run("train", &train));
+    assert!(err.contains("camera refinement: the "), "no report of the moves:\n{err}");
+    assert_eq!(read_json(&run_dir.join("config.json"))["model"]["camera_lr"].as_f64(), Some(1e-3));
+    let moves = &read_json(&run_dir.join("summary.json"))["camera_corrections"];
+    assert!(moves["cameras"].as_u64().is_some_and(|n| n > 10), "{moves}");
+    // Four Adam steps of 1e-3 move each of a rotation's three components by at most about
+    // 4e-3 rad: a turn of at most √3 · 4e-3 rad (0.40°).
+    let degrees = moves["max_degrees"].as_f64().unwrap();
+    assert!(degrees > 0.0 && degrees < 0.45, "{moves}");
+    let out = d.join("val");
+    #[rustfmt::skip]
+    let render = [
+        "--checkpoint", run_dir.to_str().unwrap(), "--split", "val", "--limit", "1",
+        "--out", out.to_str().unwrap(), "--fit-appearance", "2",
+    ];
+    ok(&run("render", &render));
+    let view = &read_json(&out.join("metrics.json"))["views"][0];
+    assert!(view["right_half_psnr_fitted_embedding"].as_f64().is_some_and(f64::is_finite), "{view}");
+    // Without refinement, nothing is said of cameras.
+    let plain = d.join("plain");
+    let err = ok(&tiny(&plain, &[]));
+    assert!(
+        !err.contains("camera refinement")
+            && read_json(&plain.join("summary.json"))["camera_corrections"].is_null()
+    );
+}
+
 /// A tiny NSVF dataset of four 16x12 cameras on a ring of radius 0.5 looking out, and a
 /// held-out one: a capture of a room from its middle.
 fn outward_dataset(dir: &Path) {

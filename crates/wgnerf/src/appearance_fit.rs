@@ -59,10 +59,14 @@ pub fn fit_appearance(
     let width = config.appearance as usize;
     let mut params = checkpoint.state.params[..embeddings.start].to_vec();
     params.extend(mean_row(&checkpoint.state.params[embeddings.clone()], width));
-    params.extend_from_slice(&checkpoint.state.params[embeddings.end..]);
+    // The training images' pose corrections have no part in a held-out view's (its camera is
+    // as given): they are dropped, with the refinement.
+    let end = layout.params.range("poses").map_or(layout.params.len(), |p| p.offset);
+    params.extend_from_slice(&checkpoint.state.params[embeddings.end..end as usize]);
 
     let mut one = config.clone();
     one.appearance_images = 1;
+    one.camera_lr = 0.0;
     let (half_cam, half) = left_half(cam, image);
     let scope = ctx.clone();
     let fitted = scope.scoped(|| {

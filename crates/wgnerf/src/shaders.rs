@@ -26,6 +26,7 @@ pub const KERNELS: &[(&str, &str)] = &[
     ("hash_grid", include_str!("../shaders/hash_grid.wgsl")),
     ("spherical_harmonics", include_str!("../shaders/spherical_harmonics.wgsl")),
     ("appearance", include_str!("../shaders/appearance.wgsl")),
+    ("poses", include_str!("../shaders/poses.wgsl")),
     ("occupancy", include_str!("../shaders/occupancy.wgsl")),
     ("march", include_str!("../shaders/march.wgsl")),
     ("volume", include_str!("../shaders/volume.wgsl")),

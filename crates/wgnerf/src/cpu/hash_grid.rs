@@ -61,3 +61,38 @@ pub fn backward(layout: &HashGridLayout, points: &[[f64; 3]], d_enc: &[f64]) -> 
     }
     grad
 }
+
+/// dL/dpoint of each point from dL/dencoding (`[point][level][feature]`): zero along an axis
+/// where the point lies outside the unit cube (the encoding clamps it there).
+pub fn positions(
+    layout: &HashGridLayout,
+    params: &[f64],
+    points: &[[f64; 3]],
+    d_enc: &[f64],
+) -> Vec<[f64; 3]> {
+    let f = FEATURES as usize;
+    let per_point = layout.n_outputs() as usize;
+    points
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let mut dp = [0.0; 3];
+            for (l, level) in layout.levels.iter().enumerate() {
+                let g = &d_enc[i * per_point + l * f..][..f];
+                let pos = p.map(|v| v.clamp(0.0, 1.0) * level.scale as f64 + 0.5);
+                let frac = pos.map(|v| v - v.floor());
+                for (c, (e, _)) in corners(level, p).into_iter().enumerate() {
+                    let v: f64 = (0..f).map(|k| params[e + k] * g[k]).sum();
+                    let w3: [f64; 3] =
+                        std::array::from_fn(|k| if (c >> k) & 1 == 1 { frac[k] } else { 1.0 - frac[k] });
+                    for (k, d) in dp.iter_mut().enumerate() {
+                        let sign = if (c >> k) & 1 == 1 { 1.0 } else { -1.0 };
+                        let others: f64 = (0..3).filter(|&j| j != k).map(|j| w3[j]).product();
+                        *d += v * sign * others * level.scale as f64;
+                    }
+                }
+            }
+            std::array::from_fn(|k| if (0.0..=1.0).contains(&p[k]) { dp[k] } else { 0.0 })
+        })
+        .collect()
+}

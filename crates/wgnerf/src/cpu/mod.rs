@@ -15,6 +15,7 @@ pub mod hash_grid;
 pub mod loss;
 pub mod march;
 pub mod occupancy;
+pub mod poses;
 pub mod rays;
 pub mod rounds;
 pub mod sparsity;

@@ -1,5 +1,6 @@
 //! Host side of `shaders/hash_grid.wgsl`: the multiresolution hash-grid encoding of
-//! instant-ngp (Müller et al. 2022), its configuration, parameter layout and initialisation.
+//! instant-ngp (Müller et al. 2022), its configuration, parameter layout and initialisation;
+//! with camera refinement, also the encoding's gradient with respect to its points.
 //!
 //! The backward pass scatter-adds into `grad` with float atomics built from compare-exchange
 //! loops, so the order in which contributions to one entry are summed depends on scheduling:
@@ -20,6 +21,8 @@ pub const FEATURES: u32 = 2;
 pub const MAX_LEVELS: usize = 32;
 /// Samples (or points) per workgroup, passed to the shader as `GROUP_SAMPLES`.
 pub const GROUP_SAMPLES: u32 = 64;
+/// Invocations per workgroup of `positions` (the shader's `WG`): one per sample.
+pub const WG: u32 = 256;
 
 /// The multiresolution hash grid's shape (instant-ngp's defaults).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -267,7 +270,8 @@ impl HashGridIo {
 
 /// The buffers of one bind group. `enc` is written forwards; `grads` (`d_enc` read, `grad`
 /// added to) are the backward's, given exactly when the kernel is the training one; `grad`
-/// must be zeroed by the caller.
+/// must be zeroed by the caller. `d_points` (dL/dpoint, a vec4 per item) is given exactly
+/// when the kernel has `positions`.
 pub struct HashGridBuffers<'a> {
     /// A `Batch` (`kernels::BatchGpu`): the count bounds every dispatch.
     pub batch: &'a wgpu::Buffer,
@@ -275,6 +279,7 @@ pub struct HashGridBuffers<'a> {
     pub params: &'a wgpu::Buffer,
     pub enc: &'a wgpu::Buffer,
     pub grads: Option<(&'a wgpu::Buffer, &'a wgpu::Buffer)>,
+    pub d_points: Option<&'a wgpu::Buffer>,
 }
 
 /// A bind group with the count it covers.
@@ -296,6 +301,21 @@ impl HashGrid {
     /// two features at once) of the parameter buffer; `training` adds the backward (and its
     /// buffers to the bind group).
     pub fn new(ctx: &GpuContext, layout: &HashGridLayout, offset: u32, training: bool) -> Result<Self> {
+        Self::build(ctx, layout, offset, training, false)
+    }
+
+    /// The training kernel with `positions` as well (camera refinement).
+    pub fn with_positions(ctx: &GpuContext, layout: &HashGridLayout, offset: u32) -> Result<Self> {
+        Self::build(ctx, layout, offset, true, true)
+    }
+
+    fn build(
+        ctx: &GpuContext,
+        layout: &HashGridLayout,
+        offset: u32,
+        training: bool,
+        positions: bool,
+    ) -> Result<Self> {
         use Binding::*;
         if !offset.is_multiple_of(FEATURES) {
             return Err(Error::config(format!(
@@ -306,10 +326,15 @@ impl HashGrid {
             ctx,
             "hash_grid",
             &crate::shaders::source("hash_grid"),
-            if training { &["forward", "backward"] } else { &["forward"] },
+            match (training, positions) {
+                (_, true) => &["forward", "backward", "positions"],
+                (true, false) => &["forward", "backward"],
+                (false, false) => &["forward"],
+            },
             &[
                 &[Uniform, Uniform, StorageRead, StorageRead, StorageRead, Storage][..],
                 &if training { [StorageRead, Storage] } else { [Unused, Unused] },
+                &[if positions { Storage } else { Unused }],
             ]
             .concat(),
             &[("GROUP_SAMPLES", GROUP_SAMPLES as f64)],
@@ -336,6 +361,9 @@ impl HashGrid {
         ];
         if let Some((d_enc, grad)) = b.grads {
             res.extend([whole(d_enc), whole(grad)]);
+        }
+        if let Some(d_points) = b.d_points {
+            res.push(whole(d_points));
         }
         let group = self.kernel.bind(ctx, &res);
         HashGridBind { group, count: io.count }
@@ -371,5 +399,22 @@ impl HashGrid {
     ) {
         let offset = DispatchArgs::offset(bind.count, GROUP_SAMPLES);
         self.kernel.dispatch_indirect(pass, 1, &bind.group, &args.args, offset);
+    }
+
+    /// dL/dpoint of `n` items into `d_points` (the tests' direct dispatch).
+    #[cfg(feature = "internals")]
+    pub fn record_positions(&self, pass: &mut wgpu::ComputePass<'_>, bind: &HashGridBind, n: u32) {
+        self.kernel.dispatch(pass, 2, &bind.group, n.div_ceil(WG));
+    }
+
+    /// dL/dpoint of the batch's items into `d_points` (a kernel `with_positions`).
+    pub fn record_positions_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind: &HashGridBind,
+        args: &DispatchArgs,
+    ) {
+        let offset = DispatchArgs::offset(bind.count, WG);
+        self.kernel.dispatch_indirect(pass, 2, &bind.group, &args.args, offset);
     }
 }

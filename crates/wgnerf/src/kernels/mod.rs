@@ -17,6 +17,7 @@ pub mod march;
 #[cfg(feature = "internals")]
 pub mod matmul;
 pub mod occupancy;
+pub mod poses;
 pub mod rounds;
 pub mod sparsity;
 pub mod spherical_harmonics;

@@ -52,6 +52,15 @@ pub fn learner_for(
 /// [`Trainer::resume`](crate::Trainer::resume) continues.
 pub type Checkpoint = crate::checkpoint::Checkpoint<ModelConfig>;
 
+/// One training image's learned pose correction (camera refinement).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraCorrection {
+    /// The camera's turn, in degrees.
+    pub degrees: f64,
+    /// Its shift, in sides of the scene cube.
+    pub shift: f64,
+}
+
 /// A model's whole configuration, tagged by its kind (`"model": "seed"` in JSON).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "model", rename_all = "lowercase")]
@@ -114,6 +123,24 @@ impl ModelConfig {
             ModelConfig::Seed(_) => "seed",
             ModelConfig::Ngp(_) => "ngp",
         }
+    }
+
+    /// How far camera refinement (`NgpConfig::camera_lr`) moved each training image's pose,
+    /// in training-view order, from the parameters `params`; empty for a model without it.
+    pub fn camera_corrections(&self, params: &[f32]) -> Result<Vec<CameraCorrection>> {
+        let ModelConfig::Ngp(c) = self else { return Ok(Vec::new()) };
+        let layout = FieldLayout::new(c)?;
+        let Some(range) = layout.params.range("poses") else { return Ok(Vec::new()) };
+        let table = params.get(range.span()).ok_or_else(|| {
+            Error::config(format!("{} parameters hold no pose corrections at {}", params.len(), range.offset))
+        })?;
+        Ok(table
+            .chunks_exact(crate::kernels::poses::PER_IMAGE)
+            .map(|e| {
+                let norm = |v: &[f32]| v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+                CameraCorrection { degrees: norm(&e[..3]).to_degrees(), shift: norm(&e[4..7]) }
+            })
+            .collect())
     }
 
     /// The grey level renders and scores composite on.

@@ -108,9 +108,14 @@ pub struct NgpConfig {
     /// images are not baked into the geometry; 0 for none. Held-out views and renders take
     /// the mean embedding.
     pub appearance: u32,
-    /// Training images, each with its own embedding (set from the views by
-    /// [`Self::fit_to_views`]; only read with `appearance`).
+    /// Training images, each with its own embedding and pose correction (set from the views
+    /// by [`Self::fit_to_views`]; only read with `appearance` or `camera_lr`).
     pub appearance_images: u32,
+    /// Camera refinement (nerfacto's camera optimizer): Adam's learning rate of a learned
+    /// correction of each training image's pose (a rotation vector in radians and a
+    /// translation in scene-cube sides), decayed as `lr` is; 0 for none. Held-out views and
+    /// renders keep their cameras as given.
+    pub camera_lr: f32,
 }
 
 impl Default for NgpConfig {
@@ -145,6 +150,7 @@ impl Default for NgpConfig {
             sparsity_loss: 0.0,
             appearance: 0,
             appearance_images: 0,
+            camera_lr: 0.0,
         }
     }
 }
@@ -370,6 +376,9 @@ impl NgpConfig {
                 "distortion_loss",
                 format!("{} must be non-negative", self.distortion_loss),
             ));
+        }
+        if !(0.0..=0.1).contains(&self.camera_lr) {
+            return Err(Error::setting("camera_lr", format!("{} must lie in [0, 0.1]", self.camera_lr)));
         }
         if !(0.0..1.0).contains(&self.min_alpha) {
             return Err(Error::setting("min_alpha", format!("{} must lie in [0, 1)", self.min_alpha)));

@@ -13,6 +13,7 @@ use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::fused_mlp::spec::{Cols, DySource, GradIo, GradWrite, MlpIo, MlpSpec, OutActivation};
 use crate::kernels::fused_mlp::{ForwardBuffers, FusedForward, MlpTraining, MlpTrainingBinds};
 use crate::kernels::hash_grid::{HashGrid, HashGridBind, HashGridBuffers, HashGridIo, HashGridLayout};
+use crate::kernels::poses::PER_IMAGE;
 use crate::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
 use crate::models::field::{MlpPairBuffers, SampleBuffers};
 use crate::models::ngp::{NgpConfig, GEO_FEATURES};
@@ -28,6 +29,8 @@ pub struct FieldLayout {
     /// Floats of an image's appearance embedding (0: none), and the images.
     pub appearance: u32,
     pub appearance_images: u32,
+    /// Training images whose poses are refined (0: none), `PER_IMAGE` floats each.
+    pub poses: u32,
 }
 
 impl FieldLayout {
@@ -72,7 +75,17 @@ impl FieldLayout {
             let table = vec![("embeddings".to_string(), vec![appearance_images, appearance], 0)];
             params.push("appearance", appearance * appearance_images, table);
         }
-        Ok(FieldLayout { grid, density, colour, params, appearance, appearance_images })
+        let poses = if config.camera_lr > 0.0 { appearance_images } else { 0 };
+        if config.camera_lr > 0.0 && poses == 0 {
+            return Err(crate::error::Error::config(
+                "camera refinement needs the training images' count (NgpConfig::fit_to_views sets it)",
+            ));
+        }
+        if poses > 0 {
+            let per = PER_IMAGE as u32;
+            params.push("poses", per * poses, vec![("corrections".to_string(), vec![poses, per], 0)]);
+        }
+        Ok(FieldLayout { grid, density, colour, params, appearance, appearance_images, poses })
     }
 
     /// Columns of the colour MLP's input rows (`NgpConfig::geo_width`).
@@ -119,9 +132,9 @@ impl FieldLayout {
         p
     }
 
-    /// Adam's groups at `lr`: the hash tables and the appearance embeddings (entries no
-    /// sample touched skipped, their scatter-added gradient zeroed), and the MLPs with L2
-    /// weight decay.
+    /// Adam's groups at `lr`: the hash tables, the appearance embeddings and the pose
+    /// corrections (entries no sample touched skipped, their scatter-added gradient zeroed;
+    /// the corrections at `camera_lr`, decayed as `lr` is), and the MLPs with L2 weight decay.
     pub fn adam_groups(&self, config: &NgpConfig, lr: f64) -> Vec<AdamGroup> {
         let grid = self.range("hash_grid");
         let mlps_end = self.range("colour_mlp").end();
@@ -155,6 +168,15 @@ impl FieldLayout {
             },
         ];
         groups.extend(embeddings);
+        groups.extend(self.params.range("poses").map(|p| AdamGroup {
+            start: p.offset,
+            end: p.end(),
+            lr: config.camera_lr as f64 * lr / config.lr,
+            eps: config.eps,
+            weight_decay: 0.0,
+            skip_zero_grad: true,
+            zero_grad: true,
+        }));
         groups
     }
 
@@ -232,6 +254,7 @@ impl Inference {
                     params: b.params,
                     enc: b.enc,
                     grads: None,
+                    d_points: None,
                 },
             ),
             sh: self.sh.bind(ctx, b.batch, b.samples, b.geo),
@@ -331,6 +354,7 @@ impl PointDensity {
                     params: b.params,
                     enc: b.enc,
                     grads: None,
+                    d_points: None,
                 },
             ),
             density: self.density.bind(
@@ -357,6 +381,8 @@ impl PointDensity {
 /// renderer's gradients to every parameter.
 pub struct Training {
     grid: HashGrid,
+    /// The grid's point gradient is taken (camera refinement).
+    positions: bool,
     sh: SphericalHarmonics,
     appearance: Option<Appearance>,
     density: MlpTraining,
@@ -372,6 +398,8 @@ pub struct TrainingBuffers<'a> {
     pub d_enc: &'a wgpu::Buffer,
     pub rays: &'a wgpu::Buffer,
     pub ranges: &'a wgpu::Buffer,
+    /// dL/du per sample (vec4), with camera refinement.
+    pub d_points: Option<&'a wgpu::Buffer>,
 }
 
 pub struct TrainingBinds {
@@ -403,7 +431,12 @@ impl Training {
         };
         let write = GradWrite::Overwrite;
         Ok(Training {
-            grid: HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset, true)?,
+            grid: if field.poses > 0 {
+                HashGrid::with_positions(ctx, &field.grid, field.range("hash_grid").offset)?
+            } else {
+                HashGrid::new(ctx, &field.grid, field.range("hash_grid").offset, true)?
+            },
+            positions: field.poses > 0,
             sh: SphericalHarmonics::new(ctx, &sh_io(field))?,
             appearance: field.appearance_io().map(|io| Appearance::new(ctx, &io, true)).transpose()?,
             density: MlpTraining::new(ctx, &field.density, &density_io, &density_grads, max_samples, write)?,
@@ -428,6 +461,7 @@ impl Training {
                     params: f.params,
                     enc: f.enc,
                     grads: Some((b.d_enc, b.mlps.grad)),
+                    d_points: b.d_points,
                 },
             ),
             sh: self.sh.bind(ctx, f.batch, f.samples, f.geo),
@@ -486,6 +520,11 @@ impl Training {
             }
             FieldPass::DensityWeightGrad => self.density.wgrad.record_batch(pass, &b.density.wgrad),
             FieldPass::EncodeBackward => self.grid.record_backward_indirect(pass, &b.grid, args),
+            FieldPass::EncodePositions => {
+                if self.positions {
+                    self.grid.record_positions_indirect(pass, &b.grid, args)
+                }
+            }
         }
     }
 }
@@ -504,4 +543,6 @@ pub enum FieldPass {
     DensityBackward,
     DensityWeightGrad,
     EncodeBackward,
+    /// dL/du of the samples (camera refinement; nothing without it).
+    EncodePositions,
 }

@@ -7,7 +7,10 @@
 //! sparsity prior, its
 //! random points behind them, `kernels::sparsity`), the field forward on those,
 //! volume rendering fused with the loss and its backward, the field backward, Adam — preceded
-//! every 16 steps by an occupancy-grid update. The ray count of a step follows the samples per
+//! every 16 steps by an occupancy-grid update. With camera refinement (`NgpConfig::camera_lr`)
+//! the rays are moved by their images' pose corrections before the march, and the field
+//! backward goes on to the samples' positions and from them to the corrections
+//! (`kernels::poses`). The ray count of a step follows the samples per
 //! ray: every `ADAPT_EVERY` steps the two 16-byte batch records (marched and kept) are read
 //! back (the one readback between log points; without it the ray count could not track how the
 //! grid empties) and the next steps draw `samples_per_step / kept_samples_per_ray` rays; with
@@ -19,6 +22,7 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::adam::{self, Adam, AdamGpu};
+use crate::kernels::poses::{Poses, PosesBuffers, PosesGpu};
 use crate::kernels::volume::{self, Background, TrainBuffers, Volume};
 use crate::kernels::BatchGpu;
 use crate::models::field::{MlpPairBuffers, SampleBuffers};
@@ -95,6 +99,8 @@ pub struct NgpLearner {
     volume_bind: wgpu::BindGroup,
     adam: Adam,
     adam_bind: wgpu::BindGroup,
+    /// Camera refinement's kernel and bind group, with it.
+    poses: Option<(Poses, wgpu::BindGroup)>,
     /// Only the appearance embeddings train (`freeze_field`).
     frozen: bool,
     /// Owns the buffers the bind groups above refer to.
@@ -122,9 +128,9 @@ impl NgpLearner {
             )));
         }
         crate::models::learner::check_views(cameras, images, &ctx)?;
-        if config.appearance > 0 && cameras.len() != config.appearance_images as usize {
+        if (config.appearance > 0 || field.poses > 0) && cameras.len() != config.appearance_images as usize {
             return Err(Error::config(format!(
-                "the model has appearance embeddings of {} images, the data {}",
+                "the model has appearance embeddings or poses of {} images, the data {}",
                 config.appearance_images,
                 cameras.len()
             )));
@@ -193,6 +199,7 @@ impl NgpLearner {
             ("occupancy points", cells * 16),
             ("occupancy density and its update", cells * 12),
             ("occupancy update's encodings", chunk * e * 4),
+            ("sample position gradients", if field.poses > 0 { s * 16 } else { 0 }),
         ];
         let image_bytes = images.iter().map(|i| i.len() as u64).sum();
         crate::memory::Budget::of(&ctx).check("ngp training", &sizes, image_bytes)?;
@@ -222,6 +229,7 @@ impl NgpLearner {
         let d_geo = storage("d_geo", s * d_geo_width * 4);
         let d_enc = storage("d_enc", s * e * 4);
         let ray_used = storage("ray_used", r * 4);
+        let d_points = (field.poses > 0).then(|| storage("d_points", s * 16));
         let buffers = Buffers {
             kept_batch,
             rays: storage("rays", r * 32),
@@ -295,6 +303,7 @@ impl NgpLearner {
                 d_enc: &d_enc,
                 rays: &b.rays,
                 ranges: &kept_ranges,
+                d_points: d_points.as_ref(),
             },
         );
         let volume = Volume::new(&ctx, &config.volume_config(&config.cube()?), true)?;
@@ -313,6 +322,34 @@ impl NgpLearner {
                 ray_used: &ray_used,
             },
         );
+        let poses = match &d_points {
+            Some(d_points) => {
+                let cube = config.cube()?;
+                let io = PosesGpu {
+                    lo: cube.lo,
+                    size: cube.size,
+                    inv_size: 1.0 / cube.size,
+                    offset: field.range("poses").offset,
+                    n_images: field.poses,
+                    contract: config.contract as u32,
+                };
+                let kernel = Poses::new(&ctx, &io)?;
+                let bind = kernel.bind(
+                    &ctx,
+                    &PosesBuffers {
+                        batch: &b.batch,
+                        params: &params,
+                        rays: &b.rays,
+                        ranges: &kept_ranges,
+                        samples: &kept_samples,
+                        d_points,
+                        grad: &grad,
+                    },
+                );
+                Some((kernel, bind))
+            }
+            None => None,
+        };
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
         let n_rays = initial_rays(&config, max_rays);
@@ -345,8 +382,9 @@ impl NgpLearner {
             volume_bind,
             adam,
             adam_bind,
+            poses,
             frozen: false,
-            _keep: vec![
+            _keep: [
                 samples,
                 resume,
                 rest_ranges,
@@ -369,7 +407,10 @@ impl NgpLearner {
                 ray_used,
                 density_partials,
                 colour_partials,
-            ],
+            ]
+            .into_iter()
+            .chain(d_points)
+            .collect(),
             ctx,
         })
     }
@@ -434,12 +475,25 @@ impl NgpLearner {
                 FieldPass::ColourWeightGrad
                 | FieldPass::DensityBackward
                 | FieldPass::DensityWeightGrad
-                | FieldPass::EncodeBackward,
-            ) if self.frozen => {}
+                | FieldPass::EncodeBackward
+                | FieldPass::EncodePositions,
+            )
+            | NgpPass::PoseBackward
+                if self.frozen => {}
             NgpPass::OccupancyUpdate => {
                 self.sampler.record_update(&self.ctx, pass, self.queue.step(), self.config.seed)
             }
             NgpPass::Rays => self.rays.record(pass, self.n_rays),
+            NgpPass::CorrectRays => {
+                if let Some((kernel, bind)) = &self.poses {
+                    kernel.record_correct(pass, bind, self.n_rays);
+                }
+            }
+            NgpPass::PoseBackward => {
+                if let Some((kernel, bind)) = &self.poses {
+                    kernel.record_backward(pass, bind, self.n_rays);
+                }
+            }
             NgpPass::March => self.sampler.record_march(pass, self.n_rays),
             NgpPass::DispatchArgs => self.sampler.record_args(pass),
             NgpPass::MarchedDensity => self.sampler.record_marched_density(pass),
@@ -559,6 +613,8 @@ impl NgpLearner {
 pub enum NgpPass {
     OccupancyUpdate,
     Rays,
+    /// The rays moved by their images' pose corrections (camera refinement; else nothing).
+    CorrectRays,
     March,
     DispatchArgs,
     MarchedDensity,
@@ -568,13 +624,16 @@ pub enum NgpPass {
     Visibility,
     Field(FieldPass),
     Volume,
+    /// The pose corrections' gradient (camera refinement; else nothing).
+    PoseBackward,
     Adam,
 }
 
 impl NgpPass {
-    pub const ALL: [NgpPass; 22] = [
+    pub const ALL: [NgpPass; 25] = [
         NgpPass::OccupancyUpdate,
         NgpPass::Rays,
+        NgpPass::CorrectRays,
         NgpPass::March,
         NgpPass::DispatchArgs,
         NgpPass::MarchedDensity,
@@ -594,6 +653,8 @@ impl NgpPass {
         NgpPass::Field(FieldPass::DensityBackward),
         NgpPass::Field(FieldPass::DensityWeightGrad),
         NgpPass::Field(FieldPass::EncodeBackward),
+        NgpPass::Field(FieldPass::EncodePositions),
+        NgpPass::PoseBackward,
         NgpPass::Adam,
     ];
 
@@ -606,6 +667,7 @@ impl NgpPass {
         match self {
             NgpPass::OccupancyUpdate => "occupancy_update",
             NgpPass::Rays => "rays",
+            NgpPass::CorrectRays => "correct_rays",
             NgpPass::March => "march",
             NgpPass::DispatchArgs => "dispatch_args",
             NgpPass::MarchedDensity => "marched_density",
@@ -625,6 +687,8 @@ impl NgpPass {
             NgpPass::Field(FieldPass::DensityBackward) => "density_mlp_backward",
             NgpPass::Field(FieldPass::DensityWeightGrad) => "density_weight_grad",
             NgpPass::Field(FieldPass::EncodeBackward) => "hash_grid_backward",
+            NgpPass::Field(FieldPass::EncodePositions) => "hash_grid_positions",
+            NgpPass::PoseBackward => "pose_backward",
             NgpPass::Adam => "adam",
         }
     }
