@@ -114,7 +114,10 @@ pub struct NgpConfig {
     /// Camera refinement (nerfacto's camera optimizer): Adam's learning rate of a learned
     /// correction of each training image's pose (a rotation vector in radians and a
     /// translation in scene-cube sides), decayed as `lr` is; 0 for none. Held-out views and
-    /// renders keep their cameras as given.
+    /// renders keep their cameras as given. Off by default: on a bonsai capture whose training
+    /// poses were turned by 1°, 1e-4 won back 3.8 of the 4.7 dB held out that they cost; on
+    /// COLMAP's own poses it cost 0.5 dB there and gained 0.1 dB on a plush toy
+    /// (`bench/RESULTS.md`, "Camera refinement").
     pub camera_lr: f32,
 }
 
