@@ -133,6 +133,12 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     }
 }
 
+// dL/d(item i's level-l features).
+fn d_enc_at(i: u32, l: u32) -> vec2<f32> {
+    let o = i * io.d_stride + io.d_col + l * F;
+    return vec2<f32>(d_enc[o], d_enc[o + 1u]);
+}
+
 @compute @workgroup_size(WG)
 fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let first = group_index(wid) * GROUP_SAMPLES;
@@ -144,8 +150,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             break;
         }
         let l = item % levels;
-        let o = i * io.d_stride + io.d_col + l * F;
-        let g = vec2<f32>(d_enc[o], d_enc[o + 1u]);
+        let g = d_enc_at(i, l);
         // Zero gradients (dropped rays, empty space) cost no atomics.
         if (all(g == vec2<f32>(0.0))) {
             continue;
@@ -172,8 +177,7 @@ fn positions(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     let inside = vec3<f32>(p >= vec3<f32>(0.0) & p <= vec3<f32>(1.0));
     var dp = vec3<f32>(0.0);
     for (var l = 0u; l < grid.n_levels; l++) {
-        let o = i * io.d_stride + io.d_col + l * F;
-        let g = vec2<f32>(d_enc[o], d_enc[o + 1u]);
+        let g = d_enc_at(i, l);
         if (all(g == vec2<f32>(0.0))) {
             continue;
         }

@@ -54,6 +54,19 @@ fn columns(v: &[f32], stride: usize, col: usize, n_cols: usize, rows: usize) -> 
     (0..rows).flat_map(|i| v[i * stride + col..][..n_cols].to_vec()).collect()
 }
 
+/// Packed samples in, gradient rows of `stride` columns from `col` in (the backward passes').
+fn gradient_io(stride: usize, col: usize) -> HashGridIo {
+    HashGridIo {
+        count: Count::Samples,
+        in_stride: 2,
+        in_first: 0,
+        out_stride: 0,
+        out_col: 0,
+        d_stride: stride as u32,
+        d_col: col as u32,
+    }
+}
+
 struct Grid {
     layout: HashGridLayout,
     kernel: HashGrid,
@@ -150,15 +163,7 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
     let grad = ctx.storage_init("grad", &vec![0.0f32; grad_len]);
     let unused_rw = ctx.storage("unused rw", 16);
     let b = batch(ctx, n as u32, 0);
-    let io = HashGridIo {
-        count: Count::Samples,
-        in_stride: 2,
-        in_first: 0,
-        out_stride: 0,
-        out_col: 0,
-        d_stride: stride as u32,
-        d_col: col as u32,
-    };
+    let io = gradient_io(stride, col);
     let bufs = HashGridBuffers {
         batch: &b,
         points: &pts,
@@ -237,15 +242,7 @@ fn hash_grid_positions_match_reference_and_finite_differences() {
     let d_points = ctx.storage("d_points", (n * 16) as u64);
     ctx.poison(&d_points);
     let b = batch(ctx, n_valid as u32, 0);
-    let io = HashGridIo {
-        count: Count::Samples,
-        in_stride: 2,
-        in_first: 0,
-        out_stride: 0,
-        out_col: 0,
-        d_stride: stride as u32,
-        d_col: col as u32,
-    };
+    let io = gradient_io(stride, col);
     let bufs = HashGridBuffers {
         batch: &b,
         points: &pts,
