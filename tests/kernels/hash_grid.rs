@@ -67,6 +67,18 @@ fn gradient_io(stride: usize, col: usize) -> HashGridIo {
     }
 }
 
+/// `d_enc` (rows of `n_out`) in rows of `stride` columns from `col`, NaN around them.
+fn gradient_rows(d_enc: &[f64], n_out: usize, stride: usize, col: usize) -> Vec<f32> {
+    let n = d_enc.len() / n_out;
+    let mut rows = vec![f32::NAN; n * stride];
+    for i in 0..n {
+        for k in 0..n_out {
+            rows[i * stride + col + k] = d_enc[i * n_out + k] as f32;
+        }
+    }
+    rows
+}
+
 struct Grid {
     layout: HashGridLayout,
     kernel: HashGrid,
@@ -151,12 +163,7 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
         .map(|k| if (k / n_out) % 9 == 4 { 0.0 } else { r.range(-1.0, 1.0) as f32 as f64 })
         .collect();
     let (stride, col) = (n_out + 2, 1usize);
-    let mut d_rows = vec![f32::NAN; n * stride];
-    for i in 0..n {
-        for k in 0..n_out {
-            d_rows[i * stride + col + k] = d_enc[i * n_out + k] as f32;
-        }
-    }
+    let d_rows = gradient_rows(&d_enc, n_out, stride, col);
     let pts = ctx.storage_init("points", &packed(&points));
     let d_buf = ctx.storage_init("d_enc", &d_rows);
     let grad_len = g.offset + g.layout.n_params() + 5;
@@ -230,12 +237,7 @@ fn hash_grid_positions_match_reference_and_finite_differences() {
         .map(|k| if (k / n_out) % 11 == 3 { 0.0 } else { r.range(-1.0, 1.0) as f32 as f64 })
         .collect();
     let (stride, col) = (n_out + 3, 2usize);
-    let mut d_rows = vec![f32::NAN; n * stride];
-    for i in 0..n {
-        for k in 0..n_out {
-            d_rows[i * stride + col + k] = d_enc[i * n_out + k] as f32;
-        }
-    }
+    let d_rows = gradient_rows(&d_enc, n_out, stride, col);
     let pts = ctx.storage_init("points", &packed(&points));
     let d_buf = ctx.storage_init("d_enc", &d_rows);
     let (enc, grad) = (ctx.storage("enc (unwritten)", 16), ctx.storage("grad (unwritten)", 16));
