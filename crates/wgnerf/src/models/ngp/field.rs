@@ -138,25 +138,18 @@ impl FieldLayout {
     pub fn adam_groups(&self, config: &NgpConfig, lr: f64) -> Vec<AdamGroup> {
         let grid = self.range("hash_grid");
         let mlps_end = self.range("colour_mlp").end();
-        let embeddings = self.params.range("appearance").map(|a| AdamGroup {
-            start: a.offset,
-            end: a.end(),
+        // Ranges the backward passes scatter-add into.
+        let scattered = |r: &ParamRange, lr: f64| AdamGroup {
+            start: r.offset,
+            end: r.end(),
             lr,
             eps: config.eps,
             weight_decay: 0.0,
             skip_zero_grad: true,
             zero_grad: true,
-        });
+        };
         let mut groups = vec![
-            AdamGroup {
-                start: grid.offset,
-                end: grid.end(),
-                lr,
-                eps: config.eps,
-                weight_decay: 0.0,
-                skip_zero_grad: true,
-                zero_grad: true,
-            },
+            scattered(grid, lr),
             AdamGroup {
                 start: grid.end(),
                 end: mlps_end,
@@ -167,16 +160,10 @@ impl FieldLayout {
                 zero_grad: false,
             },
         ];
-        groups.extend(embeddings);
-        groups.extend(self.params.range("poses").map(|p| AdamGroup {
-            start: p.offset,
-            end: p.end(),
-            lr: config.camera_lr as f64 * lr / config.lr,
-            eps: config.eps,
-            weight_decay: 0.0,
-            skip_zero_grad: true,
-            zero_grad: true,
-        }));
+        groups.extend(self.params.range("appearance").map(|a| scattered(a, lr)));
+        groups.extend(
+            self.params.range("poses").map(|p| scattered(p, config.camera_lr as f64 * lr / config.lr)),
+        );
         groups
     }
 
