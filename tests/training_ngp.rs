@@ -366,7 +366,9 @@ fn a_frozen_field_trains_only_its_embeddings() {
 
 /// With `camera_lr`, every training image's pose correction trains (finite, its pads zero),
 /// and a step's rays are its cameras' moved by the corrections as they stood at the step's
-/// start (the reference generator's, through `cpu::poses::correct`).
+/// start (the reference generator's, through `cpu::poses::correct`); the library's corrected
+/// cameras (`ModelConfig::camera_corrections`, `CameraCorrection::apply`) are the cameras
+/// those moved rays leave from.
 #[test]
 fn camera_refinement_moves_the_rays_by_the_learned_corrections() {
     let mut r = rng("ngp_poses");
@@ -379,8 +381,8 @@ fn camera_refinement_moves_the_rays_by_the_learned_corrections() {
     let ctx = context();
     let steps = 6;
     let mut learner = trained(&ctx, &c, &cams, &refs, steps);
-    let table: Vec<f64> =
-        learner.checkpoint().unwrap().state.params[poses].iter().map(|&v| v as f64).collect();
+    let params = learner.checkpoint().unwrap().state.params;
+    let table: Vec<f64> = params[poses].iter().map(|&v| v as f64).collect();
     for (j, e) in table.chunks(PER_IMAGE).enumerate() {
         assert!(e.iter().all(|v| v.is_finite()) && e[3] == 0.0 && e[7] == 0.0, "image {j}: {e:?}");
         // Adam's first step moves each entry by the learning rate (1e-2).
@@ -393,6 +395,8 @@ fn camera_refinement_moves_the_rays_by_the_learned_corrections() {
     let (plain, _) = train_rays(&c, &cams, &refs, steps, n_rays);
     let cube = c.cube.unwrap();
     let space = PoseSpace { lo: cube.lo.map(|v| v as f64), size: cube.size as f64, contract: false };
+    let corrections = ModelConfig::Ngp(c.clone()).camera_corrections(&params).unwrap();
+    assert_eq!(corrections.len(), cams.len());
     let mut want = Vec::new();
     let mut shift = 0.0f64;
     for pair in plain.chunks(2) {
@@ -402,6 +406,23 @@ fn camera_refinement_moves_the_rays_by_the_learned_corrections() {
             image: pair[1][3] as u32,
         };
         let moved = wgnerf::cpu::poses::correct(&space, &table, &ray);
+        // The same ray in the camera's own axes, before and after: one direction.
+        let (was, now) =
+            (&cams[ray.image as usize], corrections[ray.image as usize].apply(&cams[ray.image as usize]));
+        let local = |cam: &Camera, d: [f64; 3]| cam.c2w.inverse().transform_vector3(d.into());
+        let (before, after) = (local(was, ray.d), local(&now, moved.d));
+        assert!(
+            (after - before).length() <= 1e-9 * before.length(),
+            "image {}: {after} against {before}",
+            ray.image
+        );
+        let off = |o: [f64; 3], cam: &Camera| (wgnerf::glam::DVec3::from(o) - cam.origin()).length();
+        assert!(off(ray.o, was) <= 1e-5 * space.size, "a ray leaves {:?}, not its camera's centre", ray.o);
+        assert!(
+            off(moved.o, &now) <= 1e-5 * space.size,
+            "a moved ray leaves {:?}, not the corrected centre",
+            moved.o
+        );
         shift = shift.max((0..3).map(|a| (moved.o[a] - ray.o[a]).abs()).fold(0.0, f64::max));
         want.extend([moved.o[0], moved.o[1], moved.o[2], pair[0][3] as f64]);
         want.extend([moved.d[0], moved.d[1], moved.d[2], pair[1][3] as f64]);

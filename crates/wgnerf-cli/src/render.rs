@@ -20,6 +20,7 @@ use wgnerf::camera_path::{fit_orbit, orbit, read_camera_path};
 use wgnerf::checkpoint;
 use wgnerf::dataset::{Dataset, Image, Split, View};
 use wgnerf::model::DEFAULT_TILE_RAYS;
+use wgnerf::models::CameraCorrection;
 use wgnerf::video::{self, VideoFormat};
 use wgnerf::Checkpoint;
 use wgnerf::RenderedView;
@@ -138,7 +139,8 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if video.is_some() && args.orbit.is_none() && args.camera_path.is_none() {
         return Err(Error::config("--video needs frames: pass --orbit N or --camera-path FILE"));
     }
-    let (what, mut poses) = pose_source(&args)?;
+    let corrections = ck.model.camera_corrections(&ck.state.params)?;
+    let (what, mut poses) = pose_source(&args, &corrections)?;
     if let Some(n) = args.limit {
         poses.truncate(n);
     }
@@ -227,8 +229,10 @@ fn check_fit(model: &ModelConfig, poses: &[Pose], steps: u32) -> Result<()> {
 
 // ---- Pose sources -------------------------------------------------------------------------
 
-/// The poses to render and what they are (`test`, `orbit`, `camera path`), at the size asked.
-pub fn pose_source(args: &RenderArgs) -> Result<(String, Vec<Pose>)> {
+/// The poses to render and what they are (`test`, `orbit`, `camera path`), at the size asked;
+/// training views through `corrections`, the checkpoint's learned pose corrections (camera
+/// refinement; empty without), as the model was trained on them.
+pub fn pose_source(args: &RenderArgs, corrections: &[CameraCorrection]) -> Result<(String, Vec<Pose>)> {
     if let Some(file) = &args.camera_path {
         let cams = read_camera_path(file)?;
         let poses = frames(cams.iter().map(|c| resized(args, c)).collect::<Result<Vec<_>>>()?);
@@ -254,11 +258,24 @@ pub fn pose_source(args: &RenderArgs) -> Result<(String, Vec<Pose>)> {
             format!("--views: no {} view named {}", args.split, unknown.join(", ")),
         ));
     }
+    let corrected = split == Split::Train && !corrections.is_empty();
+    if corrected && corrections.len() != views.len() {
+        return Err(Error::dataset(
+            &dataset.source,
+            format!(
+                "--split train: {} training views, but the checkpoint learned corrections of {} cameras",
+                views.len(),
+                corrections.len()
+            ),
+        ));
+    }
     let poses = views
         .iter()
-        .filter(|v| args.views.is_empty() || args.views.contains(&v.name))
-        .map(|v| {
-            let camera = resized(args, &v.camera)?;
+        .enumerate()
+        .filter(|(_, v)| args.views.is_empty() || args.views.contains(&v.name))
+        .map(|(i, v)| {
+            let camera = if corrected { corrections[i].apply(&v.camera) } else { v.camera.clone() };
+            let camera = resized(args, &camera)?;
             // Ground truth only compares at its own resolution.
             let same = (camera.width, camera.height) == (v.camera.width, v.camera.height);
             Ok(Pose { name: v.name.clone(), camera, truth: v.image.clone().filter(|_| same) })
@@ -267,7 +284,8 @@ pub fn pose_source(args: &RenderArgs) -> Result<(String, Vec<Pose>)> {
     if poses.is_empty() {
         return Err(Error::dataset(&dataset.source, format!("no {} views to render", args.split)));
     }
-    Ok((args.split.clone(), poses))
+    let what = if corrected { format!("{} (refined cameras)", args.split) } else { args.split.clone() };
+    Ok((what, poses))
 }
 
 /// --data, else what the checkpoint's run folder trained on; --data is split as the run split

@@ -1201,7 +1201,7 @@ fn camera_refinement(trainer: &mut Trainer, model: &ModelConfig) -> Result<Optio
         v.sort_by(f64::total_cmp);
         (v[v.len() / 2], v[v.len() - 1])
     };
-    let (median_degrees, max_degrees) = stats(moves.iter().map(|m| m.degrees).collect());
+    let (median_degrees, max_degrees) = stats(moves.iter().map(|m| m.degrees()).collect());
     let (median_shift, max_shift) = stats(moves.iter().map(|m| m.shift).collect());
     Ok(Some(CameraMoves { cameras: moves.len(), median_degrees, max_degrees, median_shift, max_shift }))
 }

@@ -670,7 +670,8 @@ fn render_fits_a_held_out_appearance() {
 }
 
 /// Camera refinement: its learning rate in config.json, how far the cameras moved in the
-/// summary, and a held-out view's appearance fitted without the training images' corrections.
+/// summary, a held-out view's appearance fitted without the training images' corrections, and
+/// training views rendered through them.
 #[test]
 fn camera_refinement_reports_the_moves_and_fits_appearance_without_them() {
     let d = scratch("camera-refinement");
@@ -699,6 +700,16 @@ fn camera_refinement_reports_the_moves_and_fits_appearance_without_them() {
     ok(&run("render", &render));
     let view = &read_json(&out.join("metrics.json"))["views"][0];
     assert!(view["right_half_psnr_fitted_embedding"].as_f64().is_some_and(f64::is_finite), "{view}");
+    // Training views render through their corrected cameras.
+    let train_out = d.join("train");
+    #[rustfmt::skip]
+    let render = [
+        "--checkpoint", run_dir.to_str().unwrap(), "--split", "train", "--limit", "1",
+        "--out", train_out.to_str().unwrap(),
+    ];
+    ok(&run("render", &render));
+    let split = &read_json(&train_out.join("metrics.json"))["split"];
+    assert_eq!(split.as_str(), Some("train (refined cameras)"), "{split}");
     // Without refinement, nothing is said of cameras.
     let plain = d.join("plain");
     let err = ok(&tiny(&plain, &[]));

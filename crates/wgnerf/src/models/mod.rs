@@ -14,6 +14,7 @@ pub mod seed;
 
 use serde::{Deserialize, Serialize};
 
+use crate::camera::Camera;
 use crate::checkpoint::CheckpointConfig;
 use crate::error::{Error, Result};
 use crate::params::{ParamLayout, ParamRange};
@@ -52,13 +53,31 @@ pub fn learner_for(
 /// [`Trainer::resume`](crate::Trainer::resume) continues.
 pub type Checkpoint = crate::checkpoint::Checkpoint<ModelConfig>;
 
-/// One training image's learned pose correction (camera refinement).
+/// One training image's learned pose correction (camera refinement): training saw that
+/// image's camera turned by `rotation` about its centre, and the centre moved by `translation`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CameraCorrection {
-    /// The camera's turn, in degrees.
-    pub degrees: f64,
-    /// Its shift, in sides of the scene cube.
+    /// The rotation vector (radians, world axes).
+    pub rotation: glam::DVec3,
+    /// The centre's move, in world units.
+    pub translation: glam::DVec3,
+    /// That move in sides of the scene cube.
     pub shift: f64,
+}
+
+impl CameraCorrection {
+    /// The camera's turn, in degrees.
+    pub fn degrees(&self) -> f64 {
+        self.rotation.length().to_degrees()
+    }
+
+    /// `camera` as training saw it (its image's own camera, at any size).
+    pub fn apply(&self, camera: &Camera) -> Camera {
+        let turn = glam::DMat4::from_quat(glam::DQuat::from_scaled_axis(self.rotation));
+        let mut c2w = turn * camera.c2w;
+        c2w.w_axis = (camera.origin() + self.translation).extend(1.0);
+        Camera { c2w, ..camera.clone() }
+    }
 }
 
 /// A model's whole configuration, tagged by its kind (`"model": "seed"` in JSON).
@@ -125,20 +144,26 @@ impl ModelConfig {
         }
     }
 
-    /// How far camera refinement (`NgpConfig::camera_lr`) moved each training image's pose,
-    /// in training-view order, from the parameters `params`; empty for a model without it.
+    /// Camera refinement's (`NgpConfig::camera_lr`) learned correction of each training
+    /// image's pose, in training-view order, from the parameters `params`; empty for a model
+    /// without it.
     pub fn camera_corrections(&self, params: &[f32]) -> Result<Vec<CameraCorrection>> {
         let ModelConfig::Ngp(c) = self else { return Ok(Vec::new()) };
         let layout = FieldLayout::new(c)?;
         let Some(range) = layout.params.range("poses") else { return Ok(Vec::new()) };
+        let size = c
+            .cube
+            .map(|k| k.size as f64)
+            .ok_or_else(|| Error::config("a model with camera refinement needs its scene cube (`cube`)"))?;
         let table = params.get(range.span()).ok_or_else(|| {
             Error::config(format!("{} parameters hold no pose corrections at {}", params.len(), range.offset))
         })?;
+        let vec3 = |v: &[f32]| glam::DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64);
         Ok(table
             .chunks_exact(crate::kernels::poses::PER_IMAGE)
             .map(|e| {
-                let norm = |v: &[f32]| v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
-                CameraCorrection { degrees: norm(&e[..3]).to_degrees(), shift: norm(&e[4..7]) }
+                let tau = vec3(&e[4..7]);
+                CameraCorrection { rotation: vec3(&e[..3]), translation: size * tau, shift: tau.length() }
             })
             .collect())
     }
