@@ -56,14 +56,15 @@ fn a_fitted_embedding_scores_the_held_half_better_than_the_mean() {
         render(&ck, &dark),
         render(&fit_appearance(context(), &ck, &dark, 0, &mut |_, _| {}).unwrap(), &dark),
     );
-    let max_diff = mean
-        .rgb
-        .iter()
-        .flatten()
-        .zip(unfitted.rgb.iter().flatten())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f32::max);
-    assert!(max_diff <= 1e-4, "with no steps the render differs from the mean embedding's by {max_diff}");
+    let diffs: Vec<f32> =
+        mean.rgb.iter().flatten().zip(unfitted.rgb.iter().flatten()).map(|(a, b)| (a - b).abs()).collect();
+    // NaN fails, where a max over the differences would drop it.
+    let off = diffs.iter().position(|d| d.is_nan() || *d > 1e-4);
+    assert!(
+        off.is_none(),
+        "with no steps the render differs from the mean embedding's: {:?}",
+        off.map(|i| diffs[i])
+    );
 
     let mut heard = Vec::new();
     let fitted = fit_appearance(context(), &ck, &dark, 60, &mut |done, of| heard.push((done, of))).unwrap();

@@ -359,10 +359,19 @@ fn all_views(ds: &Dataset) -> Vec<&wgnerf::dataset::View> {
 }
 
 fn assert_same_camera(a: &Camera, b: &Camera, what: &str) {
-    let m = (a.c2w - b.c2w).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    assert!(m < 1e-9, "{what}: poses differ by {m}\n{:?}\n{:?}", a.c2w, b.c2w);
-    let d = [a.fx - b.fx, a.fy - b.fy, a.cx - b.cx, a.cy - b.cy].iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    assert!(d < 1e-9 && (a.width, a.height) == (b.width, b.height), "{what}: intrinsics differ {a:?} {b:?}");
+    // `all(... < 1e-9)` fails on NaN, which a max over the differences would drop.
+    let pose = (a.c2w - b.c2w).to_cols_array();
+    assert!(
+        pose.iter().all(|v| v.abs() < 1e-9),
+        "{what}: poses differ by {pose:?}\n{:?}\n{:?}",
+        a.c2w,
+        b.c2w
+    );
+    let d = [a.fx - b.fx, a.fy - b.fy, a.cx - b.cx, a.cy - b.cy];
+    assert!(
+        d.iter().all(|v| v.abs() < 1e-9) && (a.width, a.height) == (b.width, b.height),
+        "{what}: intrinsics differ {a:?} {b:?}"
+    );
 }
 
 #[test]
@@ -378,6 +387,7 @@ fn every_format_gives_back_the_cameras_it_was_written_from() {
     let d = scratch!("fmt-blender");
     fixtures::blender(&d, &cams);
     let ds = load(&d, None).unwrap();
+    assert_eq!(all_views(&ds).len(), cams.len(), "blender: views");
     for (v, c) in all_views(&ds).iter().zip(&cams) {
         assert!((v.camera.fx - c.fx).abs() < 1e-9);
         assert!((v.camera.c2w - c.c2w).to_cols_array().iter().all(|x| x.abs() < 1e-9));

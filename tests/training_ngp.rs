@@ -470,6 +470,7 @@ fn relative(want: &[f32], tol: f64, floor: f64) -> impl Fn(f32) -> f64 {
 fn assert_mostly_close(what: &str, got: &[f32], want: &[f32], tol: impl Fn(f32) -> f64) {
     assert_eq!(got.len(), want.len(), "{what}: length differs");
     assert!(got.iter().all(|g| g.is_finite()), "{what}: NaN or infinity");
+    assert!(want.iter().all(|w| w.is_finite()), "{what}: NaN or infinity in the reference");
     let off: Vec<(usize, f32, f32)> = (0..got.len())
         .filter(|&i| (got[i] - want[i]).abs() as f64 > tol(want[i]))
         .map(|i| (i, got[i], want[i]))

@@ -102,6 +102,7 @@ pub fn assert_close_to_scale(what: &str, gpu: &[f32], cpu: &[f64], tol: f64, flo
         let floor = floor + 1e-30;
         assert!(g.is_finite(), "{what}[{i}]: GPU wrote {g} (unwritten or overflowed), reference {c}");
         assert!(c.is_finite(), "{what}[{i}]: reference is {c}");
+        assert!(floor.is_finite() && floor > 0.0, "{what}[{i}]: floor is {floor}");
         let err = (g as f64 - c).abs() / (c.abs() + floor);
         if err > worst.1 {
             worst = (i, err);
