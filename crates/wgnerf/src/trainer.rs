@@ -407,7 +407,7 @@ impl Trainer {
         let elapsed_before = self.seconds;
         let start = Instant::now();
         let mut last_log = (Instant::now(), self.step_count());
-        let mut train_psnr = f64::NAN;
+        let mut train_psnr = None;
         // Evaluations and pauses: not training time.
         let mut eval_seconds = 0.0;
         let out_of_time = |eval_seconds: f64| {
@@ -436,13 +436,13 @@ impl Trainer {
                 if !loss.is_finite() {
                     return Err(Error::Diverged { step, what: format!("the loss is {loss}") });
                 }
-                train_psnr = psnr(loss);
+                train_psnr = Some(psnr(loss));
                 let now = Instant::now();
                 let dt = now.duration_since(last_log.0).as_secs_f64();
                 let event = LogEvent {
                     step,
                     loss,
-                    train_psnr,
+                    train_psnr: psnr(loss),
                     lr: self.learner.lr_at(step - 1),
                     elapsed_s: elapsed_before + start.elapsed().as_secs_f64() - eval_seconds,
                     rays_per_s: (step - last_log.1) as f64 * self.learner.rays_per_step() / dt.max(1e-9),
@@ -481,7 +481,6 @@ impl Trainer {
         };
         let val_psnr = (!val_views.is_empty())
             .then(|| val_views.iter().map(|v| v.1).sum::<f64>() / val_views.len() as f64);
-        let train_psnr = train_psnr.is_finite().then_some(train_psnr);
         Ok(Summary {
             step: self.step_count(),
             train_psnr,
