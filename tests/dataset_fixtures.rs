@@ -1,5 +1,5 @@
 //! Small datasets written from known cameras, in every format the loaders read, for
-//! `datasets.rs` and `fuzz_loaders.rs`.
+//! `datasets.rs`, `fuzz_loaders.rs` and `end_to_end.rs` (which uses only some of them).
 
 use std::path::{Path, PathBuf};
 

@@ -32,7 +32,8 @@ fn small_config(sample_from: SampleFrom, seed: u32) -> TrainConfig {
 /// pre-activation lies within f32 rounding of zero, the GPU and the f64 reference may take
 /// opposite sides, and that one sample's term then moves its unit's gradient and, through
 /// the backward, every layer below (by a few percent of an element, in 1 step of 20). The
-/// units' biases move by 1e-3 until no sample is that close (`cpu::kernels::fused_mlp::spec::near_kinks`).
+/// units' biases move by 1e-3 until no sample is that close (`train_step`'s `near_kinks`,
+/// from `models::seed::reference::mlp::near_kinks`).
 fn off_the_kinks(
     config: &TrainConfig,
     cams: &[wgnerf::camera::Camera],

@@ -1,6 +1,6 @@
 use wgnerf::cpu;
 use wgnerf::kernels::dispatch_args::DispatchArgs;
-use wgnerf::kernels::spherical_harmonics::{ShIo, SphericalHarmonics};
+use wgnerf::kernels::spherical_harmonics::{ShIo, SphericalHarmonics, N_OUTPUTS};
 use wgnerf::kernels::BatchGpu;
 use wgnerf_tests::{assert_close, ctx, norm_rel_err, rng, run};
 
@@ -45,7 +45,8 @@ fn spherical_harmonics_match_reference() {
             }
         });
         let got: Vec<f32> = ctx.read_all(&out).unwrap();
-        let sh: Vec<f32> = (0..n_valid).flat_map(|i| got[i * stride + col..][..16].to_vec()).collect();
+        let sh: Vec<f32> =
+            (0..n_valid).flat_map(|i| got[i * stride + col..][..N_OUTPUTS as usize].to_vec()).collect();
         // Near-zero values carry the f32 rounding of their cancelling terms.
         assert_close("sh", &sh, &want, 1e-3, 1e-2);
         assert!(norm_rel_err(&sh, &want) < 1e-6);

@@ -8,8 +8,6 @@ pub mod appearance;
 pub mod camera_rays;
 pub mod dispatch_args;
 pub mod frequency_encoding;
-// Its standalone dispatches serve the tests only; the models record it fused with other passes.
-#[cfg_attr(not(feature = "internals"), allow(dead_code))]
 pub mod fused_mlp;
 pub mod hash_grid;
 pub mod march;

@@ -6,8 +6,7 @@ use crate::gpu::{Binding, GpuContext, Kernel};
 use crate::kernels::dispatch_args::{Count, DispatchArgs};
 use crate::kernels::whole;
 
-/// Values per direction (what the tests read back).
-#[cfg(feature = "internals")]
+/// Values per direction: the degree-4 basis.
 pub const N_OUTPUTS: u32 = 16;
 /// Samples per workgroup, passed to the shader as `WG`.
 pub const WG: u32 = 64;

@@ -195,8 +195,8 @@ pub const CPU_LOG2_TABLE: u32 = 17;
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
 /// Columns of the colour MLP's input without appearance embeddings: the geometry features,
-/// then 16 spherical harmonics (see [`NgpConfig::geo_width`]).
-pub const GEO_WIDTH: u32 = 32;
+/// then the spherical harmonics (see [`NgpConfig::geo_width`]).
+pub const GEO_WIDTH: u32 = GEO_FEATURES + crate::kernels::spherical_harmonics::N_OUTPUTS;
 
 impl NgpConfig {
     /// Columns of the colour MLP's input rows: the geometry features, the appearance
