@@ -428,3 +428,32 @@ fn an_apps_error_handler_is_left_alone() {
     device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
     assert_eq!(seen.load(Ordering::SeqCst), 1, "the app's handler was replaced");
 }
+
+/// A dataset an app filled in by hand, past `Dataset::from_views`'s checks: an image whose
+/// bytes do not match its camera is refused with an error naming the view, in training and
+/// in scoring, never a panic.
+#[test]
+fn mismatched_images_are_refused_not_panicked_on() {
+    let good = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(16, 16, 3, 1, 0));
+    let mut config = wgnerf::scene::ngp_config();
+    config.samples_per_step = 1 << 12;
+    config.occupancy_res = 16;
+    let config = ModelConfig::Ngp(config);
+    let mut bad = good.clone();
+    bad.train[1].image.as_mut().unwrap().rgba.pop();
+    let name = bad.train[1].name.clone();
+    let refused = |r: wgnerf::Result<()>, what: &str| match r {
+        Err(e) => {
+            let e = e.to_string();
+            assert!(e.contains(&name) && e.contains("bytes of RGBA"), "{what}: {e}");
+        }
+        Ok(()) => panic!("{what}: a short image was accepted"),
+    };
+    refused(wgnerf::Trainer::new(context(), config.clone(), &bad).map(drop), "training");
+    let mut trainer = wgnerf::Trainer::new(context(), config, &good).unwrap();
+    let mut val = vec![bad.train[1].clone()];
+    val[0].name = name.clone();
+    refused(trainer.final_evaluation(&val, None, &mut |_, _| {}).map(drop), "scoring");
+    let schedule = wgnerf::Schedule::steps(1);
+    refused(trainer.run(&schedule, &val, &mut wgnerf::trainer::Quiet).map(drop), "a run's held-out views");
+}

@@ -377,6 +377,9 @@ impl Trainer {
         max_seconds: Option<f64>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(f64, Vec<(String, f64)>)> {
+        for v in views {
+            v.check("held-out")?;
+        }
         let ctx = self.learner.context().clone();
         ctx.scoped(|| {
             let scale = match max_seconds {
@@ -403,6 +406,9 @@ impl Trainer {
         val: &[View],
         observer: &mut dyn Observer,
     ) -> Result<Summary> {
+        for v in val {
+            v.check("held-out")?;
+        }
         let held_out: Vec<&View> = val.iter().filter(|v| v.image.is_some()).collect();
         let elapsed_before = self.seconds;
         let start = Instant::now();

@@ -158,7 +158,7 @@ impl Image {
     pub fn on_background(&self, background: f32) -> Vec<[f64; 3]> {
         let bg = background as f64;
         self.rgba
-            .chunks(4)
+            .chunks_exact(4)
             .map(|p| {
                 let a = p[3] as f64 / 255.0;
                 [0, 1, 2].map(|c| p[c] as f64 / 255.0 * a + (1.0 - a) * bg)
@@ -218,7 +218,7 @@ impl Image {
 
 /// Whether any RGBA8 pixel of `rgba` is not opaque.
 pub fn has_alpha(rgba: &[u8]) -> bool {
-    rgba.chunks(4).any(|p| p[3] < 255)
+    rgba.chunks_exact(4).any(|p| p[3] < 255)
 }
 
 /// A posed view: a camera and, unless it is a pose to render only, its image.
@@ -230,6 +230,40 @@ pub struct View {
     pub camera: Camera,
     /// What was seen, the camera's size (`None`: a pose without an image).
     pub image: Option<Image>,
+}
+
+impl View {
+    /// Refuses a camera without a positive size and focal length or with non-finite values,
+    /// and an image that is not the camera's size in RGBA8 (a view of `split`, for the error).
+    pub fn check(&self, split: &str) -> Result<()> {
+        let c = &self.camera;
+        let ok_camera = c.width > 0
+            && c.height > 0
+            && [c.fx, c.fy, c.cx, c.cy].iter().all(|x| x.is_finite())
+            && c.fx > 0.0
+            && c.fy > 0.0
+            && c.c2w.is_finite();
+        if !ok_camera {
+            return Err(Error::config(format!(
+                "{split} view '{}': the camera needs a positive size and focal length, finite values",
+                self.name
+            )));
+        }
+        match &self.image {
+            Some(img) if (img.width, img.height) != (c.width, c.height) => Err(Error::config(format!(
+                "{split} view '{}': image {}x{}, camera {}x{}",
+                self.name, img.width, img.height, c.width, c.height
+            ))),
+            Some(img) if img.rgba.len() as u64 != c.pixel_count() * 4 => Err(Error::config(format!(
+                "{split} view '{}': {} bytes of RGBA for {}x{} pixels",
+                self.name,
+                img.rgba.len(),
+                c.width,
+                c.height
+            ))),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// An axis-aligned box in world coordinates.
@@ -340,39 +374,9 @@ impl Dataset {
         }
         for (split, views) in [("training", &train), ("held-out", &val)] {
             for v in views {
-                let c = &v.camera;
-                let ok_camera = c.width > 0
-                    && c.height > 0
-                    && [c.fx, c.fy, c.cx, c.cy].iter().all(|x| x.is_finite())
-                    && c.fx > 0.0
-                    && c.fy > 0.0
-                    && c.c2w.is_finite();
-                if !ok_camera {
-                    return Err(Error::config(format!(
-                        "{split} view '{}': the camera needs a positive size and focal length, finite values",
-                        v.name
-                    )));
-                }
-                match &v.image {
-                    Some(img) if (img.width, img.height) != (c.width, c.height) => {
-                        return Err(Error::config(format!(
-                            "{split} view '{}': image {}x{}, camera {}x{}",
-                            v.name, img.width, img.height, c.width, c.height
-                        )))
-                    }
-                    Some(img) if img.rgba.len() as u64 != c.pixel_count() * 4 => {
-                        return Err(Error::config(format!(
-                            "{split} view '{}': {} bytes of RGBA for {}x{} pixels",
-                            v.name,
-                            img.rgba.len(),
-                            c.width,
-                            c.height
-                        )))
-                    }
-                    None if split == "training" => {
-                        return Err(Error::config(format!("training view '{}' has no image", v.name)))
-                    }
-                    _ => {}
+                v.check(split)?;
+                if v.image.is_none() && split == "training" {
+                    return Err(Error::config(format!("training view '{}' has no image", v.name)));
                 }
             }
         }
@@ -397,10 +401,17 @@ impl Dataset {
         }
     }
 
-    /// Refuses a dataset without training views (one loaded to render a split may have none).
+    /// Refuses a dataset without training views (one loaded to render a split may have none),
+    /// or with one that fails [`View::check`] or has no image.
     pub fn require_training(&self) -> Result<()> {
         if self.train.is_empty() {
             return Err(Error::dataset(&self.source, "the training split is empty"));
+        }
+        for v in &self.train {
+            v.check("training")?;
+            if v.image.is_none() {
+                return Err(Error::config(format!("training view '{}' has no image", v.name)));
+            }
         }
         Ok(())
     }

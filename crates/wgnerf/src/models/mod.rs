@@ -39,9 +39,7 @@ pub fn learner_for(
     state: &TrainState,
     occupancy: Option<&OccupancyState>,
 ) -> Result<Box<dyn Learner>> {
-    if let Some(v) = dataset.train.iter().find(|v| v.image.is_none()) {
-        return Err(Error::config(format!("training view '{}' has no image", v.name)));
-    }
+    dataset.require_training()?;
     let (cams, imgs) = dataset.training_views();
     Ok(match config {
         ModelConfig::Seed(c) => Box::new(SeedTrainer::new(ctx, c.clone(), &cams, &imgs, state)?),
