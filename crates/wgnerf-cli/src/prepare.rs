@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
-use serde_json::json;
+use serde_json::{json, Value};
 use wgnerf::{Error, Result};
 
 use crate::signals::Signals;
@@ -571,7 +571,7 @@ fn pick_largest_model(out: &Path) -> Result<Vec<String>> {
 
 /// The image names of a COLMAP `images.bin` (its counts checked against the bytes left).
 fn registered_names(file: &Path) -> Result<Vec<String>> {
-    let bytes = std::fs::read(file).map_err(|e| Error::io(file, e))?;
+    let bytes = wgnerf::io::read_regular(file, wgnerf::io::MAX_BINARY, "COLMAP images.bin")?;
     let bad = || Error::bad_file(file, "is not a COLMAP images.bin (truncated or corrupt)");
     let mut at = 0usize;
     let mut take = |n: usize| -> Result<&[u8]> {
@@ -613,42 +613,56 @@ fn write_transforms(colmap: &Path, out: &Path, logs: &Path, signals: &Signals) -
         "TXT",
     ]);
     run_stage(colmap, "model_converter", &args, &logs.join("colmap_model_converter.log"), 1, signals)?;
-    let read = |name: &str| {
-        let p = text.join(name);
-        std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))
-    };
+    let read = |name: &str| wgnerf::io::read_regular_to_string(&text.join(name), wgnerf::io::MAX_TEXT, name);
+    let doc = transforms_of(&text, &read("cameras.txt")?, &read("images.txt")?)?;
+    crate::write_json(&out.join("transforms.json"), &doc)
+}
+
+/// The `transforms.json` document of COLMAP's text export in `text` (its `cameras.txt` and
+/// `images.txt`, passed in as `cameras` and `images`).
+fn transforms_of(text: &Path, cameras: &str, images: &str) -> Result<Value> {
     let data = |s: &str| {
         s.lines()
             .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
             .map(str::to_owned)
             .collect::<Vec<_>>()
     };
-    let cameras = data(&read("cameras.txt")?);
-    let cam: Vec<&str> =
-        cameras.first().ok_or_else(|| Error::bad_file(&text, "no camera"))?.split_whitespace().collect();
-    let num = |s: &str| {
-        s.parse::<f64>().map_err(|_| Error::bad_file(text.join("cameras.txt"), format!("bad number {s}")))
+    let (cameras_txt, images_txt) = (text.join("cameras.txt"), text.join("images.txt"));
+    let cameras = data(cameras);
+    let cam: Vec<&str> = cameras
+        .first()
+        .ok_or_else(|| Error::bad_file(&cameras_txt, "no camera"))?
+        .split_whitespace()
+        .collect();
+    let num = |file: &Path, s: &str| {
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| Error::bad_file(file, format!("bad number {s}")))
     };
-    let (model, w, h) = (cam[1], num(cam[2])?, num(cam[3])?);
-    let p: Vec<f64> = cam[4..].iter().map(|s| num(s)).collect::<Result<_>>()?;
-    let mut intr = json!({"w": w, "h": h, "camera_model": "OPENCV"});
-    let (f, rest) = match model {
-        "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" => ([p[0], p[0], p[1], p[2]], &p[3..]),
-        _ => ([p[0], p[1], p[2], p[3]], &p[4..]),
-    };
-    intr["fl_x"] = json!(f[0]);
-    intr["fl_y"] = json!(f[1]);
-    intr["cx"] = json!(f[2]);
-    intr["cy"] = json!(f[3]);
-    for (k, v) in ["k1", "k2", "p1", "p2"].iter().zip(rest) {
-        intr[*k] = json!(v);
+    let short = |what: &str| Error::bad_file(&cameras_txt, format!("the first camera has too few {what}"));
+    if cam.len() < 4 {
+        return Err(short("fields"));
     }
-    let images = data(&read("images.txt")?);
+    let (model, w, h) = (cam[1], num(&cameras_txt, cam[2])?, num(&cameras_txt, cam[3])?);
+    let p: Vec<f64> = cam[4..].iter().map(|s| num(&cameras_txt, s)).collect::<Result<_>>()?;
+    let mut doc = json!({"w": w, "h": h, "camera_model": "OPENCV"});
+    let (f, rest) = match (model, p.as_slice()) {
+        ("SIMPLE_PINHOLE" | "SIMPLE_RADIAL", [f, cx, cy, rest @ ..]) => ([*f, *f, *cx, *cy], rest),
+        (_, [fx, fy, cx, cy, rest @ ..]) if !model.starts_with("SIMPLE") => ([*fx, *fy, *cx, *cy], rest),
+        _ => return Err(short(&format!("parameters for {model}"))),
+    };
+    for (k, v) in ["fl_x", "fl_y", "cx", "cy"].iter().zip(f) {
+        doc[*k] = json!(v);
+    }
+    for (k, v) in ["k1", "k2", "p1", "p2"].iter().zip(rest) {
+        doc[*k] = json!(v);
+    }
     let mut frames = Vec::new();
-    // images.txt: a pose line, then a line of 2D points, per image.
-    for line in images.iter().filter(|l| l.split_whitespace().count() == 10) {
+    // images.txt: a pose line, then a line of 2D points (a multiple of three values), per image.
+    for line in data(images).iter().filter(|l| l.split_whitespace().count() == 10) {
         let t: Vec<&str> = line.split_whitespace().collect();
-        let v: Vec<f64> = t[1..8].iter().map(|s| num(s)).collect::<Result<_>>()?;
+        let v: Vec<f64> = t[1..8].iter().map(|s| num(&images_txt, s)).collect::<Result<_>>()?;
         let q = wgnerf::glam::DQuat::from_xyzw(v[1], v[2], v[3], v[0]).normalize();
         let w2c =
             wgnerf::glam::DAffine3::from_rotation_translation(q, wgnerf::glam::DVec3::new(v[4], v[5], v[6]));
@@ -658,16 +672,45 @@ fn write_transforms(colmap: &Path, out: &Path, logs: &Path, signals: &Signals) -
         let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| gl.col(c)[r]).collect()).collect();
         frames.push(json!({"file_path": format!("images/{}", t[9]), "transform_matrix": rows}));
     }
-    let mut doc = intr;
     // The COLMAP model these poses come from: the loader reads that model, not this copy.
     doc["colmap_model"] = json!("sparse/0");
     doc["frames"] = json!(frames);
-    crate::write_json(&out.join("transforms.json"), &doc)
+    Ok(doc)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// COLMAP's text export to transforms.json: intrinsics by model, poses in OpenGL axes;
+    /// short or non-numeric camera lines are one-line errors.
+    #[test]
+    fn transforms_come_from_the_text_export_and_refuse_short_cameras() {
+        let dir = Path::new("model_text");
+        let images = "# header\n1 1 0 0 0 0.5 -1 2 1 a.png\n10.0 20.0 -1 11.0 21.0 3\n";
+        let doc = transforms_of(dir, "1 PINHOLE 640 480 500 510 320 240\n", images).unwrap();
+        assert_eq!([&doc["fl_x"], &doc["fl_y"], &doc["cx"], &doc["cy"]], [500.0, 510.0, 320.0, 240.0]);
+        let frames = doc["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), 1);
+        assert_eq!(frames[0]["file_path"], "images/a.png");
+        // The identity rotation: the centre is -t; OpenGL's y and z axes point the other way.
+        let rows = &frames[0]["transform_matrix"];
+        assert_eq!(rows[0], json!([1.0, 0.0, 0.0, -0.5]));
+        assert_eq!(rows[1], json!([0.0, -1.0, 0.0, 1.0]));
+        assert_eq!(rows[2], json!([0.0, 0.0, -1.0, -2.0]));
+        let simple = transforms_of(dir, "1 SIMPLE_RADIAL 640 480 500 320 240 0.1\n", images).unwrap();
+        assert_eq!([&simple["fl_x"], &simple["fl_y"], &simple["k1"]], [500.0, 500.0, 0.1]);
+        for (cameras, says) in [
+            ("1 PINHOLE 640\n", "too few fields"),
+            ("1 PINHOLE 640 480 500 510 320\n", "too few parameters for PINHOLE"),
+            ("1 SIMPLE_PINHOLE 640 480 500 320\n", "too few parameters for SIMPLE_PINHOLE"),
+            ("1 PINHOLE 640 480 500 nan 320 240\n", "bad number nan"),
+            ("# nothing\n", "no camera"),
+        ] {
+            let e = transforms_of(dir, cameras, images).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("cameras.txt") && !e.contains('\n'), "{cameras:?}: {e}");
+        }
+    }
 
     #[test]
     fn a_blurred_picture_is_less_sharp() {
