@@ -1,7 +1,8 @@
-//! Host memory over many training steps and render tiles: RSS must stay flat. Slow on a CPU
-//! rasterizer, so ignored by default; run with
-//! `cargo test --release -p wgnerf-tests --test memory -- --ignored --nocapture --test-threads 1`
-//! (`uniforms_as_storage` off shows the lavapipe growth the workaround in `gpu.rs` avoids).
+//! Host memory over many training steps and render tiles: RSS must stay flat, for both
+//! models. One test runs every phase in turn, so that no other test's allocations share the
+//! process's RSS. `probe_uniform_vs_storage` (ignored, a diagnostic without assertions) shows
+//! the lavapipe growth that `uniforms_as_storage` in `gpu.rs` avoids:
+//! `cargo test --release -p wgnerf-tests --test memory -- --ignored --nocapture`.
 
 use wgnerf::gpu::{Binding, GpuContext, Kernel};
 
@@ -152,13 +153,15 @@ fn context() -> Arc<GpuContext> {
     Arc::new(ctx)
 }
 
+/// The seed's trainer and renderer, then the ngp model's through the library's API: RSS after
+/// a warm-up, after n more steps (or views of 16 tiles) and after 10 n more.
 #[test]
-#[ignore]
-fn rss_is_flat_over_training_steps() {
+fn rss_stays_flat_over_steps_and_tiles() {
+    let ctx = context();
     let (config, cams, imgs) = tiny();
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let state = config.initial_state().unwrap();
-    let mut trainer = SeedTrainer::new(context(), config, &cams, &refs, &state).unwrap();
+    let mut trainer = SeedTrainer::new(ctx.clone(), config.clone(), &cams, &refs, &state).unwrap();
     let n = 20;
     let mut k = 0;
     let g = growth(n, || {
@@ -169,23 +172,43 @@ fn rss_is_flat_over_training_steps() {
         }
     });
     trainer.finish().unwrap();
-    report("training steps", n, g);
-}
+    report("seed training steps", n, g);
+    drop(trainer);
 
-#[test]
-#[ignore]
-fn rss_is_flat_over_render_tiles() {
-    let (config, cams, _) = tiny();
-    let state = config.initial_state().unwrap();
-    let ctx = context();
     let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 16);
     let renderer = Renderer::seed(ctx.clone(), &config, &settings).unwrap();
     let params = SeedField::new(&config.net).unwrap().from_net_params(&state.params).unwrap();
     let params = ctx.storage_init("params", &params);
-    // 16 tiles a view.
     let n = 2;
     let g = growth(n, || {
         renderer.render(&params, None, &cams[0], &mut |_, _| {}).unwrap();
     });
-    report("render views of 16 tiles", n, g);
+    report("seed views of 16 tiles", n, g);
+    drop(renderer);
+
+    // The default model, as an app trains and renders it.
+    let data = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(16, 16, 3, 1, 0));
+    let mut ngp = wgnerf::scene::ngp_config();
+    ngp.samples_per_step = 1 << 12;
+    ngp.occupancy_res = 16;
+    let mut trainer = wgnerf::Trainer::new(ctx.clone(), wgnerf::ModelConfig::Ngp(ngp), &data).unwrap();
+    let n = 20;
+    let mut k = 0;
+    // Past an occupancy update and a ray-count adaptation (every 16 steps) in each stretch.
+    let g = growth(n, || {
+        trainer.step().unwrap();
+        k += 1;
+        if k % 10 == 0 {
+            trainer.loss().unwrap();
+        }
+    });
+    report("ngp training steps", n, g);
+    let opts = wgnerf_tests::with!(wgnerf::RenderOptions::default(), tile_rays = Some(16));
+    let model = trainer.model(opts).unwrap();
+    let camera = &data.val[0].camera;
+    let n = 2;
+    let g = growth(n, || {
+        model.render(camera).unwrap();
+    });
+    report("ngp views of 16 tiles", n, g);
 }
