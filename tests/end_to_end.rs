@@ -264,9 +264,10 @@ fn opaque_and_colmap_copies_train_like_the_original() {
     // the distortion loss. The COLMAP copies' cube is their sparse points' box, 1.17 times the
     // others' a side: the RGB copy in cubes of 1.15, 1.17 and 1.22 times its own scored 28.9,
     // 25.9 and 24.3 dB. At this size and step count the score jumps with the cube, so the
-    // COLMAP copies must keep what they reached.
-    assert!(a >= 20.0, "the RGBA original reached only {a:.2} dB");
-    assert!(b >= 17.0 && b >= a - 6.0, "RGB {b:.2} dB against RGBA {a:.2} dB");
+    // COLMAP copies must keep what they reached (stop 35: RGBA 27.36, RGB 28.64, COLMAP 23.40
+    // and 23.51 dB). The bars sit 2.4 dB or more below the originals' figures; fog scored 15.
+    assert!(a >= 25.0, "the RGBA original reached only {a:.2} dB");
+    assert!(b >= 25.0 && b >= a - 3.0, "RGB {b:.2} dB against RGBA {a:.2} dB");
     for c in colmap {
         assert!(c >= 22.0, "COLMAP {c:.2} dB (RGB {b:.2} dB)");
     }

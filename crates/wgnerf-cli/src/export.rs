@@ -79,13 +79,20 @@ fn check_out(out: &std::path::Path) -> Result<()> {
 /// progress report.
 const POINTS_PER_CALL: u64 = 1 << 20;
 
+/// The `--resolution`s a mesh takes (its help states them).
+const RESOLUTIONS: std::ops::RangeInclusive<u32> = 16..=1024;
+
 fn mesh(args: MeshArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
     let n = args.resolution;
-    if !(16..=1024).contains(&n) {
-        return Err(Error::config(format!("--resolution {n} must lie in 16..=1024")));
+    if !RESOLUTIONS.contains(&n) {
+        return Err(Error::config(format!(
+            "--resolution {n} must lie in {}..={}",
+            RESOLUTIONS.start(),
+            RESOLUTIONS.end()
+        )));
     }
     let t = args.threshold;
     if !t.is_finite() || t < 0.0 {
@@ -194,4 +201,19 @@ fn densities(model: &Model, n: u32, crop: Option<([f32; 3], [f32; 3])>, grid: &m
     }
     bar.finish_and_clear();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Args;
+
+    /// `--resolution`'s help states the range the check takes.
+    #[test]
+    fn resolution_help_states_the_checked_range() {
+        let cmd = super::MeshArgs::augment_args(clap::Command::new("t"));
+        let arg = cmd.get_arguments().find(|a| a.get_id() == "resolution").unwrap();
+        let help = arg.get_help().unwrap().to_string();
+        let want = format!("({} to {})", super::RESOLUTIONS.start(), super::RESOLUTIONS.end());
+        assert!(help.contains(&want), "{help}");
+    }
 }

@@ -1259,15 +1259,26 @@ mod tests {
         assert_eq!(ids.len(), SETTINGS.len(), "a row without a flag");
     }
 
-    /// The defaults the help states in its own words (they depend on the data) are the
-    /// library's.
+    /// The defaults and ranges the help states in its own words (they depend on the data, or
+    /// are checked by `validate`) are the library's.
     #[test]
-    fn help_states_the_capture_defaults() {
+    fn help_states_the_librarys_defaults_and_ranges() {
         let args = Settings::augment_args(Command::new("t"));
-        use wgnerf::models::ngp::{CAPTURE_DISTORTION_LOSS, CAPTURE_MIN_ALPHA};
+        use wgnerf::estimator::{MAX_FINEST_RESOLUTION, MIN_FOOTPRINT_STEPS, STEPS_PER_DIAGONAL};
+        use wgnerf::models::ngp::{CAPTURE_DISTORTION_LOSS, CAPTURE_MIN_ALPHA, MAX_SUPERSAMPLE};
+        let ngp = wgnerf::kernels::hash_grid::HashGridConfig::default();
         for (id, want) in [
             ("distortion_loss", format!("[{CAPTURE_DISTORTION_LOSS} where")),
             ("min_alpha", format!("[{CAPTURE_MIN_ALPHA} with --contract")),
+            ("supersample", format!("1 to {MAX_SUPERSAMPLE}:")),
+            ("appearance", format!("at most {}", wgnerf::kernels::appearance::MAX_WIDTH)),
+            ("hash_finest_res", format!("at most {MAX_FINEST_RESOLUTION}]")),
+            (
+                "hash_levels",
+                format!("{} for {} to {}]", ngp.levels, ngp.base_resolution, ngp.finest_resolution),
+            ),
+            ("steps_per_diagonal", format!("{MIN_FOOTPRINT_STEPS} to {STEPS_PER_DIAGONAL}, and")),
+            ("steps_per_diagonal", format!("(but {MIN_FOOTPRINT_STEPS})")),
         ] {
             let arg = args.get_arguments().find(|a| a.get_id() == id).unwrap();
             let help = arg.get_help().unwrap().to_string();

@@ -20,6 +20,8 @@ pub const UPDATE_EVERY: u32 = 16;
 pub const WARMUP_STEPS: u32 = 256;
 /// Default march steps along the cube's diagonal.
 pub const STEPS_PER_DIAGONAL: u32 = 1024;
+/// The fewest march steps along the diagonal the footprint rule gives.
+pub const MIN_FOOTPRINT_STEPS: u32 = 256;
 /// Default cap of samples per ray.
 pub const MAX_SAMPLES_PER_RAY: u32 = 1024;
 /// The grid measures a cell's density as its optical thickness over this fraction of the
@@ -115,7 +117,8 @@ impl SceneCube {
     }
 
     /// Steps along the diagonal that put two samples in each pixel's footprint at the cube's
-    /// centre for the median of `cams` (a multiple of 64 in [256, `STEPS_PER_DIAGONAL`]):
+    /// centre for the median of `cams` (a multiple of 64 in [`MIN_FOOTPRINT_STEPS`,
+    /// `STEPS_PER_DIAGONAL`]):
     /// finer steps cost samples without adding detail the images hold, so low-resolution
     /// captures train on more rays a step.
     pub fn footprint_steps(&self, cams: &[Camera]) -> u32 {
@@ -123,7 +126,7 @@ impl SceneCube {
             return STEPS_PER_DIAGONAL;
         };
         let steps = (2.0 * 3f64.sqrt() * pixels).ceil().min(STEPS_PER_DIAGONAL as f64) as u32;
-        steps.next_multiple_of(64).clamp(256, STEPS_PER_DIAGONAL)
+        steps.next_multiple_of(64).clamp(MIN_FOOTPRINT_STEPS, STEPS_PER_DIAGONAL)
     }
 
     /// The hash grid's finest resolution for `cams`: `FINEST_CELLS_PER_PIXEL` cells a pixel

@@ -93,11 +93,11 @@ impl HashGridConfig {
     }
 
     /// The fewest levels from the base to the finest resolution that grow by no more than
-    /// instant-ngp's factor per level ((2048/16)^(1/15) ≈ 1.38, its 16 levels): a grid made
+    /// instant-ngp's factor per level (the default grid's, (2048/16)^(1/15) ≈ 1.38): a grid made
     /// coarser for low-resolution images keeps instant-ngp's spacing rather than crowding
     /// 16 levels into a smaller range.
     pub fn levels_for_spacing(&self) -> u32 {
-        let ngp_growth = (2048f64 / 16.0).ln() / 15.0;
+        let ngp_growth = HashGridConfig::default().growth().ln();
         let span =
             (self.finest_resolution.max(self.base_resolution) as f64 / self.base_resolution as f64).ln();
         // The tolerance keeps instant-ngp's own range at its 16 levels despite rounding.

@@ -192,6 +192,9 @@ pub const CPU_OCCUPANCY_RES: u32 = 64;
 /// (Lego at 100×100 in 120 s: 23.8 dB with 2^17, 21.6 dB with 2^19).
 pub const CPU_LOG2_TABLE: u32 = 17;
 
+/// The most rays a pixel side takes (`supersample`).
+pub const MAX_SUPERSAMPLE: u32 = 4;
+
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
 /// Columns of the colour MLP's input without appearance embeddings: the geometry features,
@@ -236,11 +239,11 @@ impl NgpConfig {
     }
 
     /// The most march steps along the cube's diagonal that leave a step's samples room for
-    /// `RAYS_ACROSS` rays crossing the whole cube (and at least 256): finer steps starve
+    /// `RAYS_ACROSS` rays crossing the whole cube (and at least `MIN_FOOTPRINT_STEPS`): finer steps starve
     /// training of rays where the occupancy grid stays full (captures whose box holds a room).
     fn budget_steps(&self) -> u32 {
-        // Never below the footprint rule's own floor: small steps of samples keep its 256.
-        (self.samples_per_step / RAYS_ACROSS).next_multiple_of(64).max(256)
+        // Never below the footprint rule's own floor, however few samples a step has.
+        (self.samples_per_step / RAYS_ACROSS).next_multiple_of(64).max(crate::estimator::MIN_FOOTPRINT_STEPS)
     }
 
     /// [`Self::fit_to_views`] on `dataset`'s training views, in the cube of its box (else the
@@ -327,10 +330,10 @@ impl NgpConfig {
     /// Refuses values no run could use, naming the flag.
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
-        if !(1..=4).contains(&self.supersample) {
+        if !(1..=MAX_SUPERSAMPLE).contains(&self.supersample) {
             return Err(Error::setting(
                 "supersample",
-                format!("{} must be between 1 and 4 (rays per pixel side)", self.supersample),
+                format!("{} must be between 1 and {MAX_SUPERSAMPLE} (rays per pixel side)", self.supersample),
             ));
         }
         for (setting, w) in [("density_hidden", self.density_hidden), ("colour_hidden", self.colour_hidden)] {
