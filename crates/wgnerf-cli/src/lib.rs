@@ -79,7 +79,7 @@ pub struct DataArgs {
     #[arg(long, value_name = "DIR", help_heading = "Data")]
     pub data: Option<PathBuf>,
     /// Force the dataset layout instead of detecting it.
-    #[arg(long, help_heading = "Data", value_parser = ["nsvf", "blender", "ngp", "colmap"])]
+    #[arg(long, help_heading = "Data", value_parser = clap::builder::PossibleValuesParser::new(wgnerf::dataset::Format::ALL.map(wgnerf::dataset::Format::name)))]
     pub format: Option<String>,
 }
 

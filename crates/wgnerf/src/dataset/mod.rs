@@ -40,6 +40,9 @@ pub enum Format {
 }
 
 impl Format {
+    /// Every layout the loaders read.
+    pub const ALL: [Format; 4] = [Format::Nsvf, Format::Blender, Format::Ngp, Format::Colmap];
+
     /// The name `--format` takes.
     pub fn name(self) -> &'static str {
         match self {
@@ -54,8 +57,9 @@ impl Format {
 impl std::str::FromStr for Format {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        let formats = [Format::Nsvf, Format::Blender, Format::Ngp, Format::Colmap].map(|f| (f.name(), f));
-        by_name(s, &formats, "dataset format", "nsvf, blender, ngp or colmap")
+        let names = Format::ALL.map(Format::name);
+        let expected = format!("{} or {}", names[..names.len() - 1].join(", "), names[names.len() - 1]);
+        by_name(s, &Format::ALL.map(|f| (f.name(), f)), "dataset format", &expected)
     }
 }
 
