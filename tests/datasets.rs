@@ -103,6 +103,18 @@ fn missing_image() {
     refused(&d, None, "0_train_0001.png", "missing image");
 }
 
+/// Two pose files of one stem (extensions differing in case) or two images of one pose are
+/// refused, naming both, rather than loaded as two views or one picked by directory order.
+#[test]
+fn nsvf_views_of_one_name_are_refused() {
+    let d = nsvf("twice-posed");
+    std::fs::write(d.join("pose/0_train_0000.TXT"), POSE).unwrap();
+    refused(&d, None, "0_train_0000", "two views of the same name");
+    let d = nsvf("twice-imaged");
+    png(&d.join("rgb/0_train_0001.bmp"), 4, 3);
+    refused(&d, None, "0_train_0001.", "are both images of pose 0_train_0001");
+}
+
 #[test]
 fn corrupt_image() {
     let d = nsvf("corrupt-image");

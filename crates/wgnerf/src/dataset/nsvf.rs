@@ -7,7 +7,7 @@ use glam::DVec3;
 
 use super::{
     check_box, check_camera, check_intrinsic, check_pose, check_size, has_ext, image_job, is_image, list_dir,
-    parse_floats, read_text, stem, with_images, Dataset, Pixels, Split, View,
+    parse_floats, read_text, stem, with_images, Dataset, Names, Pixels, Split, View,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -51,8 +51,11 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
     }
     let mut ds = Dataset::empty(root, "NSVF convention (2, 6): no bbox.txt");
     let mut views = Vec::new();
+    // Pose files whose extensions differ in case only (`a.txt`, `a.TXT`) would be two views.
+    let mut names = Names::default();
     for pose_path in poses {
         let name = stem(&pose_path);
+        names.add(&pose_dir, &name, &pose_path.display().to_string())?;
         let split = match name.split('_').next() {
             Some("0") => Split::Train,
             Some("1") => Split::Val,
@@ -64,7 +67,14 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
             text.lines().map(|l| parse_floats(&pose_path, l)).collect::<Result<Vec<_>>>()?.concat();
         let c2w = check_pose(&pose_path, &nums)?;
         let camera = Camera { c2w, fx: focal, fy: focal, cx, cy, width, height };
-        let img_path = images.iter().find(|p| stem(p) == name && is_image(p)).cloned();
+        let mut found = images.iter().filter(|p| stem(p) == name && is_image(p));
+        let img_path = found.next().cloned();
+        if let (Some(a), Some(b)) = (&img_path, found.next()) {
+            return Err(Error::bad_file(
+                a,
+                format!("and {} are both images of pose {name}: keep one", b.display()),
+            ));
+        }
         let job = match (&img_path, split) {
             (Some(p), _) => image_job(p, &camera, &Default::default(), pixels),
             (None, Split::Test) => None,
