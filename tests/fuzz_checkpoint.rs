@@ -1,4 +1,5 @@
-//! Thousands of random mutations of valid version 1 and 2 checkpoints (byte flips,
+//! Thousands of random mutations of valid version 1 and 2 checkpoints, of both models (an
+//! ngp one with its occupancy grid, appearance embeddings and pose corrections; byte flips,
 //! truncations, insertions, header numbers swapped for NaN, huge or negative values, section
 //! lengths that lie, the hash recomputed so that the damage reaches the parser) through
 //! `Checkpoint::from_bytes` and `Checkpoint::load`: each is loaded or refused with a one-line
@@ -15,7 +16,7 @@ use wgnerf::rng::SplitMix64;
 use wgnerf::Checkpoint;
 use wgnerf_tests::{rng, scratch};
 
-const MUTANTS: usize = 4000;
+const MUTANTS: usize = 6000;
 
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
@@ -36,6 +37,41 @@ fn seed_checkpoint() -> Checkpoint {
     let mut state = config.initial_state().unwrap();
     state.step = 77;
     Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None, seconds: None }
+}
+
+/// A tiny ngp model with every optional part: its occupancy grid, appearance embeddings and
+/// camera refinement's pose corrections, and its seconds of training.
+fn ngp_checkpoint() -> Checkpoint {
+    let grid = wgnerf_tests::with!(
+        wgnerf::kernels::hash_grid::HashGridConfig::default(),
+        levels = 2,
+        log2_table = 10,
+        base_resolution = 4,
+        finest_resolution = 16
+    );
+    let config = wgnerf_tests::with!(
+        wgnerf::NgpConfig::default(),
+        grid = grid,
+        density_hidden = 8,
+        colour_hidden = 8,
+        occupancy_res = 16,
+        appearance = 2,
+        appearance_images = 3,
+        camera_lr = 1e-4,
+        cube = Some(wgnerf::estimator::SceneCube { lo: [-1.0; 3], size: 2.0 }),
+    );
+    let model = ModelConfig::Ngp(config);
+    let cells = model.estimator_cells() as usize;
+    let mut state = model.initial_state().unwrap();
+    state.step = 33;
+    let density = (0..cells).map(|c| (c % 7) as f32 * 0.5).collect();
+    let bits = (0..cells / 32).map(|w| (w as u32).wrapping_mul(0x9e37_79b9)).collect();
+    Checkpoint {
+        model,
+        state,
+        occupancy: Some(wgnerf::state::OccupancyState { density, bits }),
+        seconds: Some(12.5),
+    }
 }
 
 /// The file as the seed's first release wrote it.
@@ -169,19 +205,20 @@ fn survives(what: &str, f: impl FnOnce() -> wgnerf::Result<Checkpoint>, file: &s
 fn mutated_checkpoints_never_panic() {
     let mut g = rng("fuzz_checkpoint");
     let dir = scratch!("fuzz-checkpoint");
-    let ck = seed_checkpoint();
-    let goods = [ck.to_bytes().unwrap(), version_1(&ck)];
-    for good in &goods {
+    let (seed, ngp) = (seed_checkpoint(), ngp_checkpoint());
+    let goods =
+        [(seed.to_bytes().unwrap(), &seed), (version_1(&seed), &seed), (ngp.to_bytes().unwrap(), &ngp)];
+    for (good, ck) in &goods {
         assert_eq!(
-            Checkpoint::from_bytes(good, Path::new("good.wgnerf")).unwrap(),
-            ck,
+            &Checkpoint::from_bytes(good, Path::new("good.wgnerf")).unwrap(),
+            *ck,
             "the unmutated file loads"
         );
     }
     let start = Instant::now();
     let mut slowest = Duration::ZERO;
     for i in 0..MUTANTS {
-        let bytes = mutate(&mut g, &goods[i % 2]);
+        let bytes = mutate(&mut g, &goods[i % goods.len()].0);
         let t0 = Instant::now();
         survives(
             "from_bytes",
