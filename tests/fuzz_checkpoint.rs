@@ -39,8 +39,9 @@ fn seed_checkpoint() -> Checkpoint {
     Checkpoint { model: ModelConfig::Seed(config), state, occupancy: None, seconds: None }
 }
 
-/// A tiny ngp model with every optional part: its occupancy grid, appearance embeddings and
-/// camera refinement's pose corrections, and its seconds of training.
+/// A tiny ngp model with every optional part: its occupancy grid with a measurement through
+/// it, appearance embeddings and camera refinement's pose corrections, and its seconds of
+/// training.
 fn ngp_checkpoint() -> Checkpoint {
     let grid = wgnerf_tests::with!(
         wgnerf::kernels::hash_grid::HashGridConfig::default(),
@@ -66,12 +67,10 @@ fn ngp_checkpoint() -> Checkpoint {
     state.step = 33;
     let density = (0..cells).map(|c| (c % 7) as f32 * 0.5).collect();
     let bits = (0..cells / 32).map(|w| (w as u32).wrapping_mul(0x9e37_79b9)).collect();
-    Checkpoint {
-        model,
-        state,
-        occupancy: Some(wgnerf::state::OccupancyState { density, bits }),
-        seconds: Some(12.5),
-    }
+    let measured =
+        Some(wgnerf::state::RayBudget { rays_per_step: 448, marched_per_ray: 31.5, kept_per_ray: 11.25 });
+    let occupancy = Some(wgnerf::state::OccupancyState { density, bits, measured });
+    Checkpoint { model, state, occupancy, seconds: Some(12.5) }
 }
 
 /// The file as the seed's first release wrote it.

@@ -125,7 +125,11 @@ fn ngp_checkpoint(cams: &[wgnerf::Camera], supersample: u32) -> Checkpoint {
     let cells = ngp.estimator_cells() as usize;
     Checkpoint {
         state: ngp.initial_state().unwrap(),
-        occupancy: Some(OccupancyState { density: vec![1.0; cells], bits: vec![u32::MAX; cells / 32] }),
+        occupancy: Some(OccupancyState {
+            density: vec![1.0; cells],
+            bits: vec![u32::MAX; cells / 32],
+            measured: None,
+        }),
         model: ngp,
         seconds: None,
     }

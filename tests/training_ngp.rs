@@ -484,8 +484,8 @@ fn occupied(bits: &[u32]) -> u32 {
 }
 
 /// `steps` straight against `steps / 2`, a checkpoint through bytes, a new learner, and the
-/// rest. The split is not a multiple of 16 past step 16: the ray count adapted there is not
-/// part of a checkpoint (a resumed learner starts from the initial count).
+/// rest. The split comes after a ray-count adaptation (step 16) and before the next (32): the
+/// resumed learner draws the adapted count from the checkpoint, as the straight one does.
 #[test]
 fn ngp_resume_matches_uninterrupted() {
     let mut r = rng("ngp_resume");
@@ -493,8 +493,8 @@ fn ngp_resume_matches_uninterrupted() {
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let config = tiny_config(r.next_u64() as u32, &cams);
     let ctx = context();
-    // 20 steps: two occupancy updates (0, 16) and a ray-count adaptation (16).
-    let steps = 20;
+    // 40 steps: occupancy updates at 0, 16 and 32, ray-count adaptations at 16 and 32.
+    let steps = 40;
     let start = initial(&config);
     let mut straight = NgpLearner::new(ctx.clone(), config.clone(), &cams, &refs, &start, None).unwrap();
     for _ in 0..steps {
@@ -505,6 +505,7 @@ fn ngp_resume_matches_uninterrupted() {
         first.step().unwrap();
     }
     let bytes = first.checkpoint().unwrap().to_bytes().unwrap();
+    let adapted = first.n_rays();
     drop(first);
     let mid = Checkpoint::from_bytes(&bytes, Path::new("resume.ckpt")).unwrap();
     let ModelConfig::Ngp(loaded) = &mid.model else { panic!("an ngp checkpoint loads as {:?}", mid.model) };
@@ -512,6 +513,8 @@ fn ngp_resume_matches_uninterrupted() {
     assert_eq!(mid.state.step, steps / 2);
     let mut resumed =
         NgpLearner::new(ctx, loaded.clone(), &cams, &refs, &mid.state, mid.occupancy.as_ref()).unwrap();
+    assert!(mid.occupancy.as_ref().unwrap().measured.is_some(), "no measurement in the checkpoint");
+    assert_eq!(resumed.n_rays(), adapted, "the resumed learner's first rays");
     for _ in 0..steps / 2 {
         resumed.step().unwrap();
     }
@@ -533,7 +536,7 @@ fn ngp_resume_matches_uninterrupted() {
     assert_mostly_close("parameters", &a.params, &b.params, |_| 0.1 * lr);
     assert_mostly_close("adam m", &a.m, &b.m, relative(&b.m, 0.1, 0.1));
     assert_mostly_close("adam v", &a.v, &b.v, relative(&b.v, 0.2, 0.1));
-    // The densities come from the parameters at step 16.
+    // The densities come from the parameters at step 32.
     let density_tol = relative(&ob.density, 1e-2, 1e-3);
     let parted = |c: usize| (oa.density[c] - ob.density[c]).abs() as f64 > density_tol(ob.density[c]);
     assert_mostly_close("occupancy density", &oa.density, &ob.density, &density_tol);

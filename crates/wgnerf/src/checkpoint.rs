@@ -100,6 +100,9 @@ struct Header<C> {
     sections: Vec<Section>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     seconds: Option<f64>,
+    /// The occupancy grid's `measured`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    measured: Option<crate::state::RayBudget>,
 }
 
 #[derive(Deserialize)]
@@ -161,6 +164,9 @@ impl<C: CheckpointConfig> Checkpoint<C> {
             )));
         }
         let cells = self.model.estimator_cells() as usize;
+        if let Some(m) = self.occupancy.as_ref().and_then(|o| o.measured).filter(|m| !m.is_valid()) {
+            return Err(Error::config(format!("refusing to checkpoint the measurement {m:?}")));
+        }
         match &self.occupancy {
             Some(o) if o.density.len() == cells && o.bits.len() == cells.div_ceil(32) => {}
             None if cells == 0 => {}
@@ -175,6 +181,7 @@ impl<C: CheckpointConfig> Checkpoint<C> {
             optimizer: Optimizer { kind: "adam".into(), beta1, beta2 },
             sections,
             seconds: self.seconds,
+            measured: self.occupancy.as_ref().and_then(|o| o.measured),
         };
         let json =
             serde_json::to_vec(&header).map_err(|e| Error::config(format!("checkpoint header: {e}")))?;
@@ -248,8 +255,11 @@ impl<C: CheckpointConfig> Checkpoint<C> {
                 let occupancy = (cells > 0).then(|| {
                     let density = f32s(cells);
                     let bits = f32s(cells.div_ceil(32)).into_iter().map(f32::to_bits).collect();
-                    OccupancyState { density, bits }
+                    OccupancyState { density, bits, measured: h.measured }
                 });
+                if h.measured.is_some_and(|m| !m.is_valid() || cells == 0) {
+                    return Err(bad(format!("{:?}: not a measurement of this model's samples", h.measured)));
+                }
                 let [params, m, v] = vecs;
                 let state = TrainState { step: h.step, params, m, v };
                 Checkpoint { model: h.model, state, occupancy, seconds: h.seconds }

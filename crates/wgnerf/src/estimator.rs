@@ -450,11 +450,12 @@ impl OccupancyGrid {
         self.kernel.update(pass, bind, self.n_cells());
     }
 
-    /// The grid's density and bits (for a checkpoint).
+    /// The grid's density and bits (for a checkpoint; the learner adds its measurement).
     pub fn state(&self, ctx: &GpuContext) -> Result<crate::state::OccupancyState> {
         Ok(crate::state::OccupancyState {
             density: ctx.read_all(&self.density)?,
             bits: ctx.read_all(&self.bits)?,
+            measured: None,
         })
     }
 

@@ -1,5 +1,6 @@
 //! What training reaches, in the terms every layer shares: the parameter vector with Adam's
-//! moments, and the occupancy grid's cells. Checkpoints store these; models fill them.
+//! moments, and the occupancy grid's cells with what was last measured through it.
+//! Checkpoints store these; models fill them.
 
 /// A run's step, parameters and Adam's moments.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,13 +24,36 @@ impl TrainState {
     }
 }
 
-/// The estimator's state (the occupancy grid): optical thickness per cell and the bitfield.
+/// The estimator's state (the occupancy grid): optical thickness per cell and the bitfield,
+/// and the learner's last measurement of the samples its rays take through it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OccupancyState {
     /// Optical thickness per cell, as the last update left it.
     pub density: Vec<f32>,
     /// Occupied cells, one bit each, 32 to a word.
     pub bits: Vec<u32>,
+    /// `None` before the first measurement (and in files written before it was kept).
+    pub measured: Option<RayBudget>,
+}
+
+/// The ray count a learner adapted to its grid, and the samples a ray it measured: with it, a
+/// resumed run draws the rays the uninterrupted one would.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RayBudget {
+    /// Rays a step draws.
+    pub rays_per_step: u32,
+    /// Samples a ray marched, on average.
+    pub marched_per_ray: f64,
+    /// Samples a ray trained on, on average.
+    pub kept_per_ray: f64,
+}
+
+impl RayBudget {
+    /// Whether a file's numbers could be a measurement: rays, and finite, non-negative means.
+    pub fn is_valid(&self) -> bool {
+        let mean = |v: f64| v.is_finite() && v >= 0.0;
+        self.rays_per_step > 0 && mean(self.marched_per_ray) && mean(self.kept_per_ray)
+    }
 }
 
 impl OccupancyState {

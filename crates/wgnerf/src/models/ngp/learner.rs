@@ -34,7 +34,7 @@ use crate::models::ngp::NgpConfig;
 use crate::models::rays::{RayBuffers, TrainingRays};
 use crate::models::Checkpoint;
 use crate::models::ModelConfig;
-use crate::state::{OccupancyState, TrainState};
+use crate::state::{OccupancyState, RayBudget, TrainState};
 
 /// Steps between reads of the batch record that adapt the ray count.
 pub const ADAPT_EVERY: u32 = 16;
@@ -352,7 +352,14 @@ impl NgpLearner {
         };
         let adam = Adam::new(&ctx, n as u32)?;
         let adam_bind = adam.bind(&ctx, &params, &grad, &m, &v)?;
-        let n_rays = initial_rays(&config, max_rays);
+        // A resumed run draws the rays its last measurement gave; a new one starts from a guess.
+        let measured = occupancy.and_then(|o| o.measured);
+        let granule = ray_granule(&config);
+        let n_rays = measured.map_or_else(
+            || initial_rays(&config, max_rays),
+            |m| m.rays_per_step.clamp(granule, max_rays) / granule * granule,
+        );
+        let per_ray = measured.map(|m| SamplesPerRay { marched: m.marched_per_ray, kept: m.kept_per_ray });
         // A resumed grid's faint samples are skipped from its first step, as they were before.
         let min_alpha = occupancy.map_or(0.0, |o| config.skipped_alpha(o.mean_density()));
         sampler.set_min_alpha(&ctx, min_alpha);
@@ -371,7 +378,7 @@ impl NgpLearner {
             kept_capacity,
             max_rays,
             n_rays,
-            per_ray: None,
+            per_ray,
             first_round: None,
             min_alpha,
             buffers,
@@ -594,10 +601,16 @@ impl NgpLearner {
         self.n_rays = (n as u32).clamp(granule, self.max_rays) / granule * granule;
     }
 
-    /// The occupancy grid's state, for a checkpoint.
+    /// The occupancy grid's state with the last measurement, for a checkpoint.
     pub fn occupancy(&mut self) -> Result<OccupancyState> {
         self.finish_queue()?;
-        self.sampler.grid.state(&self.ctx)
+        let mut state = self.sampler.grid.state(&self.ctx)?;
+        state.measured = self.per_ray.map(|p| RayBudget {
+            rays_per_step: self.n_rays,
+            marched_per_ray: p.marched,
+            kept_per_ray: p.kept,
+        });
+        Ok(state)
     }
 
     /// Parameters and Adam moments.
