@@ -45,11 +45,15 @@ pub const MANIFEST: &str = ".wgnerf-run";
 /// The most bytes of the lock, the manifest or config.json that are read (each is a few KiB).
 const SMALL_FILE: u64 = 1 << 20;
 
-/// Whether `name` is one a run writes (so a foreign file of that name would be overwritten).
+/// Whether `name` is one a run writes (so a foreign file of that name would be overwritten):
+/// a plain file name, never a path.
 pub fn is_run_file_name(name: &str) -> bool {
     let ck_tmp = format!("{}.tmp", checkpoint::FILE_NAME);
-    ["config.json", "log.jsonl", "summary.json", "psnr.png", checkpoint::FILE_NAME, &ck_tmp].contains(&name)
-        || (name.starts_with("eval_") && name.ends_with(".png"))
+    let plain = !name.contains(['/', '\\']) && !name.contains("..");
+    plain
+        && (["config.json", "log.jsonl", "summary.json", "psnr.png", checkpoint::FILE_NAME, &ck_tmp]
+            .contains(&name)
+            || (name.starts_with("eval_") && name.ends_with(".png")))
 }
 
 pub struct RunFolder {
@@ -135,11 +139,21 @@ impl RunFolder {
             return Ok(Vec::new());
         }
         let text = read_regular_to_string(&path, SMALL_FILE, "run manifest")?;
-        Ok(text.lines().filter(|l| !l.is_empty()).map(String::from).collect())
+        // Only names a run writes: an edited manifest never points anything outside the folder.
+        Ok(text.lines().filter(|l| is_run_file_name(l)).map(String::from).collect())
     }
 
-    /// The path of run file `name`, listed in the manifest before anything writes it.
+    /// The path of run file `name`, listed in the manifest before anything writes it; a link
+    /// there is refused (writing would go through it, out of the folder).
     pub fn own(&self, name: &str) -> Result<PathBuf> {
+        debug_assert!(is_run_file_name(name), "{name} is not a run file's name");
+        let at = self.path(name);
+        if std::fs::symlink_metadata(&at).is_ok_and(|m| m.file_type().is_symlink()) {
+            return Err(Error::bad_file(
+                &at,
+                "is a symbolic link: a run writes only its own files, not through links",
+            ));
+        }
         if !self.own_files()?.iter().any(|n| n == name) {
             let path = self.path(MANIFEST);
             let mut f = std::fs::OpenOptions::new()

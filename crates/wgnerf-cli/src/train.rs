@@ -860,6 +860,13 @@ impl TrainArgs {
         given: &Map<String, Value>,
         data: (Option<PathBuf>, Option<Format>),
     ) -> Result<(RunConfig, Checkpoint)> {
+        if !run.path("config.json").is_file() {
+            return Err(Error::config(format!(
+                "--resume: {} holds no run (no config.json); start one without --resume",
+                run.dir.display()
+            )));
+        }
+        refuse_clashes(run)?;
         let before = RunFolder::read_config(&run.dir)?;
         if let Some(m) = given.get("model").and_then(Value::as_str).filter(|&m| m != before.model.name()) {
             return Err(Error::config(format!(
@@ -916,6 +923,16 @@ impl TrainArgs {
         if format.is_some() {
             rc.data.format = format;
         }
+        if !run.checkpoint_path().exists() {
+            // Stopped before its first checkpoint (a second Ctrl-C, a kill): its config is all
+            // there is, so it starts again from step 0.
+            eprintln!(
+                "{} stopped before its first checkpoint: starting it again at step 0",
+                run.dir.display()
+            );
+            let state = rc.model.initial_state()?;
+            return Ok((rc.clone(), Checkpoint { model: rc.model, state, occupancy: None, seconds: None }));
+        }
         let ck = Checkpoint::load(&run.checkpoint_path())?;
         if ck.model != rc.model {
             return Err(Error::bad_file(
@@ -928,6 +945,20 @@ impl TrainArgs {
     }
 }
 
+/// Refuses a run folder holding files of a run file's name (`eval_000030.png`) that no run of
+/// it wrote: training, new or resumed, would overwrite them.
+fn refuse_clashes(run: &RunFolder) -> Result<()> {
+    let clashing: Vec<String> = run.foreign_files()?.into_iter().filter(|n| is_run_file_name(n)).collect();
+    if clashing.is_empty() {
+        return Ok(());
+    }
+    Err(Error::config(format!(
+        "{} holds files no wgnerf run of it wrote, which a run would overwrite ({}): move them or choose another --out",
+        run.dir.display(),
+        clashing.iter().take(5).map(String::as_str).collect::<Vec<_>>().join(", ")
+    )))
+}
+
 /// A new run needs a folder without another run (unless --overwrite) and without foreign
 /// files it would overwrite.
 fn check_new_run_folder(run: &RunFolder, overwrite: bool) -> Result<()> {
@@ -937,15 +968,9 @@ fn check_new_run_folder(run: &RunFolder, overwrite: bool) -> Result<()> {
             "{dir} already holds a run: continue it with --resume, or start over there with --overwrite"
         )));
     }
+    refuse_clashes(run)?;
     let foreign = run.foreign_files()?;
-    let clashing: Vec<&String> = foreign.iter().filter(|n| is_run_file_name(n)).collect();
     let list = |names: &[&String]| names.iter().take(5).map(|n| n.as_str()).collect::<Vec<_>>().join(", ");
-    if !clashing.is_empty() {
-        return Err(Error::config(format!(
-            "{dir} holds files no wgnerf run of it wrote, which a run would overwrite ({}): move them or choose another --out",
-            list(&clashing)
-        )));
-    }
     if !foreign.is_empty() && !overwrite {
         return Err(Error::config(format!(
             "{dir} holds files no wgnerf run wrote ({}): choose an empty or new --out, or add --overwrite to train beside them (they are kept)",

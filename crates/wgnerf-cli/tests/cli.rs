@@ -89,7 +89,7 @@ fn bad_checkpoints() {
 fn resume_without_a_run() {
     let d = scratch("noresume");
     let out = run("train", &["--resume", "--out", d.to_str().unwrap()]);
-    refused(&out, "config.json", "No such file");
+    refused(&out, d.to_str().unwrap(), "holds no run (no config.json)");
 }
 
 #[test]
@@ -351,6 +351,40 @@ fn overwrite_deletes_only_the_runs_files() {
     assert_eq!(std::fs::read_to_string(d.join("notes.txt")).unwrap(), "notes");
     assert!(!d.join("eval_000004.png").exists(), "the old run's files are gone");
     assert_eq!(read_json(&d.join("summary.json"))["step"], 2);
+    // An edited manifest naming paths, not run files, points --overwrite nowhere outside.
+    let outside = scratch("overwrite-outside");
+    let victim = outside.join("victim.txt");
+    std::fs::write(&victim, "mine").unwrap();
+    let mut manifest = std::fs::read_to_string(d.join(".wgnerf-run")).unwrap();
+    manifest.push_str(&format!("../overwrite-outside/victim.txt\n{}\neval_/../../x.png\n", victim.display()));
+    std::fs::write(d.join(".wgnerf-run"), manifest).unwrap();
+    ok(&tiny(&d, &["--overwrite"]));
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "mine", "a file outside the run folder");
+}
+
+/// --resume guards what --out holds: a foreign file of a future picture's name is refused and
+/// kept, a link in place of a run file is not written through, and a run stopped before its
+/// first checkpoint starts again at step 0.
+#[test]
+fn resume_keeps_foreign_files_and_restarts_without_a_checkpoint() {
+    let d = scratch("resume-guards");
+    ok(&tiny(&d, &["--steps", "2", "--eval-every", "2"]));
+    std::fs::write(d.join("eval_000004.png"), "mine").unwrap();
+    let resume = |steps: &str| tiny(&d, &["--resume", "--steps", steps, "--eval-every", "2"]);
+    refused(&resume("4"), "eval_000004.png", "a run would overwrite");
+    assert_eq!(std::fs::read_to_string(d.join("eval_000004.png")).unwrap(), "mine");
+    std::fs::remove_file(d.join("eval_000004.png")).unwrap();
+    let target = scratch("resume-guards-target").join("log.txt");
+    std::fs::write(&target, "mine").unwrap();
+    std::fs::remove_file(d.join("log.jsonl")).unwrap();
+    std::os::unix::fs::symlink(&target, d.join("log.jsonl")).unwrap();
+    refused(&resume("4"), "log.jsonl", "is a symbolic link");
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "mine", "written through a link");
+    std::fs::remove_file(d.join("log.jsonl")).unwrap();
+    std::fs::remove_file(d.join("checkpoint.wgnerf")).unwrap();
+    let err = ok(&resume("3"));
+    assert!(err.contains("stopped before its first checkpoint: starting it again at step 0"), "{err}");
+    assert_eq!(read_json(&d.join("summary.json"))["step"], 3);
 }
 
 /// SIGTERM and SIGINT stop after the current step, checkpoint, say how to resume and exit
