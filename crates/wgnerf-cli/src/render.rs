@@ -156,6 +156,14 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let ctx = args.gpu.open()?;
     let model = Model::open(ctx.clone(), &args, &ck, near, far)?;
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    let mut names: Vec<String> = poses.iter().flat_map(|p| output_files(&p.name)).collect();
+    names.push("metrics.json".into());
+    claim_outputs(&args.out, &names)?;
+    if let Some((path, _)) = &video {
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        claim_outputs(dir, &[name])?;
+    }
     eprintln!("rendering {} {what} poses of step {} into {}", poses.len(), ck.state.step, args.out.display());
     let start = Instant::now();
     let progress = Progress::new(&poses);
@@ -378,6 +386,45 @@ fn check_names(poses: &[Pose], out: &Path, video: Option<&Path>) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// The list of the files renders wrote in a folder: one name a line, each listed before it is
+/// written, so that a render replaces its own files and never another's.
+pub const RENDER_MANIFEST: &str = ".wgnerf-render";
+
+/// Lists `names` (files of `dir`) in its render manifest, refusing any that exists there but
+/// no render wrote (a dataset's images, a user's pictures).
+fn claim_outputs(dir: &Path, names: &[String]) -> Result<()> {
+    let manifest = dir.join(RENDER_MANIFEST);
+    let listed: std::collections::HashSet<String> = if manifest.exists() {
+        wgnerf::io::read_regular_to_string(&manifest, wgnerf::io::MAX_TEXT, "render manifest")?
+            .lines()
+            .map(String::from)
+            .collect()
+    } else {
+        Default::default()
+    };
+    let foreign: Vec<&str> = names
+        .iter()
+        .filter(|n| !listed.contains(*n) && std::fs::symlink_metadata(dir.join(n)).is_ok())
+        .map(String::as_str)
+        .collect();
+    if !foreign.is_empty() {
+        return Err(Error::bad_file(
+            dir,
+            format!(
+                "holds files no render wrote, which this one would overwrite ({}): move them or choose another --out",
+                foreign.iter().take(5).copied().collect::<Vec<_>>().join(", ")
+            ),
+        ));
+    }
+    let new: String = names.iter().filter(|n| !listed.contains(*n)).map(|n| format!("{n}\n")).collect();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&manifest)
+        .map_err(|e| Error::io(&manifest, e))?;
+    std::io::Write::write_all(&mut f, new.as_bytes()).map_err(|e| Error::io(&manifest, e))
 }
 
 fn same_dir(a: &Path, b: &Path) -> bool {

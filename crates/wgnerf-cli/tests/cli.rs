@@ -362,6 +362,42 @@ fn overwrite_deletes_only_the_runs_files() {
     assert_eq!(std::fs::read_to_string(&victim).unwrap(), "mine", "a file outside the run folder");
 }
 
+/// A render replaces its own files in --out, and never files it did not write (a dataset's
+/// images, a user's): those are refused, named, and kept; so is a --video file.
+#[test]
+fn render_overwrites_only_its_own_files() {
+    let d = scratch("render-own");
+    let run_dir = d.join("run");
+    ok(&tiny(&run_dir, &[]));
+    let out = d.join("out");
+    let render = |extra: &[&str]| {
+        let args = ["--checkpoint", run_dir.to_str().unwrap(), "--split", "val", "--limit", "1"];
+        run("render", &[&args[..], &["--out", out.to_str().unwrap()], extra].concat())
+    };
+    ok(&render(&[]));
+    // Again into the same folder: its own files are replaced.
+    ok(&render(&[]));
+    let theirs = d.join("theirs");
+    std::fs::create_dir_all(&theirs).unwrap();
+    std::fs::write(theirs.join("metrics.json"), "mine").unwrap();
+    let args = ["--checkpoint", run_dir.to_str().unwrap(), "--split", "val", "--limit", "1"];
+    refused(
+        &run("render", &[&args[..], &["--out", theirs.to_str().unwrap()]].concat()),
+        "metrics.json",
+        "no render wrote",
+    );
+    assert_eq!(std::fs::read_to_string(theirs.join("metrics.json")).unwrap(), "mine");
+    let video = theirs.join("orbit.gif");
+    std::fs::write(&video, "mine").unwrap();
+    #[rustfmt::skip]
+    let orbit = [
+        "--checkpoint", run_dir.to_str().unwrap(), "--orbit", "2", "--width", "8", "--height", "8",
+        "--out", out.to_str().unwrap(), "--video", video.to_str().unwrap(),
+    ];
+    refused(&run("render", &orbit), "orbit.gif", "no render wrote");
+    assert_eq!(std::fs::read_to_string(&video).unwrap(), "mine");
+}
+
 /// --resume guards what --out holds: a foreign file of a future picture's name is refused and
 /// kept, a link in place of a run file is not written through, and a run stopped before its
 /// first checkpoint starts again at step 0.
