@@ -67,6 +67,12 @@ fn check_out(out: &std::path::Path) -> Result<()> {
     if out.is_dir() {
         return Err(Error::bad_file(out, "--out is a folder: name the .ply file to write"));
     }
+    if std::fs::symlink_metadata(out).is_ok() && !wgnerf::mesh::written_by_wgnerf(out) {
+        return Err(Error::bad_file(
+            out,
+            "exists and is not a mesh wgnerf wrote: move it or choose another --out",
+        ));
+    }
     let dir = out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let probe = dir.join(format!(".wgnerf-write-probe-{}", std::process::id()));
@@ -86,6 +92,7 @@ fn mesh(args: MeshArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
+    let signals = crate::signals::Signals::install("no mesh was written")?;
     let n = args.resolution;
     if !RESOLUTIONS.contains(&n) {
         return Err(Error::config(format!(
@@ -136,7 +143,7 @@ fn mesh(args: MeshArgs) -> Result<()> {
     );
     let start = Instant::now();
     let crop = args.crop.map(|c| cube.crop_to_unit(&c));
-    densities(&model, n, crop, &mut grid)?;
+    densities(&model, n, crop, &mut grid, &signals)?;
     let (lo_d, hi_d) =
         grid.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     eprintln!("densities in {:.1} s: σ from {lo_d} to {hi_d}", start.elapsed().as_secs_f64());
@@ -169,7 +176,13 @@ fn mesh(args: MeshArgs) -> Result<()> {
 /// z slices per call, reporting progress over points: a bar on a terminal, lines otherwise.
 /// The density at each of `n`³ grid points over the cube, 0 outside `crop` (unit coordinates)
 /// so that the surface closes at the box.
-fn densities(model: &Model, n: u32, crop: Option<([f32; 3], [f32; 3])>, grid: &mut Vec<f32>) -> Result<()> {
+fn densities(
+    model: &Model,
+    n: u32,
+    crop: Option<([f32; 3], [f32; 3])>,
+    grid: &mut Vec<f32>,
+    signals: &crate::signals::Signals,
+) -> Result<()> {
     let total = (n as u64).pow(3);
     let slice = (n as u64).pow(2);
     let slices_per_call = (POINTS_PER_CALL / slice).max(1) as u32;
@@ -181,6 +194,7 @@ fn densities(model: &Model, n: u32, crop: Option<([f32; 3], [f32; 3])>, grid: &m
     let step = 1.0 / (n - 1) as f32;
     let mut reported = 0;
     for z0 in (0..n).step_by(slices_per_call as usize) {
+        signals.exit_if_received();
         let z1 = (z0 + slices_per_call).min(n);
         let points: Vec<[f32; 3]> = (z0..z1)
             .flat_map(|z| (0..n).flat_map(move |y| (0..n).map(move |x| [x, y, z].map(|i| i as f32 * step))))

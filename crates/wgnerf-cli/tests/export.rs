@@ -208,6 +208,32 @@ fn export_mesh_of_a_tiny_ngp_run() {
     let out = run("export", &["mesh", "--checkpoint", r, "--out", ""]);
     assert_eq!(out.status.code(), Some(2), "clap refuses an empty --out");
     assert!(String::from_utf8_lossy(&out.stderr).contains("--out"));
+    // A file wgnerf did not write is not overwritten.
+    let theirs = d.join("theirs.ply");
+    std::fs::write(&theirs, "ply\nmine").unwrap();
+    refused(
+        &run("export", &["mesh", "--checkpoint", r, "--out", theirs.to_str().unwrap()]),
+        "theirs.ply",
+        "not a mesh wgnerf wrote",
+    );
+    assert_eq!(std::fs::read_to_string(&theirs).unwrap(), "ply\nmine");
+    // SIGINT while the densities are sampled ends it at once with 130 (128 + SIGINT).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wgnerf"))
+        .args(["export", "mesh", "--checkpoint", r, "--out", p, "--resolution", "512"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.starts_with("meshing step") {
+        line.clear();
+        assert!(std::io::BufRead::read_line(&mut stderr, &mut line).unwrap() > 0, "export ended first");
+    }
+    let t0 = std::time::Instant::now();
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "SIGINT during the densities");
+    assert!(t0.elapsed().as_secs_f64() < 10.0, "stopped after {:?}", t0.elapsed());
     // A folder without a checkpoint says why.
     let empty = d.join("no-run");
     std::fs::create_dir_all(&empty).unwrap();

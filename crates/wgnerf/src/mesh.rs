@@ -114,6 +114,17 @@ pub fn mesh_from_density(
     Ok(Mesh { positions, triangles, colors: None })
 }
 
+/// The first bytes of every PLY file [`write_ply`] writes.
+const PLY_HEADER: &[u8] = b"ply\nformat binary_little_endian 1.0\ncomment written by wgnerf\n";
+
+/// Whether `path` is a PLY file [`write_ply`] wrote (so that writing over it loses nothing of
+/// anyone else's).
+pub fn written_by_wgnerf(path: &Path) -> bool {
+    let mut head = [0u8; PLY_HEADER.len()];
+    std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head)).is_ok()
+        && head == PLY_HEADER
+}
+
 /// Writes `mesh` as binary little-endian PLY: float x y z (and uchar red green blue with
 /// colours) per vertex, uchar-counted int vertex_indices per face.
 pub fn write_ply(path: &Path, mesh: &Mesh) -> Result<()> {
@@ -127,7 +138,7 @@ pub fn write_ply(path: &Path, mesh: &Mesh) -> Result<()> {
         return Err(Error::bad_file(path, format!("mesh triangle {t:?} indexes past its {nv} vertices")));
     }
     let mut out = Vec::with_capacity(200 + nv * 15 + mesh.triangles.len() * 13);
-    out.extend_from_slice(b"ply\nformat binary_little_endian 1.0\ncomment written by wgnerf\n");
+    out.extend_from_slice(PLY_HEADER);
     out.extend_from_slice(
         format!("element vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n").as_bytes(),
     );
