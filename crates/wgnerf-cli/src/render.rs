@@ -153,6 +153,12 @@ pub fn run(args: RenderArgs) -> Result<()> {
         check_fit(&ck.model, &poses, steps)?;
     }
     let (near, far) = depth_range(&args, &ck.model, poses.first().map(|p| &p.camera));
+    // For ngp models they only scale the depth pictures, but those divide by far - near.
+    if !(near.is_finite() && far.is_finite() && 0.0 <= near && near < far) {
+        return Err(Error::config(format!(
+            "--near {near} and --far {far} must be finite with 0 <= near < far"
+        )));
+    }
     let ctx = args.gpu.open()?;
     let model = Model::open(ctx.clone(), &args, &ck, near, far)?;
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;

@@ -201,10 +201,27 @@ impl RunFolder {
             .map_err(|e| Error::io(&path, e))
     }
 
+    /// The run's config.json, its schedule and data held to the flags' rules (an edited file
+    /// is refused naming it, not the flag it stands for).
     pub fn read_config(dir: &Path) -> Result<RunConfig> {
         let path = dir.join("config.json");
         let text = read_regular_to_string(&path, SMALL_FILE, "run config")?;
-        serde_json::from_str(&text).map_err(|e| Error::bad_file(&path, format!("malformed run config: {e}")))
+        let rc: RunConfig = serde_json::from_str(&text)
+            .map_err(|e| Error::bad_file(&path, format!("malformed run config: {e}")))?;
+        if let Some(m) = rc.schedule.max_seconds.filter(|m| !(m.is_finite() && *m > 0.0)) {
+            return Err(Error::bad_file(
+                &path,
+                format!("schedule.max_seconds {m} must be a positive number"),
+            ));
+        }
+        let d = rc.data.downscale;
+        if !(1..=wgnerf::dataset::DOWNSCALE_MAX).contains(&d) {
+            return Err(Error::bad_file(
+                &path,
+                format!("data.downscale {d} must be between 1 and {}", wgnerf::dataset::DOWNSCALE_MAX),
+            ));
+        }
+        Ok(rc)
     }
 
     pub fn write_config(&self, config: &RunConfig) -> Result<()> {

@@ -507,7 +507,8 @@ impl Settings {
 
 /// Refuses a run's config.json whose model holds a value that no setting applies and that
 /// differs from a new run's default: read and silently dropped, it would train another model
-/// than the file says. The scene cube is the data's, not a setting.
+/// than the file says. The scene cube and the count of training images (appearance embeddings,
+/// pose corrections) are the data's, fitted anew, not settings.
 fn refuse_unapplied(run: &Value, origin: &str) -> Result<()> {
     let name = run.pointer("/model/model").and_then(Value::as_str).unwrap_or("ngp");
     let default = match name {
@@ -520,6 +521,7 @@ fn refuse_unapplied(run: &Value, origin: &str) -> Result<()> {
     for ptr in leaves {
         let applied = ptr == "/model/cube"
             || ptr.starts_with("/model/cube/")
+            || ptr == "/model/appearance_images"
             || SETTINGS.iter().any(|s| ptr == s.1 || ptr.starts_with(&format!("{}/", s.1)));
         // The default is the model's config alone: its pointers lack the "/model" prefix.
         let (value, default) = (run.pointer(&ptr), default.pointer(&ptr["/model".len()..]));

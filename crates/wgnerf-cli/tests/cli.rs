@@ -118,6 +118,40 @@ fn invalid_flag_values() {
     let d = scratch("flags");
     let out = run("train", &["--model", "seed", "--hidden", "12", "--out", d.to_str().unwrap()]);
     refused(&out, "--hidden 12", "multiple of 8");
+    // Finite, but beyond what the kernels hold.
+    refused(&run("train", &["--lr", "1e39", "--out", d.to_str().unwrap()]), "--lr", "at most 10");
+    let out = run("train", &["--hash-finest-res", "4294967295", "--out", d.to_str().unwrap()]);
+    refused(&out, "--hash-finest-res", "and 262144");
+}
+
+/// A run's config.json edited by hand is held to the flags' rules on --resume, naming the
+/// file; render's depth range is checked for every model.
+#[test]
+fn edited_run_configs_and_depth_ranges_are_refused() {
+    let d = scratch("edited-config");
+    ok(&tiny(&d, &[]));
+    let path = d.join("config.json");
+    let mut config = read_json(&path);
+    config["schedule"]["max_seconds"] = serde_json::json!(-3.0);
+    std::fs::write(&path, config.to_string()).unwrap();
+    refused(
+        &tiny(&d, &["--resume", "--steps", "3"]),
+        "config.json",
+        "max_seconds -3 must be a positive number",
+    );
+    config["schedule"]["max_seconds"] = serde_json::Value::Null;
+    config["data"]["downscale"] = serde_json::json!(0);
+    std::fs::write(&path, config.to_string()).unwrap();
+    refused(&tiny(&d, &["--resume", "--steps", "3"]), "config.json", "data.downscale 0");
+    config["data"]["downscale"] = serde_json::json!(1);
+    std::fs::write(&path, config.to_string()).unwrap();
+    let out = d.join("renders");
+    #[rustfmt::skip]
+    let args = [
+        "--checkpoint", d.to_str().unwrap(), "--split", "val", "--limit", "1", "--near", "10", "--far", "1",
+        "--out", out.to_str().unwrap(),
+    ];
+    refused(&run("render", &args), "--near 10 and --far 1", "0 <= near < far");
 }
 
 fn read_json(p: &Path) -> serde_json::Value {
@@ -524,6 +558,15 @@ fn config_file_data_path_and_resume_checks() {
     refused(&out, "other", "is not the run's dataset");
     assert_eq!(read_json(&d.join("run/summary.json"))["step"], 4, "refusals leave the run");
     ok(&train(&["--resume", "--out", "run", "--data", "other", "--data-changed", "--steps", "5"]));
+    // An ngp run's config.json starts a new run: its cube and image count are fitted anew.
+    ok(&tiny(&d.join("ngp"), &[]));
+    let again = d.join("ngp-again");
+    let config = d.join("ngp/config.json");
+    ok(&run(
+        "train",
+        &["--out", again.to_str().unwrap(), "--config", config.to_str().unwrap(), "--steps", "1"],
+    ));
+    assert_eq!(read_json(&again.join("config.json"))["model"], read_json(&config)["model"]);
 }
 
 #[test]

@@ -10,6 +10,8 @@ const ORBIT_PER_POINT: f64 = 0.005;
 const DOLLY_PER_POINT: f64 = 0.995;
 /// The closest a dolly brings the camera to its target.
 const MIN_DISTANCE: f64 = 1e-3;
+/// The farthest: beyond it a scene is a speck, and farther the pose's f32 form loses it.
+const MAX_DISTANCE: f64 = 1e6;
 
 /// Where the camera is and how it sees.
 #[derive(Clone, Debug, PartialEq)]
@@ -99,8 +101,11 @@ impl Controls {
 
     /// Moves towards the target (`points` > 0) or away, by a factor per point scrolled.
     pub fn dolly(&mut self, points: f64) {
+        if points.is_nan() {
+            return;
+        }
         let target = self.target();
-        self.distance = (self.distance * DOLLY_PER_POINT.powf(points)).max(MIN_DISTANCE);
+        self.distance = (self.distance * DOLLY_PER_POINT.powf(points)).clamp(MIN_DISTANCE, MAX_DISTANCE);
         self.eye = target - self.rotation.z_axis * self.distance;
     }
 
@@ -168,6 +173,13 @@ mod tests {
         let d = c.distance;
         c.dolly(100.0);
         assert!(c.distance < d);
+        // However far a scroll goes, the pose stays finite.
+        let mut far = c.clone();
+        far.dolly(-1e300);
+        assert_eq!(far.distance, MAX_DISTANCE);
+        assert!(far.eye.is_finite() && far.target().is_finite());
+        far.dolly(f64::NAN);
+        assert!(far.distance.is_finite() && far.eye.is_finite());
         let eye = c.eye;
         c.fly(DVec3::new(0.0, 0.0, 1.0), 1.0);
         assert!(((c.eye - eye).dot(c.rotation.z_axis) - c.speed).abs() < 1e-9);

@@ -16,12 +16,16 @@ pub struct AdamSettings {
     pub eps: f64,
 }
 
+/// The largest learning rate taken: Adam moves a parameter by about lr a step, and the
+/// kernel holds it in f32 (where 1e39 is infinite).
+pub const MAX_LR: f64 = 10.0;
+
 impl AdamSettings {
-    /// A positive learning rate and decay, a decay period of at least a step, betas in
-    /// [0, 1) and a positive, finite eps.
+    /// A positive learning rate (at most `MAX_LR`) and decay, a decay period of at least a
+    /// step, betas in [0, 1) and a positive, finite eps.
     pub fn validate(&self) -> Result<()> {
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(Error::setting("lr", format!("{} must be positive", self.lr)));
+        if !(self.lr.is_finite() && self.lr > 0.0 && self.lr <= MAX_LR) {
+            return Err(Error::setting("lr", format!("{} must be positive and at most {MAX_LR}", self.lr)));
         }
         if !(self.lr_decay.is_finite() && self.lr_decay > 0.0) {
             return Err(Error::setting("lr_decay", format!("{} must be positive", self.lr_decay)));

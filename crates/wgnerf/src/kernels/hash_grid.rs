@@ -53,6 +53,11 @@ impl Default for HashGridConfig {
     }
 }
 
+/// The finest resolution a level may have: instant-ngp's largest scenes (2048 cells across
+/// the object, 128 times that across its outer cascade), with f32 cell coordinates still
+/// resolving a tenth of a cell.
+pub const MAX_RESOLUTION: u32 = 1 << 18;
+
 impl HashGridConfig {
     /// Refuses shapes the kernels cannot run, naming the flag.
     pub fn validate(&self) -> Result<()> {
@@ -80,11 +85,11 @@ impl HashGridConfig {
                 format!("must be at least 2, not {}", self.base_resolution),
             ));
         }
-        if self.finest_resolution < self.base_resolution {
+        if !(self.base_resolution..=MAX_RESOLUTION).contains(&self.finest_resolution) {
             return Err(Error::setting(
                 "grid.finest_resolution",
                 format!(
-                    "must be at least the base resolution ({}), not {}",
+                    "must lie between the base resolution ({}) and {MAX_RESOLUTION}, not {}",
                     self.base_resolution, self.finest_resolution
                 ),
             ));
