@@ -75,8 +75,7 @@ pub fn run(args: PrepareArgs) -> Result<()> {
         "colmap",
         "apt-get install colmap (Debian, Ubuntu), brew install colmap (macOS), or colmap.github.io",
     )?;
-    let video = args.input.is_file();
-    let ffmpeg = if video {
+    let ffmpeg = if args.input.is_file() {
         Some(tool(
             "ffmpeg",
             "apt-get install ffmpeg (Debian, Ubuntu), brew install ffmpeg (macOS), or ffmpeg.org",
@@ -87,25 +86,38 @@ pub fn run(args: PrepareArgs) -> Result<()> {
         return Err(Error::bad_file(&args.input, "is neither a video file nor a folder of images"));
     };
     claim_out(&args.out, args.overwrite)?;
+    // Whatever ends it (an error, a signal), the files made so far are recorded as prepare's:
+    // only those may --overwrite remove.
+    let recorded = args.out.clone();
+    signals.before_exit(move || {
+        let _ = record_files(&recorded);
+    });
+    let made = make(&args, &colmap, ffmpeg.as_deref(), &signals);
+    record_files(&args.out)?;
+    made
+}
+
+/// The stages into the claimed --out: frames or photos, COLMAP, transforms.json.
+fn make(args: &PrepareArgs, colmap: &Path, ffmpeg: Option<&Path>, signals: &Signals) -> Result<()> {
     let out = &args.out;
     let images = out.join("images");
     let logs = out.join("logs");
     for d in [&images, &logs] {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }
-    write_marker(out, &args)?;
+    write_marker(out, args)?;
     let mut times = Vec::new();
     let t = Instant::now();
-    let n = match &ffmpeg {
-        Some(ffmpeg) => frames_from_video(ffmpeg, &args, &images, &logs, &signals)?,
-        None => photos_from_folder(&args.input, &images, args.max_size, &signals)?,
+    let n = match ffmpeg {
+        Some(ffmpeg) => frames_from_video(ffmpeg, args, &images, &logs, signals)?,
+        None => photos_from_folder(&args.input, &images, args.max_size, signals)?,
     };
     times.push(("frames", t.elapsed()));
     eprintln!("{n} images in {} ({:.1} s)", images.display(), t.elapsed().as_secs_f64());
     if n < 3 {
         return Err(Error::bad_file(&args.input, format!("gives {n} images: COLMAP needs at least 3")));
     }
-    let matcher = args.matcher.unwrap_or(if video || n > EXHAUSTIVE_MAX {
+    let matcher = args.matcher.unwrap_or(if ffmpeg.is_some() || n > EXHAUSTIVE_MAX {
         Matcher::Sequential
     } else {
         Matcher::Exhaustive
@@ -165,7 +177,7 @@ pub fn run(args: PrepareArgs) -> Result<()> {
     std::fs::create_dir_all(out.join("sparse")).map_err(|e| Error::io(out.join("sparse"), e))?;
     for (stage, stage_args) in &stages {
         let t = Instant::now();
-        run_stage(&colmap, stage, stage_args, &logs.join(format!("colmap_{stage}.log")), n, &signals)?;
+        run_stage(colmap, stage, stage_args, &logs.join(format!("colmap_{stage}.log")), n, signals)?;
         times.push((stage, t.elapsed()));
     }
     let registered = pick_largest_model(out)?;
@@ -192,7 +204,7 @@ pub fn run(args: PrepareArgs) -> Result<()> {
         ));
     }
     let t = Instant::now();
-    write_transforms(&colmap, out, &logs, &signals)?;
+    write_transforms(colmap, out, &logs, signals)?;
     times.push(("transforms.json", t.elapsed()));
     let summary: Vec<String> = times.iter().map(|(s, d)| format!("{s} {:.1} s", d.as_secs_f64())).collect();
     eprintln!("stages: {}", summary.join(", "));
@@ -223,8 +235,37 @@ fn tool(name: &str, install: &str) -> Result<PathBuf> {
         .ok_or_else(|| Error::config(format!("prepare needs {name}, which is not on PATH: {install}")))
 }
 
-/// Makes `out` ours: new or empty, or (with --overwrite) one `prepare` wrote, of which only
-/// `prepare`'s own files are removed.
+/// The record of the files `prepare` made in --out: one path a line, relative to it.
+const RECORD: &str = ".wgnerf-prepare";
+
+/// The files under `OURS` in `out`, as paths relative to it, sorted.
+fn files_under_ours(out: &Path) -> Result<Vec<String>> {
+    let mut files = Vec::new();
+    let mut todo: Vec<PathBuf> = OURS.iter().map(|n| out.join(n)).collect();
+    while let Some(p) = todo.pop() {
+        let Ok(meta) = std::fs::symlink_metadata(&p) else { continue };
+        if meta.is_dir() {
+            for e in std::fs::read_dir(&p).map_err(|e| Error::io(&p, e))? {
+                todo.push(e.map_err(|e| Error::io(&p, e))?.path());
+            }
+        } else if let Ok(rel) = p.strip_prefix(out) {
+            files.push(rel.to_string_lossy().into_owned());
+        }
+    }
+    files.sort();
+    Ok(files)
+}
+
+/// Records every file now under `OURS` as prepare's (--out was new, empty or prepare's, so
+/// they are: frames, copies, COLMAP's model and database, logs).
+fn record_files(out: &Path) -> Result<()> {
+    let text: String = files_under_ours(out)?.iter().map(|f| format!("{f}\n")).collect();
+    let path = out.join(RECORD);
+    std::fs::write(&path, text).map_err(|e| Error::io(&path, e))
+}
+
+/// Makes `out` ours: new or empty, or (with --overwrite) one `prepare` made, of which only
+/// the files it recorded are removed; a file among them it did not record is refused.
 fn claim_out(out: &Path, overwrite: bool) -> Result<()> {
     if !out.exists() {
         return std::fs::create_dir_all(out).map_err(|e| Error::io(out, e));
@@ -248,6 +289,28 @@ fn claim_out(out: &Path, overwrite: bool) -> Result<()> {
             "--out holds a dataset prepare made: pass --overwrite to make it again",
         ));
     }
+    let record = out.join(RECORD);
+    let recorded: std::collections::HashSet<String> = if record.is_file() {
+        wgnerf::io::read_regular_to_string(&record, wgnerf::io::MAX_TEXT, "prepare's record")?
+            .lines()
+            .map(String::from)
+            .collect()
+    } else {
+        Default::default()
+    };
+    let files = files_under_ours(out)?;
+    let foreign: Vec<&String> = files.iter().filter(|f| !recorded.contains(*f)).collect();
+    if !foreign.is_empty() {
+        let why = if record.is_file() {
+            "holds files prepare did not make"
+        } else {
+            "was made before prepare kept a record of its files (.wgnerf-prepare), so none are known as its"
+        };
+        return Err(Error::bad_file(
+            out,
+            format!("{why}, which --overwrite would remove ({}): move or delete them first", list(&foreign)),
+        ));
+    }
     for name in OURS {
         let p = out.join(name);
         let removed = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
@@ -256,7 +319,9 @@ fn claim_out(out: &Path, overwrite: bool) -> Result<()> {
             _ => {}
         }
     }
-    Ok(())
+    std::fs::remove_file(&record)
+        .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) })
+        .map_err(|e| Error::io(&record, e))
 }
 
 fn write_marker(out: &Path, args: &PrepareArgs) -> Result<()> {
@@ -464,7 +529,7 @@ fn run_stage(
             let _ = child.kill();
             let _ = child.wait();
             eprintln!("signal {sig}: {stage} stopped; the dataset folder is unfinished");
-            std::process::exit(128 + sig);
+            signals.exit(sig);
         }
         if let Some(status) = child.try_wait().map_err(|e| Error::config(format!("{stage}: {e}")))? {
             break status;

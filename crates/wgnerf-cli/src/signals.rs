@@ -15,9 +15,13 @@ use wgnerf::{Error, Result};
 /// SIGKILL, users far less.
 pub const GRACE: Duration = Duration::from_secs(4);
 
+/// What runs before a signal ends the process (`Signals::before_exit`).
+type Hook = Arc<std::sync::Mutex<Option<Box<dyn Fn() + Send>>>>;
+
 pub struct Signals {
     which: Arc<AtomicUsize>,
     ending: &'static str,
+    hook: Hook,
 }
 
 impl Signals {
@@ -35,6 +39,8 @@ impl Signals {
             signal_hook::flag::register_usize(sig, which.clone(), sig as usize).map_err(err)?;
         }
         let seen = which.clone();
+        let hook: Hook = Default::default();
+        let last = hook.clone();
         std::thread::Builder::new()
             .name("signal watchdog".into())
             .spawn(move || loop {
@@ -42,12 +48,25 @@ impl Signals {
                 if sig != 0 {
                     std::thread::sleep(GRACE);
                     eprintln!("{}: not stopped within {} s; exiting ({ending})", name(sig), GRACE.as_secs());
+                    run_hook(&last);
                     std::process::exit(128 + sig);
                 }
                 std::thread::sleep(Duration::from_millis(50));
             })
             .map_err(|e| Error::config(format!("cannot start the signal watchdog: {e}")))?;
-        Ok(Signals { which, ending })
+        Ok(Signals { which, ending, hook })
+    }
+
+    /// Runs `f` before a signal ends the process, here or in the watchdog (`prepare` records
+    /// the files it wrote).
+    pub fn before_exit(&self, f: impl Fn() + Send + 'static) {
+        *self.hook.lock().unwrap_or_else(|p| p.into_inner()) = Some(Box::new(f));
+    }
+
+    /// Ends the process with 128 + `sig`, after the `before_exit` hook.
+    pub fn exit(&self, sig: i32) -> ! {
+        run_hook(&self.hook);
+        std::process::exit(128 + sig)
     }
 
     /// Ends the process with 128 + the signal if one was received (between the units of
@@ -55,7 +74,7 @@ impl Signals {
     pub fn exit_if_received(&self) {
         if let Some(sig) = self.received() {
             eprintln!("{}: stopped ({})", name(sig), self.ending);
-            std::process::exit(128 + sig);
+            self.exit(sig);
         }
     }
 
@@ -65,6 +84,12 @@ impl Signals {
             0 => None,
             s => Some(s as i32),
         }
+    }
+}
+
+fn run_hook(hook: &Hook) {
+    if let Some(f) = hook.lock().unwrap_or_else(|p| p.into_inner()).as_ref() {
+        f();
     }
 }
 

@@ -225,6 +225,18 @@ fn prepare_takes_frames_from_a_video() {
         wgnerf(&["prepare", video.to_str().unwrap(), "--out", ds.to_str().unwrap(), "--frames", "12"]);
     assert_eq!(again.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&again.stderr).contains("--overwrite"));
+    // Its record lists what it made; --overwrite refuses (before any work) to remove a file
+    // added since, naming it, and keeps it.
+    let record = std::fs::read_to_string(ds.join(".wgnerf-prepare")).unwrap();
+    assert!(record.lines().any(|l| l == "sparse/0/cameras.bin") && record.contains("images/"), "{record}");
+    std::fs::write(ds.join("images/mine.jpg"), "mine").unwrap();
+    let args = ["prepare", video.to_str().unwrap(), "--out", ds.to_str().unwrap(), "--overwrite"];
+    let refused = wgnerf(&args);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{err}");
+    assert!(err.contains("did not make") && err.contains("images/mine.jpg"), "{err}");
+    assert_eq!(std::fs::read_to_string(ds.join("images/mine.jpg")).unwrap(), "mine");
+    assert!(ds.join("sparse/0/cameras.bin").is_file(), "a refused --overwrite removes nothing");
 }
 
 /// One line for what is missing or wrong, before any work.
