@@ -78,7 +78,9 @@ fn valid_datasets_load() {
 fn loading_tells_its_progress() {
     use std::sync::{Arc, Mutex};
     let d = nsvf("progress");
-    for fit in [None, Some(wgnerf::dataset::ImageBudget { bytes: 1 << 30, max_side: 1 << 14 })] {
+    for fit in
+        [None, Some(wgnerf::dataset::ImageBudget { bytes: 1 << 30, max_side: 1 << 14, max_images: 64 })]
+    {
         let seen = Arc::new(Mutex::new(Vec::new()));
         let log = seen.clone();
         let mut opts = LoadOptions::default();
@@ -945,7 +947,7 @@ fn images_shrink_to_fit_a_memory_budget() {
     let d = nsvf("fit");
     let per_view = 4 * 3 * 4;
     let fit = |bytes: u64, max_side: u32, downscale: u32| {
-        let budget = wgnerf::dataset::ImageBudget { bytes, max_side };
+        let budget = wgnerf::dataset::ImageBudget { bytes, max_side, max_images: 2 };
         let opts = wgnerf_tests::with!(LoadOptions::default(), downscale = downscale, fit = Some(budget));
         load_with(&d, None, &opts)
     };
@@ -969,6 +971,11 @@ fn images_shrink_to_fit_a_memory_budget() {
     }
     let e = fit(7, 4, 1).unwrap_err();
     assert!(e.to_string().contains("do not fit 0 MiB even at --downscale 3"), "{e}");
+    // More training images than the texture array's layers: refused, however they fit.
+    let budget = wgnerf::dataset::ImageBudget { bytes: u64::MAX, max_side: u32::MAX, max_images: 1 };
+    let opts = wgnerf_tests::with!(LoadOptions::default(), fit = Some(budget));
+    let e = load_with(&d, None, &opts).unwrap_err().to_string();
+    assert!(e.contains("2 training images, over the 1 the GPU's texture array holds"), "{e}");
 }
 
 #[test]

@@ -412,9 +412,16 @@ fn frames_from_video(
     logs: &Path,
     signals: &Signals,
 ) -> Result<usize> {
-    let seconds = video_seconds(ffmpeg, &args.input, logs)?;
-    let want = args.frames * CANDIDATES;
-    let fps = want as f64 / seconds;
+    let (seconds, rate) = video_seconds(ffmpeg, &args.input, logs)?;
+    // Never more candidates than the video has frames: ffmpeg would repeat them.
+    let fps = (args.frames as f64 * CANDIDATES as f64 / seconds).min(rate.unwrap_or(f64::INFINITY));
+    let want = (fps * seconds).ceil() as u32;
+    if want < args.frames * CANDIDATES {
+        eprintln!(
+            "the video holds about {want} frames ({seconds:.1} s at {:.2} fps): each is a candidate",
+            rate.unwrap_or(0.0)
+        );
+    }
     let tmp = images.with_file_name("candidates");
     std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
     let scale = format!(
@@ -467,7 +474,8 @@ fn frames_from_video(
 }
 
 /// The video's length in seconds, from ffmpeg's own report of the input.
-fn video_seconds(ffmpeg: &Path, input: &Path, logs: &Path) -> Result<f64> {
+/// The video's length in seconds and, where ffmpeg states it, its frame rate.
+fn video_seconds(ffmpeg: &Path, input: &Path, logs: &Path) -> Result<(f64, Option<f64>)> {
     let out = Command::new(ffmpeg)
         .args(["-hide_banner", "-nostdin", "-i"])
         .arg(input)
@@ -481,8 +489,14 @@ fn video_seconds(ffmpeg: &Path, input: &Path, logs: &Path) -> Result<f64> {
         let (h, m, s) = (parts.next()?.ok()?, parts.next()?.ok()?, parts.next()?.ok()?);
         Some(h * 3600.0 + m * 60.0 + s)
     });
+    // "Stream #0:0: Video: h264 ..., 1280x720, 30 fps, 30 tbr, ...".
+    let rate = text
+        .lines()
+        .filter(|l| l.contains("Video:"))
+        .find_map(|l| l.split(", ").find_map(|f| f.strip_suffix(" fps")?.trim().parse::<f64>().ok()))
+        .filter(|r| r.is_finite() && *r > 0.0);
     match duration {
-        Some(d) if d.is_finite() && d > 0.0 => Ok(d),
+        Some(d) if d.is_finite() && d > 0.0 => Ok((d, rate)),
         _ => Err(Error::bad_file(input, "ffmpeg finds no video with a duration in it")),
     }
 }
@@ -552,7 +566,11 @@ fn run_stage(
     };
     bar.finish_and_clear();
     if !status.success() {
-        return Err(Error::bad_file(log, format!("{stage} failed ({status}); its log says why")));
+        // The log's last words are usually the reason.
+        let text = wgnerf::io::read_regular_to_string(log, wgnerf::io::MAX_TEXT, "log").unwrap_or_default();
+        let last = text.lines().rev().map(str::trim).find(|l| !l.is_empty()).unwrap_or("(the log is empty)");
+        let last: String = last.chars().take(200).collect();
+        return Err(Error::bad_file(log, format!("{stage} failed ({status}); the log ends: {last}")));
     }
     eprintln!("{stage}: done in {:.1} s (log: {})", start.elapsed().as_secs_f64(), log.display());
     Ok(())

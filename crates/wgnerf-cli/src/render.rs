@@ -161,6 +161,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
     }
     let ctx = args.gpu.open()?;
     let model = Model::open(ctx.clone(), &args, &ck, near, far)?;
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(Error::bad_file(&args.out, "--out is a file, not a folder"));
+    }
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
     let mut names: Vec<String> = poses.iter().flat_map(|p| output_files(&p.name)).collect();
     names.push("metrics.json".into());

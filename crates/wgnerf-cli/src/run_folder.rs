@@ -90,6 +90,9 @@ fn process_alive(pid: u32) -> bool {
 
 impl RunFolder {
     pub fn create(dir: &Path) -> Result<Self> {
+        if dir.exists() && !dir.is_dir() {
+            return Err(Error::bad_file(dir, "--out is a file, not a folder"));
+        }
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         Ok(RunFolder { dir: dir.to_path_buf() })
     }

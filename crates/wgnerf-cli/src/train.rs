@@ -790,12 +790,15 @@ impl TrainArgs {
         if let Some(n) = given.get("downscale").and_then(Value::as_u64) {
             data.downscale = n.try_into().unwrap_or(u32::MAX);
         }
-        // Images too large for the GPU train smaller, unless a --downscale was chosen.
+        // Images too large for the GPU train smaller, unless a --downscale was chosen; too
+        // many are refused before any is decoded.
+        let fitted = !given.contains_key("downscale");
         let budget = wgnerf::dataset::ImageBudget {
-            bytes: wgnerf::dataset::IMAGE_MEMORY_BUDGET,
-            max_side: ctx.limits.max_texture_dimension_2d,
+            bytes: if fitted { wgnerf::dataset::IMAGE_MEMORY_BUDGET } else { u64::MAX },
+            max_side: if fitted { ctx.limits.max_texture_dimension_2d } else { u32::MAX },
+            max_images: ctx.limits.max_texture_array_layers,
         };
-        let mut dataset = data.load_within((!given.contains_key("downscale")).then_some(budget))?;
+        let mut dataset = data.load_within(Some(budget))?;
         dataset.require_training()?;
         data.downscale = dataset.downscale;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");

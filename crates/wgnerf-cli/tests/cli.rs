@@ -122,6 +122,13 @@ fn invalid_flag_values() {
     refused(&run("train", &["--lr", "1e39", "--out", d.to_str().unwrap()]), "--lr", "at most 10");
     let out = run("train", &["--hash-finest-res", "4294967295", "--out", d.to_str().unwrap()]);
     refused(&out, "--hash-finest-res", "and 262144");
+    let file = d.join("afile");
+    std::fs::write(&file, "mine").unwrap();
+    refused(
+        &run("train", &["--out", file.to_str().unwrap(), "--steps", "1"]),
+        "afile",
+        "is a file, not a folder",
+    );
 }
 
 /// A run's config.json edited by hand is held to the flags' rules on --resume, naming the

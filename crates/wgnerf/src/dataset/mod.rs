@@ -126,14 +126,17 @@ impl std::fmt::Debug for LoadProgress {
     }
 }
 
-/// What the training images may take: `bytes` of RGBA8 in all and `max_side` pixels a side
-/// (a GPU's texture-array memory and side; [`IMAGE_MEMORY_BUDGET`]).
+/// What the training images may take: `bytes` of RGBA8 in all, `max_side` pixels a side and
+/// `max_images` of them (a GPU's texture-array memory, side and layers;
+/// [`IMAGE_MEMORY_BUDGET`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ImageBudget {
     /// RGBA8 bytes of all training images together.
     pub bytes: u64,
     /// The longest side an image may have.
     pub max_side: u32,
+    /// The most training images: more are refused before any is decoded.
+    pub max_images: u32,
 }
 
 /// The most `LoadOptions::downscale` takes.
@@ -532,6 +535,14 @@ impl ImageBudget {
     /// size) fit.
     fn factor(&self, train: &[View], from: u32) -> Result<u32> {
         let Some(first) = train.first().map(|v| &v.camera) else { return Ok(from) };
+        if train.len() as u64 > self.max_images as u64 {
+            return Err(Error::config(format!(
+                "{} training images, over the {} the GPU's texture array holds: hold more out \
+                 (--holdout-every) or take fewer frames",
+                train.len(),
+                self.max_images
+            )));
+        }
         let bytes = |n: u32| train.len() as u64 * (first.width / n) as u64 * (first.height / n) as u64 * 4;
         let fits = |n: u32| {
             bytes(n) <= self.bytes && first.width / n <= self.max_side && first.height / n <= self.max_side
@@ -1103,10 +1114,12 @@ impl Outside {
 
     fn report(self, ds: &mut Dataset) {
         if !self.found.is_empty() {
+            let shown = self.found.iter().take(5).cloned().collect::<Vec<_>>().join(", ");
+            let more = self.found.len().saturating_sub(5);
             ds.warnings.push(format!(
-                "{} file(s) outside the dataset folder were read: {}",
+                "{} file(s) outside the dataset folder were read: {shown}{}",
                 self.found.len(),
-                self.found.join(", ")
+                if more > 0 { format!(" and {more} more") } else { String::new() }
             ));
         }
     }
