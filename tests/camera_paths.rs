@@ -133,6 +133,9 @@ fn bad_camera_paths_are_refused_naming_the_file() {
         (good(identity).replace("\"render_width\": 8", "\"render_width\": 0"), "render_width"),
         (good(identity).replace("\"fov\": 50", "\"fov\": NaN"), "not a camera path"),
         (good(identity).replace("\"fov\": 50", "\"fov\": 1e999"), "not a camera path"),
+        // Finite, but beyond what the renderers' f32 holds.
+        (good(identity).replace("\"fov\": 50", "\"fov\": 1e-300"), "not between 0.001 and 180"),
+        (good("[1,0,0,1e300, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "beyond ±1e12"),
         (r#"{"render_width": 8, "render_height": 6, "camera_path": []}"#.to_string(), "no cameras"),
         (good(identity).replacen('{', r#"{"camera_type": "equirectangular", "#, 1), "not supported"),
         (good(identity).replacen('{', r#"{"camera_type": "fisheye", "#, 1), "not supported"),

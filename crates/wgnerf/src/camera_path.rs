@@ -121,6 +121,12 @@ pub struct PathCamera {
 /// OpenCV camera axes from OpenGL ones and back: y and z flip.
 const FLIP_YZ: DMat4 = DMat4::from_cols(DVec4::X, DVec4::NEG_Y, DVec4::NEG_Z, DVec4::W);
 
+/// The narrowest field of view a camera path may give, degrees (a focal length of some 10^5
+/// image heights: the renderers hold it in f32).
+const MIN_FOV_DEG: f64 = 1e-3;
+/// The farthest a camera path's camera may stand from the world's origin, in its units.
+const MAX_COORDINATE: f64 = 1e12;
+
 /// Reads a nerfstudio camera path as cameras (OpenCV axes, principal point at the centre,
 /// square pixels: focal `0.5 H / tan(fov / 2)`, as nerfstudio renders it).
 pub fn read_camera_path(path: &Path) -> Result<Vec<Camera>> {
@@ -161,8 +167,17 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
                     "camera_path[{i}].camera_to_world's last row is {last:?}, not [0, 0, 0, 1]"
                 ));
             }
-            if !(c.fov.is_finite() && c.fov > 0.0 && c.fov < 180.0) {
-                return Err(format!("camera_path[{i}].fov {} is not between 0 and 180 degrees", c.fov));
+            // The renderers hold poses and focal lengths in f32.
+            if let Some(t) = [m[3], m[7], m[11]].into_iter().find(|t| t.abs() > MAX_COORDINATE) {
+                return Err(format!(
+                    "camera_path[{i}].camera_to_world places the camera at {t:e}, beyond ±{MAX_COORDINATE:e}"
+                ));
+            }
+            if !(c.fov.is_finite() && c.fov >= MIN_FOV_DEG && c.fov < 180.0) {
+                return Err(format!(
+                    "camera_path[{i}].fov {} is not between {MIN_FOV_DEG} and 180 degrees",
+                    c.fov
+                ));
             }
             if !(c.aspect.is_finite() && c.aspect > 0.0) {
                 return Err(format!("camera_path[{i}].aspect {} is not a positive number", c.aspect));
