@@ -137,6 +137,9 @@ fn hostile_checkpoints_are_refused_early() {
     let mut h = header.clone();
     h["n_params"] = 7.into();
     refused(&with_header(&h), "parameters");
+    let mut h = header.clone();
+    h["seconds"] = (-5.0).into();
+    refused(&with_header(&h), "-5 seconds of training: not a time");
     // A NaN parameter (with a matching checksum) is a diverged run.
     let mut nan = good.clone();
     let at = 16 + hlen;

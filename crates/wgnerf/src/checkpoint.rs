@@ -269,9 +269,11 @@ impl<C: CheckpointConfig> Checkpoint<C> {
         let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
         if !(finite(&s.params) && finite(&s.m) && finite(&s.v))
             || ck.occupancy.as_ref().is_some_and(|o| !finite(&o.density))
-            || ck.seconds.is_some_and(|t| !(t.is_finite() && t >= 0.0))
         {
             return Err(bad(format!("step {}: holds NaN or infinite values (a diverged run)", s.step)));
+        }
+        if let Some(t) = ck.seconds.filter(|t| !(t.is_finite() && *t >= 0.0)) {
+            return Err(bad(format!("{t} seconds of training: not a time")));
         }
         Ok(ck)
     }

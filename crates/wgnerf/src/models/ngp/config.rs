@@ -407,8 +407,17 @@ impl NgpConfig {
         }
         crate::kernels::volume::check_background(self.background)?;
         if let Some(c) = &self.cube {
-            if !(c.lo.iter().all(|v| v.is_finite()) && c.size.is_finite() && c.size > 0.0) {
-                return Err(Error::config("the scene cube must be finite with a positive side"));
+            // Positions are f32 in the cube's units: a side of 1e-9 to 1e15, and a corner within
+            // 1e6 sides of the origin, keep a cell's worth of precision.
+            let (lo, size) = (c.lo.map(f64::from), c.size as f64);
+            let sane = size.is_finite()
+                && (1e-9..=1e15).contains(&size)
+                && lo.iter().all(|v| v.is_finite() && v.abs() <= 1e6 * size);
+            if !sane {
+                return Err(Error::config(format!(
+                    "the scene cube (corner {:?}, side {}) must have a side of 1e-9 to 1e15 and lie within 1e6 sides of the origin",
+                    c.lo, c.size
+                )));
             }
         }
         Ok(())
@@ -417,5 +426,27 @@ impl NgpConfig {
     /// The cube training and rendering use (set when a run starts).
     pub fn cube(&self) -> Result<SceneCube> {
         self.cube.ok_or_else(|| Error::config("the ngp model needs its scene cube set before training"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cube whose positions f32 cannot resolve is refused; an ordinary one, near or far
+    /// from the origin, passes.
+    #[test]
+    fn scene_cubes_are_held_to_f32s_precision() {
+        let with = |lo: f32, size: f32| NgpConfig {
+            cube: Some(SceneCube { lo: [lo; 3], size }),
+            ..Default::default()
+        };
+        for (lo, size) in [(-1.0, 2.0), (5e5, 10.0), (-3e-6, 1e-6)] {
+            with(lo, size).validate().unwrap();
+        }
+        for (lo, size) in [(0.0, 1e-30), (0.0, 1e30), (1e30, 1.0), (0.0, 0.0), (f32::NAN, 1.0)] {
+            let e = with(lo, size).validate().unwrap_err().to_string();
+            assert!(e.contains("must have a side of 1e-9 to 1e15"), "{lo} {size}: {e}");
+        }
     }
 }
