@@ -361,7 +361,9 @@ fn a_frozen_field_trains_only_its_embeddings() {
     let changed = table.clone().filter(|&i| p0[i] != p1[i]).count();
     assert!(changed * 2 > table.len(), "only {changed} of {} embedding floats moved", table.len());
     assert!(p1[table].iter().all(|e| e.is_finite()), "non-finite embeddings");
-    assert_eq!(after.occupancy, before.occupancy, "the occupancy grid changed");
+    // The grid's cells stay; its measurement of the rays (`measured`) is the learner's own.
+    let cells = |ck: &Checkpoint| ck.occupancy.as_ref().map(|o| (o.density.clone(), o.bits.clone()));
+    assert!(cells(&after) == cells(&before), "the occupancy grid changed");
 }
 
 /// With `camera_lr`, every training image's pose correction trains (finite, its pads zero),
