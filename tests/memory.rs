@@ -153,6 +153,23 @@ fn context() -> Arc<GpuContext> {
     Arc::new(ctx)
 }
 
+/// Steps of a stretch: past an ngp occupancy update and ray-count adaptation (every 16) in each.
+const STEPS: usize = 20;
+
+/// `growth` over training steps, the loss read back every tenth (a log point).
+fn train(trainer: &mut wgnerf::Trainer) -> (u64, u64, u64) {
+    let mut k = 0;
+    let g = growth(STEPS, || {
+        trainer.step().unwrap();
+        k += 1;
+        if k % 10 == 0 {
+            trainer.loss().unwrap();
+        }
+    });
+    trainer.loss().unwrap();
+    g
+}
+
 /// The seed's trainer and renderer, then the ngp model's through the library's API: RSS after
 /// a warm-up, after n more steps (or views of 16 tiles) and after 10 n more.
 #[test]
@@ -161,18 +178,9 @@ fn rss_stays_flat_over_steps_and_tiles() {
     let (config, cams, imgs) = tiny();
     let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
     let state = config.initial_state().unwrap();
-    let mut trainer = SeedTrainer::new(ctx.clone(), config.clone(), &cams, &refs, &state).unwrap();
-    let n = 20;
-    let mut k = 0;
-    let g = growth(n, || {
-        trainer.step().unwrap();
-        k += 1;
-        if k % 10 == 0 {
-            trainer.last_loss().unwrap();
-        }
-    });
-    trainer.finish().unwrap();
-    report("seed training steps", n, g);
+    let seed = SeedTrainer::new(ctx.clone(), config.clone(), &cams, &refs, &state).unwrap();
+    let mut trainer = wgnerf::Trainer::from_learner(Box::new(seed), 0.0).unwrap();
+    report("seed training steps", STEPS, train(&mut trainer));
     drop(trainer);
 
     let settings = wgnerf_tests::with!(RenderSettings::of(&config), tile_rays = 16);
@@ -192,17 +200,7 @@ fn rss_stays_flat_over_steps_and_tiles() {
     ngp.samples_per_step = 1 << 12;
     ngp.occupancy_res = 16;
     let mut trainer = wgnerf::Trainer::new(ctx.clone(), wgnerf::ModelConfig::Ngp(ngp), &data).unwrap();
-    let n = 20;
-    let mut k = 0;
-    // Past an occupancy update and a ray-count adaptation (every 16 steps) in each stretch.
-    let g = growth(n, || {
-        trainer.step().unwrap();
-        k += 1;
-        if k % 10 == 0 {
-            trainer.loss().unwrap();
-        }
-    });
-    report("ngp training steps", n, g);
+    report("ngp training steps", STEPS, train(&mut trainer));
     let opts = wgnerf_tests::with!(wgnerf::RenderOptions::default(), tile_rays = Some(16));
     let model = trainer.model(opts).unwrap();
     let camera = &data.val[0].camera;

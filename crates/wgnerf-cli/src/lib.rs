@@ -229,6 +229,16 @@ pub(crate) fn parse_crop(s: &str) -> std::result::Result<wgnerf::dataset::Aabb, 
     Ok(wgnerf::dataset::Aabb { lo, hi })
 }
 
+/// The lines of a list file wgnerf keeps (a manifest, a record), or none where it does not
+/// exist yet.
+pub(crate) fn read_list(path: &std::path::Path, what: &str) -> Result<std::collections::HashSet<String>> {
+    if !path.exists() {
+        return Ok(Default::default());
+    }
+    let text = wgnerf::io::read_regular_to_string(path, wgnerf::io::MAX_TEXT, what)?;
+    Ok(text.lines().map(String::from).collect())
+}
+
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(|e| Error::config(format!("JSON: {e}")))?;
     std::fs::write(path, text + "\n").map_err(|e| Error::io(path, e))

@@ -290,14 +290,7 @@ fn claim_out(out: &Path, overwrite: bool) -> Result<()> {
         ));
     }
     let record = out.join(RECORD);
-    let recorded: std::collections::HashSet<String> = if record.is_file() {
-        wgnerf::io::read_regular_to_string(&record, wgnerf::io::MAX_TEXT, "prepare's record")?
-            .lines()
-            .map(String::from)
-            .collect()
-    } else {
-        Default::default()
-    };
+    let recorded = crate::read_list(&record, "prepare's record")?;
     let files = files_under_ours(out)?;
     let foreign: Vec<&String> = files.iter().filter(|f| !recorded.contains(*f)).collect();
     if !foreign.is_empty() {

@@ -405,14 +405,7 @@ pub const RENDER_MANIFEST: &str = ".wgnerf-render";
 /// no render wrote (a dataset's images, a user's pictures).
 fn claim_outputs(dir: &Path, names: &[String]) -> Result<()> {
     let manifest = dir.join(RENDER_MANIFEST);
-    let listed: std::collections::HashSet<String> = if manifest.exists() {
-        wgnerf::io::read_regular_to_string(&manifest, wgnerf::io::MAX_TEXT, "render manifest")?
-            .lines()
-            .map(String::from)
-            .collect()
-    } else {
-        Default::default()
-    };
+    let listed = crate::read_list(&manifest, "render manifest")?;
     let foreign: Vec<&str> = names
         .iter()
         .filter(|n| !listed.contains(*n) && std::fs::symlink_metadata(dir.join(n)).is_ok())
