@@ -159,8 +159,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
-    // Nothing to keep: a signal ends the benchmark within the grace period, wherever it is.
-    let _signals = crate::signals::Signals::install("nothing was measured to the end")?;
+    // Nothing to keep: a signal ends the benchmark at once.
+    let _signals = crate::signals::Signals::install_immediate("nothing was measured to the end")?;
     if args.reps == 0 || args.reps > 10_000 {
         return Err(Error::config(format!("--reps {} must be between 1 and 10000", args.reps)));
     }

@@ -93,8 +93,9 @@ pub fn run(args: PrepareArgs) -> Result<()> {
         let _ = record_files(&recorded);
     });
     let made = make(&args, &colmap, ffmpeg.as_deref(), &signals);
-    record_files(&args.out)?;
-    made
+    let recorded = record_files(&args.out);
+    // The stages' own error comes first; a record that could not be written is the next.
+    made.and(recorded)
 }
 
 /// The stages into the claimed --out: frames or photos, COLMAP, transforms.json.
@@ -113,6 +114,7 @@ fn make(args: &PrepareArgs, colmap: &Path, ffmpeg: Option<&Path>, signals: &Sign
         None => photos_from_folder(&args.input, &images, args.max_size, signals)?,
     };
     times.push(("frames", t.elapsed()));
+    record_files(out)?;
     eprintln!("{n} images in {} ({:.1} s)", images.display(), t.elapsed().as_secs_f64());
     if n < 3 {
         return Err(Error::bad_file(&args.input, format!("gives {n} images: COLMAP needs at least 3")));
@@ -179,6 +181,7 @@ fn make(args: &PrepareArgs, colmap: &Path, ffmpeg: Option<&Path>, signals: &Sign
         let t = Instant::now();
         run_stage(colmap, stage, stage_args, &logs.join(format!("colmap_{stage}.log")), n, signals)?;
         times.push((stage, t.elapsed()));
+        record_files(out)?;
     }
     let registered = pick_largest_model(out)?;
     let names = image_names(&images)?;
@@ -260,8 +263,10 @@ fn files_under_ours(out: &Path) -> Result<Vec<String>> {
 /// they are: frames, copies, COLMAP's model and database, logs).
 fn record_files(out: &Path) -> Result<()> {
     let text: String = files_under_ours(out)?.iter().map(|f| format!("{f}\n")).collect();
-    let path = out.join(RECORD);
-    std::fs::write(&path, text).map_err(|e| Error::io(&path, e))
+    // Whole or not at all: the hook and the main thread may both write it.
+    let (path, tmp) = (out.join(RECORD), out.join(format!("{RECORD}.tmp")));
+    std::fs::write(&tmp, text).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))
 }
 
 /// Makes `out` ours: new or empty, or (with --overwrite) one `prepare` made, of which only
@@ -297,7 +302,7 @@ fn claim_out(out: &Path, overwrite: bool) -> Result<()> {
         let why = if record.is_file() {
             "holds files prepare did not make"
         } else {
-            "was made before prepare kept a record of its files (.wgnerf-prepare), so none are known as its"
+            "has no record of the files prepare made (.wgnerf-prepare: an older prepare, or a killed one)"
         };
         return Err(Error::bad_file(
             out,
@@ -560,7 +565,8 @@ fn run_stage(
     bar.finish_and_clear();
     if !status.success() {
         // The log's last words are usually the reason.
-        let text = wgnerf::io::read_regular_to_string(log, wgnerf::io::MAX_TEXT, "log").unwrap_or_default();
+        let bytes = wgnerf::io::read_regular(log, wgnerf::io::MAX_BINARY, "log").unwrap_or_default();
+        let text = String::from_utf8_lossy(&bytes[bytes.len().saturating_sub(4096)..]);
         let last = text.lines().rev().map(str::trim).find(|l| !l.is_empty()).unwrap_or("(the log is empty)");
         let last: String = last.chars().take(200).collect();
         return Err(Error::bad_file(log, format!("{stage} failed ({status}); the log ends: {last}")));
@@ -689,7 +695,9 @@ fn write_transforms(colmap: &Path, out: &Path, logs: &Path, signals: &Signals) -
         "TXT",
     ]);
     run_stage(colmap, "model_converter", &args, &logs.join("colmap_model_converter.log"), 1, signals)?;
-    let read = |name: &str| wgnerf::io::read_regular_to_string(&text.join(name), wgnerf::io::MAX_TEXT, name);
+    // images.txt lists every keypoint of every image: hundreds of KiB an image.
+    let read =
+        |name: &str| wgnerf::io::read_regular_to_string(&text.join(name), wgnerf::io::MAX_BINARY, name);
     let doc = transforms_of(&text, &read("cameras.txt")?, &read("images.txt")?)?;
     crate::write_json(&out.join("transforms.json"), &doc)
 }

@@ -154,7 +154,8 @@ pub fn run(args: RenderArgs) -> Result<()> {
     }
     let (near, far) = depth_range(&args, &ck.model, poses.first().map(|p| &p.camera));
     // For ngp models they only scale the depth pictures, but those divide by far - near.
-    if !(near.is_finite() && far.is_finite() && 0.0 <= near && near < far) {
+    let given = args.near.is_some() || args.far.is_some();
+    if given && !(near.is_finite() && far.is_finite() && 0.0 <= near && near < far) {
         return Err(Error::config(format!(
             "--near {near} and --far {far} must be finite with 0 <= near < far"
         )));
@@ -411,6 +412,14 @@ fn claim_outputs(dir: &Path, names: &[String]) -> Result<()> {
         .filter(|n| !listed.contains(*n) && std::fs::symlink_metadata(dir.join(n)).is_ok())
         .map(String::as_str)
         .collect();
+    if let Some(link) =
+        names.iter().find(|n| std::fs::symlink_metadata(dir.join(n)).is_ok_and(|m| m.is_symlink()))
+    {
+        return Err(Error::bad_file(
+            dir.join(link),
+            "is a symbolic link: a render writes only its own files, not through links",
+        ));
+    }
     if !foreign.is_empty() {
         return Err(Error::bad_file(
             dir,
@@ -459,7 +468,8 @@ fn depth_range(args: &RenderArgs, model: &ModelConfig, first: Option<&Camera>) -
                 let o = cam.origin();
                 let d = (0..3).map(|a| (o[a] - (cube.lo[a] as f64 + half)).powi(2)).sum::<f64>().sqrt();
                 let r = half * 3f64.sqrt();
-                ((d - r).max(0.01) as f32, (d + r) as f32)
+                let near = (d - r).max(0.01);
+                (near as f32, (d + r).max(2.0 * near) as f32)
             }
             _ => (0.01, 10.0),
         },
@@ -696,7 +706,7 @@ fn write_video(path: &Path, format: VideoFormat, dir: &Path, n: usize, fps: u32)
             );
             return Ok(());
         }
-        VideoFormat::Mp4 => video::write_mp4(path, dir, fps)?,
+        VideoFormat::Mp4 => video::write_mp4(path, dir, n, fps)?,
     }
     println!("video -> {}", path.display());
     Ok(())

@@ -28,6 +28,16 @@ impl Signals {
     /// Handles SIGINT and SIGTERM; `ending` says what a forced end keeps ("the last
     /// checkpoint is kept").
     pub fn install(ending: &'static str) -> Result<Self> {
+        Self::install_with_grace(ending, GRACE)
+    }
+
+    /// For tools with nothing to keep (bench, the viewer): the first signal ends the process
+    /// at once, wherever it is.
+    pub fn install_immediate(ending: &'static str) -> Result<Self> {
+        Self::install_with_grace(ending, Duration::ZERO)
+    }
+
+    fn install_with_grace(ending: &'static str, grace: Duration) -> Result<Self> {
         let stopping = Arc::new(AtomicBool::new(false));
         let which = Arc::new(AtomicUsize::new(0));
         for sig in [SIGINT, SIGTERM] {
@@ -46,8 +56,16 @@ impl Signals {
             .spawn(move || loop {
                 let sig = seen.load(Ordering::SeqCst) as i32;
                 if sig != 0 {
-                    std::thread::sleep(GRACE);
-                    eprintln!("{}: not stopped within {} s; exiting ({ending})", name(sig), GRACE.as_secs());
+                    std::thread::sleep(grace);
+                    if grace.is_zero() {
+                        eprintln!("{}: stopped ({ending})", name(sig));
+                    } else {
+                        eprintln!(
+                            "{}: not stopped within {} s; exiting ({ending})",
+                            name(sig),
+                            grace.as_secs()
+                        );
+                    }
                     run_hook(&last);
                     std::process::exit(128 + sig);
                 }

@@ -928,15 +928,23 @@ impl TrainArgs {
         if format.is_some() {
             rc.data.format = format;
         }
-        if !run.checkpoint_path().exists() {
+        let never_saved = !run.own_files()?.iter().any(|f| f == wgnerf::checkpoint::FILE_NAME);
+        if !run.checkpoint_path().exists() && never_saved {
             // Stopped before its first checkpoint (a second Ctrl-C, a kill): its config is all
-            // there is, so it starts again from step 0.
+            // there is, so it starts again from step 0. (The manifest lists the checkpoint
+            // before its first write: one it lists but that is gone was moved or deleted.)
             eprintln!(
                 "{} stopped before its first checkpoint: starting it again at step 0",
                 run.dir.display()
             );
             let state = rc.model.initial_state()?;
             return Ok((rc.clone(), Checkpoint { model: rc.model, state, occupancy: None, seconds: None }));
+        }
+        if !run.checkpoint_path().exists() {
+            return Err(Error::bad_file(
+                run.checkpoint_path(),
+                "the run wrote it, and it is gone (moved or deleted): put it back, or start again with --overwrite",
+            ));
         }
         let ck = Checkpoint::load(&run.checkpoint_path())?;
         if ck.model != rc.model {
@@ -1082,7 +1090,7 @@ pub fn run_on(
         bar: bar.clone(),
         pending: None,
         signals: &signals,
-        saved_at: resuming.then_some(start_step),
+        saved_at: (resuming && run.checkpoint_path().exists()).then_some(start_step),
         evaluates: dataset.val.iter().any(|v| v.image.is_some()),
         session: Instant::now(),
         wall_before: last("wall_s"),

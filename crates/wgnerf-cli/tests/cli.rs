@@ -440,8 +440,8 @@ fn render_overwrites_only_its_own_files() {
 }
 
 /// --resume guards what --out holds: a foreign file of a future picture's name is refused and
-/// kept, a link in place of a run file is not written through, and a run stopped before its
-/// first checkpoint starts again at step 0.
+/// kept, a link in place of a run file is not written through, a checkpoint that is gone is
+/// not started over, and a run stopped before its first checkpoint starts again at step 0.
 #[test]
 fn resume_keeps_foreign_files_and_restarts_without_a_checkpoint() {
     let d = scratch("resume-guards");
@@ -458,7 +458,15 @@ fn resume_keeps_foreign_files_and_restarts_without_a_checkpoint() {
     refused(&resume("4"), "log.jsonl", "is a symbolic link");
     assert_eq!(std::fs::read_to_string(&target).unwrap(), "mine", "written through a link");
     std::fs::remove_file(d.join("log.jsonl")).unwrap();
-    std::fs::remove_file(d.join("checkpoint.wgnerf")).unwrap();
+    // A checkpoint the run wrote and that is gone is not started over.
+    std::fs::rename(d.join("checkpoint.wgnerf"), d.join("moved.wgnerf")).unwrap();
+    refused(&resume("3"), "checkpoint.wgnerf", "it is gone");
+    // One it never wrote (killed before it): the manifest does not list it.
+    std::fs::remove_file(d.join("moved.wgnerf")).unwrap();
+    let manifest = std::fs::read_to_string(d.join(".wgnerf-run")).unwrap();
+    let unlisted: String =
+        manifest.lines().filter(|l| !l.starts_with("checkpoint.wgnerf")).map(|l| format!("{l}\n")).collect();
+    std::fs::write(d.join(".wgnerf-run"), unlisted).unwrap();
     let err = ok(&resume("3"));
     assert!(err.contains("stopped before its first checkpoint: starting it again at step 0"), "{err}");
     assert_eq!(read_json(&d.join("summary.json"))["step"], 3);

@@ -233,6 +233,10 @@ fn export_mesh_of_a_tiny_ngp_run() {
     assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "SIGINT during the densities");
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    // Stopped between slices, not by the watchdog's grace period.
+    assert!(rest.contains("SIGINT: stopped (no mesh was written)"), "{rest}");
     assert!(t0.elapsed().as_secs_f64() < 10.0, "stopped after {:?}", t0.elapsed());
     // A folder without a checkpoint says why.
     let empty = d.join("no-run");

@@ -237,6 +237,13 @@ fn prepare_takes_frames_from_a_video() {
     assert!(err.contains("did not make") && err.contains("images/mine.jpg"), "{err}");
     assert_eq!(std::fs::read_to_string(ds.join("images/mine.jpg")).unwrap(), "mine");
     assert!(ds.join("sparse/0/cameras.bin").is_file(), "a refused --overwrite removes nothing");
+    // Without it, --overwrite makes the dataset again, beside a file of the user's elsewhere.
+    std::fs::remove_file(ds.join("images/mine.jpg")).unwrap();
+    std::fs::write(ds.join("notes.txt"), "mine").unwrap();
+    ok(wgnerf(&[&args[..], &["--frames", "12"]].concat()));
+    assert_eq!(std::fs::read_dir(ds.join("images")).unwrap().count(), 12);
+    assert!(ds.join("sparse/0/cameras.bin").is_file() && ds.join("transforms.json").is_file());
+    assert_eq!(std::fs::read_to_string(ds.join("notes.txt")).unwrap(), "mine");
 }
 
 /// One line for what is missing or wrong, before any work.

@@ -49,10 +49,11 @@ pub struct RayBudget {
 }
 
 impl RayBudget {
-    /// Whether a file's numbers could be a measurement: rays, and finite, non-negative means.
+    /// Whether a file's numbers could be a measurement: rays, and finite means with no more
+    /// kept than marched and no more marched than a ray may take (4096 samples).
     pub fn is_valid(&self) -> bool {
-        let mean = |v: f64| v.is_finite() && v >= 0.0;
-        self.rays_per_step > 0 && mean(self.marched_per_ray) && mean(self.kept_per_ray)
+        let (m, k) = (self.marched_per_ray, self.kept_per_ray);
+        self.rays_per_step > 0 && k.is_finite() && m.is_finite() && 0.0 <= k && k <= m && m <= 4096.0
     }
 }
 

@@ -62,13 +62,15 @@ pub fn write_gif(path: &Path, frames: &[PathBuf], fps: u32) -> Result<()> {
 
 /// Writes `dir/frame_%04d.png` (numbered from 0) as H.264 MP4 at `fps` with `ffmpeg`; sides
 /// padded to even sizes, as yuv420p needs.
-pub fn write_mp4(path: &Path, dir: &Path, fps: u32) -> Result<()> {
+pub fn write_mp4(path: &Path, dir: &Path, frames: usize, fps: u32) -> Result<()> {
     if fps == 0 {
         return Err(Error::config("a video needs at least 1 frame per second"));
     }
     let out = Command::new("ffmpeg")
         .args(["-loglevel", "error", "-y", "-framerate", &fps.to_string(), "-i"])
         .arg(dir.join("frame_%04d.png"))
+        // Exactly this render's frames: a longer earlier render's may follow them in `dir`.
+        .args(["-frames:v", &frames.to_string()])
         .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p", "-c:v", "libx264"])
         .arg(path)
         .output()

@@ -178,8 +178,8 @@ pub fn run(args: ViewArgs) -> Result<()> {
         return Ok(());
     }
     check_display()?;
-    // Nothing to keep: a signal closes the window within the grace period, wherever it is.
-    let _signals = crate::signals::Signals::install("the window was closed")?;
+    // Nothing to keep: a signal closes the window at once.
+    let _signals = crate::signals::Signals::install_immediate("the window was closed")?;
     let (scene, checkpoint) = load_scene(&args)?;
     let script = args.script.as_deref().map(script::read).transpose()?;
     window::run(args, window::Start::Checkpoint(Box::new((scene, checkpoint))), script.unwrap_or_default())

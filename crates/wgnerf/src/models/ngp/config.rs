@@ -407,15 +407,15 @@ impl NgpConfig {
         }
         crate::kernels::volume::check_background(self.background)?;
         if let Some(c) = &self.cube {
-            // Positions are f32 in the cube's units: a side of 1e-9 to 1e15, and a corner within
-            // 1e6 sides of the origin, keep a cell's worth of precision.
+            // Positions are f32 in world units: a side of 1e-9 to 1e15, and a corner within 1e4
+            // sides of the origin, where f32 still resolves about a thousandth of a side.
             let (lo, size) = (c.lo.map(f64::from), c.size as f64);
             let sane = size.is_finite()
                 && (1e-9..=1e15).contains(&size)
-                && lo.iter().all(|v| v.is_finite() && v.abs() <= 1e6 * size);
+                && lo.iter().all(|v| v.is_finite() && v.abs() <= 1e4 * size);
             if !sane {
                 return Err(Error::config(format!(
-                    "the scene cube (corner {:?}, side {}) must have a side of 1e-9 to 1e15 and lie within 1e6 sides of the origin",
+                    "the scene cube (corner {:?}, side {}) must have a side of 1e-9 to 1e15 and lie within 1e4 sides of the origin",
                     c.lo, c.size
                 )));
             }
@@ -441,7 +441,7 @@ mod tests {
             cube: Some(SceneCube { lo: [lo; 3], size }),
             ..Default::default()
         };
-        for (lo, size) in [(-1.0, 2.0), (5e5, 10.0), (-3e-6, 1e-6)] {
+        for (lo, size) in [(-1.0, 2.0), (5e4, 10.0), (-3e-6, 1e-6)] {
             with(lo, size).validate().unwrap();
         }
         for (lo, size) in [(0.0, 1e-30), (0.0, 1e30), (1e30, 1.0), (0.0, 0.0), (f32::NAN, 1.0)] {
