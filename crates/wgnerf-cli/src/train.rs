@@ -783,6 +783,21 @@ impl TrainArgs {
         ctx: &wgnerf::gpu::GpuContext,
     ) -> Result<(RunConfig, wgnerf::dataset::Dataset)> {
         let mut data = data;
+        if data.is_builtin() {
+            // The built-in scene is drawn at its own size and split: these would be ignored.
+            // A run's own config.json carries them at their defaults.
+            let default = DataSource::new(None, None);
+            let defaults = [("downscale", default.downscale), ("holdout_every", default.holdout_every)];
+            let given_key = defaults
+                .into_iter()
+                .find(|(k, v)| given.get(*k).is_some_and(|g| g.as_u64() != Some(*v as u64)))
+                .map(|(k, _)| k);
+            if let Some(flag) = given_key.map(flag_name).or(data.format.map(|_| "--format".to_string())) {
+                return Err(Error::config(format!(
+                    "{flag} applies to a dataset folder: pass --data DIR, or leave it out for the built-in scene"
+                )));
+            }
+        }
         // The split is the data's: it is chosen before loading, the rest of `given` after.
         if let Some(n) = given.get("holdout_every").and_then(Value::as_u64) {
             data.holdout_every = n as u32;
@@ -954,6 +969,12 @@ impl TrainArgs {
             ));
         }
         eprintln!("resuming {} at step {}", run.dir.display(), ck.state.step);
+        if ck.state.step >= rc.schedule.steps {
+            eprintln!(
+                "the run is at step {}, its --steps {}: no step to train (raise --steps to go on)",
+                ck.state.step, rc.schedule.steps
+            );
+        }
         Ok((rc, ck))
     }
 }

@@ -129,6 +129,11 @@ fn invalid_flag_values() {
         "afile",
         "is a file, not a folder",
     );
+    // Data flags without data would be ignored on the built-in scene.
+    for flag in [["--downscale", "2"], ["--holdout-every", "3"], ["--format", "nsvf"]] {
+        let out = run("train", &[&flag[..], &["--out", d.join("builtin").to_str().unwrap()]].concat());
+        refused(&out, flag[0], "applies to a dataset folder");
+    }
 }
 
 /// A run's config.json edited by hand is held to the flags' rules on --resume, naming the
@@ -470,6 +475,9 @@ fn resume_keeps_foreign_files_and_restarts_without_a_checkpoint() {
     let err = ok(&resume("3"));
     assert!(err.contains("stopped before its first checkpoint: starting it again at step 0"), "{err}");
     assert_eq!(read_json(&d.join("summary.json"))["step"], 3);
+    // A run already past --steps says so.
+    let err = ok(&resume("2"));
+    assert!(err.contains("the run is at step 3, its --steps 2: no step to train"), "{err}");
 }
 
 /// SIGTERM and SIGINT stop after the current step, checkpoint, say how to resume and exit
