@@ -67,8 +67,10 @@ fn ngp_checkpoint() -> Checkpoint {
     state.step = 33;
     let density = (0..cells).map(|c| (c % 7) as f32 * 0.5).collect();
     let bits = (0..cells / 32).map(|w| (w as u32).wrapping_mul(0x9e37_79b9)).collect();
-    let measured =
-        Some(wgnerf::state::RayBudget { rays_per_step: 448, marched_per_ray: 31.5, kept_per_ray: 11.25 });
+    let measured = Some(wgnerf::state::RayBudget {
+        rays_per_step: 448,
+        per_ray: wgnerf::state::SamplesPerRay { marched: 31.5, kept: 11.25 },
+    });
     let occupancy = Some(wgnerf::state::OccupancyState { density, bits, measured });
     Checkpoint { model, state, occupancy, seconds: Some(12.5) }
 }

@@ -36,24 +36,40 @@ pub struct OccupancyState {
     pub measured: Option<RayBudget>,
 }
 
+/// The most samples a ray may march (`NgpConfig::max_samples_per_ray`).
+pub const MAX_SAMPLES_PER_RAY: u32 = 4096;
+
+/// Samples per ray of a step: those its estimator marched and those it trained on (the
+/// samples a ray visits before it terminates).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SamplesPerRay {
+    /// Marched through the occupied cells, on average.
+    pub marched: f64,
+    /// Before the ray's transmittance fell below the threshold: what the step trained on.
+    pub kept: f64,
+}
+
 /// The ray count a learner adapted to its grid, and the samples a ray it measured: with it, a
 /// resumed run draws the rays the uninterrupted one would.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RayBudget {
     /// Rays a step draws.
     pub rays_per_step: u32,
-    /// Samples a ray marched, on average.
-    pub marched_per_ray: f64,
-    /// Samples a ray trained on, on average.
-    pub kept_per_ray: f64,
+    /// The samples a ray marched and kept at that measurement.
+    pub per_ray: SamplesPerRay,
 }
 
 impl RayBudget {
     /// Whether a file's numbers could be a measurement: rays, and finite means with no more
-    /// kept than marched and no more marched than a ray may take (4096 samples).
+    /// kept than marched and no more marched than a ray may take.
     pub fn is_valid(&self) -> bool {
-        let (m, k) = (self.marched_per_ray, self.kept_per_ray);
-        self.rays_per_step > 0 && k.is_finite() && m.is_finite() && 0.0 <= k && k <= m && m <= 4096.0
+        let SamplesPerRay { marched: m, kept: k } = self.per_ray;
+        self.rays_per_step > 0
+            && k.is_finite()
+            && m.is_finite()
+            && 0.0 <= k
+            && k <= m
+            && m <= MAX_SAMPLES_PER_RAY as f64
     }
 }
 

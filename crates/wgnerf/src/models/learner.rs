@@ -10,15 +10,7 @@ use crate::gpu::GpuContext;
 use crate::models::{Checkpoint, ModelConfig};
 use crate::state::TrainState;
 
-/// Samples per ray of a step: those its estimator marched and those it trained on (the
-/// samples a ray visits before it terminates).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct SamplesPerRay {
-    /// Marched through the occupied cells, on average.
-    pub marched: f64,
-    /// Before the ray's transmittance fell below the threshold: what the step trained on.
-    pub kept: f64,
-}
+pub use crate::state::SamplesPerRay;
 
 /// What the loop trains: a model's GPU trainer, whose field the trainer renders straight from
 /// its buffers. `Send`, so that an app may train on a worker thread.

@@ -8,6 +8,7 @@ use crate::kernels::adam::AdamSettings;
 pub use crate::kernels::camera_rays::SampleFrom;
 pub use crate::kernels::hash_grid::HashGridConfig;
 use crate::kernels::volume::{self, Background, Loss, VolumeConfig};
+use crate::state::MAX_SAMPLES_PER_RAY;
 
 /// The photometric loss.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -356,10 +357,10 @@ impl NgpConfig {
                 format!("{} must be between 16 and 8192", self.steps_per_diagonal),
             ));
         }
-        if !(1..=4096).contains(&self.max_samples_per_ray) {
+        if !(1..=MAX_SAMPLES_PER_RAY).contains(&self.max_samples_per_ray) {
             return Err(Error::setting(
                 "max_samples_per_ray",
-                format!("{} must be between 1 and 4096", self.max_samples_per_ray),
+                format!("{} must be between 1 and {MAX_SAMPLES_PER_RAY}", self.max_samples_per_ray),
             ));
         }
         if !(1024..=1 << 24).contains(&self.samples_per_step) {

@@ -359,7 +359,7 @@ impl NgpLearner {
             || initial_rays(&config, max_rays),
             |m| m.rays_per_step.clamp(granule, max_rays) / granule * granule,
         );
-        let per_ray = measured.map(|m| SamplesPerRay { marched: m.marched_per_ray, kept: m.kept_per_ray });
+        let per_ray = measured.map(|m| m.per_ray);
         // A resumed grid's faint samples are skipped from its first step, as they were before.
         let min_alpha = occupancy.map_or(0.0, |o| config.skipped_alpha(o.mean_density()));
         sampler.set_min_alpha(&ctx, min_alpha);
@@ -605,11 +605,7 @@ impl NgpLearner {
     pub fn occupancy(&mut self) -> Result<OccupancyState> {
         self.finish_queue()?;
         let mut state = self.sampler.grid.state(&self.ctx)?;
-        state.measured = self.per_ray.map(|p| RayBudget {
-            rays_per_step: self.n_rays,
-            marched_per_ray: p.marched,
-            kept_per_ray: p.kept,
-        });
+        state.measured = self.per_ray.map(|per_ray| RayBudget { rays_per_step: self.n_rays, per_ray });
         Ok(state)
     }
 
