@@ -379,22 +379,18 @@ impl Dataset {
         if train.is_empty() {
             return Err(Error::config("a dataset needs at least one training view"));
         }
-        for (split, views) in [("training", &train), ("held-out", &val)] {
-            for v in views {
-                v.check(split)?;
-                if v.image.is_none() && split == "training" {
-                    return Err(Error::config(format!("training view '{}' has no image", v.name)));
-                }
-            }
+        ds.train = train;
+        ds.require_training()?;
+        for v in &val {
+            v.check("held-out")?;
         }
-        let size = (train[0].camera.width, train[0].camera.height);
-        if let Some(v) = train.iter().find(|v| (v.camera.width, v.camera.height) != size) {
+        let size = (ds.train[0].camera.width, ds.train[0].camera.height);
+        if let Some(v) = ds.train.iter().find(|v| (v.camera.width, v.camera.height) != size) {
             return Err(Error::config(format!(
                 "training view '{}' is {}x{}, the first {}x{}: training views share one size",
                 v.name, v.camera.width, v.camera.height, size.0, size.1
             )));
         }
-        ds.train = train;
         ds.val = val;
         Ok(ds)
     }

@@ -31,7 +31,8 @@ use seed::learner::SeedTrainer;
 use seed::TrainConfig;
 
 /// The learner of `config` on `dataset`'s training views, from `state` (and the occupancy
-/// grid's, for models that have one; `None` starts it empty).
+/// grid's, for models that have one; `None` starts it empty). The caller has checked the
+/// views (`Dataset::require_training`, before fitting the model to them).
 pub fn learner_for(
     ctx: Arc<GpuContext>,
     config: &ModelConfig,
@@ -39,7 +40,6 @@ pub fn learner_for(
     state: &TrainState,
     occupancy: Option<&OccupancyState>,
 ) -> Result<Box<dyn Learner>> {
-    dataset.require_training()?;
     let (cams, imgs) = dataset.training_views();
     Ok(match config {
         ModelConfig::Seed(c) => Box::new(SeedTrainer::new(ctx, c.clone(), &cams, &imgs, state)?),
