@@ -229,6 +229,25 @@ pub(crate) fn parse_crop(s: &str) -> std::result::Result<wgnerf::dataset::Aabb, 
     Ok(wgnerf::dataset::Aabb { lo, hi })
 }
 
+/// Creates the `--out` folder `dir` where it is missing; refuses a file there.
+pub(crate) fn create_out_folder(dir: &std::path::Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::bad_file(dir, "--out is a file, not a folder"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// Refuses a symbolic link at `path`, which `writer` would write through, out of its folder.
+pub(crate) fn refuse_link(path: &std::path::Path, writer: &str) -> Result<()> {
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(Error::bad_file(
+            path,
+            format!("is a symbolic link: {writer} writes only its own files, not through links"),
+        ));
+    }
+    Ok(())
+}
+
 /// The lines of a list file wgnerf keeps (a manifest, a record), or none where it does not
 /// exist yet.
 pub(crate) fn read_list(path: &std::path::Path, what: &str) -> Result<std::collections::HashSet<String>> {

@@ -272,12 +272,7 @@ fn record_files(out: &Path) -> Result<()> {
 /// Makes `out` ours: new or empty, or (with --overwrite) one `prepare` made, of which only
 /// the files it recorded are removed; a file among them it did not record is refused.
 fn claim_out(out: &Path, overwrite: bool) -> Result<()> {
-    if !out.exists() {
-        return std::fs::create_dir_all(out).map_err(|e| Error::io(out, e));
-    }
-    if !out.is_dir() {
-        return Err(Error::bad_file(out, "--out is a file, not a folder"));
-    }
+    crate::create_out_folder(out)?;
     let empty = std::fs::read_dir(out).map_err(|e| Error::io(out, e))?.next().is_none();
     if empty {
         return Ok(());

@@ -162,10 +162,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     }
     let ctx = args.gpu.open()?;
     let model = Model::open(ctx.clone(), &args, &ck, near, far)?;
-    if args.out.exists() && !args.out.is_dir() {
-        return Err(Error::bad_file(&args.out, "--out is a file, not a folder"));
-    }
-    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    crate::create_out_folder(&args.out)?;
     let mut names: Vec<String> = poses.iter().flat_map(|p| output_files(&p.name)).collect();
     names.push("metrics.json".into());
     claim_outputs(&args.out, &names)?;
@@ -412,13 +409,8 @@ fn claim_outputs(dir: &Path, names: &[String]) -> Result<()> {
         .filter(|n| !listed.contains(*n) && std::fs::symlink_metadata(dir.join(n)).is_ok())
         .map(String::as_str)
         .collect();
-    if let Some(link) =
-        names.iter().find(|n| std::fs::symlink_metadata(dir.join(n)).is_ok_and(|m| m.is_symlink()))
-    {
-        return Err(Error::bad_file(
-            dir.join(link),
-            "is a symbolic link: a render writes only its own files, not through links",
-        ));
+    for n in names {
+        crate::refuse_link(&dir.join(n), "a render")?;
     }
     if !foreign.is_empty() {
         return Err(Error::bad_file(

@@ -90,10 +90,7 @@ fn process_alive(pid: u32) -> bool {
 
 impl RunFolder {
     pub fn create(dir: &Path) -> Result<Self> {
-        if dir.exists() && !dir.is_dir() {
-            return Err(Error::bad_file(dir, "--out is a file, not a folder"));
-        }
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        crate::create_out_folder(dir)?;
         Ok(RunFolder { dir: dir.to_path_buf() })
     }
 
@@ -151,12 +148,7 @@ impl RunFolder {
     pub fn own(&self, name: &str) -> Result<PathBuf> {
         debug_assert!(is_run_file_name(name), "{name} is not a run file's name");
         let at = self.path(name);
-        if std::fs::symlink_metadata(&at).is_ok_and(|m| m.file_type().is_symlink()) {
-            return Err(Error::bad_file(
-                &at,
-                "is a symbolic link: a run writes only its own files, not through links",
-            ));
-        }
+        crate::refuse_link(&at, "a run")?;
         if !self.own_files()?.iter().any(|n| n == name) {
             let path = self.path(MANIFEST);
             let mut f = std::fs::OpenOptions::new()
