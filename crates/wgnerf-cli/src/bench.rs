@@ -74,7 +74,7 @@ pub struct BenchArgs {
     /// Rows of the yardstick matmul (columns and depth are --hidden).
     #[arg(long, default_value_t = 65536)]
     pub matmul_rows: u32,
-    /// Write the results as JSON here too.
+    /// Write the results as JSON here too (a new file, or one an earlier bench wrote).
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Skip the training-step and render measurements (yardstick and MLP rates only).
@@ -82,6 +82,29 @@ pub struct BenchArgs {
     pub kernels_only: bool,
     #[command(flatten)]
     pub gpu: GpuArgs,
+}
+
+/// The mark a `--json` report carries, so that a later bench writes over its own reports only.
+const WRITTEN_BY: &str = "wgnerf bench";
+
+/// Refuses a `--json` path holding a file an earlier bench did not write (or a link), before
+/// anything is measured.
+fn refuse_foreign_json(path: &std::path::Path) -> Result<()> {
+    crate::refuse_link(path, "bench")?;
+    if !path.exists() {
+        return Ok(());
+    }
+    let ours = wgnerf::io::read_regular_to_string(path, wgnerf::io::MAX_TEXT, "--json")
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v.get("written_by").and_then(|w| w.as_str()) == Some(WRITTEN_BY));
+    if !ours {
+        return Err(Error::bad_file(
+            path,
+            "--json names a file bench did not write; it is kept (name a new file)",
+        ));
+    }
+    Ok(())
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -177,6 +200,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.render_size == 0 || args.render_size > 16384 {
         return Err(Error::config(format!("--render-size {} must be between 1 and 16384", args.render_size)));
     }
+    if let Some(path) = &args.json {
+        refuse_foreign_json(path)?;
+    }
     let ctx = args.gpu.open()?;
     if args.model == "ngp" {
         return ngp(&args, ctx);
@@ -203,6 +229,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
 
     let samples = args.batch_rays as f64 * args.samples as f64;
     let mut report = json!({
+        "written_by": WRITTEN_BY,
         "adapter": ctx.adapter,
         "timing": timing,
         "config": config,
@@ -442,6 +469,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
     );
     if let Some(path) = &args.json {
         let report = json!({
+            "written_by": WRITTEN_BY,
             "adapter": ctx.adapter,
             "model": "ngp",
             "rays_per_step": r,

@@ -136,6 +136,24 @@ fn invalid_flag_values() {
     }
 }
 
+/// `bench --json` writes a new report and over its own, never over a user's file.
+#[test]
+fn bench_writes_over_its_own_reports_only() {
+    let d = scratch("bench-json");
+    let report = d.join("bench.json");
+    let args = ["--kernels-only", "--reps", "1", "--warmup", "0", "--matmul-rows", "64", "--hidden", "16"];
+    let json = report.to_str().unwrap();
+    for _ in 0..2 {
+        ok(&run("bench", &[&args[..], &["--json", json]].concat()));
+        assert!(read_json(&report)["yardstick"]["gflops"].is_number());
+    }
+    let mine = d.join("mine.json");
+    std::fs::write(&mine, "{\"yardstick\": 1}").unwrap();
+    let out = run("bench", &[&args[..], &["--json", mine.to_str().unwrap()]].concat());
+    refused(&out, "mine.json", "did not write");
+    assert_eq!(std::fs::read_to_string(&mine).unwrap(), "{\"yardstick\": 1}");
+}
+
 /// A run's config.json edited by hand is held to the flags' rules on --resume, naming the
 /// file; render's depth range is checked for every model.
 #[test]
