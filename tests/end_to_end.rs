@@ -122,6 +122,44 @@ fn a_pause_between_steps_is_not_training_time() {
     assert!(trained > 0.0 && trained <= wall - 2.5 + 0.05, "{trained:.2} s of training in {wall:.2} s");
 }
 
+/// A stop asked for while a periodic evaluation renders (a signal during a long render)
+/// abandons it at the next tile: no evaluation or checkpoint is reported and the final
+/// evaluation is skipped, so the caller saves the steps done at once.
+#[test]
+fn a_stop_during_an_evaluation_abandons_it() {
+    #[derive(Default)]
+    struct StopInEval {
+        step: u32,
+        record: Record,
+    }
+    impl Observer for StopInEval {
+        fn stepped(&mut self, step: u32) {
+            self.step = step;
+        }
+        // First asked after step 4 inside its evaluation's render.
+        fn should_stop(&mut self) -> bool {
+            self.step >= 4
+        }
+        fn evaluated(&mut self, e: &EvalEvent<'_>) -> wgnerf::Result<()> {
+            self.record.evaluated(e)
+        }
+        fn checkpoint(&mut self, step: u32, trainer: &mut wgnerf::Trainer) -> wgnerf::Result<()> {
+            self.record.checkpoint(step, trainer)
+        }
+    }
+    let data = small_scene(8);
+    let mut trainer = wgnerf::Trainer::from_learner(Box::new(ngp_learner(&data)), 0.0).unwrap();
+    let schedule =
+        wgnerf_tests::with!(Schedule::default(), steps = 4, eval_every = 4, log_every = 0, final_eval = true);
+    let mut observer = StopInEval::default();
+    let summary = trainer.run(&schedule, &data.val, &mut observer).unwrap();
+    assert_eq!(summary.step, 4);
+    assert!(observer.record.evaluated.is_empty(), "evaluated: {:?}", observer.record.evaluated);
+    assert!(observer.record.checkpoints.is_empty(), "checkpoints: {:?}", observer.record.checkpoints);
+    assert!(summary.val_views.is_empty() && summary.eval_scale.is_none(), "a final evaluation ran");
+    assert_eq!(trainer.checkpoint().unwrap().state.step, 4);
+}
+
 /// A live view, as the viewer records it: bands of rows straight from the training buffers
 /// into a texture, between steps, equal to the trainer's own render.
 #[test]

@@ -168,7 +168,12 @@ fn texture_renders_in_small_tiles_match_the_readback_render() {
         ctx.queue.submit([encoder.finish()]);
         for (camera, tex) in cams.iter().zip(&textures) {
             let mut tiles = 0;
-            let view = model.render_with_progress(camera, &mut |_, _| tiles += 1).unwrap();
+            let view = model
+                .render_with_progress(camera, &mut |_, _| {
+                    tiles += 1;
+                    std::ops::ControlFlow::Continue(())
+                })
+                .unwrap();
             // Rounds drop no ray: contiguous tiles.
             let tile_pixels = 16 / (supersample * supersample);
             assert_eq!(tiles, (w * h).div_ceil(tile_pixels), "tiles of the readback render");
@@ -431,6 +436,26 @@ fn an_apps_error_handler_is_left_alone() {
     });
     device.poll(wgpu::PollType::wait_indefinitely()).unwrap();
     assert_eq!(seen.load(Ordering::SeqCst), 1, "the app's handler was replaced");
+}
+
+/// A render's progress callback stops it at the tile it is told after: `Error::Stopped`.
+#[test]
+fn a_render_stops_when_its_progress_says_so() {
+    let ck = checkpoint(rng("render_stop").next_u64() as u32);
+    let options = wgnerf_tests::with!(RenderOptions::default(), tile_rays = Some(64));
+    let model = Model::from_checkpoint(context(), &ck, options).unwrap();
+    let camera = &views(&mut rng("render_stop_view"), 1, 32, 24).0[0];
+    let mut tiles = Vec::new();
+    let stopped = model.render_with_progress(camera, &mut |done, total| {
+        tiles.push((done, total));
+        if tiles.len() == 2 {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        }
+    });
+    assert!(matches!(stopped, Err(Error::Stopped)), "{:?}", stopped.map(drop));
+    assert_eq!(tiles, [(64, 768), (128, 768)], "tiles told before the stop");
 }
 
 /// A dataset an app filled in by hand, past `Dataset::from_views`'s checks: an image whose

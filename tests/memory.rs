@@ -189,7 +189,7 @@ fn rss_stays_flat_over_steps_and_tiles() {
     let params = ctx.storage_init("params", &params);
     let n = 2;
     let g = growth(n, || {
-        renderer.render(&params, None, &cams[0], &mut |_, _| {}).unwrap();
+        renderer.render(&params, None, &cams[0], &mut |_, _| std::ops::ControlFlow::Continue(())).unwrap();
     });
     report("seed views of 16 tiles", n, g);
     drop(renderer);

@@ -270,7 +270,9 @@ fn seed_render_matches_reference() {
     let renderer = Renderer::seed(ctx.clone(), &config, &settings).unwrap();
     let field = SeedField::new(&config.net).unwrap();
     let field_params = ctx.storage_init("field params", &field.from_net_params(&params).unwrap());
-    let got = renderer.render(&field_params, None, &cams[0], &mut |_, _| {}).unwrap();
+    let got = renderer
+        .render(&field_params, None, &cams[0], &mut |_, _| std::ops::ControlFlow::Continue(()))
+        .unwrap();
 
     let (colors, depths) = composite::forward(&rays, &out, config.background as f64);
     let want: Vec<f64> = colors.iter().flat_map(|c| *c).collect();

@@ -283,7 +283,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let mut render_times = Vec::new();
         for rep in 0..args.warmup + args.reps.min(3) {
             let t0 = Instant::now();
-            renderer.render(trainer.params(), None, &cam, &mut |_, _| {})?;
+            renderer.render(trainer.params(), None, &cam, &mut |_, _| std::ops::ControlFlow::Continue(()))?;
             if rep >= args.warmup {
                 render_times.push(t0.elapsed().as_secs_f64());
             }

@@ -178,7 +178,11 @@ pub fn run(args: RenderArgs) -> Result<()> {
     for (i, pose) in poses.iter().enumerate() {
         signals.exit_if_received();
         let t0 = Instant::now();
-        let rendered = model.render(&pose.camera, &mut |done, _| progress.within(i, &pose.name, done))?;
+        // A signal ends the process within a tile: the views rendered so far are written.
+        let rendered = model.render(&pose.camera, &mut |done, _| {
+            progress.within(i, &pose.name, done);
+            signals.exit_if_received();
+        })?;
         write_outputs(&args.out, pose, &rendered, near, far, args.exr)?;
         let (psnr, ssim) = score(&rendered, pose)?;
         let halves = match (args.fit_appearance, &pose.truth) {
@@ -489,7 +493,10 @@ impl Model {
     }
 
     fn render(&self, cam: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
-        self.model.render_with_progress(cam, progress)
+        self.model.render_with_progress(cam, &mut |done, total| {
+            progress(done, total);
+            std::ops::ControlFlow::Continue(())
+        })
     }
 }
 

@@ -1,6 +1,6 @@
 //! SIGINT and SIGTERM in every phase. The first asks the tool to stop where it can keep its
 //! work (train: after the current step, with a checkpoint); a watchdog ends the process
-//! `GRACE` later wherever it is (a GPU submission, a long render or a pipeline compile cannot
+//! `GRACE` later wherever it is (a GPU submission or a pipeline compile cannot
 //! be interrupted); a second signal ends it at once. Checkpoints are written to a temporary
 //! file and renamed, so none of these endings loses the last one.
 

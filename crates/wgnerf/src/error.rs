@@ -66,6 +66,9 @@ pub enum Error {
     /// The user asked for something inconsistent (an incompatible checkpoint, a bad file name).
     #[error("{0}")]
     Config(String),
+    /// A render's progress callback asked it to stop ([`Model::render_with_progress`](crate::Model::render_with_progress)).
+    #[error("the render was stopped before it finished")]
+    Stopped,
 }
 
 /// wgnerf's results.

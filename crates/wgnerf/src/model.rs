@@ -1,5 +1,6 @@
 //! A trained model loaded on a GPU for rendering ([`Model`]): what an app holds.
 
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -141,20 +142,25 @@ impl Model {
 
     /// Renders `camera` to pixels.
     pub fn render(&self, camera: &Camera) -> Result<RenderedView> {
-        self.render_with_progress(camera, &mut |_, _| {})
+        self.render_with_progress(camera, &mut |_, _| ControlFlow::Continue(()))
     }
 
     /// Renders `camera`, calling `progress(done, total)` in pixels as tiles finish (large
-    /// views take a while on slow adapters).
+    /// views take a while on slow adapters); [`ControlFlow::Break`] stops it at once with
+    /// [`Error::Stopped`](crate::Error::Stopped) (a signal, a closed window).
     pub fn render_with_progress(
         &self,
         camera: &Camera,
-        progress: &mut dyn FnMut(u64, u64),
+        progress: &mut dyn FnMut(u64, u64) -> ControlFlow<()>,
     ) -> Result<RenderedView> {
         self.ctx.scoped(|| self.render_unscoped(camera, progress))
     }
 
-    fn render_unscoped(&self, camera: &Camera, progress: &mut dyn FnMut(u64, u64)) -> Result<RenderedView> {
+    fn render_unscoped(
+        &self,
+        camera: &Camera,
+        progress: &mut dyn FnMut(u64, u64) -> ControlFlow<()>,
+    ) -> Result<RenderedView> {
         match &self.loaded {
             Loaded::Seed { renderer, params } => renderer.render(params, None, camera, progress),
             Loaded::Ngp { renderer, params, bits, .. } => {

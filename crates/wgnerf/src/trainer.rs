@@ -3,6 +3,7 @@
 //! evaluation. The loop reports through an [`Observer`] and knows nothing of files or
 //! terminals; it drives any model's [`Learner`].
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -78,7 +79,8 @@ pub trait Observer {
     fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
         Ok(())
     }
-    /// Checked after every step: true stops the loop early (the run stays resumable).
+    /// Checked after every step and between the tiles of a periodic evaluation's render
+    /// (which a stop abandons): true stops the loop early (the run stays resumable).
     fn should_stop(&mut self) -> bool {
         false
     }
@@ -281,7 +283,10 @@ impl Trainer {
     /// Renders `camera` with the current parameters, straight from the training buffers (no
     /// parameter readback: cheap enough for a live preview).
     pub fn render(&mut self, camera: &Camera) -> Result<RenderedView> {
-        self.learner.context().clone().scoped(|| self.render_unscoped(camera))
+        self.learner
+            .context()
+            .clone()
+            .scoped(|| self.render_unscoped(camera, &mut |_, _| ControlFlow::Continue(())))
     }
 
     /// Records a render of the band `rows` of `camera`'s view (`0..camera.height` for all of
@@ -323,7 +328,7 @@ impl Trainer {
         let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
         for (i, v) in scored.iter().enumerate() {
             let v = scaled_view(v, scale);
-            let r = self.render_unscoped(&v.camera)?;
+            let r = self.render_unscoped(&v.camera, &mut |_, _| ControlFlow::Continue(()))?;
             out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
             progress(i + 1, scored.len());
         }
@@ -339,19 +344,24 @@ impl Trainer {
         let Some(first) = scored.first() else { return Ok(1.0) };
         let side = first.camera.width.max(first.camera.height) as f64;
         let probe = scaled_view(first, (64.0 / side).min(1.0));
-        self.render_unscoped(&probe.camera)?;
+        let go_on = &mut |_, _| ControlFlow::Continue(());
+        self.render_unscoped(&probe.camera, go_on)?;
         let t0 = Instant::now();
-        self.render_unscoped(&probe.camera)?;
+        self.render_unscoped(&probe.camera, go_on)?;
         let per_pixel = t0.elapsed().as_secs_f64() / probe.camera.pixel_count() as f64;
         let pixels: f64 = scored.iter().map(|v| v.camera.pixel_count() as f64).sum();
         let fits = |s: &&f64| pixels * *s * *s * per_pixel <= budget_s;
         Ok(*EVAL_SCALES.iter().find(fits).unwrap_or(&EVAL_SCALES[EVAL_SCALES.len() - 1]))
     }
 
-    fn render_unscoped(&mut self, camera: &Camera) -> Result<RenderedView> {
+    fn render_unscoped(
+        &mut self,
+        camera: &Camera,
+        progress: &mut dyn FnMut(u64, u64) -> ControlFlow<()>,
+    ) -> Result<RenderedView> {
         self.renderer.min_alpha = self.learner.min_alpha();
         let (params, bits) = self.learner.field()?;
-        self.renderer.render(params, bits, camera, &mut |_, _| {})
+        self.renderer.render(params, bits, camera, progress)
     }
 
     /// The configuration and current state, to save ([`Checkpoint::save`]) or resume from.
@@ -421,7 +431,7 @@ impl Trainer {
                 .max_seconds
                 .is_some_and(|m| elapsed_before + start.elapsed().as_secs_f64() - eval_seconds >= m)
         };
-        let mut timed_out = false;
+        let (mut timed_out, mut stopped) = (false, false);
         while self.step_count() < schedule.steps && !observer.should_stop() && !timed_out {
             self.learner.step()?;
             let step = self.step_count();
@@ -461,7 +471,22 @@ impl Trainer {
             if eval_now {
                 let t0 = Instant::now();
                 let view = held_out[((step / schedule.eval_every - 1) as usize) % held_out.len()];
-                let rendered = self.render_unscoped(&view.camera)?;
+                // A stop asked for during a long render ends it at the next tile: the steps
+                // since the last checkpoint are kept, not lost to the signal's watchdog.
+                let rendered = match self.render_unscoped(&view.camera, &mut |_, _| {
+                    if observer.should_stop() {
+                        ControlFlow::Break(())
+                    } else {
+                        ControlFlow::Continue(())
+                    }
+                }) {
+                    Err(Error::Stopped) => {
+                        eval_seconds += t0.elapsed().as_secs_f64();
+                        stopped = true;
+                        break;
+                    }
+                    r => r?,
+                };
                 let psnr = view_psnr(&rendered, view).expect("held-out views have images");
                 observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
                 let spent = t0.elapsed().as_secs_f64();
@@ -477,7 +502,7 @@ impl Trainer {
         self.learner.finish()?;
         self.seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
         // A run stopped early skips the final evaluation: it is resumed, not finished.
-        let finished = timed_out || self.step_count() >= schedule.steps;
+        let finished = !stopped && (timed_out || self.step_count() >= schedule.steps);
         let (eval_scale, val_views) = if schedule.final_eval && finished {
             let views: Vec<View> = held_out.into_iter().cloned().collect();
             let (scale, scores) = self.final_evaluation(&views, schedule.max_seconds, &mut |_, _| {})?;

@@ -24,6 +24,7 @@
 mod estimator;
 mod field;
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 use crate::camera::Camera;
@@ -283,13 +284,13 @@ impl Renderer {
     /// Renders `cam` with the field's parameters `params` (and for `ngp` the occupancy bits
     /// `bits`) in contiguous tiles, none of whose rays is dropped (rounds give no ray more
     /// than the tile's room; the seed's bins fill it exactly); `progress(done, total)` after
-    /// each tile, in pixels.
+    /// each tile, in pixels: [`ControlFlow::Break`] stops the render ([`Error::Stopped`]).
     pub fn render(
         &self,
         params: &wgpu::Buffer,
         bits: Option<&wgpu::Buffer>,
         cam: &Camera,
-        progress: &mut dyn FnMut(u64, u64),
+        progress: &mut dyn FnMut(u64, u64) -> ControlFlow<()>,
     ) -> Result<RenderedView> {
         let ctx = &self.ctx;
         crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
@@ -362,7 +363,9 @@ impl Renderer {
                 out.depth[p] = f32::from_bits(words[(t * 4) as usize + i]);
             }
             first += k;
-            progress(first as u64, total);
+            if progress(first as u64, total).is_break() {
+                return Err(Error::Stopped);
+            }
         }
         Ok(out)
     }
