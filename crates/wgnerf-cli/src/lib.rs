@@ -237,6 +237,18 @@ pub(crate) fn create_out_folder(dir: &std::path::Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
 
+/// Runs a tool whose output folder is `dir`: where `dir` is new and the tool leaves it empty
+/// (a start that failed or was stopped), it is removed again, so that nothing is left behind.
+pub(crate) fn in_out_folder<T>(dir: &std::path::Path, tool: impl FnOnce() -> Result<T>) -> Result<T> {
+    let new = std::fs::symlink_metadata(dir).is_err();
+    let result = tool();
+    if new {
+        // Fails, as it should, on a folder with anything in it.
+        let _ = std::fs::remove_dir(dir);
+    }
+    result
+}
+
 /// Refuses a symbolic link at `path`, which `writer` would write through, out of its folder.
 pub(crate) fn refuse_link(path: &std::path::Path, writer: &str) -> Result<()> {
     if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {

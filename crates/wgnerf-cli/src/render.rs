@@ -125,6 +125,11 @@ struct Row {
 }
 
 pub fn run(args: RenderArgs) -> Result<()> {
+    let out = args.out.clone();
+    crate::in_out_folder(&out, || render(args))
+}
+
+fn render(args: RenderArgs) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }

@@ -783,6 +783,7 @@ impl TrainArgs {
         ctx: &wgnerf::gpu::GpuContext,
     ) -> Result<(RunConfig, wgnerf::dataset::Dataset)> {
         let mut data = data;
+        let default_holdout = DataSource::new(None, None).holdout_every;
         if data.is_builtin() {
             // The built-in scene is drawn at its own size and split: these would be ignored.
             // A run's own config.json carries them at their defaults.
@@ -815,6 +816,14 @@ impl TrainArgs {
         };
         let mut dataset = data.load_within(Some(budget))?;
         dataset.require_training()?;
+        let holdout = given.get("holdout_every").and_then(Value::as_u64);
+        if let Some(n) = holdout.filter(|&n| n != default_holdout as u64 && dataset.held_out_every.is_none())
+        {
+            return Err(Error::config(format!(
+                "--holdout-every {n}: {} splits its views itself (its own val split); the flag applies to one transforms.json or a COLMAP capture",
+                dataset.source
+            )));
+        }
         data.downscale = dataset.downscale;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
         let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter);
@@ -1024,6 +1033,15 @@ pub fn run(args: TrainArgs) -> Result<Outcome> {
 
 /// `run` on the device `ctx` (else the one --adapter names), watched by `live`.
 pub fn run_on(
+    args: TrainArgs,
+    ctx: Option<Arc<GpuContext>>,
+    live: Option<&mut dyn LiveHook>,
+) -> Result<Outcome> {
+    let out = args.out.clone();
+    crate::in_out_folder(&out, || train(args, ctx, live))
+}
+
+fn train(
     args: TrainArgs,
     ctx: Option<Arc<GpuContext>>,
     mut live: Option<&mut dyn LiveHook>,

@@ -43,6 +43,7 @@ fn missing_dataset_path() {
         &["--data", d.join("nowhere").to_str().unwrap(), "--out", d.join("run").to_str().unwrap()],
     );
     refused(&out, "nowhere", "No such file");
+    assert!(!d.join("run").exists(), "a failed start leaves no --out folder of its own making");
 }
 
 #[test]
@@ -688,6 +689,15 @@ fn holdout_every_splits_data_without_a_split() {
     refused(&refusal, "--holdout-every 3 (the run's: 2)", "--resume keeps the run's settings");
     let refusal = tiny(&d.join("bad"), &["--data", data, "--holdout-every", "-1"]);
     assert_eq!(refusal.status.code(), Some(2), "clap refuses a negative count");
+    // Data with a split of its own would ignore the flag.
+    let split = d.join("split");
+    transforms(&split, 3);
+    for name in ["train", "val"] {
+        std::fs::copy(split.join("transforms.json"), split.join(format!("transforms_{name}.json"))).unwrap();
+    }
+    let refusal = tiny(&d.join("split-run"), &["--data", split.to_str().unwrap(), "--holdout-every", "2"]);
+    refused(&refusal, "--holdout-every 2", "splits its views itself");
+    assert!(!d.join("split-run").exists(), "a failed start leaves no --out folder behind");
 }
 
 /// A config.json from before `--holdout-every` (and with model fields missing) still reads:

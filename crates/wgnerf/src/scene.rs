@@ -284,6 +284,7 @@ pub fn builtin(views: SceneViews) -> Dataset {
         unbounded: false,
         warnings: vec![],
         downscale: 1,
+        held_out_every: None,
     }
 }
 

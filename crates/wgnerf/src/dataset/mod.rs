@@ -321,6 +321,10 @@ pub struct Dataset {
     /// How many times a side every view was shrunk from its file (`LoadOptions::downscale`,
     /// or more where `LoadOptions::fit` asked for it); 1 for views made in memory.
     pub downscale: u32,
+    /// The `LoadOptions::holdout_every` that split `val` from `train`; None where the layout
+    /// splits its views itself (NSVF's names, Blender's `transforms_val.json`), so the option
+    /// did not apply, or the views were made in memory.
+    pub held_out_every: Option<u32>,
 }
 
 impl Dataset {
@@ -339,6 +343,7 @@ impl Dataset {
             unbounded: false,
             warnings: vec![],
             downscale: 1,
+            held_out_every: None,
         }
     }
 
@@ -437,6 +442,7 @@ impl Dataset {
 
     /// `views` split by `holdout_every`, in name order.
     fn hold_out(&mut self, mut views: Vec<View>, opts: &LoadOptions) {
+        self.held_out_every = Some(opts.holdout_every);
         views.sort_by(|a, b| a.name.cmp(&b.name));
         let n = views.len();
         for (i, v) in views.into_iter().enumerate() {
