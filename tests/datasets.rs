@@ -841,6 +841,19 @@ fn hostile_files() {
     assert!(
         ds.warnings[0].contains("1 file(s) outside the dataset folder") && ds.warnings[0].contains("r_1.png")
     );
+    // Masks named by frames (nerfstudio's) are not read: said, not ignored silently.
+    let d = scratch!("masks");
+    fixtures::ngp(&d, &cams, "");
+    assert!(load(&d, None).unwrap().warnings.is_empty());
+    let text = std::fs::read_to_string(d.join("transforms.json")).unwrap();
+    let masked = text.replacen(r#""sharpness""#, r#""mask_path": "./masks/0000.png", "sharpness""#, 2);
+    std::fs::write(d.join("transforms.json"), masked).unwrap();
+    let ds = load(&d, None).unwrap();
+    assert!(
+        ds.warnings.iter().any(|w| w.contains("2 frames name a mask_path") && w.contains("every pixel")),
+        "{:?}",
+        ds.warnings
+    );
     // A focal length so small the rays are degenerate.
     let d = scratch!("tiny-focal");
     fixtures::nsvf(&d, &cams);

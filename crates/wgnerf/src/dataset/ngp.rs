@@ -80,6 +80,8 @@ pub(super) struct Transforms {
 struct Frame {
     file_path: String,
     transform_matrix: Vec<Vec<f64>>,
+    /// nerfstudio's mask of pixels to leave out: not read (see `warn_of_masks`).
+    mask_path: Option<String>,
     #[serde(flatten)]
     intr: Intrinsics,
 }
@@ -235,6 +237,18 @@ fn scene_box_of(path: &Path, t: &Transforms, a: f64) -> Result<super::Aabb> {
     check_box(path, (DVec3::splat(0.5 - half) - offset) / scale, (DVec3::splat(0.5 + half) - offset) / scale)
 }
 
+/// A warning where `t`'s frames name masks: wgnerf trains on every pixel, which the user may
+/// have meant to leave out (a hand, a passer-by).
+fn warn_of_masks(ds: &mut Dataset, path: &Path, t: &Transforms) {
+    let masked = t.frames.iter().filter(|f| f.mask_path.is_some()).count();
+    if masked > 0 {
+        ds.warnings.push(format!(
+            "{}: {masked} frames name a mask_path; wgnerf does not read masks and trains on every pixel",
+            path.display()
+        ));
+    }
+}
+
 pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Dataset> {
     let mut ds = Dataset::empty(root, "");
     let mut names = Names::default();
@@ -244,6 +258,7 @@ pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Da
     let main = if split_files { root.join("transforms_train.json") } else { root.join("transforms.json") };
     let t = read_transforms(&main)?;
     ds.scene_box = Some(scene_box(&main, &t)?);
+    warn_of_masks(&mut ds, &main, &t);
 
     if split_files {
         let train = views(root, &main, &t, Split::Train, &mut images, &mut names, &mut outside)?;
