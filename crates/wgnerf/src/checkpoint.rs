@@ -278,12 +278,17 @@ impl<C: CheckpointConfig> Checkpoint<C> {
         Ok(ck)
     }
 
-    /// Writes `path` atomically: a temporary file beside it, flushed, then renamed.
+    /// Writes `path` atomically: a temporary file beside it (`path` + `.tmp`), flushed, then
+    /// renamed; a write that fails (a full disk) removes its partial file.
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = self.to_bytes()?;
         let tmp = tmp_path(path);
         let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        f.write_all(&bytes).and_then(|_| f.sync_all()).map_err(|e| Error::io(&tmp, e))?;
+        if let Err(e) = f.write_all(&bytes).and_then(|_| f.sync_all()) {
+            drop(f);
+            let _ = std::fs::remove_file(&tmp);
+            return Err(Error::io(&tmp, e));
+        }
         drop(f);
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
     }
