@@ -151,7 +151,8 @@ impl Hook {
 impl LiveHook for Hook {
     fn started(&mut self, dataset: &Dataset, run: &std::path::Path, model: &ModelConfig) {
         if let Some(ready) = self.ready.take() {
-            match super::scene_of(Some(dataset), Some(run.to_path_buf()), model, None) {
+            // Training starts with no camera moved yet.
+            match super::scene_of(Some(dataset), Some(run.to_path_buf()), model, &[], None) {
                 Ok(scene) => {
                     let _ = ready.send(scene);
                 }

@@ -17,6 +17,7 @@ use std::path::PathBuf;
 use clap::Parser;
 use wgnerf::dataset::Aabb;
 use wgnerf::glam::DVec3;
+use wgnerf::models::CameraCorrection;
 use wgnerf::{checkpoint, Camera, Checkpoint, Error, ModelConfig, Result};
 
 use crate::run_folder::RunFolder;
@@ -119,21 +120,29 @@ fn load_scene(args: &ViewArgs) -> Result<(Scene, Checkpoint)> {
     let dir = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let run = dir.join("config.json").exists().then(|| dir.clone());
     let data = run.as_ref().map(|run| RunFolder::read_config(run)?.data.load()).transpose()?;
-    let scene = scene_of(data.as_ref(), run, &checkpoint.model, args.camera.as_deref())?;
+    let corrections = checkpoint.model.camera_corrections(&checkpoint.state.params)?;
+    let scene = scene_of(data.as_ref(), run, &checkpoint.model, &corrections, args.camera.as_deref())?;
     Ok((scene, checkpoint))
 }
 
 /// Where a view of `model` starts and what it can step through, from the dataset it trains
-/// on (if known).
+/// on (if known): its training cameras moved by the model's learned `corrections` (camera
+/// refinement, one a training view), as the model saw them.
 pub(crate) fn scene_of(
     data: Option<&wgnerf::Dataset>,
     run: Option<PathBuf>,
     model: &ModelConfig,
+    corrections: &[CameraCorrection],
     camera: Option<&str>,
 ) -> Result<Scene> {
     let mut cameras = Vec::new();
-    for v in data.iter().flat_map(|d| d.val.iter().chain(&d.train)) {
-        cameras.push(NamedCamera { name: v.name.clone(), camera: v.camera.clone() });
+    if let Some(d) = data {
+        cameras.extend(d.val.iter().map(|v| NamedCamera { name: v.name.clone(), camera: v.camera.clone() }));
+        let corrected = corrections.len() == d.train.len();
+        cameras.extend(d.train.iter().enumerate().map(|(i, v)| NamedCamera {
+            name: v.name.clone(),
+            camera: if corrected { corrections[i].apply(&v.camera) } else { v.camera.clone() },
+        }));
     }
     let fit = (!cameras.is_empty())
         .then(|| {
@@ -184,4 +193,37 @@ pub fn run(args: ViewArgs) -> Result<()> {
     let script = args.script.as_deref().map(script::read).transpose()?;
     window::run(args, window::Start::Checkpoint(Box::new((scene, checkpoint))), script.unwrap_or_default())
         .map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The training cameras a view steps through are the corrected ones; held-out views keep
+    /// theirs, and a model without corrections leaves every camera as the data gives it.
+    #[test]
+    fn refined_training_cameras_are_shown_where_the_model_learnt_them() {
+        let data = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(8, 8, 3, 2, 0));
+        let model = ModelConfig::Ngp(wgnerf::scene::ngp_config());
+        let moved = |i: usize| CameraCorrection {
+            rotation: DVec3::new(0.01 * (i + 1) as f64, 0.0, 0.0),
+            translation: DVec3::new(0.0, 0.05, 0.0),
+            shift: 0.05,
+        };
+        let corrections: Vec<CameraCorrection> = (0..data.train.len()).map(moved).collect();
+        let plain = scene_of(Some(&data), None, &model, &[], None).unwrap();
+        let refined = scene_of(Some(&data), None, &model, &corrections, None).unwrap();
+        let views = data.val.iter().chain(&data.train);
+        assert_eq!(refined.cameras.len(), data.val.len() + data.train.len());
+        for (i, (v, (p, r))) in views.zip(plain.cameras.iter().zip(&refined.cameras)).enumerate() {
+            assert_eq!((&p.name, &r.name), (&v.name, &v.name));
+            assert_eq!(p.camera.c2w, v.camera.c2w, "{}: moved without corrections", v.name);
+            let want = match i.checked_sub(data.val.len()) {
+                Some(t) => corrections[t].apply(&v.camera).c2w,
+                None => v.camera.c2w,
+            };
+            assert_eq!(r.camera.c2w, want, "{}", v.name);
+        }
+        assert_ne!(refined.cameras[data.val.len()].camera.c2w, data.train[0].camera.c2w);
+    }
 }
