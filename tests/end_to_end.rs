@@ -36,8 +36,12 @@ impl Observer for Record {
     }
 }
 
+/// The test device, on the back end `WGNERF_TEST_BACKEND` names (CI's GL job runs the ngp run
+/// there), said so that a log shows which it ran on.
 fn context() -> Arc<GpuContext> {
-    Arc::new(GpuContext::new(None).unwrap_or_else(|e| panic!("GPU tests need an adapter: {e}")))
+    let ctx = wgnerf_tests::context();
+    eprintln!("adapter: {}", ctx.adapter);
+    ctx
 }
 
 /// A smaller copy of the built-in scene: 48×48 views, `train` of them for training, 3 held out.
@@ -67,7 +71,7 @@ fn ngp_learner(data: &wgnerf::Dataset) -> NgpLearner {
 
 /// The ngp model on a smaller copy of the built-in scene.
 #[test]
-fn ngp_builtin_run_reaches_23_db_held_out() {
+fn ngp_builtin_run_reaches_27_db_held_out() {
     let data = small_scene(40);
     let learner = ngp_learner(&data);
     let schedule = wgnerf_tests::with!(
@@ -88,8 +92,9 @@ fn ngp_builtin_run_reaches_23_db_held_out() {
     assert_eq!(summary.step, schedule.steps);
     assert_eq!(summary.val_views.len(), data.val.len(), "every held-out view scored");
     assert_eq!(record.checkpoints, [80, 160, 240]);
-    // 24.1 dB measured (seed 0; the hash grid's float atomics make it vary a little).
-    assert!(val >= 23.0, "held-out PSNR {val:.2} dB < 23 dB");
+    // 29.94 dB measured on Vulkan, 30.00 on GL (seed 0; the hash grid's float atomics make it
+    // vary a little).
+    assert!(val >= 27.0, "held-out PSNR {val:.2} dB < 27 dB");
 }
 
 /// A pause between steps (a window's pause button) is no training time: the trainer's
