@@ -59,6 +59,15 @@ fn columns_f32(data: &[f32], n: usize, at: Cols, width: u32) -> Vec<f32> {
         .collect()
 }
 
+/// Refuses a write outside rows' `width` columns at `at` (the buffer was poisoned with NaN):
+/// a store past a partial quad would clobber the columns beside it in a shared buffer.
+fn assert_only_columns(what: &str, data: &[f32], at: Cols, width: u32) {
+    let stride = at.stride as usize;
+    let inside = |i: usize| (at.col as usize..(at.col + width) as usize).contains(&(i % stride));
+    let outside = data.iter().enumerate().filter(|(i, v)| !inside(*i) && !v.is_nan()).count();
+    assert_eq!(outside, 0, "{what}: {outside} floats written outside the columns {at:?} width {width}");
+}
+
 /// Where a setup's rows lie: everything strided and offset differently, at odd columns (the
 /// kernels' scalar loads and stores) or at columns and strides in whole quads (their quad
 /// ones, which read the floats past a partial last quad and ignore them).
@@ -321,6 +330,7 @@ fn check_against_reference(t: &Setup, got: &Results, style: MlpStyle, layout: La
     let [acts_m, y_m, dz_m, dx_m] = magnitudes(spec, t.block(), &t.x_dense(), &y, &t.dy());
     let floor = |m: &[f64]| -> Vec<f64> { m.iter().map(|m| m * 0.1).collect() };
     let got_y = columns_f32(&got.y, t.n, t.io.y, spec.n_out);
+    assert_only_columns(&format!("y {what}"), &got.y, t.io.y, spec.n_out);
     for (name, g, want, m) in
         [("y", &got_y, &y, &y_m), ("acts", &got.acts, &acts, &acts_m), ("dz", &got.dz, &dz, &dz_m)]
     {
@@ -331,6 +341,7 @@ fn check_against_reference(t: &Setup, got: &Results, style: MlpStyle, layout: La
         let dense = Cols { col: 0, stride: spec.n_in };
         let (want, m) = (columns(&dx, t.n, dense, n_dx), columns(&dx_m, t.n, dense, n_dx));
         let g = columns_f32(&got.dx, t.n, t.grads.dx, n_dx);
+        assert_only_columns(&format!("dx {what}"), &got.dx, t.grads.dx, n_dx);
         assert_close_to_scale(&format!("dx {what}"), &g, &want, 1e-4, &floor(&m));
     }
     let off = t.io.offset as usize;
@@ -502,11 +513,7 @@ fn fused_mlp_inference_matches_training_forward() {
             1e-2,
         );
         // Columns outside the outputs stay untouched.
-        assert!(got
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| i % t.io.y.stride as usize == 0)
-            .all(|(_, v)| v.is_nan()));
+        assert_only_columns(&format!("y {style:?} {layout:?}"), &got, t.io.y, t.spec.n_out);
     }
 }
 
