@@ -315,8 +315,13 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
     let ours = model(ctx.clone(), 3).render(&camera).unwrap();
     let theirs = model(context(), 3).render(&camera).unwrap();
     assert_eq!(ours.rgb, theirs.rgb, "the same model renders the same on either device");
-    let tex = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba32Float, wgpu::TextureUsages::COPY_DST);
+    let usage = wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC;
+    let tex = texture(&ctx, 9, 9, wgpu::TextureFormat::Rgba32Float, usage);
     model(ctx.clone(), 3).render_into_texture(&camera, &tex).unwrap();
+    let texels = read_texture(&ctx, &tex, 16);
+    let want: Vec<f32> =
+        ours.rgb.iter().zip(&ours.opacity).flat_map(|(c, &a)| [c[0], c[1], c[2], a]).collect();
+    assert_eq!(bytemuck::cast_slice::<u8, f32>(&texels), &want[..], "the app's texture holds the render");
 
     // wgpu's defaults: 8 storage buffers a stage. With uniforms bound as storage (as on
     // lavapipe, forced here on any adapter) the renderer's volume kernel binds 9: refused,
@@ -351,6 +356,12 @@ fn an_apps_device_renders_and_a_short_one_is_refused() {
         ngp_view.rgb.iter().flatten().chain(&ngp_view.opacity).all(|v| v.is_finite()),
         "non-finite pixels"
     );
+    let ngp_ours = Model::from_checkpoint(context(), &ngp_checkpoint, RenderOptions::default())
+        .unwrap()
+        .render(&camera)
+        .unwrap();
+    assert_eq!(ngp_view.rgb, ngp_ours.rgb, "the ngp model renders on wgpu's defaults as on wgnerf's device");
+    assert_eq!(ngp_view.opacity, ngp_ours.opacity);
     let images: Vec<&[u8]> = images.iter().map(|i| i.as_slice()).collect();
     let config = match checkpoint(3).model {
         ModelConfig::Seed(c) => c,
