@@ -18,7 +18,7 @@ use wgnerf::models::learner::Learner;
 use wgnerf::models::ngp::field::FieldLayout;
 use wgnerf::models::ngp::learner::{NgpLearner, ADAPT_EVERY};
 use wgnerf::models::ngp::reference::{occupancy_update, train_rays, train_step, Kink, NgpStep};
-use wgnerf::models::ngp::NgpConfig;
+use wgnerf::models::ngp::{LossKind, NgpConfig};
 use wgnerf::models::{Checkpoint, ModelConfig};
 use wgnerf::state::{OccupancyState, TrainState};
 use wgnerf_tests::{assert_close, context, norm_rel_err, rng, views};
@@ -331,6 +331,88 @@ fn ngp_step_matches_reference() {
     let w = Warm { params: &ck.state.params, occ: &occ, ..w };
     check_a_step(w, &app, plain());
     check_a_step(w, &app, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
+}
+
+/// The reference step's gradient (its chain: hash grid, density MLP, the colour MLP's rows of
+/// features, embeddings and harmonics, volume rendering with each loss term) against central
+/// differences of its loss, in every parameter range, for each option the GPU step is held to
+/// it in: the standard must itself be right. Samples are fixed (every cell occupied), so the
+/// loss is smooth in the parameters off the ReLU kinks, which the check keeps clear of.
+#[test]
+fn ngp_reference_gradient_matches_finite_differences() {
+    let mut r = rng("ngp_reference_fd");
+    let (cams, imgs) = views(&mut r, 3, 16, 12);
+    let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
+    let base = tiny_config(r.next_u64() as u32, &cams);
+    let images = cams.len() as u32;
+    let configs = [
+        ("plain", base.clone()),
+        ("supersampled", wgnerf_tests::with!(base.clone(), supersample = 2)),
+        ("distortion", wgnerf_tests::with!(base.clone(), distortion_loss = 0.05)),
+        ("sparsity", wgnerf_tests::with!(base.clone(), sparsity_loss = 0.5)),
+        ("contracted", wgnerf_tests::with!(base.clone(), contract = true)),
+        ("huber", wgnerf_tests::with!(base.clone(), loss = LossKind::Huber, huber_delta = 0.05)),
+        ("appearance", wgnerf_tests::with!(base.clone(), appearance = 8, appearance_images = images)),
+    ];
+    for (name, config) in configs {
+        let field = FieldLayout::new(&config).unwrap();
+        let init = f64s(&field.init_params(config.seed));
+        // Off their zero start: embeddings (else their rows are a point of symmetry) and the
+        // hash grid's tiny entries, so every term weighs in; drawn again where a hidden unit
+        // lies at its kink (a difference across it is no derivative).
+        let mut draw = || {
+            let mut params = init.clone();
+            for range in ["appearance", "hash_grid"].iter().filter_map(|n| field.params.range(n)) {
+                for p in &mut params[range.span()] {
+                    *p = r.range(-0.05, 0.05);
+                }
+            }
+            params
+        };
+        let step = 7;
+        let (rays, targets) = train_rays(&config, &cams, &refs, step, 48);
+        let bits = vec![u32::MAX; (config.occupancy_res as usize).pow(3).div_ceil(32)];
+        let background = config.training_background(true);
+        let n = init.len();
+        let run = |p: &[f64]| {
+            let mut s = State { step, params: p.to_vec(), m: vec![0.0; n], v: vec![0.0; n] };
+            train_step(&config, &field, &rays, &targets, background, &bits, 1 << 20, &[], &mut s).unwrap()
+        };
+        let (params, at) = (0..10)
+            .map(|_| {
+                let params = draw();
+                let at = run(&params);
+                (params, at)
+            })
+            .find(|(_, at)| at.kinks.is_empty())
+            .unwrap_or_else(|| panic!("{name}: units at their ReLU kinks in 10 draws"));
+        assert!(at.n_samples > 500, "{name}: only {} samples", at.n_samples);
+        let scale = at.grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
+        let mut checked = 0;
+        for range in &field.params.ranges {
+            let span = range.span();
+            // The largest gradients of the range, and a few drawn among the rest it moves.
+            let mut moved: Vec<usize> = span.clone().filter(|&i| at.grad[i] != 0.0).collect();
+            assert!(!moved.is_empty(), "{name}: no gradient in {}", range.name);
+            moved.sort_by(|&a, &b| at.grad[b].abs().total_cmp(&at.grad[a].abs()));
+            let mut picks: Vec<usize> = moved.iter().take(3).copied().collect();
+            picks.extend((0..3).map(|_| moved[(r.next_u64() % moved.len() as u64) as usize]));
+            for i in picks {
+                let fd = wgnerf_tests::finite_diff(&params, i, 1e-7, |p| run(p).objective);
+                let g = at.grad[i];
+                // A wrong chain is off by its whole term; a difference may cross a kink a
+                // little beyond the margin (1e-3 of it seen at a step of 1e-6), and carries
+                // the loss's rounding over the step (about 1e-9).
+                assert!(
+                    (fd - g).abs() <= 1e-3 * fd.abs() + 1e-5 * scale,
+                    "{name}: {} param {i}: backward {g:e} vs finite difference {fd:e}",
+                    range.name
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked >= 18, "{name}: only {checked} checks");
+    }
 }
 
 /// A frozen field (NeRF-W's held-out fit) trains its appearance embeddings alone: across an

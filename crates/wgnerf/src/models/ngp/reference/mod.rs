@@ -35,6 +35,9 @@ pub enum Kink {
 pub struct NgpStep {
     /// The loss (already divided by pixels and channels).
     pub loss: f64,
+    /// What `grad` is the gradient of: the loss and the regularisers the step trains with
+    /// (distortion, the sparsity prior), which `loss` leaves out as the GPU's does.
+    pub objective: f64,
     /// dL/dparams over the whole store (no weight decay).
     pub grad: Vec<f64>,
     pub ranges: Vec<[u32; 2]>,
@@ -131,6 +134,9 @@ pub fn train_step(
     let (c_dz, c_dx) = fused_mlp::backward(&field.colour, &p[col_r.clone()], &c_acts, &rgb, &d_rgb);
     let prior_sh: Vec<f64> = (first_prior..n).map(|i| d_y[i * gf]).collect();
     let d_prior = sparsity::grad(&prior, &prior_sh);
+    let n_pixels = ranges.len() / set.sub_rays as usize;
+    let objective = sparsity::loss(&prior, &prior_sh)
+        + (0..n_pixels).map(|p| volume::pixel_loss_of(&samples, &set, &ranges, targets, p)).sum::<f64>();
     let mut d_geo = vec![0.0; n * gf];
     for i in 0..n {
         d_geo[i * gf..][..gf].copy_from_slice(&c_dx[i * gw..][..gf]);
@@ -159,5 +165,5 @@ pub fn train_step(
         &groups,
     );
     state.step += 1;
-    Ok(NgpStep { loss: vol.loss, grad, ranges, n_samples, kinks })
+    Ok(NgpStep { loss: vol.loss, objective, grad, ranges, n_samples, kinks })
 }
