@@ -160,7 +160,21 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
 
     // Rays: the GPU's against the reference generator, then marched as the GPU saw them.
     assert_eq!(batch.n_rays, learner.n_rays());
-    let (cpu_rays, targets) = train_rays(config, cams, refs, step, batch.n_rays);
+    let (mut cpu_rays, targets) = train_rays(config, cams, refs, step, batch.n_rays);
+    // With camera refinement the GPU's rays are moved by their images' corrections.
+    if let Some(range) = field.params.range("poses") {
+        let cube = config.cube.unwrap();
+        let space =
+            PoseSpace { lo: cube.lo.map(f64::from), size: cube.size as f64, contract: config.contract };
+        let table = f64s(&params[range.span()]);
+        for pair in cpu_rays.chunks_mut(2) {
+            let v3 = |v: [f32; 4]| [0, 1, 2].map(|a| v[a] as f64);
+            let ray = PoseRay { o: v3(pair[0]), d: v3(pair[1]), image: pair[1][3] as u32 };
+            let moved = wgnerf::cpu::poses::correct(&space, &table, &ray);
+            pair[0][..3].iter_mut().zip(moved.o).for_each(|(v, m)| *v = m as f32);
+            pair[1][..3].iter_mut().zip(moved.d).for_each(|(v, m)| *v = m as f32);
+        }
+    }
     let flat = |v: &[[f32; 4]]| v.iter().flatten().map(|&x| x as f64).collect::<Vec<_>>();
     assert_close(
         "rays",
@@ -209,7 +223,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     let one_minus_b1 = 1.0 - config.beta1 as f32;
     let mut gpu_grad = grad.clone();
     let scattered =
-        ["hash_grid", "appearance"].map(|name| field.params.range(name).map(|r| (name, r.span())));
+        ["hash_grid", "appearance", "poses"].map(|name| field.params.range(name).map(|r| (name, r.span())));
     for (name, range) in scattered.into_iter().flatten() {
         assert!(grad[range.clone()].iter().all(|&g| g == 0.0), "Adam left the {name} gradient");
         for i in range {
@@ -219,7 +233,7 @@ fn check_step(warm: Warm<'_>, config: &NgpConfig, step: u32) -> bool {
     // The hash grid's is scatter-added with float atomics (any order): f32 rounding of sums
     // over thousands of samples, about 1e-6 here, the MLPs' a few 1e-7.
     let errors = |want: &NgpStep| {
-        ["hash_grid", "density_mlp", "colour_mlp", "appearance"]
+        ["hash_grid", "density_mlp", "colour_mlp", "appearance", "poses"]
             .into_iter()
             .filter_map(|name| {
                 let r = field.params.range(name)?.span();
@@ -331,6 +345,24 @@ fn ngp_step_matches_reference() {
     let w = Warm { params: &ck.state.params, occ: &occ, ..w };
     check_a_step(w, &app, plain());
     check_a_step(w, &app, (UPDATE_EVERY..).step_by(UPDATE_EVERY as usize));
+    // With camera refinement, from corrections a few steps moved off zero, boxed and
+    // contracted: the gradient goes on from the samples' positions to the corrections.
+    for contract in [false, true] {
+        let poses = wgnerf_tests::with!(
+            config.clone(),
+            camera_lr = 1e-2,
+            appearance_images = cams.len() as u32,
+            contract = contract,
+            samples_per_step = 4 * config.samples_per_step
+        );
+        let mut warm = trained(&ctx, &poses, &cams, &refs, 3);
+        let ck = warm.checkpoint().unwrap();
+        drop(warm);
+        let table = FieldLayout::new(&poses).unwrap().range("poses").span();
+        assert!(ck.state.params[table].iter().any(|&e| e != 0.0), "the corrections never moved");
+        let occ = ck.occupancy.unwrap();
+        check_a_step(Warm { params: &ck.state.params, occ: &occ, ..w }, &poses, plain());
+    }
 }
 
 /// The reference step's gradient (its chain: hash grid, density MLP, the colour MLP's rows of

@@ -1,6 +1,7 @@
 //! A whole ngp training step on the CPU, chaining the references: what `NgpLearner::step`
 //! must compute. Marching runs on f32 rays and occupancy bits (the caller passes the ones the
-//! GPU used, so the packed sample set is exactly the GPU's); everything after it is f64.
+//! GPU used, so the packed sample set is exactly the GPU's, and with camera refinement already
+//! corrected); everything after it is f64, the corrections' gradient included.
 //! `samples` places the step's samples and `occupancy` updates the grid, as the learner's
 //! sampler does on the GPU.
 
@@ -13,6 +14,7 @@ use crate::models::ngp::field::FieldLayout;
 use crate::models::ngp::{LossKind, NgpConfig, GEO_FEATURES};
 
 use crate::cpu::adam::State;
+use crate::cpu::poses::{self, PoseRay, PoseSpace};
 use crate::cpu::{adam, appearance, fused_mlp, hash_grid, sparsity, spherical_harmonics, volume};
 pub use occupancy::{density_pre, occupancy_update};
 pub use samples::train_rays;
@@ -148,6 +150,18 @@ pub fn train_step(
         let d_rows: Vec<f64> = (0..n).flat_map(|i| c_dx[i * gw + gf..][..a].to_vec()).collect();
         let n_images = field.appearance_images as usize;
         grad[r].copy_from_slice(&appearance::grad(a, n_images, &images, &ranges, &d_rows));
+    }
+    if let Some(r) = field.params.range("poses").map(|r| r.span()) {
+        // Camera refinement: dL/du of the rays' samples (the rays as corrected: the GPU's) to
+        // their images' corrections.
+        let d_points = hash_grid::positions(&field.grid, &p[grid_r.clone()], &points, &d_enc);
+        let space =
+            PoseSpace { lo: cube.lo.map(f64::from), size: cube.size as f64, contract: config.contract };
+        let v3 = |v: [f32; 4]| [0, 1, 2].map(|a| v[a] as f64);
+        let pose_rays: Vec<PoseRay> =
+            rays.chunks(2).map(|c| PoseRay { o: v3(c[0]), d: v3(c[1]), image: c[1][3] as u32 }).collect();
+        let ts: Vec<f64> = packed.iter().map(|s| s[0][3] as f64).collect();
+        grad[r.clone()].copy_from_slice(&poses::backward(&space, &p[r], &pose_rays, &ranges, &ts, &d_points));
     }
     grad[grid_r].copy_from_slice(&hash_grid::backward(&field.grid, &points, &d_enc));
     grad[dens_r].copy_from_slice(&fused_mlp::weight_grad(&field.density, &enc, &d_acts, &d_dz));
