@@ -582,7 +582,7 @@ fn relative(want: &[f32], tol: f64, floor: f64) -> impl Fn(f32) -> f64 {
     move |w| tol * ((w as f64).abs() + floor * rms)
 }
 
-/// Every value finite, and at most half beyond `tol(want)` of `want` (see the resume test).
+/// Every value finite, and at most a tenth beyond `tol(want)` of `want` (see the resume test).
 fn assert_mostly_close(what: &str, got: &[f32], want: &[f32], tol: impl Fn(f32) -> f64) {
     assert_eq!(got.len(), want.len(), "{what}: length differs");
     assert!(got.iter().all(|g| g.is_finite()), "{what}: NaN or infinity");
@@ -592,7 +592,7 @@ fn assert_mostly_close(what: &str, got: &[f32], want: &[f32], tol: impl Fn(f32) 
         .map(|i| (i, got[i], want[i]))
         .collect();
     let shown = &off[..off.len().min(5)];
-    assert!(off.len() * 2 <= got.len(), "{what}: {} of {} off: {shown:?}", off.len(), got.len());
+    assert!(off.len() * 10 <= got.len(), "{what}: {} of {} off: {shown:?}", off.len(), got.len());
 }
 
 fn occupied(bits: &[u32]) -> u32 {
@@ -646,12 +646,23 @@ fn ngp_resume_matches_uninterrupted() {
     // beyond 0.1 lr (median 1.6e-3 lr), Adam's moments and the densities within the bars
     // below. A resume that lost state puts most values far off: Adam's moments or the seed
     // lost, 90-95% of the parameters beyond 0.1 lr (median about 1 lr); the occupancy grid
-    // lost, 88% of the densities beyond 1%. So at most half may lie beyond those bars.
+    // lost, 88% of the densities beyond 1%. So at most a tenth of each parameter range may
+    // lie beyond those bars (25 runs today: none beyond them in 23, one value in 2).
     let (oa, ob) = (resumed.occupancy().unwrap(), straight.occupancy().unwrap());
     let lr = config.lr;
-    assert_mostly_close("parameters", &a.params, &b.params, |_| 0.1 * lr);
-    assert_mostly_close("adam m", &a.m, &b.m, relative(&b.m, 0.1, 0.1));
-    assert_mostly_close("adam v", &a.v, &b.v, relative(&b.v, 0.2, 0.1));
+    // Range by range: a resume that lost one tensor's state fails in it.
+    for range in &FieldLayout::new(&config).unwrap().params.ranges {
+        let s = range.span();
+        let what = |v: &str| format!("{} {v}", range.name);
+        assert_mostly_close(&what("parameters"), &a.params[s.clone()], &b.params[s.clone()], |_| 0.1 * lr);
+        assert_mostly_close(
+            &what("adam m"),
+            &a.m[s.clone()],
+            &b.m[s.clone()],
+            relative(&b.m[s.clone()], 0.1, 0.1),
+        );
+        assert_mostly_close(&what("adam v"), &a.v[s.clone()], &b.v[s.clone()], relative(&b.v[s], 0.2, 0.1));
+    }
     // The densities come from the parameters at step 32.
     let density_tol = relative(&ob.density, 1e-2, 1e-3);
     let parted = |c: usize| (oa.density[c] - ob.density[c]).abs() as f64 > density_tol(ob.density[c]);
