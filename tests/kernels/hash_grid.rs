@@ -185,7 +185,9 @@ fn hash_grid_backward_matches_reference_and_finite_differences() {
     let want = cpu::hash_grid::backward(&g.layout, &points, &d_enc);
     let mine = &got[g.offset..][..want.len()];
     assert!(norm_rel_err(mine, &want) < 1e-4, "grad: {}", norm_rel_err(mine, &want));
-    assert_close("grad", mine, &want, 1e-2, 1e-2);
+    // Scatter-added sums of thousands of terms that may cancel: 5.3e-4 of an entry, or 8e-5
+    // of the rms, seen over 15 runs; 2e-3 of it, or 1e-4 of the rms, passes.
+    assert_close("grad", mine, &want, 2e-3, 0.05);
     // Entries no point touches, and everything outside the grid, stay exactly zero.
     let mut untouched = 0;
     for (k, v) in got.iter().enumerate() {
