@@ -148,6 +148,10 @@ fn hash_grid_forward_matches_reference() {
             }
         }
     }
+    // The forward reads no gradient and writes none.
+    let untouched: Vec<f32> =
+        [&d_unused, &grad_unused].iter().flat_map(|b| ctx.read_all::<f32>(b).unwrap()).collect();
+    assert!(untouched.iter().all(|v| v.is_nan()), "the forward wrote its gradient buffers: {untouched:?}");
 }
 
 #[test]
@@ -257,6 +261,11 @@ fn hash_grid_positions_match_reference_and_finite_differences() {
     };
     let bind = kernel.bind(ctx, &io, &bufs);
     run(|pass| kernel.record_positions(pass, &bind, n as u32));
+    let untouched: Vec<f32> = [&enc, &grad].iter().flat_map(|b| ctx.read_all::<f32>(b).unwrap()).collect();
+    assert!(
+        untouched.iter().all(|v| v.is_nan()),
+        "the positions pass wrote the encoding or the grid's gradient"
+    );
     let got: Vec<f32> = ctx.read_all(&d_points).unwrap();
     let want = cpu::hash_grid::positions(&g.layout, &g.params, &points[..n_valid], &d_enc[..n_valid * n_out]);
     // The gradient jumps at cell faces: a component within rounding of one at some level may
