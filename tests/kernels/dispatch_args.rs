@@ -1,4 +1,4 @@
-use wgnerf::kernels::dispatch_args::{Count, DispatchArgs, ENTRIES};
+use wgnerf::kernels::dispatch_args::{DispatchArgs, ENTRIES};
 use wgnerf::kernels::BatchGpu;
 use wgnerf_tests::{ctx, rng, run};
 
@@ -22,18 +22,10 @@ fn dispatch_args_cover_the_batch() {
         ctx.poison(&kernel.args);
         run(|pass| kernel.record(pass, &bind));
         let args: Vec<u32> = ctx.read_all(&kernel.args).unwrap();
+        let want = wgnerf::cpu::dispatch_args::dispatch_args(&batch);
+        assert_eq!(args.len(), 3 * ENTRIES.len());
         for (i, &(count, g)) in ENTRIES.iter().enumerate() {
-            let n = match count {
-                Count::Rays => batch.n_rays,
-                Count::Samples => batch.n_samples,
-                Count::Points => batch.n_points,
-            };
-            let groups = n.div_ceil(g);
-            let (x, y, z) = (args[3 * i], args[3 * i + 1], args[3 * i + 2]);
-            // Indirect dispatches may be empty: (0, 1) workgroups.
-            let want = if groups == 0 { (0, 1) } else { wgnerf::gpu::split_groups(groups) };
-            assert_eq!((x, y), want, "entry {i}");
-            assert_eq!(z, 1);
+            assert_eq!(args[3 * i..3 * i + 3], want[i], "entry {i}");
             assert_eq!(DispatchArgs::offset(count, g), 12 * i as u64);
         }
     }

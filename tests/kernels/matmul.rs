@@ -13,8 +13,7 @@ fn matmul_matches_reference() {
         let y = ctx.storage("y", (n * m * 4) as u64);
         let bind = kernel.bind(ctx, &xb, &wb, &y);
         run(|pass| kernel.record(pass, &bind));
-        let want: Vec<f64> =
-            (0..n * m).map(|i| (0..k).map(|kk| x[(i / m) * k + kk] * w[kk * m + i % m]).sum()).collect();
+        let want = wgnerf::cpu::matmul::matmul(&x, &w, n, k, m);
         assert_close(&format!("y {n}x{k}x{m}"), &ctx.read_all::<f32>(&y).unwrap(), &want, 1e-4, 0.1);
     }
 }
