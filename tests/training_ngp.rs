@@ -336,11 +336,7 @@ fn ngp_step_matches_reference() {
     // With appearance embeddings, from a state of their own (more parameters) that a few
     // steps moved off their zero start, at a step with an update and one without.
     let app = wgnerf_tests::with!(config.clone(), appearance = 8, appearance_images = cams.len() as u32);
-    let mut warm = trained(&ctx, &app, &cams, &refs, 3);
-    let ck = warm.checkpoint().unwrap();
-    drop(warm);
-    let table = FieldLayout::new(&app).unwrap().range("appearance").span();
-    assert!(ck.state.params[table].iter().any(|&e| e != 0.0), "the embeddings never moved");
+    let ck = moved_off_zero(&ctx, &app, &cams, &refs, "appearance");
     let occ = ck.occupancy.unwrap();
     let w = Warm { params: &ck.state.params, occ: &occ, ..w };
     check_a_step(w, &app, plain());
@@ -355,14 +351,25 @@ fn ngp_step_matches_reference() {
             contract = contract,
             samples_per_step = 4 * config.samples_per_step
         );
-        let mut warm = trained(&ctx, &poses, &cams, &refs, 3);
-        let ck = warm.checkpoint().unwrap();
-        drop(warm);
-        let table = FieldLayout::new(&poses).unwrap().range("poses").span();
-        assert!(ck.state.params[table].iter().any(|&e| e != 0.0), "the corrections never moved");
+        let ck = moved_off_zero(&ctx, &poses, &cams, &refs, "poses");
         let occ = ck.occupancy.unwrap();
         check_a_step(Warm { params: &ck.state.params, occ: &occ, ..w }, &poses, plain());
     }
+}
+
+/// The checkpoint of 3 steps of `config`, whose parameter range `range` (zero at the start)
+/// they moved.
+fn moved_off_zero(
+    ctx: &Arc<GpuContext>,
+    config: &NgpConfig,
+    cams: &[Camera],
+    refs: &[&[u8]],
+    range: &str,
+) -> Checkpoint {
+    let ck = trained(ctx, config, cams, refs, 3).checkpoint().unwrap();
+    let span = FieldLayout::new(config).unwrap().range(range).span();
+    assert!(ck.state.params[span].iter().any(|&e| e != 0.0), "{range} never moved");
+    ck
 }
 
 /// The reference step's gradient (its chain: hash grid, density MLP, the colour MLP's rows of
