@@ -426,10 +426,11 @@ fn ngp_reference_gradient_matches_finite_differences() {
             .find(|(_, at)| at.kinks.is_empty())
             .unwrap_or_else(|| panic!("{name}: units at their ReLU kinks in 10 draws"));
         assert!(at.n_samples > 500, "{name}: only {} samples", at.n_samples);
-        let scale = at.grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
         let mut checked = 0;
         for range in &field.params.ranges {
             let span = range.span();
+            // Judged on the range's own scale: another's larger gradients would pass anything.
+            let scale = at.grad[span.clone()].iter().map(|g| g.abs()).fold(0.0, f64::max);
             // The largest gradients of the range, and a few drawn among the rest it moves.
             let mut moved: Vec<usize> = span.clone().filter(|&i| at.grad[i] != 0.0).collect();
             assert!(!moved.is_empty(), "{name}: no gradient in {}", range.name);

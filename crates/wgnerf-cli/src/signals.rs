@@ -87,8 +87,9 @@ impl Signals {
         std::process::exit(128 + sig)
     }
 
-    /// Ends the process with 128 + the signal if one was received (between the units of
-    /// work that are kept whole: rendered views, the final scoring's views).
+    /// Ends the process with 128 + the signal if one was received: between the units of work
+    /// kept whole (the final scoring's views), or within one that is dropped (a view `render`
+    /// has not written yet).
     pub fn exit_if_received(&self) {
         if let Some(sig) = self.received() {
             eprintln!("{}: stopped ({})", name(sig), self.ending);

@@ -783,11 +783,10 @@ impl TrainArgs {
         ctx: &wgnerf::gpu::GpuContext,
     ) -> Result<(RunConfig, wgnerf::dataset::Dataset)> {
         let mut data = data;
-        let default_holdout = DataSource::new(None, None).holdout_every;
+        let default = DataSource::new(None, None);
         if data.is_builtin() {
             // The built-in scene is drawn at its own size and split: these would be ignored.
             // A run's own config.json carries them at their defaults.
-            let default = DataSource::new(None, None);
             let defaults = [("downscale", default.downscale), ("holdout_every", default.holdout_every)];
             let given_key = defaults
                 .into_iter()
@@ -817,7 +816,9 @@ impl TrainArgs {
         let mut dataset = data.load_within(Some(budget))?;
         dataset.require_training()?;
         let holdout = given.get("holdout_every").and_then(Value::as_u64);
-        if let Some(n) = holdout.filter(|&n| n != default_holdout as u64 && dataset.held_out_every.is_none())
+        // As on the built-in scene, the default (a run's own config.json) passes.
+        if let Some(n) =
+            holdout.filter(|&n| n != default.holdout_every as u64 && dataset.held_out_every.is_none())
         {
             return Err(Error::config(format!(
                 "--holdout-every {n}: {} splits its views itself (its own val split); the flag applies to one transforms.json or a COLMAP capture",

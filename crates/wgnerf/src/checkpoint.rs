@@ -279,7 +279,7 @@ impl<C: CheckpointConfig> Checkpoint<C> {
     }
 
     /// Writes `path` atomically: a temporary file beside it (`path` + `.tmp`), flushed, then
-    /// renamed; a write that fails (a full disk) removes its partial file.
+    /// renamed; a write or rename that fails (a full disk) removes the temporary file.
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = self.to_bytes()?;
         let tmp = tmp_path(path);
@@ -290,7 +290,10 @@ impl<C: CheckpointConfig> Checkpoint<C> {
             return Err(Error::io(&tmp, e));
         }
         drop(f);
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            Error::io(path, e)
+        })
     }
 
     /// Reads a checkpoint file, or the checkpoint in a run folder, checking its kind, size and
