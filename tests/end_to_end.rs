@@ -128,8 +128,8 @@ fn a_pause_between_steps_is_not_training_time() {
 }
 
 /// A stop asked for while a periodic evaluation renders (a signal during a long render)
-/// abandons it at the next tile: no evaluation or checkpoint is reported and the final
-/// evaluation is skipped, so the caller saves the steps done at once.
+/// abandons it at the next tile: no evaluation is reported, the period's checkpoint is, and
+/// the final evaluation is skipped.
 #[test]
 fn a_stop_during_an_evaluation_abandons_it() {
     #[derive(Default)]
@@ -160,7 +160,7 @@ fn a_stop_during_an_evaluation_abandons_it() {
     let summary = trainer.run(&schedule, &data.val, &mut observer).unwrap();
     assert_eq!(summary.step, 4);
     assert!(observer.record.evaluated.is_empty(), "evaluated: {:?}", observer.record.evaluated);
-    assert!(observer.record.checkpoints.is_empty(), "checkpoints: {:?}", observer.record.checkpoints);
+    assert_eq!(observer.record.checkpoints, [4], "the period's checkpoint");
     assert!(summary.val_views.is_empty() && summary.eval_scale.is_none(), "a final evaluation ran");
     assert_eq!(trainer.checkpoint().unwrap().state.step, 4);
 }

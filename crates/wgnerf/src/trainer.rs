@@ -79,8 +79,9 @@ pub trait Observer {
     fn checkpoint(&mut self, _step: u32, _trainer: &mut Trainer) -> Result<()> {
         Ok(())
     }
-    /// Checked after every step and between the tiles of a periodic evaluation's render
-    /// (which a stop abandons): true stops the loop early (the run stays resumable).
+    /// Checked after every step and between the tiles of a periodic evaluation's render: true
+    /// stops the loop early (the run stays resumable). A stop during the render abandons that
+    /// evaluation (no `evaluated`, and it is not redone on resuming); its `checkpoint` comes.
     fn should_stop(&mut self) -> bool {
         false
     }
@@ -404,8 +405,9 @@ impl Trainer {
 
     /// Trains until `schedule.steps` are done (or its time is up, counting earlier sessions,
     /// or `observer` stops it), evaluating view `(k mod n)` of `val`'s views with images at the
-    /// k-th evaluation (so a resumed run evaluates what an uninterrupted one would), then every
-    /// view if `schedule.final_eval`.
+    /// k-th evaluation (so a resumed run evaluates what an uninterrupted one would, but for an
+    /// evaluation a stop abandoned: see [`Observer::should_stop`]), then every view if
+    /// `schedule.final_eval`.
     pub fn run(&mut self, schedule: &Schedule, val: &[View], observer: &mut dyn Observer) -> Result<Summary> {
         self.learner.context().clone().scoped(|| self.run_unscoped(schedule, val, observer))
     }
@@ -473,22 +475,22 @@ impl Trainer {
                 let view = held_out[((step / schedule.eval_every - 1) as usize) % held_out.len()];
                 // A stop asked for during a long render ends it at the next tile: the steps
                 // since the last checkpoint are kept, not lost to the signal's watchdog.
-                let rendered = match self.render_unscoped(&view.camera, &mut |_, _| {
+                // The checkpoint below still comes; the abandoned evaluation is not redone.
+                let rendered = self.render_unscoped(&view.camera, &mut |_, _| {
                     if observer.should_stop() {
                         ControlFlow::Break(())
                     } else {
                         ControlFlow::Continue(())
                     }
-                }) {
-                    Err(Error::Stopped) => {
-                        eval_seconds += t0.elapsed().as_secs_f64();
-                        stopped = true;
-                        break;
+                });
+                match rendered {
+                    Err(Error::Stopped) => stopped = true,
+                    r => {
+                        let rendered = r?;
+                        let psnr = view_psnr(&rendered, view).expect("held-out views have images");
+                        observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
                     }
-                    r => r?,
-                };
-                let psnr = view_psnr(&rendered, view).expect("held-out views have images");
-                observer.evaluated(&EvalEvent { step, view, rendered: &rendered, psnr })?;
+                }
                 let spent = t0.elapsed().as_secs_f64();
                 eval_seconds += spent;
                 // Evaluation time is not training throughput.
@@ -497,6 +499,9 @@ impl Trainer {
             if period_end {
                 self.seconds = elapsed_before + start.elapsed().as_secs_f64() - eval_seconds;
                 observer.checkpoint(step, self)?;
+            }
+            if stopped {
+                break;
             }
         }
         self.learner.finish()?;
