@@ -91,6 +91,13 @@ const WRITTEN_BY: &str = "wgnerf bench";
 /// anything is measured.
 fn refuse_foreign_json(path: &std::path::Path) -> Result<()> {
     crate::refuse_link(path, "bench")?;
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    if !parent.is_dir() {
+        return Err(Error::bad_file(path, "--json: its folder does not exist"));
+    }
+    if path.is_dir() {
+        return Err(Error::bad_file(path, "--json names a folder, not a file"));
+    }
     if !path.exists() {
         return Ok(());
     }
@@ -347,9 +354,16 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("yardstick matmul: {yard:.2} GFLOP/s");
     }
     if let Some(path) = &args.json {
-        write_json(path, &report)?;
+        write_report(path, &report)?;
     }
     Ok(())
+}
+
+/// Writes a `--json` report, after checking again that no other file took its place while
+/// bench measured.
+fn write_report(path: &std::path::Path, report: &serde_json::Value) -> Result<()> {
+    refuse_foreign_json(path)?;
+    write_json(path, report)
 }
 
 /// The ngp model's step on the built-in scene at 100×100: every pass by timestamp queries
@@ -481,7 +495,7 @@ fn ngp(args: &BenchArgs, ctx: std::sync::Arc<wgnerf::gpu::GpuContext>) -> Result
             "train_samples_per_s": n / wall,
             "render_rays_per_s": (view.width * view.height) as f64 / render_s,
         });
-        write_json(path, &report)?;
+        write_report(path, &report)?;
     }
     Ok(())
 }

@@ -153,6 +153,14 @@ fn bench_writes_over_its_own_reports_only() {
     let out = run("bench", &[&args[..], &["--json", mine.to_str().unwrap()]].concat());
     refused(&out, "mine.json", "did not write");
     assert_eq!(std::fs::read_to_string(&mine).unwrap(), "{\"yardstick\": 1}");
+    // A folder, or a folder that is not there, before anything is measured.
+    refused(&run("bench", &[&args[..], &["--json", d.to_str().unwrap()]].concat()), "bench-json", "a folder");
+    let lost = d.join("nowhere/b.json");
+    refused(
+        &run("bench", &[&args[..], &["--json", lost.to_str().unwrap()]].concat()),
+        "b.json",
+        "does not exist",
+    );
 }
 
 /// A run's config.json edited by hand is held to the flags' rules on --resume, naming the

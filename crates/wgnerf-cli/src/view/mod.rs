@@ -139,6 +139,13 @@ pub(crate) fn scene_of(
     if let Some(d) = data {
         cameras.extend(d.val.iter().map(|v| NamedCamera { name: v.name.clone(), camera: v.camera.clone() }));
         let corrected = corrections.len() == d.train.len();
+        if !corrected && !corrections.is_empty() {
+            eprintln!(
+                "warning: the checkpoint learned corrections of {} cameras, the dataset has {} training views: showing them as the data gives them",
+                corrections.len(),
+                d.train.len()
+            );
+        }
         cameras.extend(d.train.iter().enumerate().map(|(i, v)| NamedCamera {
             name: v.name.clone(),
             camera: if corrected { corrections[i].apply(&v.camera) } else { v.camera.clone() },
