@@ -237,16 +237,63 @@ pub(crate) fn create_out_folder(dir: &std::path::Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
 
-/// Runs a tool whose output folder is `dir`: where `dir` is new and the tool leaves it empty
-/// (a start that failed or was stopped), it is removed again, so that nothing is left behind.
-pub(crate) fn in_out_folder<T>(dir: &std::path::Path, tool: impl FnOnce() -> Result<T>) -> Result<T> {
-    let new = std::fs::symlink_metadata(dir).is_err();
+/// Runs a tool whose output folder is `dir` (with `signals`, installed first): where `dir`
+/// is new and the tool leaves nothing in it but its bookkeeping files `own` (a start that
+/// failed or was stopped, here or by a signal's exit), it is removed again with the parent
+/// folders made for it, so that nothing is left behind.
+pub(crate) fn in_out_folder<T>(
+    dir: &std::path::Path,
+    own: &'static [&'static str],
+    signals: &signals::Signals,
+    tool: impl FnOnce() -> Result<T>,
+) -> Result<T> {
+    let Some(new) = NewFolder::before_creating(dir) else { return tool() };
+    let on_exit = new.clone();
+    signals.before_exit(move || on_exit.remove_if_unused(own));
     let result = tool();
-    if new {
-        // Fails, as it should, on a folder with anything in it.
-        let _ = std::fs::remove_dir(dir);
-    }
+    new.remove_if_unused(own);
     result
+}
+
+/// An output folder that did not exist, and the first of its parents that did not either.
+#[derive(Clone)]
+struct NewFolder {
+    dir: std::path::PathBuf,
+    top: std::path::PathBuf,
+}
+
+impl NewFolder {
+    /// None where `dir` exists.
+    fn before_creating(dir: &std::path::Path) -> Option<NewFolder> {
+        let missing = |p: &std::path::Path| !p.as_os_str().is_empty() && std::fs::symlink_metadata(p).is_err();
+        if !missing(dir) {
+            return None;
+        }
+        let mut top = dir.to_path_buf();
+        while let Some(parent) = top.parent().filter(|p| missing(p)) {
+            top = parent.to_path_buf();
+        }
+        Some(NewFolder { dir: dir.to_path_buf(), top })
+    }
+
+    /// Removes the folder, its files `own` and the parents made for it, where it holds
+    /// nothing else.
+    fn remove_if_unused(&self, own: &[&str]) {
+        let Ok(entries) = std::fs::read_dir(&self.dir) else { return };
+        let names: Vec<std::ffi::OsString> = entries.flatten().map(|e| e.file_name()).collect();
+        if !names.iter().all(|n| own.iter().any(|o| n == o)) {
+            return;
+        }
+        for n in names {
+            let _ = std::fs::remove_file(self.dir.join(n));
+        }
+        // Each fails, as it should, on a folder with anything else in it.
+        let mut dir = self.dir.as_path();
+        while std::fs::remove_dir(dir).is_ok() && dir != self.top {
+            let Some(parent) = dir.parent() else { return };
+            dir = parent;
+        }
+    }
 }
 
 /// Refuses a symbolic link at `path`, which `writer` would write through, out of its folder.

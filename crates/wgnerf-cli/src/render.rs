@@ -125,15 +125,15 @@ struct Row {
 }
 
 pub fn run(args: RenderArgs) -> Result<()> {
+    let signals = crate::signals::Signals::install("the views written so far are kept")?;
     let out = args.out.clone();
-    crate::in_out_folder(&out, || render(args))
+    crate::in_out_folder(&out, &[RENDER_MANIFEST], &signals, || render(args, &signals))
 }
 
-fn render(args: RenderArgs) -> Result<()> {
+fn render(args: RenderArgs, signals: &crate::signals::Signals) -> Result<()> {
     if args.gpu.handle_list() {
         return Ok(());
     }
-    let signals = crate::signals::Signals::install("the views written so far are kept")?;
     let file = if args.checkpoint.is_dir() {
         RunFolder { dir: args.checkpoint.clone() }.checkpoint_or_explain()?
     } else {

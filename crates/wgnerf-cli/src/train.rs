@@ -1038,19 +1038,21 @@ pub fn run_on(
     ctx: Option<Arc<GpuContext>>,
     live: Option<&mut dyn LiveHook>,
 ) -> Result<Outcome> {
+    let signals = Signals::install("the run folder keeps its last checkpoint; continue with --resume")?;
     let out = args.out.clone();
-    crate::in_out_folder(&out, || train(args, ctx, live))
+    let own = &[crate::run_folder::LOCK, crate::run_folder::MANIFEST];
+    crate::in_out_folder(&out, own, &signals, || train(args, ctx, live, &signals))
 }
 
 fn train(
     args: TrainArgs,
     ctx: Option<Arc<GpuContext>>,
     mut live: Option<&mut dyn LiveHook>,
+    signals: &Signals,
 ) -> Result<Outcome> {
     if args.gpu.handle_list() {
         return Ok(Outcome::Finished);
     }
-    let signals = Signals::install("the run folder keeps its last checkpoint; continue with --resume")?;
     args.settings.check("")?;
     let file = args.config.as_deref().map(Settings::read).transpose()?;
     let preset = args.preset.as_deref().map(Settings::preset).transpose()?;

@@ -40,7 +40,7 @@ fn missing_dataset_path() {
     let d = scratch("missing");
     let out = run(
         "train",
-        &["--data", d.join("nowhere").to_str().unwrap(), "--out", d.join("run").to_str().unwrap()],
+        &["--data", d.join("nowhere").to_str().unwrap(), "--out", d.join("run/a/b").to_str().unwrap()],
     );
     refused(&out, "nowhere", "No such file");
     assert!(!d.join("run").exists(), "a failed start leaves no --out folder of its own making");
