@@ -265,7 +265,8 @@ struct NewFolder {
 impl NewFolder {
     /// None where `dir` exists.
     fn before_creating(dir: &std::path::Path) -> Option<NewFolder> {
-        let missing = |p: &std::path::Path| !p.as_os_str().is_empty() && std::fs::symlink_metadata(p).is_err();
+        let missing =
+            |p: &std::path::Path| !p.as_os_str().is_empty() && std::fs::symlink_metadata(p).is_err();
         if !missing(dir) {
             return None;
         }

@@ -1131,7 +1131,7 @@ fn train(
         schedule: s,
         bar: bar.clone(),
         pending: None,
-        signals: &signals,
+        signals,
         saved_at: (resuming && run.checkpoint_path().exists()).then_some(start_step),
         evaluates: dataset.val.iter().any(|v| v.image.is_some()),
         session: Instant::now(),

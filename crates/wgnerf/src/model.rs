@@ -147,7 +147,7 @@ impl Model {
 
     /// Renders `camera`, calling `progress(done, total)` in pixels as tiles finish (large
     /// views take a while on slow adapters); [`ControlFlow::Break`] stops it at once with
-    /// [`Error::Stopped`](crate::Error::Stopped) (a signal, a closed window).
+    /// [`Error::Stopped`] (a signal, a closed window).
     pub fn render_with_progress(
         &self,
         camera: &Camera,
