@@ -1080,3 +1080,34 @@ fn contracted_space_skips_faint_samples() {
         assert!(err.contains("min_alpha"), "{bad}: {err}");
     }
 }
+
+/// `splits_itself` tells, before any image is read, which layouts split their views (so that
+/// `holdout_every` does not apply), as the loaders then do.
+#[test]
+fn layouts_that_split_their_views_are_told_before_loading() {
+    let cams = fixtures::cameras(9);
+    let splits = |d: &std::path::Path, format| wgnerf::dataset::splits_itself(d, format).unwrap();
+    let nsvf = scratch!("splits-nsvf");
+    fixtures::nsvf(&nsvf, &cams);
+    let blender = scratch!("splits-blender");
+    fixtures::blender(&blender, &cams);
+    assert!(splits(&nsvf, None) && splits(&blender, None) && splits(&blender, Some(Format::Ngp)));
+    let ngp = scratch!("splits-ngp");
+    fixtures::ngp(&ngp, &cams, "");
+    let colmap = fixtures::colmap_at(&scratch!("splits-colmap"), &cams, false);
+    assert!(!splits(&ngp, None) && !splits(&colmap, None));
+    // The loaders agree: holdout_every splits the last two only.
+    let mut opts = wgnerf::LoadOptions::default();
+    opts.holdout_every = 3;
+    for (d, own) in [(&nsvf, true), (&blender, true), (&ngp, false), (&colmap, false)] {
+        let (a, b) = (load(d, None).unwrap(), wgnerf::dataset::load_with(d, None, &opts).unwrap());
+        assert_eq!(
+            a.val.len() == b.val.len(),
+            own,
+            "{}: {} and {} held out",
+            d.display(),
+            a.val.len(),
+            b.val.len()
+        );
+    }
+}

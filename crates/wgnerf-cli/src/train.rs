@@ -813,18 +813,20 @@ impl TrainArgs {
             max_side: if fitted { ctx.limits.max_texture_dimension_2d } else { u32::MAX },
             max_images: ctx.limits.max_texture_array_layers,
         };
+        // As on the built-in scene, the default (a run's own config.json) passes; the layout
+        // is told before any image is decoded.
+        let holdout =
+            given.get("holdout_every").and_then(Value::as_u64).filter(|&n| n != default.holdout_every as u64);
+        if let (Some(n), Some(path)) = (holdout, &data.path) {
+            if wgnerf::dataset::splits_itself(path, data.format)? {
+                return Err(Error::config(format!(
+                    "--holdout-every {n}: {} splits its views itself (its own val split); the flag applies to one transforms.json or a COLMAP capture",
+                    path.display()
+                )));
+            }
+        }
         let mut dataset = data.load_within(Some(budget))?;
         dataset.require_training()?;
-        let holdout = given.get("holdout_every").and_then(Value::as_u64);
-        // As on the built-in scene, the default (a run's own config.json) passes.
-        if let Some(n) =
-            holdout.filter(|&n| n != default.holdout_every as u64 && dataset.held_out_every.is_none())
-        {
-            return Err(Error::config(format!(
-                "--holdout-every {n}: {} splits its views itself (its own val split); the flag applies to one transforms.json or a COLMAP capture",
-                dataset.source
-            )));
-        }
         data.downscale = dataset.downscale;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
         let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter);

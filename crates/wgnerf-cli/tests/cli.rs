@@ -705,6 +705,8 @@ fn holdout_every_splits_data_without_a_split() {
     }
     let refusal = tiny(&d.join("split-run"), &["--data", split.to_str().unwrap(), "--holdout-every", "2"]);
     refused(&refusal, "--holdout-every 2", "splits its views itself");
+    let said = String::from_utf8_lossy(&refusal.stderr);
+    assert!(!said.contains("images decoded"), "refused only after decoding:\n{said}");
     assert!(!d.join("split-run").exists(), "a failed start leaves no --out folder behind");
 }
 

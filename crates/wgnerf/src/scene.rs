@@ -284,7 +284,6 @@ pub fn builtin(views: SceneViews) -> Dataset {
         unbounded: false,
         warnings: vec![],
         downscale: 1,
-        held_out_every: None,
     }
 }
 

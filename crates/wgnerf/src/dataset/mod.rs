@@ -321,10 +321,6 @@ pub struct Dataset {
     /// How many times a side every view was shrunk from its file (`LoadOptions::downscale`,
     /// or more where `LoadOptions::fit` asked for it); 1 for views made in memory.
     pub downscale: u32,
-    /// The `LoadOptions::holdout_every` that split `val` from `train`; None where the layout
-    /// splits its views itself (NSVF's names, Blender's `transforms_val.json`), so the option
-    /// did not apply, or the views were made in memory.
-    pub held_out_every: Option<u32>,
 }
 
 impl Dataset {
@@ -343,7 +339,6 @@ impl Dataset {
             unbounded: false,
             warnings: vec![],
             downscale: 1,
-            held_out_every: None,
         }
     }
 
@@ -442,7 +437,6 @@ impl Dataset {
 
     /// `views` split by `holdout_every`, in name order.
     fn hold_out(&mut self, mut views: Vec<View>, opts: &LoadOptions) {
-        self.held_out_every = Some(opts.holdout_every);
         views.sort_by(|a, b| a.name.cmp(&b.name));
         let n = views.len();
         for (i, v) in views.into_iter().enumerate() {
@@ -465,6 +459,21 @@ impl Dataset {
 /// Loads the dataset at `root`, in `format` or the layout found there, with default options.
 pub fn load(root: &Path, format: Option<Format>) -> Result<Dataset> {
     load_with(root, format, &LoadOptions::default())
+}
+
+/// Whether the dataset at `root` (in `format`, else the layout found there) splits its views
+/// itself, so that `LoadOptions::holdout_every` does not apply to it: NSVF's names, Blender's
+/// and a `transforms.json` layout's `transforms_train.json`. Told before any image is read.
+pub fn splits_itself(root: &Path, format: Option<Format>) -> Result<bool> {
+    let format = match format {
+        Some(f) => f,
+        None => detect(root)?,
+    };
+    Ok(match format {
+        Format::Nsvf | Format::Blender => true,
+        Format::Ngp => ngp::has_split_files(root),
+        Format::Colmap => false,
+    })
 }
 
 /// Loads the dataset at `root`, in `format` or the layout found there.

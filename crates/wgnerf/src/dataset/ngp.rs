@@ -249,12 +249,17 @@ fn warn_of_masks(ds: &mut Dataset, path: &Path, t: &Transforms) {
     }
 }
 
+/// Whether the layout holds a file per split (Blender's) rather than one `transforms.json`.
+pub(super) fn has_split_files(root: &Path) -> bool {
+    root.join("transforms_train.json").exists()
+}
+
 pub(super) fn load(root: &Path, opts: &LoadOptions, pixels: Pixels) -> Result<Dataset> {
     let mut ds = Dataset::empty(root, "");
     let mut names = Names::default();
     let mut outside = Outside::new(root);
     let mut images = Images { pixels, first_size: None };
-    let split_files = root.join("transforms_train.json").exists();
+    let split_files = has_split_files(root);
     let main = if split_files { root.join("transforms_train.json") } else { root.join("transforms.json") };
     let t = read_transforms(&main)?;
     ds.scene_box = Some(scene_box(&main, &t)?);
