@@ -493,7 +493,8 @@ fn mismatched_images_are_refused_not_panicked_on() {
     let mut trainer = wgnerf::Trainer::new(context(), config, &good).unwrap();
     let mut val = vec![bad.train[1].clone()];
     val[0].name = name.clone();
-    refused(trainer.final_evaluation(&val, None, &mut |_, _| {}).map(drop), "scoring");
+    let go_on = &mut |_, _| std::ops::ControlFlow::Continue(());
+    refused(trainer.final_evaluation(&val, None, go_on).map(drop), "scoring");
     let schedule = wgnerf::Schedule::steps(1);
     refused(trainer.run(&schedule, &val, &mut wgnerf::trainer::Quiet).map(drop), "a run's held-out views");
 }

@@ -1199,9 +1199,15 @@ fn train(
             bar.set_message(msg);
         };
         say(format!("final evaluation: scoring {} held-out views", held_out.len()));
+        // Told between tiles too: a signal ends a long view at once (the checkpoint is saved).
+        let mut told = 0;
         let (scale, scores) = trainer.final_evaluation(&held_out, s.max_seconds, &mut |done, total| {
             signals.exit_if_received();
-            say(format!("final evaluation: {done}/{total} held-out views"));
+            if done > told {
+                told = done;
+                say(format!("final evaluation: {done}/{total} held-out views"));
+            }
+            std::ops::ControlFlow::Continue(())
         })?;
         if scale < 1.0 {
             observer.say(format!(

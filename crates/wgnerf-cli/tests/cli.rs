@@ -777,6 +777,10 @@ fn a_signal_during_the_final_evaluation_is_honoured_within_5_s() {
     assert_eq!(status.code(), Some(143), "exit status after SIGTERM");
     assert!(took < 5.0, "SIGTERM took {took:.1} s to end the final evaluation");
     assert!(run_dir.join("checkpoint.wgnerf").is_file(), "the checkpoint before the evaluation");
+    // Within a view's tiles, not by the watchdog after its grace.
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    assert!(rest.contains("SIGTERM: stopped") && !rest.contains("not stopped"), "{rest}");
 }
 
 /// `render --split val` needs only the val split: a folder without training views renders.

@@ -318,20 +318,23 @@ impl Trainer {
     }
 
     /// Renders and scores every view that has an image, at `scale` of its size (camera and
-    /// image resized together; 1 for full size).
+    /// image resized together; 1 for full size), telling `progress` as in `final_evaluation`.
     fn evaluate_views(
         &mut self,
         views: &[View],
         scale: f64,
-        progress: &mut dyn FnMut(usize, usize),
+        progress: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
     ) -> Result<Vec<(String, f64)>> {
         let mut out = Vec::new();
         let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
+        let n = scored.len();
         for (i, v) in scored.iter().enumerate() {
             let v = scaled_view(v, scale);
-            let r = self.render_unscoped(&v.camera, &mut |_, _| ControlFlow::Continue(()))?;
+            let r = self.render_unscoped(&v.camera, &mut |_, _| progress(i, n))?;
             out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
-            progress(i + 1, scored.len());
+            if progress(i + 1, n).is_break() {
+                return Err(Error::Stopped);
+            }
         }
         Ok(out)
     }
@@ -382,11 +385,13 @@ impl Trainer {
     /// Scores `views` at the end of a run: every pixel, or where a time budget is given
     /// (`max_seconds`), at the largest of [`EVAL_SCALES`] that fits [`FINAL_EVAL_SHARE`] of
     /// it (at least [`FINAL_EVAL_MIN_SECONDS`]). Returns the scale and each view's PSNR.
+    /// `progress(scored, total)` is told after each view and between the tiles of its render;
+    /// [`ControlFlow::Break`] stops the scoring at once with [`Error::Stopped`].
     pub fn final_evaluation(
         &mut self,
         views: &[View],
         max_seconds: Option<f64>,
-        progress: &mut dyn FnMut(usize, usize),
+        progress: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
     ) -> Result<(f64, Vec<(String, f64)>)> {
         for v in views {
             v.check("held-out")?;
@@ -510,7 +515,8 @@ impl Trainer {
         let finished = !stopped && (timed_out || self.step_count() >= schedule.steps);
         let (eval_scale, val_views) = if schedule.final_eval && finished {
             let views: Vec<View> = held_out.into_iter().cloned().collect();
-            let (scale, scores) = self.final_evaluation(&views, schedule.max_seconds, &mut |_, _| {})?;
+            let go_on = &mut |_, _| ControlFlow::Continue(());
+            let (scale, scores) = self.final_evaluation(&views, schedule.max_seconds, go_on)?;
             (Some(scale), scores)
         } else {
             (None, Vec::new())
