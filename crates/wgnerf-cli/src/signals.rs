@@ -87,9 +87,9 @@ impl Signals {
         std::process::exit(128 + sig)
     }
 
-    /// Ends the process with 128 + the signal if one was received: between the units of work
-    /// kept whole (the final scoring's views), or within one that is dropped (a view `render`
-    /// has not written yet).
+    /// Ends the process with 128 + the signal if one was received, within a unit of work that
+    /// is then dropped (a view `render` has not written yet, a held-out view the final
+    /// scoring has not scored): what is kept was written before.
     pub fn exit_if_received(&self) {
         if let Some(sig) = self.received() {
             eprintln!("{}: stopped ({})", name(sig), self.ending);
