@@ -44,7 +44,7 @@ pub struct MeshArgs {
     #[arg(long, value_name = "N", default_value_t = 256)]
     pub resolution: u32,
     /// The surface: density σ (per world unit) at this value; inside is denser.
-    #[arg(long, value_name = "SIGMA", default_value_t = DEFAULT_THRESHOLD, allow_negative_numbers = true)]
+    #[arg(long, value_name = "SIGMA", default_value_t = DEFAULT_THRESHOLD)]
     pub threshold: f32,
     /// Mesh only what lies inside this box, in world coordinates: XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX
     /// (the viewer's crop panel shows the flag of its box).

@@ -165,6 +165,40 @@ impl DataSource {
     }
 }
 
+/// The process's arguments, parsed as `T` by [`matches`].
+pub fn parse<T: clap::Parser>() -> T {
+    T::from_arg_matches(&matches(T::command())).unwrap_or_else(|e| bad_flags(e))
+}
+
+/// The process's arguments, matched against `cmd`. Every command takes negative numbers as
+/// values, so that `--lr -1` reaches the check that names the flag and its range. A bad flag
+/// exits with 2, clap's message on one line; --help and --version print as clap's do.
+pub fn matches(cmd: clap::Command) -> clap::ArgMatches {
+    fn negatives(cmd: clap::Command) -> clap::Command {
+        cmd.allow_negative_numbers(true).mut_subcommands(negatives)
+    }
+    negatives(cmd).try_get_matches().unwrap_or_else(|e| bad_flags(e))
+}
+
+fn bad_flags(e: clap::Error) -> ! {
+    if !e.use_stderr() {
+        e.exit()
+    }
+    eprintln!("{}", clap_line(&e.render().to_string()));
+    std::process::exit(e.exit_code())
+}
+
+/// clap's error message on one line: its usage and --help hint, which say nothing about the
+/// flag at fault, become one hint.
+fn clap_line(rendered: &str) -> String {
+    let parts: Vec<&str> = rendered
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information"))
+        .collect();
+    one_line(&format!("{} (see --help)", parts.join("; ")))
+}
+
 /// Runs a tool's body: errors print as one line and exit with 1.
 pub fn exit(result: Result<()>) -> ExitCode {
     exit_with(result.map(|()| ExitCode::SUCCESS))

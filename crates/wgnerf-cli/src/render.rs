@@ -46,7 +46,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=100_000), conflicts_with_all = ["camera_path", "views"])]
     pub orbit: Option<u32>,
     /// The orbit's elevation in degrees [the training cameras' mean].
-    #[arg(long, value_name = "DEG", requires = "orbit", allow_negative_numbers = true)]
+    #[arg(long, value_name = "DEG", requires = "orbit")]
     pub orbit_elevation: Option<f64>,
     /// Render the poses of a nerfstudio camera-path JSON file as frame_0000.png, ...
     #[arg(long, value_name = "FILE", conflicts_with = "views")]

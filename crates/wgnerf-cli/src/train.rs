@@ -216,10 +216,10 @@ settings! {
     /// Weight of the distortion loss (mip-NeRF 360's; distances in scene-cube diagonals), which
     /// pulls a ray's weights together against floaters [0.01 where the training images are
     /// opaque, as captures are; else 0].
-    distortion_loss: f32 = ("/model/distortion_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    distortion_loss: f32 = ("/model/distortion_loss", Keep, Ngp, "ngp model") [];
     /// Weight of the sparsity prior, the mean opacity of a march step at random points in occupied
     /// cells, which empties faint density that the images do not hold.
-    sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    sparsity_loss: f32 = ("/model/sparsity_loss", Keep, Ngp, "ngp model") [];
     /// Floats of a learned appearance embedding per training image (NeRF-W's), which enters the
     /// colour MLP so that exposure and white balance that change between a capture's images are
     /// not baked into the geometry; held-out views and renders take the mean embedding
@@ -252,7 +252,7 @@ settings! {
     /// images always train on --background).
     random_background: bool = ("/model/random_background", Keep, Ngp, "ngp model") [num_args = 0..=1, default_missing_value = "true", value_name = "BOOL"];
     /// L2 weight decay of the MLP weights.
-    weight_decay: f64 = ("/model/weight_decay", Keep, Ngp, "ngp model") [allow_negative_numbers = true];
+    weight_decay: f64 = ("/model/weight_decay", Keep, Ngp, "ngp model") [];
     /// Rays per step.
     batch_rays: u32 = ("/model/batch_rays", Keep, Seed, "seed model") [];
     /// Stratified samples per ray.
@@ -761,9 +761,9 @@ impl Observer for RunObserver<'_> {
 
 impl TrainArgs {
     /// The process's arguments, parsed by the command whose --help shows the library's
-    /// defaults ([`with_defaults`]); exits on a bad flag as clap does.
+    /// defaults ([`with_defaults`]); exits on a bad flag as [`crate::matches`] does.
     pub fn from_env() -> Self {
-        let matches = with_defaults(<Self as clap::CommandFactory>::command()).get_matches();
+        let matches = crate::matches(with_defaults(<Self as clap::CommandFactory>::command()));
         <Self as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
     }
 

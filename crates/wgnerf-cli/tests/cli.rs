@@ -137,6 +137,31 @@ fn invalid_flag_values() {
     }
 }
 
+/// Flags clap refuses are told on one line naming the flag, with exit code 2; a negative
+/// number is a value, so that the range check names it.
+#[test]
+fn clap_errors_are_one_line() {
+    for (bin, args, says) in [
+        ("train", &["--steps", "abc"][..], "'--steps <STEPS>'"),
+        ("render", &["--bogus"], "'--bogus'"),
+        ("wgnerf", &["trian"], "a similar subcommand exists: 'train'"),
+        ("wgnerf", &["render", "--checkpoint"], "'--checkpoint <RUN_DIR_OR_FILE>'"),
+        ("bench", &["--reps", "x"], "'--reps <REPS>'"),
+    ] {
+        let out = run(bin, args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: exit code, stderr:\n{err}");
+        assert_eq!(err.lines().count(), 1, "{bin} {args:?}: not one line:\n{err}");
+        assert!(
+            err.starts_with("error: ") && err.contains(says),
+            "{bin} {args:?}: '{err}' does not say {says}"
+        );
+    }
+    refused(&run("train", &["--lr", "-1"]), "--lr -1", "must be positive");
+    let help = run("train", &["--help"]);
+    assert!(help.status.success() && help.stdout.len() > 1000, "--help prints the help");
+}
+
 /// `bench --json` writes a new report and over its own, never over a user's file.
 #[test]
 fn bench_writes_over_its_own_reports_only() {

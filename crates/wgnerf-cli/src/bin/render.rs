@@ -1,5 +1,3 @@
-use clap::Parser;
-
 fn main() -> std::process::ExitCode {
-    wgnerf_cli::exit(wgnerf_cli::render::run(wgnerf_cli::render::RenderArgs::parse()))
+    wgnerf_cli::exit(wgnerf_cli::render::run(wgnerf_cli::parse::<wgnerf_cli::render::RenderArgs>()))
 }

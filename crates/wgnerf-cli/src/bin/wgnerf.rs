@@ -29,7 +29,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     use wgnerf_cli::{bench, exit, exit_with, export, render, train};
     // `train --help` shows the library's defaults, as the train binary's does.
-    let matches = Wgnerf::command().mut_subcommand("train", train::with_defaults).get_matches();
+    let matches = wgnerf_cli::matches(Wgnerf::command().mut_subcommand("train", train::with_defaults));
     let parsed = Wgnerf::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     match parsed.command {
         Command::Train(args) => exit_with(train::run(*args).map(train::Outcome::exit_code)),
