@@ -352,9 +352,19 @@ pub(crate) fn read_list(path: &std::path::Path, what: &str) -> Result<std::colle
     Ok(text.lines().map(String::from).collect())
 }
 
+/// Writes `value` to `path` whole or not at all: into a new temporary file beside it (one of
+/// this process's name, never a file that exists), renamed over `path`.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| Error::config(format!("JSON: {e}")))?;
-    std::fs::write(path, text + "\n").map_err(|e| Error::io(path, e))
+    use std::io::Write;
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::config(format!("JSON: {e}")))? + "\n";
+    let name = path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let mut file = std::fs::File::create_new(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let written = file.write_all(text.as_bytes()).map_err(|e| Error::io(&tmp, e));
+    drop(file);
+    written.and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
 }
 
 pub(crate) fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
@@ -364,4 +374,30 @@ pub(crate) fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
         .progress_chars("=> ");
     bar.set_style(style);
     bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_is_written_whole_and_never_through_a_file_of_the_temporary_name() {
+        let dir = std::env::temp_dir().join(format!("wgnerf-write-json-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("report.json");
+        std::fs::write(&path, "old").unwrap();
+        write_json(&path, &serde_json::json!({"a": 1})).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "{\n  \"a\": 1\n}\n");
+        let names = |d: &std::path::Path| std::fs::read_dir(d).unwrap().count();
+        assert_eq!(names(&dir), 1, "the temporary file is gone");
+        // A file of the temporary's name is someone's: it is kept, and the write refused.
+        let theirs = dir.join(format!(".report.json.{}.tmp", std::process::id()));
+        std::fs::write(&theirs, "mine").unwrap();
+        let e = write_json(&path, &serde_json::json!({"a": 2})).unwrap_err().to_string();
+        assert!(e.contains(".report.json."), "{e}");
+        assert_eq!(std::fs::read_to_string(&theirs).unwrap(), "mine");
+        assert!(std::fs::read_to_string(&path).unwrap().contains("\"a\": 1"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
