@@ -108,8 +108,8 @@ fn run() -> Result<()> {
     let rendered = trainer.render(&data.val[0].camera)?;
     let truth = data.val[0].image.as_ref().expect("drawn above");
     let side = picture::side_by_side(&[
-        &picture::target_image(truth, rendered.background),
-        &picture::rgb_image(&rendered),
+        &picture::target_image(truth, rendered.background)?,
+        &picture::rgb_image(&rendered)?,
     ]);
     picture::save(&picture::enlarge(&side, 128), Path::new(&out))?;
     println!("truth | render -> {out}");

@@ -40,8 +40,8 @@ fn run() -> Result<()> {
 
     let ctx = Arc::new(GpuContext::new(None)?);
     let model = Model::load(ctx, &checkpoint, RenderOptions::default())?;
-    println!("{} model at step {}", model.config.name(), model.step);
-    let (center, radius) = match (&model.config, model.scene_cube()) {
+    println!("{} model at step {}", model.config().name(), model.step());
+    let (center, radius) = match (model.config(), model.scene_cube()) {
         (_, Some(cube)) => {
             let half = cube.size as f64 / 2.0;
             (DVec3::from_array(cube.lo.map(f64::from)) + DVec3::splat(half), 4.0 * half)
@@ -58,7 +58,7 @@ fn run() -> Result<()> {
     for (i, camera) in cameras.iter().enumerate() {
         let view = model.render(camera)?;
         let path = out.join(format!("{}.png", video::frame_name(i)));
-        picture::save(&picture::rgb_image(&view), &path)?;
+        picture::save(&picture::rgb_image(&view)?, &path)?;
         println!("{}", path.display());
     }
     Ok(())

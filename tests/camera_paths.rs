@@ -125,9 +125,10 @@ fn bad_camera_paths_are_refused_naming_the_file() {
     let cases = [
         (good("[1,0,0,0, 0,1,0,0, 0,0,1,0]"), "12 numbers"),
         (good("[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,2]"), "last row"),
-        (good("[2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "not a rotation"),
+        (good("[2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "not orthonormal"),
         // A scaled rotation of determinant 1 (x twice, y half).
-        (good("[2,0,0,0, 0,0.5,0,0, 0,0,1,0, 0,0,0,1]"), "not a rotation"),
+        (good("[2,0,0,0, 0,0.5,0,0, 0,0,1,0, 0,0,0,1]"), "not orthonormal"),
+        (good("[-1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "reflection"),
         (good(identity).replace("\"fov\": 50", "\"fov\": 180"), "fov"),
         (good(identity).replace("1.33", "-1"), "aspect"),
         (good(identity).replace("\"render_width\": 8", "\"render_width\": 0"), "render_width"),
@@ -135,7 +136,7 @@ fn bad_camera_paths_are_refused_naming_the_file() {
         (good(identity).replace("\"fov\": 50", "\"fov\": 1e999"), "not a camera path"),
         // Finite, but beyond what the renderers' f32 holds.
         (good(identity).replace("\"fov\": 50", "\"fov\": 1e-300"), "not between 0.001 and 180"),
-        (good("[1,0,0,1e300, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "beyond ±1e12"),
+        (good("[1,0,0,1e300, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "beyond 1e7"),
         (r#"{"render_width": 8, "render_height": 6, "camera_path": []}"#.to_string(), "no cameras"),
         (good(identity).replacen('{', r#"{"camera_type": "equirectangular", "#, 1), "not supported"),
         (good(identity).replacen('{', r#"{"camera_type": "fisheye", "#, 1), "not supported"),

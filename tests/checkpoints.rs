@@ -151,7 +151,7 @@ fn hostile_checkpoints_are_refused_early() {
     // The state's own NaN is never written.
     let mut ck = sample();
     ck.state.params[3] = f32::INFINITY;
-    assert!(ck.to_bytes().unwrap_err().to_string().contains("not finite"));
+    assert!(ck.to_bytes().unwrap_err().to_string().contains("NaN or infinite"));
 
     let dir = scratch!("ckpt-hostile");
     // A huge sparse file with a valid start is refused by its length, not read.

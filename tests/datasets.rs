@@ -978,7 +978,7 @@ fn images_shrink_to_fit_a_memory_budget() {
             assert_eq!(b.image.as_ref().map(|i| (i.width, i.height)), a.image.as_ref().map(|_| (2, 1)));
             assert!((b.camera.fx - a.camera.fx / 2.0).abs() < 1e-12);
         }
-        assert_eq!(small.train[0].image, full.train[0].image.as_ref().map(|i| i.downscaled(2)));
+        assert_eq!(small.train[0].image, full.train[0].image.as_ref().map(|i| i.downscaled(2).unwrap()));
         let said = small.warnings.iter().any(|w| w.contains("loaded at --downscale 2 (2x1)"));
         assert_eq!(said, from == 1, "{:?}", small.warnings);
     }
@@ -1001,8 +1001,15 @@ fn the_box_filter_weights_colour_by_alpha() {
     for p in [0usize, 1, 7, 8] {
         img.rgba[4 * p + 3] = 0;
     }
-    let small = img.downscaled(n);
+    let small = img.downscaled(n).unwrap();
     assert_eq!((small.width, small.height), (3, 2));
+    // Shrinking by nothing, past a side, or bytes that are not the size are refused.
+    for bad in [0, 6] {
+        assert!(img.downscaled(bad).is_err(), "shrunk {bad} times");
+    }
+    let short = wgnerf::dataset::Image { rgba: img.rgba[..8].to_vec(), ..img.clone() };
+    assert!(short.downscaled(2).unwrap_err().to_string().contains("holds 8 bytes"));
+    assert!(short.resized(3, 3).is_err() && img.resized(0, 3).is_err());
     for y in 0..2usize {
         for x in 0..3usize {
             let px: Vec<&[u8]> = (0..4)

@@ -498,3 +498,71 @@ fn mismatched_images_are_refused_not_panicked_on() {
     let schedule = wgnerf::Schedule::steps(1);
     refused(trainer.run(&schedule, &val, &mut wgnerf::trainer::Quiet).map(drop), "a run's held-out views");
 }
+
+/// What an app hands the library by hand is checked before it is used: a checkpoint made or
+/// edited in code, the cameras it renders, points it asks the field about, the views of a
+/// dataset, a model's name. Each is refused with an error saying what is wrong.
+#[test]
+fn what_an_app_makes_by_hand_is_checked() {
+    let ctx = context();
+    let says = |r: wgnerf::Result<()>, want: &str, what: &str| match r {
+        Err(e) => assert!(e.to_string().contains(want), "{what}: '{e}' does not say '{want}'"),
+        Ok(()) => panic!("{what}: accepted"),
+    };
+    let data = wgnerf::scene::builtin(wgnerf::scene::SceneViews::new(8, 8, 3, 1, 0));
+    let cams: Vec<_> = data.train.iter().map(|v| v.camera.clone()).collect();
+    let good = ngp_checkpoint(&cams, 1);
+    let load = |ck: &Checkpoint| Model::from_checkpoint(ctx.clone(), ck, RenderOptions::default()).map(drop);
+    let mut short = good.clone();
+    short.state.params.truncate(10);
+    says(load(&short), "its model has", "a cut parameter vector");
+    let mut nan = good.clone();
+    nan.state.params[7] = f32::NAN;
+    says(load(&nan), "NaN or infinite", "a NaN parameter");
+    let mut grid = good.clone();
+    grid.occupancy.as_mut().unwrap().bits.clear();
+    says(load(&grid), "occupancy grid", "an empty occupancy grid");
+    let resumed = wgnerf::Trainer::resume(ctx.clone(), &nan, &data).map(drop);
+    says(resumed, "NaN or infinite", "resuming a NaN parameter");
+
+    let model = Model::from_checkpoint(ctx.clone(), &good, RenderOptions::default()).unwrap();
+    let cam = cams[0].clone();
+    let with = |f: &dyn Fn(&mut wgnerf::Camera)| {
+        let mut c = cam.clone();
+        f(&mut c);
+        c
+    };
+    for (bad, want) in [
+        (with(&|c| c.c2w.w_axis.x = f64::NAN), "NaN"),
+        (with(&|c| c.fx = 0.0), "focal length fx"),
+        (with(&|c| c.fy = f64::NAN), "focal length fy"),
+        (with(&|c| c.width = 0), "no pixels"),
+        (with(&|c| c.c2w.x_axis *= 3.0), "not orthonormal"),
+        (with(&|c| c.c2w.w_axis *= 1e9), "beyond"),
+    ] {
+        says(model.render(&bad).map(drop), want, want);
+        if bad.width > 0 {
+            // (No texture has no pixels.)
+            let usage = wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC;
+            let text = texture(&ctx, bad.width, bad.height, wgpu::TextureFormat::Rgba8Unorm, usage);
+            says(model.render_into_texture(&bad, &text).map(drop), want, want);
+        }
+    }
+    says(model.densities(&[[0.5; 3], [f32::NAN, 0.5, 0.5]]).map(drop), "point 1", "a NaN point");
+    says(model.colours(&[[f32::INFINITY, 0.5, 0.5]]).map(drop), "point 0", "an infinite point");
+
+    let view = |name: &str, f: &dyn Fn(&mut wgnerf::Camera)| wgnerf::View {
+        name: name.into(),
+        camera: with(f),
+        image: data.train[0].image.clone(),
+    };
+    let from = |train: Vec<wgnerf::View>| wgnerf::Dataset::from_views(train, vec![]).map(drop);
+    says(from(vec![view("a", &|c| c.c2w.y_axis *= 3.0)]), "not orthonormal", "a scaled rotation");
+    says(from(vec![view("a", &|c| c.fx = 1e-300)]), "focal length fx", "a vanishing focal length");
+    says(from(vec![view("a", &|_| {}), view("a", &|_| {})]), "two training views are named 'a'", "a twin");
+    says(from(vec![view("a\nb", &|_| {})]), "control characters", "a name with a newline");
+    from(vec![view("a", &|_| {}), view("b", &|_| {})]).unwrap();
+
+    let adapter = wgnerf::gpu::AdapterSummary::default();
+    says(wgnerf::trainer::defaults("sed", false, &adapter).map(drop), "'sed' is not a model", "a typo");
+}

@@ -20,6 +20,9 @@ fn psnr_of_a_broken_render_is_nan() {
     }
     // Out-of-range but finite predictions are clipped, as the reference does.
     assert_eq!(mse(&[[1.7, -0.2, 0.5]], &[[1.0, 0.0, 0.5]]), 0.0);
+    // A prediction of another length than its target does not score.
+    assert!(mse(&[[0.5; 3]; 3], &target).is_nan(), "a short prediction scores");
+    assert!(mse(&[[0.5; 3]; 4], &[]).is_nan(), "an empty target scores");
 }
 
 /// The test images of the cross-check, `W`×`H` RGB: pair A smooth, pair B textured (integer

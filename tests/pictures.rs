@@ -54,7 +54,7 @@ fn exr_holds_premultiplied_colour_opacity_and_depth() {
 #[test]
 fn png_is_the_clipped_colour() {
     let view = random_view(6, 4);
-    let img = picture::rgb_image(&view);
+    let img = picture::rgb_image(&view).unwrap();
     for (i, p) in img.pixels().enumerate() {
         for k in 0..3 {
             let want = (view.rgb[i][k].clamp(0.0, 1.0) * 255.0).round() as u8;
@@ -67,7 +67,7 @@ fn png_is_the_clipped_colour() {
 fn depth16_holds_the_depth_in_its_range() {
     let view = random_view(9, 5);
     let (near, far) = (1.0f32, 5.0f32);
-    let img = picture::depth16_image(&view, near, far);
+    let img = picture::depth16_image(&view, near, far).unwrap();
     let path = scratch!("depth16").join("d.png");
     picture::save(&img, &path).unwrap();
     let back = image::open(&path).unwrap().into_luma16();
@@ -89,7 +89,7 @@ fn depth_uses_turbo_and_empty_is_black() {
     let mut view = random_view(4, 1);
     view.opacity = vec![1.0, 1.0, 0.0, 1.0];
     view.depth = vec![2.0, 6.0, 0.0, 4.0];
-    let img = picture::depth_image(&view, 2.0, 6.0);
+    let img = picture::depth_image(&view, 2.0, 6.0).unwrap();
     let turbo = |t: f64| {
         let c = colorous::TURBO.eval_continuous(t);
         [c.r, c.g, c.b]
@@ -107,7 +107,37 @@ fn compare_shows_truth_prediction_and_error() {
     let img = picture::compare_image(&view, &truth).unwrap();
     assert_eq!((img.width(), img.height()), (3 * 6 + 2 * 2, 4));
     assert_eq!(img.get_pixel(0, 0).0, [255; 3], "white ground truth first");
-    assert_eq!(*img.get_pixel(8, 1), *picture::rgb_image(&view).get_pixel(0, 1), "then the prediction");
+    assert_eq!(
+        *img.get_pixel(8, 1),
+        *picture::rgb_image(&view).unwrap().get_pixel(0, 1),
+        "then the prediction"
+    );
     let small = wgnerf::dataset::Image { width: 3, height: 4, rgba: vec![255; 3 * 4 * 4] };
     assert!(picture::compare_image(&view, &small).unwrap_err().to_string().contains("6x4"));
+}
+
+/// A view whose colour, opacity or depth is not one value a pixel is refused by every picture,
+/// not read past its end.
+#[test]
+fn pictures_of_inconsistent_views_are_refused() {
+    let good = random_view(6, 4);
+    let cut = |f: &dyn Fn(&mut RenderedView)| {
+        let mut v = good.clone();
+        f(&mut v);
+        v
+    };
+    for bad in [cut(&|v| v.rgb.truncate(5)), cut(&|v| v.opacity.truncate(23)), cut(&|v| v.depth.clear())] {
+        assert!(says(picture::rgb_image(&bad)).contains("rendered view holds"));
+        assert!(says(picture::depth_image(&bad, 2.0, 6.0)).contains("rendered view holds"));
+        assert!(says(picture::depth16_image(&bad, 2.0, 6.0)).contains("rendered view holds"));
+        let path = scratch!("inconsistent").join("v.exr");
+        assert!(says(picture::save_exr(&bad, &path)).contains("rendered view holds"));
+    }
+    let truth = wgnerf::dataset::Image { width: 6, height: 4, rgba: vec![0; 10] };
+    assert!(says(picture::target_image(&truth, 1.0)).contains("holds 10 bytes"));
+    assert!(picture::compare_image(&good, &truth).is_err());
+}
+
+fn says<T>(result: wgnerf::Result<T>) -> String {
+    result.map(|_| ()).unwrap_err().to_string()
 }

@@ -213,6 +213,7 @@ pub fn as_flags(e: Error) -> String {
             let flag = train::setting_at(&at).unwrap_or(&setting).replace('_', "-");
             format!("--{flag} {problem}")
         }
+        e @ Error::Diverged { .. } => format!("{e} (the run's last checkpoint before it is kept)"),
         e => e.to_string(),
     }
 }

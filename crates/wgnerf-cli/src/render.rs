@@ -201,7 +201,7 @@ fn render(args: RenderArgs, signals: &crate::signals::Signals) -> Result<()> {
                 let fitted = Model::open(ctx.clone(), &args, &fitted, near, far)?
                     .render(&pose.camera, &mut |_, _| signals.exit_if_received())?;
                 picture::save(
-                    &picture::rgb_image(&fitted),
+                    &picture::rgb_image(&fitted)?,
                     &args.out.join(format!("{}_fitted.png", pose.name)),
                 )?;
                 Some((right_half_psnr(&rendered, truth)?, right_half_psnr(&fitted, truth)?))
@@ -585,9 +585,9 @@ pub fn write_outputs(
 ) -> Result<()> {
     let [png, depth, depth16, compare, depth_json, exr_file, _] =
         output_files(&pose.name).map(|f| out.join(f));
-    picture::save(&picture::rgb_image(view), &png)?;
-    picture::save(&picture::depth_image(view, near, far), &depth)?;
-    picture::save(&picture::depth16_image(view, near, far), &depth16)?;
+    picture::save(&picture::rgb_image(view)?, &png)?;
+    picture::save(&picture::depth_image(view, near, far)?, &depth)?;
+    picture::save(&picture::depth16_image(view, near, far)?, &depth16)?;
     write_json(
         &depth_json,
         &json!({

@@ -301,7 +301,7 @@ pub fn with_defaults(cmd: clap::Command) -> clap::Command {
     };
     let cpu = wgnerf::gpu::AdapterSummary { device_type: "Cpu".into(), ..gpu.clone() };
     let run = |model: &str, builtin: bool, adapter| {
-        let (m, s) = training::defaults(model, builtin, adapter);
+        let (m, s) = training::defaults(model, builtin, adapter).expect("the two models' names");
         json!({
             "model": m,
             "schedule": {"steps": s.steps, "eval_every": s.eval_every, "save_every": s.eval_every,
@@ -417,7 +417,7 @@ impl Settings {
         }
         let run_kind = self.model.as_deref().unwrap_or("ngp");
         for (kind, own) in [("ngp", For::Ngp), ("seed", For::Seed)] {
-            let (model, _) = training::defaults(kind, false, &wgnerf::gpu::AdapterSummary::default());
+            let (model, _) = training::defaults(kind, false, &wgnerf::gpu::AdapterSummary::default())?;
             let mut run = json!({ "model": model });
             let mut applied = false;
             for (key, value) in &given {
@@ -735,11 +735,11 @@ impl Observer for RunObserver<'_> {
             m.insert("val_view".into(), json!(e.view.name));
         }
         self.flush()?;
-        let pred = picture::rgb_image(e.rendered);
-        let depth = picture::depth_image(e.rendered, self.near_far.0, self.near_far.1);
+        let pred = picture::rgb_image(e.rendered)?;
+        let depth = picture::depth_image(e.rendered, self.near_far.0, self.near_far.1)?;
         let mut panels = vec![pred];
         if let Some(img) = &e.view.image {
-            panels.push(picture::target_image(img, e.rendered.background));
+            panels.push(picture::target_image(img, e.rendered.background)?);
         }
         panels.push(depth);
         let refs: Vec<&picture::Rgb> = panels.iter().collect();
@@ -829,7 +829,7 @@ impl TrainArgs {
         dataset.require_training()?;
         data.downscale = dataset.downscale;
         let kind = given.get("model").and_then(Value::as_str).unwrap_or("ngp");
-        let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter);
+        let (mut model, s) = training::defaults(kind, data.is_builtin(), &ctx.adapter)?;
         match &mut model {
             ModelConfig::Seed(c) => {
                 c.near = dataset.near;

@@ -1020,7 +1020,7 @@ fn help_states_the_librarys_defaults() {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let help = String::from_utf8_lossy(&out.stdout).into_owned();
         let gpu = wgnerf::gpu::AdapterSummary { device_type: "DiscreteGpu".into(), ..Default::default() };
-        let defaults = |model, builtin| wgnerf::trainer::defaults(model, builtin, &gpu);
+        let defaults = |model, builtin| wgnerf::trainer::defaults(model, builtin, &gpu).unwrap();
         let ((ngp, ngp_s), (seed, seed_s), (_, ngp_b)) =
             (defaults("ngp", false), defaults("seed", false), defaults("ngp", true));
         let (wgnerf::ModelConfig::Ngp(ngp), wgnerf::ModelConfig::Seed(seed)) = (ngp, seed) else {

@@ -82,6 +82,57 @@ impl Camera {
         self.c2w.transform_vector3(DVec3::new(u, v, 1.0))
     }
 
+    /// Why no renderer or trainer can take this camera, if so: a size of 0, a focal length
+    /// that is not finite or outside [`FOCAL_RANGE`] times the larger side, a principal point
+    /// not finite or more than 100 sides out, a pose that is not finite, beyond [`MAX_COORD`],
+    /// not rigid (last row `0 0 0 1`, rotation orthonormal within [`ORTHONORMAL_TOLERANCE`])
+    /// or a reflection.
+    pub fn check(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!("a {}x{} image has no pixels", self.width, self.height));
+        }
+        let side = self.width.max(self.height) as f64;
+        for (what, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !f.is_finite() || f < FOCAL_RANGE.0 * side || f > FOCAL_RANGE.1 * side {
+                return Err(format!(
+                    "focal length {what} = {f} is degenerate for a {}x{} image (allowed {} to {} times its \
+                     larger side)",
+                    self.width, self.height, FOCAL_RANGE.0, FOCAL_RANGE.1
+                ));
+            }
+        }
+        for (what, p) in [("cx", self.cx), ("cy", self.cy)] {
+            if !p.is_finite() || p.abs() > 100.0 * side {
+                return Err(format!("principal point {what} = {p} is not finite or far outside the image"));
+            }
+        }
+        let m = self.c2w;
+        if !m.is_finite() {
+            return Err("pose holds NaN or infinity".into());
+        }
+        if let Some(v) = m.to_cols_array().into_iter().find(|v| v.abs() > MAX_COORD) {
+            return Err(format!("pose holds {v:e}, beyond {MAX_COORD:e}"));
+        }
+        if (m.row(3) - glam::DVec4::W).abs().max_element() > 1e-9 {
+            let r = m.row(3);
+            return Err(format!(
+                "pose's last row is {} {} {} {}, not 0 0 0 1: a projective matrix, not a camera",
+                r.x, r.y, r.z, r.w
+            ));
+        }
+        let r = DMat3::from_mat4(m);
+        let off = orthonormal_error(r);
+        if off > ORTHONORMAL_TOLERANCE {
+            return Err(format!(
+                "pose's rotation part is not orthonormal (|RᵀR − I| = {off:.3e}): scaled or sheared"
+            ));
+        }
+        if r.determinant() < 0.0 {
+            return Err("pose's rotation part is a reflection (determinant −1)".into());
+        }
+        Ok(())
+    }
+
     /// The pixel count, computed in u64: a size's product may not fit u32.
     pub fn pixel_count(&self) -> u64 {
         self.width as u64 * self.height as u64
@@ -121,6 +172,13 @@ impl Camera {
         Camera { c2w, fx: focal, fy: focal, cx: width as f64 / 2.0, cy: height as f64 / 2.0, width, height }
     }
 }
+
+/// Focal lengths from this fraction of the image size to this multiple: outside, rays are
+/// spread over nearly a half-space or so nearly parallel that f32 cannot tell them apart.
+pub const FOCAL_RANGE: (f64, f64) = (1e-2, 1e5);
+
+/// Poses (and scene boxes) beyond this are not a scene wgnerf can sample in f32.
+pub const MAX_COORD: f64 = 1e7;
 
 /// How far a pose's rotation part may be from orthonormal (max |RᵀR − I|) and still be
 /// taken: exports round to 6-7 digits, a scaled or sheared one is off by far more.

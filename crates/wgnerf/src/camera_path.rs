@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use glam::{DMat3, DMat4, DVec3, DVec4};
+use glam::{DMat4, DVec3, DVec4};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Camera;
@@ -124,8 +124,6 @@ const FLIP_YZ: DMat4 = DMat4::from_cols(DVec4::X, DVec4::NEG_Y, DVec4::NEG_Z, DV
 /// The narrowest field of view a camera path may give, degrees (a focal length of some 10^5
 /// image heights: the renderers hold it in f32).
 const MIN_FOV_DEG: f64 = 1e-3;
-/// The farthest a camera path's camera may stand from the world's origin, in its units.
-const MAX_COORDINATE: f64 = 1e12;
 
 /// Reads a nerfstudio camera path as cameras (OpenCV axes, principal point at the centre,
 /// square pixels: focal `0.5 H / tan(fov / 2)`, as nerfstudio renders it).
@@ -161,18 +159,6 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
             if m.iter().any(|v| !v.is_finite()) {
                 return Err(format!("camera_path[{i}].camera_to_world holds a value that is not finite"));
             }
-            let last = [m[12], m[13], m[14], m[15]];
-            if last.iter().zip([0.0, 0.0, 0.0, 1.0]).any(|(a, b)| (a - b).abs() > 1e-6) {
-                return Err(format!(
-                    "camera_path[{i}].camera_to_world's last row is {last:?}, not [0, 0, 0, 1]"
-                ));
-            }
-            // The renderers hold poses and focal lengths in f32.
-            if let Some(t) = [m[3], m[7], m[11]].into_iter().find(|t| t.abs() > MAX_COORDINATE) {
-                return Err(format!(
-                    "camera_path[{i}].camera_to_world places the camera at {t:e}, beyond ±{MAX_COORDINATE:e}"
-                ));
-            }
             if !(c.fov.is_finite() && c.fov >= MIN_FOV_DEG && c.fov < 180.0) {
                 return Err(format!(
                     "camera_path[{i}].fov {} is not between {MIN_FOV_DEG} and 180 degrees",
@@ -186,16 +172,11 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
                 m[0], m[4], m[8], m[12], m[1], m[5], m[9], m[13], m[2], m[6], m[10], m[14], m[3], m[7],
                 m[11], m[15],
             ]);
-            let rot = DMat3::from_mat4(gl);
-            let off = crate::camera::orthonormal_error(rot);
-            if off > crate::camera::ORTHONORMAL_TOLERANCE || rot.determinant() < 0.0 {
-                return Err(format!(
-                    "camera_path[{i}].camera_to_world's rotation is not a rotation (|RᵀR − I| = {off:.1e}, determinant {:.3})",
-                    rot.determinant()
-                ));
-            }
             let focal = 0.5 * h as f64 / (0.5 * c.fov.to_radians()).tan();
-            Ok(Camera::centred(gl * FLIP_YZ, focal, w, h))
+            // Rigid, and within what the renderers hold in f32.
+            let camera = Camera::centred(gl * FLIP_YZ, focal, w, h);
+            camera.check().map_err(|reason| format!("camera_path[{i}].camera_to_world: {reason}"))?;
+            Ok(camera)
         })
         .collect()
 }

@@ -143,35 +143,52 @@ fn sections_of<C: CheckpointConfig>(model: &C) -> Result<(Vec<ParamRange>, Vec<S
 }
 
 impl<C: CheckpointConfig> Checkpoint<C> {
-    /// The file's bytes (see the module documentation for the layout).
-    pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        let (ranges, sections) = sections_of(&self.model)?;
-        let n = ranges.last().map_or(0, |r| r.end());
+    /// Why no run could use this checkpoint, if so: a model configuration that does not
+    /// validate, a state or occupancy grid of other sizes than the model's, a number that is
+    /// not finite (a diverged run), an impossible measurement or time.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        self.model.validate().map_err(|e| format!("invalid model configuration: {e}"))?;
+        let n = self.model.ranges().map_err(|e| e.to_string())?.last().map_or(0, |r| r.end()) as usize;
         let s = &self.state;
-        if [s.params.len(), s.m.len(), s.v.len()].iter().any(|&l| l != n as usize) {
-            return Err(Error::config("checkpoint state does not match its model"));
+        if [s.params.len(), s.m.len(), s.v.len()].iter().any(|&l| l != n) {
+            return Err(format!(
+                "{}, {} and {} parameters and Adam moments, its model has {n}",
+                s.params.len(),
+                s.m.len(),
+                s.v.len()
+            ));
         }
-        if self.seconds.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
-            return Err(Error::config(format!(
-                "refusing to checkpoint {:?} seconds of training",
-                self.seconds
-            )));
-        }
-        if let Some(i) = [&s.params, &s.m, &s.v].iter().flat_map(|v| v.iter()).position(|v| !v.is_finite()) {
-            return Err(Error::config(format!(
-                "refusing to checkpoint step {}: value {i} of the parameters or Adam moments is not finite",
+        let grid = self.occupancy.as_ref().map_or(&[][..], |o| &o.density[..]);
+        if let Some(i) =
+            [&s.params, &s.m, &s.v, grid].iter().flat_map(|v| v.iter()).position(|v| !v.is_finite())
+        {
+            return Err(format!(
+                "step {}: value {i} of the parameters, Adam moments or occupancy grid is NaN or infinite (a diverged run)",
                 s.step
-            )));
+            ));
         }
         let cells = self.model.estimator_cells() as usize;
-        if let Some(m) = self.occupancy.as_ref().and_then(|o| o.measured).filter(|m| !m.is_valid()) {
-            return Err(Error::config(format!("refusing to checkpoint the measurement {m:?}")));
-        }
         match &self.occupancy {
             Some(o) if o.density.len() == cells && o.bits.len() == cells.div_ceil(32) => {}
             None if cells == 0 => {}
-            _ => return Err(Error::config("checkpoint occupancy grid does not match its model")),
+            _ => return Err(format!("its occupancy grid does not match its model's {cells} cells")),
         }
+        if let Some(m) = self.occupancy.as_ref().and_then(|o| o.measured).filter(|m| !m.is_valid()) {
+            return Err(format!("{m:?}: not a measurement of this model's samples"));
+        }
+        if let Some(t) = self.seconds.filter(|t| !(t.is_finite() && *t >= 0.0)) {
+            return Err(format!("{t} seconds of training: not a time"));
+        }
+        Ok(())
+    }
+
+    /// The file's bytes (see the module documentation for the layout).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        self.check().map_err(|reason| Error::config(format!("refusing to checkpoint: {reason}")))?;
+        let (ranges, sections) = sections_of(&self.model)?;
+        let n = ranges.last().map_or(0, |r| r.end());
+        let s = &self.state;
+        let cells = self.model.estimator_cells() as usize;
         let (beta1, beta2) = self.model.betas();
         let header = Header {
             model: self.model.clone(),
@@ -265,16 +282,7 @@ impl<C: CheckpointConfig> Checkpoint<C> {
                 Checkpoint { model: h.model, state, occupancy, seconds: h.seconds }
             }
         };
-        let s = &ck.state;
-        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
-        if !(finite(&s.params) && finite(&s.m) && finite(&s.v))
-            || ck.occupancy.as_ref().is_some_and(|o| !finite(&o.density))
-        {
-            return Err(bad(format!("step {}: holds NaN or infinite values (a diverged run)", s.step)));
-        }
-        if let Some(t) = ck.seconds.filter(|t| !(t.is_finite() && *t >= 0.0)) {
-            return Err(bad(format!("{t} seconds of training: not a time")));
-        }
+        ck.check().map_err(bad)?;
         Ok(ck)
     }
 

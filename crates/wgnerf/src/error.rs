@@ -18,8 +18,9 @@ pub enum Error {
         /// The limit or feature, and the value needed.
         reason: String,
     },
-    /// wgpu reported an error (device request, pipeline creation, device loss).
-    #[error("GPU error: {0}")]
+    /// wgpu reported an error (device request, pipeline creation, device loss); wgpu's
+    /// multi-line reports print on one line.
+    #[error("GPU error: {}", .0.split_whitespace().collect::<Vec<_>>().join(" "))]
     Gpu(String),
     /// A file exists but its content is wrong.
     #[error("{}: {reason}", path.display())]
@@ -46,8 +47,8 @@ pub enum Error {
         /// Why it is unusable.
         reason: String,
     },
-    /// Training produced non-finite numbers; the last good checkpoint is kept.
-    #[error("training diverged at step {step}: {what} (the last checkpoint before it is kept)")]
+    /// Training produced non-finite numbers (the trainer is not usable past this step).
+    #[error("training diverged at step {step}: {what}")]
     Diverged {
         /// The step whose loss was not finite.
         step: u32,

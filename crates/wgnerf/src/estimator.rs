@@ -22,8 +22,10 @@ pub const WARMUP_STEPS: u32 = 256;
 pub const STEPS_PER_DIAGONAL: u32 = 1024;
 /// The fewest march steps along the diagonal the footprint rule gives.
 pub const MIN_FOOTPRINT_STEPS: u32 = 256;
+/// The occupancy grid's cells per side: powers of two in this range.
+pub const OCCUPANCY_RES: std::ops::RangeInclusive<u32> = 16..=256;
 /// Default cap of samples per ray.
-pub const MAX_SAMPLES_PER_RAY: u32 = 1024;
+pub const DEFAULT_MAX_SAMPLES_PER_RAY: u32 = 1024;
 /// The grid measures a cell's density as its optical thickness over this fraction of the
 /// cube's diagonal, whatever the march step: instant-ngp's (`NERF_STEPS`), so that its
 /// threshold means what it does there. Taken over the fitted step instead (256 a diagonal on
@@ -35,7 +37,9 @@ pub const THICKNESS_STEPS: u32 = 1024;
 /// The scene's bounding cube in world coordinates; unit coordinates are `(x - lo) / size`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SceneCube {
+    /// The corner of least x, y and z, world units.
     pub lo: [f32; 3],
+    /// The side, world units.
     pub size: f32,
 }
 
@@ -89,6 +93,7 @@ impl SceneCube {
         (self.to_unit(crop.lo).map(|v| v as f32), self.to_unit(crop.hi).map(|v| v as f32))
     }
 
+    /// World point `x` in unit coordinates of the cube (0 to 1 inside it).
     pub fn to_unit(&self, x: [f64; 3]) -> [f64; 3] {
         [0, 1, 2].map(|a| (x[a] - self.lo[a] as f64) / self.size as f64)
     }
@@ -309,9 +314,9 @@ impl OccupancyGrid {
         dt: f32,
         activation: Activation,
     ) -> Result<Self> {
-        if !res.is_power_of_two() || !(16..=256).contains(&res) {
+        if !res.is_power_of_two() || !OCCUPANCY_RES.contains(&res) {
             return Err(Error::Config(format!(
-                "occupancy grid resolution {res}: a power of two in 16..=256"
+                "occupancy grid resolution {res}: a power of two in {OCCUPANCY_RES:?}"
             )));
         }
         let n = res.pow(3);

@@ -26,7 +26,7 @@
 //! # fn main() -> wgnerf::Result<()> {
 //! let ctx = Arc::new(GpuContext::new(None)?);
 //! let data = scene::builtin(scene::SceneViews::default());
-//! let (config, schedule) = wgnerf::trainer::defaults("ngp", true, &ctx.adapter);
+//! let (config, schedule) = wgnerf::trainer::defaults("ngp", true, &ctx.adapter)?;
 //! let mut trainer = Trainer::new(ctx, config, &data)?;
 //! let summary = trainer.run(&schedule, &data.val, &mut wgnerf::trainer::Quiet)?;
 //! println!("held-out PSNR {:?} dB", summary.val_psnr);
@@ -44,11 +44,11 @@
 //!   implies `internals`).
 //! - `internals`: makes the GPU plumbing public for wgnerf's own tests and benchmarks: the
 //!   `kernels` (one host wrapper per WGSL file), their CPU references in `cpu`, the `shaders`
-//!   sources, and `gpu`'s kernel and uniform-slot types. It is not part of the API and may
-//!   change in any release. Without it those modules are private (`cpu` is not compiled).
-//!   The GPU plumbing of the models (`estimator`, `models::{ngp, seed}::{field, learner}`,
-//!   `models::renderer`) is `#[doc(hidden)]` rather than gated, for wgnerf's benchmarks; it
-//!   is not covered by semver either.
+//!   sources. It is not part of the API and may change in any release. Without it those
+//!   modules are private (`cpu` is not compiled). The GPU plumbing of the models and the
+//!   device (`estimator`, `memory`, `models::{field, learner, rays, renderer, learner_for}`,
+//!   `models::{ngp, seed}::{field, learner}`, `gpu`'s kernel types) is `#[doc(hidden)]`
+//!   rather than gated, for wgnerf's tools and benchmarks; it is not covered by semver either.
 //!
 //! # Layers
 //!

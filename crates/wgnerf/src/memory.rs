@@ -23,7 +23,7 @@ pub fn host_available() -> Option<u64> {
 /// [`MAX_RENDER_PIXELS`] or `available` host bytes.
 pub fn check_render_size(width: u32, height: u32, available: Option<u64>) -> Result<()> {
     let pixels = width as u64 * height as u64;
-    let bytes = pixels * RENDER_BYTES_PER_PIXEL;
+    let bytes = pixels.saturating_mul(RENDER_BYTES_PER_PIXEL);
     let refuse = |limit: String| {
         Err(Error::config(format!(
             "a {width}x{height} view: {pixels} pixels need {bytes} bytes of host memory for \

@@ -25,8 +25,11 @@ fn clip(p: f32) -> f64 {
 }
 
 /// MSE between a prediction (clipped to [0, 1]) and a target; NaN if any predicted value is
-/// NaN or infinite.
+/// NaN or infinite, or if they are not of one length.
 pub fn mse(pred: &[[f32; 3]], target: &[[f64; 3]]) -> f64 {
+    if pred.len() != target.len() {
+        return f64::NAN;
+    }
     let sum: f64 =
         pred.iter().zip(target).map(|(p, t)| (0..3).map(|c| (clip(p[c]) - t[c]).powi(2)).sum::<f64>()).sum();
     sum / (3 * pred.len().max(1)) as f64

@@ -68,27 +68,38 @@ pub use crate::models::renderer::TEXTURE_FORMATS;
 /// let model = Model::load(ctx, std::path::Path::new("runs/latest"), RenderOptions::default())?;
 /// let camera = Camera::look_at(DVec3::new(0.0, -4.0, 2.0), DVec3::ZERO, DVec3::Z, 80.0, 128, 128);
 /// let view = model.render(&camera)?;
-/// wgnerf::picture::save(&wgnerf::picture::rgb_image(&view), std::path::Path::new("view.png"))?;
+/// wgnerf::picture::save(&wgnerf::picture::rgb_image(&view)?, std::path::Path::new("view.png"))?;
 /// # Ok(())
 /// # }
 /// ```
 pub struct Model {
     ctx: Arc<GpuContext>,
-    /// The configuration it was trained with.
-    pub config: ModelConfig,
-    /// Steps it was trained for.
-    pub step: u32,
+    config: ModelConfig,
+    step: u32,
     loaded: Loaded,
 }
 
 impl Model {
+    /// The configuration it was trained with.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Steps it was trained for.
+    pub fn step(&self) -> u32 {
+        self.step
+    }
+
     /// Loads the checkpoint at `path` (a file, or a run folder holding one) onto `ctx`'s device.
     pub fn load(ctx: Arc<GpuContext>, path: &Path, options: RenderOptions) -> Result<Self> {
         Self::from_checkpoint(ctx, &Checkpoint::load(path)?, options)
     }
 
-    /// Loads `ck` (already read) for rendering.
+    /// Loads `ck` (already read, or made in code) for rendering, once [`Checkpoint::check`]
+    /// finds nothing wrong with it.
     pub fn from_checkpoint(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
+        ck.check()
+            .map_err(|reason| Error::config(format!("checkpoint at step {}: {reason}", ck.state.step)))?;
         ctx.clone().scoped(|| Self::build(ctx, ck, options))
     }
 
@@ -268,12 +279,14 @@ impl Model {
         }
     }
 
-    /// Density σ at `points` given in unit coordinates of the scene cube (ngp models only).
+    /// Density σ at `points` given in unit coordinates of the scene cube (ngp models only);
+    /// a point that is not finite is refused.
     pub fn densities(&self, points: &[[f32; 3]]) -> Result<Vec<f32>> {
         self.ctx.scoped(|| self.densities_unscoped(points))
     }
 
     fn densities_unscoped(&self, points: &[[f32; 3]]) -> Result<Vec<f32>> {
+        check_points(points)?;
         let Loaded::Ngp { params, density, field, .. } = &self.loaded else {
             return Err(Error::config(
                 "densities at points need an ngp model (the seed model has no scene box)",
@@ -319,12 +332,14 @@ impl Model {
     /// The colour MLP's RGB (sigmoid, in [0, 1]) at `points` in unit coordinates of the scene
     /// cube, seen looking from each point towards the cube's centre (ngp models only). That
     /// direction is a stand-in for "looking inward along the normal": it needs no gradient of
-    /// the density and is the view of a camera outside a surface that faces outward.
+    /// the density and is the view of a camera outside a surface that faces outward. A point
+    /// that is not finite is refused.
     pub fn colours(&self, points: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
         self.ctx.scoped(|| self.colours_unscoped(points))
     }
 
     fn colours_unscoped(&self, points: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
+        check_points(points)?;
         let Loaded::Ngp { params, field, .. } = &self.loaded else {
             return Err(Error::config(
                 "colours at points need an ngp model (the seed model has no scene box)",
@@ -370,5 +385,13 @@ impl Model {
             out.extend(c.chunks(4).map(|r| [r[0], r[1], r[2]]));
         }
         Ok(out)
+    }
+}
+
+/// Refuses a point that is not finite: the field has no value there.
+fn check_points(points: &[[f32; 3]]) -> Result<()> {
+    match points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        Some(i) => Err(Error::config(format!("point {i} {:?} is not finite", points[i]))),
+        None => Ok(()),
     }
 }

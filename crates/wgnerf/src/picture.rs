@@ -22,6 +22,22 @@ pub struct RenderedView {
     pub depth: Vec<f32>,
 }
 
+impl RenderedView {
+    /// Refuses a view whose colour, opacity or depth is not one value per pixel (its fields
+    /// are public, so an app may have changed them).
+    pub fn check(&self) -> Result<()> {
+        let n = self.width as u64 * self.height as u64;
+        let lens = [self.rgb.len(), self.opacity.len(), self.depth.len()];
+        if lens.iter().any(|&l| l as u64 != n) {
+            return Err(Error::config(format!(
+                "a {}x{} rendered view holds {} colours, {} opacities and {} depths, not {n} of each",
+                self.width, self.height, lens[0], lens[1], lens[2]
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// An 8-bit RGB picture.
 pub type Rgb = image::RgbImage;
 
@@ -30,11 +46,12 @@ fn to_u8(x: f32) -> u8 {
 }
 
 /// The render's colour, clamped to [0, 1] and rounded to 8 bits.
-pub fn rgb_image(view: &RenderedView) -> Rgb {
-    Rgb::from_fn(view.width, view.height, |x, y| {
+pub fn rgb_image(view: &RenderedView) -> Result<Rgb> {
+    view.check()?;
+    Ok(Rgb::from_fn(view.width, view.height, |x, y| {
         let c = view.rgb[(y * view.width + x) as usize];
         image::Rgb([to_u8(c[0]), to_u8(c[1]), to_u8(c[2])])
-    })
+    }))
 }
 
 /// Opacity below which a pixel's ray hit nothing: no depth.
@@ -48,15 +65,16 @@ fn hit_depth(view: &RenderedView, i: usize) -> Option<f32> {
 
 /// Depth between `near` and `far` through the turbo colour map (blue near, red far), faded
 /// by opacity; empty space black.
-pub fn depth_image(view: &RenderedView, near: f32, far: f32) -> Rgb {
-    Rgb::from_fn(view.width, view.height, |x, y| {
+pub fn depth_image(view: &RenderedView, near: f32, far: f32) -> Result<Rgb> {
+    view.check()?;
+    Ok(Rgb::from_fn(view.width, view.height, |x, y| {
         let i = (y * view.width + x) as usize;
         let Some(z) = hit_depth(view, i) else { return image::Rgb([0, 0, 0]) };
         let t = ((z - near) / (far - near)).clamp(0.0, 1.0);
         let c = colorous::TURBO.eval_continuous(if t.is_nan() { 0.0 } else { t as f64 });
         let a = view.opacity[i].clamp(0.0, 1.0);
         image::Rgb([c.r, c.g, c.b].map(|v| (v as f32 * a + 0.5) as u8))
-    })
+    }))
 }
 
 /// Raw depth as 16-bit grey: 0 where the ray hit nothing, else `1 + round(65534 (z - near) /
@@ -65,15 +83,16 @@ pub fn depth16_image(
     view: &RenderedView,
     near: f32,
     far: f32,
-) -> image::ImageBuffer<image::Luma<u16>, Vec<u16>> {
-    image::ImageBuffer::from_fn(view.width, view.height, |x, y| {
+) -> Result<image::ImageBuffer<image::Luma<u16>, Vec<u16>>> {
+    view.check()?;
+    Ok(image::ImageBuffer::from_fn(view.width, view.height, |x, y| {
         let i = (y * view.width + x) as usize;
         let v = hit_depth(view, i).map_or(0, |z| {
             let t = ((z - near) as f64 / (far - near) as f64).clamp(0.0, 1.0);
             1 + (if t.is_nan() { 0.0 } else { t } * 65534.0).round() as u16
         });
         image::Luma([v])
-    })
+    }))
 }
 
 /// Mean absolute error over RGB at which the error panel saturates.
@@ -88,6 +107,8 @@ pub fn compare_image(view: &RenderedView, truth: &Image) -> Result<Rgb> {
             view.width, view.height, truth.width, truth.height
         )));
     }
+    let truth_picture = target_image(truth, view.background)?;
+    let prediction = rgb_image(view)?;
     let target = truth.on_background(view.background);
     let error = Rgb::from_fn(view.width, view.height, |x, y| {
         let i = (y * view.width + x) as usize;
@@ -98,16 +119,17 @@ pub fn compare_image(view: &RenderedView, truth: &Image) -> Result<Rgb> {
         let c = colorous::INFERNO.eval_continuous(t);
         image::Rgb([c.r, c.g, c.b])
     });
-    Ok(side_by_side(&[&target_image(truth, view.background), &rgb_image(view), &error]))
+    Ok(side_by_side(&[&truth_picture, &prediction, &error]))
 }
 
 /// A ground-truth image over the grey level `background`.
-pub fn target_image(img: &Image, background: f32) -> Rgb {
+pub fn target_image(img: &Image, background: f32) -> Result<Rgb> {
+    img.check_bytes()?;
     let px = img.on_background(background);
-    Rgb::from_fn(img.width, img.height, |x, y| {
+    Ok(Rgb::from_fn(img.width, img.height, |x, y| {
         let c = px[(y * img.width + x) as usize];
         image::Rgb(c.map(|v| to_u8(v as f32)))
-    })
+    }))
 }
 
 /// Images side by side with a 2-pixel white gap.
@@ -146,6 +168,7 @@ pub fn save_exr(_view: &RenderedView, path: &Path) -> Result<()> {
 #[cfg(feature = "exr")]
 pub fn save_exr(view: &RenderedView, path: &Path) -> Result<()> {
     use exr::prelude::{Image, SpecificChannels, WritableImage};
+    view.check()?;
     let w = view.width as usize;
     let pixels = SpecificChannels::build()
         .with_channel("R")

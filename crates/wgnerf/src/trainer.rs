@@ -117,18 +117,18 @@ pub fn view_psnr(rendered: &RenderedView, view: &View) -> Option<f64> {
 }
 
 /// `view` at `scale` of its size (at least one pixel a side).
-fn scaled_view(view: &View, scale: f64) -> View {
+fn scaled_view(view: &View, scale: f64) -> Result<View> {
     let c = &view.camera;
     let side = |s: u32| ((s as f64 * scale).round() as u32).clamp(1, s);
     let (w, h) = (side(c.width), side(c.height));
     if (w, h) == (c.width, c.height) {
-        return view.clone();
+        return Ok(view.clone());
     }
-    View {
+    Ok(View {
         name: view.name.clone(),
         camera: c.resized(w, h),
-        image: view.image.as_ref().map(|i| i.resized(w, h)),
-    }
+        image: view.image.as_ref().map(|i| i.resized(w, h)).transpose()?,
+    })
 }
 
 /// The share of a `max_seconds` budget that the final scoring may take on top of it: with
@@ -141,28 +141,31 @@ pub const FINAL_EVAL_MIN_SECONDS: f64 = 10.0;
 /// The scales the final scoring may choose, largest first.
 pub const EVAL_SCALES: [f64; 6] = [1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125];
 
-/// The defaults of a new run of `model` (`"seed"`, else ngp) on `adapter`, what `train` starts
-/// from before its flags: for datasets the seed's hyperparameters or
-/// instant-ngp's; for the built-in scene smaller settings that finish in minutes on a CPU
-/// rasterizer. ngp trains on fewer samples a step, with a coarser occupancy grid and smaller
-/// hash tables, where the adapter is a CPU.
-pub fn defaults(model: &str, builtin: bool, adapter: &AdapterSummary) -> (ModelConfig, Schedule) {
+/// The defaults of a new run of `model` (`"ngp"` or `"seed"`; another name is refused) on
+/// `adapter`, what `train` starts from before its flags: for datasets the seed's
+/// hyperparameters or instant-ngp's; for the built-in scene smaller settings that finish in
+/// minutes on a CPU rasterizer. ngp trains on fewer samples a step, with a coarser occupancy
+/// grid and smaller hash tables, where the adapter is a CPU.
+pub fn defaults(model: &str, builtin: bool, adapter: &AdapterSummary) -> Result<(ModelConfig, Schedule)> {
     let schedule = |steps, eval_every, log_every| {
         let mut s = Schedule::steps(steps);
         s.eval_every = eval_every;
         s.log_every = log_every;
         s
     };
-    match (model, builtin) {
+    Ok(match (model, builtin) {
         ("seed", true) => (ModelConfig::Seed(crate::scene::training_config()), crate::scene::schedule()),
         ("seed", false) => (ModelConfig::Seed(TrainConfig::default()), schedule(50_000, 500, 100)),
-        (_, builtin) => {
+        ("ngp", builtin) => {
             let mut c = if builtin { crate::scene::ngp_config() } else { NgpConfig::default() };
             c.fit_adapter(adapter);
             let s = if builtin { crate::scene::ngp_schedule() } else { schedule(35_000, 1000, 100) };
             (ModelConfig::Ngp(c), s)
         }
-    }
+        (other, _) => {
+            return Err(Error::setting("model", format!("'{other}' is not a model: ngp or seed")));
+        }
+    })
 }
 
 /// A model learning a dataset on the GPU: the library's face of training, and exactly what
@@ -232,6 +235,9 @@ impl Trainer {
     /// its seconds of training (a [`Schedule::max_seconds`] counts them).
     pub fn resume(ctx: Arc<GpuContext>, checkpoint: &Checkpoint, dataset: &Dataset) -> Result<Self> {
         dataset.require_training()?;
+        checkpoint.check().map_err(|reason| {
+            Error::config(format!("checkpoint at step {}: {reason}", checkpoint.state.step))
+        })?;
         let scope = ctx.clone();
         scope.scoped(|| {
             let ck = checkpoint;
@@ -329,7 +335,7 @@ impl Trainer {
         let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
         let n = scored.len();
         for (i, v) in scored.iter().enumerate() {
-            let v = scaled_view(v, scale);
+            let v = scaled_view(v, scale)?;
             let r = self.render_unscoped(&v.camera, &mut |_, _| progress(i, n))?;
             out.push((v.name.clone(), view_psnr(&r, &v).expect("filtered to views with images")));
             if progress(i + 1, n).is_break() {
@@ -347,7 +353,7 @@ impl Trainer {
         let scored: Vec<&View> = views.iter().filter(|v| v.image.is_some()).collect();
         let Some(first) = scored.first() else { return Ok(1.0) };
         let side = first.camera.width.max(first.camera.height) as f64;
-        let probe = scaled_view(first, (64.0 / side).min(1.0));
+        let probe = scaled_view(first, (64.0 / side).min(1.0))?;
         let go_on = &mut |_, _| ControlFlow::Continue(());
         self.render_unscoped(&probe.camera, go_on)?;
         let t0 = Instant::now();

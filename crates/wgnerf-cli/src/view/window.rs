@@ -432,7 +432,7 @@ impl Viewer {
             ui.label(&self.status);
             match &self.source {
                 Source::Model(m) => {
-                    ui.label(format!("{} model, step {}", self.scene.model, m.step));
+                    ui.label(format!("{} model, step {}", self.scene.model, m.step()));
                 }
                 Source::Live(link) => link.panel(ui, self.scene.model),
             }
@@ -767,7 +767,7 @@ impl Viewer {
     fn show_checkpoint(&mut self) -> Result<()> {
         let run = self.scene.run.clone().unwrap_or_default();
         let model = Model::load(self.ctx.clone(), &run, RenderOptions::default())?;
-        self.status = format!("training ended at step {}: showing its checkpoint", model.step);
+        self.status = format!("training ended at step {}: showing its checkpoint", model.step());
         self.source = Source::Model(model);
         self.refiner.restart();
         Ok(())

@@ -173,18 +173,44 @@ impl Image {
             .collect()
     }
 
-    /// The image resized to `width` x `height` (bilinear).
-    pub fn resized(&self, width: u32, height: u32) -> Image {
+    /// Refuses an image whose bytes are not `width` x `height` RGBA8 pixels.
+    pub(crate) fn check_bytes(&self) -> Result<()> {
+        let need = self.width as u64 * self.height as u64 * 4;
+        if self.rgba.len() as u64 != need {
+            return Err(Error::config(format!(
+                "a {}x{} image holds {} bytes of RGBA, not {need}",
+                self.width,
+                self.height,
+                self.rgba.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// The image resized to `width` x `height` (bilinear), both positive.
+    pub fn resized(&self, width: u32, height: u32) -> Result<Image> {
+        self.check_bytes()?;
+        if width == 0 || height == 0 {
+            return Err(Error::config(format!("an image cannot be resized to {width}x{height}")));
+        }
         let buf = image::RgbaImage::from_raw(self.width, self.height, self.rgba.clone())
-            .expect("an image holds width x height RGBA pixels");
+            .expect("checked: width x height RGBA pixels");
         let out = image::imageops::resize(&buf, width, height, image::imageops::FilterType::Triangle);
-        Image { width, height, rgba: out.into_raw() }
+        Ok(Image { width, height, rgba: out.into_raw() })
     }
 
     /// The image shrunk `n` times a side by a box filter: pixel (x, y) is the mean of the
     /// source's `n` × `n` block at (n x, n y), colours weighted by alpha (so transparent
     /// pixels lend no colour to an edge); a partial block at the right or bottom is dropped.
-    pub fn downscaled(&self, n: u32) -> Image {
+    /// `n` is at least 1 and at most each side.
+    pub fn downscaled(&self, n: u32) -> Result<Image> {
+        self.check_bytes()?;
+        if n == 0 || n > self.width || n > self.height {
+            return Err(Error::config(format!(
+                "a {}x{} image cannot be shrunk {n} times a side",
+                self.width, self.height
+            )));
+        }
         let (w, h) = (self.width / n, self.height / n);
         let mut rgba = Vec::with_capacity((w * h * 4) as usize);
         for y in 0..h {
@@ -213,7 +239,7 @@ impl Image {
                 rgba.push(((alpha + count / 2) / count) as u8);
             }
         }
-        Image { width: w, height: h, rgba }
+        Ok(Image { width: w, height: h, rgba })
     }
 
     /// Whether any pixel is not opaque: only such images can be trained on a random
@@ -240,22 +266,18 @@ pub struct View {
 }
 
 impl View {
-    /// Refuses a camera without a positive size and focal length or with non-finite values,
-    /// and an image that is not the camera's size in RGBA8 (a view of `split`, for the error).
+    /// Refuses a name that is empty, too long or holds control characters, a camera
+    /// [`Camera::check`] refuses, and an image that is not the camera's size in RGBA8 (a view
+    /// of `split`, for the error).
     pub fn check(&self, split: &str) -> Result<()> {
         let c = &self.camera;
-        let ok_camera = c.width > 0
-            && c.height > 0
-            && [c.fx, c.fy, c.cx, c.cy].iter().all(|x| x.is_finite())
-            && c.fx > 0.0
-            && c.fy > 0.0
-            && c.c2w.is_finite();
-        if !ok_camera {
+        if self.name.is_empty() || self.name.chars().any(char::is_control) || self.name.len() > MAX_NAME {
             return Err(Error::config(format!(
-                "{split} view '{}': the camera needs a positive size and focal length, finite values",
-                self.name
+                "{split} view '{}': a name is 1 to {MAX_NAME} bytes without control characters",
+                self.name.chars().take(40).collect::<String>().escape_debug()
             )));
         }
+        c.check().map_err(|reason| Error::config(format!("{split} view '{}': {reason}", self.name)))?;
         match &self.image {
             Some(img) if (img.width, img.height) != (c.width, c.height) => Err(Error::config(format!(
                 "{split} view '{}': image {}x{}, camera {}x{}",
@@ -359,7 +381,7 @@ impl Dataset {
     }
 
     /// A dataset of views an app made: `train` to fit (each with an image of its camera's size,
-    /// all one size), `val` to score. Near and far are the synthetic scenes' convention, 2 to
+    /// all one size), `val` to score; names are unique within each. Near and far are the synthetic scenes' convention, 2 to
     /// 6, and there is no scene box: the ngp model fits its cube to what the cameras see.
     ///
     /// ```
@@ -383,6 +405,12 @@ impl Dataset {
         ds.require_training()?;
         for v in &val {
             v.check("held-out")?;
+        }
+        for (split, views) in [("training", &ds.train), ("held-out", &val)] {
+            let mut names = std::collections::HashSet::new();
+            if let Some(v) = views.iter().find(|v| !names.insert(&v.name)) {
+                return Err(Error::config(format!("two {split} views are named '{}'", v.name)));
+            }
         }
         let size = (ds.train[0].camera.width, ds.train[0].camera.height);
         if let Some(v) = ds.train.iter().find(|v| (v.camera.width, v.camera.height) != size) {
@@ -509,7 +537,7 @@ pub fn load_with(root: &Path, format: Option<Format>, opts: &LoadOptions) -> Res
             Pixels::Skipped => 1,
         };
         shrink_cameras(&mut ds, n).map_err(|e| Error::dataset(root, e))?;
-        one_size(&mut ds);
+        one_size(&mut ds)?;
         ds.downscale = n;
         Ok(ds)
     };
@@ -659,7 +687,7 @@ impl ImageJob {
         // A view smaller than `n` is refused with its camera (`shrink_cameras`).
         let n = if image.width >= self.n && image.height >= self.n { self.n } else { 1 };
         if n > 1 {
-            image = image.downscaled(n);
+            image = image.downscaled(n)?;
         }
         // The distortion is a map of the normalised image plane, the same at any size: removed
         // after shrinking, it costs n² times less.
@@ -923,8 +951,7 @@ fn jpeg_truncated(bytes: &[u8]) -> bool {
     }
 }
 
-/// Poses and box corners beyond this are not a scene wgnerf can sample in f32.
-pub(super) const MAX_COORD: f64 = 1e7;
+pub(super) use crate::camera::MAX_COORD;
 
 fn check_pose(path: &Path, m: &[f64]) -> Result<DMat4> {
     if m.len() != 16 {
@@ -988,34 +1015,10 @@ fn check_intrinsic(path: &Path, what: &str, v: f64) -> Result<f64> {
     Ok(v)
 }
 
-/// Focal lengths from this fraction of the image size to this multiple: outside, rays are
-/// spread over nearly a half-space or so nearly parallel that f32 cannot tell them apart.
-const FOCAL_RANGE: (f64, f64) = (1e-2, 1e5);
-
-/// Refuses a camera whose rays would be non-finite, degenerate or nearly parallel.
+/// Refuses a camera whose rays would be non-finite, degenerate or nearly parallel
+/// ([`Camera::check`]), naming `path` and `view`.
 fn check_camera(path: &Path, view: &str, c: &Camera) -> Result<()> {
-    let side = c.width.max(c.height) as f64;
-    for (what, f) in [("fx", c.fx), ("fy", c.fy)] {
-        if !f.is_finite() || f < FOCAL_RANGE.0 * side || f > FOCAL_RANGE.1 * side {
-            return Err(Error::bad_file(
-                path,
-                format!(
-                    "view '{view}': focal length {what} = {f} is degenerate for a {}x{} image (allowed {} to {} \
-                     times its larger side)",
-                    c.width, c.height, FOCAL_RANGE.0, FOCAL_RANGE.1
-                ),
-            ));
-        }
-    }
-    for (what, p) in [("cx", c.cx), ("cy", c.cy)] {
-        if !p.is_finite() || p.abs() > 100.0 * side {
-            return Err(Error::bad_file(
-                path,
-                format!("view '{view}': principal point {what} = {p} is not finite or far outside the image"),
-            ));
-        }
-    }
-    Ok(())
+    c.check().map_err(|reason| Error::bad_file(path, format!("view '{view}': {reason}")))
 }
 
 /// Near and far z-depths that hold the box in front of every training camera.
@@ -1139,13 +1142,13 @@ impl Outside {
 /// One size for every view (the trainer keeps the images in one texture array): views of
 /// another size than the most common one (ties: the larger) are resized to it, their
 /// intrinsics scaled with them, and a warning says how many.
-fn one_size(ds: &mut Dataset) {
+fn one_size(ds: &mut Dataset) -> Result<()> {
     let mut counts: HashMap<(u32, u32), usize> = HashMap::new();
     for v in ds.train.iter().chain(&ds.val).chain(&ds.test) {
         *counts.entry((v.camera.width, v.camera.height)).or_default() += 1;
     }
     let Some((&(w, h), _)) = counts.iter().max_by_key(|(&(w, h), &n)| (n, w as u64 * h as u64, w)) else {
-        return;
+        return Ok(());
     };
     let mut resized = 0;
     for v in ds.train.iter_mut().chain(&mut ds.val).chain(&mut ds.test) {
@@ -1155,13 +1158,14 @@ fn one_size(ds: &mut Dataset) {
         resized += 1;
         v.camera = v.camera.resized(w, h);
         if let Some(img) = &mut v.image {
-            *img = img.resized(w, h);
+            *img = img.resized(w, h)?;
         }
     }
     if resized > 0 {
         ds.warnings
             .push(format!("{resized} view(s) of other sizes were resized to the most common size {w}x{h}"));
     }
+    Ok(())
 }
 
 /// An image file for `file_path` as written in a dataset file: as named, or with the first

@@ -4,9 +4,12 @@
 //! model's field. [`ModelConfig`] names a model with its whole configuration, as run folders
 //! and checkpoints record it.
 
+#[doc(hidden)]
 pub mod field;
+#[doc(hidden)]
 pub mod learner;
 pub mod ngp;
+#[doc(hidden)]
 pub mod rays;
 #[doc(hidden)]
 pub mod renderer;
@@ -33,6 +36,7 @@ use seed::TrainConfig;
 /// The learner of `config` on `dataset`'s training views, from `state` (and the occupancy
 /// grid's, for models that have one; `None` starts it empty). The caller has checked the
 /// views (`Dataset::require_training`, before fitting the model to them).
+#[doc(hidden)]
 pub fn learner_for(
     ctx: Arc<GpuContext>,
     config: &ModelConfig,
@@ -122,7 +126,7 @@ impl ModelConfig {
     pub fn estimator_cells(&self) -> u32 {
         match self {
             ModelConfig::Seed(_) => 0,
-            ModelConfig::Ngp(c) => c.occupancy_res.pow(3),
+            ModelConfig::Ngp(c) => c.occupancy_res.saturating_pow(3),
         }
     }
 

@@ -131,7 +131,7 @@ impl Default for NgpConfig {
             colour_hidden: 64,
             occupancy_res: 128,
             steps_per_diagonal: crate::estimator::STEPS_PER_DIAGONAL,
-            max_samples_per_ray: crate::estimator::MAX_SAMPLES_PER_RAY,
+            max_samples_per_ray: crate::estimator::DEFAULT_MAX_SAMPLES_PER_RAY,
             samples_per_step: 1 << 18,
             lr: 1e-2,
             lr_decay: 0.33,
@@ -345,10 +345,16 @@ impl NgpConfig {
                 ));
             }
         }
-        if !self.occupancy_res.is_power_of_two() || !(16..=256).contains(&self.occupancy_res) {
+        let res = crate::estimator::OCCUPANCY_RES;
+        if !self.occupancy_res.is_power_of_two() || !res.contains(&self.occupancy_res) {
             return Err(Error::setting(
                 "occupancy_res",
-                format!("{} must be a power of two between 16 and 256", self.occupancy_res),
+                format!(
+                    "{} must be a power of two between {} and {}",
+                    self.occupancy_res,
+                    res.start(),
+                    res.end()
+                ),
             ));
         }
         if !(16..=8192).contains(&self.steps_per_diagonal) {

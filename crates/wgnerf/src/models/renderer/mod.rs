@@ -293,6 +293,7 @@ impl Renderer {
         progress: &mut dyn FnMut(u64, u64) -> ControlFlow<()>,
     ) -> Result<RenderedView> {
         let ctx = &self.ctx;
+        check_camera(cam)?;
         crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
         ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
         self.volume.set_render(ctx, self.min_transmittance, self.min_alpha, [self.background; 3]);
@@ -527,6 +528,7 @@ impl Renderer {
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<()> {
         let ctx = &self.ctx;
+        check_camera(cam)?;
         if rows.start >= rows.end || rows.end > cam.height {
             return Err(Error::config(format!(
                 "rows {}..{} are not a band of the view's {} rows",
@@ -673,6 +675,11 @@ pub const TEXTURE_FORMATS: [wgpu::TextureFormat; 5] = [
     wgpu::TextureFormat::Bgra8UnormSrgb,
     wgpu::TextureFormat::Rgba32Float,
 ];
+
+/// Refuses a camera no view can be rendered from ([`Camera::check`]).
+fn check_camera(cam: &Camera) -> Result<()> {
+    cam.check().map_err(|reason| Error::config(format!("the camera to render: {reason}")))
+}
 
 /// The texel layout a render of `camera` writes into `texture`, or why it cannot: the
 /// texture must be a single-sampled 2D one of one layer, of the camera's size, in one of
