@@ -68,21 +68,26 @@ pub struct BenchArgs {
     /// Untimed repetitions first (the first dispatch compiles the kernels).
     #[arg(long, default_value_t = 1)]
     pub warmup: usize,
-    /// Side of the square view whose render is timed.
-    #[arg(long, default_value_t = 100)]
-    pub render_size: u32,
+    /// seed: side of the square view whose render is timed [100] (the ngp benchmark renders
+    /// its first training view).
+    #[arg(long, value_name = "N")]
+    pub render_size: Option<u32>,
     /// Rows of the yardstick matmul (columns and depth are --hidden).
     #[arg(long, default_value_t = 65536)]
     pub matmul_rows: u32,
     /// Write the results as JSON here too (a new file, or one an earlier bench wrote).
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Skip the training-step and render measurements (yardstick and MLP rates only).
+    /// Time the yardstick matmul only (it tells how fast the host is), for either model: no
+    /// training step, no render.
     #[arg(long)]
     pub kernels_only: bool,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
+
+/// The seed benchmark's render side without --render-size.
+const DEFAULT_RENDER_SIZE: u32 = 100;
 
 /// The mark a `--json` report carries, so that a later bench writes over its own reports only.
 const WRITTEN_BY: &str = "wgnerf bench";
@@ -204,14 +209,19 @@ pub fn run(args: BenchArgs) -> Result<()> {
         )));
     }
     // The render's own check (memory::check_render_size) then bounds it by host memory.
-    if args.render_size == 0 || args.render_size > 16384 {
-        return Err(Error::config(format!("--render-size {} must be between 1 and 16384", args.render_size)));
+    if let Some(side) = args.render_size.filter(|&s| s == 0 || s > 16384) {
+        return Err(Error::config(format!("--render-size {side} must be between 1 and 16384")));
+    }
+    if args.model == "ngp" && args.render_size.is_some() {
+        return Err(Error::config(
+            "--render-size applies to --model seed (the ngp benchmark renders its first training view)",
+        ));
     }
     if let Some(path) = &args.json {
         refuse_foreign_json(path)?;
     }
     let ctx = args.gpu.open()?;
-    if args.model == "ngp" {
+    if args.model == "ngp" && !args.kernels_only {
         return ngp(&args, ctx);
     }
     let mut net = NetConfig::default();
@@ -283,7 +293,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .collect();
         let rate = |name: &str| rates.iter().find(|r| r.0 == name).map(|r| r.1);
 
-        let side = args.render_size;
+        let side = args.render_size.unwrap_or(DEFAULT_RENDER_SIZE);
         let cam = views.train[0].camera.resized(side, side);
         // The training integral (samples, bounds, background 1) in default-sized tiles.
         let renderer = Renderer::seed(ctx.clone(), &config, &RenderSettings::of(&config))?;

@@ -27,7 +27,7 @@ pub struct PrepareArgs {
     /// The dataset folder to write: images/, sparse/0/, transforms.json, logs/.
     #[arg(long, value_name = "DATASET")]
     pub out: PathBuf,
-    /// Frames to take from a video: the sharpest of each of N equal windows.
+    /// Frames to take from a video, 8 to 5000: the sharpest of each of N equal windows.
     #[arg(long, value_name = "N", default_value_t = 100, value_parser = clap::value_parser!(u32).range(8..=5000))]
     pub frames: u32,
     /// How COLMAP matches images [a video's frames: sequential; photos: exhaustive up to

@@ -24,7 +24,7 @@ use wgnerf::models::CameraCorrection;
 use wgnerf::video::{self, VideoFormat};
 use wgnerf::Checkpoint;
 use wgnerf::RenderedView;
-use wgnerf::{memory, metrics, picture, Error, GpuContext, Result};
+use wgnerf::{metrics, picture, Error, GpuContext, Result};
 use wgnerf::{ModelConfig, RenderOptions};
 
 use crate::run_folder::RunFolder;
@@ -32,6 +32,10 @@ use crate::{progress_bar, write_json, DataArgs, GpuArgs};
 
 #[derive(Parser, Debug, Clone)]
 #[command(name = "render", version, about = "Render novel views from a wgnerf checkpoint.")]
+#[command(mut_arg("data", |a| a.help(
+    "Dataset folder (NSVF, Blender, transforms.json or COLMAP layout) whose poses to render \
+     [the run's own, from its config.json]"
+)))]
 pub struct RenderArgs {
     /// A run folder (its checkpoint and config.json) or a checkpoint file.
     #[arg(long, value_name = "RUN_DIR_OR_FILE")]
@@ -150,9 +154,9 @@ fn render(args: RenderArgs, signals: &crate::signals::Signals) -> Result<()> {
         poses.truncate(n);
     }
     check_names(&poses, &args.out, args.video.as_deref())?;
-    let available = memory::host_available();
     for pose in &poses {
-        memory::check_render_size(pose.camera.width, pose.camera.height, available)?;
+        wgnerf::Model::check_camera(&pose.camera)
+            .map_err(|e| Error::config(format!("view '{}': {e}", pose.name)))?;
     }
     if let Some(steps) = args.fit_appearance {
         check_fit(&ck.model, &poses, steps)?;

@@ -389,6 +389,12 @@ fn shown(v: Option<&Value>) -> String {
     match v {
         Some(Value::String(s)) => s.clone(),
         Some(Value::Null) | None => "none".into(),
+        // An f32 setting widened to f64 (0.10000000149011612) shows as the f32 it is (0.1).
+        Some(Value::Number(n))
+            if n.as_f64().is_some_and(|f| !n.is_i64() && !n.is_u64() && (f as f32) as f64 == f) =>
+        {
+            (n.as_f64().expect("a float") as f32).to_string()
+        }
         Some(v) => v.to_string(),
     }
 }

@@ -158,6 +158,8 @@ fn clap_errors_are_one_line() {
         );
     }
     refused(&run("train", &["--lr", "-1"]), "--lr -1", "must be positive");
+    let out = run("bench", &["--model", "ngp", "--render-size", "16"]);
+    refused(&out, "--render-size", "applies to --model seed");
     let help = run("train", &["--help"]);
     assert!(help.status.success() && help.stdout.len() > 1000, "--help prints the help");
 }

@@ -80,6 +80,13 @@ pub struct Model {
 }
 
 impl Model {
+    /// Refuses what a render of `camera` would refuse before it starts: the camera itself
+    /// ([`Camera::check`]) and a view whose pixels would not fit host memory. A tool checks
+    /// every pose of a long render this way before the first.
+    pub fn check_camera(camera: &Camera) -> Result<()> {
+        crate::models::renderer::check_view(camera)
+    }
+
     /// The configuration it was trained with.
     pub fn config(&self) -> &ModelConfig {
         &self.config

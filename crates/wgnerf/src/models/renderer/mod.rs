@@ -293,8 +293,7 @@ impl Renderer {
         progress: &mut dyn FnMut(u64, u64) -> ControlFlow<()>,
     ) -> Result<RenderedView> {
         let ctx = &self.ctx;
-        check_camera(cam)?;
-        crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())?;
+        check_view(cam)?;
         ctx.queue.write_buffer(&self.camera, 0, bytemuck::bytes_of(&cam.gpu()));
         self.volume.set_render(ctx, self.min_transmittance, self.min_alpha, [self.background; 3]);
         let rays_bind = self.rays.bind(
@@ -679,6 +678,13 @@ pub const TEXTURE_FORMATS: [wgpu::TextureFormat; 5] = [
 /// Refuses a camera no view can be rendered from ([`Camera::check`]).
 fn check_camera(cam: &Camera) -> Result<()> {
     cam.check().map_err(|reason| Error::config(format!("the camera to render: {reason}")))
+}
+
+/// Refuses a camera no view can be rendered from, and a view whose pixels would not fit host
+/// memory when read back.
+pub fn check_view(cam: &Camera) -> Result<()> {
+    check_camera(cam)?;
+    crate::memory::check_render_size(cam.width, cam.height, crate::memory::host_available())
 }
 
 /// The texel layout a render of `camera` writes into `texture`, or why it cannot: the
