@@ -565,4 +565,18 @@ fn what_an_app_makes_by_hand_is_checked() {
 
     let adapter = wgnerf::gpu::AdapterSummary::default();
     says(wgnerf::trainer::defaults("sed", false, &adapter).map(drop), "'sed' is not a model", "a typo");
+    let mut options = RenderOptions::default();
+    options.near = Some(f32::NAN);
+    says(Model::from_checkpoint(ctx.clone(), &good, options).map(drop), "near NaN", "a NaN near bound");
+
+    let mut config = wgnerf::scene::ngp_config();
+    config.samples_per_step = 1 << 12;
+    config.occupancy_res = 16;
+    let mut trainer = wgnerf::Trainer::new(ctx.clone(), ModelConfig::Ngp(config), &data).unwrap();
+    says(trainer.set_seconds(f64::NAN), "not a time", "NaN seconds");
+    let mut schedule = wgnerf::Schedule::steps(1);
+    schedule.max_seconds = Some(-1.0);
+    let ran = trainer.run(&schedule, &[], &mut wgnerf::trainer::Quiet).map(drop);
+    says(ran, "max_seconds -1", "a negative time budget");
+    assert_eq!(trainer.step_count(), 0, "a refused schedule trains no step");
 }

@@ -1129,7 +1129,7 @@ fn train(
     let last = |key: &str| log.last().and_then(|r| r.get(key)?.as_f64()).unwrap_or(0.0);
     // Checkpoints before the count of seconds have the log's.
     let mut elapsed = resumed_seconds.unwrap_or_else(|| last("elapsed_s"));
-    trainer.set_seconds(elapsed);
+    trainer.set_seconds(elapsed).map_err(|e| Error::bad_file(run.dir.join("log.jsonl"), e.to_string()))?;
     let s = &run_config.schedule;
     let bar = progress_bar(s.steps as u64, "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg}");
     bar.set_position(start_step as u64);

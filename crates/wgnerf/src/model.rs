@@ -112,6 +112,11 @@ impl Model {
 
     fn build(ctx: Arc<GpuContext>, ck: &Checkpoint, options: RenderOptions) -> Result<Self> {
         let tile = options.tile_rays.unwrap_or(crate::models::renderer::DEFAULT_TILE_RAYS);
+        for (name, v) in [("near", options.near), ("far", options.far)] {
+            if let Some(v) = v.filter(|v| !v.is_finite()) {
+                return Err(Error::setting(name, format!("{v} must be a finite depth")));
+            }
+        }
         if let Some(t) = options.min_transmittance {
             if !(0.0..1.0).contains(&t) {
                 return Err(Error::setting("min_transmittance", format!("{t} must lie in [0, 1)")));

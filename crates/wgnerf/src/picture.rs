@@ -195,5 +195,5 @@ where
     P: image::PixelWithColorType,
     [P::Subpixel]: image::EncodableLayout,
 {
-    img.save(path).map_err(|e| Error::bad_file(path, format!("could not write PNG: {e}")))
+    img.save(path).map_err(|e| Error::bad_file(path, format!("could not write the image: {e}")))
 }

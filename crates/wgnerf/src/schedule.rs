@@ -1,5 +1,7 @@
 //! How long a run trains and how often it looks: [`Schedule`].
 
+use crate::error::{Error, Result};
+
 /// How long to train and how often to look: built with [`Schedule::steps`] (or `Default`) and
 /// field assignment.
 #[derive(Clone, Copy, Debug)]
@@ -29,5 +31,15 @@ impl Schedule {
     /// `steps` steps, a log point every 100 (and at the end), held-out views scored at the end.
     pub fn steps(steps: u32) -> Self {
         Schedule { steps, eval_every: 0, log_every: 100, final_eval: true, max_seconds: None }
+    }
+
+    /// Refuses a `max_seconds` that is not a positive, finite time.
+    pub fn validate(&self) -> Result<()> {
+        match self.max_seconds {
+            Some(m) if !(m.is_finite() && m > 0.0) => {
+                Err(Error::setting("max_seconds", format!("{m} must be a positive number of seconds")))
+            }
+            _ => Ok(()),
+        }
     }
 }

@@ -272,9 +272,13 @@ impl Trainer {
     }
 
     /// Sets the seconds of training before this session (for runs whose checkpoint predates
-    /// the count).
-    pub fn set_seconds(&mut self, seconds: f64) {
+    /// the count); a time that is negative or not finite is refused.
+    pub fn set_seconds(&mut self, seconds: f64) -> Result<()> {
+        if !(seconds.is_finite() && seconds >= 0.0) {
+            return Err(Error::config(format!("{seconds} seconds of training: not a time")));
+        }
         self.seconds = seconds;
+        Ok(())
     }
 
     /// The mean loss of the last step's batch (waits for the GPU).
@@ -429,6 +433,7 @@ impl Trainer {
         val: &[View],
         observer: &mut dyn Observer,
     ) -> Result<Summary> {
+        schedule.validate()?;
         for v in val {
             v.check("held-out")?;
         }

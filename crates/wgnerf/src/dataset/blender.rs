@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use super::ngp::{read_transforms, views, Images};
-use super::{Dataset, Names, Outside, Pixels, Split};
+use super::{Dataset, Names, Outside, Pixels, Split, SYNTHETIC_BOUNDS};
 use crate::error::{Error, Result};
 
 /// The split files, train's first: a folder with any of them is in the Blender layout.
@@ -12,7 +12,8 @@ pub(super) const SPLIT_FILES: [&str; 3] =
     ["transforms_train.json", "transforms_val.json", "transforms_test.json"];
 
 pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
-    let mut ds = Dataset::empty(root, "Blender convention (2, 6)");
+    let mut ds =
+        Dataset::empty(root, &format!("Blender convention ({}, {})", SYNTHETIC_BOUNDS.0, SYNTHETIC_BOUNDS.1));
     let mut images = Images { pixels, first_size: None };
     let mut outside = Outside::new(root);
     let mut found = false;

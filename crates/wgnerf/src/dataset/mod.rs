@@ -345,16 +345,19 @@ pub struct Dataset {
     pub downscale: u32,
 }
 
+/// The NeRF-synthetic scenes' near and far bounds, the convention where a dataset gives none.
+pub const SYNTHETIC_BOUNDS: (f32, f32) = (2.0, 6.0);
+
 impl Dataset {
-    /// No views yet, and the synthetic scenes' conventional bounds 2 to 6 (`why` says so).
+    /// No views yet, and the synthetic scenes' conventional bounds (`why` says so).
     fn empty(root: &Path, why: &str) -> Self {
         Dataset {
             source: root.display().to_string(),
             train: vec![],
             val: vec![],
             test: vec![],
-            near: 2.0,
-            far: 6.0,
+            near: SYNTHETIC_BOUNDS.0,
+            far: SYNTHETIC_BOUNDS.1,
             bounds_from: why.into(),
             scene_box: None,
             foreground_box: None,

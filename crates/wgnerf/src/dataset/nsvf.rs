@@ -7,7 +7,7 @@ use glam::DVec3;
 
 use super::{
     check_box, check_camera, check_intrinsic, check_pose, check_size, has_ext, image_job, is_image, list_dir,
-    parse_floats, read_text, stem, with_images, Dataset, Names, Pixels, Split, View,
+    parse_floats, read_text, stem, with_images, Dataset, Names, Pixels, Split, View, SYNTHETIC_BOUNDS,
 };
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -49,7 +49,10 @@ pub(super) fn load(root: &Path, pixels: Pixels) -> Result<Dataset> {
             return Err(Error::bad_file(img, format!("has no pose file pose/{stem}.txt")));
         }
     }
-    let mut ds = Dataset::empty(root, "NSVF convention (2, 6): no bbox.txt");
+    let mut ds = Dataset::empty(
+        root,
+        &format!("NSVF convention ({}, {}): no bbox.txt", SYNTHETIC_BOUNDS.0, SYNTHETIC_BOUNDS.1),
+    );
     let mut views = Vec::new();
     // Pose files whose extensions differ in case only (`a.txt`, `a.TXT`) would be two views.
     let mut names = Names::default();
