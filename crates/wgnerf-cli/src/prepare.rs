@@ -27,12 +27,14 @@ pub struct PrepareArgs {
     /// The dataset folder to write: images/, sparse/0/, transforms.json, logs/.
     #[arg(long, value_name = "DATASET")]
     pub out: PathBuf,
-    /// Frames to take from a video, 8 to 5000: the sharpest of each of N equal windows.
-    #[arg(long, value_name = "N", default_value_t = 100, value_parser = clap::value_parser!(u32).range(8..=5000))]
+    #[arg(long, value_name = "N", default_value_t = 100,
+          value_parser = clap::value_parser!(u32).range(FRAMES.0 as i64..=FRAMES.1 as i64),
+          help = format!("Frames to take from a video, {} to {}: the sharpest of each of N equal windows", FRAMES.0, FRAMES.1))]
     pub frames: u32,
-    /// How COLMAP matches images [a video's frames: sequential; photos: exhaustive up to
-    /// 200 of them, sequential beyond].
-    #[arg(long)]
+    #[arg(long, help = format!(
+        "How COLMAP matches images [a video's frames: sequential; photos: exhaustive up to {EXHAUSTIVE_MAX} \
+         of them, sequential beyond]"
+    ))]
     pub matcher: Option<Matcher>,
     /// The longest side, in pixels, of the images COLMAP sees and the dataset keeps (larger
     /// ones are shrunk; --downscale in train shrinks further).
@@ -59,14 +61,14 @@ pub enum Matcher {
 
 /// Photos matched exhaustively by default at most (pairs grow with the square).
 const EXHAUSTIVE_MAX: usize = 200;
+/// The fewest and most frames `--frames` may take from a video.
+const FRAMES: (u32, u32) = (8, 5000);
 /// Candidate frames a video gives per frame kept.
 const CANDIDATES: u32 = 3;
 /// What `prepare` writes in --out (`candidates` while it picks a video's frames), and only
 /// that is removed by --overwrite.
 const OURS: [&str; 7] =
     ["images", "candidates", "sparse", "logs", "database.db", "transforms.json", "prepare.json"];
-/// The image files a folder input offers.
-const IMAGE_EXTENSIONS: [&str; 6] = ["jpg", "jpeg", "png", "webp", "bmp", "tif"];
 
 pub fn run(args: PrepareArgs) -> Result<()> {
     let signals =
@@ -334,11 +336,7 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
         .map_err(|e| Error::io(dir, e))?
         .flatten()
         .map(|e| e.path())
-        .filter(|p| {
-            p.is_file()
-                && p.extension()
-                    .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
-        })
+        .filter(|p| p.is_file() && wgnerf::dataset::is_image(p))
         .collect();
     files.sort();
     Ok(files)
@@ -356,7 +354,11 @@ fn image_names(dir: &Path) -> Result<Vec<String>> {
 fn photos_from_folder(input: &Path, images: &Path, max_size: u32, signals: &Signals) -> Result<usize> {
     let files = image_files(input)?;
     if files.is_empty() {
-        return Err(Error::bad_file(input, format!("holds no images ({})", IMAGE_EXTENSIONS.join(", "))));
+        let mut kinds: Vec<String> =
+            wgnerf::dataset::IMAGE_EXTENSIONS.iter().map(|e| e.to_lowercase()).collect();
+        kinds.sort();
+        kinds.dedup();
+        return Err(Error::bad_file(input, format!("holds no images ({})", kinds.join(", "))));
     }
     let bar = stage_bar(files.len() as u64, "images");
     for (i, f) in files.iter().enumerate() {

@@ -1199,10 +1199,12 @@ fn has_ext(p: &Path, ext: &str) -> bool {
     p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case(ext))
 }
 
-/// The image files the enabled decoders read.
-const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "webp", "bmp", "JPG"];
+/// The image files the enabled decoders read (matched without case; where a dataset file
+/// names an image without one, they are tried as written, `JPG` too).
+pub const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "webp", "bmp", "JPG"];
 
-fn is_image(p: &Path) -> bool {
+/// Whether `p` names an image file the loaders read, by its extension.
+pub fn is_image(p: &Path) -> bool {
     IMAGE_EXTENSIONS.iter().any(|e| has_ext(p, e))
 }
 
