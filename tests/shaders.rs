@@ -96,8 +96,8 @@ fn every_import_resolves_and_each_prelude_is_composed_in_once() {
     }
     // Kernels generated at run time say what they need the same way.
     use wgnerf::kernels::dispatch_args::Count;
-    use wgnerf::kernels::fused_mlp::spec::{Cols, MlpIo, MlpSpec, MlpStyle};
-    let spec = MlpSpec::ngp_density();
+    use wgnerf::kernels::fused_mlp::spec::{Cols, MlpIo, MlpStyle};
+    let spec = wgnerf_tests::ngp_mlps().0;
     let x = Cols { col: 0, stride: spec.n_in };
     let io = MlpIo { offset: 0, x, y: Cols { col: 0, stride: spec.n_out }, count: Count::Samples };
     let generated = MlpStyle::Tiled.forward_source(&spec, &io, false);
@@ -351,6 +351,11 @@ fn host_mirrors_match_the_shaders() {
         offset_of!(MarchGpu, fresh),
     ];
     wgnerf::shaders::check_mirror(&src_march, "March", size_of::<MarchGpu>(), &m).unwrap();
+    // Constants the CPU references keep as the shaders do.
+    assert_eq!(wgnerf::shaders::const_f32(&src_march, "FAR_NORM"), Ok(wgnerf::cpu::march::FAR_NORM));
+    let stratified = wgnerf::shaders::source("stratified");
+    let far_delta = wgnerf::shaders::const_f32(&stratified, "FAR_DELTA").map(f64::from);
+    assert_eq!(far_delta, Ok(wgnerf::cpu::composite::FAR_DELTA as f32 as f64));
     use wgnerf::kernels::rounds::{RoundStateGpu, RoundsGpu, MAX_DOUBLINGS};
     let rounds = wgnerf::shaders::source("rounds");
     let prm = [
@@ -497,8 +502,13 @@ fn generated_fused_mlp_kernels_validate() {
         out_activation: OutActivation::Sigmoid,
         bias: true,
     };
-    let specs =
-        [MlpSpec::ngp_density(), MlpSpec::ngp_colour(), seed_field().density, seed_field().colour, small];
+    let specs = [
+        wgnerf_tests::ngp_mlps().0,
+        wgnerf_tests::ngp_mlps().1,
+        seed_field().density,
+        seed_field().colour,
+        small,
+    ];
     // The lanes style only where a CPU rasterizer's 32 KiB of workgroup memory holds the weights.
     let lanes_fit = |s: &MlpSpec| wgnerf::kernels::fused_mlp::spec::lanes::workgroup_bytes(s) <= 32 << 10;
     let cases = specs.into_iter().flat_map(|s| {
@@ -541,8 +551,8 @@ fn generated_fused_mlp_kernels_validate() {
 
 #[test]
 fn fused_mlp_gradient_wiring_is_checked() {
-    use wgnerf::kernels::fused_mlp::spec::{Cols, DySource, GradIo, MlpSpec};
-    let spec = MlpSpec::ngp_colour();
+    use wgnerf::kernels::fused_mlp::spec::{Cols, DySource, GradIo};
+    let spec = wgnerf_tests::ngp_mlps().1;
     let at = Cols { col: 0, stride: 4 };
     let ok = GradIo { dy_a: DySource { at, out: 0, width: 3 }, dy_b: None, dx: at, n_dx: 16 };
     ok.validate(&spec).unwrap();

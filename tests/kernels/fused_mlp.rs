@@ -23,8 +23,8 @@ fn cases() -> Vec<(MlpSpec, u32)> {
         bias: true,
     };
     vec![
-        (MlpSpec::ngp_density(), 32),
-        (MlpSpec::ngp_colour(), 16),
+        (wgnerf_tests::ngp_mlps().0, 32),
+        (wgnerf_tests::ngp_mlps().1, 16),
         (seed_field().density, 33),
         (seed_field().colour, 128),
         (small, 0),
@@ -523,7 +523,7 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
     // 1300 samples in a capacity of 4000: the tiled style fills five slices of sixteen and a
     // bit, the lanes style one of four and a bit.
     for layout in [Layout::Odd, Layout::Quads] {
-        let t = Setup::new(&mut r, MlpSpec::ngp_colour(), 16, 1300, layout);
+        let t = Setup::new(&mut r, wgnerf_tests::ngp_mlps().1, 16, 1300, layout);
         for style in styles(&t.spec) {
             let got = run_gpu(&t, true, 4000, style, GradWrite::Overwrite);
             check_against_reference(&t, &got, style, layout);
@@ -540,8 +540,8 @@ fn fused_mlp_indirect_dispatch_matches_reference() {
 fn fused_mlp_rates() {
     let mut r = rng("fused_mlp rates");
     let cases = [
-        (MlpSpec::ngp_density(), 16, 65_536usize),
-        (MlpSpec::ngp_colour(), 16, 65_536),
+        (wgnerf_tests::ngp_mlps().0, 16, 65_536usize),
+        (wgnerf_tests::ngp_mlps().1, 16, 65_536),
         (seed_field().density, 0, 16_384),
         (seed_field().colour, 128, 16_384),
     ];

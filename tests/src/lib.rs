@@ -77,10 +77,6 @@ pub fn rounded(v: &[f64]) -> Vec<f64> {
     v.iter().map(|&x| x as f32 as f64).collect()
 }
 
-pub fn flat4(v: &[[f64; 4]]) -> Vec<f64> {
-    v.iter().flatten().copied().collect()
-}
-
 /// Elementwise relative comparison: |gpu - cpu| <= tol * (|cpu| + floor), where `floor` is
 /// the RMS of the reference times `floor_frac` (so values that cancel to near zero are
 /// judged against the tensor's scale). NaN or infinity on the GPU side always fails.
@@ -177,4 +173,11 @@ macro_rules! with {
         $(v.$field = $value;)+
         v
     }};
+}
+
+/// The ngp model's density and colour MLPs as it builds them at its default configuration.
+pub fn ngp_mlps() -> (wgnerf::kernels::fused_mlp::spec::MlpSpec, wgnerf::kernels::fused_mlp::spec::MlpSpec) {
+    let field = wgnerf::models::ngp::field::FieldLayout::new(&wgnerf::NgpConfig::default())
+        .expect("the default ngp configuration");
+    (field.density, field.colour)
 }

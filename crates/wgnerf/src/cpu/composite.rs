@@ -3,6 +3,8 @@
 
 use super::rays::Rays;
 
+/// Vanilla NeRF's last bin, so that a ray ends opaque wherever it has density (mirrors
+/// `stratified.wgsl`'s, checked by the shader tests).
 pub const FAR_DELTA: f64 = 1e10;
 
 fn delta(rays: &Rays, ray: usize, s: usize, n: usize) -> f64 {

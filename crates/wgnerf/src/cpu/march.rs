@@ -8,7 +8,9 @@ use crate::kernels::march::{MarchGpu, DROPPED, RESUME_DONE, RESUME_PAUSED};
 use crate::rng;
 
 const TINY: f32 = 1e-9;
-const FAR_NORM: f32 = 1024.0;
+/// Where a contracted march ends, in distance along the unit direction (mirrors
+/// `march.wgsl`'s, checked by the shader tests).
+pub const FAR_NORM: f32 = 1024.0;
 
 fn occupied(bits: &[u32], c: u32) -> bool {
     bits[(c >> 5) as usize] & (1 << (c & 31)) != 0

@@ -1,9 +1,7 @@
 //! Reference of `shaders/stratified.wgsl`.
 
+use crate::cpu::composite::FAR_DELTA;
 use crate::kernels::stratified::StratifiedGpu;
-
-/// Vanilla NeRF's last bin, so that a ray ends opaque wherever it has density.
-const FAR_DELTA: f64 = 1e10;
 
 /// Ray `r`'s packed samples `(x, t), (u, dt)` for rays in `camera_rays.wgsl`'s layout (two
 /// vec4 a ray) of a batch starting at ray `first_ray` of its step: depths in bins of z-depth

@@ -1,10 +1,9 @@
 //! Reference of `shaders/volume.wgsl`: the march with early termination, the loss and the
 //! backward over packed ray ranges.
 
+pub use crate::kernels::march::DROPPED;
 use crate::kernels::march::RESUME_DONE;
 use crate::kernels::volume::{Activation, Background, Loss};
-
-pub const DROPPED: u32 = u32::MAX;
 
 /// Packed samples with what the volume pass reads of them.
 #[derive(Clone, Debug, Default)]
