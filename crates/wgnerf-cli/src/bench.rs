@@ -68,9 +68,10 @@ pub struct BenchArgs {
     /// Untimed repetitions first (the first dispatch compiles the kernels).
     #[arg(long, default_value_t = 1)]
     pub warmup: usize,
-    /// seed: side of the square view whose render is timed [100] (the ngp benchmark renders
-    /// its first training view).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", help = format!(
+        "seed: side of the square view whose render is timed [{DEFAULT_RENDER_SIZE}] (the ngp benchmark \
+         renders its first training view)"
+    ))]
     pub render_size: Option<u32>,
     /// Rows of the yardstick matmul (columns and depth are --hidden).
     #[arg(long, default_value_t = 65536)]

@@ -57,20 +57,27 @@ pub struct ViewArgs {
     pub gpu: GpuArgs,
 }
 
+/// A window side's pixels.
+const WINDOW_SIDE: std::ops::RangeInclusive<u32> = 16..=8192;
+
 pub(crate) fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
-    let bad = || format!("'{s}' is not WIDTHxHEIGHT, each 16 to 8192 pixels");
+    let (lo, hi) = (WINDOW_SIDE.start(), WINDOW_SIDE.end());
+    let bad = || format!("'{s}' is not WIDTHxHEIGHT, each {lo} to {hi} pixels");
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
     let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
-    if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
+    if !WINDOW_SIDE.contains(&w) || !WINDOW_SIDE.contains(&h) {
         return Err(bad());
     }
     Ok((w, h))
 }
 
+/// A frame's time budget, milliseconds.
+const FRAME_MS: std::ops::RangeInclusive<f64> = 1.0..=10_000.0;
+
 fn frame_ms(s: &str) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && (1.0..=10_000.0).contains(&v) => Ok(v),
-        _ => Err(format!("'{s}' is not a frame time between 1 and 10000 ms")),
+        Ok(v) if v.is_finite() && FRAME_MS.contains(&v) => Ok(v),
+        _ => Err(format!("'{s}' is not a frame time between {} and {} ms", FRAME_MS.start(), FRAME_MS.end())),
     }
 }
 

@@ -115,6 +115,8 @@ impl MlpStyle {
 pub const TILE: u32 = 32;
 /// Samples per split-K slice of the weight gradients.
 pub const SLICE_ROWS: u32 = 256;
+/// The widest layer a generated MLP has: one invocation a neuron, at most 256 a workgroup.
+pub const MAX_WIDTH: u32 = 256;
 /// Inputs (k) and outputs (j) of one weight-gradient task: KB/4 vec4 accumulators in each
 /// of JB invocations.
 const KB: u32 = 32;
@@ -216,30 +218,6 @@ impl GradIo {
 }
 
 impl MlpSpec {
-    /// instant-ngp's density MLP: 32 encoded inputs, one hidden layer of 64, 16 linear outputs.
-    pub fn ngp_density() -> Self {
-        MlpSpec {
-            n_in: 32,
-            hidden: vec![64],
-            n_out: 16,
-            skip: None,
-            out_activation: OutActivation::None,
-            bias: false,
-        }
-    }
-
-    /// instant-ngp's colour MLP: geometry features and SH direction in, sigmoid RGB out.
-    pub fn ngp_colour() -> Self {
-        MlpSpec {
-            n_in: 32,
-            hidden: vec![64, 64],
-            n_out: 3,
-            skip: None,
-            out_activation: OutActivation::Sigmoid,
-            bias: false,
-        }
-    }
-
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::config(format!("MLP {self:?}: {m}")));
         if self.n_in == 0 || self.n_out == 0 || self.hidden.is_empty() || self.hidden.contains(&0) {
@@ -250,8 +228,8 @@ impl MlpSpec {
                 return bad(format!("skip {s} must name a hidden layer after the first"));
             }
         }
-        if self.workgroup_size() > 256 {
-            return bad("layers wider than 256 need more than 256 invocations".into());
+        if self.workgroup_size() > MAX_WIDTH {
+            return bad(format!("layers wider than {MAX_WIDTH} need more than {MAX_WIDTH} invocations"));
         }
         Ok(())
     }

@@ -195,6 +195,10 @@ pub const CPU_LOG2_TABLE: u32 = 17;
 
 /// The most rays a pixel side takes (`supersample`).
 pub const MAX_SUPERSAMPLE: u32 = 4;
+/// March steps along the cube's diagonal a configuration may ask for.
+pub const STEPS_PER_DIAGONAL_RANGE: std::ops::RangeInclusive<u32> = 16..=8192;
+/// Samples a step may train on.
+pub const SAMPLES_PER_STEP_RANGE: std::ops::RangeInclusive<u32> = 1024..=1 << 24;
 
 /// Outputs of the density MLP (geometry features, the first one the density pre-activation).
 pub const GEO_FEATURES: u32 = 16;
@@ -338,10 +342,11 @@ impl NgpConfig {
             ));
         }
         for (setting, w) in [("density_hidden", self.density_hidden), ("colour_hidden", self.colour_hidden)] {
-            if !(8..=256).contains(&w) || w % 8 != 0 {
+            let widest = crate::kernels::fused_mlp::spec::MAX_WIDTH;
+            if !(8..=widest).contains(&w) || w % 8 != 0 {
                 return Err(Error::setting(
                     setting,
-                    format!("{w} must be a multiple of 8 between 8 and 256"),
+                    format!("{w} must be a multiple of 8 between 8 and {widest}"),
                 ));
             }
         }
@@ -357,22 +362,19 @@ impl NgpConfig {
                 ),
             ));
         }
-        if !(16..=8192).contains(&self.steps_per_diagonal) {
-            return Err(Error::setting(
-                "steps_per_diagonal",
-                format!("{} must be between 16 and 8192", self.steps_per_diagonal),
-            ));
+        for (setting, v, range) in [
+            ("steps_per_diagonal", self.steps_per_diagonal, STEPS_PER_DIAGONAL_RANGE),
+            ("samples_per_step", self.samples_per_step, SAMPLES_PER_STEP_RANGE),
+        ] {
+            if !range.contains(&v) {
+                let (lo, hi) = (range.start(), range.end());
+                return Err(Error::setting(setting, format!("{v} must be between {lo} and {hi}")));
+            }
         }
         if !(1..=MAX_SAMPLES_PER_RAY).contains(&self.max_samples_per_ray) {
             return Err(Error::setting(
                 "max_samples_per_ray",
                 format!("{} must be between 1 and {MAX_SAMPLES_PER_RAY}", self.max_samples_per_ray),
-            ));
-        }
-        if !(1024..=1 << 24).contains(&self.samples_per_step) {
-            return Err(Error::setting(
-                "samples_per_step",
-                format!("{} must be between 1024 and 16777216", self.samples_per_step),
             ));
         }
         let (lr, lr_decay, lr_decay_steps) = (self.lr, self.lr_decay, self.lr_decay_steps);

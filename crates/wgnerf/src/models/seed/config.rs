@@ -15,6 +15,8 @@ use crate::state::TrainState;
 /// The most rays of one seed step (and of one chunk): 2^22, far beyond any useful batch,
 /// low enough that a step's per-chunk bookkeeping stays small.
 pub const MAX_BATCH_RAYS: u32 = 1 << 22;
+/// The most stratified samples a ray takes.
+pub const MAX_SAMPLES: u32 = 1024;
 
 /// The seed model (vanilla NeRF): positional encoding, one MLP, stratified samples.
 ///
@@ -122,8 +124,11 @@ impl TrainConfig {
                 ),
             ));
         }
-        if self.samples == 0 || self.samples > 1024 {
-            return Err(Error::setting("samples", format!("{} must be between 1 and 1024", self.samples)));
+        if self.samples == 0 || self.samples > MAX_SAMPLES {
+            return Err(Error::setting(
+                "samples",
+                format!("{} must be between 1 and {MAX_SAMPLES}", self.samples),
+            ));
         }
         if !(self.near.is_finite() && self.far.is_finite() && self.near >= 0.0 && self.far > self.near) {
             return Err(Error::setting(

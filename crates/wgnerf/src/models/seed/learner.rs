@@ -1,6 +1,6 @@
 //! The GPU side of the seed model's training, on the parts every model shares: a step's rays
 //! (`camera_rays.wgsl`), the stratified estimator's jittered samples, the seed field
-//! (`seed_field`: frequency encodings, its network as two generated MLPs), volume rendering
+//! (`field::SeedField`: frequency encodings, its network as two generated MLPs), volume rendering
 //! with the loss and its backward (`volume.wgsl`), the field's backward with split-K weight
 //! gradients, and Adam. The seed's 4096 rays of 64 samples hold more activations than one
 //! storage binding, so a step is cut into chunks whose gradients add up; the step is one

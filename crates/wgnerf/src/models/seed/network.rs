@@ -1,5 +1,5 @@
 //! The seed's NeRF MLP: its layers and where each tensor lives in its flat parameter vector
-//! (the order of its checkpoints, which `seed_field` maps onto its two generated MLPs), and
+//! (the order of its checkpoints, which `field::SeedField` maps onto its two generated MLPs), and
 //! where each layer's activations and gradients live in the per-sample rows of the CPU
 //! reference (`models::seed::reference::mlp`).
 //!
@@ -12,8 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// The widest trunk.
-pub const MAX_HIDDEN: u32 = 248;
+/// The widest trunk: renders run the σ̂ and feature heads as one layer of `hidden + 1`
+/// outputs, at most a generated layer's width, and trunks are multiples of 8.
+pub const MAX_HIDDEN: u32 = (crate::kernels::fused_mlp::spec::MAX_WIDTH - 1) / 8 * 8;
 /// The deepest trunk.
 pub const MAX_LAYERS: u32 = 16;
 
@@ -105,8 +106,6 @@ impl NetConfig {
     }
 
     pub fn validate(&self) -> Result<()> {
-        // Renders run the σ̂ and feature heads as one generated layer of `hidden + 1` outputs,
-        // and a generated layer is at most 256 wide (`seed_field`).
         if self.hidden < 8 || !self.hidden.is_multiple_of(8) || self.hidden > MAX_HIDDEN {
             return Err(Error::setting(
                 "net.hidden",
