@@ -26,7 +26,7 @@ on Linux without a GPU install the software rasterizer lavapipe (Debian/Ubuntu: 
 pub struct AdapterSummary {
     /// The adapter's name (`llvmpipe (LLVM 15.0.7, 256 bits)`, `NVIDIA GeForce RTX 4090`).
     pub name: String,
-    /// `Vulkan`, `Metal` or `Dx12`.
+    /// `Vulkan`, `Metal`, `Dx12` or `Gl`.
     pub backend: String,
     /// `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Cpu` or `Other`.
     pub device_type: String,
@@ -190,8 +190,8 @@ pub fn uniforms_leak(info: &wgpu::AdapterInfo) -> bool {
 }
 
 impl GpuContext {
-    /// Opens the adapter named by `choice` (a substring of its name), else
-    /// else the best one: a real GPU before lavapipe.
+    /// Opens the adapter named by `choice` (a substring of its name), else the best one: a
+    /// real GPU before lavapipe.
     pub fn new(choice: Option<&str>) -> Result<Self> {
         Self::open(choice, None)
     }

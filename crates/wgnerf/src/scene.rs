@@ -300,7 +300,7 @@ pub fn training_config() -> crate::models::seed::config::TrainConfig {
 }
 
 /// The built-in scene's schedule: 300 steps (about 3½ minutes on lavapipe with 2 cores), an
-/// evaluation and checkpoint every 100.
+/// evaluation every 100.
 pub fn schedule() -> crate::schedule::Schedule {
     crate::schedule::Schedule {
         steps: 300,

@@ -9,7 +9,9 @@ use crate::error::{Error, Result};
 pub struct Schedule {
     /// Train until this many steps are done.
     pub steps: u32,
-    /// Evaluate one held-out view and checkpoint every this many steps (0: only at the end).
+    /// Evaluate one held-out view every this many steps, then tell the observer the period
+    /// ended (`Observer::checkpoint`, where an app saves; wgnerf writes no file): 0 for
+    /// neither before the end.
     pub eval_every: u32,
     /// Read the loss back every this many steps (every evaluation is a log point too).
     pub log_every: u32,
