@@ -1380,6 +1380,57 @@ mod tests {
         }
     }
 
+    /// Presets written out in TOML restate the library's defaults and are checked against
+    /// them: the seed preset is the seed model's dataset defaults over the built-in scene's
+    /// (whose own are smaller), the quality preset the ngp model's GPU ones.
+    #[test]
+    fn presets_restate_the_librarys_defaults() {
+        let cpu = wgnerf::gpu::AdapterSummary { device_type: "Cpu".into(), ..Default::default() };
+        let (builtin, builtin_schedule) = training::defaults("seed", true, &cpu).unwrap();
+        let (want, want_schedule) = training::defaults("seed", false, &cpu).unwrap();
+        let schedule = |s: &wgnerf::Schedule| RunSchedule {
+            steps: s.steps,
+            eval_every: s.eval_every,
+            save_every: s.eval_every,
+            log_every: s.log_every,
+            max_seconds: s.max_seconds,
+        };
+        let run = |model, s| RunConfig {
+            data: DataSource::new(None, None),
+            model,
+            schedule: s,
+            wgnerf_version: String::new(),
+        };
+        let mut v = to_value(&run(builtin.clone(), schedule(&builtin_schedule)));
+        apply(&mut v, &Settings::preset("seed").unwrap().given().unwrap()).unwrap();
+        let got = from_value(v).unwrap();
+        let (ModelConfig::Seed(mut want), ModelConfig::Seed(b)) = (want, builtin) else {
+            panic!("seed models")
+        };
+        // Near and far stay the scene's.
+        (want.near, want.far) = (b.near, b.far);
+        let json = |m: &ModelConfig| serde_json::to_value(m).unwrap();
+        assert_eq!(json(&got.model), json(&ModelConfig::Seed(want)));
+        let (g, w) = (&got.schedule, schedule(&want_schedule));
+        // (save_every follows eval_every where a run gives none, as for the built-in scene.)
+        assert_eq!((g.steps, g.eval_every, g.log_every), (w.steps, w.eval_every, w.log_every));
+
+        // The quality preset is the ngp model's steps and GPU samples a step, on any adapter.
+        let gpu = wgnerf::gpu::AdapterSummary { device_type: "DiscreteGpu".into(), ..Default::default() };
+        let (on_gpu, gpu_schedule) = training::defaults("ngp", false, &gpu).unwrap();
+        let (on_cpu, cpu_schedule) = training::defaults("ngp", false, &cpu).unwrap();
+        let mut v = to_value(&run(on_cpu, schedule(&cpu_schedule)));
+        apply(&mut v, &Settings::preset("quality").unwrap().given().unwrap()).unwrap();
+        let got = from_value(v).unwrap();
+        let (ModelConfig::Ngp(got_model), ModelConfig::Ngp(want)) = (&got.model, on_gpu) else {
+            panic!("ngp")
+        };
+        assert_eq!(
+            (got_model.samples_per_step, got.schedule.steps),
+            (want.samples_per_step, gpu_schedule.steps)
+        );
+    }
+
     #[test]
     fn presets_are_valid() {
         for (name, _) in PRESETS {
