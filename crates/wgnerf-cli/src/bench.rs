@@ -46,21 +46,21 @@ pub struct BenchArgs {
     /// ngp: the alpha below which samples are empty space [the run's, else the model's].
     #[arg(long, value_name = "ALPHA")]
     pub min_alpha: Option<f32>,
-    /// Rays per step.
-    #[arg(long, default_value_t = 4096)]
+    /// Rays per step (the seed model's defaults, here and below).
+    #[arg(long, default_value_t = TrainConfig::default().batch_rays)]
     pub batch_rays: u32,
     /// Samples per ray.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = TrainConfig::default().samples)]
     pub samples: u32,
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = NetConfig::default().hidden)]
     pub hidden: u32,
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = NetConfig::default().layers)]
     pub layers: u32,
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = NetConfig::default().skip)]
     pub skip: u32,
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = NetConfig::default().pos_freqs)]
     pub pos_freqs: u32,
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = NetConfig::default().dir_freqs)]
     pub dir_freqs: u32,
     /// Timed repetitions (the median is reported).
     #[arg(long, default_value_t = 5)]

@@ -38,6 +38,20 @@ pub struct RunSchedule {
     pub max_seconds: Option<f64>,
 }
 
+impl RunSchedule {
+    /// A run's schedule from the library's: it checkpoints at the end of each evaluation
+    /// period unless --save-every says otherwise.
+    pub fn of(s: &wgnerf::Schedule) -> Self {
+        RunSchedule {
+            steps: s.steps,
+            eval_every: s.eval_every,
+            save_every: s.eval_every,
+            log_every: s.log_every,
+            max_seconds: s.max_seconds,
+        }
+    }
+}
+
 /// The lock file's name.
 pub const LOCK: &str = "train.lock";
 /// The manifest's name: one file name a line, each written before the file itself.

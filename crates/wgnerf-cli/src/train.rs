@@ -304,8 +304,7 @@ pub fn with_defaults(cmd: clap::Command) -> clap::Command {
         let (m, s) = training::defaults(model, builtin, adapter).expect("the two models' names");
         json!({
             "model": m,
-            "schedule": {"steps": s.steps, "eval_every": s.eval_every, "save_every": s.eval_every,
-                         "log_every": s.log_every, "max_seconds": s.max_seconds},
+            "schedule": RunSchedule::of(&s),
             "data": {"holdout_every": wgnerf::LoadOptions::default().holdout_every,
                      "downscale": wgnerf::LoadOptions::default().downscale},
         })
@@ -868,19 +867,14 @@ impl TrainArgs {
         let base = RunConfig {
             data,
             model,
-            schedule: RunSchedule {
-                steps: s.steps,
-                eval_every: s.eval_every,
-                save_every: s.eval_every,
-                log_every: s.log_every,
-                max_seconds: None,
-            },
+            schedule: RunSchedule { max_seconds: None, ..RunSchedule::of(&s) },
             wgnerf_version: env!("CARGO_PKG_VERSION").into(),
         };
         let mut v = to_value(&base);
         apply(&mut v, given)?;
         let mut rc = from_value(v)?;
         if !given.contains_key("save_every") {
+            // As RunSchedule::of has it, for an eval_every the settings changed.
             rc.schedule.save_every = rc.schedule.eval_every;
         }
         // After the settings: the levels follow the finest resolution a flag may have set.
@@ -1388,13 +1382,7 @@ mod tests {
         let cpu = wgnerf::gpu::AdapterSummary { device_type: "Cpu".into(), ..Default::default() };
         let (builtin, builtin_schedule) = training::defaults("seed", true, &cpu).unwrap();
         let (want, want_schedule) = training::defaults("seed", false, &cpu).unwrap();
-        let schedule = |s: &wgnerf::Schedule| RunSchedule {
-            steps: s.steps,
-            eval_every: s.eval_every,
-            save_every: s.eval_every,
-            log_every: s.log_every,
-            max_seconds: s.max_seconds,
-        };
+        let schedule = RunSchedule::of;
         let run = |model, s| RunConfig {
             data: DataSource::new(None, None),
             model,
