@@ -130,6 +130,8 @@ fn bad_camera_paths_are_refused_naming_the_file() {
         (good("[2,0,0,0, 0,0.5,0,0, 0,0,1,0, 0,0,0,1]"), "not orthonormal"),
         (good("[-1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]"), "reflection"),
         (good(identity).replace("\"fov\": 50", "\"fov\": 180"), "fov"),
+        // Below 180 degrees, but rays over nearly a half-space.
+        (good(identity).replace("\"fov\": 50", "\"fov\": 179.9"), "fov 179.9 at 8x6): focal length fx"),
         (good(identity).replace("1.33", "-1"), "aspect"),
         (good(identity).replace("\"render_width\": 8", "\"render_width\": 0"), "render_width"),
         (good(identity).replace("\"fov\": 50", "\"fov\": NaN"), "not a camera path"),

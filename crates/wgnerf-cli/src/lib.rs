@@ -181,7 +181,8 @@ pub fn matches(cmd: clap::Command) -> clap::ArgMatches {
 }
 
 fn bad_flags(e: clap::Error) -> ! {
-    if !e.use_stderr() {
+    // Help, the version, and the help a bare `wgnerf` prints, as clap prints them.
+    if !e.use_stderr() || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
         e.exit()
     }
     eprintln!("{}", clap_line(&e.render().to_string()));
@@ -191,12 +192,23 @@ fn bad_flags(e: clap::Error) -> ! {
 /// clap's error message on one line: its usage and --help hint, which say nothing about the
 /// flag at fault, become one hint.
 fn clap_line(rendered: &str) -> String {
-    let parts: Vec<&str> = rendered
+    let mut line = String::new();
+    let parts = rendered
         .lines()
         .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information"))
-        .collect();
-    one_line(&format!("{} (see --help)", parts.join("; ")))
+        .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information"));
+    for part in parts {
+        // A list's items follow its colon; separate messages take a semicolon.
+        let sep = if line.is_empty() {
+            ""
+        } else if line.ends_with(':') {
+            " "
+        } else {
+            "; "
+        };
+        line = format!("{line}{sep}{part}");
+    }
+    one_line(&format!("{line} (see --help)"))
 }
 
 /// Runs a tool's body: errors print as one line and exit with 1.

@@ -1123,7 +1123,12 @@ fn train(
     let last = |key: &str| log.last().and_then(|r| r.get(key)?.as_f64()).unwrap_or(0.0);
     // Checkpoints before the count of seconds have the log's.
     let mut elapsed = resumed_seconds.unwrap_or_else(|| last("elapsed_s"));
-    trainer.set_seconds(elapsed).map_err(|e| Error::bad_file(run.dir.join("log.jsonl"), e.to_string()))?;
+    if trainer.set_seconds(elapsed).is_err() {
+        // Only an edited log holds one (a checkpoint's is checked); the folder is already
+        // the resumed run's, so it is told and not fatal.
+        eprintln!("warning: log.jsonl: elapsed_s {elapsed} is not a time: --max-seconds counts from 0");
+        elapsed = 0.0;
+    }
     let s = &run_config.schedule;
     let bar = progress_bar(s.steps as u64, "{elapsed_precise} [{bar:30}] step {pos}/{len} {msg}");
     bar.set_position(start_step as u64);

@@ -162,6 +162,13 @@ fn clap_errors_are_one_line() {
     refused(&out, "--render-size", "applies to --model seed");
     let help = run("train", &["--help"]);
     assert!(help.status.success() && help.stdout.len() > 1000, "--help prints the help");
+    // A bare `wgnerf` prints its help whole (clap's exit code 2).
+    let bare = run("wgnerf", &[]);
+    let text = String::from_utf8_lossy(&bare.stderr);
+    assert!(text.lines().count() > 5 && text.contains("prepare"), "bare wgnerf: {text}");
+    let out = run("render", &["--out", "x"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("were not provided: --checkpoint"), "{err}");
 }
 
 /// `bench --json` writes a new report and over its own, never over a user's file.

@@ -83,7 +83,8 @@ impl Camera {
     }
 
     /// Why no renderer or trainer can take this camera, if so: a size of 0, a focal length
-    /// that is not finite or outside [`FOCAL_RANGE`] times the larger side, a principal point
+    /// that is not finite or outside [`FOCAL_RANGE`] times its side (fx the width, fy the
+    /// height: rays spread over nearly a half-space, or nearly parallel), a principal point
     /// not finite or more than 100 sides out, a pose that is not finite, beyond [`MAX_COORD`],
     /// not rigid (last row `0 0 0 1`, rotation orthonormal within [`ORTHONORMAL_TOLERANCE`])
     /// or a reflection.
@@ -91,16 +92,20 @@ impl Camera {
         if self.width == 0 || self.height == 0 {
             return Err(format!("a {}x{} image has no pixels", self.width, self.height));
         }
-        let side = self.width.max(self.height) as f64;
-        for (what, f) in [("fx", self.fx), ("fy", self.fy)] {
+        // Each focal length against the side its rays spread over.
+        for (what, f, side, name) in
+            [("fx", self.fx, self.width, "width"), ("fy", self.fy, self.height, "height")]
+        {
+            let side = side as f64;
             if !f.is_finite() || f < FOCAL_RANGE.0 * side || f > FOCAL_RANGE.1 * side {
                 return Err(format!(
                     "focal length {what} = {f} is degenerate for a {}x{} image (allowed {} to {} times its \
-                     larger side)",
+                     {name})",
                     self.width, self.height, FOCAL_RANGE.0, FOCAL_RANGE.1
                 ));
             }
         }
+        let side = self.width.max(self.height) as f64;
         for (what, p) in [("cx", self.cx), ("cy", self.cy)] {
             if !p.is_finite() || p.abs() > 100.0 * side {
                 return Err(format!("principal point {what} = {p} is not finite or far outside the image"));

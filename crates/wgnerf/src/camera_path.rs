@@ -168,14 +168,22 @@ fn cameras_of(file: &CameraPathFile) -> Result<Vec<Camera>, String> {
             if !(c.aspect.is_finite() && c.aspect > 0.0) {
                 return Err(format!("camera_path[{i}].aspect {} is not a positive number", c.aspect));
             }
+            let last = [m[12], m[13], m[14], m[15]];
+            if last.iter().zip([0.0, 0.0, 0.0, 1.0]).any(|(a, b)| (a - b).abs() > 1e-6) {
+                return Err(format!(
+                    "camera_path[{i}].camera_to_world's last row is {last:?}, not [0, 0, 0, 1]"
+                ));
+            }
+            // The last row as exported, made exact.
             let gl = DMat4::from_cols_array(&[
-                m[0], m[4], m[8], m[12], m[1], m[5], m[9], m[13], m[2], m[6], m[10], m[14], m[3], m[7],
-                m[11], m[15],
+                m[0], m[4], m[8], 0.0, m[1], m[5], m[9], 0.0, m[2], m[6], m[10], 0.0, m[3], m[7], m[11], 1.0,
             ]);
             let focal = 0.5 * h as f64 / (0.5 * c.fov.to_radians()).tan();
-            // Rigid, and within what the renderers hold in f32.
+            // Rigid, and within what the renderers hold in f32; the focal length from fov.
             let camera = Camera::centred(gl * FLIP_YZ, focal, w, h);
-            camera.check().map_err(|reason| format!("camera_path[{i}].camera_to_world: {reason}"))?;
+            camera.check().map_err(|reason| {
+                format!("camera_path[{i}] (camera_to_world, fov {} at {w}x{h}): {reason}", c.fov)
+            })?;
             Ok(camera)
         })
         .collect()

@@ -738,6 +738,13 @@ impl Viewer {
         }
         let target = &self.building.as_ref().expect("made above").texture;
         let camera = self.camera(band.level.width, band.level.height);
+        // A camera no render takes (a window so wide that its rays spread over a half-space,
+        // a camera flown past 1e7) is said in the panel; the last view stays and the run
+        // trains on until the camera is one again.
+        if let Err(reason) = wgnerf::Model::check_camera(&camera) {
+            self.status = format!("this view cannot be drawn: {reason}");
+            return Ok(());
+        }
         let done = Arc::new(AtomicBool::new(false));
         let show = self.show();
         let crop = self.crop();
