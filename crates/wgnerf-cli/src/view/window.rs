@@ -741,7 +741,7 @@ impl Viewer {
         // A camera no render takes (a window so wide that its rays spread over a half-space,
         // a camera flown past 1e7) is said in the panel; the last view stays and the run
         // trains on until the camera is one again.
-        if let Err(reason) = wgnerf::Model::check_camera(&camera) {
+        if let Err(reason) = camera.check() {
             self.status = format!("this view cannot be drawn: {reason}");
             return Ok(());
         }
