@@ -220,3 +220,21 @@ fn train_view_watches_the_run_and_closing_it_stops_nothing() {
     let ck = wgnerf::Checkpoint::load(&run).unwrap();
     assert_eq!(ck.state.step, 80, "stderr:\n{err}");
 }
+
+/// A view no render takes (a window so wide that its rays spread over a half-space) gets no
+/// screenshot, with an error saying why, instead of a wait for a view that never comes.
+#[test]
+fn a_screenshot_of_a_view_no_render_takes_is_refused() {
+    let run = run_folder();
+    let shot = scratch("wide").join("wide.png");
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 4100x600x24", env!("CARGO_BIN_EXE_view")])
+        .args(["--checkpoint", run.to_str().unwrap(), "--size", "4000x16"])
+        .args(["--screenshot", shot.to_str().unwrap()])
+        .output()
+        .expect("the viewer's tests need xvfb-run (apt-get install xvfb)");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("cannot be drawn: focal length fx"), "{err}");
+    assert!(!shot.exists(), "a screenshot was written");
+}

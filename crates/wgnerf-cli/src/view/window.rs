@@ -742,6 +742,13 @@ impl Viewer {
         // a camera flown past 1e7) is said in the panel; the last view stays and the run
         // trains on until the camera is one again.
         if let Err(reason) = camera.check() {
+            if let Some(shot) = &self.screenshot {
+                // It would wait for a view that never comes.
+                return Err(Error::bad_file(
+                    &shot.file,
+                    format!("no screenshot: this view cannot be drawn: {reason}"),
+                ));
+            }
             self.status = format!("this view cannot be drawn: {reason}");
             return Ok(());
         }
