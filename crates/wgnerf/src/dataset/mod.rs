@@ -271,11 +271,8 @@ impl View {
     /// of `split`, for the error).
     pub fn check(&self, split: &str) -> Result<()> {
         let c = &self.camera;
-        if self.name.is_empty() || self.name.chars().any(char::is_control) || self.name.len() > MAX_NAME {
-            return Err(Error::config(format!(
-                "{split} view '{}': a name is 1 to {MAX_NAME} bytes without control characters",
-                self.name.chars().take(40).collect::<String>().escape_debug()
-            )));
+        if let Some(problem) = name_problem(&self.name) {
+            return Err(Error::config(format!("{split} view: {problem}")));
         }
         c.check().map_err(|reason| Error::config(format!("{split} view '{}': {reason}", self.name)))?;
         match &self.image {
@@ -283,14 +280,10 @@ impl View {
                 "{split} view '{}': image {}x{}, camera {}x{}",
                 self.name, img.width, img.height, c.width, c.height
             ))),
-            Some(img) if img.rgba.len() as u64 != c.pixel_count() * 4 => Err(Error::config(format!(
-                "{split} view '{}': {} bytes of RGBA for {}x{} pixels",
-                self.name,
-                img.rgba.len(),
-                c.width,
-                c.height
-            ))),
-            _ => Ok(()),
+            Some(img) => {
+                img.check_bytes().map_err(|e| Error::config(format!("{split} view '{}': {e}", self.name)))
+            }
+            None => Ok(()),
         }
     }
 }
@@ -1073,24 +1066,22 @@ const MAX_NAME: usize = 4096;
 /// holding control characters (a newline would break one-line errors and the file names of
 /// rendered views).
 fn check_name(listed_in: &Path, name: &str) -> Result<()> {
+    name_problem(name).map_or(Ok(()), |problem| Err(Error::bad_file(listed_in, problem)))
+}
+
+/// What is wrong with a view's name, if anything: longer than any path, empty, or holding
+/// control characters.
+fn name_problem(name: &str) -> Option<String> {
     if name.len() > MAX_NAME {
         let start: String = name.chars().take(40).collect();
-        return Err(Error::bad_file(
-            listed_in,
-            format!(
-                "image name '{}...' is {} bytes, longer than any path ({MAX_NAME})",
-                start.escape_debug(),
-                name.len()
-            ),
+        return Some(format!(
+            "image name '{}...' is {} bytes, longer than any path ({MAX_NAME})",
+            start.escape_debug(),
+            name.len()
         ));
     }
-    if name.is_empty() || name.chars().any(char::is_control) {
-        return Err(Error::bad_file(
-            listed_in,
-            format!("image name '{}' is empty or holds control characters", name.escape_debug()),
-        ));
-    }
-    Ok(())
+    (name.is_empty() || name.chars().any(char::is_control))
+        .then(|| format!("image name '{}' is empty or holds control characters", name.escape_debug()))
 }
 
 /// View names seen so far and where from: two views of one name are an error naming both.
